@@ -1,0 +1,180 @@
+"""Discretization and difference equations of the two-degree-of-freedom controller.
+
+Standard library only: the controller FMUs discretize at initialization (their
+sample time ``Ts`` is a parameter) and step these difference equations. The
+Tustin map here is checked against python-control's ``c2d(..., 'tustin')`` in the
+tests; ``c2d`` (python-control, any method) serves analysis.
+
+Polynomials are coefficient lists, highest power first. Discrete transfer
+functions are in powers of z with ``den[0] == 1`` after normalization.
+"""
+from __future__ import annotations
+
+import math
+from math import comb
+
+
+def _binomial_poly(n: int, sign: float) -> list[float]:
+    """Coefficients of (z + sign)^n, highest power first."""
+    return [comb(n, i) * sign**i for i in range(n + 1)]
+
+
+def tustin(num, den, Ts: float) -> tuple[list[float], list[float]]:
+    """Tustin (bilinear) map s = (2/Ts)(z-1)/(z+1) of a proper continuous TF.
+
+    ``num``/``den`` are polynomials in s; returns (num_z, den_z), both of length
+    ``len(den)``, normalized so that ``den_z[0] == 1``.
+    """
+    num = [float(c) for c in num]
+    den = [float(c) for c in den]
+    while len(num) > 1 and num[0] == 0.0:
+        num = num[1:]
+    n = len(den) - 1
+    if len(num) - 1 > n:
+        raise ValueError("tustin: transfer function must be proper")
+    if not (Ts > 0.0 and math.isfinite(Ts)):
+        raise ValueError(f"tustin: sample time Ts must be > 0, got {Ts!r}")
+    c = 2.0 / Ts
+
+    def map_poly(p):
+        deg = len(p) - 1
+        out = [0.0] * (n + 1)
+        for idx, coef in enumerate(p):
+            i = deg - idx  # power of s
+            if coef == 0.0:
+                continue
+            term = _poly_mul(_binomial_poly(i, -1.0), _binomial_poly(n - i, 1.0))
+            scale = coef * c**i
+            for j, t in enumerate(term):
+                out[j] += scale * t
+        return out
+
+    nz, dz = map_poly(num), map_poly(den)
+    a0 = dz[0]
+    if a0 == 0.0:
+        raise ValueError("tustin: singular mapping (pole at s = 2/Ts)")
+    return [b / a0 for b in nz], [a / a0 for a in dz]
+
+
+def _poly_mul(a, b):
+    out = [0.0] * (len(a) + len(b) - 1)
+    for i, ai in enumerate(a):
+        for j, bj in enumerate(b):
+            out[i + j] += ai * bj
+    return out
+
+
+class DifferenceEquation:
+    """y = (b0 + b1 z^-1 + ...)/(1 + a1 z^-1 + ...) x in transposed direct form II.
+
+    ``step(x, y_used)`` returns the output; ``y_used`` (default: the output) is fed to
+    the recursive part, so feeding the saturated output gives anti-windup: while
+    saturated the state is a finite-memory filter of bounded signals and cannot wind
+    up, and without saturation it is the exact transfer function.
+    """
+
+    __slots__ = ("b", "a", "z")
+
+    def __init__(self, num_z, den_z):
+        n = len(den_z) - 1
+        if len(num_z) != n + 1:
+            num_z = [0.0] * (n + 1 - len(num_z)) + list(num_z)
+        a0 = float(den_z[0])
+        self.b = [float(v) / a0 for v in num_z]
+        self.a = [float(v) / a0 for v in den_z]
+        self.z = [0.0] * n
+
+    def output(self, x: float) -> float:
+        """Output for input x at this sample, without advancing the state."""
+        return self.b[0] * x + (self.z[0] if self.z else 0.0)
+
+    def update(self, x: float, y: float) -> None:
+        """Advance the state with input x and the output y actually used."""
+        b, a, z = self.b, self.a, self.z
+        n = len(z)
+        for i in range(n - 1):
+            z[i] = b[i + 1] * x - a[i + 1] * y + z[i + 1]
+        if n:
+            z[n - 1] = b[n] * x - a[n] * y
+
+    def step(self, x: float, y_used: float | None = None) -> float:
+        y = self.output(x)
+        self.update(x, y if y_used is None else y_used)
+        return y
+
+    def dc_gain(self) -> float:
+        den = sum(self.a)
+        return math.inf if den == 0.0 else sum(self.b) / den
+
+    def reset_to(self, x: float, y: float) -> None:
+        """Set the state to the steady state with constant input x and output y."""
+        n = len(self.z)
+        # In steady state z[i] = sum_{j>i} (b[j] x - a[j] y).
+        for i in range(n):
+            self.z[i] = sum(self.b[j] * x - self.a[j] * y for j in range(i + 1, n + 1))
+
+
+class TwoDofController:
+    """u = sat(G (F r - y)) updated at t = n Ts, held in between.
+
+    G and F are given as continuous (num, den) in s (Tustin-mapped at ``Ts``) or as
+    discrete (num_z, den_z) at ``Ts``. Inputs are sampled at the start of each
+    sample interval, so the loop with the plant stepped after the controller is the
+    zero-delay sampled-data loop.
+    """
+
+    def __init__(self, G, F, Ts: float, u_max: float = math.inf, discrete: bool = False):
+        if not (Ts > 0.0 and math.isfinite(Ts)):
+            raise ValueError(f"parameter Ts must be > 0, got {Ts!r}")
+        if not u_max > 0.0:
+            raise ValueError(f"parameter u_max must be > 0, got {u_max!r}")
+        self.Ts = float(Ts)
+        self.u_max = float(u_max)
+        if discrete:
+            self._G = DifferenceEquation(*G)
+            self._F = DifferenceEquation(*F)
+        else:
+            self._G = DifferenceEquation(*tustin(G[0], G[1], Ts))
+            self._F = DifferenceEquation(*tustin(F[0], F[1], Ts))
+        self.n_next = 0  # index of the next sample instant n Ts
+        self.u = 0.0
+        self.r_f = 0.0
+        self.e = 0.0
+
+    def sample(self, r: float, y: float) -> float:
+        """One controller update with reference r and measurement y; returns u."""
+        r_f = self._F.step(r)
+        e = r_f - y
+        v = self._G.output(e)
+        u = min(max(v, -self.u_max), self.u_max)
+        self._G.update(e, u)
+        self.r_f, self.e, self.u = r_f, e, u
+        return u
+
+    def advance(self, t: float, h: float, r: float, y: float) -> int:
+        """Run every sample instant n Ts in [t, t + h); return how many ran."""
+        count = 0
+        end = t + h
+        tol = 1e-9 * self.Ts
+        while self.n_next * self.Ts < end - tol:
+            if self.n_next * self.Ts >= t - tol:
+                self.sample(r, y)
+                count += 1
+            self.n_next += 1
+        return count
+
+    def get_state(self) -> dict:
+        return {
+            "G": list(self._G.z),
+            "F": list(self._F.z),
+            "n_next": self.n_next,
+            "u": self.u,
+            "r_f": self.r_f,
+            "e": self.e,
+        }
+
+    def set_state(self, s: dict) -> None:
+        self._G.z[:] = [float(v) for v in s["G"]]
+        self._F.z[:] = [float(v) for v in s["F"]]
+        self.n_next = int(s["n_next"])
+        self.u, self.r_f, self.e = float(s["u"]), float(s["r_f"]), float(s["e"])

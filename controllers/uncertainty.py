@@ -1,0 +1,262 @@
+"""Uncertainty sets of the EHA plant (article Table 1) and their vectorized responses.
+
+A :class:`PlantSet` holds ``n`` members of the article's linear plants P1-P4
+(Eqs 14-23, the ``ratio`` linearization in quadrants I-IV): one array of length
+``n`` per uncertain parameter plus the quadrant of each member. Its polynomial
+coefficients and frequency responses are evaluated for all members at once with
+numpy, from the printed formulas (no python-control objects), so that ~100k plants
+x 200 frequencies take about a second.
+
+Which parameters a member depends on (this fixes the grid sizes):
+
+- every quadrant: ``tau_m, K_m, C, m_rod, m_L, f, k`` and ``K_i``;
+- quadrant III (P3) also ``K_a``, quadrant IV (P4) also ``K_b``; P1 and P2 depend on
+  neither, so the grid does not repeat them there.
+
+So an ``n``-level grid with ``n_leak`` leakage levels has
+``n_leak * (2 n^7 + 2 n^8)`` members: with 3 levels, 2*2187 + 2*6561 = 17 496
+plants for ``K_i = 0`` (MODEL.md's "17.5k") and 87 480 with 5 leakage levels
+("87.5k"). Vertices are the 2-level grid (768 plants per leakage level).
+
+Polynomials are highest power first. Frequencies ``w`` are in rad/s, responses are
+complex arrays of shape ``(n, len(w))`` (plant x frequency).
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from model.params import NOMINAL, RANGES, EHAParams
+
+#: Parameters every plant depends on (leakage K_i apart).
+COMMON = ("tau_m", "K_m", "C", "m_rod", "m_L", "f", "k")
+#: Auxiliary-circuit gain each quadrant depends on (None: P1, P2 depend on none).
+AUX_GAIN = {1: None, 2: None, 3: "K_a", 4: "K_b"}
+QUADRANTS = (1, 2, 3, 4)
+#: Fields of a PlantSet that vary member by member.
+VARYING = COMMON + ("K_a", "K_b", "K_i")
+#: Quadrant number -> Roman numeral, for reports.
+ROMAN = {1: "I", 2: "II", 3: "III", 4: "IV"}
+
+
+@dataclass
+class PlantSet:
+    """``n`` members of P1-P4: per-member parameter arrays and quadrant numbers.
+
+    ``values[name]`` is a float array of shape (n,) for every name in ``VARYING``;
+    ``quadrant`` is an int array (n,) with values 1-4 (article numbering, MODEL.md
+    section 2); ``base`` supplies the fixed parameters (V_d, A_a, alpha).
+    """
+
+    values: dict[str, np.ndarray]
+    quadrant: np.ndarray
+    base: EHAParams = field(default=NOMINAL)
+
+    def __post_init__(self) -> None:
+        self.quadrant = np.asarray(self.quadrant, dtype=np.int64).reshape(-1)
+        n = self.quadrant.size
+        for name in VARYING:
+            if name not in self.values:
+                raise ValueError(f"PlantSet: missing parameter {name!r}")
+            arr = np.broadcast_to(np.asarray(self.values[name], dtype=float), (n,))
+            self.values[name] = np.ascontiguousarray(arr)
+        bad = ~np.isin(self.quadrant, QUADRANTS)
+        if bad.any():
+            raise ValueError(f"PlantSet: quadrant must be 1-4, got {self.quadrant[bad][0]}")
+
+    def __len__(self) -> int:
+        return self.quadrant.size
+
+    def __getitem__(self, idx) -> "PlantSet":
+        """Sub-set by index array, slice or boolean mask."""
+        return PlantSet({k: v[idx] for k, v in self.values.items()},
+                        np.atleast_1d(self.quadrant[idx]), self.base)
+
+    def member(self, i: int) -> tuple[EHAParams, int]:
+        """Member ``i`` as (EHAParams, quadrant)."""
+        changes = {k: float(v[i]) for k, v in self.values.items()}
+        return self.base.replace(**changes), int(self.quadrant[i])
+
+    def describe(self, i: int) -> str:
+        """One line naming member ``i``'s quadrant and parameters."""
+        q = int(self.quadrant[i])
+        names = list(COMMON) + ([AUX_GAIN[q]] if AUX_GAIN[q] else []) + ["K_i"]
+        vals = ", ".join(f"{k}={self.values[k][i]:.4g}" for k in names)
+        return f"P{q} (quadrant {ROMAN[q]}): {vals}"
+
+    # -- polynomials ------------------------------------------------------------
+    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """(num, den) of every member: shapes (n, 2) and (n, 6), highest power first.
+
+        ``den`` = (s + tau_m) * inner(s) with the printed inner polynomial of degree 3
+        (P1, P2; leading coefficient 0) or 4 (P3, P4).
+        """
+        v = self.values
+        p = self.base
+        a, A = p.alpha, p.A_a
+        tau, Km, C, M = v["tau_m"], v["K_m"], v["C"], v["m_rod"] + v["m_L"]
+        f, k, Ki = v["f"], v["k"], v["K_i"]
+        q = self.quadrant
+        n = len(self)
+        gain = A * p.V_d * tau * Km
+        num = np.zeros((n, 2))
+        inner = np.zeros((n, 5))
+
+        m = q == 1  # Eqs 14-15
+        num[m, 1] = (1 + a**2) * gain[m]
+        inner[m, 1] = M[m] * C[m]
+        inner[m, 2] = f[m] * C[m] + (1 + a) * M[m] * Ki[m]
+        inner[m, 3] = k[m] * C[m] + (1 + a) * f[m] * Ki[m] + (1 + a**2) * A**2
+        inner[m, 4] = (1 + a) * k[m] * Ki[m]
+
+        m = q == 2  # Eqs 16-17
+        num[m, 1] = (1 + a**2) * gain[m]
+        inner[m, 1] = a * M[m] * C[m]
+        inner[m, 2] = a * f[m] * C[m] + (1 + a) * M[m] * Ki[m]
+        inner[m, 3] = a * k[m] * C[m] + (1 + a) * f[m] * Ki[m] + a * (1 + a**2) * A**2
+        inner[m, 4] = (1 + a) * k[m] * Ki[m]
+
+        for quad, name, area in ((3, "K_a", a**2 * A**2), (4, "K_b", A**2)):
+            m = q == quad  # Eqs 19-20 (K_a) and 22-23 (K_b)
+            Kx = v[name][m]
+            Cm, Mm, fm, km, Kim = C[m], M[m], f[m], k[m], Ki[m]
+            num[m, 0] = (1 + a) * Cm * gain[m]
+            num[m, 1] = (a if quad == 3 else 1.0) * Kx * gain[m]
+            inner[m, 0] = Mm * Cm**2
+            inner[m, 1] = 2 * Mm * Cm * Kim + Mm * Cm * Kx + fm * Cm**2
+            inner[m, 2] = (Mm * Kx * Kim + 2 * fm * Cm * Kim + fm * Cm * Kx + km * Cm**2
+                           + (1 + a**2) * Cm * A**2)
+            inner[m, 3] = (fm * Kx * Kim + 2 * km * Cm * Kim + km * Cm * Kx
+                           + (1 - a) ** 2 * A**2 * Kim + area * Kx)
+            inner[m, 4] = km * Kx * Kim
+
+        den = np.zeros((n, 6))
+        den[:, :5] += inner
+        den[:, 1:] += inner * tau[:, None]
+        return num, den
+
+    # -- frequency response -----------------------------------------------------
+    def freqresp(self, w, chunk: int = 16384) -> np.ndarray:
+        """P(jw) of every member, complex array of shape (n, len(w))."""
+        w = np.asarray(w, dtype=float).reshape(-1)
+        out = np.empty((len(self), w.size), dtype=complex)
+        for sl, P in self.iter_freqresp(w, chunk):
+            out[sl] = P
+        return out
+
+    def iter_freqresp(self, w, chunk: int = 16384):
+        """Yield (slice, P(jw) of that slice) over the set, ``chunk`` members at a time."""
+        w = np.asarray(w, dtype=float).reshape(-1)
+        num, den = self.coefficients()
+        s = 1j * w[None, :]
+        for start in range(0, len(self), chunk):
+            sl = slice(start, min(start + chunk, len(self)))
+            yield sl, polyval_rows(num[sl], s) / polyval_rows(den[sl], s)
+
+    def concat(self, other: "PlantSet") -> "PlantSet":
+        vals = {k: np.concatenate([self.values[k], other.values[k]]) for k in VARYING}
+        return PlantSet(vals, np.concatenate([self.quadrant, other.quadrant]), self.base)
+
+
+def polyval_rows(coef: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Row-wise Horner: coef (n, d+1) at s (1, m) or (n, m) -> (n, m) complex."""
+    out = np.broadcast_to(coef[:, :1], (coef.shape[0], s.shape[-1])).astype(complex)
+    for i in range(1, coef.shape[1]):
+        out *= s
+        out += coef[:, i:i + 1]
+    return out
+
+
+# -- constructors -------------------------------------------------------------
+def leakage_levels(n: int) -> np.ndarray:
+    """``n`` equally spaced K_i levels over Table 1's 0..2.4e-11 m3/(s Pa) (n=1: 0)."""
+    if n < 1:
+        raise ValueError(f"leakage levels must be >= 1, got {n}")
+    lo, hi = RANGES["K_i"]
+    return np.array([lo]) if n == 1 else np.linspace(lo, hi, n)
+
+
+def _levels(name: str, n: int) -> np.ndarray:
+    lo, hi = RANGES[name]
+    return np.array([0.5 * (lo + hi)]) if n == 1 else np.linspace(lo, hi, n)
+
+
+def grid(levels: int = 3, K_i=(0.0,), quadrants=QUADRANTS,
+         base: EHAParams = NOMINAL) -> PlantSet:
+    """Full factorial grid of Table 1: ``levels`` equally spaced values per parameter.
+
+    ``K_i`` is the sequence of leakage levels (``leakage_levels(5)`` for the
+    fault-tolerant set). Quadrants I, II vary the 7 ``COMMON`` parameters, III and IV
+    also K_a resp. K_b; the other auxiliary gain stays at ``base``.
+    """
+    if levels < 1:
+        raise ValueError(f"grid levels must be >= 1, got {levels}")
+    K_i = np.atleast_1d(np.asarray(K_i, dtype=float))
+    parts = []
+    for q in quadrants:
+        names = list(COMMON) + ([AUX_GAIN[q]] if AUX_GAIN[q] else [])
+        axes = [_levels(nm, levels) for nm in names] + [K_i]
+        mesh = np.array(list(itertools.product(*axes))).T
+        vals = {nm: np.full(mesh.shape[1], getattr(base, nm)) for nm in VARYING}
+        for nm, row in zip(names + ["K_i"], mesh):
+            vals[nm] = row
+        parts.append(PlantSet(vals, np.full(mesh.shape[1], q), base))
+    out = parts[0]
+    for p in parts[1:]:
+        out = out.concat(p)
+    return out
+
+
+def vertices(K_i=(0.0,), quadrants=QUADRANTS, base: EHAParams = NOMINAL) -> PlantSet:
+    """The 2-level grid: every corner of Table 1's box (768 plants per K_i level)."""
+    return grid(2, K_i, quadrants, base)
+
+
+def random(n: int, seed: int = 0, leak: bool = True, quadrants=QUADRANTS,
+           base: EHAParams = NOMINAL, method: str = "uniform") -> PlantSet:
+    """``n`` seeded samples uniform over Table 1's box, quadrants drawn uniformly.
+
+    ``leak=False`` sets K_i = 0. ``method`` 'uniform' (numpy Generator) or 'lhs'
+    (scipy.stats.qmc Latin hypercube). Same seed, same set.
+    """
+    names = list(COMMON) + ["K_a", "K_b"] + (["K_i"] if leak else [])
+    rng = np.random.default_rng(seed)
+    if method == "lhs":
+        from scipy.stats import qmc
+        u = qmc.LatinHypercube(d=len(names), seed=rng).random(n)
+    elif method == "uniform":
+        u = rng.random((n, len(names)))
+    else:
+        raise ValueError(f"random: method must be 'uniform' or 'lhs', got {method!r}")
+    vals = {nm: np.full(n, getattr(base, nm)) for nm in VARYING}
+    for j, nm in enumerate(names):
+        lo, hi = RANGES[nm]
+        vals[nm] = lo + (hi - lo) * u[:, j]
+    quads = np.asarray(quadrants)[rng.integers(0, len(quadrants), n)]
+    return PlantSet(vals, quads, base)
+
+
+def nominal(quadrant: int = 1, base: EHAParams = NOMINAL) -> PlantSet:
+    """The one-member set of the nominal plant (Table 1 nominal, 300 kg, 130 kN/m, K_i=0).
+
+    Quadrant I (P1) is the nominal plant P0 of the bounds and Fig 5.
+    """
+    vals = {nm: np.array([getattr(base, nm)]) for nm in VARYING}
+    return PlantSet(vals, np.array([quadrant]), base)
+
+
+def from_params(p: EHAParams, quadrant: int) -> PlantSet:
+    """One-member set of the plant with parameters ``p`` in ``quadrant``."""
+    vals = {nm: np.array([getattr(p, nm)]) for nm in VARYING}
+    return PlantSet(vals, np.array([quadrant]), p)
+
+
+def design_set(name: str, levels: int = 3, leak_levels: int = 5) -> PlantSet:
+    """The set a design is verified over: 'N' K_i = 0, 'N_leak'/'FTC' 5 leakage levels."""
+    if name == "N":
+        return grid(levels, (0.0,))
+    if name in ("FTC", "N_leak"):
+        return grid(levels, leakage_levels(leak_levels))
+    raise ValueError(f"design set must be 'N', 'N_leak' or 'FTC', got {name!r}")

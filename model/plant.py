@@ -1,0 +1,352 @@
+"""Nonlinear single-rod EHA plant (MODEL.md section 3).
+
+Standard library only: this module runs inside the plant FMU.
+
+States (SI): ``x_p`` [m], ``v_p`` [m/s], ``p_a``, ``p_b`` [Pa, absolute above tank],
+``omega_m`` [rad/s]. Inputs, held over an outer step: ``u`` [V], ``K_i``
+[m3/(s.Pa)], ``F_ext`` [N]. Discrete states: the V2 side joined to the auxiliary
+circuit (``side``: ``SIDE_A`` cap side, ``SIDE_B`` rod side) and, for the ``ratio``
+law, the motion direction.
+
+Integration: classical RK4 on sub-steps of at most ``h_max``; within one sub-step
+the dynamics are affine (the V2 side, the motion direction and the saturated
+voltage are fixed), so RK4 is 4th-order accurate there. When the V2 side (p_L
+leaving its hysteresis band) or, for ``ratio``, the sign of v_p changes inside a
+sub-step, the crossing is located by linear interpolation and the sub-step is
+split there, so switching costs no order of accuracy beyond O(h^2) per event.
+"""
+from __future__ import annotations
+
+import math
+
+from .params import NOMINAL, EHAParams
+
+SIDE_A = 0  # cap side a joined (p_L < 0, solenoid z): quadrants II, III
+SIDE_B = 1  # rod side b joined (p_L > 0, solenoid y): quadrants I, IV
+
+M3S_TO_LPM = 60000.0  # m3/s -> L/min
+
+#: Largest RK4 sub-step as a fraction of the fastest time scale of the linear
+#: dynamics (1/|lambda|max estimate). 0.3 keeps x_p within 1e-9 m of a tight
+#: solve_ivp reference over 15 s (tests/test_plant_accuracy.py); RK4 is stable to 2.8.
+SUBSTEP_FRACTION = 0.3
+
+
+def derivatives(p: EHAParams, x, v, pa, pb, w, u_sat, K_i, F_ext, side, extending):
+    """State derivative (x', v', p_a', p_b', w') in one mode.
+
+    ``u_sat`` is the already saturated voltage [V]; ``side`` is SIDE_A or SIDE_B;
+    ``extending`` selects the ``ratio`` makeup law's extension branch (ignored for
+    ``charge``). Pure function of its arguments; used by the RK4 stepper, the
+    linearization and the scipy reference in the tests.
+    """
+    Q_p = p.V_d * w
+    Q_l = K_i * (pa - pb)
+    A_a = p.A_a
+    alpha = p.alpha
+    Q_ac = Q_bc = 0.0
+    if p.makeup == "ratio" and extending:
+        if side == SIDE_B:
+            Q_bc = (1.0 - alpha) * (Q_p - Q_l)
+        else:
+            Q_ac = (1.0 - alpha) * (Q_p - Q_l) / alpha
+    elif side == SIDE_B:
+        Q_bc = p.K_b * (p.p_c - pb)
+    else:
+        Q_ac = p.K_a * (p.p_c - pa)
+    M = p.m_rod + p.m_L
+    dpa = (Q_p + Q_ac - A_a * v - Q_l) / p.C
+    dpb = (-Q_p + Q_bc + alpha * A_a * v + Q_l) / p.C
+    dv = (A_a * pa - alpha * A_a * pb - p.f * v + M * p.g - p.k * x + F_ext) / M
+    dw = p.tau_m * (p.K_m * u_sat - w)
+    return v, dv, dpa, dpb, dw
+
+
+def equilibrium(p: EHAParams, x_p0: float | None = None, K_i: float = 0.0, F_ext: float = 0.0):
+    """Static equilibrium at ``x_p0``: (x, v, p_a, p_b, omega_m, side).
+
+    The low side sits at p_c, the high side balances spring, gravity and F_ext;
+    omega_m is the pump speed that feeds the leakage (0 for K_i = 0).
+    """
+    x0 = p.x_p0 if x_p0 is None else x_p0
+    M = p.m_rod + p.m_L
+    p_L = (p.k * x0 - M * p.g - F_ext) / p.A_a
+    if p_L >= 0.0:
+        side, pb = SIDE_B, p.p_c
+        pa = p_L + p.alpha * pb
+    else:
+        side, pa = SIDE_A, p.p_c
+        pb = (pa - p_L) / p.alpha
+    w = K_i * (pa - pb) / p.V_d
+    return x0, 0.0, pa, pb, w, side
+
+
+def fastest_rate(p: EHAParams, K_i: float = 0.0) -> float:
+    """Upper estimate of the largest |eigenvalue| [1/s] of the linear dynamics.
+
+    Hydraulic natural frequency with both chambers compressed, plus the pressure
+    relaxation rates of the auxiliary circuit and the leak, plus mechanical
+    damping and the motor corner; summed so it bounds each contribution.
+    """
+    M = p.m_rod + p.m_L
+    w_h = math.sqrt((1.0 + p.alpha**2) * p.A_a**2 / (M * p.C))
+    relax = (max(p.K_a, p.K_b) + 2.0 * K_i) / p.C
+    return w_h + relax + p.f / M + p.tau_m
+
+
+class EHAPlant:
+    """The nonlinear plant with an ``advance(dt)`` integrator.
+
+    ``h_max`` [s] bounds the internal RK4 sub-step; 0 picks it from
+    ``fastest_rate`` (``SUBSTEP_FRACTION`` of the fastest time scale) on every
+    outer step, so changed parameters or K_i are honoured.
+    """
+
+    def __init__(self, params: EHAParams = NOMINAL, h_max: float = 0.0,
+                 u: float = 0.0, K_i: float | None = None, F_ext: float = 0.0):
+        self.params = params
+        self.h_max = _finite("h_max", h_max, minimum=0.0)
+        self.u = 0.0
+        self.K_i = params.K_i
+        self.F_ext = 0.0
+        self.set_inputs(u=u, K_i=params.K_i if K_i is None else K_i, F_ext=F_ext)
+        self.reset()
+
+    # -- inputs and state ------------------------------------------------------------
+    def set_inputs(self, u: float | None = None, K_i: float | None = None,
+                   F_ext: float | None = None) -> None:
+        """Set the held inputs; NaN/inf or negative K_i raise ValueError naming them."""
+        if u is not None:
+            self.u = _finite("u", u)
+        if K_i is not None:
+            self.K_i = _finite("K_i", K_i, minimum=0.0)
+        if F_ext is not None:
+            self.F_ext = _finite("F_ext", F_ext)
+
+    def reset(self) -> None:
+        """Back to rest at static equilibrium at x_p0 with the current inputs."""
+        x, v, pa, pb, w, side = equilibrium(self.params, K_i=self.K_i, F_ext=self.F_ext)
+        self.x_p, self.v_p, self.p_a, self.p_b, self.omega_m = x, v, pa, pb, w
+        self.side = side
+        self.extending = True
+        self.t = 0.0
+        self.cavitation = False  # during the last advance
+        self.cavitation_count = 0  # sub-steps clamped since reset
+
+    def get_state(self) -> dict:
+        """The whole internal state as plain JSON types."""
+        return {
+            "x": [self.x_p, self.v_p, self.p_a, self.p_b, self.omega_m],
+            "side": self.side,
+            "extending": self.extending,
+            "t": self.t,
+            "inputs": [self.u, self.K_i, self.F_ext],
+            "cavitation": self.cavitation,
+            "cavitation_count": self.cavitation_count,
+        }
+
+    def set_state(self, s: dict) -> None:
+        self.x_p, self.v_p, self.p_a, self.p_b, self.omega_m = (float(c) for c in s["x"])
+        self.side = int(s["side"])
+        self.extending = bool(s["extending"])
+        self.t = float(s["t"])
+        self.u, self.K_i, self.F_ext = (float(c) for c in s["inputs"])
+        self.cavitation = bool(s["cavitation"])
+        self.cavitation_count = int(s["cavitation_count"])
+
+    # -- outputs --------------------------------------------------------------------
+    @property
+    def p_L(self) -> float:
+        """Load pressure p_a - alpha p_b [Pa]."""
+        return self.p_a - self.params.alpha * self.p_b
+
+    @property
+    def Q_l(self) -> float:
+        """Leakage flow a -> b [m3/s]."""
+        return self.K_i * (self.p_a - self.p_b)
+
+    @property
+    def Q_l_lpm(self) -> float:
+        return self.Q_l * M3S_TO_LPM
+
+    @property
+    def quadrant(self) -> int:
+        """Article quadrant 1-4 (MODEL.md section 2) from motion and the V2 side."""
+        v = self.v_p if self.v_p != 0.0 else self.omega_m
+        extending = v >= 0.0
+        if self.side == SIDE_B:
+            return 1 if extending else 4
+        return 2 if extending else 3
+
+    def substep(self) -> float:
+        """The RK4 sub-step [s] used for the current parameters and K_i."""
+        auto = SUBSTEP_FRACTION / fastest_rate(self.params, self.K_i)
+        return min(auto, self.h_max) if self.h_max > 0.0 else auto
+
+    # -- integration ----------------------------------------------------------------
+    def advance(self, dt: float) -> None:
+        """Integrate over dt [s] with the inputs held; sets ``cavitation``."""
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"advance: step dt must be > 0 and finite, got {dt!r}")
+        n = max(1, math.ceil(dt / self.substep() - 1e-9))
+        h = dt / n
+        u_sat = min(max(self.u, -self.params.u_max), self.params.u_max)
+        self.cavitation = False
+        y = (self.x_p, self.v_p, self.p_a, self.p_b, self.omega_m)
+        for _ in range(n):
+            y = self._substep(y, h, u_sat)
+        self.x_p, self.v_p, self.p_a, self.p_b, self.omega_m = y
+        self.t += dt
+
+    def _switch_threshold(self, side: int) -> float:
+        half = 0.5 * self.params.p_hys
+        return -half if side == SIDE_B else half
+
+    def _event_values(self, y) -> tuple[float, float]:
+        """Distances to the mode boundaries, > 0 while inside the current mode.
+
+        (V2: p_L against the hysteresis threshold [Pa]; ratio law: the velocity in the
+        current direction [m/s], +inf for charge.)
+        """
+        pL = y[2] - self.params.alpha * y[3]
+        thr = self._switch_threshold(self.side)
+        gp = (pL - thr) if self.side == SIDE_B else (thr - pL)
+        if self.params.makeup != "ratio":
+            return gp, math.inf
+        # The ratio law's extension branch holds for v > 0, retraction for v <= 0.
+        gv = y[1] if self.extending else (1e-300 - y[1])
+        return gp, gv
+
+    def _substep(self, y, h, u_sat):
+        """One RK4 sub-step of length h, split where the mode changes.
+
+        The crossing is located by regula falsi (Illinois) on RK4 from the start, so
+        the switch time is exact to ~1e-9 h and each piece stays 4th-order accurate.
+        """
+        remaining = h
+        for _ in range(16):  # bounded number of mode changes in one sub-step
+            y1 = self._rk4(y, remaining, u_sat, self.side, self.extending)
+            gp1, gv1 = self._event_values(y1)
+            if gp1 > 0.0 and gv1 > 0.0:
+                return self._clamp(y1)
+            # Event function: whichever boundary is crossed; scale-free via min of
+            # each component normalized by its value at the start.
+            gp0, gv0 = self._event_values(y)
+            use_v = gv1 <= 0.0 and (gp1 > 0.0 or gv1 / gv0 < gp1 / gp0)
+
+            def g(z, use_v=use_v):
+                a, b = self._event_values(z)
+                return b if use_v else a
+
+            lo, hi, glo, ghi = 0.0, 1.0, (gv0 if use_v else gp0), (gv1 if use_v else gp1)
+            yhi = y1
+            side = 0
+            for _ in range(60):
+                if hi - lo <= 1e-10:
+                    break
+                theta = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
+                if not lo < theta < hi:
+                    theta = 0.5 * (lo + hi)
+                ym = self._rk4(y, theta * remaining, u_sat, self.side, self.extending)
+                gm = g(ym)
+                if gm > 0.0:
+                    lo, glo = theta, gm
+                    if side == -1:
+                        ghi *= 0.5
+                    side = -1
+                else:
+                    hi, ghi, yhi = theta, gm, ym
+                    if side == 1:
+                        glo *= 0.5
+                    side = 1
+                if abs(gm) <= 1e-12 * (abs(glo) + abs(ghi)):
+                    break
+            gp, gv = self._event_values(yhi)
+            if gp <= 0.0:
+                self.side = SIDE_A if self.side == SIDE_B else SIDE_B
+            if gv <= 0.0:
+                self.extending = not self.extending
+            y = yhi
+            remaining *= 1.0 - hi
+            if remaining <= 1e-12 * h:
+                break
+        return self._clamp(y)
+
+    def _clamp(self, y):
+        x, v, pa, pb, w = y
+        if pa < 0.0 or pb < 0.0:
+            self.cavitation = True
+            self.cavitation_count += 1
+            pa, pb = max(pa, 0.0), max(pb, 0.0)
+        return x, v, pa, pb, w
+
+    def _rk4(self, y, h, u_sat, side, extending):
+        # Hand-inlined hot loop: the affine right-hand side of `derivatives` with
+        # the mode fixed; kept equal to it by tests/test_plant_accuracy.py.
+        p = self.params
+        K_i = self.K_i
+        V_d, A_a, alpha, Cinv = p.V_d, p.A_a, p.alpha, 1.0 / p.C
+        aA = alpha * A_a
+        M = p.m_rod + p.m_L
+        Minv = 1.0 / M
+        f, k = p.f, p.k
+        F0 = M * p.g + self.F_ext
+        tau, wu = p.tau_m, p.K_m * u_sat
+        mode_ratio = p.makeup == "ratio" and extending
+        on_b = side == SIDE_B
+        K_low = p.K_b if on_b else p.K_a
+        p_c = p.p_c
+        beta = 1.0 - alpha
+
+        def f_(x, v, pa, pb, w):
+            Q_p = V_d * w
+            Q_l = K_i * (pa - pb)
+            if mode_ratio:
+                if on_b:
+                    Q_ac, Q_bc = 0.0, beta * (Q_p - Q_l)
+                else:
+                    Q_ac, Q_bc = beta * (Q_p - Q_l) / alpha, 0.0
+            elif on_b:
+                Q_ac, Q_bc = 0.0, K_low * (p_c - pb)
+            else:
+                Q_ac, Q_bc = K_low * (p_c - pa), 0.0
+            return (
+                v,
+                (A_a * pa - aA * pb - f * v + F0 - k * x) * Minv,
+                (Q_p + Q_ac - A_a * v - Q_l) * Cinv,
+                (-Q_p + Q_bc + aA * v + Q_l) * Cinv,
+                tau * (wu - w),
+            )
+
+        x, v, pa, pb, w = y
+        h2 = 0.5 * h
+        a1, b1, c1, d1, e1 = f_(x, v, pa, pb, w)
+        a2, b2, c2, d2, e2 = f_(x + h2 * a1, v + h2 * b1, pa + h2 * c1, pb + h2 * d1, w + h2 * e1)
+        a3, b3, c3, d3, e3 = f_(x + h2 * a2, v + h2 * b2, pa + h2 * c2, pb + h2 * d2, w + h2 * e2)
+        a4, b4, c4, d4, e4 = f_(x + h * a3, v + h * b3, pa + h * c3, pb + h * d3, w + h * e3)
+        h6 = h / 6.0
+        return (
+            x + h6 * (a1 + 2.0 * (a2 + a3) + a4),
+            v + h6 * (b1 + 2.0 * (b2 + b3) + b4),
+            pa + h6 * (c1 + 2.0 * (c2 + c3) + c4),
+            pb + h6 * (d1 + 2.0 * (d2 + d3) + d4),
+            w + h6 * (e1 + 2.0 * (e2 + e3) + e4),
+        )
+
+
+def _fraction(a: float, b: float, level: float) -> float:
+    """Where on [0, 1] the straight line from a to b reaches level."""
+    if b == a:
+        return 1.0
+    return min(max((level - a) / (b - a), 0.0), 1.0)
+
+
+def _finite(name: str, value, minimum: float | None = None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"input {name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"input {name} must be finite, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"input {name} must be >= {minimum}, got {value!r}")
+    return value
