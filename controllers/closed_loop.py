@@ -1,0 +1,72 @@
+"""The sampled-data loop u = G (F r - y), y = x_p, run directly on ``model.plant``.
+
+No FMI: the monolithic reference that the FMU co-simulation is compared against
+and the quick way to try a design on the nonlinear plant. Standard library only.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+from model.params import NOMINAL, EHAParams
+from model.plant import EHAPlant
+
+from .designs import DESIGNS
+from .discrete import TwoDofController
+
+
+@dataclass
+class LoopResult:
+    """Samples at t = 0, Ts, 2 Ts, ...: lists of equal length.
+
+    ``t`` [s], ``r`` [m], ``x_p`` [m], ``u`` [V] (held over the following
+    interval), ``Q_l_lpm`` [L/min], ``quadrant`` (1-4); ``cavitation`` is true if
+    any sub-step clamped a pressure.
+    """
+
+    t: list = field(default_factory=list)
+    r: list = field(default_factory=list)
+    x_p: list = field(default_factory=list)
+    u: list = field(default_factory=list)
+    Q_l_lpm: list = field(default_factory=list)
+    quadrant: list = field(default_factory=list)
+    cavitation: bool = False
+
+
+def controller_for(design: str, Ts: float = 1e-3, u_max: float = 10.0) -> TwoDofController:
+    """The discrete controller of a published design ('N' or 'FTC') at Ts [s]."""
+    G, F = DESIGNS[design]
+    return TwoDofController((G.num(), G.den()), (F.num(), F.den()), Ts, u_max)
+
+
+def simulate(design: str = "FTC", params: EHAParams = NOMINAL, T: float = 20.0,
+             Ts: float = 1e-3, r: Callable[[float], float] | float = 0.1,
+             K_i: Callable[[float], float] | float = 0.0) -> LoopResult:
+    """Run the loop for T [s] at sample time Ts [s].
+
+    ``r`` [m] and ``K_i`` [m3/(s.Pa)] are constants or functions of time, sampled
+    at each t = n Ts and held over the interval (as a co-simulation master does).
+    """
+    ctrl = controller_for(design, Ts, params.u_max)
+    r_of = r if callable(r) else (lambda t, v=float(r): v)
+    k_of = K_i if callable(K_i) else (lambda t, v=float(K_i): v)
+    plant = EHAPlant(params, K_i=k_of(0.0))
+    out = LoopResult()
+    n = int(round(T / Ts))
+    for i in range(n + 1):
+        t = i * Ts
+        ri = r_of(t)
+        out.t.append(t)
+        out.r.append(ri)
+        out.x_p.append(plant.x_p)
+        out.Q_l_lpm.append(plant.Q_l_lpm)
+        out.quadrant.append(plant.quadrant)
+        if i == n:
+            out.u.append(ctrl.u)
+            break
+        u = ctrl.sample(ri, plant.x_p)
+        out.u.append(u)
+        plant.set_inputs(u=u, K_i=k_of(t))
+        plant.advance(Ts)
+        out.cavitation |= plant.cavitation
+    return out

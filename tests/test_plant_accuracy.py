@@ -1,0 +1,79 @@
+"""The plant's RK4 integrator against a tight scipy reference (issue: 1e-6 m over 15 s)."""
+import math
+
+import numpy as np
+import pytest
+
+from controllers.closed_loop import controller_for
+from model.params import NOMINAL
+from model.plant import SIDE_A, SIDE_B, EHAPlant, derivatives
+from tests.reference import sampled_loop
+
+TS = 1e-3
+
+
+def _run_plant(p, n, control, K_i=lambda t: 0.0):
+    plant = EHAPlant(p, K_i=K_i(0.0))
+    xs = [plant.x_p]
+    modes = set()
+    for i in range(n):
+        plant.set_inputs(u=control(i, plant.x_p), K_i=K_i(i * TS))
+        plant.advance(TS)
+        xs.append(plant.x_p)
+        modes.add(plant.quadrant)
+    return np.array(xs), modes
+
+
+@pytest.mark.slow
+def test_open_loop_through_all_quadrants_matches_solve_ivp():
+    # A softer spring lets gravity win while retracting (quadrant III).
+    p = NOMINAL.replace(K_i=1.2e-11, k=30e3)
+    n = 15000
+
+    def u(i, x):
+        return 2.0 * math.sin(2 * math.pi * 0.3 * i * TS) + 0.3
+
+    ref = sampled_loop(p, n, TS, u, K_i=lambda t: 1.2e-11)
+    xs, modes = _run_plant(p, n, u, K_i=lambda t: 1.2e-11)
+    assert modes == {1, 2, 3, 4}
+    assert np.max(np.abs(xs - ref)) < 1e-6
+
+
+@pytest.mark.slow
+def test_closed_loop_ratio_law_matches_solve_ivp():
+    # The ratio law also switches on the sign of v_p; G_FTC at 1 ms, 100 mm step,
+    # leakage ramped in over the run.
+    p = NOMINAL.replace(makeup="ratio")
+    n = 15000
+    leak = lambda t: 2.4e-11 * min(t / 10.0, 1.0)  # noqa: E731
+
+    def make():
+        c = controller_for("FTC", TS)
+        return lambda i, x: c.sample(0.1, x)
+
+    ref = sampled_loop(p, n, TS, make(), K_i=leak)
+    xs, _ = _run_plant(p, n, make(), K_i=leak)
+    assert abs(xs[-1] - 0.1) < 1e-3  # the loop holds the step
+    assert np.max(np.abs(xs - ref)) < 1e-6
+
+
+@pytest.mark.parametrize("makeup", ["charge", "ratio"])
+@pytest.mark.parametrize("side, extending", [(SIDE_A, True), (SIDE_A, False), (SIDE_B, True), (SIDE_B, False)])
+def test_inlined_rk4_equals_rk4_on_derivatives(makeup, side, extending):
+    p = NOMINAL.replace(makeup=makeup, m_L=150.0)
+    plant = EHAPlant(p, K_i=1.7e-11, F_ext=123.0)
+    plant.set_inputs(u=2.5)
+    y = (0.03, 0.02 if extending else -0.02, 2.1e6, 1.3e6, 9.0)
+    h = 2e-4
+    got = plant._rk4(y, h, 2.5, side, extending)
+
+    def f(z):
+        return np.array(derivatives(p, *z, 2.5, 1.7e-11, 123.0, side, extending))
+
+    z = np.array(y)
+    k1 = f(z)
+    k2 = f(z + h / 2 * k1)
+    k3 = f(z + h / 2 * k2)
+    k4 = f(z + h * k3)
+    want = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    assert np.allclose(got, want, rtol=1e-13, atol=0.0)
