@@ -114,6 +114,34 @@ class DifferenceEquation:
             self.z[i] = sum(self.b[j] * x - self.a[j] * y for j in range(i + 1, n + 1))
 
 
+def split_integrators(num, den, tol: float = 1e-12) -> tuple[list[float], list[float], int]:
+    """Factor G = G0 / s^n (continuous) or G0 / (z-1)^n (discrete): (num, den0, n).
+
+    Continuous: removes trailing zero coefficients of ``den``. Use
+    ``split_integrators_z`` for discrete polynomials.
+    """
+    den = [float(c) for c in den]
+    n = 0
+    while len(den) > 1 and abs(den[-1]) <= tol * max(abs(c) for c in den):
+        den = den[:-1]
+        n += 1
+    return [float(c) for c in num], den, n
+
+
+def split_integrators_z(num, den, tol: float = 1e-9) -> tuple[list[float], list[float], int]:
+    """Factor the roots at z = 1 out of a discrete denominator: (num, den0, n)."""
+    den = [float(c) for c in den]
+    n = 0
+    while len(den) > 1 and abs(sum(den)) <= tol * sum(abs(c) for c in den):
+        # Synthetic division by (z - 1).
+        q = [den[0]]
+        for c in den[1:-1]:
+            q.append(c + q[-1])
+        den = q
+        n += 1
+    return [float(c) for c in num], den, n
+
+
 class TwoDofController:
     """u = sat(G (F r - y)) updated at t = n Ts, held in between.
 
@@ -121,6 +149,12 @@ class TwoDofController:
     discrete (num_z, den_z) at ``Ts``. Inputs are sampled at the start of each
     sample interval, so the loop with the plant stepped after the controller is the
     zero-delay sampled-data loop.
+
+    Anti-windup: G is realized as G0 followed by its integrators (poles at s = 0,
+    Tustin-mapped, or at z = 1 with z/(z-1) when given discrete). While the output
+    saturates, the last integrator is clamped at the limit and earlier ones stop
+    integrating in the saturating direction, so the output leaves saturation as soon
+    as the error reverses. Without saturation the cascade is exactly G.
     """
 
     def __init__(self, G, F, Ts: float, u_max: float = math.inf, discrete: bool = False):
@@ -131,11 +165,18 @@ class TwoDofController:
         self.Ts = float(Ts)
         self.u_max = float(u_max)
         if discrete:
-            self._G = DifferenceEquation(*G)
+            num0, den0, n_int = split_integrators_z(*G)
+            # G0 = N / (z^n D0) stays proper; the integrators are z/(z-1).
+            den0 = den0 + [0.0] * n_int
+            self._G0 = DifferenceEquation(num0, den0)
+            integ = ([1.0, 0.0], [1.0, -1.0])
             self._F = DifferenceEquation(*F)
         else:
-            self._G = DifferenceEquation(*tustin(G[0], G[1], Ts))
+            num0, den0, n_int = split_integrators(*G)
+            self._G0 = DifferenceEquation(*tustin(num0, den0, Ts))
+            integ = ([0.5 * Ts, 0.5 * Ts], [1.0, -1.0])
             self._F = DifferenceEquation(*tustin(F[0], F[1], Ts))
+        self._I = [DifferenceEquation(*integ) for _ in range(n_int)]
         self.n_next = 0  # index of the next sample instant n Ts
         self.u = 0.0
         self.r_f = 0.0
@@ -145,9 +186,29 @@ class TwoDofController:
         """One controller update with reference r and measurement y; returns u."""
         r_f = self._F.step(r)
         e = r_f - y
-        v = self._G.output(e)
-        u = min(max(v, -self.u_max), self.u_max)
-        self._G.update(e, u)
+        w = self._G0.step(e)
+        if not self._I:
+            u = min(max(w, -self.u_max), self.u_max)
+        else:
+            # Outputs of the integrator chain with the states not yet advanced.
+            ins, x = [], w
+            for integ in self._I:
+                ins.append(x)
+                x = integ.output(x)
+            v = x
+            u = min(max(v, -self.u_max), self.u_max)
+            saturated = u != v
+            last = len(self._I) - 1
+            for i, integ in enumerate(self._I):
+                xin = ins[i]
+                if saturated and i < last and xin * v > 0.0:
+                    # Conditional integration: hold this state (its input pushes
+                    # further into saturation) but keep the output consistent.
+                    integ.update(0.0, integ.output(0.0))
+                elif saturated and i == last:
+                    integ.update(xin, u)
+                else:
+                    integ.step(xin)
         self.r_f, self.e, self.u = r_f, e, u
         return u
 
@@ -165,7 +226,8 @@ class TwoDofController:
 
     def get_state(self) -> dict:
         return {
-            "G": list(self._G.z),
+            "G0": list(self._G0.z),
+            "I": [list(i.z) for i in self._I],
             "F": list(self._F.z),
             "n_next": self.n_next,
             "u": self.u,
@@ -174,7 +236,9 @@ class TwoDofController:
         }
 
     def set_state(self, s: dict) -> None:
-        self._G.z[:] = [float(v) for v in s["G"]]
+        self._G0.z[:] = [float(v) for v in s["G0"]]
+        for integ, z in zip(self._I, s["I"]):
+            integ.z[:] = [float(v) for v in z]
         self._F.z[:] = [float(v) for v in s["F"]]
         self.n_next = int(s["n_next"])
         self.u, self.r_f, self.e = float(s["u"]), float(s["r_f"]), float(s["e"])

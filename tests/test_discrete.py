@@ -1,0 +1,128 @@
+"""Stdlib discretization and difference equations against python-control."""
+import math
+from fractions import Fraction
+
+import control
+import numpy as np
+import pytest
+
+from controllers import designs
+from controllers.closed_loop import controller_for
+from controllers.discrete import DifferenceEquation, TwoDofController, tustin
+
+NAMES = ["G_N", "F_N", "G_FTC", "F_FTC", "T_U", "T_L"]
+
+
+def _exact_tustin(num, den, Ts):
+    """Tustin map in exact rational arithmetic (the float coefficients taken exactly)."""
+    num = [Fraction(c) for c in num]
+    den = [Fraction(c) for c in den]
+    n = len(den) - 1
+    c = 2 / Fraction(Ts)
+
+    def power(p, k):
+        out = [Fraction(1)]
+        for _ in range(k):
+            out = [a + b for a, b in zip(out + [0], [0] + [x * p[1] for x in out])]
+        return out
+
+    def mapped(poly):
+        out = [Fraction(0)] * (n + 1)
+        deg = len(poly) - 1
+        for idx, coef in enumerate(poly):
+            i = deg - idx
+            term = np.polymul(power([1, -1], i), power([1, 1], n - i))
+            for j, t in enumerate(term):
+                out[j] += coef * c**i * t
+        return out
+
+    nz, dz = mapped(num), mapped(den)
+    return [x / dz[0] for x in nz], [x / dz[0] for x in dz]
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("Ts", [1e-3, 5e-3])
+def test_tustin_equals_exact_rational_map(name, Ts):
+    c = getattr(designs, name)
+    num, den = tustin(c.num(), c.den(), Ts)
+    en, ed = _exact_tustin(c.num(), c.den(), Ts)
+    scale_n = max(abs(float(x)) for x in en)
+    assert max(abs(a - float(b)) for a, b in zip(num, en)) <= 1e-13 * scale_n
+    assert max(abs(a - float(b)) for a, b in zip(den, ed)) <= 1e-13 * max(abs(float(x)) for x in ed)
+
+
+@pytest.mark.parametrize("name", ["G_N", "F_N", "G_FTC", "F_FTC", "T_U"])
+@pytest.mark.parametrize("Ts", [1e-3, 5e-3])
+def test_tustin_agrees_with_python_control(name, Ts):
+    # (For the 7th-order T_L python-control's state-space route loses ~2 digits of
+    # its coefficients at 1 ms, so only the exact check above covers it.)
+    c = getattr(designs, name)
+    num, den = tustin(c.num(), c.den(), Ts)
+    ref = control.c2d(designs.tf(name), Ts, "tustin")
+    rn, rd = np.array(ref.num[0][0]), np.array(ref.den[0][0])
+    rn, rd = rn / rd[0], rd / rd[0]
+    rn = np.concatenate([np.zeros(len(rd) - len(rn)), rn])
+    assert np.max(np.abs(np.array(num) - rn)) <= 1e-6 * np.max(np.abs(rn))
+    assert np.max(np.abs(np.array(den) - rd)) <= 1e-6
+
+
+def test_difference_equation_step_response_equals_python_control():
+    Ts = 1e-3
+    num, den = tustin(designs.F_FTC.num(), designs.F_FTC.den(), Ts)
+    de = DifferenceEquation(num, den)
+    y = [de.step(1.0) for _ in range(3000)]
+    _, yr = control.forced_response(control.tf(num, den, Ts), T=np.arange(3000) * Ts, U=np.ones(3000))
+    assert np.max(np.abs(np.array(y) - yr)) < 1e-9 * np.max(np.abs(yr))
+
+
+def test_controller_without_saturation_is_exactly_G_times_F():
+    # Linear (unsaturated) response to an error sequence equals the Tustin G.
+    Ts = 1e-3
+    c = controller_for("FTC", Ts=Ts, u_max=1e9)
+    r = np.sin(np.arange(2000) * 0.01) * 0.01
+    u = np.array([c.sample(ri, 0.0) for ri in r])
+    # Reference: python-control simulating F, then the unsplit Tustin G, in series.
+    t = np.arange(2000) * Ts
+    F = control.tf(*tustin(designs.F_FTC.num(), designs.F_FTC.den(), Ts), Ts)
+    G = control.tf(*tustin(designs.G_FTC.num(), designs.G_FTC.den(), Ts), Ts)
+    _, r_f = control.forced_response(F, T=t, U=r)
+    _, ref = control.forced_response(G, T=t, U=r_f)
+    assert np.max(np.abs(u - ref)) < 1e-6 * np.max(np.abs(ref))
+
+
+def test_corner_form_values():
+    # |G_FTC/G_N| in dB at 1 and 10 rad/s (MODEL.md section 5).
+    ratio = lambda w: 20 * math.log10(abs(designs.G_FTC(1j * w) / designs.G_N(1j * w)))  # noqa: E731
+    assert ratio(1.0) == pytest.approx(8.25, abs=0.05)
+    assert ratio(10.0) == pytest.approx(25.8, abs=0.05)
+    assert designs.F_N(1e9j).real == pytest.approx(6.25, rel=1e-6)
+
+
+def test_updates_only_at_multiples_of_Ts():
+    c = controller_for("FTC", Ts=1e-3)
+    assert c.advance(0.0, 0.0025, 0.1, 0.0) == 3  # t = 0, 1, 2 ms
+    assert c.advance(0.0025, 0.0005, 0.1, 0.0) == 0  # [2.5, 3) ms holds no sample
+    assert c.advance(0.003, 0.0004, 0.1, 0.0) == 1  # t = 3 ms
+    assert c.advance(0.0034, 0.0006, 0.1, 0.0) == 0  # 4 ms is the next interval's start
+    assert c.advance(0.004, 0.001, 0.1, 0.0) == 1
+
+
+def test_anti_windup_recovers_without_overshoot_from_saturation():
+    # Integrating design held against a saturated actuator: without anti-windup the
+    # integrator state grows without bound and u stays saturated long after e flips.
+    c = controller_for("FTC", Ts=1e-3, u_max=1.0)
+    for _ in range(20000):
+        c.sample(0.1, 0.0)  # plant blocked: e > 0 for 20 s
+    assert c.u == 1.0
+    steps = 0
+    while c.sample(0.0, 0.1) > 0.0:  # error reverses
+        steps += 1
+    assert steps < 50  # leaves saturation within ~ the controller's own time scales
+    # The integrator state stays at the limit instead of winding up.
+    assert abs(c.get_state()["I"][0][0]) <= 1.0 + 1e-12
+
+
+def test_rejects_bad_sample_time():
+    for Ts in (0.0, -1e-3, math.nan):
+        with pytest.raises(ValueError, match="Ts must be > 0"):
+            TwoDofController(([1.0], [1.0, 1.0]), ([1.0], [1.0]), Ts)
