@@ -142,6 +142,31 @@ def split_integrators_z(num, den, tol: float = 1e-9) -> tuple[list[float], list[
     return [float(c) for c in num], den, n
 
 
+def _degree(p) -> int:
+    """Degree of a polynomial (leading zeros ignored)."""
+    i = 0
+    while i < len(p) - 1 and p[i] == 0.0:
+        i += 1
+    return len(p) - 1 - i
+
+
+def _direct_term(G) -> tuple[float, tuple[list[float], list[float]]]:
+    """(d, (num_sp, den)) with G = d + num_sp/den and num_sp/den strictly proper."""
+    num = [float(c) for c in G[0]]
+    den = [float(c) for c in G[1]]
+    while len(den) > 1 and den[0] == 0.0:
+        den = den[1:]
+    while len(num) > 1 and num[0] == 0.0:
+        num = num[1:]
+    if len(num) < len(den):
+        return 0.0, (num, den)
+    if len(num) > len(den):
+        raise ValueError("controller G must be proper")
+    d = num[0] / den[0]
+    rest = [a - d * b for a, b in zip(num, den)][1:] or [0.0]
+    return d, (rest, den)
+
+
 class TwoDofController:
     """u = sat(G (F r - y)) updated at t = n Ts, held in between.
 
@@ -165,17 +190,27 @@ class TwoDofController:
         self.Ts = float(Ts)
         self.u_max = float(u_max)
         if discrete:
-            num0, den0, n_int = split_integrators_z(*G)
+            self._F = DifferenceEquation(*F)
+            self._d, G_sp = _direct_term(G)
+            num0, den0, n_int = split_integrators_z(*G_sp)
             # G0 = N / (z^n D0) stays proper; the integrators are z/(z-1).
             den0 = den0 + [0.0] * n_int
             self._G0 = DifferenceEquation(num0, den0)
             integ = ([1.0, 0.0], [1.0, -1.0])
-            self._F = DifferenceEquation(*F)
         else:
+            self._F = DifferenceEquation(*tustin(F[0], F[1], Ts))
             num0, den0, n_int = split_integrators(*G)
+            if n_int and _degree(num0) > _degree(den0):
+                # A biproper G with integrators (a PI, say): its direct term d goes
+                # around the chain, and the strictly proper rest is split.
+                self._d, G_sp = _direct_term(G)
+                num0, den0, n_int = split_integrators(*G_sp)
+            else:
+                self._d = 0.0
+            if _degree(num0) > _degree(den0):
+                raise ValueError("controller G: improper after removing its integrators")
             self._G0 = DifferenceEquation(*tustin(num0, den0, Ts))
             integ = ([0.5 * Ts, 0.5 * Ts], [1.0, -1.0])
-            self._F = DifferenceEquation(*tustin(F[0], F[1], Ts))
         self._I = [DifferenceEquation(*integ) for _ in range(n_int)]
         self.n_next = 0  # index of the next sample instant n Ts
         self.u = 0.0
@@ -188,14 +223,16 @@ class TwoDofController:
         e = r_f - y
         w = self._G0.step(e)
         if not self._I:
-            u = min(max(w, -self.u_max), self.u_max)
+            v = w + self._d * e
+            u = min(max(v, -self.u_max), self.u_max)
         else:
             # Outputs of the integrator chain with the states not yet advanced.
             ins, x = [], w
             for integ in self._I:
                 ins.append(x)
                 x = integ.output(x)
-            v = x
+            direct = self._d * e
+            v = x + direct
             u = min(max(v, -self.u_max), self.u_max)
             saturated = u != v
             last = len(self._I) - 1
@@ -203,10 +240,10 @@ class TwoDofController:
                 xin = ins[i]
                 if saturated and i < last and xin * v > 0.0:
                     # Conditional integration: hold this state (its input pushes
-                    # further into saturation) but keep the output consistent.
+                    # further into saturation).
                     integ.update(0.0, integ.output(0.0))
                 elif saturated and i == last:
-                    integ.update(xin, u)
+                    integ.update(xin, u - direct)
                 else:
                     integ.step(xin)
         self.r_f, self.e, self.u = r_f, e, u

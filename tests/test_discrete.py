@@ -126,3 +126,23 @@ def test_rejects_bad_sample_time():
     for Ts in (0.0, -1e-3, math.nan):
         with pytest.raises(ValueError, match="Ts must be > 0"):
             TwoDofController(([1.0], [1.0, 1.0]), ([1.0], [1.0]), Ts)
+
+
+@pytest.mark.parametrize("discrete", [False, True])
+def test_biproper_pi_controller_is_exact_and_does_not_wind_up(discrete):
+    Ts = 1e-3
+    G = ([2.0, 2.0], [1.0, 0.0])  # 2 (s + 1) / s
+    F = ([1.0], [1.0])
+    if discrete:
+        G = tustin(*G, Ts)
+    c = TwoDofController(G, F, Ts, u_max=1e9, discrete=discrete)
+    ref = DifferenceEquation(*tustin([2.0, 2.0], [1.0, 0.0], Ts))
+    e = np.sin(np.arange(500) * 0.05)
+    got = [c.sample(x, 0.0) for x in e]
+    want = [ref.step(x) for x in e]
+    assert np.max(np.abs(np.array(got) - want)) < 1e-9
+    sat = TwoDofController(G, F, Ts, u_max=1.0, discrete=discrete)
+    for _ in range(5000):
+        sat.sample(1.0, 0.0)
+    assert sat.u == 1.0
+    assert sat.sample(-0.2, 0.0) < 1.0  # leaves saturation at once when e reverses

@@ -1,0 +1,79 @@
+"""The FMUs are thin: stepped through FMI they equal the in-process plant and controller
+bit for bit, and the controllers sample only at t = n Ts."""
+from __future__ import annotations
+
+import pytest
+
+from controllers.designs import DESIGNS
+from controllers.discrete import TwoDofController
+from fmu_build.builtin import fmu_path
+from model.params import NOMINAL
+from model.plant import EHAPlant
+from tests.compliance.fmi_host import OK, Slave
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("fmus")
+
+
+def test_plant_fmu_equals_in_process(cache):
+    p = NOMINAL.replace(m_L=150.0, k=65e3, makeup="ratio")
+    plant = EHAPlant(p, u=0.0, K_i=1e-11)
+    s = Slave(fmu_path("EHA", cache))
+    assert s.init(m_L=150.0, k=65e3, makeup=1, K_i=1e-11) == OK
+    t, h = 0.0, 2e-3
+    quadrants = set()
+    for k in range(600):
+        u = 4.0 if k < 300 else -3.0
+        plant.set_inputs(u=u)
+        plant.advance(h)
+        s.set(u=u)
+        assert s.step(t, h) == OK
+        t += h
+        fmu = s.get("x_p", "v_p", "p_a", "p_b", "omega_m", "Q_l", "quadrant", "cavitation")
+        ref = [plant.x_p, plant.v_p, plant.p_a, plant.p_b, plant.omega_m, plant.Q_l,
+               plant.quadrant, plant.cavitation]
+        assert fmu == ref, k
+        quadrants.add(fmu[6])
+    assert len(quadrants) >= 2  # extension and retraction both exercised
+    s.free()
+
+
+@pytest.mark.parametrize("name", ["N", "FTC"])
+def test_controller_fmu_equals_in_process(cache, name):
+    G, F = DESIGNS[name]
+    Ts = 2e-3
+    ref = TwoDofController((G.num(), G.den()), (F.num(), F.den()), Ts, u_max=3.0)
+    s = Slave(fmu_path(f"QFT_{name}", cache))
+    assert s.init(Ts=Ts, u_max=3.0) == OK
+    t, h = 0.0, 5e-3  # communication step = 2.5 samples
+    for k in range(400):
+        r, y = 0.1, 0.08 * (1.0 - 0.99**k)
+        s.set(r=r, y=y)
+        assert s.step(t, h) == OK
+        ref.advance(t, h, r, y)
+        t += h
+        assert s.get("u", "r_f", "e") == [ref.u, ref.r_f, ref.e], k
+    assert ref.u != 0.0
+    s.free()
+
+
+def test_controller_samples_only_at_multiples_of_Ts(cache):
+    """Communication step 0.25 ms, Ts = 1 ms: u changes only in steps starting at n Ts."""
+    s = Slave(fmu_path("QFT_FTC", cache))
+    assert s.init() == OK
+    t, h = 0.0, 2.5e-4
+    changes = []
+    last = s.get("u")
+    for k in range(200):
+        s.set(r=0.1, y=1e-4 * k)  # a new measurement every communication step
+        assert s.step(t, h) == OK
+        u = s.get("u")
+        if u != last:
+            changes.append(k)
+        last = u
+        t += h
+    assert changes and all(k % 4 == 0 for k in changes)
+    assert len(changes) >= 45  # a sample every 4th step (the integrator moves each time)
+    s.free()
