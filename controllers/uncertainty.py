@@ -30,6 +30,8 @@ import numpy as np
 
 from model.params import NOMINAL, RANGES, EHAParams
 
+from .batchlti import polyval_rows
+
 #: Parameters every plant depends on (leakage K_i apart).
 COMMON = ("tau_m", "K_m", "C", "m_rod", "m_L", "f", "k")
 #: Auxiliary-circuit gain each quadrant depends on (None: P1, P2 depend on none).
@@ -158,15 +160,6 @@ class PlantSet:
     def concat(self, other: "PlantSet") -> "PlantSet":
         vals = {k: np.concatenate([self.values[k], other.values[k]]) for k in VARYING}
         return PlantSet(vals, np.concatenate([self.quadrant, other.quadrant]), self.base)
-
-
-def polyval_rows(coef: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Row-wise Horner: coef (n, d+1) at s (1, m) or (n, m) -> (n, m) complex."""
-    out = np.broadcast_to(coef[:, :1], (coef.shape[0], s.shape[-1])).astype(complex)
-    for i in range(1, coef.shape[1]):
-        out *= s
-        out += coef[:, i:i + 1]
-    return out
 
 
 # -- constructors -------------------------------------------------------------
