@@ -1,0 +1,1 @@
+"""Small generic pythonfmu FMUs for the co-simulation master tests (see build.py)."""

@@ -1,0 +1,91 @@
+"""The article's scenarios through the CLI (issue 4 items 4 and 5).
+
+Each run is a separate ``python -m cosim.run`` process: that is the command users
+run, and it keeps the pythonfmu FMUs out of the pytest process (EHA and QFT_* in one
+process have been seen to corrupt the heap at interpreter exit once numpy is loaded).
+"""
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+
+
+def run_cli(name, out, *sets):
+    args = [sys.executable, "-m", "cosim.run", str(SCENARIOS / f"{name}.toml"), "-q", "-o", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    proc = subprocess.run(args, capture_output=True, text=True, cwd=ROOT)
+    summary = json.loads((Path(out) / "summary.json").read_text())
+    return proc, summary
+
+
+def read_csv(path):
+    with open(path) as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+@pytest.mark.parametrize("name", ["fig7_normal_step", "fig8_ftc_step"])
+def test_steps_without_leak_stay_inside_the_envelope(tmp_path, name):
+    proc, s = run_cli(name, tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    (chk,) = s["checks"]
+    assert chk["passed"] and chk["tolerance"] == 1e-3
+    assert chk["max_violation_mm"] <= 1.0
+    # MODEL.md 5: both designs settle within 0.1 mm of 100 mm
+    assert abs(s["metrics"]["plant.x_p"]["final"] - 0.1) < 1e-4
+    assert s["experiment"]["order"] == ["ctrl", "plant"]
+
+
+@pytest.mark.slow
+def test_fig9_normal_design_leaves_the_envelope_under_leakage(tmp_path):
+    proc, s = run_cli("fig9_normal_leak", tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    assert s["status"] == "check_failed"
+    (chk,) = s["checks"]
+    assert not chk["passed"] and chk["max_violation_mm"] > 1.0
+    # error against the 100 mm held over the last step, at t = 100 s
+    assert s["experiment"]["time_reached"] == 100.0
+    assert chk["final_error_mm"] < -15.0
+
+
+@pytest.mark.slow
+def test_fig10_ftc_design_tolerates_the_leak(tmp_path):
+    proc, s = run_cli("fig10_ftc_leak", tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    (chk,) = s["checks"]
+    assert chk["passed"]
+    assert 0.0 < chk["max_violation_mm"] <= 1.0  # the ramp disturbance: ~0.3 mm, inside the tolerance
+    assert abs(s["metrics"]["plant.Q_l_lpm"]["max_abs"] - 4.3) <= 0.2
+    header, data = read_csv(tmp_path / "results.csv")
+    assert header[0] == "time" and "plant.Q_l_lpm" in header and len(data) == 100001
+
+
+@pytest.mark.slow
+def test_fig8_matches_a_monolithic_solve_ivp_reference(tmp_path):
+    """The master's sampled loop against scipy solve_ivp (tight tolerances) between
+    samples with the controller's own difference equations: max |x_p error| <= 1e-5 m."""
+    from controllers.closed_loop import controller_for
+    from model.params import NOMINAL
+    from tests.reference import sampled_loop
+
+    T, Ts = 8.0, 1e-3
+    proc, s = run_cli("fig8_ftc_step", tmp_path, f"experiment.stop_time={T}", "output.plot=false")
+    assert proc.returncode == 0, proc.stderr
+    header, data = read_csv(tmp_path / "results.csv")
+    x_cosim = data[:, header.index("plant.x_p")]
+    p = NOMINAL.replace(m_L=300.0, k=130e3)
+    ctrl = controller_for("FTC", Ts, p.u_max)
+    x_ref = sampled_loop(p, int(round(T / Ts)), Ts, lambda i, x: ctrl.sample(0.1, x))
+    assert len(x_ref) == len(x_cosim)
+    err = np.max(np.abs(x_cosim - x_ref))
+    print(f"max |x_p error| = {err:.3g} m")
+    assert err <= 1e-5
+    assert abs(x_ref[-1] - 0.1) < 5e-3  # the reference does track the step

@@ -1,0 +1,239 @@
+"""The generic master on small pythonfmu FMUs (a gain and an exact first-order lag):
+stepping order, Jacobi, multi-rate, events, instances, failures, outputs (issue 4
+items 1-3)."""
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from cosim.run import main, run_file
+from tests.cosim_fmus.build import cached, write_scenario
+
+H = 0.01
+N = 100
+
+
+def scenario(lag_first=False, extra="", signal='kind = "ramp"\nt_end = 1.0\nend_value = 1.0', lag_params="T = 0.5"):
+    g = """
+[fmu.g]
+source = {gain}
+parameters = { k = 2.0 }
+"""
+    lag = f"""
+[fmu.lag]
+source = {{lag}}
+parameters = {{ {lag_params} }}
+"""
+    fmus = lag + g if lag_first else g + lag
+    return f"""
+[experiment]
+stop_time = 1.0
+step_size = {H}
+{fmus}
+[[connection]]
+from = "g.y"
+to = "lag.u"
+
+[signal.ref]
+{signal}
+to = ["g.u"]
+
+[output]
+plot = false
+{extra}"""
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    return cached(tmp_path_factory)
+
+
+def lag_recurrence(u, T, h, y0=0.0):
+    """y_{n+1} = a y_n + (1 - a) u_n, the lag FMU's exact step (u held over the step)."""
+    a = math.exp(-h / T)
+    y = [y0]
+    for un in u:
+        y.append(a * y[-1] + (1.0 - a) * un)
+    return np.array(y)
+
+
+def read_csv(path):
+    with open(path) as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def run(tmp_path, fmus, text, **kw):
+    path = write_scenario(tmp_path, text, **fmus)
+    s = run_file(path, output=tmp_path / "out", **kw)
+    header, data = read_csv(tmp_path / "out" / "results.csv")
+    return s, header, data
+
+
+@pytest.mark.parametrize("lag_first", [False, True])
+def test_gauss_seidel_feeds_the_current_step(tmp_path, fmus, lag_first):
+    s, header, data = run(tmp_path, fmus, scenario(lag_first))
+    assert s["status"] == "ok"
+    assert s["experiment"]["order"] == ["g", "lag"]  # from the graph, not the declaration
+    assert sorted(header) == sorted(["time", "g.y", "lag.y", "lag.n_steps", "lag.positive", "signal.ref"])
+    data = data[:, [header.index(k) for k in ("time", "g.y", "lag.y", "lag.n_steps", "lag.positive", "signal.ref")]]
+    t = data[:, 0]
+    assert len(t) == N + 1 and t[-1] == 1.0
+    r = np.minimum(t, 1.0)
+    assert np.array_equal(data[:, 5], r)
+    # lag steps with g's output of the same communication point: u_n = 2 r(t_n)
+    want = lag_recurrence(2.0 * r[:-1], 0.5, H)
+    assert np.max(np.abs(data[:, 2] - want)) < 1e-14
+    assert data[-1, 3] == N and data[0, 4] == 0 and data[-1, 4] == 1
+
+
+def test_jacobi_uses_the_previous_point(tmp_path, fmus):
+    s, _, data = run(tmp_path, fmus, scenario(extra="", signal='kind = "ramp"\nt_end = 1.0\nend_value = 1.0')
+                     .replace("step_size = 0.01", 'step_size = 0.01\nalgorithm = "jacobi"'))
+    t = data[:, 0]
+    r = np.minimum(t, 1.0)
+    # u_0 = 2 r(0) from the initialization, then u_n = 2 r(t_{n-1}): one step late
+    u = np.concatenate([[0.0], 2.0 * r[:-2]])
+    want = lag_recurrence(u, 0.5, H)
+    assert np.max(np.abs(data[:, 2] - want)) < 1e-14
+    assert s["experiment"]["algorithm"] == "jacobi"
+
+
+def test_step_multiple_holds_outputs_between_steps(tmp_path, fmus):
+    text = scenario(signal='kind = "step"\namplitude = 1.0').replace("parameters = { T = 0.5 }",
+                                                                       "parameters = { T = 0.5 }\nstep_multiple = 3")
+    _, _, data = run(tmp_path, fmus, text)
+    n_steps = data[:, 3]
+    assert n_steps[-1] == math.ceil(N / 3)  # 34 steps: 33 of 3 h and a last one of h
+    y = data[:, 2]
+    want = lag_recurrence([2.0] * 33, 0.5, 3 * H)
+    # the lag steps at n = 0, 3, 6, ... over 3 h; rows n+1..n+3 hold its value at t_n + 3 h
+    held = np.array([want[math.ceil(i / 3)] for i in range(N)])
+    assert np.max(np.abs(y[:N] - held)) < 1e-14
+    a = math.exp(-H / 0.5)
+    assert abs(y[-1] - (a * want[33] + (1 - a) * 2.0)) < 1e-14  # the shorter last step
+
+
+def test_two_instances_of_one_fmu_and_start_values(tmp_path, fmus):
+    text = f"""
+[experiment]
+stop_time = 1.0
+step_size = {H}
+
+[fmu.a]
+source = {{lag}}
+parameters = {{ T = 0.2, K = 1.0 }}
+
+[fmu.b]
+source = {{lag}}
+parameters = {{ T = 0.5, K = 3.0, y0 = 0.25, label = "second" }}
+
+[fmu.g]
+source = {{gain}}
+parameters = {{ k = 1.0 }}
+start = {{ offset = 0.5 }}
+
+[[connection]]
+from = "a.y"
+to = "b.u"
+
+[[connection]]
+from = "b.y"
+to = "g.u"
+
+[signal.ref]
+kind = "constant"
+value = 1.0
+to = ["a.u"]
+
+[output]
+variables = ["a.y", "b.y", "g.y"]
+plot = false
+"""
+    s, header, data = run(tmp_path, fmus, text)
+    assert s["experiment"]["order"] == ["a", "b", "g"]
+    ya = lag_recurrence([1.0] * N, 0.2, H)
+    # Gauss-Seidel: b steps with a's output after a's step, g with b's after b's
+    yb = lag_recurrence(3.0 * ya[1:], 0.5, H, y0=0.25)
+    assert np.max(np.abs(data[:, 1] - ya)) < 1e-14
+    assert np.max(np.abs(data[:, 2] - yb)) < 1e-14
+    assert np.max(np.abs(data[1:, 3] - (yb[1:] + 0.5))) < 1e-14
+    # at t = 0 g saw b's value in initialization mode, before b applied y0 on exit
+    assert data[0, 3] == 0.5
+
+
+def test_events_set_tunable_parameters_and_inputs(tmp_path, fmus):
+    extra = """
+[[event]]
+time = 0.5
+set = { "g.k" = 1.0 }
+
+[[event]]
+time = 0.7049
+set = { "g.offset" = -1.0 }
+"""
+    _, _, data = run(tmp_path, fmus, scenario(signal='kind = "step"\namplitude = 1.0', extra=extra))
+    t, gy = data[:, 0], data[:, 1]
+    assert np.all(gy[t < 0.5 - 1e-9] == 2.0)
+    assert np.all(gy[(t > 0.5 + 1e-9) & (t < 0.71 - 1e-9)] == 1.0)  # applied before the step at 0.5
+    assert np.all(gy[t > 0.71 + 1e-9] == 0.0)  # at the first point >= 0.7049
+
+
+@pytest.mark.parametrize("fatal", [False, True])
+def test_fmu_failure_keeps_results_and_exits_3(tmp_path, fmus, fatal):
+    lag_params = "T = 0.5, fail_time = 0.5" + (", fail_fatal = true" if fatal else "")
+    path = write_scenario(tmp_path, scenario(lag_params=lag_params), **fmus)
+    code = main([str(path), "-q", "-o", str(tmp_path / "out")])
+    assert code == 3
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "fmu_error"
+    status = "Fatal" if fatal else "Discard"
+    assert summary["error"].startswith(f"lag: fmi2DoStep returned {status} at t = 0.5 s")
+    if fatal:
+        assert "RuntimeError('lag failed at t = 0.5')" in summary["error"]
+    _, data = read_csv(tmp_path / "out" / "results.csv")
+    assert data[-1, 0] == pytest.approx(0.5) and len(data) == 51
+    assert summary["experiment"]["steps_done"] == 50
+
+
+def test_check_failure_exits_1_and_bounds_metrics(tmp_path, fmus):
+    extra = """
+[[check]]
+kind = "bounds"
+variable = "lag.y"
+max = 1.0
+"""
+    path = write_scenario(tmp_path, scenario(signal='kind = "step"\namplitude = 1.0', extra=extra), **fmus)
+    assert main([str(path), "-q", "-o", str(tmp_path / "out")]) == 1
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    want_final = 2.0 * (1.0 - math.exp(-1.0 / 0.5))
+    assert s["status"] == "check_failed"
+    (chk,) = s["checks"]
+    assert not chk["passed"] and chk["max_violation"] == pytest.approx(want_final - 1.0, abs=1e-12)
+    assert s["metrics"]["lag.y"]["final"] == pytest.approx(want_final, abs=1e-12)
+    assert s["metrics"]["lag.y"]["max_abs"] == pytest.approx(want_final, abs=1e-12)
+    assert s["metrics"]["g.y"]["max_abs"] == 2.0
+    assert s["metrics"]["wall_time_s"] > 0 and s["metrics"]["real_time_factor"] > 0
+
+
+def test_results_are_bit_identical_and_plots_written(tmp_path, fmus):
+    text = scenario(signal='kind = "sine"\namplitude = 1.0\nfrequency = 2.0').replace("plot = false", "plot = true")
+    extra = '\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "ref"\ntolerance = 10.0\n'
+    path = write_scenario(tmp_path, text + extra, **fmus)
+    s1 = run_file(path, output=tmp_path / "o1")
+    s2 = run_file(path, output=tmp_path / "o2")
+    assert (tmp_path / "o1" / "results.csv").read_bytes() == (tmp_path / "o2" / "results.csv").read_bytes()
+    assert s1["checks"][0]["max_violation"] == s2["checks"][0]["max_violation"]
+    assert (tmp_path / "o1" / "signals.png").stat().st_size > 1000
+    assert (tmp_path / "o1" / "check_1_envelope.png").stat().st_size > 1000
+    assert s1["files"] == ["results.csv", "signals.png", "check_1_envelope.png", "summary.json"]
+
+
+def test_table_signal_relative_to_the_scenario(tmp_path, fmus):
+    (tmp_path / "ref.csv").write_text("time,value\n0.0,0.0\n0.5,1.0\n1.0,1.0\n")
+    sig = 'kind = "table"\nfile = "ref.csv"\ncolumn = "value"'
+    _, _, data = run(tmp_path, fmus, scenario(signal=sig))
+    t = data[:, 0]
+    assert np.max(np.abs(data[:, 5] - np.interp(t, [0, 0.5, 1.0], [0, 1, 1]))) < 1e-15
