@@ -1,11 +1,14 @@
 """Assemble one FMU with pythonfmu: stage the runtime package and the slave script, build.
 
-The code an FMU carries is a package of its own, ``eha_fmu_rt_<hash>``: the runtime
-adapters of ``fmu_build/runtime/`` plus copies of ``model/params.py``,
-``model/plant.py`` and ``controllers/discrete.py`` (relative imports intact). The hash
-covers exactly those files and pythonfmu's version, so two FMUs carrying the same
-package name carry the same code, and a host that has ``model`` imported never
-shadows the FMU's copy (FMI_NOTES: ``resources/`` goes on ``sys.path``). The slave
+The code an FMU carries is a package of its own, ``eha_fmu_rt_<Model>_<key>``: the
+runtime adapters of ``fmu_build/runtime/`` plus copies of ``model/params.py``,
+``model/plant.py`` and ``controllers/discrete.py`` (relative imports intact). The key
+covers those files, pythonfmu's version, the model and its configuration, so a host
+that has ``model`` imported never shadows the FMU's copy (FMI_NOTES: ``resources/``
+goes on ``sys.path``). The name is per model, not shared between FMUs that carry the
+same code: a package imported from one FMU's ``resources/`` would otherwise serve the
+next FMU's imports from that folder, which a host may already have deleted (fmpy's
+``simulate_fmu`` does; the second FMU then fails to instantiate). The slave
 script, ``eha_fmu_<Model>_<hash>.py``, is unique per model and configuration, since
 pythonfmu slaves share ``sys.modules`` in one process.
 """
@@ -65,8 +68,8 @@ def runtime_hash() -> str:
     return _digest(parts)
 
 
-def runtime_package() -> str:
-    return f"eha_fmu_rt_{runtime_hash()}"
+def runtime_package(model: str, key: str) -> str:
+    return f"eha_fmu_rt_{model}_{key}"
 
 
 def source_key(model: str, config: dict | None = None) -> str:
@@ -108,8 +111,8 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path
         raise ValueError(f"FMU name {model!r} must be a valid identifier (letters, digits, _)")
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    pkg = runtime_package()
     key = source_key(model, config)
+    pkg = runtime_package(model, key)
     script_name = f"eha_fmu_{model}_{key}"
     if kind == "plant":
         base, module, doc, extra = "PlantSlave", "plant_slave", "EHA plant FMU slave", ""

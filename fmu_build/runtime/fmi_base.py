@@ -2,7 +2,7 @@
 
 Runs inside the FMU (standard library and the embedded ``pythonfmu`` only). The build
 copies this file, with the physics it adapts, into a package of its own
-(``eha_fmu_rt_<hash>``) in the FMU's ``resources/``; the host's ``model`` and
+(``eha_fmu_rt_<Model>_<key>``) in the FMU's ``resources/``; the host's ``model`` and
 ``controllers`` packages are never imported.
 
 Status discipline: pythonfmu turns any Python exception into fmi2Fatal and drops the

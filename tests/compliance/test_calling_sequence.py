@@ -166,3 +166,25 @@ def test_variable_steps_controller(fmus, name):
         s.free()
         results.append(rows)
     assert results[0] == results[1] and len(results[0]) == len(grid)
+
+
+def test_fmus_run_one_after_another_from_deleted_folders(fmus):
+    # fmpy's simulate_fmu extracts each FMU into a temporary folder and deletes it
+    # afterwards; the next FMU in the same process must still instantiate (each FMU
+    # carries its runtime under a package name of its own).
+    from tests.compliance.subproc import run_child
+
+    paths = [str(fmus[n]) for n in ("EHA", "QFT_FTC", "QFT_N", "EHA")]
+    code = f"""
+        import json
+        import numpy, scipy.signal  # a host with the numeric stack loaded
+        from fmpy import simulate_fmu
+        finals = []
+        for path in {paths!r}:
+            r = simulate_fmu(path, stop_time=0.05, output_interval=1e-3)
+            finals.append(float(r[r.dtype.names[1]][-1]))
+        print(json.dumps({{"finals": finals}}))
+    """
+    rc, result, err = run_child(code)
+    assert rc == 0, err[-2000:]
+    assert result is not None and len(result["finals"]) == 4
