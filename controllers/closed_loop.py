@@ -11,7 +11,7 @@ from typing import Callable
 from model.params import NOMINAL, EHAParams
 from model.plant import EHAPlant
 
-from .designs import DESIGNS
+from .designs import DESIGNS, CornerTF
 from .discrete import TwoDofController
 
 
@@ -33,21 +33,29 @@ class LoopResult:
     cavitation: bool = False
 
 
-def controller_for(design: str, Ts: float = 1e-3, u_max: float = 10.0) -> TwoDofController:
-    """The discrete controller of a published design ('N' or 'FTC') at Ts [s]."""
-    G, F = DESIGNS[design]
+def controller_for(design: str, Ts: float = 1e-3, u_max: float = 10.0,
+                   G: CornerTF | None = None, F: CornerTF | None = None) -> TwoDofController:
+    """The discrete controller of a published design ('N' or 'FTC') at Ts [s].
+
+    ``G`` / ``F`` (optional) replace the design's controller / prefilter, e.g. the
+    loop-shaped pair of ``controllers.loopshape``.
+    """
+    G0, F0 = DESIGNS[design]
+    G, F = (G0 if G is None else G), (F0 if F is None else F)
     return TwoDofController((G.num(), G.den()), (F.num(), F.den()), Ts, u_max)
 
 
 def simulate(design: str = "FTC", params: EHAParams = NOMINAL, T: float = 20.0,
              Ts: float = 1e-3, r: Callable[[float], float] | float = 0.1,
-             K_i: Callable[[float], float] | float = 0.0) -> LoopResult:
+             K_i: Callable[[float], float] | float = 0.0, G: CornerTF | None = None,
+             F: CornerTF | None = None) -> LoopResult:
     """Run the loop for T [s] at sample time Ts [s].
 
     ``r`` [m] and ``K_i`` [m3/(s.Pa)] are constants or functions of time, sampled
     at each t = n Ts and held over the interval (as a co-simulation master does).
+    ``G`` / ``F`` replace the design's controller / prefilter (see ``controller_for``).
     """
-    ctrl = controller_for(design, Ts, params.u_max)
+    ctrl = controller_for(design, Ts, params.u_max, G, F)
     r_of = r if callable(r) else (lambda t, v=float(r): v)
     k_of = K_i if callable(K_i) else (lambda t, v=float(K_i): v)
     plant = EHAPlant(params, K_i=k_of(0.0))

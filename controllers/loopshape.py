@@ -1,24 +1,39 @@
 """Automatic QFT loop shaping (issue 5 item 7): a fault-tolerant controller of G_FTC's
 structure with less high-frequency gain, and its prefilter.
 
-Controller structure (as Eq 29):  G = K (s/z1 + 1)(s/z2 + 1) / (s (s/p1 + 1)(s/p2 + 1)).
+Structures (as Eqs 29 and 32):
 
-1. Bounds of the leaky 3-level Table 1 set (``controllers.bounds``) at ``W_SHAPE``.
-2. Minimize dB|G(j W_HF)| over log10(K, z1, z2, p1, p2) with scipy's COBYLA from
-   G_FTC. ``shape_controller`` (method 'bounds', the QFT way): L0 = G P0 outside
-   every bound by ``margin_db`` at each design frequency and the nominal loop
-   stable. The bounds at discrete frequencies are conservative (hull of the
-   union, nearest grid phases), and G_FTC itself touches them at 1 rad/s, so this
-   finds little. ``shape_controller_on_set`` (method 'set', default): the specs
-   evaluated directly on the leaky vertex set (1536 plants) in the loop; the
-   bound margins of the result are reported.
-3. ``shape_prefilter``: F of Eq 32's structure (3 zeros, 3 poles, unit DC gain)
-   fitted by Nelder-Mead so that |F| T of every member lies in [|T_L|, |T_U|]
-   below 120 rad/s as far as possible (minimax of the dB violation).
-4. Both verified over the whole set with ``controllers.verify``.
+    G = K (s/z1 + 1)(s/z2 + 1) / (s (s/p1 + 1)(s/p2 + 1))
+    F = (s/z1 + 1)(s/z2 + 1)(s/z3 + 1) / ((s/p1 + 1)(s/p2 + 1)(s/p3 + 1))
 
-``python -m controllers.loopshape [--out DIR]`` runs it and writes ``loopshape.json``
-(the controller and prefilter corners, read back by ``verify --design LS``).
+1. ``shape_controller_on_set``: minimize dB|G(j W_HF)| over log10(K, z1, z2, p1, p2)
+   with scipy's COBYLA from G_FTC, the specs evaluated directly on the leaky vertex
+   set (1536 plants) in the loop and kept with margins: max|T| <= 1.6 - margin_T,
+   max|S| <= 1.8 - margin_S, the Eq 30 spread at most (1 - margin_eq30) of
+   dB|T_U/T_L|, the slowest closed-loop pole left of ``pole_max``. (The QFT way,
+   ``shape_controller``, keeps L0 = G P0 outside the bounds of ``controllers.bounds``;
+   those are conservative at discrete frequencies and G_FTC already touches them, so
+   it finds little.)
+2. ``shape_prefilter``: F minimizing the largest step-response excess over the
+   T_L/T_U envelope (``controllers.verify.verify_time``'s envelope and responses) on
+   the vertex set, subject to the frequency-domain tracking misses over the 3-level
+   grid being no larger than G_FTC/F_FTC's (SLSQP, epigraph form).
+3. ``assess``/``spec_checks``: the pair (corners rounded to 4 digits) verified with
+   ``controllers.verify`` over the 87 480-plant grid, continuous and ZOH at TS, and
+   its steps over the vertex set at a tolerance of STEP_TOL of the step.
+   ``design`` runs 1-3 over ``LADDER`` (margins growing) and keeps the first pair
+   meeting every spec, and also steps the nonlinear plant (``controllers.closed_loop``).
+
+The acceptance ("meets every spec"): stability (1.6) and sensitivity (1.8) strictly,
+continuous and ZOH; every loop stable; Eq 30 within EQ30_TOL_DB; the tracking misses
+below T_L (w <= W_LOW and above), above T_U no larger than G_FTC/F_FTC's (+TRACK_TOL_DB);
+no step outside the envelope by more than STEP_TOL. The published pair itself misses
+the printed tracking bounds a little (MODEL.md section 5), hence the relative form.
+
+``python -m controllers.loopshape [--out DIR]`` writes ``loopshape.json`` (read back by
+``verify --design LS``) and ``loopshape.md`` (comparison with G_FTC/F_FTC) under DIR
+(default build/qft_LS). ``G_LS``/``F_LS`` below are that run's result, the delivered
+pair; the tests re-verify them.
 """
 from __future__ import annotations
 
@@ -26,24 +41,46 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import optimize
+from scipy import optimize, signal
 
 from . import batchlti as bl
 from . import bounds as bd
 from . import designs
 from . import templates as tp
 from .designs import CornerTF
-from .uncertainty import design_set, nominal
+from .discrete import tustin
+from .uncertainty import design_set, nominal, vertices
+from .verify import (W_DEFAULT, Loop, as_tf, closed_loop_tf_rows, table, verify_frequency,
+                     verify_time)
 
-#: Design frequencies of the loop shaping [rad/s] (denser than the report's).
-W_SHAPE = np.array([0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0,
-                    30.0, 50.0, 85.0, 150.0])
 #: Frequency [rad/s] at which the high-frequency gain is minimized.
 W_HF = 100.0
+#: Frequencies [rad/s] of the tracking checks: the verify grid, dense at the resonance.
+W_TRACK = np.unique(np.r_[W_DEFAULT, np.geomspace(60.0, 120.0, 121)])
+#: Split [rad/s] of the below-T_L misses: G_FTC's 2.7-6.4 rad/s band and the one
+#: above 200 rad/s (T_L's double pole) are judged separately.
+W_LOW = 30.0
+#: Sample time [s] of the discrete verification.
+TS = 1e-3
+#: Step-response tolerance (fraction of the step) and numerical tolerances [dB].
+STEP_TOL = 0.01
+EQ30_TOL_DB = 0.01
+TRACK_TOL_DB = 0.01
+#: Margin settings (margin_T, margin_S, margin_eq30, pole_max [1/s]) tried in turn.
+LADDER = ((0.02, 0.02, 0.02, -0.3), (0.05, 0.02, 0.05, -0.4), (0.1, 0.05, 0.1, -0.5))
 DEFAULT_OUT = Path("build/qft_LS")
+#: Design frequencies [rad/s] of the bound-based variant.
+W_SHAPE = np.array([0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0,
+                    30.0, 50.0, 85.0, 150.0])
+
+
+#: The delivered pair: the result of ``python -m controllers.loopshape`` (4 digits).
+G_LS = CornerTF(37.13, (0.6294, 1.391), (4.03, 4.03), n_int=1)
+F_LS = CornerTF(1.0, (2.463, 2.464, 162.4), (0.4003, 2.72, 27.43))
 
 
 def controller(x) -> CornerTF:
@@ -57,12 +94,14 @@ def _x_of(G: CornerTF):
 
 
 def hf_gain_db(G, w=W_HF) -> float:
+    """dB|G(jw)|, w [rad/s]."""
     return float(20 * np.log10(abs(G(1j * w))))
 
 
 def shape_controller(b: bd.Bounds, nom: tp.Templates, x0=None, margin_db: float = 0.5,
                      maxiter: int = 3000) -> CornerTF:
-    """COBYLA minimization of the high-frequency gain subject to the bounds."""
+    """COBYLA minimization of the high-frequency gain subject to the QFT bounds ``b``
+    (L0 = G P0 outside every bound by ``margin_db``, nominal loop stable)."""
     x0 = _x_of(designs.G_FTC) if x0 is None else np.asarray(x0, float)
     num_P, den_P = nominal().coefficients()
 
@@ -88,30 +127,30 @@ def shape_controller(b: bd.Bounds, nom: tp.Templates, x0=None, margin_db: float 
     return G
 
 
-def shape_controller_on_set(pset, x0=None, margin: float = 0.02, w=None,
+def shape_controller_on_set(pset, x0=None, margin_T: float = 0.02, margin_S: float = 0.02,
+                            margin_eq30: float = 0.0, pole_max: float = -0.3, w=None,
                             maxiter: int = 3000) -> CornerTF:
-    """COBYLA minimization of the high-frequency gain with the specs checked directly
-    on ``pset`` (e.g. the leaky vertex set): max|T| <= 1.6 - margin, max|S| <= 1.8 -
-    margin, Eq 30 spread met below 30 rad/s, every loop stable with
-    its slowest pole left of -0.3 1/s."""
-    from .verify import Loop
-
+    """COBYLA minimization of dB|G(j W_HF)| with the specs checked directly on ``pset``
+    (e.g. the leaky vertex set): max|T| <= 1.6 - margin_T, max|S| <= 1.8 - margin_S,
+    the Eq 30 spread below 30 rad/s at most (1 - margin_eq30) dB|T_U/T_L| (relative:
+    both sides vanish as w -> 0, the integrator makes every T(0) = 1), and
+    every loop stable with its slowest pole left of ``pole_max`` [1/s]."""
     x0 = _x_of(designs.G_FTC) if x0 is None else np.asarray(x0, float)
     w = np.logspace(-2, np.log10(300.0), 160) if w is None else np.asarray(w, float)
-    wt = w[w <= 30.0]
-    delta = 20 * np.log10(np.abs(designs.T_U(1j * wt) / designs.T_L(1j * wt)))
+    wt = w <= 30.0
+    delta = 20 * np.log10(np.abs(designs.T_U(1j * w[wt]) / designs.T_L(1j * w[wt])))
 
     def cons(x):
-        G = controller(x)
-        loop = Loop(pset, G, designs.F_FTC)
+        loop = Loop(pset, controller(x), designs.F_FTC)  # F plays no part here
         L, _ = loop.responses(slice(None), w)
         T = np.abs(L / (1 + L))
         S = np.abs(1 / (1 + L))
-        dT = 20 * np.log10(T[:, w <= 30.0])
-        spread = (dT.max(axis=0) - dT.min(axis=0)) - delta
-        pole = np.nanmax(loop.poles().real)
-        c = [designs.STABILITY_SPEC - margin - T.max(), designs.SENSITIVITY_SPEC - margin - S.max(),
-             -spread.max(), -0.3 - pole]
+        dT = 20 * np.log10(T[:, wt])
+        spread = np.ptp(dT, axis=0) - (1.0 - margin_eq30) * delta
+        c = [designs.STABILITY_SPEC - margin_T - T.max(),
+             designs.SENSITIVITY_SPEC - margin_S - S.max(),
+             -spread.max(), pole_max - np.nanmax(loop.poles().real)]
+        # corners ordered and within 0.01..1000 rad/s
         return np.r_[np.minimum(c, 50.0), x[2] - x[1], x[4] - x[3], x[1:] + 2.0, 3.0 - x[1:]]
 
     res = optimize.minimize(lambda x: hf_gain_db(controller(x)), x0, method="COBYLA",
@@ -122,35 +161,86 @@ def shape_controller_on_set(pset, x0=None, margin: float = 0.02, w=None,
     return controller(res.x)
 
 
-def shape_prefilter(w, T_min_db, T_max_db, x0=None, w_max: float = 120.0,
-                    inset_db: float = 0.05) -> CornerTF:
-    """F with unit DC gain fitting dB|F| into [T_L - T_min, T_U - T_max] (shrunk by
-    ``inset_db`` each side) below w_max (the hydraulic resonance included)."""
-    sel = w <= w_max
-    w = w[sel]
-    lo = 20 * np.log10(np.abs(designs.T_L(1j * w))) - T_min_db[sel] + inset_db
-    hi = 20 * np.log10(np.abs(designs.T_U(1j * w))) - T_max_db[sel] - inset_db
+def prefilter(x) -> CornerTF:
+    """F of the Eq 32 structure (unit DC gain) from x = log10(z1, z2, z3, p1, p2, p3)."""
+    c = 10 ** np.asarray(x, float)
+    return CornerTF(1.0, tuple(map(float, c[:3])), tuple(map(float, c[3:])))
+
+
+@dataclass
+class TrackingLimits:
+    """Largest accepted frequency-domain tracking misses [dB] (those of G_FTC/F_FTC)."""
+
+    below_TL_low: float      # F T below T_L, w <= W_LOW
+    below_TL_high: float     # F T below T_L, w > W_LOW (T_L's double pole at 200 rad/s)
+    above_TU: float          # F T above T_U, any w (the hydraulic resonance)
+
+    @classmethod
+    def of(cls, ver) -> "TrackingLimits":
+        """The misses of a :class:`~controllers.verify.Verification` (0 where none)."""
+        lo = [b.worst.value for b in ver.bands["below_TL"] if b.worst.w <= W_LOW]
+        hi = [b.worst.value for b in ver.bands["below_TL"] if b.worst.w > W_LOW]
+        up = [b.worst.value for b in ver.bands["above_TU"]]
+        return cls(max(lo, default=0.0), max(hi, default=0.0), max(up, default=0.0))
+
+    def allowed(self, w):
+        """(allowed dB below T_L, allowed dB above T_U) at w."""
+        return np.where(w <= W_LOW, self.below_TL_low, self.below_TL_high), self.above_TU
+
+
+def shape_prefilter(G, pset, steps, limits: TrackingLimits, x0=None, inset_db: float = 0.15,
+                    decimate: int = 2, maxiter: int = 200):
+    """F (Eq 32 structure) for the time-domain envelope and the frequency tracking at once.
+
+    Minimizes gamma, the largest step-response excess over the T_L/T_U envelope
+    (fraction of the step) of the members of ``steps`` (e.g. the leaky vertex set),
+    subject to the frequency-domain tracking misses over ``pset`` staying ``inset_db``
+    inside ``limits`` on ``W_TRACK`` (the inset covers the resonance peaks between grid
+    points, which ``verify`` refines). SLSQP on the epigraph
+    form, from F_FTC. The step responses of G P/(1 + G P) come from
+    ``controllers.verify`` once; F is applied to them as a Tustin filter at the
+    (decimated) step of ``verify_time``, exact to O(dt^2) (re-checked exactly after).
+
+    Returns (F, gamma).
+    """
+    one = CornerTF(1.0)
+    r = verify_frequency(pset, G, one, w=W_TRACK)
+    T_min, T_max, tl, tu = (r.curves[k] for k in ("T_min", "T_max", "T_L", "T_U"))
+    a_lo, a_hi = limits.allowed(r.w)
+    ref = verify_time(steps[:1], G, one)
+    t = ref.t[::decimate]
+    lo, hi = ref.envelope[0][::decimate], ref.envelope[1][::decimate]
+    y_T = bl.step_rows(*closed_loop_tf_rows(steps, G, one), t)
+    dt = t[1] - t[0]
+
+    def parts(x):
+        Fx = prefilter(x)
+        bz, az = tustin(Fx.num(), Fx.den(), dt)
+        y = signal.lfilter(bz, az, y_T, axis=1)
+        e_t = np.maximum(y - hi, lo - y).max(axis=1)
+        fd = 20 * np.log10(np.abs(Fx(1j * r.w)))
+        e_f = np.r_[tl - (T_min + fd) - (a_lo - inset_db), (T_max + fd) - tu - (a_hi - inset_db)]
+        return e_t, e_f
+
     x0 = np.log10([*designs.F_FTC.zeros, *designs.F_FTC.poles]) if x0 is None else x0
+    z0 = np.r_[x0, parts(x0)[0].max()]
 
-    def filt(x):
-        c = 10 ** np.asarray(x)
-        return CornerTF(1.0, tuple(map(float, c[:3])), tuple(map(float, c[3:])))
+    def cons(z):
+        e_t, e_f = parts(z[:6])
+        return -np.r_[e_t - z[6], e_f]
 
-    def cost(x):
-        f = 20 * np.log10(np.abs(filt(x)(1j * w)))
-        viol = np.maximum(lo - f, f - hi)
-        return float(np.max(viol) + 1e-3 * np.mean(np.maximum(viol, -3.0)))
-
-    res = optimize.minimize(cost, x0, method="Nelder-Mead",
-                            options={"maxiter": 4000, "xatol": 1e-5, "fatol": 1e-6})
-    return filt(res.x)
-
-
+    res = optimize.minimize(lambda z: z[6], z0, method="SLSQP",
+                            constraints=[{"type": "ineq", "fun": cons}],
+                            bounds=[(-2.0, 3.5)] * 6 + [(-1.0, 1.0)],
+                            options={"maxiter": maxiter, "ftol": 1e-7})
+    e_t, e_f = parts(res.x[:6])
+    if e_f.max() > 1e-3:
+        raise RuntimeError(f"prefilter misses the tracking limits by {e_f.max():.3g} dB: "
+                           f"{res.message}")
+    return prefilter(res.x[:6]), float(e_t.max())
 def margins(G) -> dict:
     """Gain and phase margins of the nominal loop G P0 (python-control)."""
     import control
-
-    from .verify import as_tf
 
     num_P, den_P = nominal().coefficients()
     L = control.tf(np.trim_zeros(num_P[0], "f"), np.trim_zeros(den_P[0], "f")) * \
@@ -161,49 +251,209 @@ def margins(G) -> dict:
             "w_gain_crossover": float(wcp)}
 
 
-def design(levels: int = 3, margin_db: float = 0.5, out=DEFAULT_OUT, method: str = "set") -> dict:
-    """Run steps 1-4; write ``loopshape.json`` under ``out``; return the result dict."""
-    from .verify import verify_frequency, verify_time
-    from .uncertainty import vertices
+def gain_figures(G) -> dict:
+    """dB|G| at 10 and 100 rad/s and max dB|G| above 10 rad/s (with its frequency)."""
+    w = np.geomspace(10.0, 1e4, 2001)
+    m = 20 * np.log10(np.abs(G(1j * w)))
+    return {"db_at_10": hf_gain_db(G, 10.0), "db_at_100": hf_gain_db(G, 100.0),
+            "max_db_above_10": float(m.max()), "w_max_above_10": float(w[m.argmax()])}
+
+
+def _round(c: CornerTF, digits: int = 4) -> CornerTF:
+    r = lambda v: float(f"{v:.{digits}g}")  # noqa: E731
+    return CornerTF(r(c.gain), tuple(map(r, c.zeros)), tuple(map(r, c.poles)), c.n_int)
+
+
+@dataclass
+class Assessment:
+    """Verification of one (G, F) pair: continuous and sampled over the full set, steps."""
+
+    G: CornerTF
+    F: CornerTF
+    cont: object          # controllers.verify.Verification, continuous, full grid
+    zoh: object           # the same, ZOH plant with Tustin G, F at TS
+    steps: object         # controllers.verify.TimeCheck on the leaky vertex set
+
+    def misses(self) -> TrackingLimits:
+        return TrackingLimits.of(self.cont)
+
+
+def assess(G, F, pset, steps, label: str, Ts: float = TS) -> Assessment:
+    """Verify (G, F) with ``controllers.verify``: continuous and ZOH at ``Ts`` over
+    ``pset``, step responses over ``steps`` at tolerance ``STEP_TOL``."""
+    cont = verify_frequency(pset, G, F, w=W_TRACK, label=label)
+    cont.time = verify_time(steps, G, F, tol=STEP_TOL)
+    zoh = verify_frequency(pset, G, F, w=W_TRACK, Ts=Ts, label=f"{label}, zoh {Ts * 1e3:g} ms")
+    return Assessment(G, F, cont, zoh, cont.time)
+
+
+def spec_checks(a: Assessment, limits: TrackingLimits) -> list[tuple[str, str, str, bool]]:
+    """(spec, value, limit, met) rows of the acceptance of a design (see module doc)."""
+    c, z, tc = a.cont, a.zoh, a.steps
+    m = a.misses()
+    tol = limits.__class__(*(v + TRACK_TOL_DB for v in vars(limits).values()))
+    rows = [
+        ("closed loop stable, continuous", f"max Re p = {c.worst_pole.value:.3f} 1/s", "< 0",
+         c.stable),
+        (f"closed loop stable, ZOH {z.Ts * 1e3:g} ms", f"max abs z = {z.worst_pole.value:.6f}",
+         "< 1", z.stable),
+        ("max abs T (Eq 26)", f"{c.T.value:.4f} at {c.T.w:.3g} rad/s "
+         f"(ZOH {z.T.value:.4f})", f"<= {designs.STABILITY_SPEC}",
+         max(c.T.value, z.T.value) <= designs.STABILITY_SPEC),
+        ("max abs S (Eq 27)", f"{c.S.value:.4f} at {c.S.w:.3g} rad/s "
+         f"(ZOH {z.S.value:.4f})", f"<= {designs.SENSITIVITY_SPEC}",
+         max(c.S.value, z.S.value) <= designs.SENSITIVITY_SPEC),
+        ("Eq 30 spread excess, w <= 30 rad/s", f"{c.spread.value:+.4f} dB at {c.spread.w:.3g} "
+         "rad/s", f"<= {EQ30_TOL_DB} dB", c.spread.value <= EQ30_TOL_DB),
+        (f"F T below T_L, w <= {W_LOW:g} rad/s", f"{m.below_TL_low:.2f} dB",
+         f"<= {limits.below_TL_low:.2f} dB", m.below_TL_low <= tol.below_TL_low),
+        (f"F T below T_L, w > {W_LOW:g} rad/s", f"{m.below_TL_high:.2f} dB",
+         f"<= {limits.below_TL_high:.2f} dB", m.below_TL_high <= tol.below_TL_high),
+        ("F T above T_U", f"{m.above_TU:.2f} dB", f"<= {limits.above_TU:.2f} dB",
+         m.above_TU <= tol.above_TU),
+        (f"steps outside envelope (tol {100 * tc.tol:g} %)",
+         f"{tc.n_outside} of {tc.excess.size}; worst {100 * tc.worst.value:.2f} %", "0",
+         tc.n_outside == 0),
+    ]
+    return rows
+
+
+def meets_specs(a: Assessment, limits: TrackingLimits) -> bool:
+    return all(ok for *_, ok in spec_checks(a, limits))
+
+
+def nonlinear_steps(G, F, K_i=(0.0, 2.4e-11), T: float = 20.0, step: float = 0.1,
+                    Ts: float = TS, tol: float = 1e-3) -> list[dict]:
+    """100 mm step on the nonlinear plant (``controllers.closed_loop``, MODEL.md nominal:
+    300 kg against 130 kN/m) at each K_i: final error [m] and the largest excursion
+    outside the T_L/T_U envelope [m] (inside if <= ``tol``)."""
+    from .closed_loop import simulate
+
+    env = verify_time(nominal(), G, F, t_end=T, dt=Ts).envelope
+    out = []
+    for k in K_i:
+        r = simulate(T=T, Ts=Ts, r=step, K_i=k, G=G, F=F)
+        x = np.asarray(r.x_p)
+        n = min(x.size, env[0].size)
+        exc = np.maximum(x[:n] - step * env[1][:n], step * env[0][:n] - x[:n])
+        out.append({"K_i": k, "final_error_m": float(step - x[-1]),
+                    "max_outside_envelope_m": float(exc.max()),
+                    "inside_at_1mm": bool(exc.max() <= tol),
+                    "max_leak_lpm": float(np.max(np.abs(r.Q_l_lpm))),
+                    "cavitation": bool(r.cavitation)})
+    return out
+
+
+def design(levels: int = 3, out=DEFAULT_OUT, ladder=LADDER) -> dict:
+    """Loop-shape G and F, verify them against G_FTC/F_FTC, write ``loopshape.json`` and
+    ``loopshape.md`` under ``out``; return the result dict.
+
+    ``ladder``: margin settings (margin_T, margin_S, margin_eq30, pole_max) tried in
+    order, least conservative first; the first whose pair meets every spec is kept.
+    """
 
     t0 = time.perf_counter()
     pset = design_set("FTC", levels)
-    tmpl = tp.compute(pset, W_SHAPE)
-    nom = tp.compute(nominal(), W_SHAPE)
-    b = bd.compute(tmpl, nom)
-    if method == "bounds":
-        G = shape_controller(b, nom, margin_db=margin_db)
-    else:
-        G = shape_controller_on_set(vertices((0.0, 2.4e-11)))
-    ph, mg = tp.nichols(G.num(), G.den(), b.w)
-    bound_margins = [b.worst_margin(j, nom.phase[0, j] + ph[j], nom.mag[0, j] + mg[j])
-                     for j in range(b.w.size)]
-    r = verify_frequency(pset, G, designs.F_FTC)
-    F = shape_prefilter(r.w, r.curves["T_min"], r.curves["T_max"])
-    r = verify_frequency(pset, G, F, label="loop-shaped")
-    tc = verify_time(vertices((0.0, 2.4e-11)), G, F)
+    steps = vertices((0.0, 2.4e-11))
+    ref = assess(designs.G_FTC, designs.F_FTC, pset, steps, "G_FTC, F_FTC")
+    limits = ref.misses()
+    tried, chosen = [], None
+    for mT, mS, m30, pmax in ladder:
+        G = shape_controller_on_set(steps, margin_T=mT, margin_S=mS, margin_eq30=m30,
+                                    pole_max=pmax)
+        F, gamma = shape_prefilter(G, pset, steps, limits)
+        G, F = _round(G), _round(F)
+        a = assess(G, F, pset, steps, "loop-shaped G, F")
+        ok = meets_specs(a, limits)
+        tried.append({"margins": [mT, mS, m30, pmax], "G": _corners(G), "F": _corners(F),
+                      "hf_gain_db_at_100": hf_gain_db(G), "step_excess_est": gamma,
+                      "step_excess": a.steps.worst.value, "meets_specs": ok,
+                      "failed": [r[0] for r in spec_checks(a, limits) if not r[3]]})
+        if ok:
+            chosen = a
+            break
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    if chosen is None:  # keep what was tried
+        (out / "loopshape_failed.json").write_text(json.dumps(tried, indent=2))
+        raise RuntimeError("no margin setting of the ladder gave a pair meeting every spec")
+    a = chosen
+    G, F = a.G, a.F
+    nl = nonlinear_steps(G, F)
+    nl_ref = nonlinear_steps(designs.G_FTC, designs.F_FTC)
     result = {
-        "method": method,
-        "worst_bound_margin_db": {f"{wj:g}": m for wj, m in zip(b.w, bound_margins)},
-        "G": {"gain": G.gain, "zeros": list(G.zeros), "poles": list(G.poles), "n_int": 1},
-        "F": {"gain": F.gain, "zeros": list(F.zeros), "poles": list(F.poles), "n_int": 0},
-        "hf_gain_db_at_100": hf_gain_db(G),
-        "hf_gain_db_at_100_G_FTC": hf_gain_db(designs.G_FTC),
-        "hf_gain_db_at_100_G_N": hf_gain_db(designs.G_N),
+        "G": _corners(G), "F": _corners(F), "margins_used": tried[-1]["margins"],
+        "ladder": tried,
+        "gain": gain_figures(G), "gain_G_FTC": gain_figures(designs.G_FTC),
         "margins": margins(G), "margins_G_FTC": margins(designs.G_FTC),
-        "verification": {
-            "plants": r.n, "stable": r.stable, "max_T": r.T.value, "max_S": r.S.value,
-            "below_TL_db": [(b_.lo, b_.hi, b_.worst.value) for b_ in r.bands["below_TL"]],
-            "above_TU_db": [(b_.lo, b_.hi, b_.worst.value) for b_ in r.bands["above_TU"]],
-            "spread_excess_db": r.spread.value,
-            "steps_outside_envelope": tc.n_outside, "steps_worst_excess": tc.worst.value,
-        },
+        "limits": vars(limits), "specs": [list(r) for r in spec_checks(a, limits)],
+        "specs_G_FTC": [list(r) for r in spec_checks(ref, limits)],
+        "nonlinear": nl, "nonlinear_G_FTC": nl_ref,
+        "reproduces_G_LS_F_LS": bool(G == G_LS and F == F_LS),
         "seconds": time.perf_counter() - t0,
     }
     (out / "loopshape.json").write_text(json.dumps(result, indent=2))
+    (out / "loopshape.md").write_text(report(result, ref, a))
     return result
+
+
+def _corners(c: CornerTF) -> dict:
+    return {"gain": c.gain, "zeros": list(c.zeros), "poles": list(c.poles), "n_int": c.n_int}
+
+
+def _fmt(c: CornerTF, var="s") -> str:
+    z = "".join(f"({var}/{v:.4g} + 1)" for v in c.zeros) or "1"
+    p = "".join(f"({var}/{v:.4g} + 1)" for v in c.poles)
+    den = ("s " if c.n_int else "") + p
+    return f"{c.gain:.4g} {z} / ({den.strip()})" if c.gain != 1.0 else f"{z} / ({den.strip()})"
+
+
+def report(res: dict, ref: Assessment, a: Assessment) -> str:
+    """Markdown report comparing G_FTC/F_FTC with the loop-shaped pair."""
+    g, g0 = res["gain"], res["gain_G_FTC"]
+    m, m0 = res["margins"], res["margins_G_FTC"]
+    lines = ["# Automatic QFT loop shaping (issue 5 item 7)", "",
+             f"- G_LS = {_fmt(a.G)}", f"- F_LS = {_fmt(a.F)}",
+             f"- G_FTC = {_fmt(ref.G)}, F_FTC = {_fmt(ref.F)} (Eqs 29, 32)", "",
+             "Specs over the 3-level leaky Table 1 grid (87 480 plants, all quadrants, 5 K_i "
+             f"levels), continuous and ZOH at Ts = {TS * 1e3:g} ms; steps over the leaky vertex "
+             f"set (1536 plants, K_i 0 and 2.4e-11). Tracking misses may not exceed those of "
+             f"G_FTC/F_FTC (+{TRACK_TOL_DB} dB numerical tolerance); Eq 30 tolerance "
+             f"{EQ30_TOL_DB} dB.", "",
+             "| spec | limit | G_FTC, F_FTC | met | G_LS, F_LS | met |", "|---|---|---|---|---|---|"]
+    for r0, r1 in zip(res["specs_G_FTC"], res["specs"]):
+        lines.append(f"| {r1[0]} | {r1[2]} | {r0[1]} | {'yes' if r0[3] else 'NO'} | {r1[1]} | "
+                     f"{'yes' if r1[3] else 'NO'} |")
+    rows = [("dB abs G at 10 rad/s", "db_at_10"), ("dB abs G at 100 rad/s", "db_at_100"),
+            ("max dB abs G above 10 rad/s", "max_db_above_10")]
+    for name, k in rows:
+        lines.append(f"| {name} | - | {g0[k]:.2f} | | {g[k]:.2f} ({g[k] - g0[k]:+.2f}) | |")
+    for name, k, f in (("gain margin, nominal loop [dB]", "gain_margin_db", "{:.1f}"),
+                       ("phase margin [deg]", "phase_margin_deg", "{:.1f}"),
+                       ("gain crossover [rad/s]", "w_gain_crossover", "{:.3g}"),
+                       ("phase crossover [rad/s]", "w_phase_crossover", "{:.3g}")):
+        lines.append(f"| {name} | - | {f.format(m0[k])} | | {f.format(m[k])} | |")
+    lines += ["", "## Nonlinear plant (controllers.closed_loop, 100 mm step, 300 kg, 130 kN/m, "
+              f"Ts = {TS * 1e3:g} ms)", "",
+              "| design | K_i | final error [mm] | max outside envelope [mm] | inside at 1 mm | "
+              "max leakage [L/min] |", "|---|---|---|---|---|---|"]
+    for name, key in (("G_FTC, F_FTC", "nonlinear_G_FTC"), ("G_LS, F_LS", "nonlinear")):
+        for r in res[key]:
+            lines.append(f"| {name} | {r['K_i']:g} | {1e3 * r['final_error_m']:.3f} | "
+                         f"{1e3 * r['max_outside_envelope_m']:.3f} | "
+                         f"{'yes' if r['inside_at_1mm'] else 'NO'} | {r['max_leak_lpm']:.2f} |")
+    lines += ["", "## Margin ladder tried", "",
+              "| margin_T | margin_S | Eq 30 margin [dB] | slowest pole | dB abs G(j100) | "
+              "step excess (est./exact) | meets specs |", "|---|---|---|---|---|---|---|"]
+    for t in res["ladder"]:
+        mT, mS, m30, pm = t["margins"]
+        lines.append(f"| {mT} | {mS} | {m30} | {pm} | {t['hf_gain_db_at_100']:.2f} | "
+                     f"{100 * t['step_excess_est']:.2f} % / {100 * t['step_excess']:.2f} % | "
+                     f"{'yes' if t['meets_specs'] else 'no'} |")
+    lines += ["", "## Verification (controllers.verify)", "",
+              table([ref.cont, ref.zoh, a.cont, a.zoh]), "",
+              f"Run time {res['seconds']:.0f} s.", ""]
+    return "\n".join(lines)
 
 
 def load_result(path=DEFAULT_OUT / "loopshape.json"):
@@ -218,18 +468,18 @@ def load_result(path=DEFAULT_OUT / "loopshape.json"):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m controllers.loopshape",
-                                 description="Automatic QFT loop shaping of a fault-tolerant G.")
-    ap.add_argument("--out", default=str(DEFAULT_OUT))
-    ap.add_argument("--margin", type=float, default=0.5, help="bound margin [dB]")
-    ap.add_argument("--method", default="set", choices=("set", "bounds"),
-                    help="constraints: specs on the leaky vertex set, or the QFT bounds")
+                                 description="Automatic QFT loop shaping of a fault-tolerant G "
+                                             "and its prefilter F, verified against G_FTC.")
+    ap.add_argument("--out", default=str(DEFAULT_OUT), help="output folder")
     a = ap.parse_args(argv)
     try:
-        res = design(margin_db=a.margin, out=a.out, method=a.method)
+        t0 = time.perf_counter()
+        res = design(out=a.out)
     except (ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(json.dumps(res, indent=2))
+    print((Path(a.out) / "loopshape.md").read_text())
+    print(f"wrote {a.out}/loopshape.md and loopshape.json in {time.perf_counter() - t0:.0f} s")
     return 0
 
 

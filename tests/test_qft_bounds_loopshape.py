@@ -68,16 +68,58 @@ def test_G_FTC_loop_near_its_bounds(leaky):
     assert b.margin(0, nom.phase[0, 0] + ph[0], nom.mag[0, 0] + mg[0])["tracking"] < -10
 
 
-@pytest.mark.slow
-def test_loop_shaping_lowers_hf_gain(tmp_path):
-    from controllers import loopshape
+@pytest.fixture(scope="module")
+def delivered():
+    """The delivered loop-shaped pair verified with controllers.verify (full leaky grid,
+    continuous and ZOH 1 ms; steps on the leaky vertex set), and G_FTC/F_FTC's misses."""
+    from controllers import loopshape as ls
+    from controllers import verify as v
 
-    res = loopshape.design(out=tmp_path)
-    G, F = loopshape.load_result(tmp_path / "loopshape.json")
-    assert len(G.zeros) == 2 and len(G.poles) == 2 and G.n_int == 1
-    assert res["hf_gain_db_at_100"] < res["hf_gain_db_at_100_G_FTC"] - 10.0
-    ver = res["verification"]
-    assert ver["stable"] and ver["plants"] == 87480
-    assert ver["max_T"] <= d.STABILITY_SPEC and ver["max_S"] <= d.SENSITIVITY_SPEC
-    assert ver["spread_excess_db"] < 0.01
-    assert res["margins"]["phase_margin_deg"] > 40.0
+    pset = u.design_set("FTC")
+    ref = v.verify_frequency(pset, d.G_FTC, d.F_FTC, w=ls.W_TRACK)
+    a = ls.assess(ls.G_LS, ls.F_LS, pset, u.vertices((0.0, 2.4e-11)), "LS")
+    return a, ls.TrackingLimits.of(ref)
+
+
+@pytest.mark.slow
+def test_loop_shaped_pair_meets_every_spec(delivered):
+    from controllers import loopshape as ls
+
+    a, lim = delivered
+    G, F = a.G, a.F
+    # structures of Eqs 29 and 32
+    assert (len(G.zeros), len(G.poles), G.n_int) == (2, 2, 1)
+    assert (len(F.zeros), len(F.poles), F.n_int, F.gain) == (3, 3, 0, 1.0)
+    # G_FTC/F_FTC's own misses, the accepted limits (MODEL.md: 0.67 dB, 0.85 dB)
+    assert lim.below_TL_low == pytest.approx(0.67, abs=0.01)
+    assert lim.above_TU == pytest.approx(0.85, abs=0.01)
+    assert a.cont.n == a.zoh.n == 87480
+    assert a.cont.stable and a.zoh.stable
+    assert a.cont.worst_pole.value < 0.0 and a.zoh.worst_pole.value < 1.0
+    for r in (a.cont, a.zoh):
+        assert r.T.value <= d.STABILITY_SPEC and r.S.value <= d.SENSITIVITY_SPEC
+    assert a.cont.spread.value <= ls.EQ30_TOL_DB
+    m = a.misses()
+    assert m.below_TL_low <= lim.below_TL_low + ls.TRACK_TOL_DB
+    assert m.below_TL_high <= lim.below_TL_high + ls.TRACK_TOL_DB
+    assert m.above_TU <= lim.above_TU + ls.TRACK_TOL_DB
+    assert a.steps.excess.size == 1536 and a.steps.tol == 0.01
+    assert a.steps.n_outside == 0
+    assert all(ok for *_, ok in ls.spec_checks(a, lim))
+    # the point of it: clearly less high-frequency gain than G_FTC
+    g, g0 = ls.gain_figures(G), ls.gain_figures(d.G_FTC)
+    for k in ("db_at_10", "db_at_100", "max_db_above_10"):
+        assert g[k] < g0[k] - 10.0, k
+    assert ls.margins(G)["phase_margin_deg"] > 40.0
+
+
+@pytest.mark.slow
+def test_loop_shaped_G_needs_its_prefilter(delivered):
+    """With the published F_FTC the new G leaves the step envelope: the time-domain
+    check of the acceptance bites, and shape_prefilter is what fixes it."""
+    from controllers import loopshape as ls
+    from controllers import verify as v
+
+    a, _ = delivered
+    tc = v.verify_time(u.vertices((0.0, 2.4e-11)), a.G, d.F_FTC, tol=ls.STEP_TOL)
+    assert tc.n_outside > 0 and tc.worst.value > 2 * a.steps.worst.value
