@@ -9,7 +9,6 @@ error is in summary.json).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -189,13 +188,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    _code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # pythonfmu FMUs can corrupt the heap at interpreter exit (seen with EHA and QFT_*
-    # in one process once numpy/scipy are loaded, with fmpy's simulate_fmu as well):
-    # leave without the C-level exit handlers so that the exit code is the run's.
-    from .master import _cleanup
-
-    _cleanup()
-    os._exit(_code)
+    sys.exit(main())

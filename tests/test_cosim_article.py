@@ -1,8 +1,7 @@
 """The article's scenarios through the CLI (issue 4 items 4 and 5).
 
 Each run is a separate ``python -m cosim.run`` process: that is the command users
-run, and it keeps the pythonfmu FMUs out of the pytest process (EHA and QFT_* in one
-process have been seen to corrupt the heap at interpreter exit once numpy is loaded).
+run, and its exit code is part of what is tested.
 """
 import csv
 import json

@@ -22,8 +22,12 @@ instantiate or fmi2SetDebugLogging); the refusals are therefore also kept in
 """
 from __future__ import annotations
 
+import atexit
+import ctypes
 import json
 import math
+import sys
+from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -66,6 +70,44 @@ def _num(x) -> str:
     return f"{x:.16g}"
 
 
+_EXIT_GUARDED: set[str] = set()
+
+
+def guard_interpreter_exit(resources: str, model_identifier: str) -> None:
+    """Work around pythonfmu 0.7's crash at process exit in Python hosts.
+
+    The FMU binary keeps a static ``std::shared_ptr`` to its interpreter state and
+    a library destructor that assigns nullptr to it. When the process exits without
+    unloading the FMU, the C++ static destructors run first and the library
+    destructor then releases the already destroyed pointer again: a double free that
+    corrupts the heap ("corrupted double-linked list", SIGABRT at exit, seen with
+    numpy loaded). Releasing the pointer ourselves from a Python ``atexit`` hook,
+    while the library is loaded and the interpreter alive, leaves both later
+    destructors a null pointer. Only where the host started Python itself: when the
+    FMU's binary started the interpreter (non-Python hosts), its own shutdown is in
+    charge and the hook would run inside it.
+    """
+    if not getattr(sys, "orig_argv", None):
+        return  # interpreter embedded by the FMU binary (argv empty)
+    plat = {"linux": ("linux64", ".so"), "darwin": ("darwin64", ".dylib"),
+            "win32": ("win64", ".dll")}.get(sys.platform)
+    if plat is None:
+        return
+    lib = Path(resources).parent / "binaries" / plat[0] / (model_identifier + plat[1])
+    key = str(lib)
+    if key in _EXIT_GUARDED or not lib.is_file():
+        return
+    try:
+        # dlopen of the loaded library: the same handle, and it stays mapped for the hook.
+        release = ctypes.CDLL(key).finalizePythonInterpreter
+    except (OSError, AttributeError):
+        return
+    release.restype = None
+    release.argtypes = []
+    atexit.register(release)
+    _EXIT_GUARDED.add(key)
+
+
 class RobustSlave(Fmi2Slave):
     """Common part of our slaves. Subclasses declare variables with ``declare`` and
     implement ``_apply_parameters()`` (exitInitializationMode), ``_advance(t, h)`` (one
@@ -96,6 +138,10 @@ class RobustSlave(Fmi2Slave):
         self._t_last = None
         self._t_start = 0.0
         self.last_message = ""
+        try:
+            guard_interpreter_exit(self.resources, self.MODEL_NAME)
+        except Exception:  # never fatal: the guard only protects process exit
+            pass
 
     # -- declaration ----------------------------------------------------------------
     def declare(self, kind, name, causality, variability, description, getter, setter=None,

@@ -188,3 +188,20 @@ def test_fmus_run_one_after_another_from_deleted_folders(fmus):
     rc, result, err = run_child(code)
     assert rc == 0, err[-2000:]
     assert result is not None and len(result["finals"]) == 4
+
+
+def test_python_host_exits_cleanly_without_unloading(tmp_path):
+    # pythonfmu 0.7 double-frees a static at process exit when the host never
+    # unloads the FMU library (see fmi_base.guard_interpreter_exit). The master
+    # keeps its FMU libraries loaded; before the guard every run of this scenario
+    # aborted at exit with "corrupted double-linked list".
+    import subprocess
+    import sys
+
+    from tests.compliance.subproc import ROOT
+
+    cmd = [sys.executable, "-m", "cosim.run", str(ROOT / "scenarios" / "fig8_ftc_step.toml"),
+           "-q", "-o", str(tmp_path), "--set", "experiment.stop_time=0.5", "--set", "output.plot=false"]
+    for _ in range(2):
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
