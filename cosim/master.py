@@ -118,12 +118,23 @@ class _Log:
         self.callbacks.logger = self._logger
         self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:  # formats the variadic message in C
-            from fmpy.logging import addLoggerProxy
+        self.install()
 
-            addLoggerProxy(ctypes.byref(self.callbacks))
+    def install(self) -> None:
+        """Make this the process's FMU logger.
+
+        fmpy's native logger proxy (it formats the variadic message in C) forwards
+        to one Python logger per process, the last one installed, so every run
+        installs ours again in case another fmpy user in the process took it.
+        """
+        try:
+            from fmpy.logging import addLoggerProxy
         except Exception:  # pragma: no cover - platform without the proxy
-            pass
+            return
+        # addLoggerProxy stores callbacks.logger and puts the proxy in its place:
+        # restore the Python logger first, or the proxy would forward to itself.
+        self.callbacks.logger = self._logger
+        addLoggerProxy(ctypes.byref(self.callbacks))
 
     def _log(self, env, instance, status, category, message):
         inst = instance.decode("utf-8", "replace") if instance else "?"
@@ -148,6 +159,8 @@ def _shared_log() -> _Log:
     global _LOG
     if _LOG is None:
         _LOG = _Log()
+    else:
+        _LOG.install()
     _LOG.messages.clear()
     return _LOG
 

@@ -25,21 +25,27 @@ _CALLBACKS = []
 
 def _callbacks():
     """One callback set for all instances: fmpy's logger proxy keeps a single Python
-    logger per process, so lines are routed to the instance by its name."""
+    logger per process, so lines are routed to the instance by its name. Another
+    host in the process (the master) may have installed its own logger since, so
+    ours is installed again for every new instance."""
+    from fmpy.logging import addLoggerProxy
+
     if not _CALLBACKS:
         def logger(component, instance, status, category, message):
             _LOGS.setdefault(instance.decode(), []).append(
                 (status, message.decode("utf-8", "replace")))
 
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        py_logger = fmi2CallbackLoggerTYPE(logger)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        from fmpy.logging import addLoggerProxy
-
-        addLoggerProxy(byref(cb))
-        _CALLBACKS.append(cb)
-    return _CALLBACKS[0]
+        _CALLBACKS.append((cb, py_logger))
+    cb, py_logger = _CALLBACKS[0]
+    # addLoggerProxy stores cb.logger and puts its C proxy in its place: restore
+    # the Python logger first, or the proxy would forward to itself.
+    cb.logger = py_logger
+    addLoggerProxy(byref(cb))
+    return cb
 
 
 def unpack(path):
