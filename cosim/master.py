@@ -415,6 +415,51 @@ def simulate(sc: Scenario, progress=None) -> Result:
         view_r = cur_r[:n_real]
         view_i = cur_i[:n_int]
         stop = ex.stop_time
+
+        def push_inputs(entry, n):
+            """Set one FMU's inputs at step n; (unit, function, status) on failure."""
+            (name, _, comp, _, setR, kR, vR, bR, cR, sR,
+             setI, kI, vI, bI, cI, setB, kB, vB, bB, cB, *_) = entry
+            if kR:
+                for i, j in cR:
+                    bR[i] = CUR_R[j]
+                for i, vals in sR:
+                    bR[i] = vals[n]
+                st = setR(comp, vR, kR, bR)
+                if st > 1:
+                    return name, "fmi2SetReal", st
+            if kI:
+                for i, j in cI:
+                    bI[i] = CUR_I[j]
+                st = setI(comp, vI, kI, bI)
+                if st > 1:
+                    return name, "fmi2SetInteger", st
+            if kB:
+                for i, j in cB:
+                    bB[i] = CUR_I[j]
+                st = setB(comp, vB, kB, bB)
+                if st > 1:
+                    return name, "fmi2SetBoolean", st
+            return None
+
+        def pull_outputs(entry):
+            """Get one FMU's recorded outputs; (unit, function, status) on failure."""
+            (name, _, comp, *_, getR, gkR, gvR, gbR, getI, gkI, gvI, gbI,
+             getB, gkB, gvB, gbB) = entry
+            if gkR:
+                st = getR(comp, gvR, gkR, gbR)
+                if st > 1:
+                    return name, "fmi2GetReal", st
+            if gkI:
+                st = getI(comp, gvI, gkI, gbI)
+                if st > 1:
+                    return name, "fmi2GetInteger", st
+            if gkB:
+                st = getB(comp, gvB, gkB, gbB)
+                if st > 1:
+                    return name, "fmi2GetBoolean", st
+            return None
+
         failed = None  # (unit name, function, status)
         n = 0
         for n in range(N):
@@ -424,40 +469,17 @@ def simulate(sc: Scenario, progress=None) -> Result:
                 next_ev = ev_steps.pop(0) if ev_steps else -1
             # phase 1 (Jacobi only): every FMU due takes its inputs from the last point
             if jacobi:
-                for (name, M, comp, do_step,
-                     setR, kR, vR, bR, cR, sR, setI, kI, vI, bI, cI, setB, kB, vB, bB, cB,
-                     *_) in plan:
-                    if M > 1 and n % M:
+                for entry in plan:
+                    if entry[1] > 1 and n % entry[1]:
                         continue
-                    if kR:
-                        for i, j in cR:
-                            bR[i] = CUR_R[j]
-                        for i, vals in sR:
-                            bR[i] = vals[n]
-                        st = setR(comp, vR, kR, bR)
-                        if st > 1:
-                            failed = (name, "fmi2SetReal", st)
-                            break
-                    if kI:
-                        for i, j in cI:
-                            bI[i] = CUR_I[j]
-                        st = setI(comp, vI, kI, bI)
-                        if st > 1:
-                            failed = (name, "fmi2SetInteger", st)
-                            break
-                    if kB:
-                        for i, j in cB:
-                            bB[i] = CUR_I[j]
-                        st = setB(comp, vB, kB, bB)
-                        if st > 1:
-                            failed = (name, "fmi2SetBoolean", st)
-                            break
+                    failed = push_inputs(entry, n)
+                    if failed:
+                        break
                 if failed:
                     break
             # phase 2: step (Gauss-Seidel: set inputs, step, get outputs, FMU by FMU)
-            for (name, M, comp, do_step,
-                 setR, kR, vR, bR, cR, sR, setI, kI, vI, bI, cI, setB, kB, vB, bB, cB,
-                 getR, gkR, gvR, gbR, getI, gkI, gvI, gbI, getB, gkB, gvB, gbB) in plan:
+            for entry in plan:
+                name, M, comp, do_step = entry[:4]
                 if M > 1:
                     if n % M:
                         continue
@@ -465,66 +487,26 @@ def simulate(sc: Scenario, progress=None) -> Result:
                 else:
                     hM = h
                 if not jacobi:
-                    if kR:
-                        for i, j in cR:
-                            bR[i] = CUR_R[j]
-                        for i, vals in sR:
-                            bR[i] = vals[n]
-                        st = setR(comp, vR, kR, bR)
-                        if st > 1:
-                            failed = (name, "fmi2SetReal", st)
-                            break
-                    if kI:
-                        for i, j in cI:
-                            bI[i] = CUR_I[j]
-                        st = setI(comp, vI, kI, bI)
-                        if st > 1:
-                            failed = (name, "fmi2SetInteger", st)
-                            break
-                    if kB:
-                        for i, j in cB:
-                            bB[i] = CUR_I[j]
-                        st = setB(comp, vB, kB, bB)
-                        if st > 1:
-                            failed = (name, "fmi2SetBoolean", st)
-                            break
+                    failed = push_inputs(entry, n)
+                    if failed:
+                        break
                 st = do_step(comp, t, hM, 1)
                 if st > 1:
                     failed = (name, "fmi2DoStep", st)
                     break
                 if jacobi:
                     continue
-                if gkR:
-                    st = getR(comp, gvR, gkR, gbR)
-                    if st > 1:
-                        failed = (name, "fmi2GetReal", st)
-                        break
-                if gkI:
-                    st = getI(comp, gvI, gkI, gbI)
-                    if st > 1:
-                        failed = (name, "fmi2GetInteger", st)
-                        break
-                if gkB:
-                    st = getB(comp, gvB, gkB, gbB)
-                    if st > 1:
-                        failed = (name, "fmi2GetBoolean", st)
-                        break
+                failed = pull_outputs(entry)
+                if failed:
+                    break
             if failed:
                 break
             # phase 3 (Jacobi only): outputs at t + h
             if jacobi:
-                for (name, M, comp, *_, getR, gkR, gvR, gbR, getI, gkI, gvI, gbI,
-                     getB, gkB, gvB, gbB) in plan:
-                    if M > 1 and n % M:
+                for entry in plan:
+                    if entry[1] > 1 and n % entry[1]:
                         continue
-                    for fn, fname, k, vr, buf in ((getR, "fmi2GetReal", gkR, gvR, gbR),
-                                                  (getI, "fmi2GetInteger", gkI, gvI, gbI),
-                                                  (getB, "fmi2GetBoolean", gkB, gvB, gbB)):
-                        if k:
-                            st = fn(comp, vr, k, buf)
-                            if st > 1:
-                                failed = (name, fname, st)
-                                break
+                    failed = pull_outputs(entry)
                     if failed:
                         break
                 if failed:
