@@ -20,7 +20,8 @@ Results directory (default ``results/<sweep name>``)::
     scatter_<column>.png       further columns against each dimension ([figure] scatter)
 
 Rerunning the same command skips finished runs (resume after an interruption; a run
-that raised is retried). Exit status: 0 when every run passed its checks, 1 when some
+that raised is retried). A changed dimension value or base scenario makes new runs;
+directories of runs no longer in the sweep are left alone and are not in the table. Exit status: 0 when every run passed its checks, 1 when some
 run failed or errored, 2 on bad input.
 """
 from __future__ import annotations
@@ -31,7 +32,7 @@ import sys
 import time
 from pathlib import Path
 
-from .sweep_exec import DEFAULT_RUNNER, default_workers, is_done, make_task, run_tasks
+from .sweep_exec import DEFAULT_RUNNER, Launchers, default_workers, is_done, make_task, run_tasks
 from .sweep_report import collect, plot_responses, plot_scatters, summarize, write_table
 from .sweep_spec import SweepError, SweepSpec, load_sweep
 
@@ -97,26 +98,35 @@ def run_sweep(
     when interrupted (Ctrl-C), covering the runs finished so far.
     """
     spec = sweep if isinstance(sweep, SweepSpec) else load_sweep(sweep)
-    out = Path(output) if output is not None else Path("results") / spec.name
-    runs = spec.runs()
-    if limit is not None:
-        runs = runs[:limit]
-    runs_dir = out / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    (out / "sweep.json").write_text(json.dumps(_plan(spec, runs), indent=1), encoding="utf-8")
-
-    if runner == DEFAULT_RUNNER and runs:
-        _validate_base(spec, runs[0])
-    tasks = [make_task(r, spec.base, runs_dir / r.run_id, runner, timeout) for r in runs]
-    todo = [t for t in tasks if not is_done(t)]
-    t0 = time.perf_counter()
-    interrupted = False
+    local = not (scheduler or dask_local)
+    n_launch = min(workers or default_workers(), limit or spec.n_runs()) if local else 0
+    # started first: their preloading overlaps sampling and validating the base here
+    launchers = Launchers(runner, n_launch) if local else None
     try:
-        for _ in run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local, progress=progress):
-            pass
-    except KeyboardInterrupt:
-        interrupted = True
-    wall = time.perf_counter() - t0
+        out = Path(output) if output is not None else Path("results") / spec.name
+        runs = spec.runs()
+        if limit is not None:
+            runs = runs[:limit]
+        runs_dir = out / "runs"
+        runs_dir.mkdir(parents=True, exist_ok=True)
+        (out / "sweep.json").write_text(json.dumps(_plan(spec, runs), indent=1), encoding="utf-8")
+
+        if runner == DEFAULT_RUNNER and runs:
+            _validate_base(spec, runs[0])
+        tasks = [make_task(r, spec.base, runs_dir / r.run_id, runner, timeout) for r in runs]
+        todo = [t for t in tasks if not is_done(t)]
+        t0 = time.perf_counter()
+        interrupted = False
+        try:
+            for _ in run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local, progress=progress,
+                               launchers=launchers):
+                pass
+        except KeyboardInterrupt:
+            interrupted = True
+        wall = time.perf_counter() - t0
+    finally:
+        if launchers is not None:
+            launchers.close()
 
     rows = collect(spec, runs, runs_dir)
     write_table(rows, out)

@@ -26,6 +26,7 @@ status is not "error" (errors are retried on the next invocation).
 """
 from __future__ import annotations
 
+import atexit
 import hashlib
 import importlib
 import importlib.util
@@ -143,7 +144,8 @@ def execute(task: dict) -> dict:
     t0 = time.perf_counter()
     out = Path(task["out_dir"])
     out.mkdir(parents=True, exist_ok=True)
-    (out / MARKER).unlink(missing_ok=True)
+    for stale in (MARKER, "error.txt"):  # of an earlier attempt
+        (out / stale).unlink(missing_ok=True)
     try:
         runner = resolve_runner(task["runner"])
         summary = runner(task["base"], output=str(out), quiet=True, overrides=dict(task["overrides"]))
@@ -229,6 +231,13 @@ def serve(runner: str) -> None:
                 _isolated(task)
                 code = 0
             finally:
+                # os._exit skips the interpreter's finalization (pythonfmu FMUs can
+                # corrupt the heap there) but also the atexit handlers, among them the
+                # master's removal of its extracted FMU folders: run those first.
+                try:
+                    atexit._run_exitfuncs()
+                except BaseException:  # noqa: BLE001
+                    pass
                 os._exit(code)
         os.write(proto, (json.dumps({"pid": pid}) + "\n").encode())
         _, status = os.waitpid(pid, 0)
@@ -246,6 +255,7 @@ class _Launcher:
             bufsize=0,
         )
         self._buf = b""
+        self.used = False
 
     def _message(self, timeout: float | None) -> dict | None:
         fd = self.proc.stdout.fileno()
@@ -264,6 +274,7 @@ class _Launcher:
 
     def run(self, task: dict) -> int | str:
         """Run ``task`` in a forked child; its exit code, or "timeout"."""
+        self.used = True
         self.proc.stdin.write((json.dumps(task) + "\n").encode())
         pid = self._message(None)["pid"]
         reply = self._message(task.get("timeout"))
@@ -277,6 +288,8 @@ class _Launcher:
         return reply["exit"]
 
     def close(self) -> None:
+        if not self.used:  # still preloading, perhaps: nothing to wait for
+            self.proc.kill()
         try:
             self.proc.stdin.close()
         except OSError:
@@ -367,13 +380,14 @@ def run_tasks(
     scheduler: str | None = None,
     dask_local: bool = False,
     progress: bool | None = None,
-    on_result: Callable[[dict], None] | None = None,
+    launchers: Launchers | None = None,
 ) -> Iterator[dict]:
     """Execute ``tasks`` and yield their markers as they finish (completion order).
 
     ``workers``: local processes (default all cores) or, with ``dask_local``, the
     LocalCluster's worker processes. ``scheduler``: address of a running dask scheduler.
-    ``progress``: tqdm bar (default: when stderr is a terminal).
+    ``progress``: tqdm bar (default: when stderr is a terminal). ``launchers``: started
+    ``Launchers`` to use for a local run (the caller closes them).
     """
     if progress is None:
         progress = sys.stderr.isatty()
@@ -386,12 +400,14 @@ def run_tasks(
         if scheduler or dask_local:
             source = _run_dask(tasks, workers, scheduler)
         else:
-            source = _run_local(tasks, workers)
+            source = _run_local(tasks, workers, launchers)
+        not_ok = {"check_failed": 0, "fmu_error": 0, ERROR_STATUS: 0}
         for marker in source:
             if bar is not None:
+                if marker["status"] in not_ok:
+                    not_ok[marker["status"]] += 1
+                    bar.set_postfix_str(", ".join(f"{n} {k}" for k, n in not_ok.items() if n), refresh=False)
                 bar.update(1)
-                if marker["status"] != "ok":
-                    bar.set_postfix_str(f"last {marker['run_id']}: {marker['status']}")
             yield marker
     finally:
         if bar is not None:
@@ -405,34 +421,72 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _run_local(tasks: list[dict], workers: int | None) -> Iterator[dict]:
+class Launchers:
+    """The launcher processes of a local sweep, started ahead of use.
+
+    ``Launchers(runner, n)`` starts ``n`` launchers at once so that their preloading
+    (about a second) overlaps whatever the caller does before the first run (reading
+    the sweep, validating the base scenario); ``close()`` ends them.
+    """
+
+    def __init__(self, runner: str, n: int = 0):
+        self.runner = runner
+        self._lock = threading.Lock()
+        self._all: list[_Launcher] = []
+        self._free: list[_Launcher] = []
+        if hasattr(os, "fork"):
+            for _ in range(n):
+                self._add(_Launcher(runner))
+
+    def _add(self, launcher: "_Launcher") -> None:
+        with self._lock:
+            self._all.append(launcher)
+            self._free.append(launcher)
+
+    def take(self) -> "_Launcher":
+        with self._lock:
+            if self._free:
+                return self._free.pop()
+        launcher = _Launcher(self.runner)
+        with self._lock:
+            self._all.append(launcher)
+        return launcher
+
+    def give_back(self, launcher: "_Launcher") -> None:
+        with self._lock:
+            self._free.append(launcher)
+
+    def drop(self, launcher: "_Launcher") -> None:
+        launcher.close()
+        with self._lock:
+            self._all.remove(launcher)
+
+    def close(self) -> None:
+        with self._lock:
+            launchers, self._all, self._free = self._all, [], []
+        for launcher in launchers:
+            launcher.close()
+
+
+def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | None = None) -> Iterator[dict]:
     workers = min(workers or default_workers(), max(1, len(tasks)))
     if not tasks:
         return
-    runner = tasks[0]["runner"]
-    launchers: list[_Launcher] = []
-    free: list[_Launcher] = []
-    lock = threading.Lock()
+    own = launchers is None
+    if own:
+        launchers = Launchers(tasks[0]["runner"])
 
     def one(task: dict) -> dict:
         t0 = time.perf_counter()
         if not hasattr(os, "fork"):  # pragma: no cover - Windows
             return _finish(task, _subprocess_run(task), t0)
-        with lock:
-            launcher = free.pop() if free else None
-        if launcher is None:
-            launcher = _Launcher(runner)
-            with lock:
-                launchers.append(launcher)
+        launcher = launchers.take()
         try:
             outcome = launcher.run(task)
         except (EOFError, OSError, ValueError) as exc:  # the launcher itself died
-            launcher.close()
-            with lock:
-                launchers.remove(launcher)
+            launchers.drop(launcher)
             return write_marker(task, ERROR_STATUS, _one_line(f"launcher failed: {exc}"), time.perf_counter() - t0)
-        with lock:
-            free.append(launcher)
+        launchers.give_back(launcher)
         return _finish(task, outcome, t0)
 
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="sweep")
@@ -445,8 +499,8 @@ def _run_local(tasks: list[dict], workers: int | None) -> Iterator[dict]:
     finally:
         # on an interruption start no new run; the running ones finish or die with SIGINT
         pool.shutdown(wait=True, cancel_futures=True)
-        for launcher in launchers:
-            launcher.close()
+        if own:
+            launchers.close()
 
 
 def _run_dask(tasks: list[dict], workers: int | None, scheduler: str | None) -> Iterator[dict]:
@@ -500,4 +554,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    _code = main()
+    # as in the launcher's children: skip the interpreter's finalization, where
+    # pythonfmu FMUs can corrupt the heap, after the atexit handlers
+    sys.stdout.flush()
+    sys.stderr.flush()
+    atexit._run_exitfuncs()
+    os._exit(_code)

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .sweep_exec import MARKER, SUMMARY, read_marker
+from .sweep_exec import SUMMARY, read_marker
 
 RESPONSES_PNG = "fig11_responses.png"
 SCATTER_PNG = "worst_vs_parameters.png"
@@ -425,6 +425,7 @@ def plot_scatter(spec, rows: list[dict], key: str, path: Path) -> Path | None:
         if failed.any():
             ax.scatter(x[failed], y[failed], s=9, c="tab:red", label="failed")
         ax.set_xlabel(f"{d.label} [{d.unit}]" if d.unit else d.label)
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
         ax.set_ylabel(key)
         ax.grid(True, lw=0.3)
     for ax in axes[len(dims):]:

@@ -53,6 +53,11 @@ so a changed sweep never reuses a stale result.
 
 Values: numbers, strings and booleans are passed through; for sampled and ranged
 dimensions the values are floats. ``[set]`` keys may not also be dimension targets.
+``label`` and ``unit`` (strings) of a dimension name it in figures.
+
+Two more optional tables shape the results, documented in ``cosim.sweep_report``:
+``[columns]`` (named table columns picked from each run's summary) and ``[figure]``
+(the Fig 11 panels and the scatter plots).
 """
 from __future__ import annotations
 

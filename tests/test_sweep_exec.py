@@ -1,0 +1,270 @@
+"""Sweep execution with an injected runner: process isolation, failures, resume, dask.
+
+The runner below stands in for ``cosim.run.run_file`` (same signature, same summary
+keys) so that these tests exercise the sweep machinery alone, fast. The child process
+imports this file by path (``runner = "<this file>:fake_run"``).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.sweep import main, run_sweep
+from cosim.sweep_spec import load_sweep
+
+RUNNER = f"{Path(__file__).resolve()}:fake_run"
+
+
+def fake_run(path, output=None, quiet=True, overrides=None):
+    """A deterministic stand-in for the master: x(t) = a (1 - exp(-t)) against [0.9a, 1.1a]."""
+    ov = dict(overrides or {})
+    a = float(ov.get("signal.ref.amplitude", 0.1))
+    gain = float(ov.get("fmu.plant.parameters.gain", 1.0))
+    mode = ov.get("fake.mode", "ok")
+    if mode == "raise":
+        raise ValueError("fmu.plant.parameters.gain: bad value in the fake runner")
+    if mode == "crash":
+        os._exit(3)  # the process dies without a word, as an aborting FMU would
+    if mode == "sleep":
+        time.sleep(0.8)
+    # the master's process: record our pid so the test can check one process per run
+    t = np.linspace(0.0, 5.0, 51)
+    x = gain * a * (1.0 - np.exp(-2.0 * t))
+    lo, hi = 0.9 * a * (1.0 - np.exp(-1.0 * t)), 1.1 * a * (1.0 - np.exp(-4.0 * t))
+    viol = float(np.max(np.maximum(np.maximum(lo - x, x - hi), 0.0)))
+    passed = viol <= 1e-3
+    out = Path(output)
+    with open(out / "results.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time", "plant.x", "env.lower", "env.upper"])
+        w.writerows(zip(t, x, lo, hi))
+    summary = {
+        "status": "ok" if passed else "check_failed",
+        "checks": [{"kind": "envelope", "variable": "plant.x", "passed": passed, "max_violation_mm": 1e3 * viol}],
+        "metrics": {"plant.x": {"final": float(x[-1]), "max_abs": float(np.max(np.abs(x)))},
+                    "wall_time_s": 0.01, "pid": os.getpid()},
+    }
+    (out / "summary.json").write_text(json.dumps(summary))
+    return summary
+
+
+def write_sweep(tmp_path, extra="", gains=(1.0, 1.05, 1.5)):
+    (tmp_path / "base.toml").write_text("# the fake runner ignores the base\n", encoding="utf-8")
+    body = f"""
+    base = "base.toml"
+    name = "fake"
+    [dimension.amp]
+    target = "signal.ref.amplitude"
+    values = [0.05, 0.1]
+    [dimension.gain]
+    target = "fmu.plant.parameters.gain"
+    values = {list(gains)}
+    [columns]
+    max_violation_mm = "checks/kind=envelope/max_violation_mm"
+    max_x = "metrics/plant.x/max_abs"
+    [figure]
+    worst = "max_violation_mm"
+    [[figure.panel]]
+    variable = "plant.x"
+    label = "x [mm]"
+    scale = 1000.0
+    envelope = ["env.lower", "env.upper"]  # recorded bounds
+    """
+    path = tmp_path / "sweep.toml"
+    path.write_text(textwrap.dedent(body) + textwrap.dedent(extra), encoding="utf-8")
+    return path
+
+
+def read_csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_local_pool_table_summary_figures(tmp_path):
+    out = tmp_path / "res"
+    s = run_sweep(write_sweep(tmp_path), output=out, workers=2, runner=RUNNER, progress=False)
+    assert (s["runs"], s["passed"], s["failed"], s["errored"]) == (6, 4, 2, 0)
+    rows = read_csv(out / "runs.csv")
+    assert [r["index"] for r in rows] == [str(i) for i in range(6)]
+    assert [(float(r["amp"]), float(r["gain"])) for r in rows] == [
+        (a, g) for a in (0.05, 0.1) for g in (1.0, 1.05, 1.5)
+    ]
+    # gain 1.5 overshoots the 1.1 a upper bound: 0.4 a at the end, minus what hi lacks
+    for r in rows:
+        a, g = float(r["amp"]), float(r["gain"])
+        assert r["status"] == ("check_failed" if g == 1.5 else "ok")
+        assert r["passed"] == ("0" if g == 1.5 else "1")
+        assert float(r["max_x"]) == pytest.approx(g * a * (1 - np.exp(-10.0)), rel=1e-12)
+        assert r["check.0.envelope.plant.x"] == ("0" if g == 1.5 else "1")
+    worst = s["worst"][0]
+    assert worst["gain"] == 1.5 and worst["amp"] == 0.1 and worst["status"] == "check_failed"
+    assert s["max"]["max_violation_mm"] == pytest.approx(float(worst["max_violation_mm"]))
+    # one process per run: six distinct master pids
+    assert len({r["metric.pid"] for r in rows}) == 6
+    assert sorted(s["figures"]) == ["fig11_responses.png", "worst_vs_parameters.png"]
+    assert (out / "fig11_responses.png").stat().st_size > 10_000
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out / "runs.parquet")
+    assert table.num_rows == 6 and table.column("max_violation_mm").to_pylist() == [
+        float(r["max_violation_mm"]) for r in rows
+    ]
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["passed"] == 4 and on_disk["worst_by"] == "max_violation_mm"
+
+
+def test_results_are_deterministic(tmp_path):
+    a = run_sweep(write_sweep(tmp_path), output=tmp_path / "a", workers=2, runner=RUNNER, progress=False, figures=False)
+    b = run_sweep(write_sweep(tmp_path), output=tmp_path / "b", workers=1, runner=RUNNER, progress=False, figures=False)
+    cols = lambda p: [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(p)]
+    assert cols(tmp_path / "a" / "runs.csv") == cols(tmp_path / "b" / "runs.csv")
+    assert a["worst"] == b["worst"]
+
+
+def test_failures_are_recorded_and_do_not_stop_the_sweep(tmp_path):
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["ok", "raise", "crash"]
+    """
+    out = tmp_path / "res"
+    s = run_sweep(write_sweep(tmp_path, extra, gains=(1.0,)), output=out, workers=2, runner=RUNNER, progress=False)
+    rows = read_csv(out / "runs.csv")
+    assert [r["status"] for r in rows] == ["ok", "error", "error"] * 2
+    assert s["errored"] == 4 and s["passed"] == 2
+    assert rows[1]["error"] == "ValueError: fmu.plant.parameters.gain: bad value in the fake runner"
+    assert rows[2]["error"] == "worker process died with exit code 3"
+    assert "Traceback" in (out / "runs" / rows[1]["run_id"] / "error.txt").read_text()
+
+
+def test_resume_skips_finished_runs_and_reruns_changed_ones(tmp_path):
+    path = write_sweep(tmp_path)
+    out = tmp_path / "res"
+    first = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, limit=4, figures=False)
+    assert (first["executed"], first["runs"]) == (4, 4)
+    pids = {r["run_id"]: r["metric.pid"] for r in read_csv(out / "runs.csv")}
+    # "interrupted" after 4 runs: the full sweep runs only the 2 missing ones
+    again = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    assert (again["executed"], again["skipped_finished"], again["runs"]) == (2, 4, 6)
+    rows = read_csv(out / "runs.csv")
+    assert all(pids[r["run_id"]] == r["metric.pid"] for r in rows if r["run_id"] in pids)
+    # a changed parameter value is a different run (new id); the base scenario text counts too
+    changed = run_sweep(write_sweep(tmp_path, gains=(1.0, 1.05, 1.6)), output=out, workers=2, runner=RUNNER,
+                        progress=False, figures=False)
+    assert changed["executed"] == 2
+    (tmp_path / "base.toml").write_text("# edited\n")
+    assert run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)["executed"] == 6
+
+
+def test_errored_runs_are_retried(tmp_path):
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["ok", "raise"]
+    """
+    path = write_sweep(tmp_path, extra, gains=(1.0,))
+    out = tmp_path / "res"
+    assert run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False)["executed"] == 4
+    assert run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False)["executed"] == 2
+
+
+def test_ctrl_c_keeps_finished_runs_and_the_rerun_resumes(tmp_path):
+    extra = """
+    [set]
+    "fake.mode" = "sleep"
+    """
+    path = write_sweep(tmp_path, extra)
+    out = tmp_path / "res"
+    cmd = [sys.executable, "-m", "cosim.sweep", str(path), "-o", str(out), "-j", "1", "--runner", RUNNER, "-q"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(list((out / "runs").glob("*/summary.json"))) < 2:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground process group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "interrupted: finished runs are kept; rerun the same command to resume"
+    rows = read_csv(out / "runs.csv")
+    done = [r for r in rows if r["status"] in ("ok", "check_failed")]
+    assert 2 <= len(done) < 6 and all(r["status"] in ("ok", "check_failed", "error", "missing") for r in rows)
+    again = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    assert again["executed"] == 6 - len(done) and again["runs"] == 6 and again["errored"] == 0
+
+
+def test_timeout_kills_a_run(tmp_path):
+    spec = load_sweep(write_sweep(tmp_path, gains=(1.0,)))
+    slow = str(tmp_path / "slow.py")
+    Path(slow).write_text("import time\ndef run(path, output=None, quiet=True, overrides=None):\n    time.sleep(30)\n")
+    s = run_sweep(spec, output=tmp_path / "res", workers=2, runner=f"{slow}:run", timeout=1.0, progress=False)
+    assert s["errored"] == 2 and all(e["error"] == "timeout after 1.0 s" for e in s["errors"])
+
+
+def test_cli_exit_status(tmp_path, capsys):
+    args = [str(write_sweep(tmp_path)), "--output", str(tmp_path / "res"), "--runner", RUNNER, "--quiet"]
+    code = main(args + ["--workers", "2"])
+    text = capsys.readouterr().out
+    assert code == 1  # the gain 1.5 runs fail
+    assert text.startswith("fake: 6 runs, 4 passed, 2 failed, 0 errored, 0 missing")
+    assert main(args + ["--workers", "0"]) == 2
+
+
+@pytest.mark.slow
+def test_dask_cluster_matches_the_local_pool(tmp_path):
+    from distributed import LocalCluster
+
+    path = write_sweep(tmp_path)
+    local = run_sweep(path, output=tmp_path / "local", workers=2, runner=RUNNER, progress=False, figures=False)
+    strip = lambda p: [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(p)]
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        dask = run_sweep(path, output=tmp_path / "dask", scheduler=cluster.scheduler_address, runner=RUNNER,
+                         progress=False, figures=False)
+    assert strip(tmp_path / "dask" / "runs.csv") == strip(tmp_path / "local" / "runs.csv")
+    assert dask["passed"] == local["passed"] == 4 and dask["executed"] == 6
+    # the tasks ran in subprocesses of the dask workers: one process per run
+    assert len({r["metric.pid"] for r in read_csv(tmp_path / "dask" / "runs.csv")}) == 6
+    # the dask path copies every file of the run directory back
+    rid = read_csv(tmp_path / "dask" / "runs.csv")[0]["run_id"]
+    assert sorted(p.name for p in (tmp_path / "dask" / "runs" / rid).iterdir()) == [
+        "results.csv", "summary.json", "sweep_run.json"
+    ]
+    # resumed from the dask results by the local pool: nothing to do
+    again = run_sweep(path, output=tmp_path / "dask", workers=2, runner=RUNNER, progress=False, figures=False)
+    assert again["executed"] == 0
+
+
+@pytest.mark.slow
+def test_dask_local_records_failures(tmp_path):
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["ok", "raise", "crash"]
+    """
+    out = tmp_path / "res"
+    s = run_sweep(write_sweep(tmp_path, extra, gains=(1.0,)), output=out, workers=2, dask_local=True, runner=RUNNER,
+                  progress=False, figures=False)
+    rows = read_csv(out / "runs.csv")
+    assert [r["status"] for r in rows] == ["ok", "error", "error"] * 2
+    assert rows[1]["error"] == "ValueError: fmu.plant.parameters.gain: bad value in the fake runner"
+    assert rows[2]["error"].startswith("worker process died with exit code 3")
+    assert s["passed"] == 2
+
+
+@pytest.mark.slow
+def test_bad_scheduler_is_a_one_line_error(tmp_path):
+    import dask
+
+    from cosim.sweep_spec import SweepError
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}), pytest.raises(SweepError, match=r"^--scheduler tcp://127.0.0.1:9: cannot connect"):
+        run_sweep(write_sweep(tmp_path), output=tmp_path / "res", scheduler="tcp://127.0.0.1:9", runner=RUNNER,
+                  progress=False)

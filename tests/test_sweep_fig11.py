@@ -1,0 +1,153 @@
+"""The shipped Fig 11 sweeps: their definition, and reduced versions run through the master.
+
+The reduced sweeps keep the shipped files' base scenarios, Table 1 sampling, columns and
+checks and cut the grid to the corners that decide the outcome (150 mm step, the
+extreme loads and stiffnesses, full leakage), so that they fit CI.
+"""
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+
+import pytest
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from model.params import RANGES
+
+from cosim.sweep_spec import load_sweep
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+SWEEPS = ("fig11_ftc_sweep.toml", "fig11_normal_sweep.toml")
+TABLE1 = ("tau_m", "K_m", "C", "m_rod", "f", "K_a", "K_b")
+
+
+@pytest.mark.parametrize("name", SWEEPS)
+def test_shipped_sweeps_cover_fig11_and_table1(name):
+    spec = load_sweep(SCENARIOS / name)
+    assert spec.n_runs() == len(spec.runs()) == 243
+    dims = {d.name: d for d in spec.dimensions}
+    assert dims["step"].values == (0.05, 0.10, 0.15)
+    assert dims["m_L"].values == (0.0, 150.0, 300.0)
+    assert dims["k"].values == (0.0, 65e3, 130e3)
+    assert dims["K_i"].values == (0.0, 1.2e-11, 2.4e-11)
+    assert dims["K_i"].targets == ("signal.leak.end_value",)
+    for p in TABLE1:
+        assert dims[p].sampled and dims[p].bounds == RANGES[p], p
+        assert dims[p].targets == (f"fmu.plant.parameters.{p}",)
+    runs = spec.runs()
+    for p in TABLE1:
+        lo, hi = RANGES[p]
+        assert all(lo <= r.values[p] <= hi for r in runs)
+
+
+def test_both_sweeps_run_the_same_plants():
+    ftc, normal = (load_sweep(SCENARIOS / n).runs() for n in SWEEPS)
+    assert [r.values for r in ftc] == [r.values for r in normal]
+    base_ftc = tomllib.loads((SCENARIOS / "fig11_base_ftc.toml").read_text())
+    base_n = tomllib.loads((SCENARIOS / "fig11_base_normal.toml").read_text())
+    assert base_ftc["fmu"]["ctrl"]["source"] == "QFT_FTC" and base_n["fmu"]["ctrl"]["source"] == "QFT_N"
+    base_n["fmu"]["ctrl"]["source"] = "QFT_FTC"
+    assert base_n == base_ftc  # nothing else differs
+    leak = base_ftc["signal"]["leak"]
+    assert (leak["kind"], leak["start_value"], leak["t_start"], leak["t_end"]) == ("ramp", 0.0, 0.0, 5.0)
+    assert base_ftc["experiment"]["stop_time"] == 20.0
+    assert base_ftc["check"][0]["tolerance"] == 1e-3
+
+
+def reduced(tmp_path, name, grid: dict, n: int = 1) -> Path:
+    """The shipped sweep ``name`` with its grid values replaced and ``n`` samples per combo."""
+    text = (SCENARIOS / name).read_text()
+    data = tomllib.loads(text)
+    lines = [f'base = "{(SCENARIOS / data["base"]).as_posix()}"', f'name = "{data["name"]}_reduced"', "[set]"]
+    lines += [f"{_toml(k)} = {_toml(v)}" for k, v in data.get("set", {}).items()]
+    for dim, table in data["dimension"].items():
+        lines.append(f"[dimension.{dim}]")
+        table = dict(table)
+        if dim in grid:
+            table["values"] = grid[dim]
+        for k, v in table.items():
+            lines.append(f"{k} = {_toml(v)}")
+    sample = dict(data["sample"], n=n)
+    lines.append("[sample]")
+    lines += [f"{k} = {_toml(v)}" for k, v in sample.items()]
+    lines.append("[columns]")
+    lines += [f"{k} = {_toml(v)}" for k, v in data["columns"].items()]
+    path = tmp_path / name
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _toml(v):
+    if isinstance(v, str):
+        return '"' + v + '"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return repr(v)
+
+
+def rows_of(out: Path) -> list[dict]:
+    with open(out / "runs.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.slow
+def test_reduced_ftc_sweep_inside_envelope_and_leakage_8_6(tmp_path):
+    from cosim.sweep import run_sweep
+
+    grid = {"step": [0.15], "m_L": [0.0, 300.0], "k": [0.0, 130e3], "K_i": [2.4e-11]}
+    s = run_sweep(reduced(tmp_path, "fig11_ftc_sweep.toml", grid), output=tmp_path / "ftc", progress=False,
+                  figures=False)
+    rows = rows_of(tmp_path / "ftc")
+    assert len(rows) == 4 and s["errored"] == 0
+    # every G_FTC run inside the envelope at the 1 mm tolerance
+    assert s["passed"] == 4, [(r["run_id"], r["max_violation_mm"]) for r in rows]
+    assert all(float(r["max_violation_mm"]) <= 1.0 for r in rows)
+    # the largest leakage: 150 mm held against 130 kN/m with no load, 8.6 +- 0.2 L/min
+    worst = max(rows, key=lambda r: float(r["max_leak_lpm"]))
+    assert (float(worst["m_L"]), float(worst["k"])) == (0.0, 130e3)
+    assert float(worst["max_leak_lpm"]) == pytest.approx(8.6, abs=0.2)
+    # without stiffness the leak needs no holding pressure: far less flow
+    assert all(float(r["max_leak_lpm"]) < 4.0 for r in rows if float(r["k"]) == 0.0)
+
+
+@pytest.mark.slow
+def test_reduced_normal_sweep_fails_with_stiffness_and_leakage(tmp_path):
+    from cosim.sweep import run_sweep
+
+    grid = {"step": [0.15], "m_L": [0.0], "k": [0.0, 130e3], "K_i": [0.0, 2.4e-11]}
+    s = run_sweep(reduced(tmp_path, "fig11_normal_sweep.toml", grid), output=tmp_path / "n", progress=False,
+                  figures=False)
+    rows = rows_of(tmp_path / "n")
+    assert len(rows) == 4 and s["errored"] == 0
+    by = {(float(r["k"]), float(r["K_i"])): r for r in rows}
+    # no leakage: G_N inside the envelope (article Figs 7/8), with or without stiffness
+    assert by[(0.0, 0.0)]["passed"] == by[(130e3, 0.0)]["passed"] == "1"
+    # stiffness and leakage: the type-0 loop settles far short (MODEL.md: 24-36 mm at 100 mm)
+    bad = by[(130e3, 2.4e-11)]
+    assert bad["passed"] == "0" and bad["status"] == "check_failed"
+    assert float(bad["max_violation_mm"]) > 20.0 and float(bad["final_error_mm"]) < -20.0
+    # (k = 0 with leakage also fails, by some 2 mm: gravity M g needs a holding pressure)
+
+
+def test_bad_target_fails_before_any_run(tmp_path):
+    import subprocess
+
+    path = tmp_path / "bad.toml"
+    path.write_text(
+        f'base = "{(SCENARIOS / "fig11_base_ftc.toml").as_posix()}"\n'
+        '[dimension.m]\ntarget = "fmu.plant.parameters.m_LL"\nvalues = [0.0, 150.0]\n'
+    )
+    proc = subprocess.run([sys.executable, "-m", "cosim.sweep", str(path), "-o", str(tmp_path / "res")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: bad.toml: run 00000-")
+    assert "parameters.m_LL: no such variable" in lines[0]
+    assert not list((tmp_path / "res" / "runs").glob("*"))

@@ -1,0 +1,162 @@
+"""Sweep files: parsing, grids, levels, seeded samples, how dimensions combine."""
+from __future__ import annotations
+
+import itertools
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from cosim.sweep_spec import SweepError, load_sweep, run_id
+
+
+def write(tmp_path, body, base="base.toml"):
+    (tmp_path / "base.toml").write_text('[fmu.plant]\nsource = "EHA"\n', encoding="utf-8")
+    path = tmp_path / "sweep.toml"
+    path.write_text(f'base = "{base}"\n' + textwrap.dedent(body), encoding="utf-8")
+    return path
+
+
+GRID = """
+[set]
+"check.0.tolerance" = 1e-3
+[dimension.step]
+target = "signal.ref.amplitude"
+values = [0.05, 0.10, 0.15]
+[dimension.k]
+targets = ["fmu.plant.parameters.k"]
+range = [0.0, 130e3]
+levels = 3
+"""
+
+SAMPLED = GRID + """
+[dimension.tau_m]
+target = "fmu.plant.parameters.tau_m"
+range = [2.3, 4.0]
+sample = true
+[dimension.C]
+target = "fmu.plant.parameters.C"
+range = [2.2e-12, 7.03e-12]
+sample = true
+spacing = "log"
+[sample]
+method = "lhs"
+n = 4
+seed = 7
+"""
+
+
+def test_full_factorial_order_and_overrides(tmp_path):
+    spec = load_sweep(write(tmp_path, GRID))
+    runs = spec.runs()
+    assert spec.n_runs() == len(runs) == 9
+    expected = list(itertools.product([0.05, 0.10, 0.15], [0.0, 65e3, 130e3]))
+    assert [(r.values["step"], r.values["k"]) for r in runs] == expected  # first dim slowest
+    assert runs[4].overrides == {
+        "check.0.tolerance": 1e-3,
+        "signal.ref.amplitude": 0.10,
+        "fmu.plant.parameters.k": 65e3,
+    }
+    assert [r.index for r in runs] == list(range(9))
+    assert len({r.run_id for r in runs}) == 9
+    assert runs[4].run_id == run_id(4, runs[4].overrides)
+    assert runs[4].run_id.startswith("00004-")
+
+
+def test_lhs_spread_is_stratified_and_reproducible(tmp_path):
+    spec = load_sweep(write(tmp_path, SAMPLED))
+    runs = spec.runs()
+    assert len(runs) == spec.n_runs() == 9 * 4
+    # grid combination major, sample minor: each combo has 4 consecutive runs
+    for i, combo in enumerate(itertools.product([0.05, 0.10, 0.15], [0.0, 65e3, 130e3])):
+        assert {(r.values["step"], r.values["k"]) for r in runs[4 * i : 4 * i + 4]} == {combo}
+    tau = np.array([r.values["tau_m"] for r in runs])
+    C = np.array([r.values["C"] for r in runs])
+    # one Latin hypercube of 36 points: exactly one point per 1/36 stratum
+    u_tau = (tau - 2.3) / (4.0 - 2.3)
+    u_C = np.log(C / 2.2e-12) / np.log(7.03e-12 / 2.2e-12)
+    for u in (u_tau, u_C):
+        assert sorted(np.floor(u * 36).astype(int)) == list(range(36))
+    again = load_sweep(write(tmp_path, SAMPLED)).runs()
+    assert [r.run_id for r in again] == [r.run_id for r in runs]
+    assert [r.values for r in again] == [r.values for r in runs]
+    other = load_sweep(write(tmp_path, SAMPLED.replace("seed = 7", "seed = 8"))).runs()
+    assert other[0].values["tau_m"] != runs[0].values["tau_m"]
+
+
+def test_cross_pairing_reuses_the_design(tmp_path):
+    spec = load_sweep(write(tmp_path, SAMPLED + 'pairing = "cross"\n'))
+    runs = spec.runs()
+    assert len(runs) == 36
+    first = [r.values["tau_m"] for r in runs[:4]]
+    for i in range(9):
+        assert [r.values["tau_m"] for r in runs[4 * i : 4 * i + 4]] == first
+    u = (np.array(first) - 2.3) / 1.7
+    assert sorted(np.floor(u * 4).astype(int)) == [0, 1, 2, 3]
+
+
+def test_random_method_in_range(tmp_path):
+    spec = load_sweep(write(tmp_path, SAMPLED.replace('"lhs"', '"random"')))
+    tau = [r.values["tau_m"] for r in spec.runs()]
+    assert all(2.3 <= t <= 4.0 for t in tau) and len(set(tau)) == 36
+
+
+def test_only_sampled_dimensions(tmp_path):
+    body = """
+[dimension.f]
+target = "fmu.plant.parameters.f"
+range = [600.0, 1200.0]
+sample = true
+[sample]
+n = 5
+seed = 1
+"""
+    runs = load_sweep(write(tmp_path, body)).runs()
+    assert len(runs) == 5 and all(600 <= r.values["f"] <= 1200 for r in runs)
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ("[dimension.a]\nvalues = [1]\n", "dimension.a: give exactly one of 'target' or 'targets'"),
+        ('[dimension.a]\ntarget = "x.y"\n', "dimension.a: give 'values' or a 'range'"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [2, 1]\nlevels = 2\n', "dimension.a.range: lo 2.0 > hi 1.0"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\n', "dimension.a.levels must be an integer >= 1"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n', "sample: dimensions with sample = true need"),
+        ('[dimension.a]\ntarget = "x.y"\nvalues = [1]\nstep = 2\n', "dimension.a.step: unknown key"),
+        ('[dimension.a]\ntarget = "x.y"\nvalues = [1]\n[dimension.b]\ntarget = "x.y"\nvalues = [2]\n',
+         "dimension.b: target 'x.y' is also varied by dimension.a"),
+        ('[set]\n"x.y" = 1\n[dimension.a]\ntarget = "x.y"\nvalues = [1]\n', "target 'x.y' is also fixed in [set]"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n[sample]\nn = 3\n',
+         "sample.seed must be a non-negative integer"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n[sample]\nn = 3\nseed = 1\nmethod = "sobol"\n',
+         "sample.method must be one of"),
+        ('[dimension.a]\ntarget = "nodot"\nvalues = [1]\n', "dimension.a.target: expected dotted override key"),
+        ("stop = 3\n[dimension.a]\ntarget = 'x.y'\nvalues = [1]\n", "stop: unknown top-level key"),
+    ],
+)
+def test_bad_sweep_files_give_one_line_errors(tmp_path, body, message):
+    with pytest.raises(SweepError) as err:
+        load_sweep(write(tmp_path, body))
+    assert message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_missing_base_and_cli_error_is_one_line(tmp_path):
+    path = write(tmp_path, GRID, base="nope.toml")
+    with pytest.raises(SweepError, match="base: scenario file 'nope.toml' not found"):
+        load_sweep(path)
+    proc = subprocess.run([sys.executable, "-m", "cosim.sweep", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == ["error: base: scenario file 'nope.toml' not found next to sweep.toml"]
+
+
+def test_list_prints_runs(tmp_path):
+    path = write(tmp_path, GRID)
+    proc = subprocess.run([sys.executable, "-m", "cosim.sweep", str(path), "--list"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert lines[-1] == "9 runs (of 9)"
+    assert lines[0].startswith("00000-") and "step=0.05, k=0" in lines[0]
