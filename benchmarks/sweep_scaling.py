@@ -13,6 +13,11 @@ time x workers / runs minus the master's own ``simulate()`` time per run
 (``metrics.wall_time_s`` of its summary), split into what the run's process adds
 (loading the scenario, writing results.csv) and what launching and collecting adds.
 Other jobs on the machine share the cores: compare only numbers of one invocation.
+
+For scale it also measures the machine's own ceiling: the same pure-Python CPU loop
+in 1 process and in N processes at once (no I/O, nothing shared), whose speedup is
+the best any process-parallel sweep can reach on these cores (virtual CPUs that share
+a physical core or its caches give well under N).
 """
 from __future__ import annotations
 
@@ -71,6 +76,23 @@ def one(sweep: Path, out: Path, workers: int) -> tuple[float, list[dict]]:
         return wall, list(csv.DictReader(fh))
 
 
+_BURN = "import time\nt = time.perf_counter()\nx = 0\nfor i in range(6_000_000):\n    x += i * i\n"
+
+
+def cpu_ceiling(workers: int, repeat: int = 3) -> float:
+    """Speedup of ``workers`` independent CPU-bound processes over one, best of ``repeat``."""
+    def batch(n: int) -> float:
+        t0 = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", _BURN]) for _ in range(n)]
+        for p in procs:
+            p.wait()
+        return time.perf_counter() - t0
+
+    one_ = min(batch(1) for _ in range(repeat))
+    many = min(batch(workers) for _ in range(repeat))
+    return workers * one_ / many
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--stop-time", type=float, default=20.0, help="seconds simulated per run (default 20, as in Fig 11)")
@@ -108,7 +130,10 @@ def main() -> None:
                 f"the run's process {child - own:.3f} s, launching and collecting {per_run - child:.3f} s)"
             )
         speedup = best[1][0] / best[args.workers][0]
+        ceiling = cpu_ceiling(args.workers)
         print(f"speedup {speedup:.2f}x on {args.workers} workers (target >= 1.8x on 2 cores)")
+        print(f"machine ceiling: {args.workers} independent CPU-bound processes run {ceiling:.2f}x "
+              f"as fast as one; the sweep reaches {speedup / ceiling:.0%} of it")
         print(f"load average after: {os.getloadavg()[0]:.2f} (other jobs on the machine skew both sides)")
     finally:
         if not args.keep:
