@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import math
 import sys
 import time
 from pathlib import Path
@@ -148,7 +147,6 @@ def bench_floor(stop):
     t_grid = np.arange(N + 1) * H
     r = [ref(t) for t in t_grid]
     k = [leak(t) for t in t_grid]
-    rec = np.zeros((N + 1, 8))
     p_get(cp, p_out_vr, 3, p_out)
     t0 = time.perf_counter()
     for n in range(N):

@@ -474,7 +474,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     try:
         t0 = time.perf_counter()
-        res = design(out=a.out)
+        design(out=a.out)
     except (ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -32,7 +32,7 @@ import numpy as np
 from . import batchlti as bl
 from . import designs
 from .discrete import tustin
-from .uncertainty import PlantSet, design_set
+from .uncertainty import PlantSet
 
 #: Default analysis grid [rad/s].
 W_DEFAULT = np.logspace(-2, 3, 301)

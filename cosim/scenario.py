@@ -345,20 +345,26 @@ _CHECK = {
 }
 
 
-def load(path, overrides: dict | None = None) -> Scenario:
-    """Read, override and validate a scenario file; raises ScenarioError."""
-    path = Path(path)
-    ctx = _Ctx(path.name)
+def read_toml(path: Path, what: str = "scenario file", error: type = None) -> dict:
+    """The TOML table of ``path``; a missing, unreadable or malformed file raises
+    ``error`` (default ScenarioError) with one line naming it."""
+    error = error or ScenarioError
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
+        raise error(f"{path}: no such {what}") from None
     except OSError as e:
-        raise ScenarioError(f"{path}: cannot read ({e.strerror})") from None
+        raise error(f"{path}: cannot read ({e.strerror})") from None
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path.name}: invalid TOML: {e}") from None
+        raise error(f"{path.name}: invalid TOML: {e}") from None
+
+
+def load(path, overrides: dict | None = None) -> Scenario:
+    """Read, override and validate a scenario file; raises ScenarioError."""
+    path = Path(path)
+    raw = read_toml(path)
     for key, value in (overrides or {}).items():
         apply_override(raw, str(key), value, label=f"{path.name}: override")
     return from_dict(raw, path)

@@ -65,14 +65,8 @@ import hashlib
 import itertools
 import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 import numpy as np
 
@@ -382,15 +376,7 @@ def _flatten(table: dict, prefix: str = "") -> dict:
 
 def load_sweep(path) -> SweepSpec:
     """Read and validate a sweep file; raise SweepError (one line) on bad input."""
+    from .scenario import read_toml
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SweepError(f"sweep file {str(path)!r} not found") from None
-    except OSError as exc:
-        raise SweepError(f"cannot read sweep file {str(path)!r}: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path.name}: invalid TOML: {exc}") from None
-    return parse_sweep(data, path)
+    return parse_sweep(read_toml(path, "sweep file", SweepError), path)
