@@ -269,8 +269,10 @@ class EHAPlant:
             y = yhi
             remaining *= 1.0 - hi
             if remaining <= 1e-12 * h:
-                break
-        return self._clamp(y)
+                return self._clamp(y)
+        # Chattering (p_hys = 0 at p_L = 0, say): finish the sub-step in the mode
+        # reached rather than drop the remaining time.
+        return self._clamp(self._rk4(y, remaining, u_sat, self.side, self.extending))
 
     def _clamp(self, y):
         x, v, pa, pb, w = y

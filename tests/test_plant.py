@@ -130,3 +130,21 @@ def test_cavitation_clamps_pressure_at_zero():
         flagged |= plant.cavitation
         assert plant.p_a >= 0.0 and plant.p_b >= 0.0
     assert flagged and plant.cavitation_count > 0
+
+
+@pytest.mark.parametrize("makeup", ["charge", "ratio"])
+def test_ideal_sign_logic_without_hysteresis(makeup):
+    # p_hys = 0 is the article's ideal V2 logic; the loop must still hold the step
+    # and the integrator must not lose time where the mode chatters.
+    p = NOMINAL.replace(p_hys=0.0, makeup=makeup)
+    res = simulate("FTC", p, T=20.0, r=0.1)
+    assert res.t[-1] == pytest.approx(20.0, abs=1e-12)
+    assert res.x_p[-1] == pytest.approx(0.1, abs=2e-4)
+    a, b = EHAPlant(p), EHAPlant(p)
+    a.set_inputs(u=0.5)
+    b.set_inputs(u=0.5)
+    for _ in range(2000):
+        a.advance(1e-3)
+    for _ in range(200):
+        b.advance(1e-2)
+    assert a.t == pytest.approx(2.0, abs=1e-9) and abs(a.x_p - b.x_p) < 1e-8
