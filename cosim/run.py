@@ -181,9 +181,9 @@ def main(argv: list[str] | None = None) -> int:
         line.append(f"{m['wall_time_s']:.2f} s wall, real-time factor {m['real_time_factor']:.1f}"
                     if m["real_time_factor"] else f"{m['wall_time_s']:.2f} s wall")
         print("; ".join(line))
-        if summary["error"]:
-            print(f"FMU error: {summary['error']}", file=sys.stderr)
         print(f"results in {summary['output_directory']}")
+    if summary["error"]:  # an error is not chatter: also under --quiet
+        print(f"FMU error: {summary['error']}", file=sys.stderr)
     return code
 
 

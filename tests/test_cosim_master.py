@@ -182,11 +182,13 @@ set = { "g.offset" = -1.0 }
 
 
 @pytest.mark.parametrize("fatal", [False, True])
-def test_fmu_failure_keeps_results_and_exits_3(tmp_path, fmus, fatal):
+def test_fmu_failure_keeps_results_and_exits_3(tmp_path, fmus, fatal, capsys):
     lag_params = "T = 0.5, fail_time = 0.5" + (", fail_fatal = true" if fatal else "")
     path = write_scenario(tmp_path, scenario(lag_params=lag_params), **fmus)
     code = main([str(path), "-q", "-o", str(tmp_path / "out")])
     assert code == 3
+    err = capsys.readouterr().err.strip().splitlines()  # said even under --quiet
+    assert len(err) == 1 and err[0].startswith("FMU error: lag: fmi2DoStep returned")
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["status"] == "fmu_error"
     status = "Fatal" if fatal else "Discard"
