@@ -86,14 +86,18 @@ def test_state_round_trip_is_bit_identical():
     assert b.get_state() == after
 
 
+def _fine_and_coarse(p, u, T):
+    """The plant after T [s] at constant u, stepped at 1 ms and at 10 ms outer steps."""
+    fine, coarse = EHAPlant(p, u=u), EHAPlant(p, u=u)
+    for _ in range(round(T / 1e-3)):
+        fine.advance(1e-3)
+    for _ in range(round(T / 1e-2)):
+        coarse.advance(1e-2)
+    return fine, coarse
+
+
 def test_outer_step_split_does_not_change_result_beyond_integration_error():
-    a, b = EHAPlant(NOMINAL), EHAPlant(NOMINAL)
-    a.set_inputs(u=1.5)
-    b.set_inputs(u=1.5)
-    for _ in range(1000):
-        a.advance(1e-3)
-    for _ in range(100):
-        b.advance(1e-2)
+    a, b = _fine_and_coarse(NOMINAL, 1.5, 1.0)
     assert abs(a.x_p - b.x_p) < 1e-9
 
 
@@ -140,11 +144,5 @@ def test_ideal_sign_logic_without_hysteresis(makeup):
     res = simulate("FTC", p, T=20.0, r=0.1)
     assert res.t[-1] == pytest.approx(20.0, abs=1e-12)
     assert res.x_p[-1] == pytest.approx(0.1, abs=2e-4)
-    a, b = EHAPlant(p), EHAPlant(p)
-    a.set_inputs(u=0.5)
-    b.set_inputs(u=0.5)
-    for _ in range(2000):
-        a.advance(1e-3)
-    for _ in range(200):
-        b.advance(1e-2)
+    a, b = _fine_and_coarse(p, 0.5, 2.0)
     assert a.t == pytest.approx(2.0, abs=1e-9) and abs(a.x_p - b.x_p) < 1e-8
