@@ -131,14 +131,17 @@ def test_results_are_deterministic(tmp_path):
     assert a["worst"] == b["worst"]
 
 
-def test_failures_are_recorded_and_do_not_stop_the_sweep(tmp_path):
-    extra = """
+#: A dimension whose runs succeed, raise in the runner, and kill their process.
+FAILING_MODES = """
     [dimension.mode]
     target = "fake.mode"
     values = ["ok", "raise", "crash"]
     """
+
+
+def test_failures_are_recorded_and_do_not_stop_the_sweep(tmp_path):
     out = tmp_path / "res"
-    s = run_sweep(write_sweep(tmp_path, extra, gains=(1.0,)), output=out, workers=2, runner=RUNNER, progress=False)
+    s = run_sweep(write_sweep(tmp_path, FAILING_MODES, gains=(1.0,)), output=out, workers=2, runner=RUNNER, progress=False)
     rows = read_csv(out / "runs.csv")
     assert [r["status"] for r in rows] == ["ok", "error", "error"] * 2
     assert s["errored"] == 4 and s["passed"] == 2
@@ -244,13 +247,8 @@ def test_dask_cluster_matches_the_local_pool(tmp_path):
 
 @pytest.mark.slow
 def test_dask_local_records_failures(tmp_path):
-    extra = """
-    [dimension.mode]
-    target = "fake.mode"
-    values = ["ok", "raise", "crash"]
-    """
     out = tmp_path / "res"
-    s = run_sweep(write_sweep(tmp_path, extra, gains=(1.0,)), output=out, workers=2, dask_local=True, runner=RUNNER,
+    s = run_sweep(write_sweep(tmp_path, FAILING_MODES, gains=(1.0,)), output=out, workers=2, dask_local=True, runner=RUNNER,
                   progress=False, figures=False)
     rows = read_csv(out / "runs.csv")
     assert [r["status"] for r in rows] == ["ok", "error", "error"] * 2
