@@ -5,8 +5,8 @@ and the quick way to try a design on the nonlinear plant. Standard library only.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 from model.params import NOMINAL, EHAParams
 from model.plant import EHAPlant

@@ -54,8 +54,7 @@ from . import templates as tp
 from .designs import CornerTF
 from .discrete import tustin
 from .uncertainty import design_set, nominal, vertices
-from .verify import (W_DEFAULT, Loop, as_tf, closed_loop_tf_rows, table, verify_frequency,
-                     verify_time)
+from .verify import W_DEFAULT, Loop, as_tf, closed_loop_tf_rows, table, verify_frequency, verify_time
 
 #: Frequency [rad/s] at which the high-frequency gain is minimized.
 W_HF = 100.0
@@ -176,7 +175,7 @@ class TrackingLimits:
     above_TU: float          # F T above T_U, any w (the hydraulic resonance)
 
     @classmethod
-    def of(cls, ver) -> "TrackingLimits":
+    def of(cls, ver) -> TrackingLimits:
         """The misses of a :class:`~controllers.verify.Verification` (0 where none)."""
         lo = [b.worst.value for b in ver.bands["below_TL"] if b.worst.w <= W_LOW]
         hi = [b.worst.value for b in ver.bands["below_TL"] if b.worst.w > W_LOW]

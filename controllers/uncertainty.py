@@ -71,7 +71,7 @@ class PlantSet:
     def __len__(self) -> int:
         return self.quadrant.size
 
-    def __getitem__(self, idx) -> "PlantSet":
+    def __getitem__(self, idx) -> PlantSet:
         """Sub-set by index array, slice or boolean mask."""
         return PlantSet({k: v[idx] for k, v in self.values.items()},
                         np.atleast_1d(self.quadrant[idx]), self.base)
@@ -157,7 +157,7 @@ class PlantSet:
             sl = slice(start, min(start + chunk, len(self)))
             yield sl, polyval_rows(num[sl], s) / polyval_rows(den[sl], s)
 
-    def concat(self, other: "PlantSet") -> "PlantSet":
+    def concat(self, other: PlantSet) -> PlantSet:
         vals = {k: np.concatenate([self.values[k], other.values[k]]) for k in VARYING}
         return PlantSet(vals, np.concatenate([self.quadrant, other.quadrant]), self.base)
 

@@ -179,7 +179,7 @@ class Verification:
     spread: Worst            # max over w of (spread of dB|T|) - dB|T_U/T_L| (Eq 30)
     bands: dict = field(default_factory=dict)   # name -> list of (w_lo, w_hi)
     curves: dict = field(default_factory=dict)  # name -> array over w (dB)
-    time: "TimeCheck | None" = None
+    time: TimeCheck | None = None
     seconds: float = 0.0
 
 

@@ -150,7 +150,7 @@ class _Log:
         return ""
 
 
-_LOG: "_Log | None" = None
+_LOG: _Log | None = None
 
 
 def _shared_log() -> _Log:

@@ -13,8 +13,8 @@ The schema (all times in s) is documented in ``cosim/README.md``.
 from __future__ import annotations
 
 import difflib
-import os
 import math
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path

@@ -33,17 +33,17 @@ import importlib.util
 import json
 import os
 import select
-import signal
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 import traceback
+from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
-from typing import Callable, Iterator
 
 from .sweep_spec import canonical_json
 
@@ -438,12 +438,12 @@ class Launchers:
             for _ in range(n):
                 self._add(_Launcher(runner))
 
-    def _add(self, launcher: "_Launcher") -> None:
+    def _add(self, launcher: _Launcher) -> None:
         with self._lock:
             self._all.append(launcher)
             self._free.append(launcher)
 
-    def take(self) -> "_Launcher":
+    def take(self) -> _Launcher:
         with self._lock:
             if self._free:
                 return self._free.pop()
@@ -452,11 +452,11 @@ class Launchers:
             self._all.append(launcher)
         return launcher
 
-    def give_back(self, launcher: "_Launcher") -> None:
+    def give_back(self, launcher: _Launcher) -> None:
         with self._lock:
             self._free.append(launcher)
 
-    def drop(self, launcher: "_Launcher") -> None:
+    def drop(self, launcher: _Launcher) -> None:
         launcher.close()
         with self._lock:
             self._all.remove(launcher)

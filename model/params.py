@@ -118,7 +118,7 @@ class EHAParams:
         """Rod-side piston area alpha A_a [m2]."""
         return self.alpha * self.A_a
 
-    def replace(self, **changes) -> "EHAParams":
+    def replace(self, **changes) -> EHAParams:
         """A copy with ``changes`` applied (validated)."""
         unknown = set(changes) - set(field_names())
         if unknown:

@@ -4,7 +4,7 @@ import itertools
 import numpy as np
 import pytest
 
-from model.linear import P, QUADRANT_PLANTS, linearize, printed_plant_for
+from model.linear import QUADRANT_PLANTS, P, linearize, printed_plant_for
 from model.params import NOMINAL, RANGES
 
 W = np.logspace(-2, 3.5, 40)  # rad/s

@@ -17,9 +17,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from model.params import RANGES
-
 from cosim.sweep_spec import load_sweep
+from model.params import RANGES
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 SWEEPS = ("fig11_ftc_sweep.toml", "fig11_normal_sweep.toml")
