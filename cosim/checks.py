@@ -1,9 +1,17 @@
 """Checks evaluated on a finished run: the tracking envelope and plain bounds.
 
 The envelope of a reference r(t) is the pointwise min/max of the responses of two
-transfer functions T_L and T_U to r (MODEL.md section 5). The responses are computed
-exactly for the sampled reference the loop sees (r held over each communication
-step: zero-order hold), with scipy's ZOH discretization in second-order sections.
+transfer functions T_L and T_U to r (docs/model.md, "Controllers and
+specifications"), taken relative to the reference's initial value r0 (its value
+just before the start time, where the loop is at rest): bound = r0 + T (r - r0),
+which is T r when r0 = 0. The responses are computed exactly for the sampled
+reference the loop sees (r held over each communication step: zero-order hold),
+with scipy's ZOH discretization in second-order sections.
+
+``evaluate(scenario, result)`` evaluates every check of a scenario on a run's
+result. A check over a run that did not reach its stop time is ``incomplete``,
+never passed. Envelope checks also report, per reference step, the overshoot, the
+10-90 % rise time, the 2 % settling time and the steady-state error.
 
 The default bounds are the article's Eq 25, kept here as data because cosim knows
 nothing of the controllers package (a test asserts they match
@@ -11,6 +19,7 @@ nothing of the controllers package (a test asserts they match
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -137,34 +146,179 @@ def envelope(r: np.ndarray, dt: float, lower: LTI, upper: LTI) -> tuple[np.ndarr
     return np.minimum(y_l, y_u), np.maximum(y_l, y_u)
 
 
-def check_envelope(t, x, r, dt, lower: LTI, upper: LTI, tolerance: float) -> dict:
-    """Envelope check of x (shape (n,)) against reference r on the uniform grid t.
+def check_envelope(t, x, r, dt, lower: LTI, upper: LTI, tolerance: float, r0: float = 0.0) -> dict:
+    """Envelope check of x against reference r on the uniform grid t.
 
-    Returns passed, the max violation beyond the envelope (0 inside; tolerance not
-    subtracted) with its time, the errors against the reference (x - r, where the
-    final error uses the reference held over the last step) and the bounds' arrays
-    under the private key ``_bounds`` for plotting.
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Communication points [s].
+    x : ndarray, shape (n,)
+        The checked variable at ``t`` (unit of the reference).
+    r : ndarray, shape (n,)
+        The reference at ``t``, held over each step.
+    dt : float
+        Step of the grid [s].
+    lower, upper : LTI
+        The bounds T_L and T_U.
+    tolerance : float
+        Allowed violation (unit of x).
+    r0 : float
+        Initial value of the reference: the bounds are r0 + T (r - r0).
+
+    Returns
+    -------
+    dict
+        ``passed``; ``max_violation`` beyond the envelope (0 inside; tolerance not
+        subtracted) and its time; ``max_abs_error`` = max |x - r| over the run and
+        its time (at a reference step it is the step height: the per-step metrics
+        describe the transient); ``final_error`` = x - r at the end, with the
+        reference held over the last step; the final bounds; ``steps`` (see
+        ``step_metrics``); the bounds' arrays under the private key ``_bounds``.
+        Non-finite samples count as violations (NaN is reported, never passed).
     """
-    lo, hi = envelope(r, dt, lower, upper)
+    x = np.asarray(x, float)
+    r = np.asarray(r, float)
+    if r0 == 0.0:
+        lo, hi = envelope(r, dt, lower, upper)
+    else:
+        lo, hi = envelope(r - r0, dt, lower, upper)
+        lo, hi = lo + r0, hi + r0
     viol = np.maximum(np.maximum(lo - x, x - hi), 0.0)
-    i = int(np.argmax(viol)) if len(viol) else 0
-    err = x - r
-    r_last = r[-2] if len(r) > 1 else r[-1]
-    max_v = float(viol[i]) if len(viol) else 0.0
+    bad = ~np.isfinite(viol)
+    n = len(viol)
+    if n and bad.any():
+        i = int(np.argmax(bad))
+        max_v = math.nan
+    else:
+        i = int(np.argmax(viol)) if n else 0
+        max_v = float(viol[i]) if n else 0.0
+    err = np.abs(x - r)
+    ie = int(np.nanargmax(err)) if n and np.isfinite(err).any() else 0
+    r_last = r[-2] if len(r) > 1 else (r[-1] if len(r) else math.nan)
     return {
         "passed": bool(max_v <= tolerance),
         "max_violation": max_v,
-        "time_of_max_violation": float(t[i]) if len(t) else None,
-        "max_abs_error": float(np.max(np.abs(err))) if len(err) else None,
-        "final_error": float(x[-1] - r_last) if len(x) else None,
-        "final_lower": float(lo[-1]) if len(lo) else None,
-        "final_upper": float(hi[-1]) if len(hi) else None,
+        "time_of_max_violation": float(t[i]) if n else None,
+        "max_abs_error": float(err[ie]) if n else None,
+        "time_of_max_abs_error": float(t[ie]) if n else None,
+        "final_error": float(x[-1] - r_last) if n else None,
+        "final_lower": float(lo[-1]) if n else None,
+        "final_upper": float(hi[-1]) if n else None,
+        "steps": step_metrics(t, x, r, r0),
         "_bounds": (lo, hi),
     }
 
 
+def step_metrics(t, x, r, r0: float = 0.0, band: float = 0.02) -> list[dict]:
+    """Step-response figures for every step of a piecewise-constant reference.
+
+    A step is a jump of r after which r stays constant for at least two samples
+    (a square wave's edges; a sine or a ramp has none). The response to a step at
+    index i is x over [t_i, t_e], t_e the next jump (or the end of the run).
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Communication points [s].
+    x : ndarray, shape (n,)
+        Response (unit of r).
+    r : ndarray, shape (n,)
+        Reference, held over each step.
+    r0 : float
+        The reference's value before ``t[0]``.
+    band : float
+        Settling band as a fraction of the step height (0.02: 2 %).
+
+    Returns
+    -------
+    list of dict
+        Per step: ``time`` [s], ``from``, ``to`` (unit of r); ``overshoot`` (unit of
+        r, >= 0) and ``overshoot_pct`` (% of the step height); ``rise_time`` [s]
+        from 10 % to 90 % of the step (None if 90 % is not reached);
+        ``settling_time`` [s] after the step until x stays within ``band`` of the
+        step height around the new level (None if it has not settled by t_e);
+        ``steady_state_error`` = x(t_e) - to.
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    r = np.asarray(r, float)
+    n = len(r)
+    if n < 2:
+        return []
+    prev = np.concatenate([[r0], r[:-1]])
+    jumps = np.flatnonzero(r != prev)
+    out = []
+    for k, i in enumerate(jumps):
+        j = int(jumps[k + 1]) if k + 1 < len(jumps) else n
+        if j - i < 2 or (k > 0 and jumps[k - 1] == i - 1):
+            continue  # not constant after the jump, or r was still moving before it
+        a, b = float(prev[i]), float(r[i])
+        d = b - a
+        e = min(j, n - 1)
+        seg_t = t[i:e + 1] - t[i]
+        y = (x[i:e + 1] - a) / d  # normalized response: 0 before, 1 at the new level
+        if not np.isfinite(y).all():
+            out.append({"time": float(t[i]), "from": a, "to": b, "overshoot": None, "overshoot_pct": None,
+                        "rise_time": None, "settling_time": None, "steady_state_error": None})
+            continue
+        over = max(0.0, float(np.max(y)) - 1.0)
+        rise = None
+        t10, t90 = _crossing(seg_t, y, 0.1), _crossing(seg_t, y, 0.9)
+        if t10 is not None and t90 is not None:
+            rise = t90 - t10
+        outside = np.flatnonzero(np.abs(y - 1.0) > band)
+        if len(outside) == 0:
+            settle = 0.0
+        elif outside[-1] == len(y) - 1:
+            settle = None
+        else:
+            settle = float(seg_t[outside[-1] + 1])
+        out.append({
+            "time": float(t[i]), "from": a, "to": b,
+            "overshoot": over * abs(d), "overshoot_pct": 100.0 * over,
+            "rise_time": rise, "settling_time": settle,
+            "steady_state_error": float(x[e] - b),
+        })
+    return out
+
+
+def _crossing(t, y, level: float):
+    """First time y reaches ``level`` (linear interpolation between samples), or None."""
+    idx = np.flatnonzero(y >= level)
+    if len(idx) == 0:
+        return None
+    k = int(idx[0])
+    if k == 0:
+        return float(t[0])
+    y0, y1 = y[k - 1], y[k]
+    return float(t[k - 1] + (t[k] - t[k - 1]) * (level - y0) / (y1 - y0))
+
+
 def check_bounds(t, x, vmin: float | None, vmax: float | None, t_start: float, tolerance: float) -> dict:
-    """x within [vmin, vmax] (either may be None) for t >= t_start."""
+    """x within [vmin, vmax] (either may be None) for t >= t_start.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Communication points [s].
+    x : ndarray, shape (n,)
+        The checked variable.
+    vmin, vmax : float or None
+        Bounds (unit of x).
+    t_start : float
+        Start of the checked interval [s].
+    tolerance : float
+        Allowed violation (unit of x).
+
+    Returns
+    -------
+    dict
+        ``passed``, ``max_violation`` (0 inside; NaN for a non-finite sample) and its
+        time.
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
     mask = t >= t_start
     xs = x[mask]
     viol = np.zeros_like(xs)
@@ -172,10 +326,107 @@ def check_bounds(t, x, vmin: float | None, vmax: float | None, t_start: float, t
         viol = np.maximum(viol, vmin - xs)
     if vmax is not None:
         viol = np.maximum(viol, xs - vmax)
-    i = int(np.argmax(viol)) if len(viol) else 0
-    max_v = float(viol[i]) if len(viol) else 0.0
+    bad = ~np.isfinite(viol)
+    if len(viol) and bad.any():
+        i, max_v = int(np.argmax(bad)), math.nan
+    else:
+        i = int(np.argmax(viol)) if len(viol) else 0
+        max_v = float(viol[i]) if len(viol) else 0.0
     return {
         "passed": bool(max_v <= tolerance),
         "max_violation": max_v,
         "time_of_max_violation": float(t[mask][i]) if len(viol) else None,
     }
+
+
+def reference_initial(signal, t0: float, dt: float) -> float:
+    """The value of a reference signal just before the start time (where the loop
+    is taken to be at rest): ``signal.values(t0 - dt / 2)``.
+
+    Parameters
+    ----------
+    signal : cosim.signals signal
+        The reference.
+    t0 : float
+        Start time [s].
+    dt : float
+        Communication step [s].
+
+    Returns
+    -------
+    float
+        r0 in the reference's unit.
+    """
+    return float(np.asarray(signal.values(np.array([t0 - 0.5 * dt])), float)[0])
+
+
+#: Check outcomes: passed, failed, or incomplete (the run stopped before its stop time).
+STATUSES = ("passed", "failed", "incomplete")
+
+
+def evaluate(sc, res, display_units: dict | None = None) -> tuple[list[dict], dict]:
+    """Evaluate a scenario's checks on a run's result.
+
+    Parameters
+    ----------
+    sc : cosim.scenario.Scenario
+        The scenario (its checks, signals and experiment).
+    res : cosim.master.Result
+        The run, every communication step recorded.
+    display_units : dict, optional
+        ``{unit: (display unit, factor)}``: each check also reports
+        ``max_violation``, ``max_abs_error`` and ``final_error`` in the display unit
+        under ``<key>_<display unit>`` (e.g. ``max_violation_mm``).
+
+    Returns
+    -------
+    (list of dict, dict)
+        One dict per check: name, kind, variable, unit, tolerance, ``status``
+        (passed | failed | incomplete), ``passed`` (True only for passed),
+        ``time_reached`` [s], the check's figures (``check_envelope`` or
+        ``check_bounds``) over the part of the run there is; and ``{check name:
+        (lower, upper, reference, variable)}`` arrays for the envelope plots.
+    """
+    display_units = display_units or {}
+    ex = sc.experiment
+    h = ex.step_size
+    reached = float(res.time[-1]) if len(res.time) else None
+    complete = (res.status == "ok" and reached is not None
+                and abs(reached - ex.stop_time) <= 1e-6 * h)
+    out, envelopes = [], {}
+    for chk in sc.checks:
+        x = np.asarray(res[chk.variable], float)
+        unit = sc.variable(chk.variable).unit
+        d = {"name": chk.name, "kind": chk.kind, "variable": chk.variable, "tolerance": chk.tolerance,
+             "unit": unit or ""}
+        if chk.kind == "envelope":
+            d["signal"] = chk.signal
+            sig = sc.signals[chk.signal].signal
+            r0 = reference_initial(sig, ex.start_time, h)
+            d["reference_initial"] = r0
+            r = np.asarray(sig.values(res.time), float)
+            if len(x) == 0:
+                d.update(passed=False, max_violation=None)
+            else:
+                c = check_envelope(res.time, x, r, h, chk.lower, chk.upper, chk.tolerance, r0)
+                lo, hi = c.pop("_bounds")
+                envelopes[chk.name] = (lo, hi, r, x)
+                d.update(c)
+        else:
+            d.update(min=chk.min, max=chk.max, t_start=chk.t_start if np.isfinite(chk.t_start) else None)
+            d.update(check_bounds(res.time, x, chk.min, chk.max, chk.t_start, chk.tolerance)
+                     if len(x) else {"passed": False, "max_violation": None})
+        if not complete:
+            d["passed"] = False
+            d["status"] = "incomplete"
+        else:
+            d["status"] = "passed" if d["passed"] else "failed"
+        d["time_reached"] = reached
+        if unit and unit in display_units:
+            du, f = display_units[unit]
+            for k in ("max_violation", "final_error", "max_abs_error"):
+                v = d.get(k)
+                if v is not None:
+                    d[f"{k}_{du}"] = v * float(f)
+        out.append(d)
+    return out, envelopes

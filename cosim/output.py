@@ -1,46 +1,151 @@
 """Results of a run: results.csv, PNG plots and summary.json.
 
 ``results.csv``: header ``time,<fmu>.<variable>,...,signal.<name>``, one row per
-communication point; Real values with 17 significant digits (round-trip exact, so
-identical runs give identical files), Integer/Boolean as whole numbers.
+recorded communication point; Real values with 17 significant digits (round-trip
+exact, so identical runs give identical files), Integer/Boolean as whole numbers,
+non-finite values as ``nan``/``inf``.
 
-``summary.json``: status ("ok" | "check_failed" | "fmu_error"), error, checks,
-metrics (per recorded column: final, min, max, max_abs; per envelope check the
-errors against its reference), wall and loop times, real-time factor.
+``summary.json``: status ("ok" | "check_failed" | "fmu_error" | "interrupted"),
+error, checks, metrics (per recorded column: final, min, max, max_abs; wall time and
+its phases, real-time factor). It is valid JSON in every ending: non-finite numbers
+are written as ``null``.
+
+Every file is written to a temporary file in the output directory and renamed into
+place, so an interrupted or failed write never leaves half a file. A failed write
+raises ``OutputError`` naming the path.
+
+Plots: every axis carries its unit (in the scenario's display unit where
+``[output] display_units`` maps it, e.g. m -> mm); Integer and Boolean columns are
+step plots on their own integer scale; the reference of an envelope check is drawn
+as the loop sees it (held over each communication step), the worst violation is
+marked.
 """
 from __future__ import annotations
 
 import json
 import math
+import os
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+__all__ = [
+    "OutputError",
+    "atomic_write",
+    "json_safe",
+    "write_csv",
+    "metrics",
+    "write_summary",
+    "display_scale",
+    "plot",
+]
+
+
+class OutputError(OSError):
+    """A result file could not be written; str(err) is one line naming the path."""
+
+
+def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
+    """Write ``path`` through a temporary file in the same folder, then rename it.
+
+    Parameters
+    ----------
+    path : Path
+        Final file name.
+    write : callable
+        ``write(fh)`` writes the content to the open temporary file ``fh``.
+    mode : str
+        ``"w"`` (text, ``\\n`` line ends) or ``"wb"``.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    OutputError
+        When the folder is not writable, the disk is full, or the rename fails;
+        the message names ``path`` and the system's reason. No partial file is left.
+    """
+    path = Path(path)
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        kw = {"newline": "\n", "encoding": "utf-8"} if "b" not in mode else {}
+        with os.fdopen(fd, mode, **kw) as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        tmp = None
+    except OSError as e:
+        raise OutputError(f"cannot write {path} ({e.strerror or e})") from None
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+
 
 def write_csv(path: Path, result) -> None:
-    """Write results.csv (time first). %.17g round-trips every float64 and prints the
-    whole numbers of Integer/Boolean columns without a decimal point."""
-    header = ",".join(["time"] + result.names)
-    data = np.column_stack([result.time, result.values])
-    with open(path, "w", newline="\n") as fh:
+    """Write results.csv (time first).
+
+    Parameters
+    ----------
+    path : Path
+        File to write (atomically).
+    result : cosim.master.Result
+        The recorded trajectories.
+
+    Returns
+    -------
+    None
+
+    Notes
+    -----
+    ``%.17g`` round-trips every float64 and prints the whole numbers of
+    Integer/Boolean columns without a decimal point; NaN is written as ``nan``.
+    """
+    header = ",".join(["time"] + list(result.names))
+    data = np.column_stack([result.time, result.values]) if len(result.time) else np.zeros((0, 1))
+
+    def write(fh):
         fh.write(header + "\n")
         if len(data):
             np.savetxt(fh, data, fmt="%.17g", delimiter=",")
 
+    atomic_write(path, write)
+
 
 def metrics(result) -> dict:
-    """Per recorded column: final value, min, max, max |value| (NaN-free JSON floats)."""
+    """Per recorded column: final value, min, max and max |value|.
+
+    Parameters
+    ----------
+    result : cosim.master.Result
+        The recorded trajectories.
+
+    Returns
+    -------
+    dict
+        ``{column: {"final", "min", "max", "max_abs"}}`` in the column's SI unit;
+        NaN values are ignored by min/max, a column without a finite value gives None.
+    """
     out = {}
     for j, name in enumerate(result.names):
-        col = result.values[:, j]
-        if len(col) == 0:
-            out[name] = {"final": None, "min": None, "max": None, "max_abs": None}
+        col = np.asarray(result.values[:, j], float)
+        fin = col[np.isfinite(col)]
+        if len(col) == 0 or len(fin) == 0:
+            out[name] = {"final": _num(col[-1]) if len(col) else None, "min": None, "max": None, "max_abs": None}
             continue
         out[name] = {
             "final": _num(col[-1]),
-            "min": _num(np.min(col)),
-            "max": _num(np.max(col)),
-            "max_abs": _num(np.max(np.abs(col))),
+            "min": _num(np.min(fin)),
+            "max": _num(np.max(fin)),
+            "max_abs": _num(np.max(np.abs(fin))),
         }
     return out
 
@@ -50,59 +155,202 @@ def _num(v):
     return v if math.isfinite(v) else None
 
 
+def json_safe(obj):
+    """A copy of ``obj`` that ``json.dump(..., allow_nan=False)`` accepts.
+
+    Parameters
+    ----------
+    obj : any
+        Nested dicts, lists, tuples, numbers (Python or numpy), strings, paths, None.
+
+    Returns
+    -------
+    any
+        The same structure with numpy scalars as Python numbers, non-finite floats as
+        None, tuples as lists and paths as strings.
+    """
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [json_safe(v) for v in obj.tolist()]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return _num(obj)
+    if isinstance(obj, Path):
+        return str(obj)
+    if obj is None or isinstance(obj, str):
+        return obj
+    return str(obj)
+
+
 def write_summary(path: Path, summary: dict) -> None:
-    with open(path, "w") as fh:
-        json.dump(summary, fh, indent=2, allow_nan=False)
-        fh.write("\n")
+    """Write summary.json (atomically; non-finite numbers as null).
+
+    Parameters
+    ----------
+    path : Path
+        File to write.
+    summary : dict
+        The run's summary.
+
+    Returns
+    -------
+    None
+    """
+    text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
+    atomic_write(path, lambda fh: fh.write(text))
 
 
-def plot(directory: Path, result, checks: list[dict], envelopes: dict) -> list[str]:
-    """PNG figures: one with every recorded column (a subplot each, up to 12 per
-    figure) and one per envelope check (variable, reference and bounds).
-    Returns the file names written."""
-    import matplotlib
+def display_scale(unit: str | None, display_units: dict) -> tuple[str, float]:
+    """The display unit and factor of ``unit``.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Parameters
+    ----------
+    unit : str or None
+        SI unit of a column.
+    display_units : dict
+        ``{unit: (display unit, factor)}`` from ``[output] display_units``.
 
-    files = []
+    Returns
+    -------
+    (str, float)
+        Display unit ("" when unitless) and the factor to multiply SI values by
+        (1.0 when the unit is not mapped).
+    """
+    if unit and unit in display_units:
+        du, f = display_units[unit]
+        return str(du), float(f)
+    return unit or "", 1.0
+
+
+def _label(name: str, unit: str) -> str:
+    return f"{name} [{unit}]" if unit else f"{name} [-]"
+
+
+def _held(r: np.ndarray) -> np.ndarray:
+    """The reference as the loop applies it: the value at t_n is held over
+    [t_n, t_n+1), and the sample at the stop time is never applied, so the last
+    point repeats the one before (a square wave does not drop at the end)."""
+    r = np.array(r, float)
+    if len(r) > 1:
+        r[-1] = r[-2]
+    return r
+
+
+def _integer_axis(ax, col: np.ndarray, typ: str) -> None:
+    from matplotlib.ticker import MaxNLocator
+
+    fin = col[np.isfinite(col)]
+    lo, hi = (float(fin.min()), float(fin.max())) if len(fin) else (0.0, 1.0)
+    if typ == "Boolean":
+        ax.set_ylim(-0.2, 1.2)
+        ax.set_yticks([0, 1])
+        ax.set_yticklabels(["false", "true"])
+    else:
+        ax.set_ylim(lo - 0.5, hi + 0.5)
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True, nbins=6))
+
+
+def plot(directory: Path, result, checks: list[dict], envelopes: dict, *,
+         units: dict | None = None, display_units: dict | None = None,
+         tick: Callable | None = None, return_figures: bool = False):
+    """PNG figures: the recorded columns (a subplot each, up to 12 per figure) and one
+    figure per envelope check (variable, held reference, bounds, worst violation).
+
+    Parameters
+    ----------
+    directory : Path
+        Output folder.
+    result : cosim.master.Result
+        The recorded trajectories.
+    checks : list of dict
+        Evaluated checks (``cosim.checks.evaluate``).
+    envelopes : dict
+        ``{check name: (lower, upper, reference, variable)}`` arrays in SI units on
+        ``result.time``.
+    units : dict, optional
+        ``{column: unit}`` overriding ``result.units`` (signals take the unit of the
+        input they drive).
+    display_units : dict, optional
+        ``{unit: (display unit, factor)}``; default no scaling.
+    tick : callable, optional
+        Called with no argument after each figure (progress).
+    return_figures : bool
+        Keep the figures open and return them as well (tests read labels back).
+
+    Returns
+    -------
+    list of str, or (list of str, list of Figure)
+        The file names written (and the figures when ``return_figures``).
+    """
+    from matplotlib.figure import Figure  # no pyplot: no GUI backend, nothing global
+
+    units = dict(units or {})
+    display_units = display_units or {}
+    files, figs = [], []
     t = result.time
     per_fig = 12
+
+    def save(fig, fname):
+        atomic_write(directory / fname, lambda fh: fig.savefig(fh, format="png", dpi=100), mode="wb")
+        files.append(fname)
+        if return_figures:
+            figs.append(fig)
+        if tick:
+            tick()
+
     for k in range(0, len(result.names), per_fig):
         names = result.names[k:k + per_fig]
-        fig, axes = plt.subplots(len(names), 1, sharex=True, figsize=(8, 1.6 * len(names) + 0.8), squeeze=False)
+        fig = Figure(figsize=(8, 1.6 * len(names) + 0.8))
+        axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)
         for ax, name in zip(axes[:, 0], names):
             j = result.names.index(name)
-            style = "steps-post" if result.types[j] != "Real" else "default"
-            ax.plot(t, result.values[:, j], lw=1.0, drawstyle=style)
-            unit = result.units[j]
-            ax.set_ylabel(name + (f" [{unit}]" if unit else ""), fontsize=8, rotation=0, ha="right", va="center")
+            typ = result.types[j]
+            du, f = display_scale(units.get(name, result.units[j]), display_units)
+            col = np.asarray(result.values[:, j], float)
+            if typ != "Real":
+                ax.plot(t, col, lw=1.0, drawstyle="steps-post")
+                _integer_axis(ax, col, typ)
+            else:
+                y = _held(col) if name.startswith("signal.") else col
+                ax.plot(t, y * f if f != 1.0 else y, lw=1.0,
+                        drawstyle="steps-post" if name.startswith("signal.") else "default")
+            ax.set_ylabel(_label(name, du), fontsize=8, rotation=0, ha="right", va="center")
             ax.grid(True, lw=0.3)
         axes[-1, 0].set_xlabel("time [s]")
         fig.tight_layout()
-        fname = "signals.png" if k == 0 else f"signals_{k // per_fig + 1}.png"
-        fig.savefig(directory / fname, dpi=100)
-        plt.close(fig)
-        files.append(fname)
+        save(fig, "signals.png" if k == 0 else f"signals_{k // per_fig + 1}.png")
+
     for i, chk in enumerate(checks):
         if chk["name"] not in envelopes:
             continue
         lo, hi, r, x = envelopes[chk["name"]]
         n = len(x)
         tt = t[:n]
-        fig, ax = plt.subplots(figsize=(8, 4.5))
-        ax.fill_between(tt, lo[:n], hi[:n], color="0.85", label="envelope (T_L, T_U)")
-        ax.plot(tt, r[:n], "k--", lw=0.8, label=f"reference {chk['signal']}")
-        ax.plot(tt, x, "C0", lw=1.2, label=chk["variable"])
-        status = "inside" if chk["passed"] else "OUTSIDE"
-        ax.set_title(f"{chk['name']}: {status}, max violation {chk['max_violation']:.3g} "
-                     f"(tolerance {chk['tolerance']:.3g})", fontsize=9)
+        du, f = display_scale(chk.get("unit") or None, display_units)
+        fig = Figure(figsize=(8, 5.2), layout="constrained")
+        ax = fig.subplots()
+        ax.fill_between(tt, lo[:n] * f, hi[:n] * f, color="0.85", label="envelope (T_L, T_U)")
+        ax.plot(tt, _held(r[:n]) * f, "k--", lw=0.8, drawstyle="steps-post", label=f"reference {chk['signal']}")
+        ax.plot(tt, np.asarray(x) * f, "C0", lw=1.2, label=chk["variable"])
+        mv, tv = chk.get("max_violation"), chk.get("time_of_max_violation")
+        if mv is not None and tv is not None and mv > 0 and n:
+            iv = int(np.argmin(np.abs(tt - tv)))
+            ax.plot([tv], [x[iv] * f], "o", mfc="none", mec="C3", ms=9,
+                    label=f"worst violation {mv * f:.3g} {du} at {tv:.3g} s")
+        state = {"passed": "inside", "failed": "OUTSIDE", "incomplete": "INCOMPLETE"}.get(
+            chk.get("status"), "inside" if chk.get("passed") else "OUTSIDE")
+        viol = f"{mv * f:.3g} {du}".strip() if mv is not None else "n/a"
+        ax.set_title(f"{chk['name']}: {state}, max violation {viol} "
+                     f"(tolerance {chk['tolerance'] * f:.3g} {du})".replace(" )", ")"), fontsize=9)
         ax.set_xlabel("time [s]")
+        ax.set_ylabel(_label(chk["variable"], du))
         ax.grid(True, lw=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fname = f"check_{i + 1}_envelope.png"
-        fig.savefig(directory / fname, dpi=100)
-        plt.close(fig)
-        files.append(fname)
-    return files
+        fig.legend(fontsize=8, loc="outside lower center", ncols=2)  # a fixed place: no loc="best" search
+        save(fig, f"check_{i + 1}_envelope.png")
+    return (files, figs) if return_figures else files

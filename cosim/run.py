@@ -1,190 +1,602 @@
-"""Command line: ``python -m cosim.run scenario.toml [--output DIR] [--quiet] [--set KEY=VALUE ...]``.
+"""Command line of the co-simulation master: run a scenario, write its results.
 
-Exit codes: 0 ok, 1 a check failed, 2 bad scenario (one line on stderr, no
-traceback), 3 an FMU failed (results up to the last good step are written and the
-error is in summary.json).
+``python -m cosim.run scenario.toml`` (or ``eha-run``); see ``--help`` for the
+options and examples. ``run_file`` is the same as a function returning the summary.
 
-``run_file`` is the same as a function returning the summary dict.
+Exit codes: 0 ok; 1 a check failed; 2 bad scenario or option (one line on stderr,
+no traceback); 3 an FMU failed (results up to the last good step are written and
+the error is in summary.json); 4 a result file could not be written (one line
+naming the path); 130 interrupted by SIGINT/SIGTERM (partial results and a valid
+summary are written).
+
+Phases, each timed in ``summary.json`` (``metrics.phases``) and shown with a
+progress bar and ETA on a terminal (tqdm; nothing under ``--quiet`` or when stderr
+is not a terminal): ``load`` (read and validate the scenario), ``build`` (built-in
+FMUs not in the cache yet), ``step`` (the co-simulation), ``checks``, ``write``
+(results.csv, summary.json) and ``plot``. ``wall_time_s`` covers the whole run,
+from the start of the command to the summary.
 """
 from __future__ import annotations
 
-import argparse
-import sys
 import time
-from pathlib import Path
 
-import numpy as np
+_T_START = time.perf_counter()  # the command's start, before the heavy imports
 
-from . import checks as _checks
-from . import output as _output
-from .master import simulate
-from .scenario import ScenarioError, load, parse_override
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import inspect  # noqa: E402
+import signal as _signal  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+from contextlib import contextmanager  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-EXIT = {"ok": 0, "check_failed": 1, "fmu_error": 3}
+import numpy as np  # noqa: E402
+
+from . import checks as _checks  # noqa: E402
+from . import output as _output  # noqa: E402
+from .master import simulate  # noqa: E402
+from .scenario import OutputConfig, ScenarioError, apply_override, load, parse_override, read_toml  # noqa: E402
+
+__all__ = ["EXIT", "run_file", "list_variables", "main"]
+
+#: Exit code per run status (2 bad scenario and 4 write failure come from errors).
+EXIT = {"ok": 0, "check_failed": 1, "fmu_error": 3, "interrupted": 130}
+EXIT_BAD_SCENARIO = 2
+EXIT_WRITE_FAILED = 4
+
+#: Display units used when the scenario loader has no ``[output] display_units``
+#: yet (older cosim.scenario): positions in mm, as before.
+_LEGACY_DISPLAY = {"m": ("mm", 1e3)}
 
 
-def _progress(total: int):
-    from tqdm import tqdm
+def _accepts(func, name: str) -> bool:
+    try:
+        return name in inspect.signature(func).parameters
+    except (TypeError, ValueError):  # pragma: no cover
+        return False
 
-    bar = tqdm(total=total, unit="step", unit_scale=True, leave=False, file=sys.stderr)
-    state = {"done": 0}
 
-    def update(done, _total):
-        bar.update(done - state["done"])
-        state["done"] = done
-        if done >= _total:
+_OUTPUT_FIELDS = {f.name for f in dataclasses.fields(OutputConfig)}
+
+
+# --- progress and phases -----------------------------------------------------------------
+
+
+class _Phases:
+    """Times the phases of a run and shows a tqdm bar with ETA for each one."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.times: dict[str, float] = {}
+
+    @contextmanager
+    def phase(self, name: str, total: int | None = 1, unit: str = "it"):
+        from tqdm import tqdm
+
+        t = time.perf_counter()
+        bar = tqdm(total=total, desc=f"{name:>5}", unit=unit, unit_scale=unit == "step", leave=False,
+                   file=sys.stderr, disable=not self.enabled, dynamic_ncols=True)
+        try:
+            yield bar
+        finally:
             bar.close()
+            self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t
 
-    return update, bar
+
+class _Interrupted(Exception):
+    """Raised from the progress callback when the master cannot poll a stop flag."""
 
 
-def evaluate_checks(sc, res) -> tuple[list[dict], dict]:
-    """Evaluate the scenario's checks on a result; returns (check dicts, envelopes for plots)."""
-    out, envelopes = [], {}
+class _Stepper:
+    """should_stop/progress callbacks of one run: signal flag, real-time pacing, bar."""
+
+    def __init__(self, bar, h: float, factor: float | None, can_poll: bool):
+        self.bar, self.h, self.factor, self.can_poll = bar, h, factor, can_poll
+        self.signal: str | None = None
+        self.steps = 0  # steps polled (communication steps done)
+        self.done = 0  # steps reported by progress
+        self.t0 = None
+        self.slept = 0.0
+
+    def handler(self, signum, _frame):
+        self.signal = _signal.Signals(signum).name
+
+    def _pace(self, steps: int) -> None:
+        if self.factor is None:
+            return
+        now = time.perf_counter()
+        if self.t0 is None:
+            self.t0 = now
+            return
+        ahead = self.t0 + steps * self.h / self.factor - now
+        if ahead > 1e-3:
+            time.sleep(ahead)
+            self.slept += ahead
+
+    def should_stop(self) -> bool:
+        self.steps += 1
+        self._pace(self.steps - 1)
+        return self.signal is not None
+
+    def progress(self, done: int, _total: int) -> None:
+        self.bar.update(done - self.done)
+        self.done = done
+        if not self.can_poll:
+            self._pace(done)
+            if self.signal is not None:
+                raise _Interrupted
+
+
+@contextmanager
+def _signals_to(handler):
+    """SIGINT and SIGTERM call ``handler`` (main thread only), restored afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: _signal.signal(s, handler) for s in (_signal.SIGINT, _signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            _signal.signal(s, h)
+
+
+# --- the run -----------------------------------------------------------------------------
+
+
+def _prebuild(path: Path, overrides: dict | None, backend: str | None, bar) -> None:
+    """Build the built-in FMUs a scenario names (a cached build is a no-op), so that
+    building is its own phase; any problem is left for the loader to report."""
+    try:
+        from fmu_build import builtin
+    except ImportError:
+        return
+    try:
+        raw = read_toml(path)
+        for k, v in (overrides or {}).items():
+            apply_override(raw, str(k), v)
+        fmus = raw.get("fmu", {})
+        names = [spec.get("source") for spec in fmus.values() if isinstance(spec, dict)]
+    except Exception:  # the loader reports it
+        return
+    names = [n for n in names if isinstance(n, str) and n in builtin.NAMES]
+    bar.reset(total=max(len(names), 1))
+    kw = {"backend": backend} if backend and _accepts(builtin.fmu_path, "backend") else {}
+    for n in names:
+        bar.set_postfix_str(n)
+        try:
+            builtin.fmu_path(n, **kw)
+        except Exception:  # the loader reports it
+            return
+        bar.update(1)
+
+
+def _load(path: Path, overrides: dict | None, backend: str | None):
+    if backend is not None and not _accepts(load, "backend"):
+        if backend != "python":
+            raise ScenarioError(f"--backend {backend}: this version of cosim.scenario cannot select a backend")
+        return load(path, overrides)
+    if backend is not None:
+        return load(path, overrides, backend=backend)
+    return load(path, overrides)
+
+
+def _decimate(res, k: int):
+    """Every k-th row of a result (and the last one)."""
+    n = len(res.time)
+    if k <= 1 or n == 0:
+        return res
+    idx = np.arange(0, n, k)
+    if idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    return dataclasses.replace(res, time=res.time[idx], values=res.values[idx])
+
+
+def _interval_steps(sc, interval: float | None, name: str) -> int:
+    if interval is None:
+        return 1
     h = sc.experiment.step_size
-    for chk in sc.checks:
-        x = res[chk.variable]
-        unit = sc.variable(chk.variable).unit
-        d = {"name": chk.name, "kind": chk.kind, "variable": chk.variable, "tolerance": chk.tolerance,
-             "unit": unit or ""}
-        if chk.kind == "envelope":
-            d["signal"] = chk.signal
-            r = np.asarray(sc.signals[chk.signal].signal.values(res.time), float)
-            if len(x) == 0:
-                d.update(passed=False, max_violation=None)
-            else:
-                c = _checks.check_envelope(res.time, x, r, h, chk.lower, chk.upper, chk.tolerance)
-                lo, hi = c.pop("_bounds")
-                envelopes[chk.name] = (lo, hi, r, x)
-                d.update(c)
-        else:
-            d.update(min=chk.min, max=chk.max, t_start=chk.t_start if np.isfinite(chk.t_start) else None)
-            d.update(_checks.check_bounds(res.time, x, chk.min, chk.max, chk.t_start, chk.tolerance)
-                     if len(x) else {"passed": False, "max_violation": None})
-        if d.get("max_violation") is not None and (unit == "m" or (not unit and chk.kind == "envelope")):
-            # a position in m (an envelope variable without a unit is taken as SI metres)
-            d["max_violation_mm"] = d["max_violation"] * 1e3
-            for k in ("final_error", "max_abs_error"):
-                if d.get(k) is not None:
-                    d[k + "_mm"] = d[k] * 1e3
-        out.append(d)
-    return out, envelopes
+    k = interval / h
+    if not (np.isfinite(k) and k >= 1 - 1e-9 and abs(k - round(k)) <= 1e-6 * k):
+        raise ScenarioError(f"{name}: [output] interval = {interval!r}: must be a whole multiple "
+                            f"of the step size {h!r} s")
+    return int(round(k))
 
 
-def run_file(path, output=None, quiet: bool = True, overrides: dict | None = None) -> dict:
-    """Run a scenario file and write its results; returns the summary dict.
+def run_file(path, output=None, quiet: bool = True, overrides: dict | None = None, *,
+             backend: str | None = None, real_time: float | None = None,
+             output_interval: float | None = None, t_start: float | None = None) -> dict:
+    """Run a scenario file and write its results.
 
-    ``output`` overrides ``[output] directory`` (default ``results/<scenario stem>``
-    under the working directory); ``overrides`` maps dotted keys of the raw TOML to
-    values (``cosim.scenario.apply_override``). Raises ``ScenarioError``.
+    Parameters
+    ----------
+    path : str or Path
+        Scenario file (TOML).
+    output : str or Path, optional
+        Output directory; overrides ``[output] directory`` (default
+        ``results/<scenario stem>`` under the working directory).
+    quiet : bool
+        No progress bars.
+    overrides : dict, optional
+        Dotted keys of the raw TOML to values (``cosim.scenario.apply_override``).
+    backend : {"python", "native"}, optional
+        Backend of every built-in FMU source.
+    real_time : float, optional
+        Pace the stepping loop to ``real_time`` simulated seconds per wall second
+        (1.0: real time); None runs as fast as possible.
+    output_interval : float, optional
+        Record every ``output_interval`` seconds (a whole multiple of the step).
+    t_start : float, optional
+        ``time.perf_counter()`` at the start of the command (default: now);
+        ``wall_time_s`` counts from it.
+
+    Returns
+    -------
+    dict
+        The summary written to summary.json, plus ``output_directory``.
+
+    Raises
+    ------
+    ScenarioError
+        A malformed scenario or option (exit code 2).
+    cosim.output.OutputError
+        A result file or the output directory could not be written (exit code 4).
     """
+    t_begin = time.perf_counter() if t_start is None else t_start
     path = Path(path)
-    sc = load(path, overrides)
+    ph = _Phases(not quiet and sys.stderr.isatty())
+    with ph.phase("build", unit="FMU") as bar:
+        _prebuild(path, overrides, backend, bar)
+    with ph.phase("load") as bar:
+        if output_interval is not None and "interval" in _OUTPUT_FIELDS:
+            overrides = {**(overrides or {}), "output.interval": output_interval}
+        sc = _load(path, overrides, backend)
+        bar.update(1)
+    interval = getattr(sc.output, "interval", None) if "interval" in _OUTPUT_FIELDS else output_interval
+    keep_every = _interval_steps(sc, interval, path.name)
+    display = dict(getattr(sc.output, "display_units", _LEGACY_DISPLAY))
     outdir = Path(output) if output is not None else (sc.output.directory or Path("results") / path.stem)
     try:
         outdir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise ScenarioError(f"{path.name}: [output] directory: cannot create {outdir} ({e.strerror})") from None
+        raise _output.OutputError(f"cannot create the output directory {outdir} ({e.strerror})") from None
 
-    bar = None
-    progress = None
-    if not quiet and sys.stderr.isatty():
-        progress, bar = _progress(sc.experiment.n_steps)
-    t_wall = time.perf_counter()
-    try:
-        res = simulate(sc, progress)
-    finally:
-        if bar is not None:
-            bar.close()
-    wall = time.perf_counter() - t_wall
+    ex = sc.experiment
+    can_poll = _accepts(simulate, "should_stop")
+    with ph.phase("step", total=ex.n_steps, unit="step") as bar:
+        st = _Stepper(bar, ex.step_size, real_time, can_poll)
+        kw = {"should_stop": st.should_stop} if can_poll else {}
+        want_progress = ph.enabled or real_time is not None or not can_poll
+        with _signals_to(st.handler):
+            try:
+                res = simulate(sc, st.progress if want_progress else None, **kw)
+            except _Interrupted:
+                res = None
+    interrupted = st.signal is not None
 
-    checks, envelopes = evaluate_checks(sc, res) if len(res.time) else ([], {})
-    if res.status != "ok":
+    with ph.phase("checks") as bar:
+        if res is None:  # an older master that could not stop cleanly: no rows to show
+            checks, envelopes = [], {}
+        else:
+            checks, envelopes = _checks.evaluate(sc, res, display)
+        bar.update(1)
+    if res is not None and keep_every > 1 and len(res.time) > ex.n_steps // keep_every + 2:
+        res = _decimate(res, keep_every)  # checks above used every step
+
+    if interrupted:
+        status = "interrupted"
+    elif res is None or res.status != "ok":
         status = "fmu_error"
     elif all(c["passed"] for c in checks):
         status = "ok"
     else:
         status = "check_failed"
-    ex = sc.experiment
-    sim_time = (res.time[-1] - ex.start_time) if len(res.time) else 0.0
-    metrics = _output.metrics(res)
+    if res is not None:
+        reached = float(res.time[-1]) if len(res.time) else None
+        steps_done = res.steps
+    else:
+        steps_done = st.done
+        reached = ex.start_time + steps_done * ex.step_size
+    if interrupted:
+        for c in checks:  # the master may have reached the stop time in the same step
+            c["passed"], c["status"] = False, "incomplete"
+    sim_time = (reached - ex.start_time) if reached is not None else 0.0
+    loop_time = res.loop_time if res is not None else ph.times.get("step", 0.0)
+    metrics = _output.metrics(res) if res is not None else {}
     metrics.update({
-        "wall_time_s": wall,
-        "init_time_s": res.init_time,
-        "loop_time_s": res.loop_time,
-        "real_time_factor": sim_time / wall if wall > 0 else None,  # simulated s per wall s
-        "us_per_step": 1e6 * res.loop_time / res.steps if res.steps else None,
+        "init_time_s": res.init_time if res is not None else None,
+        "loop_time_s": loop_time,
+        # simulated seconds per wall second of the stepping loop
+        "real_time_factor": sim_time / loop_time if loop_time > 0 else None,
+        "real_time_target": real_time,
+        "us_per_step": 1e6 * loop_time / steps_done if steps_done else None,
     })
+    error = res.error if res is not None else None
+    if interrupted:
+        error = f"interrupted by {st.signal} at t = {reached:.9g} s after {steps_done} steps"
     summary = {
         "scenario": path.name,
         "status": status,
-        "error": res.error,
+        "error": error,
         "experiment": {
             "start_time": ex.start_time, "stop_time": ex.stop_time, "step_size": ex.step_size,
-            "algorithm": ex.algorithm, "order": res.order, "steps": ex.n_steps, "steps_done": res.steps,
-            "time_reached": float(res.time[-1]) if len(res.time) else None,
+            "output_interval": interval,
+            "algorithm": ex.algorithm, "order": res.order if res is not None else None,
+            "steps": ex.n_steps, "steps_done": steps_done, "time_reached": reached,
         },
-        "fmus": {n: {"source": f.source, "file": f.path.name, "step_multiple": f.step_multiple}
+        "fmus": {n: {"source": f.source, "file": f.path.name, "step_multiple": f.step_multiple,
+                     **({"backend": f.backend} if getattr(f, "backend", None) else {})}
                  for n, f in sc.fmus.items()},
         "checks": checks,
         "metrics": metrics,
         "files": [],
     }
-    if res.status != "ok" and res.messages:
+    if res is not None and res.status != "ok" and res.messages:
         summary["fmu_log"] = res.messages[-20:]
+
     files = []
-    try:
-        if sc.output.csv:
+    with ph.phase("write", total=2 if sc.output.csv and res is not None else 1, unit="file") as bar:
+        if sc.output.csv and res is not None:
             _output.write_csv(outdir / "results.csv", res)
             files.append("results.csv")
-        if sc.output.plot and len(res.time) > 1:
-            files += _output.plot(outdir, res, checks, envelopes)
+            bar.update(1)
         summary["files"] = files + ["summary.json"]
+        _finish(summary, ph, t_begin)
         _output.write_summary(outdir / "summary.json", summary)
-    except OSError as e:
-        raise ScenarioError(f"{path.name}: [output] directory: cannot write to {outdir} ({e.strerror})") from None
+        bar.update(1)
+    if sc.output.plot and res is not None and len(res.time) > 1 and not interrupted:
+        n_figs = -(-len(res.names) // 12) + len(envelopes)
+        with ph.phase("plot", total=n_figs, unit="fig") as bar:
+            units = _column_units(sc, res)
+            files += _output.plot(outdir, res, checks, envelopes, units=units, display_units=display,
+                                  tick=lambda: bar.update(1))
+        summary["files"] = files + ["summary.json"]
+        _finish(summary, ph, t_begin)
+        _output.write_summary(outdir / "summary.json", summary)
     summary["output_directory"] = str(outdir)
+    summary["_display_units"] = display
     return summary
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The CLI; returns the exit code."""
+def _finish(summary: dict, ph: _Phases, t_begin: float) -> None:
+    summary["metrics"]["wall_time_s"] = time.perf_counter() - t_begin
+    summary["metrics"]["phases"] = {k: round(v, 6) for k, v in ph.times.items()}
+
+
+def _column_units(sc, res) -> dict:
+    """Units of the recorded columns; a signal takes the unit of the first input it drives."""
+    units = dict(zip(res.names, res.units))
+    for name in res.names:
+        if name.startswith("signal.") and not units.get(name):
+            to = sc.signals[name[7:]].to
+            if to:
+                units[name] = to[0].unit
+    return units
+
+
+# --- listing variables -------------------------------------------------------------------
+
+
+def _fmu_rows(prefix: str, md, overrides: dict | None = None) -> list[tuple]:
+    rows = []
+    for v in md.modelVariables:
+        unit = v.unit or (getattr(v.declaredType, "unit", None) if v.declaredType is not None else None)
+        start = v.start if v.start is not None else ""
+        if overrides and v.name in overrides:
+            start = f"{overrides[v.name]!r} (scenario; FMU {start or '-'})"
+        rows.append((prefix + v.name, v.causality or "local", v.type, unit or "", str(start),
+                     (v.description or "").strip()))
+    return rows
+
+
+def list_variables(source: str, overrides: dict | None = None, backend: str | None = None) -> list[tuple]:
+    """The variables of an FMU, a built-in FMU name or a scenario.
+
+    Parameters
+    ----------
+    source : str
+        An ``.fmu`` file, a built-in name (``EHA``, ``QFT_N``, ``QFT_FTC``) or a
+        scenario ``.toml``.
+    overrides : dict, optional
+        ``--set`` overrides of a scenario.
+    backend : str, optional
+        Backend of built-in FMUs.
+
+    Returns
+    -------
+    list of tuple
+        ``(name, causality, type, unit, start, description)`` rows; a scenario's
+        variables are named ``instance.variable`` and its signals ``signal.<name>``
+        (causality "signal", the unit of the first input they drive), and values
+        the scenario sets are shown in the start column.
+
+    Raises
+    ------
+    ScenarioError
+        An unknown file or name, or a malformed scenario.
+    """
+    p = Path(source)
+    if p.suffix == ".toml":
+        sc = _load(p, overrides, backend)
+        rows = []
+        for n, cfg in sc.fmus.items():
+            rows += _fmu_rows(f"{n}.", cfg.model_description, {**cfg.parameters, **cfg.start})
+        for s, scfg in sc.signals.items():
+            unit = scfg.to[0].unit if scfg.to else ""
+            rows.append((f"signal.{s}", "signal", "Real", unit or "", "",
+                         f"{scfg.kind} signal driving {', '.join(v.key for v in scfg.to) or 'nothing'}"))
+        return rows
+    from fmpy import read_model_description
+
+    from .scenario import resolve_source
+
+    try:
+        if backend and p.suffix != ".fmu":
+            from fmu_build import builtin
+
+            if source in builtin.NAMES and _accepts(builtin.fmu_path, "backend"):
+                fpath = builtin.fmu_path(source, backend=backend)
+            else:
+                fpath = resolve_source(source, Path.cwd())
+        else:
+            fpath = resolve_source(source, Path.cwd())
+        md = read_model_description(str(fpath), validate=False)
+    except Exception as e:
+        raise ScenarioError(f"--list {source}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    return _fmu_rows("", md)
+
+
+def _print_table(rows: list[tuple]) -> None:
+    head = ("name", "causality", "type", "unit", "start", "description")
+    cols = list(zip(head, *rows))
+    widths = [max(len(str(c)) for c in col) for col in cols[:-1]]
+    for row in (head, *rows):
+        print("  ".join(str(c).ljust(w) for c, w in zip(row[:-1], widths)) + "  " + str(row[-1]))
+
+
+# --- the command line --------------------------------------------------------------------
+
+EXAMPLES = """\
+examples:
+  python -m cosim.run scenarios/fig10_ftc_leak.toml
+      the article's Fig 10 run; results in results/fig10_ftc_leak/
+  eha-run scenarios/fig8_ftc_step.toml --stop-time 5 --output-interval 0.01 -o /tmp/fig8
+      a shorter run, 100 rows per second in results.csv
+  eha-run scenarios/fig8_ftc_step.toml --set fmu.plant.parameters.m_L=150 --backend native
+      another load mass, native FMUs
+  eha-run scenarios/hold_150mm_leak_sine.toml --real-time
+      paced to wall time (simulated s = wall s); the achieved factor is reported
+  eha-run EHA --list
+      the variables of the built-in plant FMU (also: a .fmu file or a scenario)
+
+exit codes: 0 ok, 1 a check failed, 2 bad scenario or option, 3 FMU failure,
+4 a result file could not be written, 130 interrupted (SIGINT/SIGTERM)
+"""
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (np.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``cosim.run``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        Its ``--help`` lists every option with examples and the exit codes.
+    """
     parser = argparse.ArgumentParser(
         prog="python -m cosim.run",
-        description="Run an FMI 2.0 co-simulation scenario (TOML).",
-        epilog="exit codes: 0 ok, 1 a check failed, 2 bad scenario, 3 FMU failure",
+        description="Run an FMI 2.0 co-simulation scenario (TOML) and write results.csv, summary.json "
+                    "and PNG plots; or list the variables of an FMU or a scenario (--list).",
+        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("scenario", help="scenario file (.toml)")
+    parser.add_argument("scenario", help="scenario file (.toml); with --list also an .fmu file or a built-in "
+                                         "FMU name (EHA, QFT_N, QFT_FTC)")
     parser.add_argument("-o", "--output", metavar="DIR", help="output directory (overrides [output] directory)")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary line")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="no progress bars and no summary line (errors still go to stderr)")
     parser.add_argument("--set", dest="sets", metavar="KEY=VALUE", action="append", default=[],
                         help="override a dotted key of the scenario, VALUE in TOML syntax "
-                             "(e.g. fmu.plant.parameters.m_L=150)")
+                             "(e.g. fmu.plant.parameters.m_L=150); repeatable")
+    parser.add_argument("--stop-time", type=float, metavar="S", help="stop time [s] (experiment.stop_time)")
+    parser.add_argument("--step-size", type=_positive, metavar="S",
+                        help="communication step [s] (experiment.step_size)")
+    parser.add_argument("--output-interval", type=_positive, metavar="S",
+                        help="record every S seconds, a whole multiple of the step (checks use every step)")
+    parser.add_argument("--real-time", nargs="?", type=_positive, const=1.0, metavar="FACTOR",
+                        help="pace the stepping loop to wall time: FACTOR simulated seconds per wall second "
+                             "(default 1); the achieved factor is reported")
+    parser.add_argument("--backend", choices=("python", "native"),
+                        help="backend of every built-in FMU source (default: the scenario's, else python)")
+    parser.add_argument("--list", action="store_true",
+                        help="list the variables (name, causality, type, unit, start, description) and exit")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code (see the module docstring).
+    """
+    parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as e:
         return int(e.code or 0)
+    t_start = _T_START if argv is None else time.perf_counter()
     try:
         overrides = dict(parse_override(s) for s in args.sets)
-        summary = run_file(args.scenario, output=args.output, quiet=args.quiet, overrides=overrides)
+        if args.stop_time is not None:
+            overrides["experiment.stop_time"] = args.stop_time
+        if args.step_size is not None:
+            overrides["experiment.step_size"] = args.step_size
+        if args.list:
+            _print_table(list_variables(args.scenario, overrides, args.backend))
+            return 0
+        summary = run_file(args.scenario, output=args.output, quiet=args.quiet, overrides=overrides,
+                           backend=args.backend, real_time=args.real_time,
+                           output_interval=args.output_interval, t_start=t_start)
     except ScenarioError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_SCENARIO
+    except _output.OutputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_WRITE_FAILED
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT["interrupted"]
     code = EXIT[summary["status"]]
     if not args.quiet:
-        m = summary["metrics"]
-        line = [f"{summary['scenario']}: {summary['status']}"]
-        for c in summary["checks"]:
-            v = c.get("max_violation_mm")
-            viol = f"{v:.3f} mm" if v is not None else f"{c.get('max_violation')}"
-            line.append(f"{c['name']} {'passed' if c['passed'] else 'FAILED'} (max violation {viol})")
-        line.append(f"{m['wall_time_s']:.2f} s wall, real-time factor {m['real_time_factor']:.1f}"
-                    if m["real_time_factor"] else f"{m['wall_time_s']:.2f} s wall")
-        print("; ".join(line))
+        print(_summary_line(summary))
         print(f"results in {summary['output_directory']}")
-    if summary["error"]:  # an error is not chatter: also under --quiet
+    if summary["status"] == "interrupted":
+        print(f"{summary['scenario']}: {summary['error']}; partial results in {summary['output_directory']}",
+              file=sys.stderr)
+    elif summary["error"]:  # an error is not chatter: also under --quiet
         print(f"FMU error: {summary['error']}", file=sys.stderr)
     return code
+
+
+def _summary_line(summary: dict) -> str:
+    m = summary["metrics"]
+    display = summary.get("_display_units", {})
+    ex = summary["experiment"]
+    line = [f"{summary['scenario']}: {summary['status']}"]
+    for c in summary["checks"]:
+        du, f = _output.display_scale(c.get("unit") or None, display)
+        v = c.get("max_violation")
+        viol = f"{v * f:.3f} {du}".rstrip() if v is not None else "n/a"
+        if c["status"] == "incomplete":
+            reached = c.get("time_reached")
+            at = f"{reached:.6g} s" if reached is not None else "the start"
+            line.append(f"{c['name']} INCOMPLETE (stopped at {at} of {ex['stop_time']:.6g} s; "
+                        f"max violation so far {viol})")
+        else:
+            line.append(f"{c['name']} {'passed' if c['passed'] else 'FAILED'} (max violation {viol})")
+    rtf = m.get("real_time_factor")
+    wall = f"{m['wall_time_s']:.2f} s wall"
+    if rtf:
+        target = m.get("real_time_target")
+        wall += f", real-time factor {rtf:.3g}" + (f" (target {target:g})" if target else "")
+    line.append(wall)
+    return "; ".join(line)
 
 
 if __name__ == "__main__":
