@@ -277,7 +277,11 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
 
     with ph.phase("checks") as bar:
         if res is None:  # an older master that could not stop cleanly: no rows to show
-            checks, envelopes = [], {}
+            reached = ex.start_time + st.done * ex.step_size
+            checks = [{"name": c.name, "kind": c.kind, "variable": c.variable, "tolerance": c.tolerance,
+                       "unit": sc.variable(c.variable).unit or "", "passed": False, "status": "incomplete",
+                       "max_violation": None, "time_reached": reached} for c in sc.checks]
+            envelopes = {}
         else:
             checks, envelopes = _checks.evaluate(sc, res, display)
         bar.update(1)
@@ -485,6 +489,13 @@ def _positive(text: str) -> float:
     return v
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit code 2)."""
+
+    def error(self, message):  # noqa: D102 - argparse's hook
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``cosim.run``.
 
@@ -493,7 +504,7 @@ def build_parser() -> argparse.ArgumentParser:
     argparse.ArgumentParser
         Its ``--help`` lists every option with examples and the exit codes.
     """
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="python -m cosim.run",
         description="Run an FMI 2.0 co-simulation scenario (TOML) and write results.csv, summary.json "
                     "and PNG plots; or list the variables of an FMU or a scenario (--list).",
