@@ -1,4 +1,4 @@
-"""The article's scenarios through the CLI (issue 4 items 4 and 5).
+"""The article's scenarios through the CLI.
 
 Each run is a separate ``python -m cosim.run`` process: that is the command users
 run, and its exit code is part of what is tested.
@@ -38,8 +38,14 @@ def test_steps_without_leak_stay_inside_the_envelope(tmp_path, name):
     (chk,) = s["checks"]
     assert chk["passed"] and chk["tolerance"] == 1e-3
     assert chk["max_violation_mm"] <= 1.0
-    # MODEL.md 5: both designs settle within 0.1 mm of 100 mm
+    # docs/model.md: both designs settle within 0.1 mm of 100 mm
     assert abs(s["metrics"]["plant.x_p"]["final"] - 0.1) < 1e-4
+    (step,) = chk["steps"]  # one reference step, 0 -> 100 mm at t = 0
+    assert (step["time"], step["from"], step["to"]) == (0.0, 0.0, 0.1)
+    assert step["overshoot_pct"] < 1.0 and 2.0 < step["rise_time"] < 6.0
+    assert step["settling_time"] is not None and step["settling_time"] < 12.0
+    assert abs(step["steady_state_error"]) < 1e-4
+    assert chk["status"] == "passed" and chk["time_reached"] == 20.0
     assert s["experiment"]["order"] == ["ctrl", "plant"]
 
 
@@ -65,6 +71,9 @@ def test_fig10_ftc_design_tolerates_the_leak(tmp_path):
     assert abs(s["metrics"]["plant.Q_l_lpm"]["max_abs"] - 4.3) <= 0.2
     header, data = read_csv(tmp_path / "results.csv")
     assert header[0] == "time" and "plant.Q_l_lpm" in header and len(data) == 100001
+    # five edges of the square wave (the stop-time sample is not a step), each settled
+    assert [st["time"] for st in chk["steps"]] == [0.0, 20.0, 40.0, 60.0, 80.0]
+    assert all(st["settling_time"] is not None and abs(st["steady_state_error"]) < 1e-3 for st in chk["steps"])
 
 
 @pytest.mark.slow
