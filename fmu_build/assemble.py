@@ -17,7 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
+import re
 import sys
 import tempfile
 import threading
@@ -25,18 +25,74 @@ from pathlib import Path
 
 import pythonfmu
 
-ROOT = Path(__file__).resolve().parent.parent
-RUNTIME = Path(__file__).resolve().parent / "runtime"
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+RUNTIME = HERE / "runtime"
+
+#: The FMU runtime package: module of the source tree -> (file name inside the
+#: package, source). The source files import each other by these absolute names
+#: (so linters, IDEs and tests follow them in the source tree); ``stage_runtime``
+#: points those imports at the package's copies.
+RUNTIME_MODULES = {
+    "fmu_build.runtime.fmi_base": ("fmi_base.py", RUNTIME / "fmi_base.py"),
+    "fmu_build.runtime.plant_slave": ("plant_slave.py", RUNTIME / "plant_slave.py"),
+    "fmu_build.runtime.controller_slave": ("controller_slave.py", RUNTIME / "controller_slave.py"),
+    "fmu_build.model_description": ("model_description.py", HERE / "model_description.py"),
+    "model.params": ("params.py", ROOT / "model" / "params.py"),
+    "model.plant": ("plant.py", ROOT / "model" / "plant.py"),
+    "model.interface": ("model_interface.py", ROOT / "model" / "interface.py"),
+    "controllers.discrete": ("discrete.py", ROOT / "controllers" / "discrete.py"),
+    "controllers.interface": ("controller_interface.py", ROOT / "controllers" / "interface.py"),
+}
 
 #: Files of the FMU runtime package: name inside the package -> source.
-RUNTIME_FILES = {
-    "fmi_base.py": RUNTIME / "fmi_base.py",
-    "plant_slave.py": RUNTIME / "plant_slave.py",
-    "controller_slave.py": RUNTIME / "controller_slave.py",
-    "params.py": ROOT / "model" / "params.py",
-    "plant.py": ROOT / "model" / "plant.py",
-    "discrete.py": ROOT / "controllers" / "discrete.py",
-}
+RUNTIME_FILES = {name: src for name, src in RUNTIME_MODULES.values()}
+
+_IMPORT = re.compile(r"^(\s*)from\s+([\w.]+)\s+import\b", re.MULTILINE)
+_PROJECT = ("model", "controllers", "fmu_build", "cosim")
+
+
+def packaged_source(module: str) -> str:
+    """The text of a runtime module as it goes into the FMU's runtime package.
+
+    Parameters
+    ----------
+    module : str
+        A key of ``RUNTIME_MODULES`` (e.g. "model.plant").
+
+    Returns
+    -------
+    str
+        The source with every ``from <project module> import`` made relative to the
+        package (``from .plant import``). ValueError naming the file when it
+        imports a project module the package does not carry, or a sibling that is
+        not in it, so an FMU can never import the host's copy.
+    """
+    name, src = RUNTIME_MODULES[module]
+    text = src.read_text()
+    local = {fname[:-3] for fname, _ in RUNTIME_MODULES.values()}
+    package = module.rsplit(".", 1)[0]
+
+    def repl(m):
+        indent, target = m.group(1), m.group(2)
+        if target.startswith("."):
+            absolute = package + target if not target.startswith("..") else None
+            if absolute in RUNTIME_MODULES:
+                return f"{indent}from .{RUNTIME_MODULES[absolute][0][:-3]} import"
+            if target[1:] in local and not target.startswith(".."):
+                return m.group(0)
+            raise ValueError(f"{src}: relative import {target!r} is not in the FMU runtime")
+        if target in RUNTIME_MODULES:
+            return f"{indent}from .{RUNTIME_MODULES[target][0][:-3]} import"
+        if target.split(".")[0] in _PROJECT:
+            raise ValueError(f"{src}: imports {target!r}, which the FMU runtime does not carry")
+        return m.group(0)
+
+    text = _IMPORT.sub(repl, text)
+    if re.search(r"^\s*import\s+(" + "|".join(_PROJECT) + r")\b", text, re.MULTILINE):
+        raise ValueError(f"{src}: 'import <project package>' cannot be packaged; use 'from'")
+    return text
+
 
 #: Capability flags written into <CoSimulation> (pythonfmu builder options).
 #: needsExecutionTool=false: the model runs inside the FMU's own binary; the Python
@@ -63,8 +119,8 @@ def _digest(parts) -> str:
 def runtime_hash() -> str:
     """Hash of the code every FMU carries (runtime files, pythonfmu version)."""
     parts = [pythonfmu.__version__]
-    for name, src in sorted(RUNTIME_FILES.items()):
-        parts += [name, src.read_bytes()]
+    for module in sorted(RUNTIME_MODULES):
+        parts += [RUNTIME_MODULES[module][0], packaged_source(module)]
     return _digest(parts)
 
 
@@ -127,10 +183,10 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path
         pdir = stage / pkg
         pdir.mkdir()
         (pdir / "__init__.py").write_text(
-            '"""Runtime of the eha-cosim FMUs (copies of model/params.py, model/plant.py, '
-            'controllers/discrete.py and fmu_build/runtime); standard library only."""\n')
-        for name, src in RUNTIME_FILES.items():
-            shutil.copyfile(src, pdir / name)
+            '"""Runtime of the eha-cosim FMUs (copies of fmu_build/runtime and the model, '
+            'controller and interface modules it imports); standard library only."""\n')
+        for mod, (name, _src) in RUNTIME_MODULES.items():
+            (pdir / name).write_text(packaged_source(mod))
         script = stage / f"{script_name}.py"
         script.write_text(_SCRIPT.format(doc=doc, pkg=pkg, module=module, base=base,
                                          model=model, extra=extra))

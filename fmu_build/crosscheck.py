@@ -13,7 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.interface import controller_interface
+from model.interface import EHA
+
 from . import builtin
+
+__all__ = ["VERSION", "interface_of", "platform", "write_cross_check"]
 
 VERSION = "0.1.0"
 START, STOP, STEP = 0.0, 10.0, 0.01  # [s]; communication step = output interval
@@ -33,6 +38,9 @@ def _inputs(model: str) -> np.ndarray:
         r = np.where(t < 0.5, 0.0, 0.1)  # [m] 100 mm step
         y = np.where(t < 0.5, 0.0, 0.1 * (1.0 - np.exp(-(t - 0.5) / 1.5)))  # a plausible x_p
         cols = [("r", r), ("y", y)]
+    if [n for n, _ in cols] != list(interface_of(model).names("input")):
+        raise ValueError(f"{model}: reference inputs {[n for n, _ in cols]} are not the FMU's "
+                         f"inputs {list(interface_of(model).names('input'))}")
     arr = np.zeros(t.size, dtype=[("time", float)] + [(n, float) for n, _ in cols])
     arr["time"] = t
     for n, v in cols:
@@ -40,11 +48,22 @@ def _inputs(model: str) -> np.ndarray:
     return arr
 
 
-_OUTPUTS = {
-    "EHA": ["x_p", "v_p", "p_a", "p_b", "p_L", "omega_m", "Q_l_lpm", "quadrant", "cavitation"],
-    "QFT_N": ["u", "r_f", "e"],
-    "QFT_FTC": ["u", "r_f", "e"],
-}
+def interface_of(model: str):
+    """The interface table of the built-in FMU ``model``.
+
+    Parameters
+    ----------
+    model : str
+        "EHA", "QFT_N" or "QFT_FTC".
+
+    Returns
+    -------
+    model.interface.FMUInterface
+        ``model.interface.EHA`` or the controller's ``controller_interface``.
+    """
+    if model == "EHA":
+        return EHA
+    return controller_interface(model, builtin.design_config(model))
 
 
 def _write_csv(path: Path, names, columns) -> None:
@@ -56,13 +75,31 @@ def _write_csv(path: Path, names, columns) -> None:
 
 
 def platform() -> str:
+    """The FMI platform name of this machine.
+
+    Returns
+    -------
+    str
+        fmpy's platform tuple, e.g. "linux64".
+    """
     from fmpy import platform as p
 
     return p
 
 
 def write_cross_check(out) -> list[Path]:
-    """Write the layout under ``out``; return the model folders."""
+    """Write the cross-check layout of every built-in FMU under ``out``.
+
+    Parameters
+    ----------
+    out : str or Path
+        Root folder of the layout (``fmus/2.0/cs/...`` goes below it).
+
+    Returns
+    -------
+    list of Path
+        The model folders written.
+    """
     from fmpy import simulate_fmu
 
     out = Path(out)
@@ -73,11 +110,12 @@ def write_cross_check(out) -> list[Path]:
         fmu = folder / f"{model}.fmu"
         shutil.copyfile(builtin.fmu_path(model), fmu)
         inputs = _inputs(model)
+        outputs = list(interface_of(model).names("output"))
         res = simulate_fmu(str(fmu), start_time=START, stop_time=STOP, step_size=STEP,
-                           output_interval=STEP, input=inputs, output=_OUTPUTS[model])
+                           output_interval=STEP, input=inputs, output=outputs)
         _write_csv(folder / f"{model}_in.csv", inputs.dtype.names,
                    [inputs[n] for n in inputs.dtype.names])
-        names = ["time"] + _OUTPUTS[model]
+        names = ["time"] + outputs
         _write_csv(folder / f"{model}_ref.csv", names, [res[n] for n in names])
         (folder / f"{model}_ref.opt").write_text(
             f"StartTime,{START}\nStopTime,{STOP}\nStepSize,{STEP}\nRelTol,1e-4\n")

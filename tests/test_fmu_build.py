@@ -39,8 +39,9 @@ def test_fmu_path_cache_and_env(tmp_path, monkeypatch):
 def test_source_change_rebuilds(tmp_path, monkeypatch):
     before = fmu_path("EHA", tmp_path)
     changed = tmp_path / "plant.py"
-    changed.write_text(assemble.RUNTIME_FILES["plant.py"].read_text() + "\n# changed\n")
-    monkeypatch.setitem(assemble.RUNTIME_FILES, "plant.py", changed)
+    name, src = assemble.RUNTIME_MODULES["model.plant"]
+    changed.write_text(src.read_text() + "\n# changed\n")
+    monkeypatch.setitem(assemble.RUNTIME_MODULES, "model.plant", (name, changed))
     after = fmu_path("EHA", tmp_path)
     assert after != before and after.is_file() and before.is_file()
     assert validate_fmu(str(after)) == []

@@ -1,6 +1,9 @@
 """FMI adapter of a discrete two-degree-of-freedom controller u = sat(G (F r - y)).
 
-Runs inside the FMU: ``.discrete`` is the build's copy of ``controllers/discrete.py``.
+Runs inside the FMU: ``fmu_build.assemble`` copies this file with
+``controllers/discrete.py``, ``controllers/interface.py`` and ``model/interface.py``
+into the FMU's runtime package and points the imports at those copies. Its
+variables are ``controllers.interface.controller_interface(MODEL_NAME, DESIGN)``.
 The generated slave class sets ``DESIGN`` (plain JSON, written by ``fmu_build``):
 
     {"G": {"num": [...], "den": [...], "discrete": false},
@@ -22,8 +25,11 @@ from __future__ import annotations
 
 import math
 
-from .discrete import TwoDofController
-from .fmi_base import RobustSlave
+from controllers.discrete import TwoDofController
+from controllers.interface import controller_interface
+from fmu_build.runtime.fmi_base import RobustSlave
+
+__all__ = ["ControllerSlave"]
 
 
 def _all_finite(obj) -> bool:
@@ -40,38 +46,20 @@ class ControllerSlave(RobustSlave):
     MODEL_NAME = "Controller"
 
     def __init__(self, **kwargs):
-        super().__init__(**kwargs)
         d = self.DESIGN
-        self.MODEL_DESCRIPTION = d.get("description", "")
-        self.description = self.MODEL_DESCRIPTION
-        units = d.get("units", {})
-        ur, uy, uu = units.get("r", "m"), units.get("y", "m"), units.get("u", "V")
+        super().__init__(interface=controller_interface(self.MODEL_NAME, d), **kwargs)
         self._Ts = float(d["Ts"])
         self._u_max = float(d["u_max"])
         self._in = {"r": 0.0, "y": 0.0}
         self.ctrl = None
         self._out = {"u": 0.0, "r_f": 0.0, "e": 0.0}
-
-        self.declare("Real", "r", "input", "continuous", "reference",
-                     getter=lambda: self._in["r"], setter=self._input_setter("r"), unit=ur)
-        self.declare("Real", "y", "input", "continuous", "measurement (plant output)",
-                     getter=lambda: self._in["y"], setter=self._input_setter("y"), unit=uy)
-        for name, unit, desc in (("u", uu, "control signal, saturated at +-u_max"),
-                                 ("r_f", ur, "prefiltered reference F r"),
-                                 ("e", uy, "error F r - y fed to G")):
-            self.declare("Real", name, "output", "discrete", desc + " (held between samples)",
-                         getter=self._output_getter(name), unit=unit, initial="calculated")
-        fixed = bool(d.get("Ts_fixed"))
-        self.declare("Real", "Ts", "parameter", "fixed",
-                     "sample time" + (" (fixed by the discrete design)" if fixed else
-                                      "; continuous G, F are Tustin-mapped at it (> 0)"),
-                     getter=lambda: self._Ts, setter=self._set_Ts, unit="s",
-                     min=self._Ts if fixed else 0.0, max=self._Ts if fixed else None,
-                     initial="exact")
-        self.declare("Real", "u_max", "parameter", "fixed",
-                     "saturation of u, with anti-windup of G (> 0)",
-                     getter=lambda: self._u_max, setter=self._set_u_max, unit=uu, min=0.0,
-                     initial="exact")
+        self.bind({
+            "r": (lambda: self._in["r"], self._input_setter("r")),
+            "y": (lambda: self._in["y"], self._input_setter("y")),
+            **{name: (self._output_getter(name), None) for name in ("u", "r_f", "e")},
+            "Ts": (lambda: self._Ts, self._set_Ts),
+            "u_max": (lambda: self._u_max, self._set_u_max),
+        })
 
     def _output_getter(self, name):
         return lambda: self._out[name] if self.ctrl is None else getattr(self.ctrl, name)
@@ -106,12 +94,6 @@ class ControllerSlave(RobustSlave):
             return err
         self._u_max = value
         return None
-
-    def output_dependencies(self):
-        return {}  # outputs change only in doStep
-
-    def initial_dependencies(self):
-        return {"u": [], "r_f": [], "e": []}  # 0 until the first doStep
 
     # -- life cycle ------------------------------------------------------------------
     def _make(self):

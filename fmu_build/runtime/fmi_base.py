@@ -28,46 +28,26 @@ import json
 import math
 import sys
 from pathlib import Path
-from xml.etree.ElementTree import Element, SubElement
+from xml.etree.ElementTree import Element
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu._version import __version__ as PYTHONFMU_VERSION
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
+from pythonfmu.fmi2slave import FMI2_MODEL_OPTIONS
 
-# The FMU's modelDescription defines exactly these units (FMI 2.0 section 2.2.2). Each is
-# (exponents of kg, m, s, A, rad, factor); unit names follow model.params.UNITS.
-UNIT_TABLE: dict[str, tuple] = {
-    "1": (0, 0, 0, 0, 0, 1.0),
-    "s": (0, 0, 1, 0, 0, 1.0),
-    "1/s": (0, 0, -1, 0, 0, 1.0),
-    "m": (0, 1, 0, 0, 0, 1.0),
-    "m/s": (0, 1, -1, 0, 0, 1.0),
-    "m/s2": (0, 1, -2, 0, 0, 1.0),
-    "m2": (0, 2, 0, 0, 0, 1.0),
-    "m3/s": (0, 3, -1, 0, 0, 1.0),
-    "L/min": (0, 3, -1, 0, 0, 1e-3 / 60.0),
-    "m3/rad": (0, 3, 0, 0, -1, 1.0),
-    "m3/Pa": (-1, 4, 2, 0, 0, 1.0),
-    "m3/(s.Pa)": (-1, 4, 1, 0, 0, 1.0),
-    "Pa": (1, -1, -2, 0, 0, 1.0),
-    "N": (1, 1, -2, 0, 0, 1.0),
-    "N/m": (1, 0, -2, 0, 0, 1.0),
-    "N.s/m": (1, 0, -1, 0, 0, 1.0),
-    "kg": (1, 0, 0, 0, 0, 1.0),
-    "V": (1, 2, -3, -1, 0, 1.0),
-    "rad/s": (0, 0, -1, 0, 1, 1.0),
-    "rad/(s.V)": (-1, -2, 2, 1, 1, 1.0),
-}
+from fmu_build.model_description import model_description_element
+from model.interface import UNIT_DEFINITIONS
+
+#: Unit definitions (name -> kg, m, s, A, rad exponents, factor); the table lives in
+#: ``model.interface``.
+UNIT_TABLE = UNIT_DEFINITIONS
 
 _CAUS = {c.name: c for c in Fmi2Causality}
 _VAR = {v.name: v for v in Fmi2Variability}
 _INIT = {i.name: i for i in Fmi2Initial}
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 _CONVERT = {"Real": float, "Integer": int, "Boolean": bool}
-
-
-def _num(x) -> str:
-    return f"{x:.16g}"
 
 
 _EXIT_GUARDED: set[str] = set()
@@ -114,23 +94,24 @@ class RobustSlave(Fmi2Slave):
     accepted communication step), ``_state()`` / ``_restore(s)`` (their whole state,
     plain JSON types)."""
 
-    MODEL_NAME = "Model"
-    MODEL_DESCRIPTION = ""
-    #: (startTime, stopTime, stepSize) of the DefaultExperiment.
-    EXPERIMENT = (0.0, 15.0, 1e-3)
+    #: The FMU's interface (``model.interface.FMUInterface``); set by subclasses.
+    INTERFACE = None
     #: Tolerance on "doStep starts at the last communication point" [s], relative to
     #: max(1, |t|): masters counting integer nanoseconds (libcosim) round to ~1e-16.
     TIME_TOL = 1e-9
 
-    def __init__(self, **kwargs):
+    def __init__(self, interface=None, **kwargs):
         super().__init__(**kwargs)
-        self.modelName = self.MODEL_NAME
-        self.description = self.MODEL_DESCRIPTION
-        self.author = "eha-cosim"
-        t0, t1, h = self.EXPERIMENT
-        self.default_experiment = DefaultExperiment(start_time=t0, stop_time=t1, step_size=h)
-        self._meta: dict[int, dict] = {}
-        self._by_name: dict[str, int] = {}
+        self.interface = interface if interface is not None else self.INTERFACE
+        self.modelName = self.interface.model_name
+        self.description = self.interface.description
+        self.author = self.interface.author
+        de = self.interface.default_experiment
+        self.default_experiment = DefaultExperiment(start_time=de.start_time,
+                                                    stop_time=de.stop_time,
+                                                    step_size=de.step_size,
+                                                    tolerance=de.tolerance)
+        self._meta: dict[int, object] = {}  # value reference -> model.interface.Variable
         self._getters: dict[str, dict[int, object]] = {"Real": {}, "Integer": {}, "Boolean": {}}
         self._setters: dict[str, dict[int, object]] = {"Real": {}, "Integer": {}, "Boolean": {}}
         self._bad: dict[str, str] = {}
@@ -139,95 +120,64 @@ class RobustSlave(Fmi2Slave):
         self._t_start = 0.0
         self.last_message = ""
         try:
-            guard_interpreter_exit(self.resources, self.MODEL_NAME)
+            guard_interpreter_exit(self.resources, self.interface.model_name)
         except Exception:  # never fatal: the guard only protects process exit
             pass
 
     # -- declaration ----------------------------------------------------------------
-    def declare(self, kind, name, causality, variability, description, getter, setter=None,
-                unit=None, min=None, max=None, initial=None, start=None, nominal=None):
-        """Register one variable; ``setter(value)`` returns an error text or None."""
-        cls = _KINDS[kind]
-        var = cls(name, causality=_CAUS[causality], variability=_VAR[variability],
-                  initial=_INIT[initial] if initial else None, description=description,
-                  getter=getter, setter=lambda v: None)
-        if start is not None:
-            var.start = start
-        self.register_variable(var)
-        vr = var.value_reference
-        self._meta[vr] = dict(kind=kind, name=name, causality=causality, unit=unit, min=min,
-                              max=max, nominal=nominal)
-        self._by_name[name] = vr
-        self._getters[kind][vr] = getter
-        if setter is not None:
-            self._setters[kind][vr] = (name, setter)
-        return vr
+    def bind(self, bindings: dict) -> None:
+        """Register every variable of ``self.interface``, in value-reference order.
+
+        Parameters
+        ----------
+        bindings : dict
+            Variable name -> ``(getter, setter)``; ``getter()`` returns the value,
+            ``setter(value)`` (None for outputs) returns an error text or None.
+            Every variable of the interface needs one, and nothing else may be named.
+        """
+        names = set(self.interface.names())
+        extra = set(bindings) - names
+        missing = names - set(bindings)
+        if extra or missing:
+            raise ValueError(f"{self.interface.model_name}: bindings do not match the interface "
+                             f"(missing {sorted(missing)}, unknown {sorted(extra)})")
+        for v in self.interface.variables:
+            getter, setter = bindings[v.name]
+            var = _KINDS[v.type](v.name, causality=_CAUS[v.causality],
+                                 variability=_VAR[v.variability],
+                                 initial=_INIT[v.initial] if v.initial else None,
+                                 description=v.description, getter=getter,
+                                 setter=lambda value: None)
+            self.register_variable(var)
+            vr = var.value_reference
+            if vr != v.value_reference:  # pythonfmu numbers in registration order
+                raise ValueError(f"{v.name}: pythonfmu gave value reference {vr}, the "
+                                 f"interface {v.value_reference}")
+            self._meta[vr] = v
+            self._getters[v.type][vr] = getter
+            if setter is not None:
+                self._setters[v.type][vr] = (v.name, setter)
 
     # -- modelDescription -----------------------------------------------------------
-    #: name -> list of names it depends on directly (Outputs); missing = no dependency.
-    def output_dependencies(self) -> dict[str, list[str]]:
-        return {}
+    def to_xml(self, model_options=None) -> Element:
+        """The model description of this FMU (``fmu_build.model_description``).
 
-    #: name -> list of knowns, or None for "depends on all knowns" (InitialUnknowns).
-    def initial_dependencies(self) -> dict[str, list[str] | None]:
-        return {}
+        Parameters
+        ----------
+        model_options : dict, optional
+            pythonfmu builder options (the <CoSimulation> capability flags).
 
-    def to_xml(self, model_options=dict()) -> Element:
-        root = super().to_xml(model_options)
-        # Units, bounds and variability pythonfmu leaves out.
-        used = set()
-        for sv in root.find("ModelVariables"):
-            vr = int(sv.get("valueReference"))
-            meta = self._meta[vr]
-            typ = sv[0]
-            if meta["unit"] is not None:
-                typ.set("unit", meta["unit"])
-                used.add(meta["unit"])
-            for key in ("min", "max", "nominal"):
-                if meta[key] is not None:
-                    typ.set(key, _num(meta[key]) if meta["kind"] == "Real" else str(int(meta[key])))
-        # Schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
-        if used:
-            units = Element("UnitDefinitions")
-            for name in sorted(used):
-                kg, m, s, A, rad, factor = UNIT_TABLE[name]
-                attrib = {k: str(v) for k, v in
-                          (("kg", kg), ("m", m), ("s", s), ("A", A), ("rad", rad)) if v}
-                if factor != 1.0:
-                    attrib["factor"] = _num(factor)
-                u = SubElement(units, "Unit", name=name)
-                SubElement(u, "BaseUnit", attrib)
-            pos = list(root).index(root.find("CoSimulation")) + 1
-            root.insert(pos, units)
-        # ModelStructure: Outputs with dependencies, InitialUnknowns.
-        structure = root.find("ModelStructure")
-        for child in list(structure):
-            structure.remove(child)
-        index = {name: vr + 1 for name, vr in self._by_name.items()}  # vr == position
-        outputs = [m["name"] for vr, m in sorted(self._meta.items()) if m["causality"] == "output"]
-        deps = self.output_dependencies()
-        if outputs:
-            node = SubElement(structure, "Outputs")
-            for name in outputs:
-                d = deps.get(name, [])
-                SubElement(node, "Unknown", index=str(index[name]),
-                           dependencies=" ".join(str(index[n]) for n in d))
-        init_deps = self.initial_dependencies()
-        initial = [m["name"] for vr, m in sorted(self._meta.items())
-                   if m["causality"] == "output" and self._initial_of(vr) != "exact"]
-        if initial:
-            node = SubElement(structure, "InitialUnknowns")
-            for name in initial:
-                d = init_deps.get(name)
-                attrib = {"index": str(index[name])}
-                if d is not None:
-                    attrib["dependencies"] = " ".join(str(index[n]) for n in d)
-                SubElement(node, "Unknown", attrib)
-        return root
-
-    def _initial_of(self, vr) -> str:
-        var = self.vars[vr]
-        return var.initial.name if var.initial is not None else "calculated"
+        Returns
+        -------
+        xml.etree.ElementTree.Element
+            The <fmiModelDescription> root pythonfmu's builder writes.
+        """
+        caps = {o.name: o.value for o in FMI2_MODEL_OPTIONS}
+        caps.update(model_options or {})
+        caps["canNotUseMemoryManagementFunctions"] = True  # pythonfmu's binary
+        return model_description_element(
+            self.interface, self.interface.model_name, guid=str(self.guid),
+            generation_tool=f"PythonFMU {PYTHONFMU_VERSION}", capabilities=caps)
 
     # -- error bookkeeping ----------------------------------------------------------
     def _record(self, key: str, text: str) -> None:
@@ -270,8 +220,8 @@ class RobustSlave(Fmi2Slave):
             entry = table.get(vr)
             if entry is None:
                 meta = self._meta.get(vr)
-                what = (f"{meta['name']} ({meta['causality']}) cannot be set" if meta and
-                        meta["kind"] == kind else f"valueReference {vr} is not a settable {kind}")
+                what = (f"{meta.name} ({meta.causality}) cannot be set" if meta and
+                        meta.type == kind else f"valueReference {vr} is not a settable {kind}")
                 self._record(f"vr{vr}", f"set{kind}: {what}")
                 continue
             name, setter = entry
@@ -380,13 +330,13 @@ class RobustSlave(Fmi2Slave):
     # -- FMU state (whole state, plain JSON types) ----------------------------------
     def _get_fmu_state(self):
         try:
-            s = {"model": self.MODEL_NAME, "mode": self._mode, "t_last": self._t_last,
+            s = {"model": self.interface.model_name, "mode": self._mode, "t_last": self._t_last,
                  "t_start": self._t_start, "bad": dict(self._bad), "own": self._state()}
             # A fresh, deep, JSON-clean copy: the C layer keeps this object as the state.
             return json.loads(json.dumps(s))
         except Exception as exc:
             self._say(f"fmi2GetFMUstate failed: {exc!r}", Fmi2Status.error)
-            return {"model": self.MODEL_NAME, "invalid": True}
+            return {"model": self.interface.model_name, "invalid": True}
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes):
@@ -399,8 +349,8 @@ class RobustSlave(Fmi2Slave):
 
     def _set_fmu_state(self, state):
         try:
-            if not isinstance(state, dict) or state.get("model") != self.MODEL_NAME or "own" not in state:
-                raise ValueError(f"not a {self.MODEL_NAME} FMU state")
+            if not isinstance(state, dict) or state.get("model") != self.interface.model_name or "own" not in state:
+                raise ValueError(f"not a {self.interface.model_name} FMU state")
             s = json.loads(json.dumps(state))
             self._restore(s["own"])
             self._mode = s["mode"]

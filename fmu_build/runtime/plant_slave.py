@@ -1,7 +1,9 @@
 """FMI adapter of the EHA plant (``EHA.fmu``); thin: the physics is ``.plant``.
 
-Runs inside the FMU: ``.params`` and ``.plant`` are the build's copies of
-``model/params.py`` and ``model/plant.py`` (same package, relative imports intact).
+Runs inside the FMU: ``fmu_build.assemble`` copies this file with ``model/params.py``,
+``model/plant.py`` and ``model/interface.py`` into the FMU's runtime package and
+points the ``model.*`` imports at those copies; in the source tree they are the
+project's modules, so linters and tests follow them.
 
 Parameters (fixed) are collected while instantiated / in initialization mode and
 applied at exitInitializationMode, where the plant is reset to its static
@@ -10,32 +12,21 @@ after the last step; only ``Q_l``/``Q_l_lpm`` depend directly on an input (``K_i
 """
 from __future__ import annotations
 
-from .fmi_base import RobustSlave
-from .params import DESCRIPTIONS, NOMINAL, UNITS, EHAParams, check_value, field_names
-from .plant import EHAPlant
+from fmu_build.runtime.fmi_base import RobustSlave
+from model.interface import EHA
+from model.params import MAKEUP_LAWS, NOMINAL, EHAParams, check_value
+from model.plant import EHAPlant
 
-MAKEUP = ("charge", "ratio")  # Integer parameter makeup: 0 charge, 1 ratio
+__all__ = ["PlantSlave"]
 
-#: Parameters that physics bounds below by 0 (inclusive) or above.
-_MIN0 = ("K_a", "K_b", "p_c", "p_hys", "m_L", "f", "k")
-
-_OUTPUTS = (
-    # name, unit, description, min
-    ("x_p", "m", "piston position", None),
-    ("v_p", "m/s", "piston velocity", None),
-    ("p_a", "Pa", "cap-side chamber pressure, absolute above tank", 0.0),
-    ("p_b", "Pa", "rod-side chamber pressure, absolute above tank", 0.0),
-    ("p_L", "Pa", "load pressure p_a - alpha p_b", None),
-    ("omega_m", "rad/s", "motor (pump) speed", None),
-    ("Q_l", "m3/s", "internal leakage flow a -> b", None),
-    ("Q_l_lpm", "L/min", "internal leakage flow a -> b", None),
-)
+_INPUTS = EHA.names("input")
 
 
 class PlantSlave(RobustSlave):
+    """pythonfmu slave of ``EHA.fmu``; its variables are ``model.interface.EHA``."""
+
     MODEL_NAME = "EHA"
-    MODEL_DESCRIPTION = ("Single-rod electro-hydrostatic actuator with a leaking piston seal "
-                         "(Ren et al. 2022), nonlinear, RK4 with event location")
+    INTERFACE = EHA
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -43,55 +34,30 @@ class PlantSlave(RobustSlave):
         self._p.pop("K_i")  # K_i is an input here
         self._h_max = 0.0
         self.plant = EHAPlant(NOMINAL)
-        self._inputs = {"u": 0.0, "K_i": NOMINAL.K_i, "F_ext": 0.0}
+        self._inputs = {name: EHA.variable(name).start for name in _INPUTS}
 
-        for name in ("u", "K_i", "F_ext"):
-            self.declare("Real", name, "input", "continuous",
-                         {"u": "motor voltage command (saturated at u_max)",
-                          "K_i": DESCRIPTIONS["K_i"], "F_ext": "external force along +x"}[name],
-                         getter=self._input_getter(name), setter=self._input_setter(name),
-                         unit={"u": "V", "K_i": UNITS["K_i"], "F_ext": "N"}[name],
-                         min=0.0 if name == "K_i" else None)
-        for name, unit, desc, lo in _OUTPUTS:
-            self.declare("Real", name, "output", "continuous", desc,
-                         getter=(lambda n=name: getattr(self.plant, n)), unit=unit, min=lo)
-        self.declare("Integer", "quadrant", "output", "discrete",
-                     "article quadrant 1-4 (MODEL.md section 2)",
-                     getter=lambda: self.plant.quadrant, min=1, max=4)
-        self.declare("Boolean", "cavitation", "output", "discrete",
-                     "a chamber pressure was clamped at 0 during the last step",
-                     getter=lambda: self.plant.cavitation)
-
-        for name in field_names():
-            if name == "K_i":
-                continue
-            if name == "makeup":
-                self.declare("Integer", "makeup", "parameter", "fixed",
-                             "auxiliary makeup law: 0 charge (physical), 1 ratio (Eq 11)",
-                             getter=lambda: MAKEUP.index(self._p["makeup"]),
-                             setter=self._set_makeup, min=0, max=1, initial="exact")
-                continue
-            lo = 0.0 if name in _MIN0 or name == "alpha" else None
-            hi = 1.0 if name == "alpha" else None
-            desc = DESCRIPTIONS[name]
-            if name not in _MIN0 and name not in ("x_p0", "alpha"):
-                desc += " (> 0)"
-            self.declare("Real", name, "parameter", "fixed", desc,
-                         getter=(lambda n=name: self._p[n]), setter=self._param_setter(name),
-                         unit=UNITS[name] or "1", min=lo, max=hi, initial="exact")
-        self.declare("Real", "h_max", "parameter", "fixed",
-                     "largest internal RK4 sub-step; 0 = automatic (0.3 of the fastest time scale)",
-                     getter=lambda: self._h_max, setter=self._set_h_max, unit="s", min=0.0,
-                     initial="exact")
+        bind = {}
+        for name in _INPUTS:
+            bind[name] = (self._input_getter(name), self._input_setter(name))
+        for v in EHA.variables:
+            if v.causality == "output":
+                bind[v.name] = ((lambda n=v.name: getattr(self.plant, n)), None)
+            elif v.causality == "parameter" and v.name not in ("makeup", "h_max"):
+                bind[v.name] = ((lambda n=v.name: self._p[n]), self._param_setter(v.name))
+        bind["makeup"] = (lambda: MAKEUP_LAWS.index(self._p["makeup"]), self._set_makeup)
+        bind["h_max"] = (lambda: self._h_max, self._set_h_max)
+        self.bind(bind)
 
     # -- setters ---------------------------------------------------------------------
     def _input_getter(self, name):
         return lambda: self._inputs[name]
 
     def _input_setter(self, name):
+        lo = EHA.variable(name).min
+
         def setter(value):
             value = float(value)
-            err = self.finite(name, value, minimum=0.0 if name == "K_i" else None)
+            err = self.finite(name, value, minimum=lo)
             if err:
                 return f"input {err}"
             self._inputs[name] = value
@@ -118,7 +84,7 @@ class PlantSlave(RobustSlave):
             return err
         if int(value) not in (0, 1):
             return f"parameter makeup = {value!r} must be 0 (charge) or 1 (ratio)"
-        self._p["makeup"] = MAKEUP[int(value)]
+        self._p["makeup"] = MAKEUP_LAWS[int(value)]
         return None
 
     def _set_h_max(self, value):
@@ -127,12 +93,6 @@ class PlantSlave(RobustSlave):
             return err
         self._h_max = float(value)
         return None
-
-    def output_dependencies(self):
-        # The state after the last step; Q_l = K_i (p_a - p_b) passes K_i through.
-        return {"Q_l": ["K_i"], "Q_l_lpm": ["K_i"]}
-
-    # initial_dependencies: none given -> every output depends on all knowns.
 
     # -- life cycle ------------------------------------------------------------------
     def _apply_parameters(self):
@@ -151,7 +111,7 @@ class PlantSlave(RobustSlave):
 
     def _restore(self, s):
         params = dict(s["params"])
-        inputs = {k: float(s["inputs"][k]) for k in ("u", "K_i", "F_ext")}
+        inputs = {k: float(s["inputs"][k]) for k in _INPUTS}
         plant = EHAPlant(EHAParams(K_i=inputs["K_i"], **params), h_max=float(s["h_max"]))
         plant.set_state(s["plant"])
         self._p, self._h_max, self._inputs, self.plant = params, float(s["h_max"]), inputs, plant

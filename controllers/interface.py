@@ -1,0 +1,69 @@
+"""The FMI interface of a controller FMU, from its design config.
+
+Standard library only: this module also runs inside the controller FMUs. A design
+config is the plain-JSON dict ``fmu_build.builtin.design_config`` and
+``fmu_build.design_file.load_design`` return (G, F, Ts, u_max, Ts_fixed, units,
+description); ``controller_interface(model_name, config)`` turns it into the
+variable table the pythonfmu slave, the native generator and the model description
+writer read.
+"""
+from __future__ import annotations
+
+from model.interface import DefaultExperiment, FMUInterface, Variable
+
+__all__ = ["TS_MIN", "controller_interface"]
+
+#: Smallest sample time [s] a controller FMU with continuous G, F accepts (its
+#: declared ``min`` for ``Ts``): 0 is refused, and below about 1 ns the Tustin
+#: coefficients lose every digit of the poles the designs place at 1-100 rad/s.
+TS_MIN = 1e-9
+
+
+def controller_interface(model_name: str, config: dict) -> FMUInterface:
+    """The interface of the controller FMU ``model_name`` built from ``config``.
+
+    Parameters
+    ----------
+    model_name : str
+        modelName of the FMU (e.g. "QFT_FTC").
+    config : dict
+        Design config: "Ts" [s], "u_max" [unit of u], "Ts_fixed" (bool; a discrete
+        design pins Ts), optional "units" {"r", "y", "u"} (defaults m, m, V) and
+        "description".
+
+    Returns
+    -------
+    FMUInterface
+        Inputs r, y; outputs u, r_f, e (discrete, held between samples, 0 until the
+        first doStep); parameters Ts [s], u_max, r_init [unit of r], u_init [unit of u].
+    """
+    units = config.get("units", {})
+    ur, uy, uu = units.get("r", "m"), units.get("y", "m"), units.get("u", "V")
+    Ts = float(config["Ts"])
+    fixed = bool(config.get("Ts_fixed"))
+    v: list[Variable] = []
+
+    def add(**kw):
+        v.append(Variable(value_reference=len(v), type="Real", **kw))
+
+    add(name="r", causality="input", variability="continuous", unit=ur, start=0.0,
+        description="reference")
+    add(name="y", causality="input", variability="continuous", unit=uy, start=0.0,
+        description="measurement (plant output)")
+    for name, unit, desc in (("u", uu, "control signal, saturated at +-u_max"),
+                             ("r_f", ur, "prefiltered reference F r"),
+                             ("e", uy, "error F r - y fed to G")):
+        # Outputs change only in doStep: no direct feedthrough, 0 until the first step.
+        add(name=name, causality="output", variability="discrete", initial="calculated",
+            unit=unit, description=desc + " (held between samples)", dependencies=(),
+            initial_dependencies=())
+    add(name="Ts", causality="parameter", variability="fixed", initial="exact", unit="s",
+        start=Ts, min=Ts if fixed else 0.0, max=Ts if fixed else None,
+        description="sample time" + (" (fixed by the discrete design)" if fixed else
+                                     "; continuous G, F are Tustin-mapped at it (> 0)"))
+    add(name="u_max", causality="parameter", variability="fixed", initial="exact", unit=uu,
+        start=float(config["u_max"]), min=0.0,
+        description="saturation of u, with anti-windup of G (> 0)")
+    return FMUInterface(model_name=model_name, description=config.get("description", ""),
+                        variables=tuple(v),
+                        default_experiment=DefaultExperiment(0.0, 15.0, 1e-3, 1e-6))

@@ -1,0 +1,179 @@
+"""The one modelDescription.xml writer: FMI 2.0 co-simulation, from an ``FMUInterface``.
+
+Standard library only (the pythonfmu backend carries a copy inside each FMU). Both
+backends write their model description here: the pythonfmu slaves return
+``model_description_element`` from ``to_xml`` (pythonfmu's builder serializes it),
+the native backend writes ``model_description_xml``. So names, value references,
+units, bounds, starts, dependencies and the DefaultExperiment cannot differ
+between them.
+"""
+from __future__ import annotations
+
+import datetime
+from xml.dom.minidom import parseString
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+__all__ = ["LOG_CATEGORIES", "model_description_element", "model_description_xml"]
+
+#: Log categories of pythonfmu 0.7's binary (name -> description).
+LOG_CATEGORIES = {
+    "logStatusWarning": "Log messages with fmi2Warning status.",
+    "logStatusDiscard": "Log messages with fmi2Discard status.",
+    "logStatusError": "Log messages with fmi2Error status.",
+    "logStatusFatal": "Log messages with fmi2Fatal status.",
+    "logAll": "Log all messages.",
+}
+
+
+def _num(x) -> str:
+    return f"{x:.16g}"
+
+
+def _value(kind: str, x) -> str:
+    if kind == "Real":
+        return _num(float(x))
+    if kind == "Boolean":
+        return str(bool(x)).lower()
+    return str(int(x))
+
+
+def _flag(x) -> str:
+    return str(x).lower() if isinstance(x, bool) else str(x)
+
+
+def model_description_element(interface, model_identifier: str, *, guid: str,
+                              generation_tool: str, capabilities: dict,
+                              source_files=(), log_categories=None,
+                              generation_date: str | None = None) -> Element:
+    """The model description as an ElementTree element.
+
+    Parameters
+    ----------
+    interface : model.interface.FMUInterface
+        Variables, units, DefaultExperiment, model name and description.
+    model_identifier : str
+        ``modelIdentifier`` of <CoSimulation> (the binaries' file name).
+    guid : str
+        The FMU's GUID.
+    generation_tool : str
+        ``generationTool``, e.g. "PythonFMU 0.7.0".
+    capabilities : dict
+        <CoSimulation> flags (name -> bool or str), written in the given order.
+    source_files : sequence of str, optional
+        Names under ``sources/`` for <SourceFiles>; () writes none.
+    log_categories : dict, optional
+        name -> description; default ``LOG_CATEGORIES``.
+    generation_date : str, optional
+        ``generationDateAndTime``; default now (UTC, ISO 8601, seconds).
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The <fmiModelDescription> root.
+    """
+    if generation_date is None:
+        generation_date = datetime.datetime.now(datetime.timezone.utc).isoformat(
+            timespec="seconds")
+    attrib = dict(fmiVersion="2.0", modelName=interface.model_name, guid=str(guid),
+                  generationTool=generation_tool, generationDateAndTime=generation_date,
+                  variableNamingConvention="structured")
+    if interface.description:
+        attrib["description"] = interface.description
+    if interface.author:
+        attrib["author"] = interface.author
+    root = Element("fmiModelDescription", attrib)
+
+    cs = {k: _flag(v) for k, v in capabilities.items() if k != "modelIdentifier"}
+    cs["modelIdentifier"] = model_identifier
+    cosim = SubElement(root, "CoSimulation", cs)
+    if source_files:
+        files = SubElement(cosim, "SourceFiles")
+        for name in source_files:
+            SubElement(files, "File", name=str(name))
+
+    # Schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories,
+    # DefaultExperiment, VendorAnnotations, ModelVariables, ModelStructure.
+    if interface.unit_definitions:
+        units = SubElement(root, "UnitDefinitions")
+        for name, (kg, m, s, A, rad, factor) in interface.unit_definitions.items():
+            base = {k: str(v) for k, v in
+                    (("kg", kg), ("m", m), ("s", s), ("A", A), ("rad", rad)) if v}
+            if factor != 1.0:
+                base["factor"] = _num(factor)
+            SubElement(SubElement(units, "Unit", name=name), "BaseUnit", base)
+
+    cats = LOG_CATEGORIES if log_categories is None else log_categories
+    if cats:
+        node = SubElement(root, "LogCategories")
+        for name, desc in cats.items():
+            SubElement(node, "Category", name=name, description=desc)
+
+    de = interface.default_experiment
+    ex = {}
+    for key, value in (("startTime", de.start_time), ("stopTime", de.stop_time),
+                       ("stepSize", de.step_size), ("tolerance", de.tolerance)):
+        if value is not None:
+            ex[key] = str(float(value))
+    SubElement(root, "DefaultExperiment", ex)
+
+    variables = SubElement(root, "ModelVariables")
+    for v in interface.variables:
+        sv = {"name": v.name, "valueReference": str(v.value_reference)}
+        if v.description:
+            sv["description"] = v.description
+        sv["causality"] = v.causality
+        sv["variability"] = v.variability
+        if v.initial is not None:
+            sv["initial"] = v.initial
+        node = SubElement(variables, "ScalarVariable", sv)
+        typ = {}
+        if v.start is not None:
+            typ["start"] = _value(v.type, v.start)
+        if v.unit is not None:
+            typ["unit"] = v.unit
+        for key in ("min", "max", "nominal"):
+            value = getattr(v, key)
+            if value is not None:
+                typ[key] = _value(v.type, value)
+        SubElement(node, v.type, typ)
+
+    structure = SubElement(root, "ModelStructure")
+    index = {v.name: v.value_reference + 1 for v in interface.variables}
+    outputs = [v for v in interface.variables if v.causality == "output"]
+    if outputs:
+        node = SubElement(structure, "Outputs")
+        for v in outputs:
+            SubElement(node, "Unknown", index=str(index[v.name]),
+                       dependencies=" ".join(str(index[n]) for n in v.dependencies))
+    initial = [v for v in outputs if v.effective_initial != "exact"]
+    if initial:
+        node = SubElement(structure, "InitialUnknowns")
+        for v in initial:
+            attrib = {"index": str(index[v.name])}
+            if v.initial_dependencies is not None:
+                attrib["dependencies"] = " ".join(str(index[n]) for n in v.initial_dependencies)
+            SubElement(node, "Unknown", attrib)
+    return root
+
+
+def model_description_xml(interface, model_identifier: str, *, guid: str, generation_tool: str,
+                          capabilities: dict, source_files=(), log_categories=None,
+                          generation_date: str | None = None) -> str:
+    """The model description as text (UTF-8 XML, tab-indented as pythonfmu writes it).
+
+    Parameters
+    ----------
+    interface, model_identifier, guid, generation_tool, capabilities, source_files, \
+log_categories, generation_date
+        As for ``model_description_element``.
+
+    Returns
+    -------
+    str
+        The document, starting with the XML declaration.
+    """
+    root = model_description_element(
+        interface, model_identifier, guid=guid, generation_tool=generation_tool,
+        capabilities=capabilities, source_files=source_files, log_categories=log_categories,
+        generation_date=generation_date)
+    return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8").decode("utf-8")

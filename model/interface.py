@@ -1,0 +1,319 @@
+"""The FMI interface of the EHA plant FMU, as data: one table every backend reads.
+
+Standard library only: this module also runs inside the plant FMU. ``EHA`` lists
+every variable of ``EHA.fmu`` (name, value reference, type, causality, variability,
+initial, unit, start, bounds, description, output and initial dependencies), the
+unit definitions and the DefaultExperiment. The pythonfmu slave
+(``fmu_build/runtime/plant_slave.py``), the model description writer
+(``fmu_build/model_description.py``), the cross-check layout and the README's
+variable list all read it; nothing else spells a variable of the plant FMU.
+
+Value references are the positions in ``variables`` (0, 1, ...), which is what the
+pythonfmu backend assigns; ``FMUInterface`` checks it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .params import DESCRIPTIONS, MAKEUP_LAWS, NOMINAL, UNITS, field_names
+
+__all__ = [
+    "DefaultExperiment",
+    "EHA",
+    "FMUInterface",
+    "LPM",
+    "UNIT_DEFINITIONS",
+    "Variable",
+    "unit_definitions",
+]
+
+#: One litre per minute in m3/s (the factor of the unit "L/min").
+LPM = 1e-3 / 60.0
+
+#: FMI unit definitions (FMI 2.0 section 2.2.2) of every unit an FMU of this project
+#: may declare: name -> (exponents of kg, m, s, A, rad, factor to SI). Unit names
+#: follow ``model.params.UNITS``.
+UNIT_DEFINITIONS: dict[str, tuple[int, int, int, int, int, float]] = {
+    "1": (0, 0, 0, 0, 0, 1.0),
+    "s": (0, 0, 1, 0, 0, 1.0),
+    "1/s": (0, 0, -1, 0, 0, 1.0),
+    "m": (0, 1, 0, 0, 0, 1.0),
+    "m/s": (0, 1, -1, 0, 0, 1.0),
+    "m/s2": (0, 1, -2, 0, 0, 1.0),
+    "m2": (0, 2, 0, 0, 0, 1.0),
+    "m3/s": (0, 3, -1, 0, 0, 1.0),
+    "L/min": (0, 3, -1, 0, 0, LPM),
+    "m3/rad": (0, 3, 0, 0, -1, 1.0),
+    "m3/Pa": (-1, 4, 2, 0, 0, 1.0),
+    "m3/(s.Pa)": (-1, 4, 1, 0, 0, 1.0),
+    "Pa": (1, -1, -2, 0, 0, 1.0),
+    "N": (1, 1, -2, 0, 0, 1.0),
+    "N/m": (1, 0, -2, 0, 0, 1.0),
+    "N.s/m": (1, 0, -1, 0, 0, 1.0),
+    "kg": (1, 0, 0, 0, 0, 1.0),
+    "V": (1, 2, -3, -1, 0, 1.0),
+    "rad/s": (0, 0, -1, 0, 1, 1.0),
+    "rad/(s.V)": (-1, -2, 2, 1, 1, 1.0),
+}
+
+_TYPES = ("Real", "Integer", "Boolean")
+_CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local", "independent")
+_VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
+_INITIALS = (None, "exact", "approx", "calculated")
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One scalar variable of an FMU.
+
+    Attributes
+    ----------
+    name : str
+        Variable name.
+    value_reference : int
+        FMI value reference.
+    type : str
+        "Real", "Integer" or "Boolean".
+    causality, variability : str
+        FMI 2.0 causality and variability.
+    initial : str or None
+        FMI ``initial`` attribute; None writes none (the FMI default applies:
+        "calculated" for outputs).
+    unit : str or None
+        Unit name (a key of ``UNIT_DEFINITIONS``); None for dimensionless
+        Integer/Boolean variables.
+    start : float, int, bool or None
+        Start value, in ``unit``; None where FMI forbids one (calculated outputs).
+    min, max, nominal : float, int or None
+        Bounds and nominal value, in ``unit``; None = not declared.
+    description : str
+        One line.
+    dependencies : tuple of str
+        Outputs only: the inputs an output depends on directly at a communication
+        point (FMI ModelStructure/Outputs); () = none.
+    initial_dependencies : tuple of str or None
+        Outputs only: the knowns an initial unknown depends on; None = all of them
+        (the attribute is omitted).
+    """
+
+    name: str
+    value_reference: int
+    type: str
+    causality: str
+    variability: str
+    initial: str | None = None
+    unit: str | None = None
+    start: float | int | bool | None = None
+    min: float | int | None = None
+    max: float | int | None = None
+    nominal: float | None = None
+    description: str = ""
+    dependencies: tuple[str, ...] = ()
+    initial_dependencies: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.type not in _TYPES:
+            raise ValueError(f"variable {self.name}: type {self.type!r} not one of {_TYPES}")
+        if self.causality not in _CAUSALITIES:
+            raise ValueError(f"variable {self.name}: causality {self.causality!r} unknown")
+        if self.variability not in _VARIABILITIES:
+            raise ValueError(f"variable {self.name}: variability {self.variability!r} unknown")
+        if self.initial not in _INITIALS:
+            raise ValueError(f"variable {self.name}: initial {self.initial!r} unknown")
+        if self.unit is not None and self.unit not in UNIT_DEFINITIONS:
+            raise ValueError(f"variable {self.name}: unit {self.unit!r} has no definition")
+
+    @property
+    def effective_initial(self) -> str | None:
+        """The ``initial`` that applies (FMI 2.0 Table: outputs default to calculated).
+
+        Returns
+        -------
+        str or None
+            "exact", "approx", "calculated", or None where FMI defines none (inputs).
+        """
+        if self.initial is not None:
+            return self.initial
+        if self.causality == "output":
+            return "calculated"
+        if self.causality == "parameter":
+            return "exact"
+        return None
+
+
+@dataclass(frozen=True)
+class DefaultExperiment:
+    """The DefaultExperiment of a model description (all in s, tolerance relative)."""
+
+    start_time: float = 0.0
+    stop_time: float = 15.0
+    step_size: float = 1e-3
+    tolerance: float = 1e-6
+
+
+@dataclass(frozen=True)
+class FMUInterface:
+    """The whole interface of one FMU.
+
+    Attributes
+    ----------
+    model_name : str
+        modelName (and the pythonfmu backend's modelIdentifier).
+    description : str
+        The model's one-line description.
+    variables : tuple of Variable
+        In value-reference order; ``variables[i].value_reference == i``.
+    default_experiment : DefaultExperiment
+        Start/stop time, step [s] and relative tolerance.
+    unit_definitions : dict
+        The units the variables use: name -> (kg, m, s, A, rad exponents, factor).
+    author : str
+        The model description's ``author``.
+    """
+
+    model_name: str
+    description: str
+    variables: tuple[Variable, ...]
+    default_experiment: DefaultExperiment = field(default_factory=DefaultExperiment)
+    unit_definitions: dict = field(default_factory=dict)
+    author: str = "eha-cosim"
+
+    def __post_init__(self) -> None:
+        seen = set()
+        for i, v in enumerate(self.variables):
+            if v.value_reference != i:
+                raise ValueError(f"{self.model_name}: variable {v.name} has value reference "
+                                 f"{v.value_reference}, expected its position {i}")
+            if v.name in seen:
+                raise ValueError(f"{self.model_name}: variable {v.name} declared twice")
+            seen.add(v.name)
+        for v in self.variables:
+            for d in v.dependencies + (v.initial_dependencies or ()):
+                if d not in seen:
+                    raise ValueError(f"{self.model_name}: {v.name} depends on unknown {d!r}")
+        if not self.unit_definitions:
+            object.__setattr__(self, "unit_definitions", unit_definitions(self.variables))
+
+    def variable(self, name: str) -> Variable:
+        """The variable called ``name``.
+
+        Parameters
+        ----------
+        name : str
+            Variable name.
+
+        Returns
+        -------
+        Variable
+            Its entry; KeyError naming it when there is none.
+        """
+        for v in self.variables:
+            if v.name == name:
+                return v
+        raise KeyError(f"{self.model_name} has no variable {name!r}")
+
+    def names(self, causality: str | None = None) -> tuple[str, ...]:
+        """Names of the variables, optionally only those of one causality.
+
+        Parameters
+        ----------
+        causality : str, optional
+            "input", "output", "parameter", ...; None = all.
+
+        Returns
+        -------
+        tuple of str
+            In value-reference order.
+        """
+        return tuple(v.name for v in self.variables if causality in (None, v.causality))
+
+
+def unit_definitions(variables) -> dict[str, tuple]:
+    """The unit definitions the ``variables`` use, sorted by name.
+
+    Parameters
+    ----------
+    variables : iterable of Variable
+        Variables whose ``unit`` is set.
+
+    Returns
+    -------
+    dict
+        Unit name -> (kg, m, s, A, rad exponents, factor to SI).
+    """
+    used = sorted({v.unit for v in variables if v.unit is not None})
+    return {u: UNIT_DEFINITIONS[u] for u in used}
+
+
+# -- the plant ------------------------------------------------------------------------
+
+#: Parameters the physics bounds below by 0 (inclusive); others > 0 unless listed.
+_MIN0 = ("K_a", "K_b", "p_c", "p_hys", "m_L", "f", "k")
+
+_INPUTS = (
+    # name, unit, description, min
+    ("u", "V", "motor voltage command (saturated at u_max)", None),
+    ("K_i", UNITS["K_i"], DESCRIPTIONS["K_i"], 0.0),
+    ("F_ext", "N", "external force along +x", None),
+)
+
+_OUTPUTS = (
+    # name, unit, description, min, direct dependencies
+    ("x_p", "m", "piston position", None, ()),
+    ("v_p", "m/s", "piston velocity", None, ()),
+    ("p_a", "Pa", "cap-side chamber pressure, absolute above tank", 0.0, ()),
+    ("p_b", "Pa", "rod-side chamber pressure, absolute above tank", 0.0, ()),
+    ("p_L", "Pa", "load pressure p_a - alpha p_b", None, ()),
+    ("omega_m", "rad/s", "motor (pump) speed", None, ()),
+    # Q_l = K_i (p_a - p_b): the leakage input passes through.
+    ("Q_l", "m3/s", "internal leakage flow a -> b", None, ("K_i",)),
+    ("Q_l_lpm", "L/min", "internal leakage flow a -> b", None, ("K_i",)),
+)
+
+
+def _plant_variables() -> tuple[Variable, ...]:
+    out: list[Variable] = []
+
+    def add(**kw):
+        out.append(Variable(value_reference=len(out), **kw))
+
+    for name, unit, desc, lo in _INPUTS:
+        add(name=name, type="Real", causality="input", variability="continuous", unit=unit,
+            start=float(getattr(NOMINAL, name, 0.0)), min=lo, description=desc)
+    for name, unit, desc, lo, deps in _OUTPUTS:
+        add(name=name, type="Real", causality="output", variability="continuous", unit=unit,
+            min=lo, description=desc, dependencies=deps)
+    add(name="quadrant", type="Integer", causality="output", variability="discrete",
+        min=1, max=4, description="article quadrant 1-4 (docs/model.md section 2)")
+    add(name="cavitation", type="Boolean", causality="output", variability="discrete",
+        description="a chamber pressure was clamped at 0 during the last step")
+    for name in field_names():
+        if name == "K_i":
+            continue  # an input
+        if name == "makeup":
+            add(name="makeup", type="Integer", causality="parameter", variability="fixed",
+                initial="exact", start=MAKEUP_LAWS.index(NOMINAL.makeup), min=0,
+                max=len(MAKEUP_LAWS) - 1,
+                description="auxiliary makeup law: 0 charge (physical), 1 ratio (Eq 11)")
+            continue
+        desc = DESCRIPTIONS[name]
+        if name not in _MIN0 and name not in ("x_p0", "alpha"):
+            desc += " (> 0)"
+        add(name=name, type="Real", causality="parameter", variability="fixed",
+            initial="exact", unit=UNITS[name] or "1", start=float(getattr(NOMINAL, name)),
+            min=0.0 if name in _MIN0 or name == "alpha" else None,
+            max=1.0 if name == "alpha" else None, description=desc)
+    add(name="h_max", type="Real", causality="parameter", variability="fixed", initial="exact",
+        unit="s", start=0.0, min=0.0,
+        description="largest internal RK4 sub-step; 0 = automatic (0.3 of the fastest time scale)")
+    return tuple(out)
+
+
+#: The interface of ``EHA.fmu``.
+EHA = FMUInterface(
+    model_name="EHA",
+    description=("Single-rod electro-hydrostatic actuator with a leaking piston seal "
+                 "(Ren et al. 2022), nonlinear, RK4 with event location"),
+    variables=_plant_variables(),
+    default_experiment=DefaultExperiment(0.0, 15.0, 1e-3, 1e-6),
+)
