@@ -13,7 +13,8 @@ import datetime
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
 
-__all__ = ["LOG_CATEGORIES", "model_description_element", "model_description_xml"]
+__all__ = ["LOG_CATEGORIES", "model_description_element", "model_description_xml",
+           "variable_list_markdown"]
 
 #: Log categories of pythonfmu 0.7's binary (name -> description).
 LOG_CATEGORIES = {
@@ -26,7 +27,9 @@ LOG_CATEGORIES = {
 
 
 def _num(x) -> str:
-    return f"{x:.16g}"
+    # pythonfmu's 16 significant digits where they round-trip, else the exact repr.
+    text = f"{x:.16g}"
+    return text if float(text) == x else repr(float(x))
 
 
 def _value(kind: str, x) -> str:
@@ -177,3 +180,42 @@ log_categories, generation_date
         capabilities=capabilities, source_files=source_files, log_categories=log_categories,
         generation_date=generation_date)
     return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8").decode("utf-8")
+
+
+def _entry(v) -> str:
+    if v.type == "Real":
+        return f"`{v.name}` [{v.unit}]" if v.unit else f"`{v.name}`"
+    if v.type == "Integer" and v.min is not None and v.max is not None:
+        return f"`{v.name}` ({v.type} {int(v.min)}-{int(v.max)})"
+    return f"`{v.name}` ({v.type})"
+
+
+def variable_list_markdown(interfaces) -> str:
+    """The README's variable list of some FMUs: one line per FMU and causality.
+
+    FMUs whose variable lists read the same share their lines.
+
+    Parameters
+    ----------
+    interfaces : sequence of model.interface.FMUInterface
+        In the order to list them.
+
+    Returns
+    -------
+    str
+        Markdown bullet lines, e.g. "- `EHA.fmu` inputs: `u` [V], ...".
+    """
+    groups: dict[tuple, list[str]] = {}
+    for itf in interfaces:
+        lines = []
+        for causality, label in (("input", "inputs"), ("output", "outputs"),
+                                 ("parameter", "parameters")):
+            names = [_entry(v) for v in itf.variables if v.causality == causality]
+            if names:
+                lines.append((label, ", ".join(names)))
+        groups.setdefault(tuple(lines), []).append(itf.model_name)
+    out = []
+    for lines, models in groups.items():
+        who = ", ".join(f"`{m}.fmu`" for m in models)
+        out += [f"- {who} {label}: {text}" for label, text in lines]
+    return "\n".join(out) + "\n"

@@ -163,3 +163,124 @@ def test_cli_env():
     assert "LD_PRELOAD=" in proc.stdout and "PYTHONHOME=" in proc.stdout
     lib = proc.stdout.split("LD_PRELOAD=")[1].split()[0]
     assert Path(lib).is_file() and "libpython" in lib
+
+
+# -- the interface tables -------------------------------------------------------------
+
+def _interface(name):
+    from fmu_build.crosscheck import interface_of
+
+    return interface_of(name)
+
+
+def _start(v):
+    return None if v.start is None else v.start
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_built_model_description_is_the_interface_table(name):
+    from fmpy import read_model_description
+
+    itf = _interface(name)
+    md = read_model_description(str(fmu_path(name)))
+    assert md.modelName == itf.model_name and md.description == itf.description
+    de = itf.default_experiment
+    assert (float(md.defaultExperiment.startTime), float(md.defaultExperiment.stopTime),
+            float(md.defaultExperiment.stepSize), float(md.defaultExperiment.tolerance)) == (
+        de.start_time, de.stop_time, de.step_size, de.tolerance)
+    assert len(md.modelVariables) == len(itf.variables)
+    for sv, v in zip(md.modelVariables, itf.variables):
+        got = (sv.name, sv.valueReference, sv.type, sv.causality, sv.variability,
+               sv.description, sv.unit)
+        assert got == (v.name, v.value_reference, v.type, v.causality, v.variability,
+                       v.description, v.unit)
+        if v.initial is not None:  # (fmpy fills in FMI's default where none is written)
+            assert sv.initial == v.initial, v.name
+        conv = {"Real": float, "Integer": int, "Boolean": lambda x: x in (True, "true")}[v.type]
+        assert (None if sv.start is None else conv(sv.start)) == _start(v), v.name
+        for key in ("min", "max", "nominal"):
+            want = getattr(v, key)
+            have = getattr(sv, key)
+            assert (None if have is None else float(have)) == (
+                None if want is None else float(want)), (v.name, key)
+    units = {u.name: u for u in md.unitDefinitions}
+    assert set(units) == set(itf.unit_definitions)
+    for uname, (kg, m, s_, A, rad, factor) in itf.unit_definitions.items():
+        bu = units[uname].baseUnit
+        assert (bu.kg, bu.m, bu.s, bu.A, bu.rad, bu.factor) == (kg, m, s_, A, rad, factor)
+    index = {v.name: i for i, v in enumerate(itf.variables)}
+    outs = [v for v in itf.variables if v.causality == "output"]
+    assert [u.variable.name for u in md.outputs] == [v.name for v in outs]
+    for u, v in zip(md.outputs, outs):
+        assert [d.name for d in u.dependencies] == list(v.dependencies)
+    for u in md.initialUnknowns:
+        v = itf.variables[index[u.variable.name]]
+        if v.initial_dependencies is None:
+            assert u.dependencies is None or u.dependencies == []
+        else:
+            assert [d.name for d in u.dependencies] == list(v.initial_dependencies)
+
+
+def test_litre_per_minute_factor_and_leakage_output():
+    from model.interface import EHA, LPM, UNIT_DEFINITIONS
+
+    assert UNIT_DEFINITIONS["L/min"] == (0, 3, -1, 0, 0, LPM) and LPM == 1e-3 / 60.0
+    assert EHA.variable("Q_l").dependencies == ("K_i",)
+    assert "MODEL.md" not in " ".join(v.description for v in EHA.variables)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_variables_keep_their_names_references_units_and_starts(name):
+    """Every variable the FMUs had before the interface tables is unchanged."""
+    import json
+
+    before = json.loads((ROOT / "tests" / "data" / "fmu_variables_before.json").read_text())
+    itf = _interface(name)
+    for row in before[name]:
+        v = itf.variables[row["valueReference"]]
+        assert (v.name, v.type, v.causality, v.variability, v.unit) == (
+            row["name"], row["type"], row["causality"], row["variability"], row["unit"])
+        if row["start"] is None:
+            assert v.start is None, v.name
+        else:
+            assert float(v.start) == float(row["start"]), v.name
+
+
+def test_readme_variable_list_is_current():
+    from fmu_build.model_description import variable_list_markdown
+
+    text = (ROOT / "README.md").read_text()
+    begin, end = "<!-- variables:begin -->\n", "<!-- variables:end -->"
+    assert begin in text and end in text
+    listed = text.split(begin, 1)[1].split(end, 1)[0]
+    assert listed == variable_list_markdown([_interface(n) for n in NAMES]), (
+        "README section FMUs: regenerate the list between the variables markers with "
+        "fmu_build.model_description.variable_list_markdown")
+
+
+def test_runtime_modules_import_in_the_source_tree_and_start_at_the_table():
+    """The slaves import as project modules; their values at instantiation are the starts."""
+    from fmu_build.builtin import design_config
+    from fmu_build.runtime.controller_slave import ControllerSlave
+    from fmu_build.runtime.plant_slave import PlantSlave
+
+    class QFT_N(ControllerSlave):
+        MODEL_NAME = "QFT_N"
+        DESIGN = design_config("QFT_N")
+
+    for cls in (PlantSlave, QFT_N):
+        slave = cls(instance_name="t")
+        for v in slave.interface.variables:
+            if v.start is not None:
+                got = slave._get(v.type, [v.value_reference])[0]
+                assert got == v.start, (cls.__name__, v.name)
+
+
+def test_packaging_refuses_imports_the_fmu_does_not_carry(tmp_path, monkeypatch):
+    bad = tmp_path / "plant.py"
+    bad.write_text("from cosim.master import simulate\n")
+    monkeypatch.setitem(assemble.RUNTIME_MODULES, "model.plant", ("plant.py", bad))
+    with pytest.raises(ValueError, match="cosim.master"):
+        assemble.packaged_source("model.plant")
+    text = assemble.packaged_source("fmu_build.runtime.plant_slave")
+    assert "from .plant import EHAPlant" in text and "from model" not in text
