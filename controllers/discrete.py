@@ -103,15 +103,30 @@ class DifferenceEquation:
         return y
 
     def dc_gain(self) -> float:
-        den = sum(self.a)
-        return math.inf if den == 0.0 else sum(self.b) / den
+        """Gain at z = 1, sum(b) / sum(a), with correctly rounded sums.
+
+        Returns
+        -------
+        float
+            The DC gain; inf when sum(a) is 0 (a pole at z = 1). Slow poles make
+            sum(a) a small difference of O(1) coefficients, hence ``math.fsum``.
+        """
+        den = math.fsum(self.a)
+        return math.inf if den == 0.0 else math.fsum(self.b) / den
 
     def reset_to(self, x: float, y: float) -> None:
-        """Set the state to the steady state with constant input x and output y."""
+        """Set the state to the steady state with constant input x and output y.
+
+        Parameters
+        ----------
+        x, y : float
+            Constant input and output (units of the filter's input and output).
+        """
         n = len(self.z)
         # In steady state z[i] = sum_{j>i} (b[j] x - a[j] y).
         for i in range(n):
-            self.z[i] = sum(self.b[j] * x - self.a[j] * y for j in range(i + 1, n + 1))
+            self.z[i] = math.fsum([t for j in range(i + 1, n + 1)
+                                   for t in (self.b[j] * x, -self.a[j] * y)]) + 0.0
 
 
 def split_integrators(num, den, tol: float = 1e-12) -> tuple[list[float], list[float], int]:
@@ -260,6 +275,78 @@ class TwoDofController:
                 count += 1
             self.n_next += 1
         return count
+
+    def preset(self, r: float, u: float) -> None:
+        """Preset the states to the steady state with r = y = ``r`` held and output ``u``.
+
+        F is set to its steady state for the constant input r (output r_f = F(1) r,
+        = r when F(1) = 1 up to rounding), so e = r_f - y with y = r (0 up to
+        rounding for F(1) = 1). With integrators
+        in G, G0 is at rest (e = 0), every integrator but the last holds 0 and the
+        last one holds u minus the direct term: the output is u and nothing moves.
+        Without integrators the steady output is G(0) e, so ``u`` must be that value
+        (0 for F(0) = 1; to 1e-9 max(1, |u|, u_max), the rounding of F(1) = 1) and the
+        output is G(0) e; G0 is set to its steady state for that e. The sample
+        counter is left alone and the outputs (u, r_f, e) take the steady values.
+
+        Parameters
+        ----------
+        r : float
+            Reference and measurement held [unit of r and y, m for the EHA].
+        u : float
+            Output to hold [unit of u, V for the EHA]; |u| <= u_max.
+
+        Raises
+        ------
+        ValueError
+            Naming the value when u is not finite, beyond u_max, when F has an
+            infinite DC gain, or when a G without integrators cannot hold u.
+        """
+        r, u = float(r), float(u)
+        if not (math.isfinite(r) and math.isfinite(u)):
+            raise ValueError(f"preset: r_init = {r!r} and u_init = {u!r} must be finite")
+        if abs(u) > self.u_max:
+            raise ValueError(f"preset: u_init = {u!r} is beyond the saturation u_max = "
+                             f"{self.u_max!r}")
+        F_dc = self._F.dc_gain()
+        if not math.isfinite(F_dc):
+            raise ValueError("preset: the prefilter F has no finite DC gain")
+        # F(1) = 1 (unit DC gain) holds for the coefficients only up to their rounding
+        # (1e-9 for the slow prefilters at Ts = 1 ms); its steady state for r_f = r
+        # then gives e = O(1e-15) instead of the O(1e-10) of r_f = F(1) r.
+        unit = abs(F_dc - 1.0) <= 1e-6
+        if self._I and not unit and r != 0.0:
+            raise ValueError(f"preset: r = y = {r!r} is no steady state: G integrates "
+                             f"e = F(1) r - y and the prefilter's F(1) = {F_dc!r} is not 1")
+        self._F.reset_to(r, r if unit else F_dc * r)
+        r_f = self._F.output(r)
+        e = r_f - r
+        G0_dc = self._G0.dc_gain()
+        if not math.isfinite(G0_dc):
+            raise ValueError("preset: G has no finite DC gain after removing its integrators")
+        w = G0_dc * e
+        self._G0.reset_to(e, w)
+        if self._I:
+            # e is 0 up to the rounding of F's coefficients (F(1) = 1 + O(1e-12)):
+            # G0 holds its steady state for that e, the integrators before the last
+            # hold 0, and the last one is set so the output is exactly u.
+            x = self._G0.output(e)
+            for integ in self._I[:-1]:
+                integ.reset_to(0.0, 0.0)
+                x = integ.output(x)
+            last = self._I[-1]
+            last.reset_to(0.0, 0.0)
+            if last.z:
+                last.z[0] = (u - self._d * e) - last.b[0] * x
+            u_ss = u
+        else:
+            v = self._G0.output(e) + self._d * e
+            u_ss = min(max(v, -self.u_max), self.u_max)
+            if abs(u_ss - u) > 1e-9 * max(1.0, abs(u), self.u_max):
+                raise ValueError(
+                    f"preset: u_init = {u!r} cannot be held at r = y = {r!r}: G has no "
+                    f"integrator, so its steady output there is G(0) e = {u_ss!r}")
+        self.r_f, self.e, self.u = r_f, e, u_ss
 
     def get_state(self) -> dict:
         return {

@@ -34,8 +34,9 @@ def controller_interface(model_name: str, config: dict) -> FMUInterface:
     Returns
     -------
     FMUInterface
-        Inputs r, y; outputs u, r_f, e (discrete, held between samples, 0 until the
-        first doStep); parameters Ts [s], u_max, r_init [unit of r], u_init [unit of u].
+        Inputs r, y; outputs u, r_f, e (discrete, held between samples; until the
+        first doStep the steady values preset by r_init, u_init, 0 by default);
+        parameters Ts [s], u_max, r_init [unit of r], u_init [unit of u].
     """
     units = config.get("units", {})
     ur, uy, uu = units.get("r", "m"), units.get("y", "m"), units.get("u", "V")
@@ -56,7 +57,7 @@ def controller_interface(model_name: str, config: dict) -> FMUInterface:
         # Outputs change only in doStep: no direct feedthrough, 0 until the first step.
         add(name=name, causality="output", variability="discrete", initial="calculated",
             unit=unit, description=desc + " (held between samples)", dependencies=(),
-            initial_dependencies=())
+            initial_dependencies=("r_init", "u_init"))
     add(name="Ts", causality="parameter", variability="fixed", initial="exact", unit="s",
         start=Ts, min=Ts if fixed else 0.0, max=Ts if fixed else None,
         description="sample time" + (" (fixed by the discrete design)" if fixed else
@@ -64,6 +65,13 @@ def controller_interface(model_name: str, config: dict) -> FMUInterface:
     add(name="u_max", causality="parameter", variability="fixed", initial="exact", unit=uu,
         start=float(config["u_max"]), min=0.0,
         description="saturation of u, with anti-windup of G (> 0)")
+    # Appended after the parameters of the first FMUs, so their value references stay.
+    add(name="r_init", causality="parameter", variability="fixed", initial="exact", unit=ur,
+        start=0.0, description="reference = measurement the controller starts in steady "
+                               "state at (with u_init)")
+    add(name="u_init", causality="parameter", variability="fixed", initial="exact", unit=uu,
+        start=0.0, description="output the controller starts in steady state with, at r = y = "
+                               "r_init (|u_init| <= u_max; 0 for G without integrator)")
     return FMUInterface(model_name=model_name, description=config.get("description", ""),
                         variables=tuple(v),
                         default_experiment=DefaultExperiment(0.0, 15.0, 1e-3, 1e-6))

@@ -13,12 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.interface import controller_interface
-from model.interface import EHA
-
 from . import builtin
+from .interfaces import interface_of
 
-__all__ = ["VERSION", "interface_of", "platform", "write_cross_check"]
+__all__ = ["VERSION", "platform", "write_cross_check"]
 
 VERSION = "0.1.0"
 START, STOP, STEP = 0.0, 10.0, 0.01  # [s]; communication step = output interval
@@ -46,24 +44,6 @@ def _inputs(model: str) -> np.ndarray:
     for n, v in cols:
         arr[n] = v
     return arr
-
-
-def interface_of(model: str):
-    """The interface table of the built-in FMU ``model``.
-
-    Parameters
-    ----------
-    model : str
-        "EHA", "QFT_N" or "QFT_FTC".
-
-    Returns
-    -------
-    model.interface.FMUInterface
-        ``model.interface.EHA`` or the controller's ``controller_interface``.
-    """
-    if model == "EHA":
-        return EHA
-    return controller_interface(model, builtin.design_config(model))
 
 
 def _write_csv(path: Path, names, columns) -> None:

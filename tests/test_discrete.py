@@ -146,3 +146,59 @@ def test_biproper_pi_controller_is_exact_and_does_not_wind_up(discrete):
         sat.sample(1.0, 0.0)
     assert sat.u == 1.0
     assert sat.sample(-0.2, 0.0) < 1.0  # leaves saturation at once when e reverses
+
+
+def _states(c):
+    s = c.get_state()
+    return [*s["G0"], *(z for i in s["I"] for z in i), *s["F"]]
+
+
+def _integrating_and_plain():
+    """(name, G, F, discrete) cases: the two designs, a double integrator, a lag,
+    a biproper PI given discrete, all at Ts = 1 ms."""
+    Ts = 1e-3
+    cases = []
+    for key in ("N", "FTC"):
+        G, F = designs.DESIGNS[key]
+        cases.append((key, (G.num(), G.den()), (F.num(), F.den()), False))
+    cases.append(("double", ([50.0, 10.0], [0.01, 1.0, 0.0, 0.0]), ([1.0], [0.1, 1.0]), False))
+    cases.append(("pi_z", tustin([2.0, 2.0], [1.0, 0.0], Ts), ([1.0], [1.0]), True))
+    cases.append(("lag", ([3.0], [0.5, 1.0]), ([1.0], [0.2, 1.0]), False))
+    return cases
+
+
+@pytest.mark.parametrize("name, G, F, discrete", _integrating_and_plain())
+def test_preset_holds_the_steady_state(name, G, F, discrete):
+    """With r = y = r_init held the preset controller outputs u_init and stays put."""
+    c = TwoDofController(G, F, 1e-3, u_max=10.0, discrete=discrete)
+    has_integrator = bool(c._I)
+    r0 = 0.15
+    c.preset(r0, 2.5 if has_integrator else 0.0)
+    u0 = c.u  # 2.5 exactly, or G(0) e with e = F(1) r - r = O(1e-13)
+    assert u0 == 2.5 if has_integrator else abs(u0) < 1e-8
+    before = _states(c)
+    for k in range(5):
+        assert abs(c.sample(r0, r0) - u0) <= 1e-12, (name, k)
+        assert np.max(np.abs(np.subtract(_states(c), before))) <= 1e-12, (name, k)
+    # Beyond that, steady up to the rounding of the coefficients: F(1) - 1 is 6e-9 for
+    # F_FTC at 1 ms (poles within 2e-3 of z = 1), so r_f creeps to F(1) r over F's time
+    # constant and an integrating G ramps u at G0(0) (F(1) - 1) r (7e-8 V/s for FTC).
+    drift = abs(c._G0.dc_gain() * (c._F.dc_gain() - 1.0) * r0)
+    T = 2.0
+    for _ in range(int(T / c.Ts)):
+        assert abs(c.sample(r0, r0) - u0) <= 1.5 * drift * (T if has_integrator else 1.0) + 1e-12
+    if not has_integrator:
+        with pytest.raises(ValueError, match="cannot be held.*no integrator"):
+            c.preset(r0, 1.0)
+
+
+def test_preset_at_zero_is_the_fresh_controller_and_refuses_bad_values():
+    G, F = designs.DESIGNS["FTC"]
+    fresh = TwoDofController((G.num(), G.den()), (F.num(), F.den()), 1e-3, u_max=10.0)
+    c = TwoDofController((G.num(), G.den()), (F.num(), F.den()), 1e-3, u_max=10.0)
+    c.preset(0.0, 0.0)
+    assert [math.copysign(1.0, x) for x in _states(c)] == [1.0] * len(_states(c))
+    assert c.get_state() == fresh.get_state()
+    for r, u, what in ((0.0, 11.0, "u_max"), (math.nan, 0.0, "finite"), (0.0, math.inf, "finite")):
+        with pytest.raises(ValueError, match=what):
+            c.preset(r, u)

@@ -168,7 +168,7 @@ def test_cli_env():
 # -- the interface tables -------------------------------------------------------------
 
 def _interface(name):
-    from fmu_build.crosscheck import interface_of
+    from fmu_build.interfaces import interface_of
 
     return interface_of(name)
 
@@ -247,15 +247,15 @@ def test_variables_keep_their_names_references_units_and_starts(name):
 
 
 def test_readme_variable_list_is_current():
-    from fmu_build.model_description import variable_list_markdown
+    from fmu_build.interfaces import readme_variable_list
 
     text = (ROOT / "README.md").read_text()
     begin, end = "<!-- variables:begin -->\n", "<!-- variables:end -->"
     assert begin in text and end in text
     listed = text.split(begin, 1)[1].split(end, 1)[0]
-    assert listed == variable_list_markdown([_interface(n) for n in NAMES]), (
-        "README section FMUs: regenerate the list between the variables markers with "
-        "fmu_build.model_description.variable_list_markdown")
+    assert listed == readme_variable_list(), (
+        "README section FMUs: put the output of python -m fmu_build.interfaces between "
+        "the variables markers")
 
 
 def test_runtime_modules_import_in_the_source_tree_and_start_at_the_table():

@@ -77,3 +77,31 @@ def test_controller_samples_only_at_multiples_of_Ts(cache):
     assert changes and all(k % 4 == 0 for k in changes)
     assert len(changes) >= 45  # a sample every 4th step (the integrator moves each time)
     s.free()
+
+
+def test_controller_fmu_preset_holds_and_equals_in_process(cache):
+    """r_init/u_init: after exitInitializationMode the FMU holds u_init with r = y = r_init,
+    bit for bit the in-process ``TwoDofController.preset``."""
+    G, F = DESIGNS["FTC"]
+    ref = TwoDofController((G.num(), G.den()), (F.num(), F.den()), 1e-3, u_max=10.0)
+    ref.preset(0.15, 2.5)
+    s = Slave(fmu_path("QFT_FTC", cache))
+    assert s.init(r_init=0.15, u_init=2.5, r=0.15, y=0.15) == OK
+    assert s.get("u", "r_f", "e") == [2.5, ref.r_f, ref.e]
+    t, h = 0.0, 1e-3
+    for k in range(50):
+        assert s.step(t, h) == OK
+        ref.advance(t, h, 0.15, 0.15)
+        t += h
+        u = s.get("u")
+        assert u == ref.u and abs(u - 2.5) <= 1e-10, k
+    s.free()
+
+
+def test_controller_fmu_refuses_a_preset_it_cannot_hold(cache):
+    """G_N has no integrator: u_init = 1 V at r = y is no steady state; the FMU says so."""
+    s = Slave(fmu_path("QFT_N", cache))
+    s.init(r_init=0.1, u_init=1.0)
+    assert s.step(0.0, 1e-3) != OK
+    assert "u_init = 1.0" in s.messages()[-1] and "no integrator" in s.messages()[-1]
+    s.free()

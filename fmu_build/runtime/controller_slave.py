@@ -19,7 +19,9 @@ communication interval, so controller-then-plant Gauss-Seidel is the zero-delay
 sampled-data loop.
 
 The outputs (u, r_f, e) change only in doStep: at a communication point they do not
-depend on the inputs set there (``dependencies=""``), and they start at 0.
+depend on the inputs set there (``dependencies=""``). They start at 0, or, with the
+parameters ``r_init``/``u_init``, at the steady state ``TwoDofController.preset``
+gives at exitInitializationMode (r = y = r_init held keeps u = u_init).
 """
 from __future__ import annotations
 
@@ -51,6 +53,7 @@ class ControllerSlave(RobustSlave):
         self._Ts = float(d["Ts"])
         self._u_max = float(d["u_max"])
         self._in = {"r": 0.0, "y": 0.0}
+        self._init = {"r_init": 0.0, "u_init": 0.0}
         self.ctrl = None
         self._out = {"u": 0.0, "r_f": 0.0, "e": 0.0}
         self.bind({
@@ -59,6 +62,8 @@ class ControllerSlave(RobustSlave):
             **{name: (self._output_getter(name), None) for name in ("u", "r_f", "e")},
             "Ts": (lambda: self._Ts, self._set_Ts),
             "u_max": (lambda: self._u_max, self._set_u_max),
+            **{name: ((lambda n=name: self._init[n]), self._init_setter(name))
+               for name in ("r_init", "u_init")},
         })
 
     def _output_getter(self, name):
@@ -71,6 +76,16 @@ class ControllerSlave(RobustSlave):
             if err:
                 return err
             self._in[name] = value
+            return None
+        return setter
+
+    def _init_setter(self, name):
+        def setter(value):
+            value = float(value)
+            err = self.fixed_guard(name) or self.finite(f"parameter {name}", value)
+            if err:
+                return err
+            self._init[name] = value
             return None
         return setter
 
@@ -107,9 +122,17 @@ class ControllerSlave(RobustSlave):
 
     def _apply_parameters(self):
         try:
-            self.ctrl = self._make()
+            ctrl = self._make()
         except (ValueError, ZeroDivisionError, OverflowError) as exc:
             return f"cannot discretize at Ts = {self._Ts!r}: {exc}"
+        r0, u0 = self._init["r_init"], self._init["u_init"]
+        if r0 != 0.0 or u0 != 0.0:  # (0, 0) is the fresh controller: nothing to do
+            try:
+                ctrl.preset(r0, u0)
+            except ValueError as exc:
+                self.ctrl = None
+                return f"parameters r_init = {r0!r}, u_init = {u0!r}: {exc}"
+        self.ctrl = ctrl
         return None
 
     def _advance(self, t, h):
@@ -122,6 +145,7 @@ class ControllerSlave(RobustSlave):
 
     def _state(self):
         return {"Ts": self._Ts, "u_max": self._u_max, "in": dict(self._in),
+                "init": dict(self._init),
                 "ctrl": None if self.ctrl is None else self.ctrl.get_state()}
 
     def _restore(self, s):
@@ -137,3 +161,4 @@ class ControllerSlave(RobustSlave):
             self._Ts, self._u_max = old
             raise
         self.ctrl, self._in = ctrl, {"r": float(inputs["r"]), "y": float(inputs["y"])}
+        self._init = {k: float(v) for k, v in s.get("init", self._init).items()}
