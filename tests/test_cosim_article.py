@@ -97,3 +97,48 @@ def test_fig8_matches_a_monolithic_solve_ivp_reference(tmp_path):
     print(f"max |x_p error| = {err:.3g} m")
     assert err <= 1e-5
     assert abs(x_ref[-1] - 0.1) < 5e-3  # the reference does track the step
+
+
+HOLD = "hold_150mm_leak_sine"
+NO_LEAK = ("signal.leak.end_value=0", "output.plot=false", "experiment.stop_time=5")
+
+
+def test_a_loop_started_in_steady_state_holds_its_position(tmp_path):
+    """Plant at equilibrium at x_p0, controller preset by r_init/u_init, no leak: nothing moves."""
+    proc, s = run_cli(HOLD, tmp_path, *NO_LEAK)
+    assert proc.returncode == 0, proc.stderr
+    (chk,) = s["checks"]
+    assert chk["reference_initial"] == 0.15 and chk["status"] == "passed"
+    assert chk["max_violation"] < 1e-8  # m: the envelope is taken relative to r0 = 150 mm
+    x = s["metrics"]["plant.x_p"]
+    assert abs(x["min"] - 0.15) < 1e-8 and abs(x["max"] - 0.15) < 1e-8
+    assert s["metrics"]["ctrl.u"]["max_abs"] < 1e-6  # V: the holding voltage without leakage is 0
+
+
+def test_without_the_preset_the_same_hold_leaves_the_envelope(tmp_path):
+    """The controller started from zero state (r_init = 0) dips and swings: the check fails."""
+    proc, s = run_cli(HOLD, tmp_path, *NO_LEAK, "fmu.ctrl.parameters.r_init=0")
+    assert proc.returncode == 1, proc.stderr
+    (chk,) = s["checks"]
+    assert chk["status"] == "failed" and chk["max_violation"] > 0.01
+
+
+@pytest.mark.slow
+def test_hold_150mm_while_the_leak_ramps_in_then_follow_a_sine(tmp_path):
+    from cosim.checks import envelope
+    from cosim.scenario import load
+
+    proc, s = run_cli(HOLD, tmp_path, "output.plot=false")
+    assert proc.returncode == 0, proc.stderr
+    (chk,) = s["checks"]
+    assert chk["passed"] and chk["time_reached"] == 40.0
+    # the worst point is the leak's onset (about 8 mm, before the sine starts) ...
+    assert 5.0 < chk["max_violation_mm"] < 10.0 and chk["time_of_max_violation"] < 5.0
+    # ... and the sine from t = 10 s is tracked inside the envelope to within 1 mm
+    header, data = read_csv(tmp_path / "results.csv")
+    t, x, r = (data[:, header.index(k)] for k in ("time", "plant.x_p", "signal.ref"))
+    sc = load(SCENARIOS / f"{HOLD}.toml")
+    lo, hi = envelope(r - 0.15, 1e-3, sc.checks[0].lower, sc.checks[0].upper)
+    viol = np.maximum(np.maximum(lo + 0.15 - x, x - hi - 0.15), 0.0)
+    assert viol[t >= 10.0].max() < 1e-3
+    assert 8.0 < s["metrics"]["plant.Q_l_lpm"]["max"] < 10.5  # L/min: the full fault at this load
