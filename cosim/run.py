@@ -334,6 +334,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
                  for n, f in sc.fmus.items()},
         "checks": checks,
         "metrics": metrics,
+        "display_units": display,
         "files": [],
     }
     if res is not None and res.status != "ok" and res.messages:
@@ -359,7 +360,6 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         _finish(summary, ph, t_begin)
         _output.write_summary(outdir / "summary.json", summary)
     summary["output_directory"] = str(outdir)
-    summary["_display_units"] = display
     return summary
 
 
@@ -587,7 +587,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _summary_line(summary: dict) -> str:
     m = summary["metrics"]
-    display = summary.get("_display_units", {})
+    display = summary.get("display_units", {})
     ex = summary["experiment"]
     line = [f"{summary['scenario']}: {summary['status']}"]
     for c in summary["checks"]:
