@@ -422,3 +422,19 @@ def test_progress_bars_on_a_terminal_and_quiet_under_quiet(tmp_path):
     assert "plot:" in text and "write:" in text
     rc, text = run_on_pty("--quiet")
     assert rc == 0 and text == ""
+
+
+def test_entry_points_are_the_python_m_commands():
+    import importlib
+
+    import tomllib
+
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    assert {"eha-run", "eha-sweep", "eha-fmu-build", "eha-qft-verify", "eha-loopshape"} <= set(scripts)
+    assert scripts["eha-run"] == "cosim.run:main"
+    for name, target in scripts.items():
+        module, func = target.split(":")
+        assert callable(getattr(importlib.import_module(module), func)), name
+        proc = subprocess.run([sys.executable, "-m", module.removesuffix(".__main__"), "--help"],
+                              capture_output=True, text=True, cwd=ROOT)
+        assert proc.returncode == 0 and "usage:" in proc.stdout, (name, proc.stderr)
