@@ -438,3 +438,34 @@ def test_entry_points_are_the_python_m_commands():
         proc = subprocess.run([sys.executable, "-m", module.removesuffix(".__main__"), "--help"],
                               capture_output=True, text=True, cwd=ROOT)
         assert proc.returncode == 0 and "usage:" in proc.stdout, (name, proc.stderr)
+
+
+def test_a_master_that_polls_should_stop_gives_partial_results(tmp_path, monkeypatch):
+    """Contract 5: simulate(sc, progress, should_stop) polls between steps; a signal sets
+    the flag, the master stops, run_file writes the rows done and an honest summary."""
+    calls = {}
+
+    def fake_simulate(sc, progress=None, should_stop=None):
+        n = sc.experiment.n_steps
+        for i in range(n):
+            if i == 40:
+                os.kill(os.getpid(), signal.SIGINT)  # handled: only sets the flag
+            if should_stop():
+                break
+        calls["steps"] = i
+        t = np.arange(i + 1) * sc.experiment.step_size
+        res = _result(sc, t, np.zeros(i + 1), status="interrupted")
+        res.steps = i
+        return res
+
+    monkeypatch.setattr(R, "simulate", fake_simulate)
+    s = R.run_file(FIG8, output=tmp_path, overrides={"experiment.stop_time": 1.0})
+    assert calls["steps"] == 40
+    assert s["status"] == "interrupted" and R.EXIT[s["status"]] == 130
+    assert s["experiment"]["steps_done"] == 40 and s["experiment"]["time_reached"] == pytest.approx(0.04)
+    assert s["checks"][0]["status"] == "incomplete" and "SIGINT" in s["error"]
+    back = summary_of(tmp_path)
+    assert back["status"] == "interrupted" and back["checks"][0]["passed"] is False
+    _, data = read_csv(tmp_path / "results.csv")
+    assert len(data) == 41
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
