@@ -372,7 +372,9 @@ def evaluate(sc, res, display_units: dict | None = None) -> tuple[list[dict], di
     sc : cosim.scenario.Scenario
         The scenario (its checks, signals and experiment).
     res : cosim.master.Result
-        The run, every communication step recorded.
+        The run. The envelope is exact when every communication step is recorded
+        (``cosim.run`` records all for its checks); a result recorded every k steps
+        is taken as a reference held over k steps.
     display_units : dict, optional
         ``{unit: (display unit, factor)}``: each check also reports
         ``max_violation``, ``max_abs_error`` and ``final_error`` in the display unit
@@ -390,9 +392,11 @@ def evaluate(sc, res, display_units: dict | None = None) -> tuple[list[dict], di
     display_units = display_units or {}
     ex = sc.experiment
     h = ex.step_size
+    if len(res.time) > 2:  # a result recorded every k steps: the reference is held over k h
+        h *= max(1, round(float(res.time[1] - res.time[0]) / h))
     reached = float(res.time[-1]) if len(res.time) else None
     complete = (res.status == "ok" and reached is not None
-                and abs(reached - ex.stop_time) <= 1e-6 * h)
+                and abs(reached - ex.stop_time) <= 1e-6 * ex.step_size)
     out, envelopes = [], {}
     for chk in sc.checks:
         x = np.asarray(res[chk.variable], float)

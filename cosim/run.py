@@ -263,6 +263,10 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         raise _output.OutputError(f"cannot create the output directory {outdir} ({e.strerror})") from None
 
     ex = sc.experiment
+    sc_run = sc
+    if sc.checks and getattr(sc.output, "interval", None):
+        # checks are exact only on every communication step: record all, thin out after
+        sc_run = dataclasses.replace(sc, output=dataclasses.replace(sc.output, interval=None))
     can_poll = _accepts(simulate, "should_stop")
     with ph.phase("step", total=ex.n_steps, unit="step") as bar:
         st = _Stepper(bar, ex.step_size, real_time, can_poll)
@@ -270,7 +274,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         want_progress = ph.enabled or real_time is not None or not can_poll
         with _signals_to(st.handler):
             try:
-                res = simulate(sc, st.progress if want_progress else None, **kw)
+                res = simulate(sc_run, st.progress if want_progress else None, **kw)
             except _Interrupted:
                 res = None
     interrupted = st.signal is not None

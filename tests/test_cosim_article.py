@@ -37,7 +37,7 @@ def test_steps_without_leak_stay_inside_the_envelope(tmp_path, name):
     assert proc.returncode == 0, proc.stderr
     (chk,) = s["checks"]
     assert chk["passed"] and chk["tolerance"] == 1e-3
-    assert chk["max_violation_mm"] <= 1.0
+    assert chk["max_violation"] <= 1e-3
     # docs/model.md: both designs settle within 0.1 mm of 100 mm
     assert abs(s["metrics"]["plant.x_p"]["final"] - 0.1) < 1e-4
     (step,) = chk["steps"]  # one reference step, 0 -> 100 mm at t = 0
@@ -55,10 +55,10 @@ def test_fig9_normal_design_leaves_the_envelope_under_leakage(tmp_path):
     assert proc.returncode == 1, proc.stderr
     assert s["status"] == "check_failed"
     (chk,) = s["checks"]
-    assert not chk["passed"] and chk["max_violation_mm"] > 1.0
+    assert not chk["passed"] and chk["max_violation"] > 1e-3
     # error against the 100 mm held over the last step, at t = 100 s
     assert s["experiment"]["time_reached"] == 100.0
-    assert chk["final_error_mm"] < -15.0
+    assert chk["final_error"] < -0.015
 
 
 @pytest.mark.slow
@@ -67,7 +67,7 @@ def test_fig10_ftc_design_tolerates_the_leak(tmp_path):
     assert proc.returncode == 0, proc.stderr
     (chk,) = s["checks"]
     assert chk["passed"]
-    assert 0.0 < chk["max_violation_mm"] <= 1.0  # the ramp disturbance: ~0.3 mm, inside the tolerance
+    assert 0.0 < chk["max_violation"] <= 1e-3  # the ramp disturbance: ~0.3 mm, inside the tolerance
     assert abs(s["metrics"]["plant.Q_l_lpm"]["max_abs"] - 4.3) <= 0.2
     header, data = read_csv(tmp_path / "results.csv")
     assert header[0] == "time" and "plant.Q_l_lpm" in header and len(data) == 100001
@@ -133,7 +133,7 @@ def test_hold_150mm_while_the_leak_ramps_in_then_follow_a_sine(tmp_path):
     (chk,) = s["checks"]
     assert chk["passed"] and chk["time_reached"] == 40.0
     # the worst point is the leak's onset (about 8 mm, before the sine starts) ...
-    assert 5.0 < chk["max_violation_mm"] < 10.0 and chk["time_of_max_violation"] < 5.0
+    assert 5e-3 < chk["max_violation"] < 1e-2 and chk["time_of_max_violation"] < 5.0
     # ... and the sine from t = 10 s is tracked inside the envelope to within 1 mm
     header, data = read_csv(tmp_path / "results.csv")
     t, x, r = (data[:, header.index(k)] for k in ("time", "plant.x_p", "signal.ref"))
