@@ -496,7 +496,7 @@ def _positive(text: str) -> float:
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line usage errors (exit code 2)."""
 
-    def error(self, message):  # noqa: D102 - argparse's hook
+    def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
