@@ -2,6 +2,8 @@
 bit for bit, and the controllers sample only at t = n Ts."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from controllers.designs import DESIGNS
@@ -105,3 +107,89 @@ def test_controller_fmu_refuses_a_preset_it_cannot_hold(cache):
     assert s.step(0.0, 1e-3) != OK
     assert "u_init = 1.0" in s.messages()[-1] and "no integrator" in s.messages()[-1]
     s.free()
+
+
+# -- the FMU fast paths change nothing: a recorded trajectory -------------------------
+
+RECORDED = Path(__file__).resolve().parent / "data" / "fmu_guard_trajectory.json"
+
+_UNSTABLE = {  # G = 200 / (s - 1900): Tustin pole z = 39 at 1 ms, overflow after ~190 samples
+    "G": {"num": [200.0], "den": [1.0, -1900.0], "discrete": False},
+    "F": {"num": [1.0], "den": [1.0], "discrete": False},
+    "Ts": 1e-3, "u_max": 1e300, "Ts_fixed": False,
+    "units": {"r": "m", "y": "m", "u": "V"}, "description": "unstable test design",
+}
+
+
+def guard_trajectory(folder) -> dict:
+    """Closed loop EHA + QFT_FTC through FMI, the error paths of get/set, and an
+    unstable controller running into the overflow guard; every number as float.hex."""
+    from fmu_build import assemble
+
+    out: dict = {}
+    p = Slave(fmu_path("EHA", folder), name="plant")
+    c = Slave(fmu_path("QFT_FTC", folder), name="ctrl")
+    assert p.init(K_i=0.0) == OK and c.init() == OK
+    rows, t, h = [], 0.0, 1e-3
+    names_p = ["x_p", "v_p", "p_a", "p_b", "p_L", "omega_m", "Q_l", "Q_l_lpm"]
+    for k in range(1500):
+        c.set(r=0.1 if t >= 0.01 else 0.0, y=p.get("x_p"))
+        assert c.step(t, h) == OK
+        p.set(u=c.get("u"), K_i=min(t, 1.0) * 2.4e-11, F_ext=-500.0 * (k % 300 < 150))
+        assert p.step(t, h) == OK
+        t += h
+        rows.append([*c.get("u", "r_f", "e"), *p.get(*names_p)]
+                    + [float(p.get("quadrant")), float(p.get("cavitation"))])
+    import hashlib
+
+    hexes = [[x.hex() for x in r] for r in rows]
+    out["loop_sha256"] = hashlib.sha256(repr(hexes).encode()).hexdigest()
+    out["loop_every_100"] = hexes[::100]
+    # Error paths: statuses and messages of bad get/set calls, then recovery.
+    from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+    def raw(fn, vrs, vals=None):
+        a = (fmi2ValueReference * len(vrs))(*vrs)
+        v = (fmi2Real * len(vrs))(*(vals or [0.0] * len(vrs)))
+        return p.status(fn, a, len(vrs), v), [float(x).hex() for x in v]
+
+    events = [
+        raw("fmi2GetReal", [3, 999, 4]),
+        raw("fmi2SetReal", [0, 3, 1], [1.0, 2.0, -1.0]),
+        raw("fmi2SetReal", [0], [float("nan")]),
+        [p.step(t, h)],
+        raw("fmi2SetReal", [0, 1, 2], [0.5, 0.0, 0.0]),
+        [p.step(t, h)],
+    ]
+    out["errors"] = [[st, vals] if len(ev) == 2 else [ev[0]]
+                     for ev in events for st, vals in [ev if len(ev) == 2 else (ev[0], None)]]
+    out["plant_messages"] = p.messages()
+    p.free(), c.free()
+    # The overflow guard.
+    path = assemble.build("UnstableGuard", "controller", Path(folder) / "unstable", _UNSTABLE)
+    u = Slave(path, name="unstable")
+    assert u.init() == OK
+    u.set(r=1.0, y=0.0)
+    statuses, us, t = [], [], 0.0
+    for _ in range(400):
+        st = u.step(t, h)
+        statuses.append(st)
+        us.append(u.get("u").hex())
+        if st == OK:
+            t += h
+    out["unstable_status"] = statuses
+    out["unstable_u"] = us
+    out["unstable_messages"] = u.messages()
+    u.free()
+    return out
+
+
+def test_fast_paths_are_bit_identical_to_the_recorded_trajectory(tmp_path):
+    """Recorded before the controller guard snapshot and the get/set fast paths
+    (commit e2ddc6b); values, statuses and messages must stay exactly the same."""
+    import json
+
+    recorded = json.loads(RECORDED.read_text())
+    got = json.loads(json.dumps(guard_trajectory(tmp_path)))
+    for key in recorded:
+        assert got[key] == recorded[key], key
