@@ -1,13 +1,21 @@
 """Cost of FMI: doStep and get/set through fmpy vs the same models stepped in-process.
 
-    python benchmarks/fmu_overhead.py [--steps N]
+    python benchmarks/fmu_overhead.py [--steps N] [--repeats R]
 
 Prints microseconds per call, measured side by side in one run, and the ratios
 (FMU over in-process). Communication step 1 ms, nominal plant, automatic sub-step.
+
+The second table compares the runtime's fast get/set paths and the controller's
+snapshot overflow guard with the checked paths (``RobustSlave.FAST_PATHS = False``,
+the code before them) on two instances of the same FMU in one process: raw ctypes
+calls with arrays built once, the variants alternated, R repeats, medians of CPU
+time (``time.thread_time``).
 """
 from __future__ import annotations
 
 import argparse
+import statistics
+import sys
 import time
 
 from fmpy import extract, read_model_description
@@ -22,16 +30,96 @@ from model.plant import EHAPlant
 H = 1e-3
 
 
-def _slave(name):
+def _slave(name, fast=True):
     path = str(fmu_path(name))
     md = read_model_description(path)
     s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    _set_fast_paths(fast)
     s.instantiate()
+    _set_fast_paths(True)
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.exitInitializationMode()
     return s, {v.name: v.valueReference for v in md.modelVariables}
+
+
+def _set_fast_paths(flag: bool) -> None:
+    """Select the runtime paths of the FMU instances created next in this process.
+
+    The pythonfmu FMUs run in this interpreter: their runtime packages
+    (``eha_fmu_rt_*``) are in ``sys.modules`` once an FMU of them was instantiated.
+    """
+    for name, mod in list(sys.modules.items()):
+        if name.startswith("eha_fmu_rt_") and name.endswith(".fmi_base"):
+            mod.RobustSlave.FAST_PATHS = flag
+
+
+def _paths_table(n: int, repeats: int) -> None:
+    """Fast against checked paths, per call [us], medians of CPU time."""
+    from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+    _slave("EHA"), _slave("QFT_FTC")  # load the runtime packages
+    ops = {}
+    for fast in (True, False):
+        p, vr = _slave("EHA", fast)
+        c, cvr = _slave("QFT_FTC", fast)
+        outs = [vr[v] for v in ("x_p", "v_p", "p_a", "p_b", "p_L", "omega_m", "Q_l")]
+        a = dict(vr_u=(fmi2ValueReference * 1)(vr["u"]), val_u=(fmi2Real * 1)(1.0),
+                 vr_out=(fmi2ValueReference * 7)(*outs), val_out=(fmi2Real * 7)(),
+                 vr_ry=(fmi2ValueReference * 2)(cvr["r"], cvr["y"]),
+                 val_ry=(fmi2Real * 2)(0.1, 0.0), vr_cu=(fmi2ValueReference * 1)(cvr["u"]),
+                 val_cu=(fmi2Real * 1)())
+        f, g = p._functions, c._functions
+        t = {"p": 0.0, "c": 0.0}
+
+        def p_set(k, f=f, p=p, a=a):
+            for _ in range(k):
+                f["fmi2SetReal"](p.component, a["vr_u"], 1, a["val_u"])
+
+        def p_get(k, f=f, p=p, a=a):
+            for _ in range(k):
+                f["fmi2GetReal"](p.component, a["vr_out"], 7, a["val_out"])
+
+        def p_step(k, f=f, p=p, t=t):
+            for _ in range(k):
+                f["fmi2DoStep"](p.component, t["p"], H, 1)
+                t["p"] += H
+
+        def c_set(k, g=g, c=c, a=a):
+            for _ in range(k):
+                g["fmi2SetReal"](c.component, a["vr_ry"], 2, a["val_ry"])
+
+        def c_get(k, g=g, c=c, a=a):
+            for _ in range(k):
+                g["fmi2GetReal"](c.component, a["vr_cu"], 1, a["val_cu"])
+
+        def c_step(k, g=g, c=c, t=t):
+            for _ in range(k):
+                g["fmi2DoStep"](c.component, t["c"], H, 1)
+                t["c"] += H
+
+        for label, fn, mult in (("EHA setReal u (1 value)", p_set, 4),
+                                ("EHA getReal 7 outputs", p_get, 4),
+                                ("EHA doStep 1 ms", p_step, 1),
+                                ("QFT_FTC setReal r, y", c_set, 4),
+                                ("QFT_FTC getReal u", c_get, 4),
+                                ("QFT_FTC doStep (1 sample)", c_step, 1)):
+            ops.setdefault(label, {})[fast] = (fn, mult)
+    samples = {label: {True: [], False: []} for label in ops}
+    for _ in range(repeats):
+        for label, variants in ops.items():
+            for fast in (True, False):  # alternated
+                fn, mult = variants[fast]
+                k = n * mult
+                t0 = time.thread_time()
+                fn(k)
+                samples[label][fast].append((time.thread_time() - t0) / k * 1e6)
+    print(f"\n{'':30s} {'checked':>9s} {'fast':>9s} {'fast/checked':>13s}   "
+          f"[us per call, median of {repeats}, CPU time]")
+    for label, got in samples.items():
+        old, new = statistics.median(got[False]), statistics.median(got[True])
+        print(f"{label:30s} {old:9.2f} {new:9.2f} {new / old:13.2f}")
 
 
 def _per_call(fn, n) -> float:
@@ -43,19 +131,22 @@ def _per_call(fn, n) -> float:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=5000)
-    n = ap.parse_args(argv).steps
+    ap.add_argument("--repeats", type=int, default=7)
+    args = ap.parse_args(argv)
+    n = args.steps
 
     plant = EHAPlant(NOMINAL)
 
     def plant_inproc(n):
-        for k in range(n):
+        for _ in range(n):
             plant.set_inputs(u=1.0)
             plant.advance(H)
 
     def plant_getset_inproc(n):
         for _ in range(n):
             plant.set_inputs(u=1.0)
-            (plant.x_p, plant.v_p, plant.p_a, plant.p_b, plant.p_L, plant.omega_m, plant.Q_l)
+            _ = (plant.x_p, plant.v_p, plant.p_a, plant.p_b, plant.p_L, plant.omega_m,
+                 plant.Q_l)
 
     s, vr = _slave("EHA")
     outs = [vr[v] for v in ("x_p", "v_p", "p_a", "p_b", "p_L", "omega_m", "Q_l")]
@@ -143,6 +234,7 @@ def main(argv=None):
     print(f"FMI overhead per plant step (raw calls): {overhead:.1f} us "
           f"({overhead / rows[0][1] * 100:.1f} % of the physics)")
     s.terminate(), s.freeInstance(), c.terminate(), c.freeInstance()
+    _paths_table(max(1, n // 5), args.repeats)
 
 
 if __name__ == "__main__":

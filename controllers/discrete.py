@@ -348,6 +348,46 @@ class TwoDofController:
                     f"integrator, so its steady output there is G(0) e = {u_ss!r}")
         self.r_f, self.e, self.u = r_f, e, u_ss
 
+    def _state_lists(self) -> list[list[float]]:
+        return [self._G0.z, *(i.z for i in self._I), self._F.z]
+
+    def snapshot(self) -> tuple:
+        """A cheap copy of the whole state, for ``restore`` (not plain JSON).
+
+        Returns
+        -------
+        tuple
+            Copies of the filter state lists, the sample counter and u, r_f, e.
+        """
+        return ([z[:] for z in self._state_lists()], self.n_next, self.u, self.r_f, self.e)
+
+    def restore(self, snap: tuple) -> None:
+        """Return to a state taken by ``snapshot``.
+
+        Parameters
+        ----------
+        snap : tuple
+            What ``snapshot`` returned on this controller.
+        """
+        lists, self.n_next, self.u, self.r_f, self.e = snap
+        for z, saved in zip(self._state_lists(), lists):
+            z[:] = saved
+
+    def state_finite(self) -> bool:
+        """True when every float of the state (filter states, u, r_f, e) is finite.
+
+        Returns
+        -------
+        bool
+            The same floats ``get_state`` holds, checked without building it.
+        """
+        isfinite = math.isfinite
+        for z in self._state_lists():
+            for v in z:
+                if not isfinite(v):
+                    return False
+        return isfinite(self.u) and isfinite(self.r_f) and isfinite(self.e)
+
     def get_state(self) -> dict:
         return {
             "G0": list(self._G0.z),

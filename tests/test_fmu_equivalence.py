@@ -2,6 +2,7 @@
 bit for bit, and the controllers sample only at t = n Ts."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -163,7 +164,7 @@ def guard_trajectory(folder) -> dict:
     ]
     out["errors"] = [[st, vals] if len(ev) == 2 else [ev[0]]
                      for ev in events for st, vals in [ev if len(ev) == 2 else (ev[0], None)]]
-    out["plant_messages"] = p.messages()
+    out["plant_messages"] = [re.sub(r"#\d+:", ":", m) for m in p.messages()]
     p.free(), c.free()
     # The overflow guard.
     path = assemble.build("UnstableGuard", "controller", Path(folder) / "unstable", _UNSTABLE)
@@ -179,7 +180,7 @@ def guard_trajectory(folder) -> dict:
             t += h
     out["unstable_status"] = statuses
     out["unstable_u"] = us
-    out["unstable_messages"] = u.messages()
+    out["unstable_messages"] = [re.sub(r"#\d+:", ":", m) for m in u.messages()]
     u.free()
     return out
 
@@ -188,8 +189,21 @@ def test_fast_paths_are_bit_identical_to_the_recorded_trajectory(tmp_path):
     """Recorded before the controller guard snapshot and the get/set fast paths
     (commit e2ddc6b); values, statuses and messages must stay exactly the same."""
     import json
+    import sys
 
     recorded = json.loads(RECORDED.read_text())
-    got = json.loads(json.dumps(guard_trajectory(tmp_path)))
+    got = json.loads(json.dumps(guard_trajectory(tmp_path / "fast")))
     for key in recorded:
         assert got[key] == recorded[key], key
+    # The checked paths alone (the FMUs' runtimes are loaded in this process now).
+    bases = [m.RobustSlave for n, m in list(sys.modules.items())
+             if n.startswith("eha_fmu_rt_") and n.endswith(".fmi_base")]
+    assert bases
+    try:
+        for b in bases:
+            b.FAST_PATHS = False
+        checked = json.loads(json.dumps(guard_trajectory(tmp_path / "checked")))
+    finally:
+        for b in bases:
+            b.FAST_PATHS = True
+    assert checked == got

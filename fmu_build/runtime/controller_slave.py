@@ -43,6 +43,9 @@ def _all_finite(obj) -> bool:
     return not isinstance(obj, float) or math.isfinite(obj)
 
 
+_OVERFLOW = "controller state would become non-finite (unstable design?)"
+
+
 class ControllerSlave(RobustSlave):
     DESIGN: dict = {}
     MODEL_NAME = "Controller"
@@ -136,11 +139,19 @@ class ControllerSlave(RobustSlave):
         return None
 
     def _advance(self, t, h):
-        snap = self.ctrl.get_state()
-        self.ctrl.advance(t, h, self._in["r"], self._in["y"])
-        if not _all_finite(self.ctrl.get_state()):
-            self.ctrl.set_state(snap)  # an unstable user design overflowed: keep the state
-            return "controller state would become non-finite (unstable design?)"
+        ctrl = self.ctrl
+        if not self._fast:  # the checked path, kept for benchmarks/fmu_overhead.py
+            snap = ctrl.get_state()
+            ctrl.advance(t, h, self._in["r"], self._in["y"])
+            if not _all_finite(ctrl.get_state()):
+                ctrl.set_state(snap)
+                return _OVERFLOW
+            return None
+        snap = ctrl.snapshot()
+        ctrl.advance(t, h, self._in["r"], self._in["y"])
+        if not ctrl.state_finite():
+            ctrl.restore(snap)  # an unstable user design overflowed: keep the state
+            return _OVERFLOW
         return None
 
     def _state(self):

@@ -96,6 +96,9 @@ class RobustSlave(Fmi2Slave):
 
     #: The FMU's interface (``model.interface.FMUInterface``); set by subclasses.
     INTERFACE = None
+    #: Fast paths for get/set and the controller's overflow guard; False selects the
+    #: checked paths only (same results, statuses and messages; for benchmarks).
+    FAST_PATHS = True
     #: Tolerance on "doStep starts at the last communication point" [s], relative to
     #: max(1, |t|): masters counting integer nanoseconds (libcosim) round to ~1e-16.
     TIME_TOL = 1e-9
@@ -119,6 +122,7 @@ class RobustSlave(Fmi2Slave):
         self._t_last = None
         self._t_start = 0.0
         self.last_message = ""
+        self._fast = bool(self.FAST_PATHS)
         try:
             guard_interpreter_exit(self.resources, self.interface.model_name)
         except Exception:  # never fatal: the guard only protects process exit
@@ -234,27 +238,54 @@ class RobustSlave(Fmi2Slave):
             else:
                 self._bad.pop(name, None)
 
+    # Fast paths: the plain loop, and on any failure (unknown value reference, a
+    # getter raising, a setter refusing, a pending error) today's checked path from
+    # the start, which alone logs and records, so statuses and messages are its own.
+    # Getters have no side effects and setters store only accepted values, so the
+    # rerun is harmless.
+    def _get_fast(self, kind, vrs):
+        if self._fast:
+            try:
+                table, conv = self._getters[kind], _CONVERT[kind]
+                return [conv(table[vr]()) for vr in vrs]
+            except Exception:
+                pass
+        return self._get(kind, vrs)
+
+    def _set_fast(self, kind, vrs, values):
+        if self._fast and not self._bad:
+            try:
+                table = self._setters[kind]
+                for vr, value in zip(vrs, values):
+                    if table[vr][1](value) is not None:
+                        break
+                else:
+                    return
+            except Exception:
+                pass
+        self._set(kind, vrs, values)
+
     def get_real(self, vrs):
-        return self._get("Real", vrs)
+        return self._get_fast("Real", vrs)
 
     def get_integer(self, vrs):
-        return self._get("Integer", vrs)
+        return self._get_fast("Integer", vrs)
 
     def get_boolean(self, vrs):
-        return self._get("Boolean", vrs)
+        return self._get_fast("Boolean", vrs)
 
     def get_string(self, vrs):
         self._say(f"getString: this FMU has no String variables (vr {list(vrs)})", Fmi2Status.error)
         return ["" for _ in vrs]
 
     def set_real(self, vrs, values):
-        self._set("Real", vrs, values)
+        self._set_fast("Real", vrs, values)
 
     def set_integer(self, vrs, values):
-        self._set("Integer", vrs, values)
+        self._set_fast("Integer", vrs, values)
 
     def set_boolean(self, vrs, values):
-        self._set("Boolean", vrs, values)
+        self._set_fast("Boolean", vrs, values)
 
     def set_string(self, vrs, values):
         for vr in vrs:

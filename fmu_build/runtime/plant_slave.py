@@ -12,6 +12,8 @@ after the last step; only ``Q_l``/``Q_l_lpm`` depend directly on an input (``K_i
 """
 from __future__ import annotations
 
+from math import isfinite
+
 from fmu_build.runtime.fmi_base import RobustSlave
 from model.interface import EHA
 from model.params import MAKEUP_LAWS, NOMINAL, EHAParams, check_value
@@ -57,9 +59,8 @@ class PlantSlave(RobustSlave):
 
         def setter(value):
             value = float(value)
-            err = self.finite(name, value, minimum=lo)
-            if err:
-                return f"input {err}"
+            if not (isfinite(value) and (lo is None or value >= lo)):
+                return f"input {self.finite(name, value, minimum=lo)}"
             self._inputs[name] = value
             if self._mode == "step":
                 self.plant.set_inputs(**{name: value})
