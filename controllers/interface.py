@@ -13,9 +13,10 @@ from model.interface import DefaultExperiment, FMUInterface, Variable
 
 __all__ = ["TS_MIN", "controller_interface"]
 
-#: Smallest sample time [s] a controller FMU with continuous G, F accepts (its
-#: declared ``min`` for ``Ts``): 0 is refused, and below about 1 ns the Tustin
-#: coefficients lose every digit of the poles the designs place at 1-100 rad/s.
+#: Smallest sample time [s] a controller FMU with continuous G, F accepts: the
+#: declared (inclusive) ``min`` of ``Ts``, and what its setter enforces. FMI's min
+#: is inclusive, so "> 0" cannot be declared; 1 ns is far below any sample time a
+#: host steps an EHA controller at, and Tustin's 2/Ts stays well inside float range.
 TS_MIN = 1e-9
 
 
@@ -42,6 +43,9 @@ def controller_interface(model_name: str, config: dict) -> FMUInterface:
     ur, uy, uu = units.get("r", "m"), units.get("y", "m"), units.get("u", "V")
     Ts = float(config["Ts"])
     fixed = bool(config.get("Ts_fixed"))
+    if not fixed and not Ts >= TS_MIN:
+        raise ValueError(f"{model_name}: Ts = {Ts!r} is below the smallest sample time "
+                         f"{TS_MIN!r} s a controller FMU accepts")
     v: list[Variable] = []
 
     def add(**kw):
@@ -59,9 +63,9 @@ def controller_interface(model_name: str, config: dict) -> FMUInterface:
             unit=unit, description=desc + " (held between samples)", dependencies=(),
             initial_dependencies=("r_init", "u_init"))
     add(name="Ts", causality="parameter", variability="fixed", initial="exact", unit="s",
-        start=Ts, min=Ts if fixed else 0.0, max=Ts if fixed else None,
+        start=Ts, min=Ts if fixed else TS_MIN, max=Ts if fixed else None,
         description="sample time" + (" (fixed by the discrete design)" if fixed else
-                                     "; continuous G, F are Tustin-mapped at it (> 0)"))
+                                     "; continuous G, F are Tustin-mapped at it"))
     add(name="u_max", causality="parameter", variability="fixed", initial="exact", unit=uu,
         start=float(config["u_max"]), min=0.0,
         description="saturation of u, with anti-windup of G (> 0)")

@@ -284,3 +284,21 @@ def test_packaging_refuses_imports_the_fmu_does_not_carry(tmp_path, monkeypatch)
         assemble.packaged_source("model.plant")
     text = assemble.packaged_source("fmu_build.runtime.plant_slave")
     assert "from .plant import EHAPlant" in text and "from model" not in text
+
+
+def test_controller_Ts_minimum_is_what_the_fmu_accepts(tmp_path):
+    """Ts declares min = TS_MIN (inclusive); the FMU accepts it and refuses below."""
+    from fmpy import read_model_description
+
+    from controllers.interface import TS_MIN
+
+    path = fmu_path("QFT_FTC", tmp_path)
+    ts = next(v for v in read_model_description(str(path)).modelVariables if v.name == "Ts")
+    assert float(ts.min) == TS_MIN > 0.0
+    for value, ok in ((TS_MIN, True), (0.0, False), (TS_MIN * 0.5, False), (-1e-3, False)):
+        s = Slave(path)
+        s.init(Ts=value)
+        assert (s.step(0.0, 1e-8) == OK) is ok, value  # 10 samples at TS_MIN
+        if not ok:
+            assert f"parameter Ts = {value!r} must be >= {TS_MIN!r}" in s.messages()[-1]
+        s.free()

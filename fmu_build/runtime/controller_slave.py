@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 
 from controllers.discrete import TwoDofController
-from controllers.interface import controller_interface
+from controllers.interface import TS_MIN, controller_interface
 from fmu_build.runtime.fmi_base import RobustSlave
 
 __all__ = ["ControllerSlave"]
@@ -94,8 +94,7 @@ class ControllerSlave(RobustSlave):
 
     def _set_Ts(self, value):
         value = float(value)
-        err = self.fixed_guard("Ts") or self.finite("parameter Ts", value, minimum=0.0,
-                                                     strict_min=True)
+        err = self.fixed_guard("Ts") or self.finite("parameter Ts", value, minimum=TS_MIN)
         if not err and self.DESIGN.get("Ts_fixed") and value != float(self.DESIGN["Ts"]):
             err = (f"parameter Ts = {value!r}: this discrete design holds only for "
                    f"Ts = {self.DESIGN['Ts']!r}")
