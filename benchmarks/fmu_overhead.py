@@ -129,6 +129,13 @@ def _per_call(fn, n) -> float:
 
 
 def main(argv=None):
+    """Run the benchmark and print its tables.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command line (default ``sys.argv[1:]``).
+    """
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--repeats", type=int, default=7)

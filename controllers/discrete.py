@@ -13,6 +13,9 @@ from __future__ import annotations
 import math
 from math import comb
 
+__all__ = ["DifferenceEquation", "TwoDofController", "split_integrators", "split_integrators_z",
+           "tustin"]
+
 
 def _binomial_poly(n: int, sign: float) -> list[float]:
     """Coefficients of (z + sign)^n, highest power first."""
@@ -22,8 +25,23 @@ def _binomial_poly(n: int, sign: float) -> list[float]:
 def tustin(num, den, Ts: float) -> tuple[list[float], list[float]]:
     """Tustin (bilinear) map s = (2/Ts)(z-1)/(z+1) of a proper continuous TF.
 
-    ``num``/``den`` are polynomials in s; returns (num_z, den_z), both of length
-    ``len(den)``, normalized so that ``den_z[0] == 1``.
+    Parameters
+    ----------
+    num, den : sequence of float
+        Numerator and denominator polynomials in s, highest power first.
+    Ts : float
+        Sample time [s], > 0.
+
+    Returns
+    -------
+    num_z, den_z : list of float
+        Polynomials in z, both of length ``len(den)``, normalized so that
+        ``den_z[0] == 1``.
+
+    Raises
+    ------
+    ValueError
+        For an improper transfer function, a bad ``Ts`` or a pole at s = 2/Ts.
     """
     num = [float(c) for c in num]
     den = [float(c) for c in den]
@@ -76,6 +94,13 @@ class DifferenceEquation:
     __slots__ = ("b", "a", "z")
 
     def __init__(self, num_z, den_z):
+        """Build from polynomials in z (highest power first; ``num_z`` padded).
+
+        Parameters
+        ----------
+        num_z, den_z : sequence of float
+            Numerator and denominator; normalized by ``den_z[0]``.
+        """
         n = len(den_z) - 1
         if len(num_z) != n + 1:
             num_z = [0.0] * (n + 1 - len(num_z)) + list(num_z)
@@ -85,11 +110,29 @@ class DifferenceEquation:
         self.z = [0.0] * n
 
     def output(self, x: float) -> float:
-        """Output for input x at this sample, without advancing the state."""
+        """Output for input x at this sample, without advancing the state.
+
+        Parameters
+        ----------
+        x : float
+            Input at this sample (the filter's input unit).
+
+        Returns
+        -------
+        float
+            Output (the filter's output unit).
+        """
         return self.b[0] * x + (self.z[0] if self.z else 0.0)
 
     def update(self, x: float, y: float) -> None:
-        """Advance the state with input x and the output y actually used."""
+        """Advance the state with input x and the output y actually used.
+
+        Parameters
+        ----------
+        x, y : float
+            Input of this sample and the output fed back (for anti-windup, the
+            saturated one).
+        """
         b, a, z = self.b, self.a, self.z
         n = len(z)
         for i in range(n - 1):
@@ -98,6 +141,20 @@ class DifferenceEquation:
             z[n - 1] = b[n] * x - a[n] * y
 
     def step(self, x: float, y_used: float | None = None) -> float:
+        """Output for x, then advance the state.
+
+        Parameters
+        ----------
+        x : float
+            Input at this sample.
+        y_used : float, optional
+            Output fed to the recursive part; default the output itself.
+
+        Returns
+        -------
+        float
+            The output before advancing.
+        """
         y = self.output(x)
         self.update(x, y if y_used is None else y_used)
         return y
@@ -130,10 +187,24 @@ class DifferenceEquation:
 
 
 def split_integrators(num, den, tol: float = 1e-12) -> tuple[list[float], list[float], int]:
-    """Factor G = G0 / s^n (continuous) or G0 / (z-1)^n (discrete): (num, den0, n).
+    """Factor G = G0 / s^n out of a continuous transfer function.
 
-    Continuous: removes trailing zero coefficients of ``den``. Use
+    Removes trailing (relatively) zero coefficients of ``den``; use
     ``split_integrators_z`` for discrete polynomials.
+
+    Parameters
+    ----------
+    num, den : sequence of float
+        Polynomials in s, highest power first.
+    tol : float
+        Relative size below which a trailing coefficient counts as 0.
+
+    Returns
+    -------
+    num, den0 : list of float
+        G0's numerator (unchanged) and denominator.
+    n : int
+        Number of integrators 1/s.
     """
     den = [float(c) for c in den]
     n = 0
@@ -144,7 +215,22 @@ def split_integrators(num, den, tol: float = 1e-12) -> tuple[list[float], list[f
 
 
 def split_integrators_z(num, den, tol: float = 1e-9) -> tuple[list[float], list[float], int]:
-    """Factor the roots at z = 1 out of a discrete denominator: (num, den0, n)."""
+    """Factor the roots at z = 1 out of a discrete denominator.
+
+    Parameters
+    ----------
+    num, den : sequence of float
+        Polynomials in z, highest power first.
+    tol : float
+        Relative size of den(1) below which z = 1 counts as a root.
+
+    Returns
+    -------
+    num, den0 : list of float
+        Numerator (unchanged) and the denominator divided by (z - 1)^n.
+    n : int
+        Number of roots at z = 1.
+    """
     den = [float(c) for c in den]
     n = 0
     while len(den) > 1 and abs(sum(den)) <= tol * sum(abs(c) for c in den):
@@ -198,6 +284,19 @@ class TwoDofController:
     """
 
     def __init__(self, G, F, Ts: float, u_max: float = math.inf, discrete: bool = False):
+        """Discretize G and F.
+
+        Parameters
+        ----------
+        G, F : tuple (num, den)
+            Controller and prefilter, polynomials in s, or in z when ``discrete``.
+        Ts : float
+            Sample time [s], > 0.
+        u_max : float
+            Saturation of u [unit of u, V for the EHA], > 0.
+        discrete : bool
+            G and F are given in z at ``Ts``.
+        """
         if not (Ts > 0.0 and math.isfinite(Ts)):
             raise ValueError(f"parameter Ts must be > 0, got {Ts!r}")
         if not u_max > 0.0:
@@ -233,7 +332,18 @@ class TwoDofController:
         self.e = 0.0
 
     def sample(self, r: float, y: float) -> float:
-        """One controller update with reference r and measurement y; returns u."""
+        """One controller update.
+
+        Parameters
+        ----------
+        r, y : float
+            Reference and measurement [unit of r and y, m for the EHA].
+
+        Returns
+        -------
+        float
+            The saturated control signal u [unit of u, V for the EHA].
+        """
         r_f = self._F.step(r)
         e = r_f - y
         w = self._G0.step(e)
@@ -265,7 +375,20 @@ class TwoDofController:
         return u
 
     def advance(self, t: float, h: float, r: float, y: float) -> int:
-        """Run every sample instant n Ts in [t, t + h); return how many ran."""
+        """Run every sample instant n Ts in [t, t + h) with r and y held.
+
+        Parameters
+        ----------
+        t, h : float
+            Start of the communication interval and its length [s].
+        r, y : float
+            Reference and measurement held over it [m for the EHA].
+
+        Returns
+        -------
+        int
+            How many samples ran.
+        """
         count = 0
         end = t + h
         tol = 1e-9 * self.Ts
@@ -389,6 +512,14 @@ class TwoDofController:
         return isfinite(self.u) and isfinite(self.r_f) and isfinite(self.e)
 
     def get_state(self) -> dict:
+        """The whole state in plain JSON types.
+
+        Returns
+        -------
+        dict
+            Filter states "G0", "I" (one list per integrator), "F", the sample
+            counter "n_next" and the outputs "u" [V], "r_f", "e" [m].
+        """
         return {
             "G0": list(self._G0.z),
             "I": [list(i.z) for i in self._I],
@@ -400,6 +531,13 @@ class TwoDofController:
         }
 
     def set_state(self, s: dict) -> None:
+        """Restore a state from ``get_state`` of a controller with the same G, F, Ts.
+
+        Parameters
+        ----------
+        s : dict
+            As ``get_state`` returns it.
+        """
         self._G0.z[:] = [float(v) for v in s["G0"]]
         for integ, z in zip(self._I, s["I"]):
             integ.z[:] = [float(v) for v in z]

@@ -25,6 +25,9 @@ from pathlib import Path
 
 import pythonfmu
 
+__all__ = ["OPTIONS", "RUNTIME_FILES", "RUNTIME_MODULES", "build", "packaged_source",
+           "runtime_hash", "runtime_package", "source_key"]
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RUNTIME = HERE / "runtime"
@@ -117,7 +120,13 @@ def _digest(parts) -> str:
 
 
 def runtime_hash() -> str:
-    """Hash of the code every FMU carries (runtime files, pythonfmu version)."""
+    """Hash of the code every FMU carries.
+
+    Returns
+    -------
+    str
+        12 hex digits over pythonfmu's version and the packaged runtime sources.
+    """
     parts = [pythonfmu.__version__]
     for module in sorted(RUNTIME_MODULES):
         parts += [RUNTIME_MODULES[module][0], packaged_source(module)]
@@ -125,11 +134,38 @@ def runtime_hash() -> str:
 
 
 def runtime_package(model: str, key: str) -> str:
+    """Name of the runtime package inside the FMU ``model`` with source key ``key``.
+
+    Parameters
+    ----------
+    model : str
+        FMU name.
+    key : str
+        ``source_key`` of the FMU.
+
+    Returns
+    -------
+    str
+        ``eha_fmu_rt_<model>_<key>``.
+    """
     return f"eha_fmu_rt_{model}_{key}"
 
 
 def source_key(model: str, config: dict | None = None) -> str:
-    """Cache key of one FMU: its runtime, this builder, the model name and config."""
+    """Cache key of one FMU: its runtime, this builder, the model name and config.
+
+    Parameters
+    ----------
+    model : str
+        FMU name.
+    config : dict, optional
+        Controller design config (None for the plant).
+
+    Returns
+    -------
+    str
+        12 hex digits.
+    """
     parts = [runtime_hash(), Path(__file__).read_bytes(), model,
              json.dumps(config, sort_keys=True)]
     return _digest(parts)
@@ -155,11 +191,26 @@ class {model}({base}):
 
 
 def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path:
-    """Build ``<dest>/<model>.fmu``; ``kind`` is "plant" or "controller".
+    """Build ``<dest>/<model>.fmu`` with pythonfmu.
 
-    ``config`` is the controller's DESIGN dict (see ``runtime/controller_slave.py``).
     Written to a temporary file next to the target and renamed into place, so
     concurrent builders and readers never see a partial FMU.
+
+    Parameters
+    ----------
+    model : str
+        FMU name (modelName and modelIdentifier), an identifier.
+    kind : str
+        "plant" or "controller".
+    dest : Path
+        Output folder (created).
+    config : dict, optional
+        The controller's design config (see ``runtime/controller_slave.py``).
+
+    Returns
+    -------
+    Path
+        The FMU.
     """
     from pythonfmu import FmuBuilder
 

@@ -12,9 +12,18 @@ import sys
 import sysconfig
 from pathlib import Path
 
+__all__ = ["env_text", "host_environment", "host_requirements"]
+
 
 def host_requirements() -> dict:
-    """{"libpython": path, "PYTHONHOME": dir, "shared": bool, "version": "3.x"}."""
+    """What a non-Python host needs to run the pythonfmu FMUs built here.
+
+    Returns
+    -------
+    dict
+        "libpython" (path of the shared library), "PYTHONHOME" (folder), "shared"
+        (whether that library exists), "version" ("3.x").
+    """
     libdir = sysconfig.get_config_var("LIBDIR") or ""
     soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
     lib = Path(libdir) / soname
@@ -29,12 +38,26 @@ def host_requirements() -> dict:
 
 
 def host_environment() -> dict[str, str]:
-    """Environment variables for a non-Python host process (LD_PRELOAD, PYTHONHOME)."""
+    """Environment variables for a non-Python host process.
+
+    Returns
+    -------
+    dict of str
+        LD_PRELOAD and PYTHONHOME.
+    """
     req = host_requirements()
     return {"LD_PRELOAD": req["libpython"], "PYTHONHOME": req["PYTHONHOME"]}
 
 
 def env_text() -> str:
+    """The text ``python -m fmu_build env`` prints.
+
+    Returns
+    -------
+    str
+        The export lines and what they are for (plus a warning without a shared
+        libpython).
+    """
     req = host_requirements()
     lines = [
         "Hosts that are not Python processes (C/C++ masters, Modelica tools, Java) need,",

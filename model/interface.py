@@ -143,7 +143,15 @@ class Variable:
 
 @dataclass(frozen=True)
 class DefaultExperiment:
-    """The DefaultExperiment of a model description (all in s, tolerance relative)."""
+    """The DefaultExperiment of a model description.
+
+    Attributes
+    ----------
+    start_time, stop_time, step_size : float
+        Start and stop time and communication step [s].
+    tolerance : float
+        Relative tolerance (the models are fixed-step; importers want one).
+    """
 
     start_time: float = 0.0
     stop_time: float = 15.0

@@ -1,7 +1,9 @@
 """Code that runs inside our FMUs (standard library and the embedded pythonfmu only).
 
-``fmu_build.assemble`` copies these files, with ``model/params.py``, ``model/plant.py``
-and ``controllers/discrete.py``, into a package of its own in each FMU's
-``resources/``; ``plant_slave`` and ``controller_slave`` import their physics
-relatively from there, so only ``fmi_base`` is importable from the host.
+``fmu_build.assemble`` copies these files, with the model, controller and interface
+modules they import (``model.params``, ``model.plant``, ``model.interface``,
+``controllers.discrete``, ``controllers.interface``, ``fmu_build.model_description``),
+into a package of its own in each FMU's ``resources/`` and points those imports at
+the copies. In the source tree the imports are the project's modules, so every file
+here imports (with pythonfmu installed) and linters and IDEs follow it.
 """

@@ -47,10 +47,20 @@ _OVERFLOW = "controller state would become non-finite (unstable design?)"
 
 
 class ControllerSlave(RobustSlave):
+    """pythonfmu slave of a controller FMU; the generated subclass sets MODEL_NAME and
+    DESIGN, its variables are ``controller_interface(MODEL_NAME, DESIGN)``."""
+
     DESIGN: dict = {}
     MODEL_NAME = "Controller"
 
     def __init__(self, **kwargs):
+        """Instantiate; variables bound in the order of the interface table.
+
+        Parameters
+        ----------
+        **kwargs
+            pythonfmu's ``instance_name``, ``resources``, ``visible``.
+        """
         d = self.DESIGN
         super().__init__(interface=controller_interface(self.MODEL_NAME, d), **kwargs)
         self._Ts = float(d["Ts"])

@@ -39,6 +39,8 @@ from pythonfmu.fmi2slave import FMI2_MODEL_OPTIONS
 from fmu_build.model_description import model_description_element
 from model.interface import UNIT_DEFINITIONS
 
+__all__ = ["RobustSlave", "UNIT_TABLE", "guard_interpreter_exit"]
+
 #: Unit definitions (name -> kg, m, s, A, rad exponents, factor); the table lives in
 #: ``model.interface``.
 UNIT_TABLE = UNIT_DEFINITIONS
@@ -66,6 +68,13 @@ def guard_interpreter_exit(resources: str, model_identifier: str) -> None:
     destructors a null pointer. Only where the host started Python itself: when the
     FMU's binary started the interpreter (non-Python hosts), its own shutdown is in
     charge and the hook would run inside it.
+
+    Parameters
+    ----------
+    resources : str
+        The FMU's ``resources/`` folder (its binary is next to it).
+    model_identifier : str
+        File name of the binary without extension.
     """
     if not getattr(sys, "orig_argv", None):
         return  # interpreter embedded by the FMU binary (argv empty)
@@ -104,6 +113,15 @@ class RobustSlave(Fmi2Slave):
     TIME_TOL = 1e-9
 
     def __init__(self, interface=None, **kwargs):
+        """Instantiate (pythonfmu calls this at fmi2Instantiate).
+
+        Parameters
+        ----------
+        interface : model.interface.FMUInterface, optional
+            The FMU's variable table; default the class's ``INTERFACE``.
+        **kwargs
+            pythonfmu's ``instance_name``, ``resources``, ``visible``.
+        """
         super().__init__(**kwargs)
         self.interface = interface if interface is not None else self.INTERFACE
         self.modelName = self.interface.model_name
@@ -266,35 +284,142 @@ class RobustSlave(Fmi2Slave):
         self._set(kind, vrs, values)
 
     def get_real(self, vrs):
+        """fmi2GetReal: the values of ``vrs``.
+
+        Parameters
+        ----------
+        vrs : sequence of int
+            Value references.
+
+        Returns
+        -------
+        list
+            Values in the variables' units; 0 (and a logged error) for a value
+            reference that is not a Real variable.
+        """
         return self._get_fast("Real", vrs)
 
     def get_integer(self, vrs):
+        """fmi2GetInteger: the values of ``vrs``.
+
+        Parameters
+        ----------
+        vrs : sequence of int
+            Value references.
+
+        Returns
+        -------
+        list
+            Values in the variables' units; 0 (and a logged error) for a value
+            reference that is not a Integer variable.
+        """
         return self._get_fast("Integer", vrs)
 
     def get_boolean(self, vrs):
+        """fmi2GetBoolean: the values of ``vrs``.
+
+        Parameters
+        ----------
+        vrs : sequence of int
+            Value references.
+
+        Returns
+        -------
+        list
+            Values in the variables' units; 0 (and a logged error) for a value
+            reference that is not a Boolean variable.
+        """
         return self._get_fast("Boolean", vrs)
 
     def get_string(self, vrs):
+        """fmi2GetString: there are no String variables; logs an error.
+
+        Parameters
+        ----------
+        vrs : sequence of int
+            Value references.
+
+        Returns
+        -------
+        list of str
+            Empty strings.
+        """
         self._say(f"getString: this FMU has no String variables (vr {list(vrs)})", Fmi2Status.error)
         return ["" for _ in vrs]
 
     def set_real(self, vrs, values):
+        """fmi2SetReal: set ``vrs`` to ``values``; a refused value is recorded (doStep
+        then refuses and names it) and the old value kept.
+
+        Parameters
+        ----------
+        vrs : sequence of int
+            Value references.
+        values : sequence
+            Values in the variables' units.
+        """
         self._set_fast("Real", vrs, values)
 
     def set_integer(self, vrs, values):
+        """fmi2SetInteger: set ``vrs`` to ``values``; a refused value is recorded (doStep
+        then refuses and names it) and the old value kept.
+
+        Parameters
+        ----------
+        vrs : sequence of int
+            Value references.
+        values : sequence
+            Values in the variables' units.
+        """
         self._set_fast("Integer", vrs, values)
 
     def set_boolean(self, vrs, values):
+        """fmi2SetBoolean: set ``vrs`` to ``values``; a refused value is recorded (doStep
+        then refuses and names it) and the old value kept.
+
+        Parameters
+        ----------
+        vrs : sequence of int
+            Value references.
+        values : sequence
+            Values in the variables' units.
+        """
         self._set_fast("Boolean", vrs, values)
 
     def set_string(self, vrs, values):
+        """fmi2SetString: there are no String variables; each is recorded as an error.
+
+        Parameters
+        ----------
+        vrs : sequence of int
+            Value references.
+        values : sequence of str
+            Ignored.
+        """
         for vr in vrs:
             self._record(f"vr{vr}", f"setString: valueReference {vr} is not a String variable")
 
     # -- helpers for setters --------------------------------------------------------
     @staticmethod
     def finite(name, value, minimum=None, maximum=None, strict_min=False):
-        """Error text for a non-finite or out-of-range Real, else None."""
+        """Error text for a non-finite or out-of-range Real, else None.
+
+        Parameters
+        ----------
+        name : str
+            What the message calls the value (e.g. "parameter Ts").
+        value : float
+            The value, in the variable's unit.
+        minimum, maximum : float, optional
+            Bounds (inclusive, or exclusive below with ``strict_min``).
+        strict_min : bool
+            The minimum itself is refused.
+
+        Returns
+        -------
+        str or None
+            "<name> = <value> is not finite" / "must be >= ..." etc., or None.
+        """
         if not math.isfinite(value):
             return f"{name} = {value!r} is not finite"
         if minimum is not None and (value <= minimum if strict_min else value < minimum):
@@ -304,23 +429,46 @@ class RobustSlave(Fmi2Slave):
         return None
 
     def fixed_guard(self, name):
-        """Error text when a fixed parameter is written after initialization."""
+        """Error text when a fixed parameter is written after initialization.
+
+        Parameters
+        ----------
+        name : str
+            Parameter name.
+
+        Returns
+        -------
+        str or None
+            The message in step mode or after terminate, else None.
+        """
         if self._mode in ("step", "terminated"):
             return f"parameter {name} is fixed: it cannot change after initialization"
         return None
 
     # -- life cycle -----------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        """fmi2SetupExperiment: remember the start time.
+
+        Parameters
+        ----------
+        start_time : float
+            Start of the run [s] (the first communication point).
+        stop_time, tolerance : float, optional
+            Ignored (fixed-step models).
+        """
         try:
             self._t_start = float(start_time)
         except Exception:
             self._t_start = 0.0
 
     def enter_initialization_mode(self):
+        """fmi2EnterInitializationMode."""
         if self._mode == "instantiated":
             self._mode = "initialization"
 
     def exit_initialization_mode(self):
+        """fmi2ExitInitializationMode: apply the parameters; a refusal is recorded
+        (doStep then refuses with its message)."""
         try:
             err = self._apply_parameters()
         except Exception as exc:
@@ -333,9 +481,24 @@ class RobustSlave(Fmi2Slave):
         self._t_last = self._t_start
 
     def terminate(self):
+        """fmi2Terminate."""
         self._mode = "terminated"
 
     def do_step(self, current_time, step_size):
+        """fmi2DoStep: advance one communication step, or refuse (state kept).
+
+        Parameters
+        ----------
+        current_time : float
+            Communication point the step starts at [s]; must be the last one.
+        step_size : float
+            Communication step [s], > 0.
+
+        Returns
+        -------
+        bool
+            True for fmi2OK, False for fmi2Discard (logged with the reason).
+        """
         try:
             if self._mode != "step":
                 return self._refuse(f"not in step mode (mode: {self._mode}); call "

@@ -31,6 +31,13 @@ class PlantSlave(RobustSlave):
     INTERFACE = EHA
 
     def __init__(self, **kwargs):
+        """Instantiate; variables bound in the order of the interface table.
+
+        Parameters
+        ----------
+        **kwargs
+            pythonfmu's ``instance_name``, ``resources``, ``visible``.
+        """
         super().__init__(**kwargs)
         self._p = NOMINAL.as_dict()  # pending parameter values (applied at exit init)
         self._p.pop("K_i")  # K_i is an input here
