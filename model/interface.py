@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .params import DESCRIPTIONS, MAKEUP_LAWS, NOMINAL, UNITS, field_names
+from .params import _NON_NEGATIVE, _POSITIVE, DESCRIPTIONS, MAKEUP_LAWS, NOMINAL, UNITS, field_names
 
 __all__ = [
     "DefaultExperiment",
@@ -255,9 +255,6 @@ def unit_definitions(variables) -> dict[str, tuple]:
 
 # -- the plant ------------------------------------------------------------------------
 
-#: Parameters the physics bounds below by 0 (inclusive); others > 0 unless listed.
-_MIN0 = ("K_a", "K_b", "p_c", "p_hys", "m_L", "f", "k")
-
 _INPUTS = (
     # name, unit, description, min
     ("u", "V", "motor voltage command (saturated at u_max)", None),
@@ -304,12 +301,12 @@ def _plant_variables() -> tuple[Variable, ...]:
                 max=len(MAKEUP_LAWS) - 1,
                 description="auxiliary makeup law: 0 charge (physical), 1 ratio (Eq 11)")
             continue
-        desc = DESCRIPTIONS[name]
-        if name not in _MIN0 and name not in ("x_p0", "alpha"):
-            desc += " (> 0)"
+        # The bounds are model.params.check_value's: FMI's min is inclusive, so "> 0"
+        # goes into the description; alpha is in (0, 1].
+        desc = DESCRIPTIONS[name] + (" (> 0)" if name in _POSITIVE else "")
         add(name=name, type="Real", causality="parameter", variability="fixed",
             initial="exact", unit=UNITS[name] or "1", start=float(getattr(NOMINAL, name)),
-            min=0.0 if name in _MIN0 or name == "alpha" else None,
+            min=0.0 if name in _NON_NEGATIVE or name == "alpha" else None,
             max=1.0 if name == "alpha" else None, description=desc)
     add(name="h_max", type="Real", causality="parameter", variability="fixed", initial="exact",
         unit="s", start=0.0, min=0.0,

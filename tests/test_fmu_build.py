@@ -302,3 +302,22 @@ def test_controller_Ts_minimum_is_what_the_fmu_accepts(tmp_path):
         if not ok:
             assert f"parameter Ts = {value!r} must be >= {TS_MIN!r}" in s.messages()[-1]
         s.free()
+
+
+def test_model_description_writer_declares_source_files_and_parses():
+    """The native backend's call: <SourceFiles> inside <CoSimulation>, readable by fmpy."""
+    import xml.etree.ElementTree as ET
+
+    from fmu_build.model_description import model_description_xml
+    from model.interface import EHA
+
+    text = model_description_xml(EHA, "EHA", guid="{0}", generation_tool="test",
+                                 capabilities={"canGetAndSetFMUstate": True},
+                                 source_files=["eha.c", "fmi2.c"])
+    root = ET.fromstring(text.encode())
+    cs = root.find("CoSimulation")
+    assert cs.get("modelIdentifier") == "EHA" and cs.get("canGetAndSetFMUstate") == "true"
+    assert [f.get("name") for f in cs.find("SourceFiles")] == ["eha.c", "fmi2.c"]
+    assert root.find("DefaultExperiment").get("tolerance") == str(EHA.default_experiment.tolerance)
+    factor = root.find("UnitDefinitions/Unit[@name='L/min']/BaseUnit").get("factor")
+    assert float(factor) == 1e-3 / 60.0
