@@ -224,6 +224,9 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path
     if kind == "plant":
         base, module, doc, extra = "PlantSlave", "plant_slave", "EHA plant FMU slave", ""
     elif kind == "controller":
+        from controllers.interface import controller_interface
+
+        controller_interface(model, config)  # ValueError naming a bad Ts before building
         base, module, doc = "ControllerSlave", "controller_slave", f"{model} controller FMU slave"
         extra = f"    DESIGN = __import__('json').loads({json.dumps(config, sort_keys=True)!r})\n"
     else:
