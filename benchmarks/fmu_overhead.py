@@ -107,9 +107,9 @@ def _paths_table(n: int, repeats: int) -> None:
                                 ("QFT_FTC doStep (1 sample)", c_step, 1)):
             ops.setdefault(label, {})[fast] = (fn, mult)
     samples = {label: {True: [], False: []} for label in ops}
-    for _ in range(repeats):
+    for rep in range(repeats):
         for label, variants in ops.items():
-            for fast in (True, False):  # alternated
+            for fast in ((True, False) if rep % 2 == 0 else (False, True)):  # alternated
                 fn, mult = variants[fast]
                 k = n * mult
                 t0 = time.thread_time()
