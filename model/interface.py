@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .params import _NON_NEGATIVE, _POSITIVE, DESCRIPTIONS, MAKEUP_LAWS, NOMINAL, UNITS, field_names
+from .plant import M3S_TO_LPM
 
 __all__ = [
     "DefaultExperiment",
@@ -27,8 +28,9 @@ __all__ = [
     "unit_definitions",
 ]
 
-#: One litre per minute in m3/s (the factor of the unit "L/min").
-LPM = 1e-3 / 60.0
+#: One litre per minute in m3/s (the factor of the unit "L/min"); the plant's own
+#: conversion of Q_l to Q_l_lpm is its inverse.
+LPM = 1.0 / M3S_TO_LPM
 
 #: FMI unit definitions (FMI 2.0 section 2.2.2) of every unit an FMU of this project
 #: may declare: name -> (exponents of kg, m, s, A, rad, factor to SI). Unit names
