@@ -13,6 +13,9 @@ from __future__ import annotations
 import math
 from math import comb
 
+__all__ = ["DifferenceEquation", "TwoDofController", "split_integrators", "split_integrators_z",
+           "tustin"]
+
 
 def _binomial_poly(n: int, sign: float) -> list[float]:
     """Coefficients of (z + sign)^n, highest power first."""
@@ -22,8 +25,23 @@ def _binomial_poly(n: int, sign: float) -> list[float]:
 def tustin(num, den, Ts: float) -> tuple[list[float], list[float]]:
     """Tustin (bilinear) map s = (2/Ts)(z-1)/(z+1) of a proper continuous TF.
 
-    ``num``/``den`` are polynomials in s; returns (num_z, den_z), both of length
-    ``len(den)``, normalized so that ``den_z[0] == 1``.
+    Parameters
+    ----------
+    num, den : sequence of float
+        Numerator and denominator polynomials in s, highest power first.
+    Ts : float
+        Sample time [s], > 0.
+
+    Returns
+    -------
+    num_z, den_z : list of float
+        Polynomials in z, both of length ``len(den)``, normalized so that
+        ``den_z[0] == 1``.
+
+    Raises
+    ------
+    ValueError
+        For an improper transfer function, a bad ``Ts`` or a pole at s = 2/Ts.
     """
     num = [float(c) for c in num]
     den = [float(c) for c in den]
@@ -76,6 +94,13 @@ class DifferenceEquation:
     __slots__ = ("b", "a", "z")
 
     def __init__(self, num_z, den_z):
+        """Build from polynomials in z (highest power first; ``num_z`` padded).
+
+        Parameters
+        ----------
+        num_z, den_z : sequence of float
+            Numerator and denominator; normalized by ``den_z[0]``.
+        """
         n = len(den_z) - 1
         if len(num_z) != n + 1:
             num_z = [0.0] * (n + 1 - len(num_z)) + list(num_z)
@@ -85,11 +110,29 @@ class DifferenceEquation:
         self.z = [0.0] * n
 
     def output(self, x: float) -> float:
-        """Output for input x at this sample, without advancing the state."""
+        """Output for input x at this sample, without advancing the state.
+
+        Parameters
+        ----------
+        x : float
+            Input at this sample (the filter's input unit).
+
+        Returns
+        -------
+        float
+            Output (the filter's output unit).
+        """
         return self.b[0] * x + (self.z[0] if self.z else 0.0)
 
     def update(self, x: float, y: float) -> None:
-        """Advance the state with input x and the output y actually used."""
+        """Advance the state with input x and the output y actually used.
+
+        Parameters
+        ----------
+        x, y : float
+            Input of this sample and the output fed back (for anti-windup, the
+            saturated one).
+        """
         b, a, z = self.b, self.a, self.z
         n = len(z)
         for i in range(n - 1):
@@ -98,27 +141,70 @@ class DifferenceEquation:
             z[n - 1] = b[n] * x - a[n] * y
 
     def step(self, x: float, y_used: float | None = None) -> float:
+        """Output for x, then advance the state.
+
+        Parameters
+        ----------
+        x : float
+            Input at this sample.
+        y_used : float, optional
+            Output fed to the recursive part; default the output itself.
+
+        Returns
+        -------
+        float
+            The output before advancing.
+        """
         y = self.output(x)
         self.update(x, y if y_used is None else y_used)
         return y
 
     def dc_gain(self) -> float:
-        den = sum(self.a)
-        return math.inf if den == 0.0 else sum(self.b) / den
+        """Gain at z = 1, sum(b) / sum(a), with correctly rounded sums.
+
+        Returns
+        -------
+        float
+            The DC gain; inf when sum(a) is 0 (a pole at z = 1). Slow poles make
+            sum(a) a small difference of O(1) coefficients, hence ``math.fsum``.
+        """
+        den = math.fsum(self.a)
+        return math.inf if den == 0.0 else math.fsum(self.b) / den
 
     def reset_to(self, x: float, y: float) -> None:
-        """Set the state to the steady state with constant input x and output y."""
+        """Set the state to the steady state with constant input x and output y.
+
+        Parameters
+        ----------
+        x, y : float
+            Constant input and output (units of the filter's input and output).
+        """
         n = len(self.z)
         # In steady state z[i] = sum_{j>i} (b[j] x - a[j] y).
         for i in range(n):
-            self.z[i] = sum(self.b[j] * x - self.a[j] * y for j in range(i + 1, n + 1))
+            self.z[i] = math.fsum([t for j in range(i + 1, n + 1)
+                                   for t in (self.b[j] * x, -self.a[j] * y)]) + 0.0
 
 
 def split_integrators(num, den, tol: float = 1e-12) -> tuple[list[float], list[float], int]:
-    """Factor G = G0 / s^n (continuous) or G0 / (z-1)^n (discrete): (num, den0, n).
+    """Factor G = G0 / s^n out of a continuous transfer function.
 
-    Continuous: removes trailing zero coefficients of ``den``. Use
+    Removes trailing (relatively) zero coefficients of ``den``; use
     ``split_integrators_z`` for discrete polynomials.
+
+    Parameters
+    ----------
+    num, den : sequence of float
+        Polynomials in s, highest power first.
+    tol : float
+        Relative size below which a trailing coefficient counts as 0.
+
+    Returns
+    -------
+    num, den0 : list of float
+        G0's numerator (unchanged) and denominator.
+    n : int
+        Number of integrators 1/s.
     """
     den = [float(c) for c in den]
     n = 0
@@ -129,7 +215,22 @@ def split_integrators(num, den, tol: float = 1e-12) -> tuple[list[float], list[f
 
 
 def split_integrators_z(num, den, tol: float = 1e-9) -> tuple[list[float], list[float], int]:
-    """Factor the roots at z = 1 out of a discrete denominator: (num, den0, n)."""
+    """Factor the roots at z = 1 out of a discrete denominator.
+
+    Parameters
+    ----------
+    num, den : sequence of float
+        Polynomials in z, highest power first.
+    tol : float
+        Relative size of den(1) below which z = 1 counts as a root.
+
+    Returns
+    -------
+    num, den0 : list of float
+        Numerator (unchanged) and the denominator divided by (z - 1)^n.
+    n : int
+        Number of roots at z = 1.
+    """
     den = [float(c) for c in den]
     n = 0
     while len(den) > 1 and abs(sum(den)) <= tol * sum(abs(c) for c in den):
@@ -183,6 +284,19 @@ class TwoDofController:
     """
 
     def __init__(self, G, F, Ts: float, u_max: float = math.inf, discrete: bool = False):
+        """Discretize G and F.
+
+        Parameters
+        ----------
+        G, F : tuple (num, den)
+            Controller and prefilter, polynomials in s, or in z when ``discrete``.
+        Ts : float
+            Sample time [s], > 0.
+        u_max : float
+            Saturation of u [unit of u, V for the EHA], > 0.
+        discrete : bool
+            G and F are given in z at ``Ts``.
+        """
         if not (Ts > 0.0 and math.isfinite(Ts)):
             raise ValueError(f"parameter Ts must be > 0, got {Ts!r}")
         if not u_max > 0.0:
@@ -218,7 +332,18 @@ class TwoDofController:
         self.e = 0.0
 
     def sample(self, r: float, y: float) -> float:
-        """One controller update with reference r and measurement y; returns u."""
+        """One controller update.
+
+        Parameters
+        ----------
+        r, y : float
+            Reference and measurement [unit of r and y, m for the EHA].
+
+        Returns
+        -------
+        float
+            The saturated control signal u [unit of u, V for the EHA].
+        """
         r_f = self._F.step(r)
         e = r_f - y
         w = self._G0.step(e)
@@ -250,7 +375,20 @@ class TwoDofController:
         return u
 
     def advance(self, t: float, h: float, r: float, y: float) -> int:
-        """Run every sample instant n Ts in [t, t + h); return how many ran."""
+        """Run every sample instant n Ts in [t, t + h) with r and y held.
+
+        Parameters
+        ----------
+        t, h : float
+            Start of the communication interval and its length [s].
+        r, y : float
+            Reference and measurement held over it [m for the EHA].
+
+        Returns
+        -------
+        int
+            How many samples ran.
+        """
         count = 0
         end = t + h
         tol = 1e-9 * self.Ts
@@ -261,7 +399,127 @@ class TwoDofController:
             self.n_next += 1
         return count
 
+    def preset(self, r: float, u: float) -> None:
+        """Preset the states to the steady state with r = y = ``r`` held and output ``u``.
+
+        F is set to its steady state for the constant input r (output r_f = F(1) r,
+        = r when F(1) = 1 up to rounding), so e = r_f - y with y = r (0 up to
+        rounding for F(1) = 1). With integrators
+        in G, G0 is at rest (e = 0), every integrator but the last holds 0 and the
+        last one holds u minus the direct term: the output is u and nothing moves.
+        Without integrators the steady output is G(0) e, so ``u`` must be that value
+        (0 for F(0) = 1; to 1e-9 max(1, |u|, u_max), the rounding of F(1) = 1) and the
+        output is G(0) e; G0 is set to its steady state for that e. The sample
+        counter is left alone and the outputs (u, r_f, e) take the steady values.
+
+        Parameters
+        ----------
+        r : float
+            Reference and measurement held [unit of r and y, m for the EHA].
+        u : float
+            Output to hold [unit of u, V for the EHA]; |u| <= u_max.
+
+        Raises
+        ------
+        ValueError
+            Naming the value when u is not finite, beyond u_max, when F has an
+            infinite DC gain, or when a G without integrators cannot hold u.
+        """
+        r, u = float(r), float(u)
+        if not (math.isfinite(r) and math.isfinite(u)):
+            raise ValueError(f"preset: r_init = {r!r} and u_init = {u!r} must be finite")
+        if abs(u) > self.u_max:
+            raise ValueError(f"preset: u_init = {u!r} is beyond the saturation u_max = "
+                             f"{self.u_max!r}")
+        F_dc = self._F.dc_gain()
+        if not math.isfinite(F_dc):
+            raise ValueError("preset: the prefilter F has no finite DC gain")
+        # F(1) = 1 (unit DC gain) holds for the coefficients only up to their rounding
+        # (1e-9 for the slow prefilters at Ts = 1 ms); its steady state for r_f = r
+        # then gives e = O(1e-15) instead of the O(1e-10) of r_f = F(1) r.
+        unit = abs(F_dc - 1.0) <= 1e-6
+        if self._I and not unit and r != 0.0:
+            raise ValueError(f"preset: r = y = {r!r} is no steady state: G integrates "
+                             f"e = F(1) r - y and the prefilter's F(1) = {F_dc!r} is not 1")
+        self._F.reset_to(r, r if unit else F_dc * r)
+        r_f = self._F.output(r)
+        e = r_f - r
+        G0_dc = self._G0.dc_gain()
+        if not math.isfinite(G0_dc):
+            raise ValueError("preset: G has no finite DC gain after removing its integrators")
+        w = G0_dc * e
+        self._G0.reset_to(e, w)
+        if self._I:
+            # e is 0 up to the rounding of F's coefficients (F(1) = 1 + O(1e-12)):
+            # G0 holds its steady state for that e, the integrators before the last
+            # hold 0, and the last one is set so the output is exactly u.
+            x = self._G0.output(e)
+            for integ in self._I[:-1]:
+                integ.reset_to(0.0, 0.0)
+                x = integ.output(x)
+            last = self._I[-1]
+            last.reset_to(0.0, 0.0)
+            if last.z:
+                last.z[0] = (u - self._d * e) - last.b[0] * x
+            u_ss = u
+        else:
+            v = self._G0.output(e) + self._d * e
+            u_ss = min(max(v, -self.u_max), self.u_max)
+            if abs(u_ss - u) > 1e-9 * max(1.0, abs(u), self.u_max):
+                raise ValueError(
+                    f"preset: u_init = {u!r} cannot be held at r = y = {r!r}: G has no "
+                    f"integrator, so its steady output there is G(0) e = {u_ss!r}")
+        self.r_f, self.e, self.u = r_f, e, u_ss
+
+    def _state_lists(self) -> list[list[float]]:
+        return [self._G0.z, *(i.z for i in self._I), self._F.z]
+
+    def snapshot(self) -> tuple:
+        """A cheap copy of the whole state, for ``restore`` (not plain JSON).
+
+        Returns
+        -------
+        tuple
+            Copies of the filter state lists, the sample counter and u, r_f, e.
+        """
+        return ([z[:] for z in self._state_lists()], self.n_next, self.u, self.r_f, self.e)
+
+    def restore(self, snap: tuple) -> None:
+        """Return to a state taken by ``snapshot``.
+
+        Parameters
+        ----------
+        snap : tuple
+            What ``snapshot`` returned on this controller.
+        """
+        lists, self.n_next, self.u, self.r_f, self.e = snap
+        for z, saved in zip(self._state_lists(), lists):
+            z[:] = saved
+
+    def state_finite(self) -> bool:
+        """True when every float of the state (filter states, u, r_f, e) is finite.
+
+        Returns
+        -------
+        bool
+            The same floats ``get_state`` holds, checked without building it.
+        """
+        isfinite = math.isfinite
+        for z in self._state_lists():
+            for v in z:
+                if not isfinite(v):
+                    return False
+        return isfinite(self.u) and isfinite(self.r_f) and isfinite(self.e)
+
     def get_state(self) -> dict:
+        """The whole state in plain JSON types.
+
+        Returns
+        -------
+        dict
+            Filter states "G0", "I" (one list per integrator), "F", the sample
+            counter "n_next" and the outputs "u" [V], "r_f", "e" [m].
+        """
         return {
             "G0": list(self._G0.z),
             "I": [list(i.z) for i in self._I],
@@ -273,6 +531,13 @@ class TwoDofController:
         }
 
     def set_state(self, s: dict) -> None:
+        """Restore a state from ``get_state`` of a controller with the same G, F, Ts.
+
+        Parameters
+        ----------
+        s : dict
+            As ``get_state`` returns it.
+        """
         self._G0.z[:] = [float(v) for v in s["G0"]]
         for integ, z in zip(self._I, s["I"]):
             integ.z[:] = [float(v) for v in z]
