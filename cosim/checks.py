@@ -1,13 +1,13 @@
 """Checks evaluated on a finished run: the tracking envelope and plain bounds.
 
 The envelope of a reference r(t) is the pointwise min/max of the responses of two
-transfer functions T_L and T_U to r (MODEL.md section 5). The responses are computed
-exactly for the sampled reference the loop sees (r held over each communication
-step: zero-order hold), with scipy's ZOH discretization in second-order sections.
+transfer functions T_L and T_U to r. The responses are computed exactly for the
+sampled reference the loop sees (r held over each communication step: zero-order
+hold), with scipy's ZOH discretization in second-order sections.
 
-The default bounds are the article's Eq 25, kept here as data because cosim knows
-nothing of the controllers package (a test asserts they match
-``controllers.designs.T_U/T_L``).
+The bounds come from the scenario (``lower``/``upper`` in one of the forms of
+``model.tf_forms``, built with ``LTI.from_spec``) or from a named preset in
+``cosim.presets``; this module has no default.
 """
 from __future__ import annotations
 
@@ -15,10 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Eq 25 upper bound in corner form: gain, zeros [rad/s], poles [rad/s].
-DEFAULT_T_U = {"gain": 1.0, "zeros": (0.55,), "poles": (0.9, 1.0, 1.0)}
-#: Eq 25 lower bound in corner form.
-DEFAULT_T_L = {"gain": 1.0, "zeros": (), "poles": (0.5, 1.0, 5.0, 30.0, 200.0, 200.0)}
+__all__ = ["LTI", "envelope", "check_envelope", "check_bounds"]
 
 
 @dataclass(frozen=True)
@@ -30,12 +27,46 @@ class LTI:
     k: float
 
     @classmethod
-    def from_corners(cls, gain=1.0, zeros=(), poles=(), n_int=0):
-        """K prod(s/z+1) / (s^n_int prod(s/p+1)), corners in rad/s (> 0)."""
-        z = tuple(-float(c) for c in zeros)
-        p = tuple(-float(c) for c in poles) + (0.0,) * int(n_int)
-        k = float(gain) * np.prod([float(c) for c in poles]) / np.prod([float(c) for c in zeros])
-        return cls(z, p, float(k))
+    def from_spec(cls, spec) -> LTI:
+        """The transfer function of a parsed file table.
+
+        Parameters
+        ----------
+        spec : model.tf_forms.NumDen, Zpk or Corner
+            A validated transfer-function table.
+
+        Returns
+        -------
+        LTI
+            Its zeros, poles [rad/s] and gain.
+        """
+        from model.tf_forms import NumDen
+
+        if isinstance(spec, NumDen):
+            return cls.from_tf(*spec.num_den())
+        return cls(*spec.zpk())
+
+    @classmethod
+    def from_corners(cls, gain=1.0, zeros=(), poles=(), n_int=0) -> LTI:
+        """K prod(s/z+1) / (s^n_int prod(s/p+1)).
+
+        Parameters
+        ----------
+        gain : float
+            K.
+        zeros, poles : sequence of float
+            Corner frequencies > 0 [rad/s].
+        n_int : int
+            Number of integrators.
+
+        Returns
+        -------
+        LTI
+            The transfer function.
+        """
+        from model.tf_forms import Corner
+
+        return cls(*Corner(form="corner", gain=gain, zeros=list(zeros), poles=list(poles), n_int=n_int).zpk())
 
     @classmethod
     def from_tf(cls, num, den):

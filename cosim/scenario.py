@@ -1,44 +1,70 @@
 """Scenario files: TOML loading, dotted-key overrides and strict validation.
 
-``load(path, overrides)`` reads a scenario with tomllib, applies overrides (dotted
-keys of the raw TOML, see ``apply_override``), resolves every FMU source, reads the
-model descriptions with fmpy and validates everything against them. Any problem
-raises ``ScenarioError`` whose str is one line naming the file, the table and the
-key, e.g.::
+``load(path, overrides, backend)`` reads a scenario with tomllib, applies overrides
+(dotted keys of the raw TOML, see ``apply_override``) and validates it in two passes:
+
+1. the file's structure, declared as pydantic models below (``_Scenario`` and its
+   tables; signals in ``cosim.signals``, transfer functions in ``model.tf_forms``),
+   through the shared layer of ``model.validation``;
+2. against the FMUs: every source is resolved (a built-in name through
+   ``fmu_build.builtin``, with its backend), its model description read with fmpy, and
+   names, causalities, types, min/max/enumeration values, units (with the
+   conversion of each connection) and the references between tables checked.
+
+Any problem raises ``ScenarioError`` whose str is one line naming the file, the table
+and the key, e.g.::
 
     fig8.toml: [fmu.ctrl] parameters.Tss: no such variable in QFT_FTC.fmu (did you mean Ts?)
+    fig8.toml: [fmu.plant] parameters.m_L = -300: below the FMU's minimum 0
 
 The schema (all times in s) is documented in ``cosim/README.md``.
 """
 from __future__ import annotations
 
-import difflib
 import math
 import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from model.tf_forms import TF
+from model.validation import Count, Finite, NonNegative, Positive, Table, fail, suggest, tagged, type_name, validate
+from model.validation import read_toml as _read_toml
+
+from . import signals as _signals
+from .checks import LTI
+from .presets import ENVELOPES
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-from . import signals as _signals
-from .checks import DEFAULT_T_L, DEFAULT_T_U, LTI
+__all__ = [
+    "ScenarioError", "Variable", "Experiment", "FMUConfig", "Connection", "SignalConfig", "Event", "OutputConfig",
+    "CheckConfig", "Scenario", "BACKENDS", "load", "from_dict", "read_toml", "parse_override", "apply_override",
+    "resolve_source",
+]
+
+#: Backends of the built-in FMUs (``fmu_build.builtin.BACKENDS``, restated because cosim
+#: imports fmu_build only to build an FMU).
+BACKENDS = ("python", "native")
 
 
 class ScenarioError(ValueError):
     """A malformed scenario; str(err) is the one-line message."""
 
 
-# --- dataclasses ---------------------------------------------------------------------
+# --- what a loaded scenario is ---------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class Variable:
-    """One model variable of one FMU instance (from its modelDescription.xml)."""
+    """One model variable of one FMU instance (from its modelDescription.xml); ``min``,
+    ``max`` as declared (None if not), ``items`` the values of an Enumeration type."""
 
     fmu: str
     name: str
@@ -47,14 +73,20 @@ class Variable:
     causality: str
     variability: str
     unit: str | None = None
+    min: float | None = None
+    max: float | None = None
+    items: tuple[int, ...] | None = None
 
     @property
     def key(self) -> str:
+        """``"fmu.name"``."""
         return f"{self.fmu}.{self.name}"
 
 
 @dataclass
 class Experiment:
+    """Times in s; ``order`` an explicit Gauss-Seidel order or None."""
+
     start_time: float
     stop_time: float
     step_size: float
@@ -63,11 +95,14 @@ class Experiment:
 
     @property
     def n_steps(self) -> int:
+        """Number of communication steps."""
         return int(round((self.stop_time - self.start_time) / self.step_size))
 
 
 @dataclass
 class FMUConfig:
+    """One FMU instance; ``backend`` the backend of a built-in source (None: a file)."""
+
     name: str
     source: str
     path: Path
@@ -76,38 +111,56 @@ class FMUConfig:
     parameters: dict[str, Any] = field(default_factory=dict)
     start: dict[str, Any] = field(default_factory=dict)
     step_multiple: int = 1
+    backend: str | None = None
 
 
 @dataclass(frozen=True)
 class Connection:
+    """value at ``dst`` = factor * value at ``src`` + offset (explicit keys composed
+    with the unit conversion)."""
+
     src: Variable
     dst: Variable
+    factor: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass
 class SignalConfig:
+    """A signal (a ``cosim.signals`` model) and the inputs it drives."""
+
     name: str
     kind: str
-    signal: Any  # a cosim.signals dataclass
+    signal: Any
     to: tuple[Variable, ...]
 
 
 @dataclass
 class Event:
+    """At ``time`` [s], set values: key "fmu.var" -> (variable, value)."""
+
     time: float
-    set: dict[str, tuple[Variable, Any]]  # key "fmu.var" -> (variable, value)
+    set: dict[str, tuple[Variable, Any]]
 
 
 @dataclass
 class OutputConfig:
+    """What is recorded and written. ``interval`` [s]: a whole multiple of the step
+    (None: every step); ``display_units``: unit -> (display unit, factor), display value
+    = factor * value."""
+
     directory: Path | None
     variables: tuple[str, ...]  # "fmu.var" or "signal.name"
     plot: bool = True
     csv: bool = True
+    interval: float | None = None
+    display_units: dict[str, tuple[str, float]] = field(default_factory=dict)
 
 
 @dataclass
 class CheckConfig:
+    """A check on the finished run: ``envelope`` (lower/upper LTI) or ``bounds``."""
+
     kind: str  # envelope | bounds
     name: str
     variable: str
@@ -118,10 +171,13 @@ class CheckConfig:
     min: float | None = None
     max: float | None = None
     t_start: float = -math.inf
+    preset: str | None = None
 
 
 @dataclass
 class Scenario:
+    """A validated scenario."""
+
     path: Path
     experiment: Experiment
     fmus: dict[str, FMUConfig]  # declaration order
@@ -133,8 +189,136 @@ class Scenario:
     raw: dict
 
     def variable(self, key: str) -> Variable:
+        """The variable of ``"fmu.var"``.
+
+        Parameters
+        ----------
+        key : str
+            ``"fmu.var"``.
+
+        Returns
+        -------
+        Variable
+            Its description.
+        """
         fmu, _, name = key.partition(".")
         return self.fmus[fmu].variables[name]
+
+
+# --- the file's structure (pass 1) ------------------------------------------------------
+
+
+class _Experiment(Table):
+    start_time: Finite = 0.0
+    stop_time: Finite
+    step_size: Positive
+    algorithm: Literal["gauss-seidel", "jacobi"] = "gauss-seidel"
+    order: list[str] | None = None
+
+    @model_validator(mode="after")
+    def _grid(self):
+        if not self.stop_time > self.start_time:
+            fail(f"must be > start_time ({self.start_time!r}), got {self.stop_time!r}", "stop_time")
+        n = (self.stop_time - self.start_time) / self.step_size
+        if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
+            fail(f"(stop_time - start_time) / step_size = {n:.6g} must be a whole number >= 1", "step_size")
+        return self
+
+
+class _FMU(Table):
+    source: str
+    backend: Literal[BACKENDS] | None = None
+    parameters: dict[str, Any] = {}
+    start: dict[str, Any] = {}
+    step_multiple: Count = 1
+    validate_md: bool = Field(True, alias="validate")
+
+
+class _Connection(Table):
+    from_: str = Field(alias="from")
+    to: str
+    factor: Finite = 1.0
+    offset: Finite = 0.0
+    convert: bool = True
+
+
+class _Event(Table):
+    time: Finite
+    set: Annotated[dict[str, Any], Field(min_length=1)]
+
+
+class _DisplayUnit(Table):
+    unit: str
+    factor: Finite | None = None
+
+
+class _Output(Table):
+    directory: str | None = None
+    variables: list[str] | None = None
+    plot: bool = True
+    csv: bool = True
+    interval: Positive | None = None
+    display_units: dict[str, _DisplayUnit] = {}
+
+    @field_validator("display_units", mode="before")
+    @classmethod
+    def _unit_names(cls, v):
+        return {k: {"unit": u} if isinstance(u, str) else u for k, u in v.items()} if isinstance(v, dict) else v
+
+
+class _Envelope(Table):
+    kind: Literal["envelope"]
+    name: str | None = None
+    variable: str
+    signal: str
+    tolerance: NonNegative = 0.0
+    preset: str | None = None
+    lower: TF | None = None
+    upper: TF | None = None
+
+    @model_validator(mode="after")
+    def _bounds(self):
+        if self.preset is not None and self.preset not in ENVELOPES:
+            fail(f"no envelope preset {self.preset!r}{suggest(self.preset, ENVELOPES)} "
+                 f"(presets: {', '.join(ENVELOPES)})", "preset")
+        if self.preset is None and (self.lower is None) != (self.upper is None):
+            fail(f"an envelope needs lower and upper bounds, or a preset ({', '.join(ENVELOPES)})",
+                 "upper" if self.lower is not None else "lower")
+        return self
+
+
+class _Bounds(Table):
+    kind: Literal["bounds"]
+    name: str | None = None
+    variable: str
+    min: Finite | None = None
+    max: Finite | None = None
+    t_start: Finite | None = None
+    tolerance: NonNegative = 0.0
+
+    @model_validator(mode="after")
+    def _some(self):
+        if self.min is None and self.max is None:
+            fail("a bounds check needs min, max or both", "min")
+        return self
+
+
+class _Scenario(Table):
+    experiment: _Experiment
+    fmu: Annotated[dict[str, _FMU], Field(min_length=1)]
+    connection: list[_Connection] = []
+    signal: dict[str, _signals.SIGNAL] = {}
+    event: list[_Event] = []
+    output: _Output = _Output()
+    check: list[tagged(_Envelope, _Bounds, noun="check kind")] = []
+
+
+#: The preset of an envelope check that names no bounds. Deprecated: such checks took
+#: these bounds silently before presets existed; the loader now says so on stderr.
+_LEGACY_ENVELOPE = "qft_eq25"
+
+#: Top-level tables whose entries are named tables ([fmu.<name>], [signal.<name>]).
+_COLLECTIONS = ("fmu", "signal")
 
 
 # --- overrides -----------------------------------------------------------------------
@@ -202,96 +386,25 @@ def apply_override(raw: dict, key: str, value: Any, label: str = "override") -> 
         i += 1
 
 
-# --- validation helpers --------------------------------------------------------------
-
-
-class _Ctx:
-    """Builds one-line messages: '<file>: <where> <key>: <problem>'."""
-
-    def __init__(self, filename: str):
-        self.filename = filename
-
-    def error(self, where: str, key: str | None, problem: str) -> ScenarioError:
-        loc = " ".join(s for s in (where, key) if s)
-        return ScenarioError(f"{self.filename}: {loc}: {problem}" if loc else f"{self.filename}: {problem}")
-
-
-def _suggest(name: str, choices) -> str:
-    m = difflib.get_close_matches(name, list(choices), n=1)
-    return f" (did you mean {m[0]}?)" if m else ""
-
-
-def _type_name(v) -> str:
-    return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array", dict: "table"}.get(type(v), type(v).__name__)
-
-
-def _check_keys(ctx, where, table, allowed, required=()):
-    if not isinstance(table, dict):
-        raise ctx.error(where, None, f"expected a table, got {_type_name(table)}")
-    for k in table:
-        if k not in allowed:
-            raise ctx.error(where, k, f"unknown key{_suggest(k, allowed)}")
-    for k in required:
-        if k not in table:
-            raise ctx.error(where, k, "missing (required)")
-
-
-def _number(ctx, where, key, v, *, positive=False, nonneg=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ctx.error(where, key, f"expected a number, got {_type_name(v)} {v!r}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise ctx.error(where, key, f"must be finite, got {v!r}")
-    if positive and not v > 0.0:
-        raise ctx.error(where, key, f"must be > 0, got {v!r}")
-    if nonneg and v < 0.0:
-        raise ctx.error(where, key, f"must be >= 0, got {v!r}")
-    return v
-
-
-def _string(ctx, where, key, v):
-    if not isinstance(v, str):
-        raise ctx.error(where, key, f"expected a string, got {_type_name(v)} {v!r}")
-    return v
-
-
-def _bool(ctx, where, key, v):
-    if not isinstance(v, bool):
-        raise ctx.error(where, key, f"expected true or false, got {_type_name(v)} {v!r}")
-    return v
-
-
-def _value_for(ctx, where, key, var: Variable, v):
-    """Check a TOML value against an FMI variable type; returns the value to set."""
-    t = var.type
-    if t == "Real":
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ctx.error(where, key, f"type mismatch: {var.key} is Real, got {_type_name(v)} {v!r}")
-        return float(v)
-    if t in ("Integer", "Enumeration"):
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise ctx.error(where, key, f"type mismatch: {var.key} is {t}, got {_type_name(v)} {v!r}")
-        if not -(2**31) <= v < 2**31:
-            raise ctx.error(where, key, f"{v} is out of the 32-bit Integer range")
-        return int(v)
-    if t == "Boolean":
-        if not isinstance(v, bool):
-            raise ctx.error(where, key, f"type mismatch: {var.key} is Boolean, got {_type_name(v)} {v!r}")
-        return v
-    if t == "String":
-        if not isinstance(v, str):
-            raise ctx.error(where, key, f"type mismatch: {var.key} is String, got {_type_name(v)} {v!r}")
-        return v
-    raise ctx.error(where, key, f"{var.key} has unsupported type {t}")
-
-
 # --- FMU resolution ------------------------------------------------------------------
 
 
-def resolve_source(source: str, base_dir: Path) -> Path:
+def resolve_source(source: str, base_dir: Path, backend: str | None = None) -> Path:
     """A path (relative to ``base_dir``) to an existing .fmu, or a built-in FMU name.
 
-    Raises ValueError with a one-line reason.
+    Parameters
+    ----------
+    source : str
+        A ``.fmu`` path or a built-in name (``EHA``, ``QFT_N``, ``QFT_FTC``).
+    base_dir : pathlib.Path
+        Folder a relative path resolves against.
+    backend : str, optional
+        Backend of a built-in FMU ("python" or "native"; None: python).
+
+    Returns
+    -------
+    pathlib.Path
+        The FMU file. Raises ValueError with a one-line reason.
     """
     p = Path(source)
     if not p.is_absolute():
@@ -307,17 +420,21 @@ def resolve_source(source: str, base_dir: Path) -> Path:
     except ImportError as e:
         raise ValueError(f"{source!r} is not a file and built-in FMUs are unavailable ({e})") from None
     try:
-        return Path(fmu_path(source))
+        if backend in (None, "python"):
+            return Path(fmu_path(source))
+        return Path(fmu_path(source, backend=backend))
+    except TypeError:  # an fmu_build without backends
+        raise ValueError(f"backend {backend!r} is not available in this installation of fmu_build") from None
     except ValueError as e:
         msg = str(e).splitlines()[0] if str(e) else f"unknown built-in FMU {source!r}"
         raise ValueError(msg) from None
 
 
-def _read_md(path: Path, validate: bool):
+def _read_md(path: Path, validate_md: bool):
     from fmpy import read_model_description
 
     try:
-        return read_model_description(str(path), validate=validate)
+        return read_model_description(str(path), validate=validate_md)
     except Exception as e:  # fmpy raises ValidationError, BadZipFile, KeyError, ...
         first = str(e).strip().splitlines()
         first = [ln.strip(" -") for ln in first if ln.strip()]
@@ -325,96 +442,178 @@ def _read_md(path: Path, validate: bool):
         raise ValueError(f"cannot read {path.name}: {msg}") from None
 
 
+def _float_or_none(v):
+    return None if v in (None, "") else float(v)
+
+
 def _variables(fmu: str, md) -> dict[str, Variable]:
     out = {}
     for v in md.modelVariables:
-        unit = v.unit or (v.declaredType.unit if v.declaredType is not None and hasattr(v.declaredType, "unit") else None)
-        out[v.name] = Variable(fmu, v.name, int(v.valueReference), v.type, v.causality or "local", v.variability or "continuous", unit)
+        dt = v.declaredType
+        unit = v.unit or getattr(dt, "unit", None)
+        lo = v.min if v.min is not None else getattr(dt, "min", None)
+        hi = v.max if v.max is not None else getattr(dt, "max", None)
+        items = tuple(int(it.value) for it in dt.items) if v.type == "Enumeration" and dt is not None else None
+        out[v.name] = Variable(fmu, v.name, int(v.valueReference), v.type, v.causality or "local",
+                               v.variability or "continuous", unit, _float_or_none(lo), _float_or_none(hi), items)
     return out
+
+
+def _units(md) -> dict[str, tuple[tuple, float, float]]:
+    """Unit name -> (base-unit exponents, factor, offset) of a model description."""
+    out = {}
+    for u in md.unitDefinitions or ():
+        b = u.baseUnit
+        if b is not None:
+            exps = tuple(int(getattr(b, k) or 0) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"))
+            out[u.name] = (exps, float(b.factor or 1.0), float(b.offset or 0.0))
+    return out
+
+
+_PREFIXES = {"p": 1e-12, "n": 1e-9, "u": 1e-6, "µ": 1e-6, "m": 1e-3, "c": 1e-2, "k": 1e3, "M": 1e6, "G": 1e9}
 
 
 # --- the loader ----------------------------------------------------------------------
 
-_TOP = ("experiment", "fmu", "connection", "signal", "event", "output", "check")
-_EXPERIMENT = ("start_time", "stop_time", "step_size", "algorithm", "order")
-_FMU = ("source", "parameters", "start", "step_multiple", "validate")
-_OUTPUT = ("directory", "variables", "plot", "csv")
-_CHECK = {
-    "envelope": ("kind", "name", "variable", "signal", "tolerance", "lower", "upper"),
-    "bounds": ("kind", "name", "variable", "min", "max", "t_start", "tolerance"),
-}
+
+def read_toml(path: Path, what: str = "scenario file", error: type | None = None) -> dict:
+    """The TOML table of ``path`` (see ``model.validation.read_toml``).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file.
+    what : str
+        What it is, for the message of a missing file.
+    error : exception class, optional
+        Raised on failure (default ScenarioError).
+
+    Returns
+    -------
+    dict
+        The parsed TOML.
+    """
+    return _read_toml(path, what, error or ScenarioError)
 
 
-def read_toml(path: Path, what: str = "scenario file", error: type = None) -> dict:
-    """The TOML table of ``path``; a missing, unreadable or malformed file raises
-    ``error`` (default ScenarioError) with one line naming it."""
-    error = error or ScenarioError
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise error(f"{path}: no such {what}") from None
-    except OSError as e:
-        raise error(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise error(f"{path.name}: invalid TOML: {e}") from None
+def load(path, overrides: dict | None = None, backend: str | None = None) -> Scenario:
+    """Read, override and validate a scenario file.
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The scenario TOML.
+    overrides : dict, optional
+        Dotted key -> value (see ``apply_override``).
+    backend : str, optional
+        "python" or "native": forces the backend of every built-in source.
 
-def load(path, overrides: dict | None = None) -> Scenario:
-    """Read, override and validate a scenario file; raises ScenarioError."""
+    Returns
+    -------
+    Scenario
+        The validated scenario. Raises ScenarioError (one line).
+    """
     path = Path(path)
     raw = read_toml(path)
     for key, value in (overrides or {}).items():
         apply_override(raw, str(key), value, label=f"{path.name}: override")
-    return from_dict(raw, path)
+    return from_dict(raw, path, backend=backend)
 
 
-def from_dict(raw: dict, path: Path) -> Scenario:
-    """Validate a raw scenario dict; relative paths resolve against ``path``'s folder."""
+class _Ctx:
+    """Builds one-line messages: '<file>: <where> <key>: <problem>'."""
+
+    def __init__(self, filename: str):
+        self.filename = filename
+
+    def error(self, where: str, key: str | None, problem: str) -> ScenarioError:
+        loc = " ".join(s for s in (where, key) if s)
+        return ScenarioError(f"{self.filename}: {loc}: {problem}" if loc else f"{self.filename}: {problem}")
+
+
+def _article(causality: str) -> str:
+    return f"an {causality}" if causality[:1] in "aeiou" else f"a {causality}"
+
+
+def _value_for(ctx, where, key, var: Variable, v):
+    """Check a TOML value against an FMI variable (type, min, max, items); returns the value to set."""
+    t = var.type
+    shown = f"{key} = {v!r}"
+    if t == "Real":
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+    elif t in ("Integer", "Enumeration"):
+        ok = isinstance(v, int) and not isinstance(v, bool)
+    elif t == "Boolean":
+        ok = isinstance(v, bool)
+    elif t == "String":
+        ok = isinstance(v, str)
+    else:
+        raise ctx.error(where, key, f"{var.key} has unsupported type {t}")
+    if not ok:
+        raise ctx.error(where, key, f"type mismatch: {var.key} is {t}, got {type_name(v)} {v!r}")
+    if t == "Real":
+        if not math.isfinite(v):
+            raise ctx.error(where, shown, "must be finite")
+        v = float(v)
+    if t in ("Integer", "Enumeration"):
+        if not -(2**31) <= v < 2**31:
+            raise ctx.error(where, key, f"{v} is out of the 32-bit Integer range")
+        if var.items is not None and v not in var.items:
+            raise ctx.error(where, shown, f"not one of the FMU's values {', '.join(map(str, var.items))}")
+    if t in ("Real", "Integer", "Enumeration"):
+        if var.min is not None and v < var.min:
+            raise ctx.error(where, shown, f"below the FMU's minimum {var.min:g}")
+        if var.max is not None and v > var.max:
+            raise ctx.error(where, shown, f"above the FMU's maximum {var.max:g}")
+    return v
+
+
+def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
+    """Validate a raw scenario dict.
+
+    Parameters
+    ----------
+    raw : dict
+        The scenario's TOML data (after overrides).
+    path : pathlib.Path
+        The file it came from: names it in messages; relative paths resolve against
+        its folder.
+    backend : str, optional
+        Forces the backend of every built-in source.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario. Raises ScenarioError (one line).
+    """
     path = Path(path)
     base = path.resolve().parent
     ctx = _Ctx(path.name)
-    _check_keys(ctx, "", raw, _TOP, required=("experiment", "fmu"))
+    if backend is not None and backend not in BACKENDS:
+        raise ScenarioError(f"--backend {backend!r}: must be one of {', '.join(BACKENDS)}")
+    doc = validate(_Scenario, raw, path.name, ScenarioError, collections=_COLLECTIONS, context={"base_dir": base})
+    ex = doc.experiment
+    start, stop, h = float(ex.start_time), float(ex.stop_time), float(ex.step_size)
 
-    # [experiment]
-    ex = raw["experiment"]
-    w = "[experiment]"
-    _check_keys(ctx, w, ex, _EXPERIMENT, required=("stop_time", "step_size"))
-    start = _number(ctx, w, "start_time", ex.get("start_time", 0.0))
-    stop = _number(ctx, w, "stop_time", ex["stop_time"])
-    h = _number(ctx, w, "step_size", ex["step_size"], positive=True)
-    if not stop > start:
-        raise ctx.error(w, "stop_time", f"must be > start_time ({start!r}), got {stop!r}")
-    n = (stop - start) / h
-    if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
-        raise ctx.error(w, "step_size", f"(stop_time - start_time) / step_size = {n:.6g} must be a whole number >= 1")
-    algorithm = _string(ctx, w, "algorithm", ex.get("algorithm", "gauss-seidel"))
-    if algorithm not in ("gauss-seidel", "jacobi"):
-        raise ctx.error(w, "algorithm", f"must be 'gauss-seidel' or 'jacobi', got {algorithm!r}")
-    order = ex.get("order")
-
-    # [fmu.*]
-    fmus_raw = raw["fmu"]
-    if not isinstance(fmus_raw, dict) or not fmus_raw:
-        raise ctx.error("[fmu]", None, "expected at least one [fmu.<name>] table")
+    # [fmu.*]: sources, model descriptions, parameters and start values
     fmus: dict[str, FMUConfig] = {}
     md_cache: dict[Path, Any] = {}
-    for name, spec in fmus_raw.items():
+    unit_defs: dict[str, dict] = {}
+    for name, spec in doc.fmu.items():
         w = f"[fmu.{name}]"
         if not name.isidentifier() or name == "signal":
             raise ctx.error(w, None, "an FMU name must be an identifier (letters, digits, _) other than 'signal'")
-        _check_keys(ctx, w, spec, _FMU, required=("source",))
-        source = _string(ctx, w, "source", spec["source"])
-        validate = _bool(ctx, w, "validate", spec.get("validate", True))
+        chosen = backend or spec.backend
         try:
-            fpath = resolve_source(source, base)
+            fpath = resolve_source(spec.source, base, chosen).resolve()
         except ValueError as e:
-            raise ctx.error(w, f"source = {source!r}", str(e)) from None
-        fpath = fpath.resolve()
+            raise ctx.error(w, f"source = {spec.source!r}", str(e)) from None
+        builtin = not (spec.source.endswith(".fmu") or (base / spec.source).exists() or Path(spec.source).is_absolute())
+        if spec.backend is not None and not builtin:
+            raise ctx.error(w, "backend", f"applies to built-in sources only; {spec.source!r} is a file")
         if fpath not in md_cache:
             try:
-                md_cache[fpath] = _read_md(fpath, validate)
+                md_cache[fpath] = _read_md(fpath, spec.validate_md)
             except ValueError as e:
                 raise ctx.error(w, "source", str(e)) from None
         md = md_cache[fpath]
@@ -423,19 +622,15 @@ def from_dict(raw: dict, path: Path) -> Scenario:
         if md.coSimulation is None:
             raise ctx.error(w, "source", f"{fpath.name} is not a co-simulation FMU")
         variables = _variables(name, md)
-        step_multiple = spec.get("step_multiple", 1)
-        if isinstance(step_multiple, bool) or not isinstance(step_multiple, int) or step_multiple < 1:
-            raise ctx.error(w, "step_multiple", f"expected an integer >= 1, got {step_multiple!r}")
-        cfg = FMUConfig(name, source, fpath, md, variables, step_multiple=step_multiple)
+        unit_defs[name] = _units(md)
+        cfg = FMUConfig(name, spec.source, fpath, md, variables, step_multiple=spec.step_multiple,
+                        backend=(chosen or "python") if builtin else None)
         for table, allowed in (("parameters", ("parameter",)), ("start", ("input",))):
-            values = spec.get(table, {})
-            if not isinstance(values, dict):
-                raise ctx.error(w, table, f"expected a table, got {_type_name(values)}")
-            for vname, value in values.items():
+            for vname, value in getattr(spec, table).items():
                 key = f"{table}.{vname}"
                 var = variables.get(vname)
                 if var is None:
-                    raise ctx.error(w, key, f"no such variable in {fpath.name}{_suggest(vname, variables)}")
+                    raise ctx.error(w, key, f"no such variable in {fpath.name}{suggest(vname, variables)}")
                 if var.causality not in allowed:
                     hint = "use start = {...} for inputs" if var.causality == "input" else "it cannot be set"
                     if table == "start":
@@ -446,70 +641,65 @@ def from_dict(raw: dict, path: Path) -> Scenario:
                 getattr(cfg, table)[vname] = _value_for(ctx, w, key, var, value)
         fmus[name] = cfg
 
-    if order is not None:
-        w = "[experiment]"
-        if not isinstance(order, list) or not all(isinstance(o, str) for o in order):
-            raise ctx.error(w, "order", "expected an array of FMU names")
-        if sorted(order) != sorted(fmus):
-            raise ctx.error(w, "order", f"must list every FMU exactly once: {', '.join(fmus)}")
-        order = tuple(order)
-    experiment = Experiment(start, stop, h, algorithm, order)
+    order = None
+    if ex.order is not None:
+        if sorted(ex.order) != sorted(fmus):
+            raise ctx.error("[experiment]", "order", f"must list every FMU exactly once: {', '.join(fmus)}")
+        order = tuple(ex.order)
+    experiment = Experiment(start, stop, h, ex.algorithm, order)
 
     def lookup(where, key, ref):
-        if not isinstance(ref, str):
-            raise ctx.error(where, key, f"expected a string 'fmu.variable', got {_type_name(ref)} {ref!r}")
         fmu, dot, vname = ref.partition(".")
         if not dot or not vname:
             raise ctx.error(where, f"{key} = {ref!r}", "expected 'fmu.variable'")
         if fmu not in fmus:
-            raise ctx.error(where, f"{key} = {ref!r}", f"no FMU named {fmu!r}{_suggest(fmu, fmus)}")
+            raise ctx.error(where, f"{key} = {ref!r}", f"no FMU named {fmu!r}{suggest(fmu, fmus)}")
         vs = fmus[fmu].variables
         if vname not in vs:
-            raise ctx.error(where, f"{key} = {ref!r}", f"no such variable in {fmus[fmu].path.name}{_suggest(vname, vs)}")
+            raise ctx.error(where, f"{key} = {ref!r}", f"no such variable in {fmus[fmu].path.name}{suggest(vname, vs)}")
         return vs[vname]
 
     driven: dict[str, str] = {}  # input key -> what drives it
 
     # [[connection]]
     connections = []
-    conns_raw = raw.get("connection", [])
-    if not isinstance(conns_raw, list):
-        raise ctx.error("[[connection]]", None, "expected an array of tables ([[connection]])")
-    for i, c in enumerate(conns_raw):
+    for i, c in enumerate(doc.connection):
         w = f"[[connection]] #{i + 1}"
-        _check_keys(ctx, w, c, ("from", "to"), required=("from", "to"))
-        src = lookup(w, "from", c["from"])
-        dst = lookup(w, "to", c["to"])
+        src = lookup(w, "from", c.from_)
+        dst = lookup(w, "to", c.to)
         if src.causality != "output":
-            raise ctx.error(w, f"from = {c['from']!r}", f"{src.key} is {_article(src.causality)}, not an output")
+            raise ctx.error(w, f"from = {c.from_!r}", f"{src.key} is {_article(src.causality)}, not an output")
         if dst.causality != "input":
-            raise ctx.error(w, f"to = {c['to']!r}", f"{dst.key} is {_article(dst.causality)}, not an input")
+            raise ctx.error(w, f"to = {c.to!r}", f"{dst.key} is {_article(dst.causality)}, not an input")
         if src.type != dst.type and {src.type, dst.type} != {"Integer", "Enumeration"}:
             raise ctx.error(w, None, f"type mismatch: {src.key} is {src.type}, {dst.key} is {dst.type}")
         if dst.key in driven:
-            raise ctx.error(w, f"to = {c['to']!r}", f"{dst.key} is already driven by {driven[dst.key]}")
+            raise ctx.error(w, f"to = {c.to!r}", f"{dst.key} is already driven by {driven[dst.key]}")
         driven[dst.key] = f"the connection from {src.key}"
-        connections.append(Connection(src, dst))
+        factor, offset = c.factor, c.offset
+        if c.convert and src.unit and dst.unit and src.unit != dst.unit:
+            a, b = unit_defs[src.fmu].get(src.unit), unit_defs[dst.fmu].get(dst.unit)
+            ends = f"{src.key} [{src.unit}] -> {dst.key} [{dst.unit}]"
+            if a is None or b is None:
+                missing = src if a is None else dst
+                raise ctx.error(w, None, f"cannot convert {ends}: {fmus[missing.fmu].path.name} does not define "
+                                         f"unit {missing.unit!r} (convert = false connects the values as they are)")
+            if a[0] != b[0]:
+                raise ctx.error(w, None, f"units differ: {ends} have different base units "
+                                         "(convert = false connects the values as they are)")
+            # base value = f u + o at each end: y = (f_s x + o_s - o_d) / f_d
+            cf, co = a[1] / b[1], (a[2] - b[2]) / b[1]
+            factor, offset = cf * factor, cf * offset + co
+        if src.type != "Real" and (factor, offset) != (1.0, 0.0):
+            raise ctx.error(w, "factor", f"{src.key} is {src.type}; only Real connections scale")
+        connections.append(Connection(src, dst, factor, offset))
 
     # [signal.*]
     sigs: dict[str, SignalConfig] = {}
-    sigs_raw = raw.get("signal", {})
-    if not isinstance(sigs_raw, dict):
-        raise ctx.error("[signal]", None, "expected [signal.<name>] tables")
-    for name, spec in sigs_raw.items():
+    for name, sig in doc.signal.items():
         w = f"[signal.{name}]"
-        if not isinstance(spec, dict):
-            raise ctx.error(w, None, f"expected a table, got {_type_name(spec)}")
-        if "kind" not in spec:
-            raise ctx.error(w, "kind", f"missing (one of {', '.join(_signals.KINDS)})")
-        kind = _string(ctx, w, "kind", spec["kind"])
-        to = spec.get("to", [])
-        if isinstance(to, str):
-            to = [to]
-        if not isinstance(to, list):
-            raise ctx.error(w, "to", f"expected an array of 'fmu.variable', got {_type_name(to)}")
         targets = []
-        for j, ref in enumerate(to):
+        for j, ref in enumerate(sig.to):
             var = lookup(w, f"to[{j}]", ref)
             if var.causality != "input":
                 raise ctx.error(w, f"to[{j}] = {ref!r}", f"{var.key} is {_article(var.causality)}, not an input")
@@ -519,28 +709,20 @@ def from_dict(raw: dict, path: Path) -> Scenario:
                 raise ctx.error(w, f"to[{j}] = {ref!r}", f"{var.key} is already driven by {driven[var.key]}")
             driven[var.key] = f"signal {name!r}"
             targets.append(var)
-        params = {k: v for k, v in spec.items() if k not in ("kind", "to")}
-        try:
-            sig = _signals.make_signal(kind, params, base)
-        except _signals.SignalError as e:
-            raise ctx.error(w, e.key, str(e)) from None
-        sigs[name] = SignalConfig(name, kind, sig, tuple(targets))
+        sigs[name] = SignalConfig(name, sig.kind, sig, tuple(targets))
+    problem = _signals.resolve_sums({n: s.signal for n, s in sigs.items()})
+    if problem:
+        name, _, rest = problem.partition(" ")
+        raise ctx.error(f"[signal.{name}]", None, rest)
 
     # [[event]]
     events = []
-    evs_raw = raw.get("event", [])
-    if not isinstance(evs_raw, list):
-        raise ctx.error("[[event]]", None, "expected an array of tables ([[event]])")
-    for i, e in enumerate(evs_raw):
+    for i, e in enumerate(doc.event):
         w = f"[[event]] #{i + 1}"
-        _check_keys(ctx, w, e, ("time", "set"), required=("time", "set"))
-        t = _number(ctx, w, "time", e["time"])
-        if not start <= t <= stop:
-            raise ctx.error(w, "time", f"{t!r} is outside [start_time, stop_time] = [{start!r}, {stop!r}]")
-        if not isinstance(e["set"], dict) or not e["set"]:
-            raise ctx.error(w, "set", "expected a non-empty table {\"fmu.variable\" = value}")
+        if not start <= e.time <= stop:
+            raise ctx.error(w, "time", f"{e.time!r} is outside [start_time, stop_time] = [{start!r}, {stop!r}]")
         sets = {}
-        for ref, value in e["set"].items():
+        for ref, value in e.set.items():
             key = f"set.{ref}"
             var = lookup(w, "set", ref)
             if var.causality == "input":
@@ -552,29 +734,27 @@ def from_dict(raw: dict, path: Path) -> Scenario:
             else:
                 raise ctx.error(w, key, f"{var.key} is {_article(var.causality)}; events set inputs and tunable parameters")
             sets[var.key] = (var, _value_for(ctx, w, key, var, value))
-        events.append(Event(t, sets))
+        events.append(Event(e.time, sets))
     events.sort(key=lambda ev: ev.time)  # stable: same-time events keep file order
 
     # [output]
-    out = raw.get("output", {})
+    out = doc.output
     w = "[output]"
-    _check_keys(ctx, w, out, _OUTPUT)
-    directory = out.get("directory")
-    if directory is not None:
-        directory = Path(_string(ctx, w, "directory", directory))
+    directory = None
+    if out.directory is not None:
+        directory = Path(out.directory)
         if not directory.is_absolute():
             directory = Path(os.path.normpath(base / directory))
-    plot = _bool(ctx, w, "plot", out.get("plot", True))
-    write_csv = _bool(ctx, w, "csv", out.get("csv", True))
-    if "variables" in out:
-        vs = out["variables"]
-        if not isinstance(vs, list):
-            raise ctx.error(w, "variables", f"expected an array of 'fmu.variable', got {_type_name(vs)}")
+    if out.interval is not None:
+        n = out.interval / h
+        if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
+            raise ctx.error(w, "interval", f"{out.interval!r} s must be a whole multiple of step_size ({h!r} s)")
+    if out.variables is not None:
         names = []
-        for j, ref in enumerate(vs):
-            if isinstance(ref, str) and ref.startswith("signal."):
+        for j, ref in enumerate(out.variables):
+            if ref.startswith("signal."):
                 if ref[7:] not in sigs:
-                    raise ctx.error(w, f"variables[{j}] = {ref!r}", f"no signal named {ref[7:]!r}{_suggest(ref[7:], sigs)}")
+                    raise ctx.error(w, f"variables[{j}] = {ref!r}", f"no signal named {ref[7:]!r}{suggest(ref[7:], sigs)}")
             else:
                 var = lookup(w, f"variables[{j}]", ref)
                 if var.type == "String":
@@ -586,82 +766,70 @@ def from_dict(raw: dict, path: Path) -> Scenario:
         names = [v.key for f in fmus.values() for v in f.variables.values()
                  if v.causality == "output" and v.type != "String"]
         names += [f"signal.{s}" for s in sigs]
+    display = _display_units(ctx, out.display_units, fmus, unit_defs)
 
     # [[check]]
     checks = []
-    chk_raw = raw.get("check", [])
-    if not isinstance(chk_raw, list):
-        raise ctx.error("[[check]]", None, "expected an array of tables ([[check]])")
-    for i, c in enumerate(chk_raw):
+    for i, c in enumerate(doc.check):
         w = f"[[check]] #{i + 1}"
-        if not isinstance(c, dict):
-            raise ctx.error(w, None, f"expected a table, got {_type_name(c)}")
-        kind = c.get("kind")
-        if kind not in _CHECK:
-            raise ctx.error(w, "kind", f"unknown check kind {kind!r} (one of {', '.join(_CHECK)})")
-        _check_keys(ctx, w, c, _CHECK[kind], required=("variable",) + (("signal",) if kind == "envelope" else ()))
-        var = lookup(w, "variable", c["variable"])
+        var = lookup(w, "variable", c.variable)
         if var.type == "String":
             raise ctx.error(w, "variable", f"{var.key} is a String")
-        name = _string(ctx, w, "name", c.get("name", f"{kind}:{var.key}"))
-        tol = _number(ctx, w, "tolerance", c.get("tolerance", 0.0), nonneg=True)
-        chk = CheckConfig(kind, name, var.key, tolerance=tol)
-        if kind == "envelope":
-            s = _string(ctx, w, "signal", c["signal"])
-            if s not in sigs:
-                raise ctx.error(w, f"signal = {s!r}", f"no signal named {s!r}{_suggest(s, sigs)}")
-            chk.signal = s
-            chk.lower = _lti(ctx, w, "lower", c.get("lower", DEFAULT_T_L))
-            chk.upper = _lti(ctx, w, "upper", c.get("upper", DEFAULT_T_U))
+        chk = CheckConfig(c.kind, c.name or f"{c.kind}:{var.key}", var.key, tolerance=c.tolerance)
+        if c.kind == "envelope":
+            if c.signal not in sigs:
+                raise ctx.error(w, f"signal = {c.signal!r}", f"no signal named {c.signal!r}{suggest(c.signal, sigs)}")
+            chk.signal, chk.preset = c.signal, c.preset
+            if c.preset is None and c.lower is None:  # deprecated: the bounds were once implied
+                chk.preset = _LEGACY_ENVELOPE
+                print(f"{path.name}: {w}: no bounds; taking preset = {_LEGACY_ENVELOPE!r} (the former default); "
+                      "state it, or give lower and upper", file=sys.stderr)
+            preset = ENVELOPES.get(chk.preset, {})
+            for side in ("lower", "upper"):
+                spec = getattr(c, side)
+                if spec is None:
+                    spec = validate(_Bound, {side: preset[side]}, f"cosim.presets {chk.preset}", ScenarioError).bound(side)
+                setattr(chk, side, LTI.from_spec(spec))
         else:
-            if "min" not in c and "max" not in c:
-                raise ctx.error(w, "min", "a bounds check needs min, max or both")
-            chk.min = _number(ctx, w, "min", c["min"]) if "min" in c else None
-            chk.max = _number(ctx, w, "max", c["max"]) if "max" in c else None
-            chk.t_start = _number(ctx, w, "t_start", c.get("t_start", start))
+            chk.min, chk.max = c.min, c.max
+            chk.t_start = c.t_start if c.t_start is not None else start
         if var.key not in names:
             names.append(var.key)  # a checked variable is always recorded
         checks.append(chk)
 
-    output = OutputConfig(directory, tuple(names), plot, write_csv)
+    output = OutputConfig(directory, tuple(names), out.plot, out.csv, out.interval, display)
     return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw)
 
 
-def _article(causality: str) -> str:
-    return f"an {causality}" if causality[:1] in "aeiou" else f"a {causality}"
+class _Bound(Table):
+    lower: TF | None = None
+    upper: TF | None = None
+
+    def bound(self, side):
+        return getattr(self, side)
 
 
-def _lti(ctx, where, key, spec) -> LTI:
-    """A bound given as {num, den} (polynomials in s) or {gain, zeros, poles, n_int} (corners, rad/s)."""
-    if not isinstance(spec, dict):
-        raise ctx.error(where, key, "expected a table {num = [...], den = [...]} or {gain, zeros, poles}")
-    if "num" in spec or "den" in spec:
-        _check_keys(ctx, f"{where} {key}", spec, ("num", "den"), required=("num", "den"))
-        polys = []
-        for k in ("num", "den"):
-            p = spec[k]
-            if not isinstance(p, list) or not p:
-                raise ctx.error(where, f"{key}.{k}", "expected a non-empty array of numbers")
-            polys.append([_number(ctx, where, f"{key}.{k}", v) for v in p])
-        num, den = polys
-        while len(num) > 1 and num[0] == 0.0:
-            num = num[1:]
-        if all(v == 0.0 for v in den):
-            raise ctx.error(where, f"{key}.den", "is zero")
-        if len(num) > len(den):
-            raise ctx.error(where, key, "transfer function must be proper")
-        return LTI.from_tf(num, den)
-    _check_keys(ctx, f"{where} {key}", spec, ("gain", "zeros", "poles", "n_int"))
-    gain = _number(ctx, where, f"{key}.gain", spec.get("gain", 1.0))
-    corners = {}
-    for k in ("zeros", "poles"):
-        v = spec.get(k, [])
-        if not isinstance(v, (list, tuple)):
-            raise ctx.error(where, f"{key}.{k}", "expected an array of corner frequencies [rad/s]")
-        corners[k] = [_number(ctx, where, f"{key}.{k}", c, positive=True) for c in v]
-    n_int = spec.get("n_int", 0)
-    if isinstance(n_int, bool) or not isinstance(n_int, int) or n_int < 0:
-        raise ctx.error(where, f"{key}.n_int", f"expected an integer >= 0, got {n_int!r}")
-    if len(corners["zeros"]) > len(corners["poles"]) + n_int:
-        raise ctx.error(where, key, "transfer function must be proper")
-    return LTI.from_corners(gain, corners["zeros"], corners["poles"], n_int)
+def _display_units(ctx, table: dict, fmus: dict, unit_defs: dict) -> dict[str, tuple[str, float]]:
+    """unit -> (display unit, factor) from [output] display_units."""
+    used = {v.unit for f in fmus.values() for v in f.variables.values() if v.unit}
+    out = {}
+    for unit, d in table.items():
+        key = f"display_units.{unit}"
+        if unit not in used:
+            raise ctx.error("[output]", key, f"no variable has unit {unit!r}{suggest(unit, used)}")
+        factor = d.factor
+        if factor is None:  # a DisplayUnit of the FMUs, else an SI prefix of a plain unit
+            for f in fmus.values():
+                for u in f.model_description.unitDefinitions or ():
+                    for du in (u.displayUnits or ()) if u.name == unit else ():
+                        if du.name == d.unit and factor is None:
+                            factor = float(du.factor or 1.0)
+            if factor is None and unit.isalpha() and d.unit[1:] == unit and d.unit[:1] in _PREFIXES:
+                factor = 1.0 / _PREFIXES[d.unit[:1]]
+            if factor is None:
+                raise ctx.error("[output]", key, f"cannot tell the factor from {unit!r} to {d.unit!r}; "
+                                                 f"give {{ unit = {d.unit!r}, factor = ... }}")
+        if factor == 0.0:
+            raise ctx.error("[output]", f"{key}.factor", "must not be 0")
+        out[unit] = (d.unit, float(factor))
+    return out

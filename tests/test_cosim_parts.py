@@ -3,17 +3,32 @@ import numpy as np
 import pytest
 from scipy import signal as ss
 
-from cosim import checks, graph, signals
+from cosim import checks, graph, presets, signals
+from model.tf_forms import TF
+from model.validation import Table
+
+EQ25 = presets.ENVELOPES["qft_eq25"]
 
 
-def test_default_bounds_are_the_articles_eq_25():
+class _TFs(Table):
+    lower: TF
+    upper: TF
+
+
+def _bounds(preset=EQ25):
+    """(lower, upper) LTI of a preset, through the same parser as scenario files."""
+    tfs = _TFs.model_validate({"lower": preset["lower"], "upper": preset["upper"]})
+    return checks.LTI.from_spec(tfs.lower), checks.LTI.from_spec(tfs.upper)
+
+
+def test_preset_qft_eq25_is_the_articles_eq_25():
     from controllers.designs import T_L, T_U
 
-    for data, ref in ((checks.DEFAULT_T_U, T_U), (checks.DEFAULT_T_L, T_L)):
+    for data, ref, lti in ((EQ25["upper"], T_U, _bounds()[1]), (EQ25["lower"], T_L, _bounds()[0])):
+        assert data["form"] == "corner"
         assert data["gain"] == ref.gain
         assert tuple(data["zeros"]) == tuple(ref.zeros)
         assert tuple(data["poles"]) == tuple(ref.poles)
-        lti = checks.LTI.from_corners(**data)
         for w in (0.1, 1.0, 10.0, 300.0):
             num = np.prod([1j * w - z for z in lti.zeros]) if lti.zeros else 1.0
             val = lti.k * num / np.prod([1j * w - p for p in lti.poles])
@@ -27,7 +42,7 @@ def test_default_bounds_are_the_articles_eq_25():
 ])
 def test_zoh_response_equals_the_discrete_state_space(num, den):
     if den[1] == 0:  # the Eq 25 lower bound from its corners
-        lti = checks.LTI.from_corners(**checks.DEFAULT_T_L)
+        lti = _bounds()[0]
         A, B, C, D = lti.state_space()
     else:
         lti = checks.LTI.from_tf(num, den)
@@ -45,16 +60,14 @@ def test_envelope_of_a_step_contains_the_bounds_final_values():
     dt = 1e-3
     t = np.arange(30001) * dt
     r = np.full_like(t, 0.1)
-    lo, hi = checks.envelope(r, dt, checks.LTI.from_corners(**checks.DEFAULT_T_L),
-                             checks.LTI.from_corners(**checks.DEFAULT_T_U))
+    lower, upper = _bounds()
+    lo, hi = checks.envelope(r, dt, lower, upper)
     assert lo[0] == 0.0 and hi[0] == 0.0
     assert np.all(lo <= hi)
     assert abs(lo[-1] - 0.1) < 1e-6 and abs(hi[-1] - 0.1) < 1e-5
-    c = checks.check_envelope(t, 0.5 * (lo + hi), r, dt, checks.LTI.from_corners(**checks.DEFAULT_T_L),
-                              checks.LTI.from_corners(**checks.DEFAULT_T_U), 0.0)
+    c = checks.check_envelope(t, 0.5 * (lo + hi), r, dt, lower, upper, 0.0)
     assert c["passed"] and c["max_violation"] == 0.0
-    c = checks.check_envelope(t, lo - 2e-3, r, dt, checks.LTI.from_corners(**checks.DEFAULT_T_L),
-                              checks.LTI.from_corners(**checks.DEFAULT_T_U), 1e-3)
+    c = checks.check_envelope(t, lo - 2e-3, r, dt, lower, upper, 1e-3)
     assert not c["passed"] and abs(c["max_violation"] - 2e-3) < 1e-15
 
 

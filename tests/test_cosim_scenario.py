@@ -81,7 +81,7 @@ def test_base_scenario_is_valid(tmp_path, fmus):
     (("step_size = 0.01", "step_size = 0.3"), "[experiment] step_size: (stop_time - start_time) / step_size = 3.33333 must be a whole number >= 1"),
     (("stop_time = 1.0", 'stop_time = "1"'), "[experiment] stop_time: expected a number, got string '1'"),
     # signals
-    (('kind = "step"', 'kind = "stair"'), "[signal.ref] kind: unknown signal kind 'stair' (one of constant, step, square, ramp, sine, table)"),
+    (('kind = "step"', 'kind = "stair"'), "[signal.ref] kind: unknown signal kind 'stair' (one of constant, step, square, ramp, sine, table, sum)"),
     (("amplitude = 1.0", "amplitud = 1.0"), "[signal.ref] amplitud: unknown key for a step signal"),
     (('to = ["g.u"]', 'to = ["lag.u"]'), "[signal.ref] to[0] = 'lag.u': lag.u is already driven by the connection from g.y"),
     # missing file
@@ -108,7 +108,7 @@ def test_events_and_checks_are_validated(tmp_path, fmus):
     assert "[[event]] #1 set.lag.T: lag.T is a fixed parameter; only tunable parameters change during a run" in msg
     msg = _err(tmp_path, fmus, BASE + '\n[[event]]\ntime = 2.0\nset = { "lag.K" = 1.0 }\n')
     assert "[[event]] #1 time: 2.0 is outside [start_time, stop_time] = [0.0, 1.0]" in msg
-    msg = _err(tmp_path, fmus, BASE + '\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "reff"\n')
+    msg = _err(tmp_path, fmus, BASE + '\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "reff"\npreset = "qft_eq25"\n')
     assert "[[check]] #1 signal = 'reff': no signal named 'reff' (did you mean ref?)" in msg
     msg = _err(tmp_path, fmus, BASE + '\n[[check]]\nkind = "envelop"\nvariable = "lag.y"\n')
     assert "[[check]] #1 kind: unknown check kind 'envelop'" in msg
