@@ -712,8 +712,8 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
         sigs[name] = SignalConfig(name, sig.kind, sig, tuple(targets))
     problem = _signals.resolve_sums({n: s.signal for n, s in sigs.items()})
     if problem:
-        name, _, rest = problem.partition(" ")
-        raise ctx.error(f"[signal.{name}]", None, rest)
+        name, key, message = problem
+        raise ctx.error(f"[signal.{name}]", key, message)
 
     # [[event]]
     events = []

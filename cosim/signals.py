@@ -293,7 +293,7 @@ def make_signal(kind: str, params: dict, base_dir: Path = Path(".")):
     return validate(_One, raw, "signal", SignalError, context={"base_dir": base_dir}).signal
 
 
-def resolve_sums(signals: dict[str, Any]) -> str | None:
+def resolve_sums(signals: dict[str, Any]) -> tuple[str, str, str] | None:
     """Resolve the names in the terms of every ``Sum`` against ``signals`` (in place).
 
     Parameters
@@ -303,9 +303,9 @@ def resolve_sums(signals: dict[str, Any]) -> str | None:
 
     Returns
     -------
-    str or None
-        None when resolved, else the problem as "<name> terms[<j>]: <message>" for an
-        unknown name or a cycle.
+    tuple or None
+        None when resolved, else (signal name, key, problem) for an unknown name or a
+        cycle.
     """
     from model.validation import suggest
 
@@ -319,9 +319,9 @@ def resolve_sums(signals: dict[str, Any]) -> str | None:
         for j, term in enumerate(sig.terms):
             if isinstance(term, str):
                 if term not in signals:
-                    return f"{name} terms[{j}]: no signal named {term!r}{suggest(term, signals)}"
+                    return name, f"terms[{j}] = {term!r}", f"no signal named {term!r}{suggest(term, signals)}"
                 if state.get(term) == "busy":
-                    return f"{name} terms[{j}]: {term!r} depends on {name!r} (a cycle)"
+                    return name, f"terms[{j}] = {term!r}", f"{term!r} depends on {name!r} (a cycle)"
                 problem = visit(term, signals[term])
                 if problem:
                     return problem

@@ -57,7 +57,12 @@ dimensions the values are floats. ``[set]`` keys may not also be dimension targe
 
 Two more optional tables shape the results, documented in ``cosim.sweep_report``:
 ``[columns]`` (named table columns picked from each run's summary) and ``[figure]``
-(the Fig 11 panels and the scatter plots).
+(the Fig 11 panels and the scatter plots); ``figure_name`` (top level, default
+``"responses.png"``) names the file of the overlaid responses.
+
+The file's structure is declared as pydantic models (``_Sweep``, ``_Dimension``,
+``_Sample``) validated through ``model.validation``: errors are one line naming the
+file, the table and the key, e.g. ``sweep.toml: [dimension.k] range: lo 2.0 > hi 1.0``.
 """
 from __future__ import annotations
 
@@ -67,15 +72,17 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from pydantic import Field, field_validator, model_validator
+
+from model.validation import Count, Finite, Table, fail, read_toml, validate
 
 __all__ = ["SweepError", "Dimension", "Run", "SweepSpec", "load_sweep", "parse_sweep"]
 
 SAMPLE_METHODS = ("lhs", "random")
 PAIRINGS = ("spread", "cross")
-_DIM_KEYS = {"target", "targets", "values", "range", "levels", "spacing", "sample", "label", "unit"}
-_TOP_KEYS = {"base", "name", "set", "dimension", "sample", "columns", "figure", "description"}
 
 
 class SweepError(ValueError):
@@ -137,6 +144,7 @@ class SweepSpec:
     columns: dict = field(default_factory=dict)
     figure: dict = field(default_factory=dict)
     description: str = ""
+    figure_name: str = "responses.png"
 
     @property
     def grid_dimensions(self) -> tuple[Dimension, ...]:
@@ -204,161 +212,155 @@ def run_id(index: int, overrides: dict) -> str:
     return f"{index:05d}-{digest}"
 
 
-def _number(where: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SweepError(f"{where} must be a finite number, got {value!r}")
-    return float(value)
+class _Dimension(Table):
+    target: str | None = None
+    targets: list[str] | None = None
+    values: Annotated[list[Any], Field(min_length=1)] | None = None
+    range: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = None
+    levels: Count | None = None
+    spacing: Literal["linear", "log"] = "linear"
+    sample: bool = False
+    label: str | None = None
+    unit: str = ""
+
+    @model_validator(mode="after")
+    def _combination(self):
+        if (self.target is None) == (self.targets is None):
+            fail("give exactly one of 'target' or 'targets'")
+        targets = self.targets if self.targets is not None else [self.target]
+        key = "targets" if self.targets is not None else "target"
+        if not targets or not all(t.strip() and "." in t for t in targets):
+            fail(f"expected dotted override key(s) like 'fmu.plant.parameters.m_L', got {targets!r}", key)
+        if len(set(targets)) != len(targets):
+            fail("duplicate key", key)
+        if self.values is not None:
+            for k in ("range", "levels"):
+                if getattr(self, k) is not None:
+                    fail("not allowed with 'values'", k)
+            if "spacing" in self.model_fields_set:
+                fail("not allowed with 'values'", "spacing")
+            if self.sample:
+                fail("a 'values' list is a grid; sample over a 'range'", "sample")
+            for j, v in enumerate(self.values):
+                if not isinstance(v, (int, float, str, bool)):
+                    fail(f"{v!r} is not a number, string or boolean", f"values[{j}]")
+                if isinstance(v, float) and not math.isfinite(v):
+                    fail(f"{v!r} is not finite", f"values[{j}]")
+            return self
+        if self.range is None:
+            fail("give 'values' or a 'range'")
+        lo, hi = self.range
+        if not lo <= hi:
+            fail(f"lo {lo!r} > hi {hi!r}", "range")
+        if self.spacing == "log" and lo <= 0.0:
+            fail(f"log spacing needs lo > 0, got {lo!r}", "range")
+        if self.sample and self.levels is not None:
+            fail("not allowed with sample = true", "levels")
+        if not self.sample and self.levels is None:
+            fail("missing; a range takes levels = N (an integer >= 1) or sample = true", "levels")
+        return self
+
+    def dimension(self, name: str) -> Dimension:
+        targets = tuple(self.targets if self.targets is not None else [self.target])
+        label = self.label if self.label is not None else name
+        if self.values is not None:
+            return Dimension(name, targets, tuple(self.values), None, "linear", label, self.unit)
+        lo, hi = (float(x) for x in self.range)
+        if self.sample:
+            return Dimension(name, targets, None, (lo, hi), self.spacing, label, self.unit)
+        if self.levels == 1:
+            values = (0.5 * (lo + hi),) if self.spacing == "linear" else (math.sqrt(lo * hi),)
+        elif self.spacing == "log":
+            values = tuple(float(x) for x in np.geomspace(lo, hi, self.levels))
+        else:
+            values = tuple(float(x) for x in np.linspace(lo, hi, self.levels))
+        return Dimension(name, targets, values, (lo, hi), self.spacing, label, self.unit)
 
 
-def _parse_dimension(name: str, table) -> Dimension:
-    where = f"dimension.{name}"
-    if not isinstance(table, dict):
-        raise SweepError(f"{where} must be a table")
-    unknown = sorted(set(table) - _DIM_KEYS)
-    if unknown:
-        raise SweepError(f"{where}.{unknown[0]}: unknown key (allowed: {', '.join(sorted(_DIM_KEYS))})")
-    if ("target" in table) == ("targets" in table):
-        raise SweepError(f"{where}: give exactly one of 'target' or 'targets'")
-    targets = table.get("targets", [table.get("target")])
-    if (
-        not isinstance(targets, list)
-        or not targets
-        or not all(isinstance(t, str) and t.strip() and "." in t for t in targets)
-    ):
-        raise SweepError(f"{where}.target: expected dotted override key(s) like 'fmu.plant.parameters.m_L', got {targets!r}")
-    if len(set(targets)) != len(targets):
-        raise SweepError(f"{where}.targets: duplicate key")
-    spacing = table.get("spacing", "linear")
-    if spacing not in ("linear", "log"):
-        raise SweepError(f"{where}.spacing must be 'linear' or 'log', got {spacing!r}")
-    label = table.get("label", name)
-    unit = table.get("unit", "")
-    if not isinstance(label, str) or not isinstance(unit, str):
-        raise SweepError(f"{where}: label and unit must be strings")
-    sample = table.get("sample", False)
-    if not isinstance(sample, bool):
-        raise SweepError(f"{where}.sample must be true or false, got {sample!r}")
+class _Sample(Table):
+    method: Literal[SAMPLE_METHODS] = "lhs"
+    n: Count
+    seed: Annotated[int, Field(ge=0)] | None = None
+    pairing: Literal[PAIRINGS] = "spread"
 
-    if "values" in table:
-        for key in ("range", "levels", "spacing"):
-            if key in table:
-                raise SweepError(f"{where}.{key}: not allowed with 'values'")
-        if sample:
-            raise SweepError(f"{where}.sample: a 'values' list is a grid; sample over a 'range'")
-        values = table["values"]
-        if not isinstance(values, list) or not values:
-            raise SweepError(f"{where}.values must be a non-empty list")
-        for v in values:
-            if isinstance(v, float) and not math.isfinite(v):
-                raise SweepError(f"{where}.values: {v!r} is not finite")
-            if not isinstance(v, (int, float, str, bool)):
-                raise SweepError(f"{where}.values: {v!r} is not a number, string or boolean")
-        return Dimension(name, tuple(targets), tuple(values), None, "linear", label, unit)
+    @model_validator(mode="after")
+    def _seeded(self):
+        if self.seed is None:
+            fail("missing; an integer >= 0 is required (sweeps are reproducible)", "seed")
+        return self
 
-    if "range" not in table:
-        raise SweepError(f"{where}: give 'values' or a 'range'")
-    rng = table["range"]
-    if not isinstance(rng, list) or len(rng) != 2:
-        raise SweepError(f"{where}.range must be [lo, hi], got {rng!r}")
-    lo, hi = (_number(f"{where}.range", x) for x in rng)
-    if not lo <= hi:
-        raise SweepError(f"{where}.range: lo {lo!r} > hi {hi!r}")
-    if spacing == "log" and lo <= 0.0:
-        raise SweepError(f"{where}.range: log spacing needs lo > 0, got {lo!r}")
-    if sample:
-        if "levels" in table:
-            raise SweepError(f"{where}.levels: not allowed with sample = true")
-        return Dimension(name, tuple(targets), None, (lo, hi), spacing, label, unit)
-    levels = table.get("levels")
-    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 1:
-        raise SweepError(f"{where}.levels must be an integer >= 1 (or set sample = true), got {levels!r}")
-    if levels == 1:
-        values = (0.5 * (lo + hi),) if spacing == "linear" else (math.sqrt(lo * hi),)
-    elif spacing == "log":
-        values = tuple(float(x) for x in np.geomspace(lo, hi, levels))
-    else:
-        values = tuple(float(x) for x in np.linspace(lo, hi, levels))
-    return Dimension(name, tuple(targets), values, (lo, hi), spacing, label, unit)
+
+class _Sweep(Table):
+    base: str
+    name: str | None = None
+    description: str = ""
+    set: dict[str, Any] = {}
+    dimension: Annotated[dict[str, _Dimension], Field(min_length=1)]
+    sample: _Sample | None = None
+    columns: dict[str, str] = {}
+    figure: dict[str, Any] = {}
+    figure_name: str = "responses.png"
+
+    @field_validator("figure_name")
+    @classmethod
+    def _file_name(cls, v):
+        if not v or "/" in v or "\\" in v or not v.endswith(".png"):
+            fail(f"expected a file name ending in .png (no folder), got {v!r}")
+        return v
 
 
 def parse_sweep(data: dict, path: Path) -> SweepSpec:
-    """Validate the raw TOML of a sweep file at ``path`` (used to resolve ``base``)."""
+    """Validate the raw TOML of a sweep file.
+
+    Parameters
+    ----------
+    data : dict
+        The sweep file's TOML.
+    path : pathlib.Path
+        The sweep file (names it in messages; ``base`` resolves against its folder).
+
+    Returns
+    -------
+    SweepSpec
+        The parsed sweep. Raises SweepError with one line naming file, table and key.
+    """
     path = Path(path)
-    unknown = sorted(set(data) - _TOP_KEYS)
-    if unknown:
-        raise SweepError(f"{unknown[0]}: unknown top-level key (allowed: {', '.join(sorted(_TOP_KEYS))})")
-    base = data.get("base")
-    if not isinstance(base, str) or not base:
-        raise SweepError("base: expected the path of the base scenario (relative to the sweep file)")
-    base_path = (path.parent / base).resolve()
-    if not base_path.is_file():
-        raise SweepError(f"base: scenario file {base!r} not found next to {path.name}")
-    name = data.get("name", path.stem)
-    if not isinstance(name, str) or not name:
-        raise SweepError(f"name must be a non-empty string, got {name!r}")
-
-    constants = data.get("set", {})
-    if not isinstance(constants, dict):
-        raise SweepError("set must be a table of dotted override keys")
-    constants = _flatten(constants)
-
-    dims_raw = data.get("dimension", {})
-    if not isinstance(dims_raw, dict) or not dims_raw:
-        raise SweepError("dimension: a sweep needs at least one [dimension.NAME] table")
-    dimensions = tuple(_parse_dimension(n, t) for n, t in dims_raw.items())
+    f = path.name
+    doc = validate(_Sweep, data, f, SweepError, collections=("dimension",))
+    base_path = (path.parent / doc.base).resolve()
+    if not doc.base or not base_path.is_file():
+        raise SweepError(f"{f}: base: scenario file {doc.base!r} not found")
+    if doc.name == "":
+        raise SweepError(f"{f}: name: must not be empty")
+    constants = _flatten(doc.set)
+    dimensions = tuple(t.dimension(n) for n, t in doc.dimension.items())
     seen: dict[str, str] = {}
     for d in dimensions:
         for t in d.targets:
             if t in constants:
-                raise SweepError(f"dimension.{d.name}: target {t!r} is also fixed in [set]")
+                raise SweepError(f"{f}: [dimension.{d.name}]: target {t!r} is also fixed in [set]")
             if t in seen:
-                raise SweepError(f"dimension.{d.name}: target {t!r} is also varied by dimension.{seen[t]}")
+                raise SweepError(f"{f}: [dimension.{d.name}]: target {t!r} is also varied by dimension.{seen[t]}")
             seen[t] = d.name
-
-    sample = data.get("sample")
-    has_sampled = any(d.sampled for d in dimensions)
-    method, n_samples, seed, pairing = "lhs", 1, None, "spread"
-    if has_sampled:
-        if not isinstance(sample, dict):
-            raise SweepError("sample: dimensions with sample = true need a [sample] table (method, n, seed)")
-        bad = sorted(set(sample) - {"method", "n", "seed", "pairing"})
-        if bad:
-            raise SweepError(f"sample.{bad[0]}: unknown key (allowed: method, n, pairing, seed)")
-        method = sample.get("method", "lhs")
-        if method not in SAMPLE_METHODS:
-            raise SweepError(f"sample.method must be one of {SAMPLE_METHODS}, got {method!r}")
-        n_samples = sample.get("n")
-        if isinstance(n_samples, bool) or not isinstance(n_samples, int) or n_samples < 1:
-            raise SweepError(f"sample.n must be an integer >= 1, got {n_samples!r}")
-        seed = sample.get("seed")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise SweepError(f"sample.seed must be a non-negative integer (sweeps are reproducible), got {seed!r}")
-        pairing = sample.get("pairing", "spread")
-        if pairing not in PAIRINGS:
-            raise SweepError(f"sample.pairing must be one of {PAIRINGS}, got {pairing!r}")
-    elif sample is not None:
-        raise SweepError("sample: no dimension has sample = true")
-
-    columns = data.get("columns", {})
-    if not isinstance(columns, dict) or not all(isinstance(v, str) for v in columns.values()):
-        raise SweepError("columns must be a table of column name = summary path strings")
-    figure = data.get("figure", {})
-    if not isinstance(figure, dict):
-        raise SweepError("figure must be a table")
-    description = data.get("description", "")
+    sample = doc.sample
+    if any(d.sampled for d in dimensions) and sample is None:
+        raise SweepError(f"{f}: sample: missing; dimensions with sample = true need a [sample] table (method, n, seed)")
+    if sample is not None and not any(d.sampled for d in dimensions):
+        raise SweepError(f"{f}: [sample]: no dimension has sample = true")
     return SweepSpec(
         path=path,
-        name=name,
+        name=doc.name or path.stem,
         base=base_path,
         dimensions=dimensions,
         constants=constants,
-        method=method,
-        n_samples=n_samples,
-        seed=seed,
-        pairing=pairing,
-        columns=dict(columns),
-        figure=figure,
-        description=str(description),
+        method=sample.method if sample else "lhs",
+        n_samples=sample.n if sample else 1,
+        seed=sample.seed if sample else None,
+        pairing=sample.pairing if sample else "spread",
+        columns=dict(doc.columns),
+        figure=dict(doc.figure),
+        description=doc.description,
+        figure_name=doc.figure_name,
     )
 
 
@@ -375,8 +377,17 @@ def _flatten(table: dict, prefix: str = "") -> dict:
 
 
 def load_sweep(path) -> SweepSpec:
-    """Read and validate a sweep file; raise SweepError (one line) on bad input."""
-    from .scenario import read_toml
+    """Read and validate a sweep file.
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The sweep TOML.
+
+    Returns
+    -------
+    SweepSpec
+        The parsed sweep. Raises SweepError (one line) on bad input.
+    """
     path = Path(path)
     return parse_sweep(read_toml(path, "sweep file", SweepError), path)

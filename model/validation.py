@@ -149,7 +149,8 @@ class Table(BaseModel):
         label = f" for {cls.what}" if cls.what else ""
         for k in data:
             if k not in allowed:
-                raise PydanticCustomError("invalid", "{msg}", {"key": str(k), "msg": f"unknown key{label}{suggest(str(k), allowed)}"})
+                hint = suggest(str(k), allowed) or f" (keys: {', '.join(allowed)})"
+                raise PydanticCustomError("invalid", "{msg}", {"key": str(k), "msg": f"unknown key{label}{hint}"})
         for n, f in cls.model_fields.items():
             if f.is_required() and (f.alias or n) not in data:
                 what = f" for {cls.what}" if cls.what else ""

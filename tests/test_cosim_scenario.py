@@ -179,3 +179,200 @@ def test_overrides_are_validated_like_the_file(tmp_path, fmus):
     with pytest.raises(ScenarioError, match="must be > 0"):
         run_file(path, output=tmp_path / "o", overrides={"experiment.step_size": -1.0})
     assert main([str(path), "-q", "-o", str(tmp_path / "o2"), "--set", "experiment.step_size=0"]) == 2
+
+
+# --- second pass against the model descriptions: units, min/max, backends ----------------
+
+
+def _with_units(src, dest, units, defs):
+    """A copy of the FMU ``src`` at ``dest`` whose variables get ``units`` (name -> unit)
+    and whose model description defines ``defs`` (unit -> BaseUnit attributes)."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                root = ET.fromstring(data)
+                ud = ET.Element("UnitDefinitions")
+                for name, attrs in defs.items():
+                    ET.SubElement(ET.SubElement(ud, "Unit", name=name), "BaseUnit", {k: str(v) for k, v in attrs.items()})
+                root.insert(list(root).index(root.find("CoSimulation")) + 1, ud)
+                for sv in root.iter("ScalarVariable"):
+                    if sv.get("name") in units:
+                        sv.find("Real").set("unit", units[sv.get("name")])
+                data = ET.tostring(root, encoding="utf-8", xml_declaration=True)
+            zout.writestr(item, data)
+    return dest
+
+
+LPM = {"m": 3, "s": -1, "factor": 1e-3 / 60.0}
+M3S = {"m": 3, "s": -1}
+DEGC = {"K": 1, "offset": 273.15}
+KELVIN = {"K": 1}
+
+
+@pytest.fixture(scope="module")
+def unit_fmus(fmus, tmp_path_factory):
+    d = tmp_path_factory.mktemp("units")
+    out = {}
+    for tag, y_unit in (("lpm", "L/min"), ("degC", "degC"), ("m", "m"), ("furlong", "furlong")):
+        defs = {"L/min": LPM, "degC": DEGC, "m": {"m": 1}}
+        out[tag] = _with_units(fmus["gain"], d / f"gain_{tag}.fmu", {"y": y_unit}, defs)
+    out["m3s"] = _with_units(fmus["lag"], d / "lag_m3s.fmu", {"u": "m3/s"}, {"m3/s": M3S})
+    out["K"] = _with_units(fmus["lag"], d / "lag_K.fmu", {"u": "K"}, {"K": KELVIN})
+    return out
+
+
+def _units_scenario(tmp_path, gain, lag, extra="", validate=True):
+    text = BASE.replace("source = {gain}", "source = {g2}" + ("" if validate else "\nvalidate = false"))
+    text = text.replace("source = {lag}", "source = {l2}")
+    text = text.replace('to = "lag.u"\n', 'to = "lag.u"\n' + extra)
+    return write_scenario(tmp_path, text, g2=gain, l2=lag)
+
+
+def test_connection_converts_units_with_the_same_base(tmp_path, unit_fmus):
+    sc = load(_units_scenario(tmp_path, unit_fmus["lpm"], unit_fmus["m3s"]))
+    (c,) = sc.connections
+    assert (c.src.unit, c.dst.unit) == ("L/min", "m3/s")
+    assert c.factor == 1e-3 / 60.0 and c.offset == 0.0
+    # explicit keys act on the output's value, then the unit conversion
+    sc = load(_units_scenario(tmp_path, unit_fmus["lpm"], unit_fmus["m3s"], "factor = 2.0\noffset = 1.0\n"))
+    (c,) = sc.connections
+    assert c.factor == 2.0 * 1e-3 / 60.0 and c.offset == 1e-3 / 60.0
+    # an offset: degC into K
+    (c,) = load(_units_scenario(tmp_path, unit_fmus["degC"], unit_fmus["K"])).connections
+    assert (c.factor, c.offset) == (1.0, 273.15)
+    # without units (the plain test FMUs) or with convert = false: nothing but the explicit keys
+    (c,) = load(_units_scenario(tmp_path, unit_fmus["lpm"], unit_fmus["m3s"], "convert = false\n")).connections
+    assert (c.factor, c.offset) == (1.0, 0.0)
+
+
+def test_connection_refuses_different_base_units(tmp_path, unit_fmus):
+    path = _units_scenario(tmp_path, unit_fmus["m"], unit_fmus["m3s"])
+    with pytest.raises(ScenarioError) as exc:
+        load(path)
+    assert str(exc.value) == ("scenario.toml: [[connection]] #1: units differ: g.y [m] -> lag.u [m3/s] have different "
+                              "base units (convert = false connects the values as they are)")
+    (c,) = load(_units_scenario(tmp_path, unit_fmus["m"], unit_fmus["m3s"], "convert = false\n")).connections
+    assert (c.factor, c.offset) == (1.0, 0.0)
+    with pytest.raises(ScenarioError, match=r"cannot convert g.y \[furlong\] -> lag.u \[m3/s\]: gain_furlong.fmu "
+                                            r"does not define unit 'furlong'"):
+        load(_units_scenario(tmp_path, unit_fmus["furlong"], unit_fmus["m3s"], validate=False))
+    with pytest.raises(ScenarioError, match=r'The unit "furlong" of variable "y" \(line 18\) is not defined'):
+        load(_units_scenario(tmp_path, unit_fmus["furlong"], unit_fmus["m3s"]))  # fmpy's validation says it first
+
+
+@pytest.mark.parametrize("override, expected", [
+    ({"fmu.plant.parameters.m_L": -300}, "[fmu.plant] parameters.m_L = -300: below the FMU's minimum 0"),
+    ({"fmu.plant.parameters.alpha": 1.5}, "[fmu.plant] parameters.alpha = 1.5: above the FMU's maximum 1"),
+    ({"fmu.plant.parameters.makeup": 2}, "[fmu.plant] parameters.makeup = 2: above the FMU's maximum 1"),
+    ({"fmu.plant.parameters.makeup": 1.0}, "[fmu.plant] parameters.makeup: type mismatch: plant.makeup is Integer, "
+                                           "got float 1.0"),
+    ({"fmu.plant.parameters.M_L": 1.0}, "[fmu.plant] parameters.M_L: no such variable in EHA.fmu (did you mean m_L?)"),
+    ({"fmu.plant.backend": "rust"}, "[fmu.plant] backend: must be 'python' or 'native', got 'rust'"),
+    ({"check.0.preset": "qft_eq52"}, "[[check]] #1 preset: no envelope preset 'qft_eq52' (did you mean qft_eq25?)"),
+    ({"check.0.lower": {"gain": 1.0, "poles": [1.0]}}, "[[check]] #1 lower.form: missing; gain/zeros/poles need form"),
+    ({"output.interval": 0.0015}, "[output] interval: 0.0015 s must be a whole multiple of step_size (0.001 s)"),
+    ({"output.display_units.Pa": "bar"}, "[output] display_units.Pa: cannot tell the factor from 'Pa' to 'bar'"),
+    ({"output.display_units.mm": "m"}, "[output] display_units.mm: no variable has unit 'mm' (did you mean m?)"),
+    ({"signal.ref.kind": "sum", "signal.ref.terms": ["ref"]}, "[signal.ref] amplitude: unknown key for a sum signal"),
+])
+def test_article_scenario_refuses_values_the_fmus_refuse(override, expected):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "fig8_ftc_step.toml"
+    with pytest.raises(ScenarioError) as exc:
+        load(path, override)
+    assert str(exc.value).startswith("fig8_ftc_step.toml: " + expected), str(exc.value)
+
+
+def test_article_scenario_presets_units_and_interval():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "fig8_ftc_step.toml"
+    sc = load(path, {"output.interval": 0.01, "output.display_units.Pa": {"unit": "bar", "factor": 1e-5}})
+    assert sc.output.interval == 0.01
+    assert sc.output.display_units == {"m": ("mm", 1000.0), "Pa": ("bar", 1e-5)}
+    (chk,) = sc.checks
+    assert chk.preset == "qft_eq25" and len(chk.lower.poles) == 6 and len(chk.upper.zeros) == 1
+    assert {n: f.backend for n, f in sc.fmus.items()} == {"ctrl": "python", "plant": "python"}
+    assert load(path, backend="python").fmus["plant"].backend == "python"
+    with pytest.raises(ScenarioError, match="--backend 'fortran': must be one of python, native"):
+        load(path, backend="fortran")
+
+
+def test_envelope_bounds_in_each_form_agree(tmp_path, fmus):
+    """One bound (2/(s+2) as corners, roots and polynomials) gives one envelope."""
+    forms = ['{ form = "corner", gain = 1.0, poles = [2.0] }', '{ form = "zpk", gain = 2.0, poles = [-2.0] }',
+             "{ num = [2.0], den = [1.0, 2.0] }"]
+    ks = []
+    for lower in forms:
+        text = BASE + f'\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "ref"\nlower = {lower}\nupper = {lower}\n'
+        (chk,) = load(write_scenario(tmp_path, text, **fmus)).checks
+        ks.append((chk.lower.k, tuple(chk.lower.poles), tuple(chk.lower.zeros)))
+    assert ks[0] == ks[1] == ks[2] == (2.0, (-2.0,), ())
+    text = BASE + '\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "ref"\nlower = ' + forms[0] + "\n"
+    msg = _err(tmp_path, fmus, text)
+    assert "[[check]] #1 upper: an envelope needs lower and upper bounds, or a preset (qft_eq25)" in msg
+
+
+# --- signals: table files checked at load, sums --------------------------------------------
+
+
+@pytest.mark.parametrize("csv, column, expected", [
+    ("time,value\n0,0\n1,nan\n", '"value"', "ref.csv row 3 column 2 ('value'): not finite: 'nan'"),
+    ("time,value\n0,0\n1,1\n1,2\n", '"value"', "ref.csv row 4 column 1 (time): 1.0 does not increase (previous row 1.0)"),
+    ("time,value\n0,0\n1\n", '"value"', "ref.csv row 3: no column 2 ('value')"),
+    ("time,value\n0,0\n1,x\n", '"value"', "ref.csv row 3 column 2 ('value'): not a number: 'x'"),
+    ("time,value\n0,0\n", '"speed"', "column: no column 'speed' in ref.csv (columns: time, value)"),
+    ("0,0\n1,inf\n", "1", "ref.csv row 2 column 2: not finite: 'inf'"),
+])
+def test_table_files_are_checked_at_load(tmp_path, fmus, csv, column, expected):
+    (tmp_path / "ref.csv").write_text(csv)
+    sig = f'kind = "table"\nfile = "ref.csv"\ncolumn = {column}\nto = ["g.u"]\n'
+    text = BASE.replace('kind = "step"\namplitude = 1.0\nto = ["g.u"]\n', sig)
+    msg = _err(tmp_path, fmus, text)
+    assert msg.startswith("scenario.toml: [signal.ref] ") and msg.endswith(expected), msg
+
+
+def test_table_file_error_exits_2_before_running(tmp_path, fmus):
+    (tmp_path / "ref.csv").write_text("time,value\n0,0\n1,nan\n")
+    text = BASE.replace('kind = "step"\namplitude = 1.0', 'kind = "table"\nfile = "ref.csv"')
+    path = write_scenario(tmp_path, text, **fmus)
+    proc = subprocess.run([sys.executable, "-m", "cosim.run", str(path), "-o", str(tmp_path / "out")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "error: scenario.toml: [signal.ref] file: ref.csv row 3 column 2 ('value'): not finite: 'nan'"]
+    assert not (tmp_path / "out").exists()
+
+
+def test_sum_of_signals(tmp_path, fmus):
+    import numpy as np
+
+    text = BASE.replace('to = ["g.u"]', "") + """
+[signal.wave]
+kind = "sine"
+amplitude = 0.5
+frequency = 1.0
+
+[signal.total]
+kind = "sum"
+terms = ["ref", "wave", { kind = "constant", value = 2.0 }]
+weights = [1.0, -1.0, 0.5]
+to = ["g.u"]
+"""
+    sc = load(write_scenario(tmp_path, text, **fmus))
+    t = np.linspace(0.0, 1.0, 101)
+    sig = sc.signals
+    want = sig["ref"].signal.values(t) - sig["wave"].signal.values(t) + 1.0
+    assert np.array_equal(sig["total"].signal.values(t), want)
+    assert [v.key for v in sig["total"].to] == ["g.u"]
+    msg = _err(tmp_path, fmus, text.replace('"wave", {', '"wav", {'))
+    assert msg == "scenario.toml: [signal.total] terms[1] = 'wav': no signal named 'wav' (did you mean wave?)"
+    cyc = text.replace('kind = "sine"\namplitude = 0.5\nfrequency = 1.0', 'kind = "sum"\nterms = ["total"]')
+    assert _err(tmp_path, fmus, cyc) == "scenario.toml: [signal.total] terms[1] = 'wave': 'wave' depends on 'total' (a cycle)"
+    msg = _err(tmp_path, fmus, text.replace("weights = [1.0, -1.0, 0.5]", "weights = [1.0]"))
+    assert msg == "scenario.toml: [signal.total] weights: expected 3 weights (one per term), got 1"

@@ -120,21 +120,21 @@ seed = 1
 @pytest.mark.parametrize(
     "body, message",
     [
-        ("[dimension.a]\nvalues = [1]\n", "dimension.a: give exactly one of 'target' or 'targets'"),
-        ('[dimension.a]\ntarget = "x.y"\n', "dimension.a: give 'values' or a 'range'"),
-        ('[dimension.a]\ntarget = "x.y"\nrange = [2, 1]\nlevels = 2\n', "dimension.a.range: lo 2.0 > hi 1.0"),
-        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\n', "dimension.a.levels must be an integer >= 1"),
-        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n', "sample: dimensions with sample = true need"),
-        ('[dimension.a]\ntarget = "x.y"\nvalues = [1]\nstep = 2\n', "dimension.a.step: unknown key"),
+        ("[dimension.a]\nvalues = [1]\n", "sweep.toml: [dimension.a]: give exactly one of 'target' or 'targets'"),
+        ('[dimension.a]\ntarget = "x.y"\n', "sweep.toml: [dimension.a]: give 'values' or a 'range'"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [2, 1]\nlevels = 2\n', "sweep.toml: [dimension.a] range: lo 2.0 > hi 1.0"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\n', "sweep.toml: [dimension.a] levels: missing; a range takes levels = N"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n', "sweep.toml: sample: missing; dimensions with sample = true need"),
+        ('[dimension.a]\ntarget = "x.y"\nvalues = [1]\nstep = 2\n', "sweep.toml: [dimension.a] step: unknown key"),
         ('[dimension.a]\ntarget = "x.y"\nvalues = [1]\n[dimension.b]\ntarget = "x.y"\nvalues = [2]\n',
-         "dimension.b: target 'x.y' is also varied by dimension.a"),
+         "sweep.toml: [dimension.b]: target 'x.y' is also varied by dimension.a"),
         ('[set]\n"x.y" = 1\n[dimension.a]\ntarget = "x.y"\nvalues = [1]\n', "target 'x.y' is also fixed in [set]"),
         ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n[sample]\nn = 3\n',
-         "sample.seed must be a non-negative integer"),
+         "sweep.toml: [sample] seed: missing; an integer >= 0 is required"),
         ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n[sample]\nn = 3\nseed = 1\nmethod = "sobol"\n',
-         "sample.method must be one of"),
-        ('[dimension.a]\ntarget = "nodot"\nvalues = [1]\n', "dimension.a.target: expected dotted override key"),
-        ("stop = 3\n[dimension.a]\ntarget = 'x.y'\nvalues = [1]\n", "stop: unknown top-level key"),
+         "sweep.toml: [sample] method: must be 'lhs' or 'random', got 'sobol'"),
+        ('[dimension.a]\ntarget = "nodot"\nvalues = [1]\n', "sweep.toml: [dimension.a] target: expected dotted override key"),
+        ("stop = 3\n[dimension.a]\ntarget = 'x.y'\nvalues = [1]\n", "sweep.toml: stop: unknown key (keys: base, name, description, set, dimension, sample, columns, figure, figure_name)"),
     ],
 )
 def test_bad_sweep_files_give_one_line_errors(tmp_path, body, message):
@@ -146,11 +146,11 @@ def test_bad_sweep_files_give_one_line_errors(tmp_path, body, message):
 
 def test_missing_base_and_cli_error_is_one_line(tmp_path):
     path = write(tmp_path, GRID, base="nope.toml")
-    with pytest.raises(SweepError, match="base: scenario file 'nope.toml' not found"):
+    with pytest.raises(SweepError, match="sweep.toml: base: scenario file 'nope.toml' not found"):
         load_sweep(path)
     proc = subprocess.run([sys.executable, "-m", "cosim.sweep", str(path)], capture_output=True, text=True)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == ["error: base: scenario file 'nope.toml' not found next to sweep.toml"]
+    assert proc.stderr.strip().splitlines() == ["error: sweep.toml: base: scenario file 'nope.toml' not found"]
 
 
 def test_list_prints_runs(tmp_path):
