@@ -84,7 +84,7 @@ class _Design(Table):
         for key in ("G", "F"):
             if self.discrete and isinstance(getattr(self, key), Corner):
                 fail('corner frequencies are continuous; a discrete design takes num/den or form = "zpk"',
-                     f"{key}.form")
+                     (key, "form"))
         return self
 
 

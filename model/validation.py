@@ -94,16 +94,16 @@ def suggest(name: str, choices: Iterable[str]) -> str:
     return f" (did you mean {lower[m[0]]}?)" if m else ""
 
 
-def fail(message: str, key: str | None = None) -> NoReturn:
+def fail(message: str, key: str | tuple | None = None) -> NoReturn:
     """Raise a validation error with ``message`` (inside a validator).
 
     Parameters
     ----------
     message : str
         The problem, e.g. "must be > start_time (0.0), got 0.0".
-    key : str, optional
+    key : str or tuple, optional
         The key it concerns, relative to the table being validated (default: the
-        location pydantic reports).
+        location pydantic reports); a tuple for a key in a sub-table (``("G", "form")``).
 
     Returns
     -------
@@ -293,7 +293,8 @@ def format_error(exc: ValidationError, filename: str, raw: Any, collections: Ite
     if e["type"] in _TAGGED:
         ctx = _TAGGED[e["type"]] if isinstance(e.get("input"), dict) else {}
     if (e["type"] == "invalid" or e["type"] in _TAGGED) and ctx.get("key"):
-        loc.append(ctx["key"])
+        key = ctx["key"]
+        loc.extend(key if isinstance(key, (tuple, list)) else [key])
     header, key = _locate(loc, raw, tuple(collections))
     where = " ".join(s for s in (header, key) if s)
     return f"{filename}: {where}: {_problem(e)}" if where else f"{filename}: {_problem(e)}"

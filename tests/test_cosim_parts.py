@@ -98,3 +98,62 @@ def test_gauss_seidel_order():
     order = graph.gauss_seidel_order(["d", "c", "b", "a", "x"], {("a", "b"), ("b", "c"), ("c", "b"), ("c", "d")})
     assert order.index("a") < order.index("b") < order.index("c") < order.index("d")
     assert sorted(order) == ["a", "b", "c", "d", "x"]
+
+
+# --- transfer-function forms (model.tf_forms), shared by design files and bounds ----------
+
+
+def _design(tmp_path, g_table, extra=""):
+    from fmu_build.design_file import load_design
+
+    path = tmp_path / "d.toml"
+    path.write_text(f'name = "D"\n{extra}[G]\n{g_table}\n')
+    return load_design(path)
+
+
+def test_forms_give_the_same_transfer_function(tmp_path):
+    # 5 (s + 2) / ((s + 1)(s + 4)) three ways, and the Eq 25 bound as corners
+    corner = 'form = "corner"\ngain = 2.5\nzeros = [2.0]\npoles = [1.0, 4.0]'
+    zpk = 'form = "zpk"\ngain = 5.0\nzeros = [-2.0]\npoles = [-1.0, -4.0]'
+    tf = "num = [5.0, 10.0]\nden = [1.0, 5.0, 4.0]"
+    for w in (0.3, 2.0, 50.0):
+        vals = []
+        for table in (corner, zpk, tf):
+            G = _design(tmp_path, table)[1]["G"]
+            vals.append(np.polyval(G["num"], 1j * w) / np.polyval(G["den"], 1j * w))
+        assert abs(vals[0] - vals[2]) < 1e-12 * abs(vals[2]) and abs(vals[1] - vals[2]) < 1e-12 * abs(vals[2])
+    lower, _ = _bounds()
+    assert lower == checks.LTI.from_corners(**{k: v for k, v in EQ25["lower"].items() if k != "form"})
+
+
+def test_a_bound_copied_into_a_design_file_is_refused(tmp_path, capsys):
+    from fmu_build.design_file import DesignError
+
+    with pytest.raises(DesignError, match=r'\[G\] form: missing, and a root lies in the right half plane; corner '
+                                          r'frequencies\? state form = "corner"'):
+        _design(tmp_path, "gain = 1.0\nzeros = [0.55]\npoles = [0.9, 1.0, 1.0]")
+    # roots in the left half plane without a form: read as roots, as design files always were, and said so
+    name, d = _design(tmp_path, "gain = 2.0\npoles = [-1.0]")
+    assert d["G"]["num"] == [2.0] and d["G"]["den"] == [1.0, 1.0]
+    assert 'gain/zeros/poles read as roots (form = "zpk")' in capsys.readouterr().err
+    with pytest.raises(DesignError, match=r"\[G\] form: corner frequencies are continuous"):
+        _design(tmp_path, 'form = "corner"\npoles = [1.0]', extra="discrete = true\n")
+    with pytest.raises(DesignError, match=r"d.toml: \[G\] form: unknown transfer-function form 'poly' "
+                                          r"\(one of tf, zpk, corner\)"):
+        _design(tmp_path, 'form = "poly"\nnum = [1.0]')
+    with pytest.raises(DesignError, match=r"\[G\] poles\[1\]: cannot read root 'x'"):
+        _design(tmp_path, 'form = "zpk"\ngain = 1.0\npoles = [-1.0, "x"]')
+
+
+def test_sum_and_values_before_t_start():
+    t = np.array([0.0, 0.5, 1.0, 2.0])
+    s = signals.make_signal("sum", {"terms": [{"kind": "step", "amplitude": 1.0, "t_start": 1.0, "offset": 0.5},
+                                              {"kind": "ramp", "t_start": 1.0, "t_end": 2.0, "start_value": 2.0,
+                                               "end_value": 4.0}]})
+    assert s.values(t).tolist() == [2.5, 2.5, 3.5, 5.5]  # before t_start: offset + start_value
+    with pytest.raises(signals.SignalError, match=r"terms\[0\].to: an inline term drives nothing"):
+        signals.make_signal("sum", {"terms": [{"kind": "constant", "value": 1.0, "to": ["a.b"]}]})
+    with pytest.raises(signals.SignalError, match=r"amplitude: expected a number, got boolean True"):
+        signals.make_signal("step", {"amplitude": True})
+    with pytest.raises(signals.SignalError, match=r"amplitude: must be finite, got inf"):
+        signals.make_signal("step", {"amplitude": float("inf")})
