@@ -358,7 +358,8 @@ def apply_override(raw: dict, key: str, value: Any, label: str = "override") -> 
             try:
                 idx = int(part)
             except ValueError:
-                raise ScenarioError(f"{label} {key!r}: {'.'.join(parts[:i])} is an array, expected an index, got {part!r}") from None
+                raise ScenarioError(f"{label} {key!r}: {'.'.join(parts[:i])} is an array, expected an index, "
+                                    f"got {part!r}") from None
             if not 0 <= idx <= len(node):
                 raise ScenarioError(f"{label} {key!r}: index {idx} out of range (array has {len(node)} entries)")
             if idx == len(node):
@@ -632,9 +633,11 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
                 if var is None:
                     raise ctx.error(w, key, f"no such variable in {fpath.name}{suggest(vname, variables)}")
                 if var.causality not in allowed:
-                    hint = "use start = {...} for inputs" if var.causality == "input" else "it cannot be set"
-                    if table == "start":
-                        hint = "use parameters = {...} for parameters" if var.causality == "parameter" else "it cannot be set"
+                    hint = "it cannot be set"
+                    if table == "parameters" and var.causality == "input":
+                        hint = "use start = {...} for inputs"
+                    if table == "start" and var.causality == "parameter":
+                        hint = "use parameters = {...} for parameters"
                     raise ctx.error(w, key, f"{var.key} has causality {var.causality}; {hint}")
                 if var.variability == "constant":
                     raise ctx.error(w, key, f"{var.key} is a constant")
@@ -730,9 +733,11 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
                     raise ctx.error(w, key, f"{var.key} is driven by {driven[var.key]}; an event cannot set it")
             elif var.causality == "parameter":
                 if var.variability != "tunable":
-                    raise ctx.error(w, key, f"{var.key} is a {var.variability} parameter; only tunable parameters change during a run")
+                    raise ctx.error(w, key, f"{var.key} is a {var.variability} parameter; "
+                                            "only tunable parameters change during a run")
             else:
-                raise ctx.error(w, key, f"{var.key} is {_article(var.causality)}; events set inputs and tunable parameters")
+                raise ctx.error(w, key, f"{var.key} is {_article(var.causality)}; "
+                                        "events set inputs and tunable parameters")
             sets[var.key] = (var, _value_for(ctx, w, key, var, value))
         events.append(Event(e.time, sets))
     events.sort(key=lambda ev: ev.time)  # stable: same-time events keep file order
@@ -754,7 +759,8 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
         for j, ref in enumerate(out.variables):
             if ref.startswith("signal."):
                 if ref[7:] not in sigs:
-                    raise ctx.error(w, f"variables[{j}] = {ref!r}", f"no signal named {ref[7:]!r}{suggest(ref[7:], sigs)}")
+                    raise ctx.error(w, f"variables[{j}] = {ref!r}",
+                                    f"no signal named {ref[7:]!r}{suggest(ref[7:], sigs)}")
             else:
                 var = lookup(w, f"variables[{j}]", ref)
                 if var.type == "String":
@@ -788,7 +794,8 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
             for side in ("lower", "upper"):
                 spec = getattr(c, side)
                 if spec is None:
-                    spec = validate(_Bound, {side: preset[side]}, f"cosim.presets {chk.preset}", ScenarioError).bound(side)
+                    spec = getattr(validate(_Bound, {side: preset[side]}, f"cosim.presets {chk.preset}",
+                                            ScenarioError), side)
                 setattr(chk, side, LTI.from_spec(spec))
         else:
             chk.min, chk.max = c.min, c.max
@@ -804,9 +811,6 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
 class _Bound(Table):
     lower: TF | None = None
     upper: TF | None = None
-
-    def bound(self, side):
-        return getattr(self, side)
 
 
 def _display_units(ctx, table: dict, fmus: dict, unit_defs: dict) -> dict[str, tuple[str, float]]:

@@ -9,8 +9,8 @@ seconds so that a switch at a grid point lands on it despite rounding of
 ``t_n = start + n h``.
 
 A new kind is one class here with ``kind: Literal["name"]``, its keys as fields and a
-``values`` method, added to ``SIGNAL``; its keys and its value before ``t_start`` go in
-the table of ``cosim/README.md``.
+``values`` method, added to ``KINDS``; its keys and its value before ``t_start`` go in
+the table of ``cosim/README.md``. The scenario loader needs no change.
 """
 from __future__ import annotations
 
@@ -262,10 +262,12 @@ class Sum(_Signal):
         return out
 
 
-#: Every kind of signal, by its ``kind``.
-SIGNAL = tagged(Constant, Step, Square, Ramp, Sine, TableSignal, Sum, noun="signal kind")
+#: Every kind of signal, by its ``kind`` (the one list a new kind is added to).
+KINDS = {c.model_fields["kind"].annotation.__args__[0]: c
+         for c in (Constant, Step, Square, Ramp, Sine, TableSignal, Sum)}
+#: The annotation of a signal table: a union told apart by ``kind``.
+SIGNAL = tagged(*KINDS.values(), noun="signal kind")
 Sum.model_rebuild()
-KINDS = {c.model_fields["kind"].annotation.__args__[0]: c for c in (Constant, Step, Square, Ramp, Sine, TableSignal, Sum)}
 
 
 class _One(Table):

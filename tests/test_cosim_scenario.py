@@ -59,12 +59,14 @@ def test_base_scenario_is_valid(tmp_path, fmus):
 @pytest.mark.parametrize("edit, expected", [
     # unknown keys, with a suggestion
     (("[experiment]", "[experiment]\nstep_sise = 1"), "[experiment] step_sise: unknown key (did you mean step_size?)"),
-    (("[fmu.lag]", "[fmu.lag]\nstep_multiplier = 2"), "[fmu.lag] step_multiplier: unknown key (did you mean step_multiple?)"),
+    (("[fmu.lag]", "[fmu.lag]\nstep_multiplier = 2"),
+     "[fmu.lag] step_multiplier: unknown key (did you mean step_multiple?)"),
     (("parameters = { T = 0.5 }", "parameters = { Tt = 0.5 }"),
      "[fmu.lag] parameters.Tt: no such variable in CosimTestLag.fmu (did you mean T?)"),
     # unknown FMU and variable in a connection
     (('from = "g.y"', 'from = "gg.y"'), "[[connection]] #1 from = 'gg.y': no FMU named 'gg' (did you mean g?)"),
-    (('to = "lag.u"', 'to = "lag.uu"'), "[[connection]] #1 to = 'lag.uu': no such variable in CosimTestLag.fmu (did you mean u?)"),
+    (('to = "lag.u"', 'to = "lag.uu"'),
+     "[[connection]] #1 to = 'lag.uu': no such variable in CosimTestLag.fmu (did you mean u?)"),
     # connecting to an output, from an input
     (('to = "lag.u"', 'to = "lag.y"'), "[[connection]] #1 to = 'lag.y': lag.y is an output, not an input"),
     (('from = "g.y"', 'from = "g.u"'), "[[connection]] #1 from = 'g.u': g.u is an input, not an output"),
@@ -78,14 +80,18 @@ def test_base_scenario_is_valid(tmp_path, fmus):
     (("stop_time = 1.0", "stop_time = 0.0"), "[experiment] stop_time: must be > start_time (0.0), got 0.0"),
     (("step_size = 0.01", "step_size = 0.0"), "[experiment] step_size: must be > 0, got 0.0"),
     (("step_size = 0.01", "step_size = -1e-3"), "[experiment] step_size: must be > 0, got -0.001"),
-    (("step_size = 0.01", "step_size = 0.3"), "[experiment] step_size: (stop_time - start_time) / step_size = 3.33333 must be a whole number >= 1"),
+    (("step_size = 0.01", "step_size = 0.3"),
+     "[experiment] step_size: (stop_time - start_time) / step_size = 3.33333 must be a whole number >= 1"),
     (("stop_time = 1.0", 'stop_time = "1"'), "[experiment] stop_time: expected a number, got string '1'"),
     # signals
-    (('kind = "step"', 'kind = "stair"'), "[signal.ref] kind: unknown signal kind 'stair' (one of constant, step, square, ramp, sine, table, sum)"),
+    (('kind = "step"', 'kind = "stair"'),
+     "[signal.ref] kind: unknown signal kind 'stair' (one of constant, step, square, ramp, sine, table, sum)"),
     (("amplitude = 1.0", "amplitud = 1.0"), "[signal.ref] amplitud: unknown key for a step signal"),
-    (('to = ["g.u"]', 'to = ["lag.u"]'), "[signal.ref] to[0] = 'lag.u': lag.u is already driven by the connection from g.y"),
+    (('to = ["g.u"]', 'to = ["lag.u"]'),
+     "[signal.ref] to[0] = 'lag.u': lag.u is already driven by the connection from g.y"),
     # missing file
-    (("source = {lag}", 'source = "missing/lag.fmu"'), "[fmu.lag] source = 'missing/lag.fmu': no such file: missing/lag.fmu"),
+    (("source = {lag}", 'source = "missing/lag.fmu"'),
+     "[fmu.lag] source = 'missing/lag.fmu': no such file: missing/lag.fmu"),
 ])
 def test_bad_scenarios_give_one_line_naming_the_key(tmp_path, fmus, edit, expected):
     old, new = edit
@@ -108,7 +114,8 @@ def test_events_and_checks_are_validated(tmp_path, fmus):
     assert "[[event]] #1 set.lag.T: lag.T is a fixed parameter; only tunable parameters change during a run" in msg
     msg = _err(tmp_path, fmus, BASE + '\n[[event]]\ntime = 2.0\nset = { "lag.K" = 1.0 }\n')
     assert "[[event]] #1 time: 2.0 is outside [start_time, stop_time] = [0.0, 1.0]" in msg
-    msg = _err(tmp_path, fmus, BASE + '\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "reff"\npreset = "qft_eq25"\n')
+    msg = _err(tmp_path, fmus,
+               BASE + '\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "reff"\npreset = "qft_eq25"\n')
     assert "[[check]] #1 signal = 'reff': no signal named 'reff' (did you mean ref?)" in msg
     msg = _err(tmp_path, fmus, BASE + '\n[[check]]\nkind = "envelop"\nvariable = "lag.y"\n')
     assert "[[check]] #1 kind: unknown check kind 'envelop'" in msg
@@ -197,7 +204,8 @@ def _with_units(src, dest, units, defs):
                 root = ET.fromstring(data)
                 ud = ET.Element("UnitDefinitions")
                 for name, attrs in defs.items():
-                    ET.SubElement(ET.SubElement(ud, "Unit", name=name), "BaseUnit", {k: str(v) for k, v in attrs.items()})
+                    unit = ET.SubElement(ud, "Unit", name=name)
+                    ET.SubElement(unit, "BaseUnit", {k: str(v) for k, v in attrs.items()})
                 root.insert(list(root).index(root.find("CoSimulation")) + 1, ud)
                 for sv in root.iter("ScalarVariable"):
                     if sv.get("name") in units:
@@ -309,7 +317,8 @@ def test_envelope_bounds_in_each_form_agree(tmp_path, fmus):
              "{ num = [2.0], den = [1.0, 2.0] }"]
     ks = []
     for lower in forms:
-        text = BASE + f'\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "ref"\nlower = {lower}\nupper = {lower}\n'
+        text = BASE + ('\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "ref"\n'
+                       f"lower = {lower}\nupper = {lower}\n")
         (chk,) = load(write_scenario(tmp_path, text, **fmus)).checks
         ks.append((chk.lower.k, tuple(chk.lower.poles), tuple(chk.lower.zeros)))
     assert ks[0] == ks[1] == ks[2] == (2.0, (-2.0,), ())
@@ -323,7 +332,8 @@ def test_envelope_bounds_in_each_form_agree(tmp_path, fmus):
 
 @pytest.mark.parametrize("csv, column, expected", [
     ("time,value\n0,0\n1,nan\n", '"value"', "ref.csv row 3 column 2 ('value'): not finite: 'nan'"),
-    ("time,value\n0,0\n1,1\n1,2\n", '"value"', "ref.csv row 4 column 1 (time): 1.0 does not increase (previous row 1.0)"),
+    ("time,value\n0,0\n1,1\n1,2\n", '"value"',
+     "ref.csv row 4 column 1 (time): 1.0 does not increase (previous row 1.0)"),
     ("time,value\n0,0\n1\n", '"value"', "ref.csv row 3: no column 2 ('value')"),
     ("time,value\n0,0\n1,x\n", '"value"', "ref.csv row 3 column 2 ('value'): not a number: 'x'"),
     ("time,value\n0,0\n", '"speed"', "column: no column 'speed' in ref.csv (columns: time, value)"),
@@ -373,6 +383,7 @@ to = ["g.u"]
     msg = _err(tmp_path, fmus, text.replace('"wave", {', '"wav", {'))
     assert msg == "scenario.toml: [signal.total] terms[1] = 'wav': no signal named 'wav' (did you mean wave?)"
     cyc = text.replace('kind = "sine"\namplitude = 0.5\nfrequency = 1.0', 'kind = "sum"\nterms = ["total"]')
-    assert _err(tmp_path, fmus, cyc) == "scenario.toml: [signal.total] terms[1] = 'wave': 'wave' depends on 'total' (a cycle)"
+    assert _err(tmp_path, fmus, cyc) == ("scenario.toml: [signal.total] terms[1] = 'wave': 'wave' depends on 'total' "
+                                         "(a cycle)")
     msg = _err(tmp_path, fmus, text.replace("weights = [1.0, -1.0, 0.5]", "weights = [1.0]"))
     assert msg == "scenario.toml: [signal.total] weights: expected 3 weights (one per term), got 1"

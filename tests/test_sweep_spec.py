@@ -122,9 +122,12 @@ seed = 1
     [
         ("[dimension.a]\nvalues = [1]\n", "sweep.toml: [dimension.a]: give exactly one of 'target' or 'targets'"),
         ('[dimension.a]\ntarget = "x.y"\n', "sweep.toml: [dimension.a]: give 'values' or a 'range'"),
-        ('[dimension.a]\ntarget = "x.y"\nrange = [2, 1]\nlevels = 2\n', "sweep.toml: [dimension.a] range: lo 2.0 > hi 1.0"),
-        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\n', "sweep.toml: [dimension.a] levels: missing; a range takes levels = N"),
-        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n', "sweep.toml: sample: missing; dimensions with sample = true need"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [2, 1]\nlevels = 2\n',
+         "sweep.toml: [dimension.a] range: lo 2.0 > hi 1.0"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\n',
+         "sweep.toml: [dimension.a] levels: missing; a range takes levels = N"),
+        ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n',
+         "sweep.toml: sample: missing; dimensions with sample = true need"),
         ('[dimension.a]\ntarget = "x.y"\nvalues = [1]\nstep = 2\n', "sweep.toml: [dimension.a] step: unknown key"),
         ('[dimension.a]\ntarget = "x.y"\nvalues = [1]\n[dimension.b]\ntarget = "x.y"\nvalues = [2]\n',
          "sweep.toml: [dimension.b]: target 'x.y' is also varied by dimension.a"),
@@ -133,8 +136,11 @@ seed = 1
          "sweep.toml: [sample] seed: missing; an integer >= 0 is required"),
         ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n[sample]\nn = 3\nseed = 1\nmethod = "sobol"\n',
          "sweep.toml: [sample] method: must be 'lhs' or 'random', got 'sobol'"),
-        ('[dimension.a]\ntarget = "nodot"\nvalues = [1]\n', "sweep.toml: [dimension.a] target: expected dotted override key"),
-        ("stop = 3\n[dimension.a]\ntarget = 'x.y'\nvalues = [1]\n", "sweep.toml: stop: unknown key (keys: base, name, description, set, dimension, sample, columns, figure, figure_name)"),
+        ('[dimension.a]\ntarget = "nodot"\nvalues = [1]\n',
+         "sweep.toml: [dimension.a] target: expected dotted override key"),
+        ("stop = 3\n[dimension.a]\ntarget = 'x.y'\nvalues = [1]\n",
+         "sweep.toml: stop: unknown key (keys: base, name, description, set, dimension, sample, columns, figure, "
+         "figure_name)"),
     ],
 )
 def test_bad_sweep_files_give_one_line_errors(tmp_path, body, message):
