@@ -522,51 +522,119 @@ def load(path, overrides: dict | None = None, backend: str | None = None) -> Sce
 
 
 class _Ctx:
-    """Builds one-line messages: '<file>: <where> <key>: <problem>'."""
+    """One-line messages '<file>: <where> <key>: <problem>', and the references of the
+    second pass: variables looked up by "fmu.var" and the inputs already driven."""
 
-    def __init__(self, filename: str):
-        self.filename = filename
+    def __init__(self, filename: str, fmus: dict | None = None):
+        self.filename, self.fmus, self.driven = filename, fmus if fmus is not None else {}, {}
 
     def error(self, where: str, key: str | None, problem: str) -> ScenarioError:
         loc = " ".join(s for s in (where, key) if s)
         return ScenarioError(f"{self.filename}: {loc}: {problem}" if loc else f"{self.filename}: {problem}")
+
+    def var(self, where: str, key: str, ref: str, want: str | None = None, drive: str | None = None,
+            types: tuple | None = None) -> Variable:
+        """The variable ``ref`` ("fmu.var"), checked to have causality ``want`` and a type
+        in ``types``; ``drive`` (what drives it) marks an input as driven."""
+        shown = f"{key} = {ref!r}"
+        fmu, dot, name = ref.partition(".")
+        if not dot or not name:
+            raise self.error(where, shown, "expected 'fmu.variable'")
+        if fmu not in self.fmus:
+            raise self.error(where, shown, f"no FMU named {fmu!r}{suggest(fmu, self.fmus)}")
+        vs = self.fmus[fmu].variables
+        if name not in vs:
+            raise self.error(where, shown, f"no such variable in {self.fmus[fmu].path.name}{suggest(name, vs)}")
+        v = vs[name]
+        if want and v.causality != want:
+            raise self.error(where, shown, f"{v.key} is {_article(v.causality)}, not {_article(want)}")
+        if types and v.type not in types:
+            raise self.error(where, shown, f"type mismatch: {v.key} is {v.type}; " +
+                             ("signals are Real" if types == ("Real",) else "only numbers are recorded"))
+        if drive:
+            if v.key in self.driven:
+                raise self.error(where, shown, f"{v.key} is already driven by {self.driven[v.key]}")
+            self.driven[v.key] = drive
+        return v
 
 
 def _article(causality: str) -> str:
     return f"an {causality}" if causality[:1] in "aeiou" else f"a {causality}"
 
 
+_PY_TYPES = {"Real": (int, float), "Integer": int, "Enumeration": int, "Boolean": bool, "String": str}
+_NUMBERS = ("Real", "Integer", "Enumeration", "Boolean")
+
+
 def _value_for(ctx, where, key, var: Variable, v):
     """Check a TOML value against an FMI variable (type, min, max, items); returns the value to set."""
-    t = var.type
+    if var.type not in _PY_TYPES:
+        raise ctx.error(where, key, f"{var.key} has unsupported type {var.type}")
+    if not isinstance(v, _PY_TYPES[var.type]) or (var.type != "Boolean" and isinstance(v, bool)):
+        raise ctx.error(where, key, f"type mismatch: {var.key} is {var.type}, got {type_name(v)} {v!r}")
     shown = f"{key} = {v!r}"
-    if t == "Real":
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool)
-    elif t in ("Integer", "Enumeration"):
-        ok = isinstance(v, int) and not isinstance(v, bool)
-    elif t == "Boolean":
-        ok = isinstance(v, bool)
-    elif t == "String":
-        ok = isinstance(v, str)
-    else:
-        raise ctx.error(where, key, f"{var.key} has unsupported type {t}")
-    if not ok:
-        raise ctx.error(where, key, f"type mismatch: {var.key} is {t}, got {type_name(v)} {v!r}")
-    if t == "Real":
-        if not math.isfinite(v):
-            raise ctx.error(where, shown, "must be finite")
-        v = float(v)
-    if t in ("Integer", "Enumeration"):
-        if not -(2**31) <= v < 2**31:
-            raise ctx.error(where, key, f"{v} is out of the 32-bit Integer range")
-        if var.items is not None and v not in var.items:
-            raise ctx.error(where, shown, f"not one of the FMU's values {', '.join(map(str, var.items))}")
-    if t in ("Real", "Integer", "Enumeration"):
-        if var.min is not None and v < var.min:
-            raise ctx.error(where, shown, f"below the FMU's minimum {var.min:g}")
-        if var.max is not None and v > var.max:
-            raise ctx.error(where, shown, f"above the FMU's maximum {var.max:g}")
-    return v
+    if var.type == "Real" and not math.isfinite(v):
+        raise ctx.error(where, shown, "must be finite")
+    if var.type in ("Integer", "Enumeration") and not -(2**31) <= v < 2**31:
+        raise ctx.error(where, key, f"{v} is out of the 32-bit Integer range")
+    if var.items is not None and v not in var.items:
+        raise ctx.error(where, shown, f"not one of the FMU's values {', '.join(map(str, var.items))}")
+    if var.min is not None and v < var.min:
+        raise ctx.error(where, shown, f"below the FMU's minimum {var.min:g}")
+    if var.max is not None and v > var.max:
+        raise ctx.error(where, shown, f"above the FMU's maximum {var.max:g}")
+    return float(v) if var.type == "Real" else v
+
+
+def _fmu(ctx: _Ctx, name: str, spec: _FMU, base: Path, backend: str | None, md_cache: dict) -> FMUConfig:
+    """Resolve one [fmu.<name>] table: its FMU, model description, parameters, starts."""
+    w = f"[fmu.{name}]"
+    if not name.isidentifier() or name == "signal":
+        raise ctx.error(w, None, "an FMU name must be an identifier (letters, digits, _) other than 'signal'")
+    is_file = spec.source.endswith(".fmu") or Path(spec.source).is_absolute() or (base / spec.source).exists()
+    if spec.backend is not None and is_file:
+        raise ctx.error(w, "backend", f"applies to built-in sources only; {spec.source!r} is a file")
+    chosen = None if is_file else (backend or spec.backend or "python")
+    try:
+        fpath = resolve_source(spec.source, base, chosen).resolve()
+        if fpath not in md_cache:
+            md_cache[fpath] = _read_md(fpath, spec.validate_md)
+    except ValueError as e:
+        raise ctx.error(w, f"source = {spec.source!r}", str(e)) from None
+    md = md_cache[fpath]
+    if md.fmiVersion != "2.0" or md.coSimulation is None:
+        raise ctx.error(w, "source", f"{fpath.name} is not an FMI 2.0 co-simulation FMU (only those are supported)")
+    cfg = FMUConfig(name, spec.source, fpath, md, _variables(name, md), step_multiple=spec.step_multiple,
+                    backend=chosen)
+    for table, allowed, other in (("parameters", "parameter", "start"), ("start", "input", "parameters")):
+        for vname, value in getattr(spec, table).items():
+            key, var = f"{table}.{vname}", cfg.variables.get(vname)
+            if var is None:
+                raise ctx.error(w, key, f"no such variable in {fpath.name}{suggest(vname, cfg.variables)}")
+            if var.causality != allowed:
+                hint = f"use {other} = {{...}} for {var.causality}s" if var.causality in ("parameter", "input") \
+                    else "it cannot be set"
+                raise ctx.error(w, key, f"{var.key} has causality {var.causality}; {hint}")
+            if var.variability == "constant":
+                raise ctx.error(w, key, f"{var.key} is a constant")
+            getattr(cfg, table)[vname] = _value_for(ctx, w, key, var, value)
+    return cfg
+
+
+def _conversion(c: _Connection, src: Variable, dst: Variable, fmus: dict) -> tuple[float, float] | str:
+    """(factor, offset) from the explicit keys and the units of both ends, or the problem."""
+    if not (c.convert and src.unit and dst.unit and src.unit != dst.unit):
+        return c.factor, c.offset
+    a, b = (_units(fmus[v.fmu].model_description).get(v.unit) for v in (src, dst))
+    ends = f"{src.key} [{src.unit}] -> {dst.key} [{dst.unit}]"
+    keep = "(convert = false connects the values as they are)"
+    if a is None or b is None:
+        missing = src if a is None else dst
+        return f"cannot convert {ends}: {fmus[missing.fmu].path.name} does not define unit {missing.unit!r} {keep}"
+    if a[0] != b[0]:
+        return f"units differ: {ends} have different base units {keep}"
+    cf, co = a[1] / b[1], (a[2] - b[2]) / b[1]  # base = f u + o at each end: y = (f_s x + o_s - o_d) / f_d
+    return cf * c.factor, cf * c.offset + co
 
 
 def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
@@ -589,198 +657,87 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
     """
     path = Path(path)
     base = path.resolve().parent
-    ctx = _Ctx(path.name)
     if backend is not None and backend not in BACKENDS:
         raise ScenarioError(f"--backend {backend!r}: must be one of {', '.join(BACKENDS)}")
     doc = validate(_Scenario, raw, path.name, ScenarioError, collections=_COLLECTIONS, context={"base_dir": base})
-    ex = doc.experiment
-    start, stop, h = float(ex.start_time), float(ex.stop_time), float(ex.step_size)
-
-    # [fmu.*]: sources, model descriptions, parameters and start values
-    fmus: dict[str, FMUConfig] = {}
-    md_cache: dict[Path, Any] = {}
-    unit_defs: dict[str, dict] = {}
+    ex, fmus, md_cache = doc.experiment, {}, {}
+    ctx = _Ctx(path.name, fmus)
     for name, spec in doc.fmu.items():
-        w = f"[fmu.{name}]"
-        if not name.isidentifier() or name == "signal":
-            raise ctx.error(w, None, "an FMU name must be an identifier (letters, digits, _) other than 'signal'")
-        chosen = backend or spec.backend
-        try:
-            fpath = resolve_source(spec.source, base, chosen).resolve()
-        except ValueError as e:
-            raise ctx.error(w, f"source = {spec.source!r}", str(e)) from None
-        builtin = not (spec.source.endswith(".fmu") or (base / spec.source).exists() or Path(spec.source).is_absolute())
-        if spec.backend is not None and not builtin:
-            raise ctx.error(w, "backend", f"applies to built-in sources only; {spec.source!r} is a file")
-        if fpath not in md_cache:
-            try:
-                md_cache[fpath] = _read_md(fpath, spec.validate_md)
-            except ValueError as e:
-                raise ctx.error(w, "source", str(e)) from None
-        md = md_cache[fpath]
-        if md.fmiVersion != "2.0":
-            raise ctx.error(w, "source", f"{fpath.name} is FMI {md.fmiVersion}; only FMI 2.0 is supported")
-        if md.coSimulation is None:
-            raise ctx.error(w, "source", f"{fpath.name} is not a co-simulation FMU")
-        variables = _variables(name, md)
-        unit_defs[name] = _units(md)
-        cfg = FMUConfig(name, spec.source, fpath, md, variables, step_multiple=spec.step_multiple,
-                        backend=(chosen or "python") if builtin else None)
-        for table, allowed in (("parameters", ("parameter",)), ("start", ("input",))):
-            for vname, value in getattr(spec, table).items():
-                key = f"{table}.{vname}"
-                var = variables.get(vname)
-                if var is None:
-                    raise ctx.error(w, key, f"no such variable in {fpath.name}{suggest(vname, variables)}")
-                if var.causality not in allowed:
-                    hint = "it cannot be set"
-                    if table == "parameters" and var.causality == "input":
-                        hint = "use start = {...} for inputs"
-                    if table == "start" and var.causality == "parameter":
-                        hint = "use parameters = {...} for parameters"
-                    raise ctx.error(w, key, f"{var.key} has causality {var.causality}; {hint}")
-                if var.variability == "constant":
-                    raise ctx.error(w, key, f"{var.key} is a constant")
-                getattr(cfg, table)[vname] = _value_for(ctx, w, key, var, value)
-        fmus[name] = cfg
+        fmus[name] = _fmu(ctx, name, spec, base, backend, md_cache)
+    if ex.order is not None and sorted(ex.order) != sorted(fmus):
+        raise ctx.error("[experiment]", "order", f"must list every FMU exactly once: {', '.join(fmus)}")
+    experiment = Experiment(ex.start_time, ex.stop_time, ex.step_size, ex.algorithm,
+                            tuple(ex.order) if ex.order is not None else None)
 
-    order = None
-    if ex.order is not None:
-        if sorted(ex.order) != sorted(fmus):
-            raise ctx.error("[experiment]", "order", f"must list every FMU exactly once: {', '.join(fmus)}")
-        order = tuple(ex.order)
-    experiment = Experiment(start, stop, h, ex.algorithm, order)
-
-    def lookup(where, key, ref):
-        fmu, dot, vname = ref.partition(".")
-        if not dot or not vname:
-            raise ctx.error(where, f"{key} = {ref!r}", "expected 'fmu.variable'")
-        if fmu not in fmus:
-            raise ctx.error(where, f"{key} = {ref!r}", f"no FMU named {fmu!r}{suggest(fmu, fmus)}")
-        vs = fmus[fmu].variables
-        if vname not in vs:
-            raise ctx.error(where, f"{key} = {ref!r}", f"no such variable in {fmus[fmu].path.name}{suggest(vname, vs)}")
-        return vs[vname]
-
-    driven: dict[str, str] = {}  # input key -> what drives it
-
-    # [[connection]]
     connections = []
     for i, c in enumerate(doc.connection):
         w = f"[[connection]] #{i + 1}"
-        src = lookup(w, "from", c.from_)
-        dst = lookup(w, "to", c.to)
-        if src.causality != "output":
-            raise ctx.error(w, f"from = {c.from_!r}", f"{src.key} is {_article(src.causality)}, not an output")
-        if dst.causality != "input":
-            raise ctx.error(w, f"to = {c.to!r}", f"{dst.key} is {_article(dst.causality)}, not an input")
+        src = ctx.var(w, "from", c.from_, want="output")
+        dst = ctx.var(w, "to", c.to, want="input")
         if src.type != dst.type and {src.type, dst.type} != {"Integer", "Enumeration"}:
             raise ctx.error(w, None, f"type mismatch: {src.key} is {src.type}, {dst.key} is {dst.type}")
-        if dst.key in driven:
-            raise ctx.error(w, f"to = {c.to!r}", f"{dst.key} is already driven by {driven[dst.key]}")
-        driven[dst.key] = f"the connection from {src.key}"
-        factor, offset = c.factor, c.offset
-        if c.convert and src.unit and dst.unit and src.unit != dst.unit:
-            a, b = unit_defs[src.fmu].get(src.unit), unit_defs[dst.fmu].get(dst.unit)
-            ends = f"{src.key} [{src.unit}] -> {dst.key} [{dst.unit}]"
-            if a is None or b is None:
-                missing = src if a is None else dst
-                raise ctx.error(w, None, f"cannot convert {ends}: {fmus[missing.fmu].path.name} does not define "
-                                         f"unit {missing.unit!r} (convert = false connects the values as they are)")
-            if a[0] != b[0]:
-                raise ctx.error(w, None, f"units differ: {ends} have different base units "
-                                         "(convert = false connects the values as they are)")
-            # base value = f u + o at each end: y = (f_s x + o_s - o_d) / f_d
-            cf, co = a[1] / b[1], (a[2] - b[2]) / b[1]
-            factor, offset = cf * factor, cf * offset + co
-        if src.type != "Real" and (factor, offset) != (1.0, 0.0):
+        ctx.var(w, "to", c.to, drive=f"the connection from {src.key}")
+        conv = _conversion(c, src, dst, fmus)
+        if isinstance(conv, str):
+            raise ctx.error(w, None, conv)
+        if src.type != "Real" and conv != (1.0, 0.0):
             raise ctx.error(w, "factor", f"{src.key} is {src.type}; only Real connections scale")
-        connections.append(Connection(src, dst, factor, offset))
+        connections.append(Connection(src, dst, *conv))
 
-    # [signal.*]
-    sigs: dict[str, SignalConfig] = {}
-    for name, sig in doc.signal.items():
-        w = f"[signal.{name}]"
-        targets = []
-        for j, ref in enumerate(sig.to):
-            var = lookup(w, f"to[{j}]", ref)
-            if var.causality != "input":
-                raise ctx.error(w, f"to[{j}] = {ref!r}", f"{var.key} is {_article(var.causality)}, not an input")
-            if var.type != "Real":
-                raise ctx.error(w, f"to[{j}] = {ref!r}", f"type mismatch: {var.key} is {var.type}; signals are Real")
-            if var.key in driven:
-                raise ctx.error(w, f"to[{j}] = {ref!r}", f"{var.key} is already driven by {driven[var.key]}")
-            driven[var.key] = f"signal {name!r}"
-            targets.append(var)
-        sigs[name] = SignalConfig(name, sig.kind, sig, tuple(targets))
+    sigs = {name: SignalConfig(name, sig.kind, sig, tuple(
+        ctx.var(f"[signal.{name}]", f"to[{j}]", ref, want="input", types=("Real",), drive=f"signal {name!r}")
+        for j, ref in enumerate(sig.to))) for name, sig in doc.signal.items()}
     problem = _signals.resolve_sums({n: s.signal for n, s in sigs.items()})
     if problem:
-        name, key, message = problem
-        raise ctx.error(f"[signal.{name}]", key, message)
+        raise ctx.error(f"[signal.{problem[0]}]", problem[1], problem[2])
 
-    # [[event]]
     events = []
     for i, e in enumerate(doc.event):
         w = f"[[event]] #{i + 1}"
-        if not start <= e.time <= stop:
-            raise ctx.error(w, "time", f"{e.time!r} is outside [start_time, stop_time] = [{start!r}, {stop!r}]")
+        if not ex.start_time <= e.time <= ex.stop_time:
+            raise ctx.error(w, "time", f"{e.time!r} is outside [start_time, stop_time] = "
+                                       f"[{ex.start_time!r}, {ex.stop_time!r}]")
         sets = {}
         for ref, value in e.set.items():
-            key = f"set.{ref}"
-            var = lookup(w, "set", ref)
-            if var.causality == "input":
-                if var.key in driven:
-                    raise ctx.error(w, key, f"{var.key} is driven by {driven[var.key]}; an event cannot set it")
-            elif var.causality == "parameter":
-                if var.variability != "tunable":
-                    raise ctx.error(w, key, f"{var.key} is a {var.variability} parameter; "
-                                            "only tunable parameters change during a run")
-            else:
+            key, var = f"set.{ref}", ctx.var(w, "set", ref)
+            if var.causality == "input" and var.key in ctx.driven:
+                raise ctx.error(w, key, f"{var.key} is driven by {ctx.driven[var.key]}; an event cannot set it")
+            if var.causality == "parameter" and var.variability != "tunable":
+                raise ctx.error(w, key, f"{var.key} is a {var.variability} parameter; "
+                                        "only tunable parameters change during a run")
+            if var.causality not in ("input", "parameter"):
                 raise ctx.error(w, key, f"{var.key} is {_article(var.causality)}; "
                                         "events set inputs and tunable parameters")
             sets[var.key] = (var, _value_for(ctx, w, key, var, value))
         events.append(Event(e.time, sets))
     events.sort(key=lambda ev: ev.time)  # stable: same-time events keep file order
 
-    # [output]
-    out = doc.output
-    w = "[output]"
-    directory = None
-    if out.directory is not None:
-        directory = Path(out.directory)
-        if not directory.is_absolute():
-            directory = Path(os.path.normpath(base / directory))
+    out, w = doc.output, "[output]"
+    directory = None if out.directory is None else Path(os.path.normpath(base / out.directory))
     if out.interval is not None:
-        n = out.interval / h
+        n = out.interval / ex.step_size
         if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
-            raise ctx.error(w, "interval", f"{out.interval!r} s must be a whole multiple of step_size ({h!r} s)")
-    if out.variables is not None:
+            raise ctx.error(w, "interval", f"{out.interval!r} s must be a whole multiple of step_size "
+                                           f"({ex.step_size!r} s)")
+    if out.variables is None:
+        names = [v.key for f in fmus.values() for v in f.variables.values()
+                 if v.causality == "output" and v.type != "String"] + [f"signal.{s}" for s in sigs]
+    else:
         names = []
         for j, ref in enumerate(out.variables):
-            if ref.startswith("signal."):
-                if ref[7:] not in sigs:
-                    raise ctx.error(w, f"variables[{j}] = {ref!r}",
-                                    f"no signal named {ref[7:]!r}{suggest(ref[7:], sigs)}")
-            else:
-                var = lookup(w, f"variables[{j}]", ref)
-                if var.type == "String":
-                    raise ctx.error(w, f"variables[{j}] = {ref!r}", f"{var.key} is a String; only numbers are recorded")
+            key = f"variables[{j}] = {ref!r}"
+            if ref.startswith("signal.") and ref[7:] not in sigs:
+                raise ctx.error(w, key, f"no signal named {ref[7:]!r}{suggest(ref[7:], sigs)}")
+            if not ref.startswith("signal."):
+                ctx.var(w, f"variables[{j}]", ref, types=_NUMBERS)
             if ref in names:
-                raise ctx.error(w, f"variables[{j}] = {ref!r}", "listed twice")
+                raise ctx.error(w, key, "listed twice")
             names.append(ref)
-    else:
-        names = [v.key for f in fmus.values() for v in f.variables.values()
-                 if v.causality == "output" and v.type != "String"]
-        names += [f"signal.{s}" for s in sigs]
-    display = _display_units(ctx, out.display_units, fmus, unit_defs)
 
-    # [[check]]
     checks = []
     for i, c in enumerate(doc.check):
         w = f"[[check]] #{i + 1}"
-        var = lookup(w, "variable", c.variable)
-        if var.type == "String":
-            raise ctx.error(w, "variable", f"{var.key} is a String")
+        var = ctx.var(w, "variable", c.variable, types=_NUMBERS)
         chk = CheckConfig(c.kind, c.name or f"{c.kind}:{var.key}", var.key, tolerance=c.tolerance)
         if c.kind == "envelope":
             if c.signal not in sigs:
@@ -790,30 +747,27 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
                 chk.preset = _LEGACY_ENVELOPE
                 print(f"{path.name}: {w}: no bounds; taking preset = {_LEGACY_ENVELOPE!r} (the former default); "
                       "state it, or give lower and upper", file=sys.stderr)
-            preset = ENVELOPES.get(chk.preset, {})
-            for side in ("lower", "upper"):
-                spec = getattr(c, side)
-                if spec is None:
-                    spec = getattr(validate(_Bound, {side: preset[side]}, f"cosim.presets {chk.preset}",
-                                            ScenarioError), side)
-                setattr(chk, side, LTI.from_spec(spec))
+            preset = validate(_Bound, ENVELOPES.get(chk.preset, {}), f"cosim.presets {chk.preset}", ScenarioError)
+            chk.lower, chk.upper = (LTI.from_spec(getattr(c, s) or getattr(preset, s)) for s in ("lower", "upper"))
         else:
             chk.min, chk.max = c.min, c.max
-            chk.t_start = c.t_start if c.t_start is not None else start
+            chk.t_start = c.t_start if c.t_start is not None else ex.start_time
         if var.key not in names:
             names.append(var.key)  # a checked variable is always recorded
         checks.append(chk)
 
-    output = OutputConfig(directory, tuple(names), out.plot, out.csv, out.interval, display)
+    output = OutputConfig(directory, tuple(names), out.plot, out.csv, out.interval,
+                          _display_units(ctx, out.display_units, fmus))
     return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw)
 
 
 class _Bound(Table):
+    source: str = ""
     lower: TF | None = None
     upper: TF | None = None
 
 
-def _display_units(ctx, table: dict, fmus: dict, unit_defs: dict) -> dict[str, tuple[str, float]]:
+def _display_units(ctx, table: dict, fmus: dict) -> dict[str, tuple[str, float]]:
     """unit -> (display unit, factor) from [output] display_units."""
     used = {v.unit for f in fmus.values() for v in f.variables.values() if v.unit}
     out = {}

@@ -234,8 +234,8 @@ class Sum(_Signal):
 
     what = "a sum signal"
     kind: Literal["sum"]
-    terms: Annotated[list[Annotated[Union[Annotated[str, Tag("name")], Annotated[SIGNAL, Tag("table")]],  # noqa: UP007
-                                    Discriminator(lambda v: "name" if isinstance(v, str) else "table")]],
+    terms: Annotated[list[Annotated[Union[Annotated[str, Tag("<name>")], Annotated[SIGNAL, Tag("<table>")]],  # noqa: UP007
+                                    Discriminator(lambda v: "<name>" if isinstance(v, str) else "<table>")]],
                      Field(min_length=1)]
     weights: list[Finite] | None = None
     _parts: tuple = PrivateAttr(default=None)

@@ -77,7 +77,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from model.validation import Count, Finite, Table, fail, read_toml, validate
+from model.validation import Count, Finite, Table, fail, read_toml, shaped, validate
 
 __all__ = ["SweepError", "Dimension", "Run", "SweepSpec", "load_sweep", "parse_sweep"]
 
@@ -212,69 +212,92 @@ def run_id(index: int, overrides: dict) -> str:
     return f"{index:05d}-{digest}"
 
 
-class _Dimension(Table):
+class _Dim(Table):
+    """Keys of every dimension; the three shapes below add theirs."""
+
     target: str | None = None
     targets: list[str] | None = None
-    values: Annotated[list[Any], Field(min_length=1)] | None = None
-    range: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = None
-    levels: Count | None = None
-    spacing: Literal["linear", "log"] = "linear"
-    sample: bool = False
     label: str | None = None
     unit: str = ""
 
     @model_validator(mode="after")
-    def _combination(self):
+    def _targets(self):
         if (self.target is None) == (self.targets is None):
             fail("give exactly one of 'target' or 'targets'")
-        targets = self.targets if self.targets is not None else [self.target]
-        key = "targets" if self.targets is not None else "target"
+        key, targets = ("target", [self.target]) if self.targets is None else ("targets", self.targets)
         if not targets or not all(t.strip() and "." in t for t in targets):
             fail(f"expected dotted override key(s) like 'fmu.plant.parameters.m_L', got {targets!r}", key)
         if len(set(targets)) != len(targets):
             fail("duplicate key", key)
-        if self.values is not None:
-            for k in ("range", "levels"):
-                if getattr(self, k) is not None:
-                    fail("not allowed with 'values'", k)
-            if "spacing" in self.model_fields_set:
-                fail("not allowed with 'values'", "spacing")
-            if self.sample:
-                fail("a 'values' list is a grid; sample over a 'range'", "sample")
-            for j, v in enumerate(self.values):
-                if not isinstance(v, (int, float, str, bool)):
-                    fail(f"{v!r} is not a number, string or boolean", f"values[{j}]")
-                if isinstance(v, float) and not math.isfinite(v):
-                    fail(f"{v!r} is not finite", f"values[{j}]")
-            return self
-        if self.range is None:
-            fail("give 'values' or a 'range'")
+        return self
+
+    def dimension(self, name: str, values=None, bounds=None, spacing="linear") -> Dimension:
+        targets = tuple([self.target] if self.targets is None else self.targets)
+        return Dimension(name, targets, values, bounds, spacing, self.label if self.label is not None else name,
+                         self.unit)
+
+
+class _Values(_Dim):
+    what = "a dimension with values (a grid; sample over a range)"
+    values: Annotated[list[Any], Field(min_length=1)]
+    sample: Literal[False] = False
+
+    @field_validator("values")
+    @classmethod
+    def _plain(cls, values):
+        for v in values:
+            if not isinstance(v, (int, float, str, bool)) or (isinstance(v, float) and not math.isfinite(v)):
+                fail(f"{v!r} is not a finite number, a string or a boolean")
+        return values
+
+    def build(self, name: str) -> Dimension:
+        return self.dimension(name, tuple(self.values))
+
+
+class _Range(_Dim):
+    range: Annotated[list[Finite], Field(min_length=2, max_length=2)]
+    spacing: Literal["linear", "log"] = "linear"
+
+    @model_validator(mode="after")
+    def _ordered(self):
         lo, hi = self.range
         if not lo <= hi:
             fail(f"lo {lo!r} > hi {hi!r}", "range")
         if self.spacing == "log" and lo <= 0.0:
             fail(f"log spacing needs lo > 0, got {lo!r}", "range")
-        if self.sample and self.levels is not None:
-            fail("not allowed with sample = true", "levels")
-        if not self.sample and self.levels is None:
-            fail("missing; a range takes levels = N (an integer >= 1) or sample = true", "levels")
         return self
 
-    def dimension(self, name: str) -> Dimension:
-        targets = tuple(self.targets if self.targets is not None else [self.target])
-        label = self.label if self.label is not None else name
-        if self.values is not None:
-            return Dimension(name, targets, tuple(self.values), None, "linear", label, self.unit)
+
+class _Levels(_Range):
+    what = "a range, unless sample = true"
+    levels: Count
+    sample: Literal[False] = False
+
+    def build(self, name: str) -> Dimension:
         lo, hi = (float(x) for x in self.range)
-        if self.sample:
-            return Dimension(name, targets, None, (lo, hi), self.spacing, label, self.unit)
         if self.levels == 1:
             values = (0.5 * (lo + hi),) if self.spacing == "linear" else (math.sqrt(lo * hi),)
-        elif self.spacing == "log":
-            values = tuple(float(x) for x in np.geomspace(lo, hi, self.levels))
         else:
-            values = tuple(float(x) for x in np.linspace(lo, hi, self.levels))
-        return Dimension(name, targets, values, (lo, hi), self.spacing, label, self.unit)
+            space = np.geomspace if self.spacing == "log" else np.linspace
+            values = tuple(float(x) for x in space(lo, hi, self.levels))
+        return self.dimension(name, values, (lo, hi), self.spacing)
+
+
+class _Sampled(_Range):
+    what = "a sampled range"
+    sample: Literal[True]
+
+    def build(self, name: str) -> Dimension:
+        return self.dimension(name, None, tuple(float(x) for x in self.range), self.spacing)
+
+
+def _shape(table: dict):
+    if "values" in table:
+        return "values"
+    return ("sampled" if table.get("sample") is True else "levels") if "range" in table else None
+
+
+_Dimension = shaped(_shape, "give 'values' or a 'range'", values=_Values, levels=_Levels, sampled=_Sampled)
 
 
 class _Sample(Table):
@@ -333,7 +356,7 @@ def parse_sweep(data: dict, path: Path) -> SweepSpec:
     if doc.name == "":
         raise SweepError(f"{f}: name: must not be empty")
     constants = _flatten(doc.set)
-    dimensions = tuple(t.dimension(n) for n, t in doc.dimension.items())
+    dimensions = tuple(t.build(n) for n, t in doc.dimension.items())
     seen: dict[str, str] = {}
     for d in dimensions:
         for t in d.targets:

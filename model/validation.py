@@ -38,7 +38,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = [
-    "Table", "Finite", "Positive", "NonNegative", "Count", "tagged", "fail", "suggest", "type_name",
+    "Table", "Finite", "Positive", "NonNegative", "Count", "tagged", "shaped", "fail", "suggest", "type_name",
     "validate", "format_error", "read_toml",
 ]
 
@@ -182,17 +182,45 @@ def tagged(*members: type[Table], noun: str, key: str = "kind", default=None, hi
     tags = [m.model_fields[key].annotation.__args__[0] for m in members]
 
     def pick(v):
-        if isinstance(v, dict):
-            return v.get(key, default(v) if default else None)
-        return getattr(v, key, None)
+        tag = v.get(key, default(v) if default else None) if isinstance(v, dict) else getattr(v, key, None)
+        return None if tag is None else f"<{tag}>"
 
-    union = Union[tuple(Annotated[m, Tag(t)] for m, t in zip(members, tags))]  # noqa: UP007
+    union = Union[tuple(Annotated[m, Tag(f"<{t}>")] for m, t in zip(members, tags))]  # noqa: UP007
     error_type = f"tag_{len(_TAGGED)}"  # the context lives here: a dict would make the annotation unhashable
     _TAGGED[error_type] = {"key": key, "noun": noun, "tags": ", ".join(tags), "hint": hint}
     return Annotated[union, Discriminator(pick, custom_error_type=error_type, custom_error_message="bad tag")]
 
 
 _TAGGED: dict[str, dict] = {}
+
+
+def shaped(pick, hint: str, **members: type[Table]):
+    """A union of tables told apart by their shape: ``pick(table)`` returns the name of
+    the member (a key of ``members``) or None, which is an error with message ``hint``.
+
+    Parameters
+    ----------
+    pick : callable
+        ``pick(dict) -> str or None``.
+    hint : str
+        The message when ``pick`` returns None.
+    **members : Table subclasses
+        The members by name; names are shown nowhere (they are not keys of the file).
+
+    Returns
+    -------
+    typing.Annotated
+        The annotation to use for a field.
+    """
+    union = Union[tuple(Annotated[m, Tag(f"<{t}>")] for t, m in members.items())]  # noqa: UP007
+    error_type = f"tag_{len(_TAGGED)}"
+    _TAGGED[error_type] = {"key": None, "hint": hint}
+
+    def tag(v):
+        name = pick(v) if isinstance(v, dict) else None
+        return None if name is None else f"<{name}>"
+
+    return Annotated[union, Discriminator(tag, custom_error_type=error_type, custom_error_message="bad shape")]
 
 
 def _num(x) -> str:
@@ -208,7 +236,7 @@ def _problem(e: dict) -> str:
         ctx = _TAGGED[t]
         if not isinstance(v, dict):
             return f"expected a table, got {got}"
-        tag = v.get(ctx["key"])
+        tag = v.get(ctx["key"]) if ctx["key"] else None
         if tag is None:
             return ctx["hint"] or f"missing (one of {ctx['tags']})"
         return f"unknown {ctx['noun']} {tag!r} (one of {ctx['tags']})"
@@ -254,17 +282,18 @@ def _locate(loc: list, raw: Any, collections: Iterable[str]) -> tuple[str, str]:
     else:
         node, rest = raw, list(loc)
     key = ""
-    for i, part in enumerate(rest):
+    for part in rest:
         if isinstance(part, int):
             key += f"[{part}]"
             node = node[part] if isinstance(node, list) and part < len(node) else None
+        elif isinstance(part, str) and part.startswith("<") and part.endswith(">"):
+            continue  # a union tag (see tagged, shaped): not a key of the file
         elif isinstance(node, dict) and part in node:
             key += f".{part}" if key else str(part)
             node = node[part]
-        elif i == len(rest) - 1 or not isinstance(node, dict):
+        else:
             key += f".{part}" if key else str(part)
             node = None
-        # else: a union tag pydantic adds to the location; not a key of the file
     return header, key
 
 

@@ -125,7 +125,7 @@ seed = 1
         ('[dimension.a]\ntarget = "x.y"\nrange = [2, 1]\nlevels = 2\n',
          "sweep.toml: [dimension.a] range: lo 2.0 > hi 1.0"),
         ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\n',
-         "sweep.toml: [dimension.a] levels: missing; a range takes levels = N"),
+         "sweep.toml: [dimension.a] levels: missing (required for a range, unless sample = true)"),
         ('[dimension.a]\ntarget = "x.y"\nrange = [0, 1]\nsample = true\n',
          "sweep.toml: sample: missing; dimensions with sample = true need"),
         ('[dimension.a]\ntarget = "x.y"\nvalues = [1]\nstep = 2\n', "sweep.toml: [dimension.a] step: unknown key"),
