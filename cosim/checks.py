@@ -69,8 +69,19 @@ class LTI:
         return cls(*Corner(form="corner", gain=gain, zeros=list(zeros), poles=list(poles), n_int=n_int).zpk())
 
     @classmethod
-    def from_tf(cls, num, den):
-        """Polynomial coefficients in s, highest power first."""
+    def from_tf(cls, num, den) -> LTI:
+        """num(s)/den(s).
+
+        Parameters
+        ----------
+        num, den : sequence of float
+            Polynomial coefficients in s, highest power first.
+
+        Returns
+        -------
+        LTI
+            The transfer function.
+        """
         from scipy import signal
 
         z, p, k = signal.tf2zpk(np.asarray(num, float), np.asarray(den, float))

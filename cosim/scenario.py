@@ -328,7 +328,18 @@ _NAME_TABLES = ("parameters", "start", "set")
 
 
 def parse_override(text: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` with VALUE a TOML value (a bare word falls back to a string)."""
+    """Parse a ``--set`` argument.
+
+    Parameters
+    ----------
+    text : str
+        ``KEY=VALUE`` with VALUE a TOML value (a bare word falls back to a string).
+
+    Returns
+    -------
+    tuple
+        (key, value). Raises ScenarioError without ``=``.
+    """
     key, sep, value = text.partition("=")
     key = key.strip()
     if not sep or not key:
@@ -345,6 +356,22 @@ def apply_override(raw: dict, key: str, value: Any, label: str = "override") -> 
     Array-of-tables entries take an integer index (``event.0.time``); an index equal
     to the length appends a new table. After ``parameters.``, ``start.`` or ``set.``
     the rest of the key is one name (``event.0.set.plant.F_ext``).
+
+    Parameters
+    ----------
+    raw : dict
+        The scenario's TOML data, changed in place.
+    key : str
+        The dotted key.
+    value : Any
+        The value to set.
+    label : str
+        Prefix of error messages.
+
+    Returns
+    -------
+    None
+        Raises ScenarioError (one line) for a key that does not fit the data.
     """
     parts = key.split(".")
     if not all(parts):

@@ -15,6 +15,7 @@ the table of ``cosim/README.md``. The scenario loader needs no change.
 from __future__ import annotations
 
 import csv
+import graphlib
 import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -22,7 +23,7 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import Discriminator, Field, PrivateAttr, Tag, ValidationInfo, field_validator, model_validator
 
-from model.validation import Finite, Positive, Table, fail, tagged, validate
+from model.validation import Finite, Positive, Table, fail, suggest, tagged, validate
 
 __all__ = ["EPS", "SignalError", "Constant", "Step", "Square", "Ramp", "Sine", "TableSignal", "Sum", "SIGNAL",
            "KINDS", "make_signal", "resolve_sums"]
@@ -46,16 +47,8 @@ class _Signal(Table):
     def _one_or_many(cls, v):
         return [v] if isinstance(v, str) else v
 
-
-class Constant(_Signal):
-    """r(t) = value (also before t_start: there is none)."""
-
-    what = "a constant signal"
-    kind: Literal["constant"]
-    value: Finite
-
-    def values(self, t):
-        """Signal values at the times ``t`` [s].
+    def values(self, t) -> np.ndarray:
+        """Signal values at the times ``t``.
 
         Parameters
         ----------
@@ -65,8 +58,19 @@ class Constant(_Signal):
         Returns
         -------
         numpy.ndarray
-            Values, shape of ``t``.
+            Values in the unit of the inputs it drives, shape of ``t``.
         """
+        return self._values(np.asarray(t, dtype=float))
+
+
+class Constant(_Signal):
+    """r(t) = value (also before t_start: there is none)."""
+
+    what = "a constant signal"
+    kind: Literal["constant"]
+    value: Finite
+
+    def _values(self, t):
         return np.full(np.shape(t), self.value, dtype=float)
 
 
@@ -79,9 +83,7 @@ class Step(_Signal):
     t_start: Finite = 0.0
     offset: Finite = 0.0
 
-    def values(self, t):
-        """Signal values at the times ``t`` [s] (see ``Constant.values``)."""
-        t = np.asarray(t, dtype=float)
+    def _values(self, t):
         return self.offset + np.where(t >= self.t_start - EPS, self.amplitude, 0.0)
 
 
@@ -97,9 +99,7 @@ class Square(_Signal):
     offset: Finite = 0.0
     duty: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.5
 
-    def values(self, t):
-        """Signal values at the times ``t`` [s] (see ``Constant.values``)."""
-        t = np.asarray(t, dtype=float)
+    def _values(self, t):
         tau = t - self.t_start + EPS
         # phase in periods; floor keeps the high phase first in every period
         frac = tau / self.period - np.floor(tau / self.period)
@@ -123,9 +123,7 @@ class Ramp(_Signal):
             fail(f"must be > t_start ({self.t_start!r}), got {self.t_end!r}", "t_end")
         return self
 
-    def values(self, t):
-        """Signal values at the times ``t`` [s] (see ``Constant.values``)."""
-        t = np.asarray(t, dtype=float)
+    def _values(self, t):
         s = np.clip((t - self.t_start) / (self.t_end - self.t_start), 0.0, 1.0)
         return self.start_value + s * (self.end_value - self.start_value)
 
@@ -142,9 +140,7 @@ class Sine(_Signal):
     offset: Finite = 0.0
     t_start: Finite = 0.0
 
-    def values(self, t):
-        """Signal values at the times ``t`` [s] (see ``Constant.values``)."""
-        t = np.asarray(t, dtype=float)
+    def _values(self, t):
         on = t >= self.t_start - EPS
         s = self.amplitude * np.sin(2.0 * np.pi * self.frequency * (t - self.t_start) + self.phase)
         return self.offset + np.where(on, s, 0.0)
@@ -218,9 +214,7 @@ class TableSignal(_Signal):
         self._time, self._data = np.array(tt), np.array(vv)
         return self
 
-    def values(self, t):
-        """Signal values at the times ``t`` [s] (see ``Constant.values``)."""
-        t = np.asarray(t, dtype=float)
+    def _values(self, t):
         if self.interpolation == "linear":
             return np.interp(t, self._time, self._data)
         idx = np.searchsorted(self._time, t + EPS, side="right") - 1
@@ -251,8 +245,7 @@ class Sum(_Signal):
             self._parts = tuple(self.terms)
         return self
 
-    def values(self, t):
-        """Signal values at the times ``t`` [s] (see ``Constant.values``)."""
+    def _values(self, t):
         if self._parts is None:
             raise RuntimeError("a sum naming other signals is resolved by resolve_sums first")
         weights = self.weights or [1.0] * len(self._parts)
@@ -309,33 +302,20 @@ def resolve_sums(signals: dict[str, Any]) -> tuple[str, str, str] | None:
         None when resolved, else (signal name, key, problem) for an unknown name or a
         cycle.
     """
-    from model.validation import suggest
-
-    state: dict[str, str] = {}
-
-    def visit(name, sig):
-        if not isinstance(sig, Sum) or sig._parts is not None:
-            return None
-        state[name] = "busy"
-        parts = []
-        for j, term in enumerate(sig.terms):
-            if isinstance(term, str):
-                if term not in signals:
-                    return name, f"terms[{j}] = {term!r}", f"no signal named {term!r}{suggest(term, signals)}"
-                if state.get(term) == "busy":
-                    return name, f"terms[{j}] = {term!r}", f"{term!r} depends on {name!r} (a cycle)"
-                problem = visit(term, signals[term])
-                if problem:
-                    return problem
-                parts.append(signals[term])
-            else:
-                parts.append(term)
-        sig._parts = tuple(parts)
-        state[name] = "done"
-        return None
-
+    graph = {}
     for name, sig in signals.items():
-        problem = visit(name, sig)
-        if problem:
-            return problem
+        names = [t for t in sig.terms if isinstance(t, str)] if isinstance(sig, Sum) else []
+        for j, term in enumerate(sig.terms if names else ()):
+            if isinstance(term, str) and term not in signals:
+                return name, f"terms[{j}] = {term!r}", f"no signal named {term!r}{suggest(term, signals)}"
+        graph[name] = names
+    try:
+        order = list(graphlib.TopologicalSorter(graph).static_order())
+    except graphlib.CycleError as e:
+        cycle = e.args[1]  # [a, b, ..., a]: a depends on b ...
+        return cycle[-1], "terms", f"a cycle: {' -> '.join(reversed(cycle))}"
+    for name in order:
+        sig = signals[name]
+        if isinstance(sig, Sum):
+            sig._parts = tuple(signals[t] if isinstance(t, str) else t for t in sig.terms)
     return None

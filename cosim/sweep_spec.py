@@ -111,7 +111,18 @@ class Dimension:
         return self.values is None
 
     def scale(self, unit_values: np.ndarray) -> np.ndarray:
-        """Map points in [0, 1) to the range (linear or log-uniform)."""
+        """Map points in [0, 1) to the range (linear or log-uniform).
+
+        Parameters
+        ----------
+        unit_values : numpy.ndarray
+            Points in [0, 1).
+
+        Returns
+        -------
+        numpy.ndarray
+            The points in the dimension's range (its unit), same shape.
+        """
         lo, hi = self.bounds
         if self.spacing == "log":
             return np.exp(np.log(lo) + unit_values * (np.log(hi) - np.log(lo)))
@@ -155,11 +166,29 @@ class SweepSpec:
         return tuple(d for d in self.dimensions if d.sampled)
 
     def n_runs(self) -> int:
+        """Number of runs.
+
+        Returns
+        -------
+        int
+            |G| x n with sampled dimensions, else |G|.
+        """
         n_grid = math.prod(len(d.values) for d in self.grid_dimensions)
         return n_grid * (self.n_samples if self.sampled_dimensions else 1)
 
     def design(self, n_points: int) -> np.ndarray:
-        """The unit-cube design over the sampled dimensions, shape (n_points, len(S))."""
+        """The unit-cube design over the sampled dimensions.
+
+        Parameters
+        ----------
+        n_points : int
+            Number of points.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (n_points, number of sampled dimensions), values in [0, 1).
+        """
         d = len(self.sampled_dimensions)
         if self.method == "lhs":
             from scipy.stats import qmc
@@ -172,7 +201,13 @@ class SweepSpec:
         return np.random.default_rng(self.seed).random((n_points, d))
 
     def runs(self) -> list[Run]:
-        """All runs, in index order (grid combination major, sample point minor)."""
+        """All runs, in index order (grid combination major, sample point minor).
+
+        Returns
+        -------
+        list of Run
+            The runs with their ids, values and overrides.
+        """
         grid = self.grid_dimensions
         sampled = self.sampled_dimensions
         combos = list(itertools.product(*(d.values for d in grid)))
@@ -203,11 +238,36 @@ class SweepSpec:
 
 
 def canonical_json(obj) -> str:
-    """JSON with sorted keys and repr-exact floats: the basis of ids and resume checks."""
+    """JSON with sorted keys and repr-exact floats: the basis of ids and resume checks.
+
+    Parameters
+    ----------
+    obj : Any
+        JSON-serializable data (finite numbers only).
+
+    Returns
+    -------
+    str
+        The canonical text.
+    """
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def run_id(index: int, overrides: dict) -> str:
+    """The id of a run: ``f"{index:05d}-{digest}"``.
+
+    Parameters
+    ----------
+    index : int
+        The run's index.
+    overrides : dict
+        Its overrides (the digest is the first 8 hex digits of their canonical JSON's SHA-256).
+
+    Returns
+    -------
+    str
+        The run id.
+    """
     digest = hashlib.sha256(canonical_json(overrides).encode()).hexdigest()[:8]
     return f"{index:05d}-{digest}"
 

@@ -23,7 +23,6 @@ the bottom one, ``model``. Nothing here knows the EHA; it depends on pydantic on
 from __future__ import annotations
 
 import difflib
-import math
 import sys
 from collections.abc import Iterable
 from pathlib import Path
@@ -389,7 +388,3 @@ def read_toml(path: Path, what: str, error: type[Exception]) -> dict:
     except tomllib.TOMLDecodeError as e:
         raise error(f"{path.name}: invalid TOML: {e}") from None
 
-
-def is_finite_number(v: Any) -> bool:
-    """True for an int or float (not a bool) that is finite."""
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)

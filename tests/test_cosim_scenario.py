@@ -383,7 +383,6 @@ to = ["g.u"]
     msg = _err(tmp_path, fmus, text.replace('"wave", {', '"wav", {'))
     assert msg == "scenario.toml: [signal.total] terms[1] = 'wav': no signal named 'wav' (did you mean wave?)"
     cyc = text.replace('kind = "sine"\namplitude = 0.5\nfrequency = 1.0', 'kind = "sum"\nterms = ["total"]')
-    assert _err(tmp_path, fmus, cyc) == ("scenario.toml: [signal.total] terms[1] = 'wave': 'wave' depends on 'total' "
-                                         "(a cycle)")
+    assert _err(tmp_path, fmus, cyc) == "scenario.toml: [signal.total] terms: a cycle: total -> wave -> total"
     msg = _err(tmp_path, fmus, text.replace("weights = [1.0, -1.0, 0.5]", "weights = [1.0]"))
     assert msg == "scenario.toml: [signal.total] weights: expected 3 weights (one per term), got 1"
