@@ -279,8 +279,8 @@ class _Envelope(Table):
     @model_validator(mode="after")
     def _bounds(self):
         if self.preset is not None and self.preset not in ENVELOPES:
-            fail(f"no envelope preset {self.preset!r}{suggest(self.preset, ENVELOPES)} "
-                 f"(presets: {', '.join(ENVELOPES)})", "preset")
+            hint = suggest(self.preset, ENVELOPES) or f" (presets: {', '.join(ENVELOPES)})"
+            fail(f"no envelope preset {self.preset!r}{hint}", "preset")
         if self.preset is None and (self.lower is None) != (self.upper is None):
             fail(f"an envelope needs lower and upper bounds, or a preset ({', '.join(ENVELOPES)})",
                  "upper" if self.lower is not None else "lower")

@@ -122,8 +122,7 @@ class Table(BaseModel):
     messages about unknown and missing keys.
     """
 
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, populate_by_name=True,
-                              arbitrary_types_allowed=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, populate_by_name=True)
     what: ClassVar[str] = ""
 
     @classmethod
@@ -255,8 +254,9 @@ def _problem(e: dict) -> str:
     if t == "literal_error":
         return f"must be {ctx['expected']}, got {v!r}"
     if t == "too_short":
-        return "expected a non-empty array" if ctx.get("min_length") == 1 else \
-            f"expected at least {ctx.get('min_length')} entries, got {len(v)}"
+        if ctx.get("min_length") == 1:
+            return "expected a non-empty table" if isinstance(v, dict) else "expected a non-empty array"
+        return f"expected at least {ctx.get('min_length')} entries, got {len(v)}"
     if t == "too_long":
         return f"expected at most {ctx.get('max_length')} entries, got {len(v)}"
     if t == "missing":

@@ -117,6 +117,8 @@ def test_events_and_checks_are_validated(tmp_path, fmus):
     msg = _err(tmp_path, fmus,
                BASE + '\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "reff"\npreset = "qft_eq25"\n')
     assert "[[check]] #1 signal = 'reff': no signal named 'reff' (did you mean ref?)" in msg
+    msg = _err(tmp_path, fmus, BASE + "\n[[event]]\ntime = 0.5\nset = {}\n")
+    assert msg == "scenario.toml: [[event]] #1 set: expected a non-empty table"
     msg = _err(tmp_path, fmus, BASE + '\n[[check]]\nkind = "envelop"\nvariable = "lag.y"\n')
     assert "[[check]] #1 kind: unknown check kind 'envelop'" in msg
 
