@@ -1,0 +1,372 @@
+/* EHA plant of the native EHA.fmu: a port of model/plant.py, operation for operation.
+ * C99, libc/libm only. The Python plant is the definition; tests/native/test_plant_diff.py
+ * runs both on seeded random cases and fails on any drift.
+ *
+ * States x_p, v_p, p_a, p_b, omega_m; discrete states: the V2 side joined to the
+ * auxiliary circuit and, for the ratio makeup law, the motion direction. Classical RK4
+ * on sub-steps of at most SUBSTEP_FRACTION / fastest_rate (or h_max); a mode change
+ * inside a sub-step is located by regula falsi (Illinois) and the sub-step split there;
+ * negative chamber pressures are clamped at 0 and flagged (cavitation). */
+#include <math.h>
+#include <string.h>
+
+#define MODEL_DATA_PLANT_RULES
+#include "model.h"
+
+typedef struct {
+    /* parameters, applied at fmi2ExitInitializationMode */
+    double V_d, tau_m, K_m, A_a, alpha, C, m_rod, m_L, f, k, K_a, K_b, p_c, g, u_max, p_hys, x_p0, h_max;
+    int ratio; /* makeup law: 1 ratio (Eq 11), 0 charge */
+    int side;  /* EHA_SIDE_A or EHA_SIDE_B */
+    int extending;
+    int cavitation;          /* a pressure was clamped during the last step */
+    double cavitation_count; /* sub-steps clamped since the start */
+    double t;
+    double y[5];             /* x_p, v_p, p_a, p_b, omega_m */
+    /* inputs held over the current step */
+    double K_i, F_ext;
+} Plant;
+
+size_t model_state_size(void) { return sizeof(Plant); }
+
+static void load_parameters(Plant *p, const double *v)
+{
+    p->V_d = v[VR_V_d]; p->tau_m = v[VR_tau_m]; p->K_m = v[VR_K_m]; p->A_a = v[VR_A_a];
+    p->alpha = v[VR_alpha]; p->C = v[VR_C]; p->m_rod = v[VR_m_rod]; p->m_L = v[VR_m_L];
+    p->f = v[VR_f]; p->k = v[VR_k]; p->K_a = v[VR_K_a]; p->K_b = v[VR_K_b]; p->p_c = v[VR_p_c];
+    p->g = v[VR_g]; p->u_max = v[VR_u_max]; p->p_hys = v[VR_p_hys]; p->x_p0 = v[VR_x_p0];
+    p->h_max = v[VR_h_max];
+    p->ratio = (int)v[VR_makeup] == EHA_MAKEUP_RATIO;
+}
+
+/* The first parameter that breaks its rule (model.params), or -1. */
+static int bad_parameter(const double *v)
+{
+    for (int i = 0; i < EHA_N_RULES; i++) {
+        double x = v[EHA_RULES[i].vr];
+        int r = EHA_RULES[i].rule;
+        if (!isfinite(x)) return i;
+        if (r == EHA_RULE_POSITIVE && !(x > 0.0)) return i;
+        if (r == EHA_RULE_NON_NEGATIVE && !(x >= 0.0)) return i;
+        if (r == EHA_RULE_UNIT_INTERVAL && !(x > 0.0 && x <= 1.0)) return i;
+    }
+    return -1;
+}
+
+static const char *rule_text(int rule)
+{
+    switch (rule) {
+    case EHA_RULE_POSITIVE: return "must be > 0";
+    case EHA_RULE_NON_NEGATIVE: return "must be >= 0";
+    case EHA_RULE_UNIT_INTERVAL: return "must be in (0, 1]";
+    default: return "must be finite";
+    }
+}
+
+/* model.plant.equilibrium */
+static void equilibrium(Plant *p, double K_i, double F_ext)
+{
+    double x0 = p->x_p0, M = p->m_rod + p->m_L, pa, pb;
+    double p_L = (p->k * x0 - M * p->g - F_ext) / p->A_a;
+    if (p_L >= 0.0) {
+        p->side = EHA_SIDE_B;
+        pb = p->p_c;
+        pa = p_L + p->alpha * pb;
+    } else {
+        p->side = EHA_SIDE_A;
+        pa = p->p_c;
+        pb = (pa - p_L) / p->alpha;
+    }
+    p->y[0] = x0;
+    p->y[1] = 0.0;
+    p->y[2] = pa;
+    p->y[3] = pb;
+    p->y[4] = K_i * (pa - pb) / p->V_d;
+}
+
+/* model.plant.fastest_rate */
+static double fastest_rate(const Plant *p, double K_i)
+{
+    double M = p->m_rod + p->m_L;
+    double w_h = sqrt((1.0 + pow(p->alpha, 2.0)) * pow(p->A_a, 2.0) / (M * p->C));
+    double relax = ((p->K_a > p->K_b ? p->K_a : p->K_b) + 2.0 * K_i) / p->C;
+    return w_h + relax + p->f / M + p->tau_m;
+}
+
+/* EHAPlant.substep */
+static double substep_length(const Plant *p, double K_i)
+{
+    double autoh = EHA_SUBSTEP_FRACTION / fastest_rate(p, K_i);
+    return p->h_max > 0.0 ? (p->h_max < autoh ? p->h_max : autoh) : autoh;
+}
+
+/* EHAPlant._rk4: the affine right-hand side with the mode fixed. */
+static void rk4(const Plant *p, const double y[5], double h, double u_sat, int side, int extending, double out[5])
+{
+    const double K_i = p->K_i;
+    const double V_d = p->V_d, A_a = p->A_a, alpha = p->alpha, Cinv = 1.0 / p->C;
+    const double aA = alpha * A_a;
+    const double M = p->m_rod + p->m_L;
+    const double Minv = 1.0 / M;
+    const double f = p->f, k = p->k;
+    const double F0 = M * p->g + p->F_ext;
+    const double tau = p->tau_m, wu = p->K_m * u_sat;
+    const int mode_ratio = p->ratio && extending;
+    const int on_b = side == EHA_SIDE_B;
+    const double K_low = on_b ? p->K_b : p->K_a;
+    const double p_c = p->p_c;
+    const double beta = 1.0 - alpha;
+    double d[4][5];
+    double s[5];
+
+    for (int stage = 0; stage < 4; stage++) {
+        double x, v, pa, pb, w, Q_p, Q_l, Q_ac, Q_bc;
+        if (stage == 0) {
+            for (int i = 0; i < 5; i++) s[i] = y[i];
+        } else {
+            double c = stage == 3 ? h : 0.5 * h;
+            for (int i = 0; i < 5; i++) s[i] = y[i] + c * d[stage - 1][i];
+        }
+        x = s[0]; v = s[1]; pa = s[2]; pb = s[3]; w = s[4];
+        Q_p = V_d * w;
+        Q_l = K_i * (pa - pb);
+        if (mode_ratio) {
+            if (on_b) {
+                Q_ac = 0.0;
+                Q_bc = beta * (Q_p - Q_l);
+            } else {
+                Q_ac = beta * (Q_p - Q_l) / alpha;
+                Q_bc = 0.0;
+            }
+        } else if (on_b) {
+            Q_ac = 0.0;
+            Q_bc = K_low * (p_c - pb);
+        } else {
+            Q_ac = K_low * (p_c - pa);
+            Q_bc = 0.0;
+        }
+        d[stage][0] = v;
+        d[stage][1] = (A_a * pa - aA * pb - f * v + F0 - k * x) * Minv;
+        d[stage][2] = (Q_p + Q_ac - A_a * v - Q_l) * Cinv;
+        d[stage][3] = (-Q_p + Q_bc + aA * v + Q_l) * Cinv;
+        d[stage][4] = tau * (wu - w);
+    }
+    {
+        const double h6 = h / 6.0;
+        for (int i = 0; i < 5; i++)
+            out[i] = y[i] + h6 * (d[0][i] + 2.0 * (d[1][i] + d[2][i]) + d[3][i]);
+    }
+}
+
+/* EHAPlant._event_values: distances to the mode boundaries, > 0 inside the mode. */
+static void event_values(const Plant *p, const double y[5], double *gp, double *gv)
+{
+    double pL = y[2] - p->alpha * y[3];
+    double half = 0.5 * p->p_hys;
+    double thr = p->side == EHA_SIDE_B ? -half : half;
+    *gp = p->side == EHA_SIDE_B ? (pL - thr) : (thr - pL);
+    if (!p->ratio) {
+        *gv = INFINITY;
+        return;
+    }
+    *gv = p->extending ? y[1] : (1e-300 - y[1]);
+}
+
+/* EHAPlant._clamp */
+static void clamp(Plant *p, double y[5])
+{
+    if (y[2] < 0.0 || y[3] < 0.0) {
+        p->cavitation = 1;
+        p->cavitation_count += 1.0;
+        y[2] = 0.0 > y[2] ? 0.0 : y[2]; /* Python's max(pa, 0.0) */
+        y[3] = 0.0 > y[3] ? 0.0 : y[3];
+    }
+}
+
+/* EHAPlant._substep: one RK4 sub-step of length h, split where the mode changes. */
+static void substep(Plant *p, double y[5], double h, double u_sat)
+{
+    double remaining = h;
+    for (int it = 0; it < 16; it++) {
+        double y1[5], yhi[5], ym[5];
+        double gp1, gv1, gp0, gv0, gp, gv, lo, hi, glo, ghi;
+        int use_v, side;
+        rk4(p, y, remaining, u_sat, p->side, p->extending, y1);
+        event_values(p, y1, &gp1, &gv1);
+        if (gp1 > 0.0 && gv1 > 0.0) {
+            memcpy(y, y1, sizeof y1);
+            clamp(p, y);
+            return;
+        }
+        event_values(p, y, &gp0, &gv0);
+        use_v = gv1 <= 0.0 && (gp1 > 0.0 || gv1 / gv0 < gp1 / gp0);
+        lo = 0.0;
+        hi = 1.0;
+        glo = use_v ? gv0 : gp0;
+        ghi = use_v ? gv1 : gp1;
+        memcpy(yhi, y1, sizeof y1);
+        side = 0;
+        for (int k = 0; k < 60; k++) {
+            double theta, gm, a, b;
+            if (hi - lo <= 1e-10) break;
+            theta = ghi != glo ? (lo * ghi - hi * glo) / (ghi - glo) : 0.5 * (lo + hi);
+            if (!(lo < theta && theta < hi)) theta = 0.5 * (lo + hi);
+            rk4(p, y, theta * remaining, u_sat, p->side, p->extending, ym);
+            event_values(p, ym, &a, &b);
+            gm = use_v ? b : a;
+            if (gm > 0.0) {
+                lo = theta;
+                glo = gm;
+                if (side == -1) ghi *= 0.5;
+                side = -1;
+            } else {
+                hi = theta;
+                ghi = gm;
+                memcpy(yhi, ym, sizeof ym);
+                if (side == 1) glo *= 0.5;
+                side = 1;
+            }
+            if (fabs(gm) <= 1e-12 * (fabs(glo) + fabs(ghi))) break;
+        }
+        event_values(p, yhi, &gp, &gv);
+        if (gp <= 0.0) p->side = p->side == EHA_SIDE_B ? EHA_SIDE_A : EHA_SIDE_B;
+        if (gv <= 0.0) p->extending = !p->extending;
+        memcpy(y, yhi, sizeof yhi);
+        remaining *= 1.0 - hi;
+        if (remaining <= 1e-12 * h) {
+            clamp(p, y);
+            return;
+        }
+    }
+    /* Chattering: finish the sub-step in the mode reached. */
+    {
+        double y1[5];
+        rk4(p, y, remaining, u_sat, p->side, p->extending, y1);
+        memcpy(y, y1, sizeof y1);
+        clamp(p, y);
+    }
+}
+
+/* Largest number of sub-steps one communication step may take (a guard against a
+ * step size the host cannot mean; the step is then refused with fmi2Discard). */
+#define MAX_SUBSTEPS 1e8
+
+/* EHAPlant.advance */
+static int advance(Plant *p, double dt, double u)
+{
+    double q = ceil(dt / substep_length(p, p->K_i) - 1e-9);
+    double n = q > 1.0 ? q : 1.0;
+    double h, u_sat;
+    if (!(n <= MAX_SUBSTEPS)) return 0;
+    h = dt / n;
+    u_sat = u > -p->u_max ? u : -p->u_max;
+    u_sat = u_sat < p->u_max ? u_sat : p->u_max;
+    p->cavitation = 0;
+    for (long i = 0; i < (long)n; i++) substep(p, p->y, h, u_sat);
+    p->t += dt;
+    return 1;
+}
+
+/* ------------------------------------------------------------------------------------ */
+/* hooks */
+
+void model_reset(Instance *inst, double *values, void *state)
+{
+    Plant *p = (Plant *)state;
+    (void)inst;
+    memset(p, 0, sizeof *p);
+    load_parameters(p, values);
+    p->K_i = values[VR_K_i];
+    p->F_ext = values[VR_F_ext];
+    equilibrium(p, p->K_i, p->F_ext);
+    p->extending = 1;
+}
+
+fmi2Status model_initialize(Instance *inst, double *values, void *state)
+{
+    Plant *p = (Plant *)state;
+    int bad = bad_parameter(values);
+    if (bad >= 0) {
+        int vr = EHA_RULES[bad].vr;
+        fmu_log(inst, fmi2Error, "fmi2ExitInitializationMode: parameter %s %s, got %.17g",
+                VARS[vr].name, rule_text(EHA_RULES[bad].rule), values[vr]);
+        return fmi2Error;
+    }
+    model_reset(inst, values, state);
+    p->t = 0.0;
+    p->cavitation = 0;
+    p->cavitation_count = 0.0;
+    return fmi2OK;
+}
+
+fmi2Status model_do_step(Instance *inst, double *values, void *state, double t, double h)
+{
+    Plant *p = (Plant *)state;
+    Plant saved = *p;
+    (void)t;
+    p->K_i = values[VR_K_i];
+    p->F_ext = values[VR_F_ext];
+    if (!advance(p, h, values[VR_u])) {
+        *p = saved;
+        fmu_log(inst, fmi2Discard, "fmi2DoStep: a step of %g s would take more than %g RK4 sub-steps; "
+                "take smaller communication steps", h, MAX_SUBSTEPS);
+        return fmi2Discard;
+    }
+    for (int i = 0; i < 5; i++) {
+        if (!isfinite(p->y[i])) {
+            *p = saved;
+            fmu_log(inst, fmi2Discard, "fmi2DoStep: the plant state became non-finite in [%.17g, %.17g]; "
+                    "the state is kept at %.17g", t, t + h, t);
+            return fmi2Discard;
+        }
+    }
+    return fmi2OK;
+}
+
+void model_outputs(Instance *inst, double *values, const void *state, int initialized)
+{
+    const Plant *p = (const Plant *)state;
+    Plant tmp;
+    double K_i = values[VR_K_i], v;
+    (void)inst;
+    if (!initialized) {
+        /* The equilibrium the parameters and inputs set so far give (the start values
+         * while a parameter is invalid). */
+        double start[N_VARS];
+        const double *src = values;
+        if (bad_parameter(values) >= 0) {
+            for (int i = 0; i < N_VARS; i++) start[i] = VARS[i].start;
+            src = start;
+        }
+        memset(&tmp, 0, sizeof tmp);
+        load_parameters(&tmp, src);
+        equilibrium(&tmp, src[VR_K_i], src[VR_F_ext]);
+        tmp.extending = 1;
+        K_i = src[VR_K_i];
+        p = &tmp;
+    }
+    values[VR_x_p] = p->y[0];
+    values[VR_v_p] = p->y[1];
+    values[VR_p_a] = p->y[2];
+    values[VR_p_b] = p->y[3];
+    values[VR_omega_m] = p->y[4];
+    values[VR_p_L] = p->y[2] - p->alpha * p->y[3];
+    values[VR_Q_l] = K_i * (p->y[2] - p->y[3]);
+    values[VR_Q_l_lpm] = values[VR_Q_l] * EHA_M3S_TO_LPM;
+    v = p->y[1] != 0.0 ? p->y[1] : p->y[4];
+    if (p->side == EHA_SIDE_B) values[VR_quadrant] = v >= 0.0 ? 1.0 : 4.0;
+    else values[VR_quadrant] = v >= 0.0 ? 2.0 : 3.0;
+    values[VR_cavitation] = p->cavitation ? 1.0 : 0.0;
+}
+
+int model_state_valid(const double *values, const void *state)
+{
+    const Plant *p = (const Plant *)state;
+    (void)values;
+    if (p->side != EHA_SIDE_A && p->side != EHA_SIDE_B) return 0;
+    if ((p->extending != 0 && p->extending != 1) || (p->ratio != 0 && p->ratio != 1)) return 0;
+    if (p->cavitation != 0 && p->cavitation != 1) return 0;
+    for (int i = 0; i < 5; i++)
+        if (!isfinite(p->y[i])) return 0;
+    return isfinite(p->t) && isfinite(p->K_i) && isfinite(p->F_ext) && isfinite(p->cavitation_count);
+}
