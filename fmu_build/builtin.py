@@ -1,11 +1,14 @@
 """The built-in FMUs by name, built on demand into a cache.
 
-``fmu_path(name)`` turns "EHA", "QFT_N" or "QFT_FTC" into the path of a built
-``.fmu``. The cache lives in ``$EHA_FMU_CACHE`` or ``~/.cache/eha-cosim/fmus/``,
-one folder per source key (a hash of every file that goes into the FMU and of the
-controller design), so a code change rebuilds and old builds stay valid for the
-code they came from. Builds write to a temporary file and rename it into place, so
-two processes building at once are safe.
+``fmu_path(name, backend=...)`` turns "EHA", "QFT_N" or "QFT_FTC" into the path of a
+built ``.fmu``, from one of ``BACKENDS``: "python" (pythonfmu, ``fmu_build.assemble``)
+or "native" (C, ``fmu_build.native``); both give the same modelName, variables,
+value references, units, starts and DefaultExperiment. The cache lives in
+``$EHA_FMU_CACHE`` or ``~/.cache/eha-cosim/fmus/``, one folder per backend and source
+key (a hash of every file that goes into the FMU, the controller design and, for
+native FMUs, the C sources and the compiler), so a code change rebuilds and old
+builds stay valid for the code they came from. Builds write to a temporary file and
+rename it into place, so two processes building at once are safe.
 """
 from __future__ import annotations
 
@@ -14,7 +17,12 @@ from pathlib import Path
 
 from . import assemble
 
+__all__ = ["BACKENDS", "NAMES", "build", "cache_root", "design_config", "fmu_path", "spec"]
+
 NAMES = ("EHA", "QFT_N", "QFT_FTC")
+
+#: The ways to build an FMU: pythonfmu, or native C (no Python on the target).
+BACKENDS = ("python", "native")
 
 #: Default controller parameters of the built-in designs.
 TS_DEFAULT = 1e-3  # [s]
@@ -39,7 +47,20 @@ def design_config(name: str) -> dict:
     }
 
 
-def _spec(name: str):
+def spec(name: str) -> tuple[str, dict | None]:
+    """Kind and design config of the built-in FMU ``name``.
+
+    Parameters
+    ----------
+    name : str
+        "EHA", "QFT_N" or "QFT_FTC".
+
+    Returns
+    -------
+    tuple
+        ("plant", None) or ("controller", design config); ValueError naming the
+        valid names for any other.
+    """
     if name not in NAMES:
         raise ValueError(f"unknown built-in FMU {name!r}; valid names: {', '.join(NAMES)}")
     if name == "EHA":
@@ -47,7 +68,25 @@ def _spec(name: str):
     return "controller", design_config(name)
 
 
+
+def _check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown FMU backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
+
+
 def cache_root(cache_dir=None) -> Path:
+    """The FMU cache folder.
+
+    Parameters
+    ----------
+    cache_dir : path-like, optional
+        Explicit folder; default ``$EHA_FMU_CACHE`` or ``~/.cache/eha-cosim/fmus``.
+
+    Returns
+    -------
+    Path
+        The folder (not created here).
+    """
     if cache_dir is not None:
         return Path(cache_dir)
     env = os.environ.get("EHA_FMU_CACHE")
@@ -56,9 +95,33 @@ def cache_root(cache_dir=None) -> Path:
     return Path.home() / ".cache" / "eha-cosim" / "fmus"
 
 
-def fmu_path(name: str, cache_dir=None) -> Path:
-    """Path of the built-in FMU ``name`` ("EHA", "QFT_N", "QFT_FTC"), building it if needed."""
-    kind, config = _spec(name)
+def fmu_path(name: str, cache_dir=None, backend: str = "python") -> Path:
+    """Path of the built-in FMU ``name``, building it into the cache if needed.
+
+    Parameters
+    ----------
+    name : str
+        "EHA", "QFT_N" or "QFT_FTC".
+    cache_dir : path-like, optional
+        Cache folder (see ``cache_root``).
+    backend : str
+        One of ``BACKENDS``: "python" (pythonfmu) or "native" (C).
+
+    Returns
+    -------
+    Path
+        The cached ``<name>.fmu``.
+    """
+    _check_backend(backend)
+    kind, config = spec(name)
+    if backend == "native":
+        from . import native
+
+        folder = cache_root(cache_dir) / f"native-{native.source_key(name, kind, config)}"
+        path = folder / f"{name}.fmu"
+        if path.is_file():
+            return path
+        return native.build(name, kind, folder, config)
     folder = cache_root(cache_dir) / assemble.source_key(name, config)
     path = folder / f"{name}.fmu"
     if path.is_file():
@@ -66,7 +129,27 @@ def fmu_path(name: str, cache_dir=None) -> Path:
     return assemble.build(name, kind, folder, config)
 
 
-def build(name: str, dest) -> Path:
-    """Build the built-in FMU ``name`` into the folder ``dest`` (no cache)."""
-    kind, config = _spec(name)
+def build(name: str, dest, backend: str = "python") -> Path:
+    """Build the built-in FMU ``name`` into the folder ``dest`` (no cache).
+
+    Parameters
+    ----------
+    name : str
+        "EHA", "QFT_N" or "QFT_FTC".
+    dest : path-like
+        Output folder (created).
+    backend : str
+        One of ``BACKENDS``.
+
+    Returns
+    -------
+    Path
+        ``<dest>/<name>.fmu``.
+    """
+    _check_backend(backend)
+    kind, config = spec(name)
+    if backend == "native":
+        from . import native
+
+        return native.build(name, kind, Path(dest), config)
     return assemble.build(name, kind, Path(dest), config)

@@ -11,6 +11,7 @@
 #include <string.h>
 
 #define MODEL_DATA_PLANT_RULES
+#define MODEL_DATA_VARIABLES
 #include "model.h"
 
 typedef struct {

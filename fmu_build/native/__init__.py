@@ -1,0 +1,39 @@
+"""Native C backend: the plant and the controllers as self-contained FMI 2.0 FMUs.
+
+``build(name, kind, dest, config)`` (or ``build_builtin(name, dest)``) writes an FMU
+whose binary depends on libc and libm only, so any FMI host loads it without Python.
+The C sources live in ``fmu_build/native/c/``: one shared FMI 2.0 layer
+(``fmi2_layer.c``: call-state checks, argument checks, logging, FMU state) and one
+model file each (``eha_plant.c``, a port of ``model/plant.py``; ``qft_controller.c``,
+a port of ``controllers/discrete.py``). ``generate.py`` writes the model description
+and ``model_data.h`` from the interface tables in ``model/`` and ``controllers/``.
+
+Sanitizer variant (ASan + UBSan), for memory-safety runs::
+
+    from fmu_build import native
+    fmu = native.build_builtin("EHA", "build/asan", sanitize=True)
+
+The binary is compiled with ``-fsanitize=address,undefined -fno-sanitize-recover=all``
+(any report aborts the process with a non-zero exit) and needs the ASan runtime loaded
+first in the host process: run the host with ::
+
+    LD_PRELOAD=$(cc -print-file-name=libasan.so) ASAN_OPTIONS=detect_leaks=0 python host.py
+
+(``sanitizer_runtime()`` returns that path). In a Python host keep ``detect_leaks=0``:
+the interpreter's own allocations at exit would be reported as leaks; a C host can
+leave leak detection on. A sanitize build has no ``binaries/win64``.
+"""
+from .builder import (
+    MINGW,
+    NativeBuildError,
+    build,
+    build_builtin,
+    c_sources,
+    compile_library,
+    find_compiler,
+    sanitizer_runtime,
+    source_key,
+)
+
+__all__ = ["MINGW", "NativeBuildError", "build", "build_builtin", "c_sources", "compile_library",
+           "find_compiler", "sanitizer_runtime", "source_key"]
