@@ -1,12 +1,13 @@
-"""Command line of fmu_build.
+"""Command line of fmu_build: build the FMUs, a controller from a design file, and more.
 
-    python -m fmu_build [--out DIR]                      EHA, QFT_N, QFT_FTC and
-                                                         OspSystemStructure.xml (build/fmus/)
-    python -m fmu_build controller DESIGN.toml [--out DIR]   a controller from a design file
-    python -m fmu_build env                              what non-Python hosts need here
-    python -m fmu_build cross-check [--out DIR]          FMI cross-check layout (build/cross-check/)
+    python -m fmu_build [all] [--backend python|native] [--out DIR]
+    python -m fmu_build controller DESIGN.toml [--backend python|native] [--out DIR]
+    python -m fmu_build env
+    python -m fmu_build cross-check [--out DIR]
 
-The design file format is described in ``fmu_build.design_file``.
+Every user mistake (a bad design file, an unwritable output folder, no C compiler for
+``--backend native``) is reported in one line on stderr with exit code 2, without a
+traceback.
 """
 from __future__ import annotations
 
@@ -14,17 +15,73 @@ import argparse
 import sys
 from pathlib import Path
 
+__all__ = ["main"]
 
-def _build_all(out: Path) -> None:
+DEFAULT_OUT = Path("build/fmus")
+
+_EPILOG = """\
+commands:
+  all (default)   EHA.fmu, QFT_N.fmu, QFT_FTC.fmu and OspSystemStructure.xml
+  controller      a controller FMU from a design file (format: fmu_build/design_file.py)
+  env             what a non-Python host needs to load the pythonfmu FMUs here
+  cross-check     the FMI cross-check layout from reference runs (build/cross-check/)
+
+backends:
+  python          pythonfmu FMUs (need a Python 3.11 in the host process)
+  native          C FMUs (libc/libm only; any FMI 2.0 host; win64 DLL too when
+                  x86_64-w64-mingw32-gcc is installed; needs a C compiler here)
+
+examples:
+  python -m fmu_build                                   # pythonfmu FMUs into build/fmus/
+  python -m fmu_build --backend native --out build/native
+  python -m fmu_build controller my_design.toml --backend native
+  python -m fmu_build cross-check --out build/cross-check
+
+exit codes: 0 built; 2 a user error (one line on stderr naming it).
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage block
+        print(f"{self.prog}: error: {message} (see --help)", file=sys.stderr)
+        sys.exit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    from .builtin import BACKENDS
+
+    ap = _Parser(prog="python -m fmu_build", description=__doc__.split("\n")[0],
+                 epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("command", nargs="?", default="all",
+                    choices=["all", "controller", "env", "cross-check"], help="what to build (default: all)")
+    ap.add_argument("design", nargs="?", help="design TOML file (controller only)")
+    ap.add_argument("--backend", choices=BACKENDS, default="python",
+                    help="python (pythonfmu, default) or native (C, no Python on the target)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help=f"output folder (default {DEFAULT_OUT}/, build/cross-check/ for cross-check)")
+    return ap
+
+
+def _out_folder(out: Path) -> Path:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create the output folder {str(out)!r}: {exc.strerror or exc}") from None
+    if not out.is_dir():
+        raise ValueError(f"output folder {str(out)!r} is not a folder")
+    return out
+
+
+def _build_all(out: Path, backend: str) -> None:
     from . import builtin
     from .osp import write_osp_structure
 
     for name in builtin.NAMES:
-        print(builtin.build(name, out))
+        print(builtin.build(name, out, backend=backend))
     print(write_osp_structure(out))
 
 
-def _build_controller(design: str, out: Path) -> None:
+def _build_controller(design: str, out: Path, backend: str) -> None:
     from . import assemble, builtin
     from .design_file import DesignError, load_design
 
@@ -39,16 +96,31 @@ def _build_controller(design: str, out: Path) -> None:
                          u_max=config["u_max"], discrete=config["Ts_fixed"])
     except (ValueError, ZeroDivisionError) as exc:
         raise DesignError(f"{design}: {exc}") from None
-    print(assemble.build(name, "controller", out, config))
+    if backend == "native":
+        from . import native
+
+        print(native.build(name, "controller", out, config))
+    else:
+        print(assemble.build(name, "controller", out, config))
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m fmu_build", description=__doc__.split("\n")[0])
-    ap.add_argument("command", nargs="?", default="all",
-                    choices=["all", "controller", "env", "cross-check"])
-    ap.add_argument("design", nargs="?", help="design TOML file (controller)")
-    ap.add_argument("--out", type=Path, default=None, help="output folder")
+    """Run the command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments without the program name; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit code: 0 done, 2 a user error (printed as one line on stderr).
+    """
+    ap = _parser()
     args = ap.parse_args(argv)
+    from .native import NativeBuildError
+
     try:
         if args.command == "env":
             from .env import env_text
@@ -57,18 +129,21 @@ def main(argv=None) -> int:
         elif args.command == "controller":
             if not args.design:
                 ap.error("controller needs a design file: python -m fmu_build controller my_design.toml")
-            _build_controller(args.design, args.out or Path("build/fmus"))
+            _build_controller(args.design, _out_folder(args.out or DEFAULT_OUT), args.backend)
         elif args.command == "cross-check":
             from .crosscheck import write_cross_check
 
-            for folder in write_cross_check(args.out or Path("build/cross-check")):
+            for folder in write_cross_check(_out_folder(args.out or Path("build/cross-check"))):
                 print(folder)
         else:
             if args.design:
                 ap.error(f"unexpected argument {args.design!r}")
-            _build_all(args.out or Path("build/fmus"))
-    except ValueError as exc:  # user mistakes: one line, no traceback
+            _build_all(_out_folder(args.out or DEFAULT_OUT), args.backend)
+    except (ValueError, NativeBuildError) as exc:  # user mistakes: one line, no traceback
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # e.g. a folder that became unwritable
+        print(f"error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
         return 2
     return 0
 
