@@ -19,14 +19,16 @@ communication interval, so controller-then-plant Gauss-Seidel is the zero-delay
 sampled-data loop.
 
 The outputs (u, r_f, e) change only in doStep: at a communication point they do not
-depend on the inputs set there (``dependencies=""``), and they start at 0.
+depend on the inputs set there (``dependencies=""``). They start at 0, or, with the
+parameters ``r_init``/``u_init``, at the steady state ``TwoDofController.preset``
+gives at exitInitializationMode (r = y = r_init held keeps u = u_init).
 """
 from __future__ import annotations
 
 import math
 
 from controllers.discrete import TwoDofController
-from controllers.interface import controller_interface
+from controllers.interface import TS_MIN, controller_interface
 from fmu_build.runtime.fmi_base import RobustSlave
 
 __all__ = ["ControllerSlave"]
@@ -41,6 +43,9 @@ def _all_finite(obj) -> bool:
     return not isinstance(obj, float) or math.isfinite(obj)
 
 
+_OVERFLOW = "controller state would become non-finite (unstable design?)"
+
+
 class ControllerSlave(RobustSlave):
     DESIGN: dict = {}
     MODEL_NAME = "Controller"
@@ -51,6 +56,7 @@ class ControllerSlave(RobustSlave):
         self._Ts = float(d["Ts"])
         self._u_max = float(d["u_max"])
         self._in = {"r": 0.0, "y": 0.0}
+        self._init = {"r_init": 0.0, "u_init": 0.0}
         self.ctrl = None
         self._out = {"u": 0.0, "r_f": 0.0, "e": 0.0}
         self.bind({
@@ -59,6 +65,8 @@ class ControllerSlave(RobustSlave):
             **{name: (self._output_getter(name), None) for name in ("u", "r_f", "e")},
             "Ts": (lambda: self._Ts, self._set_Ts),
             "u_max": (lambda: self._u_max, self._set_u_max),
+            **{name: ((lambda n=name: self._init[n]), self._init_setter(name))
+               for name in ("r_init", "u_init")},
         })
 
     def _output_getter(self, name):
@@ -74,10 +82,19 @@ class ControllerSlave(RobustSlave):
             return None
         return setter
 
+    def _init_setter(self, name):
+        def setter(value):
+            value = float(value)
+            err = self.fixed_guard(name) or self.finite(f"parameter {name}", value)
+            if err:
+                return err
+            self._init[name] = value
+            return None
+        return setter
+
     def _set_Ts(self, value):
         value = float(value)
-        err = self.fixed_guard("Ts") or self.finite("parameter Ts", value, minimum=0.0,
-                                                     strict_min=True)
+        err = self.fixed_guard("Ts") or self.finite("parameter Ts", value, minimum=TS_MIN)
         if not err and self.DESIGN.get("Ts_fixed") and value != float(self.DESIGN["Ts"]):
             err = (f"parameter Ts = {value!r}: this discrete design holds only for "
                    f"Ts = {self.DESIGN['Ts']!r}")
@@ -107,21 +124,38 @@ class ControllerSlave(RobustSlave):
 
     def _apply_parameters(self):
         try:
-            self.ctrl = self._make()
+            ctrl = self._make()
         except (ValueError, ZeroDivisionError, OverflowError) as exc:
             return f"cannot discretize at Ts = {self._Ts!r}: {exc}"
+        r0, u0 = self._init["r_init"], self._init["u_init"]
+        if r0 != 0.0 or u0 != 0.0:  # (0, 0) is the fresh controller: nothing to do
+            try:
+                ctrl.preset(r0, u0)
+            except ValueError as exc:
+                self.ctrl = None
+                return f"parameters r_init = {r0!r}, u_init = {u0!r}: {exc}"
+        self.ctrl = ctrl
         return None
 
     def _advance(self, t, h):
-        snap = self.ctrl.get_state()
-        self.ctrl.advance(t, h, self._in["r"], self._in["y"])
-        if not _all_finite(self.ctrl.get_state()):
-            self.ctrl.set_state(snap)  # an unstable user design overflowed: keep the state
-            return "controller state would become non-finite (unstable design?)"
+        ctrl = self.ctrl
+        if not self._fast:  # the checked path, kept for benchmarks/fmu_overhead.py
+            snap = ctrl.get_state()
+            ctrl.advance(t, h, self._in["r"], self._in["y"])
+            if not _all_finite(ctrl.get_state()):
+                ctrl.set_state(snap)
+                return _OVERFLOW
+            return None
+        snap = ctrl.snapshot()
+        ctrl.advance(t, h, self._in["r"], self._in["y"])
+        if not ctrl.state_finite():
+            ctrl.restore(snap)  # an unstable user design overflowed: keep the state
+            return _OVERFLOW
         return None
 
     def _state(self):
         return {"Ts": self._Ts, "u_max": self._u_max, "in": dict(self._in),
+                "init": dict(self._init),
                 "ctrl": None if self.ctrl is None else self.ctrl.get_state()}
 
     def _restore(self, s):
@@ -137,3 +171,4 @@ class ControllerSlave(RobustSlave):
             self._Ts, self._u_max = old
             raise
         self.ctrl, self._in = ctrl, {"r": float(inputs["r"]), "y": float(inputs["y"])}
+        self._init = {k: float(v) for k, v in s.get("init", self._init).items()}
