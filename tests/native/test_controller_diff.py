@@ -18,7 +18,7 @@ from controllers.discrete import TwoDofController
 from fmu_build import native
 from fmu_build.builtin import design_config
 
-from .host import OK, Native, unpack
+from .host import ERROR, OK, Native, unpack
 
 RTOL = 1e-12
 
@@ -67,13 +67,20 @@ def _steps(seed, n, variable):
     return [rng.uniform(0.3e-3, 2.1e-3) if variable else 1e-3 for _ in range(n)]
 
 
-def _compare(folder, cfg, Ts, seed, variable):
+def _reference(cfg, Ts):
     G = (cfg["G"]["num"], cfg["G"]["den"])
     F = (cfg["F"]["num"], cfg["F"]["den"])
-    ref = TwoDofController(G, F, Ts, u_max=cfg["u_max"], discrete=cfg["Ts_fixed"])
+    return TwoDofController(G, F, Ts, u_max=cfg["u_max"], discrete=cfg["Ts_fixed"])
+
+
+def _compare(folder, cfg, Ts, seed, variable, r_init=0.0, u_init=0.0):
+    ref = _reference(cfg, Ts)
+    if r_init != 0.0 or u_init != 0.0:  # as the pythonfmu slave does
+        ref.preset(r_init, u_init)
     fmu = Native(folder)
     try:
-        assert fmu.init(Ts=Ts) == OK, fmu.log
+        assert fmu.init(Ts=Ts, r_init=r_init, u_init=u_init) == OK, fmu.log
+        assert fmu.get("u", "r_f", "e") == [ref.u, ref.r_f, ref.e]
         n = 3000
         sig, steps = _signals(seed, n), _steps(seed, n, variable)
         got, exp = [], []
@@ -105,3 +112,28 @@ def test_c_controller_matches_python(controller_fmus, name, variable):
         saturated += _compare(controller_fmus[name], cfg, Ts, seed=10 * list(DESIGNS).index(name) + i, variable=variable)
     if name in ("QFT_N", "QFT_FTC", "T_PI"):
         assert saturated > 0, "the signals should drive the output into saturation"
+
+
+@pytest.mark.parametrize("name", list(DESIGNS))
+def test_c_preset_matches_python(controller_fmus, name):
+    """r_init/u_init: the C port of TwoDofController.preset gives the same steady state
+    (and the same trajectory after it); where Python refuses, exitInitialization does."""
+    cfg = DESIGNS[name]
+    for r0, u0 in ((0.05, 2.0), (-0.1, -9.5), (0.02, 0.0), (0.0, 11.0), (0.03, 1e-3)):
+        try:
+            ref = _reference(cfg, cfg["Ts"])
+            ref.preset(r0, u0)
+            python_ok = True
+        except ValueError:
+            python_ok = False
+        if python_ok:
+            _compare(controller_fmus[name], cfg, cfg["Ts"], seed=5, variable=False, r_init=r0, u_init=u0)
+            continue
+        fmu = Native(controller_fmus[name])
+        try:
+            assert fmu.setup() == OK and fmu("EnterInitializationMode") == OK
+            assert fmu.set(r_init=r0, u_init=u0) == OK
+            assert fmu("ExitInitializationMode") == ERROR, (name, r0, u0)
+            assert "r_init" in fmu.messages(ERROR)[-1]
+        finally:
+            fmu.free()

@@ -147,13 +147,15 @@ def test_parameter_rules_match_model_params(unpacked, name, rule):
 def test_bad_controller_parameters(ctrl):
     assert ctrl.setup() == OK and ctrl("EnterInitializationMode") == OK
     assert ctrl.set(Ts=-1e-3) == ERROR            # below the declared min
-    assert ctrl.set(Ts=0.0) == OK
-    assert ctrl("ExitInitializationMode") == ERROR
-    assert "parameter Ts must be > 0" in _last_error(ctrl)
-    assert ctrl.set(Ts=1e-3, u_max=0.0) == OK
+    assert ctrl.set(Ts=0.0) == ERROR
+    assert "Ts" in _last_error(ctrl)
+    assert ctrl.set(u_max=0.0) == OK              # inside the declared bounds, but not > 0
     assert ctrl("ExitInitializationMode") == ERROR
     assert "parameter u_max" in _last_error(ctrl)
-    assert ctrl.set(u_max=10.0) == OK
+    assert ctrl.set(u_max=10.0, u_init=12.0) == OK
+    assert ctrl("ExitInitializationMode") == ERROR  # the preset cannot hold u beyond u_max
+    assert "r_init" in _last_error(ctrl) and "u_max" in _last_error(ctrl)
+    assert ctrl.set(u_init=3.0) == OK
     assert ctrl("ExitInitializationMode") == OK
 
 

@@ -113,6 +113,77 @@ static int tustin(const double *num, int nnum, const double *den, int nden, doub
 }
 #endif
 
+/* math.fsum: the correctly rounded sum (Shewchuk's partials, as CPython 3.11 does it).
+ * Non-finite terms give their IEEE sum (Python raises; preset refuses them before). */
+static double fsum(const double *xs, int n)
+{
+    double partials[4 * NMAX + 4], special = 0.0, hi = 0.0, lo = 0.0;
+    int m = 0;
+    for (int i = 0; i < n; i++) {
+        double x = xs[i];
+        int j = 0;
+        for (int k = 0; k < m; k++) {
+            double y = partials[k], h, l;
+            if (fabs(x) < fabs(y)) {
+                double t = x;
+                x = y;
+                y = t;
+            }
+            h = x + y;
+            l = y - (h - x);
+            if (l != 0.0) partials[j++] = l;
+            x = h;
+        }
+        m = j;
+        if (x != 0.0) {
+            if (!isfinite(x)) {
+                special += xs[i];
+                m = 0;
+            } else {
+                partials[m++] = x;
+            }
+        }
+    }
+    if (special != 0.0 || isnan(special)) return special;
+    if (m > 0) {
+        hi = partials[--m];
+        while (m > 0) {
+            double x = hi, y = partials[--m], yr;
+            hi = x + y;
+            yr = hi - x;
+            lo = y - yr;
+            if (lo != 0.0) break;
+        }
+        if (m > 0 && ((lo < 0.0 && partials[m - 1] < 0.0) || (lo > 0.0 && partials[m - 1] > 0.0))) {
+            double y = lo * 2.0, x = hi + y, yr = x - hi;
+            if (y == yr) hi = x;
+        }
+    }
+    return hi;
+}
+
+/* DifferenceEquation.dc_gain */
+static double de_dc_gain(const DiffEq *de)
+{
+    double den = fsum(de->a, de->n + 1);
+    return den == 0.0 ? INFINITY : fsum(de->b, de->n + 1) / den;
+}
+
+/* DifferenceEquation.reset_to: the steady state with constant input x and output y. */
+static void de_reset_to(DiffEq *de, double x, double y)
+{
+    int n = de->n;
+    for (int i = 0; i < n; i++) {
+        double terms[2 * NMAX];
+        int m = 0;
+        for (int j = i + 1; j <= n; j++) {
+            terms[m++] = de->b[j] * x;
+            terms[m++] = -de->a[j] * y;
+        }
+        de->z[i] = fsum(terms, m) + 0.0;
+    }
+}
+
 static double clamp_u(double v, double u_max)
 {
     double m = -u_max > v ? -u_max : v; /* Python's max(v, -u_max) */
@@ -160,6 +231,52 @@ static void advance(Ctrl *c, double t, double h, double r, double y)
         if ((double)c->n_next * c->Ts >= t - tol) sample(c, r, y);
         c->n_next += 1;
     }
+}
+
+/* TwoDofController.preset: the steady state with r = y = r held and output u. Returns
+ * NULL, or the reason it cannot be held (text for the log line). */
+static const char *preset(Ctrl *c, double r, double u)
+{
+    double F_dc, r_f, e, G0_dc, w, u_ss;
+    int unit;
+    if (!(isfinite(r) && isfinite(u))) return "preset: r_init and u_init must be finite";
+    if (fabs(u) > c->u_max) return "preset: u_init is beyond the saturation u_max";
+    F_dc = de_dc_gain(&c->F);
+    if (!isfinite(F_dc)) return "preset: the prefilter F has no finite DC gain";
+    unit = fabs(F_dc - 1.0) <= 1e-6;
+    if (CTRL_N_INT > 0 && !unit && r != 0.0)
+        return "preset: r = y = r_init is no steady state: G integrates e = F(1) r - y and the "
+               "prefilter's F(1) is not 1";
+    de_reset_to(&c->F, r, unit ? r : F_dc * r);
+    r_f = de_output(&c->F, r);
+    e = r_f - r;
+    G0_dc = de_dc_gain(&c->G0);
+    if (!isfinite(G0_dc)) return "preset: G has no finite DC gain after removing its integrators";
+    w = G0_dc * e;
+    de_reset_to(&c->G0, e, w);
+    if (CTRL_N_INT > 0) {
+        double x = de_output(&c->G0, e);
+        DiffEq *last = &c->I[CTRL_N_INT - 1];
+        for (int i = 0; i < CTRL_N_INT - 1; i++) {
+            de_reset_to(&c->I[i], 0.0, 0.0);
+            x = de_output(&c->I[i], x);
+        }
+        de_reset_to(last, 0.0, 0.0);
+        if (last->n) last->z[0] = (u - c->d * e) - last->b[0] * x;
+        u_ss = u;
+    } else {
+        double v = de_output(&c->G0, e) + c->d * e, tol;
+        u_ss = clamp_u(v, c->u_max);
+        tol = fabs(u) > 1.0 ? fabs(u) : 1.0;
+        tol = c->u_max > tol ? c->u_max : tol;
+        if (fabs(u_ss - u) > 1e-9 * tol)
+            return "preset: u_init cannot be held at r = y = r_init: G has no integrator, so its "
+                   "steady output there is G(0) e";
+    }
+    c->r_f = r_f;
+    c->e = e;
+    c->u = u_ss;
+    return NULL;
 }
 
 static int de_finite(const DiffEq *de)
@@ -228,6 +345,18 @@ fmi2Status model_initialize(Instance *inst, double *values, void *state)
         }
     }
 #endif
+    {
+        double r0 = values[VR_r_init], u0 = values[VR_u_init];
+        if (r0 != 0.0 || u0 != 0.0) { /* (0, 0) is the fresh controller */
+            const char *why = preset(c, r0, u0);
+            if (why) {
+                fmu_log(inst, fmi2Error, "fmi2ExitInitializationMode: parameters r_init = %.17g, "
+                        "u_init = %.17g: %s", r0, u0, why);
+                memset(c, 0, sizeof *c);
+                return fmi2Error;
+            }
+        }
+    }
     return fmi2OK;
 #if !CTRL_DISCRETE
 singular:
