@@ -67,7 +67,7 @@ class Native:
             getattr(L, "fmi2" + fn).argtypes = [C.c_void_p, C.c_void_p]
 
         def logger(env, inst, status, category, message):
-            self.log.append((status, category.decode(), message.decode()))
+            self.log.append((status, category.decode(errors="replace"), message.decode(errors="replace")))
 
         self._cb_logger = fmi2CallbackLoggerTYPE(logger)
         self._cb_alloc = fmi2CallbackAllocateMemoryTYPE(calloc)

@@ -108,7 +108,7 @@ def test_corrupt_and_foreign_bytes_are_errors(unpacked):
         cases["version"] = _reseal(bytes(version))
         bad_values = bytearray(data)
         # the core's first field: the call state, made invalid behind a valid checksum
-        core = 8 + 4 + 64 + 64 + 4 + 4
+        core = 8 + 4 + 64 + 64 + 4 + 4 + 4
         bad_values[core:core + 4] = struct.pack("<i", 12345)
         cases["invalid call state"] = _reseal(bytes(bad_values))
         for label, blob in cases.items():

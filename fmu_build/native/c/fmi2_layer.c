@@ -609,9 +609,17 @@ FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 }
 
 /* Serialized layout: magic[8] version u32, identifier[64], guid[64], core size u32,
- * model size u32, core, model state, FNV-1a 64 checksum of all that precedes it. */
+ * model size u32, 4 zero bytes, core, model state, FNV-1a 64 checksum of all that
+ * precedes it (native byte order). */
 #define ID_LEN 64
-#define HEADER_SIZE (8 + 4 + ID_LEN + 64 + 4 + 4)
+#define HEADER_SIZE (8 + 4 + ID_LEN + 64 + 4 + 4 + 4) /* padded to a multiple of 8 */
+
+/* Text from foreign bytes, made printable for a log line. */
+static void printable(char *s)
+{
+    for (; *s; s++)
+        if (*s < 32 || *s > 126) *s = '?';
+}
 
 static uint64_t fnv1a(const unsigned char *p, size_t n)
 {
@@ -665,6 +673,7 @@ FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUst
     memcpy(p, field, ID_LEN); p += ID_LEN;
     u = (uint32_t)sizeof(Core); memcpy(p, &u, 4); p += 4;
     u = (uint32_t)model_state_size(); memcpy(p, &u, 4); p += 4;
+    memset(p, 0, 4); p += 4;
     memcpy(p, &s->core, sizeof(Core)); p += sizeof(Core);
     memcpy(p, s + 1, model_state_size()); p += model_state_size();
     h = fnv1a((const unsigned char *)serializedState, (size_t)(p - (unsigned char *)serializedState));
@@ -680,8 +689,7 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte s
     uint32_t version, core_size, model_size;
     uint64_t h;
     char field[ID_LEN];
-    Core core;
-    StateObject *s;
+    StateObject *s, *copy;
     const char *fn = "fmi2DeSerializeFMUstate";
     if (!check(inst, fn, ALL_STATES)) return fmi2Error;
     if (!FMUstate || (!serializedState && size > 0)) {
@@ -700,11 +708,13 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte s
     }
     memcpy(field, p + 12, ID_LEN); field[ID_LEN - 1] = '\0';
     if (strcmp(field, MODEL_IDENTIFIER_STRING) != 0) {
+        printable(field);
         fmu_log(inst, fmi2Error, "%s: the state belongs to model '%s', not %s", fn, field, MODEL_IDENTIFIER_STRING);
         return fmi2Error;
     }
     memcpy(field, p + 12 + ID_LEN, ID_LEN); field[ID_LEN - 1] = '\0';
     if (strcmp(field, MODEL_GUID) != 0) {
+        printable(field);
         fmu_log(inst, fmi2Error, "%s: the state comes from another build of %s (GUID %s, this one %s)", fn,
                 MODEL_IDENTIFIER_STRING, field, MODEL_GUID);
         return fmi2Error;
@@ -721,27 +731,32 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte s
         fmu_log(inst, fmi2Error, "%s: checksum mismatch: the serialized state is corrupt", fn);
         return fmi2Error;
     }
-    memcpy(&core, p + HEADER_SIZE, sizeof core);
-    if (!core_valid(&core) || !model_state_valid(core.values, p + HEADER_SIZE + sizeof(Core))) {
-        fmu_log(inst, fmi2Error, "%s: the serialized state holds invalid values", fn);
-        return fmi2Error;
-    }
     s = (StateObject *)*FMUstate;
     if (s && !is_state_object(s)) {
         fmu_log(inst, fmi2Error, "%s: *FMUstate is not NULL and not a %s FMU state", fn, MODEL_IDENTIFIER_STRING);
         return fmi2Error;
     }
-    if (!s) {
-        s = (StateObject *)mem_alloc(inst, NULL, state_object_size());
-        if (!s) {
-            fmu_log(inst, fmi2Error, "%s: out of memory", fn);
-            return fmi2Error;
-        }
-        memcpy(s->magic, STATE_MAGIC, sizeof s->magic);
-        strcpy(s->guid, MODEL_GUID);
+    /* Check the contents on an aligned copy, before anything is overwritten. */
+    copy = (StateObject *)mem_alloc(inst, NULL, state_object_size());
+    if (!copy) {
+        fmu_log(inst, fmi2Error, "%s: out of memory", fn);
+        return fmi2Error;
     }
-    s->core = core;
-    memcpy(s + 1, p + HEADER_SIZE + sizeof(Core), model_state_size());
+    memcpy(copy->magic, STATE_MAGIC, sizeof copy->magic);
+    strcpy(copy->guid, MODEL_GUID);
+    memcpy(&copy->core, p + HEADER_SIZE, sizeof(Core));
+    memcpy(copy + 1, p + HEADER_SIZE + sizeof(Core), model_state_size());
+    if (!core_valid(&copy->core) || !model_state_valid(copy->core.values, copy + 1)) {
+        fmu_log(inst, fmi2Error, "%s: the serialized state holds invalid values", fn);
+        mem_free(inst, copy);
+        return fmi2Error;
+    }
+    if (s) {
+        memcpy(s, copy, state_object_size());
+        mem_free(inst, copy);
+    } else {
+        s = copy;
+    }
     *FMUstate = s;
     return fmi2OK;
 }
