@@ -83,7 +83,7 @@ def find_compiler() -> list[str]:
                            "'xcode-select --install' (macOS)")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _compiler_identity(cmd: tuple[str, ...]) -> str:
     try:
         out = subprocess.run([*cmd, "--version"], capture_output=True, text=True, timeout=60)

@@ -109,7 +109,8 @@ def test_c_controller_matches_python(controller_fmus, name, variable):
     sample_times = [cfg["Ts"]] if cfg["Ts_fixed"] else [cfg["Ts"], 2.5e-4, 5e-3]
     saturated = 0
     for i, Ts in enumerate(sample_times):
-        saturated += _compare(controller_fmus[name], cfg, Ts, seed=10 * list(DESIGNS).index(name) + i, variable=variable)
+        seed = 10 * list(DESIGNS).index(name) + i
+        saturated += _compare(controller_fmus[name], cfg, Ts, seed=seed, variable=variable)
     if name in ("QFT_N", "QFT_FTC", "T_PI"):
         assert saturated > 0, "the signals should drive the output into saturation"
 

@@ -142,8 +142,8 @@ def test_c_plant_matches_python_plant(plant_fmu):
         cavitated += any(r[4] for r in ref)
         quadrants += len({r[3] for r in ref}) >= 3
     print(f"\nplant differential test, {N_CASES} cases x {round(T_END / DT)} steps: "
-          f"max |dx_p| = {worst_x[0]:.3g} m (case, step {worst_x[1]}), "
-          f"max relative dp = {worst_p[0]:.3g} (case, step {worst_p[1]}); "
+          f"max |dx_p| = {worst_x[0]:.3g} m (case, step: {worst_x[1] or 'none differs'}), "
+          f"max relative dp = {worst_p[0]:.3g} (case, step: {worst_p[1] or 'none differs'}); "
           f"{saturated} cases reach saturation, {cavitated} cavitate, {quadrants} visit >= 3 quadrants")
     # The cases must exercise what they claim to.
     assert laws == set(MAKEUP_LAWS)
