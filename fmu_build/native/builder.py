@@ -180,7 +180,7 @@ def compile_library(sources: Path, c_files, out: Path, compiler: list[str] | Non
     out.parent.mkdir(parents=True, exist_ok=True)
     if windows:
         cmd = [*(compiler or [MINGW]), *COMMON_FLAGS, *RELEASE_FLAGS, "-shared",
-               "-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc"]
+               "-static-libgcc"]
     else:
         cmd = [*(compiler or find_compiler()), *COMMON_FLAGS,
                *(SANITIZE_FLAGS if sanitize else RELEASE_FLAGS),

@@ -162,7 +162,7 @@ static int check(Instance *inst, const char *fn, int expected)
 static int null_arrays(Instance *inst, const char *fn, size_t nvr, const void *vr, const void *value)
 {
     if (nvr > 0 && (!vr || !value)) {
-        fmu_log(inst, fmi2Error, "%s: vr or value is NULL with nvr = %zu", fn, nvr);
+        fmu_log(inst, fmi2Error, "%s: vr or value is NULL with nvr = %lu", fn, (unsigned long)nvr);
         return 1;
     }
     return 0;
@@ -196,8 +196,8 @@ FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingO
         bits = CAT_ERROR | CAT_DISCARD | CAT_WARNING | CAT_ALL;
     } else {
         if (!categories) {
-            fmu_log(inst, fmi2Error, "fmi2SetDebugLogging: categories is NULL with nCategories = %zu",
-                    nCategories);
+            fmu_log(inst, fmi2Error, "fmi2SetDebugLogging: categories is NULL with nCategories = %lu",
+                    (unsigned long)nCategories);
             return fmi2Error;
         }
         for (size_t i = 0; i < nCategories; i++) {
@@ -661,8 +661,8 @@ FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUst
         return fmi2Error;
     }
     if (!serializedState || size < serialized_size()) {
-        fmu_log(inst, fmi2Error, "fmi2SerializeFMUstate: buffer of %zu bytes, %zu needed", size,
-                serialized_size());
+        fmu_log(inst, fmi2Error, "fmi2SerializeFMUstate: buffer of %lu bytes, %lu needed", (unsigned long)size,
+                (unsigned long)serialized_size());
         return fmi2Error;
     }
     memcpy(p, SERIAL_MAGIC, 8); p += 8;
@@ -697,7 +697,7 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte s
         return fmi2Error;
     }
     if (size < HEADER_SIZE || memcmp(p, SERIAL_MAGIC, 8) != 0) {
-        fmu_log(inst, fmi2Error, "%s: %zu bytes are not a serialized eha-cosim FMU state", fn, size);
+        fmu_log(inst, fmi2Error, "%s: %lu bytes are not a serialized eha-cosim FMU state", fn, (unsigned long)size);
         return fmi2Error;
     }
     memcpy(&version, p + 8, 4);
@@ -722,8 +722,8 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte s
     memcpy(&core_size, p + 12 + 2 * ID_LEN, 4);
     memcpy(&model_size, p + 16 + 2 * ID_LEN, 4);
     if (core_size != sizeof(Core) || model_size != model_state_size() || size != serialized_size()) {
-        fmu_log(inst, fmi2Error, "%s: %zu bytes with sizes %u/%u, expected %zu bytes", fn, size,
-                (unsigned)core_size, (unsigned)model_size, serialized_size());
+        fmu_log(inst, fmi2Error, "%s: %lu bytes with sizes %u/%u, expected %lu bytes", fn, (unsigned long)size,
+                (unsigned)core_size, (unsigned)model_size, (unsigned long)serialized_size());
         return fmi2Error;
     }
     memcpy(&h, p + size - 8, 8);
