@@ -30,7 +30,19 @@ U_MAX_DEFAULT = 10.0  # [V], the motor's saturation (model.params u_max)
 
 
 def design_config(name: str) -> dict:
-    """DESIGN dict of a built-in controller (continuous G and F of MODEL.md section 5)."""
+    """Design config of a built-in controller (continuous G and F of the article).
+
+    Parameters
+    ----------
+    name : str
+        "QFT_N" or "QFT_FTC".
+
+    Returns
+    -------
+    dict
+        G, F (num/den in s), Ts [s], u_max [V], Ts_fixed, units, description: the
+        format ``fmu_build.design_file.load_design`` returns.
+    """
     from controllers.designs import DESIGNS
 
     key = name.split("_", 1)[1]

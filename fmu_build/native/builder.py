@@ -93,7 +93,18 @@ def _compiler_identity(cmd: tuple[str, ...]) -> str:
 
 
 def c_sources(kind: str) -> dict[str, bytes]:
-    """The hand-written C files of one kind of FMU: name -> content."""
+    """The hand-written C files of one kind of FMU.
+
+    Parameters
+    ----------
+    kind : str
+        "plant" or "controller".
+
+    Returns
+    -------
+    dict
+        File name -> content (bytes): the shared layer, ``model.h`` and the model file.
+    """
     if kind not in MODEL_FILES:
         raise ValueError(f"unknown FMU kind {kind!r}")
     names = (*LAYER_FILES, MODEL_FILES[kind])

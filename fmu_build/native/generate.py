@@ -71,7 +71,22 @@ def _c_array(name: str, values) -> str:
 
 
 def interface_for(kind: str, name: str, config: dict | None):
-    """The interface table of one FMU (``kind`` "plant" or "controller")."""
+    """The interface table of one FMU.
+
+    Parameters
+    ----------
+    kind : str
+        "plant" or "controller".
+    name : str
+        Model name (controllers only; the plant is always "EHA").
+    config : dict or None
+        Controller design config.
+
+    Returns
+    -------
+    FMUInterface
+        ``model.interface.EHA`` or ``controllers.interface.controller_interface(name, config)``.
+    """
     if kind == "plant":
         return EHA
     return controller_interface(name, config)

@@ -75,6 +75,7 @@ class Native:
         self.callbacks = fmi2CallbackFunctions(self._cb_logger, self._cb_alloc, self._cb_free,
                                                fmi2StepFinishedTYPE(), None)
         self.guid = self.md.guid if guid is None else guid
+        self.resources = (folder / "resources").absolute().as_uri().encode()
         self.c = None
         if instantiate:
             self.instantiate(name, logging_on, fmu_type)
@@ -82,7 +83,7 @@ class Native:
     # -- life cycle --------------------------------------------------------------
     def instantiate(self, name="inst", logging_on=False, fmu_type=CO_SIMULATION):
         self.c = self.lib.fmi2Instantiate(name.encode() if name is not None else None, fmu_type,
-                                          self.guid.encode(), b"file:///tmp", C.byref(self.callbacks),
+                                          self.guid.encode(), self.resources, C.byref(self.callbacks),
                                           0, int(logging_on))
         return self.c
 
