@@ -182,7 +182,12 @@ def _cli(*args):
 def test_cli_user_errors_are_one_line(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("name = 'X'\n[G]\nnum = 'nope'\n")
+    afile = tmp_path / "a_file"
+    afile.write_text("")
     for args in (["--backend", "native", "--out", "/proc/x"],
+                 ["--out", "/proc/x"],
+                 ["--backend", "native", "--out", str(afile)],
+                 ["cross-check", "--out", str(afile / "sub")],
                  ["controller", str(bad), "--backend", "native", "--out", str(tmp_path)],
                  ["controller", str(tmp_path / "missing.toml"), "--backend", "native"],
                  ["--backend", "fortran"],
