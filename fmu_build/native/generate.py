@@ -122,14 +122,18 @@ RULES = ("FINITE", "POSITIVE", "NON_NEGATIVE", "UNIT_INTERVAL")
 
 def _raises(name: str, value: float) -> bool:
     try:
-        check_value(name, value)
+        if name == "h_max":  # the plant's own parameter, checked by EHAPlant
+            plant_module.EHAPlant(h_max=value)
+        else:
+            check_value(name, value)
     except ValueError:
         return True
     return False
 
 
 def parameter_rules(interface=EHA) -> list[tuple[str, str]]:
-    """The rule of every Real parameter, read off ``model.params.check_value``.
+    """The rule of every Real parameter, read off ``model.params.check_value``
+    (``EHAPlant``'s check for ``h_max``).
 
     Parameters
     ----------
@@ -145,7 +149,7 @@ def parameter_rules(interface=EHA) -> list[tuple[str, str]]:
     """
     out = []
     for v in interface.variables:
-        if v.causality != "parameter" or v.type != "Real" or v.name == "h_max":
+        if v.causality != "parameter" or v.type != "Real":
             continue
         probe = {x: _raises(v.name, x) for x in (-1.0, 0.0, 0.5, 1.0, 1.5)}
         if probe[0.0] and probe[1.5] and not probe[0.5] and not probe[1.0]:
@@ -159,8 +163,6 @@ def parameter_rules(interface=EHA) -> list[tuple[str, str]]:
         else:
             raise ValueError(f"parameter {v.name}: check_value follows no rule the C plant knows")
         out.append((v.name, rule))
-    # h_max is the FMU's own parameter (not in EHAParams): >= 0, as EHAPlant checks it.
-    out.append(("h_max", "NON_NEGATIVE"))
     return out
 
 

@@ -11,6 +11,7 @@ import pytest
 
 from fmu_build.native.generate import parameter_rules
 from model.params import check_value
+from model.plant import EHAPlant
 
 from .host import DISCARD, ERROR, MODEL_EXCHANGE, OK, Native
 
@@ -127,14 +128,11 @@ def test_parameter_rules_match_model_params(unpacked, name, rule):
             assert fmu.setup() == OK and fmu("EnterInitializationMode") == OK
             set_status = fmu.set(**{name: value})
             exit_status = fmu("ExitInitializationMode") if set_status == OK else ERROR
-            if name == "h_max":
-                python_ok = value >= 0.0
-            else:
-                try:
-                    check_value(name, value)
-                    python_ok = True
-                except ValueError:
-                    python_ok = False
+            try:
+                EHAPlant(h_max=value) if name == "h_max" else check_value(name, value)
+                python_ok = True
+            except ValueError:
+                python_ok = False
             assert (exit_status == OK) == python_ok, (name, value, fmu.log)
             if set_status == OK and exit_status == ERROR:
                 msg = _last_error(fmu)
