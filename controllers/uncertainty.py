@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from model.linear import printed_coefficients
 from model.params import NOMINAL, RANGES, EHAParams
 
 from .batchlti import polyval_rows
@@ -90,54 +91,17 @@ class PlantSet:
 
     # -- polynomials ------------------------------------------------------------
     def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
-        """(num, den) of every member: shapes (n, 2) and (n, 6), highest power first.
+        """Polynomials of every member, from ``model.linear.printed_coefficients``.
 
-        ``den`` = (s + tau_m) * inner(s) with the printed inner polynomial of degree 3
-        (P1, P2; leading coefficient 0) or 4 (P3, P4).
+        Returns
+        -------
+        num : ndarray, shape (n, 2)
+            Numerators [m/V], highest power of s first.
+        den : ndarray, shape (n, 6)
+            Denominators, (s + tau_m) * inner(s) with the printed inner polynomial
+            of degree 3 (P1, P2; leading coefficient 0) or 4 (P3, P4).
         """
-        v = self.values
-        p = self.base
-        a, A = p.alpha, p.A_a
-        tau, Km, C, M = v["tau_m"], v["K_m"], v["C"], v["m_rod"] + v["m_L"]
-        f, k, Ki = v["f"], v["k"], v["K_i"]
-        q = self.quadrant
-        n = len(self)
-        gain = A * p.V_d * tau * Km
-        num = np.zeros((n, 2))
-        inner = np.zeros((n, 5))
-
-        m = q == 1  # Eqs 14-15
-        num[m, 1] = (1 + a**2) * gain[m]
-        inner[m, 1] = M[m] * C[m]
-        inner[m, 2] = f[m] * C[m] + (1 + a) * M[m] * Ki[m]
-        inner[m, 3] = k[m] * C[m] + (1 + a) * f[m] * Ki[m] + (1 + a**2) * A**2
-        inner[m, 4] = (1 + a) * k[m] * Ki[m]
-
-        m = q == 2  # Eqs 16-17
-        num[m, 1] = (1 + a**2) * gain[m]
-        inner[m, 1] = a * M[m] * C[m]
-        inner[m, 2] = a * f[m] * C[m] + (1 + a) * M[m] * Ki[m]
-        inner[m, 3] = a * k[m] * C[m] + (1 + a) * f[m] * Ki[m] + a * (1 + a**2) * A**2
-        inner[m, 4] = (1 + a) * k[m] * Ki[m]
-
-        for quad, name, area in ((3, "K_a", a**2 * A**2), (4, "K_b", A**2)):
-            m = q == quad  # Eqs 19-20 (K_a) and 22-23 (K_b)
-            Kx = v[name][m]
-            Cm, Mm, fm, km, Kim = C[m], M[m], f[m], k[m], Ki[m]
-            num[m, 0] = (1 + a) * Cm * gain[m]
-            num[m, 1] = (a if quad == 3 else 1.0) * Kx * gain[m]
-            inner[m, 0] = Mm * Cm**2
-            inner[m, 1] = 2 * Mm * Cm * Kim + Mm * Cm * Kx + fm * Cm**2
-            inner[m, 2] = (Mm * Kx * Kim + 2 * fm * Cm * Kim + fm * Cm * Kx + km * Cm**2
-                           + (1 + a**2) * Cm * A**2)
-            inner[m, 3] = (fm * Kx * Kim + 2 * km * Cm * Kim + km * Cm * Kx
-                           + (1 - a) ** 2 * A**2 * Kim + area * Kx)
-            inner[m, 4] = km * Kx * Kim
-
-        den = np.zeros((n, 6))
-        den[:, :5] += inner
-        den[:, 1:] += inner * tau[:, None]
-        return num, den
+        return printed_coefficients(self.values, self.quadrant, self.base)
 
     # -- frequency response -----------------------------------------------------
     def freqresp(self, w, chunk: int = 16384) -> np.ndarray:

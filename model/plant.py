@@ -1,4 +1,4 @@
-"""Nonlinear single-rod EHA plant (MODEL.md section 3).
+"""Nonlinear single-rod EHA plant (docs/model.md, the nonlinear model).
 
 Standard library only: this module runs inside the plant FMU.
 
@@ -12,14 +12,24 @@ Integration: classical RK4 on sub-steps of at most ``h_max``; within one sub-ste
 the dynamics are affine (the V2 side, the motion direction and the saturated
 voltage are fixed), so RK4 is 4th-order accurate there. When the V2 side (p_L
 leaving its hysteresis band) or, for ``ratio``, the sign of v_p changes inside a
-sub-step, the crossing is located by linear interpolation and the sub-step is
-split there, so switching costs no order of accuracy beyond O(h^2) per event.
+sub-step, the crossing is located by regula falsi (Illinois variant) on the RK4
+solution from the sub-step's start, to ~1e-10 of the sub-step, and the sub-step is
+split there, so each piece keeps RK4's order.
+
+The leakage law is ``leakage_flow``; the hand-inlined RK4 right-hand side
+(``EHAPlant._rk4``) repeats it and ``derivatives`` for speed, tied to them by
+tests/test_plant_accuracy.py.
 """
 from __future__ import annotations
 
 import math
 
 from .params import NOMINAL, EHAParams
+
+__all__ = [
+    "M3S_TO_LPM", "SIDE_A", "SIDE_B", "SUBSTEP_FRACTION", "EHAPlant", "derivatives",
+    "equilibrium", "fastest_rate", "leakage_flow",
+]
 
 SIDE_A = 0  # cap side a joined (p_L < 0, solenoid z): quadrants II, III
 SIDE_B = 1  # rod side b joined (p_L > 0, solenoid y): quadrants I, IV
@@ -32,16 +42,55 @@ M3S_TO_LPM = 60000.0  # m3/s -> L/min
 SUBSTEP_FRACTION = 0.3
 
 
-def derivatives(p: EHAParams, x, v, pa, pb, w, u_sat, K_i, F_ext, side, extending):
-    """State derivative (x', v', p_a', p_b', w') in one mode.
+def leakage_flow(K_i: float, p_a: float, p_b: float) -> float:
+    """Internal leakage across the piston seal, from chamber a to chamber b.
 
-    ``u_sat`` is the already saturated voltage [V]; ``side`` is SIDE_A or SIDE_B;
-    ``extending`` selects the ``ratio`` makeup law's extension branch (ignored for
-    ``charge``). Pure function of its arguments; used by the RK4 stepper, the
-    linearization and the scipy reference in the tests.
+    Parameters
+    ----------
+    K_i : float
+        Leakage coefficient [m3/(s Pa)].
+    p_a, p_b : float
+        Chamber pressures [Pa].
+
+    Returns
+    -------
+    float
+        Leakage flow Q_l = K_i (p_a - p_b) [m3/s].
+    """
+    return K_i * (p_a - p_b)
+
+
+def derivatives(p: EHAParams, x, v, pa, pb, w, u_sat, K_i, F_ext, side, extending):
+    """State derivative of the plant in one mode.
+
+    Pure function of its arguments; used by the linearization (``model.linear``),
+    the scipy reference in the tests and, as the definition, by the RK4 stepper's
+    inlined copy.
+
+    Parameters
+    ----------
+    p : EHAParams
+        Parameter set (SI).
+    x, v, pa, pb, w : float
+        State: position [m], velocity [m/s], chamber pressures [Pa], motor speed [rad/s].
+    u_sat : float
+        The already saturated motor voltage [V].
+    K_i : float
+        Leakage coefficient [m3/(s Pa)].
+    F_ext : float
+        External force along +x [N].
+    side : int
+        ``SIDE_A`` or ``SIDE_B``, the V2 side joined to the auxiliary circuit.
+    extending : bool
+        Selects the ``ratio`` makeup law's extension branch (ignored for ``charge``).
+
+    Returns
+    -------
+    tuple of 5 floats
+        (x' [m/s], v' [m/s2], p_a' [Pa/s], p_b' [Pa/s], w' [rad/s2]).
     """
     Q_p = p.V_d * w
-    Q_l = K_i * (pa - pb)
+    Q_l = leakage_flow(K_i, pa, pb)
     A_a = p.A_a
     alpha = p.alpha
     Q_ac = Q_bc = 0.0
@@ -63,10 +112,27 @@ def derivatives(p: EHAParams, x, v, pa, pb, w, u_sat, K_i, F_ext, side, extendin
 
 
 def equilibrium(p: EHAParams, x_p0: float | None = None, K_i: float = 0.0, F_ext: float = 0.0):
-    """Static equilibrium at ``x_p0``: (x, v, p_a, p_b, omega_m, side).
+    """Static equilibrium of the plant at a position.
 
     The low side sits at p_c, the high side balances spring, gravity and F_ext;
     omega_m is the pump speed that feeds the leakage (0 for K_i = 0).
+
+    Parameters
+    ----------
+    p : EHAParams
+        Parameter set (SI).
+    x_p0 : float, optional
+        Position [m]; default ``p.x_p0``.
+    K_i : float
+        Leakage coefficient [m3/(s Pa)].
+    F_ext : float
+        External force along +x [N].
+
+    Returns
+    -------
+    tuple
+        (x [m], v [m/s], p_a [Pa], p_b [Pa], omega_m [rad/s], side (``SIDE_A`` or
+        ``SIDE_B``)).
     """
     x0 = p.x_p0 if x_p0 is None else x_p0
     M = p.m_rod + p.m_L
@@ -77,16 +143,28 @@ def equilibrium(p: EHAParams, x_p0: float | None = None, K_i: float = 0.0, F_ext
     else:
         side, pa = SIDE_A, p.p_c
         pb = (pa - p_L) / p.alpha
-    w = K_i * (pa - pb) / p.V_d
+    w = leakage_flow(K_i, pa, pb) / p.V_d
     return x0, 0.0, pa, pb, w, side
 
 
 def fastest_rate(p: EHAParams, K_i: float = 0.0) -> float:
-    """Upper estimate of the largest |eigenvalue| [1/s] of the linear dynamics.
+    """Upper estimate of the largest abs(eigenvalue) of the linear dynamics.
 
     Hydraulic natural frequency with both chambers compressed, plus the pressure
     relaxation rates of the auxiliary circuit and the leak, plus mechanical
     damping and the motor corner; summed so it bounds each contribution.
+
+    Parameters
+    ----------
+    p : EHAParams
+        Parameter set (SI).
+    K_i : float
+        Leakage coefficient [m3/(s Pa)].
+
+    Returns
+    -------
+    float
+        Rate [1/s].
     """
     M = p.m_rod + p.m_L
     w_h = math.sqrt((1.0 + p.alpha**2) * p.A_a**2 / (M * p.C))
@@ -162,8 +240,8 @@ class EHAPlant:
 
     @property
     def Q_l(self) -> float:
-        """Leakage flow a -> b [m3/s]."""
-        return self.K_i * (self.p_a - self.p_b)
+        """Leakage flow a -> b [m3/s] (``leakage_flow``)."""
+        return leakage_flow(self.K_i, self.p_a, self.p_b)
 
     @property
     def Q_l_lpm(self) -> float:
@@ -283,8 +361,10 @@ class EHAPlant:
         return x, v, pa, pb, w
 
     def _rk4(self, y, h, u_sat, side, extending):
-        # Hand-inlined hot loop: the affine right-hand side of `derivatives` with
-        # the mode fixed; kept equal to it by tests/test_plant_accuracy.py.
+        # Hand-inlined hot loop: the affine right-hand side of `derivatives` (and the
+        # leakage law `leakage_flow`, written out as K_i * (pa - pb)) with the mode
+        # fixed; calling them here costs measurable time (docs in the module
+        # docstring); kept equal to them by tests/test_plant_accuracy.py.
         p = self.params
         K_i = self.K_i
         V_d, A_a, alpha, Cinv = p.V_d, p.A_a, p.alpha, 1.0 / p.C
@@ -334,13 +414,6 @@ class EHAPlant:
             pb + h6 * (d1 + 2.0 * (d2 + d3) + d4),
             w + h6 * (e1 + 2.0 * (e2 + e3) + e4),
         )
-
-
-def _fraction(a: float, b: float, level: float) -> float:
-    """Where on [0, 1] the straight line from a to b reaches level."""
-    if b == a:
-        return 1.0
-    return min(max((level - a) / (b - a), 0.0), 1.0)
 
 
 def _finite(name: str, value, minimum: float | None = None) -> float:

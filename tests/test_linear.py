@@ -51,3 +51,37 @@ def test_integrator_present_only_without_leak_or_spring():
         assert den0[-1] == 0.0
         den = P(i, NOMINAL.replace(K_i=2.4e-11)).den[0][0]
         assert den[-1] > 0.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_uncertainty_set_matches_linearized_nonlinear_plant(seed):
+    """The QFT toolkit's plants are the nonlinear plant's: the Jacobian of
+    model.plant.derivatives (ratio law, the mode of each member's quadrant) has the
+    frequency response of controllers.uncertainty's members at random points of Table 1
+    with leakage, so a change to the physics cannot leave the toolkit on the old plant."""
+    from controllers import uncertainty as u
+
+    s = u.random(24, seed=seed)
+    P = s.freqresp(W)
+    assert set(s.quadrant) == {1, 2, 3, 4}
+    for i in range(len(s)):
+        p, q = s.member(i)
+        lin = linearize(p.replace(makeup="ratio"), q)(1j * W)
+        np.testing.assert_allclose(lin, P[i], rtol=1e-6)
+
+
+def test_printed_coefficients_one_and_many_agree():
+    """P(i, p) and the vectorized printed_coefficients are the same formulas."""
+    from model.linear import PLANT_PARAMETERS, printed_coefficients
+
+    rng = np.random.default_rng(4)
+    rows = [{n: rng.uniform(*RANGES[n]) for n in PLANT_PARAMETERS} for _ in range(8)]
+    quads = np.array([1, 2, 3, 4, 1, 2, 3, 4])
+    num, den = printed_coefficients({n: np.array([r[n] for r in rows]) for n in PLANT_PARAMETERS},
+                                    quads)
+    for r, q, nu, de in zip(rows, quads, num, den):
+        tf = P(int(q), NOMINAL.replace(**r))
+        np.testing.assert_array_equal(tf.num[0][0], np.trim_zeros(nu, "f"))
+        np.testing.assert_array_equal(tf.den[0][0], np.trim_zeros(de, "f"))
+    with pytest.raises(ValueError, match="plant index must be 1-4"):
+        printed_coefficients(rows[0], [5])

@@ -77,3 +77,25 @@ def test_inlined_rk4_equals_rk4_on_derivatives(makeup, side, extending):
     k4 = f(z + h * k3)
     want = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     assert np.allclose(got, want, rtol=1e-13, atol=0.0)
+
+
+def test_leakage_law_is_the_one_named():
+    """derivatives, equilibrium and EHAPlant.Q_l use model.plant.leakage_flow: replacing
+    the law changes all three (and the inlined RK4 is tied to derivatives above)."""
+    import model.plant as mp
+
+    p = NOMINAL.replace(k=130e3)
+    plant = EHAPlant(p, K_i=2e-11)
+    before = (mp.derivatives(p, 0.0, 0.0, 3e6, 1e6, 0.0, 0.0, 2e-11, 0.0, SIDE_B, True),
+              mp.equilibrium(p, K_i=2e-11), plant.Q_l)
+    assert before[2] == 2e-11 * (plant.p_a - plant.p_b)
+    orig = mp.leakage_flow
+    try:
+        mp.leakage_flow = lambda K_i, pa, pb: 2.0 * orig(K_i, pa, pb)
+        after = (mp.derivatives(p, 0.0, 0.0, 3e6, 1e6, 0.0, 0.0, 2e-11, 0.0, SIDE_B, True),
+                 mp.equilibrium(p, K_i=2e-11), plant.Q_l)
+    finally:
+        mp.leakage_flow = orig
+    assert after[0][2] != before[0][2] and after[0][3] != before[0][3]
+    assert after[1][4] == 2.0 * before[1][4]
+    assert after[2] == 2.0 * before[2]
