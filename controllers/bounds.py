@@ -32,9 +32,11 @@ import numpy as np
 from . import specs as sp
 from .templates import Templates
 
-__all__ = ["MAX_PIECES", "PHASE_GRID", "Bounds", "compute", "phase_extremes"]
+__all__ = ["MAG_GRID", "MAX_PIECES", "PHASE_GRID", "Bounds", "compute", "phase_extremes"]
 
 PHASE_GRID = np.arange(-360.0, 0.0 + 1e-9, 2.5)
+#: Magnitude grid of abs(L0) [dB] of the scanned bounds.
+MAG_GRID = np.arange(-60.0, 100.0, 0.25)
 #: Most forbidden intervals of abs(L0) kept per phase and spec.
 MAX_PIECES = 3
 
@@ -107,7 +109,7 @@ class Bounds:
         return float(min(np.min(v) for v in self.margin(j, phi, mag_db).values()))
 
     def composite(self, j: int, mag_db) -> np.ndarray:
-        """The composite bound at frequency j: forbidden by any spec, on a grid.
+        """The composite bound at frequency j on a magnitude grid.
 
         Parameters
         ----------
@@ -118,16 +120,19 @@ class Bounds:
 
         Returns
         -------
-        ndarray of bool, shape (m, len(phase))
-            True where (phase, magnitude) violates at least one spec's bound.
+        ndarray, shape (m, len(phase))
+            Signed distance [dB] of each (magnitude, phase) point from the union of
+            every spec's forbidden set: < 0 inside (violates at least one spec), > 0
+            outside, +inf where no spec bounds that phase. Its zero contour is the
+            composite bound.
         """
         m = np.asarray(mag_db, float)[:, None, None]
-        out = np.zeros((m.shape[0], self.phase.size), dtype=bool)
+        out = np.full((m.shape[0], self.phase.size), np.inf)
         for pieces in self.pieces.values():
             iv = pieces[j]  # (nphi, P, 2)
             with np.errstate(invalid="ignore"):
-                inside = (iv[None, :, :, 0] <= m) & (m <= iv[None, :, :, 1])
-            out |= inside.any(axis=2)
+                d = np.maximum(iv[None, :, :, 0] - m, m - iv[None, :, :, 1])
+            out = np.minimum(out, np.where(np.isnan(d), np.inf, d).min(axis=2))
         return out
 
 
@@ -172,7 +177,7 @@ def phase_extremes(phase, mag, width: float = 0.25) -> np.ndarray:
 
 
 def compute(tmpl: Templates, nominal: Templates, member: int = 0, specs=sp.SPECS,
-            phase=PHASE_GRID, mag_grid=np.arange(-60.0, 100.0, 0.25)) -> Bounds:
+            phase=PHASE_GRID, mag_grid=MAG_GRID) -> Bounds:
     """Bounds of the templates ``tmpl`` around the nominal plant, one per spec.
 
     Quadratic bounds use the extreme points of every 0.25-deg phase bin of the

@@ -11,8 +11,10 @@ from dataclasses import dataclass, field
 from model.params import NOMINAL, EHAParams
 from model.plant import EHAPlant
 
-from .designs import DESIGNS, CornerTF
+from .designs import CornerTF, design
 from .discrete import TwoDofController
+
+__all__ = ["LoopResult", "controller_for", "simulate"]
 
 
 @dataclass
@@ -33,29 +35,63 @@ class LoopResult:
     cavitation: bool = False
 
 
-def controller_for(design: str, Ts: float = 1e-3, u_max: float = 10.0,
+def controller_for(name: str, Ts: float = 1e-3, u_max: float = 10.0,
                    G: CornerTF | None = None, F: CornerTF | None = None) -> TwoDofController:
-    """The discrete controller of a published design ('N' or 'FTC') at Ts [s].
+    """The discrete controller of a design of ``controllers.designs.REGISTRY``.
 
-    ``G`` / ``F`` (optional) replace the design's controller / prefilter, e.g. the
-    loop-shaped pair of ``controllers.loopshape``.
+    Parameters
+    ----------
+    name : str
+        Design name ('N', 'FTC', 'LS'; case-insensitive).
+    Ts : float
+        Sample time [s].
+    u_max : float
+        Output saturation [V].
+    G, F : CornerTF, optional
+        Replace the design's controller [V/m] / prefilter.
+
+    Returns
+    -------
+    TwoDofController
+        Tustin discretization of u = sat(G (F r - y)).
     """
-    G0, F0 = DESIGNS[design]
+    d = design(name)
+    G0, F0 = d.G, d.F
     G, F = (G0 if G is None else G), (F0 if F is None else F)
     return TwoDofController((G.num(), G.den()), (F.num(), F.den()), Ts, u_max)
 
 
-def simulate(design: str = "FTC", params: EHAParams = NOMINAL, T: float = 20.0,
+def simulate(name: str = "FTC", params: EHAParams = NOMINAL, T: float = 20.0,
              Ts: float = 1e-3, r: Callable[[float], float] | float = 0.1,
              K_i: Callable[[float], float] | float = 0.0, G: CornerTF | None = None,
              F: CornerTF | None = None) -> LoopResult:
-    """Run the loop for T [s] at sample time Ts [s].
+    """Run the sampled loop on the nonlinear plant.
 
-    ``r`` [m] and ``K_i`` [m3/(s.Pa)] are constants or functions of time, sampled
-    at each t = n Ts and held over the interval (as a co-simulation master does).
-    ``G`` / ``F`` replace the design's controller / prefilter (see ``controller_for``).
+    ``r`` and ``K_i`` are sampled at each t = n Ts and held over the interval (as a
+    co-simulation master does).
+
+    Parameters
+    ----------
+    name : str
+        Design name (see ``controller_for``).
+    params : EHAParams
+        Plant parameters (SI).
+    T : float
+        Duration [s].
+    Ts : float
+        Sample time [s].
+    r : float or callable
+        Reference position [m], constant or a function of time [s].
+    K_i : float or callable
+        Leakage coefficient [m3/(s Pa)], constant or a function of time [s].
+    G, F : CornerTF, optional
+        Replace the design's controller / prefilter.
+
+    Returns
+    -------
+    LoopResult
     """
-    ctrl = controller_for(design, Ts, params.u_max, G, F)
+    ctrl = controller_for(name, Ts, params.u_max, G, F)
     r_of = r if callable(r) else (lambda t, v=float(r): v)
     k_of = K_i if callable(K_i) else (lambda t, v=float(K_i): v)
     plant = EHAPlant(params, K_i=k_of(0.0))

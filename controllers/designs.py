@@ -1,7 +1,10 @@
-"""The article's QFT designs and specifications (MODEL.md section 5, Eqs 25-32).
+"""The QFT designs (the article's and the loop-shaped one) and the specs' values
+(docs/model.md, the QFT designs; article Eqs 25-32).
 
 Standard library only at import: the controller FMUs take their coefficients from
-here. ``tf(name)`` gives a python-control ``TransferFunction`` for analysis.
+here. ``REGISTRY`` holds every design by name (``design(name)`` looks one up,
+case-insensitive); ``tf(name)`` gives a python-control ``TransferFunction`` for
+analysis. The specs themselves (what is bounded, how) are ``controllers.specs``.
 
 A design is held in the article's corner-frequency form
 
@@ -12,7 +15,13 @@ first (numpy / python-control convention).
 """
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
+
+__all__ = [
+    "DESIGNS", "F_FTC", "F_LS", "F_N", "G_FTC", "G_LS", "G_N", "REGISTRY", "SENSITIVITY_SPEC",
+    "STABILITY_SPEC", "T_L", "T_U", "CornerTF", "Design", "design", "poly_mul", "tf",
+]
 
 
 @dataclass(frozen=True)
@@ -25,13 +34,39 @@ class CornerTF:
     n_int: int = 0
 
     def num(self) -> list[float]:
+        """Numerator coefficients, highest power of s first.
+
+        Returns
+        -------
+        list of float
+            Coefficients in the units of the gain (V/m for a controller, 1 for a
+            prefilter) times s^k [s^k].
+        """
         return [self.gain * c for c in _corner_poly(self.zeros)]
 
     def den(self) -> list[float]:
+        """Denominator coefficients, highest power of s first.
+
+        Returns
+        -------
+        list of float
+            Coefficients [s^k], constant term 0 for each integrator.
+        """
         return _corner_poly(self.poles) + [0.0] * self.n_int
 
     def __call__(self, s: complex) -> complex:
-        """Value at the complex frequency s [rad/s]."""
+        """Value at a complex frequency.
+
+        Parameters
+        ----------
+        s : complex or ndarray of complex
+            Laplace variable [rad/s].
+
+        Returns
+        -------
+        complex or ndarray of complex
+            The transfer function's value there.
+        """
         out = complex(self.gain)
         for z in self.zeros:
             out *= s / z + 1.0
@@ -41,7 +76,18 @@ class CornerTF:
 
 
 def poly_mul(a: list[float], b: list[float]) -> list[float]:
-    """Product of two polynomials, highest power first."""
+    """Product of two polynomials.
+
+    Parameters
+    ----------
+    a, b : list of float
+        Coefficients, highest power first.
+
+    Returns
+    -------
+    list of float
+        Coefficients of a * b, highest power first.
+    """
     out = [0.0] * (len(a) + len(b) - 1)
     for i, ai in enumerate(a):
         for j, bj in enumerate(b):
@@ -73,17 +119,84 @@ STABILITY_SPEC = 1.6
 #: Eq 27: max |1/(1+GP)| over all w.
 SENSITIVITY_SPEC = 1.8
 
-#: The two published designs: (G, F).
-DESIGNS: dict[str, tuple[CornerTF, CornerTF]] = {
-    "N": (G_N, F_N),
-    "FTC": (G_FTC, F_FTC),
-}
+#: Loop-shaped fault-tolerant pair (``python -m controllers.loopshape``, corners rounded
+#: to 4 digits; the tests re-verify it over the leaky set).
+G_LS = CornerTF(37.13, (0.6294, 1.391), (4.03, 4.03), n_int=1)
+F_LS = CornerTF(1.0, (2.463, 2.464, 162.4), (0.4003, 2.72, 27.43))
 
-_ALL = {"G_N": G_N, "F_N": F_N, "G_FTC": G_FTC, "F_FTC": F_FTC, "T_U": T_U, "T_L": T_L}
+
+@dataclass(frozen=True)
+class Design:
+    """A two-degree-of-freedom design u = G (F r - y) and how it is verified.
+
+    ``sets`` lists (uncertainty set name of ``controllers.uncertainty.design_set``,
+    label) pairs the verification runs over; ``compare_to`` names a design whose G
+    the reports compare against (abs(G/G_other)).
+    """
+
+    name: str
+    G: CornerTF
+    F: CornerTF
+    description: str
+    sets: tuple[tuple[str, str], ...]
+    compare_to: str | None = None
+
+
+#: Every design by name, in report order.
+REGISTRY: dict[str, Design] = {d.name: d for d in (
+    Design("N", G_N, F_N, "normal-operation design G_N, F_N (Eqs 28, 31)",
+           (("N", "G_N, K_i = 0"), ("N_leak", "G_N with leakage"))),
+    Design("FTC", G_FTC, F_FTC, "fault-tolerant integrating design G_FTC, F_FTC (Eqs 29, 32)",
+           (("FTC", "G_FTC, K_i 0..2.4e-11"),), compare_to="N"),
+    Design("LS", G_LS, F_LS, "loop-shaped fault-tolerant design G_LS, F_LS "
+           "(controllers.loopshape)", (("FTC", "loop-shaped G, K_i 0..2.4e-11"),),
+           compare_to="FTC"),
+)}
+
+#: (G, F) of every design by name (a view of ``REGISTRY``).
+DESIGNS: dict[str, tuple[CornerTF, CornerTF]] = {k: (d.G, d.F) for k, d in REGISTRY.items()}
+
+
+def design(name: str) -> Design:
+    """The design called ``name``, case-insensitive.
+
+    Parameters
+    ----------
+    name : str
+        Design name ("N", "ftc", "LS", ...).
+
+    Returns
+    -------
+    Design
+        The registry entry. An unknown name raises ValueError with the valid names and
+        a case-insensitive "did you mean".
+    """
+    by_lower = {k.lower(): d for k, d in REGISTRY.items()}
+    key = str(name).lower()
+    if key in by_lower:
+        return by_lower[key]
+    close = difflib.get_close_matches(key, list(by_lower), n=1, cutoff=0.5)
+    hint = f"; did you mean {by_lower[close[0]].name!r}?" if close else ""
+    raise ValueError(f"unknown design {name!r}: valid designs are {', '.join(REGISTRY)}{hint}")
+
+
+_ALL = {"G_N": G_N, "F_N": F_N, "G_FTC": G_FTC, "F_FTC": F_FTC, "G_LS": G_LS, "F_LS": F_LS,
+        "T_U": T_U, "T_L": T_L}
 
 
 def tf(name_or_corner):
-    """python-control TransferFunction of a design by name ('G_N', 'T_U', ...) or CornerTF."""
+    """python-control TransferFunction of a design's G or F, or of a tracking model.
+
+    Parameters
+    ----------
+    name_or_corner : str or CornerTF
+        "G_N", "F_N", "G_FTC", "F_FTC", "G_LS", "F_LS", "T_U", "T_L" or a CornerTF.
+
+    Returns
+    -------
+    control.TransferFunction
+        The transfer function (units of the gain).
+    """
     import control
 
     c = _ALL[name_or_corner] if isinstance(name_or_corner, str) else name_or_corner

@@ -1,19 +1,19 @@
-"""Automatic QFT loop shaping (issue 5 item 7): a fault-tolerant controller of G_FTC's
-structure with less high-frequency gain, and its prefilter.
+"""Automatic QFT loop shaping: a fault-tolerant controller of G_FTC's structure with
+less high-frequency gain, and its prefilter.
 
 Structures (as Eqs 29 and 32):
 
     G = K (s/z1 + 1)(s/z2 + 1) / (s (s/p1 + 1)(s/p2 + 1))
     F = (s/z1 + 1)(s/z2 + 1)(s/z3 + 1) / ((s/p1 + 1)(s/p2 + 1)(s/p3 + 1))
 
-1. ``shape_controller_on_set``: minimize dB|G(j W_HF)| over log10(K, z1, z2, p1, p2)
-   with scipy's COBYLA from G_FTC, the specs evaluated directly on the leaky vertex
-   set (1536 plants) in the loop and kept with margins: max|T| <= 1.6 - margin_T,
-   max|S| <= 1.8 - margin_S, the Eq 30 spread at most (1 - margin_eq30) of
-   dB|T_U/T_L|, the slowest closed-loop pole left of ``pole_max``. (The QFT way,
-   ``shape_controller``, keeps L0 = G P0 outside the bounds of ``controllers.bounds``;
-   those are conservative at discrete frequencies and G_FTC already touches them, so
-   it finds little.)
+1. ``shape_controller_on_set``: minimize dB abs(G(j W_HF)) over log10(K, z1, z2, p1, p2)
+   with scipy's COBYLA from G_FTC, every peak and spread spec of
+   ``controllers.specs`` evaluated directly on the leaky vertex set (1536 plants) in
+   the loop and kept with margins (peak: abs <= limit - margin; spread: at most
+   (1 - margin) of the allowed dB spread below 30 rad/s), the slowest closed-loop pole
+   left of ``pole_max``. (Keeping L0 = G P0 outside the bounds of
+   ``controllers.bounds`` instead finds little: those are conservative at discrete
+   frequencies and G_FTC already touches them.)
 2. ``shape_prefilter``: F minimizing the largest step-response excess over the
    T_L/T_U envelope (``controllers.verify.verify_time``'s envelope and responses) on
    the vertex set, subject to the frequency-domain tracking misses over the 3-level
@@ -24,16 +24,16 @@ Structures (as Eqs 29 and 32):
    ``design`` runs 1-3 over ``LADDER`` (margins growing) and keeps the first pair
    meeting every spec, and also steps the nonlinear plant (``controllers.closed_loop``).
 
-The acceptance ("meets every spec"): stability (1.6) and sensitivity (1.8) strictly,
-continuous and ZOH; every loop stable; Eq 30 within EQ30_TOL_DB; the tracking misses
-below T_L (w <= W_LOW and above), above T_U no larger than G_FTC/F_FTC's (+TRACK_TOL_DB);
-no step outside the envelope by more than STEP_TOL. The published pair itself misses
-the printed tracking bounds a little (MODEL.md section 5), hence the relative form.
+The acceptance ("meets every spec"): every peak spec strictly, continuous and ZOH;
+every loop stable; Eq 30 within EQ30_TOL_DB; the tracking misses below T_L (w <= W_LOW
+and above), above T_U no larger than G_FTC/F_FTC's (+TRACK_TOL_DB); no step outside
+the envelope by more than STEP_TOL. The published pair itself misses the printed
+tracking bounds a little (docs/model.md, the QFT designs), hence the relative form.
 
-``python -m controllers.loopshape [--out DIR]`` writes ``loopshape.json`` (read back by
-``verify --design LS``) and ``loopshape.md`` (comparison with G_FTC/F_FTC) under DIR
-(default build/qft_LS). ``G_LS``/``F_LS`` below are that run's result, the delivered
-pair; the tests re-verify them.
+``python -m controllers.loopshape [--out DIR]`` writes ``loopshape.json`` and
+``loopshape.md`` (comparison with G_FTC/F_FTC) under DIR (default build/qft_LS).
+``controllers.designs.G_LS``/``F_LS`` are that run's result, the delivered pair
+(design "LS" of ``controllers.designs.REGISTRY``); the tests re-verify them.
 """
 from __future__ import annotations
 
@@ -48,13 +48,28 @@ import numpy as np
 from scipy import optimize, signal
 
 from . import batchlti as bl
-from . import bounds as bd
 from . import designs
-from . import templates as tp
-from .designs import CornerTF
+from . import specs as sp
+from .designs import F_LS, G_LS, CornerTF
 from .discrete import tustin
 from .uncertainty import design_set, nominal, vertices
-from .verify import W_DEFAULT, Loop, as_tf, closed_loop_tf_rows, table, verify_frequency, verify_time
+from .verify import (
+    W_DEFAULT,
+    Loop,
+    as_tf,
+    closed_loop_tf_rows,
+    progress_bar,
+    table,
+    verify_frequency,
+    verify_time,
+)
+
+__all__ = [
+    "EQ30_TOL_DB", "F_LS", "G_LS", "LADDER", "STEP_TOL", "TRACK_TOL_DB", "TS", "W_HF", "W_LOW",
+    "W_TRACK", "Assessment", "TrackingLimits", "assess", "controller", "design", "gain_figures",
+    "hf_gain_db", "main", "margins", "meets_specs", "nonlinear_steps", "prefilter", "report",
+    "shape_controller_on_set", "shape_prefilter", "spec_checks",
+]
 
 #: Frequency [rad/s] at which the high-frequency gain is minimized.
 W_HF = 100.0
@@ -69,17 +84,16 @@ TS = 1e-3
 STEP_TOL = 0.01
 EQ30_TOL_DB = 0.01
 TRACK_TOL_DB = 0.01
-#: Margin settings (margin_T, margin_S, margin_eq30, pole_max [1/s]) tried in turn.
-LADDER = ((0.02, 0.02, 0.02, -0.3), (0.05, 0.02, 0.05, -0.4), (0.1, 0.05, 0.1, -0.5))
+#: Margin settings tried in turn: per spec name (peak specs: ratio below the limit;
+#: spread specs: fraction of the allowed dB spread) and "pole_max" [1/s].
+LADDER = (
+    {"stability": 0.02, "sensitivity": 0.02, "tracking": 0.02, "pole_max": -0.3},
+    {"stability": 0.05, "sensitivity": 0.02, "tracking": 0.05, "pole_max": -0.4},
+    {"stability": 0.1, "sensitivity": 0.05, "tracking": 0.1, "pole_max": -0.5},
+)
 DEFAULT_OUT = Path("build/qft_LS")
-#: Design frequencies [rad/s] of the bound-based variant.
-W_SHAPE = np.array([0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0,
-                    30.0, 50.0, 85.0, 150.0])
-
-
-#: The delivered pair: the result of ``python -m controllers.loopshape`` (4 digits).
-G_LS = CornerTF(37.13, (0.6294, 1.391), (4.03, 4.03), n_int=1)
-F_LS = CornerTF(1.0, (2.463, 2.464, 162.4), (0.4003, 2.72, 27.43))
+#: The envelope spec (Eq 25) whose misses the acceptance compares with G_FTC/F_FTC's.
+_ENV = sp.by_kind("envelope")[0].name
 
 
 def controller(x) -> CornerTF:
@@ -97,58 +111,53 @@ def hf_gain_db(G, w=W_HF) -> float:
     return float(20 * np.log10(abs(G(1j * w))))
 
 
-def shape_controller(b: bd.Bounds, nom: tp.Templates, x0=None, margin_db: float = 0.5,
-                     maxiter: int = 3000) -> CornerTF:
-    """COBYLA minimization of the high-frequency gain subject to the QFT bounds ``b``
-    (L0 = G P0 outside every bound by ``margin_db``, nominal loop stable)."""
-    x0 = _x_of(designs.G_FTC) if x0 is None else np.asarray(x0, float)
-    num_P, den_P = nominal().coefficients()
+def shape_controller_on_set(pset, x0=None, margins: dict | None = None, pole_max: float = -0.3,
+                            w=None, maxiter: int = 3000, specs=sp.SPECS) -> CornerTF:
+    """Minimize dB abs(G(j W_HF)) with the specs checked directly on a set (COBYLA).
 
-    def cons(x):
-        G = controller(x)
-        ph, mg = tp.nichols(G.num(), G.den(), b.w)
-        c = [b.worst_margin(j, nom.phase[0, j] + ph[j], nom.mag[0, j] + mg[j]) - margin_db
-             for j in range(b.w.size)]
-        char = bl.polyadd_rows(bl.polymul_rows(den_P, np.array(G.den())),
-                               bl.polymul_rows(num_P, np.array(G.num())))
-        c.append(-0.3 - np.nanmax(bl.roots_rows(char).real))
-        c = np.minimum(np.array(c, float), 50.0)
-        # corners ordered and within 0.01..1000 rad/s
-        c = np.r_[c, x[2] - x[1], x[4] - x[3], x[1:] + 2.0, 3.0 - x[1:]]
-        return c
+    Every peak spec holds with its margin (abs(response) <= limit - margin), every
+    spread spec below 30 rad/s within (1 - margin) of its allowed dB spread (relative:
+    both sides vanish as w -> 0, the integrator makes every T(0) = 1), and every loop is
+    stable with its slowest pole left of ``pole_max``.
 
-    res = optimize.minimize(lambda x: hf_gain_db(controller(x)), x0, method="COBYLA",
-                            constraints=[{"type": "ineq", "fun": cons}],
-                            options={"maxiter": maxiter, "rhobeg": 0.1, "tol": 1e-4})
-    G = controller(res.x)
-    if np.min(cons(res.x)) < -1e-3:
-        raise RuntimeError(f"loop shaping found no feasible controller: {res.message}")
-    return G
+    Parameters
+    ----------
+    pset : PlantSet
+        The plants checked in the loop (e.g. the leaky vertex set).
+    x0 : array_like of 5 floats, optional
+        Start log10(K, z1, z2, p1, p2) (default G_FTC's).
+    margins : dict, optional
+        Margin per spec name (default 0.02 for peak specs, 0 for spread specs).
+    pole_max : float
+        Largest accepted real part of a closed-loop pole [1/s].
+    w : array_like, optional
+        Frequencies of the checks [rad/s] (default 160 from 0.01 to 300).
+    maxiter : int
+        COBYLA iterations.
+    specs : tuple of Spec
+        The specs (``controllers.specs.SPECS``).
 
-
-def shape_controller_on_set(pset, x0=None, margin_T: float = 0.02, margin_S: float = 0.02,
-                            margin_eq30: float = 0.0, pole_max: float = -0.3, w=None,
-                            maxiter: int = 3000) -> CornerTF:
-    """COBYLA minimization of dB|G(j W_HF)| with the specs checked directly on ``pset``
-    (e.g. the leaky vertex set): max|T| <= 1.6 - margin_T, max|S| <= 1.8 - margin_S,
-    the Eq 30 spread below 30 rad/s at most (1 - margin_eq30) dB|T_U/T_L| (relative:
-    both sides vanish as w -> 0, the integrator makes every T(0) = 1), and
-    every loop stable with its slowest pole left of ``pole_max`` [1/s]."""
+    Returns
+    -------
+    CornerTF
+        G of the Eq 29 structure [V/m]; RuntimeError if none is feasible.
+    """
+    margins = dict(margins or {})
     x0 = _x_of(designs.G_FTC) if x0 is None else np.asarray(x0, float)
     w = np.logspace(-2, np.log10(300.0), 160) if w is None else np.asarray(w, float)
     wt = w <= 30.0
-    delta = 20 * np.log10(np.abs(designs.T_U(1j * w[wt]) / designs.T_L(1j * w[wt])))
+    peaks, spreads = sp.by_kind("peak", specs), sp.by_kind("spread", specs)
+    allowed = {s.name: sp.allowed_spread_db(s, w[wt]) for s in spreads}
 
     def cons(x):
         loop = Loop(pset, controller(x), designs.F_FTC)  # F plays no part here
-        L, _ = loop.responses(slice(None), w)
-        T = np.abs(L / (1 + L))
-        S = np.abs(1 / (1 + L))
-        dT = 20 * np.log10(T[:, wt])
-        spread = np.ptp(dT, axis=0) - (1.0 - margin_eq30) * delta
-        c = [designs.STABILITY_SPEC - margin_T - T.max(),
-             designs.SENSITIVITY_SPEC - margin_S - S.max(),
-             -spread.max(), pole_max - np.nanmax(loop.poles().real)]
+        L, P, G, F = loop.parts(slice(None), w)
+        c = [s.limit - margins.get(s.name, 0.02) - s.magnitude(L, P, G, None).max()
+             for s in peaks]
+        for s in spreads:
+            d = 20 * np.log10(s.magnitude(L[:, wt], P[:, wt], G[..., wt], None))
+            c.append(-(np.ptp(d, axis=0) - (1.0 - margins.get(s.name, 0.0)) * allowed[s.name]).max())
+        c.append(pole_max - np.nanmax(loop.poles().real))
         # corners ordered and within 0.01..1000 rad/s
         return np.r_[np.minimum(c, 50.0), x[2] - x[1], x[4] - x[3], x[1:] + 2.0, 3.0 - x[1:]]
 
@@ -177,9 +186,9 @@ class TrackingLimits:
     @classmethod
     def of(cls, ver) -> TrackingLimits:
         """The misses of a :class:`~controllers.verify.Verification` (0 where none)."""
-        lo = [b.worst.value for b in ver.bands["below_TL"] if b.worst.w <= W_LOW]
-        hi = [b.worst.value for b in ver.bands["below_TL"] if b.worst.w > W_LOW]
-        up = [b.worst.value for b in ver.bands["above_TU"]]
+        lo = [b.worst.value for b in ver.bands[f"{_ENV}:below"] if b.worst.w <= W_LOW]
+        hi = [b.worst.value for b in ver.bands[f"{_ENV}:below"] if b.worst.w > W_LOW]
+        up = [b.worst.value for b in ver.bands[f"{_ENV}:above"]]
         return cls(max(lo, default=0.0), max(hi, default=0.0), max(up, default=0.0))
 
     def allowed(self, w):
@@ -200,11 +209,35 @@ def shape_prefilter(G, pset, steps, limits: TrackingLimits, x0=None, inset_db: f
     ``controllers.verify`` once; F is applied to them as a Tustin filter at the
     (decimated) step of ``verify_time``, exact to O(dt^2) (re-checked exactly after).
 
-    Returns (F, gamma).
+    Parameters
+    ----------
+    G : CornerTF
+        The controller [V/m].
+    pset : PlantSet
+        Set of the frequency-domain tracking checks.
+    steps : PlantSet
+        Set of the step responses.
+    limits : TrackingLimits
+        Accepted tracking misses [dB].
+    x0 : array_like of 6 floats, optional
+        Start log10(z1, z2, z3, p1, p2, p3) (default F_FTC's).
+    inset_db : float
+        Inset of the frequency constraints [dB].
+    decimate : int
+        Time-grid decimation of the step responses.
+    maxiter : int
+        SLSQP iterations.
+
+    Returns
+    -------
+    F : CornerTF
+        The prefilter (unit DC gain).
+    gamma : float
+        Its largest step excess over the envelope (fraction of the step).
     """
     one = CornerTF(1.0)
     r = verify_frequency(pset, G, one, w=W_TRACK)
-    T_min, T_max, tl, tu = (r.curves[k] for k in ("T_min", "T_max", "T_L", "T_U"))
+    T_min, T_max, tl, tu = (r.curves[f"{_ENV}_{k}"] for k in ("min", "max", "lower", "upper"))
     a_lo, a_hi = limits.allowed(r.w)
     ref = verify_time(steps[:1], G, one)
     t = ref.t[::decimate]
@@ -286,8 +319,24 @@ def assess(G, F, pset, steps, label: str, Ts: float = TS) -> Assessment:
     return Assessment(G, F, cont, zoh, cont.time)
 
 
-def spec_checks(a: Assessment, limits: TrackingLimits) -> list[tuple[str, str, str, bool]]:
-    """(spec, value, limit, met) rows of the acceptance of a design (see module doc)."""
+def spec_checks(a: Assessment, limits: TrackingLimits,
+                specs=sp.SPECS) -> list[tuple[str, str, str, bool]]:
+    """Rows of the acceptance of a design (see the module docstring).
+
+    Parameters
+    ----------
+    a : Assessment
+        The verified pair.
+    limits : TrackingLimits
+        Accepted tracking misses [dB] (G_FTC/F_FTC's).
+    specs : tuple of Spec
+        The registry; every peak spec gives a row.
+
+    Returns
+    -------
+    list of (str, str, str, bool)
+        (spec, value, limit, met).
+    """
     c, z, tc = a.cont, a.zoh, a.steps
     m = a.misses()
     tol = limits.__class__(*(v + TRACK_TOL_DB for v in vars(limits).values()))
@@ -296,14 +345,10 @@ def spec_checks(a: Assessment, limits: TrackingLimits) -> list[tuple[str, str, s
          c.stable),
         (f"closed loop stable, ZOH {z.Ts * 1e3:g} ms", f"max abs z = {z.worst_pole.value:.6f}",
          "< 1", z.stable),
-        ("max abs T (Eq 26)", f"{c.T.value:.4f} at {c.T.w:.3g} rad/s "
-         f"(ZOH {z.T.value:.4f})", f"<= {designs.STABILITY_SPEC}",
-         max(c.T.value, z.T.value) <= designs.STABILITY_SPEC),
-        ("max abs S (Eq 27)", f"{c.S.value:.4f} at {c.S.w:.3g} rad/s "
-         f"(ZOH {z.S.value:.4f})", f"<= {designs.SENSITIVITY_SPEC}",
-         max(c.S.value, z.S.value) <= designs.SENSITIVITY_SPEC),
-        ("Eq 30 spread excess, w <= 30 rad/s", f"{c.spread.value:+.4f} dB at {c.spread.w:.3g} "
-         "rad/s", f"<= {EQ30_TOL_DB} dB", c.spread.value <= EQ30_TOL_DB),
+        *((f"{s.equation} {s.label} excess, w <= {s.w_max:g} rad/s",
+           f"{c.worst[s.name].value:+.4f} dB at {c.worst[s.name].w:.3g} rad/s",
+           f"<= {EQ30_TOL_DB} dB", c.worst[s.name].value <= EQ30_TOL_DB)
+          for s in sp.by_kind("spread", specs)),
         (f"F T below T_L, w <= {W_LOW:g} rad/s", f"{m.below_TL_low:.2f} dB",
          f"<= {limits.below_TL_low:.2f} dB", m.below_TL_low <= tol.below_TL_low),
         (f"F T below T_L, w > {W_LOW:g} rad/s", f"{m.below_TL_high:.2f} dB",
@@ -314,7 +359,11 @@ def spec_checks(a: Assessment, limits: TrackingLimits) -> list[tuple[str, str, s
          f"{tc.n_outside} of {tc.excess.size}; worst {100 * tc.worst.value:.2f} %", "0",
          tc.n_outside == 0),
     ]
-    return rows
+    peak_rows = [(f"{s.label} ({s.equation})", f"{c.worst[s.name].value:.4f} at "
+                  f"{c.worst[s.name].w:.3g} rad/s (ZOH {z.worst[s.name].value:.4f})",
+                  f"<= {s.limit}", max(c.worst[s.name].value, z.worst[s.name].value) <= s.limit)
+                 for s in sp.by_kind("peak", specs)]
+    return rows[:2] + peak_rows + rows[2:]
 
 
 def meets_specs(a: Assessment, limits: TrackingLimits) -> bool:
@@ -343,41 +392,72 @@ def nonlinear_steps(G, F, K_i=(0.0, 2.4e-11), T: float = 20.0, step: float = 0.1
     return out
 
 
-def design(levels: int = 3, out=DEFAULT_OUT, ladder=LADDER) -> dict:
-    """Loop-shape G and F, verify them against G_FTC/F_FTC, write ``loopshape.json`` and
-    ``loopshape.md`` under ``out``; return the result dict.
+def design(levels: int = 3, out=DEFAULT_OUT, ladder=LADDER, quiet: bool = True) -> dict:
+    """Loop-shape G and F, verify them against G_FTC/F_FTC, write the results.
 
-    ``ladder``: margin settings (margin_T, margin_S, margin_eq30, pole_max) tried in
-    order, least conservative first; the first whose pair meets every spec is kept.
+    Parameters
+    ----------
+    levels : int
+        Grid levels per Table 1 parameter of the verification set.
+    out : path-like
+        Folder of ``loopshape.json`` and ``loopshape.md`` (created).
+    ladder : sequence of dict
+        Margin settings (per spec name, and "pole_max" [1/s]) tried in order, least
+        conservative first; the first whose pair meets every spec is kept.
+    quiet : bool
+        No progress bar (it is drawn only on a terminal anyway).
+
+    Returns
+    -------
+    dict
+        The result (as written to ``loopshape.json``).
     """
-
     t0 = time.perf_counter()
+    # weights: reference assessment 3, per rung shaping G 3, F 1, assessment 3; nonlinear 2
+    bar = progress_bar(3 + 7 * len(ladder) + 2, quiet, "reference G_FTC, F_FTC")
+    try:
+        result = _design(levels, Path(out), ladder, bar, t0)
+    finally:
+        bar.close()
+    return result
+
+
+def _design(levels, out, ladder, bar, t0) -> dict:
     pset = design_set("FTC", levels)
     steps = vertices((0.0, 2.4e-11))
     ref = assess(designs.G_FTC, designs.F_FTC, pset, steps, "G_FTC, F_FTC")
+    bar.update(3)
     limits = ref.misses()
     tried, chosen = [], None
-    for mT, mS, m30, pmax in ladder:
-        G = shape_controller_on_set(steps, margin_T=mT, margin_S=mS, margin_eq30=m30,
-                                    pole_max=pmax)
+    for k, rung in enumerate(ladder):
+        rung = dict(rung)
+        pmax = rung.pop("pole_max")
+        bar.set_description(f"margins {k + 1}/{len(ladder)}: shaping G")
+        G = shape_controller_on_set(steps, margins=rung, pole_max=pmax)
+        bar.update(3)
+        bar.set_description(f"margins {k + 1}/{len(ladder)}: shaping F")
         F, gamma = shape_prefilter(G, pset, steps, limits)
         G, F = _round(G), _round(F)
+        bar.update(1)
+        bar.set_description(f"margins {k + 1}/{len(ladder)}: verifying")
         a = assess(G, F, pset, steps, "loop-shaped G, F")
+        bar.update(3)
         ok = meets_specs(a, limits)
-        tried.append({"margins": [mT, mS, m30, pmax], "G": _corners(G), "F": _corners(F),
+        tried.append({"margins": {**rung, "pole_max": pmax}, "G": _corners(G), "F": _corners(F),
                       "hf_gain_db_at_100": hf_gain_db(G), "step_excess_est": gamma,
                       "step_excess": a.steps.worst.value, "meets_specs": ok,
                       "failed": [r[0] for r in spec_checks(a, limits) if not r[3]]})
         if ok:
             chosen = a
+            bar.update(7 * (len(ladder) - k - 1))
             break
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if chosen is None:  # keep what was tried
         (out / "loopshape_failed.json").write_text(json.dumps(tried, indent=2))
         raise RuntimeError("no margin setting of the ladder gave a pair meeting every spec")
     a = chosen
     G, F = a.G, a.F
+    bar.set_description("nonlinear plant")
     nl = nonlinear_steps(G, F)
     nl_ref = nonlinear_steps(designs.G_FTC, designs.F_FTC)
     result = {
@@ -393,6 +473,7 @@ def design(levels: int = 3, out=DEFAULT_OUT, ladder=LADDER) -> dict:
     }
     (out / "loopshape.json").write_text(json.dumps(result, indent=2))
     (out / "loopshape.md").write_text(report(result, ref, a))
+    bar.update(2)
     return result
 
 
@@ -411,7 +492,7 @@ def report(res: dict, ref: Assessment, a: Assessment) -> str:
     """Markdown report comparing G_FTC/F_FTC with the loop-shaped pair."""
     g, g0 = res["gain"], res["gain_G_FTC"]
     m, m0 = res["margins"], res["margins_G_FTC"]
-    lines = ["# Automatic QFT loop shaping (issue 5 item 7)", "",
+    lines = ["# Automatic QFT loop shaping", "",
              f"- G_LS = {_fmt(a.G)}", f"- F_LS = {_fmt(a.F)}",
              f"- G_FTC = {_fmt(ref.G)}, F_FTC = {_fmt(ref.F)} (Eqs 29, 32)", "",
              "Specs over the 3-level leaky Table 1 grid (87 480 plants, all quadrants, 5 K_i "
@@ -441,12 +522,14 @@ def report(res: dict, ref: Assessment, a: Assessment) -> str:
             lines.append(f"| {name} | {r['K_i']:g} | {1e3 * r['final_error_m']:.3f} | "
                          f"{1e3 * r['max_outside_envelope_m']:.3f} | "
                          f"{'yes' if r['inside_at_1mm'] else 'NO'} | {r['max_leak_lpm']:.2f} |")
+    keys = list(res["ladder"][0]["margins"])
     lines += ["", "## Margin ladder tried", "",
-              "| margin_T | margin_S | Eq 30 margin [dB] | slowest pole | dB abs G(j100) | "
-              "step excess (est./exact) | meets specs |", "|---|---|---|---|---|---|---|"]
+              "| " + " | ".join(f"margin {k}" if k != "pole_max" else "slowest pole [1/s]"
+                               for k in keys) + " | dB abs G(j100) | "
+              "step excess (est./exact) | meets specs |", "|---" * (len(keys) + 3) + "|"]
     for t in res["ladder"]:
-        mT, mS, m30, pm = t["margins"]
-        lines.append(f"| {mT} | {mS} | {m30} | {pm} | {t['hf_gain_db_at_100']:.2f} | "
+        lines.append("| " + " | ".join(f"{t['margins'][k]:g}" for k in keys) +
+                     f" | {t['hf_gain_db_at_100']:.2f} | "
                      f"{100 * t['step_excess_est']:.2f} % / {100 * t['step_excess']:.2f} % | "
                      f"{'yes' if t['meets_specs'] else 'no'} |")
     lines += ["", "## Verification (controllers.verify)", "",
@@ -455,29 +538,45 @@ def report(res: dict, ref: Assessment, a: Assessment) -> str:
     return "\n".join(lines)
 
 
-def load_result(path=DEFAULT_OUT / "loopshape.json"):
-    """(G, F) CornerTFs from a ``loopshape.json``."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found: run python -m controllers.loopshape first")
-    d = json.loads(path.read_text())
-    mk = lambda c: CornerTF(c["gain"], tuple(c["zeros"]), tuple(c["poles"]), c["n_int"])  # noqa: E731
-    return mk(d["G"]), mk(d["F"])
+EPILOG = """examples:
+  python -m controllers.loopshape                      writes build/qft_LS/loopshape.{md,json}
+  python -m controllers.loopshape --out /tmp/ls --quiet
+
+Takes several minutes (a progress bar with an ETA is shown on a terminal). The
+delivered result is controllers.designs.G_LS/F_LS; verify it with
+python -m controllers.verify --design LS."""
 
 
 def main(argv=None) -> int:
+    """Command line of ``python -m controllers.loopshape`` (see ``--help``).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status: 0 done, 2 failed.
+    """
     ap = argparse.ArgumentParser(prog="python -m controllers.loopshape",
                                  description="Automatic QFT loop shaping of a fault-tolerant G "
-                                             "and its prefilter F, verified against G_FTC.")
-    ap.add_argument("--out", default=str(DEFAULT_OUT), help="output folder")
+                                             "and its prefilter F, verified against G_FTC.",
+                                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
+                    help=f"output folder (default {DEFAULT_OUT})")
+    ap.add_argument("--quiet", action="store_true",
+                    help="no progress bar and no report on stdout (only the final line)")
     a = ap.parse_args(argv)
     try:
         t0 = time.perf_counter()
-        design(out=a.out)
+        design(out=a.out, quiet=a.quiet)
     except (ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print((Path(a.out) / "loopshape.md").read_text())
+    if not a.quiet:
+        print((Path(a.out) / "loopshape.md").read_text())
     print(f"wrote {a.out}/loopshape.md and loopshape.json in {time.perf_counter() - t0:.0f} s")
     return 0
 

@@ -47,8 +47,8 @@ def test_G_FTC_peaks(res_FTC):
 
 def test_G_FTC_tracking_below_30(res_FTC):
     # never above T_U below 30 rad/s; below T_L by at most 0.7 dB, only in 2..7 rad/s
-    assert not _bands_below(res_FTC, "above_TU", 30.0)
-    low = _bands_below(res_FTC, "below_TL", 30.0)
+    assert not _bands_below(res_FTC, "envelope:above", 30.0)
+    low = _bands_below(res_FTC, "envelope:below", 30.0)
     assert len(low) == 1
     b = low[0]
     assert 2.0 < b.lo and b.hi < 7.0
@@ -57,18 +57,18 @@ def test_G_FTC_tracking_below_30(res_FTC):
 
 def test_resonance_exceeds_T_U_slightly(res_N, res_FTC):
     for r, expect in ((res_N, 0.71), (res_FTC, 0.85)):
-        (b,) = r.bands["above_TU"]
+        (b,) = r.bands["envelope:above"]
         assert 80.0 < b.worst.w < 90.0
         assert b.worst.value == pytest.approx(expect, abs=0.03)
         assert b.worst.value < 0.9
 
 
 def test_eq30_spread(res_N, res_N_leak, res_FTC):
-    assert not res_N.bands["spread"] and not res_FTC.bands["spread"]
-    (b,) = res_N_leak.bands["spread"]
+    assert not res_N.bands["tracking"] and not res_FTC.bands["tracking"]
+    (b,) = res_N_leak.bands["tracking"]
     assert b.lo == res_N_leak.w[0] and b.hi == pytest.approx(0.68, abs=0.03)
     assert b.worst.value == pytest.approx(4.0, abs=0.3)
-    (lo,) = [x for x in res_N_leak.bands["below_TL"] if x.lo < 1.0]
+    (lo,) = [x for x in res_N_leak.bands["envelope:below"] if x.lo < 1.0]
     assert lo.worst.value == pytest.approx(4.0, abs=0.3)
 
 
