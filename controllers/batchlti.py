@@ -13,9 +13,25 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
+__all__ = ["controllable_ss", "modal_freqresp", "polyadd_rows", "polymul_rows", "polyval_rows",
+           "residues_rows", "roots_rows", "step_rows", "zoh_modal"]
+
 
 def polyval_rows(coef: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Row-wise Horner: coef (n, d+1) at s of shape (m,), (1, m) or (n, m) -> (n, m)."""
+    """Row-wise Horner evaluation of many polynomials.
+
+    Parameters
+    ----------
+    coef : ndarray, shape (n, d+1)
+        Coefficients, one polynomial per row, highest power first.
+    s : ndarray of complex, shape (m,), (1, m) or (n, m)
+        Points (e.g. j w [rad/s]).
+
+    Returns
+    -------
+    ndarray of complex, shape (n, m)
+        Values of each row's polynomial at its points.
+    """
     s = np.atleast_2d(s)
     out = np.broadcast_to(coef[:, :1], (coef.shape[0], s.shape[-1])).astype(complex)
     for i in range(1, coef.shape[1]):
@@ -25,7 +41,20 @@ def polyval_rows(coef: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 def polymul_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise polynomial product; ``b`` may be one polynomial (1-D) for all rows."""
+    """Row-wise polynomial product.
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, da+1)
+        Polynomials, highest power first.
+    b : ndarray, shape (n, db+1) or (db+1,)
+        Polynomials, or one polynomial for all rows.
+
+    Returns
+    -------
+    ndarray, shape (n, da+db+1)
+        The products.
+    """
     a = np.atleast_2d(a)
     b = np.atleast_2d(b)
     n = max(a.shape[0], b.shape[0])
@@ -36,7 +65,18 @@ def polymul_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def polyadd_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise sum of polynomials of different lengths (aligned at the constant term)."""
+    """Row-wise sum of polynomials of different lengths (aligned at the constant term).
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (n, .) or (.,)
+        Polynomials, highest power first (a 1-D one is added to every row).
+
+    Returns
+    -------
+    ndarray
+        The sums, as wide as the wider input.
+    """
     a, b = np.atleast_2d(a), np.atleast_2d(b)
     width = max(a.shape[1], b.shape[1])
     out = np.zeros((max(a.shape[0], b.shape[0]), width))
@@ -55,9 +95,19 @@ def _degree_groups(coef: np.ndarray):
 
 
 def roots_rows(coef: np.ndarray) -> np.ndarray:
-    """Roots of every row polynomial: (n, d) complex, rows of lower degree padded with nan.
+    """Roots of every row polynomial.
 
     Companion-matrix eigenvalues (LAPACK balances them), batched per degree.
+
+    Parameters
+    ----------
+    coef : array_like, shape (n, d+1)
+        Polynomials, highest power first; leading zeros allowed.
+
+    Returns
+    -------
+    ndarray of complex, shape (n, d)
+        Roots (units of the variable, e.g. 1/s); rows of lower degree padded with nan.
     """
     coef = np.atleast_2d(np.asarray(coef, dtype=float))
     d = coef.shape[1] - 1
@@ -76,8 +126,17 @@ def roots_rows(coef: np.ndarray) -> np.ndarray:
 def residues_rows(num: np.ndarray, den: np.ndarray):
     """Poles and residues of strictly proper rows num/den with simple poles.
 
-    Returns (poles, residues), both (n, d) complex; padding entries (rows of lower
-    degree) have pole 0 and residue 0, so they contribute nothing to a sum.
+    Parameters
+    ----------
+    num, den : ndarray
+        Numerator and denominator rows, highest power first.
+
+    Returns
+    -------
+    poles : ndarray of complex, shape (n, d)
+        Poles [1/s]; padding entries (rows of lower degree) are 0.
+    residues : ndarray of complex, shape (n, d)
+        Residues (units of num/den times 1/s); 0 at padding, so it adds nothing to a sum.
     """
     poles = roots_rows(den)
     pad = np.isnan(poles)
@@ -94,7 +153,23 @@ def zoh_modal(num: np.ndarray, den: np.ndarray, Ts: float):
 
     P(s) = sum r_k/(s - p_k) maps to P_d(z) = sum r_k beta_k / (z - lambda_k) with
     lambda_k = exp(p_k Ts) and beta_k = (exp(p_k Ts) - 1)/p_k (Ts at p_k = 0): the
-    exact ZOH discretization for simple poles. Returns (lambda, beta, r), (n, d) each.
+    exact ZOH discretization for simple poles.
+
+    Parameters
+    ----------
+    num, den : ndarray
+        Continuous rows, highest power first.
+    Ts : float
+        Sample time [s].
+
+    Returns
+    -------
+    lam : ndarray of complex, shape (n, d)
+        Discrete poles.
+    beta : ndarray of complex, shape (n, d)
+        Input weights [s].
+    r : ndarray of complex, shape (n, d)
+        Residues of the continuous rows.
     """
     p, r = residues_rows(num, den)
     lam = np.exp(p * Ts)
@@ -107,7 +182,20 @@ def zoh_modal(num: np.ndarray, den: np.ndarray, Ts: float):
 
 
 def modal_freqresp(lam, beta, r, z: np.ndarray) -> np.ndarray:
-    """sum_k r_k beta_k / (z - lambda_k): rows (n, d) at z of shape (m,) or (n, m)."""
+    """Frequency response of modal rows, sum_k r_k beta_k / (z - lambda_k).
+
+    Parameters
+    ----------
+    lam, beta, r : ndarray of complex, shape (n, d)
+        As returned by ``zoh_modal``.
+    z : ndarray of complex, shape (m,) or (n, m)
+        Points on the unit circle, exp(j w Ts).
+
+    Returns
+    -------
+    ndarray of complex, shape (n, m)
+        The discrete responses.
+    """
     z = np.atleast_2d(z)
     out = np.zeros((lam.shape[0], z.shape[-1]), dtype=complex)
     for k in range(lam.shape[1]):
@@ -116,7 +204,18 @@ def modal_freqresp(lam, beta, r, z: np.ndarray) -> np.ndarray:
 
 
 def controllable_ss(num, den):
-    """Controllable canonical (A, B, C, D) of one proper TF (1-D coefficient lists)."""
+    """Controllable canonical state-space form of one proper transfer function.
+
+    Parameters
+    ----------
+    num, den : array_like
+        Coefficients, highest power first.
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        State-space matrices (shapes (n, n), (n, 1), (1, n), (1, 1)).
+    """
     num = np.trim_zeros(np.asarray(num, dtype=float), "f")
     den = np.trim_zeros(np.asarray(den, dtype=float), "f")
     num, den = num / den[0], den / den[0]
@@ -135,11 +234,23 @@ def controllable_ss(num, den):
 
 
 def step_rows(num: np.ndarray, den: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Unit-step responses of stable proper rows num/den at uniform times t: (n, len(t)).
+    """Unit-step responses of stable proper rows num/den at uniform times.
 
     Each row is simulated exactly (matrix exponential of its controllable canonical
-    form, batched) after frequency scaling s = w0 sigma with w0 = |a_N|^(1/N), which
+    form, batched) after frequency scaling s = w0 sigma with w0 = abs(a_N)^(1/N), which
     keeps the companion coefficients O(1) for any pole spread.
+
+    Parameters
+    ----------
+    num, den : ndarray
+        Rows, highest power first.
+    t : ndarray
+        Uniform times [s], starting at 0.
+
+    Returns
+    -------
+    ndarray, shape (n, len(t))
+        Responses to a unit step (units of num/den).
     """
     num = np.atleast_2d(np.asarray(num, dtype=float))
     den = np.atleast_2d(np.asarray(den, dtype=float))

@@ -43,12 +43,18 @@ MAX_PIECES = 3
 
 @dataclass
 class Bounds:
-    """Bounds at frequencies ``w`` on the phase grid ``phase`` [deg].
+    """Bounds at frequencies ``w`` on the phase grid ``phase``.
 
-    ``pieces[spec name]`` is an array (len(w), len(phase), MAX_PIECES, 2) of
-    forbidden intervals [lo, hi] of abs(L0) in dB (nan rows: unused; lo = -inf marks
-    an open bound, L0 must lie above hi), one entry per spec of
-    ``controllers.specs`` with a loop bound, in registry order.
+    Parameters
+    ----------
+    w : ndarray
+        Design frequencies [rad/s].
+    phase : ndarray
+        Phase grid of L0 [deg].
+    pieces : dict of str to ndarray
+        Per spec name with a loop bound (``controllers.specs``, registry order): an array
+        (len(w), len(phase), MAX_PIECES, 2) of forbidden intervals [lo, hi] of abs(L0) in
+        dB (nan rows: unused; lo = -inf marks an open bound, L0 must lie above hi).
     """
 
     w: np.ndarray
@@ -164,9 +170,21 @@ def _closed_interval(theta, r, spec: sp.Spec):
 def phase_extremes(phase, mag, width: float = 0.25) -> np.ndarray:
     """Indices of the highest and lowest point of each ``width``-degree phase bin.
 
-    For a fixed phase the one-point stability and sensitivity bounds only shift
-    with the point's magnitude, so these points carry the union of the forbidden
-    intervals (up to the bound's variation across one bin).
+    For a fixed phase the one-point stability and sensitivity bounds only shift with
+    the point's magnitude, so these points carry the union of the forbidden intervals
+    (up to the bound's variation across one bin).
+
+    Parameters
+    ----------
+    phase, mag : ndarray
+        Template points: phase [deg], magnitude [dB].
+    width : float
+        Bin width [deg].
+
+    Returns
+    -------
+    ndarray of int
+        Indices into the points.
     """
     b = np.floor((phase - phase.min()) / width).astype(np.int64)
     order = np.lexsort((mag, b))

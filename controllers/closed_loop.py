@@ -21,9 +21,22 @@ __all__ = ["LoopResult", "controller_for", "simulate"]
 class LoopResult:
     """Samples at t = 0, Ts, 2 Ts, ...: lists of equal length.
 
-    ``t`` [s], ``r`` [m], ``x_p`` [m], ``u`` [V] (held over the following
-    interval), ``Q_l_lpm`` [L/min], ``quadrant`` (1-4); ``cavitation`` is true if
-    any sub-step clamped a pressure.
+    Parameters
+    ----------
+    t : list of float
+        Times [s].
+    r : list of float
+        Reference [m].
+    x_p : list of float
+        Piston position [m].
+    u : list of float
+        Controller output [V], held over the following interval.
+    Q_l_lpm : list of float
+        Leakage flow [L/min].
+    quadrant : list of int
+        Article quadrant 1-4.
+    cavitation : bool
+        True if any sub-step clamped a pressure.
     """
 
     t: list = field(default_factory=list)

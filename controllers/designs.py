@@ -26,7 +26,19 @@ __all__ = [
 
 @dataclass(frozen=True)
 class CornerTF:
-    """K prod(s/z+1) / (s^n_int prod(s/p+1)); corners in rad/s."""
+    """K prod(s/z+1) / (s^n_int prod(s/p+1)), the article's corner-frequency form.
+
+    Parameters
+    ----------
+    gain : float
+        K (V/m for a controller, 1 for a prefilter; times s^n_int).
+    zeros : tuple of float
+        Corner frequencies of the zeros [rad/s].
+    poles : tuple of float
+        Corner frequencies of the poles [rad/s].
+    n_int : int
+        Number of integrators.
+    """
 
     gain: float
     zeros: tuple[float, ...] = ()
@@ -129,9 +141,21 @@ F_LS = CornerTF(1.0, (2.463, 2.464, 162.4), (0.4003, 2.72, 27.43))
 class Design:
     """A two-degree-of-freedom design u = G (F r - y) and how it is verified.
 
-    ``sets`` lists (uncertainty set name of ``controllers.uncertainty.design_set``,
-    label) pairs the verification runs over; ``compare_to`` names a design whose G
-    the reports compare against (abs(G/G_other)).
+    Parameters
+    ----------
+    name : str
+        Registry key ("N", "FTC", "LS").
+    G : CornerTF
+        Controller [V/m].
+    F : CornerTF
+        Prefilter.
+    description : str
+        One line for reports and FMU descriptions.
+    sets : tuple of (str, str)
+        (uncertainty set name of ``controllers.uncertainty.design_set``, label) pairs
+        the verification runs over.
+    compare_to : str, optional
+        Design whose G the reports compare against (abs(G/G_other)).
     """
 
     name: str

@@ -97,7 +97,17 @@ _ENV = sp.by_kind("envelope")[0].name
 
 
 def controller(x) -> CornerTF:
-    """G of the Eq 29 structure from x = log10(K, z1, z2, p1, p2)."""
+    """G of the Eq 29 structure from its log corners.
+
+    Parameters
+    ----------
+    x : array_like of 5 floats
+        log10 of (K [V/m s^-1], z1, z2, p1, p2 [rad/s]).
+
+    Returns
+    -------
+    CornerTF
+    """
     K, z1, z2, p1, p2 = 10 ** np.asarray(x, float)
     return CornerTF(float(K), (float(z1), float(z2)), (float(p1), float(p2)), n_int=1)
 
@@ -107,7 +117,20 @@ def _x_of(G: CornerTF):
 
 
 def hf_gain_db(G, w=W_HF) -> float:
-    """dB|G(jw)|, w [rad/s]."""
+    """High-frequency gain of a controller.
+
+    Parameters
+    ----------
+    G : CornerTF
+        Controller [V/m].
+    w : float
+        Frequency [rad/s].
+
+    Returns
+    -------
+    float
+        20 log10 abs(G(jw)) [dB re 1 V/m].
+    """
     return float(20 * np.log10(abs(G(1j * w))))
 
 
@@ -170,14 +193,34 @@ def shape_controller_on_set(pset, x0=None, margins: dict | None = None, pole_max
 
 
 def prefilter(x) -> CornerTF:
-    """F of the Eq 32 structure (unit DC gain) from x = log10(z1, z2, z3, p1, p2, p3)."""
+    """F of the Eq 32 structure (unit DC gain) from its log corners.
+
+    Parameters
+    ----------
+    x : array_like of 6 floats
+        log10 of (z1, z2, z3, p1, p2, p3) [rad/s].
+
+    Returns
+    -------
+    CornerTF
+    """
     c = 10 ** np.asarray(x, float)
     return CornerTF(1.0, tuple(map(float, c[:3])), tuple(map(float, c[3:])))
 
 
 @dataclass
 class TrackingLimits:
-    """Largest accepted frequency-domain tracking misses [dB] (those of G_FTC/F_FTC)."""
+    """Largest accepted frequency-domain tracking misses (those of G_FTC/F_FTC).
+
+    Parameters
+    ----------
+    below_TL_low : float
+        F T below T_L at w <= W_LOW [dB].
+    below_TL_high : float
+        F T below T_L at w > W_LOW (T_L's double pole at 200 rad/s) [dB].
+    above_TU : float
+        F T above T_U at any w (the hydraulic resonance) [dB].
+    """
 
     below_TL_low: float      # F T below T_L, w <= W_LOW
     below_TL_high: float     # F T below T_L, w > W_LOW (T_L's double pole at 200 rad/s)
@@ -185,14 +228,37 @@ class TrackingLimits:
 
     @classmethod
     def of(cls, ver) -> TrackingLimits:
-        """The misses of a :class:`~controllers.verify.Verification` (0 where none)."""
+        """The misses of a verification (0 where none).
+
+        Parameters
+        ----------
+        ver : Verification
+            A result of ``controllers.verify.verify_frequency``.
+
+        Returns
+        -------
+        TrackingLimits
+        """
         lo = [b.worst.value for b in ver.bands[f"{_ENV}:below"] if b.worst.w <= W_LOW]
         hi = [b.worst.value for b in ver.bands[f"{_ENV}:below"] if b.worst.w > W_LOW]
         up = [b.worst.value for b in ver.bands[f"{_ENV}:above"]]
         return cls(max(lo, default=0.0), max(hi, default=0.0), max(up, default=0.0))
 
     def allowed(self, w):
-        """(allowed dB below T_L, allowed dB above T_U) at w."""
+        """Allowed misses at some frequencies.
+
+        Parameters
+        ----------
+        w : ndarray
+            Frequencies [rad/s].
+
+        Returns
+        -------
+        below : ndarray
+            Allowed dB below T_L at w.
+        above : float
+            Allowed dB above T_U.
+        """
         return np.where(w <= W_LOW, self.below_TL_low, self.below_TL_high), self.above_TU
 
 
@@ -271,7 +337,19 @@ def shape_prefilter(G, pset, steps, limits: TrackingLimits, x0=None, inset_db: f
                            f"{res.message}")
     return prefilter(res.x[:6]), float(e_t.max())
 def margins(G) -> dict:
-    """Gain and phase margins of the nominal loop G P0 (python-control)."""
+    """Gain and phase margins of the nominal loop G P0 (python-control).
+
+    Parameters
+    ----------
+    G : CornerTF
+        Controller [V/m].
+
+    Returns
+    -------
+    dict
+        gain_margin_db [dB], phase_margin_deg [deg], w_phase_crossover and
+        w_gain_crossover [rad/s].
+    """
     import control
 
     num_P, den_P = nominal().coefficients()
@@ -284,7 +362,19 @@ def margins(G) -> dict:
 
 
 def gain_figures(G) -> dict:
-    """dB|G| at 10 and 100 rad/s and max dB|G| above 10 rad/s (with its frequency)."""
+    """Gain figures of a controller at high frequency.
+
+    Parameters
+    ----------
+    G : CornerTF
+        Controller [V/m].
+
+    Returns
+    -------
+    dict
+        db_at_10, db_at_100 (dB abs(G) at 10 and 100 rad/s), max_db_above_10 [dB] and
+        w_max_above_10 [rad/s].
+    """
     w = np.geomspace(10.0, 1e4, 2001)
     m = 20 * np.log10(np.abs(G(1j * w)))
     return {"db_at_10": hf_gain_db(G, 10.0), "db_at_100": hf_gain_db(G, 100.0),
@@ -298,7 +388,21 @@ def _round(c: CornerTF, digits: int = 4) -> CornerTF:
 
 @dataclass
 class Assessment:
-    """Verification of one (G, F) pair: continuous and sampled over the full set, steps."""
+    """Verification of one (G, F) pair: continuous and sampled over the full set, steps.
+
+    Parameters
+    ----------
+    G : CornerTF
+        Controller [V/m].
+    F : CornerTF
+        Prefilter.
+    cont : Verification
+        Continuous verification over the full grid.
+    zoh : Verification
+        The same with the ZOH plant and Tustin G, F at TS.
+    steps : TimeCheck
+        Step responses over the leaky vertex set.
+    """
 
     G: CornerTF
     F: CornerTF
@@ -307,12 +411,36 @@ class Assessment:
     steps: object         # controllers.verify.TimeCheck on the leaky vertex set
 
     def misses(self) -> TrackingLimits:
+        """The tracking misses of the continuous verification.
+
+        Returns
+        -------
+        TrackingLimits
+            Misses [dB] (0 where none).
+        """
         return TrackingLimits.of(self.cont)
 
 
 def assess(G, F, pset, steps, label: str, Ts: float = TS) -> Assessment:
-    """Verify (G, F) with ``controllers.verify``: continuous and ZOH at ``Ts`` over
-    ``pset``, step responses over ``steps`` at tolerance ``STEP_TOL``."""
+    """Verify a pair with ``controllers.verify``.
+
+    Parameters
+    ----------
+    G, F : CornerTF
+        Controller [V/m] and prefilter.
+    pset : PlantSet
+        Set of the frequency-domain checks (continuous and ZOH at ``Ts``).
+    steps : PlantSet
+        Set of the step responses (tolerance ``STEP_TOL``).
+    label : str
+        Name in reports.
+    Ts : float
+        Sample time [s].
+
+    Returns
+    -------
+    Assessment
+    """
     cont = verify_frequency(pset, G, F, w=W_TRACK, label=label)
     cont.time = verify_time(steps, G, F, tol=STEP_TOL)
     zoh = verify_frequency(pset, G, F, w=W_TRACK, Ts=Ts, label=f"{label}, zoh {Ts * 1e3:g} ms")
@@ -367,14 +495,49 @@ def spec_checks(a: Assessment, limits: TrackingLimits,
 
 
 def meets_specs(a: Assessment, limits: TrackingLimits) -> bool:
+    """Whether a pair passes every row of ``spec_checks``.
+
+    Parameters
+    ----------
+    a : Assessment
+        The verified pair.
+    limits : TrackingLimits
+        Accepted tracking misses [dB].
+
+    Returns
+    -------
+    bool
+    """
     return all(ok for *_, ok in spec_checks(a, limits))
 
 
 def nonlinear_steps(G, F, K_i=(0.0, 2.4e-11), T: float = 20.0, step: float = 0.1,
                     Ts: float = TS, tol: float = 1e-3) -> list[dict]:
-    """100 mm step on the nonlinear plant (``controllers.closed_loop``, MODEL.md nominal:
-    300 kg against 130 kN/m) at each K_i: final error [m] and the largest excursion
-    outside the T_L/T_U envelope [m] (inside if <= ``tol``)."""
+    """100 mm steps on the nonlinear plant (``controllers.closed_loop``).
+
+    Nominal plant (docs/model.md: 300 kg against 130 kN/m), at each leakage level.
+
+    Parameters
+    ----------
+    G, F : CornerTF
+        Controller [V/m] and prefilter.
+    K_i : sequence of float
+        Leakage levels [m3/(s Pa)].
+    T : float
+        Duration [s].
+    step : float
+        Reference step [m].
+    Ts : float
+        Sample time [s].
+    tol : float
+        Distance outside the envelope still counted inside [m].
+
+    Returns
+    -------
+    list of dict
+        Per K_i: final_error_m [m], max_outside_envelope_m [m], inside_at_1mm,
+        max_leak_lpm [L/min], cavitation.
+    """
     from .closed_loop import simulate
 
     env = verify_time(nominal(), G, F, t_end=T, dt=Ts).envelope
@@ -489,7 +652,22 @@ def _fmt(c: CornerTF, var="s") -> str:
 
 
 def report(res: dict, ref: Assessment, a: Assessment) -> str:
-    """Markdown report comparing G_FTC/F_FTC with the loop-shaped pair."""
+    """Markdown report comparing G_FTC/F_FTC with the loop-shaped pair.
+
+    Parameters
+    ----------
+    res : dict
+        The result of ``design``.
+    ref : Assessment
+        G_FTC/F_FTC's assessment.
+    a : Assessment
+        The loop-shaped pair's.
+
+    Returns
+    -------
+    str
+        The report (Markdown).
+    """
     g, g0 = res["gain"], res["gain_G_FTC"]
     m, m0 = res["margins"], res["margins_G_FTC"]
     lines = ["# Automatic QFT loop shaping", "",

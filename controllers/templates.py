@@ -13,6 +13,8 @@ import numpy as np
 from . import batchlti as bl
 from .uncertainty import PlantSet
 
+__all__ = ["W_DESIGN", "Templates", "compute", "hull_boundary", "nichols"]
+
 #: Design frequencies [rad/s] of the templates and bounds (the article does not list
 #: its own): low band where leakage matters, crossover, the hydraulic resonance.
 W_DESIGN = (0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 85.0, 200.0)
@@ -22,7 +24,14 @@ W_DESIGN = (0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 85.0, 200.0)
 class Templates:
     """Nichols coordinates of every member at each frequency.
 
-    ``phase`` and ``mag`` [deg, dB] have shape (n, len(w)).
+    Parameters
+    ----------
+    w : ndarray
+        Frequencies [rad/s].
+    phase : ndarray, shape (n, len(w))
+        Phase of each member [deg], continuous in frequency.
+    mag : ndarray, shape (n, len(w))
+        Magnitude of each member [dB re 1 m/V].
     """
 
     w: np.ndarray
@@ -30,17 +39,42 @@ class Templates:
     mag: np.ndarray
 
     def hull(self, j: int, densify: int = 6) -> np.ndarray:
-        """Boundary points (phase, dB) of the convex hull of template j, (k, 2).
+        """Boundary points of the convex hull of template j.
 
-        Each hull edge is subdivided into ``densify`` pieces so that functions of
-        the boundary (bounds computations) see its edges, not only its corners.
+        Each hull edge is subdivided into ``densify`` pieces so that functions of the
+        boundary (bounds computations) see its edges, not only its corners.
+
+        Parameters
+        ----------
+        j : int
+            Index of the frequency.
+        densify : int
+            Pieces per hull edge.
+
+        Returns
+        -------
+        ndarray, shape (k, 2)
+            (phase [deg], magnitude [dB]) points.
         """
         pts = np.column_stack([self.phase[:, j], self.mag[:, j]])
         return hull_boundary(pts, densify)
 
 
 def hull_boundary(pts: np.ndarray, densify: int = 6) -> np.ndarray:
-    """Densified convex-hull boundary of 2-D points (k, 2); degenerate sets as given."""
+    """Densified convex-hull boundary of 2-D points; degenerate sets as given.
+
+    Parameters
+    ----------
+    pts : ndarray, shape (k, 2)
+        Points (phase [deg], magnitude [dB]).
+    densify : int
+        Pieces per hull edge.
+
+    Returns
+    -------
+    ndarray, shape (m, 2)
+        Boundary points (same units).
+    """
     from scipy.spatial import ConvexHull, QhullError
 
     uniq = np.unique(np.round(pts, 9), axis=0)
@@ -60,11 +94,24 @@ def hull_boundary(pts: np.ndarray, densify: int = 6) -> np.ndarray:
 
 
 def compute(pset: PlantSet, w=W_DESIGN, chunk: int = 16384) -> Templates:
-    """Templates of ``pset`` at frequencies ``w`` [rad/s].
+    """Templates of a plant set at some frequencies.
 
     The phase is the sum of the angles of the zero and pole factors (jw - r), each
     in (-180, 180]: continuous in w for these stable, minimum-phase plants, so no
     unwrapping sweep is needed.
+
+    Parameters
+    ----------
+    pset : PlantSet
+        The plants.
+    w : array_like
+        Frequencies [rad/s].
+    chunk : int
+        Members per batch.
+
+    Returns
+    -------
+    Templates
     """
     w = np.asarray(w, dtype=float)
     num, den = pset.coefficients()
@@ -88,8 +135,26 @@ def compute(pset: PlantSet, w=W_DESIGN, chunk: int = 16384) -> Templates:
 
 
 def nichols(num, den, w, w_start: float = 1e-3, per_decade: int = 400):
-    """(phase [deg], magnitude [dB]) of one TF (coefficient lists) at w, phase unwrapped
-    continuously from ``w_start``."""
+    """Nichols coordinates of one transfer function, phase unwrapped from ``w_start``.
+
+    Parameters
+    ----------
+    num, den : array_like
+        Coefficients, highest power first.
+    w : array_like
+        Frequencies [rad/s].
+    w_start : float
+        Frequency [rad/s] the unwrapping starts from.
+    per_decade : int
+        Points per decade of the unwrapping sweep.
+
+    Returns
+    -------
+    phase : ndarray
+        Phase at w [deg].
+    mag : ndarray
+        Magnitude at w [dB].
+    """
     w = np.asarray(w, dtype=float)
     lo, hi = np.log10(w_start), np.log10(w.max()) + 0.01
     sweep = np.unique(np.concatenate([np.logspace(lo, hi, int((hi - lo) * per_decade) + 1), w]))

@@ -15,7 +15,7 @@ Which parameters a member depends on (this fixes the grid sizes):
 
 So an ``n``-level grid with ``n_leak`` leakage levels has
 ``n_leak * (2 n^7 + 2 n^8)`` members: with 3 levels, 2*2187 + 2*6561 = 17 496
-plants for ``K_i = 0`` (MODEL.md's "17.5k") and 87 480 with 5 leakage levels
+plants for ``K_i = 0`` ("17.5k" in docs/model.md) and 87 480 with 5 leakage levels
 ("87.5k"). Vertices are the 2-level grid (768 plants per leakage level).
 
 Polynomials are highest power first. Frequencies ``w`` are in rad/s, responses are
@@ -33,6 +33,9 @@ from model.params import NOMINAL, RANGES, EHAParams
 
 from .batchlti import polyval_rows
 
+__all__ = ["AUX_GAIN", "COMMON", "QUADRANTS", "ROMAN", "VARYING", "PlantSet", "design_set",
+           "from_params", "grid", "leakage_levels", "nominal", "random", "vertices"]
+
 #: Parameters every plant depends on (leakage K_i apart).
 COMMON = ("tau_m", "K_m", "C", "m_rod", "m_L", "f", "k")
 #: Auxiliary-circuit gain each quadrant depends on (None: P1, P2 depend on none).
@@ -48,9 +51,15 @@ ROMAN = {1: "I", 2: "II", 3: "III", 4: "IV"}
 class PlantSet:
     """``n`` members of P1-P4: per-member parameter arrays and quadrant numbers.
 
-    ``values[name]`` is a float array of shape (n,) for every name in ``VARYING``;
-    ``quadrant`` is an int array (n,) with values 1-4 (article numbering, MODEL.md
-    section 2); ``base`` supplies the fixed parameters (V_d, A_a, alpha).
+    Parameters
+    ----------
+    values : dict of str to ndarray
+        A float array of shape (n,) (or a scalar, broadcast) for every name in
+        ``VARYING``, SI units (``model.params.UNITS``).
+    quadrant : array_like of int, shape (n,)
+        Article quadrant 1-4 of each member (docs/model.md, quadrants).
+    base : EHAParams
+        Supplies the fixed parameters (V_d [m3/rad], A_a [m2], alpha [1]).
     """
 
     values: dict[str, np.ndarray]
@@ -78,12 +87,36 @@ class PlantSet:
                         np.atleast_1d(self.quadrant[idx]), self.base)
 
     def member(self, i: int) -> tuple[EHAParams, int]:
-        """Member ``i`` as (EHAParams, quadrant)."""
+        """Member ``i`` as a parameter set and quadrant.
+
+        Parameters
+        ----------
+        i : int
+            Member index.
+
+        Returns
+        -------
+        params : EHAParams
+            Its parameters (SI).
+        quadrant : int
+            Its quadrant 1-4.
+        """
         changes = {k: float(v[i]) for k, v in self.values.items()}
         return self.base.replace(**changes), int(self.quadrant[i])
 
     def describe(self, i: int) -> str:
-        """One line naming member ``i``'s quadrant and parameters."""
+        """One line naming member ``i``'s quadrant and parameters.
+
+        Parameters
+        ----------
+        i : int
+            Member index.
+
+        Returns
+        -------
+        str
+            E.g. "P3 (quadrant III): tau_m=2.3, ..." (SI values).
+        """
         q = int(self.quadrant[i])
         names = list(COMMON) + ([AUX_GAIN[q]] if AUX_GAIN[q] else []) + ["K_i"]
         vals = ", ".join(f"{k}={self.values[k][i]:.4g}" for k in names)
@@ -105,7 +138,20 @@ class PlantSet:
 
     # -- frequency response -----------------------------------------------------
     def freqresp(self, w, chunk: int = 16384) -> np.ndarray:
-        """P(jw) of every member, complex array of shape (n, len(w))."""
+        """Frequency responses of every member.
+
+        Parameters
+        ----------
+        w : array_like
+            Frequencies [rad/s].
+        chunk : int
+            Members per batch.
+
+        Returns
+        -------
+        ndarray of complex, shape (n, len(w))
+            P(jw) [m/V].
+        """
         w = np.asarray(w, dtype=float).reshape(-1)
         out = np.empty((len(self), w.size), dtype=complex)
         for sl, P in self.iter_freqresp(w, chunk):
@@ -113,7 +159,22 @@ class PlantSet:
         return out
 
     def iter_freqresp(self, w, chunk: int = 16384):
-        """Yield (slice, P(jw) of that slice) over the set, ``chunk`` members at a time."""
+        """Frequency responses, ``chunk`` members at a time.
+
+        Parameters
+        ----------
+        w : array_like
+            Frequencies [rad/s].
+        chunk : int
+            Members per batch.
+
+        Yields
+        ------
+        rows : slice
+            The members of the batch.
+        P : ndarray of complex, shape (len(rows), len(w))
+            Their P(jw) [m/V].
+        """
         w = np.asarray(w, dtype=float).reshape(-1)
         num, den = self.coefficients()
         s = 1j * w[None, :]
@@ -122,13 +183,35 @@ class PlantSet:
             yield sl, polyval_rows(num[sl], s) / polyval_rows(den[sl], s)
 
     def concat(self, other: PlantSet) -> PlantSet:
+        """This set followed by another.
+
+        Parameters
+        ----------
+        other : PlantSet
+            Set with the same ``base``.
+
+        Returns
+        -------
+        PlantSet
+        """
         vals = {k: np.concatenate([self.values[k], other.values[k]]) for k in VARYING}
         return PlantSet(vals, np.concatenate([self.quadrant, other.quadrant]), self.base)
 
 
 # -- constructors -------------------------------------------------------------
 def leakage_levels(n: int) -> np.ndarray:
-    """``n`` equally spaced K_i levels over Table 1's 0..2.4e-11 m3/(s Pa) (n=1: 0)."""
+    """Equally spaced leakage levels over Table 1's range.
+
+    Parameters
+    ----------
+    n : int
+        Number of levels (1: K_i = 0 only).
+
+    Returns
+    -------
+    ndarray
+        K_i levels [m3/(s Pa)] from 0 to 2.4e-11.
+    """
     if n < 1:
         raise ValueError(f"leakage levels must be >= 1, got {n}")
     lo, hi = RANGES["K_i"]
@@ -144,9 +227,23 @@ def grid(levels: int = 3, K_i=(0.0,), quadrants=QUADRANTS,
          base: EHAParams = NOMINAL) -> PlantSet:
     """Full factorial grid of Table 1: ``levels`` equally spaced values per parameter.
 
-    ``K_i`` is the sequence of leakage levels (``leakage_levels(5)`` for the
-    fault-tolerant set). Quadrants I, II vary the 7 ``COMMON`` parameters, III and IV
-    also K_a resp. K_b; the other auxiliary gain stays at ``base``.
+    Quadrants I, II vary the 7 ``COMMON`` parameters, III and IV also K_a resp. K_b;
+    the other auxiliary gain stays at ``base``.
+
+    Parameters
+    ----------
+    levels : int
+        Values per parameter (1: the midpoints).
+    K_i : sequence of float
+        Leakage levels [m3/(s Pa)] (``leakage_levels(5)`` for the fault-tolerant set).
+    quadrants : sequence of int
+        Quadrants 1-4 included.
+    base : EHAParams
+        Fixed parameters.
+
+    Returns
+    -------
+    PlantSet
     """
     if levels < 1:
         raise ValueError(f"grid levels must be >= 1, got {levels}")
@@ -167,16 +264,46 @@ def grid(levels: int = 3, K_i=(0.0,), quadrants=QUADRANTS,
 
 
 def vertices(K_i=(0.0,), quadrants=QUADRANTS, base: EHAParams = NOMINAL) -> PlantSet:
-    """The 2-level grid: every corner of Table 1's box (768 plants per K_i level)."""
+    """The 2-level grid: every corner of Table 1's box (768 plants per K_i level).
+
+    Parameters
+    ----------
+    K_i : sequence of float
+        Leakage levels [m3/(s Pa)].
+    quadrants : sequence of int
+        Quadrants 1-4 included.
+    base : EHAParams
+        Fixed parameters.
+
+    Returns
+    -------
+    PlantSet
+    """
     return grid(2, K_i, quadrants, base)
 
 
 def random(n: int, seed: int = 0, leak: bool = True, quadrants=QUADRANTS,
            base: EHAParams = NOMINAL, method: str = "uniform") -> PlantSet:
-    """``n`` seeded samples uniform over Table 1's box, quadrants drawn uniformly.
+    """Seeded samples uniform over Table 1's box, quadrants drawn uniformly.
 
-    ``leak=False`` sets K_i = 0. ``method`` 'uniform' (numpy Generator) or 'lhs'
-    (scipy.stats.qmc Latin hypercube). Same seed, same set.
+    Parameters
+    ----------
+    n : int
+        Number of members.
+    seed : int
+        Seed of numpy's Generator; same seed, same set.
+    leak : bool
+        Sample K_i too (False: K_i = 0).
+    quadrants : sequence of int
+        Quadrants drawn from.
+    base : EHAParams
+        Fixed parameters.
+    method : str
+        'uniform' (numpy Generator) or 'lhs' (scipy.stats.qmc Latin hypercube).
+
+    Returns
+    -------
+    PlantSet
     """
     names = list(COMMON) + ["K_a", "K_b"] + (["K_i"] if leak else [])
     rng = np.random.default_rng(seed)
@@ -199,19 +326,56 @@ def nominal(quadrant: int = 1, base: EHAParams = NOMINAL) -> PlantSet:
     """The one-member set of the nominal plant (Table 1 nominal, 300 kg, 130 kN/m, K_i=0).
 
     Quadrant I (P1) is the nominal plant P0 of the bounds and Fig 5.
+
+    Parameters
+    ----------
+    quadrant : int
+        Quadrant 1-4.
+    base : EHAParams
+        The nominal parameters.
+
+    Returns
+    -------
+    PlantSet
     """
     vals = {nm: np.array([getattr(base, nm)]) for nm in VARYING}
     return PlantSet(vals, np.array([quadrant]), base)
 
 
 def from_params(p: EHAParams, quadrant: int) -> PlantSet:
-    """One-member set of the plant with parameters ``p`` in ``quadrant``."""
+    """One-member set of the plant with parameters ``p`` in ``quadrant``.
+
+    Parameters
+    ----------
+    p : EHAParams
+        Parameters (SI).
+    quadrant : int
+        Quadrant 1-4.
+
+    Returns
+    -------
+    PlantSet
+    """
     vals = {nm: np.array([getattr(p, nm)]) for nm in VARYING}
     return PlantSet(vals, np.array([quadrant]), p)
 
 
 def design_set(name: str, levels: int = 3, leak_levels: int = 5) -> PlantSet:
-    """The set a design is verified over: 'N' K_i = 0, 'N_leak'/'FTC' 5 leakage levels."""
+    """The set a design is verified over.
+
+    Parameters
+    ----------
+    name : str
+        'N' (K_i = 0), 'N_leak' or 'FTC' (``leak_levels`` leakage levels).
+    levels : int
+        Grid levels per parameter.
+    leak_levels : int
+        Leakage levels of the leaky sets.
+
+    Returns
+    -------
+    PlantSet
+    """
     if name == "N":
         return grid(levels, (0.0,))
     if name in ("FTC", "N_leak"):

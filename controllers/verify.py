@@ -86,7 +86,19 @@ def db(x):
 
 @dataclass
 class Worst:
-    """A worst case: value (ratio or dB as named), frequency [rad/s], member index."""
+    """A worst case of a check.
+
+    Parameters
+    ----------
+    value : float
+        The value (ratio or dB as the check names it; pole: real part [1/s] or abs(z)).
+    w : float
+        Where: frequency [rad/s] (time checks: time [s]).
+    member : int
+        Index of the member in its set.
+    where : str
+        The member described (``PlantSet.describe``).
+    """
 
     value: float
     w: float = float("nan")
@@ -98,9 +110,18 @@ class Worst:
 class Loop:
     """Evaluates L = G P and F for a set, continuously or sampled at ``Ts``.
 
-    ``mode``: 'continuous'; 'zoh' (sampled-data: ZOH plant, Tustin G and F at Ts,
-    responses on z = exp(j w Ts) below the Nyquist frequency); 'tustin' (Tustin G
-    and F with the continuous plant, the emulation view).
+    Parameters
+    ----------
+    pset : PlantSet
+        The plants [m/V].
+    G, F : CornerTF, control.TransferFunction or (num, den)
+        Controller [V/m] and prefilter, continuous.
+    Ts : float, optional
+        Sample time [s] (required unless continuous).
+    mode : str
+        'continuous'; 'zoh' (sampled-data: ZOH plant, Tustin G and F at Ts, responses on
+        z = exp(j w Ts) below the Nyquist frequency); 'tustin' (Tustin G and F with the
+        continuous plant, the emulation view).
     """
 
     pset: PlantSet
@@ -265,11 +286,40 @@ class Loop:
 class Verification:
     """Result of :func:`verify_frequency` (and optionally :func:`verify_time`).
 
-    ``worst`` and ``bands`` are keyed by check: a peak or spread spec's name, and
-    ``"<envelope spec>:above"`` / ``"<envelope spec>:below"`` for the two sides of an
-    envelope spec (dB excess, > 0 violated). ``curves`` holds per-frequency dB curves:
-    for a peak spec its max over the set under the spec's name, for spread and
-    envelope specs ``<name>_max``/``<name>_min`` and ``<name>_upper``/``<name>_lower``.
+    Parameters
+    ----------
+    label : str
+        Name in reports.
+    n : int
+        Number of members.
+    mode : str
+        'continuous', 'zoh' or 'tustin'.
+    Ts : float or None
+        Sample time [s].
+    w : ndarray
+        Scan frequencies [rad/s].
+    stable : bool
+        Every closed loop stable.
+    n_unstable : int
+        Members with an unstable closed loop.
+    worst_pole : Worst
+        The slowest closed-loop pole (real part [1/s] or abs(z)).
+    worst : dict of str to Worst
+        Per check: a peak spec's name (its max abs value, ratio), a spread spec's name
+        (largest excess [dB]), ``"<envelope spec>:above"`` / ``":below"`` (largest
+        excess [dB], > 0 violated).
+    bands : dict of str to list of Band
+        Per spread or envelope check: the failing bands.
+    curves : dict of str to ndarray
+        dB curves over ``w``: for a peak spec its max over the set under the spec's name,
+        for spread and envelope specs ``<name>_max``/``<name>_min`` and
+        ``<name>_upper``/``<name>_lower``, and the excess of each check.
+    specs : tuple of Spec
+        The specs checked.
+    time : TimeCheck, optional
+        Step responses (``verify_time``).
+    seconds : float
+        Run time [s].
     """
 
     label: str
@@ -324,7 +374,15 @@ def _bands(w, excess, tol=DB_TOL):
 
 @dataclass
 class Band:
-    """A frequency band [lo, hi] rad/s where a tracking check fails, and its worst case."""
+    """A frequency band where a tracking check fails, and its worst case.
+
+    Parameters
+    ----------
+    lo, hi : float
+        Band edges [rad/s].
+    worst : Worst
+        Largest excess [dB] in the band.
+    """
 
     lo: float
     hi: float
@@ -505,7 +563,25 @@ def verify_frequency(pset: PlantSet, G, F, w=None, Ts=None, mode=None, label="",
 # -- time domain -------------------------------------------------------------------
 @dataclass
 class TimeCheck:
-    """Unit-step responses of F T against the T_L/T_U envelope."""
+    """Unit-step responses of F T against the T_L/T_U envelope.
+
+    Parameters
+    ----------
+    t : ndarray
+        Times [s].
+    envelope : tuple of two ndarray
+        (lower, upper) envelope over t (fraction of the step).
+    y_min, y_max : ndarray
+        Pointwise min and max of the responses over the set.
+    excess : ndarray, shape (n,)
+        Largest distance of each member's response outside the envelope (fraction).
+    worst : Worst
+        The worst member; value: excess (fraction of the step), w: its time [s].
+    n_outside : int
+        Members with an excess above ``tol``.
+    tol : float
+        Tolerance (fraction of the step).
+    """
 
     t: np.ndarray
     envelope: tuple[np.ndarray, np.ndarray]   # (lo, hi) over t

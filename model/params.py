@@ -1,4 +1,4 @@
-"""Parameter set of the single-rod EHA (MODEL.md section 1, article Table 1).
+"""Parameter set of the single-rod EHA (docs/model.md, parameters; article Table 1).
 
 Standard library only: this module runs inside the plant FMU.
 
@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
+
+__all__ = ["DESCRIPTIONS", "MAKEUP_LAWS", "NOMINAL", "RANGES", "UNITS", "EHAParams", "check_value",
+           "field_names", "validate"]
 
 MAKEUP_LAWS = ("charge", "ratio")
 
@@ -26,10 +29,6 @@ RANGES: dict[str, tuple[float, float]] = {
     "K_a": (2.08e-10, 4.65e-10),
     "K_b": (2.08e-10, 4.65e-10),
 }
-
-#: Range of the effective bulk modulus beta_e [Pa]; it only explains the range of C.
-BETA_E_RANGE = (356e6, 1030e6)
-BETA_E_NOMINAL = 689e6
 
 UNITS: dict[str, str] = {
     "V_d": "m3/rad",
@@ -119,17 +118,54 @@ class EHAParams:
         return self.alpha * self.A_a
 
     def replace(self, **changes) -> EHAParams:
-        """A copy with ``changes`` applied (validated)."""
+        """A copy with some parameters changed (validated).
+
+        Parameters
+        ----------
+        **changes : float or str
+            New values by field name, SI units (``UNITS``).
+
+        Returns
+        -------
+        EHAParams
+            The changed copy; an unknown name or a bad value raises ValueError naming it.
+        """
         unknown = set(changes) - set(field_names())
         if unknown:
             raise ValueError(f"unknown EHA parameter {sorted(unknown)[0]!r}")
         return replace(self, **changes)
 
     def as_dict(self) -> dict:
+        """Every field by name.
+
+        Returns
+        -------
+        dict
+            Field name -> value (SI, ``UNITS``).
+        """
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+def _parameters_section() -> str:
+    """The numpydoc Parameters section of EHAParams, from UNITS and DESCRIPTIONS."""
+    lines = ["", "    Parameters", "    ----------"]
+    for f in fields(EHAParams):
+        kind = "str" if f.name == "makeup" else "float"
+        unit = f" [{UNITS[f.name]}]" if UNITS[f.name] else ""
+        lines += [f"    {f.name} : {kind}", f"        {DESCRIPTIONS[f.name]}{unit}."]
+    return "\n".join(lines) + "\n    "
+
+
+EHAParams.__doc__ = EHAParams.__doc__.rstrip() + "\n" + _parameters_section()
+
+
 def field_names() -> tuple[str, ...]:
+    """Names of the fields of ``EHAParams``, in order.
+
+    Returns
+    -------
+    tuple of str
+    """
     return tuple(f.name for f in fields(EHAParams))
 
 
@@ -139,7 +175,21 @@ _NON_NEGATIVE = ("K_i", "m_L", "f", "k", "K_a", "K_b", "p_c", "p_hys")
 
 
 def check_value(name: str, value) -> float:
-    """Check one numeric parameter; return it as float or raise ValueError naming it."""
+    """Check one numeric parameter.
+
+    Parameters
+    ----------
+    name : str
+        Field name (decides the allowed range).
+    value : object
+        The value, SI units (``UNITS``).
+
+    Returns
+    -------
+    float
+        The value as float; ValueError naming the parameter if it is not a finite
+        number in its range.
+    """
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"parameter {name} must be a number, got {value!r}")
     value = float(value)
@@ -155,7 +205,18 @@ def check_value(name: str, value) -> float:
 
 
 def validate(p: EHAParams) -> None:
-    """Raise ValueError naming the first non-finite or non-physical parameter."""
+    """Check every field of a parameter set.
+
+    Parameters
+    ----------
+    p : EHAParams
+        The set.
+
+    Raises
+    ------
+    ValueError
+        Naming the first non-finite or non-physical parameter.
+    """
     for f in fields(p):
         value = getattr(p, f.name)
         if f.name == "makeup":

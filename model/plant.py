@@ -175,9 +175,20 @@ def fastest_rate(p: EHAParams, K_i: float = 0.0) -> float:
 class EHAPlant:
     """The nonlinear plant with an ``advance(dt)`` integrator.
 
-    ``h_max`` [s] bounds the internal RK4 sub-step; 0 picks it from
-    ``fastest_rate`` (``SUBSTEP_FRACTION`` of the fastest time scale) on every
-    outer step, so changed parameters or K_i are honoured.
+    Parameters
+    ----------
+    params : EHAParams
+        Parameter set (SI).
+    h_max : float
+        Bound on the internal RK4 sub-step [s]; 0 picks it from ``fastest_rate``
+        (``SUBSTEP_FRACTION`` of the fastest time scale) on every outer step, so
+        changed parameters or K_i are honoured.
+    u : float
+        Initial motor voltage [V].
+    K_i : float, optional
+        Initial leakage coefficient [m3/(s Pa)] (default ``params.K_i``).
+    F_ext : float
+        Initial external force along +x [N].
     """
 
     def __init__(self, params: EHAParams = NOMINAL, h_max: float = 0.0,
@@ -193,7 +204,22 @@ class EHAPlant:
     # -- inputs and state ------------------------------------------------------------
     def set_inputs(self, u: float | None = None, K_i: float | None = None,
                    F_ext: float | None = None) -> None:
-        """Set the held inputs; NaN/inf or negative K_i raise ValueError naming them."""
+        """Set the held inputs (None: unchanged).
+
+        Parameters
+        ----------
+        u : float, optional
+            Motor voltage [V].
+        K_i : float, optional
+            Leakage coefficient [m3/(s Pa)], >= 0.
+        F_ext : float, optional
+            External force along +x [N].
+
+        Raises
+        ------
+        ValueError
+            Naming the input for NaN/inf or a negative K_i.
+        """
         if u is not None:
             self.u = _finite("u", u)
         if K_i is not None:
@@ -212,7 +238,15 @@ class EHAPlant:
         self.cavitation_count = 0  # sub-steps clamped since reset
 
     def get_state(self) -> dict:
-        """The whole internal state as plain JSON types."""
+        """The whole internal state as plain JSON types.
+
+        Returns
+        -------
+        dict
+            "x" (x_p [m], v_p [m/s], p_a [Pa], p_b [Pa], omega_m [rad/s]), "side", "extending",
+            "t" [s], "inputs" (u [V], K_i [m3/(s Pa)], F_ext [N]), "cavitation",
+            "cavitation_count".
+        """
         return {
             "x": [self.x_p, self.v_p, self.p_a, self.p_b, self.omega_m],
             "side": self.side,
@@ -224,6 +258,13 @@ class EHAPlant:
         }
 
     def set_state(self, s: dict) -> None:
+        """Restore a state from ``get_state``.
+
+        Parameters
+        ----------
+        s : dict
+            As returned by ``get_state``.
+        """
         self.x_p, self.v_p, self.p_a, self.p_b, self.omega_m = (float(c) for c in s["x"])
         self.side = int(s["side"])
         self.extending = bool(s["extending"])
@@ -245,11 +286,12 @@ class EHAPlant:
 
     @property
     def Q_l_lpm(self) -> float:
+        """Leakage flow a -> b [L/min]."""
         return self.Q_l * M3S_TO_LPM
 
     @property
     def quadrant(self) -> int:
-        """Article quadrant 1-4 (MODEL.md section 2) from motion and the V2 side."""
+        """Article quadrant 1-4 (docs/model.md, quadrants) from motion and the V2 side."""
         v = self.v_p if self.v_p != 0.0 else self.omega_m
         extending = v >= 0.0
         if self.side == SIDE_B:
@@ -257,13 +299,25 @@ class EHAPlant:
         return 2 if extending else 3
 
     def substep(self) -> float:
-        """The RK4 sub-step [s] used for the current parameters and K_i."""
+        """The RK4 sub-step used for the current parameters and K_i.
+
+        Returns
+        -------
+        float
+            Sub-step [s].
+        """
         auto = SUBSTEP_FRACTION / fastest_rate(self.params, self.K_i)
         return min(auto, self.h_max) if self.h_max > 0.0 else auto
 
     # -- integration ----------------------------------------------------------------
     def advance(self, dt: float) -> None:
-        """Integrate over dt [s] with the inputs held; sets ``cavitation``."""
+        """Integrate with the inputs held; sets ``cavitation``.
+
+        Parameters
+        ----------
+        dt : float
+            Step [s], > 0.
+        """
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"advance: step dt must be > 0 and finite, got {dt!r}")
         n = max(1, math.ceil(dt / self.substep() - 1e-9))

@@ -1,4 +1,4 @@
-"""Linearization of the nonlinear plant against the printed P1-P4 (MODEL.md section 4)."""
+"""Linearization of the nonlinear plant against the printed P1-P4 (docs/model.md, linear plants)."""
 import itertools
 
 import numpy as np

@@ -90,7 +90,7 @@ def test_loop_shaped_pair_meets_every_spec(delivered):
     # structures of Eqs 29 and 32
     assert (len(G.zeros), len(G.poles), G.n_int) == (2, 2, 1)
     assert (len(F.zeros), len(F.poles), F.n_int, F.gain) == (3, 3, 0, 1.0)
-    # G_FTC/F_FTC's own misses, the accepted limits (MODEL.md: 0.67 dB, 0.85 dB)
+    # G_FTC/F_FTC's own misses, the accepted limits (docs/model.md: 0.67 dB, 0.85 dB)
     assert lim.below_TL_low == pytest.approx(0.67, abs=0.01)
     assert lim.above_TU == pytest.approx(0.85, abs=0.01)
     assert a.cont.n == a.zoh.n == 87480

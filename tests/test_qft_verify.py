@@ -1,5 +1,5 @@
 """Verification of the article's designs over the 3-level Table 1 grid (issue 5 item 6,
-MODEL.md section 5)."""
+docs/model.md, the QFT designs)."""
 import numpy as np
 import pytest
 
@@ -113,7 +113,7 @@ def test_time_domain_envelope():
     outside = nl.excess > nl.tol
     faulty = (s.values["K_i"] > 0) & (s.values["k"] > 0)
     np.testing.assert_array_equal(outside, faulty)
-    # settles 24-36 % short of the step with the worst leak (MODEL.md: 24-36 mm of 100)
+    # settles 24-36 % short of the step with the worst leak (docs/model.md: 24-36 mm of 100)
     assert 0.2 < nl.worst.value < 0.4
 
 
