@@ -261,10 +261,27 @@ def _excess(spec: sp.Spec, L, P, G, w):
     return 20 * np.log10(spec.magnitude(L, P, G).max(axis=1) / spec.limit)
 
 
+def _inside_convex(poly, x, y):
+    """Whether points (x, y) lie inside the convex polygon ``poly`` (k, 2), either order."""
+    if len(poly) < 3:
+        return np.zeros(np.shape(x), dtype=bool)
+    v, nxt = poly, np.roll(poly, -1, axis=0)
+    cr = ((nxt[:, 0] - v[:, 0])[None, :] * (y[:, None] - v[None, :, 1])
+          - (nxt[:, 1] - v[:, 1])[None, :] * (x[:, None] - v[None, :, 0]))
+    return (cr >= 0).all(axis=1) | (cr <= 0).all(axis=1)
+
+
 def _scan_pieces(tmpl, nominal, member, j, phase, mag_grid, spec):
-    """Forbidden abs(L0) intervals [dB] of a scanned spec per phase, edges interpolated."""
+    """Forbidden abs(L0) intervals [dB] of a scanned spec per phase, edges interpolated.
+
+    The responses are evaluated on the template's densified hull; where the critical
+    point lies inside the template (some member's 1 + L_i = 0 is enclosed: the
+    boundary alone does not see the peak) the magnitude is forbidden outright.
+    """
     w = tmpl.w[j]
     pts = tmpl.hull(j)
+    rel = pts - np.array([nominal.phase[member, j], nominal.mag[member, j]])
+    center = rel[:, 0].mean() if len(rel) else 0.0
     dph = np.radians(pts[:, 0] - nominal.phase[member, j])
     r = 10 ** ((pts[:, 1] - nominal.mag[member, j]) / 20.0)
     P = 10 ** (pts[:, 1] / 20.0) * np.exp(1j * np.radians(pts[:, 0]))
@@ -275,6 +292,11 @@ def _scan_pieces(tmpl, nominal, member, j, phase, mag_grid, spec):
         L = m[:, None] * (r * np.exp(1j * (phi + dph)))[None, :]
         G = (m * np.exp(1j * phi) / P0)[:, None]
         ex = _excess(spec, L, P[None, :], G, w)
+        # g = P_i/P0 with L0 g = -1, in the template's relative Nichols coordinates
+        crit = 180.0 - np.degrees(phi)
+        crit += 360.0 * np.round((center - crit) / 360.0)
+        enclosed = _inside_convex(rel, np.full(mag_grid.size, crit), -mag_grid)
+        ex = np.where(enclosed, 1e3, ex)
         bad = ex > 0
         if not bad.any():
             continue
