@@ -218,8 +218,8 @@ def closed_loop(ver, path, title: str) -> Path:
     for spec in sp.by_kind("envelope", ver.specs):
         a1.fill_between(w, c[spec.name + "_min"], c[spec.name + "_max"], color="C0", alpha=0.4,
                         label=f"abs({spec.symbol}) over set")
-        a1.semilogx(w, c[spec.name + "_upper"], "k--", label="upper (T_U)")
-        a1.semilogx(w, c[spec.name + "_lower"], "k:", label="lower (T_L)")
+        a1.semilogx(w, c[spec.name + "_upper"], "k--", label=f"abs({spec.models[1]})")
+        a1.semilogx(w, c[spec.name + "_lower"], "k:", label=f"abs({spec.models[0]})")
     a1.set_ylim(-80, 10)
     a1.set_ylabel("magnitude [dB]")
     a1.legend(fontsize=8, loc="lower left")

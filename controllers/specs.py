@@ -81,6 +81,8 @@ class Spec:
         spec is trivially met or irrelevant).
     symbol : str
         Short name of the response for tables and figure legends ("T").
+    models : tuple of two str
+        Names of ``lower`` and ``upper`` in reports ("T_L", "T_U").
     """
 
     name: str
@@ -95,6 +97,7 @@ class Spec:
     lower: CornerTF | None = None
     w_max: float = float("inf")
     symbol: str = ""
+    models: tuple[str, str] = ("lower", "upper")
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -156,9 +159,9 @@ SPECS: tuple[Spec, ...] = (
     Spec("sensitivity", "max abs S", "Eq 27", "peak", _sensitivity,
          limit=designs.SENSITIVITY_SPEC, bound="quadratic", mobius=(1.0, 0.0), symbol="S"),
     Spec("tracking", "spread of dB abs T", "Eq 30", "spread", _complementary, bound="spread",
-         upper=designs.T_U, lower=designs.T_L, w_max=50.0, symbol="T"),
+         upper=designs.T_U, lower=designs.T_L, w_max=50.0, symbol="T", models=("T_L", "T_U")),
     Spec("envelope", "abs F T within abs T_L, abs T_U", "Eq 25", "envelope", _tracking,
-         upper=designs.T_U, lower=designs.T_L, symbol="F T"),
+         upper=designs.T_U, lower=designs.T_L, symbol="F T", models=("T_L", "T_U")),
 )
 
 

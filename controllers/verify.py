@@ -697,9 +697,9 @@ def check_rows(specs=sp.SPECS):
                 return f"{wc.value:.4f} ({20 * np.log10(wc.value):.2f} dB) at {wc.w:.3g} rad/s"
             rows.append((f"{spec.label} ({spec.equation}, spec {spec.limit:g})", spec.name, fmt))
         elif spec.kind == "envelope":
-            for side, model in (("below", "lower"), ("above", "upper")):
+            for side, model in zip(("below", "above"), spec.models):
                 key = f"{spec.name}:{side}"
-                rows.append((f"{spec.symbol} {side} its {model} bound ({spec.equation})", key,
+                rows.append((f"{spec.symbol} {side} {model} ({spec.equation})", key,
                              lambda r, key=key: _fmt_bands(r.bands[key])))
         else:
             rows.append((f"{spec.equation} {spec.label} exceeded", spec.name,
@@ -786,7 +786,7 @@ def progress_bar(total: float, quiet: bool = False, desc: str = ""):
 
     return tqdm(total=total, desc=desc, disable=quiet or not sys.stderr.isatty(), file=sys.stderr,
                 unit="task", leave=False,
-                bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}")
+                bar_format="{desc}{percentage:3.0f}%|{bar}| {elapsed}<{remaining}")
 
 
 def run(design: str, Ts=None, levels: int = 3, out="build/qft", figures: bool = True,
