@@ -98,7 +98,7 @@ def test_loop_shaped_pair_meets_every_spec(delivered):
     assert a.cont.worst_pole.value < 0.0 and a.zoh.worst_pole.value < 1.0
     for r in (a.cont, a.zoh):
         assert r.T.value <= d.STABILITY_SPEC and r.S.value <= d.SENSITIVITY_SPEC
-    assert a.cont.spread.value <= ls.EQ30_TOL_DB
+    assert a.cont.worst["tracking"].value <= ls.EQ30_TOL_DB
     m = a.misses()
     assert m.below_TL_low <= lim.below_TL_low + ls.TRACK_TOL_DB
     assert m.below_TL_high <= lim.below_TL_high + ls.TRACK_TOL_DB
