@@ -473,7 +473,7 @@ def spec_checks(a: Assessment, limits: TrackingLimits,
          c.stable),
         (f"closed loop stable, ZOH {z.Ts * 1e3:g} ms", f"max abs z = {z.worst_pole.value:.6f}",
          "< 1", z.stable),
-        *((f"{s.equation} {s.label} excess, w <= {s.w_max:g} rad/s",
+        *((f"{s.equation} {s.label} excess",
            f"{c.worst[s.name].value:+.4f} dB at {c.worst[s.name].w:.3g} rad/s",
            f"<= {EQ30_TOL_DB} dB", c.worst[s.name].value <= EQ30_TOL_DB)
           for s in sp.by_kind("spread", specs)),
