@@ -898,8 +898,8 @@ def _figures(d, results, levels, out, bar, specs) -> list[str]:
         lines.append("")
         bar.update(1)
     bar.set_description("figures")
-    figs.append(plots.gain_ratio(out / "gain_ratio.png"))
-    if d.compare_to and d.compare_to != "N":
+    figs.append(plots.gain_ratio(out / "gain_ratio.png"))  # Fig 6, G_FTC against G_N
+    if d.compare_to and (d.name, d.compare_to) != ("FTC", "N"):  # a comparison Fig 6 lacks
         other = designs.design(d.compare_to)
         figs.append(plots.gain_ratio(out / f"gain_ratio_{d.name.lower()}.png", G, other.G,
                                      f"abs(G_{d.name}/G_{other.name})"))
