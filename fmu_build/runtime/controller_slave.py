@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 
 from controllers.discrete import TwoDofController
-from controllers.interface import controller_interface
+from controllers.interface import TS_MIN, controller_interface
 from fmu_build.runtime.fmi_base import RobustSlave
 
 __all__ = ["ControllerSlave"]
@@ -43,11 +43,24 @@ def _all_finite(obj) -> bool:
     return not isinstance(obj, float) or math.isfinite(obj)
 
 
+_OVERFLOW = "controller state would become non-finite (unstable design?)"
+
+
 class ControllerSlave(RobustSlave):
+    """pythonfmu slave of a controller FMU; the generated subclass sets MODEL_NAME and
+    DESIGN, its variables are ``controller_interface(MODEL_NAME, DESIGN)``."""
+
     DESIGN: dict = {}
     MODEL_NAME = "Controller"
 
     def __init__(self, **kwargs):
+        """Instantiate; variables bound in the order of the interface table.
+
+        Parameters
+        ----------
+        **kwargs
+            pythonfmu's ``instance_name``, ``resources``, ``visible``.
+        """
         d = self.DESIGN
         super().__init__(interface=controller_interface(self.MODEL_NAME, d), **kwargs)
         self._Ts = float(d["Ts"])
@@ -91,8 +104,7 @@ class ControllerSlave(RobustSlave):
 
     def _set_Ts(self, value):
         value = float(value)
-        err = self.fixed_guard("Ts") or self.finite("parameter Ts", value, minimum=0.0,
-                                                     strict_min=True)
+        err = self.fixed_guard("Ts") or self.finite("parameter Ts", value, minimum=TS_MIN)
         if not err and self.DESIGN.get("Ts_fixed") and value != float(self.DESIGN["Ts"]):
             err = (f"parameter Ts = {value!r}: this discrete design holds only for "
                    f"Ts = {self.DESIGN['Ts']!r}")
@@ -136,11 +148,19 @@ class ControllerSlave(RobustSlave):
         return None
 
     def _advance(self, t, h):
-        snap = self.ctrl.get_state()
-        self.ctrl.advance(t, h, self._in["r"], self._in["y"])
-        if not _all_finite(self.ctrl.get_state()):
-            self.ctrl.set_state(snap)  # an unstable user design overflowed: keep the state
-            return "controller state would become non-finite (unstable design?)"
+        ctrl = self.ctrl
+        if not self._fast:  # the checked path, kept for benchmarks/fmu_overhead.py
+            snap = ctrl.get_state()
+            ctrl.advance(t, h, self._in["r"], self._in["y"])
+            if not _all_finite(ctrl.get_state()):
+                ctrl.set_state(snap)
+                return _OVERFLOW
+            return None
+        snap = ctrl.snapshot()
+        ctrl.advance(t, h, self._in["r"], self._in["y"])
+        if not ctrl.state_finite():
+            ctrl.restore(snap)  # an unstable user design overflowed: keep the state
+            return _OVERFLOW
         return None
 
     def _state(self):
