@@ -277,7 +277,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
                 res = simulate(sc_run, st.progress if want_progress else None, **kw)
             except _Interrupted:
                 res = None
-    interrupted = st.signal is not None
+    interrupted = st.signal is not None or (res is not None and res.status == "interrupted")
 
     with ph.phase("checks") as bar:
         if res is None:  # an older master that could not stop cleanly: no rows to show
@@ -322,7 +322,9 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     })
     error = res.error if res is not None else None
     if interrupted:
-        error = f"interrupted by {st.signal} at t = {reached:.9g} s after {steps_done} steps"
+        by = f" by {st.signal}" if st.signal else ""
+        at = f"t = {reached:.9g} s" if reached is not None else "the start"
+        error = f"interrupted{by} at {at} after {steps_done} steps"
     summary = {
         "scenario": path.name,
         "status": status,
