@@ -362,8 +362,16 @@ def read_toml(path: Path, what: str = "scenario file", error: type = None) -> di
 
 
 def load(path, overrides: dict | None = None) -> Scenario:
-    """Read, override and validate a scenario file; raises ScenarioError."""
+    """Read, override and validate a scenario file; raises ScenarioError.
+
+    An ``.ssp`` archive, an ``.ssd`` or an OSP ``.xml`` system structure is read by
+    ``cosim.ssp.load_system`` (with a ``.toml`` of the same stem beside it merged in).
+    """
     path = Path(path)
+    if path.suffix.lower() in (".ssp", ".ssd", ".xml"):
+        from .ssp import load_system  # systems from other tools: SSP archives, OSP structures
+
+        return load_system(path, overrides)
     raw = read_toml(path)
     for key, value in (overrides or {}).items():
         apply_override(raw, str(key), value, label=f"{path.name}: override")

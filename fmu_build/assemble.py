@@ -33,6 +33,7 @@ RUNTIME_FILES = {
     "fmi_base.py": RUNTIME / "fmi_base.py",
     "plant_slave.py": RUNTIME / "plant_slave.py",
     "controller_slave.py": RUNTIME / "controller_slave.py",
+    "table_slave.py": RUNTIME / "table_slave.py",
     "params.py": ROOT / "model" / "params.py",
     "plant.py": ROOT / "model" / "plant.py",
     "discrete.py": ROOT / "controllers" / "discrete.py",
@@ -98,10 +99,12 @@ class {model}({base}):
 '''
 
 
-def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path:
-    """Build ``<dest>/<model>.fmu``; ``kind`` is "plant" or "controller".
+def build(model: str, kind: str, dest: Path, config: dict | None = None, resources=()) -> Path:
+    """Build ``<dest>/<model>.fmu``; ``kind`` is "plant", "controller" or "table".
 
-    ``config`` is the controller's DESIGN dict (see ``runtime/controller_slave.py``).
+    ``config`` is the controller's DESIGN dict (see ``runtime/controller_slave.py``), or
+    for a table the columns and the experiment (see ``runtime/table_slave.py``);
+    ``resources`` are extra files copied into the FMU's ``resources/`` folder.
     Written to a temporary file next to the target and renamed into place, so
     concurrent builders and readers never see a partial FMU.
     """
@@ -119,6 +122,10 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path
     elif kind == "controller":
         base, module, doc = "ControllerSlave", "controller_slave", f"{model} controller FMU slave"
         extra = f"    DESIGN = __import__('json').loads({json.dumps(config, sort_keys=True)!r})\n"
+    elif kind == "table":
+        base, module, doc = "TableSlave", "table_slave", f"{model} signal table FMU slave"
+        extra = (f"    COLUMNS = __import__('json').loads({json.dumps(config['columns'])!r})\n"
+                 f"    EXPERIMENT = tuple({list(config['experiment'])!r})\n")
     else:
         raise ValueError(f"unknown FMU kind {kind!r}")
 
@@ -138,7 +145,8 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path
         path_before = list(sys.path)
         tmp_fmu = dest / f".{model}.{os.getpid()}.{threading.get_ident()}.{key}.tmp.fmu"
         try:
-            out = FmuBuilder.build_FMU(script, dest=tmp_fmu, project_files=[pdir], **OPTIONS)
+            out = FmuBuilder.build_FMU(script, dest=tmp_fmu, project_files=[pdir, *map(Path, resources)],
+                                        **OPTIONS)
         finally:
             # The builder imports the script and the runtime package from the stage
             # directory; drop them so a later fmi2Instantiate in this process loads

@@ -1,0 +1,633 @@
+"""Systems in and out: SSP 1.0 archives and OSP system structures.
+
+``export_ssp(scenario, path)`` writes a scenario as an SSP 1.0 archive (System
+Structure and Parameterization) that OMSimulator, OSP libcosim
+(``CosimExecution.from_ssp_file``) and ``fmpy.ssp`` load:
+
+- ``SystemStructure.ssd``: one component per FMU instance with its connectors (every
+  input and output, and the parameters the scenario sets; types and units), the
+  connections (with an ``ssc:LinearTransformation`` where a connection converts), the
+  unit definitions, the DefaultExperiment (start and stop time; the communication step
+  in OSP's ``FixedStepAlgorithm`` annotation, a component's own step in an OSP
+  ``StepSizeHint``);
+- ``resources/<file>.fmu``: the FMUs as the scenario names them (native ones where the
+  scenario selects that backend);
+- ``resources/<component>.ssv``: the parameter and start values, bound to their
+  component;
+- SSP has no signal generators, so the scenario's generated signals are sampled at the
+  communication points into a signal table FMU (``fmu_build.table``), component
+  ``signals``, whose outputs feed the inputs the signals drive.
+
+``load_system(path)`` reads an ``.ssp`` archive, an ``.ssd`` file or an
+``OspSystemStructure.xml`` into a ``cosim.scenario.Scenario``, so ``cosim.run`` runs
+them directly. A TOML file beside it with the same stem (``system.toml`` beside
+``system.ssp``) adds signals, events, checks and output, and may override the
+experiment and the FMUs' parameters. Honoured: components and their sources,
+parameter bindings (``.ssv`` files or inline values), connections with linear
+transformations, the default experiment, per-component step sizes (OSP's
+``stepSize`` or ``StepSizeHint``, as a whole multiple of the base step). A signal table
+component written by ``export_ssp`` turns back into ``table`` signals, so a scenario
+exported and imported again runs as before.
+
+The scenario's algorithm is kept (Gauss-Seidel by default); other tools' fixed-step
+masters (libcosim, ``fmpy.ssp``) step Jacobi, which delays every connection by one
+communication step.
+"""
+from __future__ import annotations
+
+import atexit
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from .scenario import Scenario, ScenarioError, apply_override, from_dict, load, read_toml
+
+__all__ = ["export_ssp", "load_system", "ssd_xml", "SSP_SUFFIXES", "NS"]
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+#: File suffixes ``load_system`` reads (an OSP structure is any ``.xml``).
+SSP_SUFFIXES = (".ssp", ".ssd", ".xml")
+
+_TABLE_MODEL = "SignalTable"  # modelName of fmu_build.table's FMUs
+_TABLE_COMPONENT = "signals"
+_BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+for _prefix, _uri in NS.items():
+    ET.register_namespace(_prefix, _uri)
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+# --- export ------------------------------------------------------------------------------
+
+
+def _type_element(parent, prefix: str, typ: str, unit: str | None = None, value=None):
+    tag = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "Enumeration": "Integer"}.get(typ, "String")
+    el = ET.SubElement(parent, _q(prefix, tag))
+    if unit and tag == "Real" and prefix == "ssc":
+        el.set("unit", unit)
+    if value is not None:
+        el.set("value", _value_text(tag, value))
+    return el
+
+
+def _value_text(tag: str, value) -> str:
+    if tag == "Real":
+        return _num(value)
+    if tag == "Boolean":
+        return "true" if value else "false"
+    if tag == "Integer":
+        return str(int(value))
+    return str(value)
+
+
+def _units(sc: Scenario) -> dict:
+    """unit name -> fmpy Unit of every unit the scenario's FMUs define."""
+    out = {}
+    for cfg in sc.fmus.values():
+        for u in getattr(cfg.model_description, "unitDefinitions", None) or []:
+            out.setdefault(u.name, u)
+    return out
+
+
+def _signal_table(sc: Scenario):
+    """(columns, times, rows, targets) of the scenario's signals sampled at the
+    communication points, or None without signals."""
+    import numpy as np
+
+    if not sc.signals:
+        return None
+    ex = sc.experiment
+    times = ex.start_time + ex.step_size * np.arange(ex.n_steps + 1)
+    columns, data, targets = [], [], []
+    for name, s in sc.signals.items():
+        unit = next((v.unit for v in s.to if v.unit), None)
+        columns.append({"name": name, "unit": unit, "description": f"scenario signal {name} ({s.kind})"})
+        values = np.asarray(s.signal.values(times), dtype=float)
+        if not np.all(np.isfinite(values)):
+            raise ScenarioError(f"[signal.{name}]: not finite at every communication point; it cannot be exported")
+        data.append(values)
+        targets += [(name, v) for v in s.to]
+    rows = np.column_stack(data).tolist()
+    return columns, times.tolist(), rows, targets
+
+
+def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) -> str:
+    """The ``SystemStructure.ssd`` text of a scenario.
+
+    Parameters
+    ----------
+    sc : cosim.scenario.Scenario
+        The validated scenario.
+    sources : dict of str to str
+        FMU instance name -> its path inside the archive (``resources/X.fmu``).
+    table : dict, optional
+        The signal table component: ``{"source": str, "columns": list, "targets":
+        [(signal, Variable), ...]}``.
+
+    Returns
+    -------
+    str
+        The XML text.
+    """
+    ex = sc.experiment
+    root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=sc.path.stem)
+    system = ET.SubElement(root, _q("ssd", "System"), name=sc.path.stem)
+    elements = ET.SubElement(system, _q("ssd", "Elements"))
+    for name, cfg in sc.fmus.items():
+        comp = ET.SubElement(elements, _q("ssd", "Component"), name=name, source=sources[name],
+                             type="application/x-fmu-sharedlibrary")
+        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+        for v in cfg.variables.values():
+            if v.causality in ("input", "output") or v.name in cfg.parameters:
+                c = ET.SubElement(conns, _q("ssd", "Connector"), name=v.name, kind=v.causality)
+                _type_element(c, "ssc", v.type, v.unit)
+        values = {**cfg.parameters, **cfg.start}
+        if values:
+            binds = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
+            ET.SubElement(binds, _q("ssd", "ParameterBinding"), source=f"resources/{name}.ssv",
+                          type="application/x-ssp-parameter-set")
+        if cfg.step_multiple != 1:
+            ann = ET.SubElement(ET.SubElement(comp, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                                type="com.opensimulationplatform")
+            ET.SubElement(ann, _q("osp", "StepSizeHint"), value=_num(ex.step_size * cfg.step_multiple))
+    if table is not None:
+        comp = ET.SubElement(elements, _q("ssd", "Component"), name=table["name"], source=table["source"],
+                             type="application/x-fmu-sharedlibrary")
+        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+        for col in table["columns"]:
+            c = ET.SubElement(conns, _q("ssd", "Connector"), name=col["name"], kind="output")
+            _type_element(c, "ssc", "Real", col["unit"])
+    connections = ET.SubElement(system, _q("ssd", "Connections"))
+    links = [(c.src.fmu, c.src.name, c.dst.fmu, c.dst.name, getattr(c, "factor", 1.0), getattr(c, "offset", 0.0))
+             for c in sc.connections]
+    if table is not None:
+        links += [(table["name"], s, v.fmu, v.name, 1.0, 0.0) for s, v in table["targets"]]
+    for a, av, b, bv, factor, offset in links:
+        c = ET.SubElement(connections, _q("ssd", "Connection"), startElement=a, startConnector=av,
+                          endElement=b, endConnector=bv)
+        if factor != 1.0 or offset != 0.0:
+            ET.SubElement(c, _q("ssc", "LinearTransformation"), factor=_num(factor), offset=_num(offset))
+    used = {v.unit for cfg in sc.fmus.values() for v in cfg.variables.values() if v.unit}
+    units = {n: u for n, u in _units(sc).items() if n in used}
+    if units:
+        unode = ET.SubElement(root, _q("ssd", "Units"))
+        for uname, u in sorted(units.items()):
+            el = ET.SubElement(unode, _q("ssc", "Unit"), name=uname)
+            bu = u.baseUnit
+            attrib = {k: str(getattr(bu, k)) for k in _BASE_UNITS if bu is not None and getattr(bu, k, 0)}
+            if bu is not None and float(bu.factor) != 1.0:
+                attrib["factor"] = _num(bu.factor)
+            if bu is not None and float(bu.offset) != 0.0:
+                attrib["offset"] = _num(bu.offset)
+            ET.SubElement(el, _q("ssc", "BaseUnit"), attrib)
+    de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_num(ex.start_time),
+                       stopTime=_num(ex.stop_time))
+    ann = ET.SubElement(ET.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                        type="com.opensimulationplatform")
+    alg = ET.SubElement(ann, _q("osp", "Algorithm"))
+    ET.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_num(ex.step_size))
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode", xml_declaration=True)
+
+
+def ssv_xml(name: str, cfg) -> str:
+    """The ``.ssv`` parameter set of one FMU instance (parameters and start values).
+
+    Parameters
+    ----------
+    name : str
+        The component name (the parameter set's name).
+    cfg : cosim.scenario.FMUConfig
+        The FMU instance.
+
+    Returns
+    -------
+    str
+        The XML text.
+    """
+    root = ET.Element(_q("ssv", "ParameterSet"), version="1.0", name=name)
+    params = ET.SubElement(root, _q("ssv", "Parameters"))
+    for vname, value in {**cfg.parameters, **cfg.start}.items():
+        p = ET.SubElement(params, _q("ssv", "Parameter"), name=vname)
+        _type_element(p, "ssv", cfg.variables[vname].type, value=value)
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode", xml_declaration=True)
+
+
+def export_ssp(scenario, path, overrides: dict | None = None) -> Path:
+    """Write a scenario as an SSP 1.0 archive.
+
+    Parameters
+    ----------
+    scenario : path-like or cosim.scenario.Scenario
+        A scenario file (loaded with ``overrides``) or a loaded scenario.
+    path : path-like
+        The ``.ssp`` file to write (replaced atomically).
+    overrides : dict, optional
+        Dotted-key overrides of the scenario file (``cosim.scenario.apply_override``).
+
+    Returns
+    -------
+    pathlib.Path
+        The archive's path.
+
+    Raises
+    ------
+    cosim.scenario.ScenarioError
+        For a bad scenario or an archive that cannot be written (one line).
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load(Path(scenario), overrides)
+    path = Path(path)
+    sources, files = {}, {}
+    for name, cfg in sc.fmus.items():
+        arc = f"resources/{cfg.path.name}"
+        if files.get(arc, cfg.path) != cfg.path:  # two different FMUs with one file name
+            arc = f"resources/{name}_{cfg.path.name}"
+        files[arc] = cfg.path
+        sources[name] = arc
+    with tempfile.TemporaryDirectory(prefix="eha_ssp_") as tmp:
+        table = None
+        sampled = _signal_table(sc)
+        if sampled is not None:
+            from fmu_build.table import build_signal_table  # a built-in FMU kind, built on demand
+
+            columns, times, rows, targets = sampled
+            name = _TABLE_COMPONENT
+            while name in sc.fmus:
+                name += "_"
+            fmu = build_signal_table(tmp, columns, times, rows, model=_TABLE_MODEL)
+            arc = f"resources/{name}.fmu"
+            files[arc] = fmu
+            table = {"name": name, "source": arc, "columns": columns, "targets": targets}
+        texts = {"SystemStructure.ssd": ssd_xml(sc, sources, table)}
+        for name, cfg in sc.fmus.items():
+            if cfg.parameters or cfg.start:
+                texts[f"resources/{name}.ssv"] = ssv_xml(name, cfg)
+        tmp_path = path.with_name(f".{path.name}.tmp")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as z:
+                for arc, text in texts.items():
+                    z.writestr(arc, text)
+                for arc, src in files.items():
+                    z.write(src, arc)
+            tmp_path.replace(path)
+        except OSError as e:
+            tmp_path.unlink(missing_ok=True)
+            raise ScenarioError(f"{path}: cannot write the SSP archive ({e.strerror or e})") from None
+    return path
+
+
+# --- import ------------------------------------------------------------------------------
+
+_EXTRACTED: list[str] = []
+
+
+def _cleanup() -> None:
+    for d in _EXTRACTED:
+        shutil.rmtree(d, ignore_errors=True)
+    _EXTRACTED.clear()
+
+
+atexit.register(_cleanup)
+
+
+def _parse(path: Path, what: str) -> ET.Element:
+    try:
+        return ET.parse(path).getroot()
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such {what}") from None
+    except (ET.ParseError, OSError) as e:
+        raise ScenarioError(f"{path.name}: cannot read the {what} ({e})") from None
+
+
+def _typed_value(el: ET.Element, prefix: str, where: str):
+    for tag, conv in (("Real", float), ("Integer", int), ("Boolean", None), ("String", str)):
+        node = el.find(f"{prefix}:{tag}", NS) if prefix != "osp" else el.find(f"{{{OSP_NS}}}{tag}")
+        if node is not None:
+            text = node.get("value")
+            if text is None:
+                raise ScenarioError(f"{where}: {tag} without a value")
+            if conv is None:
+                return text.strip().lower() in ("true", "1")
+            try:
+                return conv(text)
+            except ValueError:
+                raise ScenarioError(f"{where}: {tag} value {text!r} is not a {tag}") from None
+    raise ScenarioError(f"{where}: no Real, Integer, Boolean or String value")
+
+
+def _ssv_values(root: ET.Element, where: str) -> dict:
+    out = {}
+    for p in root.findall("ssv:Parameters/ssv:Parameter", NS):
+        name = p.get("name")
+        out[name] = _typed_value(p, "ssv", f"{where}: parameter {name}")
+    return out
+
+
+def _causalities(fmu: Path) -> tuple[dict[str, str], str]:
+    from fmpy import read_model_description
+
+    try:
+        md = read_model_description(str(fmu), validate=False)
+    except Exception as e:
+        raise ScenarioError(f"{fmu.name}: cannot read its model description ({e})") from None
+    return {v.name: v.causality for v in md.modelVariables}, md.modelName
+
+
+def _bind(fmu_table: dict, fmu: Path, values: dict, where: str) -> None:
+    """Sort bound values into parameters and start values by the FMU's causalities."""
+    caus, _ = _causalities(fmu)
+    for name, value in values.items():
+        if name not in caus:
+            raise ScenarioError(f"{where}: parameter binding {name}: no such variable in {fmu.name}")
+        table = "start" if caus[name] == "input" else "parameters"
+        fmu_table.setdefault(table, {})[name] = value
+
+
+def _step_multiple(step: float, base: float, where: str) -> int:
+    k = step / base
+    if round(k) < 1 or abs(k - round(k)) > 1e-9 * max(1.0, k):
+        raise ScenarioError(f"{where}: step size {step!r} is not a whole multiple of the base step {base!r}")
+    return int(round(k))
+
+
+def _ssd_raw(ssd: Path, base: Path) -> dict:
+    """The raw scenario dict of an SSD whose resources resolve against ``base``."""
+    root = _parse(ssd, "system structure description")
+    if root.tag != _q("ssd", "SystemStructureDescription"):
+        raise ScenarioError(f"{ssd.name}: not an SSP 1.0 system structure description")
+    where = ssd.name
+    system = root.find("ssd:System", NS)
+    if system is None:
+        raise ScenarioError(f"{where}: no System")
+    raw: dict = {"experiment": {}, "fmu": {}, "connection": []}
+    de = root.find("ssd:DefaultExperiment", NS)
+    step = None
+    if de is not None:
+        if de.get("startTime") is not None:
+            raw["experiment"]["start_time"] = float(de.get("startTime"))
+        if de.get("stopTime") is not None:
+            raw["experiment"]["stop_time"] = float(de.get("stopTime"))
+        alg = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+        if alg is not None:
+            step = float(alg.get("baseStepSize"))
+            raw["experiment"]["step_size"] = step
+    signals: dict = {}
+    hints: dict[str, float] = {}
+    for comp in system.findall("ssd:Elements/ssd:Component", NS):
+        name, source = comp.get("name"), comp.get("source")
+        w = f"{where}: component {name}"
+        if comp.get("type", "application/x-fmu-sharedlibrary") != "application/x-fmu-sharedlibrary":
+            raise ScenarioError(f"{w}: type {comp.get('type')!r} is not supported (FMUs only)")
+        fmu = (base / source).resolve()
+        if not fmu.is_file():
+            raise ScenarioError(f"{w}: source {source!r}: no such file in the archive")
+        _, model_name = _causalities(fmu)
+        if model_name == _TABLE_MODEL:
+            signals.update(_table_signals(name, fmu))
+            continue
+        table = {"source": str(fmu)}
+        for b in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+            if b.get("source"):
+                ssv = _parse(base / b.get("source"), "parameter values file")
+                values = _ssv_values(ssv, f"{w}: {b.get('source')}")
+            else:
+                inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+                values = _ssv_values(inline, w) if inline is not None else {}
+            prefix = b.get("prefix") or ""
+            values = {k[len(prefix):] if prefix and k.startswith(prefix) else k: v for k, v in values.items()}
+            _bind(table, fmu, values, w)
+        hint = comp.find("ssd:Annotations/ssc:Annotation/osp:StepSizeHint", NS)
+        if hint is not None:
+            hints[name] = float(hint.get("value"))
+        raw["fmu"][name] = table
+    for name, h in hints.items():
+        if step is None:
+            raise ScenarioError(f"{where}: component {name} has a step size hint but the system no base step")
+        raw["fmu"][name]["step_multiple"] = _step_multiple(h, step, f"{where}: component {name}")
+    for c in system.findall("ssd:Connections/ssd:Connection", NS):
+        a, av, b, bv = (c.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector"))
+        if a in signals:
+            signals[a][av].setdefault("to", []).append(f"{b}.{bv}")
+            continue
+        conn = {"from": f"{a}.{av}", "to": f"{b}.{bv}"}
+        lt = c.find("ssc:LinearTransformation", NS)
+        if lt is not None:
+            conn["factor"] = float(lt.get("factor", 1.0))
+            conn["offset"] = float(lt.get("offset", 0.0))
+        raw["connection"].append(conn)
+    raw["signal"] = {s: spec for comp in signals.values() for s, spec in comp.items() if spec.get("to")}
+    return raw
+
+
+def _table_signals(component: str, fmu: Path) -> dict:
+    """Signals of a signal table FMU: {component: {column: signal table}}."""
+    import csv
+
+    folder = Path(tempfile.mkdtemp(prefix="eha_ssp_table_"))
+    _EXTRACTED.append(str(folder))
+    with zipfile.ZipFile(fmu) as z:
+        z.extract("resources/table.csv", folder)
+    table = folder / "resources" / "table.csv"
+    with open(table, newline="") as fh:
+        header = next(csv.reader(fh))
+    return {component: {col: {"kind": "table", "file": str(table), "column": col, "interpolation": "previous"}
+                        for col in header[1:]}}
+
+
+def _osp_raw(xml: Path) -> dict:
+    """The raw scenario dict of an OSP system structure."""
+    root = _parse(xml, "OSP system structure")
+    q = f"{{{OSP_NS}}}"
+    if root.tag != f"{q}OspSystemStructure":
+        raise ScenarioError(f"{xml.name}: not an OspSystemStructure (namespace {OSP_NS})")
+    base = xml.resolve().parent
+    raw: dict = {"experiment": {}, "fmu": {}, "connection": []}
+    start = root.findtext(f"{q}StartTime")
+    if start is not None:
+        raw["experiment"]["start_time"] = float(start)
+    step_text = root.findtext(f"{q}BaseStepSize")
+    step = float(step_text) if step_text is not None else None
+    if step is not None:
+        raw["experiment"]["step_size"] = step
+    causality: dict[str, dict] = {}
+    for sim in root.findall(f"{q}Simulators/{q}Simulator"):
+        name, source = sim.get("name"), sim.get("source")
+        w = f"{xml.name}: simulator {name}"
+        fmu = (base / source).resolve()
+        if not fmu.is_file():
+            raise ScenarioError(f"{w}: source {source!r}: no such file")
+        table = {"source": str(fmu)}
+        values = {iv.get("variable"): _typed_value(iv, "osp", f"{w}: initial value {iv.get('variable')}")
+                  for iv in sim.findall(f"{q}InitialValues/{q}InitialValue")}
+        _bind(table, fmu, values, w)
+        if sim.get("stepSize") is not None and step is not None:
+            k = _step_multiple(float(sim.get("stepSize")), step, w)
+            if k != 1:
+                table["step_multiple"] = k
+        raw["fmu"][name] = table
+        causality[name] = _causalities(fmu)[0]
+    for vc in root.findall(f"{q}Connections/{q}VariableConnection"):
+        ends = [(v.get("simulator"), v.get("name")) for v in vc.findall(f"{q}Variable")]
+        if len(ends) != 2:
+            raise ScenarioError(f"{xml.name}: a VariableConnection needs two Variable elements")
+        (a, av), (b, bv) = ends
+        if causality.get(a, {}).get(av) == "input":  # OSP does not fix the order of the two ends
+            (a, av), (b, bv) = (b, bv), (a, av)
+        raw["connection"].append({"from": f"{a}.{av}", "to": f"{b}.{bv}"})
+    return raw
+
+
+def _merge(raw: dict, extra: dict) -> None:
+    """Merge the TOML beside a system into its raw dict (the TOML wins)."""
+    for key, value in extra.items():
+        if key == "fmu" and isinstance(value, dict):
+            for name, spec in value.items():
+                target = raw["fmu"].setdefault(name, {})
+                for k, v in spec.items():
+                    if k in ("parameters", "start") and isinstance(v, dict):
+                        target.setdefault(k, {}).update(v)
+                    else:
+                        target[k] = v
+        elif key == "experiment" and isinstance(value, dict):
+            raw["experiment"].update(value)
+        elif key == "connection" and isinstance(value, list):
+            raw["connection"] += value
+        elif key == "signal" and isinstance(value, dict):
+            raw.setdefault("signal", {}).update(value)
+        else:
+            raw[key] = value
+    # A start value of an input that a signal now drives would be overwritten at t0 anyway.
+    driven = {t for s in raw.get("signal", {}).values() if isinstance(s, dict) for t in s.get("to", [])}
+    for name, spec in raw["fmu"].items():
+        for var in list(spec.get("start", {})):
+            if f"{name}.{var}" in driven:
+                del spec["start"][var]
+
+
+def _default_stop(raw: dict) -> None:
+    """Stop time from the first FMU's DefaultExperiment when the system gives none."""
+    from fmpy import read_model_description
+
+    if "stop_time" in raw["experiment"]:
+        return
+    for spec in raw["fmu"].values():
+        de = read_model_description(spec["source"], validate=False).defaultExperiment
+        if de is not None and de.stopTime is not None:
+            raw["experiment"]["stop_time"] = float(de.stopTime)
+            return
+
+
+def load_system(path, overrides: dict | None = None) -> Scenario:
+    """Load an SSP archive, an SSD or an OSP system structure as a scenario.
+
+    Parameters
+    ----------
+    path : path-like
+        ``.ssp``, ``.ssd`` or ``OspSystemStructure.xml`` (any ``.xml`` in the OSP
+        namespace). A ``.toml`` with the same stem beside it is merged in.
+    overrides : dict, optional
+        Dotted-key overrides applied last (``cosim.scenario.apply_override``).
+
+    Returns
+    -------
+    cosim.scenario.Scenario
+        The validated scenario; relative paths of the TOML resolve against its folder.
+
+    Raises
+    ------
+    cosim.scenario.ScenarioError
+        One line naming the file and what is wrong.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    if suffix == ".ssp":
+        folder = tempfile.mkdtemp(prefix="eha_ssp_")
+        _EXTRACTED.append(folder)
+        try:
+            with zipfile.ZipFile(path) as z:
+                z.extractall(folder)
+        except (zipfile.BadZipFile, OSError) as e:
+            raise ScenarioError(f"{path.name}: not a readable SSP archive ({e})") from None
+        ssd = Path(folder) / "SystemStructure.ssd"
+        if not ssd.is_file():
+            raise ScenarioError(f"{path.name}: the archive has no SystemStructure.ssd")
+        raw = _ssd_raw(ssd, Path(folder))
+    elif suffix == ".ssd":
+        raw = _ssd_raw(path, path.resolve().parent)
+    elif suffix == ".xml":
+        raw = _osp_raw(path)
+    else:
+        raise ScenarioError(f"{path.name}: not an .ssp, .ssd or OSP .xml system")
+    beside = path.with_suffix(".toml")
+    if beside.is_file():
+        _merge(raw, read_toml(beside))
+    if not raw.get("signal"):
+        raw.pop("signal", None)
+    _default_stop(raw)
+    for key, value in (overrides or {}).items():
+        apply_override(raw, str(key), value, label=f"{path.name}: override")
+    return from_dict(raw, beside if beside.is_file() else path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m cosim.ssp export SCENARIO.toml SYSTEM.ssp [--set KEY=VALUE ...]``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code: 0 written, 2 a bad scenario or an unwritable archive.
+    """
+    import argparse
+    import sys
+
+    from .scenario import parse_override
+
+    ap = argparse.ArgumentParser(
+        prog="python -m cosim.ssp",
+        description="Export a scenario as an SSP 1.0 archive (SystemStructure.ssd, the FMUs, .ssv "
+                    "parameter sets, the generated signals as a signal table FMU).",
+        epilog="example: python -m cosim.ssp export scenarios/fig10_ftc_leak.toml build/fig10.ssp\n"
+               "run it again with: python -m cosim.run build/fig10.ssp",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("command", choices=["export"], help="what to do")
+    ap.add_argument("scenario", help="scenario file (.toml)")
+    ap.add_argument("ssp", help="the .ssp archive to write")
+    ap.add_argument("--set", dest="sets", metavar="KEY=VALUE", action="append", default=[],
+                    help="override a dotted key of the scenario (TOML syntax)")
+    args = ap.parse_args(argv)
+    try:
+        overrides = dict(parse_override(s) for s in args.sets)
+        out = export_ssp(args.scenario, args.ssp, overrides)
+    except ScenarioError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
