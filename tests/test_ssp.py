@@ -54,9 +54,8 @@ def fig10_toml_run():
 
 
 def _schema(name: str):
-    from lxml import etree
-
     import fmpy
+    from lxml import etree
 
     path = Path(fmpy.__file__).parent / "ssp" / "schema" / name
     return etree.XMLSchema(etree.parse(str(path)))
