@@ -19,9 +19,10 @@ import bisect
 import csv
 import os
 
-from .fmi_base import UNIT_TABLE, RobustSlave
+from fmu_build.runtime.fmi_base import RobustSlave
+from model.interface import UNIT_DEFINITIONS, DefaultExperiment, FMUInterface, Variable
 
-__all__ = ["TableSlave", "TABLE_FILE"]
+__all__ = ["TableSlave", "TABLE_FILE", "table_interface"]
 
 #: Name of the table inside the FMU's resources folder.
 TABLE_FILE = "table.csv"
@@ -31,23 +32,51 @@ TABLE_FILE = "table.csv"
 _TIME_SLACK = 1e-9
 
 
+def table_interface(model_name: str, columns: list, experiment) -> FMUInterface:
+    """The interface of a signal table FMU.
+
+    Parameters
+    ----------
+    model_name : str
+        modelName of the FMU.
+    columns : list of dict
+        One per output: "name", optional "unit" (kept where the project defines it)
+        and "description".
+    experiment : sequence of float
+        (start time, stop time, step) [s] of the table, its DefaultExperiment.
+
+    Returns
+    -------
+    model.interface.FMUInterface
+        Discrete Real outputs, one per column, that depend on nothing.
+    """
+    variables = tuple(
+        Variable(name=c["name"], value_reference=i, type="Real", causality="output",
+                 variability="discrete", initial="calculated",
+                 unit=c.get("unit") if c.get("unit") in UNIT_DEFINITIONS else None,
+                 description=c.get("description", ""), dependencies=(), initial_dependencies=())
+        for i, c in enumerate(columns))
+    t0, t1, h = (float(x) for x in experiment)
+    return FMUInterface(model_name=model_name,
+                        description="Signal table: outputs held at the samples of a table",
+                        variables=variables, default_experiment=DefaultExperiment(t0, t1, h, 1e-6))
+
+
 class TableSlave(RobustSlave):
     """A source FMU whose Real outputs follow a table of samples (sample and hold)."""
 
     COLUMNS: list = []
+    EXPERIMENT = (0.0, 1.0, 1e-3)
     MODEL_NAME = "SignalTable"
-    MODEL_DESCRIPTION = "Signal table: outputs held at the values of a sampled table"
 
     def __init__(self, **kwargs):
-        super().__init__(**kwargs)
+        super().__init__(interface=table_interface(self.MODEL_NAME, self.COLUMNS, self.EXPERIMENT),
+                         **kwargs)
         self._times: list[float] = []
         self._rows: list[list[float]] = []
         self._read_table(os.path.join(self.resources or "", TABLE_FILE))
         self._row = 0
-        for j, col in enumerate(self.COLUMNS):
-            self.declare("Real", col["name"], "output", "discrete", col.get("description", ""),
-                         getter=self._column_getter(j),
-                         unit=col.get("unit") if col.get("unit") in UNIT_TABLE else None)
+        self.bind({c["name"]: (self._column_getter(j), None) for j, c in enumerate(self.COLUMNS)})
 
     def _read_table(self, path: str) -> None:
         # At build time (no resources yet) the table is absent: the variables come
@@ -66,12 +95,6 @@ class TableSlave(RobustSlave):
     def _seek(self, t: float) -> None:
         slack = _TIME_SLACK * max(1.0, abs(t))
         self._row = max(0, bisect.bisect_right(self._times, t + slack) - 1)
-
-    def output_dependencies(self):
-        return {col["name"]: [] for col in self.COLUMNS}
-
-    def initial_dependencies(self):
-        return {col["name"]: [] for col in self.COLUMNS}
 
     def _apply_parameters(self):
         if not self._rows:
