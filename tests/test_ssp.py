@@ -242,3 +242,23 @@ def test_missing_component_file_is_named(fig10_ssp, tmp_path):
                 zout.writestr(item, zin.read(item))
     with pytest.raises(ScenarioError, match=r"component plant: source 'resources/EHA.fmu': no such file"):
         load_system(broken)
+
+
+def test_signal_table_fmu_is_valid_and_holds_its_samples(tmp_path):
+    """The table FMU validates clean; after a step to t it holds the last sample at or before t."""
+    from fmpy import simulate_fmu
+    from fmpy.validation import validate_fmu
+
+    from fmu_build.table import build_signal_table
+
+    times = [0.0, 0.1, 0.2, 0.3]
+    fmu = build_signal_table(tmp_path, [{"name": "a", "unit": "m"}, {"name": "b"}], times,
+                             [[1.0, -1.0], [2.0, -2.0], [3.0, -3.0], [4.0, -4.0]])
+    assert validate_fmu(str(fmu)) == []
+    r = simulate_fmu(str(fmu), start_time=0.0, stop_time=0.3, step_size=0.05, output_interval=0.05)
+    assert list(r["a"]) == [1.0, 1.0, 2.0, 2.0, 3.0, 3.0, 4.0]
+    assert list(r["b"]) == [-1.0, -1.0, -2.0, -2.0, -3.0, -3.0, -4.0]
+    with pytest.raises(ValueError, match="strictly increasing"):
+        build_signal_table(tmp_path, [{"name": "a"}], [0.0, 0.0], [[1.0], [2.0]])
+    with pytest.raises(ValueError, match="finite"):
+        build_signal_table(tmp_path, [{"name": "a"}], [0.0, 1.0], [[1.0], [float("nan")]])
