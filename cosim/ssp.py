@@ -534,7 +534,7 @@ def _default_stop(raw: dict) -> None:
             return
 
 
-def load_system(path, overrides: dict | None = None) -> Scenario:
+def load_system(path, overrides: dict | None = None, backend: str | None = None) -> Scenario:
     """Load an SSP archive, an SSD or an OSP system structure as a scenario.
 
     Parameters
@@ -544,6 +544,8 @@ def load_system(path, overrides: dict | None = None) -> Scenario:
         namespace). A ``.toml`` with the same stem beside it is merged in.
     overrides : dict, optional
         Dotted-key overrides applied last (``cosim.scenario.apply_override``).
+    backend : str, optional
+        "python" or "native": the backend of built-in sources the TOML beside names.
 
     Returns
     -------
@@ -585,7 +587,7 @@ def load_system(path, overrides: dict | None = None) -> Scenario:
     _default_stop(raw)
     for key, value in (overrides or {}).items():
         apply_override(raw, str(key), value, label=f"{path.name}: override")
-    return from_dict(raw, beside if beside.is_file() else path)
+    return from_dict(raw, beside if beside.is_file() else path, backend=backend)
 
 
 def main(argv: list[str] | None = None) -> int:

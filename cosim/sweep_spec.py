@@ -57,7 +57,12 @@ dimensions the values are floats. ``[set]`` keys may not also be dimension targe
 
 Two more optional tables shape the results, documented in ``cosim.sweep_report``:
 ``[columns]`` (named table columns picked from each run's summary) and ``[figure]``
-(the Fig 11 panels and the scatter plots).
+(the Fig 11 panels and the scatter plots); ``figure_name`` (top level, default
+``"responses.png"``) names the file of the overlaid responses.
+
+The file's structure is declared as pydantic models (``_Sweep``, ``_Dimension``,
+``_Sample``) validated through ``model.validation``: errors are one line naming the
+file, the table and the key, e.g. ``sweep.toml: [dimension.k] range: lo 2.0 > hi 1.0``.
 """
 from __future__ import annotations
 
@@ -67,15 +72,17 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from pydantic import Field, field_validator, model_validator
+
+from model.validation import Count, Finite, Table, fail, read_toml, shaped, validate
 
 __all__ = ["SweepError", "Dimension", "Run", "SweepSpec", "load_sweep", "parse_sweep"]
 
 SAMPLE_METHODS = ("lhs", "random")
 PAIRINGS = ("spread", "cross")
-_DIM_KEYS = {"target", "targets", "values", "range", "levels", "spacing", "sample", "label", "unit"}
-_TOP_KEYS = {"base", "name", "set", "dimension", "sample", "columns", "figure", "description"}
 
 
 class SweepError(ValueError):
@@ -104,7 +111,18 @@ class Dimension:
         return self.values is None
 
     def scale(self, unit_values: np.ndarray) -> np.ndarray:
-        """Map points in [0, 1) to the range (linear or log-uniform)."""
+        """Map points in [0, 1) to the range (linear or log-uniform).
+
+        Parameters
+        ----------
+        unit_values : numpy.ndarray
+            Points in [0, 1).
+
+        Returns
+        -------
+        numpy.ndarray
+            The points in the dimension's range (its unit), same shape.
+        """
         lo, hi = self.bounds
         if self.spacing == "log":
             return np.exp(np.log(lo) + unit_values * (np.log(hi) - np.log(lo)))
@@ -137,6 +155,7 @@ class SweepSpec:
     columns: dict = field(default_factory=dict)
     figure: dict = field(default_factory=dict)
     description: str = ""
+    figure_name: str = "responses.png"
 
     @property
     def grid_dimensions(self) -> tuple[Dimension, ...]:
@@ -147,11 +166,29 @@ class SweepSpec:
         return tuple(d for d in self.dimensions if d.sampled)
 
     def n_runs(self) -> int:
+        """Number of runs.
+
+        Returns
+        -------
+        int
+            |G| x n with sampled dimensions, else |G|.
+        """
         n_grid = math.prod(len(d.values) for d in self.grid_dimensions)
         return n_grid * (self.n_samples if self.sampled_dimensions else 1)
 
     def design(self, n_points: int) -> np.ndarray:
-        """The unit-cube design over the sampled dimensions, shape (n_points, len(S))."""
+        """The unit-cube design over the sampled dimensions.
+
+        Parameters
+        ----------
+        n_points : int
+            Number of points.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (n_points, number of sampled dimensions), values in [0, 1).
+        """
         d = len(self.sampled_dimensions)
         if self.method == "lhs":
             from scipy.stats import qmc
@@ -164,7 +201,13 @@ class SweepSpec:
         return np.random.default_rng(self.seed).random((n_points, d))
 
     def runs(self) -> list[Run]:
-        """All runs, in index order (grid combination major, sample point minor)."""
+        """All runs, in index order (grid combination major, sample point minor).
+
+        Returns
+        -------
+        list of Run
+            The runs with their ids, values and overrides.
+        """
         grid = self.grid_dimensions
         sampled = self.sampled_dimensions
         combos = list(itertools.product(*(d.values for d in grid)))
@@ -195,170 +238,212 @@ class SweepSpec:
 
 
 def canonical_json(obj) -> str:
-    """JSON with sorted keys and repr-exact floats: the basis of ids and resume checks."""
+    """JSON with sorted keys and repr-exact floats: the basis of ids and resume checks.
+
+    Parameters
+    ----------
+    obj : Any
+        JSON-serializable data (finite numbers only).
+
+    Returns
+    -------
+    str
+        The canonical text.
+    """
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def run_id(index: int, overrides: dict) -> str:
+    """The id of a run: ``f"{index:05d}-{digest}"``.
+
+    Parameters
+    ----------
+    index : int
+        The run's index.
+    overrides : dict
+        Its overrides (the digest is the first 8 hex digits of their canonical JSON's SHA-256).
+
+    Returns
+    -------
+    str
+        The run id.
+    """
     digest = hashlib.sha256(canonical_json(overrides).encode()).hexdigest()[:8]
     return f"{index:05d}-{digest}"
 
 
-def _number(where: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SweepError(f"{where} must be a finite number, got {value!r}")
-    return float(value)
+class _Dim(Table):
+    """Keys of every dimension; the three shapes below add theirs."""
+
+    target: str | None = None
+    targets: list[str] | None = None
+    label: str | None = None
+    unit: str = ""
+
+    @model_validator(mode="after")
+    def _targets(self):
+        if (self.target is None) == (self.targets is None):
+            fail("give exactly one of 'target' or 'targets'")
+        key, targets = ("target", [self.target]) if self.targets is None else ("targets", self.targets)
+        if not targets or not all(t.strip() and "." in t for t in targets):
+            fail(f"expected dotted override key(s) like 'fmu.plant.parameters.m_L', got {targets!r}", key)
+        if len(set(targets)) != len(targets):
+            fail("duplicate key", key)
+        return self
+
+    def dimension(self, name: str, values=None, bounds=None, spacing="linear") -> Dimension:
+        targets = tuple([self.target] if self.targets is None else self.targets)
+        return Dimension(name, targets, values, bounds, spacing, self.label if self.label is not None else name,
+                         self.unit)
 
 
-def _parse_dimension(name: str, table) -> Dimension:
-    where = f"dimension.{name}"
-    if not isinstance(table, dict):
-        raise SweepError(f"{where} must be a table")
-    unknown = sorted(set(table) - _DIM_KEYS)
-    if unknown:
-        raise SweepError(f"{where}.{unknown[0]}: unknown key (allowed: {', '.join(sorted(_DIM_KEYS))})")
-    if ("target" in table) == ("targets" in table):
-        raise SweepError(f"{where}: give exactly one of 'target' or 'targets'")
-    targets = table.get("targets", [table.get("target")])
-    if (
-        not isinstance(targets, list)
-        or not targets
-        or not all(isinstance(t, str) and t.strip() and "." in t for t in targets)
-    ):
-        raise SweepError(f"{where}.target: expected dotted override key(s) like 'fmu.plant.parameters.m_L', got {targets!r}")
-    if len(set(targets)) != len(targets):
-        raise SweepError(f"{where}.targets: duplicate key")
-    spacing = table.get("spacing", "linear")
-    if spacing not in ("linear", "log"):
-        raise SweepError(f"{where}.spacing must be 'linear' or 'log', got {spacing!r}")
-    label = table.get("label", name)
-    unit = table.get("unit", "")
-    if not isinstance(label, str) or not isinstance(unit, str):
-        raise SweepError(f"{where}: label and unit must be strings")
-    sample = table.get("sample", False)
-    if not isinstance(sample, bool):
-        raise SweepError(f"{where}.sample must be true or false, got {sample!r}")
+class _Values(_Dim):
+    what = "a dimension with values (a grid; sample over a range)"
+    values: Annotated[list[Any], Field(min_length=1)]
+    sample: Literal[False] = False
 
-    if "values" in table:
-        for key in ("range", "levels", "spacing"):
-            if key in table:
-                raise SweepError(f"{where}.{key}: not allowed with 'values'")
-        if sample:
-            raise SweepError(f"{where}.sample: a 'values' list is a grid; sample over a 'range'")
-        values = table["values"]
-        if not isinstance(values, list) or not values:
-            raise SweepError(f"{where}.values must be a non-empty list")
+    @field_validator("values")
+    @classmethod
+    def _plain(cls, values):
         for v in values:
-            if isinstance(v, float) and not math.isfinite(v):
-                raise SweepError(f"{where}.values: {v!r} is not finite")
-            if not isinstance(v, (int, float, str, bool)):
-                raise SweepError(f"{where}.values: {v!r} is not a number, string or boolean")
-        return Dimension(name, tuple(targets), tuple(values), None, "linear", label, unit)
+            if not isinstance(v, (int, float, str, bool)) or (isinstance(v, float) and not math.isfinite(v)):
+                fail(f"{v!r} is not a finite number, a string or a boolean")
+        return values
 
-    if "range" not in table:
-        raise SweepError(f"{where}: give 'values' or a 'range'")
-    rng = table["range"]
-    if not isinstance(rng, list) or len(rng) != 2:
-        raise SweepError(f"{where}.range must be [lo, hi], got {rng!r}")
-    lo, hi = (_number(f"{where}.range", x) for x in rng)
-    if not lo <= hi:
-        raise SweepError(f"{where}.range: lo {lo!r} > hi {hi!r}")
-    if spacing == "log" and lo <= 0.0:
-        raise SweepError(f"{where}.range: log spacing needs lo > 0, got {lo!r}")
-    if sample:
-        if "levels" in table:
-            raise SweepError(f"{where}.levels: not allowed with sample = true")
-        return Dimension(name, tuple(targets), None, (lo, hi), spacing, label, unit)
-    levels = table.get("levels")
-    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 1:
-        raise SweepError(f"{where}.levels must be an integer >= 1 (or set sample = true), got {levels!r}")
-    if levels == 1:
-        values = (0.5 * (lo + hi),) if spacing == "linear" else (math.sqrt(lo * hi),)
-    elif spacing == "log":
-        values = tuple(float(x) for x in np.geomspace(lo, hi, levels))
-    else:
-        values = tuple(float(x) for x in np.linspace(lo, hi, levels))
-    return Dimension(name, tuple(targets), values, (lo, hi), spacing, label, unit)
+    def build(self, name: str) -> Dimension:
+        return self.dimension(name, tuple(self.values))
+
+
+class _Range(_Dim):
+    range: Annotated[list[Finite], Field(min_length=2, max_length=2)]
+    spacing: Literal["linear", "log"] = "linear"
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        lo, hi = self.range
+        if not lo <= hi:
+            fail(f"lo {lo!r} > hi {hi!r}", "range")
+        if self.spacing == "log" and lo <= 0.0:
+            fail(f"log spacing needs lo > 0, got {lo!r}", "range")
+        return self
+
+
+class _Levels(_Range):
+    what = "a range, unless sample = true"
+    levels: Count
+    sample: Literal[False] = False
+
+    def build(self, name: str) -> Dimension:
+        lo, hi = (float(x) for x in self.range)
+        if self.levels == 1:
+            values = (0.5 * (lo + hi),) if self.spacing == "linear" else (math.sqrt(lo * hi),)
+        else:
+            space = np.geomspace if self.spacing == "log" else np.linspace
+            values = tuple(float(x) for x in space(lo, hi, self.levels))
+        return self.dimension(name, values, (lo, hi), self.spacing)
+
+
+class _Sampled(_Range):
+    what = "a sampled range"
+    sample: Literal[True]
+
+    def build(self, name: str) -> Dimension:
+        return self.dimension(name, None, tuple(float(x) for x in self.range), self.spacing)
+
+
+def _shape(table: dict):
+    if "values" in table:
+        return "values"
+    return ("sampled" if table.get("sample") is True else "levels") if "range" in table else None
+
+
+_Dimension = shaped(_shape, "give 'values' or a 'range'", values=_Values, levels=_Levels, sampled=_Sampled)
+
+
+class _Sample(Table):
+    method: Literal[SAMPLE_METHODS] = "lhs"
+    n: Count
+    seed: Annotated[int, Field(ge=0)] | None = None
+    pairing: Literal[PAIRINGS] = "spread"
+
+    @model_validator(mode="after")
+    def _seeded(self):
+        if self.seed is None:
+            fail("missing; an integer >= 0 is required (sweeps are reproducible)", "seed")
+        return self
+
+
+class _Sweep(Table):
+    base: str
+    name: str | None = None
+    description: str = ""
+    set: dict[str, Any] = {}
+    dimension: Annotated[dict[str, _Dimension], Field(min_length=1)]
+    sample: _Sample | None = None
+    columns: dict[str, str] = {}
+    figure: dict[str, Any] = {}
+    figure_name: str = "responses.png"
+
+    @field_validator("figure_name")
+    @classmethod
+    def _file_name(cls, v):
+        if not v or "/" in v or "\\" in v or not v.endswith(".png"):
+            fail(f"expected a file name ending in .png (no folder), got {v!r}")
+        return v
 
 
 def parse_sweep(data: dict, path: Path) -> SweepSpec:
-    """Validate the raw TOML of a sweep file at ``path`` (used to resolve ``base``)."""
+    """Validate the raw TOML of a sweep file.
+
+    Parameters
+    ----------
+    data : dict
+        The sweep file's TOML.
+    path : pathlib.Path
+        The sweep file (names it in messages; ``base`` resolves against its folder).
+
+    Returns
+    -------
+    SweepSpec
+        The parsed sweep. Raises SweepError with one line naming file, table and key.
+    """
     path = Path(path)
-    unknown = sorted(set(data) - _TOP_KEYS)
-    if unknown:
-        raise SweepError(f"{unknown[0]}: unknown top-level key (allowed: {', '.join(sorted(_TOP_KEYS))})")
-    base = data.get("base")
-    if not isinstance(base, str) or not base:
-        raise SweepError("base: expected the path of the base scenario (relative to the sweep file)")
-    base_path = (path.parent / base).resolve()
-    if not base_path.is_file():
-        raise SweepError(f"base: scenario file {base!r} not found next to {path.name}")
-    name = data.get("name", path.stem)
-    if not isinstance(name, str) or not name:
-        raise SweepError(f"name must be a non-empty string, got {name!r}")
-
-    constants = data.get("set", {})
-    if not isinstance(constants, dict):
-        raise SweepError("set must be a table of dotted override keys")
-    constants = _flatten(constants)
-
-    dims_raw = data.get("dimension", {})
-    if not isinstance(dims_raw, dict) or not dims_raw:
-        raise SweepError("dimension: a sweep needs at least one [dimension.NAME] table")
-    dimensions = tuple(_parse_dimension(n, t) for n, t in dims_raw.items())
+    f = path.name
+    doc = validate(_Sweep, data, f, SweepError, collections=("dimension",))
+    base_path = (path.parent / doc.base).resolve()
+    if not doc.base or not base_path.is_file():
+        raise SweepError(f"{f}: base: scenario file {doc.base!r} not found")
+    if doc.name == "":
+        raise SweepError(f"{f}: name: must not be empty")
+    constants = _flatten(doc.set)
+    dimensions = tuple(t.build(n) for n, t in doc.dimension.items())
     seen: dict[str, str] = {}
     for d in dimensions:
         for t in d.targets:
             if t in constants:
-                raise SweepError(f"dimension.{d.name}: target {t!r} is also fixed in [set]")
+                raise SweepError(f"{f}: [dimension.{d.name}]: target {t!r} is also fixed in [set]")
             if t in seen:
-                raise SweepError(f"dimension.{d.name}: target {t!r} is also varied by dimension.{seen[t]}")
+                raise SweepError(f"{f}: [dimension.{d.name}]: target {t!r} is also varied by dimension.{seen[t]}")
             seen[t] = d.name
-
-    sample = data.get("sample")
-    has_sampled = any(d.sampled for d in dimensions)
-    method, n_samples, seed, pairing = "lhs", 1, None, "spread"
-    if has_sampled:
-        if not isinstance(sample, dict):
-            raise SweepError("sample: dimensions with sample = true need a [sample] table (method, n, seed)")
-        bad = sorted(set(sample) - {"method", "n", "seed", "pairing"})
-        if bad:
-            raise SweepError(f"sample.{bad[0]}: unknown key (allowed: method, n, pairing, seed)")
-        method = sample.get("method", "lhs")
-        if method not in SAMPLE_METHODS:
-            raise SweepError(f"sample.method must be one of {SAMPLE_METHODS}, got {method!r}")
-        n_samples = sample.get("n")
-        if isinstance(n_samples, bool) or not isinstance(n_samples, int) or n_samples < 1:
-            raise SweepError(f"sample.n must be an integer >= 1, got {n_samples!r}")
-        seed = sample.get("seed")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise SweepError(f"sample.seed must be a non-negative integer (sweeps are reproducible), got {seed!r}")
-        pairing = sample.get("pairing", "spread")
-        if pairing not in PAIRINGS:
-            raise SweepError(f"sample.pairing must be one of {PAIRINGS}, got {pairing!r}")
-    elif sample is not None:
-        raise SweepError("sample: no dimension has sample = true")
-
-    columns = data.get("columns", {})
-    if not isinstance(columns, dict) or not all(isinstance(v, str) for v in columns.values()):
-        raise SweepError("columns must be a table of column name = summary path strings")
-    figure = data.get("figure", {})
-    if not isinstance(figure, dict):
-        raise SweepError("figure must be a table")
-    description = data.get("description", "")
+    sample = doc.sample
+    if any(d.sampled for d in dimensions) and sample is None:
+        raise SweepError(f"{f}: sample: missing; dimensions with sample = true need a [sample] table (method, n, seed)")
+    if sample is not None and not any(d.sampled for d in dimensions):
+        raise SweepError(f"{f}: [sample]: no dimension has sample = true")
     return SweepSpec(
         path=path,
-        name=name,
+        name=doc.name or path.stem,
         base=base_path,
         dimensions=dimensions,
         constants=constants,
-        method=method,
-        n_samples=n_samples,
-        seed=seed,
-        pairing=pairing,
-        columns=dict(columns),
-        figure=figure,
-        description=str(description),
+        method=sample.method if sample else "lhs",
+        n_samples=sample.n if sample else 1,
+        seed=sample.seed if sample else None,
+        pairing=sample.pairing if sample else "spread",
+        columns=dict(doc.columns),
+        figure=dict(doc.figure),
+        description=doc.description,
+        figure_name=doc.figure_name,
     )
 
 
@@ -375,8 +460,17 @@ def _flatten(table: dict, prefix: str = "") -> dict:
 
 
 def load_sweep(path) -> SweepSpec:
-    """Read and validate a sweep file; raise SweepError (one line) on bad input."""
-    from .scenario import read_toml
+    """Read and validate a sweep file.
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The sweep TOML.
+
+    Returns
+    -------
+    SweepSpec
+        The parsed sweep. Raises SweepError (one line) on bad input.
+    """
     path = Path(path)
     return parse_sweep(read_toml(path, "sweep file", SweepError), path)

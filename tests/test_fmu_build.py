@@ -168,7 +168,7 @@ def test_cli_env():
 # -- the interface tables -------------------------------------------------------------
 
 def _interface(name):
-    from fmu_build.crosscheck import interface_of
+    from fmu_build.interfaces import interface_of
 
     return interface_of(name)
 
@@ -247,15 +247,15 @@ def test_variables_keep_their_names_references_units_and_starts(name):
 
 
 def test_readme_variable_list_is_current():
-    from fmu_build.model_description import variable_list_markdown
+    from fmu_build.interfaces import readme_variable_list
 
     text = (ROOT / "README.md").read_text()
     begin, end = "<!-- variables:begin -->\n", "<!-- variables:end -->"
     assert begin in text and end in text
     listed = text.split(begin, 1)[1].split(end, 1)[0]
-    assert listed == variable_list_markdown([_interface(n) for n in NAMES]), (
-        "README section FMUs: regenerate the list between the variables markers with "
-        "fmu_build.model_description.variable_list_markdown")
+    assert listed == readme_variable_list(), (
+        "README section FMUs: put the output of python -m fmu_build.interfaces between "
+        "the variables markers")
 
 
 def test_runtime_modules_import_in_the_source_tree_and_start_at_the_table():
@@ -284,3 +284,40 @@ def test_packaging_refuses_imports_the_fmu_does_not_carry(tmp_path, monkeypatch)
         assemble.packaged_source("model.plant")
     text = assemble.packaged_source("fmu_build.runtime.plant_slave")
     assert "from .plant import EHAPlant" in text and "from model" not in text
+
+
+def test_controller_Ts_minimum_is_what_the_fmu_accepts(tmp_path):
+    """Ts declares min = TS_MIN (inclusive); the FMU accepts it and refuses below."""
+    from fmpy import read_model_description
+
+    from controllers.interface import TS_MIN
+
+    path = fmu_path("QFT_FTC", tmp_path)
+    ts = next(v for v in read_model_description(str(path)).modelVariables if v.name == "Ts")
+    assert float(ts.min) == TS_MIN > 0.0
+    for value, ok in ((TS_MIN, True), (0.0, False), (TS_MIN * 0.5, False), (-1e-3, False)):
+        s = Slave(path)
+        s.init(Ts=value)
+        assert (s.step(0.0, 1e-8) == OK) is ok, value  # 10 samples at TS_MIN
+        if not ok:
+            assert f"parameter Ts = {value!r} must be >= {TS_MIN!r}" in s.messages()[-1]
+        s.free()
+
+
+def test_model_description_writer_declares_source_files_and_parses():
+    """The native backend's call: <SourceFiles> inside <CoSimulation>, readable by fmpy."""
+    import xml.etree.ElementTree as ET
+
+    from fmu_build.model_description import model_description_xml
+    from model.interface import EHA
+
+    text = model_description_xml(EHA, "EHA", guid="{0}", generation_tool="test",
+                                 capabilities={"canGetAndSetFMUstate": True},
+                                 source_files=["eha.c", "fmi2.c"])
+    root = ET.fromstring(text.encode())
+    cs = root.find("CoSimulation")
+    assert cs.get("modelIdentifier") == "EHA" and cs.get("canGetAndSetFMUstate") == "true"
+    assert [f.get("name") for f in cs.find("SourceFiles")] == ["eha.c", "fmi2.c"]
+    assert root.find("DefaultExperiment").get("tolerance") == str(EHA.default_experiment.tolerance)
+    factor = root.find("UnitDefinitions/Unit[@name='L/min']/BaseUnit").get("factor")
+    assert float(factor) == 1e-3 / 60.0
