@@ -6,7 +6,9 @@ Structure and Parameterization) that OMSimulator, OSP libcosim
 
 - ``SystemStructure.ssd``: one component per FMU instance with its connectors (every
   input and output, and the parameters the scenario sets; types and units), the
-  connections (with an ``ssc:LinearTransformation`` where a connection converts), the
+  connections (an ``ssc:LinearTransformation`` where the scenario gives ``factor`` or
+  ``offset``; ``suppressUnitConversion`` for ``convert = false``: unit conversion
+  between connectors of different units is the importing tool's job, as in SSP), the
   unit definitions, the DefaultExperiment (start and stop time; the communication step
   in OSP's ``FixedStepAlgorithm`` annotation, a component's own step in an OSP
   ``StepSizeHint``);
@@ -173,13 +175,21 @@ def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) ->
             c = ET.SubElement(conns, _q("ssd", "Connector"), name=col["name"], kind="output")
             _type_element(c, "ssc", "Real", col["unit"])
     connections = ET.SubElement(system, _q("ssd", "Connections"))
-    links = [(c.src.fmu, c.src.name, c.dst.fmu, c.dst.name, getattr(c, "factor", 1.0), getattr(c, "offset", 0.0))
-             for c in sc.connections]
+    # The explicit transformation of each connection, as the scenario wrote it: SSP
+    # applies unit conversion between connectors of different units by itself.
+    explicit = {(r.get("from"), r.get("to")): r for r in sc.raw.get("connection", []) if isinstance(r, dict)}
+    links = []
+    for c in sc.connections:
+        r = explicit.get((c.src.key, c.dst.key), {})
+        links.append((c.src.fmu, c.src.name, c.dst.fmu, c.dst.name, float(r.get("factor", 1.0)),
+                      float(r.get("offset", 0.0)), bool(r.get("convert", True))))
     if table is not None:
-        links += [(table["name"], s, v.fmu, v.name, 1.0, 0.0) for s, v in table["targets"]]
-    for a, av, b, bv, factor, offset in links:
+        links += [(table["name"], s, v.fmu, v.name, 1.0, 0.0, True) for s, v in table["targets"]]
+    for a, av, b, bv, factor, offset, convert in links:
         c = ET.SubElement(connections, _q("ssd", "Connection"), startElement=a, startConnector=av,
                           endElement=b, endConnector=bv)
+        if not convert:
+            c.set("suppressUnitConversion", "true")
         if factor != 1.0 or offset != 0.0:
             ET.SubElement(c, _q("ssc", "LinearTransformation"), factor=_num(factor), offset=_num(offset))
     used = {v.unit for cfg in sc.fmus.values() for v in cfg.variables.values() if v.unit}
@@ -431,6 +441,8 @@ def _ssd_raw(ssd: Path, base: Path) -> dict:
         if lt is not None:
             conn["factor"] = float(lt.get("factor", 1.0))
             conn["offset"] = float(lt.get("offset", 0.0))
+        if c.get("suppressUnitConversion", "false").strip().lower() in ("true", "1"):
+            conn["convert"] = False
         raw["connection"].append(conn)
     raw["signal"] = {s: spec for comp in signals.values() for s, spec in comp.items() if spec.get("to")}
     return raw
