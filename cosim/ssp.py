@@ -12,8 +12,8 @@ Structure and Parameterization) that OMSimulator, OSP libcosim
   unit definitions, the DefaultExperiment (start and stop time; the communication step
   in OSP's ``FixedStepAlgorithm`` annotation, a component's own step in an OSP
   ``StepSizeHint``);
-- ``resources/<file>.fmu``: the FMUs as the scenario names them (native ones where the
-  scenario selects that backend);
+- ``resources/<file>.fmu``: the FMUs; built-in ones native by default where a C compiler
+  is found (they run in any tool without Python), else as the scenario selects;
 - ``resources/<component>.ssv``: the parameter and start values, bound to their
   component;
 - SSP has no signal generators, so the scenario's generated signals are sampled at the
@@ -239,17 +239,34 @@ def ssv_xml(name: str, cfg) -> str:
     return ET.tostring(root, encoding="unicode", xml_declaration=True)
 
 
-def export_ssp(scenario, path, overrides: dict | None = None) -> Path:
+def _export_backend(backend: str | None) -> str | None:
+    """"auto": the native backend where a C compiler is found, else the scenario's own."""
+    if backend != "auto":
+        return backend
+    from fmu_build.native import NativeBuildError, find_compiler  # built-in FMUs only
+
+    try:
+        find_compiler()
+    except NativeBuildError:
+        return None
+    return "native"
+
+
+def export_ssp(scenario, path, overrides: dict | None = None, backend: str | None = "auto") -> Path:
     """Write a scenario as an SSP 1.0 archive.
 
     Parameters
     ----------
     scenario : path-like or cosim.scenario.Scenario
-        A scenario file (loaded with ``overrides``) or a loaded scenario.
+        A scenario file (loaded with ``overrides`` and ``backend``) or a loaded scenario.
     path : path-like
         The ``.ssp`` file to write (replaced atomically).
     overrides : dict, optional
         Dotted-key overrides of the scenario file (``cosim.scenario.apply_override``).
+    backend : str or None, optional
+        Backend of the scenario's built-in FMUs: "native" (self-contained C FMUs any
+        tool runs without Python), "python", None (as the scenario says) or "auto"
+        (the default: native where a C compiler is found, else as the scenario says).
 
     Returns
     -------
@@ -261,7 +278,8 @@ def export_ssp(scenario, path, overrides: dict | None = None) -> Path:
     cosim.scenario.ScenarioError
         For a bad scenario or an archive that cannot be written (one line).
     """
-    sc = scenario if isinstance(scenario, Scenario) else load(Path(scenario), overrides)
+    sc = scenario if isinstance(scenario, Scenario) else load(Path(scenario), overrides,
+                                                              backend=_export_backend(backend))
     path = Path(path)
     sources, files = {}, {}
     for name, cfg in sc.fmus.items():
@@ -632,10 +650,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("ssp", help="the .ssp archive to write")
     ap.add_argument("--set", dest="sets", metavar="KEY=VALUE", action="append", default=[],
                     help="override a dotted key of the scenario (TOML syntax)")
+    ap.add_argument("--backend", choices=["auto", "native", "python"], default="auto",
+                    help="backend of the built-in FMUs in the archive (default auto: native where a C "
+                         "compiler is found, so the archive runs in tools without Python)")
     args = ap.parse_args(argv)
     try:
         overrides = dict(parse_override(s) for s in args.sets)
-        out = export_ssp(args.scenario, args.ssp, overrides)
+        out = export_ssp(args.scenario, args.ssp, overrides, backend=args.backend)
     except ScenarioError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -45,12 +45,13 @@ print(json.dumps({"ok": bool(ok), "t": [t * 1e-9 for t in times], "x": list(xs)}
 
 @pytest.fixture(scope="module")
 def fig10_ssp(tmp_path_factory):
-    return export_ssp(FIG10, tmp_path_factory.mktemp("ssp") / "fig10.ssp", SHORT)
+    """Fig 10 (short) with native FMUs: what any tool without Python can run."""
+    return export_ssp(FIG10, tmp_path_factory.mktemp("ssp") / "fig10.ssp", SHORT, backend="native")
 
 
 @pytest.fixture(scope="module")
 def fig10_toml_run():
-    return simulate(load(FIG10, SHORT))
+    return simulate(load(FIG10, SHORT, backend="native"))
 
 
 def _schema(name: str):
@@ -106,6 +107,15 @@ def test_ssp_round_trip_in_the_master_is_bit_identical(fig10_ssp, fig10_toml_run
     res = simulate(sc)
     assert res.status == "ok" and res.steps == 6000
     assert np.array_equal(res["plant.x_p"], fig10_toml_run["plant.x_p"])
+
+
+def test_ssp_round_trip_with_pythonfmu_fmus(tmp_path):
+    ov = {**SHORT, "experiment.stop_time": 1.0}
+    ssp = export_ssp(FIG10, tmp_path / "py.ssp", ov, backend="python")
+    with zipfile.ZipFile(ssp) as z:
+        assert "binaries/linux64/EHA.so" in zipfile.ZipFile(z.open("resources/EHA.fmu")).namelist()
+    a, b = simulate(load(ssp)), simulate(load(FIG10, ov, backend="python"))
+    assert a.status == b.status == "ok" and np.array_equal(a["plant.x_p"], b["plant.x_p"])
 
 
 @pytest.mark.slow
