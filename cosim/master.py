@@ -1,55 +1,55 @@
-"""The stepping loop: a fixed-step FMI 2.0 co-simulation master on fmpy's FMU2Slave.
+"""The stepping loop: a fixed-step FMI 2.0 co-simulation master.
 
-``simulate(scenario, progress)`` instantiates every FMU of a validated
-``cosim.scenario.Scenario`` (one extraction per .fmu file, shared by its instances
-and cached for the process), applies parameters and start values, initializes
-with connected values propagated, then steps with the fixed communication step
-``h`` in Gauss-Seidel order (``graph.gauss_seidel_order``) or Jacobi. An FMU with
-``step_multiple = M`` steps every M communication steps with step size M h (a
-shorter last step if M does not divide the run); its outputs are held in between.
+``simulate(scenario)`` runs a validated ``cosim.scenario.Scenario`` in four phases,
+the methods of ``Master``:
 
-Hot path: per FMU and step one batched fmi2SetReal (fmi2SetInteger/Boolean only
-when such inputs are connected), one fmi2DoStep and one batched fmi2GetReal (and
-Integer/Boolean) into preallocated ctypes arrays. The FMI functions are called
-directly (not through fmpy's wrappers, which raise on Discard) so that the status
-is seen. Every FMU's get writes into one shared value vector; a row of it is
-recorded per communication point.
+``instantiate``
+    every FMU instance (one extraction per .fmu file, shared by its instances and
+    cached for the process), its experiment set up, parameters and start values set;
+``initialize``
+    initialization mode, events at the start time, connected values propagated
+    through the graph until they no longer change, then the first row recorded;
+``step(n)``
+    one communication step from t_n = t_0 + n h to t_n + h: in Gauss-Seidel order
+    (``graph.gauss_seidel_order``) each FMU sets its inputs, steps and gets its
+    outputs in turn; with Jacobi every FMU first sets its inputs from the previous
+    point, then all step, then all get. An FMU with ``step_multiple = M`` steps every
+    M communication steps with step size M h (a shorter last step if M does not
+    divide the run); its outputs are held in between;
+``collect``
+    the recorded rows as a ``Result``, columns in the order of ``[output] variables``.
+
+Each FMU instance is a ``Unit`` with three bound calls, the only way values reach
+and leave an FMU in all phases: ``set_inputs(n, t)`` (connections, with their
+``factor``/``offset``, and signals at point n; one batched fmi2SetReal, and
+fmi2SetInteger/Boolean only where such inputs are connected), ``do_step(t, h)`` and
+``get_outputs(t)`` (one batched fmi2GetReal, and Integer/Boolean, into its slice of
+the shared value vectors). The raw FMI calls go through ``cosim.fmi.Instance``.
+A row is recorded by appending the bytes of the value vectors to ``array`` buffers,
+every ``[output] interval`` (and at the last point reached).
 
 A failing call (status Discard, Error or Fatal) ends the run: the result keeps the
 rows up to the last communication point every FMU reached, and the error names the
-FMU, the call, the time and the FMU's last log message.
+FMU, the call, the time and the FMU's last log message. ``should_stop()``, polled
+between communication steps, ends the run the same way with status "interrupted".
 """
 from __future__ import annotations
 
-import atexit
 import ctypes
 import math
-import shutil
 import time as _time
-from collections import deque
+from array import array
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from .fmi import CTYPE, STATUS, FMUError, Instance, c_double, c_size_t, c_uint, shared_log
 from .graph import gauss_seidel_order
 from .scenario import Scenario, Variable
 
-STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+__all__ = ["STATUS", "FMUError", "Master", "Result", "Unit", "simulate"]
 
-_c_double = ctypes.c_double
-_c_int = ctypes.c_int
-_c_uint = ctypes.c_uint
-
-
-class FMUError(RuntimeError):
-    """An FMU call failed; ``fmu``, ``function``, ``status`` (name), ``time`` [s]."""
-
-    def __init__(self, fmu: str, function: str, status: int | None, time: float, detail: str = ""):
-        self.fmu, self.function, self.time = fmu, function, time
-        self.status = STATUS[status] if status is not None and 0 <= status < len(STATUS) else str(status)
-        msg = f"{fmu}: {function} returned {self.status} at t = {time:.9g} s"
-        super().__init__(msg + (f": {detail}" if detail else ""))
+TYPES = ("Real", "Integer", "Boolean")
 
 
 @dataclass
@@ -61,7 +61,7 @@ class Result:
     values: np.ndarray  # (n_rows, n_cols) float64; Integer/Boolean columns hold whole numbers
     types: list[str]  # Real | Integer | Boolean per column
     units: list[str | None]
-    status: str  # "ok" | "fmu_error"
+    status: str  # "ok" | "fmu_error" | "interrupted"
     error: str | None
     steps: int  # communication steps completed
     order: list[str]  # stepping order of the FMU instances
@@ -73,498 +73,462 @@ class Result:
         return self.values[:, self.names.index(name)]
 
 
-# --- extraction cache ------------------------------------------------------------------
-
-_EXTRACTED: dict[tuple, str] = {}
-
-
-def _unzip(path: Path) -> str:
-    """Extract an .fmu once per process (keyed by path, size and mtime)."""
-    from fmpy import extract
-
-    st = path.stat()
-    key = (str(path), st.st_size, st.st_mtime_ns)
-    d = _EXTRACTED.get(key)
-    if d is None or not Path(d).is_dir():
-        d = extract(str(path))
-        _EXTRACTED[key] = d
-    return d
-
-
-@atexit.register
-def _cleanup():
-    for d in _EXTRACTED.values():
-        shutil.rmtree(d, ignore_errors=True)
-
-
-# --- FMU logger --------------------------------------------------------------------------
-
-
-class _Log:
-    """fmi2CallbackFunctions whose logger keeps the last messages per instance."""
-
-    def __init__(self):
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-        )
-
-        self.messages: deque = deque(maxlen=100)
-        self.callbacks = fmi2CallbackFunctions()
-        self._logger = fmi2CallbackLoggerTYPE(self._log)
-        self.callbacks.logger = self._logger
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.install()
-
-    def install(self) -> None:
-        """Make this the process's FMU logger.
-
-        fmpy's native logger proxy (it formats the variadic message in C) forwards
-        to one Python logger per process, the last one installed, so every run
-        installs ours again in case another fmpy user in the process took it.
-        """
-        try:
-            from fmpy.logging import addLoggerProxy
-        except Exception:  # pragma: no cover - platform without the proxy
-            return
-        # addLoggerProxy stores callbacks.logger and puts the proxy in its place:
-        # restore the Python logger first, or the proxy would forward to itself.
-        self.callbacks.logger = self._logger
-        addLoggerProxy(ctypes.byref(self.callbacks))
-
-    def _log(self, env, instance, status, category, message):
-        inst = instance.decode("utf-8", "replace") if instance else "?"
-        text = message.decode("utf-8", "replace") if message else ""
-        label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
-        self.messages.append((inst, label, text.strip()))
-
-    def last(self, instance: str) -> str:
-        for inst, label, text in reversed(self.messages):
-            if inst == instance and text:
-                line = [ln for ln in text.splitlines() if ln.strip()]
-                return line[-1].strip() if line else ""
-        return ""
-
-
-_LOG: _Log | None = None
-
-
-def _shared_log() -> _Log:
-    """One callbacks struct for the process: FMUs may keep its pointer (and log
-    through it) after fmi2FreeInstance, so it must never be freed."""
-    global _LOG
-    if _LOG is None:
-        _LOG = _Log()
-    else:
-        _LOG.install()
-    _LOG.messages.clear()
-    return _LOG
-
-
-# --- the master ------------------------------------------------------------------------
-
-
-class _Unit:
-    """One FMU instance with its value references and buffers."""
-
-    def __init__(self, name, cfg, slave, comp):
-        self.name, self.cfg, self.slave, self.comp = name, cfg, slave, comp
-        f = slave._functions
-        self.fn = {k: f[k] for k in (
-            "fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean", "fmi2SetString",
-            "fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2DoStep",
-        )}
-        self.M = cfg.step_multiple
-        self.out = {"Real": [], "Integer": [], "Boolean": []}  # variables fetched each step
-        self.inp = {"Real": [], "Integer": [], "Boolean": []}  # (variable, source) set each step
-
-
 def _kind(t: str) -> str:
     return "Integer" if t == "Enumeration" else t
 
 
-def _set_values(unit: _Unit, items, t: float, label: str):
-    """Set (Variable, value) pairs, batched by type; raises FMUError."""
-    by_type: dict[str, list] = {}
-    for var, value in items:
-        by_type.setdefault(_kind(var.type), []).append((var.vr, value))
-    for typ, pairs in by_type.items():
-        n = len(pairs)
-        vr = (_c_uint * n)(*[p[0] for p in pairs])
-        if typ == "Real":
-            buf = (_c_double * n)(*[p[1] for p in pairs])
-        elif typ in ("Integer", "Boolean"):
-            buf = (_c_int * n)(*[int(p[1]) for p in pairs])
-        else:
-            buf = (ctypes.c_char_p * n)(*[p[1].encode("utf-8") for p in pairs])
-        st = unit.fn[f"fmi2Set{typ}"](unit.comp, vr, n, buf)
-        if st > 1:
-            raise FMUError(unit.name, f"fmi2Set{typ} ({label})", st, t)
+def _nothing(*_):
+    return None
 
 
-def simulate(sc: Scenario, progress=None) -> Result:
-    """Run the scenario; ``progress(n_done, n_total)`` is called about 200 times.
+# --- one FMU instance in the loop ----------------------------------------------------------
 
-    Never raises for FMU failures: they end up in ``Result.status``/``error``.
+
+class Unit:
+    """One FMU instance: its FMI adapter, value buffers and bound per-step calls.
+
+    ``set_inputs(n, t)``, ``do_step(t, h)`` and ``get_outputs(t)`` (times in s, n the
+    communication point whose signal values are set) are closures over preallocated
+    ctypes arrays, made by ``bind``; each raises ``FMUError`` on a status above Warning.
     """
-    from fmpy.fmi2 import FMU2Slave
 
-    t_wall = _time.perf_counter()
-    ex = sc.experiment
-    N, h, t0 = ex.n_steps, ex.step_size, ex.start_time
-    log = _shared_log()
-    names = list(sc.fmus)
-    units: dict[str, _Unit] = {}
-    dead: set[Path] = set()  # FMU files with a Fatal instance: no further calls
-    error: str | None = None
-    steps_done = 0
+    def __init__(self, name: str, cfg, inst: Instance, log):
+        self.name, self.cfg, self.inst, self.log = name, cfg, inst, log
+        self.M = cfg.step_multiple
+        self.set_inputs = self.get_outputs = self.do_step = _nothing
 
-    # Inputs driven each step: connections and signals
-    sig_values = {s: sc.signals[s].signal.values(t0 + h * np.arange(N + 1)).tolist() for s in sc.signals}
-    edges, discrete = set(), {}
-    for c in sc.connections:
-        e = (c.src.fmu, c.dst.fmu)
-        edges.add(e)
-        discrete[e] = discrete.get(e, True) and c.src.variability == "discrete"
-    if ex.order:
-        order = list(ex.order)
-    else:
-        order = gauss_seidel_order(names, edges, {e for e, d in discrete.items() if d})
+    def set_values(self, items, t: float, label: str) -> None:
+        """Set (Variable, value) pairs once (parameters, start values, events), batched by type.
 
-    # Which variables each FMU hands back each step
-    fetch: dict[str, dict[str, list[Variable]]] = {n: {"Real": [], "Integer": [], "Boolean": []} for n in names}
-
-    def want(var: Variable):
-        lst = fetch[var.fmu][_kind(var.type)]
-        if var not in lst:
-            lst.append(var)
-
-    for c in sc.connections:
-        want(c.src)
-    for key in sc.output.variables:
-        if not key.startswith("signal."):
-            want(sc.variable(key))
-
-    # Shared value vectors (real, and int for Integer+Boolean), one slice per FMU
-    pos: dict[str, tuple[str, int]] = {}
-    n_real = n_int = 0
-    for n in order:
-        for var in fetch[n]["Real"]:
-            pos[var.key] = ("r", n_real)
-            n_real += 1
-        for typ in ("Integer", "Boolean"):
-            for var in fetch[n][typ]:
-                pos[var.key] = ("i", n_int)
-                n_int += 1
-    cur_r = np.zeros(max(n_real, 1))
-    cur_i = np.zeros(max(n_int, 1), dtype=np.int32)
-    CUR_R = (_c_double * len(cur_r)).from_buffer(cur_r)
-    CUR_I = (_c_int * len(cur_i)).from_buffer(cur_i)
-    rec_r = np.zeros((N + 1, n_real))
-    rec_i = np.zeros((N + 1, n_int), dtype=np.int32)
-
-    rows = 0  # rows of valid results
-    init_time = loop_time = 0.0
-    try:
-        # load, instantiate, parameters
-        for n in names:
-            cfg = sc.fmus[n]
-            md = cfg.model_description
-            try:
-                slave = FMU2Slave(guid=md.guid, unzipDirectory=_unzip(cfg.path),
-                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=n)
-            except Exception as e:
-                raise FMUError(n, "loading the FMU", None, t0, str(e).splitlines()[0] if str(e) else type(e).__name__)
-            comp = slave.fmi2Instantiate(n.encode(), 1, md.guid.encode(),
-                                         Path(slave.unzipDirectory, "resources").as_uri().encode(),
-                                         ctypes.byref(log.callbacks), 0, 1)
-            if not comp:
-                slave.freeLibrary()
-                raise FMUError(n, "fmi2Instantiate", None, t0, log.last(n) or "returned NULL")
-            slave.component = comp
-            u = _Unit(n, cfg, slave, comp)
-            units[n] = u
-            st = slave._functions["fmi2SetupExperiment"](comp, 0, 0.0, t0, 1, ex.stop_time)
+        Parameters
+        ----------
+        items : iterable of (Variable, value)
+            Variables of this instance and the values to set.
+        t : float
+            Time [s] for the error message.
+        label : str
+            What is set ("parameters", "event"), named in the error.
+        """
+        by_type: dict[str, list] = {}
+        for var, value in items:
+            by_type.setdefault(_kind(var.type), []).append((var.vr, value))
+        for typ, pairs in by_type.items():
+            n = len(pairs)
+            vr = (c_uint * n)(*[p[0] for p in pairs])
+            if typ == "Real":
+                buf = (c_double * n)(*[p[1] for p in pairs])
+            elif typ in ("Integer", "Boolean"):
+                buf = (CTYPE[typ] * n)(*[int(p[1]) for p in pairs])
+            else:
+                buf = (CTYPE[typ] * n)(*[p[1].encode("utf-8") for p in pairs])
+            st = getattr(self.inst, f"fmi2Set{typ}")(self.inst.component, vr, c_size_t(n), buf)
             if st > 1:
-                raise FMUError(n, "fmi2SetupExperiment", st, t0, log.last(n))
+                raise FMUError(self.name, f"fmi2Set{typ} ({label})", st, t)
+
+    def bind(self, outputs: dict, inputs: dict, vectors: dict) -> None:
+        """Make the per-step calls.
+
+        Parameters
+        ----------
+        outputs : dict
+            Per type, the list of (Variable, offset) fetched into ``vectors``.
+        inputs : dict
+            Per type, the list of (Variable, source): ("conn", offset, factor, offset)
+            reads the value vector, ("sig", values) a signal's values per point.
+        vectors : dict
+            Per type, the shared ctypes value vector (Integer and Boolean share one).
+        """
+        self.get_outputs = self._bind_get(outputs, vectors)
+        self.set_inputs = self._bind_set(inputs, vectors)
+        self.do_step = self._bind_step()
+
+    def _fail(self, function: str, status: int, t: float) -> FMUError:
+        return FMUError(self.name, function, status, t, self.log.last(self.name))
+
+    def _bind_get(self, outputs, vectors):
+        calls = []
+        for typ in TYPES:
+            items = outputs[typ]
+            if items:
+                k, first = len(items), items[0][1]
+                vec = vectors[typ]
+                view = (CTYPE[typ] * k).from_buffer(vec, first * ctypes.sizeof(CTYPE[typ]))
+                vr = (c_uint * k)(*[v.vr for v, _ in items])
+                calls.append((getattr(self.inst, f"fmi2Get{typ}"), vr, c_size_t(k), view, f"fmi2Get{typ}"))
+        comp, fail = self.inst.component, self._fail
+        if not calls:
+            return _nothing
+        if len(calls) == 1:
+            ((fn, vr, k, view, fname),) = calls
+
+            def get_outputs(t):
+                st = fn(comp, vr, k, view)
+                if st > 1:
+                    raise fail(fname, st, t)
+            return get_outputs
+
+        def get_outputs_typed(t):
+            for fn, vr, k, view, fname in calls:
+                st = fn(comp, vr, k, view)
+                if st > 1:
+                    raise fail(fname, st, t)
+        return get_outputs_typed
+
+    def _bind_set(self, inputs, vectors):
+        calls = []
+        for typ in TYPES:
+            items = inputs[typ]
+            if not items:
+                continue
+            k = len(items)
+            buf = (CTYPE[typ] * k)()
+            src = vectors[typ]
+            copies = tuple((i, s[1]) for i, (_, s) in enumerate(items) if s[0] == "conn" and s[2:] == (1.0, 0.0))
+            affine = tuple((i, s[1], s[2], s[3]) for i, (_, s) in enumerate(items)
+                           if s[0] == "conn" and s[2:] != (1.0, 0.0))
+            sigs = tuple((i, s[1]) for i, (_, s) in enumerate(items) if s[0] == "sig")
+            vr = (c_uint * k)(*[v.vr for v, _ in items])
+            calls.append((getattr(self.inst, f"fmi2Set{typ}"), vr, c_size_t(k), buf, src, copies, affine, sigs,
+                          f"fmi2Set{typ}"))
+        comp, fail = self.inst.component, self._fail
+        if not calls:
+            return _nothing
+
+        def set_inputs(n, t):
+            for fn, vr, k, buf, src, copies, affine, sigs, fname in calls:
+                for i, j in copies:
+                    buf[i] = src[j]
+                for i, j, a, b in affine:
+                    buf[i] = a * src[j] + b
+                for i, values in sigs:
+                    buf[i] = values[n]
+                st = fn(comp, vr, k, buf)
+                if st > 1:
+                    raise fail(fname, st, t)
+        return set_inputs
+
+    def _bind_step(self):
+        fn, comp, fail = self.inst.fmi2DoStep, self.inst.component, self._fail
+        T, H = c_double(), c_double()
+
+        def do_step(t, h):
+            T.value = t
+            H.value = h
+            st = fn(comp, T, H, 1)
+            if st > 1:
+                raise fail("fmi2DoStep", st, t)
+        return do_step
+
+
+# --- the master --------------------------------------------------------------------------
+
+
+class Master:
+    """The co-simulation of one scenario: ``instantiate``, ``initialize``, ``step``, ``collect``.
+
+    Parameters
+    ----------
+    sc : Scenario
+        A validated scenario (``cosim.scenario.load``).
+    """
+
+    def __init__(self, sc: Scenario):
+        ex = sc.experiment
+        self.sc = sc
+        self.N, self.h, self.t0, self.stop = ex.n_steps, ex.step_size, ex.start_time, ex.stop_time
+        self.names = list(sc.fmus)
+        self.order = list(ex.order) if ex.order else self._graph_order()
+        interval = sc.output.interval
+        self.every = 1 if interval is None else max(1, int(round(interval / self.h)))
+        self.log = shared_log()
+        self.units: dict[str, Unit] = {}
+        self.dead: set = set()  # FMU files with a Fatal instance: no further calls
+        self.status, self.error, self.steps = "ok", None, 0
+        self.init_time = self.loop_time = 0.0
+        grid = self.t0 + self.h * np.arange(self.N + 1)
+        self.signals = {s: cfg.signal.values(grid).tolist() for s, cfg in sc.signals.items()}
+        self.events = self._events()
+        self._layout()
+        self.step = self._step_jacobi if ex.algorithm == "jacobi" else self._step_gauss_seidel
+
+    # --- set-up (no FMI calls) ---
+
+    def _graph_order(self) -> list[str]:
+        edges, discrete = set(), {}
+        for c in self.sc.connections:
+            e = (c.src.fmu, c.dst.fmu)
+            edges.add(e)
+            discrete[e] = discrete.get(e, True) and c.src.variability == "discrete"
+        return gauss_seidel_order(self.names, edges, {e for e, d in discrete.items() if d})
+
+    def _events(self) -> dict[int, list]:
+        """Event assignments by communication point: applied before the FMUs step there."""
+        at: dict[int, list] = {}
+        for ev in self.sc.events:
+            idx = max(0, math.ceil((ev.time - self.t0) / self.h - 1e-9))
+            at.setdefault(idx, []).extend(ev.set.values())
+        return at
+
+    def _layout(self) -> None:
+        """Which values each FMU hands back (connection sources, recorded outputs), their
+        places in the shared value vectors, each FMU's inputs and the recording buffers."""
+        sc = self.sc
+        fetch: dict[str, dict[str, list[Variable]]] = {n: {t: [] for t in TYPES} for n in self.names}
+        for var in [c.src for c in sc.connections] + [sc.variable(k) for k in sc.output.variables
+                                                       if not k.startswith("signal.")]:
+            lst = fetch[var.fmu][_kind(var.type)]
+            if var not in lst:
+                lst.append(var)
+        self.pos: dict[str, tuple[str, int]] = {}  # "fmu.var" -> ("r" | "i", index)
+        self.outputs = {n: {t: [] for t in TYPES} for n in self.names}
+        n_real = n_int = 0
+        for n in self.order:
+            for typ in TYPES:
+                for var in fetch[n][typ]:
+                    j = n_real if typ == "Real" else n_int
+                    self.pos[var.key] = ("r" if typ == "Real" else "i", j)
+                    self.outputs[n][typ].append((var, j))
+                    n_real, n_int = (n_real + 1, n_int) if typ == "Real" else (n_real, n_int + 1)
+        self.n_real, self.n_int = n_real, n_int
+        self.real, self.int = (c_double * n_real)(), (ctypes.c_int * n_int)()
+        self.vectors = {"Real": self.real, "Integer": self.int, "Boolean": self.int}
+        self.inputs = {n: {t: [] for t in TYPES} for n in self.names}
+        for c in sc.connections:
+            factor, offset = float(c.factor), float(c.offset)
+            if _kind(c.dst.type) != "Real" and (factor, offset) != (1.0, 0.0):
+                raise ValueError(f"connection {c.src.key} -> {c.dst.key}: factor/offset apply to Real variables only")
+            self.inputs[c.dst.fmu][_kind(c.dst.type)].append((c.dst, ("conn", self.pos[c.src.key][1], factor, offset)))
+        for s, scfg in sc.signals.items():
+            for var in scfg.to:
+                self.inputs[var.fmu]["Real"].append((var, ("sig", self.signals[s])))
+        self.rows: list[int] = []  # the communication points recorded
+        self.rec_real, self.rec_int = array("d"), array("i")
+        self.record = self._bind_record()
+
+    def _bind_record(self):
+        """``record(i)`` appends the value vectors as the row of point i; ``snapshot()``
+        returns their bytes, which ``record(i, snap)`` appends instead."""
+        vectors = [(self.rec_real, self.real), (self.rec_int, self.int)]
+        adds = [buf.frombytes for buf, vec in vectors if len(vec)]
+        views = [memoryview(vec).cast("B") for buf, vec in vectors if len(vec)]
+        mark = self.rows.append
+
+        def record(i, snap=None):
+            for add, data in zip(adds, snap or views):
+                add(data)
+            mark(i)
+
+        def snapshot():
+            return [bytes(view) for view in views]
+
+        self.snapshot = snapshot
+        return record
+
+    # --- the four phases ---
+
+    def instantiate(self) -> None:
+        """Load and instantiate every FMU (declaration order), set up the experiment,
+        set parameters and start values; bind the per-step calls. Raises FMUError."""
+        t0 = self.t0
+        for n in self.names:
+            cfg = self.sc.fmus[n]
+            inst = Instance(n, cfg.path, cfg.model_description, self.log, t0)
+            unit = self.units[n] = Unit(n, cfg, inst, self.log)
+            st = inst.setup_experiment(t0, self.stop)
+            if st > 1:
+                raise FMUError(n, "fmi2SetupExperiment", st, t0, self.log.last(n))
             items = [(cfg.variables[k], v) for k, v in cfg.parameters.items()]
             items += [(cfg.variables[k], v) for k, v in cfg.start.items()]
-            _set_values(u, items, t0, "parameters")
+            unit.set_values(items, t0, "parameters")
+        for n in self.order:
+            self.units[n].bind(self.outputs[n], self.inputs[n], self.vectors)
+        self.plan = [(u.M, u.set_inputs, u.do_step, u.get_outputs) for u in (self.units[n] for n in self.order)]
 
-        # per-step buffers
-        for n in order:
-            u = units[n]
-            for typ in ("Real", "Integer", "Boolean"):
-                vars_ = fetch[n][typ]
-                k = len(vars_)
-                u.out[typ] = (k, (_c_uint * k)(*[v.vr for v in vars_]),
-                              None if k == 0 else
-                              (_c_double if typ == "Real" else _c_int) * k)
-                if k:
-                    base = pos[vars_[0].key][1]
-                    arr = cur_r if typ == "Real" else cur_i
-                    u.out[typ] = (k, u.out[typ][1], (u.out[typ][2]).from_buffer(arr, base * arr.itemsize))
-                else:
-                    u.out[typ] = (0, None, None)
-            ins = {"Real": [], "Integer": [], "Boolean": []}
-            for c in sc.connections:
-                if c.dst.fmu == n:
-                    ins[_kind(c.dst.type)].append((c.dst, ("conn", pos[c.src.key][1])))
-            for s, scfg in sc.signals.items():
-                for var in scfg.to:
-                    if var.fmu == n:
-                        ins["Real"].append((var, ("sig", sig_values[s])))
-            for typ, lst in ins.items():
-                k = len(lst)
-                buf = ((_c_double if typ == "Real" else _c_int) * k)() if k else None
-                copies = tuple((i, src[1]) for i, (_, src) in enumerate(lst) if src[0] == "conn")
-                sigs = tuple((i, src[1]) for i, (_, src) in enumerate(lst) if src[0] == "sig")
-                u.inp[typ] = (k, (_c_uint * k)(*[v.vr for v, _ in lst]) if k else None, buf, copies, sigs)
-
-        # events by communication step index: applied before the FMUs step at t_n
-        ev_at: dict[int, list] = {}
-        for ev in sc.events:
-            idx = max(0, math.ceil((ev.time - t0) / h - 1e-9))
-            ev_at.setdefault(idx, []).extend(ev.set.values())
-
-        def apply_events(idx, t):
-            by_unit: dict[str, list] = {}
-            for var, value in ev_at.get(idx, ()):
-                by_unit.setdefault(var.fmu, []).append((var, value))
-            for n, items in by_unit.items():
-                _set_values(units[n], items, t, "event")
-
-        def get_all(t):
-            for n in order:
-                u = units[n]
-                for typ in ("Real", "Integer", "Boolean"):
-                    k, vr, buf = u.out[typ]
-                    if k:
-                        st = u.fn[f"fmi2Get{typ}"](u.comp, vr, k, buf)
-                        if st > 1:
-                            raise FMUError(n, f"fmi2Get{typ}", st, t, log.last(n))
-
-        def set_inputs(u, idx, t):
-            for typ in ("Real", "Integer", "Boolean"):
-                k, vr, buf, copies, sigs = u.inp[typ]
-                if k:
-                    src = CUR_R if typ == "Real" else CUR_I
-                    for i, j in copies:
-                        buf[i] = src[j]
-                    for i, vals in sigs:
-                        buf[i] = vals[idx]
-                    st = u.fn[f"fmi2Set{typ}"](u.comp, vr, k, buf)
-                    if st > 1:
-                        raise FMUError(u.name, f"fmi2Set{typ}", st, t, log.last(u.name))
-
-        # initialization: propagate connected values through the graph
-        for n in names:
-            st = units[n].slave._functions["fmi2EnterInitializationMode"](units[n].comp)
-            if st > 1:
-                raise FMUError(n, "fmi2EnterInitializationMode", st, t0, log.last(n))
-        apply_events(0, t0)
-        ev_at.pop(0, None)
+    def initialize(self) -> None:
+        """Initialization mode: events at the start time, connected values propagated
+        until they no longer change (at most one pass per FMU and one more); exit, get
+        the outputs, record the first row. Raises FMUError."""
+        t0 = self.t0
+        self._mode("fmi2EnterInitializationMode", "enter_initialization_mode")
+        self.apply_events(0, t0)
+        self.events.pop(0, None)
         prev = None
-        for _ in range(len(names) + 1):
-            get_all(t0)
-            snapshot = (cur_r.tobytes(), cur_i.tobytes())
-            if snapshot == prev:
+        for _ in range(len(self.names) + 1):
+            self.get_all(t0)
+            values = (bytes(self.real), bytes(self.int))
+            if values == prev:
                 break
-            prev = snapshot
-            for n in order:
-                set_inputs(units[n], 0, t0)
-        for n in names:
-            st = units[n].slave._functions["fmi2ExitInitializationMode"](units[n].comp)
-            if st > 1:
-                raise FMUError(n, "fmi2ExitInitializationMode", st, t0, log.last(n))
-        get_all(t0)
-        if n_real:
-            rec_r[0] = cur_r[:n_real]
-        if n_int:
-            rec_i[0] = cur_i[:n_int]
-        rows = 1
-        init_time = _time.perf_counter() - t_wall
+            prev = values
+            for _, set_inputs, _, _ in self.plan:
+                set_inputs(0, t0)
+        self._mode("fmi2ExitInitializationMode", "exit_initialization_mode")
+        self.get_all(t0)
+        self.record(0)
 
-        # --- the stepping loop -------------------------------------------------------
-        t_loop = _time.perf_counter()
-        plan = []
-        for n in order:
-            u = units[n]
-            kR, vR, bR, cR, sR = u.inp["Real"]
-            kI, vI, bI, cI, _ = u.inp["Integer"]
-            kB, vB, bB, cB, _ = u.inp["Boolean"]
-            f = u.fn
-            plan.append((
-                n, u.M, u.comp, f["fmi2DoStep"],
-                f["fmi2SetReal"], kR, vR, bR, cR, sR,
-                f["fmi2SetInteger"], kI, vI, bI, cI,
-                f["fmi2SetBoolean"], kB, vB, bB, cB,
-                f["fmi2GetReal"], *u.out["Real"],
-                f["fmi2GetInteger"], *u.out["Integer"],
-                f["fmi2GetBoolean"], *u.out["Boolean"],
-            ))
-        jacobi = ex.algorithm == "jacobi"
-        ev_steps = sorted(ev_at)
-        next_ev = ev_steps.pop(0) if ev_steps else -1
+    def _mode(self, function: str, method: str) -> None:
+        for n in self.names:
+            st = getattr(self.units[n].inst, method)()
+            if st > 1:
+                raise FMUError(n, function, st, self.t0, self.log.last(n))
+
+    def get_all(self, t: float) -> None:
+        """Every FMU's outputs into the value vectors (stepping order)."""
+        for *_, get_outputs in self.plan:
+            get_outputs(t)
+
+    def apply_events(self, n: int, t: float) -> None:
+        """Set the event assignments of point n, batched per FMU. Raises FMUError."""
+        by_unit: dict[str, list] = {}
+        for var, value in self.events.get(n, ()):
+            by_unit.setdefault(var.fmu, []).append((var, value))
+        for name, items in by_unit.items():
+            self.units[name].set_values(items, t, "event")
+
+    def _step_gauss_seidel(self, n: int) -> None:
+        """Step from point n: each FMU due sets its inputs, steps and gets its outputs in turn."""
+        t, h, N = self.t0 + n * self.h, self.h, self.N
+        if n in self.events:
+            self.apply_events(n, t)
+        for M, set_inputs, do_step, get_outputs in self.plan:
+            if M > 1:
+                if n % M:
+                    continue
+                hn = min(M, N - n) * h
+            else:
+                hn = h
+            set_inputs(n, t)
+            do_step(t, hn)
+            get_outputs(t)
+
+    def _step_jacobi(self, n: int) -> None:
+        """Step from point n: every FMU due takes its inputs from point n, then all step,
+        then all get their outputs at point n + 1."""
+        t, h, N = self.t0 + n * self.h, self.h, self.N
+        if n in self.events:
+            self.apply_events(n, t)
+        due = [e for e in self.plan if e[0] == 1 or n % e[0] == 0]
+        for _, set_inputs, _, _ in due:
+            set_inputs(n, t)
+        for M, _, do_step, _ in due:
+            do_step(t, h if M == 1 else min(M, N - n) * h)
+        for *_, get_outputs in due:
+            get_outputs(t)
+
+    def run(self, progress=None, should_stop=None) -> None:
+        """Step to the stop time, recording every ``[output] interval``; see ``simulate``.
+
+        Sets ``steps``, ``status`` ("interrupted" when ``should_stop()`` said so) and
+        ``loop_time``. Raises FMUError (``steps`` then counts the steps completed).
+        """
+        N, every, step, record, snapshot = self.N, self.every, self.step, self.record, self.snapshot
         chunk = max(1, N // 200)
         next_prog = chunk if progress else -1
-        view_r = cur_r[:n_real]
-        view_i = cur_i[:n_int]
-        stop = ex.stop_time
-
-        def push_inputs(entry, n):
-            """Set one FMU's inputs at step n; (unit, function, status) on failure."""
-            (name, _, comp, _, setR, kR, vR, bR, cR, sR,
-             setI, kI, vI, bI, cI, setB, kB, vB, bB, cB, *_) = entry
-            if kR:
-                for i, j in cR:
-                    bR[i] = CUR_R[j]
-                for i, vals in sR:
-                    bR[i] = vals[n]
-                st = setR(comp, vR, kR, bR)
-                if st > 1:
-                    return name, "fmi2SetReal", st
-            if kI:
-                for i, j in cI:
-                    bI[i] = CUR_I[j]
-                st = setI(comp, vI, kI, bI)
-                if st > 1:
-                    return name, "fmi2SetInteger", st
-            if kB:
-                for i, j in cB:
-                    bB[i] = CUR_I[j]
-                st = setB(comp, vB, kB, bB)
-                if st > 1:
-                    return name, "fmi2SetBoolean", st
-            return None
-
-        def pull_outputs(entry):
-            """Get one FMU's recorded outputs; (unit, function, status) on failure."""
-            (name, _, comp, *_, getR, gkR, gvR, gbR, getI, gkI, gvI, gbI,
-             getB, gkB, gvB, gbB) = entry
-            if gkR:
-                st = getR(comp, gvR, gkR, gbR)
-                if st > 1:
-                    return name, "fmi2GetReal", st
-            if gkI:
-                st = getI(comp, gvI, gkI, gbI)
-                if st > 1:
-                    return name, "fmi2GetInteger", st
-            if gkB:
-                st = getB(comp, gvB, gkB, gbB)
-                if st > 1:
-                    return name, "fmi2GetBoolean", st
-            return None
-
-        failed = None  # (unit name, function, status)
-        n = 0
-        for n in range(N):
-            t = t0 + n * h
-            if n == next_ev:
-                apply_events(n, t)
-                next_ev = ev_steps.pop(0) if ev_steps else -1
-            # phase 1 (Jacobi only): every FMU due takes its inputs from the last point
-            if jacobi:
-                for entry in plan:
-                    if entry[1] > 1 and n % entry[1]:
-                        continue
-                    failed = push_inputs(entry, n)
-                    if failed:
-                        break
-                if failed:
+        snap, n = None, 0
+        t_loop = _time.perf_counter()
+        try:
+            for n in range(N):  # noqa: B007 - n is the point reached when the loop ends early
+                if should_stop is not None and should_stop():
+                    self.status = "interrupted"
                     break
-            # phase 2: step (Gauss-Seidel: set inputs, step, get outputs, FMU by FMU)
-            for entry in plan:
-                name, M, comp, do_step = entry[:4]
-                if M > 1:
-                    if n % M:
-                        continue
-                    hM = min(M, N - n) * h
-                else:
-                    hM = h
-                if not jacobi:
-                    failed = push_inputs(entry, n)
-                    if failed:
-                        break
-                st = do_step(comp, t, hM, 1)
-                if st > 1:
-                    failed = (name, "fmi2DoStep", st)
-                    break
-                if jacobi:
-                    continue
-                failed = pull_outputs(entry)
-                if failed:
-                    break
-            if failed:
-                break
-            # phase 3 (Jacobi only): outputs at t + h
-            if jacobi:
-                for entry in plan:
-                    if entry[1] > 1 and n % entry[1]:
-                        continue
-                    failed = pull_outputs(entry)
-                    if failed:
-                        break
-                if failed:
-                    break
-            rec_r[n + 1] = view_r
-            if n_int:
-                rec_i[n + 1] = view_i
-            rows = n + 2
-            if n == next_prog:
-                progress(n + 1, N)
-                next_prog += chunk
-        else:
-            n = N
-        steps_done = n
-        loop_time = _time.perf_counter() - t_loop
-        if failed:
-            raise FMUError(failed[0], failed[1], failed[2], t0 + n * h, log.last(failed[0]))
-        if progress:
+                if every > 1 and n % every:
+                    snap = snapshot()
+                step(n)
+                if (n + 1) % every == 0:
+                    record(n + 1)
+                if n == next_prog:
+                    progress(n + 1, N)
+                    next_prog += chunk
+            else:
+                n = N
+        except FMUError:
+            if n % every:
+                record(n, snap)  # the last point every FMU reached
+            raise
+        finally:
+            self.steps, self.loop_time = n, _time.perf_counter() - t_loop
+        if n % every:
+            record(n)
+        if progress and self.status == "ok":
             progress(N, N)
-    except FMUError as e:
-        error = str(e)
-        if e.status == "Fatal" and e.fmu in units:
-            dead.add(units[e.fmu].cfg.path)
-        if not init_time:
-            init_time = _time.perf_counter() - t_wall
-    finally:
-        for n, u in units.items():
-            if u.cfg.path in dead:
+
+    def fail(self, e: FMUError) -> None:
+        """Record a failed call: status "fmu_error"; after Fatal that FMU file gets no calls."""
+        self.status, self.error = "fmu_error", str(e)
+        if e.status == "Fatal" and e.fmu in self.units:
+            self.dead.add(self.units[e.fmu].cfg.path)
+
+    def free(self) -> None:
+        """Terminate (if the run did not fail) and free every instance; never raises."""
+        for u in self.units.values():
+            if u.cfg.path in self.dead:
                 continue  # after fmi2Fatal no call to that FMU is allowed
             try:
-                if error is None:
-                    u.slave._functions["fmi2Terminate"](u.comp)
-                u.slave._functions["fmi2FreeInstance"](u.comp)
-                # no dlclose: pythonfmu keeps Python objects whose code lives in the
-                # library, and unloading it has been seen to abort the process at exit
+                if self.error is None:
+                    u.inst.terminate()
+                u.inst.free()
             except Exception:  # pragma: no cover - cleanup must not mask the result
                 pass
 
-    # assemble the columns in the order of [output] variables
-    time_col = t0 + h * np.arange(rows)
-    if rows == N + 1:
-        time_col[-1] = stop if N else t0
-    cols, types, units_ = [], [], []
-    for key in sc.output.variables:
-        if key.startswith("signal."):
-            cols.append(np.asarray(sig_values[key[7:]][:rows]))
-            types.append("Real")
-            units_.append(None)
-            continue
-        var = sc.variable(key)
-        kind, j = pos[key]
-        cols.append(rec_r[:rows, j] if kind == "r" else rec_i[:rows, j].astype(float))
-        types.append(_kind(var.type))
-        units_.append(var.unit)
-    values = np.column_stack(cols) if cols else np.zeros((rows, 0))
-    return Result(
-        time=time_col, names=list(sc.output.variables), values=values, types=types, units=units_,
-        status="ok" if error is None else "fmu_error", error=error, steps=steps_done, order=order,
-        init_time=init_time, loop_time=loop_time,
-        messages=[f"[{lab}] {inst}: {txt}" for inst, lab, txt in log.messages],
-    )
+    def collect(self) -> Result:
+        """The recorded rows as a Result, columns in the order of ``[output] variables``."""
+        rows = np.asarray(self.rows, dtype=np.int64)
+        time = self.t0 + self.h * rows
+        if len(rows) and rows[-1] == self.N:
+            time[-1] = self.stop
+        real = np.frombuffer(self.rec_real, dtype=np.float64).reshape(len(rows), self.n_real) \
+            if self.n_real else None
+        ints = np.frombuffer(self.rec_int, dtype=np.int32).reshape(len(rows), self.n_int) if self.n_int else None
+        cols, types, units = [], [], []
+        for key in self.sc.output.variables:
+            if key.startswith("signal."):
+                cols.append(np.asarray(self.signals[key[7:]])[rows])
+                types.append("Real")
+                units.append(None)
+                continue
+            var = self.sc.variable(key)
+            kind, j = self.pos[key]
+            cols.append(real[:, j] if kind == "r" else ints[:, j].astype(float))
+            types.append(_kind(var.type))
+            units.append(var.unit)
+        return Result(
+            time=time, names=list(self.sc.output.variables),
+            values=np.column_stack(cols) if cols else np.zeros((len(rows), 0)), types=types, units=units,
+            status=self.status, error=self.error, steps=self.steps, order=self.order,
+            init_time=self.init_time, loop_time=self.loop_time,
+            messages=[f"[{lab}] {inst}: {txt}" for inst, lab, txt in self.log.messages],
+        )
+
+
+def simulate(sc: Scenario, progress=None, should_stop=None) -> Result:
+    """Run a scenario with the fixed-step master.
+
+    Parameters
+    ----------
+    sc : Scenario
+        A validated scenario (``cosim.scenario.load``).
+    progress : callable, optional
+        ``progress(n_done, n_total)`` [communication steps], called about 200 times.
+    should_stop : callable, optional
+        Polled between communication steps; when it returns true the run ends with
+        status "interrupted" and the rows up to the point reached.
+
+    Returns
+    -------
+    Result
+        Never raises for FMU failures: they end up in ``Result.status`` ("fmu_error")
+        and ``Result.error``; the rows go up to the last point every FMU reached.
+    """
+    t_wall = _time.perf_counter()
+    m = Master(sc)
+    try:
+        m.instantiate()
+        m.initialize()
+        m.init_time = _time.perf_counter() - t_wall
+        m.run(progress, should_stop)
+    except FMUError as e:
+        m.fail(e)
+        if not m.init_time:
+            m.init_time = _time.perf_counter() - t_wall
+    finally:
+        m.free()
+    return m.collect()

@@ -82,6 +82,8 @@ class FMUConfig:
 class Connection:
     src: Variable
     dst: Variable
+    factor: float = 1.0  # value at dst = factor * value at src + offset
+    offset: float = 0.0
 
 
 @dataclass
@@ -104,6 +106,7 @@ class OutputConfig:
     variables: tuple[str, ...]  # "fmu.var" or "signal.name"
     plot: bool = True
     csv: bool = True
+    interval: float | None = None  # s, a whole multiple of the step; None = every step
 
 
 @dataclass
@@ -338,7 +341,7 @@ def _variables(fmu: str, md) -> dict[str, Variable]:
 _TOP = ("experiment", "fmu", "connection", "signal", "event", "output", "check")
 _EXPERIMENT = ("start_time", "stop_time", "step_size", "algorithm", "order")
 _FMU = ("source", "parameters", "start", "step_multiple", "validate")
-_OUTPUT = ("directory", "variables", "plot", "csv")
+_OUTPUT = ("directory", "variables", "plot", "csv", "interval")
 _CHECK = {
     "envelope": ("kind", "name", "variable", "signal", "tolerance", "lower", "upper"),
     "bounds": ("kind", "name", "variable", "min", "max", "t_start", "tolerance"),
@@ -566,6 +569,12 @@ def from_dict(raw: dict, path: Path) -> Scenario:
             directory = Path(os.path.normpath(base / directory))
     plot = _bool(ctx, w, "plot", out.get("plot", True))
     write_csv = _bool(ctx, w, "csv", out.get("csv", True))
+    interval = out.get("interval")
+    if interval is not None:
+        interval = _number(ctx, w, "interval", interval, positive=True)
+        k = interval / h
+        if abs(k - round(k)) > 1e-6 * max(1.0, k) or round(k) < 1:
+            raise ctx.error(w, "interval", f"must be a whole multiple of step_size ({h!r}), got {interval!r}")
     if "variables" in out:
         vs = out["variables"]
         if not isinstance(vs, list):
@@ -623,7 +632,7 @@ def from_dict(raw: dict, path: Path) -> Scenario:
             names.append(var.key)  # a checked variable is always recorded
         checks.append(chk)
 
-    output = OutputConfig(directory, tuple(names), plot, write_csv)
+    output = OutputConfig(directory, tuple(names), plot, write_csv, interval)
     return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw)
 
 

@@ -1,0 +1,247 @@
+"""The FMI 2.0 co-simulation calls the master makes, behind one adapter.
+
+``Instance`` loads an FMU's shared library through fmpy's public ``FMU2Slave`` (which
+finds the platform binary and loads it with ctypes; its ``dll`` handle is all this
+module uses of it) and calls the library's exported functions directly. The functions
+are fetched with ``dll[name]``, a function object of its own per call, without
+``argtypes``: ctypes then converts no argument (``from_param`` costs about 1 us per
+call), so every argument is passed as a ctypes object built here (``c_void_p``
+component, ``c_size_t`` counts, ``c_double`` times, ctypes arrays) and every status
+comes back as the C int it is. fmpy's own wrappers are not used: they raise on
+Discard, and the master needs the status.
+
+Also here: ``FMUError`` (a failed call, naming the FMU, the function, the status and
+the time), the process-wide FMU logger and the extraction cache.
+"""
+from __future__ import annotations
+
+import atexit
+import ctypes
+import shutil
+from collections import deque
+from pathlib import Path
+
+__all__ = ["STATUS", "FMUError", "Instance", "Log", "shared_log", "unzip"]
+
+STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+c_double = ctypes.c_double
+c_int = ctypes.c_int
+c_uint = ctypes.c_uint
+c_size_t = ctypes.c_size_t
+c_void_p = ctypes.c_void_p
+
+#: per FMI type: the C type of a value array
+CTYPE = {"Real": c_double, "Integer": c_int, "Boolean": c_int, "String": ctypes.c_char_p}
+
+
+class FMUError(RuntimeError):
+    """An FMU call failed; ``fmu``, ``function``, ``status`` (name), ``time`` [s]."""
+
+    def __init__(self, fmu: str, function: str, status: int | None, time: float, detail: str = ""):
+        self.fmu, self.function, self.time = fmu, function, time
+        self.status = STATUS[status] if status is not None and 0 <= status < len(STATUS) else str(status)
+        msg = f"{fmu}: {function} returned {self.status} at t = {time:.9g} s"
+        super().__init__(msg + (f": {detail}" if detail else ""))
+
+
+# --- extraction cache ------------------------------------------------------------------
+
+_EXTRACTED: dict[tuple, str] = {}
+
+
+def unzip(path: Path) -> str:
+    """Extract an .fmu once per process (keyed by path, size and mtime).
+
+    Parameters
+    ----------
+    path : Path
+        The .fmu file.
+
+    Returns
+    -------
+    str
+        The folder it is extracted to (removed at process exit).
+    """
+    from fmpy import extract
+
+    st = path.stat()
+    key = (str(path), st.st_size, st.st_mtime_ns)
+    d = _EXTRACTED.get(key)
+    if d is None or not Path(d).is_dir():
+        d = extract(str(path))
+        _EXTRACTED[key] = d
+    return d
+
+
+@atexit.register
+def _cleanup():
+    for d in _EXTRACTED.values():
+        shutil.rmtree(d, ignore_errors=True)
+
+
+# --- FMU logger --------------------------------------------------------------------------
+
+
+class Log:
+    """fmi2CallbackFunctions whose logger keeps the last 100 messages of all instances."""
+
+    def __init__(self):
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+
+        self.messages: deque = deque(maxlen=100)
+        self.callbacks = fmi2CallbackFunctions()
+        self._logger = fmi2CallbackLoggerTYPE(self._log)
+        self.callbacks.logger = self._logger
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.install()
+
+    def install(self) -> None:
+        """Make this the process's FMU logger.
+
+        fmpy's native logger proxy (it formats the variadic message in C) forwards
+        to one Python logger per process, the last one installed, so every run
+        installs ours again in case another fmpy user in the process took it.
+        """
+        try:
+            from fmpy.logging import addLoggerProxy
+        except Exception:  # pragma: no cover - platform without the proxy
+            return
+        # addLoggerProxy stores callbacks.logger and puts the proxy in its place:
+        # restore the Python logger first, or the proxy would forward to itself.
+        self.callbacks.logger = self._logger
+        addLoggerProxy(ctypes.byref(self.callbacks))
+
+    def _log(self, env, instance, status, category, message):
+        inst = instance.decode("utf-8", "replace") if instance else "?"
+        text = message.decode("utf-8", "replace") if message else ""
+        label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
+        self.messages.append((inst, label, text.strip()))
+
+    def last(self, instance: str) -> str:
+        """The last non-empty line an instance logged ("" if none).
+
+        Parameters
+        ----------
+        instance : str
+            The instance name.
+
+        Returns
+        -------
+        str
+        """
+        for inst, _label, text in reversed(self.messages):
+            if inst == instance and text:
+                line = [ln for ln in text.splitlines() if ln.strip()]
+                return line[-1].strip() if line else ""
+        return ""
+
+
+_LOG: Log | None = None
+
+
+def shared_log() -> Log:
+    """The process's one callbacks struct, messages cleared.
+
+    FMUs may keep its pointer (and log through it) after fmi2FreeInstance, so it
+    is never freed.
+
+    Returns
+    -------
+    Log
+    """
+    global _LOG
+    if _LOG is None:
+        _LOG = Log()
+    else:
+        _LOG.install()
+    _LOG.messages.clear()
+    return _LOG
+
+
+# --- one FMU instance --------------------------------------------------------------------
+
+
+class Instance:
+    """One instantiated FMI 2.0 co-simulation FMU: its raw functions and component.
+
+    The raw functions (attributes ``fmi2DoStep``, ``fmi2SetReal``, ...) take the
+    component ``self.component`` (a ``c_void_p``) first and return the fmi2Status as
+    an int; counts must be ``c_size_t`` and times ``c_double`` objects, value
+    references and values ctypes arrays.
+
+    Parameters
+    ----------
+    name : str
+        The instance name.
+    path : Path
+        The .fmu file.
+    model_description : fmpy.model_description.ModelDescription
+        Its model description (GUID, model identifier).
+    log : Log
+        The logger whose callbacks the instance gets.
+    time : float
+        Start time [s], for the error messages.
+
+    Raises
+    ------
+    FMUError
+        If the library cannot be loaded or fmi2Instantiate returns NULL.
+    """
+
+    def __init__(self, name: str, path: Path, model_description, log: Log, time: float):
+        from fmpy.fmi2 import FMU2Slave
+
+        md = model_description
+        self.name = name
+        try:
+            self._slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip(path),
+                                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        except Exception as e:
+            raise FMUError(name, "loading the FMU", None, time,
+                           str(e).splitlines()[0] if str(e) else type(e).__name__) from None
+        dll = self._slave.dll
+        for f in ("SetupExperiment", "EnterInitializationMode", "ExitInitializationMode", "Terminate",
+                  "DoStep", "SetReal", "SetInteger", "SetBoolean", "SetString", "GetReal", "GetInteger",
+                  "GetBoolean"):
+            setattr(self, "fmi2" + f, dll["fmi2" + f])
+        self._free = dll["fmi2FreeInstance"]
+        self._free.restype = None
+        instantiate = dll["fmi2Instantiate"]
+        instantiate.restype = c_void_p
+        resources = Path(self._slave.unzipDirectory, "resources").as_uri().encode()
+        comp = instantiate(name.encode(), c_int(1), md.guid.encode(), resources, ctypes.byref(log.callbacks),
+                           c_int(0), c_int(1))
+        if not comp:
+            self._slave.freeLibrary()
+            raise FMUError(name, "fmi2Instantiate", None, time, log.last(name) or "returned NULL")
+        self.component = c_void_p(comp)
+
+    def setup_experiment(self, start: float, stop: float) -> int:
+        """fmi2SetupExperiment without tolerance, with a stop time [s]; returns the status."""
+        return self.fmi2SetupExperiment(self.component, c_int(0), c_double(0.0), c_double(start), c_int(1),
+                                        c_double(stop))
+
+    def enter_initialization_mode(self) -> int:
+        """fmi2EnterInitializationMode; returns the status."""
+        return self.fmi2EnterInitializationMode(self.component)
+
+    def exit_initialization_mode(self) -> int:
+        """fmi2ExitInitializationMode; returns the status."""
+        return self.fmi2ExitInitializationMode(self.component)
+
+    def terminate(self) -> int:
+        """fmi2Terminate; returns the status."""
+        return self.fmi2Terminate(self.component)
+
+    def free(self) -> None:
+        """fmi2FreeInstance. The library stays loaded: pythonfmu keeps Python objects
+        whose code lives in it, and unloading it has been seen to abort the process at exit."""
+        self._free(self.component)
