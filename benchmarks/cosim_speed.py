@@ -1,24 +1,35 @@
-"""Speed of the co-simulation master on the Fig 10 loop (issue 4 item 6), side by side.
+"""Speed of the co-simulation master on the Fig 10 loop (issue 10 item 3), variants side by side.
 
-    python benchmarks/cosim_speed.py [--stop-time 20]
+    python benchmarks/cosim_speed.py [--stop-time 20] [--repeat 5] [--no-libcosim] [--no-native]
 
-(a) cosim: the master's stepping loop on the QFT_FTC and EHA FMUs (fig10 scenario,
-    square-wave reference, K_i ramp), recording its default variables;
-(b) OSP libcosim (libcosimpy) stepping the same FMUs with the same step, the
-    reference and K_i set through an override manipulator at every step;
-(c) monolithic: the Python plant (model.plant.EHAPlant) and controller
-    (controllers.discrete via controllers.closed_loop.controller_for) called directly;
-(d) floor: the bare FMI calls the master makes per step (set, doStep, get for both
-    FMUs on preallocated buffers), without the master around them.
+Every variant steps the Fig 10 loop (QFT_FTC controller and EHA plant, 300 kg against
+130 kN/m, h = 1 ms, the 100 mm square-wave reference, K_i ramped), and only its stepping
+loop is timed, as CPU time (``time.thread_time``; libcosim steps on a thread pool, so
+its variants take ``time.process_time``). Loading and initialization are not timed.
 
-Prints the loop times, the ratios b/a and a/c (targets: >= 2 and <= 1.5) and the
-master's own overhead per communication step, (a - d) / steps, in microseconds.
-Each figure is the best of --repeat runs (the machine is shared).
+(a)  master: ``cosim.master.Master.run`` on the pythonfmu FMUs, recording the scenario's
+     eight variables every step;
+(b)  OSP libcosim (libcosimpy) on the same FMUs, reference and K_i set through an
+     override manipulator at every step;
+(c)  monolithic: the Python plant (model.plant.EHAPlant) and controller
+     (controllers.closed_loop.controller_for) called directly;
+(d)  floor: the bare FMI calls of (a), the same batches, arrays and call style (no
+     argtypes) inlined, on (a)'s instances after its initialization, so a - d is what
+     the master itself costs; its x_p must equal (a)'s bit for bit;
+(a') master on the native FMUs, (b') libcosim on the native FMUs, and
+(e)  the native plant alone: fmi2SetReal of the u and K_i that (a') recorded, then
+     fmi2DoStep, through ctypes (when ``fmu_build.builtin`` builds native FMUs).
+
+Each round runs every variant once, in an order rotated from round to round; the
+figures are medians over ``--repeat`` rounds. Targets (issue 10, issue 9):
+a/c <= 2.5, (a - d)/a <= 10 %, a'/c <= 0.6, a' <= b'.
 """
 from __future__ import annotations
 
 import argparse
 import ctypes
+import inspect
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -29,6 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 H = 1e-3
+SCENARIO = ROOT / "scenarios" / "fig10_ftc_leak.toml"
 
 
 def ref(t):
@@ -39,16 +51,121 @@ def leak(t):
     return 2.4e-11 * min(max(t / 60.0, 0.0), 1.0)
 
 
-def bench_cosim(stop):
+def native_path(name):
+    """The native FMU of a built-in name, or None where fmu_build cannot build one."""
+    from fmu_build import builtin
+
+    if "native" not in getattr(builtin, "BACKENDS", ()):
+        return None
+    if "backend" not in inspect.signature(builtin.fmu_path).parameters:
+        return None
+    return builtin.fmu_path(name, backend="native")
+
+
+def _master(stop, backend):
+    """A Master of the Fig 10 scenario, instantiated and initialized."""
     from cosim import master, scenario
 
-    sc = scenario.load(ROOT / "scenarios" / "fig10_ftc_leak.toml", {"experiment.stop_time": stop})
-    res = master.simulate(sc)
+    overrides = {"experiment.stop_time": stop}
+    if backend == "native":
+        overrides.update({"fmu.ctrl.source": str(native_path("QFT_FTC")), "fmu.plant.source": str(native_path("EHA"))})
+    m = master.Master(scenario.load(SCENARIO, overrides))
+    m.instantiate()
+    m.initialize()
+    return m
+
+
+def bench_master(stop, backend="python"):
+    m = _master(stop, backend)
+    try:
+        t0 = time.thread_time()
+        m.run()
+        elapsed = time.thread_time() - t0
+    finally:
+        m.free()
+    res = m.collect()
     assert res.status == "ok", res.error
-    return res.loop_time, res["plant.x_p"]
+    return elapsed, res
 
 
-def bench_libcosim(stop):
+def bench_floor(stop):
+    """(a)'s FMI calls with nothing of the master around them."""
+    from cosim.fmi import c_double
+
+    m = _master(stop, "python")
+    c, p = m.units["ctrl"], m.units["plant"]
+    real, ints = m.real, m.int
+    # the master's batches: each FMU sets [connected input, signal input] and gets its slice
+    (_, (kind_y, j_xp, *_)), (_, (kind_r, sig_r)) = m.inputs["ctrl"]["Real"]
+    (_, (kind_u, j_u, *_)), (_, (kind_k, sig_k)) = m.inputs["plant"]["Real"]
+    assert (kind_y, kind_r, kind_u, kind_k) == ("conn", "sig", "conn", "sig")
+    assert not any(m.inputs[n][t] for n in ("ctrl", "plant") for t in ("Integer", "Boolean"))
+
+    def batch(items, vec=None, size=None):
+        k = len(items)
+        vr = (ctypes.c_uint * k)(*[v.vr for v, _ in items])
+        view = (size * k).from_buffer(vec, items[0][1] * ctypes.sizeof(size)) if vec is not None else None
+        return vr, ctypes.c_size_t(k), view
+
+    c_in_vr, c_in_k, _ = batch(m.inputs["ctrl"]["Real"])
+    p_in_vr, p_in_k, _ = batch(m.inputs["plant"]["Real"])
+    c_in, p_in = (c_double * 2)(), (c_double * 2)()
+    c_out_vr, c_out_k, c_out = batch(m.outputs["ctrl"]["Real"], real, c_double)
+    p_out_vr, p_out_k, p_out = batch(m.outputs["plant"]["Real"], real, c_double)
+    p_int_vr, p_int_k, p_int = batch(m.outputs["plant"]["Integer"], ints, ctypes.c_int)
+    assert not m.outputs["ctrl"]["Integer"] and not m.outputs["plant"]["Boolean"] and not m.outputs["ctrl"]["Boolean"]
+    ci, pi = c.inst, p.inst
+    cc, pc = ci.component, pi.component
+    c_set, c_step, c_get = ci.fmi2SetReal, ci.fmi2DoStep, ci.fmi2GetReal
+    p_set, p_step, p_get, p_geti = pi.fmi2SetReal, pi.fmi2DoStep, pi.fmi2GetReal, pi.fmi2GetInteger
+    T, Hs = c_double(), c_double(m.h)
+    t0, h, N = m.t0, m.h, m.N
+    j_x = m.pos["plant.x_p"][1]
+    xs = [real[j_x]] + [0.0] * N
+    try:
+        start = time.thread_time()
+        for n in range(N):
+            T.value = t0 + n * h
+            c_in[0] = real[j_xp]
+            c_in[1] = sig_r[n]
+            c_set(cc, c_in_vr, c_in_k, c_in)
+            c_step(cc, T, Hs, 1)
+            c_get(cc, c_out_vr, c_out_k, c_out)
+            p_in[0] = real[j_u]
+            p_in[1] = sig_k[n]
+            p_set(pc, p_in_vr, p_in_k, p_in)
+            p_step(pc, T, Hs, 1)
+            p_get(pc, p_out_vr, p_out_k, p_out)
+            p_geti(pc, p_int_vr, p_int_k, p_int)
+            xs[n + 1] = real[j_x]
+        elapsed = time.thread_time() - start
+    finally:
+        m.free()
+    return elapsed, np.array(xs)
+
+
+def bench_monolithic(stop):
+    from controllers.closed_loop import controller_for
+    from model.params import NOMINAL
+    from model.plant import EHAPlant
+
+    p = NOMINAL.replace(m_L=300.0, k=130e3)
+    ctrl = controller_for("FTC", H, p.u_max)
+    plant = EHAPlant(p)
+    N = int(round(stop / H))
+    xs = np.empty(N + 1)
+    xs[0] = plant.x_p
+    t0 = time.thread_time()
+    for n in range(N):
+        t = n * H
+        u = ctrl.sample(ref(t), plant.x_p)
+        plant.set_inputs(u=u, K_i=leak(t))
+        plant.advance(H)
+        xs[n + 1] = plant.x_p
+    return time.thread_time() - t0, xs
+
+
+def bench_libcosim(stop, backend="python"):
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -58,10 +175,11 @@ def bench_libcosim(stop):
 
     from fmu_build.builtin import fmu_path
 
+    path = native_path if backend == "native" else fmu_path
     log_output_level(CosimLogLevel.WARNING)
     ex = CosimExecution.from_step_size(step_size=int(round(H * 1e9)))
-    ctrl = ex.add_local_slave(CosimLocalSlave(fmu_path=str(fmu_path("QFT_FTC")), instance_name="ctrl"))
-    plant = ex.add_local_slave(CosimLocalSlave(fmu_path=str(fmu_path("EHA")), instance_name="plant"))
+    ctrl = ex.add_local_slave(CosimLocalSlave(fmu_path=str(path("QFT_FTC")), instance_name="ctrl"))
+    plant = ex.add_local_slave(CosimLocalSlave(fmu_path=str(path("EHA")), instance_name="plant"))
     vr = {}
     for idx in (ctrl, plant):
         for v in ex.slave_variables(idx):
@@ -78,133 +196,139 @@ def bench_libcosim(stop):
     N = int(round(stop / H))
     r_vr, k_vr = [vr[(ctrl, "r")]], [vr[(plant, "K_i")]]
     set_real = manip.slave_real_values
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for n in range(N):
         t = n * H
         set_real(ctrl, r_vr, [ref(t)])
         set_real(plant, k_vr, [leak(t)])
         ex.step(1)
-    elapsed = time.perf_counter() - t0
+    elapsed = time.process_time() - t0
     _, _, x = obs.time_series_real_samples(plant, vr[(plant, "x_p")], 0, N + 1)
     return elapsed, np.asarray(x)
 
 
-def bench_monolithic(stop):
-    from controllers.closed_loop import controller_for
-    from model.params import NOMINAL
-    from model.plant import EHAPlant
+def bench_native_plant(stop, u, k_i):
+    """The native EHA alone: set the recorded inputs, step."""
+    from fmpy import read_model_description
 
-    p = NOMINAL.replace(m_L=300.0, k=130e3)
-    ctrl = controller_for("FTC", H, p.u_max)
-    plant = EHAPlant(p)
+    from cosim.fmi import Instance, c_double, shared_log
+
+    path = native_path("EHA")
+    md = read_model_description(str(path))
+    vrs = {v.name: v.valueReference for v in md.modelVariables}
+    inst = Instance("plant", path, md, shared_log(), 0.0)
+    comp = inst.component
+    par_vr, par = (ctypes.c_uint * 2)(vrs["m_L"], vrs["k"]), (c_double * 2)(300.0, 130e3)
+    in_vr, buf, two = (ctypes.c_uint * 2)(vrs["u"], vrs["K_i"]), (c_double * 2)(), ctypes.c_size_t(2)
+    assert inst.setup_experiment(0.0, stop) <= 1
+    assert inst.fmi2SetReal(comp, par_vr, two, par) <= 1
+    assert inst.enter_initialization_mode() <= 1 and inst.exit_initialization_mode() <= 1
+    set_real, do_step = inst.fmi2SetReal, inst.fmi2DoStep
+    T, Hs = c_double(), c_double(H)
     N = int(round(stop / H))
-    xs = np.empty(N + 1)
-    xs[0] = plant.x_p
-    t0 = time.perf_counter()
-    for n in range(N):
-        t = n * H
-        u = ctrl.sample(ref(t), plant.x_p)
-        plant.set_inputs(u=u, K_i=leak(t))
-        plant.advance(H)
-        xs[n + 1] = plant.x_p
-    return time.perf_counter() - t0, xs
+    try:
+        t0 = time.thread_time()
+        for n in range(N):
+            T.value = n * H
+            buf[0] = u[n]
+            buf[1] = k_i[n]
+            set_real(comp, in_vr, two, buf)
+            do_step(comp, T, Hs, 1)
+        elapsed = time.thread_time() - t0
+    finally:
+        inst.terminate()
+        inst.free()
+    return elapsed, None
 
 
-def bench_floor(stop):
-    """The FMI calls of one master step, inlined, on the same FMUs and buffers."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-
-    from fmu_build.builtin import fmu_path
-
-    units = {}
-    for name, src in (("ctrl", "QFT_FTC"), ("plant", "EHA")):
-        path = str(fmu_path(src))
-        md = read_model_description(path)
-        s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName=name)
-        s.instantiate()
-        s.setupExperiment(startTime=0.0, stopTime=stop)
-        units[name] = (s, {v.name: v.valueReference for v in md.modelVariables})
-    sc, vc = units["ctrl"]
-    sp, vp = units["plant"]
-    sp.setReal([vp["m_L"], vp["k"]], [300.0, 130e3])
-    for s, _ in units.values():
-        s.enterInitializationMode()
-    for s, _ in units.values():
-        s.exitInitializationMode()
-    D, U, I = ctypes.c_double, ctypes.c_uint, ctypes.c_int
-    c_in_vr, c_in = (U * 2)(vc["r"], vc["y"]), (D * 2)()
-    c_out_vr, c_out = (U * 2)(vc["u"], vc["e"]), (D * 2)()
-    p_in_vr, p_in = (U * 2)(vp["u"], vp["K_i"]), (D * 2)()
-    p_out_vr, p_out = (U * 3)(vp["x_p"], vp["Q_l_lpm"], vp["p_L"]), (D * 3)()
-    p_int_vr, p_int = (U * 1)(vp["quadrant"]), (I * 1)()
-    fc, fp = sc._functions, sp._functions
-    c_set, c_step, c_get = fc["fmi2SetReal"], fc["fmi2DoStep"], fc["fmi2GetReal"]
-    p_set, p_step, p_get, p_geti = fp["fmi2SetReal"], fp["fmi2DoStep"], fp["fmi2GetReal"], fp["fmi2GetInteger"]
-    cc, cp = sc.component, sp.component
-    N = int(round(stop / H))
-    t_grid = np.arange(N + 1) * H
-    r = [ref(t) for t in t_grid]
-    k = [leak(t) for t in t_grid]
-    p_get(cp, p_out_vr, 3, p_out)
-    t0 = time.perf_counter()
-    for n in range(N):
-        t = n * H
-        c_in[0] = r[n]
-        c_in[1] = p_out[0]
-        c_set(cc, c_in_vr, 2, c_in)
-        c_step(cc, t, H, 1)
-        c_get(cc, c_out_vr, 2, c_out)
-        p_in[0] = c_out[0]
-        p_in[1] = k[n]
-        p_set(cp, p_in_vr, 2, p_in)
-        p_step(cp, t, H, 1)
-        p_get(cp, p_out_vr, 3, p_out)
-        p_geti(cp, p_int_vr, 1, p_int)
-    return time.perf_counter() - t0, None
-
-
-def best(fn, stop, repeat):
-    times, x = [], None
-    for _ in range(repeat):
-        t, x = fn(stop)
-        times.append(t)
-    return min(times), x
+def _rounds(variants, repeat):
+    """Run every variant once per round, the order rotated each round; medians."""
+    times = {name: [] for name in variants}
+    last = {}
+    names = list(variants)
+    for r in range(repeat):
+        for name in names[r % len(names):] + names[:r % len(names)]:
+            t, out = variants[name]()
+            times[name].append(t)
+            last[name] = out
+    return {name: statistics.median(ts) for name, ts in times.items()}, last
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--stop-time", type=float, default=20.0, help="simulated time [s] (default 20)")
-    ap.add_argument("--repeat", type=int, default=2, help="runs per variant, best taken (default 2)")
-    ap.add_argument("--no-libcosim", action="store_true", help="skip (b)")
+    ap.add_argument("--repeat", type=int, default=5, help="rounds, medians taken (default 5)")
+    ap.add_argument("--no-libcosim", action="store_true", help="skip (b) and (b')")
+    ap.add_argument("--no-native", action="store_true", help="skip the native variants")
     args = ap.parse_args(argv)
     stop, N = args.stop_time, int(round(args.stop_time / H))
+    native = not args.no_native and native_path("EHA") is not None
 
-    ta, xa = best(bench_cosim, stop, args.repeat)
-    tc, xc = best(bench_monolithic, stop, args.repeat)
-    td, _ = best(bench_floor, stop, args.repeat)
-    tb = xb = None
+    variants = {
+        "a": lambda: bench_master(stop),
+        "c": lambda: bench_monolithic(stop),
+        "d": lambda: bench_floor(stop),
+    }
     if not args.no_libcosim:
-        try:
-            tb, xb = best(bench_libcosim, stop, 1)
-        except Exception as e:  # report, keep the other figures
-            print(f"(b) libcosim failed: {type(e).__name__}: {e}")
+        variants["b"] = lambda: bench_libcosim(stop)
+    if native:
+        variants["an"] = lambda: bench_master(stop, "native")
+        if not args.no_libcosim:
+            variants["bn"] = lambda: bench_libcosim(stop, "native")
+    med, out = _rounds(variants, args.repeat)
+    if native:  # (e) replays the inputs (a') computed
+        res = out["an"]
+        u, k_i = res["ctrl.u"], res["signal.leak"]
+        med["e"] = _rounds({"e": lambda: bench_native_plant(stop, u, k_i)}, args.repeat)[0]["e"]
+    report(med, out, stop, N, args.repeat)
 
+
+LABELS = {
+    "a": "(a)  master, pythonfmu FMUs",
+    "b": "(b)  libcosim, pythonfmu FMUs",
+    "c": "(c)  monolithic Python loop",
+    "d": "(d)  bare FMI calls of (a)",
+    "an": "(a') master, native FMUs",
+    "bn": "(b') libcosim, native FMUs",
+    "e": "(e)  native plant alone",
+}
+
+
+def report(med, out, stop, N, repeat):
+    """Print the table of medians and the ratios against their targets."""
     us = 1e6 / N
-    print(f"Fig 10 loop, {stop:g} s simulated, h = {H:g} s, {N} communication steps")
-    print(f"(a) cosim master       {ta:8.3f} s  {ta * us:7.2f} us/step  real-time factor {stop / ta:6.1f}")
-    if tb is not None:
-        print(f"(b) libcosim           {tb:8.3f} s  {tb * us:7.2f} us/step  real-time factor {stop / tb:6.1f}")
-    print(f"(c) monolithic Python  {tc:8.3f} s  {tc * us:7.2f} us/step  real-time factor {stop / tc:6.1f}")
-    print(f"(d) bare FMI calls     {td:8.3f} s  {td * us:7.2f} us/step")
-    if tb is not None:
-        print(f"ratio b/a = {tb / ta:.2f}  (target >= 2)")
-    print(f"ratio a/c = {ta / tc:.2f}  (target <= 1.5)")
-    print(f"master overhead (a - d) = {(ta - td) * us:.2f} us per communication step")
-    print(f"max |x_p(a) - x_p(c)| = {np.max(np.abs(xa - xc)):.3g} m")
-    if xb is not None and len(xb) == len(xa):
-        print(f"max |x_p(a) - x_p(b)| = {np.max(np.abs(xa - xb)):.3g} m  (libcosim's Jacobi loop has a one-step delay)")
+    print(f"Fig 10 loop, {stop:g} s simulated, h = {H:g} s, {N} communication steps; "
+          f"CPU time of the stepping loop, median of {repeat} alternating rounds")
+    print(f"{'variant':32s} {'CPU s':>8s} {'us/step':>9s} {'/ (c)':>7s}")
+    for key, label in LABELS.items():
+        if key in med:
+            print(f"{label:32s} {med[key]:8.3f} {med[key] * us:9.2f} {med[key] / med['c']:7.2f}")
+    a, c, d = med["a"], med["c"], med["d"]
+
+    def target(name, value, limit, fmt="{:.2f}"):
+        ok = "met" if value <= limit else "NOT met"
+        print(f"{name:34s} {fmt.format(value):>8s}  (target <= {fmt.format(limit)}: {ok})")
+
+    print()
+    target("a / c", a / c, 2.5)
+    target("master's own cost (a - d) / a", (a - d) / a, 0.10, "{:.1%}")
+    print(f"{'master overhead (a - d)':34s} {(a - d) * us:8.2f}  us per communication step")
+    if "b" in med:
+        print(f"{'b / a':34s} {med['b'] / a:8.2f}")
+    if "an" in med:
+        target("a' / c", med["an"] / c, 0.6)
+        if "bn" in med:
+            target("a' / b'", med["an"] / med["bn"], 1.0)
+        share = "e / a' (native plant share)"
+        print(f"{share:34s} {med['e'] / med['an']:8.2f}")
+    xa = out["a"]["plant.x_p"]
+    assert np.array_equal(out["d"], xa), "the floor's x_p differs from the master's: not the same calls"
+    print(f"\nx_p of (d) equals (a) bit for bit; max |x_p(a) - x_p(c)| = {np.max(np.abs(xa - out['c'])):.3g} m")
+    if "b" in out and len(out["b"]) == len(xa):
+        print(f"max |x_p(a) - x_p(b)| = {np.max(np.abs(xa - out['b'])):.3g} m "
+              "(libcosim's Jacobi loop: one step of delay)")
+    if "an" in out:
+        print(f"max |x_p(a) - x_p(a')| = {np.max(np.abs(xa - out['an']['plant.x_p'])):.3g} m")
 
 
 if __name__ == "__main__":

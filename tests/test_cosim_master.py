@@ -239,3 +239,144 @@ def test_table_signal_relative_to_the_scenario(tmp_path, fmus):
     _, _, data = run(tmp_path, fmus, scenario(signal=sig))
     t = data[:, 0]
     assert np.max(np.abs(data[:, 5] - np.interp(t, [0, 0.5, 1.0], [0, 1, 1]))) < 1e-15
+
+
+# --- the stepping core (issue 10, contract 5) ------------------------------------------------
+
+
+def load(tmp_path, fmus, text, overrides=None):
+    from cosim.scenario import load as load_scenario
+
+    return load_scenario(write_scenario(tmp_path, text, **fmus), overrides)
+
+
+def full_and(tmp_path, fmus, text, interval=None, **kw):
+    """A plain run of ``text`` (every step recorded) and one with ``[output] interval``
+    and ``simulate`` keywords ``kw``."""
+    from cosim.master import simulate
+
+    with_interval = text + (f"interval = {interval!r}\n" if interval else "")
+    return simulate(load(tmp_path, fmus, text)), simulate(load(tmp_path, fmus, with_interval), **kw)
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_should_stop_ends_with_the_rows_up_to_there(tmp_path, fmus, algorithm):
+    polls = []
+
+    def should_stop():
+        polls.append(1)
+        return len(polls) > 37  # asked before each step: stop before step 37
+
+    text = scenario().replace("step_size = 0.01", f'step_size = 0.01\nalgorithm = "{algorithm}"')
+    full, res = full_and(tmp_path, fmus, text, should_stop=should_stop)
+    assert full.status == "ok" and full.steps == N
+    assert res.status == "interrupted" and res.error is None and res.steps == 37 and len(polls) == 38
+    assert len(res.time) == 38 and res.time[-1] == full.time[37]
+    assert np.array_equal(res.values, full.values[:38])
+
+
+def test_should_stop_is_polled_once_per_step(tmp_path, fmus):
+    from cosim.master import simulate
+
+    polls = []
+    res = simulate(load(tmp_path, fmus, scenario()), should_stop=lambda: polls.append(1))
+    assert res.status == "ok" and len(polls) == N
+
+
+@pytest.mark.parametrize("every", [1, 5, 7, 100, 250])
+def test_output_interval_records_every_kth_point_and_the_last(tmp_path, fmus, every):
+    full, res = full_and(tmp_path, fmus, scenario(), interval=every * H)
+    assert full.status == res.status == "ok"
+    points = sorted(set(range(0, N + 1, every)) | {N})
+    assert np.array_equal(res.time, full.time[points]) and res.time[-1] == 1.0
+    assert np.array_equal(res.values, full.values[points])
+
+
+@pytest.mark.parametrize("every", [5, 7])
+@pytest.mark.parametrize("failing", ["lag", "g"])
+def test_output_interval_keeps_the_last_good_point_on_failure(tmp_path, fmus, every, failing):
+    """lag fails stepping from t = 0.5 s: g (first in the order) has already stepped to
+    point 51, yet the last row is point 50, the last every FMU reached."""
+    text = scenario(lag_params="T = 0.5, fail_time = 0.5", extra=f"interval = {every * H!r}")
+    if failing == "g":  # g steps first, so the run stops before anything of point 51 exists
+        text = scenario(extra=f"interval = {every * H!r}").replace(
+            "[fmu.lag]", '[[event]]\ntime = 0.5\nset = { "g.k" = 1e308 }\n\n[fmu.lag]')
+    full = simulate_text(tmp_path, fmus, text.replace(f"interval = {every * H!r}", ""))
+    res = simulate_text(tmp_path, fmus, text)
+    assert full.status == res.status
+    assert res.steps == full.steps
+    last = full.steps
+    points = sorted(set(range(0, last + 1, every)) | {last})
+    assert np.array_equal(res.time, full.time[points])
+    assert np.array_equal(res.values, full.values[points])
+
+
+def simulate_text(tmp_path, fmus, text):
+    from cosim.master import simulate
+
+    return simulate(load(tmp_path, fmus, text))
+
+
+def test_output_interval_with_should_stop(tmp_path, fmus):
+    polls = []
+    full, res = full_and(tmp_path, fmus, scenario(), interval=4 * H,
+                         should_stop=lambda: polls.append(1) or len(polls) > 23)
+    assert res.status == "interrupted" and res.steps == 23
+    points = [0, 4, 8, 12, 16, 20, 23]
+    assert np.array_equal(res.time, full.time[points])
+    assert np.array_equal(res.values, full.values[points])
+
+
+def test_connection_factor_and_offset(tmp_path, fmus):
+    """value at lag.u = 3 g.y - 0.25, in initialization and every step (the inputs are
+    recorded: fmi2GetReal of an input returns what was set)."""
+    from dataclasses import replace
+
+    from cosim.master import simulate
+
+    text = scenario(extra='variables = ["g.y", "lag.u", "lag.y", "signal.ref"]')
+    sc = load(tmp_path, fmus, text)
+    (conn,) = sc.connections
+    sc.connections[0] = replace(conn, factor=3.0, offset=-0.25)
+    res = simulate(sc)
+    assert res.status == "ok"
+    gy, lu, ly = res["g.y"], res["lag.u"], res["lag.y"]
+    assert np.array_equal(lu[1:], 3.0 * gy[1:] - 0.25)  # the exact arithmetic, per row
+    assert np.max(np.abs(ly - lag_recurrence(lu[1:], 0.5, H))) < 1e-14
+
+
+def test_identity_connection_copies_the_bits(tmp_path, fmus):
+    """factor 1 and offset 0 is a copy: -0.0 arrives as -0.0 (1 * x + 0 would give +0.0)."""
+    text = scenario(signal='kind = "constant"\nvalue = 0.0', extra='variables = ["g.y", "lag.u"]')
+    text = text.replace("parameters = { k = 2.0 }", "parameters = { k = -1.0 }\nstart = { offset = -0.0 }")
+    res = simulate_text(tmp_path, fmus, text)
+    assert res.status == "ok"
+    assert all(math.copysign(1.0, v) == -1.0 for v in res["g.y"])  # -1 * 0.0 + -0.0
+    # row 0 holds lag.u from initialization mode, where g.y was still its start value 0.0
+    assert all(math.copysign(1.0, v) == -1.0 for v in res["lag.u"][1:])
+
+
+def test_no_function_of_the_master_over_60_lines():
+    import ast
+    from pathlib import Path
+
+    import cosim.fmi
+    import cosim.master
+
+    for mod in (cosim.master, cosim.fmi):
+        tree = ast.parse(Path(mod.__file__).read_text())
+        long = [(f.name, f.end_lineno - f.lineno + 1) for f in ast.walk(tree)
+                if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)) and f.end_lineno - f.lineno >= 60]
+        assert not long, f"{mod.__name__}: {long}"
+
+
+def test_fmi_adapter_uses_no_private_fmpy_names():
+    """The raw functions come from the library handle without argtypes (not fmpy's
+    ``_functions``, which fmpy < 0.3.26 lacks, with argtypes set)."""
+    from pathlib import Path
+
+    import cosim.fmi
+    import cosim.master
+
+    for mod in (cosim.master, cosim.fmi):
+        assert "_functions" not in Path(mod.__file__).read_text()
