@@ -1,6 +1,9 @@
 """FMI adapter of a discrete two-degree-of-freedom controller u = sat(G (F r - y)).
 
-Runs inside the FMU: ``.discrete`` is the build's copy of ``controllers/discrete.py``.
+Runs inside the FMU: ``fmu_build.assemble`` copies this file with
+``controllers/discrete.py``, ``controllers/interface.py`` and ``model/interface.py``
+into the FMU's runtime package and points the imports at those copies. Its
+variables are ``controllers.interface.controller_interface(MODEL_NAME, DESIGN)``.
 The generated slave class sets ``DESIGN`` (plain JSON, written by ``fmu_build``):
 
     {"G": {"num": [...], "den": [...], "discrete": false},
@@ -16,14 +19,19 @@ communication interval, so controller-then-plant Gauss-Seidel is the zero-delay
 sampled-data loop.
 
 The outputs (u, r_f, e) change only in doStep: at a communication point they do not
-depend on the inputs set there (``dependencies=""``), and they start at 0.
+depend on the inputs set there (``dependencies=""``). They start at 0, or, with the
+parameters ``r_init``/``u_init``, at the steady state ``TwoDofController.preset``
+gives at exitInitializationMode (r = y = r_init held keeps u = u_init).
 """
 from __future__ import annotations
 
 import math
 
-from .discrete import TwoDofController
-from .fmi_base import RobustSlave
+from controllers.discrete import TwoDofController
+from controllers.interface import TS_MIN, controller_interface
+from fmu_build.runtime.fmi_base import RobustSlave
+
+__all__ = ["ControllerSlave"]
 
 
 def _all_finite(obj) -> bool:
@@ -35,43 +43,31 @@ def _all_finite(obj) -> bool:
     return not isinstance(obj, float) or math.isfinite(obj)
 
 
+_OVERFLOW = "controller state would become non-finite (unstable design?)"
+
+
 class ControllerSlave(RobustSlave):
     DESIGN: dict = {}
     MODEL_NAME = "Controller"
 
     def __init__(self, **kwargs):
-        super().__init__(**kwargs)
         d = self.DESIGN
-        self.MODEL_DESCRIPTION = d.get("description", "")
-        self.description = self.MODEL_DESCRIPTION
-        units = d.get("units", {})
-        ur, uy, uu = units.get("r", "m"), units.get("y", "m"), units.get("u", "V")
+        super().__init__(interface=controller_interface(self.MODEL_NAME, d), **kwargs)
         self._Ts = float(d["Ts"])
         self._u_max = float(d["u_max"])
         self._in = {"r": 0.0, "y": 0.0}
+        self._init = {"r_init": 0.0, "u_init": 0.0}
         self.ctrl = None
         self._out = {"u": 0.0, "r_f": 0.0, "e": 0.0}
-
-        self.declare("Real", "r", "input", "continuous", "reference",
-                     getter=lambda: self._in["r"], setter=self._input_setter("r"), unit=ur)
-        self.declare("Real", "y", "input", "continuous", "measurement (plant output)",
-                     getter=lambda: self._in["y"], setter=self._input_setter("y"), unit=uy)
-        for name, unit, desc in (("u", uu, "control signal, saturated at +-u_max"),
-                                 ("r_f", ur, "prefiltered reference F r"),
-                                 ("e", uy, "error F r - y fed to G")):
-            self.declare("Real", name, "output", "discrete", desc + " (held between samples)",
-                         getter=self._output_getter(name), unit=unit, initial="calculated")
-        fixed = bool(d.get("Ts_fixed"))
-        self.declare("Real", "Ts", "parameter", "fixed",
-                     "sample time" + (" (fixed by the discrete design)" if fixed else
-                                      "; continuous G, F are Tustin-mapped at it (> 0)"),
-                     getter=lambda: self._Ts, setter=self._set_Ts, unit="s",
-                     min=self._Ts if fixed else 0.0, max=self._Ts if fixed else None,
-                     initial="exact")
-        self.declare("Real", "u_max", "parameter", "fixed",
-                     "saturation of u, with anti-windup of G (> 0)",
-                     getter=lambda: self._u_max, setter=self._set_u_max, unit=uu, min=0.0,
-                     initial="exact")
+        self.bind({
+            "r": (lambda: self._in["r"], self._input_setter("r")),
+            "y": (lambda: self._in["y"], self._input_setter("y")),
+            **{name: (self._output_getter(name), None) for name in ("u", "r_f", "e")},
+            "Ts": (lambda: self._Ts, self._set_Ts),
+            "u_max": (lambda: self._u_max, self._set_u_max),
+            **{name: ((lambda n=name: self._init[n]), self._init_setter(name))
+               for name in ("r_init", "u_init")},
+        })
 
     def _output_getter(self, name):
         return lambda: self._out[name] if self.ctrl is None else getattr(self.ctrl, name)
@@ -86,10 +82,19 @@ class ControllerSlave(RobustSlave):
             return None
         return setter
 
+    def _init_setter(self, name):
+        def setter(value):
+            value = float(value)
+            err = self.fixed_guard(name) or self.finite(f"parameter {name}", value)
+            if err:
+                return err
+            self._init[name] = value
+            return None
+        return setter
+
     def _set_Ts(self, value):
         value = float(value)
-        err = self.fixed_guard("Ts") or self.finite("parameter Ts", value, minimum=0.0,
-                                                     strict_min=True)
+        err = self.fixed_guard("Ts") or self.finite("parameter Ts", value, minimum=TS_MIN)
         if not err and self.DESIGN.get("Ts_fixed") and value != float(self.DESIGN["Ts"]):
             err = (f"parameter Ts = {value!r}: this discrete design holds only for "
                    f"Ts = {self.DESIGN['Ts']!r}")
@@ -107,12 +112,6 @@ class ControllerSlave(RobustSlave):
         self._u_max = value
         return None
 
-    def output_dependencies(self):
-        return {}  # outputs change only in doStep
-
-    def initial_dependencies(self):
-        return {"u": [], "r_f": [], "e": []}  # 0 until the first doStep
-
     # -- life cycle ------------------------------------------------------------------
     def _make(self):
         d = self.DESIGN
@@ -125,21 +124,38 @@ class ControllerSlave(RobustSlave):
 
     def _apply_parameters(self):
         try:
-            self.ctrl = self._make()
+            ctrl = self._make()
         except (ValueError, ZeroDivisionError, OverflowError) as exc:
             return f"cannot discretize at Ts = {self._Ts!r}: {exc}"
+        r0, u0 = self._init["r_init"], self._init["u_init"]
+        if r0 != 0.0 or u0 != 0.0:  # (0, 0) is the fresh controller: nothing to do
+            try:
+                ctrl.preset(r0, u0)
+            except ValueError as exc:
+                self.ctrl = None
+                return f"parameters r_init = {r0!r}, u_init = {u0!r}: {exc}"
+        self.ctrl = ctrl
         return None
 
     def _advance(self, t, h):
-        snap = self.ctrl.get_state()
-        self.ctrl.advance(t, h, self._in["r"], self._in["y"])
-        if not _all_finite(self.ctrl.get_state()):
-            self.ctrl.set_state(snap)  # an unstable user design overflowed: keep the state
-            return "controller state would become non-finite (unstable design?)"
+        ctrl = self.ctrl
+        if not self._fast:  # the checked path, kept for benchmarks/fmu_overhead.py
+            snap = ctrl.get_state()
+            ctrl.advance(t, h, self._in["r"], self._in["y"])
+            if not _all_finite(ctrl.get_state()):
+                ctrl.set_state(snap)
+                return _OVERFLOW
+            return None
+        snap = ctrl.snapshot()
+        ctrl.advance(t, h, self._in["r"], self._in["y"])
+        if not ctrl.state_finite():
+            ctrl.restore(snap)  # an unstable user design overflowed: keep the state
+            return _OVERFLOW
         return None
 
     def _state(self):
         return {"Ts": self._Ts, "u_max": self._u_max, "in": dict(self._in),
+                "init": dict(self._init),
                 "ctrl": None if self.ctrl is None else self.ctrl.get_state()}
 
     def _restore(self, s):
@@ -155,3 +171,4 @@ class ControllerSlave(RobustSlave):
             self._Ts, self._u_max = old
             raise
         self.ctrl, self._in = ctrl, {"r": float(inputs["r"]), "y": float(inputs["y"])}
+        self._init = {k: float(v) for k, v in s.get("init", self._init).items()}
