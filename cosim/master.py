@@ -89,13 +89,14 @@ class Unit:
 
     ``set_inputs(n, t)``, ``do_step(t, h)`` and ``get_outputs(t)`` (times in s, n the
     communication point whose signal values are set) are closures over preallocated
-    ctypes arrays, made by ``bind``; each raises ``FMUError`` on a status above Warning.
+    ctypes arrays, made by ``bind``, and ``advance(n, t, h)`` is the three in a row;
+    each raises ``FMUError`` on a status above Warning.
     """
 
     def __init__(self, name: str, cfg, inst: Instance, log):
         self.name, self.cfg, self.inst, self.log = name, cfg, inst, log
         self.M = cfg.step_multiple
-        self.set_inputs = self.get_outputs = self.do_step = _nothing
+        self.set_inputs = self.get_outputs = self.do_step = self.advance = _nothing
 
     def set_values(self, items, t: float, label: str) -> None:
         """Set (Variable, value) pairs once (parameters, start values, events), batched by type.
@@ -126,98 +127,68 @@ class Unit:
                 raise FMUError(self.name, f"fmi2Set{typ} ({label})", st, t)
 
     def bind(self, outputs: dict, inputs: dict, vectors: dict) -> None:
-        """Make the per-step calls.
+        """Make the per-step calls (``source`` keeps their Python text).
 
         Parameters
         ----------
         outputs : dict
-            Per type, the list of (Variable, offset) fetched into ``vectors``.
+            Per type, the list of (Variable, index) fetched into ``vectors``.
         inputs : dict
-            Per type, the list of (Variable, source): ("conn", offset, factor, offset)
+            Per type, the list of (Variable, source): ("conn", index, factor, offset)
             reads the value vector, ("sig", values) a signal's values per point.
         vectors : dict
             Per type, the shared ctypes value vector (Integer and Boolean share one).
         """
-        self.get_outputs = self._bind_get(outputs, vectors)
-        self.set_inputs = self._bind_set(inputs, vectors)
-        self.do_step = self._bind_step()
+        inst = self.inst
+        env = {"comp": inst.component, "fail": self._fail, "fmi2DoStep": inst.fmi2DoStep,
+               "T": c_double(), "H": c_double()}
+        set_lines, get_lines = [], []
+        for typ in TYPES:
+            if inputs[typ]:
+                env[f"set{typ}"] = getattr(inst, f"fmi2Set{typ}")
+                set_lines += self._set_code(typ, inputs[typ], vectors[typ], env)
+            if outputs[typ]:
+                items = outputs[typ]
+                view = (CTYPE[typ] * len(items)).from_buffer(vectors[typ], items[0][1] * ctypes.sizeof(CTYPE[typ]))
+                env.update({f"get{typ}": getattr(inst, f"fmi2Get{typ}"), f"out{typ}": view,
+                            f"out_vr{typ}": self._vrs(items), f"out_n{typ}": c_size_t(len(items))})
+                get_lines += [f"st = get{typ}(comp, out_vr{typ}, out_n{typ}, out{typ})",
+                              f"if st > 1: raise fail('fmi2Get{typ}', st, t)"]
+        step_lines = ["T.value, H.value = t, h", "st = fmi2DoStep(comp, T, H, 1)",
+                      "if st > 1: raise fail('fmi2DoStep', st, t)"]
+        functions = {"set_inputs(n, t)": set_lines, "do_step(t, h)": step_lines, "get_outputs(t)": get_lines,
+                     "advance(n, t, h)": set_lines + step_lines + get_lines}
+        self.source = "".join(f"def {sig}:\n" + "".join(f"    {ln}\n" for ln in lines or ["pass"])
+                              for sig, lines in functions.items())
+        exec(compile(self.source, f"<cosim.master: {self.name}>", "exec"), env)
+        self.set_inputs, self.do_step, self.get_outputs, self.advance = (
+            env["set_inputs"], env["do_step"], env["get_outputs"], env["advance"])
+
+    @staticmethod
+    def _set_code(typ, items, vector, env) -> list[str]:
+        """Statements setting inputs of one type at point n: copies (factor 1, offset 0:
+        no arithmetic at all), factor * value + offset, signal values; one batched call."""
+        env.update({f"in{typ}": (CTYPE[typ] * len(items))(), f"src{typ}": vector,
+                    f"in_vr{typ}": Unit._vrs(items), f"in_n{typ}": c_size_t(len(items))})
+        lines = []
+        for i, (_, source) in enumerate(items):
+            if source[0] == "sig":
+                env[f"sig{typ}{i}"] = source[1]
+                lines.append(f"in{typ}[{i}] = sig{typ}{i}[n]")
+            elif source[2:] == (1.0, 0.0):
+                lines.append(f"in{typ}[{i}] = src{typ}[{source[1]}]")
+            else:
+                env[f"factor{typ}{i}"], env[f"offset{typ}{i}"] = source[2:]
+                lines.append(f"in{typ}[{i}] = factor{typ}{i} * src{typ}[{source[1]}] + offset{typ}{i}")
+        return lines + [f"st = set{typ}(comp, in_vr{typ}, in_n{typ}, in{typ})",
+                        f"if st > 1: raise fail('fmi2Set{typ}', st, t)"]
+
+    @staticmethod
+    def _vrs(items):
+        return (c_uint * len(items))(*[v.vr for v, _ in items])
 
     def _fail(self, function: str, status: int, t: float) -> FMUError:
         return FMUError(self.name, function, status, t, self.log.last(self.name))
-
-    def _bind_get(self, outputs, vectors):
-        calls = []
-        for typ in TYPES:
-            items = outputs[typ]
-            if items:
-                k, first = len(items), items[0][1]
-                vec = vectors[typ]
-                view = (CTYPE[typ] * k).from_buffer(vec, first * ctypes.sizeof(CTYPE[typ]))
-                vr = (c_uint * k)(*[v.vr for v, _ in items])
-                calls.append((getattr(self.inst, f"fmi2Get{typ}"), vr, c_size_t(k), view, f"fmi2Get{typ}"))
-        comp, fail = self.inst.component, self._fail
-        if not calls:
-            return _nothing
-        if len(calls) == 1:
-            ((fn, vr, k, view, fname),) = calls
-
-            def get_outputs(t):
-                st = fn(comp, vr, k, view)
-                if st > 1:
-                    raise fail(fname, st, t)
-            return get_outputs
-
-        def get_outputs_typed(t):
-            for fn, vr, k, view, fname in calls:
-                st = fn(comp, vr, k, view)
-                if st > 1:
-                    raise fail(fname, st, t)
-        return get_outputs_typed
-
-    def _bind_set(self, inputs, vectors):
-        calls = []
-        for typ in TYPES:
-            items = inputs[typ]
-            if not items:
-                continue
-            k = len(items)
-            buf = (CTYPE[typ] * k)()
-            src = vectors[typ]
-            copies = tuple((i, s[1]) for i, (_, s) in enumerate(items) if s[0] == "conn" and s[2:] == (1.0, 0.0))
-            affine = tuple((i, s[1], s[2], s[3]) for i, (_, s) in enumerate(items)
-                           if s[0] == "conn" and s[2:] != (1.0, 0.0))
-            sigs = tuple((i, s[1]) for i, (_, s) in enumerate(items) if s[0] == "sig")
-            vr = (c_uint * k)(*[v.vr for v, _ in items])
-            calls.append((getattr(self.inst, f"fmi2Set{typ}"), vr, c_size_t(k), buf, src, copies, affine, sigs,
-                          f"fmi2Set{typ}"))
-        comp, fail = self.inst.component, self._fail
-        if not calls:
-            return _nothing
-
-        def set_inputs(n, t):
-            for fn, vr, k, buf, src, copies, affine, sigs, fname in calls:
-                for i, j in copies:
-                    buf[i] = src[j]
-                for i, j, a, b in affine:
-                    buf[i] = a * src[j] + b
-                for i, values in sigs:
-                    buf[i] = values[n]
-                st = fn(comp, vr, k, buf)
-                if st > 1:
-                    raise fail(fname, st, t)
-        return set_inputs
-
-    def _bind_step(self):
-        fn, comp, fail = self.inst.fmi2DoStep, self.inst.component, self._fail
-        T, H = c_double(), c_double()
-
-        def do_step(t, h):
-            T.value = t
-            H.value = h
-            st = fn(comp, T, H, 1)
-            if st > 1:
-                raise fail("fmi2DoStep", st, t)
-        return do_step
 
 
 # --- the master --------------------------------------------------------------------------
@@ -308,18 +279,18 @@ class Master:
     def _bind_record(self):
         """``record(i)`` appends the value vectors as the row of point i; ``snapshot()``
         returns their bytes, which ``record(i, snap)`` appends instead."""
-        vectors = [(self.rec_real, self.real), (self.rec_int, self.int)]
-        adds = [buf.frombytes for buf, vec in vectors if len(vec)]
-        views = [memoryview(vec).cast("B") for buf, vec in vectors if len(vec)]
-        mark = self.rows.append
+        self.appends = (self.rec_real.frombytes, self.rec_int.frombytes, self.rows.append)
+        self.views = (memoryview(self.real).cast("B"), memoryview(self.int).cast("B"))
+        (add_real, add_int, mark), views = self.appends, self.views
 
         def record(i, snap=None):
-            for add, data in zip(adds, snap or views):
-                add(data)
+            real, ints = snap or views
+            add_real(real)
+            add_int(ints)
             mark(i)
 
         def snapshot():
-            return [bytes(view) for view in views]
+            return bytes(views[0]), bytes(views[1])
 
         self.snapshot = snapshot
         return record
@@ -342,7 +313,9 @@ class Master:
             unit.set_values(items, t0, "parameters")
         for n in self.order:
             self.units[n].bind(self.outputs[n], self.inputs[n], self.vectors)
-        self.plan = [(u.M, u.set_inputs, u.do_step, u.get_outputs) for u in (self.units[n] for n in self.order)]
+        units = [self.units[n] for n in self.order]
+        self.plan = [(u.M, u.set_inputs, u.do_step, u.get_outputs) for u in units]
+        self.sequence = [(u.M, u.advance) for u in units]
 
     def initialize(self) -> None:
         """Initialization mode: events at the start time, connected values propagated
@@ -389,16 +362,11 @@ class Master:
         t, h, N = self.t0 + n * self.h, self.h, self.N
         if n in self.events:
             self.apply_events(n, t)
-        for M, set_inputs, do_step, get_outputs in self.plan:
-            if M > 1:
-                if n % M:
-                    continue
-                hn = min(M, N - n) * h
-            else:
-                hn = h
-            set_inputs(n, t)
-            do_step(t, hn)
-            get_outputs(t)
+        for M, advance in self.sequence:
+            if M == 1:
+                advance(n, t, h)
+            elif n % M == 0:
+                advance(n, t, min(M, N - n) * h)
 
     def _step_jacobi(self, n: int) -> None:
         """Step from point n: every FMU due takes its inputs from point n, then all step,
@@ -421,6 +389,7 @@ class Master:
         ``loop_time``. Raises FMUError (``steps`` then counts the steps completed).
         """
         N, every, step, record, snapshot = self.N, self.every, self.step, self.record, self.snapshot
+        (add_real, add_int, mark), (real, ints) = self.appends, self.views  # record(n + 1), inlined
         chunk = max(1, N // 200)
         next_prog = chunk if progress else -1
         snap, n = None, 0
@@ -434,7 +403,9 @@ class Master:
                     snap = snapshot()
                 step(n)
                 if (n + 1) % every == 0:
-                    record(n + 1)
+                    add_real(real)
+                    add_int(ints)
+                    mark(n + 1)
                 if n == next_prog:
                     progress(n + 1, N)
                     next_prog += chunk
