@@ -24,9 +24,13 @@ and leave an FMU in all phases: ``set_inputs(n, t)`` (connections, with their
 ``factor``/``offset``, and signals at point n; one batched fmi2SetReal, and
 fmi2SetInteger/Boolean only where such inputs are connected), ``do_step(t, h)`` and
 ``get_outputs(t)`` (one batched fmi2GetReal, and Integer/Boolean, into its slice of
-the shared value vectors). The raw FMI calls go through ``cosim.fmi.Instance``.
-A row is recorded by appending the bytes of the value vectors to ``array`` buffers,
-every ``[output] interval`` (and at the last point reached).
+the shared value vectors); ``advance(n, t, h)`` is the three in a row, as Gauss-Seidel
+calls them. ``Unit.bind`` writes them as straight-line Python from the FMU's
+statements (one list of set statements and one of get statements, shared by all
+four; ``Unit.source`` shows them): with pythonfmu FMUs a Python call or loop more per
+FMU and step costs a measurable share of the step. The raw FMI calls go through
+``cosim.fmi.Instance``. A row is recorded by appending the bytes of the value vectors
+to ``array`` buffers, every ``[output] interval`` (and at the last point reached).
 
 A failing call (status Discard, Error or Fatal) ends the run: the result keeps the
 rows up to the last communication point every FMU reached, and the error names the
@@ -88,9 +92,9 @@ class Unit:
     """One FMU instance: its FMI adapter, value buffers and bound per-step calls.
 
     ``set_inputs(n, t)``, ``do_step(t, h)`` and ``get_outputs(t)`` (times in s, n the
-    communication point whose signal values are set) are closures over preallocated
-    ctypes arrays, made by ``bind``, and ``advance(n, t, h)`` is the three in a row;
-    each raises ``FMUError`` on a status above Warning.
+    communication point whose signal values are set) work on preallocated ctypes
+    arrays, ``advance(n, t, h)`` is the three in a row; ``bind`` makes them. Each raises
+    ``FMUError`` on a status above Warning.
     """
 
     def __init__(self, name: str, cfg, inst: Instance, log):
