@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .params import DESCRIPTIONS, MAKEUP_LAWS, NOMINAL, UNITS, field_names
+from .params import _NON_NEGATIVE, _POSITIVE, DESCRIPTIONS, MAKEUP_LAWS, NOMINAL, UNITS, field_names
 
 __all__ = [
     "DefaultExperiment",
@@ -143,7 +143,15 @@ class Variable:
 
 @dataclass(frozen=True)
 class DefaultExperiment:
-    """The DefaultExperiment of a model description (all in s, tolerance relative)."""
+    """The DefaultExperiment of a model description.
+
+    Attributes
+    ----------
+    start_time, stop_time, step_size : float
+        Start and stop time and communication step [s].
+    tolerance : float
+        Relative tolerance (the models are fixed-step; importers want one).
+    """
 
     start_time: float = 0.0
     stop_time: float = 15.0
@@ -247,9 +255,6 @@ def unit_definitions(variables) -> dict[str, tuple]:
 
 # -- the plant ------------------------------------------------------------------------
 
-#: Parameters the physics bounds below by 0 (inclusive); others > 0 unless listed.
-_MIN0 = ("K_a", "K_b", "p_c", "p_hys", "m_L", "f", "k")
-
 _INPUTS = (
     # name, unit, description, min
     ("u", "V", "motor voltage command (saturated at u_max)", None),
@@ -296,12 +301,12 @@ def _plant_variables() -> tuple[Variable, ...]:
                 max=len(MAKEUP_LAWS) - 1,
                 description="auxiliary makeup law: 0 charge (physical), 1 ratio (Eq 11)")
             continue
-        desc = DESCRIPTIONS[name]
-        if name not in _MIN0 and name not in ("x_p0", "alpha"):
-            desc += " (> 0)"
+        # The bounds are model.params.check_value's: FMI's min is inclusive, so "> 0"
+        # goes into the description; alpha is in (0, 1].
+        desc = DESCRIPTIONS[name] + (" (> 0)" if name in _POSITIVE else "")
         add(name=name, type="Real", causality="parameter", variability="fixed",
             initial="exact", unit=UNITS[name] or "1", start=float(getattr(NOMINAL, name)),
-            min=0.0 if name in _MIN0 or name == "alpha" else None,
+            min=0.0 if name in _NON_NEGATIVE or name == "alpha" else None,
             max=1.0 if name == "alpha" else None, description=desc)
     add(name="h_max", type="Real", causality="parameter", variability="fixed", initial="exact",
         unit="s", start=0.0, min=0.0,
