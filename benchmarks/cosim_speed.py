@@ -16,7 +16,7 @@ its variants take ``time.process_time``). Loading and initialization are not tim
 (d)  floor: the bare FMI calls of (a), the same batches, arrays and call style (no
      argtypes) inlined, on (a)'s instances after its initialization, so a - d is what
      the master itself costs; its x_p must equal (a)'s bit for bit;
-(a') master on the native FMUs, (b') libcosim on the native FMUs, and
+(a') master on the native FMUs, (b') libcosim on the native FMUs, (d') the floor of (a'), and
 (e)  the native plant alone: fmi2SetReal of the u and K_i that (a') recorded, then
      fmi2DoStep, through ctypes (when ``fmu_build.builtin`` builds native FMUs).
 
@@ -88,11 +88,11 @@ def bench_master(stop, backend="python"):
     return elapsed, res
 
 
-def bench_floor(stop):
+def bench_floor(stop, backend="python"):
     """(a)'s FMI calls with nothing of the master around them."""
     from cosim.fmi import c_double
 
-    m = _master(stop, "python")
+    m = _master(stop, backend)
     c, p = m.units["ctrl"], m.units["plant"]
     real, ints = m.real, m.int
     # the master's batches: each FMU sets [connected input, signal input] and gets its slice
@@ -242,7 +242,10 @@ def bench_native_plant(stop, u, k_i):
 
 
 def _rounds(variants, repeat):
-    """Run every variant once per round, the order rotated each round; medians."""
+    """Run every variant once per round, the order rotated each round.
+
+    Returns the median CPU time per variant, the last output per variant and the
+    median over rounds of the per-round difference a - d (and a' - d')."""
     times = {name: [] for name in variants}
     last = {}
     names = list(variants)
@@ -251,7 +254,9 @@ def _rounds(variants, repeat):
             t, out = variants[name]()
             times[name].append(t)
             last[name] = out
-    return {name: statistics.median(ts) for name, ts in times.items()}, last
+    diffs = {f"{a}-{d}": statistics.median([x - y for x, y in zip(times[a], times[d])])
+             for a, d in (("a", "d"), ("an", "dn")) if a in times and d in times}
+    return {name: statistics.median(ts) for name, ts in times.items()}, last, diffs
 
 
 def main(argv=None):
@@ -273,14 +278,15 @@ def main(argv=None):
         variants["b"] = lambda: bench_libcosim(stop)
     if native:
         variants["an"] = lambda: bench_master(stop, "native")
+        variants["dn"] = lambda: bench_floor(stop, "native")
         if not args.no_libcosim:
             variants["bn"] = lambda: bench_libcosim(stop, "native")
-    med, out = _rounds(variants, args.repeat)
+    med, out, diffs = _rounds(variants, args.repeat)
     if native:  # (e) replays the inputs (a') computed
         res = out["an"]
         u, k_i = res["ctrl.u"], res["signal.leak"]
         med["e"] = _rounds({"e": lambda: bench_native_plant(stop, u, k_i)}, args.repeat)[0]["e"]
-    report(med, out, stop, N, args.repeat)
+    report(med, out, diffs, stop, N, args.repeat)
 
 
 LABELS = {
@@ -290,11 +296,12 @@ LABELS = {
     "d": "(d)  bare FMI calls of (a)",
     "an": "(a') master, native FMUs",
     "bn": "(b') libcosim, native FMUs",
+    "dn": "(d') bare FMI calls of (a')",
     "e": "(e)  native plant alone",
 }
 
 
-def report(med, out, stop, N, repeat):
+def report(med, out, diffs, stop, N, repeat):
     """Print the table of medians and the ratios against their targets."""
     us = 1e6 / N
     print(f"Fig 10 loop, {stop:g} s simulated, h = {H:g} s, {N} communication steps; "
@@ -311,8 +318,10 @@ def report(med, out, stop, N, repeat):
 
     print()
     target("a / c", a / c, 2.5)
-    target("master's own cost (a - d) / a", (a - d) / a, 0.10, "{:.1%}")
-    print(f"{'master overhead (a - d)':34s} {(a - d) * us:8.2f}  us per communication step")
+    own = diffs["a-d"]  # per-round differences: the load of the shared machine cancels
+    target("master's own cost (a - d) / a", own / a, 0.10, "{:.1%}")
+    print(f"{'master overhead (a - d)':34s} {own * us:8.2f}  us per communication step "
+          f"(difference of the medians: {(a - d) * us:.2f})")
     if "b" in med:
         print(f"{'b / a':34s} {med['b'] / a:8.2f}")
     if "an" in med:
@@ -321,9 +330,15 @@ def report(med, out, stop, N, repeat):
             target("a' / b'", med["an"] / med["bn"], 1.0)
         share = "e / a' (native plant share)"
         print(f"{share:34s} {med['e'] / med['an']:8.2f}")
+        if "an-dn" in diffs:
+            print(f"{'master overhead, native (a - d)':34s} {diffs['an-dn'] * us:8.2f}  us per communication step "
+                  f"({diffs['an-dn'] / med['an']:.0%} of a')")
     xa = out["a"]["plant.x_p"]
     assert np.array_equal(out["d"], xa), "the floor's x_p differs from the master's: not the same calls"
-    print(f"\nx_p of (d) equals (a) bit for bit; max |x_p(a) - x_p(c)| = {np.max(np.abs(xa - out['c'])):.3g} m")
+    if "dn" in out:
+        assert np.array_equal(out["dn"], out["an"]["plant.x_p"]), "(d') differs from (a')"
+    print("\nx_p of (d) equals that of (a) bit for bit" + (", (d') that of (a')" if "dn" in out else ""))
+    print(f"max |x_p(a) - x_p(c)| = {np.max(np.abs(xa - out['c'])):.3g} m")
     if "b" in out and len(out["b"]) == len(xa):
         print(f"max |x_p(a) - x_p(b)| = {np.max(np.abs(xa - out['b'])):.3g} m "
               "(libcosim's Jacobi loop: one step of delay)")
