@@ -36,7 +36,21 @@ CTYPE = {"Real": c_double, "Integer": c_int, "Boolean": c_int, "String": ctypes.
 
 
 class FMUError(RuntimeError):
-    """An FMU call failed; ``fmu``, ``function``, ``status`` (name), ``time`` [s]."""
+    """An FMU call failed; ``fmu``, ``function``, ``status`` (name), ``time`` [s].
+
+    Parameters
+    ----------
+    fmu : str
+        Instance name.
+    function : str
+        The FMI function (or what was being done, e.g. "loading the FMU").
+    status : int or None
+        The fmi2Status returned (None where there is none).
+    time : float
+        Time of the call [s].
+    detail : str, optional
+        The FMU's last log line or another reason.
+    """
 
     def __init__(self, fmu: str, function: str, status: int | None, time: float, detail: str = ""):
         self.fmu, self.function, self.time = fmu, function, time
@@ -225,20 +239,51 @@ class Instance:
         self.component = c_void_p(comp)
 
     def setup_experiment(self, start: float, stop: float) -> int:
-        """fmi2SetupExperiment without tolerance, with a stop time [s]; returns the status."""
+        """fmi2SetupExperiment without tolerance, with a stop time.
+
+        Parameters
+        ----------
+        start : float
+            Start time [s].
+        stop : float
+            Stop time [s].
+
+        Returns
+        -------
+        int
+            The fmi2Status.
+        """
         return self.fmi2SetupExperiment(self.component, c_int(0), c_double(0.0), c_double(start), c_int(1),
                                         c_double(stop))
 
     def enter_initialization_mode(self) -> int:
-        """fmi2EnterInitializationMode; returns the status."""
+        """fmi2EnterInitializationMode.
+
+        Returns
+        -------
+        int
+            The fmi2Status.
+        """
         return self.fmi2EnterInitializationMode(self.component)
 
     def exit_initialization_mode(self) -> int:
-        """fmi2ExitInitializationMode; returns the status."""
+        """fmi2ExitInitializationMode.
+
+        Returns
+        -------
+        int
+            The fmi2Status.
+        """
         return self.fmi2ExitInitializationMode(self.component)
 
     def terminate(self) -> int:
-        """fmi2Terminate; returns the status."""
+        """fmi2Terminate.
+
+        Returns
+        -------
+        int
+            The fmi2Status.
+        """
         return self.fmi2Terminate(self.component)
 
     def free(self) -> None:

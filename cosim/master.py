@@ -62,7 +62,35 @@ _unzip = unzip
 
 @dataclass
 class Result:
-    """Recorded trajectories: ``values[i, j]`` is column ``names[j]`` at ``time[i]``."""
+    """Recorded trajectories: ``values[i, j]`` is column ``names[j]`` at ``time[i]``.
+
+    Parameters
+    ----------
+    time : numpy.ndarray
+        (n_rows,) communication points recorded [s].
+    names : list of str
+        Column names, "fmu.var" or "signal.name".
+    values : numpy.ndarray
+        (n_rows, n_cols) float64; Integer/Boolean columns hold whole numbers.
+    types : list of str
+        "Real", "Integer" or "Boolean" per column.
+    units : list of str or None
+        Unit per column (None without one).
+    status : str
+        "ok", "fmu_error" or "interrupted".
+    error : str or None
+        The failed call (FMU, function, status, time [s], last log line).
+    steps : int
+        Communication steps completed.
+    order : list of str
+        Stepping order of the FMU instances.
+    init_time : float
+        Wall time [s] of loading and initialization.
+    loop_time : float
+        Wall time [s] of the stepping loop.
+    messages : list of str
+        FMU log messages (the last 100).
+    """
 
     time: np.ndarray  # (n_rows,) [s]
     names: list[str]
@@ -99,6 +127,17 @@ class Unit:
     communication point whose signal values are set) work on preallocated ctypes
     arrays, ``advance(n, t, h)`` is the three in a row; ``bind`` makes them. Each raises
     ``FMUError`` on a status above Warning.
+
+    Parameters
+    ----------
+    name : str
+        Instance name.
+    cfg : cosim.scenario.FMUConfig
+        Its scenario entry (``step_multiple`` is read here).
+    inst : cosim.fmi.Instance
+        The instantiated FMU.
+    log : cosim.fmi.Log
+        The logger whose last message of this instance goes into errors.
     """
 
     def __init__(self, name: str, cfg, inst: Instance, log):
@@ -353,12 +392,26 @@ class Master:
                 raise FMUError(n, function, st, self.t0, self.log.last(n))
 
     def get_all(self, t: float) -> None:
-        """Every FMU's outputs into the value vectors (stepping order)."""
+        """Every FMU's outputs into the value vectors (stepping order).
+
+        Parameters
+        ----------
+        t : float
+            Time [s], for the error message.
+        """
         for *_, get_outputs in self.plan:
             get_outputs(t)
 
     def apply_events(self, n: int, t: float) -> None:
-        """Set the event assignments of point n, batched per FMU. Raises FMUError."""
+        """Set the event assignments of point n, batched per FMU. Raises FMUError.
+
+        Parameters
+        ----------
+        n : int
+            Communication point.
+        t : float
+            Its time [s].
+        """
         by_unit: dict[str, list] = {}
         for var, value in self.events.get(n, ()):
             by_unit.setdefault(var.fmu, []).append((var, value))
@@ -395,6 +448,13 @@ class Master:
 
         Sets ``steps``, ``status`` ("interrupted" when ``should_stop()`` said so) and
         ``loop_time``. Raises FMUError (``steps`` then counts the steps completed).
+
+        Parameters
+        ----------
+        progress : callable, optional
+            ``progress(n_done, n_total)``, about 200 times.
+        should_stop : callable, optional
+            Polled before every communication step.
         """
         N, every, step, record, snapshot = self.N, self.every, self.step, self.record, self.snapshot
         (add_real, add_int, mark), (real, ints) = self.appends, self.views  # record(n + 1), inlined
@@ -431,7 +491,13 @@ class Master:
             progress(N, N)
 
     def fail(self, e: FMUError) -> None:
-        """Record a failed call: status "fmu_error"; after Fatal that FMU file gets no calls."""
+        """Record a failed call: status "fmu_error"; after Fatal that FMU file gets no calls.
+
+        Parameters
+        ----------
+        e : FMUError
+            The failure.
+        """
         self.status, self.error = "fmu_error", str(e)
         if e.status == "Fatal" and e.fmu in self.units:
             self.dead.add(self.units[e.fmu].cfg.path)
@@ -449,7 +515,12 @@ class Master:
                 pass
 
     def collect(self) -> Result:
-        """The recorded rows as a Result, columns in the order of ``[output] variables``."""
+        """The recorded rows, columns in the order of ``[output] variables``.
+
+        Returns
+        -------
+        Result
+        """
         rows = np.asarray(self.rows, dtype=np.int64)
         time = self.t0 + self.h * rows
         if len(rows) and rows[-1] == self.N:
