@@ -319,22 +319,22 @@ class Master:
         for s, scfg in sc.signals.items():
             for var in scfg.to:
                 self.inputs[var.fmu]["Real"].append((var, ("sig", self.signals[s])))
-        self.rows: list[int] = []  # the communication points recorded
+        self.started = False  # the first row is recorded
         self.rec_real, self.rec_int = array("d"), array("i")
         self.record = self._bind_record()
 
     def _bind_record(self):
-        """``record(i)`` appends the value vectors as the row of point i; ``snapshot()``
-        returns their bytes, which ``record(i, snap)`` appends instead."""
-        self.appends = (self.rec_real.frombytes, self.rec_int.frombytes, self.rows.append)
+        """``record()`` appends the value vectors as a row; ``snapshot()`` returns their
+        bytes, which ``record(snap)`` appends instead. The rows are points 0, k, 2k, ...
+        (k = ``every``) and the last point reached (``rows``)."""
+        self.appends = (self.rec_real.frombytes, self.rec_int.frombytes)
         self.views = (memoryview(self.real).cast("B"), memoryview(self.int).cast("B"))
-        (add_real, add_int, mark), views = self.appends, self.views
+        (add_real, add_int), views = self.appends, self.views
 
-        def record(i, snap=None):
+        def record(snap=None):
             real, ints = snap or views
             add_real(real)
             add_int(ints)
-            mark(i)
 
         def snapshot():
             return bytes(views[0]), bytes(views[1])
@@ -383,7 +383,8 @@ class Master:
                 set_inputs(0, t0)
         self._mode("fmi2ExitInitializationMode", "exit_initialization_mode")
         self.get_all(t0)
-        self.record(0)
+        self.record()
+        self.started = True
 
     def _mode(self, function: str, method: str) -> None:
         for n in self.names:
@@ -457,7 +458,7 @@ class Master:
             Polled before every communication step.
         """
         N, every, step, record, snapshot = self.N, self.every, self.step, self.record, self.snapshot
-        (add_real, add_int, mark), (real, ints) = self.appends, self.views  # record(n + 1), inlined
+        (add_real, add_int), (real, ints) = self.appends, self.views  # record(), inlined
         chunk = max(1, N // 200)
         next_prog = chunk if progress else -1
         snap, n = None, 0
@@ -473,7 +474,6 @@ class Master:
                 if (n + 1) % every == 0:
                     add_real(real)
                     add_int(ints)
-                    mark(n + 1)
                 if n == next_prog:
                     progress(n + 1, N)
                     next_prog += chunk
@@ -481,12 +481,12 @@ class Master:
                 n = N
         except FMUError:
             if n % every:
-                record(n, snap)  # the last point every FMU reached
+                record(snap)  # the last point every FMU reached
             raise
         finally:
             self.steps, self.loop_time = n, _time.perf_counter() - t_loop
         if n % every:
-            record(n)
+            record()
         if progress and self.status == "ok":
             progress(N, N)
 
@@ -514,6 +514,19 @@ class Master:
             except Exception:  # pragma: no cover - cleanup must not mask the result
                 pass
 
+    def rows(self) -> list[int]:
+        """The communication points recorded.
+
+        Returns
+        -------
+        list of int
+            0, k, 2k, ... up to the last point reached, and that point (k = ``every``).
+        """
+        if not self.started:
+            return []
+        rows = list(range(0, self.steps + 1, self.every))
+        return rows + [self.steps] if self.steps % self.every else rows
+
     def collect(self) -> Result:
         """The recorded rows, columns in the order of ``[output] variables``.
 
@@ -521,7 +534,7 @@ class Master:
         -------
         Result
         """
-        rows = np.asarray(self.rows, dtype=np.int64)
+        rows = np.asarray(self.rows(), dtype=np.int64)
         time = self.t0 + self.h * rows
         if len(rows) and rows[-1] == self.N:
             time[-1] = self.stop
