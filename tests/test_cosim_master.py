@@ -330,19 +330,37 @@ def test_output_interval_with_should_stop(tmp_path, fmus):
 def test_connection_factor_and_offset(tmp_path, fmus):
     """value at lag.u = 3 g.y - 0.25, in initialization and every step (the inputs are
     recorded: fmi2GetReal of an input returns what was set)."""
-    from dataclasses import replace
-
-    from cosim.master import simulate
-
     text = scenario(extra='variables = ["g.y", "lag.u", "lag.y", "signal.ref"]')
+    text = text.replace('to = "lag.u"\n', 'to = "lag.u"\nfactor = 3.0\noffset = -0.25\n')
     sc = load(tmp_path, fmus, text)
-    (conn,) = sc.connections
-    sc.connections[0] = replace(conn, factor=3.0, offset=-0.25)
-    res = simulate(sc)
+    assert [(c.factor, c.offset) for c in sc.connections] == [(3.0, -0.25)]
+    res = simulate_text(tmp_path, fmus, text)
     assert res.status == "ok"
     gy, lu, ly = res["g.y"], res["lag.u"], res["lag.y"]
     assert np.array_equal(lu[1:], 3.0 * gy[1:] - 0.25)  # the exact arithmetic, per row
     assert np.max(np.abs(ly - lag_recurrence(lu[1:], 0.5, H))) < 1e-14
+
+
+@pytest.mark.parametrize("tags", [("lpm", "m3s"), ("degC", "K")])
+def test_connection_converts_units(tmp_path, fmus, tags):
+    """L/min into an m3/s input (a factor), degC into K (an offset): the master applies
+    what the scenario composed from the two ends' unit definitions."""
+    from tests.test_cosim_scenario import DEGC, KELVIN, LPM, M3S, _with_units
+
+    src, dst = tags
+    defs = {"L/min": LPM, "degC": DEGC}
+    gain = _with_units(fmus["gain"], tmp_path / f"gain_{src}.fmu", {"y": {"lpm": "L/min", "degC": "degC"}[src]}, defs)
+    lag = _with_units(fmus["lag"], tmp_path / f"lag_{dst}.fmu", {"u": {"m3s": "m3/s", "K": "K"}[dst]},
+                      {"m3/s": M3S, "K": KELVIN})
+    text = scenario(extra='variables = ["g.y", "lag.u"]')
+    sc = load(tmp_path, {"gain": gain, "lag": lag}, text)
+    ((factor, offset),) = [(c.factor, c.offset) for c in sc.connections]
+    assert (factor, offset) == ((1e-3 / 60.0, 0.0) if src == "lpm" else (1.0, 273.15))
+    from cosim.master import simulate
+
+    res = simulate(sc)
+    assert res.status == "ok"
+    assert np.array_equal(res["lag.u"][1:], factor * res["g.y"][1:] + offset)
 
 
 def test_identity_connection_copies_the_bits(tmp_path, fmus):
