@@ -18,7 +18,7 @@ its variants take ``time.process_time``). Loading and initialization are not tim
      the master itself costs; its x_p must equal (a)'s bit for bit;
 (a') master on the native FMUs, (b') libcosim on the native FMUs, (d') the floor of (a'), and
 (e)  the native plant alone: fmi2SetReal of the u and K_i that (a') recorded, then
-     fmi2DoStep, through ctypes (when ``fmu_build.builtin`` builds native FMUs).
+     fmi2DoStep, through ctypes.
 
 Each round runs every variant once, in an order rotated from round to round; the
 figures are medians over ``--repeat`` rounds. Targets (issue 10, issue 9):
@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import inspect
 import statistics
 import sys
 import time
@@ -52,24 +51,17 @@ def leak(t):
 
 
 def native_path(name):
-    """The native FMU of a built-in name, or None where fmu_build cannot build one."""
-    from fmu_build import builtin
+    """The native FMU of a built-in name."""
+    from fmu_build.builtin import fmu_path
 
-    if "native" not in getattr(builtin, "BACKENDS", ()):
-        return None
-    if "backend" not in inspect.signature(builtin.fmu_path).parameters:
-        return None
-    return builtin.fmu_path(name, backend="native")
+    return fmu_path(name, backend="native")
 
 
 def _master(stop, backend):
-    """A Master of the Fig 10 scenario, instantiated and initialized."""
+    """A Master of the Fig 10 scenario on one FMU backend, instantiated and initialized."""
     from cosim import master, scenario
 
-    overrides = {"experiment.stop_time": stop}
-    if backend == "native":
-        overrides.update({"fmu.ctrl.source": str(native_path("QFT_FTC")), "fmu.plant.source": str(native_path("EHA"))})
-    m = master.Master(scenario.load(SCENARIO, overrides))
+    m = master.Master(scenario.load(SCENARIO, {"experiment.stop_time": stop}, backend=backend))
     m.instantiate()
     m.initialize()
     return m
@@ -267,7 +259,7 @@ def main(argv=None):
     ap.add_argument("--no-native", action="store_true", help="skip the native variants")
     args = ap.parse_args(argv)
     stop, N = args.stop_time, int(round(args.stop_time / H))
-    native = not args.no_native and native_path("EHA") is not None
+    native = not args.no_native
 
     variants = {
         "a": lambda: bench_master(stop),
