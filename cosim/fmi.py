@@ -218,17 +218,16 @@ class Instance:
         try:
             self._slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip(path),
                                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            dll = self._slave.dll
+            for f in ("SetupExperiment", "EnterInitializationMode", "ExitInitializationMode", "Terminate",
+                      "DoStep", "SetReal", "SetInteger", "SetBoolean", "SetString", "GetReal", "GetInteger",
+                      "GetBoolean"):
+                setattr(self, "fmi2" + f, dll["fmi2" + f])  # a function object of its own: no argtypes
+            self._free, instantiate = dll["fmi2FreeInstance"], dll["fmi2Instantiate"]
         except Exception as e:
             raise FMUError(name, "loading the FMU", None, time,
                            str(e).splitlines()[0] if str(e) else type(e).__name__) from None
-        dll = self._slave.dll
-        for f in ("SetupExperiment", "EnterInitializationMode", "ExitInitializationMode", "Terminate",
-                  "DoStep", "SetReal", "SetInteger", "SetBoolean", "SetString", "GetReal", "GetInteger",
-                  "GetBoolean"):
-            setattr(self, "fmi2" + f, dll["fmi2" + f])
-        self._free = dll["fmi2FreeInstance"]
         self._free.restype = None
-        instantiate = dll["fmi2Instantiate"]
         instantiate.restype = c_void_p
         resources = Path(self._slave.unzipDirectory, "resources").as_uri().encode()
         comp = instantiate(name.encode(), c_int(1), md.guid.encode(), resources, ctypes.byref(log.callbacks),
