@@ -90,7 +90,7 @@ def test_loop_shaped_pair_meets_every_spec(delivered):
     # structures of Eqs 29 and 32
     assert (len(G.zeros), len(G.poles), G.n_int) == (2, 2, 1)
     assert (len(F.zeros), len(F.poles), F.n_int, F.gain) == (3, 3, 0, 1.0)
-    # G_FTC/F_FTC's own misses, the accepted limits (MODEL.md: 0.67 dB, 0.85 dB)
+    # G_FTC/F_FTC's own misses, the accepted limits (docs/model.md: 0.67 dB, 0.85 dB)
     assert lim.below_TL_low == pytest.approx(0.67, abs=0.01)
     assert lim.above_TU == pytest.approx(0.85, abs=0.01)
     assert a.cont.n == a.zoh.n == 87480
@@ -98,7 +98,7 @@ def test_loop_shaped_pair_meets_every_spec(delivered):
     assert a.cont.worst_pole.value < 0.0 and a.zoh.worst_pole.value < 1.0
     for r in (a.cont, a.zoh):
         assert r.T.value <= d.STABILITY_SPEC and r.S.value <= d.SENSITIVITY_SPEC
-    assert a.cont.spread.value <= ls.EQ30_TOL_DB
+    assert a.cont.worst["tracking"].value <= ls.EQ30_TOL_DB
     m = a.misses()
     assert m.below_TL_low <= lim.below_TL_low + ls.TRACK_TOL_DB
     assert m.below_TL_high <= lim.below_TL_high + ls.TRACK_TOL_DB
