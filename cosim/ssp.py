@@ -538,7 +538,10 @@ def _merge(raw: dict, extra: dict) -> None:
         elif key == "experiment" and isinstance(value, dict):
             raw["experiment"].update(value)
         elif key == "connection" and isinstance(value, list):
-            raw["connection"] += value
+            # a connection between the same two ends replaces the system's (the TOML
+            # the system was exported from may stand beside it)
+            ends = {(c.get("from"), c.get("to")) for c in value if isinstance(c, dict)}
+            raw["connection"] = [c for c in raw["connection"] if (c["from"], c["to"]) not in ends] + value
         elif key == "signal" and isinstance(value, dict):
             raw.setdefault("signal", {}).update(value)
         else:

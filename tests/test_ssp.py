@@ -272,3 +272,70 @@ def test_signal_table_fmu_is_valid_and_holds_its_samples(tmp_path):
         build_signal_table(tmp_path, [{"name": "a"}], [0.0, 0.0], [[1.0], [2.0]])
     with pytest.raises(ValueError, match="finite"):
         build_signal_table(tmp_path, [{"name": "a"}], [0.0, 1.0], [[1.0], [float("nan")]])
+
+
+def test_unit_conversion_from_the_plant_and_back_also_through_ssp(tmp_path, tmp_path_factory):
+    """plant.Q_l_lpm [L/min] into an m3/s input, and that FMU's m3/s output into an
+    L/min input: the master converts both ways from the unit definitions, and the
+    system exported to SSP and imported again converts the same."""
+    from tests.cosim_fmus.build import cached
+    from tests.test_cosim_scenario import LPM, M3S, _with_units
+
+    gain = cached(tmp_path_factory)["gain"]
+    m3s = _with_units(gain, tmp_path / "gain_m3s.fmu", {"u": "m3/s", "y": "m3/s"}, {"m3/s": M3S})
+    lpm = _with_units(gain, tmp_path / "gain_lpm.fmu", {"u": "L/min"}, {"L/min": LPM})
+    (tmp_path / "units.toml").write_text(f"""
+[experiment]
+stop_time = 2.0
+step_size = 1e-3
+
+[fmu.plant]
+source = "EHA"
+backend = "native"
+
+[fmu.to_si]
+source = "{m3s.name}"
+
+[fmu.back]
+source = "{lpm.name}"
+
+[[connection]]
+from = "plant.Q_l_lpm"
+to = "to_si.u"
+
+[[connection]]
+from = "to_si.y"
+to = "back.u"
+
+[signal.volts]
+kind = "step"
+amplitude = 2.0
+to = ["plant.u"]
+
+[signal.leak]
+kind = "ramp"
+t_end = 2.0
+end_value = 2.4e-11
+to = ["plant.K_i"]
+
+[output]
+variables = ["plant.Q_l", "plant.Q_l_lpm", "to_si.u", "back.u"]
+plot = false
+""")
+    sc = load(tmp_path / "units.toml")
+    f_in, f_back = (c.factor for c in sc.connections)
+    assert f_in == 1e-3 / 60.0 and f_back == 60.0 / 1e-3
+    res = simulate(sc)
+    assert res.status == "ok"
+    q, q_lpm = res["plant.Q_l"][1:], res["plant.Q_l_lpm"][1:]
+    assert np.max(q_lpm) > 1.0  # litres per minute are flowing
+    assert np.array_equal(res["to_si.u"][1:], f_in * q_lpm)
+    assert np.allclose(res["to_si.u"][1:], q, rtol=1e-14, atol=0.0)
+    assert np.allclose(res["back.u"][1:], q_lpm, rtol=1e-14, atol=0.0)
+    ssp = export_ssp(sc, tmp_path / "system.ssp")  # no TOML beside it: the SSD alone
+    again = simulate(load(ssp))
+    for name in ("to_si.u", "back.u"):
+        assert np.array_equal(again[name], res[name])
+    # beside the scenario it came from, that scenario's own tables win
+    twin = export_ssp(sc, tmp_path / "units.ssp")
+    assert np.array_equal(simulate(load(twin))["back.u"], res["back.u"])
