@@ -333,7 +333,7 @@ plot = false
     assert np.allclose(res["to_si.u"][1:], q, rtol=1e-14, atol=0.0)
     assert np.allclose(res["back.u"][1:], q_lpm, rtol=1e-14, atol=0.0)
     ssp = export_ssp(sc, tmp_path / "system.ssp")  # no TOML beside it: the SSD alone
-    again = simulate(load(ssp))
+    again = simulate(load(ssp, {"output.variables": ["to_si.u", "back.u"]}))
     for name in ("to_si.u", "back.u"):
         assert np.array_equal(again[name], res[name])
     # beside the scenario it came from, that scenario's own tables win
