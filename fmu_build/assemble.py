@@ -40,6 +40,7 @@ RUNTIME_MODULES = {
     "fmu_build.runtime.fmi_base": ("fmi_base.py", RUNTIME / "fmi_base.py"),
     "fmu_build.runtime.plant_slave": ("plant_slave.py", RUNTIME / "plant_slave.py"),
     "fmu_build.runtime.controller_slave": ("controller_slave.py", RUNTIME / "controller_slave.py"),
+    "fmu_build.runtime.table_slave": ("table_slave.py", RUNTIME / "table_slave.py"),
     "fmu_build.model_description": ("model_description.py", HERE / "model_description.py"),
     "model.params": ("params.py", ROOT / "model" / "params.py"),
     "model.plant": ("plant.py", ROOT / "model" / "plant.py"),
@@ -190,7 +191,7 @@ class {model}({base}):
 '''
 
 
-def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path:
+def build(model: str, kind: str, dest: Path, config: dict | None = None, resources=()) -> Path:
     """Build ``<dest>/<model>.fmu`` with pythonfmu.
 
     Written to a temporary file next to the target and renamed into place, so
@@ -201,11 +202,14 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path
     model : str
         FMU name (modelName and modelIdentifier), an identifier.
     kind : str
-        "plant" or "controller".
+        "plant", "controller" or "table".
     dest : Path
         Output folder (created).
     config : dict, optional
-        The controller's design config (see ``runtime/controller_slave.py``).
+        The controller's design config (see ``runtime/controller_slave.py``), or a
+        signal table's columns and experiment (see ``runtime/table_slave.py``).
+    resources : iterable of path-like, optional
+        Extra files copied into the FMU's ``resources/`` folder.
 
     Returns
     -------
@@ -229,6 +233,10 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path
         controller_interface(model, config)  # ValueError naming a bad Ts before building
         base, module, doc = "ControllerSlave", "controller_slave", f"{model} controller FMU slave"
         extra = f"    DESIGN = __import__('json').loads({json.dumps(config, sort_keys=True)!r})\n"
+    elif kind == "table":
+        base, module, doc = "TableSlave", "table_slave", f"{model} signal table FMU slave"
+        extra = (f"    COLUMNS = __import__('json').loads({json.dumps(config['columns'])!r})\n"
+                 f"    EXPERIMENT = tuple({list(config['experiment'])!r})\n")
     else:
         raise ValueError(f"unknown FMU kind {kind!r}")
 
@@ -248,7 +256,8 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None) -> Path
         path_before = list(sys.path)
         tmp_fmu = dest / f".{model}.{os.getpid()}.{threading.get_ident()}.{key}.tmp.fmu"
         try:
-            out = FmuBuilder.build_FMU(script, dest=tmp_fmu, project_files=[pdir], **OPTIONS)
+            out = FmuBuilder.build_FMU(script, dest=tmp_fmu, project_files=[pdir, *map(Path, resources)],
+                                        **OPTIONS)
         finally:
             # The builder imports the script and the runtime package from the stage
             # directory; drop them so a later fmi2Instantiate in this process loads
