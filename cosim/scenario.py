@@ -540,8 +540,15 @@ def load(path, overrides: dict | None = None, backend: str | None = None) -> Sce
     -------
     Scenario
         The validated scenario. Raises ScenarioError (one line).
+
+    An ``.ssp`` archive, an ``.ssd`` or an OSP ``.xml`` system structure is read by
+    ``cosim.ssp.load_system`` (with a ``.toml`` of the same stem beside it merged in).
     """
     path = Path(path)
+    if path.suffix.lower() in (".ssp", ".ssd", ".xml"):
+        from .ssp import load_system  # systems from other tools: SSP archives, OSP structures
+
+        return load_system(path, overrides, backend=backend)
     raw = read_toml(path)
     for key, value in (overrides or {}).items():
         apply_override(raw, str(key), value, label=f"{path.name}: override")
