@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
+import secrets
 from collections.abc import Callable
 from pathlib import Path
 
@@ -72,7 +72,10 @@ def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
     path = Path(path)
     tmp = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        # O_EXCL with mode 0o666 honours the umask, as a plain open() would (mkstemp's
+        # files are 0600: results other users could not read)
+        tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         kw = {"newline": "\n", "encoding": "utf-8"} if "b" not in mode else {}
         with os.fdopen(fd, mode, **kw) as fh:
             write(fh)

@@ -242,6 +242,11 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
     with pytest.raises(O.OutputError, match="x.json.*No space left"):
         O.atomic_write(f, boom)
     assert f.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["x.json"]
+    # a new file gets the permissions of a plain open() (the umask), not mkstemp's 0600
+    umask = os.umask(0o022)
+    os.umask(umask)
+    O.atomic_write(tmp_path / "y.csv", lambda fh: fh.write("a\n"))
+    assert (tmp_path / "y.csv").stat().st_mode & 0o777 == 0o666 & ~umask
 
 
 def test_non_finite_values_give_valid_json_csv_and_plots(tmp_path):
