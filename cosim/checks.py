@@ -407,7 +407,7 @@ def reference_initial(signal, t0: float, dt: float) -> float:
 STATUSES = ("passed", "failed", "incomplete")
 
 
-def evaluate(sc, res, display_units: dict | None = None) -> tuple[list[dict], dict]:
+def evaluate(sc, res, display_units: dict | None = None, tick=None) -> tuple[list[dict], dict]:
     """Evaluate a scenario's checks on a run's result.
 
     Parameters
@@ -422,6 +422,8 @@ def evaluate(sc, res, display_units: dict | None = None) -> tuple[list[dict], di
         ``{unit: (display unit, factor)}``: each check also reports
         ``max_violation``, ``max_abs_error`` and ``final_error`` in the display unit
         under ``<key>_<display unit>`` (e.g. ``max_violation_mm``).
+    tick : callable, optional
+        Called with no argument after each check (progress).
 
     Returns
     -------
@@ -476,4 +478,6 @@ def evaluate(sc, res, display_units: dict | None = None) -> tuple[list[dict], di
                 if v is not None:
                     d[f"{k}_{du}"] = v * float(f)
         out.append(d)
+        if tick:
+            tick()
     return out, envelopes

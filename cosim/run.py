@@ -24,7 +24,6 @@ _T_START = time.perf_counter()  # the command's start, before the heavy imports
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
-import inspect  # noqa: E402
 import signal as _signal  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
@@ -36,7 +35,7 @@ import numpy as np  # noqa: E402
 from . import checks as _checks  # noqa: E402
 from . import output as _output  # noqa: E402
 from .master import simulate  # noqa: E402
-from .scenario import OutputConfig, ScenarioError, apply_override, load, parse_override, read_toml  # noqa: E402
+from .scenario import ScenarioError, apply_override, load, parse_override, read_toml  # noqa: E402
 
 __all__ = ["EXIT", "run_file", "list_variables", "main"]
 
@@ -44,20 +43,6 @@ __all__ = ["EXIT", "run_file", "list_variables", "main"]
 EXIT = {"ok": 0, "check_failed": 1, "fmu_error": 3, "interrupted": 130}
 EXIT_BAD_SCENARIO = 2
 EXIT_WRITE_FAILED = 4
-
-#: Display units used when the scenario loader has no ``[output] display_units``
-#: yet (older cosim.scenario): positions in mm, as before.
-_LEGACY_DISPLAY = {"m": ("mm", 1e3)}
-
-
-def _accepts(func, name: str) -> bool:
-    try:
-        return name in inspect.signature(func).parameters
-    except (TypeError, ValueError):  # pragma: no cover
-        return False
-
-
-_OUTPUT_FIELDS = {f.name for f in dataclasses.fields(OutputConfig)}
 
 
 # --- progress and phases -----------------------------------------------------------------
@@ -84,20 +69,15 @@ class _Phases:
             self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t
 
 
-class _Interrupted(Exception):
-    """Raised from the progress callback when the master cannot poll a stop flag."""
-
-
 class _Stepper:
     """should_stop/progress callbacks of one run: signal flag, real-time pacing, bar."""
 
-    def __init__(self, bar, h: float, factor: float | None, can_poll: bool):
-        self.bar, self.h, self.factor, self.can_poll = bar, h, factor, can_poll
+    def __init__(self, bar, h: float, factor: float | None):
+        self.bar, self.h, self.factor = bar, h, factor
         self.signal: str | None = None
-        self.steps = 0  # steps polled (communication steps done)
+        self.steps = 0  # times polled: communication steps begun
         self.done = 0  # steps reported by progress
         self.t0 = None
-        self.slept = 0.0
 
     def handler(self, signum, _frame):
         self.signal = _signal.Signals(signum).name
@@ -112,7 +92,6 @@ class _Stepper:
         ahead = self.t0 + steps * self.h / self.factor - now
         if ahead > 1e-3:
             time.sleep(ahead)
-            self.slept += ahead
 
     def should_stop(self) -> bool:
         self.steps += 1
@@ -122,10 +101,6 @@ class _Stepper:
     def progress(self, done: int, _total: int) -> None:
         self.bar.update(done - self.done)
         self.done = done
-        if not self.can_poll:
-            self._pace(done)
-            if self.signal is not None:
-                raise _Interrupted
 
 
 @contextmanager
@@ -156,30 +131,19 @@ def _prebuild(path: Path, overrides: dict | None, backend: str | None, bar) -> N
         raw = read_toml(path)
         for k, v in (overrides or {}).items():
             apply_override(raw, str(k), v)
-        fmus = raw.get("fmu", {})
-        names = [spec.get("source") for spec in fmus.values() if isinstance(spec, dict)]
+        todo = [(spec.get("source"), backend or spec.get("backend") or "python")
+                for spec in raw.get("fmu", {}).values() if isinstance(spec, dict)]
     except Exception:  # the loader reports it
         return
-    names = [n for n in names if isinstance(n, str) and n in builtin.NAMES]
-    bar.reset(total=max(len(names), 1))
-    kw = {"backend": backend} if backend and _accepts(builtin.fmu_path, "backend") else {}
-    for n in names:
-        bar.set_postfix_str(n)
+    todo = [(n, b) for n, b in todo if isinstance(n, str) and n in builtin.NAMES and b in builtin.BACKENDS]
+    bar.reset(total=max(len(todo), 1))
+    for n, b in todo:
+        bar.set_postfix_str(f"{n} ({b})")
         try:
-            builtin.fmu_path(n, **kw)
+            builtin.fmu_path(n, backend=b)
         except Exception:  # the loader reports it
             return
         bar.update(1)
-
-
-def _load(path: Path, overrides: dict | None, backend: str | None):
-    if backend is not None and not _accepts(load, "backend"):
-        if backend != "python":
-            raise ScenarioError(f"--backend {backend}: this version of cosim.scenario cannot select a backend")
-        return load(path, overrides)
-    if backend is not None:
-        return load(path, overrides, backend=backend)
-    return load(path, overrides)
 
 
 def _decimate(res, k: int):
@@ -191,17 +155,6 @@ def _decimate(res, k: int):
     if idx[-1] != n - 1:
         idx = np.append(idx, n - 1)
     return dataclasses.replace(res, time=res.time[idx], values=res.values[idx])
-
-
-def _interval_steps(sc, interval: float | None, name: str) -> int:
-    if interval is None:
-        return 1
-    h = sc.experiment.step_size
-    k = interval / h
-    if not (np.isfinite(k) and k >= 1 - 1e-9 and abs(k - round(k)) <= 1e-6 * k):
-        raise ScenarioError(f"{name}: [output] interval = {interval!r}: must be a whole multiple "
-                            f"of the step size {h!r} s")
-    return int(round(k))
 
 
 def run_file(path, output=None, quiet: bool = True, overrides: dict | None = None, *,
@@ -226,7 +179,8 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         Pace the stepping loop to ``real_time`` simulated seconds per wall second
         (1.0: real time); None runs as fast as possible.
     output_interval : float, optional
-        Record every ``output_interval`` seconds (a whole multiple of the step).
+        Record every ``output_interval`` seconds (a whole multiple of the step;
+        overrides ``[output] interval``). The checks use every step all the same.
     t_start : float, optional
         ``time.perf_counter()`` at the start of the command (default: now);
         ``wall_time_s`` counts from it.
@@ -249,13 +203,13 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     with ph.phase("build", unit="FMU") as bar:
         _prebuild(path, overrides, backend, bar)
     with ph.phase("load") as bar:
-        if output_interval is not None and "interval" in _OUTPUT_FIELDS:
+        if output_interval is not None:
             overrides = {**(overrides or {}), "output.interval": output_interval}
-        sc = _load(path, overrides, backend)
+        sc = load(path, overrides, backend=backend)
         bar.update(1)
-    interval = getattr(sc.output, "interval", None) if "interval" in _OUTPUT_FIELDS else output_interval
-    keep_every = _interval_steps(sc, interval, path.name)
-    display = dict(getattr(sc.output, "display_units", _LEGACY_DISPLAY))
+    interval = sc.output.interval
+    keep_every = 1 if interval is None else max(1, int(round(interval / sc.experiment.step_size)))
+    display = dict(sc.output.display_units)
     outdir = Path(output) if output is not None else (sc.output.directory or Path("results") / path.stem)
     try:
         outdir.mkdir(parents=True, exist_ok=True)
@@ -264,63 +218,43 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
 
     ex = sc.experiment
     sc_run = sc
-    if sc.checks and getattr(sc.output, "interval", None):
+    if sc.checks and interval is not None:
         # checks are exact only on every communication step: record all, thin out after
         sc_run = dataclasses.replace(sc, output=dataclasses.replace(sc.output, interval=None))
-    can_poll = _accepts(simulate, "should_stop")
     with ph.phase("step", total=ex.n_steps, unit="step") as bar:
-        st = _Stepper(bar, ex.step_size, real_time, can_poll)
-        kw = {"should_stop": st.should_stop} if can_poll else {}
-        want_progress = ph.enabled or real_time is not None or not can_poll
+        st = _Stepper(bar, ex.step_size, real_time)
         with _signals_to(st.handler):
-            try:
-                res = simulate(sc_run, st.progress if want_progress else None, **kw)
-            except _Interrupted:
-                res = None
-    interrupted = st.signal is not None or (res is not None and res.status == "interrupted")
+            res = simulate(sc_run, st.progress if ph.enabled else None, should_stop=st.should_stop)
+    interrupted = st.signal is not None or res.status == "interrupted"
 
-    with ph.phase("checks") as bar:
-        if res is None:  # an older master that could not stop cleanly: no rows to show
-            reached = ex.start_time + st.done * ex.step_size
-            checks = [{"name": c.name, "kind": c.kind, "variable": c.variable, "tolerance": c.tolerance,
-                       "unit": sc.variable(c.variable).unit or "", "passed": False, "status": "incomplete",
-                       "max_violation": None, "time_reached": reached} for c in sc.checks]
-            envelopes = {}
-        else:
-            checks, envelopes = _checks.evaluate(sc, res, display)
-        bar.update(1)
-    if res is not None and keep_every > 1 and len(res.time) > ex.n_steps // keep_every + 2:
-        res = _decimate(res, keep_every)  # checks above used every step
+    with ph.phase("checks", total=max(len(sc.checks), 1), unit="check") as bar:
+        checks, envelopes = _checks.evaluate(sc, res, display, tick=lambda: bar.update(1))
+    if keep_every > 1 and sc_run is not sc:
+        res = _decimate(res, keep_every)  # the checks above used every step
 
     if interrupted:
         status = "interrupted"
-    elif res is None or res.status != "ok":
+        for c in checks:  # the master may have reached the stop time in the same step
+            c["passed"], c["status"] = False, "incomplete"
+    elif res.status != "ok":
         status = "fmu_error"
     elif all(c["passed"] for c in checks):
         status = "ok"
     else:
         status = "check_failed"
-    if res is not None:
-        reached = float(res.time[-1]) if len(res.time) else None
-        steps_done = res.steps
-    else:
-        steps_done = st.done
-        reached = ex.start_time + steps_done * ex.step_size
-    if interrupted:
-        for c in checks:  # the master may have reached the stop time in the same step
-            c["passed"], c["status"] = False, "incomplete"
+    reached = float(res.time[-1]) if len(res.time) else None
+    steps_done = res.steps
     sim_time = (reached - ex.start_time) if reached is not None else 0.0
-    loop_time = res.loop_time if res is not None else ph.times.get("step", 0.0)
-    metrics = _output.metrics(res) if res is not None else {}
+    metrics = _output.metrics(res)
     metrics.update({
-        "init_time_s": res.init_time if res is not None else None,
-        "loop_time_s": loop_time,
+        "init_time_s": res.init_time,
+        "loop_time_s": res.loop_time,
         # simulated seconds per wall second of the stepping loop
-        "real_time_factor": sim_time / loop_time if loop_time > 0 else None,
+        "real_time_factor": sim_time / res.loop_time if res.loop_time > 0 else None,
         "real_time_target": real_time,
-        "us_per_step": 1e6 * loop_time / steps_done if steps_done else None,
+        "us_per_step": 1e6 * res.loop_time / steps_done if steps_done else None,
     })
-    error = res.error if res is not None else None
+    error = res.error
     if interrupted:
         by = f" by {st.signal}" if st.signal else ""
         at = f"t = {reached:.9g} s" if reached is not None else "the start"
@@ -332,7 +266,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         "experiment": {
             "start_time": ex.start_time, "stop_time": ex.stop_time, "step_size": ex.step_size,
             "output_interval": interval,
-            "algorithm": ex.algorithm, "order": res.order if res is not None else None,
+            "algorithm": ex.algorithm, "order": res.order,
             "steps": ex.n_steps, "steps_done": steps_done, "time_reached": reached,
         },
         "fmus": {n: {"source": f.source, "file": f.path.name, "step_multiple": f.step_multiple,
@@ -343,12 +277,12 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         "display_units": display,
         "files": [],
     }
-    if res is not None and res.status != "ok" and res.messages:
+    if res.status != "ok" and res.messages:
         summary["fmu_log"] = res.messages[-20:]
 
     files = []
-    with ph.phase("write", total=2 if sc.output.csv and res is not None else 1, unit="file") as bar:
-        if sc.output.csv and res is not None:
+    with ph.phase("write", total=2 if sc.output.csv else 1, unit="file") as bar:
+        if sc.output.csv:
             _output.write_csv(outdir / "results.csv", res)
             files.append("results.csv")
             bar.update(1)
@@ -356,7 +290,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         _finish(summary, ph, t_begin)
         _output.write_summary(outdir / "summary.json", summary)
         bar.update(1)
-    if sc.output.plot and res is not None and len(res.time) > 1 and not interrupted:
+    if sc.output.plot and len(res.time) > 1 and not interrupted:
         n_figs = -(-len(res.names) // 12) + len(envelopes)
         with ph.phase("plot", total=n_figs, unit="fig") as bar:
             units = _column_units(sc, res)
@@ -428,7 +362,7 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
     """
     p = Path(source)
     if p.suffix == ".toml":
-        sc = _load(p, overrides, backend)
+        sc = load(p, overrides, backend=backend)
         rows = []
         for n, cfg in sc.fmus.items():
             rows += _fmu_rows(f"{n}.", cfg.model_description, {**cfg.parameters, **cfg.start})
@@ -442,15 +376,7 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
     from .scenario import resolve_source
 
     try:
-        if backend and p.suffix != ".fmu":
-            from fmu_build import builtin
-
-            if source in builtin.NAMES and _accepts(builtin.fmu_path, "backend"):
-                fpath = builtin.fmu_path(source, backend=backend)
-            else:
-                fpath = resolve_source(source, Path.cwd())
-        else:
-            fpath = resolve_source(source, Path.cwd())
+        fpath = resolve_source(source, Path.cwd(), backend=backend)
         md = read_model_description(str(fpath), validate=False)
     except Exception as e:
         raise ScenarioError(f"--list {source}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None

@@ -111,19 +111,16 @@ def test_list_an_fmu_and_a_scenario():
 
 
 def test_backend_flag(tmp_path):
-    from fmu_build import builtin
-
-    if "native" not in getattr(builtin, "BACKENDS", ()):
-        proc = cli(FIG8, "-q", "-o", tmp_path, "--backend", "native")
-        assert proc.returncode == 2 and "backend" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
-        pytest.skip("the native backend is not in this checkout yet")
     out = {}
     for b in ("python", "native"):
         proc = cli(FIG8, "-q", "-o", tmp_path / b, "--backend", b, "--stop-time", 2, "--set", "output.plot=false")
         assert proc.returncode == 0, proc.stderr
+        assert summary_of(tmp_path / b)["fmus"]["plant"]["backend"] == b
         h, data = read_csv(tmp_path / b / "results.csv")
         out[b] = data[:, h.index("plant.x_p")]
     assert np.max(np.abs(out["python"] - out["native"])) <= 1e-9
+    proc = cli("EHA", "--list", "--backend", "native")
+    assert proc.returncode == 0 and "x_p" in proc.stdout
 
 
 def test_bad_backend_is_refused_by_argparse():
@@ -155,9 +152,8 @@ def test_interrupt_ends_with_130_and_a_valid_summary(tmp_path, sig):
     assert 0 < ex["steps_done"] < ex["steps"] and 0 < ex["time_reached"] < 1000
     (chk,) = s["checks"]
     assert chk["status"] == "incomplete" and chk["passed"] is False
-    if (tmp_path / "results.csv").exists():  # partial results (a master that polls the stop flag)
-        _, data = read_csv(tmp_path / "results.csv")
-        assert data[-1, 0] == pytest.approx(ex["time_reached"])
+    _, data = read_csv(tmp_path / "results.csv")  # the rows done
+    assert len(data) == ex["steps_done"] + 1 and data[-1, 0] == pytest.approx(ex["time_reached"])
 
 
 def _fig8(stop=None):
