@@ -142,3 +142,22 @@ def test_hold_150mm_while_the_leak_ramps_in_then_follow_a_sine(tmp_path):
     viol = np.maximum(np.maximum(lo + 0.15 - x, x - hi - 0.15), 0.0)
     assert viol[t >= 10.0].max() < 1e-3
     assert 8.0 < s["metrics"]["plant.Q_l_lpm"]["max"] < 10.5  # L/min: the full fault at this load
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["fig8_ftc_step", "fig10_ftc_leak"])
+def test_native_and_python_backends_give_the_same_outcome(tmp_path, name):
+    """--backend switches every built-in FMU; the article's outcome and x_p (to 1e-9 m) stay."""
+    x, status = {}, {}
+    for b in ("python", "native"):
+        args = [sys.executable, "-m", "cosim.run", str(SCENARIOS / f"{name}.toml"), "-q", "-o", str(tmp_path / b),
+                "--backend", b, "--set", "output.plot=false"]
+        proc = subprocess.run(args, capture_output=True, text=True, cwd=ROOT)
+        assert proc.returncode == 0, proc.stderr
+        s = json.loads((tmp_path / b / "summary.json").read_text())
+        status[b] = (s["status"], [c["status"] for c in s["checks"]])
+        header, data = read_csv(tmp_path / b / "results.csv")
+        x[b] = data[:, header.index("plant.x_p")]
+    assert status["python"] == status["native"] == ("ok", ["passed"])
+    assert len(x["python"]) == len(x["native"])
+    assert np.max(np.abs(x["python"] - x["native"])) <= 1e-9
