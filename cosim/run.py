@@ -438,7 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
     """
     parser = _Parser(
         prog="python -m cosim.run",
-        description="Run an FMI 2.0 co-simulation scenario (TOML) and write results.csv, summary.json "
+        description="Run an FMI 2.0 co-simulation scenario (TOML) and write results.csv, summary.json\n"
                     "and PNG plots; or list the variables of an FMU or a scenario (--list).",
         epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
