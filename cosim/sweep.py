@@ -1,7 +1,8 @@
 """Robustness sweeps: many runs of one scenario over grids and samples of its inputs.
 
     python -m cosim.sweep scenarios/fig11_ftc_sweep.toml [--output DIR] [--workers N]
-        [--scheduler ADDRESS | --dask-local] [--limit N] [--timeout S] [--list] [--quiet]
+        [--scheduler ADDRESS | --dask-local] [--limit N] [--timeout S] [--retries N]
+        [--rerun-failed] [--backend native|python] [--list] [--quiet]
 
 The sweep file format (base scenario, ``[set]``, ``[dimension.NAME]`` grids, ranges
 with levels, seeded ``lhs``/``random`` samples, and how they combine) is documented in
@@ -15,28 +16,50 @@ Results directory (default ``results/<sweep name>``)::
     runs/<run_id>/             the master's outputs of one run + sweep_run.json
     runs.csv, runs.parquet     one row per run (parameters, status, checks, metrics)
     summary.json               counts passed/failed/errored, maxima, the worst runs
-    fig11_responses.png        all runs overlaid, one panel per [[figure.panel]]
+    responses.png              all runs overlaid, one panel per [[figure.panel]]
+                               (named by the sweep file's figure_name)
     worst_vs_parameters.png    the worst-metric column against each dimension
     scatter_<column>.png       further columns against each dimension ([figure] scatter)
 
-Rerunning the same command skips finished runs (resume after an interruption; a run
-that raised is retried). A changed dimension value or base scenario makes new runs;
-directories of runs no longer in the sweep are left alone and are not in the table. Exit status: 0 when every run passed its checks, 1 when some
-run failed or errored, 2 on bad input.
+Every table and summary file is written to a temporary file and renamed into place.
+Rerunning the same command resumes: finished runs are kept, runs that were
+interrupted or never started run; ``--rerun-failed`` also runs again those that failed
+their checks or errored. A changed dimension value or base scenario makes new runs;
+directories of runs no longer in the sweep are left alone and are not in the table.
+Ctrl-C (or SIGTERM) stops the running runs, records them as interrupted and writes
+the table and summary of what is there. Exit status: 0 when every run passed its
+checks, 1 when some run failed or errored, 2 on bad input, 4 when a result file cannot
+be written (one line naming it), 130 when interrupted.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import sys
 import time
 from pathlib import Path
 
-from .sweep_exec import DEFAULT_RUNNER, Launchers, default_workers, is_done, make_task, run_tasks
-from .sweep_report import collect, plot_responses, plot_scatters, summarize, write_table
+from .sweep_exec import DEFAULT_RUNNER, Launchers, Tally, default_workers, is_done, make_task, read_marker, run_tasks
+from .sweep_report import (
+    OutputError,
+    atomic_write,
+    collect,
+    plot_responses,
+    plot_scatters,
+    summarize,
+    write_summary,
+    write_table,
+)
 from .sweep_spec import SweepError, SweepSpec, load_sweep
 
-__all__ = ["run_sweep", "main", "SweepError"]
+try:
+    from fmu_build.builtin import BACKENDS
+except ImportError:  # until the native backend is merged: the contract's names
+    BACKENDS = ("python", "native")
+
+__all__ = ["run_sweep", "backend_overrides", "main", "SweepError", "OutputError"]
 
 
 def _plan(spec: SweepSpec, runs) -> dict:
@@ -62,19 +85,52 @@ def _plan(spec: SweepSpec, runs) -> dict:
     }
 
 
-def _validate_base(spec: SweepSpec, run) -> None:
-    """Load the base scenario with the first run's overrides in this process.
-
-    Every run sets the same keys, so a bad target fails here, once, with the master's
-    one-line message, rather than in every run; it also builds the built-in FMUs once
-    before parallel runs would race to build them.
-    """
+def _validate_base(spec: SweepSpec, overrides: dict) -> None:
+    """Load the base scenario with one run's overrides in this process (every run sets
+    the same keys), so that a bad target fails once, with the master's one-line message;
+    it also builds the built-in FMUs once before parallel runs would race to build them.
+    (Local sweeps of the default runner have their launchers do this instead.)"""
     from .scenario import ScenarioError, load
 
     try:
-        load(spec.base, overrides=dict(run.overrides))
+        load(spec.base, overrides=dict(overrides))
     except ScenarioError as exc:
-        raise SweepError(f"{spec.path.name}: run {run.run_id}: {exc}") from None
+        raise SweepError(f"{spec.path.name}: {exc}") from None
+
+
+def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
+    """The overrides that make every built-in FMU of the base scenario use ``backend``.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The sweep.
+    backend : str or None
+        "python" or "native"; None: no overrides.
+
+    Returns
+    -------
+    dict
+        ``{"fmu.<name>.backend": backend}`` for each ``[fmu.<name>]`` whose ``source``
+        (after the sweep's ``[set]``) names a built-in FMU rather than a file.
+    """
+    if backend is None:
+        return {}
+    if backend not in BACKENDS:
+        raise SweepError(f"--backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+    from .scenario import read_toml
+
+    raw = read_toml(spec.base, error=SweepError)
+    out = {}
+    for name, table in (raw.get("fmu") or {}).items():
+        source = spec.constants.get(f"fmu.{name}.source", (table or {}).get("source"))
+        if not isinstance(source, str):
+            continue
+        builtin = not source.endswith(".fmu") and "/" not in source and "\\" not in source and not (
+            spec.base.parent / source).exists()
+        if builtin:
+            out[f"fmu.{name}.backend"] = backend
+    return out
 
 
 def run_sweep(
@@ -88,41 +144,106 @@ def run_sweep(
     timeout: float | None = None,
     progress: bool | None = None,
     figures: bool = True,
+    rerun_failed: bool = False,
+    retries: int = 0,
+    backend: str | None = None,
 ) -> dict:
-    """Run (or resume) the sweep ``sweep`` (a path or a ``SweepSpec``); return its summary.
+    """Run (or resume) a sweep and write its table, summary and figures.
 
-    ``output``: results directory (default ``results/<name>`` under the working
-    directory). ``runner``: ``"module:function"`` or ``"file.py:function"`` with the
-    signature of ``cosim.run.run_file`` (tests inject one). ``limit``: only the first
-    ``limit`` runs (in index order). The table, summary and figures are written even
-    when interrupted (Ctrl-C), covering the runs finished so far.
+    Parameters
+    ----------
+    sweep : str, Path or SweepSpec
+        The sweep file or its parsed form.
+    output : str or Path, optional
+        Results directory (default ``results/<name>`` under the working directory).
+    workers : int, optional
+        Local processes (default all cores); with ``dask_local`` the cluster's workers.
+    scheduler : str, optional
+        Address of a running dask.distributed scheduler.
+    dask_local : bool
+        Run on a dask LocalCluster.
+    runner : str
+        ``"module:function"`` or ``"file.py:function"`` with the signature of
+        ``cosim.run.run_file`` (tests inject one).
+    limit : int, optional
+        Only the first ``limit`` runs (in index order).
+    timeout : float, optional
+        Seconds [s] after which a run is killed and recorded as an error.
+    progress : bool, optional
+        Progress bar (default: when stderr is a terminal).
+    figures : bool
+        Draw the figures.
+    rerun_failed : bool
+        Run again the runs that failed their checks or errored in an earlier
+        invocation (by default every finished run is kept; interrupted runs always
+        run again).
+    retries : int
+        Further attempts of a run whose process dies without a result, after which it
+        is recorded as an error (and kept, so that a poison run cannot loop).
+    backend : str, optional
+        "python" or "native": the backend of every built-in FMU of the base scenario.
+
+    Returns
+    -------
+    dict
+        The summary (also in ``summary.json``) and ``output``, the results directory.
+        Its counts say what this invocation did: ``executed`` (runs started),
+        ``attempts`` (processes started, retries included), ``retried``,
+        ``stopped`` (runs stopped by Ctrl-C), ``not_started``, ``rerun`` (runs that
+        had a result before), ``skipped_finished``. The table, summary and figures are
+        written even when interrupted (Ctrl-C), after which KeyboardInterrupt is raised
+        again. Raises SweepError on bad input and OutputError when a result file
+        cannot be written.
     """
     spec = sweep if isinstance(sweep, SweepSpec) else load_sweep(sweep)
+    if retries < 0:
+        raise SweepError(f"--retries must be >= 0, got {retries}")
     local = not (scheduler or dask_local)
     n_launch = min(workers or default_workers(), limit or spec.n_runs()) if local else 0
-    # started first: their preloading overlaps sampling and validating the base here
+    # started first: their preloading overlaps sampling the sweep here
     launchers = Launchers(runner, n_launch) if local else None
+    tally = Tally()
+    todo: list[dict] = []
+    tasks: list[dict] = []
+    previous = 0
+    interrupted = False
+    wall = 0.0
     try:
         out = Path(output) if output is not None else Path("results") / spec.name
         runs = spec.runs()
         if limit is not None:
             runs = runs[:limit]
         runs_dir = out / "runs"
-        runs_dir.mkdir(parents=True, exist_ok=True)
-        (out / "sweep.json").write_text(json.dumps(_plan(spec, runs), indent=1), encoding="utf-8")
-
-        if runner == DEFAULT_RUNNER and runs:
-            _validate_base(spec, runs[0])
-        tasks = [make_task(r, spec.base, runs_dir / r.run_id, runner, timeout) for r in runs]
-        todo = [t for t in tasks if not is_done(t)]
-        t0 = time.perf_counter()
-        interrupted = False
         try:
-            for _ in run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local, progress=progress,
-                               launchers=launchers):
+            runs_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OutputError(f"cannot create {runs_dir} ({e.strerror or e})") from None
+        extra_ov = backend_overrides(spec, backend)
+        plan = json.dumps(_plan(spec, runs), indent=1)
+        atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
+        tasks = [make_task(r, spec.base, runs_dir / r.run_id, runner, timeout, retries) for r in runs]
+        for t in tasks:
+            t["overrides"] = {**t["overrides"], **extra_ov}
+        todo = [t for t in tasks if not is_done(t, rerun_failed)]
+        previous = sum(1 for t in todo if read_marker(t["out_dir"]) is not None)
+        if runner == DEFAULT_RUNNER and todo:
+            first = todo[0]
+            if launchers is not None and hasattr(os, "fork"):
+                error = launchers.prepare(first["base"], first["overrides"])
+                if error:
+                    raise SweepError(f"{spec.path.name}: run {first['run_id']}: {error}")
+            else:
+                _validate_base(spec, first["overrides"])
+        t0 = time.perf_counter()
+        gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local, progress=progress,
+                        launchers=launchers, tally=tally)
+        try:
+            for _ in gen:
                 pass
         except KeyboardInterrupt:
             interrupted = True
+        finally:
+            gen.close()
         wall = time.perf_counter() - t0
     finally:
         if launchers is not None:
@@ -131,17 +252,23 @@ def run_sweep(
     rows = collect(spec, runs, runs_dir)
     write_table(rows, out)
     extra = {
-        "executed": len(todo),
+        "executed": len(tally.started),
+        "attempts": tally.attempts,
+        "retried": len(tally.retried),
+        "stopped": len(tally.interrupted),
+        "not_started": len(todo) - len(tally.started),
+        "rerun": previous,
         "skipped_finished": len(tasks) - len(todo),
         "wall_time_s": round(wall, 3),
         "workers": "dask:" + scheduler if scheduler else (workers or default_workers()),
+        "backend": backend,
         "interrupted": interrupted,
     }
     summary = summarize(spec, rows, extra=extra)
     if figures:
         figs = [plot_responses(spec, rows, runs_dir, out)] + plot_scatters(spec, rows, out)
         summary["figures"] = [p.name for p in figs if p is not None]
-    (out / "summary.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    write_summary(out / "summary.json", summary)
     summary["output"] = str(out)
     if interrupted:
         raise KeyboardInterrupt
@@ -151,7 +278,7 @@ def run_sweep(
 def _print_summary(s: dict) -> None:
     print(
         f"{s['sweep']}: {s['runs']} runs, {s['passed']} passed, {s['failed']} failed, "
-        f"{s['errored']} errored, {s['missing']} missing "
+        f"{s['errored']} errored, {s['interrupted_runs']} interrupted, {s['missing']} missing "
         f"({s['executed']} executed, {s['skipped_finished']} already done, {s['wall_time_s']:.1f} s)"
     )
     for name, value in s["max"].items():
@@ -159,14 +286,32 @@ def _print_summary(s: dict) -> None:
     if s["worst"]:
         key = s["worst_by"]
         w = s["worst"][0]
-        params = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in w.items() if k not in ("run_id", "status", key))
+        params = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in w.items()
+                           if k not in ("run_id", "status", key))
         print(f"  worst {key}: {w[key]:.6g} in run {w['run_id']} ({w['status']}; {params})")
     for e in s["errors"][:5]:
         print(f"  {e['status']} {e['run_id']}: {e['error']}")
     print(f"  results in {s['output']}")
 
 
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt  # a terminated sweep ends as an interrupted one
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The command line ``python -m cosim.sweep``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 every run passed, 1 some run failed or errored, 2 bad input, 4 a result
+        file could not be written, 130 interrupted.
+    """
     ap = argparse.ArgumentParser(prog="python -m cosim.sweep", description=__doc__.split("\n\n")[0])
     ap.add_argument("sweep", help="sweep file (TOML)")
     ap.add_argument("--output", "-o", help="results directory (default results/<sweep name>)")
@@ -175,20 +320,33 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dask-local", action="store_true", help="run on a dask LocalCluster (--workers processes)")
     ap.add_argument("--limit", type=int, help="only the first N runs")
     ap.add_argument("--timeout", type=float, help="seconds after which a run is killed and recorded as an error")
+    ap.add_argument("--rerun-failed", action="store_true",
+                    help="run again the runs that failed or errored before (default: keep every finished run)")
+    ap.add_argument("--retries", type=int, default=0, metavar="N",
+                    help="run again a run whose process dies up to N times, then record it as an error "
+                         "(default %(default)s)")
+    ap.add_argument("--backend", choices=BACKENDS, help="backend of every built-in FMU (default: the scenario's)")
     ap.add_argument("--runner", default=DEFAULT_RUNNER, metavar="MODULE:FUNCTION",
                     help="function called per run with run_file's signature (default %(default)s)")
     ap.add_argument("--list", action="store_true", help="print the runs and exit")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     ap.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
-    args = ap.parse_args(argv)
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as e:
+        return int(e.code or 0)
     for name in ("workers", "limit"):
         v = getattr(args, name)
         if v is not None and v < 1:
             print(f"error: --{name} must be >= 1, got {v}", file=sys.stderr)
             return 2
+    if args.retries < 0:
+        print(f"error: --retries must be >= 0, got {args.retries}", file=sys.stderr)
+        return 2
     if args.scheduler and args.dask_local:
         print("error: give --scheduler or --dask-local, not both", file=sys.stderr)
         return 2
+    previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
         spec = load_sweep(args.sweep)
         if args.list:
@@ -209,13 +367,21 @@ def main(argv: list[str] | None = None) -> int:
             timeout=args.timeout,
             progress=False if args.quiet else None,
             figures=not args.no_figures,
+            rerun_failed=args.rerun_failed,
+            retries=args.retries,
+            backend=args.backend,
         )
     except SweepError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OutputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 4
     except KeyboardInterrupt:
         print("interrupted: finished runs are kept; rerun the same command to resume", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     _print_summary(summary)
     return 0 if summary["passed"] == summary["runs"] else 1
 

@@ -1,32 +1,39 @@
 """Execution of sweep runs: one process per run, local or on a dask.distributed cluster.
 
 Every run is one call of the master (``cosim.run.run_file``) in a process of its own:
-pythonfmu FMUs whose scripts share a module name collide within one process, and a run
-that crashes its process (an FMU aborting, say) must take down nothing but itself.
+a run that crashes its process (an FMU aborting, say) must take down nothing but
+itself, and every run starts from the same clean state.
 
 * Local (default): ``workers`` threads, each with a *launcher* process (``serve``) that
   has imported the master and its heavy dependencies once and forks one child per run,
   so that a run costs a fork rather than an interpreter start (a fresh interpreter per
-  run where there is no fork). The child writes its results into the run directory; the
-  thread waits for it (with an optional timeout) and reads them back. (multiprocessing's
-  forkserver would do the same but re-imports the caller's ``__main__`` in each child.)
+  run where there is no fork). Before its first run a launcher of the default runner
+  also *prepares* the base scenario (``prepare``): it validates it with the first
+  run's overrides (the one-line error of a bad target, once), extracts its FMUs and
+  imports their Python modules, so that every forked run inherits them instead of
+  unzipping and importing again. The child writes its results into the run directory;
+  the thread waits for it (with an optional timeout) and reads them back. Launchers
+  run in a session of their own: Ctrl-C reaches the sweep only, which stops the
+  running children (SIGTERM, then SIGKILL) and records their runs as "interrupted".
 * Dask: each run is one task; the task starts ``python -m cosim.sweep_exec TASK.json``
   as a subprocess (dask worker processes are daemonic and may not fork children of
   their own) in a scratch directory on the worker and returns the files of the run
   directory as bytes, so the cluster needs the project installed and the scenario files
-  at the same paths, but no shared result filesystem.
+  at the same paths, but no shared result filesystem. A worker lost mid-run is dask's
+  to handle: the scheduler hands its tasks to another worker.
 
 A finished run directory holds the master's outputs (``summary.json`` among them), what
-the run printed (``run.log``, when anything) and ``sweep_run.json``, written last and atomically: the run's id, index, dimension values,
-overrides, the SHA-256 of the base scenario text, its status ("ok", "check_failed",
-"fmu_error", or "error" when the master raised or the process died) and the error
-message. ``is_done`` uses it to resume: a run is skipped when its ``sweep_run.json``
-and ``summary.json`` exist, the overrides and the base scenario are unchanged and the
-status is not "error" (errors are retried on the next invocation).
+the run printed (``run.log``, when anything) and ``sweep_run.json``, written last and
+atomically: the run's id, index, dimension values, overrides, the SHA-256 of the base
+scenario text, its status and the error message. Statuses: those of the master's
+summary ("ok", "check_failed", "fmu_error", and "interrupted" when the master stopped
+early on a signal), "error" when the runner raised, the run timed out or its process
+died (after ``retries`` further attempts), and "interrupted" when the sweep stopped
+it. ``is_done`` uses the marker to resume: every run with a current marker is kept
+except interrupted ones; with ``rerun_failed`` only runs that passed are kept.
 """
 from __future__ import annotations
 
-import atexit
 import hashlib
 import importlib
 import importlib.util
@@ -47,18 +54,61 @@ from pathlib import Path
 
 from .sweep_spec import canonical_json
 
+__all__ = [
+    "DEFAULT_RUNNER", "MARKER", "SUMMARY", "ERROR_STATUS", "INTERRUPTED", "Tally", "Launchers",
+    "make_task", "read_marker", "is_done", "resolve_runner", "write_marker", "execute", "prepare",
+    "serve", "dask_task", "run_tasks", "default_workers", "main",
+]
+
 DEFAULT_RUNNER = "cosim.run:run_file"
 MARKER = "sweep_run.json"
 SUMMARY = "summary.json"
 ERROR_STATUS = "error"
+INTERRUPTED = "interrupted"
+#: seconds a stopped run may take to end after SIGTERM before it is killed
+GRACE_S = 5.0
 
 
 def file_digest(path) -> str:
+    """SHA-256 of a file's bytes.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    str
+        64 hex digits.
+    """
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float | None = None) -> dict:
-    """The JSON-able description of one run handed to a worker."""
+def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float | None = None,
+              retries: int = 0) -> dict:
+    """The JSON-able description of one run handed to a worker.
+
+    Parameters
+    ----------
+    run : cosim.sweep_spec.Run
+        The run (id, index, dimension values, overrides).
+    base : str or Path
+        The base scenario file.
+    out_dir : str or Path
+        The run's results directory.
+    runner : str
+        ``"module:function"`` called with ``run_file``'s signature.
+    timeout : float, optional
+        Seconds after which the run's process is killed (None: no limit).
+    retries : int
+        Further attempts when the run's process dies without a result.
+
+    Returns
+    -------
+    dict
+        The task.
+    """
     return {
         "run_id": run.run_id,
         "index": run.index,
@@ -69,39 +119,83 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         "out_dir": str(out_dir),
         "runner": runner,
         "timeout": timeout,
+        "retries": int(retries),
     }
 
 
 def read_marker(out_dir) -> dict | None:
+    """The ``sweep_run.json`` of a run directory.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The run directory.
+
+    Returns
+    -------
+    dict or None
+        The marker, None when absent or unreadable.
+    """
     try:
         return json.loads((Path(out_dir) / MARKER).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
 
 
-def is_done(task: dict) -> bool:
-    """True when the run directory holds a finished, current result for ``task``."""
+def is_done(task: dict, rerun_failed: bool = False) -> bool:
+    """Whether the run directory holds a finished, current result for ``task``.
+
+    Parameters
+    ----------
+    task : dict
+        The task (``make_task``).
+    rerun_failed : bool
+        Count only passed runs (status "ok") as done, so that failed and errored runs
+        run again.
+
+    Returns
+    -------
+    bool
+        False for a missing, stale (other overrides or base scenario) or interrupted
+        run, and for a run whose master summary is missing.
+    """
     marker = read_marker(task["out_dir"])
-    return (
-        marker is not None
-        and marker.get("status") != ERROR_STATUS
-        and (Path(task["out_dir"]) / SUMMARY).is_file()
-        and canonical_json(marker.get("overrides")) == canonical_json(task["overrides"])
-        and marker.get("base_sha256") == task["base_sha256"]
-    )
+    if (
+        marker is None
+        or canonical_json(marker.get("overrides")) != canonical_json(task["overrides"])
+        or marker.get("base_sha256") != task["base_sha256"]
+    ):
+        return False
+    status = marker.get("status")
+    if status == INTERRUPTED or (rerun_failed and status != "ok"):
+        return False
+    return status == ERROR_STATUS or (Path(task["out_dir"]) / SUMMARY).is_file()
 
 
 def resolve_runner(spec: str) -> Callable:
-    """``"package.module:function"`` or ``"path/to/file.py:function"`` -> the callable."""
+    """The runner callable of ``spec``.
+
+    Parameters
+    ----------
+    spec : str
+        ``"package.module:function"`` or ``"path/to/file.py:function"``.
+
+    Returns
+    -------
+    callable
+        The function.
+    """
     module_name, _, func = spec.rpartition(":")
     if not module_name or not func:
         raise ValueError(f"runner {spec!r}: expected 'module:function'")
     if module_name.endswith(".py"):
         name = "_sweep_runner_" + hashlib.sha1(module_name.encode()).hexdigest()[:8]
-        loader_spec = importlib.util.spec_from_file_location(name, module_name)
-        module = importlib.util.module_from_spec(loader_spec)
-        sys.modules[name] = module
-        loader_spec.loader.exec_module(module)
+        module = sys.modules.get(name)
+        if module is None:
+            loader_spec = importlib.util.spec_from_file_location(name, module_name)
+            module = importlib.util.module_from_spec(loader_spec)
+            sys.modules[name] = module
+            loader_spec.loader.exec_module(module)
     else:
         module = importlib.import_module(module_name)
     return getattr(module, func)
@@ -113,12 +207,32 @@ def _one_line(text: str, limit: int = 400) -> str:
 
 
 def _write_json_atomic(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, allow_nan=True), encoding="utf-8")
     os.replace(tmp, path)
 
 
-def write_marker(task: dict, status: str, error: str = "", wall_time: float | None = None) -> dict:
+def write_marker(task: dict, status: str, error: str = "", wall_time: float | None = None, **extra) -> dict:
+    """Write the run's ``sweep_run.json`` (atomically) and return it.
+
+    Parameters
+    ----------
+    task : dict
+        The task.
+    status : str
+        The run's status.
+    error : str
+        One-line error message ("" when none).
+    wall_time : float, optional
+        Wall time [s] of the run's process.
+    **extra
+        Further fields (``attempts``, ``process_cpu_time``).
+
+    Returns
+    -------
+    dict
+        The marker.
+    """
     marker = {
         "run_id": task["run_id"],
         "index": task["index"],
@@ -129,6 +243,7 @@ def write_marker(task: dict, status: str, error: str = "", wall_time: float | No
         "status": status,
         "error": error,
         "process_wall_time": wall_time,
+        **extra,
     }
     out = Path(task["out_dir"])
     out.mkdir(parents=True, exist_ok=True)
@@ -139,9 +254,17 @@ def write_marker(task: dict, status: str, error: str = "", wall_time: float | No
 def execute(task: dict) -> dict:
     """Run one task in this process (meant to be a fresh one); return and write its marker.
 
-    Never raises for a failing run: the error goes into the marker.
+    Parameters
+    ----------
+    task : dict
+        The task.
+
+    Returns
+    -------
+    dict
+        The marker. Never raises for a failing run: the error goes into the marker.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = Path(task["out_dir"])
     out.mkdir(parents=True, exist_ok=True)
     for stale in (MARKER, "error.txt"):  # of an earlier attempt
@@ -158,7 +281,8 @@ def execute(task: dict) -> dict:
         status = ERROR_STATUS
         error = _one_line(f"{type(exc).__name__}: {exc}")
         (out / "error.txt").write_text(traceback.format_exc(), encoding="utf-8")
-    return write_marker(task, status, _one_line(error), time.perf_counter() - t0)
+    return write_marker(task, status, _one_line(error), time.perf_counter() - t0,
+                        process_cpu_time=time.process_time() - c0)
 
 
 LOG = "run.log"
@@ -188,74 +312,199 @@ def _isolated(task: dict) -> dict:
             log.unlink()
 
 
-# --------------------------------------------------------------------------- local pool
+# --------------------------------------------------------------------------- preparing
 #: Modules a launcher of the default runner imports once so that its forked runs need
 #: not (the master's envelope check uses scipy.signal, about a second to import).
-PRELOAD = ("numpy", "scipy.signal", "fmpy")
+PRELOAD = ("numpy", "scipy.signal", "fmpy", "fmpy.fmi2", "pyarrow", "pyarrow.csv")
+
+
+def _import_fmu_modules(folder: str) -> None:
+    """Import the Python modules of an extracted pythonfmu FMU (its slave script and
+    what that imports), as the FMU's binary will at instantiation: from its
+    ``resources`` folder on ``sys.path``. Nothing happens for other FMUs."""
+    resources = Path(folder) / "resources"
+    try:
+        module = (resources / "slavemodule.txt").read_text(encoding="utf-8").strip()
+    except OSError:
+        return
+    if str(resources) not in sys.path:
+        sys.path.append(str(resources))
+    try:
+        importlib.import_module(module)
+    except Exception:  # noqa: BLE001 - the run's own instantiation reports it
+        pass
+
+
+def prepare(base: str, overrides: dict) -> None:
+    """Load the base scenario with ``overrides`` and make its FMUs ready to instantiate.
+
+    Validates the scenario (raising the master's ``ScenarioError``), extracts each FMU
+    into the master's per-process extraction cache and imports the Python modules of
+    pythonfmu FMUs. Called in a launcher before it forks runs, which then inherit the
+    extracted folders and the imported modules.
+
+    Parameters
+    ----------
+    base : str
+        The base scenario file.
+    overrides : dict
+        Overrides of one run (every run sets the same keys).
+
+    Returns
+    -------
+    None
+    """
+    from . import master
+    from .scenario import load
+
+    sc = load(base, overrides=dict(overrides))
+    unzip = getattr(master, "_unzip", None)  # the master's extraction cache, when it has one
+    if unzip is None:
+        return
+    for f in sc.fmus.values():
+        _import_fmu_modules(unzip(Path(f.path)))
+
+
+def _fast_write_csv(original: Callable) -> Callable:
+    """``cosim.output.write_csv`` through pyarrow's C++ writer (about ten times faster
+    than numpy.savetxt): the same header and columns, every float written in its
+    shortest round-trip form (``nan``, ``inf`` for non-finite), through a temporary
+    file renamed into place. Falls back to ``original`` without pyarrow."""
+    try:
+        import numpy as np
+        import pyarrow as pa
+        from pyarrow import csv as pa_csv
+    except ImportError:
+        return original
+
+    def write_csv(path, result) -> None:
+        path = Path(path)
+        cols = [np.asarray(result.time, float)] + [np.asarray(result.values[:, j], float)
+                                                   for j in range(len(result.names))]
+        table = pa.table({f"c{j}": c for j, c in enumerate(cols)})
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            with open(tmp, "wb") as fh:
+                fh.write((",".join(["time"] + list(result.names)) + "\n").encode("utf-8"))
+                pa_csv.write_csv(table, fh, pa_csv.WriteOptions(include_header=False))
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+    write_csv.__doc__ = original.__doc__
+    return write_csv
+
+
+def _lean_outputs() -> None:
+    """In a launcher of the default runner: per-run time series written by pyarrow.
+
+    The master's results.csv through numpy.savetxt costs about 0.1-0.2 s for a 20 s run
+    at 1 ms, most of a sweep run's overhead; the launcher's forked runs write the same
+    file through pyarrow instead.
+    """
+    from . import output
+
+    output.write_csv = _fast_write_csv(output.write_csv)
+
+
+# --------------------------------------------------------------------------- local pool
+def _send(fd: int, obj) -> None:
+    os.write(fd, (json.dumps(obj) + "\n").encode())
 
 
 def serve(runner: str) -> None:
     """The launcher: ``python -m cosim.sweep_exec --serve RUNNER``.
 
-    Reads one task (a JSON line) at a time from stdin, forks a child that runs it
-    (``execute`` with its output in run.log) and exits, and answers two JSON lines on
-    its stdout: ``{"pid": ...}`` when the child started, ``{"exit": code}`` when it
-    ended. The launcher itself never loads an FMU: every child starts from the same
-    clean, preloaded state, so a run costs a fork and not an interpreter start, and a
-    run that crashes takes down only its own child.
+    Reads one JSON line at a time from stdin: ``{"prepare": [base, overrides]}``
+    (answered ``{"prepared": null}`` or ``{"prepared": "one-line error"}``), or a task,
+    for which it forks a child that runs it (``execute`` with its output in run.log,
+    temporary files in a folder of its own that the launcher removes afterwards) and
+    answers ``{"pid": ...}`` when the child started and ``{"exit": code}`` when it
+    ended. The launcher itself never instantiates an FMU: every child starts from the
+    same clean, prepared state, so a run costs a fork and not an interpreter start,
+    and a run that crashes takes down only its own child.
+
+    Parameters
+    ----------
+    runner : str
+        The runner of the tasks; the default one gets its modules preloaded.
+
+    Returns
+    -------
+    None
+        Returns when stdin closes.
     """
     proto = os.dup(1)
     os.dup2(2, 1)  # stray prints must not corrupt the protocol
-    # Ctrl-C reaches the whole process group: the running child records the interruption
-    # as its error; the launcher just ends when the sweep closes its stdin.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the sweep decides (and we have our own session)
     module = runner.rpartition(":")[0]
-    preload = PRELOAD + (module,) if runner == DEFAULT_RUNNER else (() if module.endswith(".py") else (module,))
+    default = runner == DEFAULT_RUNNER
+    preload = PRELOAD + (module,) if default else (() if module.endswith(".py") else (module,))
     for name in preload:
         try:
             importlib.import_module(name)
         except Exception:  # noqa: BLE001 - preloading is an optimisation only
             pass
+    if default:
+        _lean_outputs()
+    scratch = Path(tempfile.gettempdir())
     stdin = sys.stdin.buffer
     while True:
         line = stdin.readline()
         if not line:
             return
-        task = json.loads(line)
+        msg = json.loads(line)
+        if "prepare" in msg:
+            error = None
+            try:
+                prepare(*msg["prepare"])
+            except Exception as exc:  # noqa: BLE001 - reported to the sweep as one line
+                error = _one_line(str(exc)) if type(exc).__name__ == "ScenarioError" else _one_line(
+                    f"{type(exc).__name__}: {exc}")
+            _send(proto, {"prepared": error})
+            continue
+        task = msg
+        child_tmp = Path(tempfile.mkdtemp(prefix="run-", dir=scratch))
         pid = os.fork()
         if pid == 0:  # the run's own process
             code = 1
             try:
                 os.close(proto)
                 signal.signal(signal.SIGINT, signal.default_int_handler)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                tempfile.tempdir = str(child_tmp)
+                os.environ["TMPDIR"] = str(child_tmp)
                 _isolated(task)
                 code = 0
             finally:
-                # os._exit skips the interpreter's finalization (pythonfmu FMUs can
-                # corrupt the heap there) but also the atexit handlers, among them the
-                # master's removal of its extracted FMU folders: run those first.
-                try:
-                    atexit._run_exitfuncs()
-                except BaseException:  # noqa: BLE001
-                    pass
+                # A forked child ends with os._exit: the interpreter's exit handlers
+                # belong to the launcher (they would delete its extracted FMUs), and
+                # what the child left in its temporary folder the launcher removes.
                 os._exit(code)
-        os.write(proto, (json.dumps({"pid": pid}) + "\n").encode())
+        _send(proto, {"pid": pid})
         _, status = os.waitpid(pid, 0)
-        os.write(proto, (json.dumps({"exit": os.waitstatus_to_exitcode(status)}) + "\n").encode())
+        shutil.rmtree(child_tmp, ignore_errors=True)
+        _send(proto, {"exit": os.waitstatus_to_exitcode(status)})
 
 
 class _Launcher:
     """The sweep side of one ``serve`` process (one per worker thread)."""
 
-    def __init__(self, runner: str):
+    def __init__(self, runner: str, scratch: Path):
+        self.tmp = Path(tempfile.mkdtemp(prefix="launcher-", dir=scratch))
+        env = dict(os.environ, TMPDIR=str(self.tmp))
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "cosim.sweep_exec", "--serve", runner],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             bufsize=0,
+            env=env,
+            start_new_session=True,  # Ctrl-C in the terminal reaches the sweep, not its runs
         )
         self._buf = b""
         self.used = False
+        self.prepared = False
+        self.pid: int | None = None  # the running child
 
     def _message(self, timeout: float | None) -> dict | None:
         fd = self.proc.stdout.fileno()
@@ -272,20 +521,36 @@ class _Launcher:
         line, _, self._buf = self._buf.partition(b"\n")
         return json.loads(line)
 
+    def prepare(self, base: str, overrides: dict) -> str | None:
+        """Prepare the base scenario in the launcher; the one-line error or None."""
+        self.used = True
+        self.proc.stdin.write((json.dumps({"prepare": [base, overrides]}) + "\n").encode())
+        error = self._message(None)["prepared"]
+        self.prepared = error is None
+        return error
+
     def run(self, task: dict) -> int | str:
         """Run ``task`` in a forked child; its exit code, or "timeout"."""
         self.used = True
         self.proc.stdin.write((json.dumps(task) + "\n").encode())
-        pid = self._message(None)["pid"]
-        reply = self._message(task.get("timeout"))
-        if reply is None:
+        self.pid = self._message(None)["pid"]
+        try:
+            reply = self._message(task.get("timeout"))
+            if reply is None:
+                self.signal(signal.SIGKILL)
+                self._message(None)
+                return "timeout"
+            return reply["exit"]
+        finally:
+            self.pid = None
+
+    def signal(self, sig: int) -> None:
+        pid = self.pid
+        if pid is not None:
             try:
-                os.kill(pid, signal.SIGKILL)
+                os.kill(pid, sig)
             except ProcessLookupError:
                 pass
-            self._message(None)
-            return "timeout"
-        return reply["exit"]
 
     def close(self) -> None:
         if not self.used:  # still preloading, perhaps: nothing to wait for
@@ -299,30 +564,76 @@ class _Launcher:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        self.proc.stdout.close()
+        shutil.rmtree(self.tmp, ignore_errors=True)
 
 
-def _subprocess_run(task: dict) -> int | str:
+def _subprocess_run(task: dict, stop: threading.Event) -> int | str:
     """Fallback without fork (Windows): a fresh interpreter per run."""
     with tempfile.TemporaryDirectory() as tmp:
         spec = Path(tmp) / "task.json"
         spec.write_text(json.dumps(task), encoding="utf-8")
-        try:
-            proc = subprocess.run([sys.executable, "-m", "cosim.sweep_exec", str(spec)], timeout=task.get("timeout"),
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        except subprocess.TimeoutExpired:
-            return "timeout"
+        proc = subprocess.Popen([sys.executable, "-m", "cosim.sweep_exec", str(spec)], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, env=dict(os.environ, TMPDIR=tmp))
+        deadline = None if task.get("timeout") is None else time.monotonic() + task["timeout"]
+        while proc.poll() is None:
+            if stop.is_set():
+                proc.terminate()
+            elif deadline is not None and time.monotonic() > deadline:
+                proc.kill()
+                proc.wait()
+                return "timeout"
+            time.sleep(0.05)
         return proc.returncode
 
 
-def _finish(task: dict, outcome, t0: float) -> dict:
-    """The marker of a run after its process ended with ``outcome`` (exit code or "timeout")."""
+class Tally:
+    """What one invocation did, counted from the worker threads.
+
+    Attributes: ``started`` (run ids whose process started), ``attempts`` (processes
+    started, retries included), ``interrupted`` (run ids the sweep stopped), ``retried``
+    (run ids run more than once after their process died).
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.started: set[str] = set()
+        self.attempts = 0
+        self.interrupted: set[str] = set()
+        self.retried: set[str] = set()
+
+    def start(self, run_id: str) -> None:
+        with self._lock:
+            self.attempts += 1
+            if run_id in self.started:
+                self.retried.add(run_id)
+            self.started.add(run_id)
+
+    def interrupt(self, run_id: str) -> None:
+        with self._lock:
+            self.interrupted.add(run_id)
+
+
+def _died(task: dict, outcome, t0: float, attempt: int) -> dict:
+    extra = f" (attempt {attempt} of {task.get('retries', 0) + 1})" if task.get("retries") else ""
+    return write_marker(task, ERROR_STATUS, f"worker process died with exit code {outcome}{extra}",
+                        time.perf_counter() - t0, attempts=attempt)
+
+
+def _finish(task: dict, outcome, t0: float) -> dict | None:
+    """The marker of a run after its process ended with ``outcome`` (exit code or
+    "timeout"); None when the process died without writing one."""
     if outcome == "timeout":
         return write_marker(task, ERROR_STATUS, f"timeout after {task['timeout']} s", time.perf_counter() - t0)
     marker = read_marker(task["out_dir"])
     if marker is None or marker.get("run_id") != task["run_id"]:
-        return write_marker(task, ERROR_STATUS, f"worker process died with exit code {outcome}",
-                            time.perf_counter() - t0)
+        return None
     return marker
+
+
+def _interrupted(task: dict, t0: float, tally: Tally) -> dict:
+    tally.interrupt(task["run_id"])
+    return write_marker(task, INTERRUPTED, "stopped by the sweep's interruption", time.perf_counter() - t0)
 
 
 # --------------------------------------------------------------------------- dask
@@ -331,27 +642,47 @@ def _pack_dir(path: Path) -> dict[str, bytes]:
 
 
 def dask_task(task: dict) -> dict[str, bytes]:
-    """Run ``task`` on a dask worker in a subprocess; return the run directory's files."""
+    """Run ``task`` on a dask worker in a subprocess; return the run directory's files.
+
+    Parameters
+    ----------
+    task : dict
+        The task; its ``out_dir`` is replaced by a scratch folder on the worker.
+
+    Returns
+    -------
+    dict
+        ``{relative path: bytes}`` of the run directory, ``sweep_run.json`` among them.
+    """
     scratch = Path(tempfile.mkdtemp(prefix=f"sweep-{task['run_id']}-"))
     try:
         remote = dict(task, out_dir=str(scratch / "run"))
         spec = scratch / "task.json"
         spec.write_text(json.dumps(remote), encoding="utf-8")
         t0 = time.perf_counter()
-        try:
-            proc = subprocess.run(
-                [sys.executable, "-m", "cosim.sweep_exec", str(spec)],
-                capture_output=True,
-                text=True,
-                timeout=task.get("timeout"),
-            )
-            died = None if read_marker(remote["out_dir"]) else (
-                f"worker process died with exit code {proc.returncode}: {_one_line(proc.stderr[-300:])}"
-            )
-        except subprocess.TimeoutExpired:
-            died = f"timeout after {task['timeout']} s"
-        if died:
-            write_marker(remote, ERROR_STATUS, died, time.perf_counter() - t0)
+        attempt = 0
+        while True:
+            attempt += 1
+            try:
+                # the run dies with this worker (SWEEP_DIE_WITH_PARENT) rather than run on as an orphan
+                proc = subprocess.run(
+                    [sys.executable, "-m", "cosim.sweep_exec", str(spec)],
+                    capture_output=True,
+                    text=True,
+                    timeout=task.get("timeout"),
+                    env=dict(os.environ, TMPDIR=str(scratch), SWEEP_DIE_WITH_PARENT="1"),
+                )
+            except subprocess.TimeoutExpired:
+                write_marker(remote, ERROR_STATUS, f"timeout after {task['timeout']} s", time.perf_counter() - t0)
+                break
+            if read_marker(remote["out_dir"]) is not None:
+                break
+            if attempt > task.get("retries", 0):
+                extra = f" (attempt {attempt} of {task.get('retries', 0) + 1})" if task.get("retries") else ""
+                write_marker(remote, ERROR_STATUS, f"worker process died with exit code {proc.returncode}{extra}: "
+                             f"{_one_line(proc.stderr[-300:])}".rstrip(": "), time.perf_counter() - t0,
+                             attempts=attempt)
+                break
         return _pack_dir(Path(remote["out_dir"]))
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
@@ -381,26 +712,47 @@ def run_tasks(
     dask_local: bool = False,
     progress: bool | None = None,
     launchers: Launchers | None = None,
+    tally: Tally | None = None,
 ) -> Iterator[dict]:
     """Execute ``tasks`` and yield their markers as they finish (completion order).
 
-    ``workers``: local processes (default all cores) or, with ``dask_local``, the
-    LocalCluster's worker processes. ``scheduler``: address of a running dask scheduler.
-    ``progress``: tqdm bar (default: when stderr is a terminal). ``launchers``: started
-    ``Launchers`` to use for a local run (the caller closes them).
+    Parameters
+    ----------
+    tasks : list of dict
+        The tasks (``make_task``).
+    workers : int, optional
+        Local processes (default all cores) or, with ``dask_local``, the LocalCluster's
+        worker processes.
+    scheduler : str, optional
+        Address of a running dask scheduler.
+    dask_local : bool
+        Run on a dask LocalCluster.
+    progress : bool, optional
+        tqdm bar (default: when stderr is a terminal).
+    launchers : Launchers, optional
+        Started launchers for a local run (the caller closes them).
+    tally : Tally, optional
+        Counts of what happened, filled in as runs start and stop.
+
+    Returns
+    -------
+    iterator of dict
+        The markers. On KeyboardInterrupt the running runs are stopped and recorded
+        as "interrupted" before it propagates.
     """
     if progress is None:
         progress = sys.stderr.isatty()
-    bar = None
+    tally = tally if tally is not None else Tally()
+    bar = source = None
     if progress and tasks:
         from tqdm import tqdm
 
         bar = tqdm(total=len(tasks), unit="run", dynamic_ncols=True)
     try:
         if scheduler or dask_local:
-            source = _run_dask(tasks, workers, scheduler)
+            source = _run_dask(tasks, workers, scheduler, tally)
         else:
-            source = _run_local(tasks, workers, launchers)
+            source = _run_local(tasks, workers, launchers, tally)
         not_ok = {"check_failed": 0, "fmu_error": 0, ERROR_STATUS: 0}
         for marker in source:
             if bar is not None:
@@ -410,11 +762,20 @@ def run_tasks(
                 bar.update(1)
             yield marker
     finally:
+        if source is not None:
+            source.close()  # stops and records the running runs when we were interrupted
         if bar is not None:
             bar.close()
 
 
 def default_workers() -> int:
+    """The number of cores this process may use.
+
+    Returns
+    -------
+    int
+        At least 1.
+    """
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover
@@ -426,7 +787,9 @@ class Launchers:
 
     ``Launchers(runner, n)`` starts ``n`` launchers at once so that their preloading
     (about a second) overlaps whatever the caller does before the first run (reading
-    the sweep, validating the base scenario); ``close()`` ends them.
+    the sweep); ``prepare(base, overrides)`` has each prepare the base scenario (and
+    raises nothing: it returns the first error); ``close()`` ends them and removes
+    their temporary folders.
     """
 
     def __init__(self, runner: str, n: int = 0):
@@ -434,22 +797,46 @@ class Launchers:
         self._lock = threading.Lock()
         self._all: list[_Launcher] = []
         self._free: list[_Launcher] = []
+        self._prepare: tuple | None = None
+        self.scratch = Path(tempfile.mkdtemp(prefix="sweep-"))
         if hasattr(os, "fork"):
             for _ in range(n):
-                self._add(_Launcher(runner))
+                self._add(_Launcher(runner, self.scratch))
 
     def _add(self, launcher: _Launcher) -> None:
         with self._lock:
             self._all.append(launcher)
             self._free.append(launcher)
 
+    def prepare(self, base: str, overrides: dict) -> str | None:
+        """Prepare every launcher (in parallel) for runs of ``base``; the first error or None."""
+        self._prepare = (str(base), dict(overrides))
+        with self._lock:
+            launchers = list(self._free)
+        errors: list = [None] * len(launchers)
+
+        def one(i, launcher):
+            try:
+                errors[i] = launcher.prepare(*self._prepare)
+            except (EOFError, OSError, ValueError) as exc:
+                errors[i] = _one_line(f"launcher failed: {exc}")
+
+        threads = [threading.Thread(target=one, args=(i, x)) for i, x in enumerate(launchers)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        return next((e for e in errors if e), None)
+
     def take(self) -> _Launcher:
         with self._lock:
-            if self._free:
-                return self._free.pop()
-        launcher = _Launcher(self.runner)
-        with self._lock:
-            self._all.append(launcher)
+            launcher = self._free.pop() if self._free else None
+        if launcher is None:
+            launcher = _Launcher(self.runner, self.scratch)
+            with self._lock:
+                self._all.append(launcher)
+        if self._prepare is not None and not launcher.prepared:
+            launcher.prepare(*self._prepare)  # a replacement launcher; runs report any error
         return launcher
 
     def give_back(self, launcher: _Launcher) -> None:
@@ -461,33 +848,59 @@ class Launchers:
         with self._lock:
             self._all.remove(launcher)
 
+    def signal(self, sig: int) -> None:
+        """Send ``sig`` to every running run's process."""
+        with self._lock:
+            launchers = list(self._all)
+        for launcher in launchers:
+            launcher.signal(sig)
+
     def close(self) -> None:
         with self._lock:
             launchers, self._all, self._free = self._all, [], []
         for launcher in launchers:
             launcher.close()
+        shutil.rmtree(self.scratch, ignore_errors=True)
 
 
-def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | None = None) -> Iterator[dict]:
+def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | None, tally: Tally) -> Iterator[dict]:
     workers = min(workers or default_workers(), max(1, len(tasks)))
     if not tasks:
         return
     own = launchers is None
     if own:
         launchers = Launchers(tasks[0]["runner"])
+    stop = threading.Event()
 
-    def one(task: dict) -> dict:
+    def one(task: dict) -> dict | None:
+        if stop.is_set():
+            return None  # never started
         t0 = time.perf_counter()
-        if not hasattr(os, "fork"):  # pragma: no cover - Windows
-            return _finish(task, _subprocess_run(task), t0)
-        launcher = launchers.take()
-        try:
-            outcome = launcher.run(task)
-        except (EOFError, OSError, ValueError) as exc:  # the launcher itself died
-            launchers.drop(launcher)
-            return write_marker(task, ERROR_STATUS, _one_line(f"launcher failed: {exc}"), time.perf_counter() - t0)
-        launchers.give_back(launcher)
-        return _finish(task, outcome, t0)
+        attempt = 0
+        while True:
+            attempt += 1
+            tally.start(task["run_id"])
+            if not hasattr(os, "fork"):  # pragma: no cover - Windows
+                outcome = _subprocess_run(task, stop)
+            else:
+                launcher = launchers.take()
+                try:
+                    outcome = launcher.run(task)
+                except (EOFError, OSError, ValueError) as exc:  # the launcher itself died
+                    launchers.drop(launcher)
+                    outcome = _one_line(f"launcher failed: {exc}")
+                else:
+                    launchers.give_back(launcher)
+            if stop.is_set():
+                marker = read_marker(task["out_dir"])
+                finished = marker is not None and marker.get("run_id") == task["run_id"] and marker.get(
+                    "status") in ("ok", "check_failed")
+                return marker if finished else _interrupted(task, t0, tally)
+            marker = _finish(task, outcome, t0)
+            if marker is not None:
+                return marker
+            if attempt > task.get("retries", 0):  # died: retried enough, record it
+                return _died(task, outcome, t0, attempt)
 
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="sweep")
     try:
@@ -495,15 +908,27 @@ def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | No
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
-                yield fut.result()
+                marker = fut.result()
+                if marker is not None:
+                    yield marker
+    except BaseException:
+        # Ctrl-C (or an error here): start no new run, stop the running ones
+        # (SIGTERM, then SIGKILL after GRACE_S) and record them as interrupted
+        stop.set()
+        pool.shutdown(wait=False, cancel_futures=True)
+        launchers.signal(signal.SIGTERM)
+        deadline = time.monotonic() + GRACE_S
+        while any(x.pid is not None for x in list(launchers._all)) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        launchers.signal(signal.SIGKILL)
+        raise
     finally:
-        # on an interruption start no new run; the running ones finish or die with SIGINT
         pool.shutdown(wait=True, cancel_futures=True)
         if own:
             launchers.close()
 
 
-def _run_dask(tasks: list[dict], workers: int | None, scheduler: str | None) -> Iterator[dict]:
+def _run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -519,28 +944,67 @@ def _run_dask(tasks: list[dict], workers: int | None, scheduler: str | None) -> 
             n_workers=workers or default_workers(), threads_per_worker=1, processes=True, dashboard_address=None
         )
         client = Client(cluster)
+    futures = {}
     try:
-        futures = {}
         for t in tasks:
             fut = client.submit(dask_task, t, key=f"sweep-{t['run_id']}-{t['base_sha256'][:8]}", pure=False)
             futures[fut] = t
         for fut in as_completed(list(futures)):
-            task = futures[fut]
+            task = futures.pop(fut)
+            tally.start(task["run_id"])
             try:
                 marker = _unpack(task, fut.result())
-            except Exception as exc:  # noqa: BLE001 - a lost worker fails one run only
+            except Exception as exc:  # noqa: BLE001 - a task that killed its workers fails one run only
                 marker = write_marker(task, ERROR_STATUS, _one_line(f"dask: {type(exc).__name__}: {exc}"))
             fut.release()
             yield marker
+    except BaseException:
+        # the tasks being processed now were started: record them as interrupted
+        try:
+            running = {k for keys in client.processing().values() for k in keys}
+        except Exception:  # noqa: BLE001
+            running = set()
+        for fut, task in futures.items():
+            if fut.key in running:
+                tally.start(task["run_id"])
+                _interrupted(task, time.perf_counter(), tally)
+        client.cancel(list(futures))
+        raise
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
 
 
+def _die_with_parent() -> None:
+    """Linux: end this process with SIGKILL when its parent (a dask worker) dies."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ppid = os.getppid()
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        if os.getppid() != ppid:  # the parent died before the call
+            os._exit(1)
+    except (OSError, AttributeError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m cosim.sweep_exec TASK.json``: run one task in this process
-    (``--serve RUNNER``: the launcher, see ``serve``)."""
+    """``python -m cosim.sweep_exec TASK.json``: run one task in this process.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        ``[TASK.json]``, or ``["--serve", RUNNER]`` for the launcher (``serve``).
+
+    Returns
+    -------
+    int
+        0 when the run produced a result (whatever its status), 1 when it raised,
+        2 on bad usage.
+    """
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) == 2 and argv[0] == "--serve":
         serve(argv[1])
@@ -548,16 +1012,12 @@ def main(argv: list[str] | None = None) -> int:
     if len(argv) != 1:
         print("usage: python -m cosim.sweep_exec TASK.json", file=sys.stderr)
         return 2
+    if os.environ.get("SWEEP_DIE_WITH_PARENT"):
+        _die_with_parent()
     task = json.loads(Path(argv[0]).read_text(encoding="utf-8"))
     marker = _isolated(task)
     return 0 if marker["status"] != ERROR_STATUS else 1
 
 
 if __name__ == "__main__":
-    _code = main()
-    # as in the launcher's children: skip the interpreter's finalization, where
-    # pythonfmu FMUs can corrupt the heap, after the atexit handlers
-    sys.stdout.flush()
-    sys.stderr.flush()
-    atexit._run_exitfuncs()
-    os._exit(_code)
+    sys.exit(main())

@@ -27,28 +27,83 @@ Figures, ``[figure]`` in the sweep file::
                                 # of that name (its reference must be recorded), or
                                 # ["lower_col", "upper_col"]: recorded bounds; dashed
 
-``fig11_responses.png`` holds the panels, ``worst_vs_parameters.png`` a scatter of the
+The panels go to the sweep file's ``figure_name`` (default ``responses.png``; the
+article's sweeps name it ``fig11_responses.png``), ``worst_vs_parameters.png`` a scatter of the
 ``worst`` column against each dimension (colour by outcome), and ``scatter = [columns]``
 in ``[figure]`` adds one ``scatter_<column>.png`` per further column.
 """
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+import os
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from .sweep_exec import SUMMARY, read_marker
+from .sweep_exec import ERROR_STATUS, INTERRUPTED, SUMMARY, read_marker
 
-RESPONSES_PNG = "fig11_responses.png"
+__all__ = [
+    "OutputError", "RESPONSES_PNG", "SCATTER_PNG", "lookup", "run_row", "collect", "write_table",
+    "write_summary", "summarize", "worst_key", "figure_name", "load_series", "plot_responses",
+    "plot_scatters", "plot_scatter",
+]
+
+RESPONSES_PNG = "responses.png"  # default of the sweep file's figure_name
 SCATTER_PNG = "worst_vs_parameters.png"
 _MAX_POINTS = 2000  # per curve in the figures
 
 
 class PathError(KeyError):
     pass
+
+
+try:  # the master's atomic writer and JSON sanitizer, where it has them
+    from .output import OutputError, atomic_write, json_safe
+except ImportError:  # pragma: no cover - the same contract, until cosim.output offers it
+    class OutputError(OSError):
+        """A result file could not be written; str(err) is one line naming the path."""
+
+    def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
+        """Write ``path`` through a temporary file in its folder renamed into place;
+        raises OutputError naming ``path``."""
+        path = Path(path)
+        tmp = None
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            kw = {"newline": "", "encoding": "utf-8"} if "b" not in mode else {}
+            with os.fdopen(fd, mode, **kw) as fh:
+                write(fh)
+            os.replace(tmp, path)
+            tmp = None
+        except OSError as e:
+            raise OutputError(f"cannot write {path} ({e.strerror or e})") from None
+        finally:
+            if tmp is not None:
+                try:
+                    os.unlink(tmp)
+                except OSError:
+                    pass
+
+    def json_safe(obj):
+        """``obj`` with non-finite floats as None, tuples as lists, numpy scalars as numbers."""
+        if isinstance(obj, dict):
+            return {str(k): json_safe(v) for k, v in obj.items()}
+        if isinstance(obj, (list, tuple)):
+            return [json_safe(v) for v in obj]
+        if isinstance(obj, (bool, np.bool_)):
+            return bool(obj)
+        if isinstance(obj, (int, np.integer)):
+            return int(obj)
+        if isinstance(obj, (float, np.floating)):
+            return float(obj) if math.isfinite(obj) else None
+        if obj is None or isinstance(obj, str):
+            return obj
+        return str(obj)
 
 
 def lookup(summary, path: str):
@@ -151,17 +206,32 @@ def _csv_cell(v):
 
 
 def write_table(rows: list[dict], out_dir) -> list[Path]:
-    """Write runs.csv (and runs.parquet when pyarrow imports); return the paths written."""
+    """Write runs.csv (and runs.parquet when pyarrow imports), each through a temporary
+    file renamed into place.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The table rows (``collect``).
+    out_dir : str or Path
+        The sweep's results directory.
+
+    Returns
+    -------
+    list of Path
+        The files written. Raises OutputError (one line naming the file) when one
+        cannot be written; no half-written table is left.
+    """
     out_dir = Path(out_dir)
     cols = _columns(rows)
-    written = []
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    w.writerow(cols)
+    for row in rows:
+        w.writerow([_csv_cell(row.get(c)) for c in cols])
     path = out_dir / "runs.csv"
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for row in rows:
-            w.writerow([_csv_cell(row.get(c)) for c in cols])
-    written.append(path)
+    atomic_write(path, lambda fh: fh.write(buf.getvalue()))
+    written = [path]
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -172,12 +242,50 @@ def write_table(rows: list[dict], out_dir) -> list[Path]:
         vals = [row.get(c) for row in rows]
         kinds = {type(v) for v in vals if v is not None}
         if kinds and kinds <= {int, float}:
-            arrays[c] = pa.array([float("nan") if v is None else float(v) for v in vals], pa.float64()) if float in kinds else pa.array(vals, pa.int64())
+            arrays[c] = (pa.array([float("nan") if v is None else float(v) for v in vals], pa.float64())
+                         if float in kinds else pa.array(vals, pa.int64()))
         else:
             arrays[c] = pa.array([None if v is None else str(v) for v in vals], pa.string())
-    pq.write_table(pa.table(arrays), out_dir / "runs.parquet")
-    written.append(out_dir / "runs.parquet")
+    table = pa.table(arrays)
+    path = out_dir / "runs.parquet"
+    atomic_write(path, lambda fh: pq.write_table(table, fh), mode="wb")
+    written.append(path)
     return written
+
+
+def write_summary(path, summary: dict) -> None:
+    """Write the sweep's summary.json atomically; non-finite numbers become null.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    summary : dict
+        The summary (``summarize``).
+
+    Returns
+    -------
+    None
+        Raises OutputError (one line naming the file) when it cannot be written.
+    """
+    text = json.dumps(json_safe(summary), indent=1, allow_nan=False) + "\n"
+    atomic_write(Path(path), lambda fh: fh.write(text))
+
+
+def figure_name(spec) -> str:
+    """The file name of the sweep's response figure.
+
+    Parameters
+    ----------
+    spec : cosim.sweep_spec.SweepSpec
+        The sweep.
+
+    Returns
+    -------
+    str
+        ``spec.figure_name`` (``figure_name`` in the sweep file), default ``responses.png``.
+    """
+    return getattr(spec, "figure_name", None) or RESPONSES_PNG
 
 
 def worst_key(spec) -> str | None:
@@ -212,7 +320,8 @@ def summarize(spec, rows: list[dict], n_worst: int = 5, extra: dict | None = Non
         "runs": len(rows),
         "passed": sum(1 for r in rows if r.get("passed") == 1),
         "failed": sum(1 for r in rows if r["status"] in ("check_failed",) or (r["status"] == "ok" and r.get("passed") == 0)),
-        "errored": sum(1 for r in rows if r["status"] in ("error", "fmu_error")),
+        "errored": sum(1 for r in rows if r["status"] in (ERROR_STATUS, "fmu_error")),
+        "interrupted_runs": counts.get(INTERRUPTED, 0),
         "missing": counts.get("missing", 0),
         "by_status": dict(sorted(counts.items())),
         "max": maxima,
@@ -222,7 +331,7 @@ def summarize(spec, rows: list[dict], n_worst: int = 5, extra: dict | None = Non
         "errors": [
             {"run_id": r["run_id"], "status": r["status"], "error": r["error"]}
             for r in rows
-            if r["status"] in ("error", "fmu_error")
+            if r["status"] in (ERROR_STATUS, "fmu_error")
         ][:20],
     }
     if extra:
@@ -342,7 +451,7 @@ def plot_responses(spec, rows: list[dict], runs_dir, out_dir) -> Path | None:
     # failed runs last, so that they show on top
     order = sorted(rows, key=lambda r: (r.get("passed") == 0 or r["status"] != "ok", r["index"]))
     for row in order:
-        if row["status"] in ("missing", "error"):
+        if row["status"] in ("missing", ERROR_STATUS, INTERRUPTED):
             continue
         series = load_series(Path(runs_dir) / row["run_id"])
         if series is None:
@@ -383,8 +492,8 @@ def plot_responses(spec, rows: list[dict], runs_dir, out_dir) -> Path | None:
     title = spec.figure.get("title", spec.name)
     fig.suptitle(f"{title}: {n_plotted} runs, {n_failed} failed (red); dashed: envelopes", fontsize=11)
     fig.tight_layout()
-    path = Path(out_dir) / RESPONSES_PNG
-    fig.savefig(path, dpi=120)
+    path = Path(out_dir) / figure_name(spec)
+    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=120), mode="wb")
     plt.close(fig)
     return path
 
@@ -433,6 +542,6 @@ def plot_scatter(spec, rows: list[dict], key: str, path: Path) -> Path | None:
     axes[0].legend(fontsize=7)
     fig.suptitle(f"{spec.figure.get('title', spec.name)}: {key} per run", fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=110), mode="wb")
     plt.close(fig)
     return path

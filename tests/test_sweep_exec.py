@@ -34,7 +34,12 @@ def fake_run(path, output=None, quiet=True, overrides=None):
     if mode == "raise":
         raise ValueError("fmu.plant.parameters.gain: bad value in the fake runner")
     if mode == "crash":
+        with open(Path(output) / "attempts.txt", "a") as fh:
+            fh.write("x")
         os._exit(3)  # the process dies without a word, as an aborting FMU would
+    if mode == "crash_once" and not (Path(output) / "crashed_once").exists():
+        (Path(output) / "crashed_once").write_text("")
+        os._exit(3)
     if mode == "sleep":
         time.sleep(0.8)
     # the master's process: record our pid so the test can check one process per run
@@ -54,6 +59,8 @@ def fake_run(path, output=None, quiet=True, overrides=None):
         "metrics": {"plant.x": {"final": float(x[-1]), "max_abs": float(np.max(np.abs(x)))},
                     "wall_time_s": 0.01, "pid": os.getpid()},
     }
+    if mode == "inf":  # a metric that overflowed
+        summary["metrics"]["plant.x"]["max_abs"] = float("inf")
     (out / "summary.json").write_text(json.dumps(summary))
     return summary
 
@@ -111,8 +118,8 @@ def test_local_pool_table_summary_figures(tmp_path):
     assert s["max"]["max_violation_mm"] == pytest.approx(float(worst["max_violation_mm"]))
     # one process per run: six distinct master pids
     assert len({r["metric.pid"] for r in rows}) == 6
-    assert sorted(s["figures"]) == ["fig11_responses.png", "worst_vs_parameters.png"]
-    assert (out / "fig11_responses.png").stat().st_size > 10_000
+    assert sorted(s["figures"]) == ["responses.png", "worst_vs_parameters.png"]
+    assert (out / "responses.png").stat().st_size > 10_000
     import pyarrow.parquet as pq
 
     table = pq.read_table(out / "runs.parquet")
@@ -169,39 +176,129 @@ def test_resume_skips_finished_runs_and_reruns_changed_ones(tmp_path):
     assert run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)["executed"] == 6
 
 
-def test_errored_runs_are_retried(tmp_path):
+def test_failed_and_errored_runs_are_kept_unless_rerun_failed(tmp_path):
     extra = """
     [dimension.mode]
     target = "fake.mode"
     values = ["ok", "raise"]
     """
+    path = write_sweep(tmp_path, extra, gains=(1.0, 1.5))
+    out = tmp_path / "res"
+    kw = dict(output=out, workers=1, runner=RUNNER, progress=False, figures=False)
+    first = run_sweep(path, **kw)
+    assert (first["executed"], first["passed"], first["failed"], first["errored"]) == (8, 2, 2, 4)
+    # a resume keeps every finished run, errors included: nothing to do, nothing lost
+    again = run_sweep(path, **kw)
+    assert (again["executed"], again["skipped_finished"], again["errored"], again["rerun"]) == (0, 8, 4, 0)
+    # --rerun-failed runs the check failures and the errors again, not the passed runs
+    pids = {r["run_id"]: r["metric.pid"] for r in read_csv(out / "runs.csv")}
+    rerun = run_sweep(path, rerun_failed=True, **kw)
+    assert (rerun["executed"], rerun["rerun"], rerun["skipped_finished"]) == (6, 6, 2)
+    rows = read_csv(out / "runs.csv")
+    assert [r["run_id"] for r in rows if r["metric.pid"] and r["metric.pid"] == pids[r["run_id"]]] == [
+        r["run_id"] for r in rows if r["status"] == "ok"]
+
+
+def test_a_crashing_run_is_retried_then_recorded_and_never_loops(tmp_path):
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["ok", "crash", "crash_once"]
+    """
     path = write_sweep(tmp_path, extra, gains=(1.0,))
     out = tmp_path / "res"
-    assert run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False)["executed"] == 4
-    assert run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False)["executed"] == 2
+    kw = dict(output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    s = run_sweep(path, retries=2, **kw)
+    rows = read_csv(out / "runs.csv")
+    assert [r["status"] for r in rows] == ["ok", "error", "ok"] * 2
+    assert rows[1]["error"] == "worker process died with exit code 3 (attempt 3 of 3)"
+    assert (out / "runs" / rows[1]["run_id"] / "attempts.txt").read_text() == "xxx"
+    # 2 ok runs once, 2 poison runs 3 times, 2 crash-once runs twice
+    assert (s["executed"], s["attempts"], s["retried"], s["errored"], s["passed"]) == (6, 2 + 6 + 4, 4, 2, 4)
+    # the poison run is recorded: a resume does not start it again
+    again = run_sweep(path, retries=2, **kw)
+    assert (again["executed"], again["attempts"], again["errored"]) == (0, 0, 2)
+    assert (out / "runs" / rows[1]["run_id"] / "attempts.txt").read_text() == "xxx"
+    # without retries the crash is recorded at once
+    s0 = run_sweep(path, output=tmp_path / "res0", workers=2, runner=RUNNER, progress=False, figures=False)
+    assert (s0["attempts"], s0["errored"]) == (6, 4)
 
 
-def test_ctrl_c_keeps_finished_runs_and_the_rerun_resumes(tmp_path):
+def test_summary_is_strict_json_with_non_finite_values(tmp_path):
+    out = tmp_path / "res"
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["ok", "inf"]
+    """
+    run_sweep(write_sweep(tmp_path, extra, gains=(1.0,)), output=out, workers=2, runner=RUNNER,
+              progress=False, figures=False)
+
+    def strict(name):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    s = json.loads((out / "summary.json").read_text(), parse_constant=strict)
+    assert s["runs"] == 4 and s["max"]["max_x"] is None
+    assert not list(out.glob(".*tmp"))
+
+
+def test_unwritable_table_is_exit_4_naming_the_file(tmp_path, capsys):
+    out = tmp_path / "res"
+    (out / "runs.csv").mkdir(parents=True)  # where the table goes: a directory
+    code = main([str(write_sweep(tmp_path)), "-o", str(out), "--runner", RUNNER, "-q", "-j", "2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 4
+    assert len(err) == 1 and err[0].startswith(f"error: cannot write {out / 'runs.csv'} (")
+    assert not list(out.glob(".runs.csv*"))  # no temporary file left behind
+    assert main([str(write_sweep(tmp_path)), "-o", "/proc/sweep-test", "--runner", RUNNER, "-q"]) == 4
+    assert capsys.readouterr().err.startswith("error: cannot create /proc/sweep-test/runs (")
+
+
+def test_ctrl_c_stops_the_runs_and_the_rerun_resumes(tmp_path):
     extra = """
     [set]
     "fake.mode" = "sleep"
     """
     path = write_sweep(tmp_path, extra)
     out = tmp_path / "res"
-    cmd = [sys.executable, "-m", "cosim.sweep", str(path), "-o", str(out), "-j", "1", "--runner", RUNNER, "-q"]
+    cmd = [sys.executable, "-m", "cosim.sweep", str(path), "-o", str(out), "-j", "2", "--runner", RUNNER, "-q"]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(list((out / "runs").glob("*/summary.json"))) < 2:
         time.sleep(0.05)
+    time.sleep(0.3)  # the next two runs are mid-sleep
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground process group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert err.strip().splitlines()[-1] == "interrupted: finished runs are kept; rerun the same command to resume"
     rows = read_csv(out / "runs.csv")
     done = [r for r in rows if r["status"] in ("ok", "check_failed")]
-    assert 2 <= len(done) < 6 and all(r["status"] in ("ok", "check_failed", "error", "missing") for r in rows)
+    cut = [r for r in rows if r["status"] == "interrupted"]
+    # the runs under way were stopped and are recorded as such, never as an error
+    assert len(done) >= 2 and len(cut) >= 1, [r["status"] for r in rows]
+    assert all(r["status"] in ("ok", "check_failed", "interrupted", "missing") for r in rows)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] is True and s["stopped"] == s["interrupted_runs"] == len(cut) and s["errored"] == 0
+    assert s["executed"] == len(done) + len(cut) and s["not_started"] == 6 - s["executed"]
+    assert not [p for p in psutil_children(proc.pid)]
     again = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
     assert again["executed"] == 6 - len(done) and again["runs"] == 6 and again["errored"] == 0
+    assert again["rerun"] == len(cut) and again["stopped"] == again["interrupted_runs"] == 0
+
+
+def psutil_children(pid):
+    """Processes of the sweep's launchers still alive (their sessions are their own pids)."""
+    alive = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                stat = (p / "stat").read_text()
+                cmd = (p / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"--serve" in cmd and RUNNER.encode() in cmd and f" {pid} " in stat:
+                alive.append(int(p.name))
+    return alive
 
 
 def test_timeout_kills_a_run(tmp_path):
@@ -217,7 +314,7 @@ def test_cli_exit_status(tmp_path, capsys):
     code = main(args + ["--workers", "2"])
     text = capsys.readouterr().out
     assert code == 1  # the gain 1.5 runs fail
-    assert text.startswith("fake: 6 runs, 4 passed, 2 failed, 0 errored, 0 missing")
+    assert text.startswith("fake: 6 runs, 4 passed, 2 failed, 0 errored, 0 interrupted, 0 missing")
     assert main(args + ["--workers", "0"]) == 2
 
 
