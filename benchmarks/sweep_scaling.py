@@ -1,23 +1,38 @@
 """Sweep scaling: the same 16-run sweep on 1 worker and on all cores, side by side.
 
-    python benchmarks/sweep_scaling.py [--stop-time S] [--workers N] [--keep DIR]
+    python benchmarks/sweep_scaling.py [--stop-time S] [--workers N] [--repeat R] [--keep DIR]
+        [--backends]
 
 The sweep is the Fig 11 base scenario (``scenarios/fig11_base_ftc.toml``) over a 2^4
 grid (step 50/150 mm, m_L 0/300 kg, k 0/130 kN/m, K_i end value 0/2.4e-11), shortened
 to ``--stop-time`` seconds (20 s by default, as in Fig 11), run through the command
 line (``python -m cosim.sweep``) as a user runs it, so that the wall times include
-starting the sweep and its launchers. Alternates 1 worker and
-``--workers`` (default all cores) ``--repeat`` times, keeps the best wall time of each,
-and prints the speedup (target >= 1.8x on 2 cores) and the per-run overhead: sweep wall
-time x workers / runs minus the master's own ``simulate()`` time per run
-(``metrics.wall_time_s`` of its summary), split into what the run's process adds
-(loading the scenario, writing results.csv) and what launching and collecting adds.
-Other jobs on the machine share the cores: compare only numbers of one invocation.
+starting the sweep and its launchers. Each repetition runs, one after the other,
+the sweep on 1 worker, on ``--workers`` (default all cores), and the machine's own
+ceiling on 1 and on N processes (below); the medians over ``--repeat`` repetitions
+are reported.
 
-For scale it also measures the machine's own ceiling: the same pure-Python CPU loop
-in 1 process and in N processes at once (no I/O, nothing shared), whose speedup is
-the best any process-parallel sweep can reach on these cores (virtual CPUs that share
-a physical core or its caches give well under N).
+Figures:
+
+* per-run overhead: the wall time of a run as the pool sees it (handing it to a
+  launcher until its result is collected, ``run_wall_s`` of the sweep summary) minus
+  the master's own ``simulate()`` time (``metrics.wall_time_s`` of the run's summary),
+  split into the run's process (loading the scenario, instantiating, checks, writing
+  results) and launching/collecting. Target <= 0.1 s. Both sides of each difference
+  are wall times of the same run on the same clock, so load from other jobs inflates
+  them alike; the CPU time of the whole process tree per run (getrusage of the
+  children) is printed beside them.
+* fixed cost: sweep wall time minus the runs' pool wall times / workers (starting the
+  command and the launchers, preparing the base scenario, the table and summary).
+* speedup: 1-worker wall / N-worker wall, against the machine's ceiling: the same
+  pure-Python CPU loop in 1 process and in N processes at once (no I/O, nothing
+  shared), the best any process-parallel sweep can reach on these cores. Target: the
+  sweep reaches >= 95 % of it.
+
+``--backends`` adds the Fig 11 FTC sweep on native against pythonfmu FMUs (``--backend
+native`` / ``python``, 1 worker, CPU time of the process tree; target native >= 4x
+faster) where the native backend is available. Other jobs on the machine share the
+cores: compare only numbers of one invocation.
 """
 from __future__ import annotations
 
@@ -25,7 +40,9 @@ import argparse
 import csv
 import json
 import os
+import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -62,78 +79,126 @@ def master_time(row: dict) -> float | None:
     return float(value) if value else None
 
 
-def one(sweep: Path, out: Path, workers: int) -> tuple[float, list[dict]]:
-    """One sweep through the command line, as a user runs it; its wall time and rows."""
+def _tree_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def one(sweep: Path, out: Path, workers: int, extra=()) -> dict:
+    """One sweep through the command line, as a user runs it: its wall and CPU time,
+    summary and rows."""
     shutil.rmtree(out, ignore_errors=True)
-    cmd = [sys.executable, "-m", "cosim.sweep", str(sweep), "-o", str(out), "-j", str(workers), "-q", "--no-figures"]
+    cmd = [sys.executable, "-m", "cosim.sweep", str(sweep), "-o", str(out), "-j", str(workers), "-q", "--no-figures",
+           *extra]
+    c0 = _tree_cpu()
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    cpu = _tree_cpu() - c0
     summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").is_file() else None
     if proc.returncode not in (0, 1) or summary is None or summary["errored"]:
         raise SystemExit(f"sweep failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
     with open(out / "runs.csv", newline="") as fh:
-        return wall, list(csv.DictReader(fh))
+        rows = list(csv.DictReader(fh))
+    own = [x for x in (master_time(r) for r in rows) if x is not None]
+    child = [float(r["process_wall_time"]) for r in rows if r.get("process_wall_time")]
+    pool = summary["run_wall_s"]
+    return {
+        "wall": wall,
+        "cpu_per_run": cpu / len(rows),
+        "master": statistics.fmean(own),
+        "process": statistics.fmean(child) - statistics.fmean(own),
+        "launch": pool - statistics.fmean(child),
+        "overhead": pool - statistics.fmean(own),
+        "fixed": wall - pool * len(rows) / workers,
+        "rows": rows,
+    }
 
 
 _BURN = "import time\nt = time.perf_counter()\nx = 0\nfor i in range(6_000_000):\n    x += i * i\n"
 
 
-def cpu_ceiling(workers: int, repeat: int = 3) -> float:
-    """Speedup of ``workers`` independent CPU-bound processes over one, best of ``repeat``."""
-    def batch(n: int) -> float:
-        t0 = time.perf_counter()
-        procs = [subprocess.Popen([sys.executable, "-c", _BURN]) for _ in range(n)]
-        for p in procs:
-            p.wait()
-        return time.perf_counter() - t0
+def burn(n: int) -> float:
+    """Wall time of ``n`` independent CPU-bound processes started at once."""
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen([sys.executable, "-c", _BURN]) for _ in range(n)]
+    for p in procs:
+        p.wait()
+    return time.perf_counter() - t0
 
-    one_ = min(batch(1) for _ in range(repeat))
-    many = min(batch(workers) for _ in range(repeat))
-    return workers * one_ / many
+
+def backends(tmp: Path, stop: float, repeat: int) -> None:
+    """The Fig 11 FTC sweep (its base scenario, the 16-run grid) on native against
+    pythonfmu FMUs, 1 worker, alternated; medians of the process tree's CPU time."""
+    try:
+        from fmu_build.builtin import BACKENDS
+    except ImportError:
+        BACKENDS = ()
+    if "native" not in BACKENDS:
+        print("backends: fmu_build has no native backend here; skipped")
+        return
+    sweep = tmp / "scaling16.toml"
+    cpu: dict[str, list] = {"python": [], "native": []}
+    wall: dict[str, list] = {"python": [], "native": []}
+    for _ in range(repeat):
+        for b in ("python", "native"):
+            r = one(sweep, tmp / f"b_{b}", 1, ("--backend", b))
+            cpu[b].append(r["cpu_per_run"] * len(r["rows"]))
+            wall[b].append(r["wall"])
+    cp, cn = statistics.median(cpu["python"]), statistics.median(cpu["native"])
+    wp, wn = statistics.median(wall["python"]), statistics.median(wall["native"])
+    print(f"Fig 11 FTC sweep, 16 runs of {stop:g} s, 1 worker: pythonfmu {cp:.2f} s CPU ({wp:.2f} s wall), "
+          f"native {cn:.2f} s CPU ({wn:.2f} s wall): native {cp / cn:.1f}x faster in CPU time, "
+          f"{wp / wn:.1f}x in wall time (target >= 4x)")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--stop-time", type=float, default=20.0, help="seconds simulated per run (default 20, as in Fig 11)")
     ap.add_argument("--workers", type=int, default=default_workers(), help="the parallel side (default all cores)")
-    ap.add_argument("--repeat", type=int, default=2, help="alternate 1 and N workers this many times, keep the best")
+    ap.add_argument("--repeat", type=int, default=3, help="repetitions of the alternation (default 3); medians")
     ap.add_argument("--keep", help="keep the results under this directory")
+    ap.add_argument("--backends", action="store_true", help="also native against pythonfmu FMUs")
+    ap.add_argument("--only-backends", action="store_true", help="only native against pythonfmu FMUs")
     args = ap.parse_args()
     tmp = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="sweep_scaling-"))
     tmp.mkdir(parents=True, exist_ok=True)
     sweep = tmp / "scaling16.toml"
     base = ROOT / "scenarios" / "fig11_base_ftc.toml"
     sweep.write_text(SWEEP.format(base=base.as_posix(), stop=args.stop_time), encoding="utf-8")
+    n = args.workers
     try:
         print(f"16 runs of {args.stop_time:g} s simulated; {default_workers()} cores; "
               f"load average {os.getloadavg()[0]:.2f} before")
-        best: dict[int, tuple] = {}
+        if args.only_backends:
+            backends(tmp, args.stop_time, args.repeat)
+            return
+        res: dict[int, list] = {1: [], n: []}
+        ceil = []
         for rep in range(args.repeat):
-            for workers in (1, args.workers):
-                wall, rows = one(sweep, tmp / f"w{workers}", workers)
-                own = [x for x in (master_time(r) for r in rows) if x is not None]
-                child = [float(r["process_wall_time"]) for r in rows if r.get("process_wall_time")]
-                mean_own = sum(own) / len(own) if own else float("nan")
-                mean_child = sum(child) / len(child)
-                per_run = wall * workers / len(rows)
-                print(
-                    f"  workers={workers}: sweep {wall:6.2f} s; per run: master {mean_own:.3f} s, "
-                    f"its process {mean_child:.3f} s, sweep x workers / runs {per_run:.3f} s"
-                )
-                if workers not in best or wall < best[workers][0]:
-                    best[workers] = (wall, mean_own, mean_child, per_run)
-        for workers, (wall, own, child, per_run) in best.items():
-            print(
-                f"workers={workers}: best sweep {wall:6.2f} s; overhead per run beyond the master's "
-                f"simulate() {per_run - own:.3f} s (of which loading the scenario and writing results in "
-                f"the run's process {child - own:.3f} s, launching and collecting {per_run - child:.3f} s)"
-            )
-        speedup = best[1][0] / best[args.workers][0]
-        ceiling = cpu_ceiling(args.workers)
-        print(f"speedup {speedup:.2f}x on {args.workers} workers (target >= 1.8x on 2 cores)")
-        print(f"machine ceiling: {args.workers} independent CPU-bound processes run {ceiling:.2f}x "
-              f"as fast as one; the sweep reaches {speedup / ceiling:.0%} of it")
+            for workers in (1, n):
+                r = one(sweep, tmp / f"w{workers}", workers)
+                res[workers].append(r)
+                print(f"  rep {rep + 1}, workers={workers}: sweep {r['wall']:6.2f} s; per run: master "
+                      f"{r['master']:.3f} s, overhead {r['overhead']:.3f} s (process {r['process']:.3f}, launch "
+                      f"{r['launch']:.3f}), CPU of the tree {r['cpu_per_run']:.3f} s; fixed {r['fixed']:.2f} s")
+            b1, bn = burn(1), burn(n)
+            ceil.append(n * b1 / bn)
+            print(f"  rep {rep + 1}, ceiling: 1 process {b1:.2f} s, {n} at once {bn:.2f} s: {ceil[-1]:.2f}x")
+        med = {w: {k: statistics.median(r[k] for r in rs) for k in rs[0] if k != "rows"} for w, rs in res.items()}
+        print("medians:")
+        for w, m in med.items():
+            print(f"workers={w}: sweep {m['wall']:6.2f} s; per run: master simulate() {m['master']:.3f} s, "
+                  f"overhead beyond it {m['overhead']:.3f} s (target <= 0.1 s; in the run's process "
+                  f"{m['process']:.3f} s, launching and collecting {m['launch']:.3f} s); CPU of the process tree "
+                  f"{m['cpu_per_run']:.3f} s per run; fixed cost {m['fixed']:.2f} s per sweep")
+        speedup = statistics.median(a["wall"] / b["wall"] for a, b in zip(res[1], res[n]))
+        ceiling = statistics.median(ceil)
+        print(f"speedup {speedup:.2f}x on {n} workers; machine ceiling {ceiling:.2f}x "
+              f"({n} independent CPU-bound processes against one); the sweep reaches {speedup / ceiling:.0%} "
+              f"of it (target >= 95 %)")
+        if args.backends:
+            backends(tmp, args.stop_time, args.repeat)
         print(f"load average after: {os.getloadavg()[0]:.2f} (other jobs on the machine skew both sides)")
     finally:
         if not args.keep:

@@ -190,7 +190,8 @@ def run_sweep(
         Its counts say what this invocation did: ``executed`` (runs started),
         ``attempts`` (processes started, retries included), ``retried``,
         ``stopped`` (runs stopped by Ctrl-C), ``not_started``, ``rerun`` (runs that
-        had a result before), ``skipped_finished``. The table, summary and figures are
+        had a result before), ``skipped_finished``; ``run_wall_s`` is the mean wall time
+        [s] of a run as the local pool sees it (launch to collected result). The table, summary and figures are
         written even when interrupted (Ctrl-C), after which KeyboardInterrupt is raised
         again. Raises SweepError on bad input and OutputError when a result file
         cannot be written.
@@ -260,6 +261,7 @@ def run_sweep(
         "rerun": previous,
         "skipped_finished": len(tasks) - len(todo),
         "wall_time_s": round(wall, 3),
+        "run_wall_s": sum(tally.walls.values()) / len(tally.walls) if tally.walls else None,
         "workers": "dask:" + scheduler if scheduler else (workers or default_workers()),
         "backend": backend,
         "interrupted": interrupted,

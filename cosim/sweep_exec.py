@@ -118,7 +118,7 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         "base_sha256": file_digest(base),
         "out_dir": str(out_dir),
         "runner": runner,
-        "timeout": timeout,
+        "timeout": None if timeout is None else float(timeout),
         "retries": int(retries),
     }
 
@@ -592,7 +592,8 @@ class Tally:
 
     Attributes: ``started`` (run ids whose process started), ``attempts`` (processes
     started, retries included), ``interrupted`` (run ids the sweep stopped), ``retried``
-    (run ids run more than once after their process died).
+    (run ids run more than once after their process died), ``walls`` (run id -> wall
+    time [s] from handing the run to a launcher to having its marker, local pool only).
     """
 
     def __init__(self):
@@ -601,6 +602,11 @@ class Tally:
         self.attempts = 0
         self.interrupted: set[str] = set()
         self.retried: set[str] = set()
+        self.walls: dict[str, float] = {}
+
+    def wall(self, run_id: str, seconds: float) -> None:
+        with self._lock:
+            self.walls[run_id] = seconds
 
     def start(self, run_id: str) -> None:
         with self._lock:
@@ -876,6 +882,12 @@ def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | No
         if stop.is_set():
             return None  # never started
         t0 = time.perf_counter()
+        marker = attempt_all(task, t0)
+        if marker is not None and marker.get("status") != INTERRUPTED:
+            tally.wall(task["run_id"], time.perf_counter() - t0)
+        return marker
+
+    def attempt_all(task: dict, t0: float) -> dict | None:
         attempt = 0
         while True:
             attempt += 1

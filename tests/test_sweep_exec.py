@@ -42,6 +42,8 @@ def fake_run(path, output=None, quiet=True, overrides=None):
         os._exit(3)
     if mode == "sleep":
         time.sleep(0.8)
+    if mode == "hang":
+        time.sleep(60)
     # the master's process: record our pid so the test can check one process per run
     t = np.linspace(0.0, 5.0, 51)
     x = gain * a * (1.0 - np.exp(-2.0 * t))
@@ -363,3 +365,76 @@ def test_bad_scheduler_is_a_one_line_error(tmp_path):
     with dask.config.set({"distributed.comm.timeouts.connect": "2s"}), pytest.raises(SweepError, match=r"^--scheduler tcp://127.0.0.1:9: cannot connect"):
         run_sweep(write_sweep(tmp_path), output=tmp_path / "res", scheduler="tcp://127.0.0.1:9", runner=RUNNER,
                   progress=False)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_dask_command_line_cluster_survives_a_lost_worker(tmp_path):
+    """A scheduler and two workers started as a user would, on loopback; one worker is
+    killed mid-sweep: every run is in the table once, with the local pool's results,
+    and the per-run timeout holds on dask too."""
+    from distributed import Client
+
+    dask_cli = str(Path(sys.executable).with_name("dask"))
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = []
+
+    def start(*args):
+        p = subprocess.Popen([dask_cli, *args], start_new_session=True, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+        procs.append(p)
+        return p
+
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["sleep", "hang"]
+    """
+    path = write_sweep(tmp_path, extra, gains=(1.0, 1.5))
+    try:
+        start("scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard")
+        worker_args = (address, "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1", "--no-nanny",
+                       "--no-dashboard", "--death-timeout", "60")
+        victim = start("worker", *worker_args)
+        start("worker", *worker_args)
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=60)
+        out = tmp_path / "dask"
+        cmd = [sys.executable, "-m", "cosim.sweep", str(path), "--scheduler", address, "-o", str(out), "--runner",
+               RUNNER, "-q", "--timeout", "4", "--no-figures"]
+        sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(list((out / "runs").glob("*/sweep_run.json"))) < 2:
+            time.sleep(0.05)
+        assert sweep.poll() is None, "the sweep ended before a worker could be lost"
+        os.killpg(victim.pid, signal.SIGKILL)  # a lost machine: no goodbye to the scheduler
+        _, err = sweep.communicate(timeout=180)
+        assert sweep.returncode == 1, err  # the gain 1.5 and the hanging runs fail
+    finally:
+        for p in procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait(timeout=30)
+    rows = read_csv(out / "runs.csv")
+    spec = load_sweep(path)
+    assert sorted(r["run_id"] for r in rows) == sorted(r.run_id for r in spec.runs())  # each run exactly once
+    assert [(r["gain"], r["mode"], r["status"]) for r in rows] == [
+        (g, m, {"hang": "error", "sleep": "ok" if g == "1.0" else "check_failed"}[m])
+        for _ in (0.05, 0.1) for g in ("1.0", "1.5") for m in ("sleep", "hang")]
+    hung = [r for r in rows if r["mode"] == "hang"]
+    assert hung and all(r["error"] == "timeout after 4.0 s" for r in hung)
+    assert all(float(r["process_wall_time"]) < 30 for r in hung)
+    local = tmp_path / "local"
+    run_sweep(path, output=local, workers=2, runner=RUNNER, timeout=4, progress=False, figures=False)
+    strip = lambda p: [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(p)]
+    assert strip(out / "runs.csv") == strip(local / "runs.csv")
