@@ -387,9 +387,12 @@ def test_dask_command_line_cluster_survives_a_lost_worker(tmp_path):
     address = f"tcp://127.0.0.1:{port}"
     procs = []
 
+    scratch = tmp_path / "cluster-tmp"  # what a killed worker leaves behind stays here
+    scratch.mkdir()
+
     def start(*args):
         p = subprocess.Popen([dask_cli, *args], start_new_session=True, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)
+                             stderr=subprocess.DEVNULL, env=dict(os.environ, TMPDIR=str(scratch)))
         procs.append(p)
         return p
 
