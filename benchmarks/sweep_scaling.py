@@ -154,7 +154,7 @@ def backends(tmp: Path, stop: float, repeat: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--stop-time", type=float, default=20.0, help="seconds simulated per run (default 20, as in Fig 11)")
+    ap.add_argument("--stop-time", type=float, default=20.0, help="seconds simulated per run (default 20)")
     ap.add_argument("--workers", type=int, default=default_workers(), help="the parallel side (default all cores)")
     ap.add_argument("--repeat", type=int, default=3, help="repetitions of the alternation (default 3); medians")
     ap.add_argument("--keep", help="keep the results under this directory")

@@ -107,7 +107,21 @@ except ImportError:  # pragma: no cover - the same contract, until cosim.output 
 
 
 def lookup(summary, path: str):
-    """Follow ``path`` (``a/b/key=value/0/c``) into ``summary``; raise PathError if absent."""
+    """Follow ``path`` into a run's summary.
+
+    Parameters
+    ----------
+    summary : dict
+        The master's summary of one run.
+    path : str
+        ``a/b/key=value/0/c``: dict keys, list indices, ``key=value`` picks the first
+        list element whose ``key`` equals ``value``.
+
+    Returns
+    -------
+    object
+        The value found; raises PathError when the path does not exist.
+    """
     node = summary
     for seg in path.split("/"):
         if isinstance(node, list):
@@ -152,6 +166,18 @@ def _flatten_metrics(metrics, prefix: str = "metric") -> dict:
 
 
 def load_summary(run_dir) -> dict | None:
+    """The master's summary.json of one run.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        The run directory.
+
+    Returns
+    -------
+    dict or None
+        The summary, None when absent or unreadable.
+    """
     try:
         return json.loads((Path(run_dir) / SUMMARY).read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -159,7 +185,22 @@ def load_summary(run_dir) -> dict | None:
 
 
 def run_row(spec, run, run_dir) -> dict:
-    """The table row of one run (its dimension values even when it never ran)."""
+    """The table row of one run (its dimension values even when it never ran).
+
+    Parameters
+    ----------
+    spec : cosim.sweep_spec.SweepSpec
+        The sweep.
+    run : cosim.sweep_spec.Run
+        The run.
+    run_dir : str or Path
+        Its directory.
+
+    Returns
+    -------
+    dict
+        Column name -> value (None for an empty cell), in the order of the module docs.
+    """
     marker = read_marker(run_dir) or {}
     summary = load_summary(run_dir) if marker else None
     status = marker.get("status", "missing")
@@ -168,7 +209,8 @@ def run_row(spec, run, run_dir) -> dict:
         row[d.name] = run.values[d.name]
     checks = (summary or {}).get("checks") or []
     # passed: the master's status is ok and every check passed (vacuously with no checks)
-    row["passed"] = int(status == "ok" and all(c.get("passed") for c in checks if isinstance(c, dict))) if summary else None
+    row["passed"] = (int(status == "ok" and all(c.get("passed") for c in checks if isinstance(c, dict)))
+                     if summary else None)
     for i, c in enumerate(checks):
         if isinstance(c, dict):
             row[f"check.{i}.{c.get('kind', 'check')}.{c.get('variable', '')}"] = _scalar(c.get("passed"))
@@ -183,6 +225,22 @@ def run_row(spec, run, run_dir) -> dict:
 
 
 def collect(spec, runs, runs_dir) -> list[dict]:
+    """The table rows of ``runs`` (``run_row``), in their order.
+
+    Parameters
+    ----------
+    spec : cosim.sweep_spec.SweepSpec
+        The sweep.
+    runs : list of cosim.sweep_spec.Run
+        The runs.
+    runs_dir : str or Path
+        The folder of the run directories.
+
+    Returns
+    -------
+    list of dict
+        One row per run.
+    """
     return [run_row(spec, r, Path(runs_dir) / r.run_id) for r in runs]
 
 
@@ -289,6 +347,18 @@ def figure_name(spec) -> str:
 
 
 def worst_key(spec) -> str | None:
+    """The column that ranks the runs.
+
+    Parameters
+    ----------
+    spec : cosim.sweep_spec.SweepSpec
+        The sweep.
+
+    Returns
+    -------
+    str or None
+        ``[figure] worst``, else the first ``[columns]`` name, else None.
+    """
     worst = spec.figure.get("worst")
     if worst:
         return worst
@@ -296,7 +366,26 @@ def worst_key(spec) -> str | None:
 
 
 def summarize(spec, rows: list[dict], n_worst: int = 5, extra: dict | None = None) -> dict:
-    """Counts of passed/failed/errored runs and the ``n_worst`` runs by the worst column."""
+    """The sweep's summary: counts by outcome, column extremes and the worst runs.
+
+    Parameters
+    ----------
+    spec : cosim.sweep_spec.SweepSpec
+        The sweep.
+    rows : list of dict
+        The table rows.
+    n_worst : int
+        How many of the worst runs to list.
+    extra : dict, optional
+        Further entries (counts of the invocation, wall time).
+
+    Returns
+    -------
+    dict
+        ``runs``, ``passed``, ``failed``, ``errored``, ``interrupted_runs``, ``missing``,
+        ``by_status``, ``max``/``min`` per named column (NaN ignored), ``worst_by``,
+        ``worst`` (runs ranked by that column, largest first), ``errors`` (first 20).
+    """
     counts: dict[str, int] = {}
     for row in rows:
         counts[row["status"]] = counts.get(row["status"], 0) + 1
@@ -319,7 +408,8 @@ def summarize(spec, rows: list[dict], n_worst: int = 5, extra: dict | None = Non
         "base": spec.base.name,
         "runs": len(rows),
         "passed": sum(1 for r in rows if r.get("passed") == 1),
-        "failed": sum(1 for r in rows if r["status"] in ("check_failed",) or (r["status"] == "ok" and r.get("passed") == 0)),
+        "failed": sum(1 for r in rows
+                      if r["status"] == "check_failed" or (r["status"] == "ok" and r.get("passed") == 0)),
         "errored": sum(1 for r in rows if r["status"] in (ERROR_STATUS, "fmu_error")),
         "interrupted_runs": counts.get(INTERRUPTED, 0),
         "missing": counts.get("missing", 0),
@@ -341,9 +431,18 @@ def summarize(spec, rows: list[dict], n_worst: int = 5, extra: dict | None = Non
 
 # --------------------------------------------------------------------------- figures
 def load_series(run_dir) -> dict[str, np.ndarray] | None:
-    """The recorded time series of one run: ``{"time": t, name: values, ...}`` or None.
+    """The recorded time series of one run.
 
-    Reads the master's CSV output (first row the column names, first column time).
+    Parameters
+    ----------
+    run_dir : str or Path
+        The run directory; its CSV output (``results.csv`` preferred) is read, first
+        row the column names, first column time [s].
+
+    Returns
+    -------
+    dict or None
+        ``{"time": t, name: values, ...}`` (float arrays), None without a readable file.
     """
     run_dir = Path(run_dir)
     candidates = [p for p in sorted(run_dir.glob("*.csv"))]
@@ -431,7 +530,24 @@ class _Envelopes:
 
 
 def plot_responses(spec, rows: list[dict], runs_dir, out_dir) -> Path | None:
-    """All runs overlaid, one axes per ``[[figure.panel]]`` (the article's Fig 11)."""
+    """All runs overlaid, one axes per ``[[figure.panel]]`` (the article's Fig 11).
+
+    Parameters
+    ----------
+    spec : cosim.sweep_spec.SweepSpec
+        The sweep (its ``[figure]`` table and ``figure_name``).
+    rows : list of dict
+        The table rows (failed runs are drawn red, on top).
+    runs_dir : str or Path
+        The folder of the run directories.
+    out_dir : str or Path
+        Where the figure goes.
+
+    Returns
+    -------
+    Path or None
+        The PNG written, None without panels.
+    """
     panels = _panels(spec)
     if not panels:
         return None
@@ -500,7 +616,22 @@ def plot_responses(spec, rows: list[dict], runs_dir, out_dir) -> Path | None:
 
 def plot_scatters(spec, rows: list[dict], out_dir) -> list[Path]:
     """``worst_vs_parameters.png`` for the worst column, ``scatter_<column>.png`` for
-    each further column of ``figure.scatter``."""
+    each further column of ``figure.scatter``.
+
+    Parameters
+    ----------
+    spec : cosim.sweep_spec.SweepSpec
+        The sweep.
+    rows : list of dict
+        The table rows.
+    out_dir : str or Path
+        Where the figures go.
+
+    Returns
+    -------
+    list of Path
+        The PNGs written.
+    """
     key = worst_key(spec)
     extra = [c for c in spec.figure.get("scatter", []) if isinstance(c, str) and c != key]
     out = []
@@ -513,7 +644,24 @@ def plot_scatters(spec, rows: list[dict], out_dir) -> list[Path]:
 
 
 def plot_scatter(spec, rows: list[dict], key: str, path: Path) -> Path | None:
-    """Column ``key`` against each numeric dimension, one axes per dimension."""
+    """Column ``key`` against each numeric dimension, one axes per dimension.
+
+    Parameters
+    ----------
+    spec : cosim.sweep_spec.SweepSpec
+        The sweep.
+    rows : list of dict
+        The table rows.
+    key : str
+        The column plotted.
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path or None
+        ``path``, None without numeric dimensions or rows.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

@@ -99,6 +99,11 @@ def read_csv(path):
         return list(csv.DictReader(fh))
 
 
+def same_results(path):
+    """The rows of a runs.csv without what differs between processes (pid, wall time)."""
+    return [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(path)]
+
+
 def test_local_pool_table_summary_figures(tmp_path):
     out = tmp_path / "res"
     s = run_sweep(write_sweep(tmp_path), output=out, workers=2, runner=RUNNER, progress=False)
@@ -135,8 +140,7 @@ def test_local_pool_table_summary_figures(tmp_path):
 def test_results_are_deterministic(tmp_path):
     a = run_sweep(write_sweep(tmp_path), output=tmp_path / "a", workers=2, runner=RUNNER, progress=False, figures=False)
     b = run_sweep(write_sweep(tmp_path), output=tmp_path / "b", workers=1, runner=RUNNER, progress=False, figures=False)
-    cols = lambda p: [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(p)]
-    assert cols(tmp_path / "a" / "runs.csv") == cols(tmp_path / "b" / "runs.csv")
+    assert same_results(tmp_path / "a" / "runs.csv") == same_results(tmp_path / "b" / "runs.csv")
     assert a["worst"] == b["worst"]
 
 
@@ -150,7 +154,8 @@ FAILING_MODES = """
 
 def test_failures_are_recorded_and_do_not_stop_the_sweep(tmp_path):
     out = tmp_path / "res"
-    s = run_sweep(write_sweep(tmp_path, FAILING_MODES, gains=(1.0,)), output=out, workers=2, runner=RUNNER, progress=False)
+    s = run_sweep(write_sweep(tmp_path, FAILING_MODES, gains=(1.0,)), output=out, workers=2, runner=RUNNER,
+                  progress=False)
     rows = read_csv(out / "runs.csv")
     assert [r["status"] for r in rows] == ["ok", "error", "error"] * 2
     assert s["errored"] == 4 and s["passed"] == 2
@@ -326,11 +331,10 @@ def test_dask_cluster_matches_the_local_pool(tmp_path):
 
     path = write_sweep(tmp_path)
     local = run_sweep(path, output=tmp_path / "local", workers=2, runner=RUNNER, progress=False, figures=False)
-    strip = lambda p: [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(p)]
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         dask = run_sweep(path, output=tmp_path / "dask", scheduler=cluster.scheduler_address, runner=RUNNER,
                          progress=False, figures=False)
-    assert strip(tmp_path / "dask" / "runs.csv") == strip(tmp_path / "local" / "runs.csv")
+    assert same_results(tmp_path / "dask" / "runs.csv") == same_results(tmp_path / "local" / "runs.csv")
     assert dask["passed"] == local["passed"] == 4 and dask["executed"] == 6
     # the tasks ran in subprocesses of the dask workers: one process per run
     assert len({r["metric.pid"] for r in read_csv(tmp_path / "dask" / "runs.csv")}) == 6
@@ -347,8 +351,8 @@ def test_dask_cluster_matches_the_local_pool(tmp_path):
 @pytest.mark.slow
 def test_dask_local_records_failures(tmp_path):
     out = tmp_path / "res"
-    s = run_sweep(write_sweep(tmp_path, FAILING_MODES, gains=(1.0,)), output=out, workers=2, dask_local=True, runner=RUNNER,
-                  progress=False, figures=False)
+    s = run_sweep(write_sweep(tmp_path, FAILING_MODES, gains=(1.0,)), output=out, workers=2, dask_local=True,
+                  runner=RUNNER, progress=False, figures=False)
     rows = read_csv(out / "runs.csv")
     assert [r["status"] for r in rows] == ["ok", "error", "error"] * 2
     assert rows[1]["error"] == "ValueError: fmu.plant.parameters.gain: bad value in the fake runner"
@@ -362,7 +366,8 @@ def test_bad_scheduler_is_a_one_line_error(tmp_path):
 
     from cosim.sweep_spec import SweepError
 
-    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}), pytest.raises(SweepError, match=r"^--scheduler tcp://127.0.0.1:9: cannot connect"):
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}), pytest.raises(
+            SweepError, match=r"^--scheduler tcp://127.0.0.1:9: cannot connect"):
         run_sweep(write_sweep(tmp_path), output=tmp_path / "res", scheduler="tcp://127.0.0.1:9", runner=RUNNER,
                   progress=False)
 
@@ -439,5 +444,39 @@ def test_dask_command_line_cluster_survives_a_lost_worker(tmp_path):
     assert all(float(r["process_wall_time"]) < 30 for r in hung)
     local = tmp_path / "local"
     run_sweep(path, output=local, workers=2, runner=RUNNER, timeout=4, progress=False, figures=False)
-    strip = lambda p: [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(p)]
-    assert strip(out / "runs.csv") == strip(local / "runs.csv")
+    assert same_results(out / "runs.csv") == same_results(local / "runs.csv")
+
+
+def test_figure_name_comes_from_the_sweep_file(tmp_path):
+    spec = load_sweep(write_sweep(tmp_path))
+    # `figure_name` in the sweep file (SweepSpec.figure_name); nothing EHA-specific by default
+    assert getattr(spec, "figure_name", "responses.png") == "responses.png"
+    object.__setattr__(spec, "figure_name", "fake_responses.png")
+    s = run_sweep(spec, output=tmp_path / "res", workers=2, runner=RUNNER, progress=False)
+    assert "fake_responses.png" in s["figures"] and (tmp_path / "res" / "fake_responses.png").is_file()
+    assert not (tmp_path / "res" / "responses.png").exists()
+
+
+def test_backend_is_set_on_every_built_in_fmu(tmp_path):
+    from cosim.sweep import backend_overrides
+
+    (tmp_path / "own.fmu").write_bytes(b"")
+    (tmp_path / "base.toml").write_text(
+        '[fmu.plant]\nsource = "EHA"\n[fmu.ctrl]\nsource = "QFT_FTC"\n[fmu.other]\nsource = "own.fmu"\n')
+    (tmp_path / "sweep.toml").write_text(
+        'base = "base.toml"\n[set]\n"fmu.ctrl.source" = "QFT_N"\n'
+        '[dimension.m]\ntarget = "fmu.plant.parameters.m_L"\nvalues = [0.0]\n')
+    spec = load_sweep(tmp_path / "sweep.toml")
+    assert backend_overrides(spec, "native") == {"fmu.plant.backend": "native", "fmu.ctrl.backend": "native"}
+    assert backend_overrides(spec, None) == {}
+    # the runs get them, and a resume under another backend reruns (other overrides)
+    (tmp_path / "f").mkdir()
+    path = write_sweep(tmp_path / "f")
+    (tmp_path / "f" / "base.toml").write_text('[fmu.plant]\nsource = "EHA"\n')
+    out = tmp_path / "res"
+    run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False, backend="native")
+    marker = json.loads(next((out / "runs").glob("*/sweep_run.json")).read_text())
+    assert marker["overrides"]["fmu.plant.backend"] == "native"
+    again = run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False, backend="python")
+    assert again["executed"] == 6 and again["backend"] == "python"
+    assert main([str(path), "-o", str(out), "--runner", RUNNER, "-q", "--backend", "wasm"]) == 2
