@@ -29,9 +29,11 @@ Figures:
   shared), the best any process-parallel sweep can reach on these cores. Target: the
   sweep reaches >= 95 % of it.
 
-``--backends`` adds the Fig 11 FTC sweep on native against pythonfmu FMUs (``--backend
-native`` / ``python``, 1 worker, CPU time of the process tree; target native >= 4x
-faster) where the native backend is available. Other jobs on the machine share the
+``--backends`` adds the Fig 11 FTC sweep (``scenarios/fig11_ftc_sweep.toml``, its first
+``--backend-runs`` runs, Table 1 samples included) on native against pythonfmu FMUs: the
+same sweep with ``[set]`` overrides of the two FMU sources to the files
+``fmu_build.builtin.fmu_path(name, backend=...)`` builds, 1 worker, alternated; CPU time
+of the whole process tree and wall time (target: native >= 4x faster). Other jobs on the machine share the
 cores: compare only numbers of one invocation.
 """
 from __future__ import annotations
@@ -127,9 +129,28 @@ def burn(n: int) -> float:
     return time.perf_counter() - t0
 
 
-def backends(tmp: Path, stop: float, repeat: int) -> None:
-    """The Fig 11 FTC sweep (its base scenario, the 16-run grid) on native against
-    pythonfmu FMUs, 1 worker, alternated; medians of the process tree's CPU time."""
+def fig11_with_sources(tmp: Path, backend: str, stop: float) -> Path:
+    """The shipped Fig 11 FTC sweep file with its built-in FMUs replaced by the FMU
+    files of ``backend`` (``[set]`` overrides of the sources, so that only the FMUs
+    differ) and runs of ``stop`` seconds."""
+    from fmu_build.builtin import fmu_path
+
+    text = (ROOT / "scenarios" / "fig11_ftc_sweep.toml").read_text(encoding="utf-8")
+    base = (ROOT / "scenarios" / "fig11_base_ftc.toml").as_posix()
+    sources = "\n".join(
+        f'"fmu.{inst}.source" = "{fmu_path(name, backend=backend).as_posix()}"'
+        for inst, name in (("plant", "EHA"), ("ctrl", "QFT_FTC"))
+    )
+    text = text.replace('base = "fig11_base_ftc.toml"', f'base = "{base}"')
+    text = text.replace("[set]\n", f'[set]\n{sources}\n"experiment.stop_time" = {stop!r}\n', 1)
+    path = tmp / f"fig11_ftc_{backend}.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def backends(tmp: Path, stop: float, repeat: int, runs: int) -> None:
+    """The Fig 11 FTC sweep (its first ``runs`` runs) on native against pythonfmu FMUs,
+    1 worker, alternated; medians of the process tree's CPU time and of wall time."""
     try:
         from fmu_build.builtin import BACKENDS
     except ImportError:
@@ -137,19 +158,24 @@ def backends(tmp: Path, stop: float, repeat: int) -> None:
     if "native" not in BACKENDS:
         print("backends: fmu_build has no native backend here; skipped")
         return
-    sweep = tmp / "scaling16.toml"
+    files = {b: fig11_with_sources(tmp, b, stop) for b in ("python", "native")}
     cpu: dict[str, list] = {"python": [], "native": []}
     wall: dict[str, list] = {"python": [], "native": []}
-    for _ in range(repeat):
+    master: dict[str, list] = {"python": [], "native": []}
+    for rep in range(repeat):
         for b in ("python", "native"):
-            r = one(sweep, tmp / f"b_{b}", 1, ("--backend", b))
+            r = one(files[b], tmp / f"b_{b}", 1, ("--limit", str(runs)))
             cpu[b].append(r["cpu_per_run"] * len(r["rows"]))
             wall[b].append(r["wall"])
+            master[b].append(r["master"])
+            print(f"  rep {rep + 1}, {b}: sweep {r['wall']:6.2f} s wall, {cpu[b][-1]:6.2f} s CPU of the process tree; "
+                  f"per run: master simulate() {r['master']:.3f} s, overhead {r['overhead']:.3f} s")
     cp, cn = statistics.median(cpu["python"]), statistics.median(cpu["native"])
     wp, wn = statistics.median(wall["python"]), statistics.median(wall["native"])
-    print(f"Fig 11 FTC sweep, 16 runs of {stop:g} s, 1 worker: pythonfmu {cp:.2f} s CPU ({wp:.2f} s wall), "
-          f"native {cn:.2f} s CPU ({wn:.2f} s wall): native {cp / cn:.1f}x faster in CPU time, "
-          f"{wp / wn:.1f}x in wall time (target >= 4x)")
+    mp, mn = statistics.median(master["python"]), statistics.median(master["native"])
+    print(f"Fig 11 FTC sweep, first {runs} runs of {stop:g} s, 1 worker, medians: pythonfmu {cp:.2f} s CPU "
+          f"({wp:.2f} s wall), native {cn:.2f} s CPU ({wn:.2f} s wall): native {cp / cn:.1f}x faster in CPU time, "
+          f"{wp / wn:.1f}x in wall time (target >= 4x); the master's simulate() alone {mp / mn:.1f}x")
 
 
 def main() -> None:
@@ -160,6 +186,7 @@ def main() -> None:
     ap.add_argument("--keep", help="keep the results under this directory")
     ap.add_argument("--backends", action="store_true", help="also native against pythonfmu FMUs")
     ap.add_argument("--only-backends", action="store_true", help="only native against pythonfmu FMUs")
+    ap.add_argument("--backend-runs", type=int, default=16, help="runs of the Fig 11 FTC sweep per backend (16)")
     args = ap.parse_args()
     tmp = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="sweep_scaling-"))
     tmp.mkdir(parents=True, exist_ok=True)
@@ -171,7 +198,7 @@ def main() -> None:
         print(f"16 runs of {args.stop_time:g} s simulated; {default_workers()} cores; "
               f"load average {os.getloadavg()[0]:.2f} before")
         if args.only_backends:
-            backends(tmp, args.stop_time, args.repeat)
+            backends(tmp, args.stop_time, args.repeat, args.backend_runs)
             return
         res: dict[int, list] = {1: [], n: []}
         ceil = []
@@ -198,7 +225,7 @@ def main() -> None:
               f"({n} independent CPU-bound processes against one); the sweep reaches {speedup / ceiling:.0%} "
               f"of it (target >= 95 %)")
         if args.backends:
-            backends(tmp, args.stop_time, args.repeat)
+            backends(tmp, args.stop_time, args.repeat, args.backend_runs)
         print(f"load average after: {os.getloadavg()[0]:.2f} (other jobs on the machine skew both sides)")
     finally:
         if not args.keep:
