@@ -16,12 +16,15 @@ Figures:
 
 * per-run overhead: the wall time of a run as the pool sees it (handing it to a
   launcher until its result is collected, ``run_wall_s`` of the sweep summary) minus
-  the master's own ``simulate()`` time (``metrics.wall_time_s`` of the run's summary),
+  the master's own ``simulate()`` time (``metrics.phases.step``, or ``metrics.wall_time_s``,
+  of the run's summary),
   split into the run's process (loading the scenario, instantiating, checks, writing
   results) and launching/collecting. Target <= 0.1 s. Both sides of each difference
   are wall times of the same run on the same clock, so load from other jobs inflates
-  them alike; the CPU time of the whole process tree per run (getrusage of the
-  children) is printed beside them.
+  them alike. Beside them, in CPU time: the whole process tree per run (getrusage of
+  the children) minus the master's ``simulate()`` alone (the same runs simulated one
+  after the other in the benchmark's process), which shares the fixed costs out over
+  the runs.
 * fixed cost: sweep wall time minus the runs' pool wall times / workers (starting the
   command and the launchers, preparing the base scenario, the table and summary).
 * speedup: 1-worker wall / N-worker wall, against the machine's ceiling: the same
@@ -77,7 +80,9 @@ values = [0.0, 2.4e-11]
 
 
 def master_time(row: dict) -> float | None:
-    value = row.get("metric.wall_time_s")
+    """The master's own ``simulate()`` wall time [s] of a run: the "step" phase of its
+    summary where the master times its phases, else its ``wall_time_s``."""
+    value = row.get("metric.phases.step") or row.get("metric.wall_time_s")
     return float(value) if value else None
 
 
@@ -115,6 +120,23 @@ def one(sweep: Path, out: Path, workers: int, extra=()) -> dict:
         "fixed": wall - pool * len(rows) / workers,
         "rows": rows,
     }
+
+
+def master_cpu(sweep: Path, runs: int | None = None) -> float:
+    """Mean CPU time [s] of the master's ``simulate()`` alone over the sweep's runs, run
+    here in this process one after the other (scenario loaded outside the timing)."""
+    from cosim.master import simulate
+    from cosim.scenario import load
+    from cosim.sweep_spec import load_sweep
+
+    spec = load_sweep(sweep)
+    total, todo = 0.0, spec.runs()[:runs]
+    for run in todo:
+        sc = load(spec.base, overrides=dict(run.overrides))
+        c0 = time.process_time()
+        simulate(sc)
+        total += time.process_time() - c0
+    return total / len(todo)
 
 
 _BURN = "import time\nt = time.perf_counter()\nx = 0\nfor i in range(6_000_000):\n    x += i * i\n"
@@ -213,12 +235,15 @@ def main() -> None:
             ceil.append(n * b1 / bn)
             print(f"  rep {rep + 1}, ceiling: 1 process {b1:.2f} s, {n} at once {bn:.2f} s: {ceil[-1]:.2f}x")
         med = {w: {k: statistics.median(r[k] for r in rs) for k in rs[0] if k != "rows"} for w, rs in res.items()}
+        m_cpu = master_cpu(sweep)
+        print(f"the master's simulate() alone, in one process: {m_cpu:.3f} s CPU per run")
         print("medians:")
         for w, m in med.items():
             print(f"workers={w}: sweep {m['wall']:6.2f} s; per run: master simulate() {m['master']:.3f} s, "
                   f"overhead beyond it {m['overhead']:.3f} s (target <= 0.1 s; in the run's process "
                   f"{m['process']:.3f} s, launching and collecting {m['launch']:.3f} s); CPU of the process tree "
-                  f"{m['cpu_per_run']:.3f} s per run; fixed cost {m['fixed']:.2f} s per sweep")
+                  f"{m['cpu_per_run']:.3f} s per run, {m['cpu_per_run'] - m_cpu:.3f} s beyond simulate() with "
+                  f"the fixed costs shared out; fixed cost {m['fixed']:.2f} s wall per sweep")
         speedup = statistics.median(a["wall"] / b["wall"] for a, b in zip(res[1], res[n]))
         ceiling = statistics.median(ceil)
         print(f"speedup {speedup:.2f}x on {n} workers; machine ceiling {ceiling:.2f}x "
