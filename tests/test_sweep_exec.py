@@ -44,6 +44,12 @@ def fake_run(path, output=None, quiet=True, overrides=None):
         time.sleep(0.8)
     if mode == "hang":
         time.sleep(60)
+    scratch = None
+    if mode == "tmp":  # leaves a temporary folder behind, as an FMU extraction would
+        import tempfile
+
+        scratch = tempfile.mkdtemp(prefix="fake-extract-")
+        Path(scratch, "model.so").write_bytes(b"x")
     # the master's process: record our pid so the test can check one process per run
     t = np.linspace(0.0, 5.0, 51)
     x = gain * a * (1.0 - np.exp(-2.0 * t))
@@ -61,6 +67,8 @@ def fake_run(path, output=None, quiet=True, overrides=None):
         "metrics": {"plant.x": {"final": float(x[-1]), "max_abs": float(np.max(np.abs(x)))},
                     "wall_time_s": 0.01, "pid": os.getpid()},
     }
+    if scratch:
+        summary["scratch"] = scratch
     if mode == "inf":  # a metric that overflowed
         summary["metrics"]["plant.x"]["max_abs"] = float("inf")
     (out / "summary.json").write_text(json.dumps(summary))
@@ -480,3 +488,39 @@ def test_backend_is_set_on_every_built_in_fmu(tmp_path):
     again = run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False, backend="python")
     assert again["executed"] == 6 and again["backend"] == "python"
     assert main([str(path), "-o", str(out), "--runner", RUNNER, "-q", "--backend", "wasm"]) == 2
+
+
+def test_what_runs_leave_in_the_temporary_folder_is_removed(tmp_path):
+    extra = """
+    [set]
+    "fake.mode" = "tmp"
+    """
+    out = tmp_path / "res"
+    run_sweep(write_sweep(tmp_path, extra), output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    left = [json.loads(p.read_text())["scratch"] for p in sorted((out / "runs").glob("*/summary.json"))]
+    assert len(left) == 6 and not [d for d in left if Path(d).exists()]
+
+
+def test_a_failed_table_write_keeps_the_previous_table(tmp_path, monkeypatch):
+    import errno
+
+    import pyarrow.parquet as pq
+
+    from cosim.sweep_report import OutputError
+
+    path = write_sweep(tmp_path)
+    out = tmp_path / "res"
+    run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False, limit=3)
+    before = (out / "runs.parquet").read_bytes()
+    real = pq.write_table
+
+    def disk_full(table, where, **kw):
+        where.write(b"PAR1 half a file")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(pq, "write_table", disk_full)
+    with pytest.raises(OutputError, match=r"^cannot write .*runs\.parquet \(No space left on device\)$"):
+        run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    monkeypatch.setattr(pq, "write_table", real)
+    assert (out / "runs.parquet").read_bytes() == before and pq.read_table(out / "runs.parquet").num_rows == 3
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
