@@ -38,6 +38,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -238,11 +239,14 @@ def run_sweep(
         t0 = time.perf_counter()
         gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local, progress=progress,
                         launchers=launchers, tally=tally)
+        sigint = signal.getsignal(signal.SIGINT)
         try:
             for _ in gen:
                 pass
         except KeyboardInterrupt:
             interrupted = True
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGINT, signal.SIG_IGN)  # until the table and summary are written
         finally:
             gen.close()
         wall = time.perf_counter() - t0
@@ -273,6 +277,8 @@ def run_sweep(
     write_summary(out / "summary.json", summary)
     summary["output"] = str(out)
     if interrupted:
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, sigint)
         raise KeyboardInterrupt
     return summary
 

@@ -869,6 +869,11 @@ class Launchers:
         shutil.rmtree(self.scratch, ignore_errors=True)
 
 
+def _ignore_sigint() -> None:
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | None, tally: Tally) -> Iterator[dict]:
     workers = min(workers or default_workers(), max(1, len(tasks)))
     if not tasks:
@@ -925,7 +930,9 @@ def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | No
                     yield marker
     except BaseException:
         # Ctrl-C (or an error here): start no new run, stop the running ones
-        # (SIGTERM, then SIGKILL after GRACE_S) and record them as interrupted
+        # (SIGTERM, then SIGKILL after GRACE_S) and record them as interrupted;
+        # a second Ctrl-C must not cut this short
+        _ignore_sigint()
         stop.set()
         pool.shutdown(wait=False, cancel_futures=True)
         launchers.signal(signal.SIGTERM)
