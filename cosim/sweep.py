@@ -34,6 +34,7 @@ be written (one line naming it), 130 when interrupted.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import signal
@@ -134,6 +135,23 @@ def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
     return out
 
 
+def _sigint_kept(func):
+    """Run ``func`` with SIGINT's handler restored afterwards: an interrupted sweep ignores
+    further Ctrl-C until its table and summary are written."""
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        if threading.current_thread() is not threading.main_thread():
+            return func(*args, **kwargs)
+        handler = signal.getsignal(signal.SIGINT)
+        try:
+            return func(*args, **kwargs)
+        finally:
+            signal.signal(signal.SIGINT, handler)
+
+    return wrapper
+
+
+@_sigint_kept
 def run_sweep(
     sweep,
     output=None,
@@ -239,7 +257,6 @@ def run_sweep(
         t0 = time.perf_counter()
         gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local, progress=progress,
                         launchers=launchers, tally=tally)
-        sigint = signal.getsignal(signal.SIGINT)
         try:
             for _ in gen:
                 pass
@@ -277,8 +294,6 @@ def run_sweep(
     write_summary(out / "summary.json", summary)
     summary["output"] = str(out)
     if interrupted:
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGINT, sigint)
         raise KeyboardInterrupt
     return summary
 

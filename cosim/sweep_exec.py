@@ -622,8 +622,8 @@ class Tally:
 
 def _died(task: dict, outcome, t0: float, attempt: int) -> dict:
     extra = f" (attempt {attempt} of {task.get('retries', 0) + 1})" if task.get("retries") else ""
-    return write_marker(task, ERROR_STATUS, f"worker process died with exit code {outcome}{extra}",
-                        time.perf_counter() - t0, attempts=attempt)
+    what = outcome if isinstance(outcome, str) else f"worker process died with exit code {outcome}"
+    return write_marker(task, ERROR_STATUS, what + extra, time.perf_counter() - t0, attempts=attempt)
 
 
 def _finish(task: dict, outcome, t0: float) -> dict | None:
@@ -861,6 +861,11 @@ class Launchers:
         for launcher in launchers:
             launcher.signal(sig)
 
+    def busy(self) -> bool:
+        """Whether some launcher has a run's process going."""
+        with self._lock:
+            return any(x.pid is not None for x in self._all)
+
     def close(self) -> None:
         with self._lock:
             launchers, self._all, self._free = self._all, [], []
@@ -887,12 +892,13 @@ def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | No
         if stop.is_set():
             return None  # never started
         t0 = time.perf_counter()
-        marker = attempt_all(task, t0)
+        marker = attempts(task, t0)
         if marker is not None and marker.get("status") != INTERRUPTED:
             tally.wall(task["run_id"], time.perf_counter() - t0)
         return marker
 
-    def attempt_all(task: dict, t0: float) -> dict | None:
+    def attempts(task: dict, t0: float) -> dict | None:
+        """Run ``task`` until it has a result, up to 1 + retries processes."""
         attempt = 0
         while True:
             attempt += 1
@@ -937,7 +943,7 @@ def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | No
         pool.shutdown(wait=False, cancel_futures=True)
         launchers.signal(signal.SIGTERM)
         deadline = time.monotonic() + GRACE_S
-        while any(x.pid is not None for x in list(launchers._all)) and time.monotonic() < deadline:
+        while launchers.busy() and time.monotonic() < deadline:
             time.sleep(0.02)
         launchers.signal(signal.SIGKILL)
         raise
