@@ -524,3 +524,28 @@ def test_a_failed_table_write_keeps_the_previous_table(tmp_path, monkeypatch):
     monkeypatch.setattr(pq, "write_table", real)
     assert (out / "runs.parquet").read_bytes() == before and pq.read_table(out / "runs.parquet").num_rows == 3
     assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
+
+
+def test_the_sweeps_csv_writer_matches_the_masters(tmp_path):
+    """The launcher's results.csv writer (pyarrow) against cosim.output.write_csv: the
+    same header and bit-identical values, non-finite and whole numbers included."""
+    from types import SimpleNamespace
+
+    from cosim import output
+    from cosim.sweep_exec import _fast_write_csv
+
+    rng = np.random.default_rng(5)
+    values = rng.standard_normal((200, 4)) * np.exp(rng.uniform(-40, 40, (200, 4)))
+    values[3, 0], values[4, 1], values[5, 2] = np.nan, np.inf, -np.inf
+    values[:, 3] = rng.integers(-3, 4, 200)  # an Integer column
+    res = SimpleNamespace(time=np.arange(200) * 1e-3, names=["a.x", "a.y", "b.u", "b.mode"], values=values)
+    fast = _fast_write_csv(output.write_csv)
+    assert fast is not output.write_csv
+    output.write_csv(tmp_path / "master.csv", res)
+    fast(tmp_path / "sweep.csv", res)
+    a, b = ((tmp_path / n).read_text().splitlines() for n in ("master.csv", "sweep.csv"))
+    assert a[0] == b[0] == "time,a.x,a.y,b.u,b.mode"
+    parse = lambda lines: np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])  # noqa: E731
+    np.testing.assert_array_equal(parse(a), parse(b))
+    assert (parse(b).view(np.int64) == parse(a).view(np.int64)).sum() >= 200 * 5 - 3  # bitwise (NaN aside)
+    assert not list(tmp_path.glob(".*"))
