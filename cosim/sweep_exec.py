@@ -34,6 +34,7 @@ except interrupted ones; with ``rerun_failed`` only runs that passed are kept.
 """
 from __future__ import annotations
 
+import gc
 import hashlib
 import importlib
 import importlib.util
@@ -420,7 +421,8 @@ def serve(runner: str) -> None:
     for which it forks a child that runs it (``execute`` with its output in run.log,
     temporary files in a folder of its own that the launcher removes afterwards) and
     answers ``{"pid": ...}`` when the child started and ``{"exit": code}`` when it
-    ended. The launcher itself never instantiates an FMU: every child starts from the
+    ended. Before each fork it freezes its objects out of the garbage collector's way
+    (``gc.freeze``). The launcher itself never instantiates an FMU: every child starts from the
     same clean, prepared state, so a run costs a fork and not an interpreter start,
     and a run that crashes takes down only its own child.
 
@@ -465,6 +467,10 @@ def serve(runner: str) -> None:
             continue
         task = msg
         child_tmp = Path(tempfile.mkdtemp(prefix="run-", dir=scratch))
+        # What the launcher holds (the preloaded modules, the prepared scenario: hundreds
+        # of thousands of objects) goes to the permanent generation, so that the run's
+        # garbage collections do not traverse it again and again (about 50 ms a run).
+        gc.freeze()
         pid = os.fork()
         if pid == 0:  # the run's own process
             code = 1
