@@ -456,10 +456,18 @@ def test_dask_command_line_cluster_survives_a_lost_worker(tmp_path):
 
 
 def test_figure_name_comes_from_the_sweep_file(tmp_path):
-    spec = load_sweep(write_sweep(tmp_path))
+    from cosim.sweep_spec import SweepError
+
+    path = write_sweep(tmp_path)
+    spec = load_sweep(path)
     # `figure_name` in the sweep file (SweepSpec.figure_name); nothing EHA-specific by default
     assert getattr(spec, "figure_name", "responses.png") == "responses.png"
-    object.__setattr__(spec, "figure_name", "fake_responses.png")
+    path.write_text('figure_name = "fake_responses.png"\n' + path.read_text())
+    try:
+        spec = load_sweep(path)
+    except SweepError:  # a sweep_spec without the key yet: the attribute the sweep reads
+        object.__setattr__(spec, "figure_name", "fake_responses.png")
+    assert spec.figure_name == "fake_responses.png"
     s = run_sweep(spec, output=tmp_path / "res", workers=2, runner=RUNNER, progress=False)
     assert "fake_responses.png" in s["figures"] and (tmp_path / "res" / "fake_responses.png").is_file()
     assert not (tmp_path / "res" / "responses.png").exists()
