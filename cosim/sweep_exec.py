@@ -359,7 +359,8 @@ def prepare(base: str, overrides: dict) -> None:
     from .scenario import load
 
     sc = load(base, overrides=dict(overrides))
-    unzip = getattr(master, "_unzip", None)  # the master's extraction cache, when it has one
+    # the master's per-process extraction cache, under its public or its older name
+    unzip = getattr(master, "unzip", None) or getattr(master, "_unzip", None)
     if unzip is None:
         return
     for f in sc.fmus.values():
