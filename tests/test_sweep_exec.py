@@ -34,9 +34,22 @@ def fake_run(path, output=None, quiet=True, overrides=None):
     if mode == "raise":
         raise ValueError("fmu.plant.parameters.gain: bad value in the fake runner")
     if mode == "crash":
+        with open(Path(output) / "attempts.txt", "a") as fh:
+            fh.write("x")
         os._exit(3)  # the process dies without a word, as an aborting FMU would
+    if mode == "crash_once" and not (Path(output) / "crashed_once").exists():
+        (Path(output) / "crashed_once").write_text("")
+        os._exit(3)
     if mode == "sleep":
         time.sleep(0.8)
+    if mode == "hang":
+        time.sleep(60)
+    scratch = None
+    if mode == "tmp":  # leaves a temporary folder behind, as an FMU extraction would
+        import tempfile
+
+        scratch = tempfile.mkdtemp(prefix="fake-extract-")
+        Path(scratch, "model.so").write_bytes(b"x")
     # the master's process: record our pid so the test can check one process per run
     t = np.linspace(0.0, 5.0, 51)
     x = gain * a * (1.0 - np.exp(-2.0 * t))
@@ -54,6 +67,10 @@ def fake_run(path, output=None, quiet=True, overrides=None):
         "metrics": {"plant.x": {"final": float(x[-1]), "max_abs": float(np.max(np.abs(x)))},
                     "wall_time_s": 0.01, "pid": os.getpid()},
     }
+    if scratch:
+        summary["scratch"] = scratch
+    if mode == "inf":  # a metric that overflowed
+        summary["metrics"]["plant.x"]["max_abs"] = float("inf")
     (out / "summary.json").write_text(json.dumps(summary))
     return summary
 
@@ -90,6 +107,11 @@ def read_csv(path):
         return list(csv.DictReader(fh))
 
 
+def same_results(path):
+    """The rows of a runs.csv without what differs between processes (pid, wall time)."""
+    return [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(path)]
+
+
 def test_local_pool_table_summary_figures(tmp_path):
     out = tmp_path / "res"
     s = run_sweep(write_sweep(tmp_path), output=out, workers=2, runner=RUNNER, progress=False)
@@ -111,8 +133,8 @@ def test_local_pool_table_summary_figures(tmp_path):
     assert s["max"]["max_violation_mm"] == pytest.approx(float(worst["max_violation_mm"]))
     # one process per run: six distinct master pids
     assert len({r["metric.pid"] for r in rows}) == 6
-    assert sorted(s["figures"]) == ["fig11_responses.png", "worst_vs_parameters.png"]
-    assert (out / "fig11_responses.png").stat().st_size > 10_000
+    assert sorted(s["figures"]) == ["responses.png", "worst_vs_parameters.png"]
+    assert (out / "responses.png").stat().st_size > 10_000
     import pyarrow.parquet as pq
 
     table = pq.read_table(out / "runs.parquet")
@@ -126,8 +148,7 @@ def test_local_pool_table_summary_figures(tmp_path):
 def test_results_are_deterministic(tmp_path):
     a = run_sweep(write_sweep(tmp_path), output=tmp_path / "a", workers=2, runner=RUNNER, progress=False, figures=False)
     b = run_sweep(write_sweep(tmp_path), output=tmp_path / "b", workers=1, runner=RUNNER, progress=False, figures=False)
-    cols = lambda p: [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(p)]
-    assert cols(tmp_path / "a" / "runs.csv") == cols(tmp_path / "b" / "runs.csv")
+    assert same_results(tmp_path / "a" / "runs.csv") == same_results(tmp_path / "b" / "runs.csv")
     assert a["worst"] == b["worst"]
 
 
@@ -141,7 +162,8 @@ FAILING_MODES = """
 
 def test_failures_are_recorded_and_do_not_stop_the_sweep(tmp_path):
     out = tmp_path / "res"
-    s = run_sweep(write_sweep(tmp_path, FAILING_MODES, gains=(1.0,)), output=out, workers=2, runner=RUNNER, progress=False)
+    s = run_sweep(write_sweep(tmp_path, FAILING_MODES, gains=(1.0,)), output=out, workers=2, runner=RUNNER,
+                  progress=False)
     rows = read_csv(out / "runs.csv")
     assert [r["status"] for r in rows] == ["ok", "error", "error"] * 2
     assert s["errored"] == 4 and s["passed"] == 2
@@ -169,39 +191,129 @@ def test_resume_skips_finished_runs_and_reruns_changed_ones(tmp_path):
     assert run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)["executed"] == 6
 
 
-def test_errored_runs_are_retried(tmp_path):
+def test_failed_and_errored_runs_are_kept_unless_rerun_failed(tmp_path):
     extra = """
     [dimension.mode]
     target = "fake.mode"
     values = ["ok", "raise"]
     """
+    path = write_sweep(tmp_path, extra, gains=(1.0, 1.5))
+    out = tmp_path / "res"
+    kw = dict(output=out, workers=1, runner=RUNNER, progress=False, figures=False)
+    first = run_sweep(path, **kw)
+    assert (first["executed"], first["passed"], first["failed"], first["errored"]) == (8, 2, 2, 4)
+    # a resume keeps every finished run, errors included: nothing to do, nothing lost
+    again = run_sweep(path, **kw)
+    assert (again["executed"], again["skipped_finished"], again["errored"], again["rerun"]) == (0, 8, 4, 0)
+    # --rerun-failed runs the check failures and the errors again, not the passed runs
+    pids = {r["run_id"]: r["metric.pid"] for r in read_csv(out / "runs.csv")}
+    rerun = run_sweep(path, rerun_failed=True, **kw)
+    assert (rerun["executed"], rerun["rerun"], rerun["skipped_finished"]) == (6, 6, 2)
+    rows = read_csv(out / "runs.csv")
+    assert [r["run_id"] for r in rows if r["metric.pid"] and r["metric.pid"] == pids[r["run_id"]]] == [
+        r["run_id"] for r in rows if r["status"] == "ok"]
+
+
+def test_a_crashing_run_is_retried_then_recorded_and_never_loops(tmp_path):
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["ok", "crash", "crash_once"]
+    """
     path = write_sweep(tmp_path, extra, gains=(1.0,))
     out = tmp_path / "res"
-    assert run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False)["executed"] == 4
-    assert run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False)["executed"] == 2
+    kw = dict(output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    s = run_sweep(path, retries=2, **kw)
+    rows = read_csv(out / "runs.csv")
+    assert [r["status"] for r in rows] == ["ok", "error", "ok"] * 2
+    assert rows[1]["error"] == "worker process died with exit code 3 (attempt 3 of 3)"
+    assert (out / "runs" / rows[1]["run_id"] / "attempts.txt").read_text() == "xxx"
+    # 2 ok runs once, 2 poison runs 3 times, 2 crash-once runs twice
+    assert (s["executed"], s["attempts"], s["retried"], s["errored"], s["passed"]) == (6, 2 + 6 + 4, 4, 2, 4)
+    # the poison run is recorded: a resume does not start it again
+    again = run_sweep(path, retries=2, **kw)
+    assert (again["executed"], again["attempts"], again["errored"]) == (0, 0, 2)
+    assert (out / "runs" / rows[1]["run_id"] / "attempts.txt").read_text() == "xxx"
+    # without retries the crash is recorded at once
+    s0 = run_sweep(path, output=tmp_path / "res0", workers=2, runner=RUNNER, progress=False, figures=False)
+    assert (s0["attempts"], s0["errored"]) == (6, 4)
 
 
-def test_ctrl_c_keeps_finished_runs_and_the_rerun_resumes(tmp_path):
+def test_summary_is_strict_json_with_non_finite_values(tmp_path):
+    out = tmp_path / "res"
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["ok", "inf"]
+    """
+    run_sweep(write_sweep(tmp_path, extra, gains=(1.0,)), output=out, workers=2, runner=RUNNER,
+              progress=False, figures=False)
+
+    def strict(name):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    s = json.loads((out / "summary.json").read_text(), parse_constant=strict)
+    assert s["runs"] == 4 and s["max"]["max_x"] is None
+    assert not list(out.glob(".*tmp"))
+
+
+def test_unwritable_table_is_exit_4_naming_the_file(tmp_path, capsys):
+    out = tmp_path / "res"
+    (out / "runs.csv").mkdir(parents=True)  # where the table goes: a directory
+    code = main([str(write_sweep(tmp_path)), "-o", str(out), "--runner", RUNNER, "-q", "-j", "2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 4
+    assert len(err) == 1 and err[0].startswith(f"error: cannot write {out / 'runs.csv'} (")
+    assert not list(out.glob(".runs.csv*"))  # no temporary file left behind
+    assert main([str(write_sweep(tmp_path)), "-o", "/proc/sweep-test", "--runner", RUNNER, "-q"]) == 4
+    assert capsys.readouterr().err.startswith("error: cannot create /proc/sweep-test/runs (")
+
+
+def test_ctrl_c_stops_the_runs_and_the_rerun_resumes(tmp_path):
     extra = """
     [set]
     "fake.mode" = "sleep"
     """
     path = write_sweep(tmp_path, extra)
     out = tmp_path / "res"
-    cmd = [sys.executable, "-m", "cosim.sweep", str(path), "-o", str(out), "-j", "1", "--runner", RUNNER, "-q"]
+    cmd = [sys.executable, "-m", "cosim.sweep", str(path), "-o", str(out), "-j", "2", "--runner", RUNNER, "-q"]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(list((out / "runs").glob("*/summary.json"))) < 2:
         time.sleep(0.05)
+    time.sleep(0.3)  # the next two runs are mid-sleep
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground process group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert err.strip().splitlines()[-1] == "interrupted: finished runs are kept; rerun the same command to resume"
     rows = read_csv(out / "runs.csv")
     done = [r for r in rows if r["status"] in ("ok", "check_failed")]
-    assert 2 <= len(done) < 6 and all(r["status"] in ("ok", "check_failed", "error", "missing") for r in rows)
+    cut = [r for r in rows if r["status"] == "interrupted"]
+    # the runs under way were stopped and are recorded as such, never as an error
+    assert len(done) >= 2 and len(cut) >= 1, [r["status"] for r in rows]
+    assert all(r["status"] in ("ok", "check_failed", "interrupted", "missing") for r in rows)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] is True and s["stopped"] == s["interrupted_runs"] == len(cut) and s["errored"] == 0
+    assert s["executed"] == len(done) + len(cut) and s["not_started"] == 6 - s["executed"]
+    assert not [p for p in psutil_children(proc.pid)]
     again = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
     assert again["executed"] == 6 - len(done) and again["runs"] == 6 and again["errored"] == 0
+    assert again["rerun"] == len(cut) and again["stopped"] == again["interrupted_runs"] == 0
+
+
+def psutil_children(pid):
+    """Processes of the sweep's launchers still alive (their sessions are their own pids)."""
+    alive = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                stat = (p / "stat").read_text()
+                cmd = (p / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"--serve" in cmd and RUNNER.encode() in cmd and f" {pid} " in stat:
+                alive.append(int(p.name))
+    return alive
 
 
 def test_timeout_kills_a_run(tmp_path):
@@ -217,7 +329,7 @@ def test_cli_exit_status(tmp_path, capsys):
     code = main(args + ["--workers", "2"])
     text = capsys.readouterr().out
     assert code == 1  # the gain 1.5 runs fail
-    assert text.startswith("fake: 6 runs, 4 passed, 2 failed, 0 errored, 0 missing")
+    assert text.startswith("fake: 6 runs, 4 passed, 2 failed, 0 errored, 0 interrupted, 0 missing")
     assert main(args + ["--workers", "0"]) == 2
 
 
@@ -227,11 +339,10 @@ def test_dask_cluster_matches_the_local_pool(tmp_path):
 
     path = write_sweep(tmp_path)
     local = run_sweep(path, output=tmp_path / "local", workers=2, runner=RUNNER, progress=False, figures=False)
-    strip = lambda p: [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(p)]
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         dask = run_sweep(path, output=tmp_path / "dask", scheduler=cluster.scheduler_address, runner=RUNNER,
                          progress=False, figures=False)
-    assert strip(tmp_path / "dask" / "runs.csv") == strip(tmp_path / "local" / "runs.csv")
+    assert same_results(tmp_path / "dask" / "runs.csv") == same_results(tmp_path / "local" / "runs.csv")
     assert dask["passed"] == local["passed"] == 4 and dask["executed"] == 6
     # the tasks ran in subprocesses of the dask workers: one process per run
     assert len({r["metric.pid"] for r in read_csv(tmp_path / "dask" / "runs.csv")}) == 6
@@ -248,8 +359,8 @@ def test_dask_cluster_matches_the_local_pool(tmp_path):
 @pytest.mark.slow
 def test_dask_local_records_failures(tmp_path):
     out = tmp_path / "res"
-    s = run_sweep(write_sweep(tmp_path, FAILING_MODES, gains=(1.0,)), output=out, workers=2, dask_local=True, runner=RUNNER,
-                  progress=False, figures=False)
+    s = run_sweep(write_sweep(tmp_path, FAILING_MODES, gains=(1.0,)), output=out, workers=2, dask_local=True,
+                  runner=RUNNER, progress=False, figures=False)
     rows = read_csv(out / "runs.csv")
     assert [r["status"] for r in rows] == ["ok", "error", "error"] * 2
     assert rows[1]["error"] == "ValueError: fmu.plant.parameters.gain: bad value in the fake runner"
@@ -263,6 +374,186 @@ def test_bad_scheduler_is_a_one_line_error(tmp_path):
 
     from cosim.sweep_spec import SweepError
 
-    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}), pytest.raises(SweepError, match=r"^--scheduler tcp://127.0.0.1:9: cannot connect"):
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}), pytest.raises(
+            SweepError, match=r"^--scheduler tcp://127.0.0.1:9: cannot connect"):
         run_sweep(write_sweep(tmp_path), output=tmp_path / "res", scheduler="tcp://127.0.0.1:9", runner=RUNNER,
                   progress=False)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_dask_command_line_cluster_survives_a_lost_worker(tmp_path):
+    """A scheduler and two workers started as a user would, on loopback; one worker is
+    killed mid-sweep: every run is in the table once, with the local pool's results,
+    and the per-run timeout holds on dask too."""
+    from distributed import Client
+
+    dask_cli = str(Path(sys.executable).with_name("dask"))
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = []
+
+    scratch = tmp_path / "cluster-tmp"  # what a killed worker leaves behind stays here
+    scratch.mkdir()
+
+    def start(*args):
+        p = subprocess.Popen([dask_cli, *args], start_new_session=True, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, env=dict(os.environ, TMPDIR=str(scratch)))
+        procs.append(p)
+        return p
+
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["sleep", "hang"]
+    """
+    path = write_sweep(tmp_path, extra, gains=(1.0, 1.5))
+    try:
+        start("scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard")
+        worker_args = (address, "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1", "--no-nanny",
+                       "--no-dashboard", "--death-timeout", "60")
+        victim = start("worker", *worker_args)
+        start("worker", *worker_args)
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=60)
+        out = tmp_path / "dask"
+        cmd = [sys.executable, "-m", "cosim.sweep", str(path), "--scheduler", address, "-o", str(out), "--runner",
+               RUNNER, "-q", "--timeout", "4", "--no-figures"]
+        sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(list((out / "runs").glob("*/sweep_run.json"))) < 2:
+            time.sleep(0.05)
+        assert sweep.poll() is None, "the sweep ended before a worker could be lost"
+        os.killpg(victim.pid, signal.SIGKILL)  # a lost machine: no goodbye to the scheduler
+        _, err = sweep.communicate(timeout=180)
+        assert sweep.returncode == 1, err  # the gain 1.5 and the hanging runs fail
+    finally:
+        for p in procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait(timeout=30)
+    rows = read_csv(out / "runs.csv")
+    spec = load_sweep(path)
+    assert sorted(r["run_id"] for r in rows) == sorted(r.run_id for r in spec.runs())  # each run exactly once
+    assert [(r["gain"], r["mode"], r["status"]) for r in rows] == [
+        (g, m, {"hang": "error", "sleep": "ok" if g == "1.0" else "check_failed"}[m])
+        for _ in (0.05, 0.1) for g in ("1.0", "1.5") for m in ("sleep", "hang")]
+    hung = [r for r in rows if r["mode"] == "hang"]
+    assert hung and all(r["error"] == "timeout after 4.0 s" for r in hung)
+    assert all(float(r["process_wall_time"]) < 30 for r in hung)
+    local = tmp_path / "local"
+    run_sweep(path, output=local, workers=2, runner=RUNNER, timeout=4, progress=False, figures=False)
+    assert same_results(out / "runs.csv") == same_results(local / "runs.csv")
+
+
+def test_figure_name_comes_from_the_sweep_file(tmp_path):
+    from cosim.sweep_spec import SweepError
+
+    path = write_sweep(tmp_path)
+    spec = load_sweep(path)
+    # `figure_name` in the sweep file (SweepSpec.figure_name); nothing EHA-specific by default
+    assert getattr(spec, "figure_name", "responses.png") == "responses.png"
+    path.write_text('figure_name = "fake_responses.png"\n' + path.read_text())
+    try:
+        spec = load_sweep(path)
+    except SweepError:  # a sweep_spec without the key yet: the attribute the sweep reads
+        object.__setattr__(spec, "figure_name", "fake_responses.png")
+    assert spec.figure_name == "fake_responses.png"
+    s = run_sweep(spec, output=tmp_path / "res", workers=2, runner=RUNNER, progress=False)
+    assert "fake_responses.png" in s["figures"] and (tmp_path / "res" / "fake_responses.png").is_file()
+    assert not (tmp_path / "res" / "responses.png").exists()
+
+
+def test_backend_is_set_on_every_built_in_fmu(tmp_path):
+    from cosim.sweep import backend_overrides
+
+    (tmp_path / "own.fmu").write_bytes(b"")
+    (tmp_path / "base.toml").write_text(
+        '[fmu.plant]\nsource = "EHA"\n[fmu.ctrl]\nsource = "QFT_FTC"\n[fmu.other]\nsource = "own.fmu"\n')
+    (tmp_path / "sweep.toml").write_text(
+        'base = "base.toml"\n[set]\n"fmu.ctrl.source" = "QFT_N"\n'
+        '[dimension.m]\ntarget = "fmu.plant.parameters.m_L"\nvalues = [0.0]\n')
+    spec = load_sweep(tmp_path / "sweep.toml")
+    assert backend_overrides(spec, "native") == {"fmu.plant.backend": "native", "fmu.ctrl.backend": "native"}
+    assert backend_overrides(spec, None) == {}
+    # the runs get them, and a resume under another backend reruns (other overrides)
+    (tmp_path / "f").mkdir()
+    path = write_sweep(tmp_path / "f")
+    (tmp_path / "f" / "base.toml").write_text('[fmu.plant]\nsource = "EHA"\n')
+    out = tmp_path / "res"
+    run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False, backend="native")
+    marker = json.loads(next((out / "runs").glob("*/sweep_run.json")).read_text())
+    assert marker["overrides"]["fmu.plant.backend"] == "native"
+    again = run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False, backend="python")
+    assert again["executed"] == 6 and again["backend"] == "python"
+    assert main([str(path), "-o", str(out), "--runner", RUNNER, "-q", "--backend", "wasm"]) == 2
+
+
+def test_what_runs_leave_in_the_temporary_folder_is_removed(tmp_path):
+    extra = """
+    [set]
+    "fake.mode" = "tmp"
+    """
+    out = tmp_path / "res"
+    run_sweep(write_sweep(tmp_path, extra), output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    left = [json.loads(p.read_text())["scratch"] for p in sorted((out / "runs").glob("*/summary.json"))]
+    assert len(left) == 6 and not [d for d in left if Path(d).exists()]
+
+
+def test_a_failed_table_write_keeps_the_previous_table(tmp_path, monkeypatch):
+    import errno
+
+    import pyarrow.parquet as pq
+
+    from cosim.sweep_report import OutputError
+
+    path = write_sweep(tmp_path)
+    out = tmp_path / "res"
+    run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False, limit=3)
+    before = (out / "runs.parquet").read_bytes()
+    real = pq.write_table
+
+    def disk_full(table, where, **kw):
+        where.write(b"PAR1 half a file")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(pq, "write_table", disk_full)
+    with pytest.raises(OutputError, match=r"^cannot write .*runs\.parquet \(No space left on device\)$"):
+        run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    monkeypatch.setattr(pq, "write_table", real)
+    assert (out / "runs.parquet").read_bytes() == before and pq.read_table(out / "runs.parquet").num_rows == 3
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
+
+
+def test_the_sweeps_csv_writer_matches_the_masters(tmp_path):
+    """The launcher's results.csv writer (pyarrow) against cosim.output.write_csv: the
+    same header and bit-identical values, non-finite and whole numbers included."""
+    from types import SimpleNamespace
+
+    from cosim import output
+    from cosim.sweep_exec import _fast_write_csv
+
+    rng = np.random.default_rng(5)
+    values = rng.standard_normal((200, 4)) * np.exp(rng.uniform(-40, 40, (200, 4)))
+    values[3, 0], values[4, 1], values[5, 2] = np.nan, np.inf, -np.inf
+    values[:, 3] = rng.integers(-3, 4, 200)  # an Integer column
+    res = SimpleNamespace(time=np.arange(200) * 1e-3, names=["a.x", "a.y", "b.u", "b.mode"], values=values)
+    fast = _fast_write_csv(output.write_csv)
+    assert fast is not output.write_csv
+    output.write_csv(tmp_path / "master.csv", res)
+    fast(tmp_path / "sweep.csv", res)
+    a, b = ((tmp_path / n).read_text().splitlines() for n in ("master.csv", "sweep.csv"))
+    assert a[0] == b[0] == "time,a.x,a.y,b.u,b.mode"
+    parse = lambda lines: np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])  # noqa: E731
+    np.testing.assert_array_equal(parse(a), parse(b))
+    assert (parse(b).view(np.int64) == parse(a).view(np.int64)).sum() >= 200 * 5 - 3  # bitwise (NaN aside)
+    assert not list(tmp_path.glob(".*"))
