@@ -405,6 +405,8 @@ examples:
       paced to wall time (simulated s = wall s); the achieved factor is reported
   eha-run EHA --list
       the variables of the built-in plant FMU (also: a .fmu file or a scenario)
+  eha-run scenarios/fig10_ftc_leak.toml --export-ssp build/fig10.ssp
+      the system as an SSP archive for OMSimulator, libcosim or fmpy; eha-run build/fig10.ssp runs it
 
 exit codes: 0 ok, 1 a check failed, 2 bad scenario or option, 3 FMU failure,
 4 a result file could not be written, 130 interrupted (SIGINT/SIGTERM)
@@ -462,6 +464,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="backend of every built-in FMU source (default: the scenario's, else python)")
     parser.add_argument("--list", action="store_true",
                         help="list the variables (name, causality, type, unit, start, description) and exit")
+    parser.add_argument("--export-ssp", metavar="FILE.ssp",
+                        help="write the scenario as an SSP 1.0 archive (FMUs, connections, parameters, the "
+                             "signals as a signal table FMU; native FMUs unless --backend python) and exit")
     return parser
 
 
@@ -492,6 +497,11 @@ def main(argv: list[str] | None = None) -> int:
             overrides["experiment.step_size"] = args.step_size
         if args.list:
             _print_table(list_variables(args.scenario, overrides, args.backend))
+            return 0
+        if args.export_ssp:
+            from .ssp import export_ssp
+
+            print(export_ssp(args.scenario, args.export_ssp, overrides, backend=args.backend or "auto"))
             return 0
         summary = run_file(args.scenario, output=args.output, quiet=args.quiet, overrides=overrides,
                            backend=args.backend, real_time=args.real_time,

@@ -221,6 +221,13 @@ def test_cli_exports_and_runs_the_archive(tmp_path, capsys):
     assert ssp_main(["export", str(ROOT / "scenarios" / "fig8_ftc_step.toml"), str(out),
                      "--set", "experiment.stop_time=0.5"]) == 0
     assert out.is_file()
+    out2 = tmp_path / "fig8_run.ssp"
+    assert run_main([str(ROOT / "scenarios" / "fig8_ftc_step.toml"), "--stop-time", "0.5",
+                     "--backend", "python", "--export-ssp", str(out2)]) == 0
+    with zipfile.ZipFile(out2) as z, zipfile.ZipFile(z.open("resources/EHA.fmu")) as eha:
+        assert "binaries/linux64/EHA.so" in eha.namelist() and "sources/eha_plant.c" not in eha.namelist()
+    with zipfile.ZipFile(out) as z, zipfile.ZipFile(z.open("resources/EHA.fmu")) as eha:
+        assert any(n.startswith("sources/") for n in eha.namelist())  # auto: native where cc exists
     (tmp_path / "fig8.toml").write_text('[output]\ndirectory = "res"\nplot = false\n')
     assert run_main([str(out), "--quiet"]) == 0
     summary = json.loads((tmp_path / "res" / "summary.json").read_text())
