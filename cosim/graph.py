@@ -5,7 +5,8 @@ outputs already computed in this communication step. The order is a topological
 order of the graph "A feeds B"; a cycle (a feedback loop) is broken at the FMU
 whose outputs into the cycle are all discrete-variability (a sampled controller
 holds them over the step, so stepping it first gives the zero-delay sampled loop),
-then at an FMU fed from outside the cycle, then at the FMU declared first. Independent FMUs keep their declaration order.
+then at an FMU fed from outside the cycle, then at the FMU declared first.
+Independent FMUs keep their declaration order.
 Jacobi needs no order (every FMU sees the values of the previous communication
 point); the declaration order is used for the calls.
 """

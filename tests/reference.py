@@ -50,7 +50,8 @@ def sampled_loop(p, n, Ts, control, K_i=lambda t: 0.0, F_ext=0.0, rtol=1e-11):
                 ev_v.direction = -1 if extending else 1
                 events.append(ev_v)
             sol = solve_ivp(
-                lambda t, z: derivatives(p, *z, u_sat, Ki, F_ext, side, extending),
+                lambda t, z, u_sat=u_sat, Ki=Ki, side=side, extending=extending: derivatives(
+                    p, *z, u_sat, Ki, F_ext, side, extending),
                 (t0, t1), y, method="DOP853", rtol=rtol, atol=ATOL, events=events,
             )
             y = sol.y[:, -1]
