@@ -37,7 +37,8 @@ class CosimTestLag(Fmi2Slave):
         self.register_variable(String("label", causality=par, variability=Fmi2Variability.fixed))
         self.register_variable(Integer("n_steps", causality=Fmi2Causality.output,
                                        variability=Fmi2Variability.discrete))
-        self.register_variable(Boolean("positive", causality=Fmi2Causality.output, variability=Fmi2Variability.discrete))
+        self.register_variable(Boolean("positive", causality=Fmi2Causality.output,
+                                       variability=Fmi2Variability.discrete))
 
     def exit_initialization_mode(self):
         self.y = self.y0
