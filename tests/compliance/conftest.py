@@ -1,10 +1,48 @@
-"""Fixtures of the FMI compliance suite: the built-in FMUs, built once per session
-into a private cache (which also exercises ``fmu_build.builtin.fmu_path``)."""
+"""Fixtures of the FMI compliance suite: the built-in FMUs of every backend, built once
+per session into a private cache (which also exercises ``fmu_build.builtin.fmu_path``).
+
+Tests that take ``fmus`` run once per backend: ``python`` (pythonfmu) and ``native``
+(C). ``EHA_COMPLIANCE_BACKENDS`` (comma-separated) narrows or changes that list; the
+memory-safety test (test_memory_safety.py) runs the suite in a child process with
+``EHA_COMPLIANCE_BACKENDS=sanitized``: the native FMUs built with AddressSanitizer and
+UBSan, under the sanitizer runtime.
+"""
 from __future__ import annotations
+
+import os
 
 import pytest
 
-from fmu_build.builtin import NAMES, fmu_path
+from fmu_build import builtin
+from fmu_build.builtin import NAMES
+
+# SHIM until the native backend is merged (contract 3): only the python backend.
+BACKENDS = getattr(builtin, "BACKENDS", ("python",))
+
+
+def fmu_path(name, cache_dir=None, backend="python"):
+    if backend == "python" and not hasattr(builtin, "BACKENDS"):
+        return builtin.fmu_path(name, cache_dir=cache_dir)
+    return builtin.fmu_path(name, cache_dir=cache_dir, backend=backend)
+
+#: The ASan+UBSan build of the native FMUs; selected only through EHA_COMPLIANCE_BACKENDS.
+SANITIZED = "sanitized"
+
+
+def selected_backends() -> list[str]:
+    """Backends the ``fmus`` fixture runs over (every backend unless narrowed)."""
+    env = os.environ.get("EHA_COMPLIANCE_BACKENDS")
+    chosen = [b.strip() for b in env.split(",") if b.strip()] if env else list(BACKENDS)
+    for b in chosen:
+        if b not in (*BACKENDS, SANITIZED):
+            raise pytest.UsageError(f"EHA_COMPLIANCE_BACKENDS: unknown backend {b!r}; "
+                                    f"valid: {', '.join((*BACKENDS, SANITIZED))}")
+    return chosen
+
+
+def is_native(backend: str) -> bool:
+    """True for the C FMUs (plain or sanitized), which report errors with fmi2Error."""
+    return backend in ("native", SANITIZED)
 
 
 @pytest.fixture(scope="session")
@@ -12,7 +50,27 @@ def fmu_cache(tmp_path_factory):
     return tmp_path_factory.mktemp("fmu_cache")
 
 
+@pytest.fixture(scope="session", params=selected_backends())
+def backend(request) -> str:
+    """The backend under test: "python", "native" or "sanitized"."""
+    return request.param
+
+
+def _build(name, cache, backend):
+    if backend == SANITIZED:
+        from fmu_build.native import sanitized_fmu_path
+
+        return sanitized_fmu_path(name, cache_dir=cache)
+    return fmu_path(name, cache_dir=cache, backend=backend)
+
+
 @pytest.fixture(scope="session")
-def fmus(fmu_cache) -> dict:
-    """{"EHA": path, "QFT_N": path, "QFT_FTC": path}"""
-    return {name: fmu_path(name, cache_dir=fmu_cache) for name in NAMES}
+def fmus(fmu_cache, backend) -> dict:
+    """{"EHA": path, "QFT_N": path, "QFT_FTC": path} of the backend under test."""
+    return {name: _build(name, fmu_cache / backend, backend) for name in NAMES}
+
+
+@pytest.fixture(scope="session")
+def native_fmus(fmu_cache) -> dict:
+    """The native FMUs, for the tests of hosts without Python (C host, ecos, wine)."""
+    return {name: fmu_path(name, cache_dir=fmu_cache / "native", backend="native") for name in NAMES}

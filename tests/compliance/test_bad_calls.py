@@ -1,21 +1,30 @@
 """Every user mistake is answered with a status and a log line, never a crash.
 
+Native FMUs (C) answer as FMI 2.0 asks: fmi2Error from the offending call itself
+(NaN/inf or out-of-range values, unknown value references, outputs that are set,
+fixed parameters set after initialization, bad step sizes and communication points,
+calls out of order), a bad parameter at fmi2ExitInitializationMode at the latest,
+each with a log line naming it; fmi2Reset brings the instance back.
+
 pythonfmu cannot return fmi2Error, and a Python exception would be fmi2Fatal with
-the instance gone. Our FMUs accept the offending call (status OK), record it, and
+the instance gone. Those FMUs accept the offending call (status OK), record it, and
 the next fmi2DoStep returns fmi2Discard with a message naming the variable and the
 value, leaving the state as it was; a valid value, a restored FMU state or fmi2Reset
-clear it. The calls run in a child interpreter so that a crash would show as a
-failed test, not a dead test run.
+clear it.
+
+The calls run in a child interpreter so that a crash would show as a failed test,
+not a dead test run.
 """
 from __future__ import annotations
 
 import pytest
 
+from .conftest import is_native
 from .subproc import run_child
 
 CHILD = r'''
 import json, math, sys
-from tests.compliance.fmi_host import Slave, OK, DISCARD
+from tests.compliance.fmi_host import Slave, OK, WARNING, DISCARD
 from fmpy.fmi2 import fmi2ValueReference, fmi2Real, fmi2Boolean
 import ctypes
 
@@ -28,10 +37,29 @@ def fresh(**params):
     return s
 
 def probe(s, t=0.0, h=1e-3):
-    """(doStep status, last message)"""
+    # (doStep status, last message)
     st = s.step(t, h)
     msgs = s.messages()
     return st, msgs[-1] if msgs else ""
+
+def logged(s, call):
+    # (status of call(), the log lines above fmi2OK it wrote)
+    n = len(s.log)
+    st = call()
+    return st, [m for level, m in s.log[n:] if level >= WARNING]
+
+def recovers(s, steps=2):
+    # fmi2Reset, initialize again, step: the run equals a fresh instance's
+    st = [s.status("fmi2Reset"), s.init()]
+    s.set(**GOOD)
+    st += [s.step(k * 1e-3, 1e-3) for k in range(steps)]
+    ref = fresh()
+    ref.set(**GOOD)
+    for k in range(steps):
+        ref.step(k * 1e-3, 1e-3)
+    same = s.get(*OUTS) == ref.get(*OUTS)
+    ref.free()
+    return max(st) == OK and same
 
 OUTS = ("x_p", "p_a", "omega_m") if kind == "plant" else ("u", "r_f", "e")
 GOOD = {"u": 1.0, "K_i": 0.0, "F_ext": 0.0} if kind == "plant" else {"r": 0.1, "y": 0.01}
@@ -50,7 +78,7 @@ for name, value in bad_inputs:
     s.set(**GOOD)
     assert s.step(0.0, 1e-3) == OK
     before = s.get(*OUTS)
-    set_status = s.set(**{name: value})
+    set_status, set_log = logged(s, lambda: s.set(**{name: value}))
     st, msg = probe(s, 1e-3)
     after = s.get(*OUTS)
     s.set(**GOOD)
@@ -58,25 +86,33 @@ for name, value in bad_inputs:
     repaired = s.get(*OUTS)
     ref = fresh()
     ref.set(**GOOD); ref.step(0.0, 1e-3); ref.step(1e-3, 1e-3)
-    out[f"input {name}={value}"] = dict(set=set_status, step=st, msg=msg, kept=before == after,
-                                        fixed=st_fixed, same_as_clean=repaired == ref.get(*OUTS))
+    out[f"input {name}={value}"] = dict(set=set_status, set_log=set_log, step=st, msg=msg,
+                                        kept=before == after, fixed=st_fixed,
+                                        same_as_clean=repaired == ref.get(*OUTS),
+                                        recovers=recovers(s))
     ref.free(); s.free()
 
-# Bad parameters before initialization: exit init is OK, doStep refuses.
+# Bad parameters before initialization: checked at fmi2ExitInitializationMode.
 bad_params = {"plant": [("C", -1.0), ("alpha", 1.5), ("tau_m", float("nan")), ("makeup", 7),
                         ("h_max", -1e-3), ("m_L", -1.0)],
               "controller": [("Ts", 0.0), ("Ts", -1e-3), ("u_max", 0.0),
                              ("u_max", float("nan"))]}[kind]
 for name, value in bad_params:
     s = Slave(path, "param")
-    init = s.init(**{name: value})
-    out[f"param {name}={value}"] = dict(init=init, step=probe(s))
+    setup = [s.setup(), s.status("fmi2EnterInitializationMode")]
+    set_status, set_log = logged(s, lambda: s.set(**{name: value}))
+    exit_status, exit_log = logged(s, lambda: s.status("fmi2ExitInitializationMode"))
+    out[f"param {name}={value}"] = dict(init=max(setup + [set_status, exit_status]), setup=max(setup),
+                                        set=set_status, set_log=set_log,
+                                        exit=exit_status, exit_log=exit_log,
+                                        step=probe(s), recovers=recovers(s))
     s.free()
 
 # A fixed parameter written in step mode.
 s = fresh()
 pname, pvalue = ("C", 3e-12) if kind == "plant" else ("Ts", 2e-3)
-out["fixed after init"] = dict(set=s.set(**{pname: pvalue}), step=probe(s))
+set_status, set_log = logged(s, lambda: s.set(**{pname: pvalue}))
+out["fixed after init"] = dict(set=set_status, set_log=set_log, step=probe(s), recovers=recovers(s))
 s.free()
 
 # Step sizes and communication points.
@@ -85,18 +121,32 @@ for label, t, h in (("h=0", 0.0, 0.0), ("h<0", 0.0, -1e-3), ("h=nan", 0.0, float
     s = fresh()
     out[label] = probe(s, t, h)
     out[label + " then ok"] = s.step(0.0, 1e-3)
+    out[label + " recovers"] = recovers(s)
     s.free()
 
 # Setting what cannot be set: an output, an unknown value reference.
 s = fresh()
-out["set output"] = dict(set=s.set(**{OUTS[0]: 1.0}), step=probe(s))
+set_status, set_log = logged(s, lambda: s.set(**{OUTS[0]: 1.0}))
+out["set output"] = dict(set=set_status, set_log=set_log, step=probe(s), recovers=recovers(s))
 s.free()
 s = fresh()
 vr = (fmi2ValueReference * 1)(9999)
-out["set unknown vr"] = dict(set=s.status("fmi2SetReal", vr, 1, (fmi2Real * 1)(1.0)),
-                             step=probe(s))
+set_status, set_log = logged(s, lambda: s.status("fmi2SetReal", vr, 1, (fmi2Real * 1)(1.0)))
+out["set unknown vr"] = dict(set=set_status, set_log=set_log, step=probe(s), recovers=recovers(s))
+s.free()
+s = fresh()
 val = (fmi2Real * 1)()
-out["get unknown vr"] = dict(get=s.status("fmi2GetReal", vr, 1, val), value=val[0])
+get_status, get_log = logged(s, lambda: s.status("fmi2GetReal", vr, 1, val))
+out["get unknown vr"] = dict(get=get_status, value=val[0])
+out["get unknown vr log"] = get_log
+s.free()
+
+# Calls out of order: initialization mode entered twice, setup after initialization.
+s = fresh()
+out["enter init twice"] = logged(s, lambda: s.status("fmi2EnterInitializationMode"))
+s.free()
+s = fresh()
+out["setup after init"] = logged(s, lambda: s.setup())
 s.free()
 
 # After terminate; reset brings the instance back; Terminated flag after Discard.
@@ -106,8 +156,12 @@ probe(s)
 flag = fmi2Boolean()
 s.status("fmi2GetBooleanStatus", 3, ctypes.byref(flag))
 out["terminated flag"] = bool(flag.value)
-assert s.status("fmi2Terminate") == OK
-out["after terminate"] = probe(s)
+out["terminate after bad input"] = s.status("fmi2Terminate")
+s.free()
+s = fresh()
+s.set(**GOOD)
+out["terminate"] = [s.step(0.0, 1e-3), s.status("fmi2Terminate")]
+out["after terminate"] = probe(s, 1e-3)
 out["reset"] = s.status("fmi2Reset")
 out["after reset"] = [s.init(), s.step(0.0, 1e-3)]
 s.free()
@@ -116,71 +170,128 @@ print(json.dumps(out))
 
 CASES = {"EHA": "plant", "QFT_N": "controller", "QFT_FTC": "controller"}
 
+# Statuses: fmi2OK, fmi2Discard, fmi2Error.
+OK, DISCARD, ERROR = 0, 2, 3
+
 
 @pytest.fixture(scope="module", params=list(CASES))
-def report(request, fmus):
+def report(request, fmus, backend):
     name = request.param
     code = f"import sys; sys.argv = ['x', {str(fmus[name])!r}, {CASES[name]!r}]\n" + CHILD
     rc, res, err = run_child(code)
     assert rc == 0 and res is not None, err[-3000:]  # the host survived every call
-    return CASES[name], res
+    return CASES[name], is_native(backend), res
+
+
+def _names(lines, *words):
+    """Some log line contains every one of ``words``."""
+    return any(all(w in line for w in words) for line in lines)
 
 
 def test_before_initialization(report):
-    _, r = report
+    _, native, r = report
     st, msg = r["before_init"]
-    assert st == 2 and "fmi2ExitInitializationMode" in msg
+    if native:  # a call out of order
+        assert st == ERROR and "fmi2DoStep" in msg, (st, msg)
+    else:
+        assert st == DISCARD and "fmi2ExitInitializationMode" in msg
 
 
 def test_bad_inputs(report):
-    kind, r = report
+    kind, native, r = report
     cases = {k: v for k, v in r.items() if k.startswith("input ")}
     assert len(cases) == (4 if kind == "plant" else 2)
     for key, c in cases.items():
         name, value = key[len("input "):].split("=")
-        assert c["set"] == 0, key  # accepted (pythonfmu cannot return fmi2Error)
-        assert c["step"] == 2, key  # fmi2Discard
-        assert f"{name} = {value}" in c["msg"], (key, c["msg"])
-        assert c["kept"], key  # outputs (state) unchanged by the refused step
-        assert c["fixed"] == 0 and c["same_as_clean"], key  # repaired: as if never happened
+        assert c["kept"], key  # outputs (state) unchanged by the refused value
+        assert c["recovers"], key  # fmi2Reset: as if it never happened
+        if native:  # refused where it is set, with a log line naming variable and value
+            assert c["set"] == ERROR, key
+            assert _names(c["set_log"], name, value), (key, c["set_log"])
+        else:
+            assert c["set"] == OK, key  # accepted (pythonfmu cannot return fmi2Error)
+            assert c["step"] == DISCARD, key
+            assert f"{name} = {value}" in c["msg"], (key, c["msg"])
+            assert c["fixed"] == OK and c["same_as_clean"], key  # repaired: as if never happened
 
 
 def test_bad_parameters(report):
-    kind, r = report
+    kind, native, r = report
     cases = {k: v for k, v in r.items() if k.startswith("param ")}
+    assert len(cases) == (6 if kind == "plant" else 4)
     for key, c in cases.items():
         name = key[len("param "):].split("=")[0]
-        assert c["init"] == 0, key
-        st, msg = c["step"]
-        assert st == 2 and name in msg, (key, msg)
+        assert c["recovers"], key
+        if native:  # refused when set (outside its declared range) or at exit init at the latest
+            assert c["setup"] == OK, key
+            if c["set"] == OK:
+                assert c["exit"] == ERROR and _names(c["exit_log"], name), (key, c)
+            else:
+                assert c["set"] == ERROR and _names(c["set_log"], name), (key, c)
+            assert c["step"][0] == ERROR, key  # never stepped with it
+        else:
+            assert c["init"] == OK, key
+            st, msg = c["step"]
+            assert st == DISCARD and name in msg, (key, msg)
 
 
 def test_fixed_parameter_after_init(report):
-    _, r = report
+    kind, native, r = report
     c = r["fixed after init"]
-    assert c["set"] == 0 and c["step"][0] == 2 and "fixed" in c["step"][1]
+    assert c["recovers"]
+    if native:
+        assert c["set"] == ERROR and _names(c["set_log"], "C" if kind == "plant" else "Ts"), c
+    else:
+        assert c["set"] == OK and c["step"][0] == DISCARD and "fixed" in c["step"][1]
 
 
 @pytest.mark.parametrize("label", ["h=0", "h<0", "h=nan", "t jump", "t back"])
 def test_bad_steps(report, label):
-    _, r = report
+    _, native, r = report
     st, msg = r[label]
-    assert st == 2 and ("step size" in msg or "communication point" in msg), msg
-    assert r[label + " then ok"] == 0  # nothing recorded: the right call goes through
+    assert "step size" in msg or "communication point" in msg, msg
+    assert r[label + " recovers"]
+    if native:
+        assert st == ERROR
+    else:
+        assert st == DISCARD
+        assert r[label + " then ok"] == OK  # nothing recorded: the right call goes through
 
 
 def test_unsettable_and_unknown(report):
-    _, r = report
-    assert r["set output"]["set"] == 0 and r["set output"]["step"][0] == 2
-    assert "cannot be set" in r["set output"]["step"][1]
-    assert r["set unknown vr"]["set"] == 0 and "9999" in r["set unknown vr"]["step"][1]
-    # An unknown value reference on get: OK with 0.0 and an error log line (no fmi2Error).
-    assert r["get unknown vr"] == {"get": 0, "value": 0.0}
+    _, native, r = report
+    out, unknown = r["set output"], r["set unknown vr"]
+    assert out["recovers"] and unknown["recovers"]
+    if native:
+        assert out["set"] == ERROR and out["set_log"], out
+        assert unknown["set"] == ERROR and _names(unknown["set_log"], "9999"), unknown
+        assert r["get unknown vr"]["get"] == ERROR and _names(r["get unknown vr log"], "9999")
+    else:
+        assert out["set"] == OK and out["step"][0] == DISCARD
+        assert "cannot be set" in out["step"][1]
+        assert unknown["set"] == OK and "9999" in unknown["step"][1]
+        # An unknown value reference on get: OK with 0.0 and an error log line (no fmi2Error).
+        assert r["get unknown vr"] == {"get": OK, "value": 0.0}
+
+
+def test_calls_out_of_order(report):
+    _, native, r = report
+    for key in ("enter init twice", "setup after init"):
+        st, log = r[key]
+        if native:
+            assert st == ERROR and log, (key, st, log)
+        else:
+            assert st == OK, key  # pythonfmu's C layer does not check the calling sequence
 
 
 def test_terminate_and_reset(report):
-    _, r = report
-    assert r["terminated flag"] is True  # pythonfmu sets Terminated on Discard
+    _, native, r = report
+    assert r["terminate"] == [OK, OK]
     st, msg = r["after terminate"]
-    assert st == 2 and "terminated" in msg
-    assert r["reset"] == 0 and r["after reset"] == [0, 0]
+    assert r["reset"] == OK and r["after reset"] == [OK, OK]
+    if native:
+        assert st == ERROR and "fmi2DoStep" in msg, (st, msg)
+    else:
+        assert st == DISCARD and "terminated" in msg
+        assert r["terminated flag"] is True  # pythonfmu sets Terminated on Discard
+        assert r["terminate after bad input"] == OK

@@ -7,6 +7,7 @@ import random
 
 import pytest
 
+from .conftest import is_native
 from .fmi_host import OK, Slave, run, uniform
 
 PLANT_OUT = ("x_p", "v_p", "p_a", "p_b", "omega_m", "quadrant", "cavitation")
@@ -44,15 +45,20 @@ def test_sequence_reset_rerun_free_reinstantiate(fmus, name):
     assert first[-1] != first[0]  # the run moved
 
 
-def test_outputs_at_initialization(fmus):
-    """Plant outputs after exitInitializationMode are the static equilibrium at x_p0."""
+def test_outputs_at_initialization(fmus, backend):
+    """Plant outputs after exitInitializationMode are the static equilibrium at x_p0 (the
+    python FMU runs model.plant itself: bit-identical; the C one to 1e-12 relative)."""
     from model.params import NOMINAL
     from model.plant import equilibrium
 
     s = Slave(fmus["EHA"])
     assert s.init(x_p0=0.05, K_i=1e-11) == OK
     x, v, pa, pb, w, _ = equilibrium(NOMINAL.replace(x_p0=0.05, K_i=1e-11), K_i=1e-11)
-    assert s.get("x_p", "v_p", "p_a", "p_b", "omega_m") == [x, v, pa, pb, w]
+    got = s.get("x_p", "v_p", "p_a", "p_b", "omega_m")
+    if is_native(backend):
+        assert got == pytest.approx([x, v, pa, pb, w], rel=1e-12, abs=1e-15)
+    else:
+        assert got == [x, v, pa, pb, w]
     s.free()
     c = Slave(fmus["QFT_FTC"])
     assert c.init(r=0.1, y=0.02) == OK
