@@ -79,6 +79,7 @@ for name, value in bad_inputs:
     assert s.step(0.0, 1e-3) == OK
     before = s.get(*OUTS)
     set_status, set_log = logged(s, lambda: s.set(**{name: value}))
+    at_set = s.get(*OUTS)
     st, msg = probe(s, 1e-3)
     after = s.get(*OUTS)
     s.set(**GOOD)
@@ -86,10 +87,11 @@ for name, value in bad_inputs:
     repaired = s.get(*OUTS)
     ref = fresh()
     ref.set(**GOOD); ref.step(0.0, 1e-3); ref.step(1e-3, 1e-3)
+    clean = ref.get(*OUTS)
     out[f"input {name}={value}"] = dict(set=set_status, set_log=set_log, step=st, msg=msg,
-                                        kept=before == after, fixed=st_fixed,
-                                        same_as_clean=repaired == ref.get(*OUTS),
-                                        recovers=recovers(s))
+                                        kept_at_set=before == at_set, kept=before == after,
+                                        held=after == clean, fixed=st_fixed,
+                                        same_as_clean=repaired == clean, recovers=recovers(s))
     ref.free(); s.free()
 
 # Bad parameters before initialization: checked at fmi2ExitInitializationMode.
@@ -203,12 +205,15 @@ def test_bad_inputs(report):
     assert len(cases) == (4 if kind == "plant" else 2)
     for key, c in cases.items():
         name, value = key[len("input "):].split("=")
-        assert c["kept"], key  # outputs (state) unchanged by the refused value
+        assert c["kept_at_set"], key  # outputs (state) unchanged by the refused value
         assert c["recovers"], key  # fmi2Reset: as if it never happened
         if native:  # refused where it is set, with a log line naming variable and value
             assert c["set"] == ERROR, key
             assert _names(c["set_log"], name, value), (key, c["set_log"])
+            # The input keeps its last valid value: the next step is the clean run's.
+            assert c["step"] == OK and c["held"], key
         else:
+            assert c["kept"], key
             assert c["set"] == OK, key  # accepted (pythonfmu cannot return fmi2Error)
             assert c["step"] == DISCARD, key
             assert f"{name} = {value}" in c["msg"], (key, c["msg"])
@@ -249,21 +254,22 @@ def test_fixed_parameter_after_init(report):
 def test_bad_steps(report, label):
     _, native, r = report
     st, msg = r[label]
-    assert "step size" in msg or "communication point" in msg, msg
     assert r[label + " recovers"]
+    assert r[label + " then ok"] == OK  # nothing recorded: the right call goes through
     if native:
         assert st == ERROR
+        assert "communicationStepSize" in msg or "communication point" in msg, msg
     else:
         assert st == DISCARD
-        assert r[label + " then ok"] == OK  # nothing recorded: the right call goes through
+        assert "step size" in msg or "communication point" in msg, msg
 
 
 def test_unsettable_and_unknown(report):
-    _, native, r = report
+    kind, native, r = report
     out, unknown = r["set output"], r["set unknown vr"]
     assert out["recovers"] and unknown["recovers"]
     if native:
-        assert out["set"] == ERROR and out["set_log"], out
+        assert out["set"] == ERROR and _names(out["set_log"], "x_p" if kind == "plant" else "u"), out
         assert unknown["set"] == ERROR and _names(unknown["set_log"], "9999"), unknown
         assert r["get unknown vr"]["get"] == ERROR and _names(r["get unknown vr log"], "9999")
     else:

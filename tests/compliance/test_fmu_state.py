@@ -71,8 +71,8 @@ def test_state_roundtrip(fmus, backend, name):
 
 
 def test_bad_state_bytes(fmus, backend):
-    """Garbage bytes, another model's state, a truncated state: native FMUs refuse them with
-    fmi2Error and a log line; pythonfmu ones accept them at fmi2SetFMUstate and doStep
+    """Garbage bytes, another model's state, a truncated, extended or bit-flipped state:
+    native FMUs refuse them with fmi2Error and a log line; pythonfmu ones accept them at fmi2SetFMUstate and doStep
     discards. Either way fmi2Reset brings the instance back, and nothing crashes."""
     eha = Slave(fmus["EHA"])
     assert eha.init() == OK
@@ -82,7 +82,9 @@ def test_bad_state_bytes(fmus, backend):
     own = _serialize(eha, eha.get_state())
     cases = [b"\x00not json", other]
     if is_native(backend):
-        cases += [b"", own[: len(own) // 2], own[:-1], own + b"\x00"]
+        flipped = bytearray(own)
+        flipped[len(own) // 2] ^= 0x01  # one bit of the payload: the checksum catches it
+        cases += [b"", own[: len(own) // 2], own[:-1], own + b"\x00", bytes(flipped)]
     for data in cases:
         n = len(eha.log)
         st, state = _deserialize_status(eha, data)
