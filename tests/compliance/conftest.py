@@ -71,6 +71,12 @@ def fmus(fmu_cache, backend) -> dict:
 
 
 @pytest.fixture(scope="session")
+def python_fmus(fmu_cache) -> dict:
+    """The pythonfmu FMUs, for the tests of what they need in other hosts."""
+    return {name: fmu_path(name, cache_dir=fmu_cache / "python", backend="python") for name in NAMES}
+
+
+@pytest.fixture(scope="session")
 def native_fmus(fmu_cache) -> dict:
     """The native FMUs, for the tests of hosts without Python (C host, ecos, wine)."""
     return {name: fmu_path(name, cache_dir=fmu_cache / "native", backend="native") for name in NAMES}

@@ -1,20 +1,17 @@
-"""External importers: OSP libcosim (closed loop from OspSystemStructure.xml), a C host
-through the FMI 2.0 C API, and the FMI cross-check layout."""
+"""External importers: OSP libcosim (closed loop from OspSystemStructure.xml, both
+backends), the C host through the FMI 2.0 C API with the pythonfmu FMUs (the native ones:
+test_native_hosts.py), and the FMI cross-check layout."""
 from __future__ import annotations
 
-import shutil
 import subprocess
-import zipfile
-from pathlib import Path
 
 import pytest
 
 from fmu_build.env import host_environment, host_requirements
 
-from .fmi_host import OK, Slave, uniform
+from .conftest import SANITIZED
+from .hosts import case, compile_host, extract, parse_output, reference
 from .subproc import run_child
-
-HERE = Path(__file__).resolve().parent
 
 OSP_CHILD = r'''
 import json, sys
@@ -24,8 +21,8 @@ from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimObserver import CosimObserver
 from fmu_build.__main__ import main
 
-out = Path(sys.argv[1])
-assert main(["--out", str(out)]) == 0  # python -m fmu_build --out DIR
+out, backend = Path(sys.argv[1]), sys.argv[2]
+assert main(["--backend", backend, "--out", str(out)]) == 0  # python -m fmu_build --backend B --out DIR
 log_output_level(CosimLogLevel.WARNING)
 ex = CosimExecution.from_osp_config_file(str(out / "OspSystemStructure.xml"))
 obs = CosimObserver.create_time_series()
@@ -41,9 +38,11 @@ print(json.dumps({"t": list(times), "x": list(xs)}))
 
 
 @pytest.mark.slow
-def test_libcosim_closed_loop(tmp_path):
+def test_libcosim_closed_loop(tmp_path, backend):
     """EHA + QFT_FTC in libcosim (Jacobi, 1 ms): x_p within 100 mm +- 0.5 mm at 15 s."""
-    rc, res, err = run_child(f"import sys; sys.argv = ['x', {str(tmp_path)!r}]\n" + OSP_CHILD,
+    if backend == SANITIZED:
+        pytest.skip("python -m fmu_build builds no sanitized FMUs")
+    rc, res, err = run_child(f"import sys; sys.argv = ['x', {str(tmp_path)!r}, {backend!r}]\n" + OSP_CHILD,
                              timeout=300)
     assert rc == 0 and res is not None, err[-3000:]
     t, x = res["t"], res["x"]
@@ -53,38 +52,22 @@ def test_libcosim_closed_loop(tmp_path):
     assert x[len(x) // 15] > 0.02  # and it moved within the first second
 
 
-def _c_host(tmp_path) -> Path:
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        pytest.fail("no system C compiler (cc) found")
-    exe = tmp_path / "fmi2_host"
-    subprocess.run([cc, "-O1", "-o", str(exe), str(HERE / "fmi2_host.c"), "-ldl"], check=True)
-    return exe
-
-
 @pytest.mark.slow
-def test_c_host_matches_python(fmus, tmp_path):
-    """A C program (dlopen, FMI 2.0 C API) steps EHA 1 s at u = 2 V: x_p equals the fmpy run."""
+def test_c_host_matches_python(python_fmus, tmp_path):
+    """A C program (dlopen, FMI 2.0 C API) steps the pythonfmu EHA 1 s at u = 2 V with
+    LD_PRELOAD of libpython and PYTHONHOME: x_p equals the fmpy run bit for bit."""
     req = host_requirements()
     assert req["shared"], "this Python has no shared libpython; see python -m fmu_build env"
-    exe = _c_host(tmp_path)
-    folder = tmp_path / "EHA"
-    with zipfile.ZipFile(fmus["EHA"]) as z:
-        z.extractall(folder)
-    s = Slave(fmus["EHA"])
-    vr = {n: v.valueReference for n, v in s.vars.items()}
-    assert s.init(u=2.0) == OK
-    for t, h in uniform(1.0, 1e-3):
-        assert s.step(t, h) == OK
-    x_py = s.get("x_p")
-    s.free()
+    exe = compile_host(tmp_path)
+    c = case("EHA", python_fmus["EHA"])
+    folder = extract(python_fmus["EHA"], tmp_path / "EHA")
+    x_py = reference(c, python_fmus["EHA"])
     env = dict(host_environment(), PATH="/usr/bin:/bin")
-    proc = subprocess.run([str(exe), str(folder / "binaries" / "linux64" / "EHA.so"),
-                           (folder / "resources").as_uri(), s.md.guid, str(vr["u"]), "2.0",
-                           str(vr["x_p"]), "0.001", "1000"],
+    proc = subprocess.run([str(exe), *c.host_args(folder / "binaries" / "linux64" / "EHA.so",
+                                                  (folder / "resources").as_uri())],
                           env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    x_c = float(proc.stdout.strip().split("=")[1])
+    x_c = parse_output(proc.stdout)
     assert x_c == x_py  # same code, same floating point: bit-identical
     assert x_c > 0.01
 

@@ -1,0 +1,94 @@
+"""Helpers of the tests that run FMUs in hosts other than this Python process: the
+project's C host (tests/compliance/fmi2_host.c), built for Linux or Windows, and one
+reference case per built-in FMU that every host runs and compares.
+"""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from .fmi_host import OK, Slave, uniform
+
+HERE = Path(__file__).resolve().parent
+HOST_C = HERE / "fmi2_host.c"
+
+#: One run per FMU: the input held from t = 0, the output read at the end.
+CASES = {"EHA": ("u", 2.0, "x_p"), "QFT_N": ("r", 0.1, "u"), "QFT_FTC": ("r", 0.1, "u")}
+STEP, N_STEPS = 1e-3, 1000
+
+
+@dataclass(frozen=True)
+class Case:
+    """A reference run of one FMU: hold ``input`` at ``value``, ``n`` steps of ``step``."""
+
+    name: str
+    guid: str
+    input: str
+    value: float
+    output: str
+    vr_in: int
+    vr_out: int
+    step: float = STEP
+    n: int = N_STEPS
+
+    def host_args(self, binary, resources_uri) -> list[str]:
+        """Arguments of fmi2_host after the executable."""
+        return [str(binary), resources_uri, self.guid, str(self.vr_in), repr(self.value),
+                str(self.vr_out), repr(self.step), str(self.n)]
+
+
+def case(name: str, fmu) -> Case:
+    """The reference case of the built-in FMU ``name`` built at ``fmu``."""
+    s = Slave(fmu, "case")
+    inp, value, out = CASES[name]
+    c = Case(name, s.md.guid, inp, value, out, s.vars[inp].valueReference, s.vars[out].valueReference)
+    s.free()
+    return c
+
+
+def trajectory(c: Case, fmu) -> list[float]:
+    """The output of case ``c`` after each of its steps, run through fmpy in this process."""
+    s = Slave(fmu, "reference")
+    assert s.init(**{c.input: c.value}) == OK
+    ys = []
+    for t, h in uniform(c.step * c.n, c.step):
+        assert s.step(t, h) == OK
+        ys.append(s.get(c.output))
+    s.free()
+    return ys
+
+
+def reference(c: Case, fmu) -> float:
+    """The output of case ``c`` at its end, run through fmpy in this process."""
+    return trajectory(c, fmu)[-1]
+
+
+def extract(fmu, dest: Path) -> Path:
+    """Unzip ``fmu`` into ``dest`` (a fresh folder); return it."""
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(dest)
+    return dest
+
+
+def compile_host(dest: Path, *, compiler="cc", flags=()) -> Path:
+    """Build fmi2_host with ``compiler`` (cc: Linux, x86_64-w64-mingw32-gcc: Windows)."""
+    cc = shutil.which(compiler) or (shutil.which("gcc") if compiler == "cc" else None)
+    if cc is None:
+        pytest.fail(f"no C compiler {compiler!r} found")
+    windows = "mingw" in compiler
+    exe = dest / ("fmi2_host.exe" if windows else "fmi2_host")
+    libs = [] if windows else ["-ldl"]
+    proc = subprocess.run([cc, "-std=c99", "-O1", "-Wall", *flags, "-o", str(exe), str(HOST_C), *libs],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return exe
+
+
+def parse_output(stdout: str) -> float:
+    """The value fmi2_host printed ("x_p=...")."""
+    return float(stdout.strip().splitlines()[-1].split("=")[1])

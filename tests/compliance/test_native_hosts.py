@@ -1,0 +1,143 @@
+"""Native FMUs in hosts without Python, each in an empty environment (no LD_PRELOAD, no
+PYTHONHOME, not even PATH): the project's C host (fmi2_host.c), the ecos co-simulation
+engine (C++ on fmi4c, the command-line program shipped in the ecospy wheel), and the
+Windows DLL in the C host built with mingw-w64, under wine.
+
+Every host runs one reference case per FMU (hosts.CASES) and must reproduce the
+output of the same FMU run through fmpy in this process.
+"""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from fmu_build.builtin import NAMES
+
+from .hosts import case, compile_host, extract, parse_output, reference, trajectory
+
+
+@pytest.fixture(scope="module")
+def c_host(tmp_path_factory) -> Path:
+    return compile_host(tmp_path_factory.mktemp("c_host"))
+
+
+def _run(cmd, cwd, env=None, timeout=120):
+    return subprocess.run([str(a) for a in cmd], cwd=cwd, env=env or {}, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_c_host_empty_environment(native_fmus, c_host, tmp_path, name):
+    """The C host loads the .so with env -i and reproduces fmpy's run bit for bit; with
+    --state also through get/set/serialize/deserialize state, a second instance and reset."""
+    fmu = native_fmus[name]
+    c = case(name, fmu)
+    folder = extract(fmu, tmp_path / name)
+    args = c.host_args(folder / "binaries" / "linux64" / f"{name}.so", (folder / "resources").as_uri())
+    expected = reference(c, fmu)
+    for extra in ([], ["--state"]):
+        proc = _run([c_host, *args, *extra], cwd=tmp_path)
+        assert proc.returncode == 0, (extra, proc.stderr[-2000:])
+        assert parse_output(proc.stdout) == expected, extra
+    assert expected != 0.0  # the case moved the output
+
+
+# -- ecos ----------------------------------------------------------------------------------
+
+SCENARIO = """<?xml version="1.0" encoding="UTF-8"?>
+<ecos:Scenario xmlns:ecos="http://github.com/Ecos-platform/libecos/resources/schema/ScenarioConfig" eps="1e-9">
+  <ecos:action t="0">
+    <ecos:variable id="instance::{input}"><ecos:real value="{value!r}"/></ecos:variable>
+  </ecos:action>
+</ecos:Scenario>
+"""
+
+
+@pytest.fixture(scope="module")
+def ecos(tmp_path_factory) -> Path:
+    """The ecos executable of the ecospy wheel (which ships it without the executable bit,
+    so it is copied and made executable)."""
+    spec = importlib.util.find_spec("ecospy")
+    if spec is None:
+        pytest.fail("ecospy is not installed (a test extra: pip install -e '.[test]')")
+    src = Path(next(iter(spec.submodule_search_locations))) / "binaries" / "ecos"
+    exe = tmp_path_factory.mktemp("ecos") / "ecos"
+    shutil.copyfile(src, exe)
+    exe.chmod(0o755)
+    proc = _run([exe, "--version"], cwd=exe.parent)
+    if proc.returncode != 0:
+        hint = " (Debian: apt-get install libtbb12)" if "libtbb" in proc.stderr else ""
+        pytest.fail(f"ecos does not start{hint}: {proc.stderr.strip()[-500:]}")
+    return exe
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_ecos_empty_environment(native_fmus, ecos, tmp_path, name):
+    """ecos simulates each native FMU alone (its input set by a scenario at t = 0) with env
+    -i; its CSV (6 decimals) matches fmpy's run of the same FMU at every step."""
+    fmu = native_fmus[name]
+    c = case(name, fmu)
+    scenario = tmp_path / "scenario.xml"
+    scenario.write_text(SCENARIO.format(input=c.input, value=c.value))
+    # ecos steps while t + h <= stopTime (t accumulated): half a step more gives exactly n steps.
+    proc = _run([ecos, "simulate", "--path", fmu, "--stepSize", repr(c.step),
+                 "--stopTime", repr(c.step * (c.n + 0.5)), "--scenarioConfig", scenario,
+                 "--noParallel", "--logLevel", "warn"], cwd=tmp_path)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
+    assert "error" not in (proc.stdout + proc.stderr).lower(), proc.stdout + proc.stderr
+    with open(tmp_path / f"{name}.csv", newline="") as f:
+        rows = list(csv.reader(f, skipinitialspace=True))
+    header, rows = rows[0], rows[1:]
+    col = header.index(f"instance::{c.output}[REAL]")
+    assert [int(r[0]) for r in rows] == list(range(c.n + 1))  # after init, then every step
+    got = [float(r[col]) for r in rows[1:]]
+    expected = trajectory(c, fmu)
+    worst = max(abs(a - b) for a, b in zip(got, expected))
+    assert worst <= 1e-6, worst  # the CSV rounds to 1e-6
+    assert abs(expected[-1]) > 1e-3  # the case moved the output well above the resolution
+
+
+# -- Windows -------------------------------------------------------------------------------
+
+MINGW = "x86_64-w64-mingw32-gcc"
+
+
+def _win_path(p: Path) -> str:
+    return "Z:" + str(p).replace("/", "\\")
+
+
+@pytest.mark.slow
+def test_windows_dll_under_wine(native_fmus, tmp_path):
+    """binaries/win64/<id>.dll, loaded by the C host built for Windows (LoadLibrary,
+    GetProcAddress) under wine: each FMU reproduces the Linux run to 1e-12 relative (another
+    C library's libm), also through the --state life cycle."""
+    if shutil.which(MINGW) is None:
+        pytest.skip(f"{MINGW} not installed (Debian gcc-mingw-w64-x86-64): no win64 DLL is built")
+    folders = {n: extract(native_fmus[n], tmp_path / n) for n in NAMES}
+    for n, folder in folders.items():
+        assert (folder / "binaries" / "win64" / f"{n}.dll").is_file(), f"{n}.fmu has no win64 DLL"
+    wine = shutil.which("wine")
+    if wine is None:
+        pytest.skip("wine not installed (Debian wine64): the win64 DLLs are built but not run")
+    exe = compile_host(tmp_path, compiler=MINGW)
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEPREFIX": str(tmp_path / "wine"),
+           "WINEDEBUG": "-all"}
+    probe = _run([wine, exe], cwd=tmp_path, env=env, timeout=300)  # creates the prefix
+    if probe.returncode != 2 or "usage:" not in probe.stderr:
+        pytest.skip(f"wine cannot run a Windows program here (exit {probe.returncode}): "
+                    f"{probe.stderr.strip()[-300:]}")
+    for n, folder in folders.items():
+        c = case(n, native_fmus[n])
+        expected = reference(c, native_fmus[n])
+        args = c.host_args(_win_path(folder / "binaries" / "win64" / f"{n}.dll"),
+                           (folder / "resources").as_uri())
+        for extra in ([], ["--state"]):
+            proc = _run([wine, exe, *args, *extra], cwd=tmp_path, env=env, timeout=300)
+            assert proc.returncode == 0, (n, extra, proc.stderr[-2000:])
+            assert parse_output(proc.stdout) == pytest.approx(expected, rel=1e-12, abs=1e-15), (n, extra)
