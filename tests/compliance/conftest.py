@@ -80,3 +80,9 @@ def python_fmus(fmu_cache) -> dict:
 def native_fmus(fmu_cache) -> dict:
     """The native FMUs, for the tests of hosts without Python (C host, ecos, wine)."""
     return {name: fmu_path(name, cache_dir=fmu_cache / "native", backend="native") for name in NAMES}
+
+
+@pytest.fixture(scope="session")
+def sanitized_fmus(fmu_cache) -> dict:
+    """The native FMUs built with AddressSanitizer and UBSan."""
+    return {name: _build(name, fmu_cache / SANITIZED, SANITIZED) for name in NAMES}

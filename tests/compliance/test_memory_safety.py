@@ -1,0 +1,111 @@
+"""Memory safety of the native FMUs, with zero reports allowed:
+
+- the calling-sequence, bad-call and FMU-state tests of this suite, run in a child pytest
+  against the AddressSanitizer+UBSan build of the native FMUs, with the sanitizer runtime
+  preloaded into the interpreter (leak detection off: the interpreter itself keeps memory
+  to the end);
+- the C host's whole life cycle (--state: get/set/serialize/deserialize state, a second
+  instance, reset, free) under the sanitizers with leak detection on, the host built with
+  -fsanitize as well;
+- the same under valgrind's memcheck on the plain native build, leaks included.
+
+Every sanitizer report aborts its process (halt_on_error, exit codes 86/87), so a report
+fails the run even where a test would not look at the output; the output is searched for
+reports as well.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fmu_build.builtin import NAMES
+
+from .hosts import case, compile_host, extract, parse_output, reference
+from .subproc import ROOT
+
+SANITIZER_FLAGS = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g")
+ASAN_OPTIONS = "halt_on_error=1:exitcode=86:detect_stack_use_after_return=1:strict_string_checks=1"
+UBSAN_OPTIONS = "halt_on_error=1:print_stacktrace=1:exitcode=87"
+REPORT = re.compile(r"ERROR: (AddressSanitizer|LeakSanitizer)|runtime error:|SUMMARY: \w+Sanitizer")
+SUITE = ("test_calling_sequence.py", "test_bad_calls.py", "test_fmu_state.py")
+
+
+def _libasan() -> str:
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.fail("gcc not found: it provides the sanitizer runtime (libasan)")
+    path = subprocess.run([gcc, "-print-file-name=libasan.so"], capture_output=True,
+                          text=True).stdout.strip()
+    if not os.path.isabs(path) or not Path(path).exists():
+        pytest.fail(f"gcc has no AddressSanitizer runtime (gcc -print-file-name=libasan.so: {path!r})")
+    return path
+
+
+def _reports(text: str) -> list[str]:
+    return [ln for ln in text.splitlines() if REPORT.search(ln)]
+
+
+@pytest.mark.slow
+def test_suite_under_sanitizers(tmp_path):
+    env = dict(os.environ, LD_PRELOAD=_libasan(), ASAN_OPTIONS=ASAN_OPTIONS + ":detect_leaks=0",
+               UBSAN_OPTIONS=UBSAN_OPTIONS, EHA_COMPLIANCE_BACKENDS="sanitized")
+    env.pop("PYTEST_ADDOPTS", None)
+    here = Path(__file__).resolve().parent
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "sanitized",
+           "--basetemp", str(tmp_path / "inner"), *(str(here / f) for f in SUITE)]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-4000:]
+    assert not _reports(out), _reports(out)
+    summary = out.strip().splitlines()[-1]
+    m = re.search(r"(\d+) passed", summary)
+    assert m and int(m.group(1)) >= 40, summary  # the whole selection ran ...
+    assert not re.search(r"failed|error|skipped", summary), summary  # ... and nothing else
+
+
+@pytest.fixture(scope="module")
+def sanitized_host(tmp_path_factory) -> Path:
+    return compile_host(tmp_path_factory.mktemp("asan_host"), flags=SANITIZER_FLAGS)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_c_host_life_cycle_under_sanitizers(sanitized_fmus, native_fmus, sanitized_host, tmp_path, name):
+    c = case(name, native_fmus[name])
+    folder = extract(sanitized_fmus[name], tmp_path / name)
+    args = c.host_args(folder / "binaries" / "linux64" / f"{name}.so", (folder / "resources").as_uri())
+    env = {"ASAN_OPTIONS": ASAN_OPTIONS + ":detect_leaks=1", "UBSAN_OPTIONS": UBSAN_OPTIONS}
+    proc = subprocess.run([str(sanitized_host), *args, "--state"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert not _reports(proc.stderr), proc.stderr[-4000:]
+    assert parse_output(proc.stdout) == pytest.approx(reference(c, native_fmus[name]), rel=1e-12, abs=1e-15)
+
+
+@pytest.fixture(scope="module")
+def plain_host(tmp_path_factory) -> Path:
+    return compile_host(tmp_path_factory.mktemp("vg_host"), flags=("-g",))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_c_host_life_cycle_under_valgrind(native_fmus, plain_host, tmp_path, name):
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        pytest.fail("valgrind not installed (Debian: apt-get install valgrind; .ci/run installs it)")
+    c = case(name, native_fmus[name])
+    folder = extract(native_fmus[name], tmp_path / name)
+    args = c.host_args(folder / "binaries" / "linux64" / f"{name}.so", (folder / "resources").as_uri())
+    cmd = [valgrind, "--tool=memcheck", "--error-exitcode=99", "--leak-check=full",
+           "--show-leak-kinds=definite,indirect,possible", "--errors-for-leak-kinds=definite,indirect,possible",
+           "--track-origins=yes", str(plain_host), *args, "--state"]
+    proc = subprocess.run(cmd, cwd=tmp_path, env={}, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert "ERROR SUMMARY: 0 errors" in proc.stderr, proc.stderr[-4000:]
+    assert parse_output(proc.stdout) == reference(c, native_fmus[name])
