@@ -13,17 +13,7 @@ import os
 
 import pytest
 
-from fmu_build import builtin
-from fmu_build.builtin import NAMES
-
-# SHIM until the native backend is merged (contract 3): only the python backend.
-BACKENDS = getattr(builtin, "BACKENDS", ("python",))
-
-
-def fmu_path(name, cache_dir=None, backend="python"):
-    if backend == "python" and not hasattr(builtin, "BACKENDS"):
-        return builtin.fmu_path(name, cache_dir=cache_dir)
-    return builtin.fmu_path(name, cache_dir=cache_dir, backend=backend)
+from fmu_build.builtin import BACKENDS, NAMES, fmu_path
 
 #: The ASan+UBSan build of the native FMUs; selected only through EHA_COMPLIANCE_BACKENDS.
 SANITIZED = "sanitized"
@@ -58,9 +48,10 @@ def backend(request) -> str:
 
 def _build(name, cache, backend):
     if backend == SANITIZED:
-        from fmu_build.native import sanitized_fmu_path
+        from fmu_build import native
 
-        return sanitized_fmu_path(name, cache_dir=cache)
+        path = cache / f"{name}.fmu"
+        return path if path.is_file() else native.build_builtin(name, cache, sanitize=True)
     return fmu_path(name, cache_dir=cache, backend=backend)
 
 

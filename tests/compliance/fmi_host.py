@@ -78,10 +78,16 @@ class Slave:
                              instanceName=name)
         self.fmu.instantiate(callbacks=_callbacks(), loggingOn=logging)
         self.c = self.fmu.component
+        self.stepping = False  # initialized and neither terminated nor reset since
 
     # -- raw calls ------------------------------------------------------------------
     def status(self, fname, *args) -> int:
-        return self.fmu._functions[fname](self.c, *args)
+        st = self.fmu._functions[fname](self.c, *args)
+        if fname == "fmi2ExitInitializationMode" and st <= WARNING:
+            self.stepping = True
+        elif fname in ("fmi2Terminate", "fmi2Reset") and st <= WARNING:
+            self.stepping = False
+        return st
 
     def setup(self, start=0.0) -> int:
         return self.status("fmi2SetupExperiment", fmi2Boolean(0), fmi2Real(0.0),
@@ -138,7 +144,11 @@ class Slave:
         return [m for s, m in self.log if s >= level]
 
     def free(self):
-        self.fmu.terminate()
+        """fmi2Terminate (where the calling sequence allows it: after initialization, before
+        terminate or reset; it must then return fmi2OK), then fmi2FreeInstance."""
+        if self.stepping:
+            st = self.status("fmi2Terminate")
+            assert st == OK, (st, self.messages())
         self.fmu.freeInstance()
 
 

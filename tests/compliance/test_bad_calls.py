@@ -17,6 +17,9 @@ not a dead test run.
 """
 from __future__ import annotations
 
+import math
+import re
+
 import pytest
 
 from .conftest import is_native
@@ -102,10 +105,12 @@ bad_params = {"plant": [("C", -1.0), ("alpha", 1.5), ("tau_m", float("nan")), ("
 for name, value in bad_params:
     s = Slave(path, "param")
     setup = [s.setup(), s.status("fmi2EnterInitializationMode")]
+    start = s.get(name)
     set_status, set_log = logged(s, lambda: s.set(**{name: value}))
+    kept = s.get(name) == start
     exit_status, exit_log = logged(s, lambda: s.status("fmi2ExitInitializationMode"))
     out[f"param {name}={value}"] = dict(init=max(setup + [set_status, exit_status]), setup=max(setup),
-                                        set=set_status, set_log=set_log,
+                                        set=set_status, set_log=set_log, kept=kept,
                                         exit=exit_status, exit_log=exit_log,
                                         step=probe(s), recovers=recovers(s))
     s.free()
@@ -190,6 +195,19 @@ def _names(lines, *words):
     return any(all(w in line for w in words) for line in lines)
 
 
+def _names_value(lines, name, value: str):
+    """Some log line names variable ``name`` and shows ``value`` (any float format)."""
+    v = float(value)
+    for line in lines:
+        if name in line:
+            for token in re.findall(r"(?<![a-z])[-+]?(?:nan|inf|\d[\d.]*(?:e[-+]?\d+)?)(?![a-z])",
+                                    line.lower()):
+                f = float(token)
+                if f == v or (math.isnan(f) and math.isnan(v)):
+                    return True
+    return False
+
+
 def test_before_initialization(report):
     _, native, r = report
     st, msg = r["before_init"]
@@ -209,7 +227,7 @@ def test_bad_inputs(report):
         assert c["recovers"], key  # fmi2Reset: as if it never happened
         if native:  # refused where it is set, with a log line naming variable and value
             assert c["set"] == ERROR, key
-            assert _names(c["set_log"], name, value), (key, c["set_log"])
+            assert _names_value(c["set_log"], name, value), (key, c["set_log"])
             # The input keeps its last valid value: the next step is the clean run's.
             assert c["step"] == OK and c["held"], key
         else:
@@ -229,11 +247,12 @@ def test_bad_parameters(report):
         assert c["recovers"], key
         if native:  # refused when set (outside its declared range) or at exit init at the latest
             assert c["setup"] == OK, key
-            if c["set"] == OK:
+            if c["set"] == OK:  # inside the declared range: fmi2ExitInitializationMode checks it
                 assert c["exit"] == ERROR and _names(c["exit_log"], name), (key, c)
-            else:
+                assert c["step"][0] == ERROR, key  # still in initialization mode: no step
+            else:  # refused, the parameter keeps its valid value and the run goes on with it
                 assert c["set"] == ERROR and _names(c["set_log"], name), (key, c)
-            assert c["step"][0] == ERROR, key  # never stepped with it
+                assert c["kept"] and c["exit"] == OK and c["step"][0] == OK, (key, c)
         else:
             assert c["init"] == OK, key
             st, msg = c["step"]

@@ -10,8 +10,9 @@
 - the same under valgrind's memcheck on the plain native build, leaks included.
 
 Every sanitizer report aborts its process (halt_on_error, exit codes 86/87), so a report
-fails the run even where a test would not look at the output; the output is searched for
-reports as well.
+fails the run even where a test would not look at the output. The child pytest runs
+without output capture (``-s``), so a report that kills it reaches this test, which
+also searches the output for reports.
 """
 from __future__ import annotations
 
@@ -51,22 +52,45 @@ def _reports(text: str) -> list[str]:
     return [ln for ln in text.splitlines() if REPORT.search(ln)]
 
 
-@pytest.mark.slow
-def test_suite_under_sanitizers(tmp_path):
-    env = dict(os.environ, LD_PRELOAD=_libasan(), ASAN_OPTIONS=ASAN_OPTIONS + ":detect_leaks=0",
-               UBSAN_OPTIONS=UBSAN_OPTIONS, EHA_COMPLIANCE_BACKENDS="sanitized")
+def _excerpt(text: str, lines=40) -> str:
+    """The first sanitizer report in ``text`` and the lines after it."""
+    all_lines = text.splitlines()
+    first = next((i for i, ln in enumerate(all_lines) if REPORT.search(ln)), 0)
+    return "\n".join(all_lines[first:first + lines])
+
+
+def _sanitizer_env(detect_leaks: bool) -> dict:
+    return {"ASAN_OPTIONS": f"{ASAN_OPTIONS}:detect_leaks={int(detect_leaks)}",
+            "UBSAN_OPTIONS": UBSAN_OPTIONS}
+
+
+def _pytest(backend, *args, env_extra=None, timeout=1200):
+    """Run the SUITE files in a child pytest over ``backend`` alone."""
+    env = dict(os.environ, EHA_COMPLIANCE_BACKENDS=backend, **(env_extra or {}))
     env.pop("PYTEST_ADDOPTS", None)
     here = Path(__file__).resolve().parent
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "sanitized",
-           "--basetemp", str(tmp_path / "inner"), *(str(here / f) for f in SUITE)]
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, out[-4000:]
-    assert not _reports(out), _reports(out)
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", backend, *args,
+           *(str(here / f) for f in SUITE)]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
+    return proc.returncode, proc.stdout + proc.stderr
+
+
+@pytest.mark.slow
+def test_suite_under_sanitizers(tmp_path):
+    """The calling-sequence, bad-call and state tests on the sanitized native FMUs: each
+    test the plain native FMUs get runs and passes, with no sanitizer report."""
+    rc, listing = _pytest("native", "--collect-only")
+    assert rc == 0, listing[-2000:]
+    expected = sum(1 for ln in listing.splitlines() if "::" in ln)
+    assert expected >= 40, listing[-2000:]
+    rc, out = _pytest("sanitized", "-s", "--basetemp", str(tmp_path / "inner"),
+                      env_extra={"LD_PRELOAD": _libasan(), **_sanitizer_env(detect_leaks=False)})
+    reports = _reports(out)
+    assert not reports, _excerpt(out)
+    assert rc == 0, out[-4000:]
     summary = out.strip().splitlines()[-1]
-    m = re.search(r"(\d+) passed", summary)
-    assert m and int(m.group(1)) >= 40, summary  # the whole selection ran ...
-    assert not re.search(r"failed|error|skipped", summary), summary  # ... and nothing else
+    assert re.search(rf"\b{expected} passed", summary), (expected, summary)
+    assert not re.search(r"failed|error|skipped", summary), summary
 
 
 @pytest.fixture(scope="module")
@@ -80,11 +104,11 @@ def test_c_host_life_cycle_under_sanitizers(sanitized_fmus, native_fmus, sanitiz
     c = case(name, native_fmus[name])
     folder = extract(sanitized_fmus[name], tmp_path / name)
     args = c.host_args(folder / "binaries" / "linux64" / f"{name}.so", (folder / "resources").as_uri())
-    env = {"ASAN_OPTIONS": ASAN_OPTIONS + ":detect_leaks=1", "UBSAN_OPTIONS": UBSAN_OPTIONS}
-    proc = subprocess.run([str(sanitized_host), *args, "--state"], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([str(sanitized_host), *args, "--state"], cwd=tmp_path,
+                          env=_sanitizer_env(detect_leaks=True), capture_output=True, text=True,
+                          timeout=300)
+    assert not _reports(proc.stderr), _excerpt(proc.stderr)
     assert proc.returncode == 0, proc.stderr[-4000:]
-    assert not _reports(proc.stderr), proc.stderr[-4000:]
     assert parse_output(proc.stdout) == pytest.approx(reference(c, native_fmus[name]), rel=1e-12, abs=1e-15)
 
 

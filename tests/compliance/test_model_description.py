@@ -10,6 +10,8 @@ from fmpy.validation import validate_fmu
 from fmu_build.builtin import NAMES
 from model.params import UNITS
 
+from .conftest import is_native
+
 
 def _xml(path):
     with zipfile.ZipFile(path) as z:
@@ -22,7 +24,7 @@ def test_validate_fmu_clean(fmus, name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_description_complete(fmus, name):
+def test_description_complete(fmus, backend, name):
     root, files = _xml(fmus[name])
     cs = root.find("CoSimulation").attrib
     assert cs["modelIdentifier"] == name
@@ -50,18 +52,33 @@ def test_description_complete(fmus, name):
     assert [int(u.get("index")) for u in st.find("Outputs")] == outputs
     assert all(u.get("dependencies") is not None for u in st.find("Outputs"))
     assert [int(u.get("index")) for u in st.find("InitialUnknowns")] == outputs
-    # The runtime rides in a package of its own, never as model/ or controllers/.
-    tops = {f.split("/")[1] for f in files if f.startswith("resources/") and f.count("/") >= 2}
-    assert not tops & {"model", "controllers"}
-    assert any(t.startswith("eha_fmu_rt_") for t in tops)
+    if is_native(backend):
+        # C sources for other platforms: <SourceFiles> lists exactly the .c files shipped.
+        listed = {f.get("name") for f in root.find("CoSimulation").find("SourceFiles")}
+        shipped = {f[len("sources/"):] for f in files if f.startswith("sources/")}
+        assert listed == {f for f in shipped if f.endswith(".c")} and listed
+        assert f"binaries/linux64/{name}.so" in files
+        assert not [f for f in files if f.startswith("resources/")]  # no Python runtime
+        categories = {c.get("name") for c in root.find("LogCategories")}
+        assert {"logStatusError", "logStatusDiscard", "logStatusWarning", "logAll"} <= categories
+    else:
+        # The runtime rides in a package of its own, never as model/ or controllers/.
+        tops = {f.split("/")[1] for f in files if f.startswith("resources/") and f.count("/") >= 2}
+        assert not tops & {"model", "controllers"}
+        assert any(t.startswith("eha_fmu_rt_") for t in tops)
 
 
-def test_unique_identifiers_and_modules(fmus):
-    modules = set()
+def test_unique_identifiers_and_modules(fmus, backend):
+    """Each FMU has its own GUID (and, pythonfmu, its own slave module name)."""
+    guids, modules = set(), set()
     for name in NAMES:
-        with zipfile.ZipFile(fmus[name]) as z:
-            modules.add(z.read("resources/slavemodule.txt").decode().strip())
-    assert len(modules) == len(NAMES)
+        root, _ = _xml(fmus[name])
+        guids.add(root.get("guid"))
+        if not is_native(backend):
+            with zipfile.ZipFile(fmus[name]) as z:
+                modules.add(z.read("resources/slavemodule.txt").decode().strip())
+    assert len(guids) == len(NAMES)
+    assert is_native(backend) or len(modules) == len(NAMES)
 
 
 def test_plant_interface(fmus):

@@ -99,7 +99,7 @@ def test_ecos_empty_environment(native_fmus, ecos, tmp_path, name):
     got = [float(r[col]) for r in rows[1:]]
     expected = trajectory(c, fmu)
     worst = max(abs(a - b) for a, b in zip(got, expected))
-    assert worst <= 1e-6, worst  # the CSV rounds to 1e-6
+    assert worst <= 0.501e-6, worst  # the CSV rounds to 6 decimals
     assert abs(expected[-1]) > 1e-3  # the case moved the output well above the resolution
 
 
