@@ -66,6 +66,19 @@ def test_outputs_at_initialization(fmus, backend):
     c.free()
 
 
+def test_controller_preset(fmus):
+    """r_init, u_init: after fmi2ExitInitializationMode the integrating controller is in steady
+    state at r = y = r_init with output u_init, and stays there while they are held."""
+    c = Slave(fmus["QFT_FTC"])
+    assert c.init(r_init=0.05, u_init=1.5, r=0.05, y=0.05) == OK
+    u0, rf0, e0 = c.get(*CTRL_OUT)
+    assert u0 == 1.5 and abs(rf0 - 0.05) < 1e-15 and abs(e0) < 1e-15
+    us = [u for (u,) in run(c, uniform(0.2, 1e-3), ("u",), lambda t: {"r": 0.05, "y": 0.05})]
+    # Rounding in the prefilter (r_f = 0.05 - 1 ulp) reaches the integrator: ~3e-9 V in 0.2 s.
+    assert max(abs(u - 1.5) for u in us) < 1e-7
+    c.free()
+
+
 @pytest.mark.parametrize("name", ["EHA", "QFT_FTC"])
 def test_two_instances_independent(fmus, name):
     """Two instances with different parameters, stepped interleaved, each equal its solo run."""

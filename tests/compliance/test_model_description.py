@@ -109,7 +109,8 @@ def test_controller_interface(fmus, name):
     vs = {sv.get("name"): sv for sv in root.find("ModelVariables")}
     by = lambda c: {n for n, v in vs.items() if v.get("causality") == c}  # noqa: E731
     assert by("input") == {"r", "y"} and by("output") == {"u", "r_f", "e"}
-    assert by("parameter") == {"Ts", "u_max"}
+    assert by("parameter") == {"Ts", "u_max", "r_init", "u_init"}
     assert float(vs["Ts"][0].get("start")) == 1e-3 and float(vs["u_max"][0].get("start")) == 10.0
+    assert float(vs["r_init"][0].get("start")) == 0.0 and float(vs["u_init"][0].get("start")) == 0.0
     assert vs["u"][0].get("unit") == "V" and vs["r_f"][0].get("unit") == "m"
     assert all(vs[n].get("variability") == "discrete" for n in ("u", "r_f", "e"))
