@@ -20,7 +20,14 @@ SANITIZED = "sanitized"
 
 
 def selected_backends() -> list[str]:
-    """Backends the ``fmus`` fixture runs over (every backend unless narrowed)."""
+    """Backends the ``fmus`` fixture runs over.
+
+    Returns
+    -------
+    list of str
+        ``fmu_build.builtin.BACKENDS``, or the comma-separated list in
+        ``EHA_COMPLIANCE_BACKENDS`` (which may also name "sanitized").
+    """
     env = os.environ.get("EHA_COMPLIANCE_BACKENDS")
     chosen = [b.strip() for b in env.split(",") if b.strip()] if env else list(BACKENDS)
     for b in chosen:
@@ -31,7 +38,18 @@ def selected_backends() -> list[str]:
 
 
 def is_native(backend: str) -> bool:
-    """True for the C FMUs (plain or sanitized), which report errors with fmi2Error."""
+    """Whether a backend's FMUs are the C ones, which report errors with fmi2Error.
+
+    Parameters
+    ----------
+    backend : str
+        "python", "native" or "sanitized".
+
+    Returns
+    -------
+    bool
+        True for "native" and "sanitized".
+    """
     return backend in ("native", SANITIZED)
 
 

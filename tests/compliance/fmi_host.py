@@ -82,6 +82,20 @@ class Slave:
 
     # -- raw calls ------------------------------------------------------------------
     def status(self, fname, *args) -> int:
+        """Call an FMI 2.0 function on this instance.
+
+        Parameters
+        ----------
+        fname : str
+            The function's name, e.g. "fmi2DoStep".
+        *args
+            Its arguments after the component, as ctypes values.
+
+        Returns
+        -------
+        int
+            The fmi2Status (0 OK ... 4 Fatal), never raised.
+        """
         st = self.fmu._functions[fname](self.c, *args)
         if fname == "fmi2ExitInitializationMode" and st <= WARNING:
             self.stepping = True

@@ -14,6 +14,8 @@ import pytest
 
 from .fmi_host import OK, Slave, uniform
 
+__all__ = ["CASES", "Case", "case", "compile_host", "extract", "parse_output", "reference", "trajectory"]
+
 HERE = Path(__file__).resolve().parent
 HOST_C = HERE / "fmi2_host.c"
 
@@ -37,13 +39,39 @@ class Case:
     n: int = N_STEPS
 
     def host_args(self, binary, resources_uri) -> list[str]:
-        """Arguments of fmi2_host after the executable."""
+        """Arguments of fmi2_host after the executable.
+
+        Parameters
+        ----------
+        binary : path-like or str
+            The FMU's shared library (.so, or .dll for the Windows host).
+        resources_uri : str
+            The fmuResourceLocation URI passed to fmi2Instantiate.
+
+        Returns
+        -------
+        list of str
+            BINARY RESOURCE_URI GUID VR_IN VALUE VR_OUT STEP N_STEPS.
+        """
         return [str(binary), resources_uri, self.guid, str(self.vr_in), repr(self.value),
                 str(self.vr_out), repr(self.step), str(self.n)]
 
 
 def case(name: str, fmu) -> Case:
-    """The reference case of the built-in FMU ``name`` built at ``fmu``."""
+    """The reference case of a built-in FMU.
+
+    Parameters
+    ----------
+    name : str
+        "EHA", "QFT_N" or "QFT_FTC" (a key of ``CASES``).
+    fmu : path-like
+        The built .fmu (either backend); value references and GUID are read from it.
+
+    Returns
+    -------
+    Case
+        Input, value [V or m], output and their value references.
+    """
     s = Slave(fmu, "case")
     inp, value, out = CASES[name]
     c = Case(name, s.md.guid, inp, value, out, s.vars[inp].valueReference, s.vars[out].valueReference)
@@ -52,7 +80,20 @@ def case(name: str, fmu) -> Case:
 
 
 def trajectory(c: Case, fmu) -> list[float]:
-    """The output of case ``c`` after each of its steps, run through fmpy in this process."""
+    """The output of a case after each of its steps, run through fmpy in this process.
+
+    Parameters
+    ----------
+    c : Case
+        The case.
+    fmu : path-like
+        The .fmu to run.
+
+    Returns
+    -------
+    list of float
+        ``c.n`` values of ``c.output`` (in its unit: m for x_p, V for u).
+    """
     s = Slave(fmu, "reference")
     assert s.init(**{c.input: c.value}) == OK
     ys = []
@@ -64,19 +105,60 @@ def trajectory(c: Case, fmu) -> list[float]:
 
 
 def reference(c: Case, fmu) -> float:
-    """The output of case ``c`` at its end, run through fmpy in this process."""
+    """The output of a case at its end, run through fmpy in this process.
+
+    Parameters
+    ----------
+    c : Case
+        The case.
+    fmu : path-like
+        The .fmu to run.
+
+    Returns
+    -------
+    float
+        ``c.output`` after ``c.n`` steps (m for x_p, V for u).
+    """
     return trajectory(c, fmu)[-1]
 
 
 def extract(fmu, dest: Path) -> Path:
-    """Unzip ``fmu`` into ``dest`` (a fresh folder); return it."""
+    """Unzip an FMU.
+
+    Parameters
+    ----------
+    fmu : path-like
+        The .fmu.
+    dest : Path
+        A fresh folder to unzip into.
+
+    Returns
+    -------
+    Path
+        ``dest``.
+    """
     with zipfile.ZipFile(fmu) as z:
         z.extractall(dest)
     return dest
 
 
 def compile_host(dest: Path, *, compiler="cc", flags=()) -> Path:
-    """Build fmi2_host with ``compiler`` (cc: Linux, x86_64-w64-mingw32-gcc: Windows)."""
+    """Build the C host fmi2_host.c; the test fails if the compiler is missing or fails.
+
+    Parameters
+    ----------
+    dest : Path
+        Folder for the executable.
+    compiler : str
+        "cc" (Linux; gcc if there is no cc) or "x86_64-w64-mingw32-gcc" (Windows).
+    flags : sequence of str
+        Extra compiler flags (e.g. the sanitizer flags).
+
+    Returns
+    -------
+    Path
+        ``dest/fmi2_host`` or ``dest/fmi2_host.exe``.
+    """
     cc = shutil.which(compiler) or (shutil.which("gcc") if compiler == "cc" else None)
     if cc is None:
         pytest.fail(f"no C compiler {compiler!r} found")
@@ -90,5 +172,16 @@ def compile_host(dest: Path, *, compiler="cc", flags=()) -> Path:
 
 
 def parse_output(stdout: str) -> float:
-    """The value fmi2_host printed ("x_p=...")."""
+    """The value fmi2_host printed.
+
+    Parameters
+    ----------
+    stdout : str
+        The host's standard output (last line "x_p=<%.17g>").
+
+    Returns
+    -------
+    float
+        The output value, exactly as computed (17 significant digits).
+    """
     return float(stdout.strip().splitlines()[-1].split("=")[1])
