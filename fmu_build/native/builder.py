@@ -93,7 +93,18 @@ def _compiler_identity(cmd: tuple[str, ...]) -> str:
 
 
 def c_sources(kind: str) -> dict[str, bytes]:
-    """The hand-written C files of one kind of FMU: name -> content."""
+    """The hand-written C files of one kind of FMU.
+
+    Parameters
+    ----------
+    kind : str
+        "plant" or "controller".
+
+    Returns
+    -------
+    dict
+        File name -> content (bytes): the shared layer, ``model.h`` and the model file.
+    """
     if kind not in MODEL_FILES:
         raise ValueError(f"unknown FMU kind {kind!r}")
     names = (*LAYER_FILES, MODEL_FILES[kind])
@@ -180,7 +191,7 @@ def compile_library(sources: Path, c_files, out: Path, compiler: list[str] | Non
     out.parent.mkdir(parents=True, exist_ok=True)
     if windows:
         cmd = [*(compiler or [MINGW]), *COMMON_FLAGS, *RELEASE_FLAGS, "-shared",
-               "-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc"]
+               "-static-libgcc"]
     else:
         cmd = [*(compiler or find_compiler()), *COMMON_FLAGS,
                *(SANITIZE_FLAGS if sanitize else RELEASE_FLAGS),
