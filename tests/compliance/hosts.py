@@ -165,8 +165,8 @@ def compile_host(dest: Path, *, compiler="cc", flags=()) -> Path:
     windows = "mingw" in compiler
     exe = dest / ("fmi2_host.exe" if windows else "fmi2_host")
     libs = [] if windows else ["-ldl"]
-    proc = subprocess.run([cc, "-std=c99", "-O1", "-Wall", *flags, "-o", str(exe), str(HOST_C), *libs],
-                          capture_output=True, text=True)
+    cmd = [cc, "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", *flags, "-o", str(exe), str(HOST_C), *libs]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return exe
 

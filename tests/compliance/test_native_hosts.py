@@ -18,6 +18,7 @@ import pytest
 
 from fmu_build.builtin import NAMES
 
+from .fmi_host import unpack
 from .hosts import case, compile_host, extract, parse_output, reference, trajectory
 
 
@@ -45,6 +46,20 @@ def test_c_host_empty_environment(native_fmus, c_host, tmp_path, name):
         assert proc.returncode == 0, (extra, proc.stderr[-2000:])
         assert parse_output(proc.stdout) == expected, extra
     assert expected != 0.0  # the case moved the output
+
+
+def test_c_host_sees_a_bad_parameter_at_initialization(native_fmus, c_host, tmp_path):
+    """A parameter the FMU cannot run with (C = 0) stops a plain C host at
+    fmi2ExitInitializationMode with fmi2Error and a log line naming it, before any step."""
+    fmu = native_fmus["EHA"]
+    c = case("EHA", fmu)
+    vr_c = next(v.valueReference for v in unpack(fmu)[0].modelVariables if v.name == "C")
+    folder = extract(fmu, tmp_path / "EHA")
+    args = c.host_args(folder / "binaries" / "linux64" / "EHA.so", (folder / "resources").as_uri())
+    args[3:5] = [str(vr_c), "0.0"]  # the host sets VR_IN = VALUE in initialization mode
+    proc = _run([c_host, *args], cwd=tmp_path)
+    assert proc.returncode == 4 and proc.stdout == "", proc.stderr
+    assert "fmi2ExitInitializationMode" in proc.stderr and "parameter C" in proc.stderr, proc.stderr
 
 
 # -- ecos ----------------------------------------------------------------------------------
