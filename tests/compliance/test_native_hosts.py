@@ -141,8 +141,9 @@ def test_windows_dll_under_wine(native_fmus, tmp_path):
     if wine is None:
         pytest.skip("wine not installed (Debian wine64): the win64 DLLs are built but not run")
     exe = compile_host(tmp_path, compiler=MINGW)
+    # A prefix of its own; no Mono/Gecko (never asked for: no dialog, a faster first start).
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEPREFIX": str(tmp_path / "wine"),
-           "WINEDEBUG": "-all"}
+           "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}
     probe = _run([wine, exe], cwd=tmp_path, env=env, timeout=300)  # creates the prefix
     if probe.returncode != 2 or "usage:" not in probe.stderr:
         pytest.skip(f"wine cannot run a Windows program here (exit {probe.returncode}): "
