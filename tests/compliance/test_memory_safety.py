@@ -38,14 +38,13 @@ SUITE = ("test_calling_sequence.py", "test_bad_calls.py", "test_fmu_state.py")
 
 
 def _libasan() -> str:
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.fail("gcc not found: it provides the sanitizer runtime (libasan)")
-    path = subprocess.run([gcc, "-print-file-name=libasan.so"], capture_output=True,
-                          text=True).stdout.strip()
-    if not os.path.isabs(path) or not Path(path).exists():
-        pytest.fail(f"gcc has no AddressSanitizer runtime (gcc -print-file-name=libasan.so: {path!r})")
-    return path
+    """The ASan runtime to preload (the one the native sanitize build links against)."""
+    from fmu_build.native import NativeBuildError, sanitizer_runtime
+
+    try:
+        return str(sanitizer_runtime())
+    except NativeBuildError as exc:
+        pytest.fail(str(exc))
 
 
 def _reports(text: str) -> list[str]:

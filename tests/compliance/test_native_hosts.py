@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from fmu_build.builtin import NAMES
+from fmu_build.native import MINGW  # the cross compiler the native build uses for win64
 
 from .fmi_host import unpack
 from .hosts import case, compile_host, extract, parse_output, reference, trajectory
@@ -120,7 +121,6 @@ def test_ecos_empty_environment(native_fmus, ecos, tmp_path, name):
 
 # -- Windows -------------------------------------------------------------------------------
 
-MINGW = "x86_64-w64-mingw32-gcc"
 
 
 def _win_path(p: Path) -> str:
