@@ -281,7 +281,7 @@ class _Envelope(Table):
         if self.preset is not None and self.preset not in ENVELOPES:
             hint = suggest(self.preset, ENVELOPES) or f" (presets: {', '.join(ENVELOPES)})"
             fail(f"no envelope preset {self.preset!r}{hint}", "preset")
-        if self.preset is None and (self.lower is None) != (self.upper is None):
+        if self.preset is None and (self.lower is None or self.upper is None):
             fail(f"an envelope needs lower and upper bounds, or a preset ({', '.join(ENVELOPES)})",
                  "upper" if self.lower is not None else "lower")
         return self
@@ -312,10 +312,6 @@ class _Scenario(Table):
     output: _Output = _Output()
     check: list[tagged(_Envelope, _Bounds, noun="check kind")] = []
 
-
-#: The preset of an envelope check that names no bounds. Deprecated: such checks took
-#: these bounds silently before presets existed; the loader now says so on stderr.
-_LEGACY_ENVELOPE = "qft_eq25"
 
 #: Top-level tables whose entries are named tables ([fmu.<name>], [signal.<name>]).
 _COLLECTIONS = ("fmu", "signal")
@@ -777,10 +773,6 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
             if c.signal not in sigs:
                 raise ctx.error(w, f"signal = {c.signal!r}", f"no signal named {c.signal!r}{suggest(c.signal, sigs)}")
             chk.signal, chk.preset = c.signal, c.preset
-            if c.preset is None and c.lower is None:  # deprecated: the bounds were once implied
-                chk.preset = _LEGACY_ENVELOPE
-                print(f"{path.name}: {w}: no bounds; taking preset = {_LEGACY_ENVELOPE!r} (the former default); "
-                      "state it, or give lower and upper", file=sys.stderr)
             preset = validate(_Bound, ENVELOPES.get(chk.preset, {}), f"cosim.presets {chk.preset}", ScenarioError)
             chk.lower, chk.upper = (LTI.from_spec(getattr(c, s) or getattr(preset, s)) for s in ("lower", "upper"))
         else:

@@ -222,7 +222,8 @@ max = 1.0
 
 def test_results_are_bit_identical_and_plots_written(tmp_path, fmus):
     text = scenario(signal='kind = "sine"\namplitude = 1.0\nfrequency = 2.0').replace("plot = false", "plot = true")
-    extra = '\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "ref"\ntolerance = 10.0\n'
+    extra = ('\n[[check]]\nkind = "envelope"\nvariable = "lag.y"\nsignal = "ref"\ntolerance = 10.0\n'
+             'preset = "qft_eq25"\n')
     path = write_scenario(tmp_path, text + extra, **fmus)
     s1 = run_file(path, output=tmp_path / "o1")
     s2 = run_file(path, output=tmp_path / "o2")
