@@ -4,8 +4,8 @@ The code an FMU carries is a package of its own, ``eha_fmu_rt_<Model>_<key>``: t
 runtime adapters of ``fmu_build/runtime/`` plus copies of ``model/params.py``,
 ``model/plant.py`` and ``controllers/discrete.py`` (relative imports intact). The key
 covers those files, pythonfmu's version, the model and its configuration, so a host
-that has ``model`` imported never shadows the FMU's copy (FMI_NOTES: ``resources/``
-goes on ``sys.path``). The name is per model, not shared between FMUs that carry the
+that has ``model`` imported never shadows the FMU's copy (pythonfmu puts the FMU's
+``resources/`` on ``sys.path``). The name is per model, not shared between FMUs that carry the
 same code: a package imported from one FMU's ``resources/`` would otherwise serve the
 next FMU's imports from that folder, which a host may already have deleted (fmpy's
 ``simulate_fmu`` does; the second FMU then fails to instantiate). The slave

@@ -91,7 +91,7 @@ def test_controller_without_saturation_is_exactly_G_times_F():
 
 
 def test_corner_form_values():
-    # |G_FTC/G_N| in dB at 1 and 10 rad/s (MODEL.md section 5).
+    # |G_FTC/G_N| in dB at 1 and 10 rad/s (docs/model.md, section 5).
     ratio = lambda w: 20 * math.log10(abs(designs.G_FTC(1j * w) / designs.G_N(1j * w)))  # noqa: E731
     assert ratio(1.0) == pytest.approx(8.25, abs=0.05)
     assert ratio(10.0) == pytest.approx(25.8, abs=0.05)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -226,7 +227,8 @@ def test_litre_per_minute_factor_and_leakage_output():
 
     assert UNIT_DEFINITIONS["L/min"] == (0, 3, -1, 0, 0, LPM) and LPM == 1e-3 / 60.0
     assert EHA.variable("Q_l").dependencies == ("K_i",)
-    assert "MODEL.md" not in " ".join(v.description for v in EHA.variables)
+    # descriptions cite no document outside the repository (the model page is docs/model.md)
+    assert not re.search(r"\b[A-Z_]+\.md\b", " ".join(v.description for v in EHA.variables))
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -128,7 +128,7 @@ def test_reduced_normal_sweep_fails_with_stiffness_and_leakage(tmp_path):
     by = {(float(r["k"]), float(r["K_i"])): r for r in rows}
     # no leakage: G_N inside the envelope (article Figs 7/8), with or without stiffness
     assert by[(0.0, 0.0)]["passed"] == by[(130e3, 0.0)]["passed"] == "1"
-    # stiffness and leakage: the type-0 loop settles far short (MODEL.md: 24-36 mm at 100 mm)
+    # stiffness and leakage: the type-0 loop settles far short (docs/model.md, section 5: 24-36 mm at 100 mm)
     bad = by[(130e3, 2.4e-11)]
     assert bad["passed"] == "0" and bad["status"] == "check_failed"
     assert float(bad["max_violation_mm"]) > 20.0 and float(bad["final_error_mm"]) < -20.0
