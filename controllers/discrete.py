@@ -89,18 +89,18 @@ class DifferenceEquation:
     the recursive part, so feeding the saturated output gives anti-windup: while
     saturated the state is a finite-memory filter of bounded signals and cannot wind
     up, and without saturation it is the exact transfer function.
+
+    Parameters
+    ----------
+    num_z, den_z : sequence of float
+        Numerator and denominator, polynomials in z, highest power first (``num_z``
+        padded with leading zeros to the length of ``den_z``); normalized by ``den_z[0]``.
     """
 
     __slots__ = ("b", "a", "z")
 
     def __init__(self, num_z, den_z):
-        """Build from polynomials in z (highest power first; ``num_z`` padded).
-
-        Parameters
-        ----------
-        num_z, den_z : sequence of float
-            Numerator and denominator; normalized by ``den_z[0]``.
-        """
+        """Build from polynomials in z (parameters in the class docstring)."""
         n = len(den_z) - 1
         if len(num_z) != n + 1:
             num_z = [0.0] * (n + 1 - len(num_z)) + list(num_z)
@@ -281,22 +281,22 @@ class TwoDofController:
     saturates, the last integrator is clamped at the limit and earlier ones stop
     integrating in the saturating direction, so the output leaves saturation as soon
     as the error reverses. Without saturation the cascade is exactly G.
+
+    Parameters
+    ----------
+    G, F : tuple (num, den)
+        Controller and prefilter, polynomials in s (highest power first), or in z when
+        ``discrete``.
+    Ts : float
+        Sample time [s], > 0.
+    u_max : float
+        Saturation of u [unit of u, V for the EHA], > 0.
+    discrete : bool
+        G and F are given in z at ``Ts``.
     """
 
     def __init__(self, G, F, Ts: float, u_max: float = math.inf, discrete: bool = False):
-        """Discretize G and F.
-
-        Parameters
-        ----------
-        G, F : tuple (num, den)
-            Controller and prefilter, polynomials in s, or in z when ``discrete``.
-        Ts : float
-            Sample time [s], > 0.
-        u_max : float
-            Saturation of u [unit of u, V for the EHA], > 0.
-        discrete : bool
-            G and F are given in z at ``Ts``.
-        """
+        """Discretize G and F (parameters in the class docstring)."""
         if not (Ts > 0.0 and math.isfinite(Ts)):
             raise ValueError(f"parameter Ts must be > 0, got {Ts!r}")
         if not u_max > 0.0:

@@ -12,12 +12,26 @@ point); the declaration order is used for the calls.
 """
 from __future__ import annotations
 
+__all__ = ["gauss_seidel_order"]
+
 
 def gauss_seidel_order(names, edges, discrete_out=frozenset()) -> list[str]:
     """Order ``names`` (declaration order) given ``edges`` {(src, dst)}.
 
-    ``discrete_out`` is the set of (src, dst) edges whose connected variables all
-    have discrete variability (used to break cycles).
+    Parameters
+    ----------
+    names : iterable of str
+        The FMU instances in declaration order.
+    edges : iterable of (str, str)
+        (src, dst): an output of src feeds an input of dst; self-loops are ignored.
+    discrete_out : set of (str, str)
+        The edges whose connected variables all have discrete variability (used to
+        break cycles).
+
+    Returns
+    -------
+    list of str
+        ``names`` in Gauss-Seidel stepping order.
     """
     names = list(names)
     rank = {n: i for i, n in enumerate(names)}

@@ -63,8 +63,27 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class Variable:
-    """One model variable of one FMU instance (from its modelDescription.xml); ``min``,
-    ``max`` as declared (None if not), ``items`` the values of an Enumeration type."""
+    """One model variable of one FMU instance (from its modelDescription.xml).
+
+    Parameters
+    ----------
+    fmu : str
+        The instance name in the scenario.
+    name : str
+        The variable name in the model description.
+    vr : int
+        Its FMI value reference.
+    type : str
+        "Real", "Integer", "Boolean", "String" or "Enumeration".
+    causality, variability : str
+        FMI 2.0 causality and variability.
+    unit : str or None
+        Its declared unit (None: none declared).
+    min, max : float or None
+        The declared bounds, in ``unit`` (None: not declared).
+    items : tuple of int or None
+        The values of an Enumeration type (None for other types).
+    """
 
     fmu: str
     name: str
@@ -79,13 +98,31 @@ class Variable:
 
     @property
     def key(self) -> str:
-        """``"fmu.name"``."""
+        """The scenario key ``"fmu.name"``.
+
+        Returns
+        -------
+        str
+            ``"fmu.name"``.
+        """
         return f"{self.fmu}.{self.name}"
 
 
 @dataclass
 class Experiment:
-    """Times in s; ``order`` an explicit Gauss-Seidel order or None."""
+    """The ``[experiment]`` table.
+
+    Parameters
+    ----------
+    start_time, stop_time : float
+        Start and stop time [s].
+    step_size : float
+        Communication step [s].
+    algorithm : str
+        "gauss-seidel" or "jacobi".
+    order : tuple of str or None
+        An explicit Gauss-Seidel order of the FMU instances; None: from the connection graph.
+    """
 
     start_time: float
     stop_time: float
@@ -95,13 +132,41 @@ class Experiment:
 
     @property
     def n_steps(self) -> int:
-        """Number of communication steps."""
+        """Number of communication steps.
+
+        Returns
+        -------
+        int
+            (stop_time - start_time) / step_size, rounded.
+        """
         return int(round((self.stop_time - self.start_time) / self.step_size))
 
 
 @dataclass
 class FMUConfig:
-    """One FMU instance; ``backend`` the backend of a built-in source (None: a file)."""
+    """One FMU instance (an ``[fmu.NAME]`` table).
+
+    Parameters
+    ----------
+    name : str
+        The instance name.
+    source : str
+        As written: a built-in name ("EHA", "QFT_N", "QFT_FTC"), an .fmu file or a
+        controller design file.
+    path : pathlib.Path
+        The .fmu file used.
+    model_description : fmpy.model_description.ModelDescription
+        Its model description as fmpy reads it.
+    variables : dict of str to Variable
+        Its variables by name.
+    parameters, start : dict of str to value
+        Values set before initialization (parameters, and start values of other variables),
+        in each variable's declared unit.
+    step_multiple : int
+        The instance steps every ``step_multiple`` communication steps (multi-rate).
+    backend : str or None
+        "python" or "native" for a built-in source; None for a file.
+    """
 
     name: str
     source: str
@@ -116,8 +181,19 @@ class FMUConfig:
 
 @dataclass(frozen=True)
 class Connection:
-    """value at ``dst`` = factor * value at ``src`` + offset (explicit keys composed
-    with the unit conversion)."""
+    """One connection: value at ``dst`` = factor * value at ``src`` + offset.
+
+    Parameters
+    ----------
+    src : Variable
+        The output it reads.
+    dst : Variable
+        The input it sets.
+    factor : float
+        Scale (explicit keys composed with the unit conversion) [dst unit / src unit].
+    offset : float
+        Offset, in the unit of ``dst``.
+    """
 
     src: Variable
     dst: Variable
@@ -127,7 +203,19 @@ class Connection:
 
 @dataclass
 class SignalConfig:
-    """A signal (a ``cosim.signals`` model) and the inputs it drives."""
+    """A signal (a ``cosim.signals`` model) and the inputs it drives.
+
+    Parameters
+    ----------
+    name : str
+        The signal's name (its column is ``signal.NAME``).
+    kind : str
+        "constant", "step", "square", "ramp", "sine", "table" or "sum".
+    signal : cosim.signals.Signal
+        The validated signal model; ``signal.values(t)`` gives its values at the times t [s].
+    to : tuple of Variable
+        The inputs it drives.
+    """
 
     name: str
     kind: str
@@ -137,7 +225,15 @@ class SignalConfig:
 
 @dataclass
 class Event:
-    """At ``time`` [s], set values: key "fmu.var" -> (variable, value)."""
+    """A timed event.
+
+    Parameters
+    ----------
+    time : float
+        When it applies [s].
+    set : dict of str to (Variable, value)
+        The values to set: key "fmu.var" -> (its variable, value in its declared unit).
+    """
 
     time: float
     set: dict[str, tuple[Variable, Any]]
@@ -145,9 +241,22 @@ class Event:
 
 @dataclass
 class OutputConfig:
-    """What is recorded and written. ``interval`` [s]: a whole multiple of the step
-    (None: every step); ``display_units``: unit -> (display unit, factor), display value
-    = factor * value."""
+    """What is recorded and written (the ``[output]`` table).
+
+    Parameters
+    ----------
+    directory : pathlib.Path or None
+        Where results go (a relative path resolved against the scenario file's folder);
+        None: ``cosim.run`` writes to ``results/<scenario stem>`` under the working directory.
+    variables : tuple of str
+        The recorded columns, "fmu.var" or "signal.name".
+    plot, csv : bool
+        Write the PNG plots, ``results.csv``.
+    interval : float or None
+        Recording interval [s], a whole multiple of the step; None: every step.
+    display_units : dict of str to (str, float)
+        unit -> (display unit, factor); display value = factor * value (plots, console).
+    """
 
     directory: Path | None
     variables: tuple[str, ...]  # "fmu.var" or "signal.name"
@@ -159,7 +268,29 @@ class OutputConfig:
 
 @dataclass
 class CheckConfig:
-    """A check on the finished run: ``envelope`` (lower/upper LTI) or ``bounds``."""
+    """A check on the finished run: ``envelope`` (lower/upper LTI) or ``bounds``.
+
+    Parameters
+    ----------
+    kind : str
+        "envelope" or "bounds".
+    name : str
+        The check's name in the summary.
+    variable : str
+        The checked column, "fmu.var".
+    signal : str or None
+        Envelope: the reference signal's name.
+    tolerance : float
+        Allowed violation, in the variable's unit.
+    lower, upper : cosim.checks.LTI or None
+        Envelope: the bounding transfer functions.
+    min, max : float or None
+        Bounds: the limits, in the variable's unit (None: unbounded).
+    t_start : float
+        Bounds: checked from this time on [s].
+    preset : str or None
+        Envelope: the named preset of ``cosim.presets`` the bounds came from, if any.
+    """
 
     kind: str  # envelope | bounds
     name: str
@@ -176,7 +307,29 @@ class CheckConfig:
 
 @dataclass
 class Scenario:
-    """A validated scenario."""
+    """A validated scenario.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The scenario file.
+    experiment : Experiment
+        Times, step and algorithm.
+    fmus : dict of str to FMUConfig
+        The FMU instances in declaration order.
+    connections : list of Connection
+        Output to input connections.
+    signals : dict of str to SignalConfig
+        Generated signals.
+    events : list of Event
+        Timed events, in time order.
+    output : OutputConfig
+        What is recorded and written.
+    checks : list of CheckConfig
+        Checks on the finished run.
+    raw : dict
+        The parsed TOML after overrides.
+    """
 
     path: Path
     experiment: Experiment

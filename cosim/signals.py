@@ -64,7 +64,18 @@ class _Signal(Table):
 
 
 class Constant(_Signal):
-    """r(t) = value (also before t_start: there is none)."""
+    """r(t) = value (also before t_start: there is none).
+
+    Parameters
+    ----------
+    kind : str
+        "constant".
+    value : float
+        The value, in the unit of the inputs it drives.
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
+    """
 
     what = "a constant signal"
     kind: Literal["constant"]
@@ -75,7 +86,22 @@ class Constant(_Signal):
 
 
 class Step(_Signal):
-    """r(t) = offset for t < t_start, offset + amplitude from t_start on."""
+    """r(t) = offset for t < t_start, offset + amplitude from t_start on.
+
+    Parameters
+    ----------
+    kind : str
+        "step".
+    amplitude : float
+        Step height, in the unit of the inputs it drives.
+    t_start : float
+        Step time [s].
+    offset : float
+        Value before the step (the value before t_start).
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
+    """
 
     what = "a step signal"
     kind: Literal["step"]
@@ -89,7 +115,26 @@ class Step(_Signal):
 
 class Square(_Signal):
     """Square wave starting high: offset + amplitude during the first ``duty`` fraction
-    of each ``period`` [s] from ``t_start`` on, offset otherwise (and before t_start)."""
+    of each ``period`` [s] from ``t_start`` on, offset otherwise (and before t_start).
+
+    Parameters
+    ----------
+    kind : str
+        "square".
+    amplitude : float
+        Height of the high phase above ``offset``, in the unit of the inputs it drives.
+    period : float
+        Period [s], > 0.
+    t_start : float
+        Start of the first high phase [s].
+    offset : float
+        Low value (also the value before t_start).
+    duty : float
+        Fraction of each period that is high, in (0, 1).
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
+    """
 
     what = "a square signal"
     kind: Literal["square"]
@@ -108,7 +153,24 @@ class Square(_Signal):
 
 
 class Ramp(_Signal):
-    """start_value until t_start, linear to end_value at t_end, held after."""
+    """start_value until t_start, linear to end_value at t_end, held after.
+
+    Parameters
+    ----------
+    kind : str
+        "ramp".
+    end_value : float
+        Value from t_end on, in the unit of the inputs it drives.
+    t_end : float
+        End of the ramp [s], > t_start.
+    t_start : float
+        Start of the ramp [s].
+    start_value : float
+        Value until t_start (the value before t_start).
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
+    """
 
     what = "a ramp signal"
     kind: Literal["ramp"]
@@ -130,7 +192,26 @@ class Ramp(_Signal):
 
 class Sine(_Signal):
     """offset + amplitude sin(2 pi frequency (t - t_start) + phase) from t_start on
-    (offset before); frequency in Hz, phase in rad."""
+    (offset before); frequency in Hz, phase in rad.
+
+    Parameters
+    ----------
+    kind : str
+        "sine".
+    amplitude : float
+        Amplitude, in the unit of the inputs it drives.
+    frequency : float
+        Frequency [Hz], > 0.
+    phase : float
+        Phase at t_start [rad].
+    offset : float
+        Mean value (the value before t_start).
+    t_start : float
+        Start of the sine [s].
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
+    """
 
     what = "a sine signal"
     kind: Literal["sine"]
@@ -152,7 +233,22 @@ class TableSignal(_Signal):
     "linear" or "previous" (sample and hold); before the first and after the last row
     the end values are held. The file is read and checked when the scenario loads:
     every time and value must be a finite number; the message names file, row and
-    column. Relative paths resolve against the validation context's ``base_dir``."""
+    column. Relative paths resolve against the validation context's ``base_dir``.
+
+    Parameters
+    ----------
+    kind : str
+        "table".
+    file : str
+        The CSV file (relative to the scenario file's folder).
+    column : str or int
+        The value column: a header name, or an index >= 1 (0 is time).
+    interpolation : str
+        "linear" or "previous" (sample and hold).
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
+    """
 
     what = "a table signal"
     kind: Literal["table"]
@@ -224,7 +320,20 @@ class TableSignal(_Signal):
 class Sum(_Signal):
     """The weighted sum of ``terms``: names of other signals of the scenario or inline
     signal tables (without ``to``); ``weights`` (default all 1) of the same length.
-    Before any term's t_start each term has its own value there, so the sum does too."""
+    Before any term's t_start each term has its own value there, so the sum does too.
+
+    Parameters
+    ----------
+    kind : str
+        "sum".
+    terms : list of str or signal tables
+        Names of other signals of the scenario, or inline signal tables without ``to``.
+    weights : list of float or None
+        One weight per term [1]; None: all 1.
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
+    """
 
     what = "a sum signal"
     kind: Literal["sum"]

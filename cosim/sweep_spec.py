@@ -93,9 +93,20 @@ class SweepError(ValueError):
 class Dimension:
     """One varied quantity.
 
-    ``targets``: dotted override keys that all receive the value. ``values``: the grid
-    values (grid dimensions) or ``None`` (sampled). ``bounds``: (lo, hi) of a range.
-    ``label``/``unit``: for tables and figures.
+    Parameters
+    ----------
+    name : str
+        The dimension's name (its column in ``runs.csv``).
+    targets : tuple of str
+        Dotted override keys of the scenario that all receive the value.
+    values : tuple or None
+        The grid values (grid dimensions), in the targets' units; None: sampled.
+    bounds : (float, float) or None
+        (lo, hi) of a range, in the targets' units.
+    spacing : str
+        "linear" or "log" (log-uniform) sampling of ``bounds``.
+    label, unit : str
+        For tables and figures.
     """
 
     name: str
@@ -108,6 +119,7 @@ class Dimension:
 
     @property
     def sampled(self) -> bool:
+        """Whether the dimension is sampled (no grid values)."""
         return self.values is None
 
     def scale(self, unit_values: np.ndarray) -> np.ndarray:
@@ -131,7 +143,19 @@ class Dimension:
 
 @dataclass(frozen=True)
 class Run:
-    """One run of a sweep: its index, id, dimension values and the overrides they make."""
+    """One run of a sweep.
+
+    Parameters
+    ----------
+    index : int
+        Position in the expanded sweep, from 0.
+    run_id : str
+        ``f"{index:05d}-{digest}"``, digest from its overrides (resuming matches runs by it).
+    values : dict
+        Dimension name -> value.
+    overrides : dict
+        Dotted scenario key -> value, including the sweep's ``[set]`` table.
+    """
 
     index: int
     run_id: str
@@ -141,7 +165,37 @@ class Run:
 
 @dataclass
 class SweepSpec:
-    """A parsed sweep file. ``runs()`` expands it; ``path`` is the sweep file."""
+    """A parsed sweep file; ``runs()`` expands it.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The sweep file.
+    name : str
+        The sweep's name.
+    base : pathlib.Path
+        The base scenario file.
+    dimensions : tuple of Dimension
+        The varied quantities.
+    constants : dict
+        Dotted key -> value set in every run (the ``[set]`` table).
+    method : str
+        How sampled dimensions are sampled: "lhs" (Latin hypercube) or "random".
+    n_samples : int
+        Sample points per grid combination.
+    seed : int or None
+        Seed of the sampler (None only without sampled dimensions).
+    pairing : str
+        "spread" or "cross": how sampled points combine with the grid (module docstring).
+    columns : dict
+        Named table columns picked from each run's summary (``cosim.sweep_report``).
+    figure : dict
+        The Fig 11 panels and the scatter plots (``cosim.sweep_report``).
+    description : str
+        One line for reports.
+    figure_name : str
+        File name of the response figure.
+    """
 
     path: Path
     name: str

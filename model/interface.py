@@ -68,7 +68,7 @@ _INITIALS = (None, "exact", "approx", "calculated")
 class Variable:
     """One scalar variable of an FMU.
 
-    Attributes
+    Parameters
     ----------
     name : str
         Variable name.
@@ -147,7 +147,7 @@ class Variable:
 class DefaultExperiment:
     """The DefaultExperiment of a model description.
 
-    Attributes
+    Parameters
     ----------
     start_time, stop_time, step_size : float
         Start and stop time and communication step [s].
@@ -165,7 +165,7 @@ class DefaultExperiment:
 class FMUInterface:
     """The whole interface of one FMU.
 
-    Attributes
+    Parameters
     ----------
     model_name : str
         modelName (and the pythonfmu backend's modelIdentifier).

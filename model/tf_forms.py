@@ -71,7 +71,15 @@ def _poly(key: str, roots) -> list[float]:
 
 
 class NumDen(Table):
-    """Polynomials in s (or z), highest power first."""
+    """Polynomials in s (or z), highest power first.
+
+    Parameters
+    ----------
+    form : str
+        "tf" (the default when ``num``/``den`` are given).
+    num, den : list of float
+        Numerator and denominator coefficients, highest power first; proper, ``den`` not zero.
+    """
 
     form: Literal["tf"] = "tf"
     num: Poly
@@ -110,7 +118,18 @@ class NumDen(Table):
 
 
 class Zpk(Table):
-    """K prod(s - z) / prod(s - p), roots in rad/s (z-plane roots in discrete designs)."""
+    """K prod(s - z) / prod(s - p), roots in rad/s (z-plane roots in discrete designs).
+
+    Parameters
+    ----------
+    form : str
+        "zpk".
+    gain : float
+        K.
+    zeros, poles : list of complex
+        Roots [rad/s]; complex ones as strings like "-3+4j", in conjugate pairs; no more
+        zeros than poles.
+    """
 
     form: Literal["zpk"]
     gain: Finite
@@ -147,7 +166,19 @@ class Zpk(Table):
 
 
 class Corner(Table):
-    """K prod(s/z + 1) / (s^n_int prod(s/p + 1)), corner frequencies z, p > 0 [rad/s]."""
+    """K prod(s/z + 1) / (s^n_int prod(s/p + 1)), corner frequencies z, p > 0 [rad/s].
+
+    Parameters
+    ----------
+    form : str
+        "corner".
+    gain : float
+        K, the low-frequency gain: the limit of s^n_int G(s) as s -> 0.
+    zeros, poles : list of float
+        Corner frequencies [rad/s], > 0.
+    n_int : int
+        Number of integrators (poles at s = 0), >= 0.
+    """
 
     form: Literal["corner"]
     gain: Finite = 1.0
