@@ -30,7 +30,15 @@ __all__ = ["LTI", "envelope", "check_envelope", "step_metrics", "check_bounds", 
 
 @dataclass(frozen=True)
 class LTI:
-    """A continuous SISO transfer function as zeros, poles [rad/s] and gain (zpk)."""
+    """A continuous SISO transfer function as zeros, poles [rad/s] and gain (zpk).
+
+    Parameters
+    ----------
+    zeros, poles : tuple of complex
+        Roots of the numerator and denominator [rad/s]; complex ones in conjugate pairs.
+    k : float
+        Gain: G(s) = k prod(s - z) / prod(s - p).
+    """
 
     zeros: tuple
     poles: tuple
@@ -101,7 +109,18 @@ class LTI:
         """A well-conditioned real realization (A, B, C, D): a series of first- and
         second-order sections, each monic num/den in controllable form, gain last.
         (The companion form of the whole polynomial loses ~1e-4 of a unit step for
-        the Eq 25 lower bound: its poles cluster near each other.)"""
+        the Eq 25 lower bound: its poles cluster near each other.)
+
+        Returns
+        -------
+        A, B, C, D : numpy.ndarray
+            Shapes (n, n), (n, 1), (1, n), (1, 1), n the number of poles.
+
+        Raises
+        ------
+        ValueError
+            The transfer function is improper.
+        """
         pz = _groups(self.poles)
         zz = _groups(self.zeros)
         if len(self.zeros) > len(self.poles):
@@ -132,6 +151,18 @@ class LTI:
         y[n] = D u[n] + sum_k g[k] u[n-1-k] with the Markov parameters
         g[k] = C_d A_d^k B_d, computed by doubling and applied by FFT convolution:
         the same numbers as stepping the discrete state space, without a Python loop.
+
+        Parameters
+        ----------
+        u : numpy.ndarray
+            Input samples, shape (n,).
+        dt : float
+            Sample interval [s], > 0.
+
+        Returns
+        -------
+        numpy.ndarray
+            Output samples, shape (n,), in the unit of u times the gain's unit.
         """
         from scipy import signal
 
@@ -183,7 +214,22 @@ def _section(num: np.ndarray, den: np.ndarray):
 
 
 def envelope(r: np.ndarray, dt: float, lower: LTI, upper: LTI) -> tuple[np.ndarray, np.ndarray]:
-    """Pointwise (min, max) of the responses of ``lower`` and ``upper`` to r (shape (n,))."""
+    """Pointwise (min, max) of the responses of ``lower`` and ``upper`` to r.
+
+    Parameters
+    ----------
+    r : numpy.ndarray
+        Reference samples, shape (n,), held over each interval, from rest.
+    dt : float
+        Sample interval [s].
+    lower, upper : LTI
+        The bounding transfer functions.
+
+    Returns
+    -------
+    lo, hi : numpy.ndarray
+        The envelope, shapes (n,), in the unit of r.
+    """
     y_l = lower.response(r, dt)
     y_u = upper.response(r, dt)
     return np.minimum(y_l, y_u), np.maximum(y_l, y_u)

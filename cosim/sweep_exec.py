@@ -595,12 +595,13 @@ def _subprocess_run(task: dict, stop: threading.Event) -> int | str:
 
 
 class Tally:
-    """What one invocation did, counted from the worker threads.
+    """What one invocation did, counted from the worker threads (thread-safe).
 
     Attributes: ``started`` (run ids whose process started), ``attempts`` (processes
     started, retries included), ``interrupted`` (run ids the sweep stopped), ``retried``
     (run ids run more than once after their process died), ``walls`` (run id -> wall
     time [s] from handing the run to a launcher to having its marker, local pool only).
+    ``Tally()`` takes no parameters and starts at zero.
     """
 
     def __init__(self):
@@ -612,10 +613,26 @@ class Tally:
         self.walls: dict[str, float] = {}
 
     def wall(self, run_id: str, seconds: float) -> None:
+        """Record the wall time of a run.
+
+        Parameters
+        ----------
+        run_id : str
+            The run.
+        seconds : float
+            Its wall time [s].
+        """
         with self._lock:
             self.walls[run_id] = seconds
 
     def start(self, run_id: str) -> None:
+        """Count a started process of a run (a second start of the same run is a retry).
+
+        Parameters
+        ----------
+        run_id : str
+            The run.
+        """
         with self._lock:
             self.attempts += 1
             if run_id in self.started:
@@ -623,6 +640,13 @@ class Tally:
             self.started.add(run_id)
 
     def interrupt(self, run_id: str) -> None:
+        """Record a run the sweep stopped.
+
+        Parameters
+        ----------
+        run_id : str
+            The run.
+        """
         with self._lock:
             self.interrupted.add(run_id)
 
@@ -803,6 +827,14 @@ class Launchers:
     the sweep); ``prepare(base, overrides)`` has each prepare the base scenario (and
     raises nothing: it returns the first error); ``close()`` ends them and removes
     their temporary folders.
+
+    Parameters
+    ----------
+    runner : str
+        ``"module:function"`` or ``"file.py:function"`` each launcher serves (as
+        ``cosim.sweep.run_sweep`` takes it).
+    n : int
+        Launchers to start now (more are started on demand); none where ``os.fork`` is missing.
     """
 
     def __init__(self, runner: str, n: int = 0):
@@ -822,7 +854,20 @@ class Launchers:
             self._free.append(launcher)
 
     def prepare(self, base: str, overrides: dict) -> str | None:
-        """Prepare every launcher (in parallel) for runs of ``base``; the first error or None."""
+        """Prepare every launcher (in parallel) for runs of ``base``.
+
+        Parameters
+        ----------
+        base : str
+            The base scenario file.
+        overrides : dict
+            Dotted key -> value applied to it (the sweep's constants).
+
+        Returns
+        -------
+        str or None
+            The first one-line error, or None when every launcher is prepared.
+        """
         self._prepare = (str(base), dict(overrides))
         with self._lock:
             launchers = list(self._free)
@@ -842,6 +887,13 @@ class Launchers:
         return next((e for e in errors if e), None)
 
     def take(self) -> _Launcher:
+        """A free launcher, started (and prepared) anew when none is free.
+
+        Returns
+        -------
+        _Launcher
+            A launcher for one run; hand it back with ``give_back`` or ``drop``.
+        """
         with self._lock:
             launcher = self._free.pop() if self._free else None
         if launcher is None:
@@ -853,27 +905,54 @@ class Launchers:
         return launcher
 
     def give_back(self, launcher: _Launcher) -> None:
+        """Return a launcher to the free pool after its run.
+
+        Parameters
+        ----------
+        launcher : _Launcher
+            A launcher from ``take``.
+        """
         with self._lock:
             self._free.append(launcher)
 
     def drop(self, launcher: _Launcher) -> None:
+        """End a launcher (one whose process died) and forget it.
+
+        Parameters
+        ----------
+        launcher : _Launcher
+            A launcher from ``take``.
+        """
         launcher.close()
         with self._lock:
             self._all.remove(launcher)
 
     def signal(self, sig: int) -> None:
-        """Send ``sig`` to every running run's process."""
+        """Send ``sig`` to every running run's process.
+
+        Parameters
+        ----------
+        sig : int
+            The signal number (``signal.SIGINT``, say).
+        """
         with self._lock:
             launchers = list(self._all)
         for launcher in launchers:
             launcher.signal(sig)
 
     def busy(self) -> bool:
-        """Whether some launcher has a run's process going."""
+        """Whether some launcher has a run's process going.
+
+        Returns
+        -------
+        bool
+            True while a run's process is alive.
+        """
         with self._lock:
             return any(x.pid is not None for x in self._all)
 
     def close(self) -> None:
+        """End every launcher and remove their temporary folders."""
         with self._lock:
             launchers, self._all, self._free = self._all, [], []
         for launcher in launchers:

@@ -1,8 +1,9 @@
 """Public functions and classes carry numpydoc docstrings with Parameters and Returns
 sections (numpydoc's own validator), and every public module declares ``__all__``.
 
-``MODULES`` is the list checked; extend it (e.g. with the cosim modules) as their
-docstrings are brought up to the standard.
+``MODULES`` is the list checked: every public module of ``model``, ``controllers``,
+``cosim`` and ``fmu_build`` (the FMU runtime and the native generator included; not the
+slave scripts ``fmu_build.assemble`` generates at build time). A new module goes here.
 """
 import importlib
 import inspect
@@ -12,10 +13,21 @@ import pytest
 numpydoc_validate = pytest.importorskip("numpydoc.validate")
 
 MODULES = (
-    "model.params", "model.plant", "model.linear",
+    "model.params", "model.plant", "model.linear", "model.interface", "model.tf_forms",
+    "model.validation",
     "controllers.batchlti", "controllers.bounds", "controllers.closed_loop",
-    "controllers.designs", "controllers.loopshape", "controllers.plots", "controllers.specs",
+    "controllers.designs", "controllers.discrete", "controllers.interface",
+    "controllers.loopshape", "controllers.plots", "controllers.specs",
     "controllers.templates", "controllers.uncertainty", "controllers.verify",
+    "cosim.checks", "cosim.fmi", "cosim.graph", "cosim.master", "cosim.output",
+    "cosim.presets", "cosim.run", "cosim.scenario", "cosim.signals", "cosim.ssp",
+    "cosim.sweep", "cosim.sweep_exec", "cosim.sweep_report", "cosim.sweep_spec",
+    "fmu_build.__main__", "fmu_build.assemble", "fmu_build.builtin", "fmu_build.crosscheck",
+    "fmu_build.design_file", "fmu_build.env", "fmu_build.interfaces",
+    "fmu_build.model_description", "fmu_build.osp", "fmu_build.table",
+    "fmu_build.native", "fmu_build.native.builder", "fmu_build.native.generate",
+    "fmu_build.runtime.fmi_base", "fmu_build.runtime.plant_slave",
+    "fmu_build.runtime.controller_slave", "fmu_build.runtime.table_slave",
 )
 #: numpydoc validation codes enforced: a docstring exists (GL08), every parameter is
 #: documented (PR01) and none that does not exist (PR02), each has a description (PR07),
@@ -24,7 +36,11 @@ CHECKS = ("GL08", "PR01", "PR02", "PR07", "RT01")
 
 
 def _public_objects(modname):
-    """Import paths of the public functions, classes and their public methods."""
+    """Import paths of the public functions, classes and their public methods.
+
+    Methods a library adds to a class (pydantic's ``model_post_init``, say) are not the
+    module's own and are skipped.
+    """
     mod = importlib.import_module(modname)
     for name in mod.__all__:
         obj = getattr(mod, name)
@@ -33,7 +49,7 @@ def _public_objects(modname):
         elif inspect.isclass(obj) and obj.__module__ == modname:
             yield f"{modname}.{name}"
             for attr, member in vars(obj).items():
-                if attr.startswith("_") or not inspect.isfunction(member):
+                if attr.startswith("_") or not inspect.isfunction(member) or member.__module__ != modname:
                     continue
                 yield f"{modname}.{name}.{attr}"
 

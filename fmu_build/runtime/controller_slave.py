@@ -48,7 +48,14 @@ _OVERFLOW = "controller state would become non-finite (unstable design?)"
 
 class ControllerSlave(RobustSlave):
     """pythonfmu slave of a controller FMU; the generated subclass sets MODEL_NAME and
-    DESIGN, its variables are ``controller_interface(MODEL_NAME, DESIGN)``."""
+    DESIGN, its variables are ``controller_interface(MODEL_NAME, DESIGN)``.
+
+    Parameters
+    ----------
+    **kwargs
+        pythonfmu's ``instance_name``, ``resources``, ``visible`` (pythonfmu instantiates
+        the class at fmi2Instantiate).
+    """
 
     DESIGN: dict = {}
     MODEL_NAME = "Controller"

@@ -101,7 +101,15 @@ class RobustSlave(Fmi2Slave):
     """Common part of our slaves. Subclasses declare variables with ``declare`` and
     implement ``_apply_parameters()`` (exitInitializationMode), ``_advance(t, h)`` (one
     accepted communication step), ``_state()`` / ``_restore(s)`` (their whole state,
-    plain JSON types)."""
+    plain JSON types).
+
+    Parameters
+    ----------
+    interface : model.interface.FMUInterface, optional
+        The FMU's variable table; default the class's ``INTERFACE``.
+    **kwargs
+        pythonfmu's ``instance_name``, ``resources``, ``visible``.
+    """
 
     #: The FMU's interface (``model.interface.FMUInterface``); set by subclasses.
     INTERFACE = None

@@ -25,7 +25,14 @@ _INPUTS = EHA.names("input")
 
 
 class PlantSlave(RobustSlave):
-    """pythonfmu slave of ``EHA.fmu``; its variables are ``model.interface.EHA``."""
+    """pythonfmu slave of ``EHA.fmu``; its variables are ``model.interface.EHA``.
+
+    Parameters
+    ----------
+    **kwargs
+        pythonfmu's ``instance_name``, ``resources``, ``visible`` (pythonfmu instantiates
+        the class at fmi2Instantiate).
+    """
 
     MODEL_NAME = "EHA"
     INTERFACE = EHA

@@ -63,7 +63,17 @@ def table_interface(model_name: str, columns: list, experiment) -> FMUInterface:
 
 
 class TableSlave(RobustSlave):
-    """A source FMU whose Real outputs follow a table of samples (sample and hold)."""
+    """A source FMU whose Real outputs follow a table of samples (sample and hold).
+
+    The generated subclass sets MODEL_NAME, COLUMNS (the output names) and EXPERIMENT
+    (start, stop, step [s]).
+
+    Parameters
+    ----------
+    **kwargs
+        pythonfmu's ``instance_name``, ``resources``, ``visible`` (pythonfmu instantiates
+        the class at fmi2Instantiate).
+    """
 
     COLUMNS: list = []
     EXPERIMENT = (0.0, 1.0, 1e-3)
