@@ -37,7 +37,7 @@ from . import output as _output  # noqa: E402
 from .master import simulate  # noqa: E402
 from .scenario import ScenarioError, apply_override, load, parse_override, read_toml  # noqa: E402
 
-__all__ = ["EXIT", "run_file", "list_variables", "main"]
+__all__ = ["EXIT", "run_file", "list_variables", "build_parser", "main"]
 
 #: Exit code per run status (2 bad scenario and 4 write failure come from errors).
 EXIT = {"ok": 0, "check_failed": 1, "fmu_error": 3, "interrupted": 130}

@@ -46,7 +46,7 @@ from xml.etree import ElementTree as ET
 
 from .scenario import Scenario, ScenarioError, apply_override, from_dict, load, read_toml
 
-__all__ = ["export_ssp", "load_system", "ssd_xml", "SSP_SUFFIXES", "NS"]
+__all__ = ["export_ssp", "load_system", "ssd_xml", "ssv_xml", "SSP_SUFFIXES", "NS", "main"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",

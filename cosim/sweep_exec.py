@@ -58,7 +58,7 @@ from .sweep_spec import canonical_json
 __all__ = [
     "DEFAULT_RUNNER", "MARKER", "SUMMARY", "ERROR_STATUS", "INTERRUPTED", "Tally", "Launchers",
     "make_task", "read_marker", "is_done", "resolve_runner", "write_marker", "execute", "prepare",
-    "serve", "dask_task", "run_tasks", "default_workers", "main",
+    "serve", "dask_task", "run_tasks", "default_workers", "file_digest", "main",
 ]
 
 DEFAULT_RUNNER = "cosim.run:run_file"

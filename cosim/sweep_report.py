@@ -50,7 +50,7 @@ from .sweep_exec import ERROR_STATUS, INTERRUPTED, SUMMARY, read_marker
 __all__ = [
     "OutputError", "RESPONSES_PNG", "SCATTER_PNG", "lookup", "run_row", "collect", "write_table",
     "write_summary", "summarize", "worst_key", "figure_name", "load_series", "plot_responses",
-    "plot_scatters", "plot_scatter",
+    "plot_scatters", "plot_scatter", "PathError", "load_summary",
 ]
 
 RESPONSES_PNG = "responses.png"  # default of the sweep file's figure_name
@@ -59,7 +59,8 @@ _MAX_POINTS = 2000  # per curve in the figures
 
 
 class PathError(KeyError):
-    pass
+    """A dotted path of ``lookup`` that names nothing in a run's summary; the path is
+    its argument."""
 
 
 try:  # the master's atomic writer and JSON sanitizer, where it has them

@@ -79,7 +79,8 @@ from pydantic import Field, field_validator, model_validator
 
 from model.validation import Count, Finite, Table, fail, read_toml, shaped, validate
 
-__all__ = ["SweepError", "Dimension", "Run", "SweepSpec", "load_sweep", "parse_sweep"]
+__all__ = ["SweepError", "Dimension", "Run", "SweepSpec", "load_sweep", "parse_sweep",
+           "canonical_json", "run_id"]
 
 SAMPLE_METHODS = ("lhs", "random")
 PAIRINGS = ("spread", "cross")

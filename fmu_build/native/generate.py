@@ -24,7 +24,7 @@ from model.params import MAKEUP_LAWS, check_value
 from ..model_description import model_description_xml
 
 __all__ = ["CAPABILITIES", "LOG_CATEGORIES", "controller_structure", "guid_for",
-           "model_data_header", "model_description", "parameter_rules"]
+           "interface_for", "model_data_header", "model_description", "parameter_rules"]
 
 #: <CoSimulation> capability flags of the native FMUs.
 CAPABILITIES = dict(
