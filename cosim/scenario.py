@@ -151,8 +151,8 @@ class FMUConfig:
     name : str
         The instance name.
     source : str
-        As written: a built-in name ("EHA", "QFT_N", "QFT_FTC"), an .fmu file or a
-        controller design file.
+        As written: an .fmu file (relative to the scenario's folder) or a built-in name
+        ("EHA", "QFT_N", "QFT_FTC").
     path : pathlib.Path
         The .fmu file used.
     model_description : fmpy.model_description.ModelDescription
