@@ -1,12 +1,13 @@
 """Assemble one FMU with pythonfmu: stage the runtime package and the slave script, build.
 
 The code an FMU carries is a package of its own, ``eha_fmu_rt_<Model>_<key>``: the
-runtime adapters of ``fmu_build/runtime/`` plus copies of ``model/params.py``,
-``model/plant.py`` and ``controllers/discrete.py`` (relative imports intact). The key
-covers those files, pythonfmu's version, the model and its configuration, so a host
-that has ``model`` imported never shadows the FMU's copy (pythonfmu puts the FMU's
-``resources/`` on ``sys.path``). The name is per model, not shared between FMUs that carry the
-same code: a package imported from one FMU's ``resources/`` would otherwise serve the
+runtime adapters of ``fmu_build/runtime/`` plus copies of the modules ``RUNTIME_MODULES``
+lists (``model/params.py``, ``model/plant.py``, ``model/interface.py``,
+``controllers/discrete.py``, ``controllers/interface.py``, ``fmu_build/model_description.py``;
+relative imports intact). The key covers those files, pythonfmu's version, the model
+and its configuration, so a host that has ``model`` imported never shadows the FMU's
+copy (pythonfmu puts the FMU's ``resources/`` on ``sys.path``). The name is per model,
+not shared between FMUs that carry the same code: a package imported from one FMU's ``resources/`` would otherwise serve the
 next FMU's imports from that folder, which a host may already have deleted (fmpy's
 ``simulate_fmu`` does; the second FMU then fails to instantiate). The slave
 script, ``eha_fmu_<Model>_<hash>.py``, is unique per model and configuration, since
