@@ -97,7 +97,7 @@ class Step(_Signal):
     t_start : float
         Step time [s].
     offset : float
-        Value before the step (the value before t_start).
+        Value before the step (the value before t_start), in the unit of the inputs.
     to : list of str
         The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
         their unit.
@@ -128,7 +128,7 @@ class Square(_Signal):
     t_start : float
         Start of the first high phase [s].
     offset : float
-        Low value (also the value before t_start).
+        Low value (also the value before t_start), in the unit of the inputs.
     duty : float
         Fraction of each period that is high, in (0, 1).
     to : list of str
@@ -166,7 +166,7 @@ class Ramp(_Signal):
     t_start : float
         Start of the ramp [s].
     start_value : float
-        Value until t_start (the value before t_start).
+        Value until t_start (the value before t_start), in the unit of the inputs.
     to : list of str
         The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
         their unit.
@@ -205,7 +205,7 @@ class Sine(_Signal):
     phase : float
         Phase at t_start [rad].
     offset : float
-        Mean value (the value before t_start).
+        Mean value (the value before t_start), in the unit of the inputs.
     t_start : float
         Start of the sine [s].
     to : list of str
