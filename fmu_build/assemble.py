@@ -7,9 +7,10 @@ lists (``model/params.py``, ``model/plant.py``, ``model/interface.py``,
 relative imports intact). The key covers those files, pythonfmu's version, the model
 and its configuration, so a host that has ``model`` imported never shadows the FMU's
 copy (pythonfmu puts the FMU's ``resources/`` on ``sys.path``). The name is per model,
-not shared between FMUs that carry the same code: a package imported from one FMU's ``resources/`` would otherwise serve the
-next FMU's imports from that folder, which a host may already have deleted (fmpy's
-``simulate_fmu`` does; the second FMU then fails to instantiate). The slave
+not shared between FMUs that carry the same code: a package imported from one FMU's
+``resources/`` would otherwise serve the next FMU's imports from that folder, which a
+host may already have deleted (fmpy's ``simulate_fmu`` does; the second FMU then fails
+to instantiate). The slave
 script, ``eha_fmu_<Model>_<hash>.py``, is unique per model and configuration, since
 pythonfmu slaves share ``sys.modules`` in one process.
 """
