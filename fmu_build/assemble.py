@@ -10,9 +10,8 @@ copy (pythonfmu puts the FMU's ``resources/`` on ``sys.path``). The name is per 
 not shared between FMUs that carry the same code: a package imported from one FMU's
 ``resources/`` would otherwise serve the next FMU's imports from that folder, which a
 host may already have deleted (fmpy's ``simulate_fmu`` does; the second FMU then fails
-to instantiate). The slave
-script, ``eha_fmu_<Model>_<hash>.py``, is unique per model and configuration, since
-pythonfmu slaves share ``sys.modules`` in one process.
+to instantiate). The slave script, ``eha_fmu_<Model>_<hash>.py``, is unique per model
+and configuration, since pythonfmu slaves share ``sys.modules`` in one process.
 """
 from __future__ import annotations
 
