@@ -7,6 +7,7 @@ import random
 
 import pytest
 
+from .conftest import is_native
 from .fmi_host import OK, Slave, run, uniform
 
 PLANT_OUT = ("x_p", "v_p", "p_a", "p_b", "omega_m", "quadrant", "cavitation")
@@ -44,19 +45,37 @@ def test_sequence_reset_rerun_free_reinstantiate(fmus, name):
     assert first[-1] != first[0]  # the run moved
 
 
-def test_outputs_at_initialization(fmus):
-    """Plant outputs after exitInitializationMode are the static equilibrium at x_p0."""
+def test_outputs_at_initialization(fmus, backend):
+    """Plant outputs after exitInitializationMode are the static equilibrium at x_p0 (the
+    python FMU runs model.plant itself: bit-identical; the C one to 1e-12 relative)."""
     from model.params import NOMINAL
     from model.plant import equilibrium
 
     s = Slave(fmus["EHA"])
     assert s.init(x_p0=0.05, K_i=1e-11) == OK
     x, v, pa, pb, w, _ = equilibrium(NOMINAL.replace(x_p0=0.05, K_i=1e-11), K_i=1e-11)
-    assert s.get("x_p", "v_p", "p_a", "p_b", "omega_m") == [x, v, pa, pb, w]
+    got = s.get("x_p", "v_p", "p_a", "p_b", "omega_m")
+    if is_native(backend):
+        assert got == pytest.approx([x, v, pa, pb, w], rel=1e-12, abs=1e-15)
+    else:
+        assert got == [x, v, pa, pb, w]
     s.free()
     c = Slave(fmus["QFT_FTC"])
     assert c.init(r=0.1, y=0.02) == OK
     assert c.get(*CTRL_OUT) == [0.0, 0.0, 0.0]  # InitialUnknowns without dependencies
+    c.free()
+
+
+def test_controller_preset(fmus):
+    """r_init, u_init: after fmi2ExitInitializationMode the integrating controller is in steady
+    state at r = y = r_init with output u_init, and stays there while they are held."""
+    c = Slave(fmus["QFT_FTC"])
+    assert c.init(r_init=0.05, u_init=1.5, r=0.05, y=0.05) == OK
+    u0, rf0, e0 = c.get(*CTRL_OUT)
+    assert u0 == 1.5 and abs(rf0 - 0.05) < 1e-15 and abs(e0) < 1e-15
+    us = [u for (u,) in run(c, uniform(0.2, 1e-3), ("u",), lambda t: {"r": 0.05, "y": 0.05})]
+    # Rounding in the prefilter (r_f = 0.05 - 1 ulp) reaches the integrator: ~3e-9 V in 0.2 s.
+    assert max(abs(u - 1.5) for u in us) < 1e-7
     c.free()
 
 
