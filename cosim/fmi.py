@@ -150,6 +150,7 @@ class Log:
         Returns
         -------
         str
+            That line, stripped; "" when the instance logged nothing.
         """
         for inst, _label, text in reversed(self.messages):
             if inst == instance and text:
@@ -170,6 +171,7 @@ def shared_log() -> Log:
     Returns
     -------
     Log
+        The shared logger, installed as fmpy's logger proxy, with no messages.
     """
     global _LOG
     if _LOG is None:

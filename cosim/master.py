@@ -533,6 +533,7 @@ class Master:
         Returns
         -------
         Result
+            Times [s] and values of the recorded rows, with the run's status and timings.
         """
         rows = np.asarray(self.rows(), dtype=np.int64)
         time = self.t0 + self.h * rows

@@ -59,9 +59,6 @@ def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
     mode : str
         ``"w"`` (text, ``\\n`` line ends) or ``"wb"``.
 
-    Returns
-    -------
-    None
 
     Raises
     ------
@@ -103,9 +100,6 @@ def write_csv(path: Path, result) -> None:
     result : cosim.master.Result
         The recorded trajectories.
 
-    Returns
-    -------
-    None
 
     Notes
     -----
@@ -201,9 +195,6 @@ def write_summary(path: Path, summary: dict) -> None:
     summary : dict
         The run's summary.
 
-    Returns
-    -------
-    None
     """
     text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
     atomic_write(path, lambda fh: fh.write(text))

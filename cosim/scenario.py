@@ -680,6 +680,9 @@ def read_toml(path: Path, what: str = "scenario file", error: type | None = None
 def load(path, overrides: dict | None = None, backend: str | None = None) -> Scenario:
     """Read, override and validate a scenario file.
 
+    An ``.ssp`` archive, an ``.ssd`` or an OSP ``.xml`` system structure is read by
+    ``cosim.ssp.load_system`` (with a ``.toml`` of the same stem beside it merged in).
+
     Parameters
     ----------
     path : str or pathlib.Path
@@ -692,10 +695,12 @@ def load(path, overrides: dict | None = None, backend: str | None = None) -> Sce
     Returns
     -------
     Scenario
-        The validated scenario. Raises ScenarioError (one line).
+        The validated scenario.
 
-    An ``.ssp`` archive, an ``.ssd`` or an OSP ``.xml`` system structure is read by
-    ``cosim.ssp.load_system`` (with a ``.toml`` of the same stem beside it merged in).
+    Raises
+    ------
+    ScenarioError
+        A malformed scenario; the message is one line naming file, table and key.
     """
     path = Path(path)
     if path.suffix.lower() in (".ssp", ".ssd", ".xml"):

@@ -68,13 +68,13 @@ class Constant(_Signal):
 
     Parameters
     ----------
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
     kind : str
         "constant".
     value : float
         The value, in the unit of the inputs it drives.
-    to : list of str
-        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
-        their unit.
     """
 
     what = "a constant signal"
@@ -90,6 +90,9 @@ class Step(_Signal):
 
     Parameters
     ----------
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
     kind : str
         "step".
     amplitude : float
@@ -98,9 +101,6 @@ class Step(_Signal):
         Step time [s].
     offset : float
         Value before the step (the value before t_start), in the unit of the inputs.
-    to : list of str
-        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
-        their unit.
     """
 
     what = "a step signal"
@@ -119,6 +119,9 @@ class Square(_Signal):
 
     Parameters
     ----------
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
     kind : str
         "square".
     amplitude : float
@@ -131,9 +134,6 @@ class Square(_Signal):
         Low value (also the value before t_start), in the unit of the inputs.
     duty : float
         Fraction of each period that is high, in (0, 1).
-    to : list of str
-        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
-        their unit.
     """
 
     what = "a square signal"
@@ -157,6 +157,9 @@ class Ramp(_Signal):
 
     Parameters
     ----------
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
     kind : str
         "ramp".
     end_value : float
@@ -167,9 +170,6 @@ class Ramp(_Signal):
         Start of the ramp [s].
     start_value : float
         Value until t_start (the value before t_start), in the unit of the inputs.
-    to : list of str
-        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
-        their unit.
     """
 
     what = "a ramp signal"
@@ -196,6 +196,9 @@ class Sine(_Signal):
 
     Parameters
     ----------
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
     kind : str
         "sine".
     amplitude : float
@@ -208,9 +211,6 @@ class Sine(_Signal):
         Mean value (the value before t_start), in the unit of the inputs.
     t_start : float
         Start of the sine [s].
-    to : list of str
-        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
-        their unit.
     """
 
     what = "a sine signal"
@@ -237,6 +237,9 @@ class TableSignal(_Signal):
 
     Parameters
     ----------
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
     kind : str
         "table".
     file : str
@@ -245,9 +248,6 @@ class TableSignal(_Signal):
         The value column: a header name, or an index >= 1 (0 is time).
     interpolation : str
         "linear" or "previous" (sample and hold).
-    to : list of str
-        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
-        their unit.
     """
 
     what = "a table signal"
@@ -324,15 +324,15 @@ class Sum(_Signal):
 
     Parameters
     ----------
+    to : list of str
+        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
+        their unit.
     kind : str
         "sum".
     terms : list of str or signal tables
         Names of other signals of the scenario, or inline signal tables without ``to``.
     weights : list of float or None
         One weight per term [1]; None: all 1.
-    to : list of str
-        The Real inputs it drives, "fmu.var" (one string or a list); the signal takes
-        their unit.
     """
 
     what = "a sum signal"

@@ -351,9 +351,6 @@ def prepare(base: str, overrides: dict) -> None:
     overrides : dict
         Overrides of one run (every run sets the same keys).
 
-    Returns
-    -------
-    None
     """
     from . import master
     from .scenario import load
@@ -432,9 +429,6 @@ def serve(runner: str) -> None:
     runner : str
         The runner of the tasks; the default one gets its modules preloaded.
 
-    Returns
-    -------
-    None
         Returns when stdin closes.
     """
     proto = os.dup(1)
