@@ -472,7 +472,7 @@ class TwoDofController:
         self.r_f, self.e, self.u = r_f, e, u_ss
 
     def _state_lists(self) -> list[list[float]]:
-        return [self._G0.z, *(i.z for i in self._I), self._F.z]
+        return [self._G0.z, *[i.z for i in self._I], self._F.z]
 
     def snapshot(self) -> tuple:
         """A cheap copy of the whole state, for ``restore`` (not plain JSON).
@@ -505,7 +505,12 @@ class TwoDofController:
             The same floats ``get_state`` holds, checked without building it.
         """
         isfinite = math.isfinite
-        for z in self._state_lists():
+        lists = self._state_lists()
+        # A finite sum means every term is finite (inf/nan propagate); a sum that
+        # overflowed is decided by the loop below.
+        if isfinite(sum(map(sum, lists), self.u + self.r_f + self.e)):
+            return True
+        for z in lists:
             for v in z:
                 if not isfinite(v):
                     return False

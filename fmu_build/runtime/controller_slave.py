@@ -26,6 +26,8 @@ gives at exitInitializationMode (r = y = r_init held keeps u = u_init).
 from __future__ import annotations
 
 import math
+from math import isfinite
+from operator import attrgetter
 
 from controllers.discrete import TwoDofController
 from controllers.interface import TS_MIN, controller_interface
@@ -82,14 +84,26 @@ class ControllerSlave(RobustSlave):
     def _output_getter(self, name):
         return lambda: self._out[name] if self.ctrl is None else getattr(self.ctrl, name)
 
+    def _get_plan(self, kind, vrs):
+        """Outputs read straight off the controller (before it exists the read raises
+        and the checked path answers from the bound getters)."""
+        names = [self._meta[vr].name for vr in vrs] if kind == "Real" else ()
+        if not names or not set(names) <= {"u", "r_f", "e"}:
+            return super()._get_plan(kind, vrs)
+        read = attrgetter(*names)
+        if len(names) == 1:
+            return lambda: [float(read(self.ctrl))]
+        return lambda: [float(v) for v in read(self.ctrl)]
+
     def _input_setter(self, name):
+        inputs = self._in
+
         def setter(value):
             value = float(value)
-            err = self.finite(f"input {name}", value)
-            if err:
-                return err
-            self._in[name] = value
-            return None
+            if isfinite(value):  # what ``finite`` accepts, without building its name
+                inputs[name] = value
+                return None
+            return self.finite(f"input {name}", value)
         return setter
 
     def _init_setter(self, name):

@@ -50,6 +50,7 @@ _VAR = {v.name: v for v in Fmi2Variability}
 _INIT = {i.name: i for i in Fmi2Initial}
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 _CONVERT = {"Real": float, "Integer": int, "Boolean": bool}
+_INF = math.inf
 
 
 _EXIT_GUARDED: set[str] = set()
@@ -141,6 +142,8 @@ class RobustSlave(Fmi2Slave):
         self._t_start = 0.0
         self.last_message = ""
         self._fast = bool(self.FAST_PATHS)
+        self._get_plans: dict[str, dict] = {"Real": {}, "Integer": {}, "Boolean": {}}
+        self._set_plans: dict[str, dict] = {"Real": {}, "Integer": {}, "Boolean": {}}
         try:
             guard_interpreter_exit(self.resources, self.interface.model_name)
         except Exception:  # never fatal: the guard only protects process exit
@@ -256,16 +259,34 @@ class RobustSlave(Fmi2Slave):
             else:
                 self._bad.pop(name, None)
 
-    # Fast paths: the plain loop, and on any failure (unknown value reference, a
-    # getter raising, a setter refusing, a pending error) today's checked path from
-    # the start, which alone logs and records, so statuses and messages are its own.
-    # Getters have no side effects and setters store only accepted values, so the
-    # rerun is harmless.
+    # Fast paths: per batch of value references (the tuple a master passes every
+    # step), a plan made once: the getters or setters of that batch, bound. On any
+    # failure (unknown value reference, a getter raising, a setter refusing, a pending
+    # error) today's checked path runs from the start, which alone logs and records,
+    # so statuses and messages are its own. Getters have no side effects and setters
+    # store only accepted values, so the rerun is harmless.
+    _PLANS_MAX = 256  # batches remembered per kind (a master uses a handful)
+
+    def _get_plan(self, kind, vrs):
+        """A callable returning the values of ``vrs`` (KeyError for an unknown one)."""
+        table, conv = self._getters[kind], _CONVERT[kind]
+        gs = tuple(table[vr] for vr in vrs)
+        if len(gs) == 1:
+            g, = gs
+            return lambda: [conv(g())]
+        return lambda: [conv(g()) for g in gs]
+
     def _get_fast(self, kind, vrs):
         if self._fast:
             try:
-                table, conv = self._getters[kind], _CONVERT[kind]
-                return [conv(table[vr]()) for vr in vrs]
+                plans = self._get_plans[kind]
+                key = tuple(vrs)
+                plan = plans.get(key)
+                if plan is None:
+                    if len(plans) >= self._PLANS_MAX:
+                        plans.clear()
+                    plan = plans[key] = self._get_plan(kind, key)
+                return plan()
             except Exception:
                 pass
         return self._get(kind, vrs)
@@ -273,9 +294,16 @@ class RobustSlave(Fmi2Slave):
     def _set_fast(self, kind, vrs, values):
         if self._fast and not self._bad:
             try:
-                table = self._setters[kind]
-                for vr, value in zip(vrs, values):
-                    if table[vr][1](value) is not None:
+                plans = self._set_plans[kind]
+                key = tuple(vrs)
+                plan = plans.get(key)
+                if plan is None:
+                    if len(plans) >= self._PLANS_MAX:
+                        plans.clear()
+                    table = self._setters[kind]
+                    plan = plans[key] = tuple(table[vr][1] for vr in key)
+                for setter, value in zip(plan, values):
+                    if setter(value) is not None:
                         break
                 else:
                     return
@@ -499,6 +527,22 @@ class RobustSlave(Fmi2Slave):
         bool
             True for fmi2OK, False for fmi2Discard (logged with the reason).
         """
+        # Fast path: in step mode, nothing pending, 0 < h < inf and t within 1e-9 s of
+        # the last communication point (which the checked test below accepts too).
+        try:
+            t_last, tol = self._t_last, self.TIME_TOL
+            if (self._fast and self._mode == "step" and not self._bad
+                    and 0.0 < step_size < _INF and -tol <= current_time - t_last <= tol):
+                err = self._advance(t_last, step_size)
+                if err:
+                    return self._refuse(err)
+                self._t_last = t_last + step_size
+                return True
+        except Exception as exc:  # as in the checked path
+            return self._refuse(f"internal error: {exc!r}")
+        return self._do_step_checked(current_time, step_size)
+
+    def _do_step_checked(self, current_time, step_size):
         try:
             if self._mode != "step":
                 return self._refuse(f"not in step mode (mode: {self._mode}); call "

@@ -13,6 +13,7 @@ after the last step; only ``Q_l``/``Q_l_lpm`` depend directly on an input (``K_i
 from __future__ import annotations
 
 from math import isfinite
+from operator import attrgetter
 
 from fmu_build.runtime.fmi_base import RobustSlave
 from model.interface import EHA
@@ -22,6 +23,8 @@ from model.plant import EHAPlant
 __all__ = ["PlantSlave"]
 
 _INPUTS = EHA.names("input")
+_REAL_OUTPUTS = frozenset(v.name for v in EHA.variables
+                          if v.causality == "output" and v.type == "Real")
 
 
 class PlantSlave(RobustSlave):
@@ -61,16 +64,30 @@ class PlantSlave(RobustSlave):
     def _input_getter(self, name):
         return lambda: self._inputs[name]
 
+    def _get_plan(self, kind, vrs):
+        """Outputs read straight off the plant (``self.plant`` is looked up per call:
+        initialization and FMU states replace it)."""
+        names = [self._meta[vr].name for vr in vrs] if kind == "Real" else ()
+        if not names or not set(names) <= _REAL_OUTPUTS:
+            return super()._get_plan(kind, vrs)
+        read = attrgetter(*names)
+        if len(names) == 1:
+            return lambda: [float(read(self.plant))]
+        return lambda: [float(v) for v in read(self.plant)]
+
     def _input_setter(self, name):
         lo = EHA.variable(name).min
+        inputs = self._inputs
 
         def setter(value):
             value = float(value)
             if not (isfinite(value) and (lo is None or value >= lo)):
                 return f"input {self.finite(name, value, minimum=lo)}"
-            self._inputs[name] = value
+            inputs[name] = value
             if self._mode == "step":
-                self.plant.set_inputs(**{name: value})
+                # The value passed the checks EHAPlant.set_inputs makes (the interface's
+                # min is the plant's; test_fmu_build holds them together): store it.
+                setattr(self.plant, name, value)
             return None
         return setter
 
