@@ -80,8 +80,11 @@ def bench_master(stop, backend="python"):
     return elapsed, res
 
 
-def bench_floor(stop, backend="python"):
-    """(a)'s FMI calls with nothing of the master around them."""
+def bench_floor(stop, backend="python", gil=False):
+    """(a)'s FMI calls with nothing of the master around them; with ``gil`` the same
+    exported functions through a ``ctypes.PyDLL`` handle of the loaded library, which
+    keeps the GIL held across the call (pythonfmu's PyGILState_Ensure then finds it
+    held instead of taking it back from the host)."""
     from cosim.fmi import c_double
 
     m = _master(stop, backend)
@@ -108,6 +111,11 @@ def bench_floor(stop, backend="python"):
     assert not m.outputs["ctrl"]["Integer"] and not m.outputs["plant"]["Boolean"] and not m.outputs["ctrl"]["Boolean"]
     ci, pi = c.inst, p.inst
     cc, pc = ci.component, pi.component
+    if gil:  # dlopen of a loaded library returns its handle: the same functions
+        cl, pl = (ctypes.PyDLL(i._slave.dll._name) for i in (ci, pi))
+        ci = type("GilHeld", (), {f: cl[f] for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")})
+        pi = type("GilHeld", (), {f: pl[f] for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal",
+                                                      "fmi2GetInteger")})
     c_set, c_step, c_get = ci.fmi2SetReal, ci.fmi2DoStep, ci.fmi2GetReal
     p_set, p_step, p_get, p_geti = pi.fmi2SetReal, pi.fmi2DoStep, pi.fmi2GetReal, pi.fmi2GetInteger
     T, Hs = c_double(), c_double(m.h)
@@ -265,6 +273,7 @@ def main(argv=None):
         "a": lambda: bench_master(stop),
         "c": lambda: bench_monolithic(stop),
         "d": lambda: bench_floor(stop),
+        "dg": lambda: bench_floor(stop, gil=True),
     }
     if not args.no_libcosim:
         variants["b"] = lambda: bench_libcosim(stop)
@@ -286,6 +295,7 @@ LABELS = {
     "b": "(b)  libcosim, pythonfmu FMUs",
     "c": "(c)  monolithic Python loop",
     "d": "(d)  bare FMI calls of (a)",
+    "dg": "(d\") (d) with the GIL held (PyDLL)",
     "an": "(a') master, native FMUs",
     "bn": "(b') libcosim, native FMUs",
     "dn": "(d') bare FMI calls of (a')",
@@ -327,6 +337,7 @@ def report(med, out, diffs, stop, N, repeat):
                   f"({diffs['an-dn'] / med['an']:.0%} of a')")
     xa = out["a"]["plant.x_p"]
     assert np.array_equal(out["d"], xa), "the floor's x_p differs from the master's: not the same calls"
+    assert np.array_equal(out["dg"], xa), "(d\") differs from (a)"
     if "dn" in out:
         assert np.array_equal(out["dn"], out["an"]["plant.x_p"]), "(d') differs from (a')"
     print("\nx_p of (d) equals that of (a) bit for bit" + (", (d') that of (a')" if "dn" in out else ""))

@@ -96,12 +96,10 @@ class ControllerSlave(RobustSlave):
         return lambda: [float(v) for v in read(self.ctrl)]
 
     def _input_setter(self, name):
-        inputs = self._in
-
         def setter(value):
             value = float(value)
             if isfinite(value):  # what ``finite`` accepts, without building its name
-                inputs[name] = value
+                self._in[name] = value
                 return None
             return self.finite(f"input {name}", value)
         return setter

@@ -77,13 +77,12 @@ class PlantSlave(RobustSlave):
 
     def _input_setter(self, name):
         lo = EHA.variable(name).min
-        inputs = self._inputs
 
         def setter(value):
             value = float(value)
             if not (isfinite(value) and (lo is None or value >= lo)):
                 return f"input {self.finite(name, value, minimum=lo)}"
-            inputs[name] = value
+            self._inputs[name] = value
             if self._mode == "step":
                 # The value passed the checks EHAPlant.set_inputs makes (the interface's
                 # min is the plant's; test_fmu_build holds them together): store it.
