@@ -1,6 +1,7 @@
 """Speed of the co-simulation master on the Fig 10 loop (issue 10 item 3), variants side by side.
 
     python benchmarks/cosim_speed.py [--stop-time 20] [--repeat 5] [--no-libcosim] [--no-native]
+                                     [--baseline CTRL_FMU PLANT_FMU]
 
 Every variant steps the Fig 10 loop (QFT_FTC controller and EHA plant, 300 kg against
 130 kN/m, h = 1 ms, the 100 mm square-wave reference, K_i ramped), and only its stepping
@@ -16,6 +17,11 @@ its variants take ``time.process_time``). Loading and initialization are not tim
 (d)  floor: the bare FMI calls of (a), the same batches, arrays and call style (no
      argtypes) inlined, on (a)'s instances after its initialization, so a - d is what
      the master itself costs; its x_p must equal (a)'s bit for bit;
+(d") the floor (d) with the same exported functions through a ``ctypes.PyDLL`` handle:
+     the GIL stays held across each call (what releasing it costs);
+(a0), (d0) with ``--baseline CTRL_FMU PLANT_FMU``: (a) and (d) on those pythonfmu FMUs
+     (e.g. built from an older revision of ``fmu_build/runtime``), an FMU-side A/B in
+     the same run; their x_p must equal (a)'s bit for bit;
 (a') master on the native FMUs, (b') libcosim on the native FMUs, (d') the floor of (a'), and
 (e)  the native plant alone: fmi2SetReal of the u and K_i that (a') recorded, then
      fmi2DoStep, through ctypes.
@@ -57,18 +63,22 @@ def native_path(name):
     return fmu_path(name, backend="native")
 
 
-def _master(stop, backend):
-    """A Master of the Fig 10 scenario on one FMU backend, instantiated and initialized."""
+def _master(stop, backend, fmus=None):
+    """A Master of the Fig 10 scenario on one FMU backend (or on the FMU files
+    ``fmus`` = (controller, plant)), instantiated and initialized."""
     from cosim import master, scenario
 
-    m = master.Master(scenario.load(SCENARIO, {"experiment.stop_time": stop}, backend=backend))
+    over = {"experiment.stop_time": stop}
+    if fmus:
+        over.update({"fmu.ctrl.source": str(fmus[0]), "fmu.plant.source": str(fmus[1])})
+    m = master.Master(scenario.load(SCENARIO, over, backend=None if fmus else backend))
     m.instantiate()
     m.initialize()
     return m
 
 
-def bench_master(stop, backend="python"):
-    m = _master(stop, backend)
+def bench_master(stop, backend="python", fmus=None):
+    m = _master(stop, backend, fmus)
     try:
         t0 = time.thread_time()
         m.run()
@@ -80,14 +90,14 @@ def bench_master(stop, backend="python"):
     return elapsed, res
 
 
-def bench_floor(stop, backend="python", gil=False):
+def bench_floor(stop, backend="python", gil=False, fmus=None):
     """(a)'s FMI calls with nothing of the master around them; with ``gil`` the same
     exported functions through a ``ctypes.PyDLL`` handle of the loaded library, which
     keeps the GIL held across the call (pythonfmu's PyGILState_Ensure then finds it
     held instead of taking it back from the host)."""
     from cosim.fmi import c_double
 
-    m = _master(stop, backend)
+    m = _master(stop, backend, fmus)
     c, p = m.units["ctrl"], m.units["plant"]
     real, ints = m.real, m.int
     # the master's batches: each FMU sets [connected input, signal input] and gets its slice
@@ -265,6 +275,9 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=5, help="rounds, medians taken (default 5)")
     ap.add_argument("--no-libcosim", action="store_true", help="skip (b) and (b')")
     ap.add_argument("--no-native", action="store_true", help="skip the native variants")
+    ap.add_argument("--baseline", nargs=2, type=Path, metavar=("CTRL_FMU", "PLANT_FMU"),
+                    help="also run (a0), (d0): (a), (d) on these pythonfmu FMUs (e.g. built "
+                         "from an older revision), for an FMU-side A/B in the same run")
     args = ap.parse_args(argv)
     stop, N = args.stop_time, int(round(args.stop_time / H))
     native = not args.no_native
@@ -275,6 +288,9 @@ def main(argv=None):
         "d": lambda: bench_floor(stop),
         "dg": lambda: bench_floor(stop, gil=True),
     }
+    if args.baseline:
+        variants["a0"] = lambda: bench_master(stop, fmus=args.baseline)
+        variants["d0"] = lambda: bench_floor(stop, fmus=args.baseline)
     if not args.no_libcosim:
         variants["b"] = lambda: bench_libcosim(stop)
     if native:
@@ -292,6 +308,8 @@ def main(argv=None):
 
 LABELS = {
     "a": "(a)  master, pythonfmu FMUs",
+    "a0": "(a0) (a) on the --baseline FMUs",
+    "d0": "(d0) (d) on the --baseline FMUs",
     "b": "(b)  libcosim, pythonfmu FMUs",
     "c": "(c)  monolithic Python loop",
     "d": "(d)  bare FMI calls of (a)",
@@ -324,6 +342,9 @@ def report(med, out, diffs, stop, N, repeat):
     target("master's own cost (a - d) / a", own / a, 0.10, "{:.1%}")
     print(f"{'master overhead (a - d)':34s} {own * us:8.2f}  us per communication step "
           f"(difference of the medians: {(a - d) * us:.2f})")
+    if "a0" in med:
+        print(f"{'a / a0 (these FMUs / baseline)':34s} {a / med['a0']:8.2f}")
+        print(f"{'d / d0 (these FMUs / baseline)':34s} {d / med['d0']:8.2f}")
     if "b" in med:
         print(f"{'b / a':34s} {med['b'] / a:8.2f}")
     if "an" in med:
@@ -338,6 +359,10 @@ def report(med, out, diffs, stop, N, repeat):
     xa = out["a"]["plant.x_p"]
     assert np.array_equal(out["d"], xa), "the floor's x_p differs from the master's: not the same calls"
     assert np.array_equal(out["dg"], xa), "(d\") differs from (a)"
+    if "a0" in out:
+        assert np.array_equal(out["a0"]["plant.x_p"], xa), "the baseline FMUs' x_p differs"
+        assert np.array_equal(out["d0"], xa), "(d0) differs from (a)"
+        print("x_p of (a0) and (d0) equals that of (a) bit for bit")
     if "dn" in out:
         assert np.array_equal(out["dn"], out["an"]["plant.x_p"]), "(d') differs from (a')"
     print("\nx_p of (d) equals that of (a) bit for bit" + (", (d') that of (a')" if "dn" in out else ""))

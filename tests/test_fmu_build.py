@@ -321,3 +321,39 @@ def test_model_description_writer_declares_source_files_and_parses():
     assert root.find("DefaultExperiment").get("tolerance") == str(EHA.default_experiment.tolerance)
     factor = root.find("UnitDefinitions/Unit[@name='L/min']/BaseUnit").get("factor")
     assert float(factor) == 1e-3 / 60.0
+
+
+def test_plant_slave_input_checks_are_the_plants():
+    """The plant slave stores an accepted input straight on the plant (its fast path):
+    that is what ``EHAPlant.set_inputs`` does for exactly the values the slave accepts."""
+    import math
+
+    from fmu_build.runtime.plant_slave import PlantSlave
+    from model.interface import EHA
+    from model.params import NOMINAL
+    from model.plant import EHAPlant
+
+    slave = PlantSlave(instance_name="t")
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    for name in EHA.names("input"):
+        v = EHA.variable(name)
+        lo = v.min
+        tries = [0.0, 1.5, -1e-300, -2.0, math.inf, math.nan]
+        if lo is not None:
+            tries += [lo, math.nextafter(lo, -math.inf)]
+        for value in tries:
+            ref = EHAPlant(NOMINAL)
+            try:
+                ref.set_inputs(**{name: value})
+                plant_ok = True
+            except ValueError:
+                plant_ok = False
+            slave.set_real([v.value_reference], [value])
+            slave_ok = name not in slave._bad
+            assert slave_ok == plant_ok, (name, value)
+            if plant_ok:
+                got = getattr(slave.plant, name)
+                assert got == getattr(ref, name) and type(got) is float, (name, value)
+            slave._bad.clear()

@@ -113,6 +113,19 @@ class RobustSlave(Fmi2Slave):
     #: max(1, |t|): masters counting integer nanoseconds (libcosim) round to ~1e-16.
     TIME_TOL = 1e-9
 
+    #: The methods pythonfmu's C++ layer calls on every step.
+    _PER_STEP = ("do_step", "get_real", "get_integer", "get_boolean", "set_real",
+                 "set_integer", "set_boolean")
+
+    def __init_subclass__(cls, **kwargs):
+        """Put the per-step methods in each subclass's own dict: pythonfmu looks them
+        up by a freshly made name string on every call, which misses CPython's type
+        attribute cache, so each lookup walks the MRO (~45 ns per class level)."""
+        super().__init_subclass__(**kwargs)
+        for name in cls._PER_STEP:
+            if name not in cls.__dict__:
+                setattr(cls, name, getattr(cls, name))
+
     def __init__(self, interface=None, **kwargs):
         """Instantiate (pythonfmu calls this at fmi2Instantiate).
 
