@@ -10,6 +10,12 @@ snapshot overflow guard with the checked paths (``RobustSlave.FAST_PATHS = False
 the code before them) on two instances of the same FMU in one process: raw ctypes
 calls with arrays built once, the variants alternated, R repeats, medians of CPU
 time (``time.thread_time``).
+
+The third table splits a step of the Fig 10 loop (QFT_FTC and EHA through pythonfmu)
+into the physics, our Python around it (the slaves' FMI methods called in-process with
+the argument lists pythonfmu builds) and pythonfmu's C++ layer plus ctypes: the bare
+FMI calls, the in-process calls and the physics alone, each a whole loop without
+per-call timers, alternated, medians; the three must end on the same x_p bit for bit.
 """
 from __future__ import annotations
 
@@ -17,6 +23,7 @@ import argparse
 import statistics
 import sys
 import time
+from pathlib import Path
 
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
@@ -28,6 +35,7 @@ from model.params import NOMINAL
 from model.plant import EHAPlant
 
 H = 1e-3
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _slave(name, fast=True):
@@ -120,6 +128,134 @@ def _paths_table(n: int, repeats: int) -> None:
     for label, got in samples.items():
         old, new = statistics.median(got[False]), statistics.median(got[True])
         print(f"{label:30s} {old:9.2f} {new:9.2f} {new / old:13.2f}")
+
+
+def _fig10_loops(n: int):
+    """The Fig 10 loop (QFT_FTC and EHA, 300 kg against 130 kN/m) three ways.
+
+    Returns three callables, each running ``n`` steps and returning (CPU s, final x_p):
+    the bare FMI calls on the pythonfmu FMUs (the master's instances, batches and call
+    style), the same slave methods called in-process with the same argument lists
+    (``fmu_build.runtime`` from the source tree), and the physics alone.
+    """
+    import ctypes
+
+    from cosim import master, scenario
+    from fmu_build.builtin import design_config
+    from fmu_build.runtime.controller_slave import ControllerSlave
+    from fmu_build.runtime.plant_slave import PlantSlave
+    from model.interface import EHA
+
+    scen = ROOT / "scenarios" / "fig10_ftc_leak.toml"
+    vr = {v.name: v.value_reference for v in EHA.variables}
+    outs = [v.value_reference for v in EHA.variables if v.causality == "output" and v.type == "Real"]
+    quad = [vr["quadrant"]]
+    c_in, c_out = [1, 0], [2]  # controller y, r and u (controller_interface order)
+
+    def ref(t):
+        return 0.1 if (t % 40.0) < 20.0 - 1e-9 else 0.0
+
+    def leak(t):
+        return 2.4e-11 * min(max(t / 60.0, 0.0), 1.0)
+
+    def fmi():
+        m = master.Master(scenario.load(scen, {"experiment.stop_time": n * H}, backend="python"))
+        m.instantiate()
+        m.initialize()
+        ci, pi = m.units["ctrl"].inst, m.units["plant"].inst
+        cc, pc, dbl, uint = ci.component, pi.component, ctypes.c_double, ctypes.c_uint
+        cin_vr, two, cin = (uint * 2)(*c_in), ctypes.c_size_t(2), (dbl * 2)()
+        cout_vr, one, cout = (uint * 1)(*c_out), ctypes.c_size_t(1), (dbl * 1)()
+        pin_vr, pin = (uint * 2)(vr["u"], vr["K_i"]), (dbl * 2)()
+        pout_vr, k, pout = (uint * len(outs))(*outs), ctypes.c_size_t(len(outs)), (dbl * len(outs))()
+        pint_vr, pint = (uint * 1)(*quad), (ctypes.c_int * 1)()
+        T, Hs = dbl(), dbl(H)
+        cs, cd, cg = ci.fmi2SetReal, ci.fmi2DoStep, ci.fmi2GetReal
+        ps, pd, pg, pgi = pi.fmi2SetReal, pi.fmi2DoStep, pi.fmi2GetReal, pi.fmi2GetInteger
+        pout[0] = m.real[m.pos["plant.x_p"][1]]
+        try:
+            t0 = time.thread_time()
+            for i in range(n):
+                t = i * H
+                T.value = t
+                cin[0], cin[1] = pout[0], ref(t)
+                cs(cc, cin_vr, two, cin)
+                cd(cc, T, Hs, 1)
+                cg(cc, cout_vr, one, cout)
+                pin[0], pin[1] = cout[0], leak(t)
+                ps(pc, pin_vr, two, pin)
+                pd(pc, T, Hs, 1)
+                pg(pc, pout_vr, k, pout)
+                pgi(pc, pint_vr, one, pint)
+            return time.thread_time() - t0, pout[0]
+        finally:
+            m.free()
+
+    class QFT_FTC(ControllerSlave):
+        MODEL_NAME = "QFT_FTC"
+        DESIGN = design_config("QFT_FTC")
+
+    def slaves():
+        c, p = QFT_FTC(instance_name="ctrl"), PlantSlave(instance_name="plant")
+        p.set_real([vr["m_L"], vr["k"]], [300.0, 130e3])
+        for sl in (c, p):
+            sl.setup_experiment(0.0)
+            sl.enter_initialization_mode()
+            sl.exit_initialization_mode()
+        return c, p
+
+    def python():
+        c, p = slaves()
+        cs, cd, cg = c.set_real, c.do_step, c.get_real
+        ps, pd, pg, pgi = p.set_real, p.do_step, p.get_real, p.get_integer
+        x = p.plant.x_p
+        t0 = time.thread_time()
+        for i in range(n):
+            t = i * H
+            cs(list(c_in), [x, ref(t)])
+            cd(t, H)
+            u = cg(list(c_out))[0]
+            ps([vr["u"], vr["K_i"]], [u, leak(t)])
+            pd(t, H)
+            x = pg(list(outs))[0]
+            pgi(list(quad))
+        return time.thread_time() - t0, x
+
+    def physics():
+        c, p = slaves()
+        ctrl, plant = c.ctrl, p.plant
+        x = plant.x_p
+        t0 = time.thread_time()
+        for i in range(n):
+            t = i * H
+            ctrl.advance(t, H, ref(t), x)
+            plant.u, plant.K_i = ctrl.u, leak(t)
+            plant.advance(H)
+            x = plant.x_p
+        return time.thread_time() - t0, x
+
+    return {"fmi": fmi, "python": python, "physics": physics}
+
+
+def _breakdown_table(n: int, repeats: int) -> None:
+    """Where a Fig 10 step goes: physics, our Python around it, pythonfmu's C++ + ctypes."""
+    loops = _fig10_loops(n)
+    names = list(loops)
+    times, ends = {k: [] for k in names}, {}
+    for r in range(repeats):
+        for k in names[r % 3:] + names[:r % 3]:
+            el, ends[k] = loops[k]()
+            times[k].append(el / n * 1e6)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    assert len(set(ends.values())) == 1, f"the three loops end on different x_p: {ends}"
+    print(f"\nFig 10 step, {n} steps, median of {repeats} alternating rounds [us per step]")
+    rows = [("physics (ctrl.advance + plant.advance)", med["physics"]),
+            ("our Python around it (slave methods)", med["python"] - med["physics"]),
+            ("pythonfmu C++ layer + ctypes (7 calls)", med["fmi"] - med["python"]),
+            ("bare FMI calls, total", med["fmi"])]
+    for label, v in rows:
+        print(f"{label:40s} {v:8.2f} {v / med['fmi']:7.0%}")
+    print("(the three loops end on the same x_p bit for bit)")
 
 
 def _per_call(fn, n) -> float:
@@ -242,6 +378,7 @@ def main(argv=None):
           f"({overhead / rows[0][1] * 100:.1f} % of the physics)")
     s.terminate(), s.freeInstance(), c.terminate(), c.freeInstance()
     _paths_table(max(1, n // 5), args.repeats)
+    _breakdown_table(n, args.repeats)
 
 
 if __name__ == "__main__":
