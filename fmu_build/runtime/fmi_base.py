@@ -157,6 +157,8 @@ class RobustSlave(Fmi2Slave):
         self._fast = bool(self.FAST_PATHS)
         self._get_plans: dict[str, dict] = {"Real": {}, "Integer": {}, "Boolean": {}}
         self._set_plans: dict[str, dict] = {"Real": {}, "Integer": {}, "Boolean": {}}
+        self._gp_real, self._gp_integer, self._gp_boolean = self._get_plans.values()
+        self._sp_real, self._sp_integer, self._sp_boolean = self._set_plans.values()
         try:
             guard_interpreter_exit(self.resources, self.interface.model_name)
         except Exception:  # never fatal: the guard only protects process exit
@@ -289,32 +291,30 @@ class RobustSlave(Fmi2Slave):
             return lambda: [conv(g())]
         return lambda: [conv(g()) for g in gs]
 
-    def _get_fast(self, kind, vrs):
+    def _get_miss(self, kind, vrs):
+        """``get_<kind>`` without a working plan: make one, else the checked path."""
         if self._fast:
             try:
                 plans = self._get_plans[kind]
+                if len(plans) >= self._PLANS_MAX:
+                    plans.clear()
                 key = tuple(vrs)
-                plan = plans.get(key)
-                if plan is None:
-                    if len(plans) >= self._PLANS_MAX:
-                        plans.clear()
-                    plan = plans[key] = self._get_plan(kind, key)
+                plan = plans[key] = self._get_plan(kind, key)
                 return plan()
             except Exception:
                 pass
         return self._get(kind, vrs)
 
-    def _set_fast(self, kind, vrs, values):
-        if self._fast and not self._bad:
+    def _set_miss(self, kind, vrs, values):
+        """``set_<kind>`` without a plan, or after its plan failed: make one (first
+        time only), else the checked path."""
+        plans, key = self._set_plans[kind], tuple(vrs)
+        if self._fast and not self._bad and key not in plans:
             try:
-                plans = self._set_plans[kind]
-                key = tuple(vrs)
-                plan = plans.get(key)
-                if plan is None:
-                    if len(plans) >= self._PLANS_MAX:
-                        plans.clear()
-                    table = self._setters[kind]
-                    plan = plans[key] = tuple(table[vr][1] for vr in key)
+                if len(plans) >= self._PLANS_MAX:
+                    plans.clear()
+                table = self._setters[kind]
+                plan = plans[key] = tuple(table[vr][1] for vr in key)
                 for setter, value in zip(plan, values):
                     if setter(value) is not None:
                         break
@@ -338,7 +338,10 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units; 0 (and a logged error) for a value
             reference that is not a Real variable.
         """
-        return self._get_fast("Real", vrs)
+        try:  # the plan of this batch (KeyError: none yet)
+            return self._gp_real[tuple(vrs)]()
+        except Exception:
+            return self._get_miss("Real", vrs)
 
     def get_integer(self, vrs):
         """fmi2GetInteger: the values of ``vrs``.
@@ -354,7 +357,10 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units; 0 (and a logged error) for a value
             reference that is not a Integer variable.
         """
-        return self._get_fast("Integer", vrs)
+        try:  # the plan of this batch (KeyError: none yet)
+            return self._gp_integer[tuple(vrs)]()
+        except Exception:
+            return self._get_miss("Integer", vrs)
 
     def get_boolean(self, vrs):
         """fmi2GetBoolean: the values of ``vrs``.
@@ -370,7 +376,10 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units; 0 (and a logged error) for a value
             reference that is not a Boolean variable.
         """
-        return self._get_fast("Boolean", vrs)
+        try:  # the plan of this batch (KeyError: none yet)
+            return self._gp_boolean[tuple(vrs)]()
+        except Exception:
+            return self._get_miss("Boolean", vrs)
 
     def get_string(self, vrs):
         """fmi2GetString: there are no String variables; logs an error.
@@ -399,7 +408,16 @@ class RobustSlave(Fmi2Slave):
         values : sequence
             Values in the variables' units.
         """
-        self._set_fast("Real", vrs, values)
+        if not self._bad:
+            try:  # the plan of this batch (KeyError: none yet); stop at a refusal
+                for setter, value in zip(self._sp_real[tuple(vrs)], values):
+                    if setter(value) is not None:
+                        break
+                else:
+                    return
+            except Exception:
+                pass
+        self._set_miss("Real", vrs, values)
 
     def set_integer(self, vrs, values):
         """fmi2SetInteger: set ``vrs`` to ``values``; a refused value is recorded (doStep
@@ -412,7 +430,16 @@ class RobustSlave(Fmi2Slave):
         values : sequence
             Values in the variables' units.
         """
-        self._set_fast("Integer", vrs, values)
+        if not self._bad:
+            try:  # the plan of this batch (KeyError: none yet); stop at a refusal
+                for setter, value in zip(self._sp_integer[tuple(vrs)], values):
+                    if setter(value) is not None:
+                        break
+                else:
+                    return
+            except Exception:
+                pass
+        self._set_miss("Integer", vrs, values)
 
     def set_boolean(self, vrs, values):
         """fmi2SetBoolean: set ``vrs`` to ``values``; a refused value is recorded (doStep
@@ -425,7 +452,16 @@ class RobustSlave(Fmi2Slave):
         values : sequence
             Values in the variables' units.
         """
-        self._set_fast("Boolean", vrs, values)
+        if not self._bad:
+            try:  # the plan of this batch (KeyError: none yet); stop at a refusal
+                for setter, value in zip(self._sp_boolean[tuple(vrs)], values):
+                    if setter(value) is not None:
+                        break
+                else:
+                    return
+            except Exception:
+                pass
+        self._set_miss("Boolean", vrs, values)
 
     def set_string(self, vrs, values):
         """fmi2SetString: there are no String variables; each is recorded as an error.
