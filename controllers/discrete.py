@@ -496,6 +496,35 @@ class TwoDofController:
         for z, saved in zip(self._state_lists(), lists):
             z[:] = saved
 
+    def advance_guarded(self, t: float, h: float, r: float, y: float) -> bool:
+        """``advance``, unless the state would become non-finite: then it is kept.
+
+        The same as ``snapshot``, ``advance``, ``state_finite`` and ``restore`` on
+        failure (the controller FMU's overflow guard), with the state lists fetched once.
+
+        Parameters
+        ----------
+        t, h : float
+            Start of the communication interval and its length [s].
+        r, y : float
+            Reference and measurement held over it [m for the EHA].
+
+        Returns
+        -------
+        bool
+            True when the step was taken, False when it was undone.
+        """
+        lists = self._state_lists()  # updated in place by advance
+        saved = [z[:] for z in lists]
+        held = self.n_next, self.u, self.r_f, self.e
+        self.advance(t, h, r, y)
+        if math.isfinite(sum(map(sum, lists), self.u + self.r_f + self.e)) or self.state_finite():
+            return True
+        for z, s in zip(lists, saved):
+            z[:] = s
+        self.n_next, self.u, self.r_f, self.e = held
+        return False
+
     def state_finite(self) -> bool:
         """True when every float of the state (filter states, u, r_f, e) is finite.
 

@@ -168,11 +168,9 @@ class ControllerSlave(RobustSlave):
                 ctrl.set_state(snap)
                 return _OVERFLOW
             return None
-        snap = ctrl.snapshot()
-        ctrl.advance(t, h, self._in["r"], self._in["y"])
-        if not ctrl.state_finite():
-            ctrl.restore(snap)  # an unstable user design overflowed: keep the state
-            return _OVERFLOW
+        inputs = self._in
+        if not ctrl.advance_guarded(t, h, inputs["r"], inputs["y"]):
+            return _OVERFLOW  # an unstable user design overflowed: the state is kept
         return None
 
     def _state(self):
