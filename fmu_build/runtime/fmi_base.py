@@ -50,6 +50,7 @@ _VAR = {v.name: v for v in Fmi2Variability}
 _INIT = {i.name: i for i in Fmi2Initial}
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 _CONVERT = {"Real": float, "Integer": int, "Boolean": bool}
+_INF = math.inf
 
 
 _EXIT_GUARDED: set[str] = set()
@@ -120,6 +121,19 @@ class RobustSlave(Fmi2Slave):
     #: max(1, |t|): masters counting integer nanoseconds (libcosim) round to ~1e-16.
     TIME_TOL = 1e-9
 
+    #: The methods pythonfmu's C++ layer calls on every step.
+    _PER_STEP = ("do_step", "get_real", "get_integer", "get_boolean", "set_real",
+                 "set_integer", "set_boolean")
+
+    def __init_subclass__(cls, **kwargs):
+        """Put the per-step methods in each subclass's own dict: pythonfmu looks them
+        up by a freshly made name string on every call, which misses CPython's type
+        attribute cache, so each lookup walks the MRO (~45 ns per class level)."""
+        super().__init_subclass__(**kwargs)
+        for name in cls._PER_STEP:
+            if name not in cls.__dict__:
+                setattr(cls, name, getattr(cls, name))
+
     def __init__(self, interface=None, **kwargs):
         """Instantiate (pythonfmu calls this at fmi2Instantiate).
 
@@ -149,6 +163,10 @@ class RobustSlave(Fmi2Slave):
         self._t_start = 0.0
         self.last_message = ""
         self._fast = bool(self.FAST_PATHS)
+        self._get_plans: dict[str, dict] = {"Real": {}, "Integer": {}, "Boolean": {}}
+        self._set_plans: dict[str, dict] = {"Real": {}, "Integer": {}, "Boolean": {}}
+        self._gp_real, self._gp_integer, self._gp_boolean = self._get_plans.values()
+        self._sp_real, self._sp_integer, self._sp_boolean = self._set_plans.values()
         try:
             guard_interpreter_exit(self.resources, self.interface.model_name)
         except Exception:  # never fatal: the guard only protects process exit
@@ -264,26 +282,49 @@ class RobustSlave(Fmi2Slave):
             else:
                 self._bad.pop(name, None)
 
-    # Fast paths: the plain loop, and on any failure (unknown value reference, a
-    # getter raising, a setter refusing, a pending error) today's checked path from
-    # the start, which alone logs and records, so statuses and messages are its own.
-    # Getters have no side effects and setters store only accepted values, so the
-    # rerun is harmless.
-    def _get_fast(self, kind, vrs):
+    # Fast paths: per batch of value references (the tuple a master passes every
+    # step), a plan made once: the getters or setters of that batch, bound. On any
+    # failure (unknown value reference, a getter raising, a setter refusing, a pending
+    # error) today's checked path runs from the start, which alone logs and records,
+    # so statuses and messages are its own. Getters have no side effects and setters
+    # store only accepted values, so the rerun is harmless.
+    _PLANS_MAX = 256  # batches remembered per kind (a master uses a handful)
+
+    def _get_plan(self, kind, vrs):
+        """A callable returning the values of ``vrs`` (KeyError for an unknown one)."""
+        table, conv = self._getters[kind], _CONVERT[kind]
+        gs = tuple(table[vr] for vr in vrs)
+        if len(gs) == 1:
+            g, = gs
+            return lambda: [conv(g())]
+        return lambda: [conv(g()) for g in gs]
+
+    def _get_miss(self, kind, vrs):
+        """``get_<kind>`` without a working plan: make one, else the checked path."""
         if self._fast:
             try:
-                table, conv = self._getters[kind], _CONVERT[kind]
-                return [conv(table[vr]()) for vr in vrs]
+                plans = self._get_plans[kind]
+                if len(plans) >= self._PLANS_MAX:
+                    plans.clear()
+                key = tuple(vrs)
+                plan = plans[key] = self._get_plan(kind, key)
+                return plan()
             except Exception:
                 pass
         return self._get(kind, vrs)
 
-    def _set_fast(self, kind, vrs, values):
-        if self._fast and not self._bad:
+    def _set_miss(self, kind, vrs, values):
+        """``set_<kind>`` without a plan, or after its plan failed: make one (first
+        time only), else the checked path."""
+        plans, key = self._set_plans[kind], tuple(vrs)
+        if self._fast and not self._bad and key not in plans:
             try:
+                if len(plans) >= self._PLANS_MAX:
+                    plans.clear()
                 table = self._setters[kind]
-                for vr, value in zip(vrs, values):
-                    if table[vr][1](value) is not None:
+                plan = plans[key] = tuple(table[vr][1] for vr in key)
+                for setter, value in zip(plan, values):
+                    if setter(value) is not None:
                         break
                 else:
                     return
@@ -305,7 +346,10 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units; 0 (and a logged error) for a value
             reference that is not a Real variable.
         """
-        return self._get_fast("Real", vrs)
+        try:  # the plan of this batch (KeyError: none yet)
+            return self._gp_real[tuple(vrs)]()
+        except Exception:
+            return self._get_miss("Real", vrs)
 
     def get_integer(self, vrs):
         """fmi2GetInteger: the values of ``vrs``.
@@ -321,7 +365,10 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units; 0 (and a logged error) for a value
             reference that is not a Integer variable.
         """
-        return self._get_fast("Integer", vrs)
+        try:  # the plan of this batch (KeyError: none yet)
+            return self._gp_integer[tuple(vrs)]()
+        except Exception:
+            return self._get_miss("Integer", vrs)
 
     def get_boolean(self, vrs):
         """fmi2GetBoolean: the values of ``vrs``.
@@ -337,7 +384,10 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units; 0 (and a logged error) for a value
             reference that is not a Boolean variable.
         """
-        return self._get_fast("Boolean", vrs)
+        try:  # the plan of this batch (KeyError: none yet)
+            return self._gp_boolean[tuple(vrs)]()
+        except Exception:
+            return self._get_miss("Boolean", vrs)
 
     def get_string(self, vrs):
         """fmi2GetString: there are no String variables; logs an error.
@@ -366,7 +416,16 @@ class RobustSlave(Fmi2Slave):
         values : sequence
             Values in the variables' units.
         """
-        self._set_fast("Real", vrs, values)
+        if not self._bad:
+            try:  # the plan of this batch (KeyError: none yet); stop at a refusal
+                for setter, value in zip(self._sp_real[tuple(vrs)], values):
+                    if setter(value) is not None:
+                        break
+                else:
+                    return
+            except Exception:
+                pass
+        self._set_miss("Real", vrs, values)
 
     def set_integer(self, vrs, values):
         """fmi2SetInteger: set ``vrs`` to ``values``; a refused value is recorded (doStep
@@ -379,7 +438,16 @@ class RobustSlave(Fmi2Slave):
         values : sequence
             Values in the variables' units.
         """
-        self._set_fast("Integer", vrs, values)
+        if not self._bad:
+            try:  # the plan of this batch (KeyError: none yet); stop at a refusal
+                for setter, value in zip(self._sp_integer[tuple(vrs)], values):
+                    if setter(value) is not None:
+                        break
+                else:
+                    return
+            except Exception:
+                pass
+        self._set_miss("Integer", vrs, values)
 
     def set_boolean(self, vrs, values):
         """fmi2SetBoolean: set ``vrs`` to ``values``; a refused value is recorded (doStep
@@ -392,7 +460,16 @@ class RobustSlave(Fmi2Slave):
         values : sequence
             Values in the variables' units.
         """
-        self._set_fast("Boolean", vrs, values)
+        if not self._bad:
+            try:  # the plan of this batch (KeyError: none yet); stop at a refusal
+                for setter, value in zip(self._sp_boolean[tuple(vrs)], values):
+                    if setter(value) is not None:
+                        break
+                else:
+                    return
+            except Exception:
+                pass
+        self._set_miss("Boolean", vrs, values)
 
     def set_string(self, vrs, values):
         """fmi2SetString: there are no String variables; each is recorded as an error.
@@ -507,6 +584,22 @@ class RobustSlave(Fmi2Slave):
         bool
             True for fmi2OK, False for fmi2Discard (logged with the reason).
         """
+        # Fast path: in step mode, nothing pending, 0 < h < inf and t within 1e-9 s of
+        # the last communication point (which the checked test below accepts too).
+        try:
+            t_last, tol = self._t_last, self.TIME_TOL
+            if (self._fast and self._mode == "step" and not self._bad
+                    and 0.0 < step_size < _INF and -tol <= current_time - t_last <= tol):
+                err = self._advance(t_last, step_size)
+                if err:
+                    return self._refuse(err)
+                self._t_last = t_last + step_size
+                return True
+        except Exception as exc:  # as in the checked path
+            return self._refuse(f"internal error: {exc!r}")
+        return self._do_step_checked(current_time, step_size)
+
+    def _do_step_checked(self, current_time, step_size):
         try:
             if self._mode != "step":
                 return self._refuse(f"not in step mode (mode: {self._mode}); call "
