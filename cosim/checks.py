@@ -6,7 +6,8 @@ specifications"), taken relative to the reference's initial value r0 (its value
 just before the start time, where the loop is at rest): bound = r0 + T (r - r0),
 which is T r when r0 = 0. The responses are computed exactly for the sampled
 reference the loop sees (r held over each communication step: zero-order hold),
-with scipy's ZOH discretization in second-order sections.
+with a ZOH discretization in second-order sections (scipy.linalg.expm) applied by FFT
+convolution (scipy.fft).
 
 ``evaluate(scenario, result)`` evaluates every check of a scenario on a run's
 result. A check over a run that did not reach its stop time is ``incomplete``,
@@ -133,22 +134,51 @@ class LTI:
         g[k] = C_d A_d^k B_d, computed by doubling and applied by FFT convolution:
         the same numbers as stepping the discrete state space, without a Python loop.
         """
-        from scipy import signal
-
         u = np.asarray(u, float)
         N = len(u)
         A, B, C, D = self.state_space()
         if A.shape[0] == 0 or N < 2:
             return float(D[0, 0]) * u if A.shape[0] == 0 else np.full(N, float(D[0, 0]) * u[0] if N else 0.0)
-        Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), dt, method="zoh")
+        Ad, Bd = _zoh(A, B, dt)
         P, Apow = Bd, Ad
         while P.shape[1] < N - 1:
             P = np.hstack([P, Apow @ P])
             Apow = Apow @ Apow
-        g = (Cd @ P[:, :N - 1]).ravel()
-        y = float(Dd[0, 0]) * u
-        y[1:] += signal.fftconvolve(u, g)[:N - 1]
+        g = (C @ P[:, :N - 1]).ravel()
+        y = float(D[0, 0]) * u
+        y[1:] += _fftconvolve(u, g)[:N - 1]
         return y
+
+
+# scipy.signal takes about a second of CPU to import (a sweep's launchers pay it once
+# each, a cosim.run command once); the two operations the envelope needs are written
+# here with the same scipy.linalg / scipy.fft calls scipy.signal makes (1.17), so the
+# numbers are the same to the bit (tests/test_cosim_checks_zoh.py compares them with
+# scipy.signal.cont2discrete and scipy.signal.fftconvolve).
+def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretization (A_d, B_d) of dx/dt = A x + B u over ``dt`` [s]:
+    the blocks of expm(dt [[A, B], [0, 0]]), as ``scipy.signal.cont2discrete`` with
+    ``method="zoh"`` computes them (C and D are unchanged by it)."""
+    from scipy.linalg import expm
+
+    n, m = A.shape[0], B.shape[1]
+    em = np.vstack((np.hstack((A, B)), np.hstack((np.zeros((m, n)), np.zeros((m, m))))))
+    ms = expm(dt * em)[:n, :]
+    return ms[:, :n], ms[:, n:]
+
+
+def _fftconvolve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Full linear convolution of two real 1-D arrays by FFT, as
+    ``scipy.signal.fftconvolve(a, b)`` computes it (real FFTs padded to the next fast
+    length, the result cut to ``len(a) + len(b) - 1``)."""
+    from scipy import fft as sp_fft
+
+    if a.size == 0 or b.size == 0:
+        return np.asarray([])
+    shape = a.shape[0] + b.shape[0] - 1
+    fshape = [sp_fft.next_fast_len(shape, True)]
+    ret = sp_fft.irfftn(sp_fft.rfftn(a, fshape, axes=[0]) * sp_fft.rfftn(b, fshape, axes=[0]), fshape, axes=[0])
+    return ret[:shape].copy()
 
 
 def _groups(roots) -> list[np.ndarray]:

@@ -315,8 +315,9 @@ def _isolated(task: dict) -> dict:
 
 # --------------------------------------------------------------------------- preparing
 #: Modules a launcher of the default runner imports once so that its forked runs need
-#: not (the master's envelope check uses scipy.signal, about a second to import).
-PRELOAD = ("numpy", "scipy.signal", "fmpy", "fmpy.fmi2", "pyarrow", "pyarrow.csv")
+#: not (the envelope check's scipy.linalg and scipy.fft, the results writer's pyarrow).
+PRELOAD = ("numpy", "scipy.linalg", "scipy.fft", "fmpy", "fmpy.fmi2", "pyarrow", "pyarrow.csv", "cosim.output",
+           "cosim.checks")
 
 
 def _import_fmu_modules(folder: str) -> None:
@@ -367,48 +368,6 @@ def prepare(base: str, overrides: dict) -> None:
         _import_fmu_modules(unzip(Path(f.path)))
 
 
-def _fast_write_csv(original: Callable) -> Callable:
-    """``cosim.output.write_csv`` through pyarrow's C++ writer (about ten times faster
-    than numpy.savetxt): the same header and columns, every float written in its
-    shortest round-trip form (``nan``, ``inf`` for non-finite), through a temporary
-    file renamed into place. Falls back to ``original`` without pyarrow."""
-    try:
-        import numpy as np
-        import pyarrow as pa
-        from pyarrow import csv as pa_csv
-    except ImportError:
-        return original
-
-    def write_csv(path, result) -> None:
-        path = Path(path)
-        cols = [np.asarray(result.time, float)] + [np.asarray(result.values[:, j], float)
-                                                   for j in range(len(result.names))]
-        table = pa.table({f"c{j}": c for j, c in enumerate(cols)})
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        try:
-            with open(tmp, "wb") as fh:
-                fh.write((",".join(["time"] + list(result.names)) + "\n").encode("utf-8"))
-                pa_csv.write_csv(table, fh, pa_csv.WriteOptions(include_header=False))
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
-
-    write_csv.__doc__ = original.__doc__
-    return write_csv
-
-
-def _lean_outputs() -> None:
-    """In a launcher of the default runner: per-run time series written by pyarrow.
-
-    The master's results.csv through numpy.savetxt costs about 0.1-0.2 s for a 20 s run
-    at 1 ms, most of a sweep run's overhead; the launcher's forked runs write the same
-    file through pyarrow instead.
-    """
-    from . import output
-
-    output.write_csv = _fast_write_csv(output.write_csv)
-
-
 # --------------------------------------------------------------------------- local pool
 def _send(fd: int, obj) -> None:
     os.write(fd, (json.dumps(obj) + "\n").encode())
@@ -448,8 +407,6 @@ def serve(runner: str) -> None:
             importlib.import_module(name)
         except Exception:  # noqa: BLE001 - preloading is an optimisation only
             pass
-    if default:
-        _lean_outputs()
     scratch = Path(tempfile.gettempdir())
     stdin = sys.stdin.buffer
     while True:

@@ -534,26 +534,56 @@ def test_a_failed_table_write_keeps_the_previous_table(tmp_path, monkeypatch):
     assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
 
 
-def test_the_sweeps_csv_writer_matches_the_masters(tmp_path):
-    """The launcher's results.csv writer (pyarrow) against cosim.output.write_csv: the
-    same header and bit-identical values, non-finite and whole numbers included."""
+def test_results_csv_values_are_the_17_digit_ones_to_the_bit(tmp_path):
+    """cosim.output.write_csv (pyarrow, shortest round-trip text; the sweep's runs use
+    it as cosim.run does, no substitute) against numpy.savetxt with %.17g: the same
+    header and bit-identical values, non-finite and whole numbers included."""
+    import io
     from types import SimpleNamespace
 
     from cosim import output
-    from cosim.sweep_exec import _fast_write_csv
 
     rng = np.random.default_rng(5)
     values = rng.standard_normal((200, 4)) * np.exp(rng.uniform(-40, 40, (200, 4)))
     values[3, 0], values[4, 1], values[5, 2] = np.nan, np.inf, -np.inf
     values[:, 3] = rng.integers(-3, 4, 200)  # an Integer column
     res = SimpleNamespace(time=np.arange(200) * 1e-3, names=["a.x", "a.y", "b.u", "b.mode"], values=values)
-    fast = _fast_write_csv(output.write_csv)
-    assert fast is not output.write_csv
-    output.write_csv(tmp_path / "master.csv", res)
-    fast(tmp_path / "sweep.csv", res)
-    a, b = ((tmp_path / n).read_text().splitlines() for n in ("master.csv", "sweep.csv"))
-    assert a[0] == b[0] == "time,a.x,a.y,b.u,b.mode"
-    parse = lambda lines: np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])  # noqa: E731
-    np.testing.assert_array_equal(parse(a), parse(b))
-    assert (parse(b).view(np.int64) == parse(a).view(np.int64)).sum() >= 200 * 5 - 3  # bitwise (NaN aside)
+    output.write_csv(tmp_path / "results.csv", res)
+    lines = (tmp_path / "results.csv").read_text().splitlines()
+    ref = io.StringIO()
+    np.savetxt(ref, np.column_stack([res.time, values]), fmt="%.17g", delimiter=",")
+    assert lines[0] == "time,a.x,a.y,b.u,b.mode"
+    assert [ln.split(",")[4] for ln in lines[1:]] == [str(int(v)) for v in values[:, 3]]  # integers stay integers
+    parse = lambda lines: np.array([[float(v) for v in ln.split(",")] for ln in lines])  # noqa: E731
+    got, want = parse(lines[1:]), parse(ref.getvalue().splitlines())
+    np.testing.assert_array_equal(got, want)
+    assert (got.view(np.int64) == want.view(np.int64)).sum() >= 200 * 5 - 3  # bitwise (NaN aside)
     assert not list(tmp_path.glob(".*"))
+    empty = SimpleNamespace(time=np.zeros(0), names=["a.x"], values=np.zeros((0, 1)))
+    output.write_csv(tmp_path / "empty.csv", empty)
+    assert (tmp_path / "empty.csv").read_text() == "time,a.x\n"
+
+
+def test_a_run_that_cannot_write_its_results_records_the_one_line_output_error(tmp_path):
+    """A write failure inside a sweep run is cosim.run's OutputError (the one line that
+    is exit 4 on the command line), recorded as the run's error; no temporary file left."""
+    base = Path(__file__).resolve().parents[1] / "scenarios" / "fig11_base_ftc.toml"
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(textwrap.dedent(f"""
+        base = "{base.as_posix()}"
+        name = "unwritable"
+        [set]
+        "experiment.stop_time" = 0.05
+        "output.plot" = false
+        [dimension.step]
+        target = "signal.ref.amplitude"
+        values = [0.05]
+        """), encoding="utf-8")
+    run_id = load_sweep(sweep).runs()[0].run_id
+    out = tmp_path / "out" / "runs" / run_id
+    (out / "results.csv").mkdir(parents=True)  # a directory where the file goes
+    run_sweep(sweep, output=tmp_path / "out", workers=1, figures=False)
+    (row,) = read_csv(tmp_path / "out" / "runs.csv")
+    assert row["status"] == "error"
+    assert row["error"].startswith(f"OutputError: cannot write {out / 'results.csv'} ("), row["error"]
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]

@@ -1,0 +1,93 @@
+"""The envelope's ZOH responses without scipy.signal: the same numbers to the bit.
+
+cosim.checks discretizes and convolves with scipy.linalg / scipy.fft directly (importing
+scipy.signal costs about a second of CPU per process); these tests hold that code to
+scipy.signal's own ``cont2discrete(..., method="zoh")`` and ``fftconvolve``.
+"""
+import numpy as np
+import pytest
+
+from cosim import checks
+from cosim.checks import LTI
+
+
+def _old_response(lti, u, dt):
+    """LTI.response as written on scipy.signal (the reference)."""
+    from scipy import signal
+
+    u = np.asarray(u, float)
+    N = len(u)
+    A, B, C, D = lti.state_space()
+    Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), dt, method="zoh")
+    P, Apow = Bd, Ad
+    while P.shape[1] < N - 1:
+        P = np.hstack([P, Apow @ P])
+        Apow = Apow @ Apow
+    g = (Cd @ P[:, :N - 1]).ravel()
+    y = float(Dd[0, 0]) * u
+    y[1:] += signal.fftconvolve(u, g)[:N - 1]
+    return y
+
+
+def _random_lti(rng):
+    n = int(rng.integers(1, 6))
+    poles = []
+    while len(poles) < n:
+        if n - len(poles) >= 2 and rng.random() < 0.5:
+            w, z = 10 ** rng.uniform(-1, 3), rng.uniform(0.05, 0.99)
+            poles += [complex(-z * w, w * np.sqrt(1 - z * z)), complex(-z * w, -w * np.sqrt(1 - z * z))]
+        else:
+            poles.append(-(10 ** rng.uniform(-1, 3)))
+    zeros = [-(10 ** rng.uniform(-1, 3)) for _ in range(int(rng.integers(0, n + 1)))]
+    return LTI(tuple(zeros), tuple(poles), float(10 ** rng.uniform(-1, 2)))
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_response_is_scipy_signals_to_the_bit(seed):
+    rng = np.random.default_rng(seed)
+    lti = _random_lti(rng)
+    n = int(rng.integers(2, 5000))
+    u = np.repeat(rng.uniform(-0.2, 0.2, 1 + n // 200), 200)[:n]
+    dt = float(rng.choice([1e-3, 2e-3, 1e-2]))
+    new, old = lti.response(u, dt), _old_response(lti, u, dt)
+    assert new.view(np.int64).tolist() == old.view(np.int64).tolist()
+
+
+def test_the_article_bounds_are_scipy_signals_to_the_bit():
+    from cosim.presets import ENVELOPES
+
+    t = np.arange(20001) * 1e-3
+    r = np.where(t >= 1.0, 0.15, 0.0)
+    found = 0
+    for preset in ENVELOPES.values():
+        for key in ("lower", "upper"):
+            c = preset[key]
+            lti = LTI.from_corners(c["gain"], c["zeros"], c["poles"])
+            new, old = lti.response(r, 1e-3), _old_response(lti, r, 1e-3)
+            assert new.view(np.int64).tolist() == old.view(np.int64).tolist()
+            found += 1
+    assert found >= 2
+
+
+def test_fftconvolve_and_zoh_match_scipy_signal():
+    from scipy import signal
+
+    rng = np.random.default_rng(1)
+    for n1, n2 in ((1, 1), (7, 3), (1000, 999), (1013, 17)):
+        a, b = rng.standard_normal(n1), rng.standard_normal(n2)
+        assert checks._fftconvolve(a, b).view(np.int64).tolist() == signal.fftconvolve(a, b).view(np.int64).tolist()
+    A, B = rng.standard_normal((3, 3)), rng.standard_normal((3, 1))
+    Ad, Bd = checks._zoh(A, B, 1e-3)
+    Ad0, Bd0, *_ = signal.cont2discrete((A, B, np.ones((1, 3)), np.zeros((1, 1))), 1e-3, method="zoh")
+    assert np.array_equal(Ad, Ad0) and np.array_equal(Bd, Bd0)
+
+
+def test_evaluating_a_check_does_not_import_scipy_signal():
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from cosim.checks import LTI; "
+            "LTI((), (-5.0, -50.0), 250.0).response(np.ones(3000), 1e-3); "
+            "print('scipy.signal' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
