@@ -23,6 +23,7 @@ import time
 _T_START = time.perf_counter()  # the command's start, before the heavy imports
 
 import argparse  # noqa: E402
+import copy  # noqa: E402
 import dataclasses  # noqa: E402
 import signal as _signal  # noqa: E402
 import sys  # noqa: E402
@@ -35,7 +36,7 @@ import numpy as np  # noqa: E402
 from . import checks as _checks  # noqa: E402
 from . import output as _output  # noqa: E402
 from .master import simulate  # noqa: E402
-from .scenario import ScenarioError, apply_override, load, parse_override, read_toml  # noqa: E402
+from .scenario import ScenarioError, apply_override, from_dict, load, parse_override, read_toml  # noqa: E402
 
 __all__ = ["EXIT", "run_file", "list_variables", "main"]
 
@@ -57,16 +58,38 @@ class _Phases:
 
     @contextmanager
     def phase(self, name: str, total: int | None = 1, unit: str = "it"):
-        from tqdm import tqdm
-
         t = time.perf_counter()
-        bar = tqdm(total=total, desc=f"{name:>5}", unit=unit, unit_scale=unit == "step", leave=False,
-                   file=sys.stderr, disable=not self.enabled, dynamic_ncols=True)
+        if self.enabled:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, desc=f"{name:>5}", unit=unit, unit_scale=unit == "step", leave=False,
+                       file=sys.stderr, dynamic_ncols=True)
+        else:  # no bar: a disabled tqdm would still import tqdm and start its monitor thread
+            bar = _NO_BAR
         try:
             yield bar
         finally:
             bar.close()
             self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t
+
+
+class _NoBar:
+    """The calls run_file makes on a progress bar, doing nothing."""
+
+    def update(self, n=1):
+        pass
+
+    def reset(self, total=None):
+        pass
+
+    def set_postfix_str(self, s=""):
+        pass
+
+    def close(self):
+        pass
+
+
+_NO_BAR = _NoBar()
 
 
 class _Stepper:
@@ -120,22 +143,63 @@ def _signals_to(handler):
 # --- the run -----------------------------------------------------------------------------
 
 
-def _prebuild(path: Path, overrides: dict | None, backend: str | None, bar) -> None:
+#: Parsed scenario files of this process: resolved path -> (mtime_ns, size, raw table).
+#: A sweep's runs, forked from a launcher that read the base once, parse it no more.
+_RAW: dict[Path, tuple[int, int, dict]] = {}
+
+#: Built-in FMUs (name, backend) this process has already had built (fmu_path).
+_BUILT: set[tuple[str, str]] = set()
+
+
+def _raw_with(path: Path, overrides: dict | None) -> dict:
+    """The raw table of a scenario file with ``overrides`` applied, as ``load`` reads it
+    (same messages), the file parsed once per process while it is unchanged."""
+    try:
+        st = path.stat()
+        key, stamp = path.resolve(), (st.st_mtime_ns, st.st_size)
+    except OSError:
+        key, stamp = None, None
+    hit = _RAW.get(key) if key is not None else None
+    if hit is not None and hit[:2] == stamp:
+        raw = copy.deepcopy(hit[2])
+    else:
+        parsed = read_toml(path)
+        if key is not None:
+            _RAW[key] = (*stamp, copy.deepcopy(parsed))
+        raw = parsed
+    for k, v in (overrides or {}).items():
+        apply_override(raw, str(k), v, label=f"{path.name}: override")
+    return raw
+
+
+def _load(path: Path, overrides: dict | None, backend: str | None):
+    """``cosim.scenario.load`` of ``path``, reusing this process's parse of the file."""
+    if path.suffix.lower() in (".ssp", ".ssd", ".xml"):
+        return load(path, overrides, backend=backend)
+    return from_dict(_raw_with(path, overrides), path, backend=backend)
+
+
+def _prebuild(path: Path, overrides: dict | None, backend: str | None, bar=None) -> None:
     """Build the built-in FMUs a scenario names (a cached build is a no-op), so that
-    building is its own phase; any problem is left for the loader to report."""
+    building is its own phase; any problem is left for the loader to report. A name
+    this process had built already is not looked at again (the loader still resolves
+    it); fmu_build is not imported when the scenario names files only."""
+    bar = bar or _NO_BAR
     try:
-        from fmu_build import builtin
-    except ImportError:
-        return
-    try:
-        raw = read_toml(path)
-        for k, v in (overrides or {}).items():
-            apply_override(raw, str(k), v)
+        raw = _raw_with(path, overrides)
         todo = [(spec.get("source"), backend or spec.get("backend") or "python")
                 for spec in raw.get("fmu", {}).values() if isinstance(spec, dict)]
     except Exception:  # the loader reports it
         return
-    todo = [(n, b) for n, b in todo if isinstance(n, str) and n in builtin.NAMES and b in builtin.BACKENDS]
+    todo = [(n, b) for n, b in todo if isinstance(n, str) and isinstance(b, str) and (n, b) not in _BUILT
+            and not n.lower().endswith(".fmu")]
+    if not todo:
+        return
+    try:
+        from fmu_build import builtin
+    except ImportError:
+        return
+    todo = [(n, b) for n, b in todo if n in builtin.NAMES and b in builtin.BACKENDS]
     bar.reset(total=max(len(todo), 1))
     for n, b in todo:
         bar.set_postfix_str(f"{n} ({b})")
@@ -143,6 +207,7 @@ def _prebuild(path: Path, overrides: dict | None, backend: str | None, bar) -> N
             builtin.fmu_path(n, backend=b)
         except Exception:  # the loader reports it
             return
+        _BUILT.add((n, b))
         bar.update(1)
 
 
@@ -205,7 +270,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     with ph.phase("load") as bar:
         if output_interval is not None:
             overrides = {**(overrides or {}), "output.interval": output_interval}
-        sc = load(path, overrides, backend=backend)
+        sc = _load(path, overrides, backend)
         bar.update(1)
     interval = sc.output.interval
     keep_every = 1 if interval is None else max(1, int(round(interval / sc.experiment.step_size)))

@@ -356,10 +356,12 @@ def prepare(base: str, overrides: dict) -> None:
     -------
     None
     """
-    from . import master
-    from .scenario import load
+    from . import master, run
 
-    sc = load(base, overrides=dict(overrides))
+    # through cosim.run's own loading, so that the runs find the base file parsed and
+    # the built-in FMUs built in this process (and fmu_build imported where needed)
+    run._prebuild(Path(base), dict(overrides), None)
+    sc = run._load(Path(base), dict(overrides), None)
     # the master's per-process extraction cache, under its public or its older name
     unzip = getattr(master, "unzip", None) or getattr(master, "_unzip", None)
     if unzip is None:
