@@ -170,16 +170,17 @@ def fig11_with_sources(tmp: Path, backend: str, stop: float) -> Path:
     return path
 
 
-def backends(tmp: Path, stop: float, repeat: int, runs: int) -> None:
+def backends(tmp: Path, stop: float, repeat: int, runs: int) -> dict | None:
     """The Fig 11 FTC sweep (its first ``runs`` runs) on native against pythonfmu FMUs,
-    1 worker, alternated; medians of the process tree's CPU time and of wall time."""
+    1 worker, alternated; medians of the process tree's CPU time and of wall time
+    (returned, None when there is no native backend)."""
     try:
         from fmu_build.builtin import BACKENDS
     except ImportError:
         BACKENDS = ()
     if "native" not in BACKENDS:
         print("backends: fmu_build has no native backend here; skipped")
-        return
+        return None
     files = {b: fig11_with_sources(tmp, b, stop) for b in ("python", "native")}
     cpu: dict[str, list] = {"python": [], "native": []}
     wall: dict[str, list] = {"python": [], "native": []}
@@ -198,6 +199,35 @@ def backends(tmp: Path, stop: float, repeat: int, runs: int) -> None:
     print(f"Fig 11 FTC sweep, first {runs} runs of {stop:g} s, 1 worker, medians: pythonfmu {cp:.2f} s CPU "
           f"({wp:.2f} s wall), native {cn:.2f} s CPU ({wn:.2f} s wall): native {cp / cn:.1f}x faster in CPU time, "
           f"{wp / wn:.1f}x in wall time (target >= 4x); the master's simulate() alone {mp / mn:.1f}x")
+    return {"cpu": (cp, cn), "wall": (wp, wn), "master": (mp, mn), "runs": runs}
+
+
+def table(scaling: dict | None, back: dict | None, n: int) -> str:
+    """The figures of one invocation against the targets, as a Markdown table."""
+    rows = ["| figure (medians) | measured | target | met |", "|---|---|---|---|"]
+
+    def row(name, value, target, ok):
+        rows.append(f"| {name} | {value} | {target} | {'-' if ok is None else 'yes' if ok else 'NO'} |")
+
+    if back is not None:
+        (cp, cn), (wp, wn), (mp, mn) = back["cpu"], back["wall"], back["master"]
+        row(f"Fig 11 FTC sweep ({back['runs']} runs, 1 worker), pythonfmu / native CPU",
+            f"{cp:.2f} s / {cn:.2f} s = **{cp / cn:.2f}x** (wall {wp / wn:.2f}x; simulate() alone {mp / mn:.1f}x)",
+            ">= 4x", cp / cn >= 4.0)
+    if scaling is not None:
+        med, speedup, ceiling = scaling["med"], scaling["speedup"], scaling["ceiling"]
+        m1 = med[1]
+        row("per-run overhead beyond simulate(), 1 worker (wall)",
+            f"**{m1['overhead']:.3f} s** (run's process {m1['process']:.3f}, launch+collect {m1['launch']:.3f})",
+            "<= 0.1 s", m1["overhead"] <= 0.1)
+        if n in med and n != 1:
+            mn_ = med[n]
+            row(f"per-run overhead beyond simulate(), {n} workers (wall)", f"{mn_['overhead']:.3f} s", "-", None)
+            row(f"{n}-worker speedup / machine ceiling",
+                f"{speedup:.2f}x / {ceiling:.2f}x = **{speedup / ceiling:.0%}**", ">= 95 %",
+                speedup / ceiling >= 0.95)
+        row("fixed cost per sweep, 1 worker (wall)", f"{m1['fixed']:.2f} s", "-", None)
+    return "\n".join(rows)
 
 
 def main() -> None:
@@ -220,7 +250,7 @@ def main() -> None:
         print(f"16 runs of {args.stop_time:g} s simulated; {default_workers()} cores; "
               f"load average {os.getloadavg()[0]:.2f} before")
         if args.only_backends:
-            backends(tmp, args.stop_time, args.repeat, args.backend_runs)
+            print(table(None, backends(tmp, args.stop_time, args.repeat, args.backend_runs), n))
             return
         res: dict[int, list] = {1: [], n: []}
         ceil = []
@@ -249,8 +279,8 @@ def main() -> None:
         print(f"speedup {speedup:.2f}x on {n} workers; machine ceiling {ceiling:.2f}x "
               f"({n} independent CPU-bound processes against one); the sweep reaches {speedup / ceiling:.0%} "
               f"of it (target >= 95 %)")
-        if args.backends:
-            backends(tmp, args.stop_time, args.repeat, args.backend_runs)
+        back = backends(tmp, args.stop_time, args.repeat, args.backend_runs) if args.backends else None
+        print(table({"med": med, "speedup": speedup, "ceiling": ceiling}, back, n))
         print(f"load average after: {os.getloadavg()[0]:.2f} (other jobs on the machine skew both sides)")
     finally:
         if not args.keep:

@@ -136,18 +136,31 @@ class LTI:
         """
         u = np.asarray(u, float)
         N = len(u)
-        A, B, C, D = self.state_space()
-        if A.shape[0] == 0 or N < 2:
-            return float(D[0, 0]) * u if A.shape[0] == 0 else np.full(N, float(D[0, 0]) * u[0] if N else 0.0)
-        Ad, Bd = _zoh(A, B, dt)
-        P, Apow = Bd, Ad
-        while P.shape[1] < N - 1:
-            P = np.hstack([P, Apow @ P])
-            Apow = Apow @ Apow
-        g = (C @ P[:, :N - 1]).ravel()
-        y = float(D[0, 0]) * u
+        key = (self, float(dt), N)
+        hit = _MARKOV.get(key)
+        if hit is None:
+            A, B, C, D = self.state_space()
+            if A.shape[0] == 0 or N < 2:
+                return float(D[0, 0]) * u if A.shape[0] == 0 else np.full(N, float(D[0, 0]) * u[0] if N else 0.0)
+            Ad, Bd = _zoh(A, B, dt)
+            P, Apow = Bd, Ad
+            while P.shape[1] < N - 1:
+                P = np.hstack([P, Apow @ P])
+                Apow = Apow @ Apow
+            g = (C @ P[:, :N - 1]).ravel()
+            g.flags.writeable = False
+            if len(_MARKOV) >= 16:
+                _MARKOV.pop(next(iter(_MARKOV)))
+            hit = _MARKOV[key] = (float(D[0, 0]), g)
+        d0, g = hit
+        y = d0 * u
         y[1:] += _fftconvolve(u, g)[:N - 1]
         return y
+
+
+#: Markov parameters (D, g) by (LTI, dt, number of samples): the same bounds over the
+#: same grid (every run of a sweep) are discretized once per process.
+_MARKOV: dict[tuple, tuple[float, np.ndarray]] = {}
 
 
 # scipy.signal takes about a second of CPU to import (a sweep's launchers pay it once

@@ -356,12 +356,21 @@ def prepare(base: str, overrides: dict) -> None:
     -------
     None
     """
+    import numpy as np
+
     from . import master, run
 
     # through cosim.run's own loading, so that the runs find the base file parsed and
     # the built-in FMUs built in this process (and fmu_build imported where needed)
     run._prebuild(Path(base), dict(overrides), None)
     sc = run._load(Path(base), dict(overrides), None)
+    # the envelope bounds' Markov parameters over the run's grid (cosim.checks caches
+    # them per process): every run checks against the same bounds at the same step
+    n = sc.experiment.n_steps + 1
+    for chk in sc.checks:
+        if chk.kind == "envelope":
+            for bound in (chk.lower, chk.upper):
+                bound.response(np.zeros(n), sc.experiment.step_size)
     # the master's per-process extraction cache, under its public or its older name
     unzip = getattr(master, "unzip", None) or getattr(master, "_unzip", None)
     if unzip is None:

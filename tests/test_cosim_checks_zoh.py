@@ -91,3 +91,19 @@ def test_evaluating_a_check_does_not_import_scipy_signal():
             "print('scipy.signal' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_cached_markov_parameters_give_the_same_bits():
+    """The second response over the same grid reuses the discretization: same bits as
+    scipy.signal's for another input, and the cache cannot be written to."""
+    lti = LTI((-0.55,), (-0.9, -1.0, -1.0), 0.9 / 0.55)
+    t = np.arange(5001) * 1e-3
+    first = lti.response(np.where(t >= 1.0, 0.05, 0.0), 1e-3)
+    u2 = np.where(t >= 2.0, 0.15, 0.0) + 0.01 * np.sin(t)
+    second = lti.response(u2, 1e-3)
+    assert (lti, 1e-3, 5001) in checks._MARKOV
+    assert second.view(np.int64).tolist() == _old_response(lti, u2, 1e-3).view(np.int64).tolist()
+    assert first.view(np.int64).tolist() == _old_response(lti, np.where(t >= 1.0, 0.05, 0.0), 1e-3).view(
+        np.int64).tolist()
+    with pytest.raises(ValueError):
+        checks._MARKOV[(lti, 1e-3, 5001)][1][0] = 1.0
