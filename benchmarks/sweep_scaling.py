@@ -223,9 +223,11 @@ def table(scaling: dict | None, back: dict | None, n: int) -> str:
         if n in med and n != 1:
             mn_ = med[n]
             row(f"per-run overhead beyond simulate(), {n} workers (wall)", f"{mn_['overhead']:.3f} s", "-", None)
-            row(f"{n}-worker speedup / machine ceiling",
-                f"{speedup:.2f}x / {ceiling:.2f}x = **{speedup / ceiling:.0%}**", ">= 95 %",
-                speedup / ceiling >= 0.95)
+            disturbed = ceiling < 0.75 * n  # other jobs took cores: the comparison says nothing
+            rows.append(f"| {n}-worker speedup / machine ceiling | {speedup:.2f}x / {ceiling:.2f}x = "
+                        f"**{speedup / ceiling:.0%}** | >= 95 % | "
+                        + (f"not shown (ceiling {ceiling:.2f}x < {0.75 * n:.2f}x: cores taken by other jobs) |"
+                           if disturbed else f"{'yes' if speedup / ceiling >= 0.95 else 'NO'} |"))
         row("fixed cost per sweep, 1 worker (wall)", f"{m1['fixed']:.2f} s", "-", None)
     return "\n".join(rows)
 
