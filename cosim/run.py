@@ -143,9 +143,9 @@ def _signals_to(handler):
 # --- the run -----------------------------------------------------------------------------
 
 
-#: Parsed scenario files of this process: resolved path -> (mtime_ns, size, raw table).
+#: Parsed scenario files of this process: resolved path -> (file bytes, raw table).
 #: A sweep's runs, forked from a launcher that read the base once, parse it no more.
-_RAW: dict[Path, tuple[int, int, dict]] = {}
+_RAW: dict[Path, tuple[bytes, dict]] = {}
 
 #: Built-in FMUs (name, backend) this process has already had built (fmu_path).
 _BUILT: set[tuple[str, str]] = set()
@@ -153,19 +153,18 @@ _BUILT: set[tuple[str, str]] = set()
 
 def _raw_with(path: Path, overrides: dict | None) -> dict:
     """The raw table of a scenario file with ``overrides`` applied, as ``load`` reads it
-    (same messages), the file parsed once per process while it is unchanged."""
+    (same messages); the file is parsed again only when its bytes changed."""
     try:
-        st = path.stat()
-        key, stamp = path.resolve(), (st.st_mtime_ns, st.st_size)
+        key, data = path.resolve(), path.read_bytes()
     except OSError:
-        key, stamp = None, None
+        key, data = None, None
     hit = _RAW.get(key) if key is not None else None
-    if hit is not None and hit[:2] == stamp:
-        raw = copy.deepcopy(hit[2])
+    if hit is not None and hit[0] == data:
+        raw = copy.deepcopy(hit[1])
     else:
         parsed = read_toml(path)
         if key is not None:
-            _RAW[key] = (*stamp, copy.deepcopy(parsed))
+            _RAW[key] = (data, copy.deepcopy(parsed))
         raw = parsed
     for k, v in (overrides or {}).items():
         apply_override(raw, str(k), v, label=f"{path.name}: override")
