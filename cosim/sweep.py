@@ -335,7 +335,24 @@ def main(argv: list[str] | None = None) -> int:
         0 every run passed, 1 some run failed or errored, 2 bad input, 4 a result
         file could not be written, 130 interrupted.
     """
-    ap = argparse.ArgumentParser(prog="python -m cosim.sweep", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m cosim.sweep", description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="""examples:
+  eha-sweep scenarios/fig11_ftc_sweep.toml
+      the article's Fig 11 sweep of G_FTC (243 runs) on all cores; rerunning resumes
+  eha-sweep scenarios/fig11_ftc_sweep.toml --backend native -j 2
+      the same on native FMUs, two worker processes
+  eha-sweep scenarios/fig11_normal_sweep.toml --rerun-failed --retries 2
+      run again what failed or errored; a run whose process dies is tried twice more
+  eha-sweep scenarios/fig11_ftc_sweep.toml --scheduler tcp://127.0.0.1:8786 --timeout 60
+      on a Dask cluster, each run killed after 60 s
+  eha-sweep scenarios/fig11_ftc_sweep.toml --list
+      print the runs and exit
+
+exit codes: 0 every run passed, 1 some run failed or errored, 2 bad input,
+4 a result file could not be written, 130 interrupted (SIGINT/SIGTERM)
+""")
     ap.add_argument("sweep", help="sweep file (TOML)")
     ap.add_argument("--output", "-o", help="results directory (default results/<sweep name>)")
     ap.add_argument("--workers", "-j", type=int, help="parallel processes (default: all cores)")

@@ -166,3 +166,12 @@ def test_list_prints_runs(tmp_path):
     lines = proc.stdout.strip().splitlines()
     assert lines[-1] == "9 runs (of 9)"
     assert lines[0].startswith("00000-") and "step=0.05, k=0" in lines[0]
+
+
+def test_sweep_help_lists_options_examples_and_exit_codes(capsys):
+    from cosim.sweep import main
+
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert "examples:" in out and "--rerun-failed" in out and "--backend native" in out
+    assert "130 interrupted" in out
