@@ -38,13 +38,11 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from .output import OutputError, atomic_write, json_safe
 from .sweep_exec import ERROR_STATUS, INTERRUPTED, SUMMARY, read_marker
 
 __all__ = [
@@ -61,50 +59,6 @@ _MAX_POINTS = 2000  # per curve in the figures
 class PathError(KeyError):
     """A dotted path of ``lookup`` that names nothing in a run's summary; the path is
     its argument."""
-
-
-try:  # the master's atomic writer and JSON sanitizer, where it has them
-    from .output import OutputError, atomic_write, json_safe
-except ImportError:  # pragma: no cover - the same contract, until cosim.output offers it
-    class OutputError(OSError):
-        """A result file could not be written; str(err) is one line naming the path."""
-
-    def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
-        """Write ``path`` through a temporary file in its folder renamed into place;
-        raises OutputError naming ``path``."""
-        path = Path(path)
-        tmp = None
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-            kw = {"newline": "", "encoding": "utf-8"} if "b" not in mode else {}
-            with os.fdopen(fd, mode, **kw) as fh:
-                write(fh)
-            os.replace(tmp, path)
-            tmp = None
-        except OSError as e:
-            raise OutputError(f"cannot write {path} ({e.strerror or e})") from None
-        finally:
-            if tmp is not None:
-                try:
-                    os.unlink(tmp)
-                except OSError:
-                    pass
-
-    def json_safe(obj):
-        """``obj`` with non-finite floats as None, tuples as lists, numpy scalars as numbers."""
-        if isinstance(obj, dict):
-            return {str(k): json_safe(v) for k, v in obj.items()}
-        if isinstance(obj, (list, tuple)):
-            return [json_safe(v) for v in obj]
-        if isinstance(obj, (bool, np.bool_)):
-            return bool(obj)
-        if isinstance(obj, (int, np.integer)):
-            return int(obj)
-        if isinstance(obj, (float, np.floating)):
-            return float(obj) if math.isfinite(obj) else None
-        if obj is None or isinstance(obj, str):
-            return obj
-        return str(obj)
 
 
 def lookup(summary, path: str):
