@@ -416,6 +416,11 @@ def _ssd_raw(ssd: Path, base: Path) -> dict:
         if alg is not None:
             step = float(alg.get("baseStepSize"))
             raw["experiment"]["step_size"] = step
+    for tag in ("System", "SignalDictionaryReference"):
+        nested = system.find(f"ssd:Elements/ssd:{tag}", NS)
+        if nested is not None:
+            raise ScenarioError(f"{where}: element {nested.get('name')!r} is an ssd:{tag}; only FMU "
+                                "components at the top level are supported")
     signals: dict = {}
     hints: dict[str, float] = {}
     for comp in system.findall("ssd:Elements/ssd:Component", NS):

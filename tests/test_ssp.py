@@ -251,6 +251,16 @@ def test_bad_systems_give_one_line(tmp_path, make, message, capsys):
     assert err.startswith("error: ") and "\n" not in err
 
 
+def test_nested_systems_are_refused_in_one_line(fig10_ssp, tmp_path):
+    with zipfile.ZipFile(fig10_ssp) as z:
+        z.extractall(tmp_path)
+    ssd = tmp_path / "SystemStructure.ssd"
+    text = ssd.read_text().replace("<ssd:Elements>", '<ssd:Elements><ssd:System name="inner" />', 1)
+    (tmp_path / "nested.ssd").write_text(text)
+    with pytest.raises(ScenarioError, match=r"nested.ssd: element 'inner' is an ssd:System; only FMU components"):
+        load_system(tmp_path / "nested.ssd")
+
+
 def test_missing_component_file_is_named(fig10_ssp, tmp_path):
     broken = tmp_path / "broken.ssp"
     with zipfile.ZipFile(fig10_ssp) as zin, zipfile.ZipFile(broken, "w") as zout:
