@@ -47,17 +47,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .fmi import CTYPE, STATUS, FMUError, Instance, c_double, c_size_t, c_uint, shared_log, unzip
+from .fmi import CTYPE, STATUS, FMUError, Instance, c_double, c_size_t, c_uint, shared_log
 from .graph import gauss_seidel_order
 from .scenario import Scenario, Variable
 
 __all__ = ["STATUS", "FMUError", "Master", "Result", "Unit", "simulate"]
 
 TYPES = ("Real", "Integer", "Boolean")
-
-#: the process's extraction cache (``cosim.fmi.unzip``) under the name the sweep
-#: workers look up to extract a run's FMUs ahead of it
-_unzip = unzip
 
 
 @dataclass

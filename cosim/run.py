@@ -334,7 +334,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
             "steps": ex.n_steps, "steps_done": steps_done, "time_reached": reached,
         },
         "fmus": {n: {"source": f.source, "file": f.path.name, "step_multiple": f.step_multiple,
-                     **({"backend": f.backend} if getattr(f, "backend", None) else {})}
+                     **({"backend": f.backend} if f.backend else {})}
                  for n, f in sc.fmus.items()},
         "checks": checks,
         "metrics": metrics,

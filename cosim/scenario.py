@@ -597,11 +597,7 @@ def resolve_source(source: str, base_dir: Path, backend: str | None = None) -> P
     except ImportError as e:
         raise ValueError(f"{source!r} is not a file and built-in FMUs are unavailable ({e})") from None
     try:
-        if backend in (None, "python"):
-            return Path(fmu_path(source))
-        return Path(fmu_path(source, backend=backend))
-    except TypeError:  # an fmu_build without backends
-        raise ValueError(f"backend {backend!r} is not available in this installation of fmu_build") from None
+        return Path(fmu_path(source, backend=backend or "python"))
     except ValueError as e:
         msg = str(e).splitlines()[0] if str(e) else f"unknown built-in FMU {source!r}"
         raise ValueError(msg) from None

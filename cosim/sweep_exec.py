@@ -355,7 +355,8 @@ def prepare(base: str, overrides: dict) -> None:
     """
     import numpy as np
 
-    from . import master, run
+    from . import run
+    from .fmi import unzip
 
     # through cosim.run's own loading, so that the runs find the base file parsed and
     # the built-in FMUs built in this process (and fmu_build imported where needed)
@@ -368,10 +369,7 @@ def prepare(base: str, overrides: dict) -> None:
         if chk.kind == "envelope":
             for bound in (chk.lower, chk.upper):
                 bound.response(np.zeros(n), sc.experiment.step_size)
-    # the master's per-process extraction cache, under its public or its older name
-    unzip = getattr(master, "unzip", None) or getattr(master, "_unzip", None)
-    if unzip is None:
-        return
+    # the master's per-process extraction cache
     for f in sc.fmus.values():
         _import_fmu_modules(unzip(Path(f.path)))
 

@@ -46,12 +46,11 @@ from .output import OutputError, atomic_write, json_safe
 from .sweep_exec import ERROR_STATUS, INTERRUPTED, SUMMARY, read_marker
 
 __all__ = [
-    "OutputError", "RESPONSES_PNG", "SCATTER_PNG", "lookup", "run_row", "collect", "write_table",
+    "OutputError", "SCATTER_PNG", "lookup", "run_row", "collect", "write_table",
     "write_summary", "summarize", "worst_key", "figure_name", "load_series", "plot_responses",
     "plot_scatters", "plot_scatter", "PathError", "load_summary",
 ]
 
-RESPONSES_PNG = "responses.png"  # default of the sweep file's figure_name
 SCATTER_PNG = "worst_vs_parameters.png"
 _MAX_POINTS = 2000  # per curve in the figures
 
@@ -298,7 +297,7 @@ def figure_name(spec) -> str:
     str
         ``spec.figure_name`` (``figure_name`` in the sweep file), default ``responses.png``.
     """
-    return getattr(spec, "figure_name", None) or RESPONSES_PNG
+    return spec.figure_name
 
 
 def worst_key(spec) -> str | None:
