@@ -9,7 +9,10 @@ loop is timed, as CPU time (``time.thread_time``; libcosim steps on a thread poo
 its variants take ``time.process_time``). Loading and initialization are not timed.
 
 (a)  master: ``cosim.master.Master.run`` on the pythonfmu FMUs, recording the scenario's
-     eight variables every step;
+     eight variables every step; their functions come through a ``ctypes.PyDLL``
+     handle, which keeps the GIL held across each call (``cosim.fmi``);
+(a") (a) with ``Instance.HOLD_GIL = False``: plain ctypes calls, which release the GIL
+     for pythonfmu to take it straight back (the call style before);
 (b)  OSP libcosim (libcosimpy) on the same FMUs, reference and K_i set through an
      override manipulator at every step;
 (c)  monolithic: the Python plant (model.plant.EHAPlant) and controller
@@ -17,8 +20,8 @@ its variants take ``time.process_time``). Loading and initialization are not tim
 (d)  floor: the bare FMI calls of (a), the same batches, arrays and call style (no
      argtypes) inlined, on (a)'s instances after its initialization, so a - d is what
      the master itself costs; its x_p must equal (a)'s bit for bit;
-(d") the floor (d) with the same exported functions through a ``ctypes.PyDLL`` handle:
-     the GIL stays held across each call (what releasing it costs);
+(d") the floor of (a"): (d) with the same exported functions through a ``ctypes.CDLL``
+     handle, which releases the GIL across each call (what that costs);
 (a0), (d0) with ``--baseline CTRL_FMU PLANT_FMU``: (a) and (d) on those pythonfmu FMUs
      (e.g. built from an older revision of ``fmu_build/runtime``), an FMU-side A/B in
      the same run; their x_p must equal (a)'s bit for bit;
@@ -63,22 +66,27 @@ def native_path(name):
     return fmu_path(name, backend="native")
 
 
-def _master(stop, backend, fmus=None):
+def _master(stop, backend, fmus=None, hold_gil=True):
     """A Master of the Fig 10 scenario on one FMU backend (or on the FMU files
     ``fmus`` = (controller, plant)), instantiated and initialized."""
-    from cosim import master, scenario
+    from cosim import fmi, master, scenario
+
+    fmi.Instance.HOLD_GIL = hold_gil
 
     over = {"experiment.stop_time": stop}
     if fmus:
         over.update({"fmu.ctrl.source": str(fmus[0]), "fmu.plant.source": str(fmus[1])})
     m = master.Master(scenario.load(SCENARIO, over, backend=None if fmus else backend))
-    m.instantiate()
+    try:
+        m.instantiate()
+    finally:
+        fmi.Instance.HOLD_GIL = True
     m.initialize()
     return m
 
 
-def bench_master(stop, backend="python", fmus=None):
-    m = _master(stop, backend, fmus)
+def bench_master(stop, backend="python", fmus=None, hold_gil=True):
+    m = _master(stop, backend, fmus, hold_gil)
     try:
         t0 = time.thread_time()
         m.run()
@@ -90,11 +98,11 @@ def bench_master(stop, backend="python", fmus=None):
     return elapsed, res
 
 
-def bench_floor(stop, backend="python", gil=False, fmus=None):
-    """(a)'s FMI calls with nothing of the master around them; with ``gil`` the same
-    exported functions through a ``ctypes.PyDLL`` handle of the loaded library, which
-    keeps the GIL held across the call (pythonfmu's PyGILState_Ensure then finds it
-    held instead of taking it back from the host)."""
+def bench_floor(stop, backend="python", release=False, fmus=None):
+    """(a)'s FMI calls with nothing of the master around them, on the master's function
+    objects; with ``release`` the same exported functions through a ``ctypes.CDLL``
+    handle of the loaded library, which releases the GIL across each call (pythonfmu's
+    PyGILState_Ensure then takes it back from the host)."""
     from cosim.fmi import c_double
 
     m = _master(stop, backend, fmus)
@@ -121,11 +129,11 @@ def bench_floor(stop, backend="python", gil=False, fmus=None):
     assert not m.outputs["ctrl"]["Integer"] and not m.outputs["plant"]["Boolean"] and not m.outputs["ctrl"]["Boolean"]
     ci, pi = c.inst, p.inst
     cc, pc = ci.component, pi.component
-    if gil:  # dlopen of a loaded library returns its handle: the same functions
-        cl, pl = (ctypes.PyDLL(i._slave.dll._name) for i in (ci, pi))
-        ci = type("GilHeld", (), {f: cl[f] for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")})
-        pi = type("GilHeld", (), {f: pl[f] for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal",
-                                                      "fmi2GetInteger")})
+    if release:  # the loaded library's handle: the same functions
+        cl, pl = (ctypes.CDLL(i._slave.dll._name, handle=i._slave.dll._handle) for i in (ci, pi))
+        ci = type("GilReleased", (), {f: cl[f] for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")})
+        pi = type("GilReleased", (), {f: pl[f] for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal",
+                                                         "fmi2GetInteger")})
     c_set, c_step, c_get = ci.fmi2SetReal, ci.fmi2DoStep, ci.fmi2GetReal
     p_set, p_step, p_get, p_geti = pi.fmi2SetReal, pi.fmi2DoStep, pi.fmi2GetReal, pi.fmi2GetInteger
     T, Hs = c_double(), c_double(m.h)
@@ -265,7 +273,7 @@ def _rounds(variants, repeat):
             times[name].append(t)
             last[name] = out
     diffs = {f"{a}-{d}": statistics.median([x - y for x, y in zip(times[a], times[d])])
-             for a, d in (("a", "d"), ("an", "dn")) if a in times and d in times}
+             for a, d in (("a", "d"), ("ag", "dg"), ("an", "dn")) if a in times and d in times}
     return {name: statistics.median(ts) for name, ts in times.items()}, last, diffs
 
 
@@ -286,7 +294,8 @@ def main(argv=None):
         "a": lambda: bench_master(stop),
         "c": lambda: bench_monolithic(stop),
         "d": lambda: bench_floor(stop),
-        "dg": lambda: bench_floor(stop, gil=True),
+        "ag": lambda: bench_master(stop, hold_gil=False),
+        "dg": lambda: bench_floor(stop, release=True),
     }
     if args.baseline:
         variants["a0"] = lambda: bench_master(stop, fmus=args.baseline)
@@ -306,14 +315,16 @@ def main(argv=None):
     report(med, out, diffs, stop, N, args.repeat)
 
 
+GIL_LABEL = 'a / a" (GIL held / released)'
 LABELS = {
     "a": "(a)  master, pythonfmu FMUs",
+    "ag": "(a\") (a), GIL released per call",
     "a0": "(a0) (a) on the --baseline FMUs",
     "d0": "(d0) (d) on the --baseline FMUs",
     "b": "(b)  libcosim, pythonfmu FMUs",
     "c": "(c)  monolithic Python loop",
     "d": "(d)  bare FMI calls of (a)",
-    "dg": "(d\") (d) with the GIL held (PyDLL)",
+    "dg": "(d\") bare FMI calls of (a\")",
     "an": "(a') master, native FMUs",
     "bn": "(b') libcosim, native FMUs",
     "dn": "(d') bare FMI calls of (a')",
@@ -342,6 +353,7 @@ def report(med, out, diffs, stop, N, repeat):
     target("master's own cost (a - d) / a", own / a, 0.10, "{:.1%}")
     print(f"{'master overhead (a - d)':34s} {own * us:8.2f}  us per communication step "
           f"(difference of the medians: {(a - d) * us:.2f})")
+    print(f"{GIL_LABEL:34s} {a / med['ag']:8.2f}")
     if "a0" in med:
         print(f"{'a / a0 (these FMUs / baseline)':34s} {a / med['a0']:8.2f}")
         print(f"{'d / d0 (these FMUs / baseline)':34s} {d / med['d0']:8.2f}")
@@ -359,6 +371,7 @@ def report(med, out, diffs, stop, N, repeat):
     xa = out["a"]["plant.x_p"]
     assert np.array_equal(out["d"], xa), "the floor's x_p differs from the master's: not the same calls"
     assert np.array_equal(out["dg"], xa), "(d\") differs from (a)"
+    assert np.array_equal(out["ag"]["plant.x_p"], xa), "(a\") differs from (a)"
     if "a0" in out:
         assert np.array_equal(out["a0"]["plant.x_p"], xa), "the baseline FMUs' x_p differs"
         assert np.array_equal(out["d0"], xa), "(d0) differs from (a)"

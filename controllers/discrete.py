@@ -11,7 +11,8 @@ functions are in powers of z with ``den[0] == 1`` after normalization.
 from __future__ import annotations
 
 import math
-from math import comb
+from itertools import chain
+from math import comb, hypot
 
 __all__ = ["DifferenceEquation", "TwoDofController", "split_integrators", "split_integrators_z",
            "tustin"]
@@ -268,6 +269,21 @@ def _direct_term(G) -> tuple[float, tuple[list[float], list[float]]]:
     return d, (rest, den)
 
 
+def _norm_of(lists):
+    """``norm(r, y)``: ``math.hypot`` of r, y and every float in ``lists`` (each kept
+    by reference), unpacked without an iterator for up to four lists."""
+    if len(lists) == 2:
+        a, b = lists
+        return lambda r, y: hypot(r, y, *a, *b)
+    if len(lists) == 3:
+        a, b, c = lists
+        return lambda r, y: hypot(r, y, *a, *b, *c)
+    if len(lists) == 4:
+        a, b, c, d = lists
+        return lambda r, y: hypot(r, y, *a, *b, *c, *d)
+    return lambda r, y: hypot(r, y, *chain.from_iterable(lists))
+
+
 class TwoDofController:
     """u = sat(G (F r - y)) updated at t = n Ts, held in between.
 
@@ -330,6 +346,9 @@ class TwoDofController:
         self.u = 0.0
         self.r_f = 0.0
         self.e = 0.0
+        self._lists = self._state_lists()  # the state lists (updated in place, never replaced)
+        self._safe = self._overflow_free_bound()
+        self._norm = _norm_of(self._lists)
 
     def sample(self, r: float, y: float) -> float:
         """One controller update.
@@ -390,13 +409,15 @@ class TwoDofController:
             How many samples ran.
         """
         count = 0
-        end = t + h
-        tol = 1e-9 * self.Ts
-        while self.n_next * self.Ts < end - tol:
-            if self.n_next * self.Ts >= t - tol:
+        Ts, n = self.Ts, self.n_next
+        tol = 1e-9 * Ts
+        first, stop = t - tol, (t + h) - tol
+        while n * Ts < stop:
+            if n * Ts >= first:
                 self.sample(r, y)
                 count += 1
-            self.n_next += 1
+            n += 1
+        self.n_next = n
         return count
 
     def preset(self, r: float, u: float) -> None:
@@ -496,11 +517,39 @@ class TwoDofController:
         for z, saved in zip(self._state_lists(), lists):
             z[:] = saved
 
+    def _overflow_free_bound(self) -> float:
+        """B such that up to two samples cannot overflow from |r|, |y|, |states| <= B.
+
+        With K the largest coefficient magnitude of all filters, D = max(K, |d|, 1) + 2
+        bounds what one operation does to a bound W on its operands, rounding included:
+        a filter's output b0 x + z0 and new states b x - a y + z stay within D**2 W, and
+        so do the combinations e = r_f - y, v = x + d e, u - d e (saturation only
+        shrinks). One sample runs the prefilter, G0 and the integrators (``stages``)
+        and those three combinations in a chain, so its values stay within
+        D**(2 (stages + 3)) W; two samples within the square of that. A window of one
+        communication step h <= Ts holds at most two sample instants.
+
+        Returns
+        -------
+        float
+            The bound (0 when the coefficients are too large for any to exist).
+        """
+        coefs = [abs(v) for f in (self._F, self._G0, *self._I) for v in (*f.b, *f.a)]
+        D = max([1.0, abs(self._d), *coefs]) + 2.0
+        exponent = 2 * 2 * (2 + len(self._I) + 3)
+        try:
+            return 1e300 / D ** exponent
+        except OverflowError:
+            return 0.0
+
     def advance_guarded(self, t: float, h: float, r: float, y: float) -> bool:
         """``advance``, unless the state would become non-finite: then it is kept.
 
         The same as ``snapshot``, ``advance``, ``state_finite`` and ``restore`` on
         failure (the controller FMU's overflow guard), with the state lists fetched once.
+        When h <= Ts and the inputs and states are all within ``_overflow_free_bound``
+        (one ``math.hypot`` over them), the step cannot overflow and runs without the
+        snapshot: the same arithmetic, so the same result bit for bit.
 
         Parameters
         ----------
@@ -514,7 +563,10 @@ class TwoDofController:
         bool
             True when the step was taken, False when it was undone.
         """
-        lists = self._state_lists()  # updated in place by advance
+        lists = self._lists
+        if h <= self.Ts and self._norm(r, y) <= self._safe:
+            self.advance(t, h, r, y)
+            return True
         saved = [z[:] for z in lists]
         held = self.n_next, self.u, self.r_f, self.e
         self.advance(t, h, r, y)

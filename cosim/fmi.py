@@ -10,6 +10,16 @@ component, ``c_size_t`` counts, ``c_double`` times, ctypes arrays) and every sta
 comes back as the C int it is. fmpy's own wrappers are not used: they raise on
 Discard, and the master needs the status.
 
+A pythonfmu FMU (``resources/slavemodule.txt`` beside a binary exporting
+``finalizePythonInterpreter``) runs its slave in this interpreter: every call takes the
+GIL. Its functions are therefore fetched through a ``ctypes.PyDLL`` handle of the
+loaded library, which keeps the GIL held across the call instead of releasing it for
+the FMU to take it straight back (two GIL hand-overs per call, about 0.3 us; nothing
+else could run meanwhile anyway). ctypes then also raises a Python error the FMU left
+set (pythonfmu does not check its conversions of the values a slave returns) at the
+call that left it, instead of at some later line of the host; ``PythonError`` is
+that, and ``Instance.HOLD_GIL = False`` turns the handle off (benchmarks).
+
 Also here: ``FMUError`` (a failed call, naming the FMU, the function, the status and
 the time), the process-wide FMU logger and the extraction cache.
 """
@@ -21,7 +31,7 @@ import shutil
 from collections import deque
 from pathlib import Path
 
-__all__ = ["STATUS", "FMUError", "Instance", "Log", "shared_log", "unzip"]
+__all__ = ["STATUS", "FMUError", "Instance", "Log", "PythonError", "shared_log", "unzip"]
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
@@ -57,6 +67,27 @@ class FMUError(RuntimeError):
         self.status = STATUS[status] if status is not None and 0 <= status < len(STATUS) else str(status)
         msg = f"{fmu}: {function} returned {self.status} at t = {time:.9g} s"
         super().__init__(msg + (f": {detail}" if detail else ""))
+
+
+class PythonError(FMUError):
+    """A call into a pythonfmu FMU returned with a Python exception set in this interpreter.
+
+    Parameters
+    ----------
+    fmu : str
+        Instance name.
+    function : str
+        The FMI function.
+    exc : BaseException
+        The exception ctypes raised for it.
+    time : float
+        Time of the call [s].
+    """
+
+    def __init__(self, fmu: str, function: str, exc: BaseException, time: float):
+        RuntimeError.__init__(self, f"{fmu}: {function} left a Python error set at t = {time:.9g} s: "
+                                    f"{type(exc).__name__}: {exc}")
+        self.fmu, self.function, self.time, self.status = fmu, function, time, "Error"
 
 
 # --- extraction cache ------------------------------------------------------------------
@@ -212,6 +243,9 @@ class Instance:
         If the library cannot be loaded or fmi2Instantiate returns NULL.
     """
 
+    #: Call pythonfmu FMUs with the GIL held (see the module docstring).
+    HOLD_GIL = True
+
     def __init__(self, name: str, path: Path, model_description, log: Log, time: float):
         from fmpy.fmi2 import FMU2Slave
 
@@ -221,6 +255,9 @@ class Instance:
             self._slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip(path),
                                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
             dll = self._slave.dll
+            self.embeds_python = _embeds_python(dll, self._slave.unzipDirectory)
+            if self.embeds_python and self.HOLD_GIL:
+                dll = ctypes.PyDLL(dll._name, handle=dll._handle)  # the same library, loaded
             for f in ("SetupExperiment", "EnterInitializationMode", "ExitInitializationMode", "Terminate",
                       "DoStep", "SetReal", "SetInteger", "SetBoolean", "SetString", "GetReal", "GetInteger",
                       "GetBoolean"):
@@ -232,12 +269,41 @@ class Instance:
         self._free.restype = None
         instantiate.restype = c_void_p
         resources = Path(self._slave.unzipDirectory, "resources").as_uri().encode()
-        comp = instantiate(name.encode(), c_int(1), md.guid.encode(), resources, ctypes.byref(log.callbacks),
-                           c_int(0), c_int(1))
+        try:
+            comp = instantiate(name.encode(), c_int(1), md.guid.encode(), resources, ctypes.byref(log.callbacks),
+                               c_int(0), c_int(1))
+        except Exception as e:  # a Python error left set (PyDLL handle)
+            raise PythonError(name, "fmi2Instantiate", e, time) from None
         if not comp:
             self._slave.freeLibrary()
             raise FMUError(name, "fmi2Instantiate", None, time, log.last(name) or "returned NULL")
         self.component = c_void_p(comp)
+        self._time = time
+
+    def call(self, function: str, *args) -> int:
+        """An FMI call outside the stepping loop.
+
+        Parameters
+        ----------
+        function : str
+            The function's name, e.g. "fmi2Terminate".
+        *args
+            Its arguments after the component, as ctypes objects.
+
+        Returns
+        -------
+        int
+            The fmi2Status.
+
+        Raises
+        ------
+        PythonError
+            For a Python error the FMU left set.
+        """
+        try:
+            return getattr(self, function)(self.component, *args)
+        except Exception as e:  # a Python error left set (PyDLL handle)
+            raise PythonError(self.name, function, e, self._time) from None
 
     def setup_experiment(self, start: float, stop: float) -> int:
         """fmi2SetupExperiment without tolerance, with a stop time.
@@ -254,8 +320,8 @@ class Instance:
         int
             The fmi2Status.
         """
-        return self.fmi2SetupExperiment(self.component, c_int(0), c_double(0.0), c_double(start), c_int(1),
-                                        c_double(stop))
+        return self.call("fmi2SetupExperiment", c_int(0), c_double(0.0), c_double(start), c_int(1),
+                             c_double(stop))
 
     def enter_initialization_mode(self) -> int:
         """fmi2EnterInitializationMode.
@@ -265,7 +331,7 @@ class Instance:
         int
             The fmi2Status.
         """
-        return self.fmi2EnterInitializationMode(self.component)
+        return self.call("fmi2EnterInitializationMode")
 
     def exit_initialization_mode(self) -> int:
         """fmi2ExitInitializationMode.
@@ -275,7 +341,7 @@ class Instance:
         int
             The fmi2Status.
         """
-        return self.fmi2ExitInitializationMode(self.component)
+        return self.call("fmi2ExitInitializationMode")
 
     def terminate(self) -> int:
         """fmi2Terminate.
@@ -285,9 +351,20 @@ class Instance:
         int
             The fmi2Status.
         """
-        return self.fmi2Terminate(self.component)
+        return self.call("fmi2Terminate")
 
     def free(self) -> None:
         """fmi2FreeInstance. The library stays loaded: pythonfmu keeps Python objects
         whose code lives in it, and unloading it has been seen to abort the process at exit."""
         self._free(self.component)
+
+
+def _embeds_python(dll, unzip_dir) -> bool:
+    """True for a pythonfmu FMU: its slave runs in this process's interpreter."""
+    if not Path(unzip_dir, "resources", "slavemodule.txt").is_file():
+        return False
+    try:
+        dll["finalizePythonInterpreter"]
+    except AttributeError:
+        return False
+    return True

@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .fmi import CTYPE, STATUS, FMUError, Instance, c_double, c_size_t, c_uint, shared_log
+from .fmi import CTYPE, STATUS, FMUError, Instance, PythonError, c_double, c_size_t, c_uint, shared_log
 from .graph import gauss_seidel_order
 from .scenario import Scenario, Variable
 
@@ -165,12 +165,16 @@ class Unit:
                 buf = (CTYPE[typ] * n)(*[int(p[1]) for p in pairs])
             else:
                 buf = (CTYPE[typ] * n)(*[p[1].encode("utf-8") for p in pairs])
-            st = getattr(self.inst, f"fmi2Set{typ}")(self.inst.component, vr, c_size_t(n), buf)
+            st = self.inst.call(f"fmi2Set{typ}", vr, c_size_t(n), buf)
             if st > 1:
                 raise FMUError(self.name, f"fmi2Set{typ} ({label})", st, t)
 
-    def bind(self, outputs: dict, inputs: dict, vectors: dict) -> None:
+    def bind(self, outputs: dict, inputs: dict, vectors: dict, prefix: str = "") -> None:
         """Make the per-step calls (``source`` keeps their Python text).
+
+        Their statements (``lines``: set, get, and ``step_lines(h)``) name the objects in
+        ``env`` with ``prefix``, so the master can also write several units' statements
+        into one function (``Master.bind_step``).
 
         Parameters
         ----------
@@ -181,24 +185,26 @@ class Unit:
             reads the value vector, ("sig", values) a signal's values per point.
         vectors : dict
             Per type, the shared ctypes value vector (Integer and Boolean share one).
+        prefix : str
+            Prefix of every name the statements use.
         """
-        inst = self.inst
-        env = {"comp": inst.component, "fail": self._fail, "fmi2DoStep": inst.fmi2DoStep,
-               "T": c_double(), "H": c_double()}
+        inst, p = self.inst, prefix
+        env = {f"{p}comp": inst.component, f"{p}fail": self._fail, f"{p}raised": self._raised,
+               f"{p}fmi2DoStep": inst.fmi2DoStep, f"{p}T": c_double(), f"{p}H": c_double()}
         set_lines, get_lines = [], []
         for typ in TYPES:
             if inputs[typ]:
-                env[f"set{typ}"] = getattr(inst, f"fmi2Set{typ}")
-                set_lines += self._set_code(typ, inputs[typ], vectors[typ], env)
+                env[f"{p}set{typ}"] = getattr(inst, f"fmi2Set{typ}")
+                set_lines += self._set_code(typ, inputs[typ], vectors[typ], env, p)
             if outputs[typ]:
                 items = outputs[typ]
                 view = (CTYPE[typ] * len(items)).from_buffer(vectors[typ], items[0][1] * ctypes.sizeof(CTYPE[typ]))
-                env.update({f"get{typ}": getattr(inst, f"fmi2Get{typ}"), f"out{typ}": view,
-                            f"out_vr{typ}": self._vrs(items), f"out_n{typ}": c_size_t(len(items))})
-                get_lines += [f"st = get{typ}(comp, out_vr{typ}, out_n{typ}, out{typ})",
-                              f"if st > 1: raise fail('fmi2Get{typ}', st, t)"]
-        step_lines = ["T.value, H.value = t, h", "st = fmi2DoStep(comp, T, H, 1)",
-                      "if st > 1: raise fail('fmi2DoStep', st, t)"]
+                env.update({f"{p}get{typ}": getattr(inst, f"fmi2Get{typ}"), f"{p}out{typ}": view,
+                            f"{p}out_vr{typ}": self._vrs(items), f"{p}out_n{typ}": c_size_t(len(items))})
+                get_lines += _call(p, f"fmi2Get{typ}",
+                                   f"{p}get{typ}({p}comp, {p}out_vr{typ}, {p}out_n{typ}, {p}out{typ})")
+        self.env, self.prefix, self.lines = env, p, (set_lines, get_lines)
+        step_lines = self.step_lines("h")
         functions = {"set_inputs(n, t)": set_lines, "do_step(t, h)": step_lines, "get_outputs(t)": get_lines,
                      "advance(n, t, h)": set_lines + step_lines + get_lines}
         self.source = "".join(f"def {sig}:\n" + "".join(f"    {ln}\n" for ln in lines or ["pass"])
@@ -207,24 +213,41 @@ class Unit:
         self.set_inputs, self.do_step, self.get_outputs, self.advance = (
             env["set_inputs"], env["do_step"], env["get_outputs"], env["advance"])
 
+    def step_lines(self, h: str | None) -> list[str]:
+        """Statements of fmi2DoStep from ``t`` over the step named ``h``.
+
+        Parameters
+        ----------
+        h : str or None
+            The expression of the step size [s] (a name in the function); None: the
+            ``c_double`` objects ``T`` and ``H`` of the unit's names hold t and h already.
+
+        Returns
+        -------
+        list of str
+            The statements.
+        """
+        p = self.prefix
+        times = [f"{p}T.value, {p}H.value = t, {h}"] if h else []
+        return times + _call(p, "fmi2DoStep", f"{p}fmi2DoStep({p}comp, {p}T, {p}H, 1)")
+
     @staticmethod
-    def _set_code(typ, items, vector, env) -> list[str]:
+    def _set_code(typ, items, vector, env, p) -> list[str]:
         """Statements setting inputs of one type at point n: copies (factor 1, offset 0:
         no arithmetic at all), factor * value + offset, signal values; one batched call."""
-        env.update({f"in{typ}": (CTYPE[typ] * len(items))(), f"src{typ}": vector,
-                    f"in_vr{typ}": Unit._vrs(items), f"in_n{typ}": c_size_t(len(items))})
+        env.update({f"{p}in{typ}": (CTYPE[typ] * len(items))(), f"{p}src{typ}": vector,
+                    f"{p}in_vr{typ}": Unit._vrs(items), f"{p}in_n{typ}": c_size_t(len(items))})
         lines = []
         for i, (_, source) in enumerate(items):
             if source[0] == "sig":
-                env[f"sig{typ}{i}"] = source[1]
-                lines.append(f"in{typ}[{i}] = sig{typ}{i}[n]")
+                env[f"{p}sig{typ}{i}"] = source[1]
+                lines.append(f"{p}in{typ}[{i}] = {p}sig{typ}{i}[n]")
             elif source[2:] == (1.0, 0.0):
-                lines.append(f"in{typ}[{i}] = src{typ}[{source[1]}]")
+                lines.append(f"{p}in{typ}[{i}] = {p}src{typ}[{source[1]}]")
             else:
-                env[f"factor{typ}{i}"], env[f"offset{typ}{i}"] = source[2:]
-                lines.append(f"in{typ}[{i}] = factor{typ}{i} * src{typ}[{source[1]}] + offset{typ}{i}")
-        return lines + [f"st = set{typ}(comp, in_vr{typ}, in_n{typ}, in{typ})",
-                        f"if st > 1: raise fail('fmi2Set{typ}', st, t)"]
+                env[f"{p}factor{typ}{i}"], env[f"{p}offset{typ}{i}"] = source[2:]
+                lines.append(f"{p}in{typ}[{i}] = {p}factor{typ}{i} * {p}src{typ}[{source[1]}] + {p}offset{typ}{i}")
+        return lines + _call(p, f"fmi2Set{typ}", f"{p}set{typ}({p}comp, {p}in_vr{typ}, {p}in_n{typ}, {p}in{typ})")
 
     @staticmethod
     def _vrs(items):
@@ -232,6 +255,18 @@ class Unit:
 
     def _fail(self, function: str, status: int, t: float) -> FMUError:
         return FMUError(self.name, function, status, t, self.log.last(self.name))
+
+    def _raised(self, function: str, exc: BaseException, t: float) -> FMUError:
+        return PythonError(self.name, function, exc, t)
+
+
+def _call(p: str, function: str, call: str) -> list[str]:
+    """Statements of one FMI call in a bound function: a status above Warning, or a
+    Python error the FMU left set (``cosim.fmi.PythonError``), raises; the ``try`` costs
+    nothing while nothing is raised. ``p`` prefixes the unit's names."""
+    return ["try:", f"    st = {call}", "except Exception as exc:",
+            f"    raise {p}raised('{function}', exc, t) from None",
+            f"if st > 1: raise {p}fail('{function}', st, t)"]
 
 
 # --- the master --------------------------------------------------------------------------
@@ -354,11 +389,47 @@ class Master:
             items = [(cfg.variables[k], v) for k, v in cfg.parameters.items()]
             items += [(cfg.variables[k], v) for k, v in cfg.start.items()]
             unit.set_values(items, t0, "parameters")
-        for n in self.order:
-            self.units[n].bind(self.outputs[n], self.inputs[n], self.vectors)
+        for i, n in enumerate(self.order):
+            self.units[n].bind(self.outputs[n], self.inputs[n], self.vectors, prefix=f"u{i}_")
         units = [self.units[n] for n in self.order]
         self.plan = [(u.M, u.set_inputs, u.do_step, u.get_outputs) for u in units]
         self.sequence = [(u.M, u.advance) for u in units]
+        if self.step == self._step_gauss_seidel:
+            self.step = self.bind_step(units)
+
+    def bind_step(self, units):
+        """``step(n)`` of Gauss-Seidel as one function: ``_step_gauss_seidel`` with each
+        unit's ``advance`` written out in place (its statements, ``Unit.lines``), which
+        saves a call per FMU and step; ``step_source`` keeps its text.
+
+        Parameters
+        ----------
+        units : list of Unit
+            The bound units, in stepping order.
+
+        Returns
+        -------
+        callable
+            ``step(n)``; raises FMUError.
+        """
+        # The units stepping every time share one fmi2DoStep time, set once, and step size.
+        T, H = c_double(), c_double(self.h)
+        env = {"t0": self.t0, "h": self.h, "N": self.N, "events": self.events,
+               "apply_events": self.apply_events, "T": T}
+        body = ["t = t0 + n * h", "T.value = t", "if n in events:", "    apply_events(n, t)"]
+        for u in units:
+            env.update(u.env)
+            set_lines, get_lines = u.lines
+            if u.M == 1:
+                env[f"{u.prefix}T"], env[f"{u.prefix}H"] = T, H
+                body += set_lines + u.step_lines(None) + get_lines
+                continue
+            hM = f"{u.prefix}h"
+            body += [f"if n % {u.M} == 0:", f"    {hM} = min({u.M}, N - n) * h",
+                     *(f"    {ln}" for ln in set_lines + u.step_lines(hM) + get_lines)]
+        self.step_source = "def step(n):\n" + "".join(f"    {ln}\n" for ln in body)
+        exec(compile(self.step_source, "<cosim.master: step>", "exec"), env)
+        return env["step"]
 
     def initialize(self) -> None:
         """Initialization mode: events at the start time, connected values propagated

@@ -200,6 +200,21 @@ def test_fmu_failure_keeps_results_and_exits_3(tmp_path, fmus, fatal, capsys):
     assert summary["experiment"]["steps_done"] == 50
 
 
+def test_python_error_left_by_an_fmu_ends_the_run_in_one_line(tmp_path, fmus, capsys):
+    """A pythonfmu slave returning None from get_real leaves a TypeError set in this
+    interpreter; the call that left it ends the run (exit 3, rows kept), not a later line."""
+    text = scenario().replace("parameters = { k = 2.0 }", "parameters = { k = 2.0, garbage_time = 0.5 }")
+    path = write_scenario(tmp_path, text, **fmus)
+    code = main([str(path), "-q", "-o", str(tmp_path / "out")])
+    assert code == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "g: fmi2GetReal left a Python error set at t = 0.49 s: TypeError" in err[0], err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "fmu_error" and summary["experiment"]["steps_done"] == 49
+    _, data = read_csv(tmp_path / "out" / "results.csv")
+    assert len(data) == 50 and data[-1, 0] == pytest.approx(0.49)
+
+
 def test_check_failure_exits_1_and_bounds_metrics(tmp_path, fmus):
     extra = """
 [[check]]

@@ -202,3 +202,61 @@ def test_preset_at_zero_is_the_fresh_controller_and_refuses_bad_values():
     for r, u, what in ((0.0, 11.0, "u_max"), (math.nan, 0.0, "finite"), (0.0, math.inf, "finite")):
         with pytest.raises(ValueError, match=what):
             c.preset(r, u)
+
+
+def _worst_start(c, scale, rng):
+    """Inputs and states of magnitude ``scale`` (random signs), the state set in place."""
+    lists = c._state_lists()
+    for z in lists:
+        z[:] = [float(v) for v in scale * rng.choice([-1.0, 1.0], size=len(z))]
+    return tuple(float(v) for v in scale * rng.choice([-1.0, 1.0], size=2))
+
+
+@pytest.mark.parametrize("name, G, F, discrete", _integrating_and_plain())
+def test_no_overflow_within_the_fast_guard_bound(name, G, F, discrete):
+    """From inputs and states whose hypot is at the bound, two samples (what a step of
+    at most Ts can run) stay finite, saturated or not: the bound's derivation holds."""
+    rng = np.random.default_rng(7)
+    for u_max in (10.0, math.inf):
+        c = TwoDofController(G, F, 1e-3, u_max=u_max, discrete=discrete)
+        assert c._safe > 1e100  # the designs' coefficients leave a wide margin
+        n = sum(len(z) for z in c._state_lists()) + 2
+        for _ in range(200):
+            r, y = _worst_start(c, c._safe / math.sqrt(n), rng)
+            assert c._norm(r, y) <= c._safe * (1 + 1e-12)
+            for _ in range(2):
+                c.sample(r, y)
+            assert all(map(math.isfinite, [*_states(c), c.u, c.r_f, c.e])), name
+
+
+def test_fast_guard_bound_is_zero_for_coefficients_beyond_any():
+    c = TwoDofController(([1e200], [1.0, 1.0]), ([1.0], [1.0]), 1e-3)
+    assert c._safe == 0.0  # every step then takes the snapshot path
+
+
+@pytest.mark.parametrize("name, G, F, discrete", _integrating_and_plain())
+@pytest.mark.parametrize("h", [1e-3, 4e-4, 3e-3])
+def test_advance_guarded_equals_advance_bit_for_bit(name, G, F, discrete, h):
+    """Within the bound (no snapshot), beyond it (snapshot) and for h > Ts: the same
+    state as ``advance``; an overflowing step is refused with the state kept."""
+    rng = np.random.default_rng(3)
+    for scale in (1.0, 1e3, 1e250, 1e307):
+        a = TwoDofController(G, F, 1e-3, u_max=10.0, discrete=discrete)
+        b = TwoDofController(G, F, 1e-3, u_max=10.0, discrete=discrete)
+        t, refused = 0.0, False
+        for k in range(60):
+            r, y = (scale * float(v) for v in rng.standard_normal(2))
+            before = a.get_state()
+            ok = a.advance_guarded(t, h, r, y)
+            if ok:
+                b.advance(t, h, r, y)
+                assert a.get_state() == b.get_state(), (name, scale, k)
+            else:  # only where advance would overflow
+                b.advance(t, h, r, y)
+                assert not all(map(math.isfinite, _states(b) + [b.u, b.r_f, b.e]))
+                assert a.get_state() == before
+                refused = True
+                break
+            t += h
+        # at 1e307 the large-gain designs overflow (r_f - y, G0): the refusal ran
+        assert refused == (scale == 1e307 and name in ("N", "FTC", "double")), (name, scale)

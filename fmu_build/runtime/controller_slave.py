@@ -97,10 +97,10 @@ class ControllerSlave(RobustSlave):
         names = [self._meta[vr].name for vr in vrs] if kind == "Real" else ()
         if not names or not set(names) <= {"u", "r_f", "e"}:
             return super()._get_plan(kind, vrs)
-        read = attrgetter(*names)
+        read = attrgetter(*names)  # floats, which pythonfmu reads as they are
         if len(names) == 1:
-            return lambda: [float(read(self.ctrl))]
-        return lambda: [float(v) for v in read(self.ctrl)]
+            return lambda: [read(self.ctrl)]
+        return lambda: list(read(self.ctrl))
 
     def _input_setter(self, name):
         def setter(value):
@@ -179,6 +179,13 @@ class ControllerSlave(RobustSlave):
         if not ctrl.advance_guarded(t, h, inputs["r"], inputs["y"]):
             return _OVERFLOW  # an unstable user design overflowed: the state is kept
         return None
+
+    def _step_call(self):
+        guarded, inputs = self.ctrl.advance_guarded, self._in  # a new state re-arms
+
+        def advance(t, h):
+            return None if guarded(t, h, inputs["r"], inputs["y"]) else _OVERFLOW
+        return advance
 
     def _state(self):
         return {"Ts": self._Ts, "u_max": self._u_max, "in": dict(self._in),

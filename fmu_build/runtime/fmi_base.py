@@ -98,6 +98,36 @@ def guard_interpreter_exit(resources: str, model_identifier: str) -> None:
     _EXIT_GUARDED.add(key)
 
 
+def _armed_get(last, method):
+    """An armed get: the plan of the batch ``last`` = [vrs, plan] if this is it, else
+    ``method`` (the class's, which serves it and may make it the new ``last``)."""
+    def get(vrs):
+        if vrs == last[0]:
+            try:
+                return last[1]()
+            except Exception:
+                pass
+        return method(vrs)
+    return get
+
+
+def _armed_set(last, method):
+    """An armed set: the setters of the batch ``last`` = [vrs, setters] if this is it
+    and none refuses, else ``method`` (the class's, which logs and records)."""
+    def set_(vrs, values):
+        if vrs == last[0]:
+            try:
+                for setter, value in zip(last[1], values):
+                    if setter(value) is not None:
+                        break
+                else:
+                    return None
+            except Exception:
+                pass
+        return method(vrs, values)
+    return set_
+
+
 class RobustSlave(Fmi2Slave):
     """Common part of our slaves. Subclasses declare variables with ``declare`` and
     implement ``_apply_parameters()`` (exitInitializationMode), ``_advance(t, h)`` (one
@@ -167,6 +197,8 @@ class RobustSlave(Fmi2Slave):
         self._set_plans: dict[str, dict] = {"Real": {}, "Integer": {}, "Boolean": {}}
         self._gp_real, self._gp_integer, self._gp_boolean = self._get_plans.values()
         self._sp_real, self._sp_integer, self._sp_boolean = self._set_plans.values()
+        # The batch each per-step call of the armed instance serves first: [vrs, plan].
+        self._last = {name: [None, None] for name in self._PER_STEP if name != "do_step"}
         try:
             guard_interpreter_exit(self.resources, self.interface.model_name)
         except Exception:  # never fatal: the guard only protects process exit
@@ -230,7 +262,56 @@ class RobustSlave(Fmi2Slave):
     # -- error bookkeeping ----------------------------------------------------------
     def _record(self, key: str, text: str) -> None:
         self._bad[key] = text
+        self._rearm()
         self._say(text, Fmi2Status.error)
+
+    # -- the armed instance -------------------------------------------------------------
+    # pythonfmu looks each FMI method up on the instance by name, so an instance
+    # attribute of that name answers instead of the class's method. While the instance
+    # is in step mode with nothing pending (and FAST_PATHS), ``_rearm`` puts closures
+    # there: ``do_step`` checks only the step size and time, each get/set serves the
+    # batch it last served (``_last``, a list compare instead of a tuple and a dict
+    # lookup) and hands anything else to the class's method. Every change of mode or of
+    # the pending record calls ``_rearm``, which removes the closures when the
+    # conditions no longer hold, so the checked paths see every call they must.
+    def _rearm(self) -> None:
+        d = self.__dict__
+        if not (self._fast and self._mode == "step" and not self._bad):
+            for name in self._PER_STEP:
+                d.pop(name, None)
+            return
+        if "do_step" in d:
+            return
+        cls = type(self)
+        d["do_step"] = self._armed_do_step(self._step_call())
+        for name in ("get_real", "get_integer", "get_boolean"):
+            d[name] = _armed_get(self._last[name], getattr(cls, name).__get__(self))
+        for name in ("set_real", "set_integer", "set_boolean"):
+            d[name] = _armed_set(self._last[name], getattr(cls, name).__get__(self))
+
+    def _step_call(self):
+        """``advance(t, h)`` of the armed ``do_step``: returns an error text or None.
+        Subclasses whose ``_advance`` only calls their physics may return that call."""
+        return self._advance
+
+    def _armed_do_step(self, advance):
+        me, tol, checked = self, self.TIME_TOL, self._do_step_checked
+
+        def do_step(current_time, step_size):
+            # what the fast path of the class's do_step does, its mode and record
+            # checks left to _rearm
+            t_last = me._t_last
+            if 0.0 < step_size < _INF and -tol <= current_time - t_last <= tol:
+                try:
+                    err = advance(t_last, step_size)
+                except Exception as exc:  # as in the checked path
+                    return me._refuse(f"internal error: {exc!r}")
+                if err:
+                    return me._refuse(err)
+                me._t_last = t_last + step_size
+                return True
+            return checked(current_time, step_size)
+        return do_step
 
     def _say(self, text: str, status=Fmi2Status.discard) -> None:
         self.last_message = text
@@ -279,8 +360,8 @@ class RobustSlave(Fmi2Slave):
                 err = f"{name} = {value!r}: {exc}"
             if err:
                 self._record(name, err)
-            else:
-                self._bad.pop(name, None)
+            elif self._bad.pop(name, None) is not None and not self._bad:
+                self._rearm()
 
     # Fast paths: per batch of value references (the tuple a master passes every
     # step), a plan made once: the getters or setters of that batch, bound. On any
@@ -347,9 +428,12 @@ class RobustSlave(Fmi2Slave):
             reference that is not a Real variable.
         """
         try:  # the plan of this batch (KeyError: none yet)
-            return self._gp_real[tuple(vrs)]()
+            plan = self._gp_real[tuple(vrs)]
+            out = plan()
         except Exception:
             return self._get_miss("Real", vrs)
+        self._last["get_real"][:] = list(vrs), plan
+        return out
 
     def get_integer(self, vrs):
         """fmi2GetInteger: the values of ``vrs``.
@@ -366,9 +450,12 @@ class RobustSlave(Fmi2Slave):
             reference that is not a Integer variable.
         """
         try:  # the plan of this batch (KeyError: none yet)
-            return self._gp_integer[tuple(vrs)]()
+            plan = self._gp_integer[tuple(vrs)]
+            out = plan()
         except Exception:
             return self._get_miss("Integer", vrs)
+        self._last["get_integer"][:] = list(vrs), plan
+        return out
 
     def get_boolean(self, vrs):
         """fmi2GetBoolean: the values of ``vrs``.
@@ -385,9 +472,12 @@ class RobustSlave(Fmi2Slave):
             reference that is not a Boolean variable.
         """
         try:  # the plan of this batch (KeyError: none yet)
-            return self._gp_boolean[tuple(vrs)]()
+            plan = self._gp_boolean[tuple(vrs)]
+            out = plan()
         except Exception:
             return self._get_miss("Boolean", vrs)
+        self._last["get_boolean"][:] = list(vrs), plan
+        return out
 
     def get_string(self, vrs):
         """fmi2GetString: there are no String variables; logs an error.
@@ -418,10 +508,12 @@ class RobustSlave(Fmi2Slave):
         """
         if not self._bad:
             try:  # the plan of this batch (KeyError: none yet); stop at a refusal
-                for setter, value in zip(self._sp_real[tuple(vrs)], values):
+                plan = self._sp_real[tuple(vrs)]
+                for setter, value in zip(plan, values):
                     if setter(value) is not None:
                         break
                 else:
+                    self._last["set_real"][:] = list(vrs), plan
                     return
             except Exception:
                 pass
@@ -440,10 +532,12 @@ class RobustSlave(Fmi2Slave):
         """
         if not self._bad:
             try:  # the plan of this batch (KeyError: none yet); stop at a refusal
-                for setter, value in zip(self._sp_integer[tuple(vrs)], values):
+                plan = self._sp_integer[tuple(vrs)]
+                for setter, value in zip(plan, values):
                     if setter(value) is not None:
                         break
                 else:
+                    self._last["set_integer"][:] = list(vrs), plan
                     return
             except Exception:
                 pass
@@ -462,10 +556,12 @@ class RobustSlave(Fmi2Slave):
         """
         if not self._bad:
             try:  # the plan of this batch (KeyError: none yet); stop at a refusal
-                for setter, value in zip(self._sp_boolean[tuple(vrs)], values):
+                plan = self._sp_boolean[tuple(vrs)]
+                for setter, value in zip(plan, values):
                     if setter(value) is not None:
                         break
                 else:
+                    self._last["set_boolean"][:] = list(vrs), plan
                     return
             except Exception:
                 pass
@@ -550,6 +646,7 @@ class RobustSlave(Fmi2Slave):
         """fmi2EnterInitializationMode."""
         if self._mode == "instantiated":
             self._mode = "initialization"
+            self._rearm()
 
     def exit_initialization_mode(self):
         """fmi2ExitInitializationMode: apply the parameters; a refusal is recorded
@@ -564,10 +661,12 @@ class RobustSlave(Fmi2Slave):
             self._bad.pop("__init__", None)
         self._mode = "step"
         self._t_last = self._t_start
+        self._rearm()
 
     def terminate(self):
         """fmi2Terminate."""
         self._mode = "terminated"
+        self._rearm()
 
     def do_step(self, current_time, step_size):
         """fmi2DoStep: advance one communication step, or refuse (state kept).
@@ -654,6 +753,9 @@ class RobustSlave(Fmi2Slave):
             self._bad = dict(s["bad"])
         except Exception as exc:
             self._record("__state__", f"fmi2SetFMUstate: {exc}")
+        for name in self._PER_STEP:  # closures of the old state (its plant, say) go
+            self.__dict__.pop(name, None)
+        self._rearm()
 
     def _apply_parameters(self):  # pragma: no cover - subclasses
         return None

@@ -23,8 +23,7 @@ from model.plant import EHAPlant
 __all__ = ["PlantSlave"]
 
 _INPUTS = EHA.names("input")
-_REAL_OUTPUTS = frozenset(v.name for v in EHA.variables
-                          if v.causality == "output" and v.type == "Real")
+_OUTPUTS = {v.name: v.type for v in EHA.variables if v.causality == "output"}
 
 
 class PlantSlave(RobustSlave):
@@ -73,14 +72,19 @@ class PlantSlave(RobustSlave):
 
     def _get_plan(self, kind, vrs):
         """Outputs read straight off the plant (``self.plant`` is looked up per call:
-        initialization and FMU states replace it)."""
-        names = [self._meta[vr].name for vr in vrs] if kind == "Real" else ()
-        if not names or not set(names) <= _REAL_OUTPUTS:
+        initialization and FMU states replace it). Its Real outputs are floats, which
+        pythonfmu reads as they are; Integer ones go through int()."""
+        names = [self._meta[vr].name for vr in vrs]
+        if kind not in ("Real", "Integer") or any(_OUTPUTS.get(n) != kind for n in names):
             return super()._get_plan(kind, vrs)
         read = attrgetter(*names)
+        if kind == "Integer":
+            if len(names) == 1:
+                return lambda: [int(read(self.plant))]
+            return lambda: [int(v) for v in read(self.plant)]
         if len(names) == 1:
-            return lambda: [float(read(self.plant))]
-        return lambda: [float(v) for v in read(self.plant)]
+            return lambda: [read(self.plant)]
+        return lambda: list(read(self.plant))
 
     def _input_setter(self, name):
         lo = EHA.variable(name).min
@@ -135,6 +139,10 @@ class PlantSlave(RobustSlave):
     def _advance(self, t, h):
         self.plant.advance(h)
         return None
+
+    def _step_call(self):
+        advance = self.plant.advance  # this plant: a new one (FMU state) re-arms
+        return lambda t, h: advance(h)
 
     def _state(self):
         return {"params": dict(self._p), "h_max": self._h_max, "inputs": dict(self._inputs),
