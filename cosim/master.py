@@ -24,12 +24,14 @@ and leave an FMU in all phases: ``set_inputs(n, t)`` (connections, with their
 ``factor``/``offset``, and signals at point n; one batched fmi2SetReal, and
 fmi2SetInteger/Boolean only where such inputs are connected), ``do_step(t, h)`` and
 ``get_outputs(t)`` (one batched fmi2GetReal, and Integer/Boolean, into its slice of
-the shared value vectors); ``advance(n, t, h)`` is the three in a row, as Gauss-Seidel
-calls them. ``Unit.bind`` writes them as straight-line Python from the FMU's
-statements (one list of set statements and one of get statements, shared by all
-four; ``Unit.source`` shows them): with pythonfmu FMUs a Python call or loop more per
-FMU and step costs a measurable share of the step. The raw FMI calls go through
-``cosim.fmi.Instance``. A row is recorded by appending the bytes of the value vectors
+the shared value vectors); ``advance(n, t, h)`` is the three in a row. ``Unit.bind``
+writes them as straight-line Python from the FMU's statements (one list of set
+statements and one of get statements, shared by all four; ``Unit.source`` shows
+them): with pythonfmu FMUs a Python call or loop more per FMU and step costs a
+measurable share of the step. For the same reason Gauss-Seidel's ``step(n)`` is one
+function with every unit's statements in stepping order (``Master.bind_step``,
+``Master.step_source``), and Jacobi calls the units' functions. The raw FMI calls go
+through ``cosim.fmi.Instance``. A row is recorded by appending the bytes of the value vectors
 to ``array`` buffers, every ``[output] interval`` (and at the last point reached).
 
 A failing call (status Discard, Error or Fatal) ends the run: the result keeps the

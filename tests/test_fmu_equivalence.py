@@ -207,3 +207,41 @@ def test_fast_paths_are_bit_identical_to_the_recorded_trajectory(tmp_path):
         for b in bases:
             b.FAST_PATHS = True
     assert checked == got
+
+
+def test_armed_closures_follow_mode_and_pending_record():
+    """The per-step closures sit on the instance only in step mode with nothing pending:
+    a refused value removes them (the checked path answers and records), a valid one
+    puts them back, an FMU state restores them, terminate removes them."""
+    from fmu_build.runtime.plant_slave import PlantSlave
+    from model.interface import EHA
+
+    vr = {v.name: v.value_reference for v in EHA.variables}
+    s = PlantSlave(instance_name="armed")
+
+    def armed():
+        return {n for n in s._PER_STEP if n in s.__dict__}
+
+    s.setup_experiment(0.0)
+    s.enter_initialization_mode()
+    assert not armed()
+    s.exit_initialization_mode()
+    assert armed() == set(s._PER_STEP)
+    for _ in range(3):  # the batch the master uses every step: served by the closures
+        s.set_real([vr["u"], vr["K_i"]], [1.0, 0.0])
+        assert s.do_step(s._t_last, 1e-3) is True
+    assert s._last["set_real"][0] == [vr["u"], vr["K_i"]]
+    state = s._get_fmu_state()
+    s.set_real([vr["u"], vr["K_i"]], [float("nan"), 0.0])  # the same batch, refused
+    assert not armed() and "u" in s._bad
+    assert s.do_step(s._t_last, 1e-3) is False and "u = nan" in s.last_message
+    s.set_real([vr["u"]], [2.0])
+    assert armed() == set(s._PER_STEP)
+    s.set_real([vr["K_i"]], [-1.0])
+    assert not armed()
+    s._set_fmu_state(state)
+    assert armed() == set(s._PER_STEP) and s.plant is not None
+    assert s.do_step(s._t_last, 1e-3) is True
+    s.terminate()
+    assert not armed()
+    assert s.do_step(s._t_last, 1e-3) is False and "terminated" in s.last_message

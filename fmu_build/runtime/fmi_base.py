@@ -19,6 +19,12 @@ instance, and cannot return fmi2Error. So no FMI call raises for a user mistake:
 Logging: pythonfmu 0.7 forwards messages only while debug logging is on (loggingOn at
 instantiate or fmi2SetDebugLogging); the refusals are therefore also kept in
 ``last_message``.
+
+Speed (pythonfmu calls a Python method for every FMI call): each batch of value
+references gets a plan made once (its getters, or its setters as one call), and in
+step mode with nothing pending the per-step methods are closures on the instance
+(``_rearm``) that check only what can still fail. Any other case, and any failure,
+takes the checked path, which alone logs and records: statuses and messages are its own.
 """
 from __future__ import annotations
 
@@ -112,20 +118,38 @@ def _armed_get(last, method):
 
 
 def _armed_set(last, method):
-    """An armed set: the setters of the batch ``last`` = [vrs, setters] if this is it
-    and none refuses, else ``method`` (the class's, which logs and records)."""
+    """An armed set: the plan of the batch ``last`` = [vrs, plan] if this is it and no
+    setter refuses, else ``method`` (the class's, which logs and records)."""
     def set_(vrs, values):
         if vrs == last[0]:
             try:
-                for setter, value in zip(last[1], values):
-                    if setter(value) is not None:
-                        break
-                else:
+                if last[1](values):
                     return None
             except Exception:
                 pass
         return method(vrs, values)
     return set_
+
+
+def _batch(setters):
+    """``plan(values)``: the setters applied in turn, True when none refused; it stops
+    at the first refusal (a setter returning anything but None) and returns False."""
+    if len(setters) == 1:
+        s0, = setters
+        return lambda v: s0(v[0]) is None
+    if len(setters) == 2:
+        s0, s1 = setters
+        return lambda v: s0(v[0]) is None and s1(v[1]) is None
+    if len(setters) == 3:
+        s0, s1, s2 = setters
+        return lambda v: s0(v[0]) is None and s1(v[1]) is None and s2(v[2]) is None
+
+    def plan(values):
+        for setter, value in zip(setters, values):
+            if setter(value) is not None:
+                return False
+        return True
+    return plan
 
 
 class RobustSlave(Fmi2Slave):
@@ -403,11 +427,8 @@ class RobustSlave(Fmi2Slave):
                 if len(plans) >= self._PLANS_MAX:
                     plans.clear()
                 table = self._setters[kind]
-                plan = plans[key] = tuple(table[vr][1] for vr in key)
-                for setter, value in zip(plan, values):
-                    if setter(value) is not None:
-                        break
-                else:
+                plan = plans[key] = _batch([table[vr][1] for vr in key])
+                if plan(values):
                     return
             except Exception:
                 pass
@@ -507,12 +528,9 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units.
         """
         if not self._bad:
-            try:  # the plan of this batch (KeyError: none yet); stop at a refusal
+            try:  # the plan of this batch (KeyError: none yet); False at a refusal
                 plan = self._sp_real[tuple(vrs)]
-                for setter, value in zip(plan, values):
-                    if setter(value) is not None:
-                        break
-                else:
+                if plan(values):
                     self._last["set_real"][:] = list(vrs), plan
                     return
             except Exception:
@@ -531,12 +549,9 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units.
         """
         if not self._bad:
-            try:  # the plan of this batch (KeyError: none yet); stop at a refusal
+            try:  # the plan of this batch (KeyError: none yet); False at a refusal
                 plan = self._sp_integer[tuple(vrs)]
-                for setter, value in zip(plan, values):
-                    if setter(value) is not None:
-                        break
-                else:
+                if plan(values):
                     self._last["set_integer"][:] = list(vrs), plan
                     return
             except Exception:
@@ -555,12 +570,9 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units.
         """
         if not self._bad:
-            try:  # the plan of this batch (KeyError: none yet); stop at a refusal
+            try:  # the plan of this batch (KeyError: none yet); False at a refusal
                 plan = self._sp_boolean[tuple(vrs)]
-                for setter, value in zip(plan, values):
-                    if setter(value) is not None:
-                        break
-                else:
+                if plan(values):
                     self._last["set_boolean"][:] = list(vrs), plan
                     return
             except Exception:
