@@ -5,9 +5,10 @@
 Prints microseconds per call, measured side by side in one run, and the ratios
 (FMU over in-process). Communication step 1 ms, nominal plant, automatic sub-step.
 
-The second table compares the runtime's fast get/set paths and the controller's
-snapshot overflow guard with the checked paths (``RobustSlave.FAST_PATHS = False``,
-the code before them) on two instances of the same FMU in one process: raw ctypes
+The second table compares the runtime's fast paths (per-batch plans, the armed
+per-step closures, the controller's overflow guard without snapshot within its bound)
+with the checked paths (``RobustSlave.FAST_PATHS = False``, the code before them, with
+the guard's snapshot on every step) on two instances of the same FMU in one process: raw ctypes
 calls with arrays built once, the variants alternated, R repeats, medians of CPU
 time (``time.thread_time``).
 

@@ -9,8 +9,8 @@ to ``--stop-time`` seconds (20 s by default, as in Fig 11), run through the comm
 line (``python -m cosim.sweep``) as a user runs it, so that the wall times include
 starting the sweep and its launchers. Each repetition runs, one after the other,
 the sweep on 1 worker, on ``--workers`` (default all cores), and the machine's own
-ceiling on 1 and on N processes (below); the medians over ``--repeat`` repetitions
-are reported.
+ceiling on 1 and on N processes (below; three alternated pairs, medians); the medians
+over ``--repeat`` repetitions are reported.
 
 Figures:
 
@@ -151,6 +151,16 @@ def burn(n: int) -> float:
     return time.perf_counter() - t0
 
 
+def ceiling_times(n: int, k: int = 3) -> tuple[float, float]:
+    """Medians of ``k`` alternated ``burn(1)`` and ``burn(n)``: one burn is about half a
+    second, short enough for another job's burst to skew a single pair."""
+    ones, many = [], []
+    for _ in range(k):
+        ones.append(burn(1))
+        many.append(burn(n))
+    return statistics.median(ones), statistics.median(many)
+
+
 def fig11_with_sources(tmp: Path, backend: str, stop: float) -> Path:
     """The shipped Fig 11 FTC sweep file with its built-in FMUs replaced by the FMU
     files of ``backend`` (``[set]`` overrides of the sources, so that only the FMUs
@@ -263,7 +273,7 @@ def main() -> None:
                 print(f"  rep {rep + 1}, workers={workers}: sweep {r['wall']:6.2f} s; per run: master "
                       f"{r['master']:.3f} s, overhead {r['overhead']:.3f} s (process {r['process']:.3f}, launch "
                       f"{r['launch']:.3f}), CPU of the tree {r['cpu_per_run']:.3f} s; fixed {r['fixed']:.2f} s")
-            b1, bn = burn(1), burn(n)
+            b1, bn = ceiling_times(n)
             ceil.append(n * b1 / bn)
             print(f"  rep {rep + 1}, ceiling: 1 process {b1:.2f} s, {n} at once {bn:.2f} s: {ceil[-1]:.2f}x")
         med = {w: {k: statistics.median(r[k] for r in rs) for k in rs[0] if k != "rows"} for w, rs in res.items()}

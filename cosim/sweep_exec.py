@@ -397,7 +397,7 @@ def serve(runner: str) -> None:
     runner : str
         The runner of the tasks; the default one gets its modules preloaded.
 
-        Returns when stdin closes.
+        Ends the process (``os._exit``) when stdin closes.
     """
     proto = os.dup(1)
     os.dup2(2, 1)  # stray prints must not corrupt the protocol
@@ -415,7 +415,11 @@ def serve(runner: str) -> None:
     while True:
         line = stdin.readline()
         if not line:
-            return
+            # The sweep is done with this launcher: end without the interpreter's
+            # finalization (about 0.1 s of tearing down the preloaded modules, which the
+            # sweep would wait for); the sweep removes the temporary folder it gave it.
+            sys.stderr.flush()
+            os._exit(0)
         msg = json.loads(line)
         if "prepare" in msg:
             error = None
@@ -519,13 +523,18 @@ class _Launcher:
             except ProcessLookupError:
                 pass
 
-    def close(self) -> None:
+    def close_stdin(self) -> None:
+        """Tell the launcher to end (EOF on its stdin); one still preloading is killed."""
         if not self.used:  # still preloading, perhaps: nothing to wait for
             self.proc.kill()
         try:
             self.proc.stdin.close()
         except OSError:
             pass
+
+    def close(self) -> None:
+        """End the launcher, wait for it and remove its temporary folder."""
+        self.close_stdin()
         try:
             self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
@@ -915,6 +924,8 @@ class Launchers:
         """End every launcher and remove their temporary folders."""
         with self._lock:
             launchers, self._all, self._free = self._all, [], []
+        for launcher in launchers:  # all told at once, then waited for
+            launcher.close_stdin()
         for launcher in launchers:
             launcher.close()
         shutil.rmtree(self.scratch, ignore_errors=True)
