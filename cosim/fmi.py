@@ -2,7 +2,9 @@
 
 ``Instance`` loads an FMU's shared library through fmpy's public ``FMU2Slave`` (which
 finds the platform binary and loads it with ctypes; its ``dll`` handle is all this
-module uses of it) and calls the library's exported functions directly. The functions
+module uses of it), once per process and extraction (``library``: fmpy builds a
+wrapper for every FMI function, about 3.5 ms), and calls the library's exported
+functions directly. The functions
 are fetched with ``dll[name]``, a function object of its own per call, without
 ``argtypes``: ctypes then converts no argument (``from_param`` costs about 1 us per
 call), so every argument is passed as a ctypes object built here (``c_void_p``
@@ -31,7 +33,7 @@ import shutil
 from collections import deque
 from pathlib import Path
 
-__all__ = ["STATUS", "FMUError", "Instance", "Log", "PythonError", "shared_log", "unzip"]
+__all__ = ["STATUS", "FMUError", "Instance", "Log", "PythonError", "library", "shared_log", "unzip"]
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
@@ -117,6 +119,39 @@ def unzip(path: Path) -> str:
         d = extract(str(path))
         _EXTRACTED[key] = d
     return d
+
+
+_LIBRARIES: dict[tuple, object] = {}
+
+
+def library(path: Path, model_description):
+    """fmpy's loader of an FMU's shared library, made once per process and extraction.
+
+    The library stays loaded for the process (``Instance.free`` does not unload it), so
+    every instance of the FMU's extraction shares one loader.
+
+    Parameters
+    ----------
+    path : Path
+        The .fmu file.
+    model_description : fmpy.model_description.ModelDescription
+        Its model description (GUID, model identifier).
+
+    Returns
+    -------
+    fmpy.fmi2.FMU2Slave
+        The loader; only its ``dll`` and ``unzipDirectory`` are used.
+    """
+    from fmpy.fmi2 import FMU2Slave
+
+    md = model_description
+    d = unzip(path)
+    key = (d, md.coSimulation.modelIdentifier)
+    slave = _LIBRARIES.get(key)
+    if slave is None:
+        slave = _LIBRARIES[key] = FMU2Slave(guid=md.guid, unzipDirectory=d,
+                                            modelIdentifier=md.coSimulation.modelIdentifier)
+    return slave
 
 
 @atexit.register
@@ -247,13 +282,10 @@ class Instance:
     HOLD_GIL = True
 
     def __init__(self, name: str, path: Path, model_description, log: Log, time: float):
-        from fmpy.fmi2 import FMU2Slave
-
         md = model_description
         self.name = name
         try:
-            self._slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip(path),
-                                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            self._slave = library(path, md)
             dll = self._slave.dll
             self.embeds_python = _embeds_python(dll, self._slave.unzipDirectory)
             if self.embeds_python and self.HOLD_GIL:
@@ -274,8 +306,7 @@ class Instance:
                                c_int(0), c_int(1))
         except Exception as e:  # a Python error left set (PyDLL handle)
             raise PythonError(name, "fmi2Instantiate", e, time) from None
-        if not comp:
-            self._slave.freeLibrary()
+        if not comp:  # the library stays loaded, as after fmi2FreeInstance
             raise FMUError(name, "fmi2Instantiate", None, time, log.last(name) or "returned NULL")
         self.component = c_void_p(comp)
         self._time = time

@@ -101,6 +101,8 @@ class _Stepper:
         self.steps = 0  # times polled: communication steps begun
         self.done = 0  # steps reported by progress
         self.t0 = None
+        # polled before every step: without pacing, the flag alone (one call, no counting)
+        self.should_stop = self._paced if factor is not None else self._flagged
 
     def handler(self, signum, _frame):
         self.signal = _signal.Signals(signum).name
@@ -116,7 +118,10 @@ class _Stepper:
         if ahead > 1e-3:
             time.sleep(ahead)
 
-    def should_stop(self) -> bool:
+    def _flagged(self) -> bool:
+        return self.signal is not None
+
+    def _paced(self) -> bool:
         self.steps += 1
         self._pace(self.steps - 1)
         return self.signal is not None

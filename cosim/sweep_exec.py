@@ -341,9 +341,10 @@ def prepare(base: str, overrides: dict) -> None:
     """Load the base scenario with ``overrides`` and make its FMUs ready to instantiate.
 
     Validates the scenario (raising the master's ``ScenarioError``), extracts each FMU
-    into the master's per-process extraction cache and imports the Python modules of
-    pythonfmu FMUs. Called in a launcher before it forks runs, which then inherit the
-    extracted folders and the imported modules.
+    into the master's per-process extraction cache, imports the Python modules of
+    pythonfmu FMUs and loads the shared libraries of the others (``cosim.fmi.library``).
+    Called in a launcher before it forks runs, which then inherit the extracted folders,
+    the imported modules and the loaded libraries.
 
     Parameters
     ----------
@@ -356,7 +357,7 @@ def prepare(base: str, overrides: dict) -> None:
     import numpy as np
 
     from . import run
-    from .fmi import unzip
+    from .fmi import library, unzip
 
     # through cosim.run's own loading, so that the runs find the base file parsed and
     # the built-in FMUs built in this process (and fmu_build imported where needed)
@@ -369,9 +370,15 @@ def prepare(base: str, overrides: dict) -> None:
         if chk.kind == "envelope":
             for bound in (chk.lower, chk.upper):
                 bound.response(np.zeros(n), sc.experiment.step_size)
-    # the master's per-process extraction cache
+    # the master's per-process extraction cache; the shared libraries of FMUs without
+    # Python loaded too (the runs then skip fmpy's loader), a pythonfmu FMU's modules
+    # imported instead (its binary is left to the run, which embeds the interpreter)
     for f in sc.fmus.values():
-        _import_fmu_modules(unzip(Path(f.path)))
+        folder = unzip(Path(f.path))
+        if (Path(folder) / "resources" / "slavemodule.txt").is_file():
+            _import_fmu_modules(folder)
+        else:
+            library(Path(f.path), f.model_description)
 
 
 # --------------------------------------------------------------------------- local pool
