@@ -603,11 +603,22 @@ def resolve_source(source: str, base_dir: Path, backend: str | None = None) -> P
         raise ValueError(msg) from None
 
 
+_MODEL_DESCRIPTIONS: dict[tuple, object] = {}
+
+
 def _read_md(path: Path, validate_md: bool):
+    """fmpy's model description of an .fmu, read once per process and file version
+    (path, size, mtime; about 4 ms each: a sweep's runs, forked from a launcher that
+    loaded the base scenario, find theirs read). Treated as read-only."""
     from fmpy import read_model_description
 
     try:
-        return read_model_description(str(path), validate=validate_md)
+        st = path.stat()
+        key = (str(path), st.st_size, st.st_mtime_ns, validate_md)
+        md = _MODEL_DESCRIPTIONS.get(key)
+        if md is None:
+            md = _MODEL_DESCRIPTIONS[key] = read_model_description(str(path), validate=validate_md)
+        return md
     except Exception as e:  # fmpy raises ValidationError, BadZipFile, KeyError, ...
         first = str(e).strip().splitlines()
         first = [ln.strip(" -") for ln in first if ln.strip()]
