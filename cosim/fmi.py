@@ -311,7 +311,7 @@ class Instance:
         self.component = c_void_p(comp)
         self._time = time
 
-    def call(self, function: str, *args) -> int:
+    def call(self, function: str, *args, time: float | None = None) -> int:
         """An FMI call outside the stepping loop.
 
         Parameters
@@ -320,6 +320,8 @@ class Instance:
             The function's name, e.g. "fmi2Terminate".
         *args
             Its arguments after the component, as ctypes objects.
+        time : float, optional
+            Time of the call [s], for the error (default the start time).
 
         Returns
         -------
@@ -334,7 +336,7 @@ class Instance:
         try:
             return getattr(self, function)(self.component, *args)
         except Exception as e:  # a Python error left set (PyDLL handle)
-            raise PythonError(self.name, function, e, self._time) from None
+            raise PythonError(self.name, function, e, self._time if time is None else time) from None
 
     def setup_experiment(self, start: float, stop: float) -> int:
         """fmi2SetupExperiment without tolerance, with a stop time.

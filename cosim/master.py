@@ -167,7 +167,7 @@ class Unit:
                 buf = (CTYPE[typ] * n)(*[int(p[1]) for p in pairs])
             else:
                 buf = (CTYPE[typ] * n)(*[p[1].encode("utf-8") for p in pairs])
-            st = self.inst.call(f"fmi2Set{typ}", vr, c_size_t(n), buf)
+            st = self.inst.call(f"fmi2Set{typ}", vr, c_size_t(n), buf, time=t)
             if st > 1:
                 raise FMUError(self.name, f"fmi2Set{typ} ({label})", st, t)
 

@@ -378,7 +378,10 @@ def prepare(base: str, overrides: dict) -> None:
         if (Path(folder) / "resources" / "slavemodule.txt").is_file():
             _import_fmu_modules(folder)
         else:
-            library(Path(f.path), f.model_description)
+            try:
+                library(Path(f.path), f.model_description)
+            except Exception:  # noqa: BLE001 - the run's own loading reports it
+                pass
 
 
 # --------------------------------------------------------------------------- local pool
