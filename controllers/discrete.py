@@ -346,7 +346,8 @@ class TwoDofController:
         self.u = 0.0
         self.r_f = 0.0
         self.e = 0.0
-        self._lists = self._state_lists()  # the state lists (updated in place, never replaced)
+        # The filter state lists, updated in place and never replaced.
+        self._lists = [self._G0.z, *[i.z for i in self._I], self._F.z]
         self._safe = self._overflow_free_bound()
         self._norm = _norm_of(self._lists)
 
@@ -492,9 +493,6 @@ class TwoDofController:
                     f"integrator, so its steady output there is G(0) e = {u_ss!r}")
         self.r_f, self.e, self.u = r_f, e, u_ss
 
-    def _state_lists(self) -> list[list[float]]:
-        return [self._G0.z, *[i.z for i in self._I], self._F.z]
-
     def snapshot(self) -> tuple:
         """A cheap copy of the whole state, for ``restore`` (not plain JSON).
 
@@ -503,7 +501,7 @@ class TwoDofController:
         tuple
             Copies of the filter state lists, the sample counter and u, r_f, e.
         """
-        return ([z[:] for z in self._state_lists()], self.n_next, self.u, self.r_f, self.e)
+        return ([z[:] for z in self._lists], self.n_next, self.u, self.r_f, self.e)
 
     def restore(self, snap: tuple) -> None:
         """Return to a state taken by ``snapshot``.
@@ -514,7 +512,7 @@ class TwoDofController:
             What ``snapshot`` returned on this controller.
         """
         lists, self.n_next, self.u, self.r_f, self.e = snap
-        for z, saved in zip(self._state_lists(), lists):
+        for z, saved in zip(self._lists, lists):
             z[:] = saved
 
     def _overflow_free_bound(self) -> float:
@@ -545,9 +543,8 @@ class TwoDofController:
     def advance_guarded(self, t: float, h: float, r: float, y: float) -> bool:
         """``advance``, unless the state would become non-finite: then it is kept.
 
-        The same as ``snapshot``, ``advance``, ``state_finite`` and ``restore`` on
-        failure (the controller FMU's overflow guard), with the state lists fetched once.
-        When h <= Ts and the inputs and states are all within ``_overflow_free_bound``
+        ``snapshot``, ``advance``, ``state_finite`` and ``restore`` on failure (the
+        controller FMU's overflow guard). When h <= Ts and the inputs and states are all within ``_overflow_free_bound``
         (one ``math.hypot`` over them), the step cannot overflow and runs without the
         snapshot: the same arithmetic, so the same result bit for bit.
 
@@ -563,18 +560,14 @@ class TwoDofController:
         bool
             True when the step was taken, False when it was undone.
         """
-        lists = self._lists
         if h <= self.Ts and self._norm(r, y) <= self._safe:
             self.advance(t, h, r, y)
             return True
-        saved = [z[:] for z in lists]
-        held = self.n_next, self.u, self.r_f, self.e
+        snap = self.snapshot()
         self.advance(t, h, r, y)
-        if math.isfinite(sum(map(sum, lists), self.u + self.r_f + self.e)) or self.state_finite():
+        if self.state_finite():
             return True
-        for z, s in zip(lists, saved):
-            z[:] = s
-        self.n_next, self.u, self.r_f, self.e = held
+        self.restore(snap)
         return False
 
     def state_finite(self) -> bool:
@@ -586,7 +579,7 @@ class TwoDofController:
             The same floats ``get_state`` holds, checked without building it.
         """
         isfinite = math.isfinite
-        lists = self._state_lists()
+        lists = self._lists
         # A finite sum means every term is finite (inf/nan propagate); a sum that
         # overflowed is decided by the loop below.
         if isfinite(sum(map(sum, lists), self.u + self.r_f + self.e)):

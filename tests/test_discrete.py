@@ -206,7 +206,7 @@ def test_preset_at_zero_is_the_fresh_controller_and_refuses_bad_values():
 
 def _worst_start(c, scale, rng):
     """Inputs and states of magnitude ``scale`` (random signs), the state set in place."""
-    lists = c._state_lists()
+    lists = c._lists
     for z in lists:
         z[:] = [float(v) for v in scale * rng.choice([-1.0, 1.0], size=len(z))]
     return tuple(float(v) for v in scale * rng.choice([-1.0, 1.0], size=2))
@@ -220,7 +220,7 @@ def test_no_overflow_within_the_fast_guard_bound(name, G, F, discrete):
     for u_max in (10.0, math.inf):
         c = TwoDofController(G, F, 1e-3, u_max=u_max, discrete=discrete)
         assert c._safe > 1e100  # the designs' coefficients leave a wide margin
-        n = sum(len(z) for z in c._state_lists()) + 2
+        n = sum(len(z) for z in c._lists) + 2
         for _ in range(200):
             r, y = _worst_start(c, c._safe / math.sqrt(n), rng)
             assert c._norm(r, y) <= c._safe * (1 + 1e-12)
