@@ -320,21 +320,22 @@ PRELOAD = ("numpy", "scipy.linalg", "scipy.fft", "fmpy", "fmpy.fmi2", "pyarrow",
            "cosim.checks")
 
 
-def _import_fmu_modules(folder: str) -> None:
+def _import_fmu_modules(folder: str) -> bool:
     """Import the Python modules of an extracted pythonfmu FMU (its slave script and
     what that imports), as the FMU's binary will at instantiation: from its
-    ``resources`` folder on ``sys.path``. Nothing happens for other FMUs."""
+    ``resources`` folder on ``sys.path``. Nothing happens for other FMUs: False for them."""
     resources = Path(folder) / "resources"
     try:
         module = (resources / "slavemodule.txt").read_text(encoding="utf-8").strip()
     except OSError:
-        return
+        return False
     if str(resources) not in sys.path:
         sys.path.append(str(resources))
     try:
         importlib.import_module(module)
     except Exception:  # noqa: BLE001 - the run's own instantiation reports it
         pass
+    return True
 
 
 def prepare(base: str, overrides: dict) -> None:
@@ -374,10 +375,7 @@ def prepare(base: str, overrides: dict) -> None:
     # Python loaded too (the runs then skip fmpy's loader), a pythonfmu FMU's modules
     # imported instead (its binary is left to the run, which embeds the interpreter)
     for f in sc.fmus.values():
-        folder = unzip(Path(f.path))
-        if (Path(folder) / "resources" / "slavemodule.txt").is_file():
-            _import_fmu_modules(folder)
-        else:
+        if not _import_fmu_modules(unzip(Path(f.path))):
             try:
                 library(Path(f.path), f.model_description)
             except Exception:  # noqa: BLE001 - the run's own loading reports it

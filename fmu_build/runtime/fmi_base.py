@@ -219,8 +219,6 @@ class RobustSlave(Fmi2Slave):
         self._fast = bool(self.FAST_PATHS)
         self._get_plans: dict[str, dict] = {"Real": {}, "Integer": {}, "Boolean": {}}
         self._set_plans: dict[str, dict] = {"Real": {}, "Integer": {}, "Boolean": {}}
-        self._gp_real, self._gp_integer, self._gp_boolean = self._get_plans.values()
-        self._sp_real, self._sp_integer, self._sp_boolean = self._set_plans.values()
         # The batch each per-step call of the armed instance serves first: [vrs, plan].
         self._last = {name: [None, None] for name in self._PER_STEP if name != "do_step"}
         try:
@@ -404,6 +402,32 @@ class RobustSlave(Fmi2Slave):
             return lambda: [conv(g())]
         return lambda: [conv(g()) for g in gs]
 
+    def _get_planned(self, kind, name, vrs):
+        """``get_<kind>`` (method ``name``): the plan of this batch, remembered in
+        ``_last`` for the armed method; a batch without a working plan takes
+        ``_get_miss``."""
+        try:  # KeyError: no plan yet
+            plan = self._get_plans[kind][tuple(vrs)]
+            out = plan()
+        except Exception:
+            return self._get_miss(kind, vrs)
+        self._last[name][:] = list(vrs), plan
+        return out
+
+    def _set_planned(self, kind, name, vrs, values):
+        """``set_<kind>`` (method ``name``): the plan of this batch while nothing is
+        pending, remembered in ``_last`` for the armed method; anything else (no plan
+        yet, a refusal) takes ``_set_miss``."""
+        if not self._bad:
+            try:  # KeyError: no plan yet; False at a refusal
+                plan = self._set_plans[kind][tuple(vrs)]
+                if plan(values):
+                    self._last[name][:] = list(vrs), plan
+                    return
+            except Exception:
+                pass
+        self._set_miss(kind, vrs, values)
+
     def _get_miss(self, kind, vrs):
         """``get_<kind>`` without a working plan: make one, else the checked path."""
         if self._fast:
@@ -448,13 +472,7 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units; 0 (and a logged error) for a value
             reference that is not a Real variable.
         """
-        try:  # the plan of this batch (KeyError: none yet)
-            plan = self._gp_real[tuple(vrs)]
-            out = plan()
-        except Exception:
-            return self._get_miss("Real", vrs)
-        self._last["get_real"][:] = list(vrs), plan
-        return out
+        return self._get_planned("Real", "get_real", vrs)
 
     def get_integer(self, vrs):
         """fmi2GetInteger: the values of ``vrs``.
@@ -470,13 +488,7 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units; 0 (and a logged error) for a value
             reference that is not a Integer variable.
         """
-        try:  # the plan of this batch (KeyError: none yet)
-            plan = self._gp_integer[tuple(vrs)]
-            out = plan()
-        except Exception:
-            return self._get_miss("Integer", vrs)
-        self._last["get_integer"][:] = list(vrs), plan
-        return out
+        return self._get_planned("Integer", "get_integer", vrs)
 
     def get_boolean(self, vrs):
         """fmi2GetBoolean: the values of ``vrs``.
@@ -492,13 +504,7 @@ class RobustSlave(Fmi2Slave):
             Values in the variables' units; 0 (and a logged error) for a value
             reference that is not a Boolean variable.
         """
-        try:  # the plan of this batch (KeyError: none yet)
-            plan = self._gp_boolean[tuple(vrs)]
-            out = plan()
-        except Exception:
-            return self._get_miss("Boolean", vrs)
-        self._last["get_boolean"][:] = list(vrs), plan
-        return out
+        return self._get_planned("Boolean", "get_boolean", vrs)
 
     def get_string(self, vrs):
         """fmi2GetString: there are no String variables; logs an error.
@@ -527,15 +533,7 @@ class RobustSlave(Fmi2Slave):
         values : sequence
             Values in the variables' units.
         """
-        if not self._bad:
-            try:  # the plan of this batch (KeyError: none yet); False at a refusal
-                plan = self._sp_real[tuple(vrs)]
-                if plan(values):
-                    self._last["set_real"][:] = list(vrs), plan
-                    return
-            except Exception:
-                pass
-        self._set_miss("Real", vrs, values)
+        self._set_planned("Real", "set_real", vrs, values)
 
     def set_integer(self, vrs, values):
         """fmi2SetInteger: set ``vrs`` to ``values``; a refused value is recorded (doStep
@@ -548,15 +546,7 @@ class RobustSlave(Fmi2Slave):
         values : sequence
             Values in the variables' units.
         """
-        if not self._bad:
-            try:  # the plan of this batch (KeyError: none yet); False at a refusal
-                plan = self._sp_integer[tuple(vrs)]
-                if plan(values):
-                    self._last["set_integer"][:] = list(vrs), plan
-                    return
-            except Exception:
-                pass
-        self._set_miss("Integer", vrs, values)
+        self._set_planned("Integer", "set_integer", vrs, values)
 
     def set_boolean(self, vrs, values):
         """fmi2SetBoolean: set ``vrs`` to ``values``; a refused value is recorded (doStep
@@ -569,15 +559,7 @@ class RobustSlave(Fmi2Slave):
         values : sequence
             Values in the variables' units.
         """
-        if not self._bad:
-            try:  # the plan of this batch (KeyError: none yet); False at a refusal
-                plan = self._sp_boolean[tuple(vrs)]
-                if plan(values):
-                    self._last["set_boolean"][:] = list(vrs), plan
-                    return
-            except Exception:
-                pass
-        self._set_miss("Boolean", vrs, values)
+        self._set_planned("Boolean", "set_boolean", vrs, values)
 
     def set_string(self, vrs, values):
         """fmi2SetString: there are no String variables; each is recorded as an error.
