@@ -24,10 +24,9 @@ and leave an FMU in all phases: ``set_inputs(n, t)`` (connections, with their
 ``factor``/``offset``, and signals at point n; one batched fmi2SetReal, and
 fmi2SetInteger/Boolean only where such inputs are connected), ``do_step(t, h)`` and
 ``get_outputs(t)`` (one batched fmi2GetReal, and Integer/Boolean, into its slice of
-the shared value vectors); ``advance(n, t, h)`` is the three in a row. ``Unit.bind``
-writes them as straight-line Python from the FMU's statements (one list of set
-statements and one of get statements, shared by all four; ``Unit.source`` shows
-them): with pythonfmu FMUs a Python call or loop more per FMU and step costs a
+the shared value vectors). ``Unit.bind`` writes them as straight-line Python from
+the FMU's statements (one list of set statements and one of get statements, shared
+by all three; ``Unit.source`` shows them): with pythonfmu FMUs a Python call or loop more per FMU and step costs a
 measurable share of the step. For the same reason Gauss-Seidel's ``step(n)`` is one
 function with every unit's statements in stepping order (``Master.bind_step``,
 ``Master.step_source``), and Jacobi calls the units' functions. The raw FMI calls go
@@ -123,8 +122,7 @@ class Unit:
 
     ``set_inputs(n, t)``, ``do_step(t, h)`` and ``get_outputs(t)`` (times in s, n the
     communication point whose signal values are set) work on preallocated ctypes
-    arrays, ``advance(n, t, h)`` is the three in a row; ``bind`` makes them. Each raises
-    ``FMUError`` on a status above Warning.
+    arrays; ``bind`` makes them. Each raises ``FMUError`` on a status above Warning.
 
     Parameters
     ----------
@@ -141,7 +139,7 @@ class Unit:
     def __init__(self, name: str, cfg, inst: Instance, log):
         self.name, self.cfg, self.inst, self.log = name, cfg, inst, log
         self.M = cfg.step_multiple
-        self.set_inputs = self.get_outputs = self.do_step = self.advance = _nothing
+        self.set_inputs = self.get_outputs = self.do_step = _nothing
 
     def set_values(self, items, t: float, label: str) -> None:
         """Set (Variable, value) pairs once (parameters, start values, events), batched by type.
@@ -207,13 +205,11 @@ class Unit:
                                    f"{p}get{typ}({p}comp, {p}out_vr{typ}, {p}out_n{typ}, {p}out{typ})")
         self.env, self.prefix, self.lines = env, p, (set_lines, get_lines)
         step_lines = self.step_lines("h")
-        functions = {"set_inputs(n, t)": set_lines, "do_step(t, h)": step_lines, "get_outputs(t)": get_lines,
-                     "advance(n, t, h)": set_lines + step_lines + get_lines}
+        functions = {"set_inputs(n, t)": set_lines, "do_step(t, h)": step_lines, "get_outputs(t)": get_lines}
         self.source = "".join(f"def {sig}:\n" + "".join(f"    {ln}\n" for ln in lines or ["pass"])
                               for sig, lines in functions.items())
         exec(compile(self.source, f"<cosim.master: {self.name}>", "exec"), env)
-        self.set_inputs, self.do_step, self.get_outputs, self.advance = (
-            env["set_inputs"], env["do_step"], env["get_outputs"], env["advance"])
+        self.set_inputs, self.do_step, self.get_outputs = env["set_inputs"], env["do_step"], env["get_outputs"]
 
     def step_lines(self, h: str | None) -> list[str]:
         """Statements of fmi2DoStep from ``t`` over the step named ``h``.
@@ -300,7 +296,8 @@ class Master:
         self.signals = {s: cfg.signal.values(grid).tolist() for s, cfg in sc.signals.items()}
         self.events = self._events()
         self._layout()
-        self.step = self._step_jacobi if ex.algorithm == "jacobi" else self._step_gauss_seidel
+        self.jacobi = ex.algorithm == "jacobi"
+        self.step = _nothing  # made by instantiate
 
     # --- set-up (no FMI calls) ---
 
@@ -395,14 +392,14 @@ class Master:
             self.units[n].bind(self.outputs[n], self.inputs[n], self.vectors, prefix=f"u{i}_")
         units = [self.units[n] for n in self.order]
         self.plan = [(u.M, u.set_inputs, u.do_step, u.get_outputs) for u in units]
-        self.sequence = [(u.M, u.advance) for u in units]
-        if self.step == self._step_gauss_seidel:
-            self.step = self.bind_step(units)
+        self.step = self._step_jacobi if self.jacobi else self.bind_step(units)
 
     def bind_step(self, units):
-        """``step(n)`` of Gauss-Seidel as one function: ``_step_gauss_seidel`` with each
-        unit's ``advance`` written out in place (its statements, ``Unit.lines``), which
-        saves a call per FMU and step; ``step_source`` keeps its text.
+        """``step(n)`` of Gauss-Seidel: the events of point n, then each FMU due (every
+        ``M``-th point, a shorter last step if M does not divide the run) sets its inputs,
+        steps and gets its outputs in turn. One function written from the units'
+        statements (``Unit.lines``), which saves a call per FMU and step;
+        ``step_source`` keeps its text.
 
         Parameters
         ----------
@@ -487,17 +484,6 @@ class Master:
             by_unit.setdefault(var.fmu, []).append((var, value))
         for name, items in by_unit.items():
             self.units[name].set_values(items, t, "event")
-
-    def _step_gauss_seidel(self, n: int) -> None:
-        """Step from point n: each FMU due sets its inputs, steps and gets its outputs in turn."""
-        t, h, N = self.t0 + n * self.h, self.h, self.N
-        if n in self.events:
-            self.apply_events(n, t)
-        for M, advance in self.sequence:
-            if M == 1:
-                advance(n, t, h)
-            elif n % M == 0:
-                advance(n, t, min(M, N - n) * h)
 
     def _step_jacobi(self, n: int) -> None:
         """Step from point n: every FMU due takes its inputs from point n, then all step,
