@@ -7,7 +7,7 @@ just before the start time, where the loop is at rest): bound = r0 + T (r - r0),
 which is T r when r0 = 0. The responses are computed exactly for the sampled
 reference the loop sees (r held over each communication step: zero-order hold),
 with a ZOH discretization in second-order sections (scipy.linalg.expm) applied by FFT
-convolution (scipy.fft).
+convolution (numpy.fft, the same pocketfft scipy.fft runs).
 
 ``evaluate(scenario, result)`` evaluates every check of a scenario on a run's
 result. A check over a run that did not reach its stop time is ``incomplete``,
@@ -196,9 +196,11 @@ _MARKOV: dict[tuple, tuple[float, np.ndarray]] = {}
 
 # scipy.signal takes about a second of CPU to import (a sweep's launchers pay it once
 # each, a cosim.run command once); the two operations the envelope needs are written
-# here with the same scipy.linalg / scipy.fft calls scipy.signal makes (1.17), so the
-# numbers are the same to the bit (tests/test_cosim_checks_zoh.py compares them with
-# scipy.signal.cont2discrete and scipy.signal.fftconvolve).
+# here with the calls scipy.signal makes (1.17), so the numbers are the same to the
+# bit (tests/test_cosim_checks_zoh.py compares them with scipy.signal.cont2discrete
+# and scipy.signal.fftconvolve). The convolution runs on numpy.fft: numpy and scipy
+# share pocketfft, and importing scipy.fft (which imports scipy.special) costs a run
+# about 0.1 s that nothing else needs.
 def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold discretization (A_d, B_d) of dx/dt = A x + B u over ``dt`` [s]:
     the blocks of expm(dt [[A, B], [0, 0]]), as ``scipy.signal.cont2discrete`` with
@@ -211,17 +213,31 @@ def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarra
     return ms[:, :n], ms[:, n:]
 
 
+def _fast_len(n: int) -> int:
+    """The smallest 5-smooth number (2^a 3^b 5^c) >= ``n`` >= 1: the FFT length
+    ``scipy.fft.next_fast_len(n, real=True)`` pads a real convolution to."""
+    best = 1 << max(0, (n - 1).bit_length())  # the power of two
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            # the least power of two lifting p35 to at least n
+            m = p35 << max(0, (-(-n // p35) - 1).bit_length())
+            best = min(best, m)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
 def _fftconvolve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Full linear convolution of two real 1-D arrays by FFT, as
     ``scipy.signal.fftconvolve(a, b)`` computes it (real FFTs padded to the next fast
     length, the result cut to ``len(a) + len(b) - 1``)."""
-    from scipy import fft as sp_fft
-
     if a.size == 0 or b.size == 0:
         return np.asarray([])
     shape = a.shape[0] + b.shape[0] - 1
-    fshape = [sp_fft.next_fast_len(shape, True)]
-    ret = sp_fft.irfftn(sp_fft.rfftn(a, fshape, axes=[0]) * sp_fft.rfftn(b, fshape, axes=[0]), fshape, axes=[0])
+    n = _fast_len(shape)
+    ret = np.fft.irfft(np.fft.rfft(a, n) * np.fft.rfft(b, n), n)
     return ret[:shape].copy()
 
 
