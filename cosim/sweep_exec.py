@@ -315,8 +315,8 @@ def _isolated(task: dict) -> dict:
 
 # --------------------------------------------------------------------------- preparing
 #: Modules a launcher of the default runner imports once so that its forked runs need
-#: not (the envelope check's scipy.linalg and scipy.fft, the results writer's pyarrow).
-PRELOAD = ("numpy", "scipy.linalg", "scipy.fft", "fmpy", "fmpy.fmi2", "pyarrow", "pyarrow.csv", "cosim.output",
+#: not (the envelope check's scipy.linalg, the results writer's pyarrow).
+PRELOAD = ("numpy", "scipy.linalg", "fmpy", "fmpy.fmi2", "pyarrow", "pyarrow.csv", "cosim.output",
            "cosim.checks")
 
 
@@ -419,7 +419,7 @@ def serve(runner: str) -> None:
         except Exception:  # noqa: BLE001 - preloading is an optimisation only
             pass
     scratch = Path(tempfile.gettempdir())
-    stdin = sys.stdin.buffer
+    stdin = open(0, "rb", closefd=False)  # fd 0 itself: sys.stdin may be another object (a forked launcher's)
     while True:
         line = stdin.readline()
         if not line:
@@ -466,20 +466,100 @@ def serve(runner: str) -> None:
         _send(proto, {"exit": os.waitstatus_to_exitcode(status)})
 
 
-class _Launcher:
-    """The sweep side of one ``serve`` process (one per worker thread)."""
+class _Forked:
+    """The handle of a launcher forked from this process: the part of
+    ``subprocess.Popen``'s interface ``_Launcher`` uses (``pid``, ``stdin``, ``stdout``,
+    ``poll``, ``wait``, ``kill``)."""
 
-    def __init__(self, runner: str, scratch: Path):
+    def __init__(self, pid: int, stdin, stdout):
+        self.pid, self.stdin, self.stdout = pid, stdin, stdout
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:  # reaped elsewhere
+                self.returncode = -1
+            else:
+                if pid:
+                    self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        delay = 0.0005
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(f"launcher {self.pid}", timeout)
+            time.sleep(delay)
+            delay = min(2 * delay, 0.02)
+        return self.returncode
+
+    def kill(self) -> None:
+        if self.poll() is None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def _fork_serve(runner: str, tmp: Path, inherited: list[int]) -> _Forked:
+    """A launcher forked from this process (which must have no other thread): it
+    starts with this process's imports (numpy, pydantic, the sweep's modules) instead
+    of importing them again in a fresh interpreter, about 0.2 s sooner ready.
+
+    ``inherited``: the descriptors of earlier launchers' pipes, which the child closes
+    (holding them would keep those launchers from seeing their end of input)."""
+    from_parent, to_child = os.pipe()  # the launcher's stdin
+    from_child, to_parent = os.pipe()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:  # the launcher
+        try:
+            os.setsid()  # a session of its own, as start_new_session gives a fresh one
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            for fd in (to_child, from_child, *inherited):
+                os.close(fd)
+            os.dup2(from_parent, 0)
+            os.dup2(to_parent, 1)
+            for fd in (from_parent, to_parent):
+                if fd > 1:
+                    os.close(fd)
+            os.environ["TMPDIR"] = str(tmp)
+            tempfile.tempdir = str(tmp)
+            serve(runner)
+        except BaseException:  # noqa: BLE001 - the sweep sees the launcher die
+            traceback.print_exc()
+        finally:
+            os._exit(1)
+    os.close(from_parent)
+    os.close(to_parent)
+    return _Forked(pid, open(to_child, "wb", buffering=0), open(from_child, "rb", buffering=0))
+
+
+class _Launcher:
+    """The sweep side of one ``serve`` process (one per worker thread).
+
+    The process is forked from this one when ``inherited`` is given (a list of the
+    descriptors of the launchers forked before it, extended by this one's), else a
+    fresh interpreter (``python -m cosim.sweep_exec --serve``)."""
+
+    def __init__(self, runner: str, scratch: Path, inherited: list[int] | None = None):
         self.tmp = Path(tempfile.mkdtemp(prefix="launcher-", dir=scratch))
-        env = dict(os.environ, TMPDIR=str(self.tmp))
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "cosim.sweep_exec", "--serve", runner],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            bufsize=0,
-            env=env,
-            start_new_session=True,  # Ctrl-C in the terminal reaches the sweep, not its runs
-        )
+        if inherited is not None:
+            self.proc = _fork_serve(runner, self.tmp, inherited)
+            inherited += [self.proc.stdin.fileno(), self.proc.stdout.fileno()]
+        else:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "cosim.sweep_exec", "--serve", runner],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                bufsize=0,
+                env=dict(os.environ, TMPDIR=str(self.tmp)),
+                start_new_session=True,  # Ctrl-C in the terminal reaches the sweep, not its runs
+            )
         self._buf = b""
         self.used = False
         self.prepared = False
@@ -800,8 +880,10 @@ class Launchers:
     """The launcher processes of a local sweep, started ahead of use.
 
     ``Launchers(runner, n)`` starts ``n`` launchers at once so that their preloading
-    (about a second) overlaps whatever the caller does before the first run (reading
-    the sweep); ``prepare(base, overrides)`` has each prepare the base scenario (and
+    (about half a second) overlaps whatever the caller does before the first run;
+    while this process has no other thread they are forked from it (they start with
+    its imports), launchers started later (a replacement, from a worker thread) are
+    fresh interpreters. ``prepare(base, overrides)`` has each prepare the base scenario (and
     raises nothing: it returns the first error); ``close()`` ends them and removes
     their temporary folders.
 
@@ -822,8 +904,10 @@ class Launchers:
         self._prepare: tuple | None = None
         self.scratch = Path(tempfile.mkdtemp(prefix="sweep-"))
         if hasattr(os, "fork"):
+            inherited: list[int] = []
             for _ in range(n):
-                self._add(_Launcher(runner, self.scratch))
+                fork = threading.active_count() == 1
+                self._add(_Launcher(runner, self.scratch, inherited if fork else None))
 
     def _add(self, launcher: _Launcher) -> None:
         with self._lock:

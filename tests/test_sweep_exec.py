@@ -152,6 +152,44 @@ def test_results_are_deterministic(tmp_path):
     assert a["worst"] == b["worst"]
 
 
+def test_launchers_are_forked_while_the_sweep_has_no_thread_and_fresh_otherwise(tmp_path):
+    """A sweep with no other thread forks its launchers (they start with its imports);
+    one with a thread starts fresh interpreters; the results are the same. A forked
+    launcher holds none of its siblings' pipes (each sees the end of its own input) and
+    has a session of its own (Ctrl-C in the terminal reaches the sweep only)."""
+    import subprocess
+    import threading
+
+    from cosim import sweep_exec
+
+    launchers = sweep_exec.Launchers(RUNNER, 2)
+    try:
+        first, second = launchers._all
+        assert all(isinstance(x.proc, sweep_exec._Forked) for x in (first, second))
+        assert os.getsid(first.proc.pid) == first.proc.pid != os.getsid(0)
+        first.used = True  # so that close_stdin ends it by EOF, not by a kill
+        first.close_stdin()
+        assert first.proc.wait(timeout=20) == 0 and second.proc.poll() is None
+    finally:
+        launchers.close()
+    forked = run_sweep(write_sweep(tmp_path), output=tmp_path / "forked", workers=2, runner=RUNNER, progress=False,
+                       figures=False)
+    release = threading.Event()
+    other = threading.Thread(target=release.wait)
+    other.start()
+    try:
+        fresh = sweep_exec.Launchers(RUNNER, 1)
+        assert isinstance(fresh._all[0].proc, subprocess.Popen)
+        fresh.close()
+        spawned = run_sweep(write_sweep(tmp_path), output=tmp_path / "fresh", workers=2, runner=RUNNER,
+                            progress=False, figures=False)
+    finally:
+        release.set()
+        other.join()
+    assert forked["passed"] == spawned["passed"] == 4
+    assert same_results(tmp_path / "forked" / "runs.csv") == same_results(tmp_path / "fresh" / "runs.csv")
+
+
 #: A dimension whose runs succeed, raise in the runner, and kill their process.
 FAILING_MODES = """
     [dimension.mode]
