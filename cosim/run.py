@@ -621,5 +621,13 @@ def _summary_line(summary: dict) -> str:
     return "; ".join(line)
 
 
+def cli() -> None:
+    """The console script (``eha-run``, ``python -m cosim.run``): ``main``, then the
+    process ends at once (``cosim.process.finish``)."""
+    from .process import finish
+
+    finish(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    cli()

@@ -426,5 +426,13 @@ exit codes: 0 every run passed, 1 some run failed or errored, 2 bad input,
     return 0 if summary["passed"] == summary["runs"] else 1
 
 
+def cli() -> None:
+    """The console script (``eha-sweep``, ``python -m cosim.sweep``): ``main``, then the
+    process ends at once (``cosim.process.finish``)."""
+    from .process import finish
+
+    finish(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    cli()

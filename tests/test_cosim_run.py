@@ -432,13 +432,27 @@ def test_entry_points_are_the_python_m_commands():
 
     scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
     assert {"eha-run", "eha-sweep", "eha-fmu-build", "eha-qft-verify", "eha-loopshape"} <= set(scripts)
-    assert scripts["eha-run"] == "cosim.run:main"
+    assert scripts["eha-run"] == "cosim.run:cli" and scripts["eha-sweep"] == "cosim.sweep:cli"
     for name, target in scripts.items():
         module, func = target.split(":")
         assert callable(getattr(importlib.import_module(module), func)), name
         proc = subprocess.run([sys.executable, "-m", module.removesuffix(".__main__"), "--help"],
                               capture_output=True, text=True, cwd=ROOT)
         assert proc.returncode == 0 and "usage:" in proc.stdout, (name, proc.stderr)
+
+
+def test_a_command_ends_with_its_atexit_handlers_and_flushed_streams():
+    """cosim.process.finish: the exit status passes through, atexit handlers run, what
+    was printed is flushed; a live non-daemon thread is still joined (sys.exit)."""
+    code = ("import atexit, sys, threading, time; from cosim.process import finish; "
+            "atexit.register(lambda: print('handler', flush=True)); "
+            "sys.stdout.write('printed;'); sys.stderr.write('said;'); {thread}finish({status})")
+    proc = subprocess.run([sys.executable, "-c", code.format(thread="", status=3)], capture_output=True, text=True)
+    assert (proc.returncode, proc.stdout, proc.stderr) == (3, "printed;handler\n", "said;")
+    late = "threading.Thread(target=lambda: (time.sleep(0.2), print('thread', flush=True))).start(); "
+    proc = subprocess.run([sys.executable, "-c", code.format(thread=late, status=None)], capture_output=True,
+                          text=True)
+    assert (proc.returncode, proc.stdout) == (0, "printed;thread\nhandler\n")
 
 
 def test_a_master_that_polls_should_stop_gives_partial_results(tmp_path, monkeypatch):
