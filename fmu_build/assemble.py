@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pythonfmu
 
-__all__ = ["OPTIONS", "RUNTIME_FILES", "RUNTIME_MODULES", "build", "packaged_source",
+__all__ = ["OPTIONS", "RUNTIME_FILES", "RUNTIME_MODULES", "add_bytecode", "build", "packaged_source",
            "runtime_hash", "runtime_package", "source_key"]
 
 HERE = Path(__file__).resolve().parent
@@ -267,6 +267,46 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None, resourc
                 if name == script_name or name.split(".")[0] in (pkg, script_name):
                     sys.modules.pop(name, None)
             sys.path[:] = path_before
+        add_bytecode(Path(out))
         final = dest / f"{model}.fmu"
         os.replace(out, final)
     return final
+
+
+def add_bytecode(fmu: Path) -> None:
+    """Add to ``fmu`` the bytecode of its Python files for this interpreter's version.
+
+    One ``__pycache__/<name>.<tag>.pyc`` beside each ``resources/**.py``, hash-checked
+    (PEP 552: valid whatever the file times an extraction gives, recompiled when a
+    source differs), with the date of its source entry, so the same sources give the
+    same FMU. A host that extracts the FMU afresh (each launcher of a sweep, each
+    ``eha-run``, any importer) then imports its runtime without compiling it, about
+    40 ms of the FMU's instantiation; other Python versions ignore them.
+
+    Parameters
+    ----------
+    fmu : Path
+        An FMU file built by pythonfmu (rewritten in place).
+    """
+    import importlib.util
+    import py_compile
+    import zipfile
+
+    with tempfile.TemporaryDirectory(prefix="eha_fmu_pyc_") as tmp, zipfile.ZipFile(fmu, "a") as z:
+        have = set(z.namelist())
+        for info in z.infolist():
+            name = info.filename
+            if not (name.startswith("resources/") and name.endswith(".py")):
+                continue
+            target = importlib.util.cache_from_source(name, optimization="")
+            if target in have:
+                continue
+            src = Path(tmp, name)
+            src.parent.mkdir(parents=True, exist_ok=True)
+            src.write_bytes(z.read(info))
+            cfile = Path(tmp, target)
+            py_compile.compile(str(src), cfile=str(cfile), dfile=name, doraise=True, optimize=0,
+                               invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+            entry = zipfile.ZipInfo(target, date_time=info.date_time)
+            entry.compress_type, entry.external_attr = info.compress_type, info.external_attr
+            z.writestr(entry, cfile.read_bytes())

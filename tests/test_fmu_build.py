@@ -278,6 +278,45 @@ def test_runtime_modules_import_in_the_source_tree_and_start_at_the_table():
                 assert got == v.start, (cls.__name__, v.name)
 
 
+_NO_COMPILE = """
+import importlib._bootstrap_external as be, sys
+compiled = []
+real = be.SourceLoader.source_to_code
+be.SourceLoader.source_to_code = lambda self, data, path, **kw: compiled.append(path) or real(self, data, path, **kw)
+sys.dont_write_bytecode = True
+sys.path.insert(0, sys.argv[1])
+__import__(open(sys.argv[1] + "/slavemodule.txt").read().strip())
+print([p for p in compiled if p.startswith(sys.argv[1])])
+"""
+
+
+@pytest.mark.parametrize("name", ["EHA", "QFT_FTC"])
+def test_fmu_carries_checked_bytecode_of_its_python_files(tmp_path, name):
+    """Beside every resources/**.py a hash-checked .pyc of this interpreter: an
+    extraction imports the FMU's runtime without compiling a file; a changed source
+    is compiled again (the check is by content, not file time)."""
+    import importlib.util
+    import zipfile
+
+    with zipfile.ZipFile(fmu_path(name)) as z:
+        names = set(z.namelist())
+        sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
+        for n in sources:
+            pyc = z.read(importlib.util.cache_from_source(n, optimization=""))
+            assert int.from_bytes(pyc[4:8], "little") == 0b11, n  # hash-based, checked
+            assert pyc[8:16] == importlib.util.source_hash(z.read(n)), n
+        z.extractall(tmp_path)
+    assert len(sources) >= 10
+    res = str(tmp_path / "resources")
+    run = lambda: subprocess.run([sys.executable, "-c", _NO_COMPILE, res], capture_output=True, text=True,  # noqa: E731
+                                 check=True, cwd=tmp_path).stdout.strip()
+    assert run() == "[]"
+    module = tmp_path / "resources" / (tmp_path / "resources" / "slavemodule.txt").read_text().strip()
+    script = module.with_suffix(".py")
+    script.write_text(script.read_text() + "\n# changed\n")
+    assert run() == repr([str(script)])
+
+
 def test_packaging_refuses_imports_the_fmu_does_not_carry(tmp_path, monkeypatch):
     bad = tmp_path / "plant.py"
     bad.write_text("from cosim.master import simulate\n")
