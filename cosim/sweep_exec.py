@@ -4,10 +4,11 @@ Every run is one call of the master (``cosim.run.run_file``) in a process of its
 a run that crashes its process (an FMU aborting, say) must take down nothing but
 itself, and every run starts from the same clean state.
 
-* Local (default): ``workers`` threads, each with a *launcher* process (``serve``) that
-  has imported the master and its heavy dependencies once and forks one child per run,
-  so that a run costs a fork rather than an interpreter start (a fresh interpreter per
-  run where there is no fork). Before its first run a launcher of the default runner
+* Local (default): ``workers`` threads, each with a *launcher* process (``serve``,
+  forked from the sweep's process while it has no other thread, else a fresh
+  interpreter) that has imported the master and its heavy dependencies once and forks
+  one child per run, so that a run costs a fork rather than an interpreter start (a
+  fresh interpreter per run where there is no fork). Before its first run a launcher of the default runner
   also *prepares* the base scenario (``prepare``): it validates it with the first
   run's overrides (the one-line error of a bad target, once), extracts its FMUs and
   imports their Python modules, so that every forked run inherits them instead of
