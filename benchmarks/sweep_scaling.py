@@ -8,9 +8,9 @@ grid (step 50/150 mm, m_L 0/300 kg, k 0/130 kN/m, K_i end value 0/2.4e-11), shor
 to ``--stop-time`` seconds (20 s by default, as in Fig 11), run through the command
 line (``python -m cosim.sweep``) as a user runs it, so that the wall times include
 starting the sweep and its launchers. Each repetition runs, one after the other,
-the sweep on 1 worker, on ``--workers`` (default all cores), and the machine's own
-ceiling on 1 and on N processes (below; three alternated pairs, medians); the medians
-over ``--repeat`` repetitions are reported.
+the machine's own ceiling (below; two alternated pairs of 1 and N processes), the
+sweep on 1 worker, on ``--workers`` (default all cores), and the ceiling again (two
+more pairs); the medians over ``--repeat`` repetitions (default 5) are reported.
 
 Figures:
 
@@ -29,8 +29,11 @@ Figures:
   command and the launchers, preparing the base scenario, the table and summary).
 * speedup: 1-worker wall / N-worker wall, against the machine's ceiling: the same
   pure-Python CPU loop in 1 process and in N processes at once (no I/O, nothing
-  shared), the best any process-parallel sweep can reach on these cores. Target: the
-  sweep reaches >= 95 % of it.
+  shared), the best any process-parallel sweep can reach on these cores. Each
+  repetition's speedup is divided by the ceiling measured around it (the median of
+  its four pairs): other jobs on the machine come and go, and a sweep is compared
+  with the cores as they were while it ran. Target: the median over the repetitions
+  reaches >= 95 %.
 
 ``--backends`` adds the Fig 11 FTC sweep (``scenarios/fig11_ftc_sweep.toml``, its first
 ``--backend-runs`` runs, Table 1 samples included) on native against pythonfmu FMUs: the
@@ -151,14 +154,14 @@ def burn(n: int) -> float:
     return time.perf_counter() - t0
 
 
-def ceiling_times(n: int, k: int = 3) -> tuple[float, float]:
-    """Medians of ``k`` alternated ``burn(1)`` and ``burn(n)``: one burn is about half a
-    second, short enough for another job's burst to skew a single pair."""
+def ceiling_times(n: int, k: int = 2) -> tuple[list[float], list[float]]:
+    """``k`` alternated ``burn(1)`` and ``burn(n)`` wall times [s]: one burn is about half
+    a second, short enough for another job's burst to skew a single pair."""
     ones, many = [], []
     for _ in range(k):
         ones.append(burn(1))
         many.append(burn(n))
-    return statistics.median(ones), statistics.median(many)
+    return ones, many
 
 
 def fig11_with_sources(tmp: Path, backend: str, stop: float) -> Path:
@@ -234,10 +237,11 @@ def table(scaling: dict | None, back: dict | None, n: int) -> str:
             mn_ = med[n]
             row(f"per-run overhead beyond simulate(), {n} workers (wall)", f"{mn_['overhead']:.3f} s", "-", None)
             disturbed = ceiling < 0.75 * n  # other jobs took cores: the comparison says nothing
-            rows.append(f"| {n}-worker speedup / machine ceiling | {speedup:.2f}x / {ceiling:.2f}x = "
-                        f"**{speedup / ceiling:.0%}** | >= 95 % | "
+            reach, ratios = scaling["reach"], scaling["ratios"]
+            rows.append(f"| {n}-worker speedup / machine ceiling, per repetition (median) | {speedup:.2f}x / "
+                        f"{ceiling:.2f}x; **{reach:.0%}** ({min(ratios):.0%}-{max(ratios):.0%}) | >= 95 % | "
                         + (f"not shown (ceiling {ceiling:.2f}x < {0.75 * n:.2f}x: cores taken by other jobs) |"
-                           if disturbed else f"{'yes' if speedup / ceiling >= 0.95 else 'NO'} |"))
+                           if disturbed else f"{'yes' if reach >= 0.95 else 'NO'} |"))
         row("fixed cost per sweep, 1 worker (wall)", f"{m1['fixed']:.2f} s", "-", None)
     return "\n".join(rows)
 
@@ -246,7 +250,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--stop-time", type=float, default=20.0, help="seconds simulated per run (default 20)")
     ap.add_argument("--workers", type=int, default=default_workers(), help="the parallel side (default all cores)")
-    ap.add_argument("--repeat", type=int, default=3, help="repetitions of the alternation (default 3); medians")
+    ap.add_argument("--repeat", type=int, default=5, help="repetitions of the alternation (default 5); medians")
     ap.add_argument("--keep", help="keep the results under this directory")
     ap.add_argument("--backends", action="store_true", help="also native against pythonfmu FMUs")
     ap.add_argument("--only-backends", action="store_true", help="only native against pythonfmu FMUs")
@@ -265,17 +269,23 @@ def main() -> None:
             print(table(None, backends(tmp, args.stop_time, args.repeat, args.backend_runs), n))
             return
         res: dict[int, list] = {1: [], n: []}
-        ceil = []
+        ceil, ratio = [], []
         for rep in range(args.repeat):
+            # the ceiling around the rep's two sweeps: two alternated pairs before, two after
+            pairs = [ceiling_times(n, 2)]
             for workers in (1, n):
                 r = one(sweep, tmp / f"w{workers}", workers)
                 res[workers].append(r)
                 print(f"  rep {rep + 1}, workers={workers}: sweep {r['wall']:6.2f} s; per run: master "
                       f"{r['master']:.3f} s, overhead {r['overhead']:.3f} s (process {r['process']:.3f}, launch "
                       f"{r['launch']:.3f}), CPU of the tree {r['cpu_per_run']:.3f} s; fixed {r['fixed']:.2f} s")
-            b1, bn = ceiling_times(n)
+            pairs.append(ceiling_times(n, 2))
+            b1 = statistics.median(x for ones, _ in pairs for x in ones)
+            bn = statistics.median(x for _, many in pairs for x in many)
             ceil.append(n * b1 / bn)
-            print(f"  rep {rep + 1}, ceiling: 1 process {b1:.2f} s, {n} at once {bn:.2f} s: {ceil[-1]:.2f}x")
+            ratio.append(res[1][-1]["wall"] / res[n][-1]["wall"] / ceil[-1])
+            print(f"  rep {rep + 1}, ceiling: 1 process {b1:.2f} s, {n} at once {bn:.2f} s: {ceil[-1]:.2f}x; "
+                  f"the sweep's speedup reaches {ratio[-1]:.0%} of it")
         med = {w: {k: statistics.median(r[k] for r in rs) for k in rs[0] if k != "rows"} for w, rs in res.items()}
         m_cpu = master_cpu(sweep)
         print(f"the master's simulate() alone, in one process: {m_cpu:.3f} s CPU per run")
@@ -288,11 +298,12 @@ def main() -> None:
                   f"the fixed costs shared out; fixed cost {m['fixed']:.2f} s wall per sweep")
         speedup = statistics.median(a["wall"] / b["wall"] for a, b in zip(res[1], res[n]))
         ceiling = statistics.median(ceil)
+        reach = statistics.median(ratio)
         print(f"speedup {speedup:.2f}x on {n} workers; machine ceiling {ceiling:.2f}x "
-              f"({n} independent CPU-bound processes against one); the sweep reaches {speedup / ceiling:.0%} "
-              f"of it (target >= 95 %)")
+              f"({n} independent CPU-bound processes against one); per repetition the sweep reaches "
+              f"{', '.join(f'{x:.0%}' for x in ratio)} of the ceiling around it, median {reach:.0%} (target >= 95 %)")
         back = backends(tmp, args.stop_time, args.repeat, args.backend_runs) if args.backends else None
-        print(table({"med": med, "speedup": speedup, "ceiling": ceiling}, back, n))
+        print(table({"med": med, "speedup": speedup, "ceiling": ceiling, "reach": reach, "ratios": ratio}, back, n))
         print(f"load average after: {os.getloadavg()[0]:.2f} (other jobs on the machine skew both sides)")
     finally:
         if not args.keep:
