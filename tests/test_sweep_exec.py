@@ -152,6 +152,27 @@ def test_results_are_deterministic(tmp_path):
     assert a["worst"] == b["worst"]
 
 
+#: A sweep process of its own (as a user's command is, with no other thread): the kind
+#: of its launchers, whether the first has a session of its own and ends on the EOF of
+#: its input alone, and the sweep run with them.
+_FORKED = """
+import json, os, sys
+from cosim import sweep_exec
+from cosim.sweep import run_sweep
+runner, sweep, out = sys.argv[1:]
+launchers = sweep_exec.Launchers(runner, 2)
+first, second = launchers._all
+kinds = [type(x.proc).__name__ for x in (first, second)]
+session = os.getsid(first.proc.pid) == first.proc.pid != os.getsid(0)
+first.used = True  # so that close_stdin ends it by EOF, not by a kill
+first.close_stdin()
+ended = first.proc.wait(timeout=20) == 0 and second.proc.poll() is None
+launchers.close()
+s = run_sweep(sweep, output=out, workers=2, runner=runner, progress=False, figures=False)
+print(json.dumps([kinds, session, ended, s["passed"]]))
+"""
+
+
 def test_launchers_are_forked_while_the_sweep_has_no_thread_and_fresh_otherwise(tmp_path):
     """A sweep with no other thread forks its launchers (they start with its imports);
     one with a thread starts fresh interpreters; the results are the same. A forked
@@ -162,18 +183,11 @@ def test_launchers_are_forked_while_the_sweep_has_no_thread_and_fresh_otherwise(
 
     from cosim import sweep_exec
 
-    launchers = sweep_exec.Launchers(RUNNER, 2)
-    try:
-        first, second = launchers._all
-        assert all(isinstance(x.proc, sweep_exec._Forked) for x in (first, second))
-        assert os.getsid(first.proc.pid) == first.proc.pid != os.getsid(0)
-        first.used = True  # so that close_stdin ends it by EOF, not by a kill
-        first.close_stdin()
-        assert first.proc.wait(timeout=20) == 0 and second.proc.poll() is None
-    finally:
-        launchers.close()
-    forked = run_sweep(write_sweep(tmp_path), output=tmp_path / "forked", workers=2, runner=RUNNER, progress=False,
-                       figures=False)
+    path = write_sweep(tmp_path)
+    proc = subprocess.run([sys.executable, "-c", _FORKED, RUNNER, str(path), str(tmp_path / "forked")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(proc.stdout.splitlines()[-1]) == [["_Forked", "_Forked"], True, True, 4]
     release = threading.Event()
     other = threading.Thread(target=release.wait)
     other.start()
@@ -181,12 +195,12 @@ def test_launchers_are_forked_while_the_sweep_has_no_thread_and_fresh_otherwise(
         fresh = sweep_exec.Launchers(RUNNER, 1)
         assert isinstance(fresh._all[0].proc, subprocess.Popen)
         fresh.close()
-        spawned = run_sweep(write_sweep(tmp_path), output=tmp_path / "fresh", workers=2, runner=RUNNER,
-                            progress=False, figures=False)
+        spawned = run_sweep(path, output=tmp_path / "fresh", workers=2, runner=RUNNER, progress=False,
+                            figures=False)
     finally:
         release.set()
         other.join()
-    assert forked["passed"] == spawned["passed"] == 4
+    assert spawned["passed"] == 4
     assert same_results(tmp_path / "forked" / "runs.csv") == same_results(tmp_path / "fresh" / "runs.csv")
 
 
