@@ -459,6 +459,7 @@ def test_a_master_that_polls_should_stop_gives_partial_results(tmp_path, monkeyp
     """Contract 5: simulate(sc, progress, should_stop) polls between steps; a signal sets
     the flag, the master stops, run_file writes the rows done and an honest summary."""
     calls = {}
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN where the suite runs as a background job
 
     def fake_simulate(sc, progress=None, should_stop=None):
         n = sc.experiment.n_steps
@@ -483,4 +484,4 @@ def test_a_master_that_polls_should_stop_gives_partial_results(tmp_path, monkeyp
     assert back["status"] == "interrupted" and back["checks"][0]["passed"] is False
     _, data = read_csv(tmp_path / "results.csv")
     assert len(data) == 41
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored

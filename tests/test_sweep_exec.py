@@ -329,7 +329,14 @@ def test_ctrl_c_stops_the_runs_and_the_rerun_resumes(tmp_path):
     path = write_sweep(tmp_path, extra)
     out = tmp_path / "res"
     cmd = [sys.executable, "-m", "cosim.sweep", str(path), "-o", str(out), "-j", "2", "--runner", RUNNER, "-q"]
-    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the sweep as a foreground command: SIGINT not ignored (as it is in a background job's
+    # children, which this suite may be), a handler of ours becomes SIG_DFL at exec
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(list((out / "runs").glob("*/summary.json"))) < 2:
         time.sleep(0.05)
