@@ -317,11 +317,11 @@ class RobustSlave(Fmi2Slave):
         return self._advance
 
     def _armed_do_step(self, advance):
-        me, tol, checked = self, self.TIME_TOL, self._do_step_checked
+        me, tol, checked = self, self.TIME_TOL, type(self).do_step.__get__(self)
 
         def do_step(current_time, step_size):
-            # what the fast path of the class's do_step does, its mode and record
-            # checks left to _rearm
+            # the class's do_step where it would pass: its mode and record checks are
+            # _rearm's, and this time test accepts a subset of what its test accepts
             t_last = me._t_last
             if 0.0 < step_size < _INF and -tol <= current_time - t_last <= tol:
                 try:
@@ -665,6 +665,9 @@ class RobustSlave(Fmi2Slave):
     def do_step(self, current_time, step_size):
         """fmi2DoStep: advance one communication step, or refuse (state kept).
 
+        Step mode with nothing pending (and ``FAST_PATHS``) is served by the armed
+        closure (``_rearm``), which hands this method every call it does not take.
+
         Parameters
         ----------
         current_time : float
@@ -677,22 +680,6 @@ class RobustSlave(Fmi2Slave):
         bool
             True for fmi2OK, False for fmi2Discard (logged with the reason).
         """
-        # Fast path: in step mode, nothing pending, 0 < h < inf and t within 1e-9 s of
-        # the last communication point (which the checked test below accepts too).
-        try:
-            t_last, tol = self._t_last, self.TIME_TOL
-            if (self._fast and self._mode == "step" and not self._bad
-                    and 0.0 < step_size < _INF and -tol <= current_time - t_last <= tol):
-                err = self._advance(t_last, step_size)
-                if err:
-                    return self._refuse(err)
-                self._t_last = t_last + step_size
-                return True
-        except Exception as exc:  # as in the checked path
-            return self._refuse(f"internal error: {exc!r}")
-        return self._do_step_checked(current_time, step_size)
-
-    def _do_step_checked(self, current_time, step_size):
         try:
             if self._mode != "step":
                 return self._refuse(f"not in step mode (mode: {self._mode}); call "
