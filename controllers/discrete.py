@@ -544,9 +544,10 @@ class TwoDofController:
         """``advance``, unless the state would become non-finite: then it is kept.
 
         ``snapshot``, ``advance``, ``state_finite`` and ``restore`` on failure (the
-        controller FMU's overflow guard). When h <= Ts and the inputs and states are all within ``_overflow_free_bound``
-        (one ``math.hypot`` over them), the step cannot overflow and runs without the
-        snapshot: the same arithmetic, so the same result bit for bit.
+        controller FMU's overflow guard). When h <= Ts and the inputs and states are
+        all within ``_overflow_free_bound`` (one ``math.hypot`` over them), the step
+        cannot overflow and runs without the snapshot: the same arithmetic, so the same
+        result bit for bit.
 
         Parameters
         ----------

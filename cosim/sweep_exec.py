@@ -8,11 +8,11 @@ itself, and every run starts from the same clean state.
   forked from the sweep's process while it has no other thread, else a fresh
   interpreter) that has imported the master and its heavy dependencies once and forks
   one child per run, so that a run costs a fork rather than an interpreter start (a
-  fresh interpreter per run where there is no fork). Before its first run a launcher of the default runner
-  also *prepares* the base scenario (``prepare``): it validates it with the first
-  run's overrides (the one-line error of a bad target, once), extracts its FMUs and
-  imports their Python modules, so that every forked run inherits them instead of
-  unzipping and importing again. The child writes its results into the run directory;
+  fresh interpreter per run where there is no fork). Before its first run a launcher
+  of the default runner also *prepares* the base scenario (``prepare``): it validates
+  it with the first run's overrides (the one-line error of a bad target, once),
+  extracts its FMUs and imports their Python modules, so that every forked run
+  inherits them instead of unzipping and importing again. The child writes its results into the run directory;
   the thread waits for it (with an optional timeout) and reads them back. Launchers
   run in a session of their own: Ctrl-C reaches the sweep only, which stops the
   running children (SIGTERM, then SIGKILL) and records their runs as "interrupted".
@@ -884,9 +884,9 @@ class Launchers:
     (about half a second) overlaps whatever the caller does before the first run;
     while this process has no other thread they are forked from it (they start with
     its imports), launchers started later (a replacement, from a worker thread) are
-    fresh interpreters. ``prepare(base, overrides)`` has each prepare the base scenario (and
-    raises nothing: it returns the first error); ``close()`` ends them and removes
-    their temporary folders.
+    fresh interpreters. ``prepare(base, overrides)`` has each prepare the base
+    scenario (and raises nothing: it returns the first error); ``close()`` ends them
+    and removes their temporary folders.
 
     Parameters
     ----------
@@ -905,10 +905,10 @@ class Launchers:
         self._prepare: tuple | None = None
         self.scratch = Path(tempfile.mkdtemp(prefix="sweep-"))
         if hasattr(os, "fork"):
-            inherited: list[int] = []
+            # forked while no other thread runs here; each knows its elder siblings' pipes
+            inherited: list[int] | None = [] if threading.active_count() == 1 else None
             for _ in range(n):
-                fork = threading.active_count() == 1
-                self._add(_Launcher(runner, self.scratch, inherited if fork else None))
+                self._add(_Launcher(runner, self.scratch, inherited))
 
     def _add(self, launcher: _Launcher) -> None:
         with self._lock:
