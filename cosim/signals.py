@@ -310,6 +310,17 @@ class TableSignal(_Signal):
         self._time, self._data = np.array(tt), np.array(vv)
         return self
 
+    @property
+    def breakpoints(self) -> tuple[np.ndarray, np.ndarray]:
+        """The table as read: (times [s], values), copies.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            The time column and the value column, shape (n,) each.
+        """
+        return self._time.copy(), self._data.copy()
+
     def _values(self, t):
         if self.interpolation == "linear":
             return np.interp(t, self._time, self._data)

@@ -46,13 +46,15 @@ from xml.etree import ElementTree as ET
 
 from .scenario import Scenario, ScenarioError, apply_override, from_dict, load, read_toml
 
-__all__ = ["export_ssp", "load_system", "ssd_xml", "ssv_xml", "SSP_SUFFIXES", "NS", "main"]
+__all__ = ["export_ssp", "load_system", "ssd_xml", "ssv_xml", "system_ssv_xml", "SSP_SUFFIXES", "NS",
+           "PARAMETER_SET", "SYSTEM_SSV", "main"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 #: File suffixes ``load_system`` reads (an OSP structure is any ``.xml``).
@@ -60,6 +62,11 @@ SSP_SUFFIXES = (".ssp", ".ssd", ".xml")
 
 _TABLE_MODEL = "SignalTable"  # modelName of fmu_build.table's FMUs
 _TABLE_COMPONENT = "signals"
+#: Name of every parameter set of an exported archive: each component's ``.ssv`` and the
+#: system's ``resources/parameters.ssv`` (ecos applies one set, chosen by this name).
+PARAMETER_SET = "scenario"
+#: The system-level parameter set: every component's values under "component.variable".
+SYSTEM_SSV = "resources/system.parameters.ssv"
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 for _prefix, _uri in NS.items():
@@ -106,6 +113,21 @@ def _units(sc: Scenario) -> dict:
     return out
 
 
+def _breakpoints(signal) -> dict:
+    """The table a signal is, for a native signal table column: a table signal's own
+    rows and interpolation, a ramp's two corners (linear); empty for the other kinds,
+    which the table holds at their samples."""
+    from .signals import Ramp, TableSignal
+
+    if isinstance(signal, TableSignal):
+        time, value = signal.breakpoints
+        return {"time": time.tolist(), "value": value.tolist(), "interpolation": signal.interpolation}
+    if isinstance(signal, Ramp):
+        return {"time": [signal.t_start, signal.t_end], "value": [signal.start_value, signal.end_value],
+                "interpolation": "linear"}
+    return {}
+
+
 def _signal_table(sc: Scenario):
     """(columns, times, rows, targets) of the scenario's signals sampled at the
     communication points, or None without signals."""
@@ -118,7 +140,8 @@ def _signal_table(sc: Scenario):
     columns, data, targets = [], [], []
     for name, s in sc.signals.items():
         unit = next((v.unit for v in s.to if v.unit), None)
-        columns.append({"name": name, "unit": unit, "description": f"scenario signal {name} ({s.kind})"})
+        columns.append({"name": name, "unit": unit, "description": f"scenario signal {name} ({s.kind})",
+                        **_breakpoints(s.signal)})
         values = np.asarray(s.signal.values(times), dtype=float)
         if not np.all(np.isfinite(values)):
             raise ScenarioError(f"[signal.{name}]: not finite at every communication point; it cannot be exported")
@@ -149,6 +172,9 @@ def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) ->
     ex = sc.experiment
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=sc.path.stem)
     system = ET.SubElement(root, _q("ssd", "System"), name=sc.path.stem)
+    if any(cfg.parameters or cfg.start for cfg in sc.fmus.values()):
+        ET.SubElement(ET.SubElement(system, _q("ssd", "ParameterBindings")), _q("ssd", "ParameterBinding"),
+                      source=SYSTEM_SSV, type="application/x-ssp-parameter-set")
     elements = ET.SubElement(system, _q("ssd", "Elements"))
     for name, cfg in sc.fmus.items():
         comp = ET.SubElement(elements, _q("ssd", "Component"), name=name, source=sources[name],
@@ -192,6 +218,7 @@ def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) ->
             c.set("suppressUnitConversion", "true")
         if factor != 1.0 or offset != 0.0:
             ET.SubElement(c, _q("ssc", "LinearTransformation"), factor=_num(factor), offset=_num(offset))
+    _oms_annotation(system, ex.step_size)
     used = {v.unit for cfg in sc.fmus.values() for v in cfg.variables.values() if v.unit}
     units = {n: u for n, u in _units(sc).items() if n in used}
     if units:
@@ -215,13 +242,52 @@ def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) ->
     return ET.tostring(root, encoding="unicode", xml_declaration=True)
 
 
+def _oms_annotation(system, step: float) -> None:
+    """OMSimulator's fixed-step master at the communication step (it refuses a system
+    without its SimulationInformation)."""
+    ann = ET.SubElement(ET.SubElement(system, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                        type="org.openmodelica")
+    info = ET.SubElement(ET.SubElement(ann, _q("oms", "Annotations")), _q("oms", "SimulationInformation"))
+    ET.SubElement(info, _q("oms", "FixedStepMaster"), description="oms-ma", stepSize=_num(step))
+
+
+def _ssv(entries) -> str:
+    root = ET.Element(_q("ssv", "ParameterSet"), version="1.0", name=PARAMETER_SET)
+    params = ET.SubElement(root, _q("ssv", "Parameters"))
+    for name, typ, value in entries:
+        p = ET.SubElement(params, _q("ssv", "Parameter"), name=name)
+        _type_element(p, "ssv", typ, value=value)
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode", xml_declaration=True)
+
+
+def system_ssv_xml(sc: Scenario) -> str:
+    """The system's parameter set: every FMU instance's parameters and start values,
+    named "instance.variable" (the form ``fmpy.ssp.simulate_ssp`` takes as its
+    ``parameter_set``: ``fmpy.ssp.ssd.read_ssv(archive, SYSTEM_SSV)``).
+
+    Parameters
+    ----------
+    sc : cosim.scenario.Scenario
+        The validated scenario.
+
+    Returns
+    -------
+    str
+        The XML text.
+    """
+    return _ssv((f"{name}.{vname}", cfg.variables[vname].type, value)
+                for name, cfg in sc.fmus.items() for vname, value in {**cfg.parameters, **cfg.start}.items())
+
+
 def ssv_xml(name: str, cfg) -> str:
     """The ``.ssv`` parameter set of one FMU instance (parameters and start values).
 
     Parameters
     ----------
     name : str
-        The component name (the parameter set's name).
+        The component name (the set itself is named ``PARAMETER_SET``, as every set of
+        the archive: ecos applies the sets of that name of all components at once).
     cfg : cosim.scenario.FMUConfig
         The FMU instance.
 
@@ -230,13 +296,7 @@ def ssv_xml(name: str, cfg) -> str:
     str
         The XML text.
     """
-    root = ET.Element(_q("ssv", "ParameterSet"), version="1.0", name=name)
-    params = ET.SubElement(root, _q("ssv", "Parameters"))
-    for vname, value in {**cfg.parameters, **cfg.start}.items():
-        p = ET.SubElement(params, _q("ssv", "Parameter"), name=vname)
-        _type_element(p, "ssv", cfg.variables[vname].type, value=value)
-    ET.indent(root)
-    return ET.tostring(root, encoding="unicode", xml_declaration=True)
+    return _ssv((vname, cfg.variables[vname].type, value) for vname, value in {**cfg.parameters, **cfg.start}.items())
 
 
 def _export_backend(backend: str | None) -> str | None:
@@ -278,8 +338,9 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
     cosim.scenario.ScenarioError
         For a bad scenario or an archive that cannot be written (one line).
     """
-    sc = scenario if isinstance(scenario, Scenario) else load(Path(scenario), overrides,
-                                                              backend=_export_backend(backend))
+    backend = _export_backend(backend)
+    sc = scenario if isinstance(scenario, Scenario) else load(Path(scenario), overrides, backend=backend)
+    table_backend = "native" if backend == "native" else "python"
     path = Path(path)
     sources, files = {}, {}
     for name, cfg in sc.fmus.items():
@@ -298,7 +359,10 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
             name = _TABLE_COMPONENT
             while name in sc.fmus:
                 name += "_"
-            fmu = build_signal_table(tmp, columns, times, rows, model=_TABLE_MODEL)
+            from .signals import EPS
+
+            fmu = build_signal_table(tmp, columns, times, rows, model=_TABLE_MODEL, backend=table_backend,
+                                     time_slack=EPS)
             arc = f"resources/{name}.fmu"
             files[arc] = fmu
             table = {"name": name, "source": arc, "columns": columns, "targets": targets}
@@ -306,6 +370,8 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
         for name, cfg in sc.fmus.items():
             if cfg.parameters or cfg.start:
                 texts[f"resources/{name}.ssv"] = ssv_xml(name, cfg)
+        if any(cfg.parameters or cfg.start for cfg in sc.fmus.values()):
+            texts[SYSTEM_SSV] = system_ssv_xml(sc)
         tmp_path = path.with_name(f".{path.name}.tmp")
         try:
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,7 @@ __all__ = ["C_DIR", "MINGW", "NativeBuildError", "build", "build_builtin", "c_so
 C_DIR = Path(__file__).resolve().parent / "c"
 
 #: The model file of each kind, next to the shared layer.
-MODEL_FILES = {"plant": "eha_plant.c", "controller": "qft_controller.c"}
+MODEL_FILES = {"plant": "eha_plant.c", "controller": "qft_controller.c", "table": "signal_table.c"}
 LAYER_FILES = ("fmi2_layer.c", "model.h")
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 

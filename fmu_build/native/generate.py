@@ -1,13 +1,13 @@
 """Generated parts of a native FMU: ``model_data.h`` and ``modelDescription.xml``.
 
 Both come from the one interface table (``model.interface.EHA``,
-``controllers.interface.controller_interface``), so the native FMUs have the names,
+``controllers.interface.controller_interface``, ``table_slave.table_interface``), so the native FMUs have the names,
 value references, types, causalities, units, bounds, starts and DefaultExperiment of
 the pythonfmu ones. ``model_data.h`` adds what the C model needs: the variable table
 the FMI layer checks every get/set against, ``VR_<name>`` macros, the GUID, and the
 model's constants (the plant's sub-step fraction and parameter rules from
 ``model/``; the controller's structure and coefficients from
-``controllers/discrete.py``, found here at build time).
+``controllers/discrete.py``, found here at build time; a signal table's columns).
 """
 from __future__ import annotations
 
@@ -22,9 +22,11 @@ from model.interface import EHA
 from model.params import MAKEUP_LAWS, check_value
 
 from ..model_description import model_description_xml
+from ..runtime.table_slave import table_interface
 
 __all__ = ["CAPABILITIES", "LOG_CATEGORIES", "controller_structure", "guid_for",
-           "interface_for", "model_data_header", "model_description", "parameter_rules"]
+           "interface_for", "model_data_header", "model_description", "parameter_rules",
+           "TABLE_INTERPOLATIONS", "table_constants"]
 
 #: <CoSimulation> capability flags of the native FMUs.
 CAPABILITIES = dict(
@@ -76,19 +78,22 @@ def interface_for(kind: str, name: str, config: dict | None):
     Parameters
     ----------
     kind : str
-        "plant" or "controller".
+        "plant", "controller" or "table".
     name : str
-        Model name (controllers only; the plant is always "EHA").
+        Model name (controllers and tables; the plant is always "EHA").
     config : dict or None
-        Controller design config.
+        Controller design config, or a signal table's (``table_constants``).
 
     Returns
     -------
     FMUInterface
-        ``model.interface.EHA`` or ``controllers.interface.controller_interface(name, config)``.
+        ``model.interface.EHA``, ``controllers.interface.controller_interface(name, config)``
+        or ``fmu_build.runtime.table_slave.table_interface``.
     """
     if kind == "plant":
         return EHA
+    if kind == "table":
+        return table_interface(name, config["columns"], config["experiment"])
     return controller_interface(name, config)
 
 
@@ -256,6 +261,62 @@ def _controller_constants(config: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+# -- signal table -----------------------------------------------------------------------
+
+#: Interpolations of a signal table column, in the order of their codes (signal_table.c).
+TABLE_INTERPOLATIONS = ("linear", "previous")
+
+
+def table_constants(config: dict) -> str:
+    """The tables of a signal table FMU as C (``signal_table.c`` reads them).
+
+    Parameters
+    ----------
+    config : dict
+        ``columns``: one dict per output, in value-reference order, with "name",
+        "interpolation" (one of ``TABLE_INTERPOLATIONS``), "time" (breakpoints [s],
+        strictly increasing, at least one) and "value" (as many, finite);
+        ``time_slack``: the tolerance [s] of "previous" columns on t (a breakpoint
+        within it of t counts as reached); ``experiment``: (start, stop, step) [s].
+
+    Returns
+    -------
+    str
+        The ``TABLE_*`` definitions of ``model_data.h``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown interpolation, a bad or empty time axis or non-finite values,
+        naming the column.
+    """
+    columns = config["columns"]
+    start, times, values, modes = [0], [], [], []
+    for c in columns:
+        t, v = [float(x) for x in c["time"]], [float(x) for x in c["value"]]
+        where = f"signal table column {c['name']!r}"
+        if c["interpolation"] not in TABLE_INTERPOLATIONS:
+            raise ValueError(f"{where}: interpolation {c['interpolation']!r} is not one of {TABLE_INTERPOLATIONS}")
+        if not t or len(t) != len(v):
+            raise ValueError(f"{where}: needs as many values as times, at least one ({len(t)} times, {len(v)} values)")
+        if any(b <= a for a, b in zip(t, t[1:])):
+            raise ValueError(f"{where}: times must be strictly increasing")
+        times += t
+        values += v
+        start.append(len(times))
+        modes.append(f"TABLE_{c['interpolation'].upper()}")
+    vrs = ", ".join(f"VR_{c['name']}" for c in columns)
+    lines = [f"#define TABLE_{name.upper()} {i}" for i, name in enumerate(TABLE_INTERPOLATIONS)]
+    lines += [f"#define TABLE_N_COLUMNS {len(columns)}",
+              f"#define TABLE_TIME_SLACK {_c(config['time_slack'])}",
+              "#ifdef MODEL_DATA_TABLE",
+              f"static const int TABLE_VR[{len(columns)}] = {{{vrs}}};",
+              f"static const int TABLE_MODE[{len(columns)}] = {{{', '.join(modes)}}};",
+              f"static const int TABLE_START[{len(start)}] = {{{', '.join(map(str, start))}}};",
+              _c_array("TABLE_TIME", times).rstrip(), _c_array("TABLE_VALUE", values).rstrip(), "#endif"]
+    return "\n".join(lines) + "\n"
+
+
 # -- the header and the model description ------------------------------------------------
 
 def model_data_header(kind: str, interface, guid: str, config: dict | None = None) -> str:
@@ -264,13 +325,13 @@ def model_data_header(kind: str, interface, guid: str, config: dict | None = Non
     Parameters
     ----------
     kind : str
-        "plant" or "controller".
+        "plant", "controller" or "table".
     interface : FMUInterface
         The FMU's interface table.
     guid : str
         The FMU's GUID (checked by fmi2Instantiate).
     config : dict, optional
-        Controller design config.
+        Controller design config, or a signal table's (``table_constants``).
 
     Returns
     -------
@@ -295,7 +356,8 @@ def model_data_header(kind: str, interface, guid: str, config: dict | None = Non
                    f"{int(hi is not None)}, {_c(0.0 if lo is None else lo)}, "
                    f"{_c(0.0 if hi is None else hi)}}},")
     out += ["};", "#endif", ""]
-    body = _plant_constants(interface) if kind == "plant" else _controller_constants(config)
+    body = {"plant": lambda: _plant_constants(interface), "controller": lambda: _controller_constants(config),
+            "table": lambda: table_constants(config)}[kind]()
     out += [body, "#endif", ""]
     return "\n".join(out)
 

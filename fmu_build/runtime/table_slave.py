@@ -40,19 +40,21 @@ def table_interface(model_name: str, columns: list, experiment) -> FMUInterface:
     model_name : str
         modelName of the FMU.
     columns : list of dict
-        One per output: "name", optional "unit" (kept where the project defines it)
-        and "description".
+        One per output: "name", optional "unit" (kept where the project defines it),
+        "description" and "interpolation" (a "linear" column is continuous, any other
+        discrete).
     experiment : sequence of float
         (start time, stop time, step) [s] of the table, its DefaultExperiment.
 
     Returns
     -------
     model.interface.FMUInterface
-        Discrete Real outputs, one per column, that depend on nothing.
+        Real outputs, one per column, that depend on nothing.
     """
     variables = tuple(
         Variable(name=c["name"], value_reference=i, type="Real", causality="output",
-                 variability="discrete", initial="calculated",
+                 variability="continuous" if c.get("interpolation") == "linear" else "discrete",
+                 initial="calculated",
                  unit=c.get("unit") if c.get("unit") in UNIT_DEFINITIONS else None,
                  description=c.get("description", ""), dependencies=(), initial_dependencies=())
         for i, c in enumerate(columns))

@@ -122,6 +122,8 @@ static void emit(fmi2CallbackLogger logger, fmi2ComponentEnvironment env, const 
     logger(env, name, status, category, buf);
 }
 
+double fmu_start_time(const Instance *inst) { return inst->core.t_start; }
+
 void fmu_log(Instance *inst, fmi2Status status, const char *fmt, ...)
 {
     unsigned cat = category_of(status);

@@ -1,5 +1,5 @@
 /* Interface between the shared FMI 2.0 layer (fmi2_layer.c) and one model file
- * (eha_plant.c or qft_controller.c). Part of the eha-cosim native FMUs; C99, libc/libm only.
+ * (eha_plant.c, qft_controller.c or signal_table.c). Part of the eha-cosim native FMUs; C99, libc/libm only.
  *
  * The layer owns the instance: the call-state machine, the value of every variable
  * (indexed by value reference, Integer and Boolean held as doubles), argument checks,
@@ -48,6 +48,9 @@ void fmu_log(Instance *inst, fmi2Status status, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)))
 #endif
     ;
+
+/* The start time set by fmi2SetupExperiment (0 before it). */
+double fmu_start_time(const Instance *inst);
 
 /* --- hooks every model implements -------------------------------------------------- */
 
