@@ -11,14 +11,18 @@ Structure and Parameterization) that OMSimulator, OSP libcosim
   between connectors of different units is the importing tool's job, as in SSP), the
   unit definitions, the DefaultExperiment (start and stop time; the communication step
   in OSP's ``FixedStepAlgorithm`` annotation, a component's own step in an OSP
-  ``StepSizeHint``);
+  ``StepSizeHint``; OMSimulator's ``FixedStepMaster`` annotation on the system);
 - ``resources/<file>.fmu``: the FMUs; built-in ones native by default where a C compiler
   is found (they run in any tool without Python), else as the scenario selects;
 - ``resources/<component>.ssv``: the parameter and start values, bound to their
-  component;
-- SSP has no signal generators, so the scenario's generated signals are sampled at the
-  communication points into a signal table FMU (``fmu_build.table``), component
-  ``signals``, whose outputs feed the inputs the signals drive.
+  component, each set named ``PARAMETER_SET`` (ecos applies the sets of the name its
+  ``--parameterSet`` gives); the same values in ``SYSTEM_SSV``, bound to the system and
+  named "component.variable" (the set ``fmpy.ssp.simulate_ssp`` takes);
+- SSP has no signal generators, so the scenario's generated signals go into a signal
+  table FMU (``fmu_build.table``), component ``signals``, whose outputs feed the inputs
+  the signals drive: with the native backend a C FMU, where a table signal keeps its rows
+  and interpolation, a ramp its corners and the other signals are held at their samples
+  at the communication points; else a pythonfmu FMU holding those samples.
 
 ``load_system(path)`` reads an ``.ssp`` archive, an ``.ssd`` file or an
 ``OspSystemStructure.xml`` into a ``cosim.scenario.Scenario``, so ``cosim.run`` runs
