@@ -21,17 +21,21 @@ import numpy as np
 import pytest
 
 from cosim.master import simulate
-from cosim.scenario import load
+from cosim.scenario import load, read_toml
 from cosim.signals import EPS, make_signal
 from cosim.ssp import PARAMETER_SET, SYSTEM_SSV, export_ssp
-from tests.test_ssp import FIG10, LIBCOSIM_CHILD, SHORT, _schema
+from tests.test_ssp import FIG10, _schema
 
 #: Agreement of every outside tool with the master's Jacobi run [m].
 TOL = 1e-6
 #: m_L [kg] other than the plant's default (300 kg), to see the parameters applied.
 HEAVY = 3000.0
-#: The cases: the Fig 10 scenario (short) as it is, and with the heavy load.
+#: The cases: the Fig 10 scenario as it is, and with the heavy load.
 CASES = {"fig10": {}, "heavy": {"fmu.plant.parameters.m_L": HEAVY}}
+_EXPERIMENT = read_toml(FIG10)["experiment"]
+#: Fig 10's stop time, communication step [s] and number of steps.
+STOP, STEP = float(_EXPERIMENT["stop_time"]), float(_EXPERIMENT["step_size"])
+N_STEPS = int(round(STOP / STEP))
 
 
 def _fmu_slave(fmu: Path, name: str = "t"):
@@ -132,15 +136,20 @@ def test_native_table_holds_samples_and_validates(tmp_path):
 
 @pytest.fixture(scope="module")
 def archives(tmp_path_factory):
-    """case -> (the archive exported with the native backend, the master's Jacobi x_p)."""
+    """case -> the Fig 10 archive of the case, exported with the native backend."""
     folder = tmp_path_factory.mktemp("ssp_native")
+    return {case: export_ssp(FIG10, folder / f"{case}.ssp", extra, backend="native")
+            for case, extra in CASES.items()}
+
+
+@pytest.fixture(scope="module")
+def jacobi():
+    """case -> (time, x_p) of the master's Jacobi run of the case."""
     out = {}
     for case, extra in CASES.items():
-        ov = {**SHORT, **extra}
-        ssp = export_ssp(FIG10, folder / f"{case}.ssp", ov, backend="native")
-        res = simulate(load(FIG10, {**ov, "experiment.algorithm": "jacobi"}, backend="native"))
+        res = simulate(load(FIG10, {**extra, "experiment.algorithm": "jacobi"}, backend="native"))
         assert res.status == "ok"
-        out[case] = (ssp, res.time, res["plant.x_p"])
+        out[case] = (res.time, res["plant.x_p"])
     return out
 
 
@@ -150,8 +159,7 @@ def test_native_export_has_no_python_and_validates(archives):
     parameter set has the one name ecos is given."""
     from lxml import etree
 
-    ssp = archives["heavy"][0]
-    with zipfile.ZipFile(ssp) as z:
+    with zipfile.ZipFile(archives["heavy"]) as z:
         ssd = etree.fromstring(z.read("SystemStructure.ssd"))
         for name in z.namelist():
             if name.endswith(".fmu"):
@@ -181,33 +189,53 @@ def test_native_export_has_no_python_and_validates(archives):
     assert values == {"plant.m_L": HEAVY, "plant.k": 130e3, "ctrl.Ts": 1e-3}
 
 
-def _check(case: str, archives, t, x, who: str) -> None:
-    """x_p(t) of a tool agrees with the master's Jacobi run of its case and, for the
-    heavy load, is far from the default load's."""
-    _, tr, xr = archives[case]
-    ref = np.interp(t, tr, xr)
-    dev = np.max(np.abs(x - ref))
+def _check(case: str, jacobi, t, x, who: str) -> None:
+    """x_p(t) of a tool agrees with the master's Jacobi run of its case over the whole
+    run and, for the heavy load, is far from the default load's."""
+    tr, xr = jacobi[case]
+    assert len(t) == len(tr) - 1 and abs(t[-1] - STOP) < 1e-9, (len(t), t[-1])
+    dev = np.max(np.abs(x - np.interp(t, tr, xr)))
     print(f"{who} {case}: max |x_p - jacobi| = {dev:.3g} m over {len(t)} points")
-    assert len(t) >= 5999 and abs(t[-1] - 6.0) < 1e-9
     assert dev <= TOL, dev
     assert np.max(x) > 0.05  # it followed the reference
     if case == "heavy":
-        _, t0, x0 = archives["fig10"]
+        t0, x0 = jacobi["fig10"]
         apart = np.max(np.abs(x - np.interp(t, t0, x0)))
         print(f"{who}: max |x_p(m_L = {HEAVY}) - x_p(default m_L)| = {apart:.3g} m")
         assert apart > 100 * TOL, apart
 
 
+#: libcosim in a process of its own: x_p at every communication point (a buffer for all).
+LIBCOSIM_RUN = r'''
+import json, sys
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimEnums import CosimVariableType
+log_output_level(CosimLogLevel.WARNING)
+ex = CosimExecution.from_ssp_file(sys.argv[1])
+n = int(sys.argv[2])
+obs = CosimObserver.create_time_series(buffer_size=n + 1)
+ex.add_observer(obs)
+plant = ex.slave_index_from_instance_name("plant")
+vr = {v.name.decode(): v.reference for v in ex.slave_variables(plant)}
+obs.start_time_series(plant, vr["x_p"], CosimVariableType.REAL)
+ok = ex.simulate_until(int(round(float(sys.argv[3]) * 1e9)))
+times, steps, xs = obs.time_series_real_samples(plant, vr["x_p"], 1, n)
+print(json.dumps({"ok": bool(ok), "t": [t * 1e-9 for t in times], "x": list(xs)}))
+'''
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("case", CASES)
-def test_libcosim_runs_the_native_archive(archives, case):
-    proc = subprocess.run([sys.executable, "-c", LIBCOSIM_CHILD, str(archives[case][0]), "6.0"],
-                          capture_output=True, text=True, timeout=300)
+def test_libcosim_runs_the_native_archive(archives, jacobi, case):
+    proc = subprocess.run([sys.executable, "-c", LIBCOSIM_RUN, str(archives[case]), str(N_STEPS), repr(STOP)],
+                          capture_output=True, text=True, timeout=600)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     assert proc.returncode == 0 and lines, proc.stderr[-2000:]
     out = json.loads(lines[-1])
     assert out["ok"]
-    _check(case, archives, np.array(out["t"]), np.array(out["x"]), "libcosim")
+    _check(case, jacobi, np.array(out["t"]), np.array(out["x"]), "libcosim")
 
 
 def _ecos_command(folder: Path) -> tuple[Path, dict]:
@@ -231,13 +259,14 @@ def _ecos_command(folder: Path) -> tuple[Path, dict]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", CASES)
-def test_ecos_runs_the_native_archive_without_python(archives, case, tmp_path):
+def test_ecos_runs_the_native_archive_without_python(archives, jacobi, case, tmp_path):
     """ecos (``--parameterSet`` names the archive's one set) in an empty environment;
     its CSV rounds to 6 decimals (5e-7 m), inside the tolerance."""
     exe, env = _ecos_command(tmp_path)
-    ssp = shutil.copy(archives[case][0], tmp_path / "system.ssp")
+    ssp = shutil.copy(archives[case], tmp_path / "system.ssp")
     # ecos steps while t + h <= stopTime (t accumulated): half a step more gives exactly n steps
-    proc = subprocess.run([str(exe), "simulate", "--path", str(ssp), "--stepSize", "0.001", "--stopTime", "6.0005",
+    proc = subprocess.run([str(exe), "simulate", "--path", str(ssp), "--stepSize", repr(STEP),
+                           "--stopTime", repr(STOP + 0.5 * STEP),
                            "--parameterSet", PARAMETER_SET, "--noParallel", "--logLevel", "warn"],
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     log = proc.stdout + proc.stderr
@@ -248,36 +277,36 @@ def test_ecos_runs_the_native_archive_without_python(archives, case, tmp_path):
     col, m_l = header.index("plant::x_p[REAL]"), header.index("plant::m_L[REAL]")
     assert {float(r[m_l]) for r in rows} == {HEAVY if case == "heavy" else 300.0}
     t = np.array([float(r[1]) for r in rows[1:]])
-    _check(case, archives, t, np.array([float(r[col]) for r in rows[1:]]), "ecos")
+    _check(case, jacobi, t, np.array([float(r[col]) for r in rows[1:]]), "ecos")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", CASES)
-def test_fmpy_ssp_runs_the_native_archive(archives, case):
+def test_fmpy_ssp_runs_the_native_archive(archives, jacobi, case):
     """fmpy.ssp.simulate_ssp with the archive's system parameter set (read_ssv). Its
     connectors start at 0, not at the outputs after initialization, so in its first step
     ctrl sees r = 0 instead of r(0) = 0.1 m: the master's run with that first step (the
-    square wave plus -0.1 m over the first step) is the reference."""
+    scenario's square wave plus -0.1 m over the first step) is its reference."""
     from fmpy.ssp.simulation import simulate_ssp
     from fmpy.ssp.ssd import read_ssv
 
-    ssp = archives[case][0]
-    r = simulate_ssp(str(ssp), stop_time=6.0, step_size=1e-3, parameter_set=read_ssv(str(ssp), SYSTEM_SSV))
-    t_end = r["time"] + 1e-3  # a row holds the time a step started and the outputs at its end
-    ov = {**SHORT, **CASES[case], "experiment.algorithm": "jacobi"}
-    square = {"kind": "square", "amplitude": 0.1, "period": SHORT["signal.ref.period"]}
-    first_step_zero = [square, {"kind": "step", "amplitude": -0.1}, {"kind": "step", "amplitude": 0.1, "t_start": 1e-3}]
-    ov["signal.ref"] = {"kind": "sum", "terms": first_step_zero, "to": ["ctrl.r"]}
-    del ov["signal.ref.period"]
-    late = simulate(load(FIG10, ov, backend="native"))
-    _, tr, xr = archives[case]
-    ref = np.interp(t_end, late.time, late["plant.x_p"])
-    dev = np.max(np.abs(r["plant.x_p"] - ref))
-    print(f"fmpy.ssp {case}: max |x_p - jacobi (r late by one step)| = {dev:.3g} m")
-    assert dev <= TOL, dev
-    assert np.max(np.abs(np.interp(t_end, tr, xr) - ref)) > 10 * TOL  # the first step matters
+    ssp = str(archives[case])
+    r = simulate_ssp(ssp, stop_time=STOP, step_size=STEP, parameter_set=read_ssv(ssp, SYSTEM_SSV))
+    t_end = r["time"] + STEP  # a row holds the time a step started and the outputs at its end
+    square = {k: v for k, v in read_toml(FIG10)["signal"]["ref"].items() if k != "to"}
+    assert square["kind"] == "square" and "t_start" not in square and "offset" not in square
+    high = square["amplitude"]
+    ref = {"kind": "sum", "to": ["ctrl.r"], "terms": [square, {"kind": "step", "amplitude": -high},
+                                                      {"kind": "step", "amplitude": high, "t_start": STEP}]}
+    late = simulate(load(FIG10, {**CASES[case], "experiment.algorithm": "jacobi", "signal.ref": ref},
+                         backend="native"))
+    dev = np.max(np.abs(r["plant.x_p"] - np.interp(t_end, late.time, late["plant.x_p"])))
+    print(f"fmpy.ssp {case}: max |x_p - jacobi (r = 0 in the first step)| = {dev:.3g} m over {len(t_end)} points")
+    assert len(t_end) == N_STEPS and dev <= TOL, dev
+    tr, xr = jacobi[case]
+    assert np.max(np.abs(np.interp(t_end, tr, xr) - r["plant.x_p"])) > 10 * TOL  # that first step matters
     if case == "heavy":
-        _, t0, x0 = archives["fig10"]
+        t0, x0 = jacobi["fig10"]
         apart = np.max(np.abs(r["plant.x_p"] - np.interp(t_end, t0, x0)))
         print(f"fmpy.ssp: max |x_p(m_L = {HEAVY}) - x_p(default m_L)| = {apart:.3g} m")
         assert apart > 100 * TOL, apart
