@@ -131,6 +131,59 @@ def test_native_table_holds_samples_and_validates(tmp_path):
                            [0.0, 1.0], [[1.0], [2.0]], backend="native", time_slack=EPS)
 
 
+def test_native_table_state_reset_and_bad_calls(tmp_path):
+    """The table FMU on the shared FMI layer: an FMU state restored (also serialized and
+    read back) and a reset replay the same outputs; a step from the wrong time is refused."""
+    from fmpy.fmi1 import FMICallException
+
+    from fmu_build.table import build_signal_table
+
+    fmu = build_signal_table(tmp_path, [{"name": "a", "time": [0.0, 1.0], "value": [0.0, 2.0],
+                                         "interpolation": "linear"}, {"name": "b"}],
+                             [0.0, 0.5, 1.0], [[0.0, 1.0], [0.0, 5.0], [0.0, 7.0]], backend="native",
+                             time_slack=EPS)
+    md, s = _fmu_slave(fmu)
+    vrs = [v.valueReference for v in md.modelVariables]
+
+    def run(t0, n, h=0.125):
+        out = []
+        for k in range(n):
+            s.doStep(t0 + k * h, h)
+            out.append(s.getReal(vrs))
+        return out
+
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    first = run(0.0, 3)
+    state = s.getFMUstate()
+    blob = s.serializeFMUstate(state)
+    after = run(0.375, 5)
+    s.setFMUstate(state)
+    assert run(0.375, 5) == after
+    s.setFMUstate(s.deSerializeFMUstate(blob))
+    assert run(0.375, 5) == after
+    with pytest.raises(FMICallException):
+        s.doStep(0.0, 0.125)  # not the last communication point
+    s.reset()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    assert run(0.0, 3) == first == [[0.25, 1.0], [0.5, 1.0], [0.75, 1.0]]
+    s.freeFMUstate(state)
+    s.terminate()
+    s.freeInstance()
+
+
+def test_python_backend_keeps_the_pythonfmu_table(tmp_path):
+    """With the python backend the archive's table is the pythonfmu one, as before."""
+    ssp = export_ssp(FIG10, tmp_path / "py.ssp", {"experiment.stop_time": 0.01}, backend="python")
+    with zipfile.ZipFile(ssp) as z, zipfile.ZipFile(z.open("resources/signals.fmu")) as f:
+        names = f.namelist()
+    assert any(n.endswith(".py") for n in names) and not any(n.startswith("sources/") for n in names)
+
+
 # -- the exported archive ------------------------------------------------------------------
 
 
