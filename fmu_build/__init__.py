@@ -15,7 +15,7 @@ FMUs (standard library only) around copies of ``model/params.py``, ``model/plant
 - ``fmu_build.model_description``: the one modelDescription.xml writer both backends use
 - ``fmu_build.interfaces``: the built-in FMUs' interface tables by name, the README's variable list
 - ``fmu_build.design_file``: the controller TOML format (``python -m fmu_build controller``)
-- ``fmu_build.table``: signal table FMUs (sampled signals as a source FMU, for SSP export)
+- ``fmu_build.table``: signal table FMUs (signals as a source FMU, pythonfmu or native C, for SSP export)
 - ``fmu_build.osp``: ``OspSystemStructure.xml`` of the closed loop for OSP libcosim
 - ``fmu_build.crosscheck``: the FMI cross-check layout
 - ``fmu_build.env``: what non-Python hosts need (``python -m fmu_build env``)

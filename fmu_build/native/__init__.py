@@ -5,8 +5,9 @@ whose binary depends on libc and libm only, so any FMI host loads it without Pyt
 The C sources live in ``fmu_build/native/c/``: one shared FMI 2.0 layer
 (``fmi2_layer.c``: call-state checks, argument checks, logging, FMU state) and one
 model file each (``eha_plant.c``, a port of ``model/plant.py``; ``qft_controller.c``,
-a port of ``controllers/discrete.py``). ``generate.py`` writes the model description
-and ``model_data.h`` from the interface tables in ``model/`` and ``controllers/``.
+a port of ``controllers/discrete.py``; ``signal_table.c``, the signal tables of
+``fmu_build.table``). ``generate.py`` writes the model description and ``model_data.h``
+from the interface tables in ``model/`` and ``controllers/`` (a table's from its columns).
 
 Sanitizer variant (ASan + UBSan), for memory-safety runs::
 
