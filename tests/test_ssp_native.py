@@ -206,6 +206,30 @@ def jacobi():
     return out
 
 
+def test_exported_table_plays_every_kind_of_signal(table_csv, tmp_path):
+    """The archive's native table holds a table signal's rows (linear), a ramp's corners
+    and a square wave's samples; stepped like an outside master it gives the scenario's
+    signal values at every communication point (relative to the signal's size: the leak
+    is of order 1e-11)."""
+    ov = {"experiment.stop_time": 3.0, "signal.leak.t_end": 2.0, "signal.ref.period": 0.8,
+          "signal.extra": {"kind": "table", "file": str(table_csv), "column": "a", "to": ["plant.F_ext"]}}
+    sc = load(FIG10, ov, backend="native")
+    ssp = export_ssp(sc, tmp_path / "kinds.ssp", backend="native")
+    with zipfile.ZipFile(ssp) as z:
+        (tmp_path / "signals.fmu").write_bytes(z.read("resources/signals.fmu"))
+    with zipfile.ZipFile(tmp_path / "signals.fmu") as z:
+        header = z.read("sources/model_data.h").decode()
+    assert "TABLE_MODE[3] = {TABLE_PREVIOUS, TABLE_LINEAR, TABLE_LINEAR}" in header
+    ex = sc.experiment
+    grid = ex.start_time + ex.step_size * np.arange(ex.n_steps + 1)
+    rows = _play(tmp_path / "signals.fmu", grid[0], grid[1:])
+    for j, name in enumerate(("ref", "leak", "extra"), 1):
+        ref = sc.signals[name].signal.values(grid)
+        worst = np.max(np.abs(rows[:, j] - ref)) / np.max(np.abs(ref))
+        print(f"{name}: max |table - signal| / max |signal| = {worst:.3g}")
+        assert worst <= 1e-12, (name, worst)
+
+
 def test_native_export_has_no_python_and_validates(archives):
     """Every FMU of the archive is native (no Python inside), the SSD validates against
     fmpy's SSP 1.0 schemas and carries OMSimulator's and OSP's annotations, and every
