@@ -67,7 +67,7 @@ SSP_SUFFIXES = (".ssp", ".ssd", ".xml")
 _TABLE_MODEL = "SignalTable"  # modelName of fmu_build.table's FMUs
 _TABLE_COMPONENT = "signals"
 #: Name of every parameter set of an exported archive: each component's ``.ssv`` and the
-#: system's ``resources/parameters.ssv`` (ecos applies one set, chosen by this name).
+#: system's ``SYSTEM_SSV`` (ecos applies one set, chosen by this name).
 PARAMETER_SET = "scenario"
 #: The system-level parameter set: every component's values under "component.variable".
 SYSTEM_SSV = "resources/system.parameters.ssv"
