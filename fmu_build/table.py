@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import tempfile
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -72,10 +74,7 @@ def _native_columns(columns: Sequence[dict], times, rows) -> list[dict]:
 
 
 def _build_native(dest: Path, model: str, columns, times, rows, text: str, time_slack) -> Path:
-    import os
-    import zipfile
-
-    from .native import build
+    from .native import build  # the C backend, loaded only when used
 
     if time_slack is None or not (math.isfinite(time_slack) and time_slack >= 0.0):
         raise ValueError(f"signal table: time_slack must be a finite number >= 0 for the native backend, "
