@@ -24,7 +24,7 @@ from cosim.master import simulate
 from cosim.scenario import load, read_toml
 from cosim.signals import EPS, make_signal
 from cosim.ssp import PARAMETER_SET, SYSTEM_SSV, export_ssp
-from tests.test_ssp import FIG10, _schema
+from tests.test_ssp import FIG10
 
 #: Agreement of every outside tool with the master's Jacobi run [m].
 TOL = 1e-6
@@ -231,9 +231,11 @@ def test_exported_table_plays_every_kind_of_signal(table_csv, tmp_path):
 
 
 def test_native_export_has_no_python_and_validates(archives):
-    """Every FMU of the archive is native (no Python inside), the SSD validates against
-    fmpy's SSP 1.0 schemas and carries OMSimulator's and OSP's annotations, and every
-    parameter set has the one name ecos is given."""
+    """Every FMU of the archive is native (no Python inside), the SSD and every .ssv
+    validate against fmpy's SSP 1.0 schemas (``fmpy.ssp.ssd.validate_tree``, which
+    raises with the schema's error log), the SSD carries OMSimulator's and OSP's
+    annotations, and every parameter set has the one name ecos is given."""
+    from fmpy.ssp.ssd import validate_tree
     from lxml import etree
 
     with zipfile.ZipFile(archives["heavy"]) as z:
@@ -247,10 +249,9 @@ def test_native_export_has_no_python_and_validates(archives):
             if name.endswith(".ssv"):
                 doc = etree.fromstring(z.read(name))
                 assert doc.get("name") == PARAMETER_SET, name
-                assert _schema("SystemStructureParameterValues.xsd").validate(doc)
+                validate_tree(doc, "SystemStructureParameterValues.xsd")
         system_ssv = etree.fromstring(z.read(SYSTEM_SSV))
-    schema = _schema("SystemStructureDescription.xsd")
-    assert schema.validate(ssd), schema.error_log
+    validate_tree(ssd, "SystemStructureDescription.xsd")
     ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
           "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
           "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
