@@ -187,6 +187,21 @@ def test_python_backend_keeps_the_pythonfmu_table(tmp_path):
 # -- the exported archive ------------------------------------------------------------------
 
 
+def test_both_commands_export_a_python_free_archive(tmp_path, capsys):
+    """``eha-run --backend native --export-ssp`` and ``python -m cosim.ssp export --backend
+    native`` pack the signals as the native table (C sources, no Python)."""
+    from cosim.run import main as run_main
+    from cosim.ssp import main as ssp_main
+
+    a, b = tmp_path / "a.ssp", tmp_path / "b.ssp"
+    assert ssp_main(["export", str(FIG10), str(a), "--backend", "native", "--set", "experiment.stop_time=0.01"]) == 0
+    assert run_main([str(FIG10), "--backend", "native", "--stop-time", "0.01", "--export-ssp", str(b)]) == 0
+    for ssp in (a, b):
+        with zipfile.ZipFile(ssp) as z, zipfile.ZipFile(z.open("resources/signals.fmu")) as f:
+            names = f.namelist()
+        assert "sources/signal_table.c" in names and not any(n.endswith(".py") for n in names), ssp
+
+
 @pytest.fixture(scope="module")
 def archives(tmp_path_factory):
     """case -> the Fig 10 archive of the case, exported with the native backend."""
