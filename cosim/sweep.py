@@ -27,24 +27,43 @@ interrupted or never started run; ``--rerun-failed`` also runs again those that 
 their checks or errored. A changed dimension value or base scenario makes new runs;
 directories of runs no longer in the sweep are left alone and are not in the table.
 Ctrl-C (or SIGTERM) stops the running runs, records them as interrupted and writes
-the table and summary of what is there. Exit status: 0 when every run passed its
-checks, 1 when some run failed or errored, 2 on bad input, 4 when a result file cannot
-be written (one line naming it), 130 when interrupted.
+the table and summary of what is there; further signals are recorded (``signals`` in
+the summary) and ignored until they are written (``cosim.sweep_signals``). A full
+disk stops the sweep the same way, with the run that found it left unfinished, so
+that the rerun runs it again. Exit status: 0 when every run passed its checks, 1
+when some run failed or errored, 2 on bad input, 4 when a result file cannot be
+written (one line naming it), 130 when interrupted.
 """
 from __future__ import annotations
 
-import argparse
-import functools
-import json
-import os
-import signal
 import sys
-import threading
-import time
 from pathlib import Path
 
-from .sweep_exec import DEFAULT_RUNNER, Launchers, Tally, default_workers, is_done, make_task, read_marker, run_tasks
-from .sweep_report import (
+from . import sweep_signals
+
+if __name__ == "__main__" or Path(sys.argv[0] if sys.argv else "").name == "eha-sweep":
+    sweep_signals.guard_start()  # the command: a signal while the modules below import ends it at once
+
+import argparse  # noqa: E402 - after the guard
+import contextlib  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+import signal  # noqa: E402
+import time  # noqa: E402
+
+from .sweep_exec import (  # noqa: E402
+    DEFAULT_RUNNER,
+    Launchers,
+    StorageFull,
+    Tally,
+    check_runner,
+    default_workers,
+    is_done,
+    make_task,
+    read_marker,
+    run_tasks,
+)
+from .sweep_report import (  # noqa: E402
     OutputError,
     atomic_write,
     collect,
@@ -54,7 +73,8 @@ from .sweep_report import (
     write_summary,
     write_table,
 )
-from .sweep_spec import SweepError, SweepSpec, load_sweep
+from .sweep_signals import EXIT_INTERRUPTED, Interruption  # noqa: E402
+from .sweep_spec import SweepError, SweepSpec, load_sweep  # noqa: E402
 
 try:
     from fmu_build.builtin import BACKENDS
@@ -135,23 +155,6 @@ def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
     return out
 
 
-def _sigint_kept(func):
-    """Run ``func`` with SIGINT's handler restored afterwards: an interrupted sweep ignores
-    further Ctrl-C until its table and summary are written."""
-    @functools.wraps(func)
-    def wrapper(*args, **kwargs):
-        if threading.current_thread() is not threading.main_thread():
-            return func(*args, **kwargs)
-        handler = signal.getsignal(signal.SIGINT)
-        try:
-            return func(*args, **kwargs)
-        finally:
-            signal.signal(signal.SIGINT, handler)
-
-    return wrapper
-
-
-@_sigint_kept
 def run_sweep(
     sweep,
     output=None,
@@ -218,61 +221,84 @@ def run_sweep(
     spec = sweep if isinstance(sweep, SweepSpec) else load_sweep(sweep)
     if retries < 0:
         raise SweepError(f"--retries must be >= 0, got {retries}")
+    try:
+        check_runner(runner)
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
+    current = Interruption.current()  # the command's, when it runs this sweep
+    with contextlib.nullcontext(current) if current is not None else Interruption() as stop:
+        return _sweep(spec, stop, output, workers=workers, scheduler=scheduler, dask_local=dask_local,
+                      runner=runner, limit=limit, timeout=timeout, progress=progress, figures=figures,
+                      rerun_failed=rerun_failed, retries=retries, backend=backend)
+
+
+def _tasks(spec, runs, out: Path, runner, timeout, retries, backend, rerun_failed):
+    """Write sweep.json and make the tasks; (tasks, those to run, how many of those had
+    a result before)."""
+    runs_dir = out / "runs"
+    try:
+        runs_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"cannot create {runs_dir} ({e.strerror or e})") from None
+    extra_ov = backend_overrides(spec, backend)
+    plan = json.dumps(_plan(spec, runs), indent=1)
+    atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
+    tasks = [make_task(r, spec.base, runs_dir / r.run_id, runner, timeout, retries) for r in runs]
+    for t in tasks:
+        t["overrides"] = {**t["overrides"], **extra_ov}
+    todo = [t for t in tasks if not is_done(t, rerun_failed)]
+    previous = sum(1 for t in todo if read_marker(t["out_dir"]) is not None)
+    return tasks, todo, previous
+
+
+def _prepare(spec, todo, runner, launchers) -> None:
+    """Validate the base scenario once with the first run's overrides (and have the
+    launchers of the default runner prepare it); SweepError on a bad one."""
+    if runner != DEFAULT_RUNNER or not todo:
+        return
+    first = todo[0]
+    if launchers is not None and hasattr(os, "fork"):
+        error = launchers.prepare(first["base"], first["overrides"])
+        if error:
+            raise SweepError(f"{spec.path.name}: run {first['run_id']}: {error}")
+    else:
+        _validate_base(spec, first["overrides"])
+
+
+def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, runner, limit, timeout, progress,
+           figures, rerun_failed, retries, backend) -> dict:
+    """``run_sweep`` with the signals in ``stop``'s hands: the runs, then the results."""
     local = not (scheduler or dask_local)
     n_launch = min(workers or default_workers(), limit or spec.n_runs()) if local else 0
     # started first: their preloading overlaps sampling the sweep here
     launchers = Launchers(runner, n_launch) if local else None
     tally = Tally()
-    todo: list[dict] = []
-    tasks: list[dict] = []
-    previous = 0
-    interrupted = False
-    wall = 0.0
+    interrupted, storage, wall = False, None, 0.0
     try:
         out = Path(output) if output is not None else Path("results") / spec.name
         runs = spec.runs()
         if limit is not None:
             runs = runs[:limit]
-        runs_dir = out / "runs"
-        try:
-            runs_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise OutputError(f"cannot create {runs_dir} ({e.strerror or e})") from None
-        extra_ov = backend_overrides(spec, backend)
-        plan = json.dumps(_plan(spec, runs), indent=1)
-        atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
-        tasks = [make_task(r, spec.base, runs_dir / r.run_id, runner, timeout, retries) for r in runs]
-        for t in tasks:
-            t["overrides"] = {**t["overrides"], **extra_ov}
-        todo = [t for t in tasks if not is_done(t, rerun_failed)]
-        previous = sum(1 for t in todo if read_marker(t["out_dir"]) is not None)
-        if runner == DEFAULT_RUNNER and todo:
-            first = todo[0]
-            if launchers is not None and hasattr(os, "fork"):
-                error = launchers.prepare(first["base"], first["overrides"])
-                if error:
-                    raise SweepError(f"{spec.path.name}: run {first['run_id']}: {error}")
-            else:
-                _validate_base(spec, first["overrides"])
+        tasks, todo, previous = _tasks(spec, runs, out, runner, timeout, retries, backend, rerun_failed)
         t0 = time.perf_counter()
-        gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local, progress=progress,
-                        launchers=launchers, tally=tally)
         try:
-            for _ in gen:
-                pass
+            with stop.armed():  # the first signal stops the runs at once (or starts none)
+                _prepare(spec, todo, runner, launchers)
+                gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local,
+                                progress=progress, launchers=launchers, tally=tally)
+                try:
+                    for _ in gen:
+                        pass
+                finally:
+                    gen.close()
         except KeyboardInterrupt:
             interrupted = True
-            if threading.current_thread() is threading.main_thread():
-                signal.signal(signal.SIGINT, signal.SIG_IGN)  # until the table and summary are written
-        finally:
-            gen.close()
+        except StorageFull as exc:  # a run found the disk full: it stays unfinished
+            storage = exc
         wall = time.perf_counter() - t0
     finally:
         if launchers is not None:
             launchers.close()
-
-    rows = collect(spec, runs, runs_dir)
-    write_table(rows, out)
     extra = {
         "executed": len(tally.started),
         "attempts": tally.attempts,
@@ -287,13 +313,38 @@ def run_sweep(
         "backend": backend,
         "interrupted": interrupted,
     }
-    summary = summarize(spec, rows, extra=extra)
-    if figures:
-        figs = [plot_responses(spec, rows, runs_dir, out)] + plot_scatters(spec, rows, out)
-        summary["figures"] = [p.name for p in figs if p is not None]
-    write_summary(out / "summary.json", summary)
+    return _results(spec, stop, runs, out, extra, figures, storage)
+
+
+def _results(spec, stop: Interruption, runs, out: Path, extra: dict, figures: bool, storage) -> dict:
+    """Write the table, figures and summary; then raise what ended the sweep early.
+
+    Signals that come meanwhile are recorded only (the writing finishes); the summary
+    says whether any came (``interrupted``, ``signals``), written again when one came
+    while it was written. Raises ``storage`` (the StorageFull of a run) when given,
+    else KeyboardInterrupt when interrupted."""
+    rows = collect(spec, runs, out / "runs")
+    try:
+        write_table(rows, out)
+        n_signals = len(stop.received)
+        extra.update(interrupted=extra["interrupted"] or bool(n_signals), signals=list(stop.received),
+                     output_error=None if storage is None else str(storage))
+        summary = summarize(spec, rows, extra=extra)
+        if figures and storage is None:
+            figs = [plot_responses(spec, rows, out / "runs", out)] + plot_scatters(spec, rows, out)
+            summary["figures"] = [p.name for p in figs if p is not None]
+        write_summary(out / "summary.json", summary)
+        if len(stop.received) != n_signals:  # a signal while writing: the summary says so
+            summary.update(interrupted=True, signals=list(stop.received))
+            write_summary(out / "summary.json", summary)
+    except OutputError:
+        if storage is None:
+            raise
+        raise storage from None  # the run's full disk is the cause to report
     summary["output"] = str(out)
-    if interrupted:
+    if storage is not None:
+        raise storage
+    if summary["interrupted"]:
         raise KeyboardInterrupt
     return summary
 
@@ -315,11 +366,6 @@ def _print_summary(s: dict) -> None:
     for e in s["errors"][:5]:
         print(f"  {e['status']} {e['run_id']}: {e['error']}")
     print(f"  results in {s['output']}")
-
-
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt  # a terminated sweep ends as an interrupted one
-
 
 def main(argv: list[str] | None = None) -> int:
     """The command line ``python -m cosim.sweep``.
@@ -386,7 +432,14 @@ exit codes: 0 every run passed, 1 some run failed or errored, 2 bad input,
     if args.scheduler and args.dask_local:
         print("error: give --scheduler or --dask-local, not both", file=sys.stderr)
         return 2
-    previous = signal.signal(signal.SIGTERM, _sigterm)
+    # SIGTERM ends a sweep as Ctrl-C does; from the first signal on, the others are
+    # recorded and ignored until the table and summary are written
+    with Interruption((signal.SIGINT, signal.SIGTERM), notify=True) as stop:
+        return _command(args, stop)
+
+
+def _command(args, stop: Interruption) -> int:
+    """``main`` after the arguments are checked; the exit status."""
     try:
         spec = load_sweep(args.sweep)
         if args.list:
@@ -396,6 +449,8 @@ exit codes: 0 every run passed, 1 some run failed or errored, 2 bad input,
                 print(f"{r.run_id}  {vals}")
             print(f"{len(runs)} runs (of {spec.n_runs()})")
             return 0
+        if stop.received:  # while the sweep file was read: nothing has run or been written
+            raise KeyboardInterrupt
         summary = run_sweep(
             spec,
             output=args.output,
@@ -419,9 +474,7 @@ exit codes: 0 every run passed, 1 some run failed or errored, 2 bad input,
         return 4
     except KeyboardInterrupt:
         print("interrupted: finished runs are kept; rerun the same command to resume", file=sys.stderr)
-        return 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+        return EXIT_INTERRUPTED
     _print_summary(summary)
     return 0 if summary["passed"] == summary["runs"] else 1
 
@@ -431,7 +484,9 @@ def cli() -> None:
     process ends at once (``cosim.process.finish``)."""
     from .process import finish
 
-    finish(main())
+    code = main()
+    sweep_signals.release_start()  # ending: a late signal has nothing left to stop
+    finish(code)
 
 
 if __name__ == "__main__":

@@ -32,9 +32,16 @@ early on a signal), "error" when the runner raised, the run timed out or its pro
 died (after ``retries`` further attempts), and "interrupted" when the sweep stopped
 it. ``is_done`` uses the marker to resume: every run with a current marker is kept
 except interrupted ones; with ``rerun_failed`` only runs that passed are kept.
+
+A full disk (no space or quota left, ``StorageFull``) is no outcome of a run: the run's
+process writes no marker and ends with ``EXIT_STORAGE``, the sweep stops its other
+runs (recorded as interrupted) and raises, so that every run it touched stays
+unfinished and a later invocation runs it again.
 """
 from __future__ import annotations
 
+import contextlib
+import errno
 import gc
 import hashlib
 import importlib
@@ -44,6 +51,7 @@ import os
 import select
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -54,12 +62,15 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 
+from .output import OutputError
+from .sweep_signals import Interruption
 from .sweep_spec import canonical_json
 
 __all__ = [
     "DEFAULT_RUNNER", "MARKER", "SUMMARY", "ERROR_STATUS", "INTERRUPTED", "Tally", "Launchers",
     "make_task", "read_marker", "is_done", "resolve_runner", "write_marker", "execute", "prepare",
-    "serve", "dask_task", "run_tasks", "default_workers", "file_digest", "main",
+    "serve", "dask_task", "run_tasks", "default_workers", "file_digest", "main", "StorageFull",
+    "EXIT_STORAGE", "check_runner",
 ]
 
 DEFAULT_RUNNER = "cosim.run:run_file"
@@ -69,6 +80,42 @@ ERROR_STATUS = "error"
 INTERRUPTED = "interrupted"
 #: seconds a stopped run may take to end after SIGTERM before it is killed
 GRACE_S = 5.0
+#: exit status of a run's process that could not write its results for want of space
+#: (the command line's exit status for "a result file could not be written")
+EXIT_STORAGE = 4
+_FULL = {errno.ENOSPC, errno.EDQUOT}
+
+
+class StorageFull(OutputError):
+    """No space (or quota) left where results go: str(err) is one line naming the file."""
+
+
+def _full_disk(exc: BaseException) -> str | None:
+    """The one-line message when ``exc`` (or the OSError it was raised from, as
+    ``cosim.output``'s OutputError is) says the disk is full; None otherwise."""
+    seen = exc
+    while seen is not None:
+        if isinstance(seen, StorageFull):
+            return str(seen)
+        if isinstance(seen, OSError) and seen.errno in _FULL:
+            if isinstance(exc, OutputError):
+                return str(exc)
+            where = f" {seen.filename}" if seen.filename else ""
+            return f"cannot write{where} ({seen.strerror or os.strerror(seen.errno)})"
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+@contextlib.contextmanager
+def _storage():
+    """A section whose OSError of a full disk becomes StorageFull."""
+    try:
+        yield
+    except OSError as exc:
+        full = _full_disk(exc)
+        if full:
+            raise StorageFull(full) from None
+        raise
 
 
 def file_digest(path) -> str:
@@ -194,13 +241,57 @@ def resolve_runner(spec: str) -> Callable:
         name = "_sweep_runner_" + hashlib.sha1(module_name.encode()).hexdigest()[:8]
         module = sys.modules.get(name)
         if module is None:
+            if not Path(module_name).is_file():
+                raise FileNotFoundError(errno.ENOENT, "no such file", module_name)
             loader_spec = importlib.util.spec_from_file_location(name, module_name)
             module = importlib.util.module_from_spec(loader_spec)
             sys.modules[name] = module
-            loader_spec.loader.exec_module(module)
+            try:
+                loader_spec.loader.exec_module(module)
+            except BaseException:
+                del sys.modules[name]
+                raise
     else:
         module = importlib.import_module(module_name)
     return getattr(module, func)
+
+
+def check_runner(spec: str) -> None:
+    """Resolve a runner in this process so that a bad one is one line before any run.
+
+    The default runner (``cosim.run:run_file``) is known good and is not imported here
+    (the launchers import it).
+
+    Parameters
+    ----------
+    spec : str
+        ``"package.module:function"`` or ``"path/to/file.py:function"``.
+
+    Raises
+    ------
+    ValueError
+        One line naming the runner and what is wrong (no such module or file, no such
+        function, importing it raised).
+    """
+    if spec == DEFAULT_RUNNER:
+        return
+    module_name, _, func = spec.rpartition(":")
+    where = f"--runner {spec}"
+    if not module_name or not func:
+        raise ValueError(f"{where}: expected 'module:function' or 'file.py:function'")
+    try:
+        target = resolve_runner(spec)
+    except FileNotFoundError:
+        raise ValueError(f"{where}: no such file {module_name}") from None
+    except ModuleNotFoundError as exc:
+        raise ValueError(f"{where}: no module named {exc.name or module_name!r}") from None
+    except AttributeError:
+        raise ValueError(f"{where}: {module_name} has no function {func!r}") from None
+    except Exception as exc:  # noqa: BLE001 - the user's module failed to import: one line
+        raise ValueError(f"{where}: importing {module_name} raised {_one_line(f'{type(exc).__name__}: {exc}', 200)}"
+                         ) from None
+    if not callable(target):
+        raise ValueError(f"{where}: {func!r} in {module_name} is not a function")
 
 
 def _one_line(text: str, limit: int = 400) -> str:
@@ -210,8 +301,12 @@ def _one_line(text: str, limit: int = 400) -> str:
 
 def _write_json_atomic(path: Path, obj) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, allow_nan=True), encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, allow_nan=True), encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def write_marker(task: dict, status: str, error: str = "", wall_time: float | None = None, **extra) -> dict:
@@ -233,7 +328,7 @@ def write_marker(task: dict, status: str, error: str = "", wall_time: float | No
     Returns
     -------
     dict
-        The marker.
+        The marker. Raises StorageFull when the disk is full (no marker is left).
     """
     marker = {
         "run_id": task["run_id"],
@@ -248,8 +343,9 @@ def write_marker(task: dict, status: str, error: str = "", wall_time: float | No
         **extra,
     }
     out = Path(task["out_dir"])
-    out.mkdir(parents=True, exist_ok=True)
-    _write_json_atomic(out / MARKER, marker)
+    with _storage():
+        out.mkdir(parents=True, exist_ok=True)
+        _write_json_atomic(out / MARKER, marker)
     return marker
 
 
@@ -264,7 +360,9 @@ def execute(task: dict) -> dict:
     Returns
     -------
     dict
-        The marker. Never raises for a failing run: the error goes into the marker.
+        The marker. Never raises for a failing run: the error goes into the marker;
+        but a full disk is no outcome of the run: StorageFull is raised and no marker
+        is left, so that the run stays unfinished.
     """
     t0, c0 = time.perf_counter(), time.process_time()
     out = Path(task["out_dir"])
@@ -280,9 +378,13 @@ def execute(task: dict) -> dict:
             _write_json_atomic(out / SUMMARY, summary)
         status, error = str(summary.get("status", "ok")), str(summary.get("error", "") or "")
     except BaseException as exc:  # noqa: BLE001 - a failed run is data, not a crash
+        full = _full_disk(exc)
+        if full:
+            raise StorageFull(full) from None
         status = ERROR_STATUS
         error = _one_line(f"{type(exc).__name__}: {exc}")
-        (out / "error.txt").write_text(traceback.format_exc(), encoding="utf-8")
+        with _storage():
+            (out / "error.txt").write_text(traceback.format_exc(), encoding="utf-8")
     return write_marker(task, status, _one_line(error), time.perf_counter() - t0,
                         process_cpu_time=time.process_time() - c0)
 
@@ -294,22 +396,29 @@ def _isolated(task: dict) -> dict:
     """``execute`` with this process's stdout/stderr going to the run's ``run.log``.
 
     Warnings and FMU chatter of hundreds of runs would bury the progress bar; the log
-    keeps them with the run (deleted when empty).
+    keeps them with the run (deleted when empty). The process's own stdout and stderr
+    are back in place when it returns (or raises StorageFull).
     """
     out = Path(task["out_dir"])
-    out.mkdir(parents=True, exist_ok=True)
     log = out / LOG
     sys.stdout.flush()
     sys.stderr.flush()
-    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    with _storage():
+        out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    saved = os.dup(1), os.dup(2)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
     os.close(fd)
     try:
         return execute(task)
     finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError):  # a full disk loses the log's tail, nothing else
+                stream.flush()
+        for fd, saved_fd in zip((1, 2), saved):
+            os.dup2(saved_fd, fd)
+            os.close(saved_fd)
         if log.stat().st_size == 0:
             log.unlink()
 
@@ -395,10 +504,11 @@ def serve(runner: str) -> None:
     (answered ``{"prepared": null}`` or ``{"prepared": "one-line error"}``), or a task,
     for which it forks a child that runs it (``execute`` with its output in run.log,
     temporary files in a folder of its own that the launcher removes afterwards) and
-    answers ``{"pid": ...}`` when the child started and ``{"exit": code}`` when it
-    ended. Before each fork it freezes its objects out of the garbage collector's way
-    (``gc.freeze``). The launcher itself never instantiates an FMU: every child starts from the
-    same clean, prepared state, so a run costs a fork and not an interpreter start,
+    answers ``{"pid": ...}`` when the child started and ``{"exit": code, "error": text}``
+    when it ended (text: the child's StorageFull message, "" when none). Before each
+    fork it freezes its objects out of the garbage collector's way (``gc.freeze``).
+    The launcher itself never instantiates an FMU: every child starts from the same
+    clean, prepared state, so a run costs a fork and not an interpreter start,
     and a run that crashes takes down only its own child.
 
     Parameters
@@ -441,6 +551,8 @@ def serve(runner: str) -> None:
             continue
         task = msg
         child_tmp = Path(tempfile.mkdtemp(prefix="run-", dir=scratch))
+        # the child's one line when the disk is full (it can write no file then)
+        why_r, why_w = os.pipe()
         # What the launcher holds (the preloaded modules, the prepared scenario: hundreds
         # of thousands of objects) goes to the permanent generation, so that the run's
         # garbage collections do not traverse it again and again (about 50 ms a run).
@@ -450,21 +562,28 @@ def serve(runner: str) -> None:
             code = 1
             try:
                 os.close(proto)
+                os.close(why_r)
                 signal.signal(signal.SIGINT, signal.default_int_handler)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
                 tempfile.tempdir = str(child_tmp)
                 os.environ["TMPDIR"] = str(child_tmp)
                 _isolated(task)
                 code = 0
+            except StorageFull as exc:
+                os.write(why_w, str(exc).encode()[:4000])
+                code = EXIT_STORAGE
             finally:
                 # A forked child ends with os._exit: the interpreter's exit handlers
                 # belong to the launcher (they would delete its extracted FMUs), and
                 # what the child left in its temporary folder the launcher removes.
                 os._exit(code)
+        os.close(why_w)
         _send(proto, {"pid": pid})
         _, status = os.waitpid(pid, 0)
         shutil.rmtree(child_tmp, ignore_errors=True)
-        _send(proto, {"exit": os.waitstatus_to_exitcode(status)})
+        with os.fdopen(why_r, "rb") as fh:
+            why = fh.read().decode(errors="replace")
+        _send(proto, {"exit": os.waitstatus_to_exitcode(status), "error": why})
 
 
 class _Forked:
@@ -565,6 +684,7 @@ class _Launcher:
         self.used = False
         self.prepared = False
         self.pid: int | None = None  # the running child
+        self.error = ""  # the StorageFull message of the last run's child ("" when none)
 
     def _message(self, timeout: float | None) -> dict | None:
         fd = self.proc.stdout.fileno()
@@ -600,6 +720,7 @@ class _Launcher:
                 self.signal(signal.SIGKILL)
                 self._message(None)
                 return "timeout"
+            self.error = reply.get("error", "")
             return reply["exit"]
         finally:
             self.pid = None
@@ -748,6 +869,7 @@ def dask_task(task: dict) -> dict[str, bytes]:
     -------
     dict
         ``{relative path: bytes}`` of the run directory, ``sweep_run.json`` among them.
+        Raises StorageFull when the worker's disk is full.
     """
     scratch = Path(tempfile.mkdtemp(prefix=f"sweep-{task['run_id']}-"))
     try:
@@ -770,6 +892,8 @@ def dask_task(task: dict) -> dict[str, bytes]:
             except subprocess.TimeoutExpired:
                 write_marker(remote, ERROR_STATUS, f"timeout after {task['timeout']} s", time.perf_counter() - t0)
                 break
+            if proc.returncode == EXIT_STORAGE and read_marker(remote["out_dir"]) is None and proc.stderr.strip():
+                raise StorageFull(f"on dask worker {socket.gethostname()}: {proc.stderr.strip().splitlines()[-1]}")
             if read_marker(remote["out_dir"]) is not None:
                 break
             if attempt > task.get("retries", 0):
@@ -785,14 +909,15 @@ def dask_task(task: dict) -> dict[str, bytes]:
 
 def _unpack(task: dict, files: dict[str, bytes]) -> dict:
     out = Path(task["out_dir"])
-    out.mkdir(parents=True, exist_ok=True)
-    (out / MARKER).unlink(missing_ok=True)
-    for name, data in files.items():
-        if name == MARKER:
-            continue
-        target = out / name
-        target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_bytes(data)
+    with _storage():
+        out.mkdir(parents=True, exist_ok=True)
+        (out / MARKER).unlink(missing_ok=True)
+        for name, data in files.items():
+            if name == MARKER:
+                continue
+            target = out / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(data)
     marker = json.loads(files[MARKER])
     marker["base"] = task["base"]
     _write_json_atomic(out / MARKER, marker)  # last: the completion marker
@@ -1024,8 +1149,13 @@ class Launchers:
         shutil.rmtree(self.scratch, ignore_errors=True)
 
 
-def _ignore_sigint() -> None:
-    if threading.current_thread() is threading.main_thread():
+def _hold_signals() -> None:
+    """While a sweep stops its runs, signals must not cut that short: the sweep's
+    Interruption only records them from now on (without one, SIGINT is ignored)."""
+    current = Interruption.current()
+    if current is not None:
+        current.hold()
+    elif threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -1064,6 +1194,8 @@ def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | No
                     outcome = _one_line(f"launcher failed: {exc}")
                 else:
                     launchers.give_back(launcher)
+                    if outcome == EXIT_STORAGE and launcher.error:
+                        raise StorageFull(launcher.error)  # stops the sweep; the run stays unfinished
             if stop.is_set():
                 marker = read_marker(task["out_dir"])
                 finished = marker is not None and marker.get("run_id") == task["run_id"] and marker.get(
@@ -1085,10 +1217,10 @@ def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | No
                 if marker is not None:
                     yield marker
     except BaseException:
-        # Ctrl-C (or an error here): start no new run, stop the running ones
-        # (SIGTERM, then SIGKILL after GRACE_S) and record them as interrupted;
+        # Ctrl-C (or an error here, a full disk): start no new run, stop the running
+        # ones (SIGTERM, then SIGKILL after GRACE_S) and record them as interrupted;
         # a second Ctrl-C must not cut this short
-        _ignore_sigint()
+        _hold_signals()
         stop.set()
         pool.shutdown(wait=False, cancel_futures=True)
         launchers.signal(signal.SIGTERM)
@@ -1129,26 +1261,37 @@ def _run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tal
             tally.start(task["run_id"])
             try:
                 marker = _unpack(task, fut.result())
+            except StorageFull:
+                raise  # stops the sweep: the run stays unfinished
             except Exception as exc:  # noqa: BLE001 - a task that killed its workers fails one run only
                 marker = write_marker(task, ERROR_STATUS, _one_line(f"dask: {type(exc).__name__}: {exc}"))
             fut.release()
             yield marker
     except BaseException:
-        # the tasks being processed now were started: record them as interrupted
+        # the tasks executing on a worker now were started: record them as interrupted
+        # (the scheduler's "processing" also lists the tasks queued on each worker)
+        _hold_signals()
         try:
-            running = {k for keys in client.processing().values() for k in keys}
-        except Exception:  # noqa: BLE001
+            running = {k for keys in client.run(_executing_keys, on_error="ignore").values() for k in keys}
+        except Exception:  # noqa: BLE001 - a lost cluster: nothing is known to run
             running = set()
         for fut, task in futures.items():
             if fut.key in running:
                 tally.start(task["run_id"])
-                _interrupted(task, time.perf_counter(), tally)
+                with contextlib.suppress(StorageFull):  # no marker: unfinished all the same
+                    _interrupted(task, time.perf_counter(), tally)
         client.cancel(list(futures))
         raise
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _executing_keys(dask_worker) -> list:
+    """The keys of the tasks a dask worker is executing (run on the worker by
+    ``Client.run``, which passes the worker as ``dask_worker``)."""
+    return [ts.key for ts in dask_worker.state.executing | dask_worker.state.long_running]
 
 
 def _die_with_parent() -> None:
@@ -1178,7 +1321,7 @@ def main(argv: list[str] | None = None) -> int:
     -------
     int
         0 when the run produced a result (whatever its status), 1 when it raised,
-        2 on bad usage.
+        2 on bad usage, ``EXIT_STORAGE`` when the disk is full (no marker written).
     """
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) == 2 and argv[0] == "--serve":
@@ -1190,7 +1333,11 @@ def main(argv: list[str] | None = None) -> int:
     if os.environ.get("SWEEP_DIE_WITH_PARENT"):
         _die_with_parent()
     task = json.loads(Path(argv[0]).read_text(encoding="utf-8"))
-    marker = _isolated(task)
+    try:
+        marker = _isolated(task)
+    except StorageFull as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_STORAGE
     return 0 if marker["status"] != ERROR_STATUS else 1
 
 

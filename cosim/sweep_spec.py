@@ -7,7 +7,8 @@ take them: ``fmu.plant.parameters.m_L``, ``signal.ref.amplitude``,
 ``signal.leak.end_value``, ``event.0.set.plant.F_ext``)::
 
     base = "fig11_base_ftc.toml"      # scenario path, relative to this file
-    name = "fig11_ftc"                # optional, default: the file's stem
+    name = "fig11_ftc"                # optional, default: the file's stem; a folder
+                                      # name (results/<name>), no path
 
     [set]                             # optional: overrides applied to every run
     "check.0.tolerance" = 1e-3
@@ -438,6 +439,14 @@ class _Sweep(Table):
     columns: dict[str, str] = {}
     figure: dict[str, Any] = {}
     figure_name: str = "responses.png"
+
+    @field_validator("name")
+    @classmethod
+    def _folder_name(cls, v):
+        # the default results folder is results/<name>: one folder there, never elsewhere
+        if v and ("/" in v or "\\" in v or "\0" in v or v in (".", "..")):
+            fail(f"expected a folder name (no path: the results go to results/<name>), got {v!r}")
+        return v
 
     @field_validator("figure_name")
     @classmethod
