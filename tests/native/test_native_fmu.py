@@ -107,15 +107,19 @@ def _eha_input():
 
 
 def test_native_fmu_in_fmpy_gives_the_python_fmus_results(native_fmus, python_fmus):
+    """In fmpy the native EHA gives the pythonfmu EHA's outputs to the bit (the plant
+    differential test's claim, here through a host): position, pressures, quadrant and
+    cavitation flag; the second run, with the other makeup law and no load mass,
+    visits all four quadrants and cavitates."""
     sig = _eha_input()
     outs = ["x_p", "p_a", "p_b", "quadrant", "cavitation"]
-    for start in ({}, {"makeup": 1, "p_hys": 0.0, "m_L": 0.0, "x_p0": 0.01}):
+    for start, quadrants, cavitates in (({}, 2, False),
+                                        ({"makeup": 1, "p_hys": 0.0, "m_L": 0.0, "x_p0": 0.01}, 4, True)):
         nat = _simulate(native_fmus["EHA"], input=sig, output=outs, start_values=start)
         py = _simulate(python_fmus["EHA"], input=sig, output=outs, start_values=start)
-        assert np.max(np.abs(nat["x_p"] - py["x_p"])) <= 1e-9
-        assert len(set(nat["quadrant"])) >= 2
-        for p in ("p_a", "p_b"):
-            assert np.max(np.abs(nat[p] - py[p]) / np.maximum(np.abs(py[p]), 1.0)) <= 1e-6
+        for v in outs:
+            assert np.array_equal(nat[v], py[v]), (start, v)
+        assert len(set(py["quadrant"])) >= quadrants and bool(np.any(py["cavitation"])) == cavitates, start
     t = np.arange(0.0, 3.0005, 1e-3)
     ref = np.zeros(len(t), dtype=[("time", float), ("r", float), ("y", float)])
     ref["time"], ref["r"], ref["y"] = t, np.where(t > 0.2, 0.1, 0.0), 0.05 * np.sin(t)

@@ -166,12 +166,22 @@ def test_step_arguments(eha):
     assert eha.step(1e-3 + 1e-15, 1e-3) == OK  # nanosecond-rounded times are accepted
 
 
-def test_discard_only_where_a_step_cannot_complete(eha):
+def test_discard_only_where_a_step_cannot_complete(unpacked):
+    eha = Native(unpacked["EHA"], logging_on=True)  # Discard lines are logged with loggingOn
+    try:
+        _discard_only_where_a_step_cannot_complete(eha)
+    finally:
+        eha.free()
+
+
+def _discard_only_where_a_step_cannot_complete(eha):
     assert eha.init(u=1.0) == OK
     assert eha.step(0.0, 0.5) == OK
+    assert eha.messages(DISCARD) == []
     x = eha.get("x_p")
     assert eha.step(0.5, 1e6) == DISCARD             # would take more than 1e8 RK4 sub-steps
-    assert "sub-steps" in eha.messages(DISCARD)[-1] if eha.messages(DISCARD) else True
+    assert eha.messages(DISCARD) == ["fmi2DoStep: a step of 1e+06 s would take more than 1e+08 RK4 sub-steps; "
+                                     "take smaller communication steps"]
     t = C.c_double()
     assert eha("GetRealStatus", 2, C.byref(t)) == OK  # fmi2LastSuccessfulTime
     assert t.value == 0.5

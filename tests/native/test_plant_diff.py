@@ -4,9 +4,11 @@ The C plant is a hand port of the Python plant, so this test is what holds the t
 together: 200 seeded random cases over the Table 1 box and the extra parameters,
 both makeup laws, V2 hysteresis from 0 (ideal sign logic) up, leakage ramps up to
 2.4e-11, voltages through saturation and sign changes, steps of F_ext, 5 s each at
-1 ms communication steps, through the FMU's C API. Required: x_p within 1e-9 m and
-the pressures within 1e-6 relative at every step; the quadrant and the cavitation
-flag equal at every step.
+1 ms communication steps, through the FMU's C API. Required: x_p, the pressures, the
+quadrant and the cavitation flag equal to the bit at every step (the C port does the
+Python plant's floating-point operations in the same order), and the cases must
+exercise what they claim: both makeup laws, saturation, three or more quadrants and
+cavitation (82 of the 200 cases cavitate).
 """
 from __future__ import annotations
 
@@ -24,8 +26,6 @@ from .host import OK, Native
 N_CASES = 200
 T_END = 5.0
 DT = 1e-3
-X_TOL = 1e-9  # [m]
-P_RTOL = 1e-6
 
 
 def random_case(seed: int) -> dict:
@@ -116,44 +116,40 @@ def plant_fmu(unpacked):
     fmu.free()
 
 
+def _same_to_the_bit(seed: int, ref: list, got: list) -> None:
+    for k, (r, g) in enumerate(zip(ref, got)):
+        assert g == r, (f"case {seed} step {k}: (x_p, p_a, p_b, quadrant, cavitation) = {g!r}, "
+                        f"the Python plant's {r!r}")
+    assert len(got) == len(ref) == round(T_END / DT)
+
+
 @pytest.mark.slow
 def test_c_plant_matches_python_plant(plant_fmu):
-    worst_x = (0.0, None)
-    worst_p = (0.0, None)
     laws = set()
     saturated = cavitated = quadrants = 0
     for seed in range(N_CASES):
         case = random_case(seed)
         laws.add(case["params"]["makeup"])
         ref = run_python(case)
-        got = run_native(plant_fmu, case)
-        for k, (r, g) in enumerate(zip(ref, got)):
-            dx = abs(g[0] - r[0])
-            dp = max(abs(g[i] - r[i]) / max(abs(r[i]), 1.0) for i in (1, 2))
-            if dx > worst_x[0]:
-                worst_x = (dx, (seed, k))
-            if dp > worst_p[0]:
-                worst_p = (dp, (seed, k))
-            assert dx <= X_TOL, f"case {seed} step {k}: x_p {g[0]!r} vs Python {r[0]!r}"
-            assert dp <= P_RTOL, f"case {seed} step {k}: pressures {g[1:3]} vs Python {r[1:3]}"
-            assert g[3] == r[3] and g[4] == r[4], f"case {seed} step {k}: quadrant/cavitation {g[3:]} vs {r[3:]}"
+        _same_to_the_bit(seed, ref, run_native(plant_fmu, case))
         sig = case["sig"]
         saturated += abs(sig["offset"]) + sig["amp"] + abs(sig["u_step"]) > case["params"]["u_max"]
         cavitated += any(r[4] for r in ref)
         quadrants += len({r[3] for r in ref}) >= 3
-    print(f"\nplant differential test, {N_CASES} cases x {round(T_END / DT)} steps: "
-          f"max |dx_p| = {worst_x[0]:.3g} m (case, step: {worst_x[1] or 'none differs'}), "
-          f"max relative dp = {worst_p[0]:.3g} (case, step: {worst_p[1] or 'none differs'}); "
+    print(f"\nplant differential test, {N_CASES} cases x {round(T_END / DT)} steps, equal to the bit: "
           f"{saturated} cases reach saturation, {cavitated} cavitate, {quadrants} visit >= 3 quadrants")
     # The cases must exercise what they claim to.
     assert laws == set(MAKEUP_LAWS)
-    assert saturated >= N_CASES // 4 and quadrants >= N_CASES // 4
+    assert saturated >= N_CASES // 4 and quadrants >= N_CASES // 4 and cavitated >= N_CASES // 4
 
 
 def test_c_plant_matches_python_plant_quick(plant_fmu):
-    """Four of the cases (both laws), for a quick run without the slow marker."""
-    for seed in (0, 1, 7, 42):
+    """Four of the cases (both laws, two of them cavitating), for a quick run without
+    the slow marker."""
+    cavitated = 0
+    for seed in (0, 1, 3, 42):
         case = random_case(seed)
-        ref, got = run_python(case), run_native(plant_fmu, case)
-        assert max(abs(g[0] - r[0]) for r, g in zip(ref, got)) <= X_TOL
-        assert max(abs(g[i] - r[i]) / max(abs(r[i]), 1.0) for r, g in zip(ref, got) for i in (1, 2)) <= P_RTOL
+        ref = run_python(case)
+        _same_to_the_bit(seed, ref, run_native(plant_fmu, case))
+        cavitated += any(r[4] for r in ref)
+    assert cavitated == 2
