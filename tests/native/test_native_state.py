@@ -111,11 +111,16 @@ def test_corrupt_and_foreign_bytes_are_errors(unpacked):
         core = 8 + 4 + 64 + 64 + 4 + 4 + 4
         bad_values[core:core + 4] = struct.pack("<i", 12345)
         cases["invalid call state"] = _reseal(bytes(bad_values))
+        said = {}
         for label, blob in cases.items():
+            before = len(eha.messages(ERROR))
             status, s = eha.deserialize(blob)
             assert status == ERROR and not s, label
-            assert eha.messages(ERROR), label
-        assert "version" in eha.messages(ERROR)[-2] or "version" in " ".join(eha.messages(ERROR))
+            assert eha.messages(ERROR)[before:], label  # each refusal comes with its log line
+            said[label] = eha.messages(ERROR)[-1]
+        ours = struct.unpack_from("<I", data, 8)[0]
+        assert said["version"] == (f"fmi2DeSerializeFMUstate: serialized state format version {ours ^ 1}, "
+                                   f"this FMU reads {ours}")
         # foreign: an EHA state into a controller, a controller state into another controller
         status, s = ctrl.deserialize(data)
         assert status == ERROR and "belongs to model 'EHA'" in ctrl.messages(ERROR)[-1]
