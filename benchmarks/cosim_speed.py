@@ -31,7 +31,8 @@ its variants take ``time.process_time``). Loading and initialization are not tim
 
 Each round runs every variant once, in an order rotated from round to round; the
 figures are medians over ``--repeat`` rounds. Targets (issue 10, issue 9):
-a/c <= 2.5, (a - d)/a <= 10 %, a'/c <= 0.6, a' <= b'.
+a/c <= 2.5, (a - d)/a <= 10 %, a'/c <= 0.6, a' <= b'. Exit status 1 when one of them is
+missed (named in the last line), 0 when all are met.
 """
 from __future__ import annotations
 
@@ -312,7 +313,10 @@ def main(argv=None):
         res = out["an"]
         u, k_i = res["ctrl.u"], res["signal.leak"]
         med["e"] = _rounds({"e": lambda: bench_native_plant(stop, u, k_i)}, args.repeat)[0]["e"]
-    report(med, out, diffs, stop, N, args.repeat)
+    missed = report(med, out, diffs, stop, N, args.repeat)
+    if missed:
+        print(f"\ntargets NOT met: {', '.join(missed)}")
+    return 1 if missed else 0
 
 
 GIL_LABEL = 'a / a" (GIL held / released)'
@@ -332,8 +336,9 @@ LABELS = {
 }
 
 
-def report(med, out, diffs, stop, N, repeat):
-    """Print the table of medians and the ratios against their targets."""
+def report(med, out, diffs, stop, N, repeat) -> list[str]:
+    """Print the table of medians and the ratios against their targets; the names of
+    the targets missed."""
     us = 1e6 / N
     print(f"Fig 10 loop, {stop:g} s simulated, h = {H:g} s, {N} communication steps; "
           f"CPU time of the stepping loop, median of {repeat} alternating rounds")
@@ -342,9 +347,12 @@ def report(med, out, diffs, stop, N, repeat):
         if key in med:
             print(f"{label:32s} {med[key]:8.3f} {med[key] * us:9.2f} {med[key] / med['c']:7.2f}")
     a, c, d = med["a"], med["c"], med["d"]
+    missed = []
 
     def target(name, value, limit, fmt="{:.2f}"):
         ok = "met" if value <= limit else "NOT met"
+        if value > limit:
+            missed.append(name)
         print(f"{name:34s} {fmt.format(value):>8s}  (target <= {fmt.format(limit)}: {ok})")
 
     print()
@@ -385,11 +393,12 @@ def report(med, out, diffs, stop, N, repeat):
               "(libcosim's Jacobi loop: one step of delay)")
     if "an" in out:
         print(f"max |x_p(a) - x_p(a')| = {np.max(np.abs(xa - out['an']['plant.x_p'])):.3g} m")
+    return missed
 
 
 if __name__ == "__main__":
     import os
 
-    main()
+    code = main()
     sys.stdout.flush()
-    os._exit(0)  # see cosim/run.py: pythonfmu FMUs can abort at interpreter exit
+    os._exit(code)  # see cosim/run.py: pythonfmu FMUs can abort at interpreter exit; 1: a target missed

@@ -13,6 +13,7 @@ per 1 ms plant step:
 - ``Python plant``: ``model.plant.EHAPlant.advance(1e-3)`` in-process.
 
 Cases: the nominal plant, with the full leak, and the stiffest corner of Table 1.
+The target applies to the nominal plant; exit status 1 when it is missed.
 """
 from __future__ import annotations
 
@@ -38,6 +39,9 @@ CASES = {
     "stiffest: m_L 0, C 2.2e-12": ({"m_L": 0.0, "C": 2.2e-12}, 2.4e-11),
 }
 DT = 1e-3
+#: most CPU time [us] of one native doStep at the nominal plant
+TARGET_US = 1.0
+TARGET_CASE = "nominal"
 
 
 def native_steps(fmu: Native, params: dict, K_i: float, n: int) -> float:
@@ -71,7 +75,7 @@ def python_steps(params: dict, K_i: float, n: int) -> float:
     return (time.thread_time() - t0) / n
 
 
-def main(argv=None) -> None:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000, help="doSteps per variant and repeat")
     ap.add_argument("--repeat", type=int, default=7)
@@ -82,6 +86,7 @@ def main(argv=None) -> None:
         py_n = max(1, args.steps // 10)  # the Python plant is ~100x slower
         print(f"{'case':28s} {'native doStep':>14s} {'ctypes floor':>13s} {'C only':>9s} "
               f"{'Python plant':>13s} {'Python/native':>14s}")
+        medians = {}
         for name, (params, K_i) in CASES.items():
             nat, floor, py = [], [], []
             for _ in range(args.repeat):  # alternate the variants
@@ -89,10 +94,15 @@ def main(argv=None) -> None:
                 floor.append(ctypes_floor(fmu, args.steps))
                 py.append(python_steps(params, K_i, py_n))
             n, f, p = (statistics.median(x) * 1e6 for x in (nat, floor, py))
+            medians[name] = n
             print(f"{name:28s} {n:11.3f} us {f:10.3f} us {n - f:6.3f} us {p:10.2f} us {p / n:13.1f}x")
         fmu.free()
-    print("target: native doStep <= 1 us at the nominal plant (medians of thread CPU time)")
+    got = medians[TARGET_CASE]
+    met = got <= TARGET_US
+    print(f"native doStep at the {TARGET_CASE} plant: {got:.3f} us (target <= {TARGET_US:g} us, medians of "
+          f"thread CPU time: {'met' if met else 'NOT met'})")
+    return 0 if met else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

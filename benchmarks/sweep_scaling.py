@@ -40,7 +40,8 @@ Figures:
 same sweep with ``[set]`` overrides of the two FMU sources to the files
 ``fmu_build.builtin.fmu_path(name, backend=...)`` builds, 1 worker, alternated; CPU time
 of the whole process tree and wall time (target: native >= 4x faster). Other jobs on the machine share the
-cores: compare only numbers of one invocation.
+cores: compare only numbers of one invocation. The last table gives every target's
+verdict; the exit status is 1 when one of them is missed.
 """
 from __future__ import annotations
 
@@ -215,12 +216,16 @@ def backends(tmp: Path, stop: float, repeat: int, runs: int) -> dict | None:
     return {"cpu": (cp, cn), "wall": (wp, wn), "master": (mp, mn), "runs": runs}
 
 
-def table(scaling: dict | None, back: dict | None, n: int) -> str:
-    """The figures of one invocation against the targets, as a Markdown table."""
+def table(scaling: dict | None, back: dict | None, n: int) -> tuple[str, list[str]]:
+    """The figures of one invocation against the targets, as a Markdown table, and the
+    names of the targets missed."""
     rows = ["| figure (medians) | measured | target | met |", "|---|---|---|---|"]
+    missed = []
 
     def row(name, value, target, ok):
         rows.append(f"| {name} | {value} | {target} | {'-' if ok is None else 'yes' if ok else 'NO'} |")
+        if ok is False:
+            missed.append(name)
 
     if back is not None:
         (cp, cn), (wp, wn), (mp, mn) = back["cpu"], back["wall"], back["master"]
@@ -236,17 +241,27 @@ def table(scaling: dict | None, back: dict | None, n: int) -> str:
         if n in med and n != 1:
             mn_ = med[n]
             row(f"per-run overhead beyond simulate(), {n} workers (wall)", f"{mn_['overhead']:.3f} s", "-", None)
-            disturbed = ceiling < 0.75 * n  # other jobs took cores: the comparison says nothing
+            # each repetition is judged against the ceiling measured around it; a low
+            # ceiling (other jobs took cores) is said beside the verdict, which stands
+            shared = f"; ceiling below {0.75 * n:.2f}x: cores shared with other jobs" if ceiling < 0.75 * n else ""
             reach, ratios = scaling["reach"], scaling["ratios"]
-            rows.append(f"| {n}-worker speedup / machine ceiling, per repetition (median) | {speedup:.2f}x / "
-                        f"{ceiling:.2f}x; **{reach:.0%}** ({min(ratios):.0%}-{max(ratios):.0%}) | >= 95 % | "
-                        + (f"not shown (ceiling {ceiling:.2f}x < {0.75 * n:.2f}x: cores taken by other jobs) |"
-                           if disturbed else f"{'yes' if reach >= 0.95 else 'NO'} |"))
+            row(f"{n}-worker speedup / machine ceiling, per repetition (median)",
+                f"{speedup:.2f}x / {ceiling:.2f}x; **{reach:.0%}** ({min(ratios):.0%}-{max(ratios):.0%}{shared})",
+                ">= 95 %", reach >= 0.95)
         row("fixed cost per sweep, 1 worker (wall)", f"{m1['fixed']:.2f} s", "-", None)
-    return "\n".join(rows)
+    return "\n".join(rows), missed
 
 
-def main() -> None:
+def report(scaling: dict | None, back: dict | None, n: int) -> int:
+    """Print the table; the exit status: 1 when a target is missed."""
+    text, missed = table(scaling, back, n)
+    print(text)
+    if missed:
+        print(f"targets NOT met: {'; '.join(missed)}")
+    return 1 if missed else 0
+
+
+def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--stop-time", type=float, default=20.0, help="seconds simulated per run (default 20)")
     ap.add_argument("--workers", type=int, default=default_workers(), help="the parallel side (default all cores)")
@@ -266,8 +281,7 @@ def main() -> None:
         print(f"16 runs of {args.stop_time:g} s simulated; {default_workers()} cores; "
               f"load average {os.getloadavg()[0]:.2f} before")
         if args.only_backends:
-            print(table(None, backends(tmp, args.stop_time, args.repeat, args.backend_runs), n))
-            return
+            return report(None, backends(tmp, args.stop_time, args.repeat, args.backend_runs), n)
         res: dict[int, list] = {1: [], n: []}
         ceil, ratio = [], []
         for rep in range(args.repeat):
@@ -303,12 +317,13 @@ def main() -> None:
               f"({n} independent CPU-bound processes against one); per repetition the sweep reaches "
               f"{', '.join(f'{x:.0%}' for x in ratio)} of the ceiling around it, median {reach:.0%} (target >= 95 %)")
         back = backends(tmp, args.stop_time, args.repeat, args.backend_runs) if args.backends else None
-        print(table({"med": med, "speedup": speedup, "ceiling": ceiling, "reach": reach, "ratios": ratio}, back, n))
+        code = report({"med": med, "speedup": speedup, "ceiling": ceiling, "reach": reach, "ratios": ratio}, back, n)
         print(f"load average after: {os.getloadavg()[0]:.2f} (other jobs on the machine skew both sides)")
+        return code
     finally:
         if not args.keep:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
