@@ -38,7 +38,9 @@ M3S_TO_LPM = 60000.0  # m3/s -> L/min
 
 #: Largest RK4 sub-step as a fraction of the fastest time scale of the linear
 #: dynamics (1/|lambda|max estimate). 0.3 keeps x_p within 1e-9 m of a tight
-#: solve_ivp reference over 15 s (tests/test_plant_accuracy.py); RK4 is stable to 2.8.
+#: solve_ivp reference open loop over 15 s and at the stiffest corner of Table 1 (four
+#: sub-steps per 1 ms step; 0.4 there gives 1.2e-9 m), and within 2e-9 m in the closed
+#: loop over 15 s (tests/test_plant_accuracy.py); RK4 is stable to 2.8.
 SUBSTEP_FRACTION = 0.3
 
 

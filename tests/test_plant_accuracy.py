@@ -1,12 +1,19 @@
-"""The plant's RK4 integrator against a tight scipy reference (issue: 1e-6 m over 15 s)."""
+"""The plant's RK4 integrator against a tight scipy reference (tests/reference.py).
+
+Bounds, with what they measure today: 1e-9 m open loop through all four quadrants over
+15 s (5.5e-10 m), 2e-9 m in the closed loop with the ratio law and a leakage ramp over
+15 s (1.2e-9 m), 1e-9 m at the stiffest corner of Table 1 (4.8e-10 m), where the
+sub-step length is ``SUBSTEP_FRACTION`` of the fastest time scale (four sub-steps per
+1 ms step): a fraction of 0.4 gives 1.2e-9 m there, 0.6 gives 4.9e-6 m.
+"""
 import math
 
 import numpy as np
 import pytest
 
 from controllers.closed_loop import controller_for
-from model.params import NOMINAL
-from model.plant import SIDE_A, SIDE_B, EHAPlant, derivatives
+from model.params import NOMINAL, RANGES
+from model.plant import SIDE_A, SIDE_B, SUBSTEP_FRACTION, EHAPlant, derivatives, fastest_rate
 from tests.reference import sampled_loop
 
 TS = 1e-3
@@ -36,7 +43,7 @@ def test_open_loop_through_all_quadrants_matches_solve_ivp():
     ref = sampled_loop(p, n, TS, u, K_i=lambda t: 1.2e-11)
     xs, modes = _run_plant(p, n, u, K_i=lambda t: 1.2e-11)
     assert modes == {1, 2, 3, 4}
-    assert np.max(np.abs(xs - ref)) < 1e-6
+    assert np.max(np.abs(xs - ref)) < 1e-9
 
 
 @pytest.mark.slow
@@ -54,7 +61,25 @@ def test_closed_loop_ratio_law_matches_solve_ivp():
     ref = sampled_loop(p, n, TS, make(), K_i=leak)
     xs, _ = _run_plant(p, n, make(), K_i=leak)
     assert abs(xs[-1] - 0.1) < 1e-3  # the loop holds the step
-    assert np.max(np.abs(xs - ref)) < 1e-6
+    assert np.max(np.abs(xs - ref)) < 2e-9
+
+
+def test_stiffest_corner_matches_solve_ivp():
+    """m_L = 0 and C at its Table 1 minimum: the fastest dynamics, where the sub-step
+    length (SUBSTEP_FRACTION of the fastest time scale) decides the accuracy."""
+    p = NOMINAL.replace(m_L=RANGES["m_L"][0], C=RANGES["C"][0], K_i=1.2e-11, k=30e3)
+    assert (p.m_L, p.C) == (0.0, 2.2e-12)
+    # the sub-step is the fraction's (no h_max): 4 per 1 ms step at 0.3
+    assert EHAPlant(p, K_i=1.2e-11).substep() == SUBSTEP_FRACTION / fastest_rate(p, 1.2e-11)
+    n = 1000
+
+    def u(i, x):
+        return 2.0 * math.sin(2 * math.pi * 0.3 * i * TS) + 0.3
+
+    ref = sampled_loop(p, n, TS, u, K_i=lambda t: 1.2e-11)
+    xs, modes = _run_plant(p, n, u, K_i=lambda t: 1.2e-11)
+    assert modes == {1, 2}
+    assert np.max(np.abs(xs - ref)) < 1e-9
 
 
 @pytest.mark.parametrize("makeup", ["charge", "ratio"])
