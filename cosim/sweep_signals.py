@@ -28,8 +28,8 @@ class Interruption:
     Entered in the main thread it installs the handlers (where the signal is not
     ignored already) and restores the previous ones on exit; elsewhere (a sweep run
     from a worker thread) it installs nothing, since signals reach the main thread
-    only. ``Interruption.current()`` is the innermost one entered, so that a command's
-    handlers also serve the sweep it runs.
+    only. ``Interruption.current()`` is the innermost one entered in the calling thread,
+    so that a command's handlers also serve the sweep it runs.
 
     Parameters
     ----------
@@ -47,19 +47,22 @@ class Interruption:
         self.received: list[str] = []  # the signals' names, in the order they came
         self._armed = False
         self._previous: dict | None = None
+        self._thread: int | None = None
 
     @classmethod
     def current(cls) -> Interruption | None:
-        """The innermost entered Interruption, None when there is none.
+        """The innermost Interruption entered in this thread, None when there is none.
 
         Returns
         -------
         Interruption or None
             The handlers in force.
         """
-        return cls._stack[-1] if cls._stack else None
+        me = threading.get_ident()
+        return next((x for x in reversed(cls._stack) if x._thread == me), None)
 
     def __enter__(self) -> Interruption:
+        self._thread = threading.get_ident()
         if threading.current_thread() is threading.main_thread():
             # a signal ignored from the start (SIGINT of a background job) stays ignored
             self._previous = {s: h for s in self.signals if (h := signal.getsignal(s)) is not signal.SIG_IGN}
