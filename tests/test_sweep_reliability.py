@@ -142,12 +142,21 @@ def _handles_sigterm(pid: int) -> bool:
     return bool(caught & (1 << (signal.SIGTERM - 1)))
 
 
+CONSOLE_SCRIPT = Path(sys.executable).with_name("eha-sweep")
+
+
 @pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="reads /proc")
+@pytest.mark.parametrize("command", ["python -m cosim.sweep", "eha-sweep"])
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
-def test_a_signal_while_the_command_starts_is_exit_130_and_one_line(tmp_path, sig):
+def test_a_signal_while_the_command_starts_is_exit_130_and_one_line(tmp_path, sig, command):
+    """Caught from the moment the command's module begins to import (it handles
+    SIGTERM from then on): the rest of the imports are cut short with one line."""
+    if command == "eha-sweep" and not CONSOLE_SCRIPT.is_file():
+        pytest.skip("the console script is not installed beside this interpreter")
+    head = [sys.executable, "-m", "cosim.sweep"] if command != "eha-sweep" else [str(CONSOLE_SCRIPT)]
     path = write_sweep(tmp_path)
     out = tmp_path / "res"
-    proc = start([sys.executable, "-m", "cosim.sweep", str(path), "-o", str(out), "--runner", RUNNER, "-q"])
+    proc = start([*head, str(path), "-o", str(out), "--runner", RUNNER, "-q"])
     wait_for(lambda: _handles_sigterm(proc.pid) or proc.poll() is not None, timeout=30)
     os.kill(proc.pid, getattr(signal, sig))
     _, err = proc.communicate(timeout=60)
