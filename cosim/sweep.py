@@ -186,7 +186,8 @@ def run_sweep(
         Run on a dask LocalCluster.
     runner : str
         ``"module:function"`` or ``"file.py:function"`` with the signature of
-        ``cosim.run.run_file`` (tests inject one).
+        ``cosim.run.run_file`` (tests inject one); imported here first (but for the
+        default), so that a bad one is one error before any run.
     limit : int, optional
         Only the first ``limit`` runs (in index order).
     timeout : float, optional
@@ -213,10 +214,15 @@ def run_sweep(
         ``attempts`` (processes started, retries included), ``retried``,
         ``stopped`` (runs stopped by Ctrl-C), ``not_started``, ``rerun`` (runs that
         had a result before), ``skipped_finished``; ``run_wall_s`` is the mean wall time
-        [s] of a run as the local pool sees it (launch to collected result). The table, summary and figures are
-        written even when interrupted (Ctrl-C), after which KeyboardInterrupt is raised
-        again. Raises SweepError on bad input and OutputError when a result file
-        cannot be written.
+        [s] of a run as the local pool sees it (launch to collected result);
+        ``interrupted`` and ``signals`` (the names of the signals received, in order)
+        say whether the sweep was told to stop, ``output_error`` why it stopped on a
+        full disk. The table, summary and figures are written even when interrupted
+        (SIGINT, and SIGTERM under the command line), after which KeyboardInterrupt is
+        raised again. Raises SweepError on bad input (a runner that cannot be resolved
+        among it, before anything is written) and OutputError when a result file
+        cannot be written (StorageFull when a run found the disk full: the table and
+        summary are written where space is left, the run stays unfinished).
     """
     spec = sweep if isinstance(sweep, SweepSpec) else load_sweep(sweep)
     if retries < 0:

@@ -581,8 +581,15 @@ def serve(runner: str) -> None:
         _send(proto, {"pid": pid})
         _, status = os.waitpid(pid, 0)
         shutil.rmtree(child_tmp, ignore_errors=True)
-        with os.fdopen(why_r, "rb") as fh:
-            why = fh.read().decode(errors="replace")
+        # what the child wrote before it ended (a process it left behind may still hold
+        # the pipe open: no waiting for its end)
+        os.set_blocking(why_r, False)
+        try:
+            why = os.read(why_r, 8192).decode(errors="replace")
+        except BlockingIOError:
+            why = ""
+        finally:
+            os.close(why_r)
         _send(proto, {"exit": os.waitstatus_to_exitcode(status), "error": why})
 
 
