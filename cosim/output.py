@@ -39,6 +39,9 @@ __all__ = [
     "metrics",
     "write_summary",
     "display_scale",
+    "signals_figure",
+    "envelope_figure",
+    "PER_FIGURE",
     "plot",
 ]
 
@@ -263,11 +266,107 @@ def _integer_axis(ax, col: np.ndarray, typ: str) -> None:
         ax.yaxis.set_major_locator(MaxNLocator(integer=True, nbins=6))
 
 
+def signals_figure(result, names, *, units: dict | None = None, display_units: dict | None = None):
+    """One figure of recorded columns, a subplot each, sharing the time axis.
+
+    Parameters
+    ----------
+    result : cosim.master.Result
+        The recorded trajectories.
+    names : sequence of str
+        The columns to draw, in order (each a name of ``result.names``).
+    units : dict, optional
+        ``{column: unit}`` overriding ``result.units``.
+    display_units : dict, optional
+        ``{unit: (display unit, factor)}``; default no scaling.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure (no pyplot: nothing global, no GUI backend).
+    """
+    from matplotlib.figure import Figure
+
+    units = units or {}
+    display_units = display_units or {}
+    t = result.time
+    fig = Figure(figsize=(8, 1.6 * len(names) + 0.8))
+    axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)
+    for ax, name in zip(axes[:, 0], names):
+        j = result.names.index(name)
+        typ = result.types[j]
+        du, f = display_scale(units.get(name, result.units[j]), display_units)
+        col = np.asarray(result.values[:, j], float)
+        if typ != "Real":
+            ax.plot(t, col, lw=1.0, drawstyle="steps-post")
+            _integer_axis(ax, col, typ)
+        else:
+            y = _held(col) if name.startswith("signal.") else col
+            ax.plot(t, y * f if f != 1.0 else y, lw=1.0,
+                    drawstyle="steps-post" if name.startswith("signal.") else "default")
+        ax.set_ylabel(_label(name, du), fontsize=8, rotation=0, ha="right", va="center")
+        ax.grid(True, lw=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
+
+
+def envelope_figure(chk: dict, time, bounds: tuple, *, display_units: dict | None = None):
+    """The figure of one envelope check: variable, held reference, bounds, worst violation.
+
+    Parameters
+    ----------
+    chk : dict
+        The evaluated check (``cosim.checks.evaluate``).
+    time : numpy.ndarray
+        The communication points [s].
+    bounds : tuple
+        ``(lower, upper, reference, variable)`` arrays in SI units on ``time``.
+    display_units : dict, optional
+        ``{unit: (display unit, factor)}``; default no scaling.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
+    from matplotlib.figure import Figure
+
+    lo, hi, r, x = bounds
+    n = len(x)
+    tt = time[:n]
+    du, f = display_scale(chk.get("unit") or None, display_units or {})
+    fig = Figure(figsize=(8, 5.2), layout="constrained")
+    ax = fig.subplots()
+    ax.fill_between(tt, lo[:n] * f, hi[:n] * f, color="0.85", label="envelope (T_L, T_U)")
+    ax.plot(tt, _held(r[:n]) * f, "k--", lw=0.8, drawstyle="steps-post", label=f"reference {chk['signal']}")
+    ax.plot(tt, np.asarray(x) * f, "C0", lw=1.2, label=chk["variable"])
+    mv, tv = chk.get("max_violation"), chk.get("time_of_max_violation")
+    if mv is not None and tv is not None and mv > 0 and n:
+        iv = int(np.argmin(np.abs(tt - tv)))
+        ax.plot([tv], [x[iv] * f], "o", mfc="none", mec="C3", ms=9,
+                label=f"worst violation {mv * f:.3g} {du} at {tv:.3g} s")
+    state = {"passed": "inside", "failed": "OUTSIDE", "incomplete": "INCOMPLETE"}.get(
+        chk.get("status"), "inside" if chk.get("passed") else "OUTSIDE")
+    viol = f"{mv * f:.3g} {du}".strip() if mv is not None else "n/a"
+    ax.set_title(f"{chk['name']}: {state}, max violation {viol} "
+                 f"(tolerance {chk['tolerance'] * f:.3g} {du})".replace(" )", ")"), fontsize=9)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(_label(chk["variable"], du))
+    ax.grid(True, lw=0.3)
+    fig.legend(fontsize=8, loc="outside lower center", ncols=2)  # a fixed place: no loc="best" search
+    return fig
+
+
+#: Columns per signals figure.
+PER_FIGURE = 12
+
+
 def plot(directory: Path, result, checks: list[dict], envelopes: dict, *,
          units: dict | None = None, display_units: dict | None = None,
          tick: Callable | None = None, return_figures: bool = False):
-    """PNG figures: the recorded columns (a subplot each, up to 12 per figure) and one
-    figure per envelope check (variable, held reference, bounds, worst violation).
+    """PNG figures: the recorded columns (a subplot each, up to ``PER_FIGURE`` per
+    figure, ``signals_figure``) and one figure per envelope check (``envelope_figure``).
 
     Parameters
     ----------
@@ -295,13 +394,7 @@ def plot(directory: Path, result, checks: list[dict], envelopes: dict, *,
     list of str, or (list of str, list of Figure)
         The file names written (and the figures when ``return_figures``).
     """
-    from matplotlib.figure import Figure  # no pyplot: no GUI backend, nothing global
-
-    units = dict(units or {})
-    display_units = display_units or {}
     files, figs = [], []
-    t = result.time
-    per_fig = 12
 
     def save(fig, fname):
         atomic_write(directory / fname, lambda fh: fig.savefig(fh, format="png", dpi=100), mode="wb")
@@ -311,53 +404,11 @@ def plot(directory: Path, result, checks: list[dict], envelopes: dict, *,
         if tick:
             tick()
 
-    for k in range(0, len(result.names), per_fig):
-        names = result.names[k:k + per_fig]
-        fig = Figure(figsize=(8, 1.6 * len(names) + 0.8))
-        axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)
-        for ax, name in zip(axes[:, 0], names):
-            j = result.names.index(name)
-            typ = result.types[j]
-            du, f = display_scale(units.get(name, result.units[j]), display_units)
-            col = np.asarray(result.values[:, j], float)
-            if typ != "Real":
-                ax.plot(t, col, lw=1.0, drawstyle="steps-post")
-                _integer_axis(ax, col, typ)
-            else:
-                y = _held(col) if name.startswith("signal.") else col
-                ax.plot(t, y * f if f != 1.0 else y, lw=1.0,
-                        drawstyle="steps-post" if name.startswith("signal.") else "default")
-            ax.set_ylabel(_label(name, du), fontsize=8, rotation=0, ha="right", va="center")
-            ax.grid(True, lw=0.3)
-        axes[-1, 0].set_xlabel("time [s]")
-        fig.tight_layout()
-        save(fig, "signals.png" if k == 0 else f"signals_{k // per_fig + 1}.png")
-
+    for k in range(0, len(result.names), PER_FIGURE):
+        fig = signals_figure(result, result.names[k:k + PER_FIGURE], units=units, display_units=display_units)
+        save(fig, "signals.png" if k == 0 else f"signals_{k // PER_FIGURE + 1}.png")
     for i, chk in enumerate(checks):
-        if chk["name"] not in envelopes:
-            continue
-        lo, hi, r, x = envelopes[chk["name"]]
-        n = len(x)
-        tt = t[:n]
-        du, f = display_scale(chk.get("unit") or None, display_units)
-        fig = Figure(figsize=(8, 5.2), layout="constrained")
-        ax = fig.subplots()
-        ax.fill_between(tt, lo[:n] * f, hi[:n] * f, color="0.85", label="envelope (T_L, T_U)")
-        ax.plot(tt, _held(r[:n]) * f, "k--", lw=0.8, drawstyle="steps-post", label=f"reference {chk['signal']}")
-        ax.plot(tt, np.asarray(x) * f, "C0", lw=1.2, label=chk["variable"])
-        mv, tv = chk.get("max_violation"), chk.get("time_of_max_violation")
-        if mv is not None and tv is not None and mv > 0 and n:
-            iv = int(np.argmin(np.abs(tt - tv)))
-            ax.plot([tv], [x[iv] * f], "o", mfc="none", mec="C3", ms=9,
-                    label=f"worst violation {mv * f:.3g} {du} at {tv:.3g} s")
-        state = {"passed": "inside", "failed": "OUTSIDE", "incomplete": "INCOMPLETE"}.get(
-            chk.get("status"), "inside" if chk.get("passed") else "OUTSIDE")
-        viol = f"{mv * f:.3g} {du}".strip() if mv is not None else "n/a"
-        ax.set_title(f"{chk['name']}: {state}, max violation {viol} "
-                     f"(tolerance {chk['tolerance'] * f:.3g} {du})".replace(" )", ")"), fontsize=9)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel(_label(chk["variable"], du))
-        ax.grid(True, lw=0.3)
-        fig.legend(fontsize=8, loc="outside lower center", ncols=2)  # a fixed place: no loc="best" search
-        save(fig, f"check_{i + 1}_envelope.png")
+        if chk["name"] in envelopes:
+            fig = envelope_figure(chk, result.time, envelopes[chk["name"]], display_units=display_units)
+            save(fig, f"check_{i + 1}_envelope.png")
     return (files, figs) if return_figures else files

@@ -1,7 +1,10 @@
 """Command line of the co-simulation master: run a scenario, write its results.
 
 ``python -m cosim.run scenario.toml`` (or ``eha-run``); see ``--help`` for the
-options and examples. ``run_file`` is the same as a function returning the summary.
+options and examples. ``run_file`` is the same as a function returning the summary;
+it is three steps, which ``cosim.simulate`` and ``Run.save`` share: ``prepare``
+(build the FMUs, load the scenario), ``compute`` (step, checks, the summary; nothing
+written) and ``save`` (results.csv, summary.json, plots, report.html).
 
 Exit codes: 0 ok; 1 a check failed; 2 bad scenario or option (one line on stderr,
 no traceback); 3 an FMU failed (results up to the last good step are written and
@@ -13,7 +16,7 @@ Phases, each timed in ``summary.json`` (``metrics.phases``) and shown with a
 progress bar and ETA on a terminal (tqdm; nothing under ``--quiet`` or when stderr
 is not a terminal): ``load`` (read and validate the scenario), ``build`` (built-in
 FMUs not in the cache yet), ``step`` (the co-simulation), ``checks``, ``write``
-(results.csv, summary.json) and ``plot``. ``wall_time_s`` covers the whole run,
+(results.csv, summary.json), ``plot`` and ``report`` (report.html). ``wall_time_s`` covers the whole run,
 from the start of the command to the summary.
 """
 from __future__ import annotations
@@ -29,7 +32,9 @@ import signal as _signal  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -38,7 +43,8 @@ from . import output as _output  # noqa: E402
 from .master import simulate  # noqa: E402
 from .scenario import ScenarioError, apply_override, from_dict, load, parse_override, read_toml  # noqa: E402
 
-__all__ = ["EXIT", "run_file", "list_variables", "build_parser", "main"]
+__all__ = ["EXIT", "REPORT", "Outcome", "prepare", "output_directory", "compute", "save", "run_file",
+           "column_units", "list_variables", "build_parser", "main"]
 
 #: Exit code per run status (2 bad scenario and 4 write failure come from errors).
 EXIT = {"ok": 0, "check_failed": 1, "fmu_error": 3, "interrupted": 130}
@@ -226,15 +232,281 @@ def _decimate(res, k: int):
     return dataclasses.replace(res, time=res.time[idx], values=res.values[idx])
 
 
-def run_file(path, output=None, quiet: bool = True, overrides: dict | None = None, *,
-             backend: str | None = None, real_time: float | None = None,
-             output_interval: float | None = None, t_start: float | None = None) -> dict:
-    """Run a scenario file and write its results.
+@dataclass
+class Outcome:
+    """A finished run in memory, before anything is written (``compute``).
+
+    Parameters
+    ----------
+    scenario : cosim.scenario.Scenario
+        The scenario run.
+    result : cosim.master.Result
+        The recorded trajectories, thinned to ``[output] interval``.
+    envelopes : dict
+        ``{check name: (lower, upper, reference, variable)}`` arrays on ``result.time``.
+    summary : dict
+        The summary as summary.json holds it (``files`` still empty).
+    phases : _Phases
+        The timed phases so far.
+    t_begin : float
+        ``time.perf_counter()`` at the start; ``wall_time_s`` counts from it.
+    interrupted : bool
+        Stopped by a signal (or the master's should_stop).
+    """
+
+    scenario: Any
+    result: Any
+    envelopes: dict
+    summary: dict
+    phases: _Phases
+    t_begin: float
+    interrupted: bool
+
+
+def prepare(path, overrides: dict | None = None, backend: str | None = None,
+            output_interval: float | None = None, phases: _Phases | None = None):
+    """Build the built-in FMUs a scenario file names and load it (phases ``build``, ``load``).
 
     Parameters
     ----------
     path : str or Path
-        Scenario file (TOML).
+        Scenario file (TOML, SSP, SSD or OSP XML).
+    overrides : dict, optional
+        Dotted keys of the raw TOML to values (``cosim.scenario.apply_override``).
+    backend : {"python", "native"}, optional
+        Backend of every built-in FMU source.
+    output_interval : float, optional
+        Overrides ``[output] interval``.
+    phases : _Phases, optional
+        Where the two phases are timed.
+
+    Returns
+    -------
+    cosim.scenario.Scenario
+        The validated scenario.
+
+    Raises
+    ------
+    ScenarioError
+        A malformed scenario or option (one line).
+    """
+    path = Path(path)
+    ph = phases or _Phases(False)
+    with ph.phase("build", unit="FMU") as bar:
+        _prebuild(path, overrides, backend, bar)
+    with ph.phase("load") as bar:
+        if output_interval is not None:
+            overrides = {**(overrides or {}), "output.interval": output_interval}
+        sc = _load(path, overrides, backend)
+        bar.update(1)
+    return sc
+
+
+def output_directory(sc, output=None, stem: str | None = None) -> Path:
+    """The output directory of a run, created.
+
+    Parameters
+    ----------
+    sc : cosim.scenario.Scenario
+        The scenario (its ``[output] directory``).
+    output : str or Path, optional
+        Given by the caller (``--output``); wins over the scenario's.
+    stem : str, optional
+        Name of the default ``results/<stem>`` (default: the scenario file's stem).
+
+    Returns
+    -------
+    Path
+        The directory.
+
+    Raises
+    ------
+    cosim.output.OutputError
+        It cannot be created.
+    """
+    outdir = Path(output) if output is not None else (
+        sc.output.directory or Path("results") / (stem or Path(sc.path).stem))
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise _output.OutputError(f"cannot create the output directory {outdir} ({e.strerror})") from None
+    return outdir
+
+
+def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_time: float | None = None,
+            t_begin: float | None = None) -> Outcome:
+    """Run a loaded scenario and evaluate it: phases ``step`` and ``checks``; nothing is written.
+
+    Parameters
+    ----------
+    sc : cosim.scenario.Scenario
+        The validated scenario.
+    name : str, optional
+        The scenario's name in the summary (default: its file name).
+    phases : _Phases, optional
+        Times the phases and shows their bars (default: timed, no bars).
+    real_time : float, optional
+        Pace the stepping loop to ``real_time`` simulated seconds per wall second.
+    t_begin : float, optional
+        ``time.perf_counter()`` at the start (default: now).
+
+    Returns
+    -------
+    Outcome
+        The result, the checks and the summary. SIGINT and SIGTERM during the
+        stepping loop end the run between two steps (status "interrupted").
+    """
+    t_begin = time.perf_counter() if t_begin is None else t_begin
+    ph = phases or _Phases(False)
+    interval = sc.output.interval
+    keep_every = 1 if interval is None else max(1, int(round(interval / sc.experiment.step_size)))
+    display = dict(sc.output.display_units)
+    ex = sc.experiment
+    sc_run = sc
+    if sc.checks and interval is not None:
+        # checks are exact only on every communication step: record all, thin out after
+        sc_run = dataclasses.replace(sc, output=dataclasses.replace(sc.output, interval=None))
+    with ph.phase("step", total=ex.n_steps, unit="step") as bar:
+        st = _Stepper(bar, ex.step_size, real_time)
+        with _signals_to(st.handler):
+            res = simulate(sc_run, st.progress if ph.enabled else None, should_stop=st.should_stop)
+    interrupted = st.signal is not None or res.status == "interrupted"
+
+    with ph.phase("checks", total=max(len(sc.checks), 1), unit="check") as bar:
+        checks, envelopes = _checks.evaluate(sc, res, display, tick=lambda: bar.update(1))
+    if keep_every > 1 and sc_run is not sc:
+        res = _decimate(res, keep_every)  # the checks above used every step
+    summary = _summary(sc, res, checks, name or Path(sc.path).name, interrupted, st.signal, real_time)
+    _finish(summary, ph, t_begin)
+    return Outcome(sc, res, envelopes, summary, ph, t_begin, interrupted)
+
+
+def _status(res, checks: list[dict], interrupted: bool) -> str:
+    if interrupted:
+        for c in checks:  # the master may have reached the stop time in the same step
+            c["passed"], c["status"] = False, "incomplete"
+        return "interrupted"
+    if res.status != "ok":
+        return "fmu_error"
+    return "ok" if all(c["passed"] for c in checks) else "check_failed"
+
+
+def _summary(sc, res, checks: list[dict], name: str, interrupted: bool, by: str | None,
+             real_time: float | None) -> dict:
+    """The summary of a run as summary.json holds it (without files and wall time)."""
+    ex = sc.experiment
+    status = _status(res, checks, interrupted)
+    reached = float(res.time[-1]) if len(res.time) else None
+    steps_done = res.steps
+    sim_time = (reached - ex.start_time) if reached is not None else 0.0
+    metrics = _output.metrics(res)
+    metrics.update({
+        "init_time_s": res.init_time,
+        "loop_time_s": res.loop_time,
+        # simulated seconds per wall second of the stepping loop
+        "real_time_factor": sim_time / res.loop_time if res.loop_time > 0 else None,
+        "real_time_target": real_time,
+        "us_per_step": 1e6 * res.loop_time / steps_done if steps_done else None,
+    })
+    error = res.error
+    if interrupted:
+        at = f"t = {reached:.9g} s" if reached is not None else "the start"
+        error = f"interrupted{f' by {by}' if by else ''} at {at} after {steps_done} steps"
+    summary = {
+        "scenario": name,
+        "status": status,
+        "error": error,
+        "experiment": {
+            "start_time": ex.start_time, "stop_time": ex.stop_time, "step_size": ex.step_size,
+            "output_interval": sc.output.interval,
+            "algorithm": ex.algorithm, "order": res.order,
+            "steps": ex.n_steps, "steps_done": steps_done, "time_reached": reached,
+        },
+        "fmus": {n: {"source": f.source, "file": f.path.name, "step_multiple": f.step_multiple,
+                     **({"backend": f.backend} if f.backend else {})}
+                 for n, f in sc.fmus.items()},
+        "checks": checks,
+        "metrics": metrics,
+        "display_units": dict(sc.output.display_units),
+        "files": [],
+    }
+    if res.status != "ok" and res.messages:
+        summary["fmu_log"] = res.messages[-20:]
+    return summary
+
+
+#: The run report's file name (beside summary.json).
+REPORT = "report.html"
+
+
+def save(outcome: Outcome, outdir, *, report: bool = True) -> dict:
+    """Write a computed run: results.csv, summary.json, the plots and report.html
+    (phases ``write``, ``plot``, ``report``).
+
+    Parameters
+    ----------
+    outcome : Outcome
+        The run (``compute``).
+    outdir : str or Path
+        The output directory (it exists: ``output_directory``).
+    report : bool
+        Write ``report.html``.
+
+    Returns
+    -------
+    dict
+        The summary written to summary.json, plus ``output_directory``.
+
+    Raises
+    ------
+    cosim.output.OutputError
+        A result file could not be written (one line naming it).
+    """
+    outdir = Path(outdir)
+    sc, res = outcome.scenario, outcome.result
+    ph = copy.deepcopy(outcome.phases)
+    summary = copy.deepcopy(outcome.summary)
+    display = summary["display_units"]
+    files = []
+    with ph.phase("write", total=2 if sc.output.csv else 1, unit="file") as bar:
+        if sc.output.csv:
+            _output.write_csv(outdir / "results.csv", res)
+            files.append("results.csv")
+            bar.update(1)
+        summary["files"] = files + ["summary.json"]
+        _finish(summary, ph, outcome.t_begin)
+        _output.write_summary(outdir / "summary.json", summary)
+        bar.update(1)
+    if sc.output.plot and len(res.time) > 1 and not outcome.interrupted:
+        n_figs = -(-len(res.names) // _output.PER_FIGURE) + len(outcome.envelopes)
+        with ph.phase("plot", total=n_figs, unit="fig") as bar:
+            files += _output.plot(outdir, res, summary["checks"], outcome.envelopes, units=column_units(sc, res),
+                                  display_units=display, tick=lambda: bar.update(1))
+    if report:
+        with ph.phase("report"):
+            files.append(REPORT)
+            summary["files"] = files + ["summary.json"]
+            _finish(summary, ph, outcome.t_begin)
+            from .html_report import write_run_report
+
+            write_run_report(outdir / REPORT, sc, summary, outdir)
+    summary["files"] = files + ["summary.json"]
+    _finish(summary, ph, outcome.t_begin)
+    _output.write_summary(outdir / "summary.json", summary)
+    summary["output_directory"] = str(outdir)
+    return summary
+
+
+def run_file(path, output=None, quiet: bool = True, overrides: dict | None = None, *,
+             backend: str | None = None, real_time: float | None = None,
+             output_interval: float | None = None, t_start: float | None = None,
+             report: bool = True) -> dict:
+    """Run a scenario file and write its results: ``prepare``, ``compute``, ``save``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Scenario file (TOML, SSP, SSD or OSP XML).
     output : str or Path, optional
         Output directory; overrides ``[output] directory`` (default
         ``results/<scenario stem>`` under the working directory).
@@ -253,6 +525,8 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     t_start : float, optional
         ``time.perf_counter()`` at the start of the command (default: now);
         ``wall_time_s`` counts from it.
+    report : bool
+        Write ``report.html`` beside summary.json.
 
     Returns
     -------
@@ -269,107 +543,10 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     t_begin = time.perf_counter() if t_start is None else t_start
     path = Path(path)
     ph = _Phases(not quiet and sys.stderr.isatty())
-    with ph.phase("build", unit="FMU") as bar:
-        _prebuild(path, overrides, backend, bar)
-    with ph.phase("load") as bar:
-        if output_interval is not None:
-            overrides = {**(overrides or {}), "output.interval": output_interval}
-        sc = _load(path, overrides, backend)
-        bar.update(1)
-    interval = sc.output.interval
-    keep_every = 1 if interval is None else max(1, int(round(interval / sc.experiment.step_size)))
-    display = dict(sc.output.display_units)
-    outdir = Path(output) if output is not None else (sc.output.directory or Path("results") / path.stem)
-    try:
-        outdir.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise _output.OutputError(f"cannot create the output directory {outdir} ({e.strerror})") from None
-
-    ex = sc.experiment
-    sc_run = sc
-    if sc.checks and interval is not None:
-        # checks are exact only on every communication step: record all, thin out after
-        sc_run = dataclasses.replace(sc, output=dataclasses.replace(sc.output, interval=None))
-    with ph.phase("step", total=ex.n_steps, unit="step") as bar:
-        st = _Stepper(bar, ex.step_size, real_time)
-        with _signals_to(st.handler):
-            res = simulate(sc_run, st.progress if ph.enabled else None, should_stop=st.should_stop)
-    interrupted = st.signal is not None or res.status == "interrupted"
-
-    with ph.phase("checks", total=max(len(sc.checks), 1), unit="check") as bar:
-        checks, envelopes = _checks.evaluate(sc, res, display, tick=lambda: bar.update(1))
-    if keep_every > 1 and sc_run is not sc:
-        res = _decimate(res, keep_every)  # the checks above used every step
-
-    if interrupted:
-        status = "interrupted"
-        for c in checks:  # the master may have reached the stop time in the same step
-            c["passed"], c["status"] = False, "incomplete"
-    elif res.status != "ok":
-        status = "fmu_error"
-    elif all(c["passed"] for c in checks):
-        status = "ok"
-    else:
-        status = "check_failed"
-    reached = float(res.time[-1]) if len(res.time) else None
-    steps_done = res.steps
-    sim_time = (reached - ex.start_time) if reached is not None else 0.0
-    metrics = _output.metrics(res)
-    metrics.update({
-        "init_time_s": res.init_time,
-        "loop_time_s": res.loop_time,
-        # simulated seconds per wall second of the stepping loop
-        "real_time_factor": sim_time / res.loop_time if res.loop_time > 0 else None,
-        "real_time_target": real_time,
-        "us_per_step": 1e6 * res.loop_time / steps_done if steps_done else None,
-    })
-    error = res.error
-    if interrupted:
-        by = f" by {st.signal}" if st.signal else ""
-        at = f"t = {reached:.9g} s" if reached is not None else "the start"
-        error = f"interrupted{by} at {at} after {steps_done} steps"
-    summary = {
-        "scenario": path.name,
-        "status": status,
-        "error": error,
-        "experiment": {
-            "start_time": ex.start_time, "stop_time": ex.stop_time, "step_size": ex.step_size,
-            "output_interval": interval,
-            "algorithm": ex.algorithm, "order": res.order,
-            "steps": ex.n_steps, "steps_done": steps_done, "time_reached": reached,
-        },
-        "fmus": {n: {"source": f.source, "file": f.path.name, "step_multiple": f.step_multiple,
-                     **({"backend": f.backend} if f.backend else {})}
-                 for n, f in sc.fmus.items()},
-        "checks": checks,
-        "metrics": metrics,
-        "display_units": display,
-        "files": [],
-    }
-    if res.status != "ok" and res.messages:
-        summary["fmu_log"] = res.messages[-20:]
-
-    files = []
-    with ph.phase("write", total=2 if sc.output.csv else 1, unit="file") as bar:
-        if sc.output.csv:
-            _output.write_csv(outdir / "results.csv", res)
-            files.append("results.csv")
-            bar.update(1)
-        summary["files"] = files + ["summary.json"]
-        _finish(summary, ph, t_begin)
-        _output.write_summary(outdir / "summary.json", summary)
-        bar.update(1)
-    if sc.output.plot and len(res.time) > 1 and not interrupted:
-        n_figs = -(-len(res.names) // 12) + len(envelopes)
-        with ph.phase("plot", total=n_figs, unit="fig") as bar:
-            units = _column_units(sc, res)
-            files += _output.plot(outdir, res, checks, envelopes, units=units, display_units=display,
-                                  tick=lambda: bar.update(1))
-        summary["files"] = files + ["summary.json"]
-        _finish(summary, ph, t_begin)
-        _output.write_summary(outdir / "summary.json", summary)
-    summary["output_directory"] = str(outdir)
-    return summary
+    sc = prepare(path, overrides, backend, output_interval, ph)
+    outdir = output_directory(sc, output, path.stem)
+    outcome = compute(sc, name=path.name, phases=ph, real_time=real_time, t_begin=t_begin)
+    return save(outcome, outdir, report=report)
 
 
 def _finish(summary: dict, ph: _Phases, t_begin: float) -> None:
@@ -377,8 +554,21 @@ def _finish(summary: dict, ph: _Phases, t_begin: float) -> None:
     summary["metrics"]["phases"] = {k: round(v, 6) for k, v in ph.times.items()}
 
 
-def _column_units(sc, res) -> dict:
-    """Units of the recorded columns; a signal takes the unit of the first input it drives."""
+def column_units(sc, res) -> dict:
+    """Units of the recorded columns; a signal takes the unit of the first input it drives.
+
+    Parameters
+    ----------
+    sc : cosim.scenario.Scenario
+        The scenario.
+    res : cosim.master.Result
+        Its result.
+
+    Returns
+    -------
+    dict
+        ``{column: unit}`` (None or "" without one).
+    """
     units = dict(zip(res.names, res.units))
     for name in res.names:
         if name.startswith("signal.") and not units.get(name):
@@ -531,6 +721,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "(default 1); the achieved factor is reported")
     parser.add_argument("--backend", choices=("python", "native"),
                         help="backend of every built-in FMU source (default: the scenario's, else python)")
+    parser.add_argument("--no-report", action="store_true",
+                        help="do not write report.html (the self-contained HTML report beside summary.json)")
     parser.add_argument("--list", action="store_true",
                         help="list the variables (name, causality, type, unit, start, description) and exit")
     parser.add_argument("--export-ssp", metavar="FILE.ssp",
@@ -574,7 +766,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         summary = run_file(args.scenario, output=args.output, quiet=args.quiet, overrides=overrides,
                            backend=args.backend, real_time=args.real_time,
-                           output_interval=args.output_interval, t_start=t_start)
+                           output_interval=args.output_interval, t_start=t_start,
+                           report=not args.no_report)
     except ScenarioError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_SCENARIO
