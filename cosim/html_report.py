@@ -19,6 +19,7 @@ script sorts tables.
 from __future__ import annotations
 
 import base64
+import functools
 import math
 import platform
 from pathlib import Path
@@ -31,13 +32,15 @@ __all__ = ["OUTCOMES", "outcome", "run_report", "write_run_report", "sweep_repor
 OUTCOMES = {"ok": "passed", "check_failed": "failed", "interrupted": "incomplete", "fmu_error": "error"}
 
 
-def _environment():
+@functools.cache
+def _template(name: str):
+    """A template of ``cosim/templates``, compiled once per process."""
     from jinja2 import Environment, PackageLoader, StrictUndefined
 
     env = Environment(loader=PackageLoader("cosim", "templates"), autoescape=True, undefined=StrictUndefined,
                       trim_blocks=True, lstrip_blocks=True)
     env.filters["num"] = _num
-    return env
+    return env.get_template(name)
 
 
 def _num(v, digits: int = 6) -> str:
@@ -66,7 +69,9 @@ def _shown(value, unit: str | None, display: dict) -> str:
     if value is None:
         return "-"
     du, f = display_scale(unit or None, display)
-    return f"{_num(value * f if isinstance(value, (int, float)) and not isinstance(value, bool) else value)} {du}".strip()
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = value * f
+    return f"{_num(value)} {du}".strip()
 
 
 def outcome(summary: dict) -> tuple[str, str]:
@@ -208,7 +213,7 @@ def run_report(sc, summary: dict, outdir) -> str:
     timing = [("wall time", m.get("wall_time_s"), "s"), ("initialization", m.get("init_time_s"), "s"),
               ("stepping loop", m.get("loop_time_s"), "s"), ("per step", m.get("us_per_step"), "us"),
               ("real-time factor", m.get("real_time_factor"), "")]
-    return _environment().get_template("run_report.html.j2").render(
+    return _template("run_report.html.j2").render(
         title=f"{summary['scenario']}: {label}", summary=summary, label=label, reason=reason,
         experiment=summary["experiment"], checks=_checks(summary, outdir, files),
         signals=[s for s in signals if s["uri"]], scenario=_scenario(sc), timing=timing,
@@ -285,7 +290,7 @@ def sweep_report(spec, summary: dict, rows: list[dict], out_dir) -> str:
               "failed": r.get("passed") != 1} for r in rows]
     figures = [{"name": f, "uri": _png(out_dir / f)} for f in summary.get("figures", [])]
     extremes = [(c, summary["min"].get(c), summary["max"][c]) for c in summary.get("max", {})]
-    return _environment().get_template("sweep_report.html.j2").render(
+    return _template("sweep_report.html.j2").render(
         title=f"{summary['sweep']}: {label}", summary=summary, spec=spec, label=label, reason=reason,
         worst=worst, worst_by=key, columns=columns, table=table, figures=[f for f in figures if f["uri"]],
         extremes=extremes, errors=summary.get("errors", []),
@@ -320,3 +325,9 @@ def write_sweep_report(path, spec, summary: dict, rows: list[dict], out_dir) -> 
     """
     text = sweep_report(spec, summary, rows, out_dir)
     atomic_write(Path(path), lambda fh: fh.write(text))
+
+
+# Compiled on import (about 60 ms with jinja2's import): a sweep's launchers import this
+# module once (cosim.sweep_exec.PRELOAD), and every run they fork writes its report
+# without importing or compiling again.
+_template("run_report.html.j2")

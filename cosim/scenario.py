@@ -46,7 +46,7 @@ else:  # pragma: no cover
 __all__ = [
     "ScenarioError", "Variable", "Experiment", "FMUConfig", "Connection", "SignalConfig", "Event", "OutputConfig",
     "CheckConfig", "Scenario", "BACKENDS", "load", "from_dict", "read_toml", "parse_override", "apply_override",
-    "resolve_source",
+    "resolve_source", "flatten_overrides",
 ]
 
 #: Backends of the built-in FMUs (``fmu_build.builtin.BACKENDS``, restated because cosim
@@ -329,6 +329,9 @@ class Scenario:
         Checks on the finished run.
     raw : dict
         The parsed TOML after overrides.
+    backend : str or None
+        The backend forced on every built-in source when it was loaded (None: each
+        FMU's own).
     """
 
     path: Path
@@ -340,6 +343,73 @@ class Scenario:
     output: OutputConfig
     checks: list[CheckConfig]
     raw: dict
+    backend: str | None = None
+
+    def replace(self, *, set: dict | None = None, backend: str | None = None, experiment: dict | None = None,
+                fmu: dict | None = None, connection=None, signal: dict | None = None, event=None,
+                output: dict | None = None, check=None) -> Scenario:
+        """A changed copy of this scenario, validated as a file with those changes would be.
+
+        Parameters
+        ----------
+        set : dict, optional
+            Dotted keys of the scenario file to values, as ``--set`` takes them
+            (``{"fmu.plant.parameters.m_L": 150}``), or nested tables of them.
+        backend : {"python", "native"}, optional
+            Backend of every built-in FMU (default: as this scenario was loaded).
+        experiment, output : dict, optional
+            Keys merged into ``[experiment]`` and ``[output]``.
+        fmu, signal : dict, optional
+            ``{name: table}`` merged into ``[fmu.<name>]`` and ``[signal.<name>]``: a new
+            name adds an FMU instance or a signal, an existing one has the given keys
+            changed (nested tables merge key by key), None removes it.
+        connection, event, check : dict or list of dict, optional
+            Tables appended to ``[[connection]]``, ``[[event]]`` and ``[[check]]``
+            (to replace them all, ``set={"connection": [...]}``).
+
+        Returns
+        -------
+        Scenario
+            The new scenario; this one is unchanged.
+
+        Raises
+        ------
+        ScenarioError
+            The changed scenario is malformed: the one-line message a file would give.
+
+        Examples
+        --------
+        >>> import cosim
+        >>> sc = cosim.load("scenarios/fig8_ftc_step.toml")
+        >>> heavy = sc.replace(fmu={"plant": {"parameters": {"m_L": 150.0}}},
+        ...                    check={"kind": "bounds", "variable": "plant.p_L", "max": 2e7})
+        >>> heavy.fmus["plant"].parameters["m_L"], [c.kind for c in heavy.checks]
+        (150.0, ['envelope', 'bounds'])
+        >>> sc.replace(set={"fmu.plant.parameters.m_L": -1.0})
+        Traceback (most recent call last):
+        ...
+        cosim.scenario.ScenarioError: fig8_ftc_step.toml: [fmu.plant] parameters.m_L = -1.0: below the FMU's minimum 0
+        """
+        import copy
+
+        raw = copy.deepcopy(self.raw)
+        label = f"{self.path.name}: replace"
+        for name, tables in (("experiment", experiment), ("output", output), ("fmu", fmu), ("signal", signal)):
+            if tables is not None:
+                node = raw.setdefault(name, {})
+                if not isinstance(tables, dict) or not isinstance(node, dict):
+                    raise ScenarioError(f"{label} {name}: expected a table (dict), got {type_name(tables)}")
+                _merge(node, tables)
+        for name, entries in (("connection", connection), ("event", event), ("check", check)):
+            if entries is not None:
+                entries = [entries] if isinstance(entries, dict) else list(entries)
+                node = raw.setdefault(name, [])
+                if not isinstance(node, list):
+                    raise ScenarioError(f"{label} {name}: the scenario's {name} is not an array of tables")
+                node.extend(_plain(e) for e in entries)
+        for key, value in flatten_overrides(set).items():
+            apply_override(raw, key, value, label=f"{self.path.name}: override")
+        return from_dict(raw, self.path, backend=backend or self.backend)
 
     def variable(self, key: str) -> Variable:
         """The variable of ``"fmu.var"``.
@@ -561,6 +631,73 @@ def apply_override(raw: dict, key: str, value: Any, label: str = "override") -> 
             node[part] = [] if part in ("connection", "event", "check") and i == 0 else {}
         node = node[part]
         i += 1
+
+
+def _plain(value):
+    """``value`` with numpy scalars and arrays as Python numbers and lists, tuples as
+    lists, tables copied: what tomllib would have given for it."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):  # numpy scalar or array
+        return _plain(value.tolist())
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def _merge(node: dict, changes: dict) -> None:
+    """Merge ``changes`` into the raw table ``node``: tables key by key, None removes."""
+    for k, v in changes.items():
+        if v is None:
+            node.pop(k, None)
+        elif isinstance(v, dict) and isinstance(node.get(k), dict):
+            _merge(node[k], v)
+        else:
+            node[k] = _plain(v)
+
+
+def flatten_overrides(overrides: dict | None) -> dict:
+    """Dotted keys from ``--set``-style overrides given as dotted keys or nested tables.
+
+    Parameters
+    ----------
+    overrides : dict or None
+        ``{"fmu.plant.parameters.m_L": 150}``, ``{"fmu": {"plant": {"parameters":
+        {"m_L": 150}}}}`` or a mix; a table is descended into, any other value is set.
+
+    Returns
+    -------
+    dict
+        ``{dotted key: value}`` with numpy numbers as Python numbers.
+
+    Raises
+    ------
+    ScenarioError
+        A key that is not a non-empty string.
+
+    Examples
+    --------
+    >>> flatten_overrides({"fmu": {"plant.parameters": {"m_L": 150}}, "experiment.stop_time": 5})
+    {'fmu.plant.parameters.m_L': 150, 'experiment.stop_time': 5}
+    """
+    out: dict = {}
+
+    def walk(table: dict, prefix: str) -> None:
+        for k, v in table.items():
+            if not isinstance(k, str) or not k:
+                raise ScenarioError(f"override {prefix}{k!r}: a key must be a non-empty string")
+            if isinstance(v, dict) and v:
+                walk(v, f"{prefix}{k}.")
+            else:
+                out[f"{prefix}{k}"] = _plain(v)
+
+    if overrides is not None:
+        if not isinstance(overrides, dict):
+            raise ScenarioError(f"overrides: expected a dict of dotted keys, got {type_name(overrides)}")
+        walk(overrides, "")
+    return out
 
 
 # --- FMU resolution ------------------------------------------------------------------
@@ -949,7 +1086,7 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
 
     output = OutputConfig(directory, tuple(names), out.plot, out.csv, out.interval,
                           _display_units(ctx, out.display_units, fmus))
-    return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw)
+    return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw, backend)
 
 
 class _Bound(Table):

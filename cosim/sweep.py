@@ -16,6 +16,8 @@ Results directory (default ``results/<sweep name>``)::
     runs/<run_id>/             the master's outputs of one run + sweep_run.json
     runs.csv, runs.parquet     one row per run (parameters, status, checks, metrics)
     summary.json               counts passed/failed/errored, maxima, the worst runs
+    report.html                the summary, worst runs (linked to their reports), figures
+                               and the sortable table of runs, in one self-contained page
     responses.png              all runs overlaid, one panel per [[figure.panel]]
                                (named by the sweep file's figure_name)
     worst_vs_parameters.png    the worst-metric column against each dimension
@@ -61,7 +63,10 @@ try:
 except ImportError:  # until the native backend is merged: the contract's names
     BACKENDS = ("python", "native")
 
-__all__ = ["run_sweep", "backend_overrides", "main", "SweepError", "OutputError"]
+#: The sweep's HTML report (``cosim.html_report``), beside summary.json.
+REPORT = "report.html"
+
+__all__ = ["REPORT", "run_sweep", "backend_overrides", "main", "SweepError", "OutputError"]
 
 
 def _plan(spec: SweepSpec, runs) -> dict:
@@ -292,6 +297,9 @@ def run_sweep(
         figs = [plot_responses(spec, rows, runs_dir, out)] + plot_scatters(spec, rows, out)
         summary["figures"] = [p.name for p in figs if p is not None]
     write_summary(out / "summary.json", summary)
+    from .html_report import write_sweep_report
+
+    write_sweep_report(out / REPORT, spec, summary, rows, out)
     summary["output"] = str(out)
     if interrupted:
         raise KeyboardInterrupt

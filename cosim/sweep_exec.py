@@ -316,9 +316,9 @@ def _isolated(task: dict) -> dict:
 
 # --------------------------------------------------------------------------- preparing
 #: Modules a launcher of the default runner imports once so that its forked runs need
-#: not (the envelope check's scipy.linalg, the results writer's pyarrow).
+#: not (the envelope check's scipy.linalg, the results writer's pyarrow, the report's templates).
 PRELOAD = ("numpy", "scipy.linalg", "fmpy", "fmpy.fmi2", "pyarrow", "pyarrow.csv", "cosim.output",
-           "cosim.checks")
+           "cosim.checks", "cosim.html_report")
 
 
 def _import_fmu_modules(folder: str) -> bool:

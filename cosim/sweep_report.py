@@ -483,7 +483,7 @@ class _Envelopes:
         return self._cache[key]
 
 
-def plot_responses(spec, rows: list[dict], runs_dir, out_dir) -> Path | None:
+def plot_responses(spec, rows: list[dict], runs_dir, out_dir, keep: list | None = None) -> Path | None:
     """All runs overlaid, one axes per ``[[figure.panel]]`` (the article's Fig 11).
 
     Parameters
@@ -496,6 +496,8 @@ def plot_responses(spec, rows: list[dict], runs_dir, out_dir) -> Path | None:
         The folder of the run directories.
     out_dir : str or Path
         Where the figure goes.
+    keep : list, optional
+        The figure is appended to it and left open (``cosim.SweepRun.plot``).
 
     Returns
     -------
@@ -564,11 +566,20 @@ def plot_responses(spec, rows: list[dict], runs_dir, out_dir) -> Path | None:
     fig.tight_layout()
     path = Path(out_dir) / figure_name(spec)
     atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=120), mode="wb")
-    plt.close(fig)
+    _close_or_keep(fig, keep)
     return path
 
 
-def plot_scatters(spec, rows: list[dict], out_dir) -> list[Path]:
+def _close_or_keep(fig, keep: list | None) -> None:
+    if keep is None:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+    else:
+        keep.append(fig)
+
+
+def plot_scatters(spec, rows: list[dict], out_dir, keep: list | None = None) -> list[Path]:
     """``worst_vs_parameters.png`` for the worst column, ``scatter_<column>.png`` for
     each further column of ``figure.scatter``.
 
@@ -580,6 +591,8 @@ def plot_scatters(spec, rows: list[dict], out_dir) -> list[Path]:
         The table rows.
     out_dir : str or Path
         Where the figures go.
+    keep : list, optional
+        The figures are appended to it and left open.
 
     Returns
     -------
@@ -591,13 +604,13 @@ def plot_scatters(spec, rows: list[dict], out_dir) -> list[Path]:
     out = []
     for i, col in enumerate(([key] if key else []) + extra):
         name = SCATTER_PNG if i == 0 and key else f"scatter_{col}.png"
-        path = plot_scatter(spec, rows, col, Path(out_dir) / name)
+        path = plot_scatter(spec, rows, col, Path(out_dir) / name, keep)
         if path is not None:
             out.append(path)
     return out
 
 
-def plot_scatter(spec, rows: list[dict], key: str, path: Path) -> Path | None:
+def plot_scatter(spec, rows: list[dict], key: str, path: Path, keep: list | None = None) -> Path | None:
     """Column ``key`` against each numeric dimension, one axes per dimension.
 
     Parameters
@@ -610,6 +623,8 @@ def plot_scatter(spec, rows: list[dict], key: str, path: Path) -> Path | None:
         The column plotted.
     path : Path
         The PNG to write.
+    keep : list, optional
+        The figure is appended to it and left open.
 
     Returns
     -------
@@ -645,5 +660,5 @@ def plot_scatter(spec, rows: list[dict], key: str, path: Path) -> Path | None:
     fig.suptitle(f"{spec.figure.get('title', spec.name)}: {key} per run", fontsize=11)
     fig.tight_layout()
     atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=110), mode="wb")
-    plt.close(fig)
+    _close_or_keep(fig, keep)
     return path
