@@ -5,11 +5,15 @@
 >>> run.passed, run.result["plant.x_p"][-1], run.save("results/fig8")  # doctest: +SKIP
 
 The names below are imported on first use, so that ``python -m cosim.run`` and the
-sweep's workers import only what they need.
+sweep's workers import only what they need. ``cosim.sweep`` is the function; the
+module of the same name is imported as ``from cosim.sweep import ...`` (or found in
+``sys.modules``), since importing it does not rebind the package's attribute.
 """
 from __future__ import annotations
 
 import importlib
+import sys
+import types
 
 __all__ = ["simulate", "sweep", "load", "Run", "SweepRun", "Scenario", "ScenarioError", "OutputError"]
 
@@ -28,3 +32,16 @@ def __getattr__(name: str):
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))
+
+
+class _Package(types.ModuleType):
+    """The package module: a submodule whose name is a public name (``sweep``) does not
+    replace it when imported (the import system sets the submodule as an attribute)."""
+
+    def __setattr__(self, name, value):
+        if name in _HOME and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -221,15 +221,22 @@ def _prebuild(path: Path, overrides: dict | None, backend: str | None, bar=None)
         bar.update(1)
 
 
-def _decimate(res, k: int):
-    """Every k-th row of a result (and the last one)."""
+def _rows(n: int, k: int) -> np.ndarray:
+    """Every k-th of n rows, and the last one."""
+    idx = np.arange(0, n, k)
+    if n and idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    return idx
+
+
+def _decimate(res, envelopes: dict, k: int):
+    """Every k-th row of a result and of the envelope arrays on its time grid (and the last one)."""
     n = len(res.time)
     if k <= 1 or n == 0:
-        return res
-    idx = np.arange(0, n, k)
-    if idx[-1] != n - 1:
-        idx = np.append(idx, n - 1)
-    return dataclasses.replace(res, time=res.time[idx], values=res.values[idx])
+        return res, envelopes
+    idx = _rows(n, k)
+    thin = {name: tuple(np.asarray(a)[idx[idx < len(a)]] for a in arrays) for name, arrays in envelopes.items()}
+    return dataclasses.replace(res, time=res.time[idx], values=res.values[idx]), thin
 
 
 @dataclass
@@ -375,7 +382,7 @@ def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_
     with ph.phase("checks", total=max(len(sc.checks), 1), unit="check") as bar:
         checks, envelopes = _checks.evaluate(sc, res, display, tick=lambda: bar.update(1))
     if keep_every > 1 and sc_run is not sc:
-        res = _decimate(res, keep_every)  # the checks above used every step
+        res, envelopes = _decimate(res, envelopes, keep_every)  # the checks above used every step
     summary = _summary(sc, res, checks, name or Path(sc.path).name, interrupted, st.signal, real_time)
     _finish(summary, ph, t_begin)
     return Outcome(sc, res, envelopes, summary, ph, t_begin, interrupted)
