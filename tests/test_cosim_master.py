@@ -246,7 +246,7 @@ def test_results_are_bit_identical_and_plots_written(tmp_path, fmus):
     assert s1["checks"][0]["max_violation"] == s2["checks"][0]["max_violation"]
     assert (tmp_path / "o1" / "signals.png").stat().st_size > 1000
     assert (tmp_path / "o1" / "check_1_envelope.png").stat().st_size > 1000
-    assert s1["files"] == ["results.csv", "signals.png", "check_1_envelope.png", "summary.json"]
+    assert s1["files"] == ["results.csv", "signals.png", "check_1_envelope.png", "report.html", "summary.json"]
 
 
 def test_table_signal_relative_to_the_scenario(tmp_path, fmus):
