@@ -298,6 +298,7 @@ def sweep_report(spec, summary: dict, rows: list[dict], out_dir) -> str:
     )
 
 
+@functools.cache
 def _project_version() -> str:
     from importlib import metadata
 
@@ -327,7 +328,8 @@ def write_sweep_report(path, spec, summary: dict, rows: list[dict], out_dir) -> 
     atomic_write(Path(path), lambda fh: fh.write(text))
 
 
-# Compiled on import (about 60 ms with jinja2's import): a sweep's launchers import this
-# module once (cosim.sweep_exec.PRELOAD), and every run they fork writes its report
-# without importing or compiling again.
+# Compiled and looked up on import (about 60 ms with jinja2's import): a sweep's
+# launchers import this module once (cosim.sweep_exec.PRELOAD), and every run they fork
+# writes its report without importing, compiling or searching the installed packages again.
 _template("run_report.html.j2")
+_project_version()
