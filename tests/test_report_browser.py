@@ -125,3 +125,20 @@ def test_outcome_line(status, label):
     summary["checks"] = []
     if status == "ok":
         assert html_report.outcome(summary)[0] == "completed"
+
+
+@pytest.mark.parametrize("status", ["interrupted", "fmu_error"])
+def test_reports_of_runs_that_stopped(status, tmp_path):
+    """A run that stopped early has a report: its outcome, the error and the FMU's log."""
+    run = cosim.simulate(FIG8, stop_time=0.5)
+    summary = json.loads(json.dumps(run.summary))
+    summary.update(status=status, error="plant: fmi2DoStep returned fmi2Discard at t = 0.25 s")
+    if status == "fmu_error":
+        summary["fmu_log"] = ["plant [logStatusDiscard]: input u = nan is not finite"]
+    for c in summary["checks"]:
+        c.update(status="incomplete", passed=False)
+    html = html_report.run_report(run.scenario, summary, tmp_path)
+    label = {"interrupted": "incomplete", "fmu_error": "error"}[status]
+    assert f'class="outcome {label}"><span class="label">{label}</span>plant: fmi2DoStep returned' in html
+    assert ("input u = nan is not finite" in html) == (status == "fmu_error")
+    assert "No figures" in html
