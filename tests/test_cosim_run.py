@@ -387,7 +387,7 @@ def test_phases_and_wall_time_cover_the_whole_run(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""  # not a terminal: no progress bars
     m = summary_of(tmp_path)["metrics"]
-    assert set(m["phases"]) == {"build", "load", "step", "checks", "write", "plot"}
+    assert set(m["phases"]) == {"build", "load", "step", "checks", "write", "plot", "report"}
     assert sum(m["phases"].values()) <= m["wall_time_s"]
     assert m["loop_time_s"] <= m["phases"]["step"]
 

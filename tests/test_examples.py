@@ -24,7 +24,7 @@ def test_fig10_changed_load(tmp_path):
     stdout, out = _run("fig10_changed_load", tmp_path)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "ok"
-    assert summary["fmus"] and json.loads((out / "summary.json").read_text())["experiment"]["stop_time"] == 100.0
+    assert summary["experiment"]["stop_time"] == 100.0 and summary["fmus"]["plant"]["source"] == "EHA"
     assert {"results.csv", "report.html", "signals.png", "check_1_envelope.png"} <= {p.name for p in out.iterdir()}
     assert "tracking: passed" in stdout
     assert "max leakage" in stdout
@@ -33,10 +33,10 @@ def test_fig10_changed_load(tmp_path):
 def test_custom_sweep(tmp_path):
     pytest.importorskip("pandas")
     stdout, out = _run("custom_sweep", tmp_path)
-    assert "mean max leakage by stiffness" in stdout
-    assert "of 4 runs did not pass" in stdout
+    assert "mean max violation by leakage" in stdout
+    assert "2 of 4 runs did not pass: leakage [2.4e-11]" in stdout  # G_N leaves the envelope with the leak
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["runs"] == 4
+    assert summary["runs"] == 4 and summary["passed"] == 2
     assert (out / "report.html").is_file() and (out / "runs.csv").is_file()
 
 
