@@ -16,9 +16,9 @@ raises ``OutputError`` naming the path.
 
 Plots: every axis carries its unit (in the scenario's display unit where
 ``[output] display_units`` maps it, e.g. m -> mm); Integer and Boolean columns are
-step plots on their own integer scale; the reference of an envelope check is drawn
-as the loop sees it (held over each communication step), the worst violation is
-marked.
+step plots on their own integer scale; one figure per check: the reference of an
+envelope check is drawn as the loop sees it (held over each communication step), a
+bounds check's limits from its ``t_start`` on, and the worst violation is marked.
 """
 from __future__ import annotations
 
@@ -41,6 +41,7 @@ __all__ = [
     "display_scale",
     "signals_figure",
     "envelope_figure",
+    "bounds_figure",
     "PER_FIGURE",
     "plot",
 ]
@@ -358,6 +359,55 @@ def envelope_figure(chk: dict, time, bounds: tuple, *, display_units: dict | Non
     return fig
 
 
+def bounds_figure(chk: dict, time, x, *, display_units: dict | None = None):
+    """The figure of one bounds check: the variable, its limits from ``t_start`` on, the
+    worst violation.
+
+    Parameters
+    ----------
+    chk : dict
+        The evaluated check (``cosim.checks.evaluate``): ``min``, ``max``, ``t_start``.
+    time : numpy.ndarray
+        The recorded points [s].
+    x : numpy.ndarray
+        The variable at ``time``, in its SI unit.
+    display_units : dict, optional
+        ``{unit: (display unit, factor)}``; default no scaling.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
+    from matplotlib.figure import Figure
+
+    du, f = display_scale(chk.get("unit") or None, display_units or {})
+    x = np.asarray(x, float)
+    fig = Figure(figsize=(8, 4.2), layout="constrained")
+    ax = fig.subplots()
+    ax.plot(time, x * f, "C0", lw=1.2, label=chk["variable"])
+    if len(time):
+        t_from = max(float(time[0]), float(chk["t_start"]) if chk.get("t_start") is not None else -math.inf)
+        for key, style in (("min", "C3--"), ("max", "C3-.")):
+            if chk.get(key) is not None:
+                ax.plot([t_from, float(time[-1])], [chk[key] * f] * 2, style, lw=0.9,
+                        label=f"{key} {chk[key] * f:.4g} {du}".strip())
+    mv, tv = chk.get("max_violation"), chk.get("time_of_max_violation")
+    if mv is not None and tv is not None and mv > 0 and len(time):
+        iv = int(np.argmin(np.abs(time - tv)))
+        ax.plot([tv], [x[iv] * f], "o", mfc="none", mec="C3", ms=9,
+                label=f"worst violation {mv * f:.3g} {du} at {tv:.3g} s")
+    state = {"passed": "inside", "failed": "OUTSIDE", "incomplete": "INCOMPLETE"}.get(chk.get("status"), "")
+    viol = f"{mv * f:.3g} {du}".strip() if mv is not None else "n/a"
+    ax.set_title(f"{chk['name']}: {state}, max violation {viol} "
+                 f"(tolerance {chk['tolerance'] * f:.3g} {du})".replace(" )", ")"), fontsize=9)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(_label(chk["variable"], du))
+    ax.grid(True, lw=0.3)
+    fig.legend(fontsize=8, loc="outside lower center", ncols=2)
+    return fig
+
+
 #: Columns per signals figure.
 PER_FIGURE = 12
 
@@ -366,7 +416,8 @@ def plot(directory: Path, result, checks: list[dict], envelopes: dict, *,
          units: dict | None = None, display_units: dict | None = None,
          tick: Callable | None = None, return_figures: bool = False):
     """PNG figures: the recorded columns (a subplot each, up to ``PER_FIGURE`` per
-    figure, ``signals_figure``) and one figure per envelope check (``envelope_figure``).
+    figure, ``signals_figure``) and one figure per check (``check_<i>_envelope.png``,
+    ``envelope_figure``; ``check_<i>_bounds.png``, ``bounds_figure``).
 
     Parameters
     ----------
@@ -411,4 +462,7 @@ def plot(directory: Path, result, checks: list[dict], envelopes: dict, *,
         if chk["name"] in envelopes:
             fig = envelope_figure(chk, result.time, envelopes[chk["name"]], display_units=display_units)
             save(fig, f"check_{i + 1}_envelope.png")
+        elif chk["kind"] == "bounds" and chk["variable"] in result.names:
+            fig = bounds_figure(chk, result.time, result[chk["variable"]], display_units=display_units)
+            save(fig, f"check_{i + 1}_bounds.png")
     return (files, figs) if return_figures else files

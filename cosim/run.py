@@ -485,7 +485,7 @@ def save(outcome: Outcome, outdir, *, report: bool = True) -> dict:
         _output.write_summary(outdir / "summary.json", summary)
         bar.update(1)
     if sc.output.plot and len(res.time) > 1 and not outcome.interrupted:
-        n_figs = -(-len(res.names) // _output.PER_FIGURE) + len(outcome.envelopes)
+        n_figs = -(-len(res.names) // _output.PER_FIGURE) + len(summary["checks"])
         with ph.phase("plot", total=n_figs, unit="fig") as bar:
             files += _output.plot(outdir, res, summary["checks"], outcome.envelopes, units=column_units(sc, res),
                                   display_units=display, tick=lambda: bar.update(1))

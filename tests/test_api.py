@@ -251,3 +251,22 @@ def test_sweep_errors():
         cosim.sweep(TINY_SWEEP, set={"fmu.plant.parameters.m_L": 1.0})
     with pytest.raises(cosim.ScenarioError, match="base: scenario file 'nothing.toml' not found"):
         cosim.sweep({**TINY_SWEEP, "base": "nothing.toml"})
+
+
+def test_bounds_check_has_its_figure_in_the_files_and_the_report(tmp_path):
+    from cosim import output
+
+    bound = {"kind": "bounds", "name": "stroke", "variable": "plant.x_p", "max": 0.02, "t_start": 1.0}
+    run = cosim.simulate(cosim.load(FIG8).replace(check=bound), stop_time=2.0)
+    chk = run.checks[1]
+    assert chk["status"] == "failed" and chk["time_of_max_violation"] == pytest.approx(2.0)
+    out = run.save(tmp_path)
+    assert "check_2_bounds.png" in json.loads((out / "summary.json").read_text())["files"]
+    assert 'alt="stroke: check_2_bounds.png"' in (out / "report.html").read_text()
+    fig = output.bounds_figure(chk, run.result["time"], run.result["plant.x_p"], display_units={"m": ("mm", 1e3)})
+    (ax,) = fig.axes
+    assert "OUTSIDE" in ax.get_title() and ax.get_ylabel() == "plant.x_p [mm]"
+    limit = [ln for ln in ax.lines if ln.get_label() == "max 20 mm"][0]
+    assert list(limit.get_xdata()) == [1.0, 2.0] and list(limit.get_ydata()) == [20.0, 20.0]
+    worst = [ln for ln in ax.lines if ln.get_label().startswith("worst violation")][0]
+    assert worst.get_xdata()[0] == pytest.approx(2.0)
