@@ -180,6 +180,23 @@ class Run:
     ----------
     outcome : cosim.run.Outcome
         What ``cosim.run.compute`` returns.
+
+    Examples
+    --------
+    >>> import tempfile, cosim
+    >>> run = cosim.simulate("scenarios/fig8_ftc_step.toml", stop_time=1.0)
+    >>> run
+    <Run fig8_ftc_step.toml: ok, 1001 rows, 1 checks>
+    >>> [(c["name"], c["status"]) for c in run.checks]
+    [('tracking', 'passed')]
+    >>> df = run.to_pandas()
+    >>> list(df.columns[:3]), len(df)
+    (['time', 'plant.x_p', 'ctrl.u'], 1001)
+    >>> [ax.get_ylabel() for ax in run.plot(["plant.x_p", "ctrl.u"]).axes]
+    ['plant.x_p [mm]', 'ctrl.u [V]']
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     sorted(p.name for p in run.save(d).iterdir())
+    ['check_1_envelope.png', 'report.html', 'results.csv', 'signals.png', 'summary.json']
     """
 
     def __init__(self, outcome):
@@ -447,7 +464,8 @@ def _sweep_spec(sweep, overrides: dict):
 
 
 class SweepRun:
-    """A finished sweep (``sweep``): its table, summary and figures.
+    """A finished sweep (``sweep``): its table, summary and figures (the example of
+    ``sweep`` shows one).
 
     Parameters
     ----------
