@@ -177,7 +177,8 @@ def _checks(summary: dict, outdir: Path, files: list[str]) -> list[dict]:
                      ("max |error|", _shown(c.get("max_abs_error"), unit, display)),
                      ("final error", _shown(c.get("final_error"), unit, display))]
         else:
-            rows += [("min", _shown(c.get("min"), unit, display)), ("max", _shown(c.get("max"), unit, display))]
+            rows += [("min", _shown(c.get("min"), unit, display)), ("max", _shown(c.get("max"), unit, display)),
+                     ("checked from", f"t = {c['t_start']:.6g} s" if c.get("t_start") is not None else "the start")]
         steps = [{"time": s["time"], "from": _shown(s["from"], unit, display), "to": _shown(s["to"], unit, display),
                   "overshoot_pct": s.get("overshoot_pct"), "rise_time": s.get("rise_time"),
                   "settling_time": s.get("settling_time"),

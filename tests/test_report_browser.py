@@ -82,6 +82,7 @@ def test_run_reports_in_chromium(chromium, tmp_path):
         _assert_page(page, label)
     text = (failed_dir / "report.html").read_text()
     assert "stroke: max violation" in text and "beyond the bounds at t =" in text
+    assert "<th>checked from</th><td>t = 0 s</td>" in text
 
 
 def test_sweep_report_in_chromium(chromium, tmp_path):
