@@ -2,7 +2,9 @@
 line, the structured array, figures, scenarios built and changed in code, sweeps, and the
 ``Examples`` sections of the API's docstrings (run here as doctests)."""
 import doctest
+import importlib
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +42,10 @@ def test_public_names():
     assert cosim.ScenarioError is cosim_scenario.ScenarioError
     with pytest.raises(AttributeError):
         cosim.no_such_name  # noqa: B018
+    # the module cosim.sweep, once imported, leaves the function in its place
+    module = importlib.import_module("cosim.sweep")
+    assert hasattr(module, "run_sweep") and sys.modules["cosim.sweep"] is module
+    assert cosim.sweep is api.sweep
 
 
 @pytest.mark.parametrize("module", [api, cosim_scenario])
