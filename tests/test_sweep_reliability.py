@@ -5,6 +5,7 @@ with a run that ignores SIGTERM and one that finds the disk full.
 """
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import signal
@@ -110,7 +111,7 @@ def test_a_signal_while_writing_lets_the_writing_finish_and_the_summary_say_so(t
                                                                                sigint_handled, where):
     """Ctrl-C while the table, the figures or the summary are written: they are all
     written, the summary says interrupted, then KeyboardInterrupt (exit 130)."""
-    import cosim.sweep as sweep_module
+    sweep_module = importlib.import_module("cosim.sweep")  # the module, not cosim.sweep()
 
     real = getattr(sweep_module, where)
     calls = []
@@ -229,7 +230,7 @@ def test_a_full_disk_when_the_table_is_written_is_exit_4(tmp_path, capsys, monke
     def no_space(*args, **kwargs):
         raise sweep_report.OutputError(f"cannot write {tmp_path / 'res' / 'runs.csv'} (No space left on device)")
 
-    monkeypatch.setattr("cosim.sweep.write_table", no_space)
+    monkeypatch.setattr(importlib.import_module("cosim.sweep"), "write_table", no_space)
     code = main([str(write_sweep(tmp_path)), "-o", str(tmp_path / "res"), "--runner", RUNNER, "-q", "-j", "2"])
     assert code == 4
     assert capsys.readouterr().err == f"error: cannot write {tmp_path / 'res' / 'runs.csv'} (No space left on device)\n"
