@@ -294,6 +294,7 @@ class Instance:
                       "DoStep", "SetReal", "SetInteger", "SetBoolean", "SetString", "GetReal", "GetInteger",
                       "GetBoolean"):
                 setattr(self, "fmi2" + f, dll["fmi2" + f])  # a function object of its own: no argtypes
+            self.dll = dll
             self._free, instantiate = dll["fmi2FreeInstance"], dll["fmi2Instantiate"]
         except Exception as e:
             raise FMUError(name, "loading the FMU", None, time,

@@ -35,6 +35,7 @@ import numpy as np  # noqa: E402
 
 from . import checks as _checks  # noqa: E402
 from . import output as _output  # noqa: E402
+from .kernel import KernelBuildError  # noqa: E402
 from .master import simulate  # noqa: E402
 from .scenario import ScenarioError, apply_override, from_dict, load, parse_override, read_toml  # noqa: E402
 
@@ -93,37 +94,18 @@ _NO_BAR = _NoBar()
 
 
 class _Stepper:
-    """should_stop/progress callbacks of one run: signal flag, real-time pacing, bar."""
+    """should_stop/progress callbacks of one run: the signal flag and the bar (the master
+    paces to wall time itself: ``simulate(..., real_time=)``)."""
 
-    def __init__(self, bar, h: float, factor: float | None):
-        self.bar, self.h, self.factor = bar, h, factor
+    def __init__(self, bar):
+        self.bar = bar
         self.signal: str | None = None
-        self.steps = 0  # times polled: communication steps begun
         self.done = 0  # steps reported by progress
-        self.t0 = None
-        # polled before every step: without pacing, the flag alone (one call, no counting)
-        self.should_stop = self._paced if factor is not None else self._flagged
 
     def handler(self, signum, _frame):
         self.signal = _signal.Signals(signum).name
 
-    def _pace(self, steps: int) -> None:
-        if self.factor is None:
-            return
-        now = time.perf_counter()
-        if self.t0 is None:
-            self.t0 = now
-            return
-        ahead = self.t0 + steps * self.h / self.factor - now
-        if ahead > 1e-3:
-            time.sleep(ahead)
-
-    def _flagged(self) -> bool:
-        return self.signal is not None
-
-    def _paced(self) -> bool:
-        self.steps += 1
-        self._pace(self.steps - 1)
+    def should_stop(self) -> bool:
         return self.signal is not None
 
     def progress(self, done: int, _total: int) -> None:
@@ -291,9 +273,10 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         # checks are exact only on every communication step: record all, thin out after
         sc_run = dataclasses.replace(sc, output=dataclasses.replace(sc.output, interval=None))
     with ph.phase("step", total=ex.n_steps, unit="step") as bar:
-        st = _Stepper(bar, ex.step_size, real_time)
+        st = _Stepper(bar)
+        pace = {} if real_time is None else {"real_time": real_time}
         with _signals_to(st.handler):
-            res = simulate(sc_run, st.progress if ph.enabled else None, should_stop=st.should_stop)
+            res = simulate(sc_run, st.progress if ph.enabled else None, should_stop=st.should_stop, **pace)
     interrupted = st.signal is not None or res.status == "interrupted"
 
     with ph.phase("checks", total=max(len(sc.checks), 1), unit="check") as bar:
@@ -533,6 +516,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="backend of every built-in FMU source (default: the scenario's, else python)")
     parser.add_argument("--list", action="store_true",
                         help="list the variables (name, causality, type, unit, start, description) and exit")
+    parser.add_argument("--show-plan", action="store_true",
+                        help="print the run plan (units in stepping order, their calls and inputs, value slots, "
+                             "recording, events) and exit; no FMU is instantiated")
     parser.add_argument("--export-ssp", metavar="FILE.ssp",
                         help="write the scenario as an SSP 1.0 archive (FMUs, connections, parameters, the "
                              "signals as a signal table FMU; native FMUs unless --backend python) and exit")
@@ -567,6 +553,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.list:
             _print_table(list_variables(args.scenario, overrides, args.backend))
             return 0
+        if args.show_plan:
+            from .plan import make_plan
+
+            if args.output_interval is not None:
+                overrides["output.interval"] = args.output_interval
+            print(make_plan(load(args.scenario, overrides, backend=args.backend)).show())
+            return 0
         if args.export_ssp:
             from .ssp import export_ssp
 
@@ -575,7 +568,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = run_file(args.scenario, output=args.output, quiet=args.quiet, overrides=overrides,
                            backend=args.backend, real_time=args.real_time,
                            output_interval=args.output_interval, t_start=t_start)
-    except ScenarioError as e:
+    except (ScenarioError, KernelBuildError) as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_SCENARIO
     except _output.OutputError as e:

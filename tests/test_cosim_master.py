@@ -275,8 +275,16 @@ def full_and(tmp_path, fmus, text, interval=None, **kw):
     return simulate(load(tmp_path, fmus, text)), simulate(load(tmp_path, fmus, with_interval), **kw)
 
 
+@pytest.fixture
+def one_step_chunks(monkeypatch):
+    """Chunks of one step: should_stop and progress are then asked before every step."""
+    import cosim.master
+
+    monkeypatch.setattr(cosim.master, "CHUNK_MAX", 1)
+
+
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
-def test_should_stop_ends_with_the_rows_up_to_there(tmp_path, fmus, algorithm):
+def test_should_stop_ends_with_the_rows_up_to_there(tmp_path, fmus, algorithm, one_step_chunks):
     polls = []
 
     def should_stop():
@@ -291,12 +299,29 @@ def test_should_stop_ends_with_the_rows_up_to_there(tmp_path, fmus, algorithm):
     assert np.array_equal(res.values, full.values[:38])
 
 
-def test_should_stop_is_polled_once_per_step(tmp_path, fmus):
+def test_should_stop_is_polled_once_per_chunk(tmp_path, fmus, one_step_chunks):
     from cosim.master import simulate
 
     polls = []
     res = simulate(load(tmp_path, fmus, scenario()), should_stop=lambda: polls.append(1))
     assert res.status == "ok" and len(polls) == N
+
+
+def test_chunks_poll_and_report_between_them(tmp_path, fmus, monkeypatch):
+    """Chunks of at most 8 steps, cut at the events: should_stop before each, progress
+    after each with the steps done; an interrupt keeps the rows up to the point reached."""
+    import cosim.master
+    from cosim.master import simulate
+
+    monkeypatch.setattr(cosim.master, "CHUNK_MAX", 8)
+    text = scenario().replace("[fmu.lag]", '[[event]]\ntime = 0.3\nset = { "g.k" = 1.5 }\n\n[fmu.lag]')
+    full = simulate(load(tmp_path, fmus, text))
+    done, polls = [], []
+    res = simulate(load(tmp_path, fmus, text), progress=lambda n, total: done.append((n, total)),
+                   should_stop=lambda: polls.append(1) or len(polls) > 6)
+    assert [n for n, _ in done] == [8, 16, 24, 30, 38, 46] and {t for _, t in done} == {N}
+    assert res.status == "interrupted" and res.steps == 46 and len(polls) == 7
+    assert np.array_equal(res.values, full.values[:47]) and np.array_equal(res.time, full.time[:47])
 
 
 @pytest.mark.parametrize("every", [1, 5, 7, 100, 250])
@@ -333,7 +358,7 @@ def simulate_text(tmp_path, fmus, text):
     return simulate(load(tmp_path, fmus, text))
 
 
-def test_output_interval_with_should_stop(tmp_path, fmus):
+def test_output_interval_with_should_stop(tmp_path, fmus, one_step_chunks):
     polls = []
     full, res = full_and(tmp_path, fmus, scenario(), interval=4 * H,
                          should_stop=lambda: polls.append(1) or len(polls) > 23)

@@ -1,0 +1,312 @@
+"""The stepping kernel (``kernel.c``): its build and its ctypes binding.
+
+``library()`` compiles ``kernel.c`` with the project's C toolchain
+(``fmu_build.native.builder``: ``find_compiler``, ``compile_library``, the flags of
+the native FMUs, among them -ffp-contract=off) into the FMU cache
+(``fmu_build.builtin.cache_root``), in a folder named by a hash of its source, the
+FMI headers, the builder and the compiler command, once per machine.
+
+``Kernel(plan, instances)`` lays a ``cosim.plan.Plan`` out as the C structs of
+``kernel.c`` (value references, sources, factors, buffers; the FMI 2.0 call table of
+each instance: the addresses of the functions its loaded library exports and its
+component handle) and runs chunks of steps with ``run(n0, n1, signals)``.
+
+The library is called through a ``ctypes.PyDLL`` handle (the GIL stays held) when an
+FMU embeds Python (pythonfmu: each of its calls takes the GIL itself, and the kernel
+asks ``PyErr_Occurred`` after each of its calls, so a Python error the slave left
+set ends the chunk at that call and ctypes raises it), else through ``ctypes.CDLL``
+(the GIL is released for the chunk).
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from ..plan import TYPES, Plan
+
+__all__ = ["CALLS", "KernelBuildError", "Kernel", "library", "library_path"]
+
+SOURCE = Path(__file__).resolve().parent / "kernel.c"
+FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+
+#: the kernel's call codes (``kchunk.call``)
+CALLS = ("fmi2Set", "fmi2DoStep", "fmi2Get")
+PYTHON_ERROR = -1
+
+c_int, c_ll, c_double, c_void_p = ctypes.c_int, ctypes.c_longlong, ctypes.c_double, ctypes.c_void_p
+P_INT, P_UINT, P_DOUBLE = ctypes.POINTER(c_int), ctypes.POINTER(ctypes.c_uint), ctypes.POINTER(c_double)
+
+
+class KernelBuildError(RuntimeError):
+    """The kernel cannot be built here (no C compiler, a compiler error): one line."""
+
+
+class KSet(ctypes.Structure):
+    _fields_ = [("type", c_int), ("n", c_int), ("vr", P_UINT), ("source", P_INT), ("plain", P_INT),
+                ("factor", P_DOUBLE), ("offset", P_DOUBLE), ("buf", c_void_p)]
+
+
+class KGet(ctypes.Structure):
+    _fields_ = [("type", c_int), ("n", c_int), ("vr", P_UINT), ("first", c_int)]
+
+
+class KUnit(ctypes.Structure):
+    _fields_ = [("comp", c_void_p), ("do_step", c_void_p), ("set_real", c_void_p), ("set_integer", c_void_p),
+                ("set_boolean", c_void_p), ("get_real", c_void_p), ("get_integer", c_void_p),
+                ("get_boolean", c_void_p), ("step_multiple", c_int), ("embeds_python", c_int),
+                ("n_sets", c_int), ("n_gets", c_int), ("sets", ctypes.POINTER(KSet)), ("gets", ctypes.POINTER(KGet))]
+
+
+class KPlan(ctypes.Structure):
+    _fields_ = [("n_units", c_int), ("units", ctypes.POINTER(KUnit)), ("jacobi", c_int), ("t0", c_double),
+                ("h", c_double), ("n_steps", c_ll), ("real", P_DOUBLE), ("ints", P_INT), ("n_signals", c_int),
+                ("every", c_ll), ("n_rec_real", c_int), ("n_rec_int", c_int), ("rec_real", P_INT),
+                ("rec_int", P_INT), ("py_err_occurred", c_void_p)]
+
+
+class KChunk(ctypes.Structure):
+    _fields_ = [("n0", c_ll), ("n1", c_ll), ("signals", P_DOUBLE), ("rows_real", P_DOUBLE), ("rows_int", P_INT),
+                ("max_rows", c_ll), ("snap_real", P_DOUBLE), ("snap_int", P_INT), ("n_rows", c_ll),
+                ("reached", c_ll), ("unit", c_int), ("call", c_int), ("type", c_int), ("status", c_int),
+                ("time", c_double)]
+
+
+# --- the build ------------------------------------------------------------------------------
+
+_LOCK = threading.Lock()
+_LOADED: dict[tuple, tuple] = {}
+
+
+def _fmi_header_dir() -> Path:
+    import fmpy
+
+    return Path(fmpy.__file__).resolve().parent / "c-code"
+
+
+def _key(compiler: list[str], sanitize: bool) -> str:
+    from fmu_build.native import builder
+
+    h = hashlib.sha256()
+    parts = [SOURCE.read_bytes(), Path(builder.__file__).read_bytes(), " ".join(compiler), str(sanitize)]
+    parts += [(_fmi_header_dir() / f).read_bytes() for f in FMI_HEADERS]
+    for p in parts:
+        h.update(p if isinstance(p, bytes) else p.encode())
+        h.update(b"\0")
+    return h.hexdigest()[:12]
+
+
+def library_path(sanitize: bool = False) -> Path:
+    """The compiled kernel in the cache, built if it is not there.
+
+    Parameters
+    ----------
+    sanitize : bool
+        The AddressSanitizer + UBSan build (a host must preload the ASan runtime).
+
+    Returns
+    -------
+    Path
+        The shared library.
+
+    Raises
+    ------
+    KernelBuildError
+        No C compiler (naming what to install) or a compiler error.
+    """
+    from fmu_build.builtin import cache_root
+    from fmu_build.native import builder
+
+    try:
+        compiler = builder.find_compiler()
+    except builder.NativeBuildError as e:
+        raise KernelBuildError(f"the co-simulation kernel needs a C compiler: {e}") from None
+    folder = cache_root() / f"kernel-{'asan-' if sanitize else ''}{_key(compiler, sanitize)}"
+    out = folder / "cosim_kernel.so"
+    if out.is_file():
+        return out
+    import shutil
+    import tempfile
+
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="eha_kernel_") as stage:
+        stage = Path(stage)
+        shutil.copyfile(SOURCE, stage / SOURCE.name)
+        for f in FMI_HEADERS:
+            shutil.copyfile(_fmi_header_dir() / f, stage / f)
+        tmp = folder / f".cosim_kernel.{os.getpid()}.{threading.get_ident()}.so"
+        try:
+            builder.compile_library(stage, [SOURCE.name], tmp, compiler, sanitize=sanitize)
+        except builder.NativeBuildError as e:
+            raise KernelBuildError(f"building the co-simulation kernel: {e}") from None
+        os.replace(tmp, out)
+    return out
+
+
+def library(hold_gil: bool, sanitize: bool = False):
+    """The loaded kernel, its functions' signatures set.
+
+    Parameters
+    ----------
+    hold_gil : bool
+        A ``ctypes.PyDLL`` handle (GIL held, Python errors raised after the call)
+        rather than ``ctypes.CDLL`` (GIL released).
+    sanitize : bool
+        The sanitizer build.
+
+    Returns
+    -------
+    ctypes.CDLL or ctypes.PyDLL
+    """
+    key = (hold_gil, sanitize)
+    with _LOCK:
+        if key not in _LOADED:
+            path = str(library_path(sanitize))
+            lib = (ctypes.PyDLL if hold_gil else ctypes.CDLL)(path)
+            for name in ("cosim_kernel_run", "cosim_kernel_set_all", "cosim_kernel_get_all"):
+                f = lib[name]
+                f.argtypes, f.restype = [ctypes.POINTER(KPlan), ctypes.POINTER(KChunk)], c_int
+                setattr(lib, name, f)
+            _LOADED[key] = (lib,)
+        return _LOADED[key][0]
+
+
+# --- a plan laid out for the kernel ---------------------------------------------------------
+
+
+def _array(ctype, values):
+    return (ctype * max(1, len(values)))(*values)
+
+
+def _fn(dll, name: str) -> int:
+    return ctypes.cast(dll[name], c_void_p).value
+
+
+class Kernel:
+    """A plan laid out as ``kernel.c``'s structs, over instantiated FMUs.
+
+    Parameters
+    ----------
+    plan : cosim.plan.Plan
+        The plan (checked against the FMUs by the caller: ``Plan.check``).
+    instances : dict
+        Unit name -> ``cosim.fmi.Instance``.
+    sanitize : bool
+        Use the sanitizer build of the kernel.
+
+    Attributes
+    ----------
+    real, ints : numpy.ndarray
+        The value slots (float64, int32), shared with the kernel.
+    """
+
+    def __init__(self, plan: Plan, instances: dict, sanitize: bool = False):
+        self.plan = plan
+        python = any(instances[u.name].embeds_python for u in plan.units)
+        self.lib = library(hold_gil=python, sanitize=sanitize)
+        self._keep: list = []  # every ctypes object the structs point into
+        self.real = np.zeros(max(1, plan.n_real))
+        self.ints = np.zeros(max(1, plan.n_int), dtype=np.int32)
+        units = (KUnit * len(plan.units))()
+        for k, u in enumerate(plan.units):
+            self._unit(units[k], u, instances[u.name])
+        self.rec_real = np.asarray(plan.recorded["real"], dtype=np.int32)
+        self.rec_int = np.asarray(plan.recorded["int"], dtype=np.int32)
+        err = _fn(ctypes.pythonapi, "PyErr_Occurred") if python else None
+        self.kplan = KPlan(len(plan.units), units, int(plan.algorithm == "jacobi"), plan.start_time,
+                           plan.step_size, plan.n_steps, self._ptr(self.real, P_DOUBLE), self._ptr(self.ints, P_INT),
+                           len(plan.signals), plan.every, len(self.rec_real), len(self.rec_int),
+                           self._ptr(_pad(self.rec_real), P_INT), self._ptr(_pad(self.rec_int), P_INT), err)
+        self._keep.append(units)
+        self.snap_real = np.zeros(max(1, len(self.rec_real)))
+        self.snap_int = np.zeros(max(1, len(self.rec_int)), dtype=np.int32)
+        self.chunk = KChunk()
+        self.chunk.snap_real, self.chunk.snap_int = self._ptr(self.snap_real, P_DOUBLE), self._ptr(self.snap_int, P_INT)
+
+    def _ptr(self, arr: np.ndarray, ptype):
+        self._keep.append(arr)
+        return arr.ctypes.data_as(ptype)
+
+    def _unit(self, ku: KUnit, u, inst) -> None:
+        dll = inst.dll
+        ku.comp = inst.component.value
+        ku.do_step = _fn(dll, "fmi2DoStep")
+        for typ in TYPES:
+            setattr(ku, f"set_{typ.lower()}", _fn(dll, f"fmi2Set{typ}"))
+            setattr(ku, f"get_{typ.lower()}", _fn(dll, f"fmi2Get{typ}"))
+        ku.step_multiple, ku.embeds_python = u.step_multiple, int(inst.embeds_python)
+        sets = (KSet * max(1, len(u.sets)))()
+        for s, op in zip(sets, u.sets):
+            ins = op.inputs
+            s.type, s.n = TYPES.index(op.type), len(ins)
+            s.vr = _array(ctypes.c_uint, op.vrs)
+            s.source = _array(c_int, [i.index if i.source == "slot" else -1 - i.index for i in ins])
+            s.plain = _array(c_int, [int(i.plain) for i in ins])
+            s.factor, s.offset = _array(c_double, [i.factor for i in ins]), _array(c_double, [i.offset for i in ins])
+            buf = ((c_double if op.type == "Real" else c_int) * len(ins))()
+            s.buf = ctypes.addressof(buf)
+            self._keep.append(buf)
+        gets = (KGet * max(1, len(u.gets)))()
+        for g, op in zip(gets, u.gets):
+            g.type, g.n, g.vr, g.first = TYPES.index(op.type), len(op.vrs), _array(ctypes.c_uint, op.vrs), op.first
+        ku.n_sets, ku.n_gets, ku.sets, ku.gets = len(u.sets), len(u.gets), sets, gets
+        self._keep += [sets, gets]
+
+    def run(self, n0: int, n1: int, signals: np.ndarray, rows_real: np.ndarray, rows_int: np.ndarray) -> bool:
+        """Steps ``n0 .. n1 - 1``.
+
+        Parameters
+        ----------
+        n0, n1 : int
+            The first step and the end (exclusive).
+        signals : numpy.ndarray
+            (n1 - n0, n_signals) float64, C order: row k holds the signals at point n0 + k.
+        rows_real, rows_int : numpy.ndarray
+            Receive the recorded rows (float64, int32; room for (n1 - n0) // every + 1 rows).
+
+        Returns
+        -------
+        bool
+            True when every step was made; False at a failed call (``chunk`` says
+            which). A Python error a slave left set is raised (PyDLL handle).
+        """
+        c = self.chunk
+        c.n0, c.n1, c.max_rows = n0, n1, (n1 - n0) // self.plan.every + 1
+        c.signals = signals.ctypes.data_as(P_DOUBLE)
+        c.rows_real, c.rows_int = rows_real.ctypes.data_as(P_DOUBLE), rows_int.ctypes.data_as(P_INT)
+        return self.lib.cosim_kernel_run(ctypes.byref(self.kplan), ctypes.byref(c)) == 0
+
+    def set_all(self, n: int, signals: np.ndarray) -> bool:
+        """Every unit (stepping order) sets its inputs at point ``n``; ``signals``
+        (1, n_signals) holds the signals there. False at a failed call."""
+        c = self.chunk
+        c.n0, c.signals = n, signals.ctypes.data_as(P_DOUBLE)
+        return self.lib.cosim_kernel_set_all(ctypes.byref(self.kplan), ctypes.byref(c)) == 0
+
+    def get_all(self, n: int) -> bool:
+        """Every unit (stepping order) gets its outputs at point ``n``. False at a failed call."""
+        self.chunk.n0 = n
+        return self.lib.cosim_kernel_get_all(ctypes.byref(self.kplan), ctypes.byref(self.chunk)) == 0
+
+    def failed_call(self) -> tuple[int, str, int, float]:
+        """The failed call of the last run: (unit index, FMI function, status, time [s]);
+        status -1 for a Python error."""
+        c = self.chunk
+        fn = CALLS[c.call] + ("" if c.call == 1 else TYPES[c.type])
+        return c.unit, fn, c.status, c.time
+
+    def recorded_now(self) -> tuple[bytes, bytes]:
+        """The recorded slots now, as the bytes of one row of each vector."""
+        return self.real[self.rec_real].tobytes(), self.ints[self.rec_int].tobytes()
+
+    def snapshot(self) -> tuple[bytes, bytes]:
+        """The recorded slots at the point the failed step started from."""
+        return self.snap_real[:len(self.rec_real)].tobytes(), self.snap_int[:len(self.rec_int)].tobytes()
+
+
+def _pad(a: np.ndarray) -> np.ndarray:
+    return a if len(a) else np.zeros(1, dtype=a.dtype)

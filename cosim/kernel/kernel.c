@@ -1,0 +1,263 @@
+/* The stepping kernel: executes a run plan (cosim/plan.py) for a chunk of
+ * communication steps, calling the FMUs through the FMI 2.0 function pointers of
+ * their loaded libraries.
+ *
+ * cosim/kernel/__init__.py builds the structs below from a Plan and calls
+ * cosim_kernel_run for steps n0 .. n1 - 1. Per step n (t = t0 + n h) with
+ * Gauss-Seidel every unit due (step_multiple M: every M-th point, over
+ * min(M, N - n) h) sets its inputs, steps and gets its outputs in turn; with
+ * Jacobi all due units set, then all step, then all get. An input is a plain copy
+ * of a value slot (factor 1, offset 0: no arithmetic, so -0.0 stays -0.0),
+ * factor * slot + offset (compiled with -ffp-contract=off: rounded as Python
+ * rounds it), or the signal buffer's value at point n. After step n a row of the
+ * recorded slots is written when (n + 1) is a multiple of `every`.
+ *
+ * The run returns at n1 or at the first call whose status is above fmi2Warning
+ * (a Warning continues, as in every FMI master), or whose FMU left a Python error
+ * set in this interpreter (pythonfmu FMUs; the kernel is then called with the GIL
+ * held and `py_err_occurred` is CPython's PyErr_Occurred): the chunk then names the
+ * step, the unit, the call, the type and the status (-1 for a Python error), and
+ * holds the recorded slots at the point the failed step started from.
+ */
+#include <stddef.h>
+#include <string.h>
+
+#include "fmi2FunctionTypes.h"
+
+#define KERNEL_API __attribute__((visibility("default")))
+
+enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
+enum { CALL_SET = 0, CALL_DO_STEP = 1, CALL_GET = 2 };
+#define PYTHON_ERROR (-1)
+
+/* One batched fmi2Set<type> of a unit's inputs of one type. */
+typedef struct {
+    int type;
+    int n;
+    const fmi2ValueReference *vr;
+    const int *source;    /* per input: slot index (>= 0) or -1 - signal column */
+    const int *plain;     /* per input: 1 for a copy, 0 for factor * value + offset */
+    const double *factor; /* per input */
+    const double *offset; /* per input */
+    void *buf;            /* n values of the type (double or int) */
+} kset;
+
+/* One batched fmi2Get<type> into the slots first .. first + n - 1. */
+typedef struct {
+    int type;
+    int n;
+    const fmi2ValueReference *vr;
+    int first;
+} kget;
+
+/* The FMI 2.0 call table of one instance and its calls per step. */
+typedef struct {
+    fmi2Component comp;
+    fmi2DoStepTYPE *do_step;
+    fmi2SetRealTYPE *set_real;
+    fmi2SetIntegerTYPE *set_integer;
+    fmi2SetBooleanTYPE *set_boolean;
+    fmi2GetRealTYPE *get_real;
+    fmi2GetIntegerTYPE *get_integer;
+    fmi2GetBooleanTYPE *get_boolean;
+    int step_multiple;
+    int embeds_python;
+    int n_sets;
+    int n_gets;
+    const kset *sets;
+    const kget *gets;
+} kunit;
+
+typedef struct {
+    int n_units;
+    const kunit *units; /* stepping order */
+    int jacobi;
+    double t0;
+    double h;
+    long long n_steps;
+    double *real; /* value slots */
+    int *ints;
+    int n_signals;
+    long long every;
+    int n_rec_real;
+    int n_rec_int;
+    const int *rec_real; /* recorded slots */
+    const int *rec_int;
+    void *(*py_err_occurred)(void); /* NULL when no FMU runs Python */
+} kplan;
+
+typedef struct {
+    long long n0;            /* in: first step */
+    long long n1;            /* in: end (exclusive) */
+    const double *signals;   /* in: (n1 - n0) rows of n_signals, row k = point n0 + k */
+    double *rows_real;       /* out: recorded rows, capacity max_rows */
+    int *rows_int;
+    long long max_rows;
+    double *snap_real;       /* out: recorded slots at the start of the failed step */
+    int *snap_int;
+    long long n_rows;        /* out */
+    long long reached;       /* out: the point reached (steps completed) */
+    int unit;                /* out, on failure: unit index, call, type, status, time */
+    int call;
+    int type;
+    int status;
+    double time;
+} kchunk;
+
+static int failed(const kplan *p, const kunit *u, int status)
+{
+    if (u->embeds_python && p->py_err_occurred && p->py_err_occurred())
+        return PYTHON_ERROR;
+    return status > fmi2Warning ? status : 0;
+}
+
+static int stop(kchunk *c, int unit, int call, int type, int status, double t)
+{
+    c->unit = unit;
+    c->call = call;
+    c->type = type;
+    c->status = status;
+    c->time = t;
+    return 1;
+}
+
+static int set_inputs(const kplan *p, int k, const double *sig, kchunk *c, double t)
+{
+    const kunit *u = &p->units[k];
+    for (int s = 0; s < u->n_sets; s++) {
+        const kset *op = &u->sets[s];
+        fmi2Status st;
+        if (op->type == T_REAL) {
+            double *buf = op->buf;
+            for (int i = 0; i < op->n; i++) {
+                int src = op->source[i];
+                if (src < 0)
+                    buf[i] = sig[-1 - src];
+                else if (op->plain[i])
+                    buf[i] = p->real[src];
+                else
+                    buf[i] = op->factor[i] * p->real[src] + op->offset[i];
+            }
+            st = u->set_real(u->comp, op->vr, (size_t)op->n, buf);
+        } else {
+            int *buf = op->buf;
+            for (int i = 0; i < op->n; i++)
+                buf[i] = p->ints[op->source[i]];
+            st = op->type == T_INTEGER ? u->set_integer(u->comp, op->vr, (size_t)op->n, buf)
+                                       : u->set_boolean(u->comp, op->vr, (size_t)op->n, buf);
+        }
+        int bad = failed(p, u, st);
+        if (bad)
+            return stop(c, k, CALL_SET, op->type, bad, t);
+    }
+    return 0;
+}
+
+static int get_outputs(const kplan *p, int k, kchunk *c, double t)
+{
+    const kunit *u = &p->units[k];
+    for (int g = 0; g < u->n_gets; g++) {
+        const kget *op = &u->gets[g];
+        fmi2Status st;
+        if (op->type == T_REAL)
+            st = u->get_real(u->comp, op->vr, (size_t)op->n, p->real + op->first);
+        else if (op->type == T_INTEGER)
+            st = u->get_integer(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
+        else
+            st = u->get_boolean(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
+        int bad = failed(p, u, st);
+        if (bad)
+            return stop(c, k, CALL_GET, op->type, bad, t);
+    }
+    return 0;
+}
+
+static int do_step(const kplan *p, int k, long long n, kchunk *c, double t)
+{
+    const kunit *u = &p->units[k];
+    long long m = u->step_multiple;
+    double h = p->h;
+    if (m != 1) {
+        long long left = p->n_steps - n;
+        h = (double)(m < left ? m : left) * p->h;
+    }
+    int bad = failed(p, u, u->do_step(u->comp, t, h, fmi2True));
+    return bad ? stop(c, k, CALL_DO_STEP, 0, bad, t) : 0;
+}
+
+static int due(const kunit *u, long long n)
+{
+    return u->step_multiple == 1 || n % u->step_multiple == 0;
+}
+
+static void copy_recorded(const kplan *p, double *real, int *ints)
+{
+    for (int i = 0; i < p->n_rec_real; i++)
+        real[i] = p->real[p->rec_real[i]];
+    for (int i = 0; i < p->n_rec_int; i++)
+        ints[i] = p->ints[p->rec_int[i]];
+}
+
+static int step(const kplan *p, long long n, const double *sig, kchunk *c)
+{
+    double t = p->t0 + (double)n * p->h;
+    if (!p->jacobi) {
+        for (int k = 0; k < p->n_units; k++) {
+            if (!due(&p->units[k], n))
+                continue;
+            if (set_inputs(p, k, sig, c, t) || do_step(p, k, n, c, t) || get_outputs(p, k, c, t))
+                return 1;
+        }
+        return 0;
+    }
+    for (int k = 0; k < p->n_units; k++)
+        if (due(&p->units[k], n) && set_inputs(p, k, sig, c, t))
+            return 1;
+    for (int k = 0; k < p->n_units; k++)
+        if (due(&p->units[k], n) && do_step(p, k, n, c, t))
+            return 1;
+    for (int k = 0; k < p->n_units; k++)
+        if (due(&p->units[k], n) && get_outputs(p, k, c, t))
+            return 1;
+    return 0;
+}
+
+/* Steps c->n0 .. c->n1 - 1. Returns 0 when all are done, 1 at a failed call. */
+KERNEL_API int cosim_kernel_run(const kplan *p, kchunk *c)
+{
+    c->n_rows = 0;
+    c->status = 0;
+    for (long long n = c->n0; n < c->n1; n++) {
+        c->reached = n;
+        if (p->every > 1 && n % p->every)
+            copy_recorded(p, c->snap_real, c->snap_int);
+        if (step(p, n, c->signals + (n - c->n0) * p->n_signals, c))
+            return 1;
+        if ((n + 1) % p->every == 0 && c->n_rows < c->max_rows) {
+            copy_recorded(p, c->rows_real + c->n_rows * p->n_rec_real, c->rows_int + c->n_rows * p->n_rec_int);
+            c->n_rows++;
+        }
+    }
+    c->reached = c->n1;
+    return 0;
+}
+
+/* Every unit (stepping order) sets its inputs at point c->n0, signals from row 0. */
+KERNEL_API int cosim_kernel_set_all(const kplan *p, kchunk *c)
+{
+    double t = p->t0 + (double)c->n0 * p->h;
+    for (int k = 0; k < p->n_units; k++)
+        if (set_inputs(p, k, c->signals, c, t))
+            return 1;
+    return 0;
+}
+
+/* Every unit (stepping order) gets its outputs into the value slots. */
+KERNEL_API int cosim_kernel_get_all(const kplan *p, kchunk *c)
+{
+    double t = p->t0 + (double)c->n0 * p->h;
+    for (int k = 0; k < p->n_units; k++)
+        if (get_outputs(p, k, c, t))
+            return 1;
+    return 0;
+}

@@ -1,0 +1,334 @@
+"""The run plan: what the stepping kernel does for one scenario, as plain data.
+
+``make_plan(scenario)`` turns a validated ``cosim.scenario.Scenario`` into a ``Plan``
+(no FMU is loaded). The plan holds
+
+- the value slots: every value an FMU hands back (connection sources and recorded
+  outputs) has a place in one of two vectors, "real" (fmi2Real) and "int"
+  (fmi2Integer and fmi2Boolean, both C int); the units fill them in stepping order;
+- the units in stepping order (``graph.gauss_seidel_order`` or an explicit
+  ``[experiment] order``; Jacobi calls them in the same order), each with its
+  ``step_multiple`` M (it steps at every M-th point over M h, the last step shorter
+  when M does not divide the run) and its calls per step: one batched set per type
+  with inputs (each input reads a slot, as ``factor * value + offset`` or as a plain
+  copy when factor is 1 and offset 0, or a column of the signal buffer), then one
+  batched get per type with outputs into a contiguous run of slots;
+- the recorded slots (the ``[output] variables`` that are not signals) and every how
+  many steps a row is recorded;
+- the communication points where events fall, with their assignments.
+
+``Plan.show()`` prints it readably (``eha-run scenario.toml --show-plan``);
+``Plan.check(md_of)`` refuses a plan that does not match the FMUs' model
+descriptions before any call is made.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .graph import gauss_seidel_order
+
+__all__ = ["TYPES", "Get", "Input", "Plan", "PlanError", "Set", "UnitPlan", "kind_of", "make_plan"]
+
+#: The FMI types the kernel moves, in the order of a unit's calls.
+TYPES = ("Real", "Integer", "Boolean")
+
+
+class PlanError(ValueError):
+    """A plan that does not match the FMUs it would step."""
+
+
+def kind_of(fmi_type: str) -> str:
+    """The FMI call type of a variable type (an Enumeration moves as Integer)."""
+    return "Integer" if fmi_type == "Enumeration" else fmi_type
+
+
+def vector_of(call_type: str) -> str:
+    """The value vector of a call type: "real" for Real, "int" for Integer and Boolean."""
+    return "real" if call_type == "Real" else "int"
+
+
+@dataclass(frozen=True)
+class Input:
+    """One input set before a step.
+
+    Parameters
+    ----------
+    vr : int
+        Its value reference.
+    source : str
+        "slot" (a value slot of the vector of the call's type) or "signal" (a column
+        of the signal buffer, the signal's value at the point stepped from).
+    index : int
+        The slot or the signal column.
+    factor, offset : float
+        Value set = factor * source + offset (factor 1, offset 0: a plain copy).
+    name : str
+        "fmu.var", for display.
+    """
+
+    vr: int
+    source: str
+    index: int
+    factor: float = 1.0
+    offset: float = 0.0
+    name: str = ""
+
+    @property
+    def plain(self) -> bool:
+        """True when the value is copied unchanged, no arithmetic (so -0.0 stays -0.0)."""
+        return (self.factor, self.offset) == (1.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Set:
+    """One batched fmi2Set<type> call of a unit's inputs of one type."""
+
+    type: str
+    inputs: tuple[Input, ...]
+
+    @property
+    def vrs(self) -> tuple[int, ...]:
+        return tuple(i.vr for i in self.inputs)
+
+
+@dataclass(frozen=True)
+class Get:
+    """One batched fmi2Get<type> call into the slots ``first .. first + len(vrs) - 1``."""
+
+    type: str
+    vrs: tuple[int, ...]
+    first: int
+    names: tuple[str, ...] = ()
+
+
+@dataclass
+class UnitPlan:
+    """One FMU instance in the plan: its step multiple and its calls per step."""
+
+    name: str
+    step_multiple: int
+    sets: list[Set] = field(default_factory=list)
+    gets: list[Get] = field(default_factory=list)
+
+
+@dataclass
+class Plan:
+    """The run plan of one scenario (see the module docstring).
+
+    Parameters
+    ----------
+    units : list of UnitPlan
+        In stepping order.
+    algorithm : str
+        "gauss-seidel" (each unit sets, steps and gets in turn) or "jacobi" (all due
+        units set from the previous point, then all step, then all get).
+    start_time, step_size, stop_time : float
+        [s]; point n is at ``start_time + n * step_size``, the last at ``stop_time``.
+    n_steps : int
+        Communication steps N.
+    n_real, n_int : int
+        Sizes of the value vectors.
+    slots : dict
+        "fmu.var" -> (vector, index) of every value slot.
+    signals : list of str
+        Signal names, the columns of the signal buffer.
+    every : int
+        A row is recorded at points 0, every, 2 every, ... and at the last point reached.
+    recorded : dict
+        Per vector ("real", "int"), the recorded slots in row order.
+    events : dict
+        Point index -> list of (Variable, value) set before stepping from it.
+    """
+
+    units: list[UnitPlan]
+    algorithm: str
+    start_time: float
+    step_size: float
+    stop_time: float
+    n_steps: int
+    n_real: int
+    n_int: int
+    slots: dict[str, tuple[str, int]]
+    signals: list[str]
+    every: int
+    recorded: dict[str, list[int]]
+    events: dict[int, list]
+
+    @property
+    def order(self) -> list[str]:
+        """The units' names in stepping order."""
+        return [u.name for u in self.units]
+
+    def show(self) -> str:
+        """The plan as readable text.
+
+        Returns
+        -------
+        str
+            Several lines, one per call and input.
+        """
+        slot_name = {v: k for k, v in self.slots.items()}
+        sig = ", ".join(f"[{j}] {s}" for j, s in enumerate(self.signals)) or "none"
+        lines = [f"run plan: {self.algorithm}, {self.n_steps} steps of {self.step_size:g} s "
+                 f"from {self.start_time:g} s to {self.stop_time:g} s",
+                 f"value slots: real {self.n_real}, int {self.n_int}; signal columns: {sig}"]
+        for u in self.units:
+            m = u.step_multiple
+            every = "every step" if m == 1 else f"every {m} steps over {m} h (the last step shorter " \
+                                                f"when {m} does not divide {self.n_steps})"
+            lines.append(f"unit {u.name}: fmi2DoStep {every}")
+            for s in u.sets:
+                lines.append(f"  fmi2Set{s.type} vr {list(s.vrs)}")
+                for i in s.inputs:
+                    src = f"signal[{i.index}] {self.signals[i.index]}" if i.source == "signal" else \
+                        f"{vector_of(s.type)}[{i.index}] {slot_name[(vector_of(s.type), i.index)]}"
+                    conv = "" if i.plain else f" * {i.factor!r} + {i.offset!r}"
+                    lines.append(f"    {i.name} (vr {i.vr}) <- {src}{conv}")
+            for g in u.gets:
+                vec = vector_of(g.type)
+                lines.append(f"  fmi2Get{g.type} vr {list(g.vrs)} -> {vec}[{g.first}:{g.first + len(g.vrs)}] "
+                             f"({', '.join(g.names)})")
+        rec = [slot_name[(vec, j)] for vec in ("real", "int") for j in self.recorded[vec]]
+        lines.append(f"recorded every {self.every} step(s) and at the last point: {', '.join(rec) or 'nothing'}"
+                     + (f" (+ signals {', '.join(self.signals)} from their definitions)" if self.signals else ""))
+        if self.events:
+            for n, items in sorted(self.events.items()):
+                sets = ", ".join(f"{v.key} = {val!r}" for v, val in items)
+                lines.append(f"event at step {n} (t = {self.start_time + n * self.step_size:.9g} s): {sets}")
+        else:
+            lines.append("events: none")
+        return "\n".join(lines)
+
+    def check(self, variables_of) -> None:
+        """Refuse a plan that does not match the FMUs it would step.
+
+        Parameters
+        ----------
+        variables_of : callable
+            ``variables_of(unit_name)`` -> {value reference: FMI type} of that FMU's
+            model description.
+
+        Raises
+        ------
+        PlanError
+            Naming the unit, the call and the value reference: one that the FMU does
+            not define, of another type, a slot or signal column out of range.
+        """
+        size = {"real": self.n_real, "int": self.n_int}
+        for u in self.units:
+            types = variables_of(u.name)
+            if u.step_multiple < 1:
+                raise PlanError(f"{u.name}: step_multiple {u.step_multiple} < 1")
+            calls = [(f"fmi2Set{s.type}", s.type, s.vrs) for s in u.sets] + \
+                    [(f"fmi2Get{g.type}", g.type, g.vrs) for g in u.gets]
+            for fn, typ, vrs in calls:
+                for vr in vrs:
+                    if vr not in types:
+                        raise PlanError(f"{u.name}: {fn}: value reference {vr} is not defined by the FMU")
+                    if kind_of(types[vr]) != typ:
+                        raise PlanError(f"{u.name}: {fn}: value reference {vr} is {types[vr]}, not {typ}")
+            for s in u.sets:
+                for i in s.inputs:
+                    limit = len(self.signals) if i.source == "signal" else size[vector_of(s.type)]
+                    if not 0 <= i.index < limit:
+                        raise PlanError(f"{u.name}: fmi2Set{s.type}: {i.source} {i.index} of vr {i.vr} "
+                                        f"out of range (0..{limit - 1})")
+            for g in u.gets:
+                if g.first < 0 or g.first + len(g.vrs) > size[vector_of(g.type)]:
+                    raise PlanError(f"{u.name}: fmi2Get{g.type}: slots {g.first}..{g.first + len(g.vrs) - 1} "
+                                    f"out of range")
+        for vec, idx in self.recorded.items():
+            if any(not 0 <= j < size[vec] for j in idx):
+                raise PlanError(f"a recorded {vec} slot is out of range")
+
+
+# --- making the plan ----------------------------------------------------------------------
+
+
+def make_plan(sc) -> Plan:
+    """The run plan of a validated scenario.
+
+    Parameters
+    ----------
+    sc : cosim.scenario.Scenario
+        The scenario.
+
+    Returns
+    -------
+    Plan
+        Units in stepping order, their calls, the slots, recording and events.
+    """
+    ex = sc.experiment
+    names = list(sc.fmus)
+    order = list(ex.order) if ex.order else _graph_order(sc, names)
+    fetch = _fetched(sc, names)
+    slots: dict[str, tuple[str, int]] = {}
+    units = {n: UnitPlan(n, sc.fmus[n].step_multiple) for n in names}
+    count = {"real": 0, "int": 0}
+    for n in order:
+        for typ in TYPES:
+            if fetch[n][typ]:
+                vec = vector_of(typ)
+                first = count[vec]
+                for var in fetch[n][typ]:
+                    slots[var.key] = (vec, count[vec])
+                    count[vec] += 1
+                units[n].gets.append(Get(typ, tuple(v.vr for v in fetch[n][typ]), first,
+                                         tuple(v.key for v in fetch[n][typ])))
+    inputs: dict[str, dict[str, list[Input]]] = {n: {t: [] for t in TYPES} for n in names}
+    for c in sc.connections:
+        typ = kind_of(c.dst.type)
+        factor, offset = float(c.factor), float(c.offset)
+        if typ != "Real" and (factor, offset) != (1.0, 0.0):
+            raise PlanError(f"connection {c.src.key} -> {c.dst.key}: factor/offset apply to Real variables only")
+        inputs[c.dst.fmu][typ].append(Input(c.dst.vr, "slot", slots[c.src.key][1], factor, offset, c.dst.key))
+    signals = list(sc.signals)
+    for j, (_, scfg) in enumerate(sc.signals.items()):
+        for var in scfg.to:
+            inputs[var.fmu]["Real"].append(Input(var.vr, "signal", j, name=var.key))
+    for n in names:
+        units[n].sets = [Set(t, tuple(inputs[n][t])) for t in TYPES if inputs[n][t]]
+    interval = sc.output.interval
+    every = 1 if interval is None else max(1, int(round(interval / ex.step_size)))
+    recorded = {"real": [], "int": []}
+    for key in sc.output.variables:
+        if not key.startswith("signal."):
+            vec, j = slots[key]
+            if j not in recorded[vec]:
+                recorded[vec].append(j)
+    return Plan(units=[units[n] for n in order], algorithm="jacobi" if ex.algorithm == "jacobi" else "gauss-seidel",
+                start_time=ex.start_time, step_size=ex.step_size, stop_time=ex.stop_time, n_steps=ex.n_steps,
+                n_real=count["real"], n_int=count["int"], slots=slots, signals=signals, every=every,
+                recorded=recorded, events=_events(sc))
+
+
+def _graph_order(sc, names) -> list[str]:
+    edges, discrete = set(), {}
+    for c in sc.connections:
+        e = (c.src.fmu, c.dst.fmu)
+        edges.add(e)
+        discrete[e] = discrete.get(e, True) and c.src.variability == "discrete"
+    return gauss_seidel_order(names, edges, {e for e, d in discrete.items() if d})
+
+
+def _fetched(sc, names) -> dict:
+    """Per FMU and type, the variables it hands back: connection sources, then the
+    recorded outputs, each once."""
+    fetch = {n: {t: [] for t in TYPES} for n in names}
+    for var in [c.src for c in sc.connections] + [sc.variable(k) for k in sc.output.variables
+                                                   if not k.startswith("signal.")]:
+        lst = fetch[var.fmu][kind_of(var.type)]
+        if var not in lst:
+            lst.append(var)
+    return fetch
+
+
+def _events(sc) -> dict[int, list]:
+    """Event assignments by communication point: applied before the FMUs step there."""
+    ex = sc.experiment
+    at: dict[int, list] = {}
+    for ev in sc.events:
+        idx = max(0, math.ceil((ev.time - ex.start_time) / ex.step_size - 1e-9))
+        at.setdefault(idx, []).extend(ev.set.values())
+    return at
