@@ -172,13 +172,14 @@ class Master:
     ----------
     sc : Scenario
         A validated scenario (``cosim.scenario.load``).
-    sanitize : bool
-        Run the sanitizer build of the kernel (tests; the process must have the
-        AddressSanitizer runtime preloaded).
+    sanitize : bool, optional
+        Run the AddressSanitizer+UBSan build of the kernel (the process must have the
+        ASan runtime preloaded); default ``cosim.kernel.sanitize_default()``.
     """
 
-    def __init__(self, sc: Scenario, sanitize: bool = False):
-        self.sc, self.sanitize = sc, sanitize
+    def __init__(self, sc: Scenario, sanitize: bool | None = None):
+        self.sc = sc
+        self.sanitize = _kernel.sanitize_default() if sanitize is None else sanitize
         self.plan: Plan = make_plan(sc)
         p = self.plan
         self.N, self.h, self.t0, self.stop = p.n_steps, p.step_size, p.start_time, p.stop_time

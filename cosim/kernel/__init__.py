@@ -29,7 +29,7 @@ import numpy as np
 
 from ..plan import TYPES, Plan
 
-__all__ = ["CALLS", "KernelBuildError", "Kernel", "library", "library_path"]
+__all__ = ["CALLS", "SANITIZE_ENV", "KernelBuildError", "Kernel", "library", "library_path", "sanitize_default"]
 
 SOURCE = Path(__file__).resolve().parent / "kernel.c"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
@@ -37,6 +37,15 @@ FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 #: the kernel's call codes (``kchunk.call``)
 CALLS = ("fmi2Set", "fmi2DoStep", "fmi2Get")
 PYTHON_ERROR = -1
+
+#: Set to 1, the master runs the AddressSanitizer+UBSan build of the kernel (the
+#: memory-safety tests set it, with the ASan runtime preloaded into the interpreter).
+SANITIZE_ENV = "EHA_KERNEL_SANITIZE"
+
+
+def sanitize_default() -> bool:
+    """True when ``$EHA_KERNEL_SANITIZE`` is 1: the sanitizer build is the default."""
+    return os.environ.get(SANITIZE_ENV) == "1"
 
 c_int, c_ll, c_double, c_void_p = ctypes.c_int, ctypes.c_longlong, ctypes.c_double, ctypes.c_void_p
 P_INT, P_UINT, P_DOUBLE = ctypes.POINTER(c_int), ctypes.POINTER(ctypes.c_uint), ctypes.POINTER(c_double)

@@ -1,0 +1,156 @@
+"""The run plan and the stepping kernel: the plan as data (``cosim.plan``, ``--show-plan``),
+the plan refused when it does not match the FMUs, factor/offset arithmetic as Python
+rounds it, no C compiler, and the master's tests on the AddressSanitizer+UBSan build of
+the kernel with zero reports."""
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.master import Master, simulate
+from cosim.plan import Get, Input, PlanError, Set, make_plan
+from cosim.run import main
+from cosim.scenario import load
+from tests.cosim_fmus.build import cached, write_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CHAIN = """
+[experiment]
+stop_time = 0.2
+step_size = 0.01
+
+[fmu.a]
+source = {gain}
+parameters = { k = 1.0 }
+
+[fmu.b]
+source = {gain}
+parameters = { k = 1.0 }
+
+[[connection]]
+from = "a.y"
+to = "b.u"
+factor = 0.7
+offset = 0.1
+
+[signal.ref]
+kind = "sine"
+amplitude = 3.0
+frequency = 1.3
+to = ["a.u"]
+
+[[event]]
+time = 0.1
+set = { "a.k" = 2.0 }
+
+[output]
+plot = false
+variables = ["a.y", "b.y", "signal.ref"]
+"""
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    return cached(tmp_path_factory)
+
+
+def chain(tmp_path, fmus, text=CHAIN):
+    return load(write_scenario(tmp_path, text, **fmus))
+
+
+def test_plan_holds_units_calls_sources_recording_and_events(tmp_path, fmus):
+    plan = make_plan(chain(tmp_path, fmus))
+    assert plan.order == ["a", "b"] and plan.algorithm == "gauss-seidel" and plan.n_steps == 20
+    a, b = plan.units
+    (sa,), (sb,) = a.sets, b.sets
+    assert sa.inputs[0].source == "signal" and sa.inputs[0].index == 0
+    (inp,) = sb.inputs
+    assert (inp.source, inp.index, inp.factor, inp.offset, inp.plain) == ("slot", 0, 0.7, 0.1, False)
+    assert [(g.type, g.first, g.names) for g in a.gets + b.gets] == [("Real", 0, ("a.y",)), ("Real", 1, ("b.y",))]
+    assert plan.recorded == {"real": [0, 1], "int": []} and plan.every == 1
+    assert list(plan.events) == [10]
+    text = plan.show()
+    assert "b.u (vr" in text and "<- real[0] a.y * 0.7 + 0.1" in text and "event at step 10" in text
+
+
+def test_show_plan_prints_and_instantiates_nothing(tmp_path, fmus, capsys):
+    path = write_scenario(tmp_path, CHAIN, **fmus)
+    assert main([str(path), "--show-plan", "--output-interval", "0.05"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("run plan: gauss-seidel, 20 steps") and "recorded every 5 step(s)" in out
+    assert main([str(path), "--show-plan", "--set", "experiment.step_size=-1"]) == 2
+
+
+def test_factor_offset_as_python_rounds_them(tmp_path, fmus):
+    """b.y = 1.0 * (0.7 * a.y + 0.1) + 0.0: the kernel's input must be Python's
+    0.7 * a.y + 0.1 bit for bit (no fused multiply-add)."""
+    res = simulate(chain(tmp_path, fmus))
+    assert res.status == "ok"
+    ay, by = res["a.y"], res["b.y"]
+    assert np.array_equal(by, np.array([0.7 * float(v) + 0.1 for v in ay]))
+    ref = res["signal.ref"]  # a.y at point n + 1 is k times ref at point n (u held over the step)
+    assert np.array_equal(ay[1:11], ref[:10]) and np.array_equal(ay[11:], 2.0 * ref[10:-1])  # the event at 10
+
+
+@pytest.mark.parametrize("bad, message", [
+    (lambda p: p.units[0].gets.__setitem__(0, Get("Real", (9999,), 0)), "value reference 9999 is not defined"),
+    (lambda p: p.units[1].sets.__setitem__(0, Set("Integer", p.units[1].sets[0].inputs)), "not Integer"),
+    (lambda p: p.units[1].sets.__setitem__(0, Set("Real", (Input(p.units[1].sets[0].inputs[0].vr, "slot", 7),))),
+     "slot 7 of vr"),
+    (lambda p: p.units[0].gets.__setitem__(0, Get("Real", p.units[0].gets[0].vrs, 5)), "out of range"),
+])
+def test_a_plan_that_does_not_match_the_fmus_is_refused_before_any_step(tmp_path, fmus, bad, message):
+    m = Master(chain(tmp_path, fmus))
+    bad(m.plan)
+    try:
+        with pytest.raises(PlanError, match=message):
+            m.instantiate()
+        assert m.kernel is None
+    finally:
+        m.free()
+
+
+def test_no_compiler_stops_before_anything_is_instantiated(tmp_path, fmus, monkeypatch, capsys):
+    import cosim.kernel
+    import cosim.master
+
+    monkeypatch.setenv("CC", "no-such-compiler-here")
+    made = []
+    monkeypatch.setattr(cosim.master, "Instance", lambda *a, **k: made.append(a))
+    path = write_scenario(tmp_path, CHAIN, **fmus)
+    assert main([str(path), "-q", "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "needs a C compiler" in err[0] and "install" in err[0], err
+    assert not made
+    assert cosim.kernel  # the kernel module itself imports without a compiler
+
+
+@pytest.mark.slow
+def test_master_tests_on_the_sanitized_kernel(tmp_path):
+    """The master's tests and reference cases on the ASan+UBSan build of the kernel
+    (gcc), the ASan runtime preloaded: all pass, no sanitizer report."""
+    from fmu_build.native import NativeBuildError, sanitizer_runtime
+
+    try:
+        libasan = str(sanitizer_runtime())
+    except NativeBuildError as exc:
+        pytest.fail(str(exc))
+    env = dict(os.environ, LD_PRELOAD=libasan, EHA_KERNEL_SANITIZE="1",
+               ASAN_OPTIONS="halt_on_error=1:exitcode=86:detect_leaks=0",
+               UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87")
+    env.pop("PYTEST_ADDOPTS", None)
+    files = ["tests/test_master_reference.py", "tests/test_cosim_master.py", "tests/test_kernel.py"]
+    cmd = [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "-m", "not slow",
+           "--basetemp", str(tmp_path / "inner"), *files]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)
+    out = proc.stdout + proc.stderr
+    reports = [ln for ln in out.splitlines()
+               if re.search(r"ERROR: (AddressSanitizer|LeakSanitizer)|runtime error:|SUMMARY: \w+Sanitizer", ln)]
+    assert not reports, out[-4000:]
+    assert proc.returncode == 0, out[-4000:]
+    assert re.search(r"\d+ passed", out) and not re.search(r"\d+ (failed|error)", out), out[-2000:]
