@@ -133,14 +133,17 @@ def test_no_compiler_stops_before_anything_is_instantiated(tmp_path, fmus, monke
 @pytest.mark.slow
 def test_master_tests_on_the_sanitized_kernel(tmp_path):
     """The master's tests and reference cases on the ASan+UBSan build of the kernel
-    (gcc), the ASan runtime preloaded: all pass, no sanitizer report."""
+    (gcc), the ASan runtime preloaded: all pass, no sanitizer report. libstdc++ is
+    preloaded too: the pythonfmu binaries are C++, and ASan's __cxa_throw interceptor
+    needs the real one at start-up."""
     from fmu_build.native import NativeBuildError, sanitizer_runtime
 
     try:
         libasan = str(sanitizer_runtime())
     except NativeBuildError as exc:
         pytest.fail(str(exc))
-    env = dict(os.environ, LD_PRELOAD=libasan, EHA_KERNEL_SANITIZE="1",
+    libstdcxx = subprocess.run(["gcc", "-print-file-name=libstdc++.so"], capture_output=True, text=True).stdout.strip()
+    env = dict(os.environ, LD_PRELOAD=f"{libasan} {libstdcxx}", EHA_KERNEL_SANITIZE="1",
                ASAN_OPTIONS="halt_on_error=1:exitcode=86:detect_leaks=0",
                UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87")
     env.pop("PYTEST_ADDOPTS", None)
