@@ -121,7 +121,7 @@ def bench_floor(stop, backend="python", release=False, fmus=None):
     assert y_in.plain and u_in.plain
     j_xp, j_u = y_in.index, u_in.index
     sigs = m.signal_chunk(0, m.N)
-    sig_r, sig_k = sigs[:, r_in.index].tolist(), sigs[:, k_in.index].tolist()
+    sig_r, sig_k = sigs[r_in.index].tolist(), sigs[k_in.index].tolist()
     real, ints = (c_double * plan.n_real)(), (ctypes.c_int * max(1, plan.n_int))()
     real[:] = m.kernel.real[:plan.n_real].tolist()
     (c_get_op,), (p_get_op, p_int_op) = uc.gets, up.gets

@@ -42,7 +42,6 @@ status "interrupted".
 from __future__ import annotations
 
 import time as _time
-from array import array
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -192,7 +191,7 @@ class Master:
         self.init_time = self.loop_time = 0.0
         self.events = {n: list(items) for n, items in p.events.items()}
         self.started = False  # the first row is recorded
-        self.rec_real, self.rec_int = array("d"), array("i")
+        self.recorded: list[tuple[np.ndarray, np.ndarray]] = []  # blocks of rows (real, int)
 
     # --- the four phases ---
 
@@ -266,18 +265,17 @@ class Master:
         name = self.plan.units[index].name
         raise FMUError(name, function, status, t, self.log.last(name))
 
-    def record(self, row: tuple[bytes, bytes]) -> None:
-        """Append one row (the bytes of the recorded real and int slots)."""
-        self.rec_real.frombytes(row[0])
-        self.rec_int.frombytes(row[1])
+    def record(self, rows: tuple[np.ndarray, np.ndarray]) -> None:
+        """Append a block of rows: (k, n recorded real) float64 and (k, n recorded int) int32."""
+        self.recorded.append(rows)
 
     def signal_chunk(self, n0: int, n1: int) -> np.ndarray:
-        """The signal buffer of points ``n0 .. n1 - 1``: (n1 - n0, n_signals) float64,
-        each column ``Signal.values`` at ``t0 + n h``."""
-        buf = np.empty((n1 - n0, max(1, len(self.plan.signals))))
+        """The signal buffer of points ``n0 .. n1 - 1``: (n_signals, n1 - n0) float64,
+        row j ``Signal.values`` of signal j at ``t0 + n h``."""
+        buf = np.empty((max(1, len(self.plan.signals)), n1 - n0))
         grid = self.t0 + self.h * np.arange(n0, n1)
         for j, s in enumerate(self.plan.signals):
-            buf[:, j] = self.sc.signals[s].signal.values(grid)
+            buf[j] = self.sc.signals[s].signal.values(grid)
         return buf
 
     def apply_events(self, n: int, t: float) -> None:
@@ -357,7 +355,8 @@ class Master:
             ok, raised = False, exc
         c = k.chunk
         done = int(c.n_rows)
-        self.record((rows_real[:done, :len(k.rec_real)].tobytes(), rows_int[:done, :len(k.rec_int)].tobytes()))
+        if done:
+            self.record((rows_real[:done, :len(k.rec_real)], rows_int[:done, :len(k.rec_int)]))
         if ok:
             return n1
         self.steps = reached = int(c.reached)
@@ -419,8 +418,8 @@ class Master:
         if len(rows) and rows[-1] == self.N:
             time[-1] = self.stop
         rec = self.plan.recorded
-        real = np.frombuffer(self.rec_real, dtype=np.float64).reshape(len(rows), len(rec["real"]))
-        ints = np.frombuffer(self.rec_int, dtype=np.int32).reshape(len(rows), len(rec["int"]))
+        blocks = self.recorded or [(np.zeros((0, len(rec["real"]))), np.zeros((0, len(rec["int"])), np.int32))]
+        real, ints = (np.concatenate([b[i] for b in blocks]) for i in (0, 1))
         cols, types, units = [], [], []
         for key in self.sc.output.variables:
             if key.startswith("signal."):

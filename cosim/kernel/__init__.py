@@ -79,7 +79,8 @@ class KPlan(ctypes.Structure):
 
 
 class KChunk(ctypes.Structure):
-    _fields_ = [("n0", c_ll), ("n1", c_ll), ("signals", P_DOUBLE), ("rows_real", P_DOUBLE), ("rows_int", P_INT),
+    _fields_ = [("n0", c_ll), ("n1", c_ll), ("signals", P_DOUBLE), ("signal_stride", c_ll),
+                ("rows_real", P_DOUBLE), ("rows_int", P_INT),
                 ("max_rows", c_ll), ("snap_real", P_DOUBLE), ("snap_int", P_INT), ("n_rows", c_ll),
                 ("reached", c_ll), ("unit", c_int), ("call", c_int), ("type", c_int), ("status", c_int),
                 ("time", c_double)]
@@ -279,7 +280,7 @@ class Kernel:
         n0, n1 : int
             The first step and the end (exclusive).
         signals : numpy.ndarray
-            (n1 - n0, n_signals) float64, C order: row k holds the signals at point n0 + k.
+            (n_signals, n1 - n0) float64, C order: signal j at point n0 + k in [j, k].
         rows_real, rows_int : numpy.ndarray
             Receive the recorded rows (float64, int32; room for (n1 - n0) // every + 1 rows).
 
@@ -291,15 +292,15 @@ class Kernel:
         """
         c = self.chunk
         c.n0, c.n1, c.max_rows = n0, n1, (n1 - n0) // self.plan.every + 1
-        c.signals = signals.ctypes.data_as(P_DOUBLE)
+        c.signals, c.signal_stride = signals.ctypes.data_as(P_DOUBLE), signals.shape[1]
         c.rows_real, c.rows_int = rows_real.ctypes.data_as(P_DOUBLE), rows_int.ctypes.data_as(P_INT)
         return self.lib.cosim_kernel_run(ctypes.byref(self.kplan), ctypes.byref(c)) == 0
 
     def set_all(self, n: int, signals: np.ndarray) -> bool:
         """Every unit (stepping order) sets its inputs at point ``n``; ``signals``
-        (1, n_signals) holds the signals there. False at a failed call."""
+        (n_signals, 1) holds the signals there. False at a failed call."""
         c = self.chunk
-        c.n0, c.signals = n, signals.ctypes.data_as(P_DOUBLE)
+        c.n0, c.signals, c.signal_stride = n, signals.ctypes.data_as(P_DOUBLE), signals.shape[1]
         return self.lib.cosim_kernel_set_all(ctypes.byref(self.kplan), ctypes.byref(c)) == 0
 
     def get_all(self, n: int) -> bool:
@@ -314,13 +315,13 @@ class Kernel:
         fn = CALLS[c.call] + ("" if c.call == 1 else TYPES[c.type])
         return c.unit, fn, c.status, c.time
 
-    def recorded_now(self) -> tuple[bytes, bytes]:
-        """The recorded slots now, as the bytes of one row of each vector."""
-        return self.real[self.rec_real].tobytes(), self.ints[self.rec_int].tobytes()
+    def recorded_now(self) -> tuple[np.ndarray, np.ndarray]:
+        """The recorded slots now, as one row of each vector."""
+        return self.real[None, self.rec_real], self.ints[None, self.rec_int]
 
-    def snapshot(self) -> tuple[bytes, bytes]:
-        """The recorded slots at the point the failed step started from."""
-        return self.snap_real[:len(self.rec_real)].tobytes(), self.snap_int[:len(self.rec_int)].tobytes()
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        """The recorded slots at the point the failed step started from, as one row of each vector."""
+        return self.snap_real[None, :len(self.rec_real)].copy(), self.snap_int[None, :len(self.rec_int)].copy()
 
 
 def _pad(a: np.ndarray) -> np.ndarray:

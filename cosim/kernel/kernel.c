@@ -9,7 +9,7 @@
  * Jacobi all due units set, then all step, then all get. An input is a plain copy
  * of a value slot (factor 1, offset 0: no arithmetic, so -0.0 stays -0.0),
  * factor * slot + offset (compiled with -ffp-contract=off: rounded as Python
- * rounds it), or the signal buffer's value at point n. After step n a row of the
+ * rounds it), or the signal buffer's value at point n (one column per signal). After step n a row of the
  * recorded slots is written when (n + 1) is a multiple of `every`.
  *
  * The run returns at n1 or at the first call whose status is above fmi2Warning
@@ -89,7 +89,8 @@ typedef struct {
 typedef struct {
     long long n0;            /* in: first step */
     long long n1;            /* in: end (exclusive) */
-    const double *signals;   /* in: (n1 - n0) rows of n_signals, row k = point n0 + k */
+    const double *signals;   /* in: column j of signal j: signals[j * signal_stride + n - n0] at point n */
+    long long signal_stride;
     double *rows_real;       /* out: recorded rows, capacity max_rows */
     int *rows_int;
     long long max_rows;
@@ -121,7 +122,8 @@ static int stop(kchunk *c, int unit, int call, int type, int status, double t)
     return 1;
 }
 
-static int set_inputs(const kplan *p, int k, const double *sig, kchunk *c, double t)
+/* sig points at the signals of the point stepped from, signal j at sig[j * stride]. */
+static int set_inputs(const kplan *p, int k, const double *sig, long long stride, kchunk *c, double t)
 {
     const kunit *u = &p->units[k];
     for (int s = 0; s < u->n_sets; s++) {
@@ -132,7 +134,7 @@ static int set_inputs(const kplan *p, int k, const double *sig, kchunk *c, doubl
             for (int i = 0; i < op->n; i++) {
                 int src = op->source[i];
                 if (src < 0)
-                    buf[i] = sig[-1 - src];
+                    buf[i] = sig[(long long)(-1 - src) * stride];
                 else if (op->plain[i])
                     buf[i] = p->real[src];
                 else
@@ -198,20 +200,22 @@ static void copy_recorded(const kplan *p, double *real, int *ints)
         ints[i] = p->ints[p->rec_int[i]];
 }
 
-static int step(const kplan *p, long long n, const double *sig, kchunk *c)
+static int step(const kplan *p, long long n, kchunk *c)
 {
+    const double *sig = c->signals + (n - c->n0);
+    long long stride = c->signal_stride;
     double t = p->t0 + (double)n * p->h;
     if (!p->jacobi) {
         for (int k = 0; k < p->n_units; k++) {
             if (!due(&p->units[k], n))
                 continue;
-            if (set_inputs(p, k, sig, c, t) || do_step(p, k, n, c, t) || get_outputs(p, k, c, t))
+            if (set_inputs(p, k, sig, stride, c, t) || do_step(p, k, n, c, t) || get_outputs(p, k, c, t))
                 return 1;
         }
         return 0;
     }
     for (int k = 0; k < p->n_units; k++)
-        if (due(&p->units[k], n) && set_inputs(p, k, sig, c, t))
+        if (due(&p->units[k], n) && set_inputs(p, k, sig, stride, c, t))
             return 1;
     for (int k = 0; k < p->n_units; k++)
         if (due(&p->units[k], n) && do_step(p, k, n, c, t))
@@ -231,7 +235,7 @@ KERNEL_API int cosim_kernel_run(const kplan *p, kchunk *c)
         c->reached = n;
         if (p->every > 1 && n % p->every)
             copy_recorded(p, c->snap_real, c->snap_int);
-        if (step(p, n, c->signals + (n - c->n0) * p->n_signals, c))
+        if (step(p, n, c))
             return 1;
         if ((n + 1) % p->every == 0 && c->n_rows < c->max_rows) {
             copy_recorded(p, c->rows_real + c->n_rows * p->n_rec_real, c->rows_int + c->n_rows * p->n_rec_int);
@@ -242,12 +246,12 @@ KERNEL_API int cosim_kernel_run(const kplan *p, kchunk *c)
     return 0;
 }
 
-/* Every unit (stepping order) sets its inputs at point c->n0, signals from row 0. */
+/* Every unit (stepping order) sets its inputs at point c->n0, the signals there. */
 KERNEL_API int cosim_kernel_set_all(const kplan *p, kchunk *c)
 {
     double t = p->t0 + (double)c->n0 * p->h;
     for (int k = 0; k < p->n_units; k++)
-        if (set_inputs(p, k, c->signals, c, t))
+        if (set_inputs(p, k, c->signals, c->signal_stride, c, t))
             return 1;
     return 0;
 }
