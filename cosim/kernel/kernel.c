@@ -25,6 +25,9 @@
 #include "fmi2FunctionTypes.h"
 
 #define KERNEL_API __attribute__((visibility("default")))
+/* The per-call helpers are inlined into the step loop: a call less per FMI call
+ * (benchmarks/cosim_speed.py, a'/L). */
+#define HOT static inline __attribute__((always_inline))
 
 enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
 enum { CALL_SET = 0, CALL_DO_STEP = 1, CALL_GET = 2 };
@@ -105,14 +108,14 @@ typedef struct {
     double time;
 } kchunk;
 
-static int failed(const kplan *p, const kunit *u, int status)
+HOT int failed(const kplan *p, const kunit *u, int status)
 {
     if (u->embeds_python && p->py_err_occurred && p->py_err_occurred())
         return PYTHON_ERROR;
     return status > fmi2Warning ? status : 0;
 }
 
-static int stop(kchunk *c, int unit, int call, int type, int status, double t)
+HOT int stop(kchunk *c, int unit, int call, int type, int status, double t)
 {
     c->unit = unit;
     c->call = call;
@@ -123,7 +126,7 @@ static int stop(kchunk *c, int unit, int call, int type, int status, double t)
 }
 
 /* sig points at the signals of the point stepped from, signal j at sig[j * stride]. */
-static int set_inputs(const kplan *p, int k, const double *sig, long long stride, kchunk *c, double t)
+HOT int set_inputs(const kplan *p, int k, const double *sig, long long stride, kchunk *c, double t)
 {
     const kunit *u = &p->units[k];
     for (int s = 0; s < u->n_sets; s++) {
@@ -155,7 +158,7 @@ static int set_inputs(const kplan *p, int k, const double *sig, long long stride
     return 0;
 }
 
-static int get_outputs(const kplan *p, int k, kchunk *c, double t)
+HOT int get_outputs(const kplan *p, int k, kchunk *c, double t)
 {
     const kunit *u = &p->units[k];
     for (int g = 0; g < u->n_gets; g++) {
@@ -174,7 +177,7 @@ static int get_outputs(const kplan *p, int k, kchunk *c, double t)
     return 0;
 }
 
-static int do_step(const kplan *p, int k, long long n, kchunk *c, double t)
+HOT int do_step(const kplan *p, int k, long long n, kchunk *c, double t)
 {
     const kunit *u = &p->units[k];
     long long m = u->step_multiple;
@@ -187,12 +190,12 @@ static int do_step(const kplan *p, int k, long long n, kchunk *c, double t)
     return bad ? stop(c, k, CALL_DO_STEP, 0, bad, t) : 0;
 }
 
-static int due(const kunit *u, long long n)
+HOT int due(const kunit *u, long long n)
 {
     return u->step_multiple == 1 || n % u->step_multiple == 0;
 }
 
-static void copy_recorded(const kplan *p, double *real, int *ints)
+HOT void copy_recorded(const kplan *p, double *real, int *ints)
 {
     for (int i = 0; i < p->n_rec_real; i++)
         real[i] = p->real[p->rec_real[i]];
@@ -200,7 +203,7 @@ static void copy_recorded(const kplan *p, double *real, int *ints)
         ints[i] = p->ints[p->rec_int[i]];
 }
 
-static int step(const kplan *p, long long n, kchunk *c)
+HOT int step(const kplan *p, long long n, kchunk *c)
 {
     const double *sig = c->signals + (n - c->n0);
     long long stride = c->signal_stride;
@@ -229,17 +232,25 @@ static int step(const kplan *p, long long n, kchunk *c)
 /* Steps c->n0 .. c->n1 - 1. Returns 0 when all are done, 1 at a failed call. */
 KERNEL_API int cosim_kernel_run(const kplan *p, kchunk *c)
 {
+    /* left: steps before the next one that ends on a recorded point ((n + 1) a multiple
+     * of every), counted down rather than a division per step */
+    long long every = p->every, left = (every - (c->n0 + 1) % every) % every;
     c->n_rows = 0;
     c->status = 0;
     for (long long n = c->n0; n < c->n1; n++) {
         c->reached = n;
-        if (p->every > 1 && n % p->every)
+        if (every > 1 && left != every - 1) /* n is not a recorded point */
             copy_recorded(p, c->snap_real, c->snap_int);
         if (step(p, n, c))
             return 1;
-        if ((n + 1) % p->every == 0 && c->n_rows < c->max_rows) {
-            copy_recorded(p, c->rows_real + c->n_rows * p->n_rec_real, c->rows_int + c->n_rows * p->n_rec_int);
-            c->n_rows++;
+        if (left == 0) {
+            if (c->n_rows < c->max_rows) {
+                copy_recorded(p, c->rows_real + c->n_rows * p->n_rec_real, c->rows_int + c->n_rows * p->n_rec_int);
+                c->n_rows++;
+            }
+            left = every - 1;
+        } else {
+            left--;
         }
     }
     c->reached = c->n1;
