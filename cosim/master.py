@@ -266,12 +266,28 @@ class Master:
         raise FMUError(name, function, status, t, self.log.last(name))
 
     def record(self, rows: tuple[np.ndarray, np.ndarray]) -> None:
-        """Append a block of rows: (k, n recorded real) float64 and (k, n recorded int) int32."""
+        """Append a block of recorded rows.
+
+        Parameters
+        ----------
+        rows : tuple of numpy.ndarray
+            (k, n recorded real) float64 and (k, n recorded int) int32.
+        """
         self.recorded.append(rows)
 
     def signal_chunk(self, n0: int, n1: int) -> np.ndarray:
-        """The signal buffer of points ``n0 .. n1 - 1``: (n_signals, n1 - n0) float64,
-        row j ``Signal.values`` of signal j at ``t0 + n h``."""
+        """The signal buffer of points ``n0 .. n1 - 1``.
+
+        Parameters
+        ----------
+        n0, n1 : int
+            The first point and the end (exclusive).
+
+        Returns
+        -------
+        numpy.ndarray
+            (n_signals, n1 - n0) float64: row j ``Signal.values`` of signal j at ``t0 + n h``.
+        """
         buf = np.empty((max(1, len(self.plan.signals)), n1 - n0))
         grid = self.t0 + self.h * np.arange(n0, n1)
         for j, s in enumerate(self.plan.signals):

@@ -39,7 +39,18 @@ class PlanError(ValueError):
 
 
 def kind_of(fmi_type: str) -> str:
-    """The FMI call type of a variable type (an Enumeration moves as Integer)."""
+    """The FMI call type of a variable type.
+
+    Parameters
+    ----------
+    fmi_type : str
+        The variable's type in the model description.
+
+    Returns
+    -------
+    str
+        The type of its get/set calls (an Enumeration moves as Integer).
+    """
     return "Integer" if fmi_type == "Enumeration" else fmi_type
 
 
@@ -82,7 +93,15 @@ class Input:
 
 @dataclass(frozen=True)
 class Set:
-    """One batched fmi2Set<type> call of a unit's inputs of one type."""
+    """One batched fmi2Set<type> call of a unit's inputs of one type.
+
+    Parameters
+    ----------
+    type : str
+        "Real", "Integer" or "Boolean".
+    inputs : tuple of Input
+        The inputs, in the call's order.
+    """
 
     type: str
     inputs: tuple[Input, ...]
@@ -94,7 +113,19 @@ class Set:
 
 @dataclass(frozen=True)
 class Get:
-    """One batched fmi2Get<type> call into the slots ``first .. first + len(vrs) - 1``."""
+    """One batched fmi2Get<type> call into the slots ``first .. first + len(vrs) - 1``.
+
+    Parameters
+    ----------
+    type : str
+        "Real", "Integer" or "Boolean".
+    vrs : tuple of int
+        The value references.
+    first : int
+        The first slot of the vector of the type.
+    names : tuple of str
+        "fmu.var" per value, for display.
+    """
 
     type: str
     vrs: tuple[int, ...]
@@ -104,7 +135,19 @@ class Get:
 
 @dataclass
 class UnitPlan:
-    """One FMU instance in the plan: its step multiple and its calls per step."""
+    """One FMU instance in the plan: its step multiple and its calls per step.
+
+    Parameters
+    ----------
+    name : str
+        Instance name.
+    step_multiple : int
+        M: it steps at every M-th point over M h (shorter at the end of the run).
+    sets : list of Set
+        Its input calls, before the step.
+    gets : list of Get
+        Its output calls, after the step.
+    """
 
     name: str
     step_multiple: int

@@ -19,7 +19,7 @@ MODULES = (
     "controllers.designs", "controllers.discrete", "controllers.interface",
     "controllers.loopshape", "controllers.plots", "controllers.specs",
     "controllers.templates", "controllers.uncertainty", "controllers.verify",
-    "cosim.checks", "cosim.fmi", "cosim.graph", "cosim.master", "cosim.output",
+    "cosim.checks", "cosim.fmi", "cosim.graph", "cosim.kernel", "cosim.master", "cosim.output", "cosim.plan",
     "cosim.presets", "cosim.run", "cosim.scenario", "cosim.signals", "cosim.ssp",
     "cosim.sweep", "cosim.sweep_exec", "cosim.sweep_report", "cosim.sweep_spec",
     "fmu_build.__main__", "fmu_build.assemble", "fmu_build.builtin", "fmu_build.crosscheck",

@@ -44,7 +44,13 @@ SANITIZE_ENV = "EHA_KERNEL_SANITIZE"
 
 
 def sanitize_default() -> bool:
-    """True when ``$EHA_KERNEL_SANITIZE`` is 1: the sanitizer build is the default."""
+    """Whether the sanitizer build is the default.
+
+    Returns
+    -------
+    bool
+        True when ``$EHA_KERNEL_SANITIZE`` is 1.
+    """
     return os.environ.get(SANITIZE_ENV) == "1"
 
 c_int, c_ll, c_double, c_void_p = ctypes.c_int, ctypes.c_longlong, ctypes.c_double, ctypes.c_void_p
@@ -297,30 +303,71 @@ class Kernel:
         return self.lib.cosim_kernel_run(ctypes.byref(self.kplan), ctypes.byref(c)) == 0
 
     def set_all(self, n: int, signals: np.ndarray) -> bool:
-        """Every unit (stepping order) sets its inputs at point ``n``; ``signals``
-        (n_signals, 1) holds the signals there. False at a failed call."""
+        """Every unit (stepping order) sets its inputs at point ``n``.
+
+        Parameters
+        ----------
+        n : int
+            The point.
+        signals : numpy.ndarray
+            (n_signals, 1) float64: the signals at point n.
+
+        Returns
+        -------
+        bool
+            False at a failed call (``failed_call`` says which).
+        """
         c = self.chunk
         c.n0, c.signals, c.signal_stride = n, signals.ctypes.data_as(P_DOUBLE), signals.shape[1]
         return self.lib.cosim_kernel_set_all(ctypes.byref(self.kplan), ctypes.byref(c)) == 0
 
     def get_all(self, n: int) -> bool:
-        """Every unit (stepping order) gets its outputs at point ``n``. False at a failed call."""
+        """Every unit (stepping order) gets its outputs at point ``n``.
+
+        Parameters
+        ----------
+        n : int
+            The point (its time goes into an error).
+
+        Returns
+        -------
+        bool
+            False at a failed call (``failed_call`` says which).
+        """
         self.chunk.n0 = n
         return self.lib.cosim_kernel_get_all(ctypes.byref(self.kplan), ctypes.byref(self.chunk)) == 0
 
     def failed_call(self) -> tuple[int, str, int, float]:
-        """The failed call of the last run: (unit index, FMI function, status, time [s]);
-        status -1 for a Python error."""
+        """The failed call of the last kernel call.
+
+        Returns
+        -------
+        tuple
+            (unit index in stepping order, FMI function name, status, time [s]);
+            status -1 for a Python error.
+        """
         c = self.chunk
         fn = CALLS[c.call] + ("" if c.call == 1 else TYPES[c.type])
         return c.unit, fn, c.status, c.time
 
     def recorded_now(self) -> tuple[np.ndarray, np.ndarray]:
-        """The recorded slots now, as one row of each vector."""
+        """The recorded slots now.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            One row (1, n) of the recorded real and of the recorded int slots.
+        """
         return self.real[None, self.rec_real], self.ints[None, self.rec_int]
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
-        """The recorded slots at the point the failed step started from, as one row of each vector."""
+        """The recorded slots at the point the failed step started from.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            One row (1, n) of each vector, copies.
+        """
         return self.snap_real[None, :len(self.rec_real)].copy(), self.snap_int[None, :len(self.rec_int)].copy()
 
 
