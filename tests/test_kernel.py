@@ -157,3 +157,50 @@ def test_master_tests_on_the_sanitized_kernel(tmp_path):
     assert not reports, out[-4000:]
     assert proc.returncode == 0, out[-4000:]
     assert re.search(r"\d+ passed", out) and not re.search(r"\d+ (failed|error)", out), out[-2000:]
+
+
+ECHO = """
+[experiment]
+stop_time = 0.3
+step_size = 0.01
+{experiment}
+
+[fmu.lag]
+source = {lag}
+parameters = { T = 0.2 }
+
+[fmu.e]
+source = {echo}
+
+[[connection]]
+from = "lag.n_steps"
+to = "e.n_in"
+
+[[connection]]
+from = "lag.positive"
+to = "e.flag_in"
+
+[signal.u]
+kind = "sine"
+amplitude = 1.0
+frequency = 4.0
+to = ["lag.u"]
+
+[output]
+plot = false
+variables = ["lag.n_steps", "lag.positive", "e.n_out", "e.flag_out"]
+"""
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_integer_and_boolean_inputs_are_copied(tmp_path, fmus, algorithm):
+    """lag's Integer and Boolean outputs reach e's inputs: with Gauss-Seidel (lag first)
+    in the same step, with Jacobi one step later."""
+    res = simulate(chain(tmp_path, fmus, ECHO.replace("{experiment}", f'algorithm = "{algorithm}"')))
+    assert res.status == "ok" and res.order == ["lag", "e"]
+    n, flag, n_out, flag_out = (res[k] for k in ("lag.n_steps", "lag.positive", "e.n_out", "e.flag_out"))
+    assert set(flag) == {0.0, 1.0} and n[-1] == 30
+    if algorithm == "gauss-seidel":
+        assert np.array_equal(n_out, n) and np.array_equal(flag_out, flag)
+    else:
+        assert np.array_equal(n_out[1:], n[:-1]) and np.array_equal(flag_out[1:], flag[:-1])

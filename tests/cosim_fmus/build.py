@@ -1,6 +1,6 @@
 """Build the small generic test FMUs of the co-simulation master tests.
 
-``build_all(dest)`` returns ``{"lag": path, "gain": path}``; the scripts sit next to
+``build_all(dest)`` returns ``{"lag": path, "gain": path, "echo": path}``; the scripts sit next to
 this file and each has a unique module name (pythonfmu FMUs share ``sys.modules``).
 """
 from __future__ import annotations
@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SCRIPTS = {"lag": "cosim_test_lag.py", "gain": "cosim_test_gain.py"}
+SCRIPTS = {"lag": "cosim_test_lag.py", "gain": "cosim_test_gain.py", "echo": "cosim_test_echo.py"}
 
 
 def build_all(dest) -> dict[str, Path]:
