@@ -55,9 +55,12 @@ __all__ = ["CHUNK_SECONDS", "STATUS", "FMUError", "Master", "Result", "Unit", "s
 
 #: Wall time [s] a chunk of steps aims at: the latency of interrupts, progress and pacing.
 CHUNK_SECONDS = 0.05
-#: Bounds of the chunk length [steps]: the first chunk, and the memory of the signal
-#: and row buffers (8 bytes per signal or recorded value and step).
-CHUNK_FIRST, CHUNK_MAX = 64, 1 << 16
+#: Bounds of the chunk length [steps]: the first chunk, and the longest. The longest
+#: keeps each array of a chunk (the time grid, a signal's values and numpy's
+#: temporaries, 8 bytes per step) below glibc's 128 kB mmap threshold: larger arrays
+#: are fresh pages from the OS each time, and evaluating the signals then costs about
+#: 3 times as much per step (benchmarks/cosim_speed.py, a').
+CHUNK_FIRST, CHUNK_MAX = 64, 1 << 13
 @dataclass
 class Result:
     """Recorded trajectories: ``values[i, j]`` is column ``names[j]`` at ``time[i]``.
