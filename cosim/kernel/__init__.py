@@ -15,7 +15,9 @@ The library is called through a ``ctypes.PyDLL`` handle (the GIL stays held) whe
 FMU embeds Python (pythonfmu: each of its calls takes the GIL itself, and the kernel
 asks ``PyErr_Occurred`` after each of its calls, so a Python error the slave left
 set ends the chunk at that call and ctypes raises it), else through ``ctypes.CDLL``
-(the GIL is released for the chunk).
+(the GIL is released for the chunk). On the pythonfmu Fig 10 loop both handles step
+equally fast (benchmarks/cosim_speed.py, a / a": 0.98 to 1.04), so the one that
+lets a slave's Python error reach the run's error is used.
 """
 from __future__ import annotations
 
