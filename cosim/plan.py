@@ -218,8 +218,9 @@ class Plan:
                  f"value slots: real {self.n_real}, int {self.n_int}; signal columns: {sig}"]
         for u in self.units:
             m = u.step_multiple
-            every = "every step" if m == 1 else f"every {m} steps over {m} h (the last step shorter " \
-                                                f"when {m} does not divide {self.n_steps})"
+            last = self.n_steps % m
+            every = "every step" if m == 1 else f"every {m} steps over {m} h" + \
+                (f", the last over {last} h" if last else "")
             lines.append(f"unit {u.name}: fmi2DoStep {every}")
             for s in u.sets:
                 lines.append(f"  fmi2Set{s.type} vr {list(s.vrs)}")
