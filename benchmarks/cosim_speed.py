@@ -422,8 +422,6 @@ def report(med, out, diffs, stop, N, repeat) -> list[str]:
         if key in med:
             print(f"{label:32s} {med[key]:8.3f} {med[key] * us:9.2f} {med[key] / med['c']:7.2f}")
     a, c, d = med["a"], med["c"], med["d"]
-    missed = []
-
     misses = []
 
     def target(name, value, limit, fmt="{:.2f}"):

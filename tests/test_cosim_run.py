@@ -461,7 +461,7 @@ def test_a_master_that_polls_should_stop_gives_partial_results(tmp_path, monkeyp
     calls = {}
     before = signal.getsignal(signal.SIGINT)  # SIG_IGN where the suite runs as a background job
 
-    def fake_simulate(sc, progress=None, should_stop=None):
+    def fake_simulate(sc, progress=None, should_stop=None, real_time=None):
         n = sc.experiment.n_steps
         for i in range(n):
             if i == 40:
