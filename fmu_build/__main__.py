@@ -1,7 +1,7 @@
 """Command line of fmu_build: build the FMUs, a controller from a design file, and more.
 
-    python -m fmu_build [all] [--backend python|native] [--out DIR]
-    python -m fmu_build controller DESIGN.toml [--backend python|native] [--out DIR]
+    python -m fmu_build [all] [--backend python|native] [--out DIR] [--platforms P,...] [--cc CC]
+    python -m fmu_build controller DESIGN.toml [--backend python|native] [--out DIR] [...]
     python -m fmu_build env
     python -m fmu_build cross-check [--out DIR]
 
@@ -12,6 +12,7 @@ traceback.
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 
@@ -23,17 +24,21 @@ _EPILOG = """\
 commands:
   all (default)   EHA.fmu, QFT_N.fmu, QFT_FTC.fmu and OspSystemStructure.xml
   controller      a controller FMU from a design file (format: fmu_build/design_file.py)
-  env             what a non-Python host needs to load the pythonfmu FMUs here
+  env             the C toolchain and the platforms it builds; what a non-Python host
+                  needs to load the pythonfmu FMUs here
   cross-check     the FMI cross-check layout from reference runs (build/cross-check/)
 
 backends:
   python          pythonfmu FMUs (need a Python 3.11 in the host process)
-  native          C FMUs (libc/libm only; any FMI 2.0 host; win64 DLL too when
-                  x86_64-w64-mingw32-gcc is installed; needs a C compiler here)
+  native          C FMUs (libc/libm only; any FMI 2.0 host), compiled by zig's cc
+                  (the ziglang package) for linux64, win64, darwin64 and aarch64-linux;
+                  --platforms selects, --cc (or $CC) compiles this machine's with a
+                  system compiler
 
 examples:
   python -m fmu_build                                   # pythonfmu FMUs into build/fmus/
   python -m fmu_build --backend native --out build/native
+  python -m fmu_build --backend native --platforms linux64,win64
   python -m fmu_build controller my_design.toml --backend native
   python -m fmu_build cross-check --out build/cross-check
 
@@ -59,7 +64,33 @@ def _parser() -> argparse.ArgumentParser:
                     help="python (pythonfmu, default) or native (C, no Python on the target)")
     ap.add_argument("--out", type=Path, default=None,
                     help=f"output folder (default {DEFAULT_OUT}/, build/cross-check/ for cross-check)")
+    ap.add_argument("--platforms", default=None, metavar="P,...",
+                    help="native: the platforms, comma-separated, of linux64, win64, darwin64, "
+                         "aarch64-linux (default: all the toolchain builds)")
+    ap.add_argument("--cc", default=None, metavar="CC",
+                    help="native: a system compiler command for this machine's platform (default $CC, "
+                         "else zig's cc)")
     return ap
+
+
+def _native_options(args) -> dict:
+    """platforms= and compiler= of a native build, checked before anything is built."""
+    if args.backend != "native":
+        for opt in ("platforms", "cc"):
+            if getattr(args, opt) is not None:
+                raise ValueError(f"--{opt} applies to --backend native only")
+        return {}
+    from .native import resolve_platforms
+
+    compiler = shlex.split(args.cc) if args.cc else None
+    if compiler is not None and not compiler:
+        raise ValueError("--cc: empty compiler command")
+    if compiler is not None:
+        import shutil
+
+        if shutil.which(compiler[0]) is None:
+            raise ValueError(f"--cc: compiler {compiler[0]!r} not found")
+    return {"platforms": resolve_platforms(args.platforms, compiler=compiler), "compiler": compiler}
 
 
 def _out_folder(out: Path) -> Path:
@@ -72,16 +103,16 @@ def _out_folder(out: Path) -> Path:
     return out
 
 
-def _build_all(out: Path, backend: str) -> None:
+def _build_all(out: Path, backend: str, native: dict) -> None:
     from . import builtin
     from .osp import write_osp_structure
 
     for name in builtin.NAMES:
-        print(builtin.build(name, out, backend=backend))
+        print(builtin.build(name, out, backend=backend, **native))
     print(write_osp_structure(out))
 
 
-def _build_controller(design: str, out: Path, backend: str) -> None:
+def _build_controller(design: str, out: Path, backend: str, native_options: dict) -> None:
     from . import assemble, builtin
     from .design_file import DesignError, load_design
 
@@ -99,7 +130,7 @@ def _build_controller(design: str, out: Path, backend: str) -> None:
     if backend == "native":
         from . import native
 
-        print(native.build(name, "controller", out, config))
+        print(native.build(name, "controller", out, config, **native_options))
     else:
         print(assemble.build(name, "controller", out, config))
 
@@ -124,12 +155,16 @@ def main(argv=None) -> int:
     try:
         if args.command == "env":
             from .env import env_text
+            from .native.toolchain import toolchain_report
 
+            print(toolchain_report(shlex.split(args.cc) if args.cc else None))
+            print()
             print(env_text())
         elif args.command == "controller":
             if not args.design:
                 ap.error("controller needs a design file: python -m fmu_build controller my_design.toml")
-            _build_controller(args.design, _out_folder(args.out or DEFAULT_OUT), args.backend)
+            native = _native_options(args)
+            _build_controller(args.design, _out_folder(args.out or DEFAULT_OUT), args.backend, native)
         elif args.command == "cross-check":
             from .crosscheck import write_cross_check
 
@@ -138,7 +173,8 @@ def main(argv=None) -> int:
         else:
             if args.design:
                 ap.error(f"unexpected argument {args.design!r}")
-            _build_all(_out_folder(args.out or DEFAULT_OUT), args.backend)
+            native = _native_options(args)
+            _build_all(_out_folder(args.out or DEFAULT_OUT), args.backend, native)
     except (ValueError, NativeBuildError) as exc:  # user mistakes: one line, no traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2

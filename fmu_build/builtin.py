@@ -6,7 +6,7 @@ or "native" (C, ``fmu_build.native``); both give the same modelName, variables,
 value references, units, starts and DefaultExperiment. The cache lives in
 ``$EHA_FMU_CACHE`` or ``~/.cache/eha-cosim/fmus/``, one folder per backend and source
 key (a hash of every file that goes into the FMU, the controller design and, for
-native FMUs, the C sources and the compiler), so a code change rebuilds and old
+native FMUs, the C sources, the platforms and their compilers), so a code change rebuilds and old
 builds stay valid for the code they came from. Builds write to a temporary file and
 rename it into place, so two processes building at once are safe.
 """
@@ -107,7 +107,7 @@ def cache_root(cache_dir=None) -> Path:
     return Path.home() / ".cache" / "eha-cosim" / "fmus"
 
 
-def fmu_path(name: str, cache_dir=None, backend: str = "python") -> Path:
+def fmu_path(name: str, cache_dir=None, backend: str = "python", platforms=None) -> Path:
     """Path of the built-in FMU ``name``, building it into the cache if needed.
 
     Parameters
@@ -118,6 +118,9 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python") -> Path:
         Cache folder (see ``cache_root``).
     backend : str
         One of ``BACKENDS``: "python" (pythonfmu) or "native" (C).
+    platforms : sequence of str, optional
+        Native only: the platforms (``fmu_build.native.PLATFORMS`` keys); default all
+        the toolchain builds. Part of the cache key.
 
     Returns
     -------
@@ -129,11 +132,12 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python") -> Path:
     if backend == "native":
         from . import native
 
-        folder = cache_root(cache_dir) / f"native-{native.source_key(name, kind, config)}"
+        key = native.source_key(name, kind, config, platforms=platforms)
+        folder = cache_root(cache_dir) / f"native-{key}"
         path = folder / f"{name}.fmu"
         if path.is_file():
             return path
-        return native.build(name, kind, folder, config)
+        return native.build(name, kind, folder, config, platforms=platforms)
     folder = cache_root(cache_dir) / assemble.source_key(name, config)
     path = folder / f"{name}.fmu"
     if path.is_file():
@@ -141,7 +145,7 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python") -> Path:
     return assemble.build(name, kind, folder, config)
 
 
-def build(name: str, dest, backend: str = "python") -> Path:
+def build(name: str, dest, backend: str = "python", platforms=None, compiler=None) -> Path:
     """Build the built-in FMU ``name`` into the folder ``dest`` (no cache).
 
     Parameters
@@ -152,6 +156,10 @@ def build(name: str, dest, backend: str = "python") -> Path:
         Output folder (created).
     backend : str
         One of ``BACKENDS``.
+    platforms : sequence of str, optional
+        Native only: as for ``fmu_build.native.build``.
+    compiler : list of str, optional
+        Native only: the compiler of this machine's platform (``--cc``).
 
     Returns
     -------
@@ -163,5 +171,5 @@ def build(name: str, dest, backend: str = "python") -> Path:
     if backend == "native":
         from . import native
 
-        return native.build(name, kind, Path(dest), config)
+        return native.build(name, kind, Path(dest), config, platforms=platforms, compiler=compiler)
     return assemble.build(name, kind, Path(dest), config)

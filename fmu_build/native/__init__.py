@@ -1,7 +1,11 @@
 """Native C backend: the plant and the controllers as self-contained FMI 2.0 FMUs.
 
 ``build(name, kind, dest, config)`` (or ``build_builtin(name, dest)``) writes an FMU
-whose binary depends on libc and libm only, so any FMI host loads it without Python.
+whose binaries depend on libc and libm only, so any FMI host loads it without Python.
+The binaries are compiled by zig's cc (the ``ziglang`` wheel, a dependency of the
+project) for every platform of ``PLATFORMS`` (``toolchain.py``): linux64 against glibc
+2.17, win64, darwin64 (x86_64) and aarch64-linux; ``platforms=`` selects, ``$CC`` or
+``compiler=`` replaces zig for this machine's platform.
 The C sources live in ``fmu_build/native/c/``: one shared FMI 2.0 layer
 (``fmi2_layer.c``: call-state checks, argument checks, logging, FMU state) and one
 model file each (``eha_plant.c``, a port of ``model/plant.py``; ``qft_controller.c``,
@@ -14,26 +18,28 @@ Sanitizer variant (ASan + UBSan), for memory-safety runs::
     fmu = native.build_builtin("EHA", "build/asan", sanitize=True)
 
 The binary is compiled with ``-fsanitize=address,undefined -fno-sanitize-recover=all``
-(any report aborts the process with a non-zero exit) and needs the ASan runtime loaded
-first in the host process: run the host with ::
+(any report aborts the process with a non-zero exit) by gcc, whose ASan runtime the host
+process must load first: run the host with ::
 
-    LD_PRELOAD=$(cc -print-file-name=libasan.so) ASAN_OPTIONS=detect_leaks=0 python host.py
+    LD_PRELOAD=$(gcc -print-file-name=libasan.so) ASAN_OPTIONS=detect_leaks=0 python host.py
 
 (``sanitizer_runtime()`` returns that path). In a Python host keep ``detect_leaks=0``:
 the interpreter's own allocations at exit would be reported as leaks; a C host can
-leave leak detection on. A sanitize build has no ``binaries/win64``.
+leave leak detection on. A sanitize build has this machine's platform only.
 """
 from .builder import (
-    MINGW,
     NativeBuildError,
     build,
     build_builtin,
     c_sources,
     compile_library,
     find_compiler,
+    resolve_platforms,
     sanitizer_runtime,
     source_key,
 )
+from .toolchain import DEFAULT_PLATFORMS, MINGW, PLATFORMS, Platform, buildable_platforms, host_platform
 
-__all__ = ["MINGW", "NativeBuildError", "build", "build_builtin", "c_sources", "compile_library",
-           "find_compiler", "sanitizer_runtime", "source_key"]
+__all__ = ["DEFAULT_PLATFORMS", "MINGW", "PLATFORMS", "NativeBuildError", "Platform", "build",
+           "build_builtin", "buildable_platforms", "c_sources", "compile_library", "find_compiler",
+           "host_platform", "resolve_platforms", "sanitizer_runtime", "source_key"]

@@ -1,31 +1,46 @@
-"""Build a native FMU: generate, compile with the machine's C compiler, zip.
+"""Build a native FMU: generate, compile for every platform with zig's cc, zip.
 
 Layout of the archive::
 
     modelDescription.xml             (fmu_build.model_description, <SourceFiles> listed)
-    binaries/linux64/<id>.so         (cc/gcc/clang; libc and libm only)
-    binaries/win64/<id>.dll          (when x86_64-w64-mingw32-gcc is installed)
+    binaries/<platform>/<id>.<ext>   (one per platform of fmu_build.native.toolchain.PLATFORMS:
+                                      linux64 .so, win64 .dll, darwin64 .dylib,
+                                      aarch64-linux .so; libc and libm only)
     sources/                         (every C file and header, compiles on its own)
+
+The platforms compile in parallel (one compiler process each); zig caches every
+compilation by its inputs, so a rebuild of unchanged sources costs little.
 """
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import os
-import shlex
 import shutil
 import subprocess
 import sys
 import tempfile
 import threading
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from . import generate
+from .toolchain import (
+    MINGW,
+    PLATFORMS,
+    NativeBuildError,
+    compiler_identity,
+    find_compiler,
+    host_platform,
+    is_zig,
+    parse_platforms,
+    platform_compiler,
+    sanitizer_compiler,
+)
 
 __all__ = ["C_DIR", "MINGW", "NativeBuildError", "build", "build_builtin", "c_sources",
-           "compile_library", "find_compiler", "sanitizer_runtime", "source_key"]
+           "compile_library", "find_compiler", "resolve_platforms", "sanitizer_runtime", "source_key"]
 
 C_DIR = Path(__file__).resolve().parent / "c"
 
@@ -34,62 +49,19 @@ MODEL_FILES = {"plant": "eha_plant.c", "controller": "qft_controller.c"}
 LAYER_FILES = ("fmi2_layer.c", "model.h")
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
-#: The mingw-w64 cross compiler for binaries/win64 (Debian: gcc-mingw-w64-x86-64).
-MINGW = "x86_64-w64-mingw32-gcc"
-
-#: Flags of every build. -ffp-contract=off: no fused multiply-add, so the C plant
-#: rounds exactly as the Python plant does.
+#: Flags of every build. -ffp-contract=off: no fused multiply-add (which aarch64 and
+#: x86-64 with FMA would otherwise use), so the C plant rounds exactly as the Python
+#: plant does on every platform.
 COMMON_FLAGS = ["-std=c99", "-ffp-contract=off", "-Wall", "-Wextra"]
 RELEASE_FLAGS = ["-O2"]
 SANITIZE_FLAGS = ["-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
                   "-fno-sanitize-recover=all"]
 
 
-class NativeBuildError(RuntimeError):
-    """A native FMU cannot be built here (no C compiler, a compiler error)."""
-
-
 def _fmi_header_dir() -> Path:
     import fmpy
 
     return Path(fmpy.__file__).resolve().parent / "c-code"
-
-
-def find_compiler() -> list[str]:
-    """The C compiler command: ``$CC``, else the first of cc, gcc, clang on PATH.
-
-    Returns
-    -------
-    list of str
-        The command (``$CC`` may carry arguments).
-
-    Raises
-    ------
-    NativeBuildError
-        When there is none, with a one-line message naming what to install.
-    """
-    env = os.environ.get("CC")
-    if env:
-        cmd = shlex.split(env)
-        if cmd and shutil.which(cmd[0]):
-            return cmd
-        raise NativeBuildError(f"the C compiler CC={env!r} is not found; install it or unset CC")
-    for name in ("cc", "gcc", "clang"):
-        path = shutil.which(name)
-        if path:
-            return [path]
-    raise NativeBuildError("no C compiler found (looked for $CC, cc, gcc, clang): install one, e.g. "
-                           "'apt-get install gcc' (Debian/Ubuntu), 'dnf install gcc' (Fedora) or "
-                           "'xcode-select --install' (macOS)")
-
-
-@functools.cache
-def _compiler_identity(cmd: tuple[str, ...]) -> str:
-    try:
-        out = subprocess.run([*cmd, "--version"], capture_output=True, text=True, timeout=60)
-        return out.stdout.splitlines()[0] if out.stdout else " ".join(cmd)
-    except (OSError, subprocess.SubprocessError):
-        return " ".join(cmd)
 
 
 def c_sources(kind: str) -> dict[str, bytes]:
@@ -125,8 +97,46 @@ def _code_parts(kind: str) -> list:
     return parts
 
 
-def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool = False) -> str:
-    """Cache key of one native FMU: backend, C sources, generators, config, compilers.
+def resolve_platforms(platforms=None, *, sanitize: bool = False, windows: bool | None = None,
+                      compiler: list[str] | None = None) -> tuple[str, ...]:
+    """The platforms a build compiles for.
+
+    Parameters
+    ----------
+    platforms : str or sequence of str, optional
+        Keys of ``PLATFORMS`` (or "all", or a comma-separated string); default every
+        platform the toolchain here builds.
+    sanitize : bool
+        The sanitizer build: this machine's platform only.
+    windows : bool, optional
+        Without ``platforms``: False builds this machine's platform only, True adds win64.
+    compiler : list of str, optional
+        An explicit compiler for this machine's platform.
+
+    Returns
+    -------
+    tuple of str
+        Keys of ``PLATFORMS`` in table order; ValueError for an unknown or unbuildable one.
+    """
+    if sanitize:
+        return (host_platform(),)
+    if platforms is None and windows is not None:
+        platforms = [host_platform(), *(["win64"] if windows else [])]
+    if platforms is None or isinstance(platforms, str):
+        return parse_platforms(platforms, compiler)
+    return parse_platforms(",".join(platforms), compiler)
+
+
+def _platform_compilers(platforms, sanitize: bool, compiler) -> dict[str, list[str]]:
+    if sanitize:
+        return {p: list(compiler or sanitizer_compiler()) for p in platforms}
+    return {p: platform_compiler(p, compiler) for p in platforms}
+
+
+def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool = False,
+               platforms=None, compiler: list[str] | None = None) -> str:
+    """Cache key of one native FMU: backend, C sources, generators, config, platforms and
+    the compiler of each.
 
     Parameters
     ----------
@@ -138,6 +148,10 @@ def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool 
         Controller design config.
     sanitize : bool
         The ASan+UBSan variant.
+    platforms : sequence of str, optional
+        As for ``build``.
+    compiler : list of str, optional
+        As for ``build``.
 
     Returns
     -------
@@ -146,19 +160,34 @@ def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool 
     """
     h = hashlib.sha256()
     try:
-        cc = _compiler_identity(tuple(find_compiler()))
-    except NativeBuildError:
-        cc = "no compiler"
-    mingw = _compiler_identity((MINGW,)) if shutil.which(MINGW) and not sanitize else "no mingw"
-    for p in ["native", name, kind, json.dumps(config, sort_keys=True), sanitize, cc, mingw,
+        chosen = resolve_platforms(platforms, sanitize=sanitize, compiler=compiler)
+        compilers = _platform_compilers(chosen, sanitize, compiler)
+        tools = [f"{p}={PLATFORMS[p].zig_target}:{compiler_identity(tuple(c))}" for p, c in compilers.items()]
+    except (NativeBuildError, ValueError) as exc:
+        tools = [f"unbuildable: {exc}"]
+    for p in ["native", name, kind, json.dumps(config, sort_keys=True), sanitize, *tools,
               *_code_parts(kind)]:
         h.update(p if isinstance(p, bytes) else str(p).encode())
         h.update(b"\0")
     return h.hexdigest()[:12]
 
 
+def _compile_command(compiler: list[str], platform: str, sanitize: bool) -> list[str]:
+    plat = PLATFORMS[platform]
+    cmd = [*compiler]
+    if is_zig(compiler):
+        cmd += ["-target", plat.zig_target]
+    cmd += [*COMMON_FLAGS, *(SANITIZE_FLAGS if sanitize else RELEASE_FLAGS), "-shared"]
+    if plat.windows:
+        if not is_zig(compiler):
+            cmd.append("-static-libgcc")  # mingw: no libgcc DLL next to the FMU's
+    else:
+        cmd += ["-fPIC", "-fvisibility=hidden"]
+    return cmd
+
+
 def compile_library(sources: Path, c_files, out: Path, compiler: list[str] | None = None,
-                    sanitize: bool = False, windows: bool = False) -> Path:
+                    sanitize: bool = False, windows: bool = False, *, platform: str | None = None) -> Path:
     """Compile the C files in ``sources`` into the shared library ``out``.
 
     Parameters
@@ -168,13 +197,18 @@ def compile_library(sources: Path, c_files, out: Path, compiler: list[str] | Non
     c_files : sequence of str
         The translation units, relative to ``sources``.
     out : Path
-        The .so (or .dll) to write.
+        The .so, .dll or .dylib to write (nothing else is left beside it).
     compiler : list of str, optional
-        Compiler command; default ``find_compiler()`` (``MINGW`` for ``windows``).
+        Compiler command; default the platform's (``toolchain.platform_compiler``: zig's
+        cc, or ``$CC`` for this machine's platform), gcc for ``sanitize``. zig's cc gets
+        ``-target`` of the platform.
     sanitize : bool
-        AddressSanitizer + UndefinedBehaviorSanitizer instrumentation (-O1 -g).
+        AddressSanitizer + UndefinedBehaviorSanitizer instrumentation (-O1 -g), this
+        machine's platform only.
     windows : bool
-        Cross-compile a win64 DLL with mingw-w64.
+        Short for ``platform="win64"``.
+    platform : str, optional
+        A key of ``toolchain.PLATFORMS``; default this machine's.
 
     Returns
     -------
@@ -186,26 +220,30 @@ def compile_library(sources: Path, c_files, out: Path, compiler: list[str] | Non
     NativeBuildError
         On a compiler error, with the compiler's first error line.
     """
-    sources = Path(sources)
-    out = Path(out)
+    platform = "win64" if windows else (platform or host_platform())
+    if platform not in PLATFORMS:
+        raise ValueError(f"unknown platform {platform!r}; valid platforms: {', '.join(PLATFORMS)}")
+    if sanitize and platform != host_platform():
+        raise NativeBuildError(f"the sanitizer build runs on this machine's platform only, not {platform}")
+    compiler = _platform_compilers([platform], sanitize, compiler)[platform]
+    sources, out = Path(sources), Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    if windows:
-        cmd = [*(compiler or [MINGW]), *COMMON_FLAGS, *RELEASE_FLAGS, "-shared",
-               "-static-libgcc"]
-    else:
-        cmd = [*(compiler or find_compiler()), *COMMON_FLAGS,
-               *(SANITIZE_FLAGS if sanitize else RELEASE_FLAGS),
-               "-fPIC", "-shared", "-fvisibility=hidden"]
-    cmd += ["-I", str(sources), *[str(sources / f) for f in c_files], "-o", str(out)]
-    if not windows:
-        cmd.append("-lm")
-    try:
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    except (OSError, subprocess.SubprocessError) as exc:
-        raise NativeBuildError(f"cannot run the C compiler {cmd[0]}: {exc}") from None
-    if res.returncode != 0:
-        lines = [ln for ln in res.stderr.splitlines() if "error" in ln] or res.stderr.splitlines() or ["?"]
-        raise NativeBuildError(f"{Path(cmd[0]).name} failed building {out.name}: {lines[0].strip()}")
+    with tempfile.TemporaryDirectory(prefix=".cc_", dir=out.parent) as tmp:
+        # A folder of its own: zig writes an import library and debug data beside a DLL.
+        target = Path(tmp) / out.name
+        cmd = [*_compile_command(compiler, platform, sanitize), "-I", str(sources),
+               *[str(sources / f) for f in c_files], "-o", str(target)]
+        if not PLATFORMS[platform].windows:
+            cmd.append("-lm")
+        try:
+            res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+        except (OSError, subprocess.SubprocessError) as exc:
+            raise NativeBuildError(f"cannot run the C compiler {cmd[0]}: {exc}") from None
+        if res.returncode != 0:
+            lines = [ln for ln in res.stderr.splitlines() if "error" in ln] or res.stderr.splitlines() or ["?"]
+            raise NativeBuildError(f"{Path(cmd[0]).name} failed building {out.name} for {platform}: "
+                                   f"{lines[0].strip()}")
+        os.replace(target, out)
     return out
 
 
@@ -215,18 +253,23 @@ def sanitizer_runtime(compiler: list[str] | None = None) -> Path:
     Parameters
     ----------
     compiler : list of str, optional
-        Default ``find_compiler()``.
+        Default gcc (``toolchain.sanitizer_compiler``).
 
     Returns
     -------
     Path
         e.g. ``/usr/lib/gcc/x86_64-linux-gnu/12/libasan.so``.
+
+    Raises
+    ------
+    NativeBuildError
+        Without gcc or its libasan.
     """
-    cmd = compiler or find_compiler()
+    cmd = compiler or sanitizer_compiler()
     res = subprocess.run([*cmd, "-print-file-name=libasan.so"], capture_output=True, text=True)
     path = Path(res.stdout.strip()).resolve()
     if res.returncode != 0 or not path.is_file():
-        raise NativeBuildError(f"{cmd[0]} has no AddressSanitizer runtime (libasan.so)")
+        raise NativeBuildError(f"{cmd[0]} has no AddressSanitizer runtime (libasan.so; Debian: apt-get install gcc)")
     return path
 
 
@@ -242,7 +285,7 @@ def _check_controller(config: dict) -> None:
 
 
 def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: bool = False,
-          windows: bool | None = None) -> Path:
+          windows: bool | None = None, platforms=None, compiler: list[str] | None = None) -> Path:
     """Build ``<dest>/<name>.fmu`` as a native FMI 2.0 co-simulation FMU.
 
     Parameters
@@ -256,11 +299,16 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
     config : dict, optional
         Controller design config (``fmu_build.builtin.design_config`` format).
     sanitize : bool
-        Build the ASan+UBSan variant (Linux binary only). See ``fmu_build.native``
-        for how a host loads it.
+        Build the ASan+UBSan variant (this machine's platform only, with gcc). See
+        ``fmu_build.native`` for how a host loads it.
     windows : bool, optional
-        Add ``binaries/win64``; default: when ``x86_64-w64-mingw32-gcc`` is on PATH
-        (and not ``sanitize``).
+        Without ``platforms``: False builds this machine's platform only, True it and
+        win64; default every platform.
+    platforms : str or sequence of str, optional
+        Keys of ``toolchain.PLATFORMS`` (or "all"); default every platform the toolchain
+        here builds (with zig: all of them).
+    compiler : list of str, optional
+        The compiler of this machine's platform (``--cc``); default ``$CC``, else zig's cc.
 
     Returns
     -------
@@ -272,15 +320,14 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
     NativeBuildError
         No C compiler, or the compiler failed.
     ValueError
-        A bad name or controller design.
+        A bad name, platform or controller design.
     """
     if not name.isidentifier():
         raise ValueError(f"FMU name {name!r} must be a valid identifier (letters, digits, _)")
     if kind == "controller":
         _check_controller(config)
-    compiler = find_compiler()
-    if windows is None:
-        windows = shutil.which(MINGW) is not None and not sanitize
+    chosen = resolve_platforms(platforms, sanitize=sanitize, windows=windows, compiler=compiler)
+    compilers = _platform_compilers(chosen, sanitize, compiler)
     interface = generate.interface_for(kind, name, config)
     sources = c_sources(kind)
     guid = generate.guid_for(name, [repr(interface), json.dumps(config, sort_keys=True),
@@ -291,20 +338,14 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
                                     f"eha-cosim fmu_build.native ({'sanitize' if sanitize else 'C99'})")
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
+    files = {**sources, "model_data.h": header.encode()}
+    files.update({h: (_fmi_header_dir() / h).read_bytes() for h in FMI_HEADERS})
+    src = _source_folder(files)
     with tempfile.TemporaryDirectory(prefix="eha_native_") as stage:
         stage = Path(stage)
-        src = stage / "sources"
-        src.mkdir()
-        for fname, data in sources.items():
-            (src / fname).write_bytes(data)
-        (src / "model_data.h").write_text(header)
-        for h in FMI_HEADERS:
-            shutil.copyfile(_fmi_header_dir() / h, src / h)
+        shutil.copytree(src, stage / "sources")
         (stage / "modelDescription.xml").write_text(md, encoding="utf-8")
-        compile_library(src, c_files, stage / "binaries" / "linux64" / f"{name}.so", compiler,
-                        sanitize=sanitize)
-        if windows:
-            compile_library(src, c_files, stage / "binaries" / "win64" / f"{name}.dll", windows=True)
+        _compile_platforms(src, c_files, stage / "binaries", name, compilers, sanitize)
         tmp = dest / f".{name}.{os.getpid()}.{threading.get_ident()}.native.tmp.fmu"
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
             for path in sorted(stage.rglob("*")):
@@ -315,7 +356,48 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
     return final
 
 
-def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | None = None) -> Path:
+def _source_folder(files: dict[str, bytes]) -> Path:
+    """The C sources of a build in a folder named by their hash, written once.
+
+    zig's cc caches a compilation by its inputs including the files' paths, so the same
+    sources compiled from the same folder are a cache hit (a warm rebuild of every
+    platform then costs about as much as one; ``benchmarks/native_build.py``). The folder
+    lives in ``native-sources/`` of the FMU cache (``fmu_build.builtin.cache_root``) and is
+    renamed into place complete, so concurrent builds share it safely.
+    """
+    from ..builtin import cache_root
+
+    h = hashlib.sha256()
+    for fname, data in sorted(files.items()):
+        h.update(fname.encode() + b"\0" + hashlib.sha256(data).digest())
+    folder = cache_root() / "native-sources" / h.hexdigest()[:16]
+    if folder.is_dir():
+        return folder
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".tmp_", dir=folder.parent))
+    for fname, data in files.items():
+        (tmp / fname).write_bytes(data)
+    try:
+        os.rename(tmp, folder)
+    except OSError:  # another build put the same folder in place first
+        shutil.rmtree(tmp, ignore_errors=True)
+    return folder
+
+
+def _compile_platforms(src: Path, c_files, binaries: Path, name: str, compilers: dict, sanitize: bool) -> None:
+    """Compile ``binaries/<platform>/<name><suffix>`` for every platform, in parallel
+    (each compiler is a process of its own; the first error is raised)."""
+    def one(platform):
+        out = binaries / PLATFORMS[platform].folder / f"{name}{PLATFORMS[platform].suffix}"
+        return compile_library(src, c_files, out, compilers[platform], sanitize=sanitize, platform=platform)
+
+    with ThreadPoolExecutor(max_workers=max(1, min(len(compilers), os.cpu_count() or 1))) as pool:
+        for future in [pool.submit(one, p) for p in compilers]:
+            future.result()
+
+
+def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | None = None,
+                  platforms=None, compiler: list[str] | None = None) -> Path:
     """Build the built-in FMU ``name`` ("EHA", "QFT_N", "QFT_FTC") natively into ``dest``.
 
     Parameters
@@ -326,7 +408,7 @@ def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | No
         Output folder.
     sanitize : bool
         The ASan+UBSan variant.
-    windows : bool, optional
+    windows, platforms, compiler
         As for ``build``.
 
     Returns
@@ -337,7 +419,8 @@ def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | No
     from .. import builtin
 
     kind, config = builtin.spec(name)
-    return build(name, kind, dest, config, sanitize=sanitize, windows=windows)
+    return build(name, kind, dest, config, sanitize=sanitize, windows=windows, platforms=platforms,
+                 compiler=compiler)
 
 
 if __name__ == "__main__":  # pragma: no cover - python -m fmu_build.native.builder NAME DEST
