@@ -4,13 +4,10 @@ reference case per built-in FMU that every host runs and compares.
 """
 from __future__ import annotations
 
-import shutil
 import subprocess
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-
-import pytest
 
 from .fmi_host import OK, Slave, uniform
 
@@ -142,15 +139,19 @@ def extract(fmu, dest: Path) -> Path:
     return dest
 
 
-def compile_host(dest: Path, *, compiler="cc", flags=()) -> Path:
-    """Build the C host fmi2_host.c; the test fails if the compiler is missing or fails.
+def compile_host(dest: Path, *, platform: str | None = None, compiler=None, flags=()) -> Path:
+    """Build the C host fmi2_host.c for a platform (zig's cc by default, as the FMUs).
 
     Parameters
     ----------
     dest : Path
         Folder for the executable.
-    compiler : str
-        "cc" (Linux; gcc if there is no cc) or "x86_64-w64-mingw32-gcc" (Windows).
+    platform : str, optional
+        A key of ``fmu_build.native.PLATFORMS`` ("linux64", "win64", "aarch64-linux");
+        default this machine's.
+    compiler : list of str, optional
+        Compiler command; default the platform's (``toolchain.platform_compiler``);
+        zig's cc gets the platform's ``-target``.
     flags : sequence of str
         Extra compiler flags (e.g. the sanitizer flags).
 
@@ -159,13 +160,16 @@ def compile_host(dest: Path, *, compiler="cc", flags=()) -> Path:
     Path
         ``dest/fmi2_host`` or ``dest/fmi2_host.exe``.
     """
-    cc = shutil.which(compiler) or (shutil.which("gcc") if compiler == "cc" else None)
-    if cc is None:
-        pytest.fail(f"no C compiler {compiler!r} found")
-    windows = "mingw" in compiler
-    exe = dest / ("fmi2_host.exe" if windows else "fmi2_host")
-    libs = [] if windows else ["-ldl"]
-    cmd = [cc, "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", *flags, "-o", str(exe), str(HOST_C), *libs]
+    from fmu_build.native.toolchain import PLATFORMS, host_platform, is_zig, platform_compiler
+
+    platform = platform or host_platform()
+    plat = PLATFORMS[platform]
+    cmd = list(compiler or platform_compiler(platform))
+    if is_zig(cmd):
+        cmd += ["-target", plat.zig_target]
+    exe = dest / ("fmi2_host.exe" if plat.windows else "fmi2_host")
+    libs = [] if plat.windows else ["-ldl"]
+    cmd += ["-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", *flags, "-o", str(exe), str(HOST_C), *libs]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return exe
