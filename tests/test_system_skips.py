@@ -28,9 +28,9 @@ def _run(tmp_path, ci: str | None):
     if ci is not None:
         env["CI"] = ci
     env["PYTHONPATH"] = str(ROOT)
-    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider", "-p", "tests.conftest",
-                           "--rootdir", str(tmp_path), str(probe)], capture_output=True, text=True, cwd=tmp_path,
-                          env=env, timeout=120)
+    cmd = [sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider", "-p", "tests.conftest",
+           "--rootdir", str(tmp_path), str(probe)]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120)
 
 
 def test_missing_system_package_skips_here_and_fails_in_ci(tmp_path):

@@ -53,7 +53,8 @@ FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 #: x86-64 with FMA would otherwise use), so the C plant rounds exactly as the Python
 #: plant does on every platform.
 COMMON_FLAGS = ["-std=c99", "-ffp-contract=off", "-Wall", "-Wextra"]
-RELEASE_FLAGS = ["-O2"]
+#: -s: no symbol table or debug data, which would carry the build machine's paths.
+RELEASE_FLAGS = ["-O2", "-s"]
 SANITIZE_FLAGS = ["-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
                   "-fno-sanitize-recover=all"]
 
@@ -172,7 +173,7 @@ def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool 
     return h.hexdigest()[:12]
 
 
-def _compile_command(compiler: list[str], platform: str, sanitize: bool) -> list[str]:
+def _compile_command(compiler: list[str], platform: str, sanitize: bool, out_name: str) -> list[str]:
     plat = PLATFORMS[platform]
     cmd = [*compiler]
     if is_zig(compiler):
@@ -183,6 +184,8 @@ def _compile_command(compiler: list[str], platform: str, sanitize: bool) -> list
             cmd.append("-static-libgcc")  # mingw: no libgcc DLL next to the FMU's
     else:
         cmd += ["-fPIC", "-fvisibility=hidden"]
+    if plat.suffix == ".dylib":  # the install name, else the (temporary) output path
+        cmd.append(f"-Wl,-install_name,@rpath/{out_name}")
     return cmd
 
 
@@ -231,7 +234,7 @@ def compile_library(sources: Path, c_files, out: Path, compiler: list[str] | Non
     with tempfile.TemporaryDirectory(prefix=".cc_", dir=out.parent) as tmp:
         # A folder of its own: zig writes an import library and debug data beside a DLL.
         target = Path(tmp) / out.name
-        cmd = [*_compile_command(compiler, platform, sanitize), "-I", str(sources),
+        cmd = [*_compile_command(compiler, platform, sanitize, out.name), "-I", str(sources),
                *[str(sources / f) for f in c_files], "-o", str(target)]
         if not PLATFORMS[platform].windows:
             cmd.append("-lm")

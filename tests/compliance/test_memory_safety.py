@@ -9,6 +9,9 @@
   -fsanitize as well;
 - the same under valgrind's memcheck on the plain native build, leaks included.
 
+The sanitizer builds use gcc (its libasan runtime); without gcc or valgrind the tests that
+need them skip naming the package (tests/system.py; a failure under CI=true).
+
 Every sanitizer report aborts its process (halt_on_error, exit codes 86/87), so a report
 fails the run even where a test would not look at the output. The child pytest runs
 without output capture (``-s``), so a report that kills it reaches this test, which
@@ -18,7 +21,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -26,6 +28,7 @@ from pathlib import Path
 import pytest
 
 from fmu_build.builtin import NAMES
+from tests.system import missing, require
 
 from .hosts import case, compile_host, extract, parse_output, reference
 from .subproc import ROOT
@@ -41,10 +44,21 @@ def _libasan() -> str:
     """The ASan runtime to preload (the one the native sanitize build links against)."""
     from fmu_build.native import NativeBuildError, sanitizer_runtime
 
+    _gcc()
     try:
         return str(sanitizer_runtime())
     except NativeBuildError as exc:
         pytest.fail(str(exc))
+
+
+def _gcc() -> list[str]:
+    """gcc, the compiler of the sanitizer builds; the test skips without it."""
+    from fmu_build.native.toolchain import NativeBuildError, sanitizer_compiler
+
+    try:
+        return sanitizer_compiler()
+    except NativeBuildError:
+        missing("gcc (the AddressSanitizer builds and their libasan runtime)", "gcc")
 
 
 def _reports(text: str) -> list[str]:
@@ -78,12 +92,13 @@ def _pytest(backend, *args, env_extra=None, timeout=1200):
 def test_suite_under_sanitizers(tmp_path):
     """The calling-sequence, bad-call and state tests on the sanitized native FMUs: each
     test the plain native FMUs get runs and passes, with no sanitizer report."""
+    libasan = _libasan()
     rc, listing = _pytest("native", "--collect-only")
     assert rc == 0, listing[-2000:]
     expected = sum(1 for ln in listing.splitlines() if "::" in ln)
     assert expected >= 40, listing[-2000:]
     rc, out = _pytest("sanitized", "-s", "--basetemp", str(tmp_path / "inner"),
-                      env_extra={"LD_PRELOAD": _libasan(), **_sanitizer_env(detect_leaks=False)})
+                      env_extra={"LD_PRELOAD": libasan, **_sanitizer_env(detect_leaks=False)})
     reports = _reports(out)
     assert not reports, _excerpt(out)
     assert rc == 0, out[-4000:]
@@ -94,12 +109,12 @@ def test_suite_under_sanitizers(tmp_path):
 
 @pytest.fixture(scope="module")
 def sanitized_host(tmp_path_factory) -> Path:
-    return compile_host(tmp_path_factory.mktemp("asan_host"), flags=SANITIZER_FLAGS)
+    return compile_host(tmp_path_factory.mktemp("asan_host"), compiler=_gcc(), flags=SANITIZER_FLAGS)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
-def test_c_host_life_cycle_under_sanitizers(sanitized_fmus, native_fmus, sanitized_host, tmp_path, name):
+def test_c_host_life_cycle_under_sanitizers(sanitized_host, sanitized_fmus, native_fmus, tmp_path, name):
     c = case(name, native_fmus[name])
     folder = extract(sanitized_fmus[name], tmp_path / name)
     args = c.host_args(folder / "binaries" / "linux64" / f"{name}.so", (folder / "resources").as_uri())
@@ -119,9 +134,7 @@ def plain_host(tmp_path_factory) -> Path:
 @pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_c_host_life_cycle_under_valgrind(native_fmus, plain_host, tmp_path, name):
-    valgrind = shutil.which("valgrind")
-    if valgrind is None:
-        pytest.fail("valgrind not installed (Debian: apt-get install valgrind; .ci/run installs it)")
+    valgrind = require("valgrind", "valgrind", "memcheck of the C host's life cycle")
     c = case(name, native_fmus[name])
     folder = extract(native_fmus[name], tmp_path / name)
     args = c.host_args(folder / "binaries" / "linux64" / f"{name}.so", (folder / "resources").as_uri())

@@ -1,7 +1,8 @@
 """Native FMUs in hosts without Python, each in an empty environment (no LD_PRELOAD, no
 PYTHONHOME, not even PATH): the project's C host (fmi2_host.c), the ecos co-simulation
-engine (C++ on fmi4c, the command-line program shipped in the ecospy wheel), and the
-Windows DLL in the C host built with mingw-w64, under wine.
+engine (C++ on fmi4c, the command-line program shipped in the ecospy wheel; its TBB
+runtime from the tbb wheel, found through LD_LIBRARY_PATH, the one variable its process
+gets), and the Windows DLL in the C host built for Windows by zig's cc, under wine.
 
 Every host runs one reference case per FMU (hosts.CASES) and must reproduce the
 output of the same FMU run through fmpy in this process.
@@ -9,6 +10,7 @@ output of the same FMU run through fmpy in this process.
 from __future__ import annotations
 
 import csv
+import importlib.metadata
 import importlib.util
 import shutil
 import subprocess
@@ -17,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from fmu_build.builtin import NAMES
-from fmu_build.native import MINGW  # the cross compiler the native build uses for win64
+from tests.system import MISSING, require
 
 from .fmi_host import unpack
 from .hosts import case, compile_host, extract, parse_output, reference, trajectory
@@ -74,10 +76,23 @@ SCENARIO = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
+def tbb_library_dir() -> Path:
+    """The folder of libtbb.so.12 from the tbb wheel (a test extra), which ecos links."""
+    try:
+        files = importlib.metadata.files("tbb") or []
+    except importlib.metadata.PackageNotFoundError:
+        pytest.fail("the tbb wheel is not installed (a test extra: pip install -e '.[test]')")
+    libs = [Path(f.locate()).resolve() for f in files if f.name == "libtbb.so.12"]
+    if not libs:
+        pytest.fail("the tbb wheel has no libtbb.so.12")
+    return libs[0].parent
+
+
 @pytest.fixture(scope="module")
-def ecos(tmp_path_factory) -> Path:
+def ecos(tmp_path_factory) -> tuple[Path, dict]:
     """The ecos executable of the ecospy wheel (which ships it without the executable bit,
-    so it is copied and made executable)."""
+    so it is copied and made executable) and its environment: LD_LIBRARY_PATH naming the
+    tbb wheel's folder, nothing else."""
     spec = importlib.util.find_spec("ecospy")
     if spec is None:
         pytest.fail("ecospy is not installed (a test extra: pip install -e '.[test]')")
@@ -85,26 +100,30 @@ def ecos(tmp_path_factory) -> Path:
     exe = tmp_path_factory.mktemp("ecos") / "ecos"
     shutil.copyfile(src, exe)
     exe.chmod(0o755)
-    proc = _run([exe, "--version"], cwd=exe.parent)
+    env = {"LD_LIBRARY_PATH": str(tbb_library_dir())}
+    proc = _run([exe, "--version"], cwd=exe.parent, env=env)
     if proc.returncode != 0:
-        hint = " (Debian: apt-get install libtbb12)" if "libtbb" in proc.stderr else ""
-        pytest.fail(f"ecos does not start{hint}: {proc.stderr.strip()[-500:]}")
-    return exe
+        pytest.fail(f"ecos does not start with {env}: {proc.stderr.strip()[-500:]}")
+    return exe, env
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_ecos_empty_environment(native_fmus, ecos, tmp_path, name):
-    """ecos simulates each native FMU alone (its input set by a scenario at t = 0) with env
-    -i; its CSV (6 decimals) matches fmpy's run of the same FMU at every step."""
+    """ecos simulates each native FMU alone (its input set by a scenario at t = 0) in an
+    environment holding only LD_LIBRARY_PATH for its TBB runtime (the FMU gets no
+    LD_PRELOAD, PYTHONHOME or PATH); its CSV (6 decimals) matches fmpy's run of the same
+    FMU at every step."""
+    exe, env = ecos
+    assert set(env) == {"LD_LIBRARY_PATH"}
     fmu = native_fmus[name]
     c = case(name, fmu)
     scenario = tmp_path / "scenario.xml"
     scenario.write_text(SCENARIO.format(input=c.input, value=c.value))
     # ecos steps while t + h <= stopTime (t accumulated): half a step more gives exactly n steps.
-    proc = _run([ecos, "simulate", "--path", fmu, "--stepSize", repr(c.step),
+    proc = _run([exe, "simulate", "--path", fmu, "--stepSize", repr(c.step),
                  "--stopTime", repr(c.step * (c.n + 0.5)), "--scenarioConfig", scenario,
-                 "--noParallel", "--logLevel", "warn"], cwd=tmp_path)
+                 "--noParallel", "--logLevel", "warn"], cwd=tmp_path, env=env)
     assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
     assert "error" not in (proc.stdout + proc.stderr).lower(), proc.stdout + proc.stderr
     with open(tmp_path / f"{name}.csv", newline="") as f:
@@ -129,24 +148,20 @@ def _win_path(p: Path) -> str:
 
 @pytest.mark.slow
 def test_windows_dll_under_wine(native_fmus, tmp_path):
-    """binaries/win64/<id>.dll, loaded by the C host built for Windows (LoadLibrary,
-    GetProcAddress) under wine: each FMU reproduces the Linux run to 1e-12 relative (another
-    C library's libm), also through the --state life cycle."""
-    if shutil.which(MINGW) is None:
-        pytest.skip(f"{MINGW} not installed (Debian gcc-mingw-w64-x86-64): no win64 DLL is built")
+    """binaries/win64/<id>.dll, loaded by the C host built for Windows by zig's cc
+    (LoadLibrary, GetProcAddress) under wine: each FMU reproduces the Linux run to 1e-12
+    relative (another C library's libm), also through the --state life cycle."""
     folders = {n: extract(native_fmus[n], tmp_path / n) for n in NAMES}
     for n, folder in folders.items():
         assert (folder / "binaries" / "win64" / f"{n}.dll").is_file(), f"{n}.fmu has no win64 DLL"
-    wine = shutil.which("wine")
-    if wine is None:
-        pytest.skip("wine not installed (Debian wine64): the win64 DLLs are built but not run")
-    exe = compile_host(tmp_path, compiler=MINGW)
+    wine = require("wine", "wine64", "runs the win64 C host")
+    exe = compile_host(tmp_path, platform="win64")
     # A prefix of its own; no Mono/Gecko (never asked for: no dialog, a faster first start).
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEPREFIX": str(tmp_path / "wine"),
            "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}
     probe = _run([wine, exe], cwd=tmp_path, env=env, timeout=300)  # creates the prefix
     if probe.returncode != 2 or "usage:" not in probe.stderr:
-        pytest.skip(f"wine cannot run a Windows program here (exit {probe.returncode}): "
+        pytest.skip(f"{MISSING} a wine that runs Windows programs (wine64; exit {probe.returncode}): "
                     f"{probe.stderr.strip()[-300:]}")
     for n, folder in folders.items():
         c = case(n, native_fmus[n])

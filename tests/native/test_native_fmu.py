@@ -18,6 +18,7 @@ from fmpy.validation import validate_fmu
 
 from fmu_build import builtin, native
 from fmu_build.__main__ import main
+from tests.system import require
 
 from .host import OK, Native, unpack
 
@@ -26,19 +27,19 @@ ALLOWED_LIBS = re.compile(r"^(linux-vdso\.so|libc\.so|libm\.so|/lib.*/ld-linux.*
 
 
 def test_binary_links_libc_and_libm_only(unpacked):
+    import lief
+
     for name, folder in unpacked.items():
         so = folder / "binaries" / "linux64" / f"{name}.so"
         out = subprocess.run(["ldd", str(so)], capture_output=True, text=True, check=True).stdout
         libs = [line.split()[0] for line in out.splitlines() if line.strip()]
         assert libs and all(ALLOWED_LIBS.match(lib) for lib in libs), out
-        syms = subprocess.run(["nm", "-D", "--undefined-only", str(so)], capture_output=True, text=True,
-                              check=True).stdout
-        undefined = [line.split()[-1] for line in syms.splitlines() if line.split()[0] == "U"]
-        assert undefined and not any("Py" in s for s in undefined), undefined
-        assert all("@GLIBC" in s for s in undefined), undefined
-        exported = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True,
-                                  check=True).stdout
-        names = {line.split()[-1] for line in exported.splitlines()}
+        elf = lief.ELF.parse(str(so))
+        undefined = [s for s in elf.dynamic_symbols if s.is_function and s.shndx == 0]
+        assert undefined and not any("Py" in s.name for s in undefined), [s.name for s in undefined]
+        versions = {s.name: str(s.symbol_version.symbol_version_auxiliary) for s in undefined}
+        assert all(v.startswith("GLIBC_") for v in versions.values()), versions
+        names = {s.name for s in elf.exported_symbols}
         assert {"fmi2Instantiate", "fmi2DoStep", "fmi2SerializeFMUstate"} <= names
         assert not any(n.startswith(("model_", "fmu_log")) for n in names), "internal symbols leak"
 
@@ -75,23 +76,6 @@ def test_validate_fmu_and_archive_layout(native_fmus):
         assert sorted(listed) == sorted(["fmi2_layer.c", kind])
 
 
-@pytest.mark.skipif(shutil.which(native.MINGW) is None, reason=f"{native.MINGW} (mingw-w64) not installed")
-def test_win64_dll_is_cross_compiled(native_fmus, tmp_path):
-    for name, fmu in native_fmus.items():
-        with zipfile.ZipFile(fmu) as zf:
-            data = zf.read(f"binaries/win64/{name}.dll")
-        dll = tmp_path / f"{name}.dll"
-        dll.write_bytes(data)
-        assert data[:2] == b"MZ"
-        objdump = shutil.which("x86_64-w64-mingw32-objdump")
-        if objdump:
-            out = subprocess.run([objdump, "-p", str(dll)], capture_output=True, text=True).stdout
-            assert "fmi2DoStep" in out and "fmi2Instantiate" in out
-            imports = set(re.findall(r"DLL Name: (\S+)", out))
-            assert imports <= {"KERNEL32.dll", "msvcrt.dll", "api-ms-win-crt-runtime-l1-1-0.dll"} | {
-                i for i in imports if i.lower().startswith("api-ms-win-crt")}, imports
-
-
 def _simulate(fmu, **kw):
     return simulate_fmu(str(fmu), stop_time=kw.pop("stop_time", 3.0), step_size=1e-3,
                         output_interval=1e-3, **kw)
@@ -126,10 +110,11 @@ def test_native_fmu_in_fmpy_gives_the_python_fmus_results(native_fmus, python_fm
             assert np.max(np.abs(nat[v] - py[v])) <= 1e-12 * np.max(np.abs(py[v]))
 
 
-@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake (needed by fmpy's build helper) not installed")
 def test_sources_compile_again_with_fmpys_helper(native_fmus, tmp_path):
     from fmpy.build import build_platform_binary
 
+    require("cmake", "cmake", "fmpy's build helper")
+    require("cc", "gcc", "the system compiler cmake finds")
     sig = _eha_input()
     for name in ("EHA", "QFT_FTC"):
         folder = unpack(native_fmus[name], tmp_path / name)
@@ -161,8 +146,11 @@ def test_builtin_cache_and_backends(native_cache, native_fmus):
 
 
 def test_no_compiler_is_one_clear_line(monkeypatch, tmp_path, capsys):
+    from fmu_build.native import toolchain
+
     monkeypatch.setenv("PATH", str(tmp_path))
     monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setattr(toolchain, "zig_command", lambda: None)
     with pytest.raises(native.NativeBuildError, match="no C compiler found.*install"):
         native.find_compiler()
     assert main(["--backend", "native", "--out", str(tmp_path / "out")]) == 2
@@ -216,10 +204,8 @@ def test_cli_builds_a_users_design_natively(tmp_path):
 def test_sanitizer_build_runs_clean(tmp_path):
     """The ASan+UBSan variant through the calling sequence, bad calls and FMU state,
     in a host process with the ASan runtime preloaded: no report."""
-    try:
-        runtime = native.sanitizer_runtime()
-    except native.NativeBuildError as exc:
-        pytest.skip(str(exc))
+    require("gcc", "gcc", "the AddressSanitizer build and its libasan runtime")
+    runtime = native.sanitizer_runtime()
     folders = {}
     for name in ("EHA", "QFT_FTC"):
         fmu = native.build_builtin(name, tmp_path / "fmus", sanitize=True)

@@ -1,0 +1,155 @@
+"""The platforms of the native FMUs (fmu_build/native/toolchain.py): every binary is for its
+platform (format, architecture, C library, exported FMI 2.0 functions), read with lief,
+which parses ELF, PE and Mach-O alike. The macOS binaries cannot run on this machine:
+this header, architecture and export check is all the testing they get here.
+``--platforms`` selects, the cache tells the platform sets apart, ``env`` reports the
+toolchain, and ``--cc`` builds this machine's binary with a system compiler."""
+from __future__ import annotations
+
+import re
+import zipfile
+from pathlib import Path
+
+import fmpy
+import lief
+import pytest
+
+from fmu_build import builtin, native
+from fmu_build.__main__ import main
+from fmu_build.native import toolchain
+from tests.system import require
+
+HEADER = Path(fmpy.__file__).resolve().parent / "c-code" / "fmi2Functions.h"
+GLIBC_BASELINE = (2, 17)
+
+
+def cs_functions() -> set[str]:
+    """The FMI 2.0 functions a co-simulation FMU exports: every function of the standard's
+    header but those of its Model Exchange section."""
+    text = HEADER.read_text()
+    every = set(re.findall(r"#define (fmi2\w+)\s+fmi2FullName", text))
+    me_start = text.rindex("Functions for FMI2 for Model Exchange")
+    me_end = text.rindex("Functions for FMI2 for Co-Simulation")
+    me = set(re.findall(r"\b(fmi2\w+)TYPE\s+fmi2\w+;", text[me_start:me_end]))
+    assert len(every) == 44 and len(me) == 10, (len(every), len(me))
+    return every - me
+
+
+def _elf(path: Path, arch) -> set[str]:
+    elf = lief.ELF.parse(str(path))
+    assert elf is not None and elf.header.file_type == lief.ELF.Header.FILE_TYPE.DYN, path
+    assert elf.header.machine_type == arch, (path, elf.header.machine_type)
+    assert {str(lib) for lib in elf.libraries} <= {"libc.so.6", "libm.so.6"}, elf.libraries
+    for s in elf.dynamic_symbols:
+        if s.shndx == 0 and s.name and s.has_version and s.symbol_version.has_auxiliary_version:
+            version = str(s.symbol_version.symbol_version_auxiliary)
+            assert version.startswith("GLIBC_"), (s.name, version)
+            assert tuple(int(x) for x in version[6:].split(".")) <= GLIBC_BASELINE, (path, s.name, version)
+    return {s.name for s in elf.exported_symbols if s.name.startswith("fmi2")}
+
+
+def _pe(path: Path) -> set[str]:
+    pe = lief.PE.parse(str(path))
+    assert pe is not None and pe.header.machine == lief.PE.Header.MACHINE_TYPES.AMD64, path
+    assert pe.header.has_characteristic(lief.PE.Header.CHARACTERISTICS.DLL), path
+    imports = {i.name for i in pe.imports}
+    assert all(n == "KERNEL32.dll" or n.lower().startswith("api-ms-win-crt-") for n in imports), imports
+    return {e.name for e in pe.get_export().entries if e.name.startswith("fmi2")}
+
+
+def _macho(path: Path) -> set[str]:
+    fat = lief.MachO.parse(str(path))
+    assert fat is not None and fat.size == 1, path
+    m = fat.at(0)
+    assert m.header.cpu_type == lief.MachO.Header.CPU_TYPE.X86_64, m.header.cpu_type
+    assert m.header.file_type == lief.MachO.Header.FILE_TYPE.DYLIB, m.header.file_type
+    assert [lib.name for lib in m.libraries] == [f"@rpath/{path.name}", "/usr/lib/libSystem.B.dylib"], \
+        [lib.name for lib in m.libraries]  # its own install name first
+    return {s.name[1:] for s in m.exported_symbols if s.name.startswith("_fmi2")}  # C names carry a "_"
+
+
+INSPECT = {"linux64": lambda p: _elf(p, lief.ELF.ARCH.X86_64),
+           "aarch64-linux": lambda p: _elf(p, lief.ELF.ARCH.AARCH64),
+           "win64": _pe, "darwin64": _macho}
+
+
+def test_every_platform_binary_is_for_its_platform(unpacked):
+    """Each FMU carries every platform of the table by default; each binary has its
+    platform's format and architecture, links only the C library (glibc <= 2.17 on Linux)
+    and exports exactly the FMI 2.0 co-simulation functions."""
+    assert set(INSPECT) == set(native.PLATFORMS) == set(native.DEFAULT_PLATFORMS)
+    wanted = cs_functions()
+    for name, folder in unpacked.items():
+        assert sorted(p.name for p in (folder / "binaries").iterdir()) == sorted(native.PLATFORMS)
+        for platform, inspect in INSPECT.items():
+            plat = native.PLATFORMS[platform]
+            files = list((folder / "binaries" / plat.folder).iterdir())
+            assert [f.name for f in files] == [f"{name}{plat.suffix}"], files  # no import library, no .pdb
+            assert inspect(files[0]) == wanted, (name, platform)
+            data = files[0].read_bytes()
+            assert b"eha_native_" not in data and b"native-sources" not in data, "a build path in the binary"
+
+
+def _members(fmu) -> dict[str, bytes]:
+    """The files of an FMU (the model description without its generation time)."""
+    with zipfile.ZipFile(fmu) as zf:
+        out = {n: zf.read(n) for n in zf.namelist()}
+    out["modelDescription.xml"] = re.sub(rb'generationDateAndTime="[^"]*"', b"", out["modelDescription.xml"])
+    return out
+
+
+def test_platforms_select_and_change_nothing_else(native_fmus, tmp_path):
+    one = native.build_builtin("EHA", tmp_path, platforms=["linux64"])
+    small, full = _members(one), _members(native_fmus["EHA"])
+    assert [n for n in small if n.startswith("binaries/")] == ["binaries/linux64/EHA.so"]
+    same = [n for n in full if not n.startswith("binaries/")]
+    assert same and all(small[n] == full[n] for n in same)  # modelDescription.xml and sources/
+    assert small["binaries/linux64/EHA.so"] == full["binaries/linux64/EHA.so"]
+
+
+def test_cache_is_keyed_by_platform(native_cache, native_fmus):
+    keys = {native.source_key("EHA", "plant", platforms=p) for p in (None, ["linux64"], ["linux64", "win64"])}
+    assert len(keys) == 3
+    assert native.source_key("EHA", "plant", platforms=["win64", "linux64"]) == \
+        native.source_key("EHA", "plant", platforms=["linux64", "win64"])
+    one = builtin.fmu_path("EHA", cache_dir=native_cache, backend="native", platforms=["linux64"])
+    assert one.parent != native_fmus["EHA"].parent
+    assert builtin.fmu_path("EHA", cache_dir=native_cache, backend="native") == native_fmus["EHA"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--backend", "native", "--platforms", "mars"], "unknown platform 'mars'; valid platforms: linux64, win64, darwin64, aarch64-linux"),
+    (["--backend", "native", "--platforms", ","], "--platforms: empty list"),
+    (["--platforms", "linux64", "--backend", "python"], "--platforms applies to --backend native only"),
+    (["--cc", "no-such-cc"], "--cc applies to --backend native only"),
+    (["--cc", "no-such-cc", "--backend", "native"], "--cc: compiler 'no-such-cc' not found"),
+])
+def test_platform_options_are_checked_first(tmp_path, capsys, args, message):
+    out = tmp_path / "out"
+    assert main([*args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
+    assert not list(out.glob("*.fmu"))
+
+
+def test_env_reports_the_toolchain(capsys):
+    assert main(["env"]) == 0
+    text = capsys.readouterr().out
+    assert f"zig {toolchain.zig_version()}" in text and toolchain.zig_version() == "0.17.1"
+    for name, plat in native.PLATFORMS.items():
+        line = rf"^  {re.escape(name)} +zig 0\.17\.1, -target {re.escape(plat.zig_target)}$"
+        assert re.search(line, text, re.M), text
+    assert "LD_PRELOAD" in text  # the pythonfmu part follows
+
+
+def test_cc_builds_this_machines_binary_with_a_system_compiler(tmp_path):
+    gcc = require("gcc", "gcc", "a system compiler for --cc")
+    assert main(["--backend", "native", "--cc", gcc, "--platforms", "linux64,win64", "--out", str(tmp_path)]) == 0
+    members = _members(tmp_path / "EHA.fmu")
+    so = tmp_path / "EHA.so"
+    so.write_bytes(members["binaries/linux64/EHA.so"])
+    comment = bytes(lief.ELF.parse(str(so)).get_section(".comment").content)
+    assert b"GCC:" in comment, comment  # gcc built linux64 ...
+    dll = tmp_path / "EHA.dll"
+    dll.write_bytes(members["binaries/win64/EHA.dll"])
+    assert _pe(dll) == cs_functions()  # ... and zig win64
