@@ -132,7 +132,9 @@ def test_platform_options_are_checked_first(tmp_path, capsys, args, message):
     assert not list(out.glob("*.fmu"))
 
 
-def test_env_reports_the_toolchain(capsys):
+def test_env_reports_the_toolchain(capsys, monkeypatch):
+    monkeypatch.delenv("CC", raising=False)
+    assert toolchain.is_zig(native.find_compiler())  # zig's cc is the default compiler
     assert main(["env"]) == 0
     text = capsys.readouterr().out
     assert f"zig {toolchain.zig_version()}" in text and toolchain.zig_version() == "0.17.1"
