@@ -118,7 +118,8 @@ def test_cache_is_keyed_by_platform(native_cache, native_fmus):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--backend", "native", "--platforms", "mars"], "unknown platform 'mars'; valid platforms: linux64, win64, darwin64, aarch64-linux"),
+    (["--backend", "native", "--platforms", "mars"],
+     "unknown platform 'mars'; valid platforms: linux64, win64, darwin64, aarch64-linux"),
     (["--backend", "native", "--platforms", ","], "--platforms: empty list"),
     (["--platforms", "linux64", "--backend", "python"], "--platforms applies to --backend native only"),
     (["--cc", "no-such-cc"], "--cc applies to --backend native only"),
