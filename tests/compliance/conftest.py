@@ -93,5 +93,12 @@ def native_fmus(fmu_cache) -> dict:
 
 @pytest.fixture(scope="session")
 def sanitized_fmus(fmu_cache) -> dict:
-    """The native FMUs built with AddressSanitizer and UBSan."""
+    """The native FMUs built with AddressSanitizer and UBSan (by gcc; skips without it)."""
+    from fmu_build.native.toolchain import NativeBuildError, sanitizer_compiler
+    from tests.system import missing
+
+    try:
+        sanitizer_compiler()
+    except NativeBuildError:
+        missing("gcc (the AddressSanitizer builds and their libasan runtime)", "gcc")
     return {name: _build(name, fmu_cache / SANITIZED, SANITIZED) for name in NAMES}
