@@ -87,7 +87,8 @@ def c_sources(kind: str) -> dict[str, bytes]:
 def _code_parts(kind: str) -> list:
     """Everything whose change must change a native FMU (its sources, its generators)."""
     root = Path(__file__).resolve().parent.parent.parent
-    files = [Path(generate.__file__), Path(__file__), root / "fmu_build" / "model_description.py",
+    files = [Path(generate.__file__), Path(__file__), Path(__file__).with_name("toolchain.py"),
+             root / "fmu_build" / "model_description.py",
              root / "model" / "interface.py", root / "model" / "params.py", root / "model" / "plant.py",
              root / "controllers" / "interface.py", root / "controllers" / "discrete.py"]
     parts: list = []
