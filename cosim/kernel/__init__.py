@@ -107,10 +107,11 @@ def _fmi_header_dir() -> Path:
 
 
 def _key(compiler: list[str], sanitize: bool) -> str:
-    from fmu_build.native import builder
+    from fmu_build.native import builder, toolchain
 
     h = hashlib.sha256()
-    parts = [SOURCE.read_bytes(), Path(builder.__file__).read_bytes(), " ".join(compiler), str(sanitize)]
+    parts = [SOURCE.read_bytes(), Path(builder.__file__).read_bytes(), Path(toolchain.__file__).read_bytes(),
+             " ".join(compiler), str(sanitize)]
     parts += [(_fmi_header_dir() / f).read_bytes() for f in FMI_HEADERS]
     for p in parts:
         h.update(p if isinstance(p, bytes) else p.encode())
@@ -140,7 +141,8 @@ def library_path(sanitize: bool = False) -> Path:
     from fmu_build.native import builder
 
     try:
-        compiler = builder.find_compiler()
+        # the sanitizer build is gcc's, whose runtime the hosts preload
+        compiler = builder.sanitizer_compiler() if sanitize else builder.find_compiler()
     except builder.NativeBuildError as e:
         raise KernelBuildError(f"the co-simulation kernel needs a C compiler: {e}") from None
     folder = cache_root() / f"kernel-{'asan-' if sanitize else ''}{_key(compiler, sanitize)}"
