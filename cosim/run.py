@@ -33,10 +33,12 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from model.validation import decode_text, parse_toml, read_input  # noqa: E402
+
 from . import checks as _checks  # noqa: E402
 from . import output as _output  # noqa: E402
 from .master import simulate  # noqa: E402
-from .scenario import ScenarioError, apply_override, from_dict, load, parse_override, read_toml  # noqa: E402
+from .scenario import ScenarioError, apply_override, from_dict, load, parse_override  # noqa: E402
 
 __all__ = ["EXIT", "run_file", "list_variables", "build_parser", "main"]
 
@@ -159,17 +161,13 @@ _BUILT: set[tuple[str, str]] = set()
 def _raw_with(path: Path, overrides: dict | None) -> dict:
     """The raw table of a scenario file with ``overrides`` applied, as ``load`` reads it
     (same messages); the file is parsed again only when its bytes changed."""
-    try:
-        key, data = path.resolve(), path.read_bytes()
-    except OSError:
-        key, data = None, None
-    hit = _RAW.get(key) if key is not None else None
+    key, data = path.resolve(), read_input(path, "scenario file", ScenarioError)
+    hit = _RAW.get(key)
     if hit is not None and hit[0] == data:
         raw = copy.deepcopy(hit[1])
     else:
-        parsed = read_toml(path)
-        if key is not None:
-            _RAW[key] = (data, copy.deepcopy(parsed))
+        parsed = parse_toml(decode_text(data, path, ScenarioError), path.name, ScenarioError)
+        _RAW[key] = (data, copy.deepcopy(parsed))
         raw = parsed
     for k, v in (overrides or {}).items():
         apply_override(raw, str(k), v, label=f"{path.name}: override")
@@ -576,7 +574,7 @@ def main(argv: list[str] | None = None) -> int:
                            backend=args.backend, real_time=args.real_time,
                            output_interval=args.output_interval, t_start=t_start)
     except ScenarioError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {e}{_fmu_hint(args)}", file=sys.stderr)
         return EXIT_BAD_SCENARIO
     except _output.OutputError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -594,6 +592,13 @@ def main(argv: list[str] | None = None) -> int:
     elif summary["error"]:  # an error is not chatter: also under --quiet
         print(f"FMU error: {summary['error']}", file=sys.stderr)
     return code
+
+
+def _fmu_hint(args) -> str:
+    """The hint for an FMU given where a scenario is expected."""
+    if args.list or not args.scenario.lower().endswith(".fmu"):
+        return ""
+    return f"; an FMU is not a scenario: eha-run {args.scenario} --list lists its variables"
 
 
 def _summary_line(summary: dict) -> str:

@@ -32,6 +32,7 @@ from pydantic import Field, field_validator, model_validator
 
 from model.tf_forms import TF
 from model.validation import Count, Finite, NonNegative, Positive, Table, fail, suggest, tagged, type_name, validate
+from model.validation import input_problem as _input_problem
 from model.validation import read_toml as _read_toml
 
 from . import signals as _signals
@@ -46,7 +47,7 @@ else:  # pragma: no cover
 __all__ = [
     "ScenarioError", "Variable", "Experiment", "FMUConfig", "Connection", "SignalConfig", "Event", "OutputConfig",
     "CheckConfig", "Scenario", "BACKENDS", "load", "from_dict", "read_toml", "parse_override", "apply_override",
-    "resolve_source",
+    "resolve_source", "unsafe_member", "MAX_STEPS", "RESULT_MEMORY_SHARE", "result_bytes", "size_problem",
 ]
 
 #: Backends of the built-in FMUs (``fmu_build.builtin.BACKENDS``, restated because cosim
@@ -587,8 +588,9 @@ def resolve_source(source: str, base_dir: Path, backend: str | None = None) -> P
     if not p.is_absolute():
         p = base_dir / p
     if source.endswith(".fmu") or p.exists():
-        if not p.is_file():
-            raise ValueError(f"no such file: {source}")
+        problem = _input_problem(p)
+        if problem:
+            raise ValueError(problem)
         return p
     if "/" in source or "\\" in source:
         raise ValueError(f"no such file: {source}")
@@ -616,14 +618,51 @@ def _read_md(path: Path, validate_md: bool):
         st = path.stat()
         key = (str(path), st.st_size, st.st_mtime_ns, validate_md)
         md = _MODEL_DESCRIPTIONS.get(key)
-        if md is None:
+        if md is not None:
+            return md
+        bad = unsafe_member(path)
+        if bad is None:
             md = _MODEL_DESCRIPTIONS[key] = read_model_description(str(path), validate=validate_md)
-        return md
+            return md
     except Exception as e:  # fmpy raises ValidationError, BadZipFile, KeyError, ...
-        first = str(e).strip().splitlines()
-        first = [ln.strip(" -") for ln in first if ln.strip()]
-        msg = "; ".join(first[:2]) if first else type(e).__name__
-        raise ValueError(f"cannot read {path.name}: {msg}") from None
+        raise ValueError(f"cannot read {path.name}: {_first_lines(e)}") from None
+    raise ValueError(f"{path.name}: archive member {bad!r} would be extracted outside the FMU's folder "
+                     "(an absolute path or '..')")
+
+
+def _first_lines(e: Exception) -> str:
+    first = [ln.strip(" -") for ln in str(e).strip().splitlines() if ln.strip()]
+    return "; ".join(first[:2]) if first else type(e).__name__
+
+
+def unsafe_member(archive: Path) -> str | None:
+    """The first member of a zip archive that extraction would place outside its folder
+    (an absolute name, a drive letter, or a ``..`` part), or None; a file that is not a
+    zip archive gives None (the reader reports it).
+
+    Parameters
+    ----------
+    archive : pathlib.Path
+        An ``.fmu`` (or ``.ssp``) file.
+
+    Returns
+    -------
+    str or None
+        The member's name as stored.
+    """
+    import re
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(archive) as z:
+            names = z.namelist()
+    except (zipfile.BadZipFile, OSError):
+        return None
+    for name in names:
+        parts = re.split(r"[/\\]", name)
+        if name.startswith(("/", "\\")) or re.match(r"[A-Za-z]:", name) or ".." in parts:
+            return name
+    return None
 
 
 def _float_or_none(v):
@@ -949,7 +988,124 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
 
     output = OutputConfig(directory, tuple(names), out.plot, out.csv, out.interval,
                           _display_units(ctx, out.display_units, fmus))
+    problem = size_problem(experiment, len(names), None if checks else out.interval, len(sigs))
+    if problem:
+        raise ctx.error("[experiment]", None, problem)
     return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw)
+
+
+#: Most communication steps a run may take; the environment variable ``EHA_MAX_STEPS``
+#: sets another limit.
+MAX_STEPS = 10**9
+
+#: Share of the memory available at load (``MemAvailable``) a run's recorded results may
+#: take by the estimate of ``result_bytes``; ``EHA_MAX_RESULT_MB`` sets a limit in MiB.
+RESULT_MEMORY_SHARE = 0.8
+
+
+def result_bytes(n_steps: int, columns: int, every: int = 1, signals: int = 0) -> int:
+    """Estimated peak memory of a run's recorded results [bytes].
+
+    Rows recorded (``n_steps / every + 1``) times time plus ``columns`` float64 values,
+    twice (the recording and the result's arrays), plus the signals evaluated on the
+    whole communication grid (``n_steps + 1`` times, a float64 and a Python float each).
+
+    Parameters
+    ----------
+    n_steps : int
+        Communication steps.
+    columns : int
+        Recorded columns besides time.
+    every : int
+        Steps per recorded row.
+    signals : int
+        Generated signals.
+
+    Returns
+    -------
+    int
+        Bytes.
+    """
+    rows = n_steps // max(1, every) + 2
+    return 2 * 8 * rows * (columns + 1) + (n_steps + 1) * (8 + 40 * signals)
+
+
+def _env_limit(name: str, default):
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return default
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (v > 0 and math.isfinite(v)):
+        raise ScenarioError(f"{name}={text!r}: expected a number > 0")
+    return v
+
+
+def _memory_available() -> int | None:
+    """Bytes of memory available to a new allocation (Linux ``MemAvailable``), or None."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def size_problem(ex: Experiment, columns: int, interval: float | None = None, signals: int = 0) -> str | None:
+    """Why a run of ``ex`` is too large to start, or None: more than ``MAX_STEPS``
+    communication steps (``EHA_MAX_STEPS``), or recorded results whose estimate
+    (``result_bytes``) exceeds ``EHA_MAX_RESULT_MB`` MiB, by default
+    ``RESULT_MEMORY_SHARE`` of the memory available.
+
+    Parameters
+    ----------
+    ex : Experiment
+        Times and step.
+    columns : int
+        Recorded columns besides time.
+    interval : float, optional
+        Recording interval [s] (None: every step).
+    signals : int
+        Generated signals.
+
+    Returns
+    -------
+    str or None
+        One line naming the step count or the memory and the limit.
+    """
+    n = (ex.stop_time - ex.start_time) / ex.step_size
+    max_steps = _env_limit("EHA_MAX_STEPS", MAX_STEPS)
+    if not n <= max_steps:
+        return (f"(stop_time - start_time) / step_size = {n:.4g} steps of {ex.step_size:g} s, more than the "
+                f"limit of {max_steps:.4g} (EHA_MAX_STEPS sets another)")
+    every = 1 if interval is None else max(1, int(round(interval / ex.step_size)))
+    need = result_bytes(ex.n_steps, columns, every, signals)
+    mb = _env_limit("EHA_MAX_RESULT_MB", None)
+    if mb is not None:
+        limit, what = mb * 2**20, "the limit set by EHA_MAX_RESULT_MB"
+    else:
+        avail = _memory_available()
+        if avail is None:
+            return None
+        limit = RESULT_MEMORY_SHARE * avail
+        what = (f"{RESULT_MEMORY_SHARE:.0%} of the {_size(avail)} of memory available "
+                "(EHA_MAX_RESULT_MB sets another limit)")
+    if need > limit:
+        return (f"{ex.n_steps} steps recording {columns + 1} columns every {every} step(s) need an estimated "
+                f"{_size(need)} of memory, more than {_size(limit)}: {what}; shorten the run, take longer "
+                "steps or record less often ([output] interval, without checks)")
+    return None
+
+
+def _size(n: float) -> str:
+    return f"{n / 2**30:.3g} GiB" if n >= 2**30 else f"{n / 2**20:.3g} MiB"
 
 
 class _Bound(Table):

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import csv
 import graphlib
+import io
+import itertools
 import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -23,7 +25,7 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import Discriminator, Field, PrivateAttr, Tag, ValidationInfo, field_validator, model_validator
 
-from model.validation import Finite, Positive, Table, fail, suggest, tagged, validate
+from model.validation import Finite, Positive, Table, decode_text, fail, read_input, suggest, tagged, validate
 
 __all__ = ["EPS", "SignalError", "Constant", "Step", "Square", "Ramp", "Sine", "TableSignal", "Sum", "SIGNAL",
            "KINDS", "make_signal", "resolve_sums"]
@@ -271,17 +273,23 @@ class TableSignal(_Signal):
         path = Path(self.file)
         if not path.is_absolute():
             path = base / path
-        if not path.is_file():
-            fail(f"no such file: {self.file}", "file")
-        with open(path, newline="") as fh:
-            rows = [(n, r) for n, r in enumerate(csv.reader(fh), 1) if r and not r[0].lstrip().startswith("#")]
-        if not rows:
+        try:
+            text = decode_text(read_input(path, "file", ValueError, shown=self.file), self.file, ValueError)
+        except ValueError as e:
+            fail(str(e), "file")
+        rows = ((n, r) for n, r in enumerate(csv.reader(io.StringIO(text, newline="")), 1)
+                if r and not r[0].lstrip().startswith("#"))
+        first = next(rows, None)
+        if first is None:
             fail(f"{self.file} is empty", "file")
         header = None
-        try:
-            float(rows[0][1][0])
-        except ValueError:
-            header, rows = [h.strip() for h in rows[0][1]], rows[1:]
+        if not _is_number(first[1][0]):
+            header, first = [h.strip() for h in first[1]], next(rows, None)
+            if first is None:
+                fail(f"{self.file} has no data rows", "file")
+        if not _is_number(first[1][0]):
+            # not a table: nothing of the file is shown (it may be any file the user can read)
+            fail(f"{self.file} is not a CSV table (row {first[0]}: the first column is not a time)", "file")
         col = self.column
         if isinstance(col, str):
             if header is None or col not in header:
@@ -289,10 +297,8 @@ class TableSignal(_Signal):
                 fail(f"no column {col!r} in {self.file} (columns: {cols})", "column")
             col = header.index(col)
         name = repr(header[col]) if header and col < len(header) else str(col + 1)
-        if not rows:
-            fail(f"{self.file} has no data rows", "file")
         tt, vv = [], []
-        for n, r in rows:
+        for n, r in itertools.chain([first], rows):
             for j, out in ((0, tt), (col, vv)):
                 label = "1 (time)" if j == 0 else f"{col + 1} ({name})" if header else str(col + 1)
                 if j >= len(r):
@@ -300,7 +306,7 @@ class TableSignal(_Signal):
                 try:
                     x = float(r[j])
                 except ValueError:
-                    fail(f"{self.file} row {n} column {label}: not a number: {r[j].strip()!r}", "file")
+                    fail(f"{self.file} row {n} column {label}: not a number: {r[j].strip()[:40]!r}", "file")
                 if not math.isfinite(x):
                     fail(f"{self.file} row {n} column {label}: not finite: {r[j].strip()!r}", "file")
                 out.append(x)
@@ -315,6 +321,14 @@ class TableSignal(_Signal):
             return np.interp(t, self._time, self._data)
         idx = np.searchsorted(self._time, t + EPS, side="right") - 1
         return self._data[np.clip(idx, 0, len(self._data) - 1)]
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 class Sum(_Signal):

@@ -23,6 +23,8 @@ the bottom one, ``model``. Nothing here knows the EHA; it depends on pydantic on
 from __future__ import annotations
 
 import difflib
+import os
+import stat
 import sys
 from collections.abc import Iterable
 from pathlib import Path
@@ -38,7 +40,8 @@ else:  # pragma: no cover
 
 __all__ = [
     "Table", "Finite", "Positive", "NonNegative", "Count", "tagged", "shaped", "fail", "suggest", "type_name",
-    "validate", "format_error", "read_toml",
+    "validate", "format_error", "MAX_INPUT_MB", "MAX_DEPTH", "input_limit", "input_problem", "read_input",
+    "decode_text", "parse_toml", "read_toml",
 ]
 
 #: A finite float (an integer is taken as a float; bool, str, inf and nan are refused).
@@ -358,9 +361,179 @@ def validate(model: type[BaseModel], raw: Any, filename: str, error: type[Except
         raise error(format_error(exc, filename, raw, collections)) from None
 
 
+#: Largest input file read (scenario, sweep and design files, tables, FMU archives) [MiB];
+#: the environment variable ``EHA_MAX_INPUT_MB`` sets another limit.
+MAX_INPUT_MB = 256
+
+#: Deepest nesting of arrays and tables a TOML file may have (deeper: refused).
+MAX_DEPTH = 64
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def input_limit() -> int:
+    """The size limit of input files [bytes]: ``EHA_MAX_INPUT_MB`` MiB, else ``MAX_INPUT_MB``.
+
+    Returns
+    -------
+    int
+        Bytes; a malformed ``EHA_MAX_INPUT_MB`` raises ValueError with one line.
+    """
+    text = os.environ.get("EHA_MAX_INPUT_MB", "").strip()
+    if not text:
+        return MAX_INPUT_MB * 2**20
+    try:
+        mb = float(text)
+    except ValueError:
+        mb = float("nan")
+    if not mb > 0 or mb == float("inf"):
+        raise ValueError(f"EHA_MAX_INPUT_MB={text!r}: expected a size in MiB > 0")
+    return int(mb * 2**20)
+
+
+def _mib(n: float) -> str:
+    return f"{n / 2**20:.4g} MiB"
+
+
+def input_problem(path: Path, what: str = "file") -> str | None:
+    """Why ``path`` cannot be read as an input, or None: it must exist, be a regular
+    file (not a directory, FIFO or device) and be within ``input_limit()``.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file.
+    what : str
+        What it is ("scenario file", "file"), for the message of a missing file.
+
+    Returns
+    -------
+    str or None
+        The problem in a few words ("no such file", "not a regular file (a FIFO)"), to
+        follow the file's name; None when the file can be read.
+    """
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return f"no such {what}"
+    except OSError as e:
+        return f"cannot read ({e.strerror})"
+    if not stat.S_ISREG(st.st_mode):
+        kind = next((k for test, k in _KINDS if test(st.st_mode)), "not a file")
+        return f"not a regular file ({kind})"
+    try:
+        limit = input_limit()
+    except ValueError as e:
+        return str(e)
+    if st.st_size > limit:
+        return f"{_mib(st.st_size)} exceeds the input size limit of {_mib(limit)} (EHA_MAX_INPUT_MB)"
+    return None
+
+
+def read_input(path: Path, what: str, error: type[Exception], shown: str | None = None) -> bytes:
+    """The bytes of an input file, checked by ``input_problem`` and read up to the limit
+    (a file that grows past it while read is refused alike).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file.
+    what : str
+        What it is, for the message of a missing file.
+    error : exception class
+        Raised with the one-line message.
+    shown : str, optional
+        The name messages start with (default the path).
+
+    Returns
+    -------
+    bytes
+        The file's content.
+    """
+    name = str(path) if shown is None else shown
+    problem = input_problem(path, what)
+    if problem:
+        raise error(f"{name}: {problem}")
+    limit = input_limit()
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(limit + 1)
+    except OSError as e:
+        raise error(f"{name}: cannot read ({e.strerror})") from None
+    if len(data) > limit:
+        raise error(f"{name}: exceeds the input size limit of {_mib(limit)} (EHA_MAX_INPUT_MB)")
+    return data
+
+
+def decode_text(data: bytes, path: Path, error: type[Exception]) -> str:
+    """``data`` as UTF-8 text; anything else raises ``error("<path>: not UTF-8 text")``.
+
+    Parameters
+    ----------
+    data : bytes
+        The file's content.
+    path : pathlib.Path
+        The file, for the message.
+    error : exception class
+        Raised with the one-line message.
+
+    Returns
+    -------
+    str
+        The text (a leading byte order mark removed).
+    """
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start})") from None
+
+
+def _too_deep(node: Any, limit: int) -> bool:
+    """Whether arrays and tables nest deeper than ``limit`` levels in ``node``."""
+    todo = [(node, 1)]
+    while todo:
+        v, depth = todo.pop()
+        if isinstance(v, (dict, list)):
+            if depth > limit:
+                return True
+            todo.extend((c, depth + 1) for c in (v.values() if isinstance(v, dict) else v))
+    return False
+
+
+def parse_toml(text: str, name: str, error: type[Exception]) -> dict:
+    """Parse TOML text; a syntax error or nesting deeper than ``MAX_DEPTH`` raises
+    ``error`` with one line starting with ``name``.
+
+    Parameters
+    ----------
+    text : str
+        The TOML document.
+    name : str
+        The file's name, for messages.
+    error : exception class
+        Raised on failure.
+
+    Returns
+    -------
+    dict
+        The parsed TOML.
+    """
+    deep = f"{name}: invalid TOML: arrays or tables nested deeper than {MAX_DEPTH} levels"
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{name}: invalid TOML: {e}") from None
+    except RecursionError:
+        raise error(deep) from None
+    if _too_deep(doc, MAX_DEPTH):
+        raise error(deep)
+    return doc
+
+
 def read_toml(path: Path, what: str, error: type[Exception]) -> dict:
-    """The TOML table of ``path``; a missing, unreadable or malformed file raises
-    ``error`` with one line naming it.
+    """The TOML table of ``path``; a missing, unreadable, oversized or malformed file, or
+    one that is not UTF-8 text, raises ``error`` with one line naming it.
 
     Parameters
     ----------
@@ -377,14 +550,5 @@ def read_toml(path: Path, what: str, error: type[Exception]) -> dict:
         The parsed TOML.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise error(f"{path}: no such {what}") from None
-    except OSError as e:
-        raise error(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise error(f"{path.name}: invalid TOML: {e}") from None
-
+    text = decode_text(read_input(path, what, error), path, error)
+    return parse_toml(text, path.name, error)

@@ -91,7 +91,7 @@ def test_base_scenario_is_valid(tmp_path, fmus):
      "[signal.ref] to[0] = 'lag.u': lag.u is already driven by the connection from g.y"),
     # missing file
     (("source = {lag}", 'source = "missing/lag.fmu"'),
-     "[fmu.lag] source = 'missing/lag.fmu': no such file: missing/lag.fmu"),
+     "[fmu.lag] source = 'missing/lag.fmu': no such file"),
 ])
 def test_bad_scenarios_give_one_line_naming_the_key(tmp_path, fmus, edit, expected):
     old, new = edit
