@@ -22,12 +22,15 @@ import time
 
 _T_START = time.perf_counter()  # the command's start, before the heavy imports
 
+if __name__ == "__main__":  # python -m cosim.run: a signal while importing ends it with one line, as in eha-run
+    from cosim.process import starting
+
+    starting("eha-run")
+
 import argparse  # noqa: E402
 import copy  # noqa: E402
 import dataclasses  # noqa: E402
-import signal as _signal  # noqa: E402
 import sys  # noqa: E402
-import threading  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -36,11 +39,13 @@ import numpy as np  # noqa: E402
 from model.validation import decode_text, parse_toml, read_input  # noqa: E402
 
 from . import checks as _checks  # noqa: E402
+from . import outdir as _outdir  # noqa: E402
 from . import output as _output  # noqa: E402
 from .master import simulate  # noqa: E402
+from .process import deferred_signals, settle  # noqa: E402
 from .scenario import ScenarioError, apply_override, from_dict, load, parse_override  # noqa: E402
 
-__all__ = ["EXIT", "run_file", "list_variables", "build_parser", "main"]
+__all__ = ["EXIT", "Interrupted", "run_file", "list_variables", "build_parser", "main"]
 
 #: Exit code per run status (2 bad scenario and 4 write failure come from errors).
 EXIT = {"ok": 0, "check_failed": 1, "fmu_error": 3, "interrupted": 130}
@@ -95,19 +100,15 @@ _NO_BAR = _NoBar()
 
 
 class _Stepper:
-    """should_stop/progress callbacks of one run: signal flag, real-time pacing, bar."""
+    """should_stop/progress callbacks of one run: the signal record, real-time pacing, bar."""
 
-    def __init__(self, bar, h: float, factor: float | None):
-        self.bar, self.h, self.factor = bar, h, factor
-        self.signal: str | None = None
+    def __init__(self, bar, h: float, factor: float | None, sig):
+        self.bar, self.h, self.factor, self.sig = bar, h, factor, sig
         self.steps = 0  # times polled: communication steps begun
         self.done = 0  # steps reported by progress
         self.t0 = None
-        # polled before every step: without pacing, the flag alone (one call, no counting)
+        # polled before every step: without pacing, the record alone (one call, no counting)
         self.should_stop = self._paced if factor is not None else self._flagged
-
-    def handler(self, signum, _frame):
-        self.signal = _signal.Signals(signum).name
 
     def _pace(self, steps: int) -> None:
         if self.factor is None:
@@ -121,30 +122,16 @@ class _Stepper:
             time.sleep(ahead)
 
     def _flagged(self) -> bool:
-        return self.signal is not None
+        return self.sig.first is not None
 
     def _paced(self) -> bool:
         self.steps += 1
         self._pace(self.steps - 1)
-        return self.signal is not None
+        return self.sig.first is not None
 
     def progress(self, done: int, _total: int) -> None:
         self.bar.update(done - self.done)
         self.done = done
-
-
-@contextmanager
-def _signals_to(handler):
-    """SIGINT and SIGTERM call ``handler`` (main thread only), restored afterwards."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {s: _signal.signal(s, handler) for s in (_signal.SIGINT, _signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            _signal.signal(s, h)
 
 
 # --- the run -----------------------------------------------------------------------------
@@ -267,21 +254,50 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     t_begin = time.perf_counter() if t_start is None else t_start
     path = Path(path)
     ph = _Phases(not quiet and sys.stderr.isatty())
-    with ph.phase("build", unit="FMU") as bar:
-        _prebuild(path, overrides, backend, bar)
-    with ph.phase("load") as bar:
-        if output_interval is not None:
-            overrides = {**(overrides or {}), "output.interval": output_interval}
-        sc = _load(path, overrides, backend)
-        bar.update(1)
+    with deferred_signals() as sig:
+        with ph.phase("build", unit="FMU") as bar:
+            _prebuild(path, overrides, backend, bar)
+        with ph.phase("load") as bar:
+            if output_interval is not None:
+                overrides = {**(overrides or {}), "output.interval": output_interval}
+            sc = _load(path, overrides, backend)
+            bar.update(1)
+        if sig.first:
+            raise Interrupted(f"{path.name}: interrupted by {sig.first} before the run started")
+        outdir = Path(output) if output is not None else (sc.output.directory or Path("results") / path.stem)
+        with _outdir.claim(outdir, _running_summary(path, sc)):
+            summary = _run_claimed(path, sc, outdir, ph, sig, real_time, t_begin)
+    summary["output_directory"] = str(outdir)
+    return summary
+
+
+class Interrupted(Exception):
+    """A run stopped by a signal before it began; str(err) is one line (exit code 130)."""
+
+
+def _running_summary(path: Path, sc) -> dict:
+    ex = sc.experiment
+    return {"scenario": path.name, "experiment": {"start_time": ex.start_time, "stop_time": ex.stop_time,
+                                                  "step_size": ex.step_size, "steps": ex.n_steps},
+            "files": ["summary.json"]}
+
+
+def _late_signal(summary: dict, sig, phase: str) -> bool:
+    """Mark a finished run ``interrupted`` when a signal arrived while ``phase`` ran;
+    its checks keep their results (the run was complete). Returns whether it did."""
+    if sig.first is None or summary["status"] == "interrupted":
+        return False
+    summary["status"] = "interrupted"
+    summary["error"] = (f"interrupted by {sig.first} while {phase}; the run had completed "
+                        f"({summary['experiment']['steps_done']} steps) and was checked")
+    return True
+
+
+def _run_claimed(path: Path, sc, outdir: Path, ph: _Phases, sig, real_time, t_begin) -> dict:
+    """Step, check and write one run into its claimed folder ``outdir``."""
     interval = sc.output.interval
     keep_every = 1 if interval is None else max(1, int(round(interval / sc.experiment.step_size)))
     display = dict(sc.output.display_units)
-    outdir = Path(output) if output is not None else (sc.output.directory or Path("results") / path.stem)
-    try:
-        outdir.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise _output.OutputError(f"cannot create the output directory {outdir} ({e.strerror})") from None
 
     ex = sc.experiment
     sc_run = sc
@@ -289,10 +305,9 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         # checks are exact only on every communication step: record all, thin out after
         sc_run = dataclasses.replace(sc, output=dataclasses.replace(sc.output, interval=None))
     with ph.phase("step", total=ex.n_steps, unit="step") as bar:
-        st = _Stepper(bar, ex.step_size, real_time)
-        with _signals_to(st.handler):
-            res = simulate(sc_run, st.progress if ph.enabled else None, should_stop=st.should_stop)
-    interrupted = st.signal is not None or res.status == "interrupted"
+        st = _Stepper(bar, ex.step_size, real_time, sig)
+        res = simulate(sc_run, st.progress if ph.enabled else None, should_stop=st.should_stop)
+    interrupted = sig.first is not None or res.status == "interrupted"
 
     with ph.phase("checks", total=max(len(sc.checks), 1), unit="check") as bar:
         checks, envelopes = _checks.evaluate(sc, res, display, tick=lambda: bar.update(1))
@@ -323,7 +338,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     })
     error = res.error
     if interrupted:
-        by = f" by {st.signal}" if st.signal else ""
+        by = f" by {sig.first}" if sig.first else ""
         at = f"t = {reached:.9g} s" if reached is not None else "the start"
         error = f"interrupted{by} at {at} after {steps_done} steps"
     summary = {
@@ -357,16 +372,20 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         _finish(summary, ph, t_begin)
         _output.write_summary(outdir / "summary.json", summary)
         bar.update(1)
+    if _late_signal(summary, sig, "checking and writing the results"):  # no plots then: the user asked to stop
+        _finish(summary, ph, t_begin)
+        _output.write_summary(outdir / "summary.json", summary)
+        return summary
     if sc.output.plot and len(res.time) > 1 and not interrupted:
         n_figs = -(-len(res.names) // 12) + len(envelopes)
         with ph.phase("plot", total=n_figs, unit="fig") as bar:
             units = _column_units(sc, res)
             files += _output.plot(outdir, res, checks, envelopes, units=units, display_units=display,
                                   tick=lambda: bar.update(1))
+        _late_signal(summary, sig, "plotting")
         summary["files"] = files + ["summary.json"]
         _finish(summary, ph, t_begin)
         _output.write_summary(outdir / "summary.json", summary)
-    summary["output_directory"] = str(outdir)
     return summary
 
 
@@ -570,6 +589,7 @@ def main(argv: list[str] | None = None) -> int:
 
             print(export_ssp(args.scenario, args.export_ssp, overrides, backend=args.backend or "auto"))
             return 0
+        settle()  # the run handles signals from here on
         summary = run_file(args.scenario, output=args.output, quiet=args.quiet, overrides=overrides,
                            backend=args.backend, real_time=args.real_time,
                            output_interval=args.output_interval, t_start=t_start)
@@ -579,6 +599,9 @@ def main(argv: list[str] | None = None) -> int:
     except _output.OutputError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_WRITE_FAILED
+    except Interrupted as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT["interrupted"]
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT["interrupted"]

@@ -27,7 +27,8 @@ import math
 from .params import NOMINAL, EHAParams
 
 __all__ = [
-    "M3S_TO_LPM", "SIDE_A", "SIDE_B", "SUBSTEP_FRACTION", "EHAPlant", "derivatives",
+    "M3S_TO_LPM", "SIDE_A", "SIDE_B", "SUBSTEP_FRACTION", "MAX_SUBSTEPS", "SUBSTEP_LIMIT_MESSAGE",
+    "POLL_SUBSTEPS", "StepRefused", "EHAPlant", "derivatives",
     "equilibrium", "fastest_rate", "leakage_flow",
 ]
 
@@ -40,6 +41,20 @@ M3S_TO_LPM = 60000.0  # m3/s -> L/min
 #: dynamics (1/|lambda|max estimate). 0.3 keeps x_p within 1e-9 m of a tight
 #: solve_ivp reference over 15 s (tests/test_plant_accuracy.py); RK4 is stable to 2.8.
 SUBSTEP_FRACTION = 0.3
+
+#: Most RK4 sub-steps one ``advance`` takes: a longer step (one the caller cannot mean)
+#: is refused with ``SUBSTEP_LIMIT_MESSAGE``, a printf format of the step [s] and this
+#: limit. The C plant's header is generated with both (``fmu_build.native.generate``).
+MAX_SUBSTEPS = 1e8
+SUBSTEP_LIMIT_MESSAGE = "a step of %g s would take more than %g RK4 sub-steps; take smaller communication steps"
+
+#: A step of more sub-steps than this polls ``advance``'s ``watch`` between chunks of
+#: this many (about 40 ms of the Python plant).
+POLL_SUBSTEPS = 10000
+
+
+class StepRefused(ValueError):
+    """``EHAPlant.advance`` refused a step (state unchanged); str(err) says why."""
 
 
 def leakage_flow(K_i: float, p_a: float, p_b: float) -> float:
@@ -310,25 +325,56 @@ class EHAPlant:
         return min(auto, self.h_max) if self.h_max > 0.0 else auto
 
     # -- integration ----------------------------------------------------------------
-    def advance(self, dt: float) -> None:
+    def advance(self, dt: float, watch=None) -> None:
         """Integrate with the inputs held; sets ``cavitation``.
 
         Parameters
         ----------
         dt : float
             Step [s], > 0.
+        watch : callable, optional
+            For a step of more than ``POLL_SUBSTEPS`` sub-steps: ``watch()`` is a context
+            manager giving a poll function, called between chunks of ``POLL_SUBSTEPS``;
+            when it returns a reason (a true value) the step is abandoned.
+
+        Raises
+        ------
+        StepRefused
+            The step needs more than ``MAX_SUBSTEPS`` sub-steps, or ``watch`` stopped
+            it; the state is unchanged.
         """
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"advance: step dt must be > 0 and finite, got {dt!r}")
-        n = max(1, math.ceil(dt / self.substep() - 1e-9))
+        x = dt / self.substep() - 1e-9
+        if not x <= MAX_SUBSTEPS:
+            raise StepRefused(SUBSTEP_LIMIT_MESSAGE % (dt, MAX_SUBSTEPS))
+        n = max(1, math.ceil(x))
         h = dt / n
         u_sat = min(max(self.u, -self.params.u_max), self.params.u_max)
-        self.cavitation = False
         y = (self.x_p, self.v_p, self.p_a, self.p_b, self.omega_m)
-        for _ in range(n):
-            y = self._substep(y, h, u_sat)
+        if n <= POLL_SUBSTEPS or watch is None:
+            self.cavitation = False
+            for _ in range(n):
+                y = self._substep(y, h, u_sat)
+        else:
+            y = self._watched(y, h, u_sat, n, watch)
         self.x_p, self.v_p, self.p_a, self.p_b, self.omega_m = y
         self.t += dt
+
+    def _watched(self, y, h, u_sat, n, watch):
+        """``n`` sub-steps from ``y`` in chunks, polling ``watch``; refused: state restored."""
+        saved = self.get_state()
+        self.cavitation = False
+        with watch() as stopped:
+            for done in range(0, n, POLL_SUBSTEPS):
+                for _ in range(min(POLL_SUBSTEPS, n - done)):
+                    y = self._substep(y, h, u_sat)
+                reason = stopped()
+                if reason:
+                    self.set_state(saved)
+                    raise StepRefused(f"a step of {n * h:g} s stopped after {min(n, done + POLL_SUBSTEPS)} of {n} RK4 "
+                                      f"sub-steps ({reason}); the state is kept")
+        return y
 
     def _switch_threshold(self, side: int) -> float:
         half = 0.5 * self.params.p_hys

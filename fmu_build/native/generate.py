@@ -12,6 +12,7 @@ model's constants (the plant's sub-step fraction and parameter rules from
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import uuid
 
@@ -169,6 +170,8 @@ def parameter_rules(interface=EHA) -> list[tuple[str, str]]:
 def _plant_constants(interface) -> str:
     lines = [
         f"#define EHA_SUBSTEP_FRACTION {_c(plant_module.SUBSTEP_FRACTION)}",
+        f"#define EHA_MAX_SUBSTEPS {_c(plant_module.MAX_SUBSTEPS)}",
+        f"#define EHA_SUBSTEP_LIMIT_MESSAGE {json.dumps(plant_module.SUBSTEP_LIMIT_MESSAGE)}",
         f"#define EHA_M3S_TO_LPM {_c(plant_module.M3S_TO_LPM)}",
         f"#define EHA_SIDE_A {int(plant_module.SIDE_A)}",
         f"#define EHA_SIDE_B {int(plant_module.SIDE_B)}",

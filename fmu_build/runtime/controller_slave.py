@@ -31,7 +31,7 @@ from operator import attrgetter
 
 from controllers.discrete import TwoDofController
 from controllers.interface import TS_MIN, controller_interface
-from fmu_build.runtime.fmi_base import RobustSlave
+from fmu_build.runtime.fmi_base import RobustSlave, signal_watch
 
 __all__ = ["ControllerSlave"]
 
@@ -46,6 +46,10 @@ def _all_finite(obj) -> bool:
 
 
 _OVERFLOW = "controller state would become non-finite (unstable design?)"
+
+#: A step of more samples than this runs in chunks of as many, watching for SIGINT and
+#: SIGTERM in between (``fmi_base.signal_watch``; about 40 ms of samples).
+_POLL_SAMPLES = 20000
 
 
 class ControllerSlave(RobustSlave):
@@ -175,17 +179,38 @@ class ControllerSlave(RobustSlave):
                 ctrl.set_state(snap)
                 return _OVERFLOW
             return None
-        inputs = self._in
-        if not ctrl.advance_guarded(t, h, inputs["r"], inputs["y"]):
-            return _OVERFLOW  # an unstable user design overflowed: the state is kept
-        return None
+        return self._step_call()(t, h)
 
     def _step_call(self):
         guarded, inputs = self.ctrl.advance_guarded, self._in  # a new state re-arms
+        long_step = self._Ts * _POLL_SAMPLES
 
         def advance(t, h):
+            if h > long_step:
+                return self._long_step(t, h)
+            # an unstable user design overflowed: the state is kept
             return None if guarded(t, h, inputs["r"], inputs["y"]) else _OVERFLOW
         return advance
+
+    def _long_step(self, t, h):
+        """A step of many samples, in chunks; a SIGINT/SIGTERM between them (or an
+        overflow) refuses it with the state kept."""
+        ctrl, r, y = self.ctrl, self._in["r"], self._in["y"]
+        snap, chunk, end = ctrl.get_state(), self._Ts * _POLL_SAMPLES, t + h
+        with signal_watch() as stopped:
+            start = t
+            while start < end:
+                stop = min(start + chunk, end)
+                ctrl.advance(start, stop - start, r, y)
+                start = stop
+                reason = stopped()
+                if reason and start < end:
+                    ctrl.set_state(snap)
+                    return f"a step of {h:g} s stopped at {start - t:g} s ({reason}); the state is kept"
+        if not _all_finite(ctrl.get_state()):
+            ctrl.set_state(snap)
+            return _OVERFLOW
+        return None
 
     def _state(self):
         return {"Ts": self._Ts, "u_max": self._u_max, "in": dict(self._in),

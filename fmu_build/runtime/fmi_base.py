@@ -32,7 +32,10 @@ import atexit
 import ctypes
 import json
 import math
+import signal
 import sys
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 from xml.etree.ElementTree import Element
 
@@ -45,7 +48,7 @@ from pythonfmu.fmi2slave import FMI2_MODEL_OPTIONS
 from fmu_build.model_description import model_description_element
 from model.interface import UNIT_DEFINITIONS
 
-__all__ = ["RobustSlave", "UNIT_TABLE", "guard_interpreter_exit"]
+__all__ = ["RobustSlave", "UNIT_TABLE", "guard_interpreter_exit", "signal_watch"]
 
 #: Unit definitions (name -> kg, m, s, A, rad exponents, factor); the table lives in
 #: ``model.interface``.
@@ -150,6 +153,40 @@ def _batch(setters):
                 return False
         return True
     return plan
+
+
+@contextmanager
+def signal_watch():
+    """While a long step runs: SIGINT and SIGTERM are seen by the step as well as by the
+    host. Yields ``stopped()``: the name of the first such signal since entering, or None.
+
+    The host's handlers stay in charge: a Python handler it installed is called as
+    before (``signal.default_int_handler``, which would raise KeyboardInterrupt inside
+    the FMU, is not: the step is refused instead, which the host sees as fmi2Discard);
+    a signal the host ignores or leaves at its default is not watched. Off the main
+    thread (where Python cannot handle signals) nothing is watched.
+    """
+    got = []
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for s in (signal.SIGINT, signal.SIGTERM):
+            prev = signal.getsignal(s)
+            if callable(prev):
+                old[s] = prev
+
+    def handler(signum, frame):
+        got.append(signal.Signals(signum).name)
+        prev = old.get(signum)
+        if prev is not signal.default_int_handler:
+            prev(signum, frame)
+
+    for s in old:
+        signal.signal(s, handler)
+    try:
+        yield lambda: got[0] if got else None
+    finally:
+        for s, prev in old.items():
+            signal.signal(s, prev)
 
 
 class RobustSlave(Fmi2Slave):

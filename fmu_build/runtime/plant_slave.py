@@ -9,16 +9,21 @@ Parameters (fixed) are collected while instantiated / in initialization mode and
 applied at exitInitializationMode, where the plant is reset to its static
 equilibrium at ``x_p0`` with the inputs set by then. Outputs are the plant's state
 after the last step; only ``Q_l``/``Q_l_lpm`` depend directly on an input (``K_i``).
+
+Steps are bounded as in the C plant: one needing more than ``model.plant.MAX_SUBSTEPS``
+RK4 sub-steps is refused (fmi2Discard, the same message), and a long one watches for
+SIGINT/SIGTERM between chunks of sub-steps (``fmi_base.signal_watch``) so that the
+host's handlers are answered within about 40 ms: the step is then refused, state kept.
 """
 from __future__ import annotations
 
 from math import isfinite
 from operator import attrgetter
 
-from fmu_build.runtime.fmi_base import RobustSlave
+from fmu_build.runtime.fmi_base import RobustSlave, signal_watch
 from model.interface import EHA
 from model.params import MAKEUP_LAWS, NOMINAL, EHAParams, check_value
-from model.plant import EHAPlant
+from model.plant import EHAPlant, StepRefused
 
 __all__ = ["PlantSlave"]
 
@@ -137,12 +142,21 @@ class PlantSlave(RobustSlave):
         return None
 
     def _advance(self, t, h):
-        self.plant.advance(h)
-        return None
+        return self._step_call()(t, h)
 
     def _step_call(self):
+        """A step: the plant's advance; a step it refuses (more than MAX_SUBSTEPS
+        sub-steps, or a long one a SIGINT/SIGTERM stopped: ``signal_watch``) is
+        refused, state kept."""
         advance = self.plant.advance  # this plant: a new one (FMU state) re-arms
-        return lambda t, h: advance(h)
+
+        def step(t, h):
+            try:
+                advance(h, signal_watch)
+            except StepRefused as exc:
+                return str(exc)
+            return None
+        return step
 
     def _state(self):
         return {"params": dict(self._p), "h_max": self._h_max, "inputs": dict(self._inputs),

@@ -248,17 +248,14 @@ static void substep(Plant *p, double y[5], double h, double u_sat)
     }
 }
 
-/* Largest number of sub-steps one communication step may take (a guard against a
- * step size the host cannot mean; the step is then refused with fmi2Discard). */
-#define MAX_SUBSTEPS 1e8
-
 /* EHAPlant.advance */
 static int advance(Plant *p, double dt, double u)
 {
     double q = ceil(dt / substep_length(p, p->K_i) - 1e-9);
     double n = q > 1.0 ? q : 1.0;
     double h, u_sat;
-    if (!(n <= MAX_SUBSTEPS)) return 0;
+    /* a step the host cannot mean (EHA_MAX_SUBSTEPS, model.plant): refused with fmi2Discard */
+    if (!(n <= EHA_MAX_SUBSTEPS)) return 0;
     h = dt / n;
     u_sat = u > -p->u_max ? u : -p->u_max;
     u_sat = u_sat < p->u_max ? u_sat : p->u_max;
@@ -309,8 +306,7 @@ fmi2Status model_do_step(Instance *inst, double *values, void *state, double t, 
     p->F_ext = values[VR_F_ext];
     if (!advance(p, h, values[VR_u])) {
         *p = saved;
-        fmu_log(inst, fmi2Discard, "fmi2DoStep: a step of %g s would take more than %g RK4 sub-steps; "
-                "take smaller communication steps", h, MAX_SUBSTEPS);
+        fmu_log(inst, fmi2Discard, "fmi2DoStep: " EHA_SUBSTEP_LIMIT_MESSAGE, h, EHA_MAX_SUBSTEPS);
         return fmi2Discard;
     }
     for (int i = 0; i < 5; i++) {
