@@ -12,9 +12,9 @@ writers. When a thread that is not a daemon still runs, it falls back to
 
 Signals (SIGINT, SIGTERM) of a command, whatever arrives when:
 
-- ``launch`` is the console scripts' entry: it makes the first signal end the command
-  at once with one line and exit status 130 while the command starts (the heavy
-  imports, parsing the options: nothing is written yet), then imports the command.
+- ``starting`` (called first thing by a command's module) makes the first signal end
+  the command at once with one line and exit status 130 while it starts (the heavy
+  imports, parsing the options: nothing is written yet).
 - ``deferred_signals`` (around a run) records SIGINT and SIGTERM and does nothing else:
   the run polls ``GUARD.first`` where it can stop cleanly (between communication
   steps, between phases), writes its partial results and summary and ends with 130;
@@ -25,7 +25,6 @@ Signals (SIGINT, SIGTERM) of a command, whatever arrives when:
 from __future__ import annotations
 
 import atexit
-import importlib
 import os
 import signal
 import sys
@@ -33,7 +32,7 @@ import threading
 from contextlib import contextmanager
 from typing import NoReturn
 
-__all__ = ["finish", "starting", "launch", "settle", "deferred_signals", "Guard", "GUARD", "STOP_SIGNALS"]
+__all__ = ["finish", "starting", "settle", "deferred_signals", "Guard", "GUARD", "STOP_SIGNALS"]
 
 #: The signals that stop a command.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -132,7 +131,7 @@ def _starting(signum, _frame) -> None:
 
 
 def settle() -> None:
-    """From now on the starting handler (``launch``) ignores signals: the run that begins
+    """From now on the starting handler (``starting``) ignores signals: the run that begins
     handles them itself (``deferred_signals``)."""
     _STARTING["exit"] = False
 
@@ -151,25 +150,3 @@ def starting(prog: str) -> None:
     for s in STOP_SIGNALS:
         if signal.getsignal(s) is not signal.SIG_IGN:
             signal.signal(s, _starting)
-
-
-def launch(prog: str, target: str) -> NoReturn:
-    """Entry of a console script: a signal while the command starts ends it at once
-    (one line on stderr, exit status 130), then ``target`` (``"module:function"``) is
-    imported and called, and its return value is the exit status.
-
-    Parameters
-    ----------
-    prog : str
-        The command's name, for the message.
-    target : str
-        ``"package.module:function"``.
-    """
-    starting(prog)
-    module, _, func = target.partition(":")
-    finish(getattr(importlib.import_module(module), func)())
-
-
-def eha_run() -> NoReturn:
-    """The ``eha-run`` console script (``cosim.run.main`` through ``launch``)."""
-    launch("eha-run", "cosim.run:main")

@@ -22,7 +22,11 @@ import time
 
 _T_START = time.perf_counter()  # the command's start, before the heavy imports
 
-if __name__ == "__main__":  # python -m cosim.run: a signal while importing ends it with one line, as in eha-run
+import sys  # noqa: E402
+
+if __name__ == "__main__" or sys.argv[0].rsplit("/", 1)[-1] == "eha-run":
+    # the command (python -m cosim.run, or the eha-run script importing cli): a signal
+    # while it imports and starts ends it at once with one line and exit status 130
     from cosim.process import starting
 
     starting("eha-run")
@@ -30,7 +34,6 @@ if __name__ == "__main__":  # python -m cosim.run: a signal while importing ends
 import argparse  # noqa: E402
 import copy  # noqa: E402
 import dataclasses  # noqa: E402
-import sys  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
 from pathlib import Path  # noqa: E402
 

@@ -218,13 +218,11 @@ def test_unwritable_output_directory_is_exit_4_naming_the_path(tmp_path):
 
 
 def test_a_failed_write_leaves_no_partial_file_and_is_exit_4(tmp_path):
-    (tmp_path / "summary.json").mkdir()  # the rename onto it fails
+    (tmp_path / "summary.json").mkdir()  # the rename onto it fails: already the "running" summary
     proc = cli(FIG8, "-q", "-o", tmp_path, "--stop-time", 0.01, "--set", "output.plot=false")
     assert proc.returncode == 4
     assert str(tmp_path / "summary.json") in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.csv", "summary.json"]  # no temp files
-    header, data = read_csv(tmp_path / "results.csv")
-    assert len(data) == 11
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]  # no temp files, no lock, no run
 
 
 def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
