@@ -31,7 +31,20 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, field_validator, model_validator
 
 from model.tf_forms import TF
-from model.validation import Count, Finite, NonNegative, Positive, Table, fail, suggest, tagged, type_name, validate
+from model.validation import (
+    MAX_DEPTH,
+    Count,
+    Finite,
+    NonNegative,
+    Positive,
+    Table,
+    fail,
+    suggest,
+    tagged,
+    too_deep,
+    type_name,
+    validate,
+)
 from model.validation import input_problem as _input_problem
 from model.validation import read_toml as _read_toml
 
@@ -494,10 +507,16 @@ def parse_override(text: str) -> tuple[str, Any]:
     key = key.strip()
     if not sep or not key:
         raise ScenarioError(f"--set {text!r}: expected KEY=VALUE")
+    deep = f"--set {key}: the value nests arrays or tables deeper than {MAX_DEPTH} levels"
     try:
-        return key, tomllib.loads(f"v = {value.strip()}")["v"]
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         return key, value.strip()
+    except RecursionError:
+        raise ScenarioError(deep) from None
+    if too_deep(parsed, MAX_DEPTH - 1):
+        raise ScenarioError(deep)
+    return key, parsed
 
 
 def apply_override(raw: dict, key: str, value: Any, label: str = "override") -> None:

@@ -41,7 +41,7 @@ else:  # pragma: no cover
 __all__ = [
     "Table", "Finite", "Positive", "NonNegative", "Count", "tagged", "shaped", "fail", "suggest", "type_name",
     "validate", "format_error", "MAX_INPUT_MB", "MAX_DEPTH", "input_limit", "input_problem", "read_input",
-    "decode_text", "parse_toml", "read_toml",
+    "decode_text", "too_deep", "parse_toml", "read_toml",
 ]
 
 #: A finite float (an integer is taken as a float; bool, str, inf and nan are refused).
@@ -489,8 +489,21 @@ def decode_text(data: bytes, path: Path, error: type[Exception]) -> str:
         raise error(f"{path}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start})") from None
 
 
-def _too_deep(node: Any, limit: int) -> bool:
-    """Whether arrays and tables nest deeper than ``limit`` levels in ``node``."""
+def too_deep(node: Any, limit: int = MAX_DEPTH) -> bool:
+    """Whether arrays and tables nest deeper than ``limit`` levels in ``node``.
+
+    Parameters
+    ----------
+    node : Any
+        Parsed TOML data.
+    limit : int
+        Most levels allowed.
+
+    Returns
+    -------
+    bool
+        True when some value is nested deeper.
+    """
     todo = [(node, 1)]
     while todo:
         v, depth = todo.pop()
@@ -526,7 +539,7 @@ def parse_toml(text: str, name: str, error: type[Exception]) -> dict:
         raise error(f"{name}: invalid TOML: {e}") from None
     except RecursionError:
         raise error(deep) from None
-    if _too_deep(doc, MAX_DEPTH):
+    if too_deep(doc):
         raise error(deep)
     return doc
 
