@@ -389,7 +389,7 @@ def input_limit() -> int:
         mb = float("nan")
     if not mb > 0 or mb == float("inf"):
         raise ValueError(f"EHA_MAX_INPUT_MB={text!r}: expected a size in MiB > 0")
-    return int(mb * 2**20)
+    return max(1, round(mb * 2**20))
 
 
 def _mib(n: float) -> str:
