@@ -5,9 +5,18 @@ options and examples. ``run_file`` is the same as a function returning the summa
 
 Exit codes: 0 ok; 1 a check failed; 2 bad scenario or option (one line on stderr,
 no traceback); 3 an FMU failed (results up to the last good step are written and
-the error is in summary.json); 4 a result file could not be written (one line
-naming the path); 130 interrupted by SIGINT/SIGTERM (partial results and a valid
-summary are written).
+the error is in summary.json); 4 a result file could not be written, or another
+run holds the output folder (one line naming the path); 130 interrupted by
+SIGINT/SIGTERM (partial results and a valid summary are written; a signal while
+the command starts: one line).
+
+The output folder is held for the whole run (``cosim.outdir.claim``: a
+``running`` summary before stepping, nothing of an earlier run left), and
+SIGINT/SIGTERM are recorded from the start of the run to its last summary
+(``cosim.process.deferred_signals``): the stepping loop stops at the next
+communication step, a signal during checks, writing or plotting lets the files
+being written complete and marks the run ``interrupted``, further signals are
+ignored.
 
 Phases, each timed in ``summary.json`` (``metrics.phases``) and shown with a
 progress bar and ETA on a terminal (tqdm; nothing under ``--quiet`` or when stderr
@@ -252,7 +261,10 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     ScenarioError
         A malformed scenario or option (exit code 2).
     cosim.output.OutputError
-        A result file or the output directory could not be written (exit code 4).
+        A result file or the output directory could not be written, or another run
+        holds the folder (``cosim.outdir.FolderBusy``; exit code 4).
+    Interrupted
+        A signal arrived before the run began (exit code 130).
     """
     t_begin = time.perf_counter() if t_start is None else t_start
     path = Path(path)
