@@ -92,15 +92,16 @@ GUARD = Guard()
 def deferred_signals():
     """SIGINT and SIGTERM are recorded in ``GUARD`` (not acted on) inside the block;
     nested blocks share the outermost one's record, which is cleared on entering it.
-    Off the main thread signals cannot be handled: the block only yields ``GUARD``.
+    Off the main thread signals cannot be handled: the block yields a guard of its own
+    that no signal reaches.
 
     Yields
     ------
     Guard
-        ``GUARD``.
+        ``GUARD`` (main thread), else a fresh ``Guard``.
     """
     if threading.current_thread() is not threading.main_thread():
-        yield GUARD
+        yield Guard()
         return
     outer = GUARD.depth == 0
     if outer:
