@@ -227,6 +227,22 @@ def test_a_signal_while_writing_or_plotting_is_one_consistent_answer(tmp_path, m
     assert (phase == "plot") == ("signals.png" in back["files"])
 
 
+def test_a_signal_ends_its_own_run_only(tmp_path, monkeypatch, sigint_raises):
+    import threading
+
+    over = {"experiment.stop_time": 0.05, "output.plot": False}
+    monkeypatch.setattr(O, "write_csv", _with_signal(O.write_csv, "before"))
+    assert R.run_file(FIG8, output=tmp_path / "a", overrides=over)["status"] == "interrupted"
+    monkeypatch.undo()
+    got = {}
+    worker = threading.Thread(target=lambda: got.update(R.run_file(FIG8, output=tmp_path / "c", overrides=over)))
+    worker.start()
+    worker.join()
+    assert got["status"] == "ok"  # off the main thread: no signal reaches it
+    assert R.run_file(FIG8, output=tmp_path / "b", overrides=over)["status"] == "ok"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_the_command_starts_is_130_and_one_line(tmp_path, sig):
     p = start(FIG8, "-q", "-o", tmp_path / "out")
