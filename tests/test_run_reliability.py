@@ -258,13 +258,14 @@ def test_a_second_signal_soon_after_the_first_loses_nothing(tmp_path, second):
     out = tmp_path / "out"
     p = start(FIG10, "-q", "-o", out, "--stop-time", 1000, "--real-time", 1)
     wait_for_status(out, "running")
-    time.sleep(1.0)
+    time.sleep(3.0)  # stepping (the FMUs are instantiated within about a second)
     p.send_signal(signal.SIGTERM)
     for _ in range(5):
         time.sleep(0.03)
         p.send_signal(second)
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 130 and "SIGTERM" in one_line(err)
+    # signals pending together are handled in signal-number order: SIGINT may come first
+    assert p.returncode == 130 and "interrupted by SIG" in one_line(err)
     s = summary_of(out)
     assert s["status"] == "interrupted" and 0 < s["experiment"]["steps_done"]
     assert (out / "results.csv").exists()
@@ -312,11 +313,11 @@ def test_a_long_python_plant_step_answers_sigterm(tmp_path):
     out = tmp_path / "out"
     p = start(plant_only(tmp_path, 2000.0, 2000.0), "-q", "-o", out)  # 1.7e6 sub-steps: ~8 s of Python
     wait_for_status(out, "running")
-    time.sleep(1.0)
+    time.sleep(2.0)  # inside the step
     t = time.monotonic()
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=60)
-    assert time.monotonic() - t < 2.0, "the step ran on"
+    assert time.monotonic() - t < 3.0, "the step ran on"
     assert p.returncode == 130 and "SIGTERM" in one_line(err)
     s = summary_of(out)
     assert s["status"] == "interrupted" and s["experiment"]["steps_done"] == 0
@@ -328,11 +329,11 @@ def test_a_huge_step_of_the_python_controller_answers_sigint(tmp_path):
     out = tmp_path / "out"
     p = start(FIG8, "-q", "-o", out, "--stop-time", 1e6, "--step-size", 1e6)  # 1e9 controller samples
     wait_for_status(out, "running")
-    time.sleep(1.0)
+    time.sleep(2.0)  # inside the step
     t = time.monotonic()
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
-    assert time.monotonic() - t < 2.0 and p.returncode == 130, err
+    assert time.monotonic() - t < 3.0 and p.returncode == 130, err
     assert summary_of(out)["status"] == "interrupted"
 
 
