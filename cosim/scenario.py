@@ -767,6 +767,10 @@ def load(path, overrides: dict | None = None, backend: str | None = None) -> Sce
     if path.suffix.lower() in (".ssp", ".ssd", ".xml"):
         from .ssp import load_system  # systems from other tools: SSP archives, OSP structures
 
+        problem = _input_problem(path, "system file")
+        if problem:
+            raise ScenarioError(f"{path}: {problem}")
+
         return load_system(path, overrides, backend=backend)
     raw = read_toml(path)
     for key, value in (overrides or {}).items():

@@ -413,7 +413,7 @@ def _table_scenario(tmp_path, table=None, fmu="EHA", column=1):
 
 
 @pytest.mark.parametrize("kind", ["directory", "fifo", "/dev/zero"])
-@pytest.mark.parametrize("role", ["scenario", "fmu", "table"])
+@pytest.mark.parametrize("role", ["scenario", "system", "fmu", "table"])
 def test_an_input_that_is_not_a_regular_file_is_named_precisely(tmp_path, capsys, kind, role):
     if kind == "directory":
         target, what = tmp_path / "thing.fmu", "not a regular file (a directory)"
@@ -423,11 +423,13 @@ def test_an_input_that_is_not_a_regular_file_is_named_precisely(tmp_path, capsys
         os.mkfifo(target)
     else:
         target, what = Path("/dev/zero"), "not a regular file (a character device)"
-    path = {"scenario": lambda: target, "fmu": lambda: _table_scenario(tmp_path, fmu=target),
+    if role == "system" and kind != "/dev/zero":
+        target = target.rename(tmp_path / "thing.ssp")
+    path = {"scenario": lambda: target, "system": lambda: target, "fmu": lambda: _table_scenario(tmp_path, fmu=target),
             "table": lambda: _table_scenario(tmp_path, target)}[role]()
     assert R.main([str(path), "-q", "-o", str(tmp_path / "out")]) == 2
     line = one_line(capsys.readouterr().err)
-    assert what in line and str(target.name if role != "scenario" else target) in line
+    assert what in line and str(target.name if role in ("fmu", "table") else target) in line
 
 
 def test_inputs_over_the_size_limit_are_refused_and_the_limit_is_configurable(tmp_path, capsys, monkeypatch):
