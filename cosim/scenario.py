@@ -767,7 +767,7 @@ def load(path, overrides: dict | None = None, backend: str | None = None) -> Sce
     if path.suffix.lower() in (".ssp", ".ssd", ".xml"):
         from .ssp import load_system  # systems from other tools: SSP archives, OSP structures
 
-        problem = _input_problem(path, "system file")
+        problem = _input_problem(path)
         if problem:
             raise ScenarioError(f"{path}: {problem}")
 
