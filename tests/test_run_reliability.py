@@ -28,10 +28,26 @@ def _default_signals():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+_STARTED = []
+
+
 def start(*args, preexec_fn=_default_signals, env=None, cwd=ROOT):
-    return subprocess.Popen([sys.executable, "-m", "cosim.run", *map(str, args)], cwd=cwd, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=preexec_fn,
-                            env={**os.environ, **(env or {})})
+    p = subprocess.Popen([sys.executable, "-m", "cosim.run", *map(str, args)], cwd=cwd, text=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=preexec_fn,
+                         env={**os.environ, **(env or {})})
+    _STARTED.append(p)
+    return p
+
+
+@pytest.fixture(autouse=True)
+def no_run_left():
+    """A test that fails while its run goes on kills the run (one deaf to signals would never end)."""
+    yield
+    while _STARTED:
+        p = _STARTED.pop()
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
 
 
 def cli(*args, **kw):
