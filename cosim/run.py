@@ -8,9 +8,18 @@ written) and ``save`` (results.csv, summary.json, plots, report.html).
 
 Exit codes: 0 ok; 1 a check failed; 2 bad scenario or option (one line on stderr,
 no traceback); 3 an FMU failed (results up to the last good step are written and
-the error is in summary.json); 4 a result file could not be written (one line
-naming the path); 130 interrupted by SIGINT/SIGTERM (partial results and a valid
-summary are written).
+the error is in summary.json); 4 a result file could not be written, or another
+run holds the output folder (one line naming the path); 130 interrupted by
+SIGINT/SIGTERM (partial results and a valid summary are written; a signal while
+the command starts: one line).
+
+The output folder is held for the whole run (``cosim.outdir.claim``: a
+``running`` summary before stepping, nothing of an earlier run left), and
+SIGINT/SIGTERM are recorded from the start of the run to its last summary
+(``cosim.process.deferred_signals``): the stepping loop stops at the next
+communication step, a signal during checks, writing or plotting lets the files
+being written complete and marks the run ``interrupted``, further signals are
+ignored.
 
 Phases, each timed in ``summary.json`` (``metrics.phases``) and shown with a
 progress bar and ETA on a terminal (tqdm; nothing under ``--quiet`` or when stderr
@@ -25,12 +34,19 @@ import time
 
 _T_START = time.perf_counter()  # the command's start, before the heavy imports
 
+import sys  # noqa: E402
+
+if __name__ == "__main__" or sys.argv[0].rsplit("/", 1)[-1] == "eha-run":
+    # the command (python -m cosim.run, or the eha-run script importing cli): a signal
+    # while it imports and starts ends it at once with one line and exit status 130
+    from cosim.process import starting
+
+    starting("eha-run")
+
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import copy  # noqa: E402
 import dataclasses  # noqa: E402
-import signal as _signal  # noqa: E402
-import sys  # noqa: E402
-import threading  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -38,14 +54,18 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from model.validation import decode_text, parse_toml, read_input  # noqa: E402
+
 from . import checks as _checks  # noqa: E402
+from . import outdir as _outdir  # noqa: E402
 from . import output as _output  # noqa: E402
 from .kernel import KernelBuildError  # noqa: E402
 from .master import simulate  # noqa: E402
-from .scenario import ScenarioError, apply_override, from_dict, load, parse_override, read_toml  # noqa: E402
+from .process import deferred_signals, settle  # noqa: E402
+from .scenario import ScenarioError, apply_override, from_dict, load, parse_override  # noqa: E402
 
-__all__ = ["EXIT", "REPORT", "Outcome", "prepare", "output_directory", "compute", "save", "run_file",
-           "column_units", "list_variables", "build_parser", "main"]
+__all__ = ["EXIT", "REPORT", "Interrupted", "Outcome", "prepare", "output_directory", "compute", "save",
+           "run_file", "column_units", "list_variables", "build_parser", "main"]
 
 #: Exit code per run status (2 bad scenario and 4 write failure come from errors).
 EXIT = {"ok": 0, "check_failed": 1, "fmu_error": 3, "interrupted": 130}
@@ -100,37 +120,19 @@ _NO_BAR = _NoBar()
 
 
 class _Stepper:
-    """should_stop/progress callbacks of one run: the signal flag and the bar (the master
-    paces to wall time itself: ``simulate(..., real_time=)``)."""
+    """should_stop/progress callbacks of one run: the signal record (``cosim.process.Guard``)
+    and the bar (the master paces to wall time itself: ``simulate(..., real_time=)``)."""
 
-    def __init__(self, bar):
-        self.bar = bar
-        self.signal: str | None = None
+    def __init__(self, bar, sig):
+        self.bar, self.sig = bar, sig
         self.done = 0  # steps reported by progress
 
-    def handler(self, signum, _frame):
-        self.signal = _signal.Signals(signum).name
-
     def should_stop(self) -> bool:
-        return self.signal is not None
+        return self.sig.first is not None
 
     def progress(self, done: int, _total: int) -> None:
         self.bar.update(done - self.done)
         self.done = done
-
-
-@contextmanager
-def _signals_to(handler):
-    """SIGINT and SIGTERM call ``handler`` (main thread only), restored afterwards."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {s: _signal.signal(s, handler) for s in (_signal.SIGINT, _signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            _signal.signal(s, h)
 
 
 # --- the run -----------------------------------------------------------------------------
@@ -147,17 +149,13 @@ _BUILT: set[tuple[str, str]] = set()
 def _raw_with(path: Path, overrides: dict | None) -> dict:
     """The raw table of a scenario file with ``overrides`` applied, as ``load`` reads it
     (same messages); the file is parsed again only when its bytes changed."""
-    try:
-        key, data = path.resolve(), path.read_bytes()
-    except OSError:
-        key, data = None, None
-    hit = _RAW.get(key) if key is not None else None
+    key, data = path.resolve(), read_input(path, "scenario file", ScenarioError)
+    hit = _RAW.get(key)
     if hit is not None and hit[0] == data:
         raw = copy.deepcopy(hit[1])
     else:
-        parsed = read_toml(path)
-        if key is not None:
-            _RAW[key] = (data, copy.deepcopy(parsed))
+        parsed = parse_toml(decode_text(data, path, ScenarioError), path.name, ScenarioError)
+        _RAW[key] = (data, copy.deepcopy(parsed))
         raw = parsed
     for k, v in (overrides or {}).items():
         apply_override(raw, str(k), v, label=f"{path.name}: override")
@@ -323,7 +321,7 @@ def output_directory(sc, output=None, stem: str | None = None) -> Path:
 
 
 def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_time: float | None = None,
-            t_begin: float | None = None) -> Outcome:
+            t_begin: float | None = None, sig=None) -> Outcome:
     """Run a loaded scenario and evaluate it: phases ``step`` and ``checks``; nothing is written.
 
     Parameters
@@ -338,6 +336,9 @@ def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_
         Pace the stepping loop to ``real_time`` simulated seconds per wall second.
     t_begin : float, optional
         ``time.perf_counter()`` at the start (default: now).
+    sig : cosim.process.Guard, optional
+        The record of SIGINT/SIGTERM the stepping loop polls (default: one installed
+        for the stepping loop alone, ``cosim.process.deferred_signals``).
 
     Returns
     -------
@@ -355,18 +356,18 @@ def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_
     if sc.checks and interval is not None:
         # checks are exact only on every communication step: record all, thin out after
         sc_run = dataclasses.replace(sc, output=dataclasses.replace(sc.output, interval=None))
-    with ph.phase("step", total=ex.n_steps, unit="step") as bar:
-        st = _Stepper(bar)
-        with _signals_to(st.handler):
-            res = simulate(sc_run, st.progress if ph.enabled else None, should_stop=st.should_stop,
-                           real_time=real_time)
-    interrupted = st.signal is not None or res.status == "interrupted"
+    with ph.phase("step", total=ex.n_steps, unit="step") as bar, \
+            (contextlib.nullcontext(sig) if sig is not None else deferred_signals()) as sig:
+        st = _Stepper(bar, sig)
+        res = simulate(sc_run, st.progress if ph.enabled else None, should_stop=st.should_stop,
+                       real_time=real_time)
+    interrupted = sig.first is not None or res.status == "interrupted"
 
     with ph.phase("checks", total=max(len(sc.checks), 1), unit="check") as bar:
         checks, envelopes = _checks.evaluate(sc, res, display, tick=lambda: bar.update(1))
     if keep_every > 1 and sc_run is not sc:
         res, envelopes = _decimate(res, envelopes, keep_every)  # the checks above used every step
-    summary = _summary(sc, res, checks, name or Path(sc.path).name, interrupted, st.signal, real_time)
+    summary = _summary(sc, res, checks, name or Path(sc.path).name, interrupted, sig.first, real_time)
     _finish(summary, ph, t_begin)
     return Outcome(sc, res, envelopes, summary, ph, t_begin, interrupted)
 
@@ -429,7 +430,7 @@ def _summary(sc, res, checks: list[dict], name: str, interrupted: bool, by: str 
 REPORT = "report.html"
 
 
-def save(outcome: Outcome, outdir, *, report: bool = True) -> dict:
+def save(outcome: Outcome, outdir, *, report: bool = True, sig=None) -> dict:
     """Write a computed run: results.csv, summary.json, the plots and report.html
     (phases ``write``, ``plot``, ``report``).
 
@@ -441,6 +442,9 @@ def save(outcome: Outcome, outdir, *, report: bool = True) -> dict:
         The output directory (it exists: ``output_directory``).
     report : bool
         Write ``report.html``.
+    sig : cosim.process.Guard, optional
+        The run's signal record: a signal while writing lets the results and the
+        summary finish, which then say ``interrupted`` (no plots, no report).
 
     Returns
     -------
@@ -467,11 +471,17 @@ def save(outcome: Outcome, outdir, *, report: bool = True) -> dict:
         _finish(summary, ph, outcome.t_begin)
         _output.write_summary(outdir / "summary.json", summary)
         bar.update(1)
+    if _late_signal(summary, sig, "checking and writing the results"):  # no plots then: the user asked to stop
+        _finish(summary, ph, outcome.t_begin)
+        _output.write_summary(outdir / "summary.json", summary)
+        summary["output_directory"] = str(outdir)
+        return summary
     if sc.output.plot and len(res.time) > 1 and not outcome.interrupted:
         n_figs = -(-len(res.names) // _output.PER_FIGURE) + len(summary["checks"])
         with ph.phase("plot", total=n_figs, unit="fig") as bar:
             files += _output.plot(outdir, res, summary["checks"], outcome.envelopes, units=column_units(sc, res),
                                   display_units=display, tick=lambda: bar.update(1))
+        _late_signal(summary, sig, "plotting")
     if report:
         with ph.phase("report"):
             files.append(REPORT)
@@ -528,15 +538,44 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     ScenarioError
         A malformed scenario or option (exit code 2).
     cosim.output.OutputError
-        A result file or the output directory could not be written (exit code 4).
+        A result file or the output directory could not be written, or another run
+        holds the folder (``cosim.outdir.FolderBusy``; exit code 4).
+    Interrupted
+        A signal arrived before the run began (exit code 130).
     """
     t_begin = time.perf_counter() if t_start is None else t_start
     path = Path(path)
     ph = _Phases(not quiet and sys.stderr.isatty())
-    sc = prepare(path, overrides, backend, output_interval, ph)
-    outdir = output_directory(sc, output, path.stem)
-    outcome = compute(sc, name=path.name, phases=ph, real_time=real_time, t_begin=t_begin)
-    return save(outcome, outdir, report=report)
+    with deferred_signals() as sig:
+        sc = prepare(path, overrides, backend, output_interval, ph)
+        if sig.first:
+            raise Interrupted(f"{path.name}: interrupted by {sig.first} before the run started")
+        outdir = Path(output) if output is not None else (sc.output.directory or Path("results") / path.stem)
+        with _outdir.claim(outdir, _running_summary(path, sc)):
+            outcome = compute(sc, name=path.name, phases=ph, real_time=real_time, t_begin=t_begin, sig=sig)
+            return save(outcome, outdir, report=report, sig=sig)
+
+
+class Interrupted(Exception):
+    """A run stopped by a signal before it began; str(err) is one line (exit code 130)."""
+
+
+def _running_summary(path: Path, sc) -> dict:
+    ex = sc.experiment
+    return {"scenario": path.name, "experiment": {"start_time": ex.start_time, "stop_time": ex.stop_time,
+                                                  "step_size": ex.step_size, "steps": ex.n_steps},
+            "files": ["summary.json"]}
+
+
+def _late_signal(summary: dict, sig, phase: str) -> bool:
+    """Mark a finished run ``interrupted`` when a signal arrived while ``phase`` ran;
+    its checks keep their results (the run was complete). Returns whether it did."""
+    if sig is None or sig.first is None or summary["status"] == "interrupted":
+        return False
+    summary["status"] = "interrupted"
+    summary["error"] = (f"interrupted by {sig.first} while {phase}; the run had completed "
+                        f"({summary['experiment']['steps_done']} steps) and was checked")
+    return True
 
 
 def _finish(summary: dict, ph: _Phases, t_begin: float) -> None:
@@ -765,16 +804,20 @@ def main(argv: list[str] | None = None) -> int:
 
             print(export_ssp(args.scenario, args.export_ssp, overrides, backend=args.backend or "auto"))
             return 0
+        settle()  # the run handles signals from here on
         summary = run_file(args.scenario, output=args.output, quiet=args.quiet, overrides=overrides,
                            backend=args.backend, real_time=args.real_time,
                            output_interval=args.output_interval, t_start=t_start,
                            report=not args.no_report)
     except (ScenarioError, KernelBuildError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {e}{_fmu_hint(args)}", file=sys.stderr)
         return EXIT_BAD_SCENARIO
     except _output.OutputError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_WRITE_FAILED
+    except Interrupted as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT["interrupted"]
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT["interrupted"]
@@ -788,6 +831,13 @@ def main(argv: list[str] | None = None) -> int:
     elif summary["error"]:  # an error is not chatter: also under --quiet
         print(f"FMU error: {summary['error']}", file=sys.stderr)
     return code
+
+
+def _fmu_hint(args) -> str:
+    """The hint for an FMU given where a scenario is expected."""
+    if args.list or not args.scenario.lower().endswith(".fmu"):
+        return ""
+    return f"; an FMU is not a scenario: eha-run {args.scenario} --list lists its variables"
 
 
 def _summary_line(summary: dict) -> str:
