@@ -9,10 +9,10 @@ loop is timed, as CPU time (``time.thread_time``; libcosim steps on a thread poo
 its variants take ``time.process_time``). Loading and initialization are not timed.
 
 (a)  master: ``cosim.master.Master.run`` on the pythonfmu FMUs, recording the scenario's
-     eight variables every step; their functions come through a ``ctypes.PyDLL``
-     handle, which keeps the GIL held across each call (``cosim.fmi``);
-(a") (a) with ``Instance.HOLD_GIL = False``: plain ctypes calls, which release the GIL
-     for pythonfmu to take it straight back (the call style before);
+     eight variables every step; the stepping kernel (``cosim.kernel``, C) is called
+     through a ``ctypes.PyDLL`` handle, which keeps the GIL held over each chunk;
+(a") (a) with ``Kernel.HOLD_GIL = False``: the kernel through ``ctypes.CDLL``, which
+     releases the GIL for the chunk, so every pythonfmu call takes it back;
 (b)  OSP libcosim (libcosimpy) on the same FMUs, reference and K_i set through an
      override manipulator at every step;
 (c)  monolithic: the Python plant (model.plant.EHAPlant) and controller
@@ -29,9 +29,13 @@ its variants take ``time.process_time``). Loading and initialization are not tim
 (e)  the native plant alone: fmi2SetReal of the u and K_i that (a') recorded, then
      fmi2DoStep, through ctypes.
 
+(L)  the limit: ``benchmarks/c/limit.c`` (built by ``fmu_build.native.builder``) steps
+     the native FMUs with the connections hard-wired and the signals precomputed,
+     timed in C; its x_p must equal (a')'s bit for bit.
+
 Each round runs every variant once, in an order rotated from round to round; the
-figures are medians over ``--repeat`` rounds. Targets (issue 10, issue 9):
-a/c <= 2.5, (a - d)/a <= 10 %, a'/c <= 0.6, a' <= b'.
+figures are medians over ``--repeat`` rounds. Targets: a/c <= 2.2, (a - d)/a <= 10 %,
+a'/c <= 0.6, a'/L <= 1.3, a' <= b'. Exits 1 when one is missed.
 """
 from __future__ import annotations
 
@@ -69,9 +73,9 @@ def native_path(name):
 def _master(stop, backend, fmus=None, hold_gil=True):
     """A Master of the Fig 10 scenario on one FMU backend (or on the FMU files
     ``fmus`` = (controller, plant)), instantiated and initialized."""
-    from cosim import fmi, master, scenario
+    from cosim import fmi, kernel, master, scenario
 
-    fmi.Instance.HOLD_GIL = hold_gil
+    fmi.Instance.HOLD_GIL = kernel.Kernel.HOLD_GIL = hold_gil
 
     over = {"experiment.stop_time": stop}
     if fmus:
@@ -80,7 +84,7 @@ def _master(stop, backend, fmus=None, hold_gil=True):
     try:
         m.instantiate()
     finally:
-        fmi.Instance.HOLD_GIL = True
+        fmi.Instance.HOLD_GIL = kernel.Kernel.HOLD_GIL = True
     m.initialize()
     return m
 
@@ -107,26 +111,33 @@ def bench_floor(stop, backend="python", release=False, fmus=None):
 
     m = _master(stop, backend, fmus)
     c, p = m.units["ctrl"], m.units["plant"]
-    real, ints = m.real, m.int
-    # the master's batches: each FMU sets [connected input, signal input] and gets its slice
-    (_, (kind_y, j_xp, *_)), (_, (kind_r, sig_r)) = m.inputs["ctrl"]["Real"]
-    (_, (kind_u, j_u, *_)), (_, (kind_k, sig_k)) = m.inputs["plant"]["Real"]
-    assert (kind_y, kind_r, kind_u, kind_k) == ("conn", "sig", "conn", "sig")
-    assert not any(m.inputs[n][t] for n in ("ctrl", "plant") for t in ("Integer", "Boolean"))
+    plan = m.plan
+    assert plan.order == ["ctrl", "plant"]
+    uc, up = plan.units
+    # the plan's batches: each FMU sets [connected input, signal input] and gets its slots
+    (c_set_op,), (p_set_op,) = uc.sets, up.sets
+    (y_in, r_in), (u_in, k_in) = c_set_op.inputs, p_set_op.inputs
+    assert (y_in.source, r_in.source, u_in.source, k_in.source) == ("slot", "signal", "slot", "signal")
+    assert y_in.plain and u_in.plain
+    j_xp, j_u = y_in.index, u_in.index
+    sigs = m.signal_chunk(0, m.N)
+    sig_r, sig_k = sigs[:, r_in.index].tolist(), sigs[:, k_in.index].tolist()
+    real, ints = (c_double * plan.n_real)(), (ctypes.c_int * max(1, plan.n_int))()
+    real[:] = m.kernel.real[:plan.n_real].tolist()
+    (c_get_op,), (p_get_op, p_int_op) = uc.gets, up.gets
+    assert (c_get_op.type, p_get_op.type, p_int_op.type) == ("Real", "Real", "Integer")
 
-    def batch(items, vec=None, size=None):
-        k = len(items)
-        vr = (ctypes.c_uint * k)(*[v.vr for v, _ in items])
-        view = (size * k).from_buffer(vec, items[0][1] * ctypes.sizeof(size)) if vec is not None else None
-        return vr, ctypes.c_size_t(k), view
+    def vrs(values):
+        return (ctypes.c_uint * len(values))(*values), ctypes.c_size_t(len(values))
 
-    c_in_vr, c_in_k, _ = batch(m.inputs["ctrl"]["Real"])
-    p_in_vr, p_in_k, _ = batch(m.inputs["plant"]["Real"])
+    def view(vec, size, op):
+        return (size * len(op.vrs)).from_buffer(vec, op.first * ctypes.sizeof(size))
+
+    (c_in_vr, c_in_k), (p_in_vr, p_in_k) = vrs(c_set_op.vrs), vrs(p_set_op.vrs)
     c_in, p_in = (c_double * 2)(), (c_double * 2)()
-    c_out_vr, c_out_k, c_out = batch(m.outputs["ctrl"]["Real"], real, c_double)
-    p_out_vr, p_out_k, p_out = batch(m.outputs["plant"]["Real"], real, c_double)
-    p_int_vr, p_int_k, p_int = batch(m.outputs["plant"]["Integer"], ints, ctypes.c_int)
-    assert not m.outputs["ctrl"]["Integer"] and not m.outputs["plant"]["Boolean"] and not m.outputs["ctrl"]["Boolean"]
+    (c_out_vr, c_out_k), c_out = vrs(c_get_op.vrs), view(real, c_double, c_get_op)
+    (p_out_vr, p_out_k), p_out = vrs(p_get_op.vrs), view(real, c_double, p_get_op)
+    (p_int_vr, p_int_k), p_int = vrs(p_int_op.vrs), view(ints, ctypes.c_int, p_int_op)
     ci, pi = c.inst, p.inst
     cc, pc = ci.component, pi.component
     if release:  # the loaded library's handle: the same functions
@@ -138,7 +149,7 @@ def bench_floor(stop, backend="python", release=False, fmus=None):
     p_set, p_step, p_get, p_geti = pi.fmi2SetReal, pi.fmi2DoStep, pi.fmi2GetReal, pi.fmi2GetInteger
     T, Hs = c_double(), c_double(m.h)
     t0, h, N = m.t0, m.h, m.N
-    j_x = m.pos["plant.x_p"][1]
+    j_x = plan.slots["plant.x_p"][1]
     xs = [real[j_x]] + [0.0] * N
     try:
         start = time.thread_time()
@@ -225,6 +236,72 @@ def bench_libcosim(stop, backend="python"):
     return elapsed, np.asarray(x)
 
 
+def _limit_library():
+    """benchmarks/c/limit.c compiled by the project's builder, cached by a hash of its source."""
+    import hashlib
+    import shutil
+    import tempfile
+
+    import fmpy
+
+    from fmu_build.builtin import cache_root
+    from fmu_build.native import builder
+
+    src = ROOT / "benchmarks" / "c" / "limit.c"
+    headers = Path(fmpy.__file__).resolve().parent / "c-code"
+    key = hashlib.sha256(src.read_bytes() + Path(builder.__file__).read_bytes()).hexdigest()[:12]
+    out = cache_root() / f"bench-limit-{key}" / "limit.so"
+    if not out.is_file():
+        with tempfile.TemporaryDirectory() as stage:
+            shutil.copyfile(src, Path(stage) / "limit.c")
+            for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
+                shutil.copyfile(headers / h, Path(stage) / h)
+            builder.compile_library(Path(stage), ["limit.c"], out)
+    lib = ctypes.CDLL(str(out))
+    lib.limit_run.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_char_p), ctypes.POINTER(ctypes.c_double)]
+    lib.limit_run.restype = ctypes.c_int
+    return lib
+
+
+def bench_limit(stop):
+    """(L): the native FMUs of the Fig 10 loop stepped by benchmarks/c/limit.c with the
+    FMI calls (a') makes for the scenario's variables, the connections hard-wired, the
+    reference and leakage precomputed (the scenario's signals on the master's grid);
+    its CPU time is measured in C."""
+    import tempfile
+
+    from fmpy import extract, read_model_description
+
+    from cosim import scenario
+
+    sc = scenario.load(SCENARIO, {"experiment.stop_time": stop}, backend="native")
+    N = sc.experiment.n_steps
+    grid = sc.experiment.start_time + sc.experiment.step_size * np.arange(N)
+    sig = np.column_stack([sc.signals["ref"].signal.values(grid), sc.signals["leak"].signal.values(grid)])
+    args = []
+    vrs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for inst, name in (("ctrl", "QFT_FTC"), ("plant", "EHA")):
+            path = native_path(name)
+            md = read_model_description(str(path))
+            d = Path(extract(str(path), unzipdir=str(Path(tmp) / inst)))
+            vrs[inst] = {v.name: v.valueReference for v in md.modelVariables}
+            args += [str(d / "binaries" / "linux64" / f"{name}.so"), md.guid, (d / "resources").as_uri()]
+        (Path(tmp) / "sig.bin").write_bytes(np.ascontiguousarray(sig).tobytes())
+        c, p = vrs["ctrl"], vrs["plant"]
+        par = {**sc.fmus["ctrl"].parameters, **sc.fmus["plant"].parameters}
+        args += [str(Path(tmp) / "sig.bin"), str(N), repr(sc.experiment.step_size), repr(par["Ts"]),
+                 repr(par["m_L"]), repr(par["k"]),
+                 *map(str, (c["Ts"], c["y"], c["r"], c["u"], c["e"], p["m_L"], p["k"], p["u"], p["K_i"], p["x_p"],
+                            p["Q_l_lpm"], p["p_L"], p["quadrant"])), str(Path(tmp) / "x.bin")]
+        argv = (ctypes.c_char_p * 27)(b"limit", *[a.encode() for a in args])
+        cpu = ctypes.c_double()
+        rc = _limit_library().limit_run(27, argv, ctypes.byref(cpu))
+        assert rc == 0, f"limit_run returned {rc}"
+        xs = np.frombuffer((Path(tmp) / "x.bin").read_bytes(), dtype=np.float64)
+    return cpu.value, xs
+
+
 def bench_native_plant(stop, u, k_i):
     """The native EHA alone: set the recorded inputs, step."""
     from fmpy import read_model_description
@@ -305,6 +382,7 @@ def main(argv=None):
     if native:
         variants["an"] = lambda: bench_master(stop, "native")
         variants["dn"] = lambda: bench_floor(stop, "native")
+        variants["L"] = lambda: bench_limit(stop)
         if not args.no_libcosim:
             variants["bn"] = lambda: bench_libcosim(stop, "native")
     med, out, diffs = _rounds(variants, args.repeat)
@@ -312,7 +390,7 @@ def main(argv=None):
         res = out["an"]
         u, k_i = res["ctrl.u"], res["signal.leak"]
         med["e"] = _rounds({"e": lambda: bench_native_plant(stop, u, k_i)}, args.repeat)[0]["e"]
-    report(med, out, diffs, stop, N, args.repeat)
+    return 1 if report(med, out, diffs, stop, N, args.repeat) else 0
 
 
 GIL_LABEL = 'a / a" (GIL held / released)'
@@ -329,6 +407,7 @@ LABELS = {
     "bn": "(b') libcosim, native FMUs",
     "dn": "(d') bare FMI calls of (a')",
     "e": "(e)  native plant alone",
+    "L": "(L)  the limit: C host, native FMUs",
 }
 
 
@@ -343,12 +422,16 @@ def report(med, out, diffs, stop, N, repeat):
             print(f"{label:32s} {med[key]:8.3f} {med[key] * us:9.2f} {med[key] / med['c']:7.2f}")
     a, c, d = med["a"], med["c"], med["d"]
 
+    misses = []
+
     def target(name, value, limit, fmt="{:.2f}"):
         ok = "met" if value <= limit else "NOT met"
+        if value > limit:
+            misses.append(name)
         print(f"{name:34s} {fmt.format(value):>8s}  (target <= {fmt.format(limit)}: {ok})")
 
     print()
-    target("a / c", a / c, 2.5)
+    target("a / c", a / c, 2.2)
     own = diffs["a-d"]  # per-round differences: the load of the shared machine cancels
     target("master's own cost (a - d) / a", own / a, 0.10, "{:.1%}")
     print(f"{'master overhead (a - d)':34s} {own * us:8.2f}  us per communication step "
@@ -361,6 +444,8 @@ def report(med, out, diffs, stop, N, repeat):
         print(f"{'b / a':34s} {med['b'] / a:8.2f}")
     if "an" in med:
         target("a' / c", med["an"] / c, 0.6)
+        if "L" in med:
+            target("a' / L (master / the limit)", med["an"] / med["L"], 1.3)
         if "bn" in med:
             target("a' / b'", med["an"] / med["bn"], 1.0)
         share = "e / a' (native plant share)"
@@ -385,11 +470,17 @@ def report(med, out, diffs, stop, N, repeat):
               "(libcosim's Jacobi loop: one step of delay)")
     if "an" in out:
         print(f"max |x_p(a) - x_p(a')| = {np.max(np.abs(xa - out['an']['plant.x_p'])):.3g} m")
+    if "L" in out:
+        assert np.array_equal(out["L"], out["an"]["plant.x_p"]), "(L) differs from (a')"
+        print("x_p of (L) equals that of (a') bit for bit")
+    if misses:
+        print(f"\ntargets missed: {', '.join(misses)}")
+    return misses
 
 
 if __name__ == "__main__":
     import os
 
-    main()
+    code = main()
     sys.stdout.flush()
-    os._exit(0)  # see cosim/run.py: pythonfmu FMUs can abort at interpreter exit
+    os._exit(code)  # see cosim/run.py: pythonfmu FMUs can abort at interpreter exit

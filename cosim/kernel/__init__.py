@@ -213,9 +213,15 @@ class Kernel:
         The value slots (float64, int32), shared with the kernel.
     """
 
+    #: Call the kernel with the GIL held where an FMU embeds Python (see the module
+    #: docstring); False releases it for the chunk, so each pythonfmu call takes it back
+    #: (benchmarks/cosim_speed.py measures both; a Python error a slave leaves set is then
+    #: not seen).
+    HOLD_GIL = True
+
     def __init__(self, plan: Plan, instances: dict, sanitize: bool = False):
         self.plan = plan
-        python = any(instances[u.name].embeds_python for u in plan.units)
+        python = self.HOLD_GIL and any(instances[u.name].embeds_python for u in plan.units)
         self.lib = library(hold_gil=python, sanitize=sanitize)
         self._keep: list = []  # every ctypes object the structs point into
         self.real = np.zeros(max(1, plan.n_real))
