@@ -43,6 +43,9 @@ c_uint = ctypes.c_uint
 c_size_t = ctypes.c_size_t
 c_void_p = ctypes.c_void_p
 
+#: fmi2StatusKind values of the status inquiries
+FMI2_LAST_SUCCESSFUL_TIME, FMI2_TERMINATED = 2, 3
+
 #: per FMI type: the C type of a value array
 CTYPE = {"Real": c_double, "Integer": c_int, "Boolean": c_int, "String": ctypes.c_char_p}
 
@@ -292,8 +295,13 @@ class Instance:
                 dll = ctypes.PyDLL(dll._name, handle=dll._handle)  # the same library, loaded
             for f in ("SetupExperiment", "EnterInitializationMode", "ExitInitializationMode", "Terminate",
                       "DoStep", "SetReal", "SetInteger", "SetBoolean", "SetString", "GetReal", "GetInteger",
-                      "GetBoolean"):
+                      "GetBoolean", "GetString"):
                 setattr(self, "fmi2" + f, dll["fmi2" + f])  # a function object of its own: no argtypes
+            for f in ("GetBooleanStatus", "GetRealStatus"):  # optional for a master: looked up where used
+                try:
+                    setattr(self, "fmi2" + f, dll["fmi2" + f])
+                except AttributeError:
+                    pass
             self.dll = dll
             self._free, instantiate = dll["fmi2FreeInstance"], dll["fmi2Instantiate"]
         except Exception as e:
@@ -386,6 +394,28 @@ class Instance:
             The fmi2Status.
         """
         return self.call("fmi2Terminate")
+
+    def terminated(self) -> tuple[bool, float | None]:
+        """After a Discard: has the FMU terminated, and its last successful time.
+
+        ``fmi2GetBooleanStatus(fmi2Terminated)`` and
+        ``fmi2GetRealStatus(fmi2LastSuccessfulTime)``; an FMU that does not support an
+        inquiry (any status other than fmi2OK, or a missing function) answers "no" and
+        "unknown".
+
+        Returns
+        -------
+        (bool, float or None)
+            Terminated, and the last successful time [s] (None when not given).
+        """
+        flag, when = c_int(0), c_double(0.0)
+        try:
+            if self.call("fmi2GetBooleanStatus", c_int(FMI2_TERMINATED), ctypes.byref(flag)) != 0 or not flag.value:
+                return False, None
+            ok = self.call("fmi2GetRealStatus", c_int(FMI2_LAST_SUCCESSFUL_TIME), ctypes.byref(when)) == 0
+        except (AttributeError, FMUError):  # not exported, or a Python error left set
+            return False, None
+        return True, (when.value if ok else None)
 
     def free(self) -> None:
         """fmi2FreeInstance. The library stays loaded: pythonfmu keeps Python objects

@@ -29,8 +29,10 @@ The stepping itself (``cosim/kernel/kernel.c``): from t_n = t_0 + n h to t_n + h
 Gauss-Seidel order (``graph.gauss_seidel_order``) each FMU sets its inputs, steps and
 gets its outputs in turn; with Jacobi every FMU first sets its inputs from the
 previous point, then all step, then all get. An FMU with ``step_multiple = M`` steps
-every M communication steps with step size M h (a shorter last step if M does not
-divide the run); its outputs are held in between. A row of the recorded values is
+every M communication steps with step size M h; its outputs are held in between.
+Every FMU's last step is what is left to the stop time (``cosim.plan.final_step``),
+so the run ends at the stop time exactly and an FMU told it (``stopTimeDefined``) is
+never stepped past it. A row of the recorded values is
 kept every ``[output] interval`` (and at the last point reached).
 
 A failing call (status Discard, Error or Fatal, or a Python error a pythonfmu slave
@@ -76,7 +78,8 @@ class Result:
     units : list of str or None
         Unit per column (None without one).
     status : str
-        "ok", "fmu_error" or "interrupted".
+        "ok", "terminated" (an FMU ended the run before the stop time, as FMI 2.0
+        allows: fmi2Discard with fmi2Terminated), "fmu_error" or "interrupted".
     error : str or None
         The failed call (FMU, function, status, time [s], last log line).
     steps : int
@@ -89,6 +92,9 @@ class Result:
         Wall time [s] of the stepping loop.
     messages : list of str
         FMU log messages (the last 100).
+    ended : (str, float) or None
+        Status "terminated": the FMU that terminated and its last successful time [s]
+        (the time of the last row).
     """
 
     time: np.ndarray  # (n_rows,) [s]
@@ -96,13 +102,14 @@ class Result:
     values: np.ndarray  # (n_rows, n_cols) float64; Integer/Boolean columns hold whole numbers
     types: list[str]  # Real | Integer | Boolean per column
     units: list[str | None]
-    status: str  # "ok" | "fmu_error" | "interrupted"
+    status: str  # "ok" | "terminated" | "fmu_error" | "interrupted"
     error: str | None
     steps: int  # communication steps completed
     order: list[str]  # stepping order of the FMU instances
     init_time: float = 0.0  # wall time [s] of loading and initialization
     loop_time: float = 0.0  # wall time [s] of the stepping loop
     messages: list[str] = field(default_factory=list)  # FMU log messages (last 100)
+    ended: tuple[str, float] | None = None  # (FMU, time) when an FMU terminated the run
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.values[:, self.names.index(name)]
@@ -188,6 +195,10 @@ class Master:
         self.units: dict[str, Unit] = {}
         self.kernel: _kernel.Kernel | None = None
         self.dead: set = set()  # FMU files with a Fatal instance: no further calls
+        self.broken: set = set()  # instances whose last call returned Error or Fatal
+        self.initialized = False  # every instance left initialization mode
+        self.ended: tuple[str, float] | None = None  # (FMU, time) of an FMU that terminated the run
+        self.end_time: float | None = None  # time of a last row between two points
         self.status, self.error, self.steps = "ok", None, 0
         self.init_time = self.loop_time = 0.0
         self.events = {n: list(items) for n, items in p.events.items()}
@@ -225,10 +236,13 @@ class Master:
         self.plan.check(self._types_of)
         self.kernel = _kernel.Kernel(self.plan, {n: u.inst for n, u in self.units.items()}, self.sanitize)
 
-    def _types_of(self, name: str) -> dict[int, str]:
-        """{value reference: FMI type} of the FMU of instance ``name`` (its model description)."""
-        md = self.sc.fmus[name].model_description
-        return {v.valueReference: v.type for v in md.modelVariables}
+    def _types_of(self, name: str) -> dict[int, tuple[str, ...]]:
+        """{value reference: the FMI types using it} of the FMU of instance ``name``
+        (its model description; FMI 2.0 numbers value references per type)."""
+        out: dict[int, tuple[str, ...]] = {}
+        for v in self.sc.fmus[name].model_description.modelVariables:
+            out[v.valueReference] = out.get(v.valueReference, ()) + (v.type,)
+        return out
 
     def initialize(self) -> None:
         """Initialization mode: events at the start time, connected values propagated
@@ -248,6 +262,7 @@ class Master:
             prev = values
             self._check(k.set_all(0, sig0))
         self._mode("fmi2ExitInitializationMode", "exit_initialization_mode")
+        self.initialized = True
         self._check(k.get_all(0))
         self.record(k.recorded_now())
         self.started = True
@@ -329,6 +344,8 @@ class Master:
                 end = min(N, n + min(length, cap), pending[0] if pending else N)
                 t_chunk, n0 = _time.perf_counter(), n
                 n = self._chunk(n0, end)
+                if self.status == "terminated":
+                    break
                 length = _adapt(length, _time.perf_counter() - t_chunk, n - n0)
                 if progress is not None:
                     progress(n, N)
@@ -339,7 +356,7 @@ class Master:
             raise
         finally:
             self.steps, self.loop_time = n, _time.perf_counter() - t_loop
-        if n % self.every:
+        if n % self.every and self.status != "terminated":
             self.record(k.recorded_now())
 
     def _chunk(self, n0: int, n1: int) -> int:
@@ -363,11 +380,35 @@ class Master:
         self.steps = reached = int(c.reached)
         if reached % every:
             self.record(k.snapshot())  # the last point every FMU reached
+        if raised is None and self._terminated(reached):
+            return reached
         if raised is not None:
             index, function, _, t = k.failed_call()
             raise PythonError(self.plan.units[index].name, function, raised, t) from None
         self._check(False)
         return n1  # pragma: no cover - _check raised
+
+    def _terminated(self, n: int) -> bool:
+        """After the kernel's failed call: True (status "terminated") when it was an
+        fmi2DoStep that returned Discard from an FMU that says it has terminated
+        (``Instance.terminated``). The outputs of every FMU are then got once more and
+        recorded as the last row, at the FMU's last successful time (the point stepped
+        from, point n, when it gives none), unless that is point n itself."""
+        index, function, status, t = self.kernel.failed_call()
+        if function != "fmi2DoStep" or status != 2:
+            return False
+        name = self.plan.units[index].name
+        done, when = self.units[name].inst.terminated()
+        if not done:
+            return False
+        when = t if when is None else min(max(when, t), self.stop)
+        self.status, self.ended = "terminated", (name, when)
+        self.log.messages.append((name, "OK", f"terminated at t = {when!r} s (fmi2Terminated after fmi2Discard)"))
+        if when > t:
+            self._check(self.kernel.get_all(n))
+            self.record(self.kernel.recorded_now())
+            self.end_time = when
+        return True
 
     def fail(self, e: FMUError) -> None:
         """Record a failed call: status "fmu_error"; after Fatal that FMU file gets no calls.
@@ -378,16 +419,20 @@ class Master:
             The failure.
         """
         self.status, self.error = "fmu_error", str(e)
+        if e.status in ("Error", "Fatal"):
+            self.broken.add(e.fmu)
         if e.status == "Fatal" and e.fmu in self.units:
             self.dead.add(self.units[e.fmu].cfg.path)
 
     def free(self) -> None:
-        """Terminate (if the run did not fail) and free every instance; never raises."""
-        for u in self.units.values():
+        """fmi2Terminate every instance whose state allows it (initialized, and its last
+        call did not return Error or Fatal), then fmi2FreeInstance every instance (none
+        of an FMU file with a Fatal instance); never raises."""
+        for name, u in self.units.items():
             if u.cfg.path in self.dead:
                 continue  # after fmi2Fatal no call to that FMU is allowed
             try:
-                if self.error is None:
+                if self.initialized and name not in self.broken:
                     u.inst.terminate()
                 u.inst.free()
             except Exception:  # pragma: no cover - cleanup must not mask the result
@@ -418,13 +463,15 @@ class Master:
         time = self.t0 + self.h * rows
         if len(rows) and rows[-1] == self.N:
             time[-1] = self.stop
+        if self.end_time is not None:
+            time = np.append(time, self.end_time)
         rec = self.plan.recorded
-        real = np.frombuffer(self.rec_real, dtype=np.float64).reshape(len(rows), len(rec["real"]))
-        ints = np.frombuffer(self.rec_int, dtype=np.int32).reshape(len(rows), len(rec["int"]))
+        real = np.frombuffer(self.rec_real, dtype=np.float64).reshape(len(time), len(rec["real"]))
+        ints = np.frombuffer(self.rec_int, dtype=np.int32).reshape(len(time), len(rec["int"]))
         cols, types, units = [], [], []
         for key in self.sc.output.variables:
             if key.startswith("signal."):
-                cols.append(self.sc.signals[key[7:]].signal.values(self.t0 + self.h * rows))
+                cols.append(self.sc.signals[key[7:]].signal.values(time))
                 types.append("Real")
                 units.append(None)
                 continue
@@ -435,9 +482,9 @@ class Master:
             units.append(var.unit)
         return Result(
             time=time, names=list(self.sc.output.variables),
-            values=np.column_stack(cols) if cols else np.zeros((len(rows), 0)), types=types, units=units,
+            values=np.column_stack(cols) if cols else np.zeros((len(time), 0)), types=types, units=units,
             status=self.status, error=self.error, steps=self.steps, order=self.order,
-            init_time=self.init_time, loop_time=self.loop_time,
+            init_time=self.init_time, loop_time=self.loop_time, ended=self.ended,
             messages=[f"[{lab}] {inst}: {txt}" for inst, lab, txt in self.log.messages],
         )
 

@@ -9,7 +9,8 @@
 - the units in stepping order (``graph.gauss_seidel_order`` or an explicit
   ``[experiment] order``; Jacobi calls them in the same order), each with its
   ``step_multiple`` M (it steps at every M-th point over M h, the last step shorter
-  when M does not divide the run) and its calls per step: one batched set per type
+  when M does not divide the run), its last step (what is left to the stop time,
+  ``final_step``: the run ends at the stop time exactly) and its calls per step: one batched set per type
   with inputs (each input reads a slot, as ``factor * value + offset`` or as a plain
   copy when factor is 1 and offset 0, or a column of the signal buffer), then one
   batched get per type with outputs into a contiguous run of slots;
@@ -28,7 +29,7 @@ from dataclasses import dataclass, field
 
 from .graph import gauss_seidel_order
 
-__all__ = ["TYPES", "Get", "Input", "Plan", "PlanError", "Set", "UnitPlan", "kind_of", "make_plan"]
+__all__ = ["TYPES", "Get", "Input", "Plan", "PlanError", "Set", "UnitPlan", "final_step", "kind_of", "make_plan"]
 
 #: The FMI types the kernel moves, in the order of a unit's calls.
 TYPES = ("Real", "Integer", "Boolean")
@@ -104,12 +105,52 @@ class Get:
 
 @dataclass
 class UnitPlan:
-    """One FMU instance in the plan: its step multiple and its calls per step."""
+    """One FMU instance in the plan: its step multiple, its last step and its calls per step.
+
+    ``last_from`` is the point its last step starts from and ``last_step`` that step's
+    size: what is left to the stop time (``final_step``), so that the step ends at the
+    stop time exactly, never past it.
+    """
 
     name: str
     step_multiple: int
     sets: list[Set] = field(default_factory=list)
     gets: list[Get] = field(default_factory=list)
+    last_from: int = 0
+    last_step: float = 0.0
+
+
+def final_step(start_time: float, step_size: float, n_steps: int, multiple: int,
+               stop_time: float) -> tuple[int, float]:
+    """The last step of a unit that steps every ``multiple`` points: where it starts, how long.
+
+    The step from point n is ``multiple * step_size`` long (the points left, if fewer);
+    for the last one that is kept when it lands on ``stop_time`` exactly in floating
+    point, else the step is ``stop_time - t_n``, rounded down until ``t_n + step``
+    does not pass ``stop_time``.
+
+    Parameters
+    ----------
+    start_time, step_size, stop_time : float
+        [s]; point n is at ``start_time + n * step_size``.
+    n_steps : int
+        Communication steps N.
+    multiple : int
+        The unit's step multiple M.
+
+    Returns
+    -------
+    (int, float)
+        The point the last step starts from and its size [s].
+    """
+    n = (n_steps - 1) // multiple * multiple
+    t = start_time + n * step_size
+    size = (n_steps - n) * step_size
+    if t + size != stop_time:
+        size = stop_time - t
+        while t + size > stop_time:
+            size = math.nextafter(size, 0.0)
+    return n, size
 
 
 @dataclass
@@ -177,7 +218,8 @@ class Plan:
             m = u.step_multiple
             every = "every step" if m == 1 else f"every {m} steps over {m} h (the last step shorter " \
                                                 f"when {m} does not divide {self.n_steps})"
-            lines.append(f"unit {u.name}: fmi2DoStep {every}")
+            lines.append(f"unit {u.name}: fmi2DoStep {every}; the last from step {u.last_from} "
+                         f"over {u.last_step!r} s, to the stop time")
             for s in u.sets:
                 lines.append(f"  fmi2Set{s.type} vr {list(s.vrs)}")
                 for i in s.inputs:
@@ -206,8 +248,9 @@ class Plan:
         Parameters
         ----------
         variables_of : callable
-            ``variables_of(unit_name)`` -> {value reference: FMI type} of that FMU's
-            model description.
+            ``variables_of(unit_name)`` -> {value reference: the FMI types of the
+            variables with it} of that FMU's model description (value references are
+            numbered per type: a Real and a Boolean may share one).
 
         Raises
         ------
@@ -220,14 +263,18 @@ class Plan:
             types = variables_of(u.name)
             if u.step_multiple < 1:
                 raise PlanError(f"{u.name}: step_multiple {u.step_multiple} < 1")
+            if not (u.last_step > 0 and 0 <= u.last_from < self.n_steps):
+                raise PlanError(f"{u.name}: last step {u.last_step!r} s from point {u.last_from} is not a step "
+                                f"of the run")
             calls = [(f"fmi2Set{s.type}", s.type, s.vrs) for s in u.sets] + \
                     [(f"fmi2Get{g.type}", g.type, g.vrs) for g in u.gets]
             for fn, typ, vrs in calls:
                 for vr in vrs:
                     if vr not in types:
                         raise PlanError(f"{u.name}: {fn}: value reference {vr} is not defined by the FMU")
-                    if kind_of(types[vr]) != typ:
-                        raise PlanError(f"{u.name}: {fn}: value reference {vr} is {types[vr]}, not {typ}")
+                    if typ not in {kind_of(t) for t in types[vr]}:
+                        raise PlanError(f"{u.name}: {fn}: value reference {vr} is {' or '.join(types[vr])}, "
+                                        f"not {typ}")
             for s in u.sets:
                 for i in s.inputs:
                     limit = len(self.signals) if i.source == "signal" else size[vector_of(s.type)]
@@ -265,6 +312,9 @@ def make_plan(sc) -> Plan:
     fetch = _fetched(sc, names)
     slots: dict[str, tuple[str, int]] = {}
     units = {n: UnitPlan(n, sc.fmus[n].step_multiple) for n in names}
+    for u in units.values():
+        u.last_from, u.last_step = final_step(ex.start_time, ex.step_size, ex.n_steps, u.step_multiple,
+                                              ex.stop_time)
     count = {"real": 0, "int": 0}
     for n in order:
         for typ in TYPES:

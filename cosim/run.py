@@ -3,7 +3,9 @@
 ``python -m cosim.run scenario.toml`` (or ``eha-run``); see ``--help`` for the
 options and examples. ``run_file`` is the same as a function returning the summary.
 
-Exit codes: 0 ok; 1 a check failed; 2 bad scenario or option (one line on stderr,
+Exit codes: 0 ok (also when an FMU ended the run early, fmi2Discard with
+fmi2Terminated: status "terminated"); 1 a check failed, or is incomplete because an
+FMU terminated the run early; 2 bad scenario or option (one line on stderr,
 no traceback); 3 an FMU failed (results up to the last good step are written and
 the error is in summary.json); 4 a result file could not be written (one line
 naming the path); 130 interrupted by SIGINT/SIGTERM (partial results and a valid
@@ -39,10 +41,12 @@ from .kernel import KernelBuildError  # noqa: E402
 from .master import simulate  # noqa: E402
 from .scenario import ScenarioError, apply_override, from_dict, load, parse_override, read_toml  # noqa: E402
 
-__all__ = ["EXIT", "run_file", "list_variables", "build_parser", "main"]
+__all__ = ["EXIT", "exit_code", "run_file", "list_variables", "build_parser", "main"]
 
-#: Exit code per run status (2 bad scenario and 4 write failure come from errors).
-EXIT = {"ok": 0, "check_failed": 1, "fmu_error": 3, "interrupted": 130}
+#: Exit code per run status (2 bad scenario and 4 write failure come from errors);
+#: "terminated" (an FMU ended the run early, as FMI 2.0 allows) exits 0, or 1 when
+#: the scenario has checks (they are incomplete: none passed), see ``exit_code``.
+EXIT = {"ok": 0, "check_failed": 1, "terminated": 0, "fmu_error": 3, "interrupted": 130}
 EXIT_BAD_SCENARIO = 2
 EXIT_WRITE_FAILED = 4
 
@@ -288,6 +292,8 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         status = "interrupted"
         for c in checks:  # the master may have reached the stop time in the same step
             c["passed"], c["status"] = False, "incomplete"
+    elif res.status == "terminated":
+        status = "terminated"  # the checks are incomplete (cosim.checks.evaluate)
     elif res.status != "ok":
         status = "fmu_error"
     elif all(c["passed"] for c in checks):
@@ -324,6 +330,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         "fmus": {n: {"source": f.source, "file": f.path.name, "step_multiple": f.step_multiple,
                      **({"backend": f.backend} if f.backend else {})}
                  for n, f in sc.fmus.items()},
+        **({"terminated": {"fmu": res.ended[0], "time": res.ended[1]}} if res.ended else {}),
         "checks": checks,
         "metrics": metrics,
         "display_units": display,
@@ -460,7 +467,8 @@ examples:
   eha-run scenarios/fig10_ftc_leak.toml --export-ssp build/fig10.ssp
       the system as an SSP archive for OMSimulator, libcosim or fmpy; eha-run build/fig10.ssp runs it
 
-exit codes: 0 ok, 1 a check failed, 2 bad scenario or option, 3 FMU failure,
+exit codes: 0 ok (also when an FMU terminated the run early), 1 a check failed (or
+is incomplete: an FMU terminated early), 2 bad scenario or option, 3 FMU failure,
 4 a result file could not be written, 130 interrupted (SIGINT/SIGTERM)
 """
 
@@ -577,7 +585,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT["interrupted"]
-    code = EXIT[summary["status"]]
+    code = exit_code(summary)
     if not args.quiet:
         print(_summary_line(summary))
         print(f"results in {summary['output_directory']}")
@@ -589,11 +597,32 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
+def exit_code(summary: dict) -> int:
+    """The exit code of a run's summary: ``EXIT`` of its status; 1 for a run an FMU
+    terminated early that has checks (incomplete, so none passed).
+
+    Parameters
+    ----------
+    summary : dict
+        The summary ``run_file`` returned.
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
+    if summary["status"] == "terminated" and summary["checks"]:
+        return EXIT["check_failed"]
+    return EXIT[summary["status"]]
+
+
 def _summary_line(summary: dict) -> str:
     m = summary["metrics"]
     display = summary.get("display_units", {})
     ex = summary["experiment"]
     line = [f"{summary['scenario']}: {summary['status']}"]
+    if summary.get("terminated"):
+        line[0] += f" by {summary['terminated']['fmu']} at t = {summary['terminated']['time']:.12g} s"
     for c in summary["checks"]:
         du, f = _output.display_scale(c.get("unit") or None, display)
         v = c.get("max_violation")

@@ -68,7 +68,8 @@ class KUnit(ctypes.Structure):
     _fields_ = [("comp", c_void_p), ("do_step", c_void_p), ("set_real", c_void_p), ("set_integer", c_void_p),
                 ("set_boolean", c_void_p), ("get_real", c_void_p), ("get_integer", c_void_p),
                 ("get_boolean", c_void_p), ("step_multiple", c_int), ("embeds_python", c_int),
-                ("n_sets", c_int), ("n_gets", c_int), ("sets", ctypes.POINTER(KSet)), ("gets", ctypes.POINTER(KGet))]
+                ("n_sets", c_int), ("n_gets", c_int), ("sets", ctypes.POINTER(KSet)), ("gets", ctypes.POINTER(KGet)),
+                ("last_from", c_ll), ("last_step", c_double)]
 
 
 class KPlan(ctypes.Structure):
@@ -254,6 +255,7 @@ class Kernel:
             setattr(ku, f"set_{typ.lower()}", _fn(dll, f"fmi2Set{typ}"))
             setattr(ku, f"get_{typ.lower()}", _fn(dll, f"fmi2Get{typ}"))
         ku.step_multiple, ku.embeds_python = u.step_multiple, int(inst.embeds_python)
+        ku.last_from, ku.last_step = u.last_from, u.last_step
         sets = (KSet * max(1, len(u.sets)))()
         for s, op in zip(sets, u.sets):
             ins = op.inputs

@@ -4,8 +4,9 @@
  *
  * cosim/kernel/__init__.py builds the structs below from a Plan and calls
  * cosim_kernel_run for steps n0 .. n1 - 1. Per step n (t = t0 + n h) with
- * Gauss-Seidel every unit due (step_multiple M: every M-th point, over
- * min(M, N - n) h) sets its inputs, steps and gets its outputs in turn; with
+ * Gauss-Seidel every unit due (step_multiple M: every M-th point, over M h; its
+ * last step, from point last_from, over last_step: what is left to the stop time,
+ * cosim.plan.final_step) sets its inputs, steps and gets its outputs in turn; with
  * Jacobi all due units set, then all step, then all get. An input is a plain copy
  * of a value slot (factor 1, offset 0: no arithmetic, so -0.0 stays -0.0),
  * factor * slot + offset (compiled with -ffp-contract=off: rounded as Python
@@ -66,6 +67,8 @@ typedef struct {
     int n_gets;
     const kset *sets;
     const kget *gets;
+    long long last_from; /* the point the last step starts from */
+    double last_step;    /* its size: what is left to the stop time */
 } kunit;
 
 typedef struct {
@@ -175,12 +178,7 @@ static int get_outputs(const kplan *p, int k, kchunk *c, double t)
 static int do_step(const kplan *p, int k, long long n, kchunk *c, double t)
 {
     const kunit *u = &p->units[k];
-    long long m = u->step_multiple;
-    double h = p->h;
-    if (m != 1) {
-        long long left = p->n_steps - n;
-        h = (double)(m < left ? m : left) * p->h;
-    }
+    double h = n >= u->last_from ? u->last_step : u->step_multiple == 1 ? p->h : (double)u->step_multiple * p->h;
     int bad = failed(p, u, u->do_step(u->comp, t, h, fmi2True));
     return bad ? stop(c, k, CALL_DO_STEP, 0, bad, t) : 0;
 }
