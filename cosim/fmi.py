@@ -297,7 +297,8 @@ class Instance:
                       "DoStep", "SetReal", "SetInteger", "SetBoolean", "SetString", "GetReal", "GetInteger",
                       "GetBoolean", "GetString"):
                 setattr(self, "fmi2" + f, dll["fmi2" + f])  # a function object of its own: no argtypes
-            for f in ("GetBooleanStatus", "GetRealStatus"):  # optional for a master: looked up where used
+            for f in ("GetBooleanStatus", "GetRealStatus", "GetFMUstate", "SetFMUstate", "FreeFMUstate"):
+                # optional for a master: looked up where used
                 try:
                     setattr(self, "fmi2" + f, dll["fmi2" + f])
                 except AttributeError:
@@ -416,6 +417,44 @@ class Instance:
         except (AttributeError, FMUError):  # not exported, or a Python error left set
             return False, None
         return True, (when.value if ok else None)
+
+    def save_state(self, time: float) -> int:
+        """fmi2GetFMUstate into this instance's one state (allocated by the first call).
+
+        Parameters
+        ----------
+        time : float
+            Time [s], for an error.
+
+        Returns
+        -------
+        int
+            The fmi2Status.
+        """
+        if not hasattr(self, "state"):
+            self.state = c_void_p()
+        return self.call("fmi2GetFMUstate", ctypes.byref(self.state), time=time)
+
+    def restore_state(self, time: float) -> int:
+        """fmi2SetFMUstate of the state ``save_state`` saved.
+
+        Parameters
+        ----------
+        time : float
+            Time [s], for an error.
+
+        Returns
+        -------
+        int
+            The fmi2Status.
+        """
+        return self.call("fmi2SetFMUstate", self.state, time=time)
+
+    def free_state(self) -> None:
+        """fmi2FreeFMUstate of the saved state, if there is one."""
+        if getattr(self, "state", None) is not None and self.state.value:
+            self.call("fmi2FreeFMUstate", ctypes.byref(self.state))
+        self.state = None
 
     def free(self) -> None:
         """fmi2FreeInstance. The library stays loaded: pythonfmu keeps Python objects

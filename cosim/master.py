@@ -54,7 +54,7 @@ from .fmi import CTYPE, STATUS, FMUError, Instance, PythonError, c_double, c_siz
 from .plan import Plan, kind_of, make_plan
 from .scenario import Scenario
 
-__all__ = ["CHUNK_SECONDS", "STATUS", "FMUError", "Master", "Result", "Unit", "simulate"]
+__all__ = ["CHUNK_SECONDS", "STATUS", "FMUError", "LoopError", "Master", "Result", "Unit", "simulate"]
 
 #: Wall time [s] a chunk of steps aims at: the latency of interrupts, progress and pacing.
 CHUNK_SECONDS = 0.05
@@ -95,6 +95,9 @@ class Result:
     ended : (str, float) or None
         Status "terminated": the FMU that terminated and its last successful time [s]
         (the time of the last row).
+    loop_iterations : int
+        ``[experiment] loops = "iterate"``: the most iterations a communication step
+        (or initialization) took.
     """
 
     time: np.ndarray  # (n_rows,) [s]
@@ -110,6 +113,7 @@ class Result:
     loop_time: float = 0.0  # wall time [s] of the stepping loop
     messages: list[str] = field(default_factory=list)  # FMU log messages (last 100)
     ended: tuple[str, float] | None = None  # (FMU, time) when an FMU terminated the run
+    loop_iterations: int = 0  # loops = "iterate": the most iterations a step took
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.values[:, self.names.index(name)]
@@ -117,6 +121,27 @@ class Result:
 
 def _kind(t: str) -> str:
     return "Integer" if t == "Enumeration" else t
+
+
+class LoopError(FMUError):
+    """An algebraic loop whose values did not agree within the iterations allowed.
+
+    Parameters
+    ----------
+    loop : cosim.loops.Loop
+        The loop.
+    iterations : int
+        The iterations made.
+    change : float
+        The largest change of its values in the last one.
+    time : float
+        The communication point [s].
+    """
+
+    def __init__(self, loop, iterations: int, change: float, time: float):
+        RuntimeError.__init__(self, f"algebraic loop {loop.describe()}: no convergence in {iterations} "
+                                    f"iterations at t = {time:.9g} s (last change {change:.3g})")
+        self.fmu, self.function, self.time, self.status = ", ".join(loop.fmus), "loop iteration", time, "Discard"
 
 
 # --- one FMU instance --------------------------------------------------------------------
@@ -203,6 +228,12 @@ class Master:
         self.init_time = self.loop_time = 0.0
         self.events = {n: list(items) for n, items in p.events.items()}
         self.started = False  # the first row is recorded
+        ex = sc.experiment
+        self.iterate = ex.loops == "iterate" and bool(sc.loops)
+        self.tol, self.max_iterations = ex.loop_tolerance, ex.loop_iterations
+        # per loop, the value slots of its connections' sources (what its inputs read)
+        self.watch = [sorted({p.slots[c.src.key] for c in lp.connections}) for lp in sc.loops]
+        self.iterations = 0  # "iterate": the most iterations a step (or initialization) took
         self.rec_real, self.rec_int = array("d"), array("i")
 
     # --- the four phases ---
@@ -253,6 +284,8 @@ class Master:
         self.apply_events(0, t0)
         self.events.pop(0, None)
         sig0 = self.signal_chunk(0, 1)
+        if self.iterate:
+            self._initialize_loops(sig0)
         prev = None
         for _ in range(len(self.names) + 1):
             self._check(k.get_all(0))
@@ -266,6 +299,76 @@ class Master:
         self._check(k.get_all(0))
         self.record(k.recorded_now())
         self.started = True
+
+    def _initialize_loops(self, sig0: np.ndarray) -> None:
+        """"iterate": in initialization mode, set and get every FMU's connected values
+        until the loops' values agree to the tolerance. Raises LoopError."""
+        k, prev, worst = self.kernel, None, None
+        for it in range(1, self.max_iterations + 1):
+            self._check(k.get_all(0))
+            cur = self._watched()
+            worst = None if prev is None else self._disagreement(prev, cur)
+            if prev is not None and worst is None:
+                self.iterations = max(self.iterations, it)
+                return
+            prev = cur
+            self._check(k.set_all(0, sig0))
+        self._no_convergence(worst, self.t0)
+
+    def _watched(self) -> list[np.ndarray]:
+        """Per loop, the values of its watched slots now."""
+        k = self.kernel
+        return [np.array([k.real[j] if vec == "real" else float(k.ints[j]) for vec, j in w]) for w in self.watch]
+
+    def _disagreement(self, prev: list, cur: list) -> tuple[int, float] | None:
+        """(loop index, largest change) of the first loop whose values changed by more
+        than ``tol * max(1, |value|)``; None when every loop agrees."""
+        for i, (a, b) in enumerate(zip(prev, cur)):
+            change = np.abs(b - a)
+            if np.any(~(change <= self.tol * np.maximum(1.0, np.abs(b)))):
+                return i, float(np.max(change))
+        return None
+
+    def _no_convergence(self, worst: tuple[int, float] | None, t: float):
+        i, change = worst or (0, float("nan"))
+        raise LoopError(self.sc.loops[i], self.max_iterations, change, t)
+
+    def _iterated(self, n: int) -> int:
+        """"iterate": step n again and again, every FMU due rolled back to point n
+        (fmi2SetFMUstate) and the value slots restored between two tries, the loops'
+        inputs reading the outputs of the last try, until they agree. Returns the
+        point reached (n + 1, or n when an FMU terminated). Raises FMUError, LoopError."""
+        k, t = self.kernel, self.t0 + n * self.h
+        units = [self.units[u.name] for u in self.plan.units if n % u.step_multiple == 0]
+        for u in units:
+            st = u.inst.save_state(t)
+            if st > 1:
+                raise FMUError(u.name, "fmi2GetFMUstate", st, t, self.log.last(u.name))
+        real0, ints0 = k.real.copy(), k.ints.copy()
+        marks = (len(self.rec_real), len(self.rec_int))
+        prev = self._watched()
+        for it in range(1, self.max_iterations + 1):
+            reached = self._chunk(n, n + 1)
+            if reached != n + 1:
+                return reached
+            cur = self._watched()
+            worst = self._disagreement(prev, cur)
+            if worst is None:
+                self.iterations = max(self.iterations, it)
+                return reached
+            prev = cur
+            del self.rec_real[marks[0]:]
+            del self.rec_int[marks[1]:]
+            for u in units:
+                st = u.inst.restore_state(t)
+                if st > 1:
+                    raise FMUError(u.name, "fmi2SetFMUstate", st, t, self.log.last(u.name))
+            k.real[:], k.ints[:] = real0, ints0
+            for w, values in zip(self.watch, cur):
+                for (vec, j), v in zip(w, values):
+                    (k.real if vec == "real" else k.ints)[j] = v
+        self.steps = n
+        self._no_convergence(worst, t)
 
     def _mode(self, function: str, method: str) -> None:
         for n in self.names:
@@ -343,7 +446,7 @@ class Master:
                     pending.pop(0)
                 end = min(N, n + min(length, cap), pending[0] if pending else N)
                 t_chunk, n0 = _time.perf_counter(), n
-                n = self._chunk(n0, end)
+                n = self._iterated(n0) if self.iterate else self._chunk(n0, end)
                 if self.status == "terminated":
                     break
                 length = _adapt(length, _time.perf_counter() - t_chunk, n - n0)
@@ -434,6 +537,7 @@ class Master:
             try:
                 if self.initialized and name not in self.broken:
                     u.inst.terminate()
+                u.inst.free_state()
                 u.inst.free()
             except Exception:  # pragma: no cover - cleanup must not mask the result
                 pass
@@ -484,7 +588,7 @@ class Master:
             time=time, names=list(self.sc.output.variables),
             values=np.column_stack(cols) if cols else np.zeros((len(time), 0)), types=types, units=units,
             status=self.status, error=self.error, steps=self.steps, order=self.order,
-            init_time=self.init_time, loop_time=self.loop_time, ended=self.ended,
+            init_time=self.init_time, loop_time=self.loop_time, ended=self.ended, loop_iterations=self.iterations,
             messages=[f"[{lab}] {inst}: {txt}" for inst, lab, txt in self.log.messages],
         )
 

@@ -38,6 +38,7 @@ import numpy as np  # noqa: E402
 from . import checks as _checks  # noqa: E402
 from . import output as _output  # noqa: E402
 from .kernel import KernelBuildError  # noqa: E402
+from .loops import delayed  # noqa: E402
 from .master import simulate  # noqa: E402
 from .scenario import ScenarioError, apply_override, from_dict, load, parse_override, read_toml  # noqa: E402
 
@@ -331,6 +332,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
                      **({"backend": f.backend} if f.backend else {})}
                  for n, f in sc.fmus.items()},
         **({"terminated": {"fmu": res.ended[0], "time": res.ended[1]}} if res.ended else {}),
+        **({"loops": _loops(sc, res)} if sc.loops else {}),
         "checks": checks,
         "metrics": metrics,
         "display_units": display,
@@ -360,6 +362,21 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         _output.write_summary(outdir / "summary.json", summary)
     summary["output_directory"] = str(outdir)
     return summary
+
+
+def _loops(sc, res) -> list[dict]:
+    """The summary's algebraic loops: FMUs, connections, how they ran."""
+    ex, out = sc.experiment, []
+    for lp in sc.loops:
+        d = {"fmus": list(lp.fmus), "variables": list(lp.variables),
+             "connections": [f"{c.src.key} -> {c.dst.key}" for c in lp.connections], "mode": ex.loops}
+        if ex.loops == "delay":
+            d["delayed"] = delayed(lp, res.order, ex.algorithm)
+        else:
+            d.update(tolerance=ex.loop_tolerance, max_iterations=ex.loop_iterations,
+                     iterations_used=res.loop_iterations)
+        out.append(d)
+    return out
 
 
 def _finish(summary: dict, ph: _Phases, t_begin: float) -> None:

@@ -36,6 +36,7 @@ from model.validation import read_toml as _read_toml
 
 from . import signals as _signals
 from .checks import LTI
+from .loops import find_loops
 from .presets import ENVELOPES
 
 if sys.version_info >= (3, 11):
@@ -122,6 +123,16 @@ class Experiment:
         "gauss-seidel" or "jacobi".
     order : tuple of str or None
         An explicit Gauss-Seidel order of the FMU instances; None: from the connection graph.
+    loops : str or None
+        How algebraic loops (``cosim.loops``) are run: "delay" (a connection of each
+        loop reads the previous point) or "iterate" (fixed-point iteration of each
+        communication step); None: the scenario has none.
+    loop_tolerance : float
+        "iterate": the loop's values agree when each changes by at most
+        ``loop_tolerance * max(1, |value|)`` between two iterations.
+    loop_iterations : int
+        "iterate": at most this many iterations per communication step (and in
+        initialization).
     """
 
     start_time: float
@@ -129,6 +140,9 @@ class Experiment:
     step_size: float
     algorithm: str = "gauss-seidel"  # or "jacobi"
     order: tuple[str, ...] | None = None
+    loops: str | None = None  # "delay" | "iterate"
+    loop_tolerance: float = 1e-10
+    loop_iterations: int = 100
 
     @property
     def n_steps(self) -> int:
@@ -329,6 +343,8 @@ class Scenario:
         Checks on the finished run.
     raw : dict
         The parsed TOML after overrides.
+    loops : list of cosim.loops.Loop
+        The algebraic loops of the connections (``[experiment] loops`` says how they run).
     """
 
     path: Path
@@ -340,6 +356,7 @@ class Scenario:
     output: OutputConfig
     checks: list[CheckConfig]
     raw: dict
+    loops: list = field(default_factory=list)
 
     def variable(self, key: str) -> Variable:
         """The variable of ``"fmu.var"``.
@@ -367,6 +384,9 @@ class _Experiment(Table):
     step_size: Positive
     algorithm: Literal["gauss-seidel", "jacobi"] = "gauss-seidel"
     order: list[str] | None = None
+    loops: Literal["delay", "iterate"] | None = None
+    loop_tolerance: Positive = 1e-10
+    loop_iterations: Count = 100
 
     @model_validator(mode="after")
     def _grid(self):
@@ -862,7 +882,8 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
     if ex.order is not None and sorted(ex.order) != sorted(fmus):
         raise ctx.error("[experiment]", "order", f"must list every FMU exactly once: {', '.join(fmus)}")
     experiment = Experiment(ex.start_time, ex.stop_time, ex.step_size, ex.algorithm,
-                            tuple(ex.order) if ex.order is not None else None)
+                            tuple(ex.order) if ex.order is not None else None, ex.loops, ex.loop_tolerance,
+                            ex.loop_iterations)
 
     connections = []
     for i, c in enumerate(doc.connection):
@@ -878,6 +899,7 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
         if src.type != "Real" and conv != (1.0, 0.0):
             raise ctx.error(w, "factor", f"{src.key} is {src.type}; only Real connections scale")
         connections.append(Connection(src, dst, *conv))
+    loops = _loops(ctx, experiment, fmus, connections)
 
     sigs = {name: SignalConfig(name, sig.kind, sig, tuple(
         ctx.var(f"[signal.{name}]", f"to[{j}]", ref, want="input", types=("Real",), drive=f"signal {name!r}")
@@ -949,7 +971,25 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
 
     output = OutputConfig(directory, tuple(names), out.plot, out.csv, out.interval,
                           _display_units(ctx, out.display_units, fmus))
-    return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw)
+    return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw, loops)
+
+
+def _loops(ctx, ex: Experiment, fmus: dict, connections) -> list:
+    """The algebraic loops (``cosim.loops.find_loops``), refused without an explicit
+    ``[experiment] loops``; "iterate" needs every FMU to get and set its state."""
+    loops = find_loops(fmus, connections)
+    if loops and ex.loops is None:
+        raise ctx.error("[experiment]", "loops", f"algebraic loop of direct feedthrough "
+                                                 f"({'; '.join(lp.describe() for lp in loops)}): "
+                                                 'set loops = "delay" (one connection reads the previous point) '
+                                                 'or "iterate" (fixed-point iteration of each step)')
+    if loops and ex.loops == "iterate":
+        for name, cfg in fmus.items():
+            if not cfg.model_description.coSimulation.canGetAndSetFMUstate:
+                raise ctx.error("[experiment]", 'loops = "iterate"',
+                                f"rolls every FMU back between iterations, but {name} ({cfg.path.name}) "
+                                "cannot get and set its state (canGetAndSetFMUstate is false)")
+    return loops
 
 
 class _Bound(Table):

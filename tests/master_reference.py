@@ -34,6 +34,7 @@ _LAG = """
 [experiment]
 stop_time = 1.0
 step_size = 0.01
+loops = "delay"
 {experiment}
 
 [fmu.g]

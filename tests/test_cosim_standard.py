@@ -144,3 +144,107 @@ max = 100
 def test_without_checks_a_terminated_run_exits_0(tmp_path, probe):
     path = write_scenario(tmp_path, one_probe(10, 0.25, "t_end = 8.7"), probe=probe)
     assert main([str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 0
+
+
+# --- algebraic loops ----------------------------------------------------------------------
+
+
+def two_probes(loops="", k=0.5, c=1.0, out_a="y", out_b="y", probe_b="probe", extra=""):
+    return f"""
+[experiment]
+stop_time = 1
+step_size = 0.25
+{loops}
+{extra}
+[fmu.a]
+source = {{probe}}
+parameters = {{ k = {k}, c = {c} }}
+[fmu.b]
+source = {{{probe_b}}}
+parameters = {{ k = {k}, c = {c} }}
+[[connection]]
+from = "a.{out_a}"
+to = "b.u"
+[[connection]]
+from = "b.{out_b}"
+to = "a.u"
+[output]
+variables = ["a.y", "b.y"]
+plot = false
+"""
+
+
+@pytest.fixture(scope="module")
+def probe_variants(tmp_path_factory):
+    d = tmp_path_factory.mktemp("probe_variants")
+    return {"nodeps": build_probe(d, "ProbeNoDeps", dependencies=False),
+            "nostate": build_probe(d, "ProbeNoState", canGetAndSetFMUstate=False)}
+
+
+def test_a_loop_needs_a_declared_choice(tmp_path, probe, capsys):
+    path = write_scenario(tmp_path, two_probes(), probe=probe)
+    assert main([str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "[experiment] loops: algebraic loop of direct feedthrough (FMUs a, b: a.y -> b.u, b.y -> a.u)" in err
+
+
+def test_outputs_without_direct_feedthrough_make_no_loop(tmp_path, probe, probe_variants):
+    from cosim.scenario import load
+
+    # x depends on no input where dependencies are declared, on every input where none are
+    sc = load(write_scenario(tmp_path, two_probes(out_a="x", out_b="x"), probe=probe))
+    assert sc.loops == []
+    text = two_probes('loops = "delay"', out_a="x", out_b="x", probe_b="nodeps")
+    text = text.replace("source = {probe}", "source = {nodeps}")
+    sc = load(write_scenario(tmp_path, text, **probe_variants))
+    assert [lp.fmus for lp in sc.loops] == [("a", "b")]
+
+
+def test_delay_records_the_delayed_connection(tmp_path, probe):
+    s, header, data = run(tmp_path, two_probes('loops = "delay"'), probe)
+    assert s["status"] == "ok"
+    assert s["loops"] == [{"fmus": ["a", "b"], "variables": ["a.u", "a.y", "b.u", "b.y"],
+                           "connections": ["a.y -> b.u", "b.y -> a.u"], "mode": "delay",
+                           "delayed": ["b.y -> a.u"]}]
+    assert data[1, 1] != data[1, 2]  # a read b's value of the previous point
+
+
+def test_iterate_converges_to_the_fixed_point_at_every_point(tmp_path, probe):
+    s, header, data = run(tmp_path, two_probes('loops = "iterate"\nloop_tolerance = 1e-15'), probe)
+    assert s["status"] == "ok", s["error"]
+    assert np.all(np.abs(data[:, 1:] - 2.0) <= 1e-14)  # y = 0.5 y + 1
+    assert s["loops"][0]["mode"] == "iterate" and 1 < s["loops"][0]["iterations_used"] <= 100
+
+
+def test_iterate_that_does_not_converge_exits_3_naming_the_loop(tmp_path, probe, capsys):
+    path = write_scenario(tmp_path, two_probes('loops = "iterate"\nloop_iterations = 20', k=1.0), probe=probe)
+    assert main([str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 3
+    err = capsys.readouterr().err
+    assert "algebraic loop FMUs a, b: a.y -> b.u, b.y -> a.u: no convergence in 20 iterations at t = 0 s" in err
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["status"] == "fmu_error"
+
+
+def test_iterate_needs_fmus_that_get_and_set_their_state(tmp_path, probe, probe_variants, capsys):
+    text = two_probes('loops = "iterate"', probe_b="nostate")
+    path = write_scenario(tmp_path, text, probe=probe, **probe_variants)
+    assert main([str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 2
+    assert "b (ProbeNoState.fmu) cannot get and set its state" in capsys.readouterr().err
+
+
+def test_a_discard_without_termination_is_a_failure_and_healthy_fmus_are_terminated(tmp_path, probe, capsys):
+    text = one_probe(10, 0.25, "t_end = 8.7, terminate = false").replace("[output]", """
+[fmu.other]
+source = {probe}
+[output]""")
+    path = write_scenario(tmp_path, text, probe=probe)
+    assert main([str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 3
+    assert "FMU error: m: fmi2DoStep returned Discard at t = 8.5 s" in capsys.readouterr().err
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["status"] == "fmu_error" and "terminated" not in s
+    # a Discard leaves m in a state where fmi2Terminate is allowed
+    assert {line for line in s["fmu_log"] if line.endswith(": fmi2Terminate")} == {"[OK] m: fmi2Terminate",
+                                                                                  "[OK] other: fmi2Terminate"}
+    header, data = read_csv(tmp_path / "out" / "results.csv")
+    assert data[-1, 0] == 8.5

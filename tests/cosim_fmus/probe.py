@@ -31,6 +31,7 @@ VARIABLES = [
     ("b_in", "Boolean", "input", "discrete", "false", "input"),
     ("b_out", "Boolean", "output", "discrete", None, "b_in"),
     ("strict", "Boolean", "parameter", "fixed", "true", "refuse steps past the stop time or off the grid"),
+    ("terminate", "Boolean", "parameter", "fixed", "true", "at t_end: terminate (else refuse the step)"),
     ("s_in", "String", "input", "discrete", "", "input"),
     ("s_out", "String", "output", "discrete", None, "s_in"),
 ]
@@ -72,7 +73,7 @@ def _xml(identifier: str, guid: str, flags: dict, dependencies: bool) -> str:
 {chr(10).join(outs)}
     </Outputs>
     <InitialUnknowns>
-{chr(10).join(u.split(' dependencies')[0] + '/>' for u in outs)}
+{chr(10).join(f'      <Unknown index="{index[n]}"/>' for n, _t, caus, *_ in VARIABLES if caus == "output")}
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>

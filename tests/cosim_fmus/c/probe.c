@@ -7,12 +7,14 @@
  *   Real     0 u (input), 1 y = k u + c (output, depends on u), 2 k, 3 c (tunable
  *            parameters), 4 t_end (fixed parameter), 5 x (output: the time reached)
  *   Integer  0 i_in (input), 1 i_out = i_in (output), 2 n (output: steps made)
- *   Boolean  0 b_in (input), 1 b_out = b_in (output), 2 strict (fixed parameter)
+ *   Boolean  0 b_in (input), 1 b_out = b_in (output), 2 strict, 3 terminate (fixed
+ *            parameters)
  *   String   0 s_in (input), 1 s_out = s_in (output)
  *
  * A step that would pass t_end ends the model there: fmi2DoStep returns fmi2Discard,
  * fmi2GetBooleanStatus(fmi2Terminated) is then true and
- * fmi2GetRealStatus(fmi2LastSuccessfulTime) is t_end. With strict true, a step that
+ * fmi2GetRealStatus(fmi2LastSuccessfulTime) is t_end; with terminate false the step is
+ * refused (fmi2Discard) and the model stays where it was, not terminated. With strict true, a step that
  * ends after the stop time given to fmi2SetupExperiment returns fmi2Error, and so does
  * a step that does not start where the last one ended (to 1e-12 relative). fmi2GetFMUstate/SetFMUstate
  * save and restore the whole state. */
@@ -27,7 +29,7 @@
 typedef struct {
     double real[6];
     int ints[3];
-    int bools[3];
+    int bools[4];
     char str[2][STR_MAX];
     double time;
     int terminated;
@@ -81,7 +83,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     p->cb = *cb;
     snprintf(p->name, sizeof p->name, "%s", name ? name : "");
     memcpy(p->s.real, REAL_START, sizeof REAL_START);
-    p->s.bools[2] = 1;
+    p->s.bools[2] = p->s.bools[3] = 1;
     return p;
 }
 
@@ -155,7 +157,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[])
 {
     Probe *p = c;
-    if (bad_vr(p, vr, n, 3, "fmi2GetBoolean"))
+    if (bad_vr(p, vr, n, 4, "fmi2GetBoolean"))
         return fmi2Error;
     outputs(p);
     for (size_t i = 0; i < n; i++)
@@ -199,7 +201,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[])
 {
     Probe *p = c;
-    if (bad_vr(p, vr, n, 3, "fmi2SetBoolean"))
+    if (bad_vr(p, vr, n, 4, "fmi2SetBoolean"))
         return fmi2Error;
     for (size_t i = 0; i < n; i++)
         p->s.bools[vr[i]] = v[i] != 0;
@@ -301,6 +303,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
         snprintf(msg, sizeof msg, "step to %.17g exceeds the stop time %.17g", t + h, p->stop);
         say(p, fmi2Error, msg);
         return fmi2Error;
+    }
+    if (t + h > s->real[4] && !s->bools[3]) {
+        snprintf(msg, sizeof msg, "step to %.17g refused (t_end = %.17g)", t + h, s->real[4]);
+        say(p, fmi2Discard, msg);
+        return fmi2Discard;
     }
     if (t + h > s->real[4]) {
         s->time = s->real[5] = s->real[4];
