@@ -29,7 +29,9 @@ The stepping itself (``cosim/kernel/kernel.c``): from t_n = t_0 + n h to t_n + h
 Gauss-Seidel order (``graph.gauss_seidel_order``) each FMU sets its inputs, steps and
 gets its outputs in turn; with Jacobi every FMU first sets its inputs from the
 previous point, then all step, then all get. An FMU with ``step_multiple = M`` steps
-every M communication steps with step size M h; its outputs are held in between.
+every M communication steps with step size M h; its outputs are got only at its own
+communication points (after the step that reaches one), so between them the others
+see, and the rows record, its outputs of its last point at or before t (causal).
 Every FMU's last step is what is left to the stop time (``cosim.plan.final_step``),
 so the run ends at the stop time exactly and an FMU told it (``stopTimeDefined``) is
 never stepped past it. A row of the recorded values is
@@ -459,8 +461,21 @@ class Master:
             raise
         finally:
             self.steps, self.loop_time = n, _time.perf_counter() - t_loop
-        if n % self.every and self.status != "terminated":
+        if n == N and N in self.events:
+            self._events_at_stop()
+        elif n % self.every and self.status != "terminated":
             self.record(k.recorded_now())
+
+    def _events_at_stop(self) -> None:
+        """Apply the events at the stop time, get every FMU's outputs and record the
+        last row with them (in place of the row the last step recorded)."""
+        k = self.kernel
+        self.apply_events(self.N, self.stop)
+        self._check(k.get_all(self.N))
+        if self.N % self.every == 0:  # the kernel recorded point N: replace it
+            del self.rec_real[len(self.rec_real) - len(k.rec_real):]
+            del self.rec_int[len(self.rec_int) - len(k.rec_int):]
+        self.record(k.recorded_now())
 
     def _chunk(self, n0: int, n1: int) -> int:
         """Run steps n0 .. n1 - 1 in the kernel, append the recorded rows; returns n1.

@@ -9,7 +9,8 @@
 - the units in stepping order (``graph.gauss_seidel_order`` or an explicit
   ``[experiment] order``; Jacobi calls them in the same order), each with its
   ``step_multiple`` M (it steps at every M-th point over M h, the last step shorter
-  when M does not divide the run), its last step (what is left to the stop time,
+  when M does not divide the run; its outputs are got when a step reaches one of its
+  points, so in between they are those of its last point), its last step (what is left to the stop time,
   ``final_step``: the run ends at the stop time exactly) and its calls per step: one batched set per type
   with inputs (each input reads a slot, as ``factor * value + offset`` or as a plain
   copy when factor is 1 and offset 0, or a column of the signal buffer), then one

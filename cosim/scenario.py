@@ -37,6 +37,7 @@ from model.validation import read_toml as _read_toml
 from . import signals as _signals
 from .checks import LTI
 from .loops import find_loops
+from .plan import final_step
 from .presets import ENVELOPES
 
 if sys.version_info >= (3, 11):
@@ -884,6 +885,7 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
     experiment = Experiment(ex.start_time, ex.stop_time, ex.step_size, ex.algorithm,
                             tuple(ex.order) if ex.order is not None else None, ex.loops, ex.loop_tolerance,
                             ex.loop_iterations)
+    _capabilities(ctx, experiment, fmus)
 
     connections = []
     for i, c in enumerate(doc.connection):
@@ -972,6 +974,33 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
     output = OutputConfig(directory, tuple(names), out.plot, out.csv, out.interval,
                           _display_units(ctx, out.display_units, fmus))
     return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw, loops)
+
+
+#: A step differing from the regular one by less than this (relative) is the same step
+#: (the last step of a grid whose points are not exact binary fractions).
+SAME_STEP = 1e-9
+
+
+def _capabilities(ctx, ex: Experiment, fmus: dict) -> None:
+    """Refuse what the FMUs' capability flags forbid: a variable communication step
+    for an FMU with canHandleVariableCommunicationStepSize false (its last step,
+    ``cosim.plan.final_step``, differs from its regular step), a second instance of
+    an FMU with canBeInstantiatedOnlyOncePerProcess."""
+    seen: dict = {}
+    for name, cfg in fmus.items():
+        cs, w = cfg.model_description.coSimulation, f"[fmu.{name}]"
+        regular = cfg.step_multiple * ex.step_size
+        _, last = final_step(ex.start_time, ex.step_size, ex.n_steps, cfg.step_multiple, ex.stop_time)
+        if not cs.canHandleVariableCommunicationStepSize and abs(last - regular) > SAME_STEP * regular:
+            raise ctx.error(w, "step_multiple" if cfg.step_multiple > 1 else None,
+                            f"{cfg.path.name} cannot take a variable communication step "
+                            f"(canHandleVariableCommunicationStepSize false), but its steps would be {regular:.12g} s "
+                            f"and a last one of {last:.12g} s: make the run a whole number of its steps")
+        if cs.canBeInstantiatedOnlyOncePerProcess and cfg.path in seen:
+            raise ctx.error(w, "source", f"{cfg.path.name} can be instantiated only once per process "
+                                         f"(canBeInstantiatedOnlyOncePerProcess), and [fmu.{seen[cfg.path]}] "
+                                         "is an instance already")
+        seen.setdefault(cfg.path, name)
 
 
 def _loops(ctx, ex: Experiment, fmus: dict, connections) -> list:

@@ -109,8 +109,8 @@ def test_step_multiple_holds_outputs_between_steps(tmp_path, fmus):
     assert n_steps[-1] == math.ceil(N / 3)  # 34 steps: 33 of 3 h and a last one of h
     y = data[:, 2]
     want = lag_recurrence([2.0] * 33, 0.5, 3 * H)
-    # the lag steps at n = 0, 3, 6, ... over 3 h; rows n+1..n+3 hold its value at t_n + 3 h
-    held = np.array([want[math.ceil(i / 3)] for i in range(N)])
+    # the lag steps at n = 0, 3, 6, ... over 3 h; rows n..n+2 hold its value at t_n (causal)
+    held = np.array([want[i // 3] for i in range(N)])
     assert np.max(np.abs(y[:N] - held)) < 1e-14
     a = math.exp(-H / 0.5)
     assert abs(y[-1] - (a * want[33] + (1 - a) * 2.0)) < 1e-14  # the shorter last step

@@ -178,7 +178,9 @@ plot = false
 def probe_variants(tmp_path_factory):
     d = tmp_path_factory.mktemp("probe_variants")
     return {"nodeps": build_probe(d, "ProbeNoDeps", dependencies=False),
-            "nostate": build_probe(d, "ProbeNoState", canGetAndSetFMUstate=False)}
+            "nostate": build_probe(d, "ProbeNoState", canGetAndSetFMUstate=False),
+            "fixedstep": build_probe(d, "ProbeFixedStep", canHandleVariableCommunicationStepSize=False),
+            "once": build_probe(d, "ProbeOnce", canBeInstantiatedOnlyOncePerProcess=True)}
 
 
 def test_a_loop_needs_a_declared_choice(tmp_path, probe, capsys):
@@ -248,3 +250,91 @@ source = {probe}
                                                                                   "[OK] other: fmi2Terminate"}
     header, data = read_csv(tmp_path / "out" / "results.csv")
     assert data[-1, 0] == 8.5
+
+
+# --- multi-rate -----------------------------------------------------------------------------
+
+
+def test_a_slow_fmu_shows_and_passes_its_last_point_causally(tmp_path, probe):
+    text = """
+[experiment]
+stop_time = 3
+step_size = 0.25
+[fmu.a]
+source = {probe}
+step_multiple = 4
+[fmu.b]
+source = {probe}
+[[connection]]
+from = "a.x"
+to = "b.u"
+[output]
+variables = ["a.x", "b.y"]
+plot = false
+"""
+    s, header, data = run(tmp_path, text, probe)
+    assert s["status"] == "ok", s["error"]
+    t, ax, by = data.T
+    n = np.arange(len(t))
+    assert np.array_equal(ax, 0.25 * (n // 4 * 4))  # a's time at its last point at or before t
+    assert by[0] == 0.0 and np.array_equal(by[1:], 0.25 * ((n[1:] - 1) // 4 * 4))  # b read it over [t_n, t_n+1)
+
+
+def test_a_slow_fmu_alone_agrees_with_fmpy_at_its_points(tmp_path, probe):
+    from fmpy import simulate_fmu
+
+    s, header, data = run(tmp_path, one_probe(3, 0.25, fmu_extra="step_multiple = 4"), probe)
+    ref = simulate_fmu(str(probe), stop_time=3, output_interval=1.0, output=["x", "n"])
+    points = data[::4]
+    assert np.array_equal(ref["time"], points[:, 0]) and np.array_equal(ref["x"], points[:, 1])
+    assert np.array_equal(ref["n"], points[:, 2])
+
+
+# --- capability flags -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("stop,ok", [(1, False), (0.98, True)])
+def test_a_variable_step_is_refused_for_an_fmu_that_cannot_take_one(tmp_path, probe_variants, stop, ok, capsys):
+    text = one_probe(stop, 0.01, fmu_extra="step_multiple = 7")  # 100 steps: 14 of 7 h and one of 2 h
+    path = write_scenario(tmp_path, text, probe=probe_variants["fixedstep"])
+    code = main([str(path), "-o", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    if ok:  # 98 steps: 14 of 7 h
+        assert code == 0, err
+        return
+    assert code == 2 and len(err.splitlines()) == 1
+    assert ("[fmu.m] step_multiple: ProbeFixedStep.fmu cannot take a variable communication step "
+            "(canHandleVariableCommunicationStepSize false), but its steps would be 0.07 s and a last one "
+            "of 0.02 s") in err
+
+
+def test_the_last_step_of_an_inexact_grid_is_not_a_variable_step(tmp_path, probe_variants):
+    s, header, data = run(tmp_path, one_probe(3, 1e-4), probe_variants["fixedstep"])
+    assert s["status"] == "ok" and data[-1, 1] == 3.0
+
+
+def test_a_second_instance_of_a_once_per_process_fmu_is_refused(tmp_path, probe_variants, capsys):
+    text = one_probe(1, 0.25).replace("[output]", "[fmu.m2]\nsource = {probe}\n[output]")
+    path = write_scenario(tmp_path, text, probe=probe_variants["once"])
+    assert main([str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("[fmu.m2] source: ProbeOnce.fmu can be instantiated only once per process "
+                        "(canBeInstantiatedOnlyOncePerProcess), and [fmu.m] is an instance already")
+    s, header, data = run(tmp_path / "one", one_probe(1, 0.25), probe_variants["once"])
+    assert s["status"] == "ok"
+
+
+# --- events at the stop time ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("interval", ["", "interval = 0.5"])
+def test_an_event_at_the_stop_time_is_applied_before_the_last_row(tmp_path, probe, interval):
+    text = one_probe(1, 0.25, extra=interval).replace('["m.x", "m.n"]', '["m.y", "m.x"]').replace("[output]", """
+[[event]]
+time = 1
+set = { "m.u" = 5.0, "m.c" = 0.5 }
+[output]""")
+    s, header, data = run(tmp_path, text, probe)
+    assert s["status"] == "ok"
+    assert list(data[:, 1]) == [0.0] * (len(data) - 1) + [5.5]  # y = k u + c, the direct feedthrough
+    assert data[-1, 0] == 1.0 and data[-1, 2] == 1.0 and len(data) == (5 if not interval else 3)

@@ -7,7 +7,9 @@
  * Gauss-Seidel every unit due (step_multiple M: every M-th point, over M h; its
  * last step, from point last_from, over last_step: what is left to the stop time,
  * cosim.plan.final_step) sets its inputs, steps and gets its outputs in turn; with
- * Jacobi all due units set, then all step, then all get. An input is a plain copy
+ * Jacobi all due units set, then all step, then all get. A slow unit (M > 1) gets its
+ * outputs only when the step reaches one of its communication points, after every
+ * unit stepped: between its points its outputs are those of its last point. An input is a plain copy
  * of a value slot (factor 1, offset 0: no arithmetic, so -0.0 stays -0.0),
  * factor * slot + offset (compiled with -ffp-contract=off: rounded as Python
  * rounds it), or the signal buffer's value at point n. After step n a row of the
@@ -196,26 +198,42 @@ static void copy_recorded(const kplan *p, double *real, int *ints)
         ints[i] = p->ints[p->rec_int[i]];
 }
 
+/* A slow unit (step_multiple M > 1) reaches one of its communication points at point
+ * n + 1 (a multiple of M, or the end of the run). */
+static int reaches(const kplan *p, const kunit *u, long long n)
+{
+    return u->step_multiple != 1 && ((n + 1) % u->step_multiple == 0 || n + 1 == p->n_steps);
+}
+
 static int step(const kplan *p, long long n, const double *sig, kchunk *c)
 {
     double t = p->t0 + (double)n * p->h;
     if (!p->jacobi) {
         for (int k = 0; k < p->n_units; k++) {
-            if (!due(&p->units[k], n))
+            const kunit *u = &p->units[k];
+            if (!due(u, n))
                 continue;
-            if (set_inputs(p, k, sig, c, t) || do_step(p, k, n, c, t) || get_outputs(p, k, c, t))
+            if (set_inputs(p, k, sig, c, t) || do_step(p, k, n, c, t) ||
+                (u->step_multiple == 1 && get_outputs(p, k, c, t)))
                 return 1;
         }
-        return 0;
+    } else {
+        for (int k = 0; k < p->n_units; k++)
+            if (due(&p->units[k], n) && set_inputs(p, k, sig, c, t))
+                return 1;
+        for (int k = 0; k < p->n_units; k++)
+            if (due(&p->units[k], n) && do_step(p, k, n, c, t))
+                return 1;
+        for (int k = 0; k < p->n_units; k++)
+            if (p->units[k].step_multiple == 1 && get_outputs(p, k, c, t))
+                return 1;
     }
+    /* a slow unit's outputs are got at its own communication points only, after the
+     * step that reaches one: in between, its connected and recorded outputs are those
+     * of its last point at or before t (causal multi-rate) */
+    double t1 = p->t0 + (double)(n + 1) * p->h;
     for (int k = 0; k < p->n_units; k++)
-        if (due(&p->units[k], n) && set_inputs(p, k, sig, c, t))
-            return 1;
-    for (int k = 0; k < p->n_units; k++)
-        if (due(&p->units[k], n) && do_step(p, k, n, c, t))
-            return 1;
-    for (int k = 0; k < p->n_units; k++)
-        if (due(&p->units[k], n) && get_outputs(p, k, c, t))
+        if (reaches(p, &p->units[k], n) && get_outputs(p, k, c, t1))
             return 1;
     return 0;
 }
