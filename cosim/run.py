@@ -42,7 +42,7 @@ from .loops import delayed  # noqa: E402
 from .master import simulate  # noqa: E402
 from .scenario import ScenarioError, apply_override, from_dict, load, parse_override, read_toml  # noqa: E402
 
-__all__ = ["EXIT", "exit_code", "run_file", "list_variables", "build_parser", "main"]
+__all__ = ["EXIT", "LIST_COLUMNS", "capabilities", "exit_code", "run_file", "list_variables", "build_parser", "main"]
 
 #: Exit code per run status (2 bad scenario and 4 write failure come from errors);
 #: "terminated" (an FMU ended the run early, as FMI 2.0 allows) exits 0, or 1 when
@@ -398,73 +398,138 @@ def _column_units(sc, res) -> dict:
 # --- listing variables -------------------------------------------------------------------
 
 
+#: The columns of ``--list``.
+LIST_COLUMNS = ("name", "causality", "variability", "type", "unit", "start", "min", "max", "description")
+#: The capability flags ``--list`` shows per FMU.
+CAPABILITIES = ("needsExecutionTool", "canHandleVariableCommunicationStepSize", "canInterpolateInputs",
+                "canBeInstantiatedOnlyOncePerProcess", "canGetAndSetFMUstate", "canSerializeFMUstate")
+
+
+def _literal(value) -> str:
+    """A value as the scenario file writes it (TOML: true/false, quoted strings)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(value)
+
+
 def _fmu_rows(prefix: str, md, overrides: dict | None = None) -> list[tuple]:
     rows = []
     for v in md.modelVariables:
-        unit = v.unit or (getattr(v.declaredType, "unit", None) if v.declaredType is not None else None)
+        dt = v.declaredType
+        unit = v.unit or getattr(dt, "unit", None)
+        lo = v.min if v.min is not None else getattr(dt, "min", None)
+        hi = v.max if v.max is not None else getattr(dt, "max", None)
         start = v.start if v.start is not None else ""
         if overrides and v.name in overrides:
-            start = f"{overrides[v.name]!r} (scenario; FMU {start or '-'})"
-        rows.append((prefix + v.name, v.causality or "local", v.type, unit or "", str(start),
+            start = f"{_literal(overrides[v.name])} (scenario; FMU: {start if start != '' else '-'})"
+        rows.append((prefix + v.name, v.causality or "local", v.variability or "continuous", v.type, unit or "",
+                     str(start), "" if lo in (None, "") else str(lo), "" if hi in (None, "") else str(hi),
                      (v.description or "").strip()))
     return rows
 
 
-def list_variables(source: str, overrides: dict | None = None, backend: str | None = None) -> list[tuple]:
-    """The variables of an FMU, a built-in FMU name or a scenario.
+def capabilities(name: str, md) -> str:
+    """One line: an FMU's FMI version, kind and capability flags.
+
+    Parameters
+    ----------
+    name : str
+        What to call it (instance or file).
+    md : fmpy.model_description.ModelDescription
+        Its model description.
+
+    Returns
+    -------
+    str
+        ``capabilities of NAME: FMI 2.0 co-simulation; needsExecutionTool=false, ...``.
+    """
+    cs = md.coSimulation
+    if cs is None:
+        return f"capabilities of {name}: FMI {md.fmiVersion}, no co-simulation interface"
+    flags = ", ".join(f"{f}={'true' if getattr(cs, f, False) else 'false'}" for f in CAPABILITIES)
+    return f"capabilities of {name}: FMI {md.fmiVersion} co-simulation; {flags}"
+
+
+def list_variables(source: str, overrides: dict | None = None, backend: str | None = None,
+                   flags: list | None = None) -> list[tuple]:
+    """The variables of an FMU, a built-in FMU name, a scenario or a system file.
 
     Parameters
     ----------
     source : str
-        An ``.fmu`` file, a built-in name (``EHA``, ``QFT_N``, ``QFT_FTC``) or a
-        scenario ``.toml``.
+        An ``.fmu`` file, a built-in name (``EHA``, ``QFT_N``, ``QFT_FTC``), a
+        scenario ``.toml`` or a system (``.ssp``, ``.ssd``, OSP ``.xml``).
     overrides : dict, optional
         ``--set`` overrides of a scenario.
     backend : str, optional
         Backend of built-in FMUs.
+    flags : list, optional
+        Receives one ``capabilities`` line per FMU.
 
     Returns
     -------
     list of tuple
-        ``(name, causality, type, unit, start, description)`` rows; a scenario's
-        variables are named ``instance.variable`` and its signals ``signal.<name>``
-        (causality "signal", the unit of the first input they drive), and values
-        the scenario sets are shown in the start column.
+        ``LIST_COLUMNS`` rows; a scenario's or system's variables are named
+        ``instance.variable`` and a scenario's signals ``signal.<name>`` (causality
+        "signal", the unit of the first input they drive), and values the scenario
+        sets are shown in the start column (``value (scenario; FMU: its start)``).
 
     Raises
     ------
     ScenarioError
         An unknown file or name, or a malformed scenario.
     """
+    flags = [] if flags is None else flags
     p = Path(source)
     if p.suffix == ".toml":
         sc = load(p, overrides, backend=backend)
         rows = []
         for n, cfg in sc.fmus.items():
             rows += _fmu_rows(f"{n}.", cfg.model_description, {**cfg.parameters, **cfg.start})
+            flags.append(capabilities(f"{n} ({cfg.path.name})", cfg.model_description))
         for s, scfg in sc.signals.items():
             unit = scfg.to[0].unit if scfg.to else ""
-            rows.append((f"signal.{s}", "signal", "Real", unit or "", "",
+            rows.append((f"signal.{s}", "signal", "continuous", "Real", unit or "", "", "", "",
                          f"{scfg.kind} signal driving {', '.join(v.key for v in scfg.to) or 'nothing'}"))
         return rows
     from fmpy import read_model_description
 
     from .scenario import resolve_source
 
+    if p.suffix.lower() in (".ssp", ".ssd", ".xml"):
+        from .ssp import read_system
+
+        raw, _ = read_system(p)
+        rows = []
+        for n, spec in raw.get("fmu", {}).items():
+            fpath = Path(spec["source"])
+            try:
+                md = read_model_description(str(fpath), validate=False)
+            except Exception as e:
+                raise ScenarioError(f"--list {source}: component {n}: cannot read {fpath.name}: "
+                                    f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+            rows += _fmu_rows(f"{n}.", md, {**spec.get("parameters", {}), **spec.get("start", {})})
+            flags.append(capabilities(f"{n} ({fpath.name})", md))
+        return rows
     try:
         fpath = resolve_source(source, Path.cwd(), backend=backend)
         md = read_model_description(str(fpath), validate=False)
     except Exception as e:
         raise ScenarioError(f"--list {source}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    flags.append(capabilities(fpath.name, md))
     return _fmu_rows("", md)
 
 
-def _print_table(rows: list[tuple]) -> None:
-    head = ("name", "causality", "type", "unit", "start", "description")
+def _print_table(rows: list[tuple], flags: list[str] = ()) -> None:
+    head = LIST_COLUMNS
     cols = list(zip(head, *rows))
     widths = [max(len(str(c)) for c in col) for col in cols[:-1]]
     for row in (head, *rows):
         print("  ".join(str(c).ljust(w) for c, w in zip(row[:-1], widths)) + "  " + str(row[-1]))
+    for line in flags:
+        print(line)
 
 
 # --- the command line --------------------------------------------------------------------
@@ -540,7 +605,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--backend", choices=("python", "native"),
                         help="backend of every built-in FMU source (default: the scenario's, else python)")
     parser.add_argument("--list", action="store_true",
-                        help="list the variables (name, causality, type, unit, start, description) and exit")
+                        help="list the variables (name, causality, variability, type, unit, start, min, max, "
+                             "description) of an FMU, scenario or system, and each FMU's capability flags, and exit")
     parser.add_argument("--show-plan", action="store_true",
                         help="print the run plan (units in stepping order, their calls and inputs, value slots, "
                              "recording, events) and exit; no FMU is instantiated")
@@ -576,7 +642,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.step_size is not None:
             overrides["experiment.step_size"] = args.step_size
         if args.list:
-            _print_table(list_variables(args.scenario, overrides, args.backend))
+            flags: list[str] = []
+            _print_table(list_variables(args.scenario, overrides, args.backend, flags), flags)
             return 0
         if args.show_plan:
             from .plan import make_plan

@@ -46,7 +46,7 @@ from xml.etree import ElementTree as ET
 
 from .scenario import Scenario, ScenarioError, apply_override, from_dict, load, read_toml
 
-__all__ = ["export_ssp", "load_system", "ssd_xml", "ssv_xml", "SSP_SUFFIXES", "NS", "main"]
+__all__ = ["export_ssp", "load_system", "read_system", "ssd_xml", "ssv_xml", "SSP_SUFFIXES", "NS", "main"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -595,6 +595,32 @@ def load_system(path, overrides: dict | None = None, backend: str | None = None)
     cosim.scenario.ScenarioError
         One line naming the file and what is wrong.
     """
+    raw, named = read_system(path)
+    for key, value in (overrides or {}).items():
+        apply_override(raw, str(key), value, label=f"{Path(path).name}: override")
+    return from_dict(raw, named, backend=backend)
+
+
+def read_system(path) -> tuple[dict, Path]:
+    """The raw scenario of a system file, before validation (see ``load_system``).
+
+    Parameters
+    ----------
+    path : path-like
+        ``.ssp``, ``.ssd`` or OSP ``.xml``.
+
+    Returns
+    -------
+    (dict, Path)
+        The raw scenario tables (``fmu`` sources are paths of the FMU files), with
+        the ``.toml`` beside merged in; and the file that names it in messages (that
+        ``.toml``, or the system file).
+
+    Raises
+    ------
+    cosim.scenario.ScenarioError
+        One line naming the file and what is wrong.
+    """
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(f"{path}: no such file")
@@ -623,9 +649,7 @@ def load_system(path, overrides: dict | None = None, backend: str | None = None)
     if not raw.get("signal"):
         raw.pop("signal", None)
     _default_stop(raw)
-    for key, value in (overrides or {}).items():
-        apply_override(raw, str(key), value, label=f"{path.name}: override")
-    return from_dict(raw, beside if beside.is_file() else path, backend=backend)
+    return raw, (beside if beside.is_file() else path)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -96,15 +96,17 @@ def test_list_an_fmu_and_a_scenario():
     proc = cli("EHA", "--list")
     assert proc.returncode == 0, proc.stderr
     rows = {ln.split()[0]: ln.split() for ln in proc.stdout.splitlines()[1:]}
-    assert proc.stdout.splitlines()[0].split() == ["name", "causality", "type", "unit", "start", "description"]
-    assert rows["x_p"][1:4] == ["output", "Real", "m"]
-    assert rows["u"][1:4] == ["input", "Real", "V"]
-    assert rows["m_L"][1:4] == ["parameter", "Real", "kg"]
+    assert proc.stdout.splitlines()[0].split() == ["name", "causality", "variability", "type", "unit", "start",
+                                                   "min", "max", "description"]
+    assert rows["x_p"][1:5] == ["output", "continuous", "Real", "m"]
+    assert rows["u"][1:5] == ["input", "continuous", "Real", "V"]
+    assert rows["m_L"][1:7] == ["parameter", "fixed", "Real", "kg", "300", "0"]
+    assert "capabilities of EHA.fmu: FMI 2.0 co-simulation; needsExecutionTool=false" in proc.stdout
     proc = cli(FIG8, "--list")
     assert proc.returncode == 0, proc.stderr
     lines = {ln.split()[0]: ln for ln in proc.stdout.splitlines()[1:]}
-    assert "300.0 (scenario" in lines["plant.m_L"]
-    assert lines["signal.ref"].split()[1:4] == ["signal", "Real", "m"]
+    assert "300.0 (scenario; FMU: 300)" in lines["plant.m_L"]
+    assert lines["signal.ref"].split()[1:5] == ["signal", "continuous", "Real", "m"]
     assert "ctrl.Ts" in lines
     proc = cli("NoSuchFMU", "--list")
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1

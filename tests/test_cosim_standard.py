@@ -338,3 +338,42 @@ set = { "m.u" = 5.0, "m.c" = 0.5 }
     assert s["status"] == "ok"
     assert list(data[:, 1]) == [0.0] * (len(data) - 1) + [5.5]  # y = k u + c, the direct feedthrough
     assert data[-1, 0] == 1.0 and data[-1, 2] == 1.0 and len(data) == (5 if not interval else 3)
+
+
+# --- --list ----------------------------------------------------------------------------------
+
+
+def list_lines(capsys, *argv):
+    assert main([*map(str, argv), "--list"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    return out[0].split(), {ln.split()[0]: ln for ln in out[1:]}
+
+
+def test_list_shows_variability_bounds_literal_starts_and_flags(tmp_path, probe_variants, capsys):
+    text = one_probe(1, 0.25, "strict = false, k = 1.001").replace("[output]", '[output]\n').replace(
+        "parameters = {", 'start = { s_in = "a, \\"b\\"" }\nparameters = {')
+    path = write_scenario(tmp_path, text, probe=probe_variants["once"])
+    head, lines = list_lines(capsys, path)
+    assert head == ["name", "causality", "variability", "type", "unit", "start", "min", "max", "description"]
+    assert lines["m.strict"].split()[1:6] == ["parameter", "fixed", "Boolean", "false", "(scenario;"]
+    assert "false (scenario; FMU: true)" in lines["m.strict"]
+    assert "1.001 (scenario; FMU: 1)" in lines["m.k"] and lines["m.k"].split()[2] == "tunable"
+    assert '"a, \\"b\\"" (scenario; FMU: -)' in lines["m.s_in"]
+    assert "canBeInstantiatedOnlyOncePerProcess=true" in lines["capabilities"]
+    assert "needsExecutionTool=false" in lines["capabilities"]
+
+
+def test_list_a_system_lists_each_component(tmp_path, probe, capsys):
+    from cosim.ssp import export_ssp
+
+    text = two_probes('loops = "delay"', out_a="x", out_b="x")
+    ssp = export_ssp(write_scenario(tmp_path, text, probe=probe), tmp_path / "sys.ssp")
+    head, lines = list_lines(capsys, ssp)
+    assert lines["a.k"].split()[1:6] == ["parameter", "tunable", "Real", "0.5", "(scenario;"]
+    assert "b.s_out" in lines and lines["capabilities"].startswith("capabilities of b (Probe.fmu)")
+    import zipfile
+
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(tmp_path / "sys")
+    head, lines = list_lines(capsys, tmp_path / "sys" / "SystemStructure.ssd")
+    assert "a.x" in lines and "b.y" in lines
