@@ -74,9 +74,10 @@ class Result:
     names : list of str
         Column names, "fmu.var" or "signal.name".
     values : numpy.ndarray
-        (n_rows, n_cols) float64; Integer/Boolean columns hold whole numbers.
+        (n_rows, n_cols) float64; Integer/Boolean columns hold whole numbers, String
+        columns NaN (their values are in ``text``).
     types : list of str
-        "Real", "Integer" or "Boolean" per column.
+        "Real", "Integer", "Boolean" or "String" per column.
     units : list of str or None
         Unit per column (None without one).
     status : str
@@ -100,6 +101,8 @@ class Result:
     loop_iterations : int
         ``[experiment] loops = "iterate"``: the most iterations a communication step
         (or initialization) took.
+    text : dict of str to list of str
+        The values of the String columns per row (their ``values`` column is NaN).
     """
 
     time: np.ndarray  # (n_rows,) [s]
@@ -116,6 +119,7 @@ class Result:
     messages: list[str] = field(default_factory=list)  # FMU log messages (last 100)
     ended: tuple[str, float] | None = None  # (FMU, time) when an FMU terminated the run
     loop_iterations: int = 0  # loops = "iterate": the most iterations a step took
+    text: dict[str, list[str]] = field(default_factory=dict)  # String columns: their values per row
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.values[:, self.names.index(name)]
@@ -237,6 +241,7 @@ class Master:
         self.watch = [sorted({p.slots[c.src.key] for c in lp.connections}) for lp in sc.loops]
         self.iterations = 0  # "iterate": the most iterations a step (or initialization) took
         self.rec_real, self.rec_int = array("d"), array("i")
+        self.rec_str: list[str] = []
 
     # --- the four phases ---
 
@@ -347,7 +352,7 @@ class Master:
             if st > 1:
                 raise FMUError(u.name, "fmi2GetFMUstate", st, t, self.log.last(u.name))
         real0, ints0 = k.real.copy(), k.ints.copy()
-        marks = (len(self.rec_real), len(self.rec_int))
+        marks = (len(self.rec_real), len(self.rec_int), len(self.rec_str))
         prev = self._watched()
         for it in range(1, self.max_iterations + 1):
             reached = self._chunk(n, n + 1)
@@ -361,6 +366,7 @@ class Master:
             prev = cur
             del self.rec_real[marks[0]:]
             del self.rec_int[marks[1]:]
+            del self.rec_str[marks[2]:]
             for u in units:
                 st = u.inst.restore_state(t)
                 if st > 1:
@@ -386,14 +392,32 @@ class Master:
         name = self.plan.units[index].name
         raise FMUError(name, function, status, t, self.log.last(name))
 
-    def record(self, row: tuple[bytes, bytes]) -> None:
-        """Append one row (the bytes of the recorded real and int slots)."""
+    def record(self, row: tuple[bytes, bytes, list[str]]) -> None:
+        """Append rows of recorded values.
+
+        Parameters
+        ----------
+        row : (bytes, bytes, list of str)
+            The bytes of the recorded real and int slots of one or more rows, and
+            their recorded strings (row after row).
+        """
         self.rec_real.frombytes(row[0])
         self.rec_int.frombytes(row[1])
+        self.rec_str += row[2]
 
     def signal_chunk(self, n0: int, n1: int) -> np.ndarray:
-        """The signal buffer of points ``n0 .. n1 - 1``: (n1 - n0, n_signals) float64,
-        each column ``Signal.values`` at ``t0 + n h``."""
+        """The signal buffer of points ``n0 .. n1 - 1``.
+
+        Parameters
+        ----------
+        n0, n1 : int
+            The first point and the end (exclusive).
+
+        Returns
+        -------
+        numpy.ndarray
+            (n1 - n0, n_signals) float64, each column ``Signal.values`` at ``t0 + n h``.
+        """
         buf = np.empty((n1 - n0, max(1, len(self.plan.signals))))
         grid = self.t0 + self.h * np.arange(n0, n1)
         for j, s in enumerate(self.plan.signals):
@@ -475,6 +499,7 @@ class Master:
         if self.N % self.every == 0:  # the kernel recorded point N: replace it
             del self.rec_real[len(self.rec_real) - len(k.rec_real):]
             del self.rec_int[len(self.rec_int) - len(k.rec_int):]
+            del self.rec_str[len(self.rec_str) - len(k.rec_str):]
         self.record(k.recorded_now())
 
     def _chunk(self, n0: int, n1: int) -> int:
@@ -492,7 +517,8 @@ class Master:
             ok, raised = False, exc
         c = k.chunk
         done = int(c.n_rows)
-        self.record((rows_real[:done, :len(k.rec_real)].tobytes(), rows_int[:done, :len(k.rec_int)].tobytes()))
+        self.record((rows_real[:done, :len(k.rec_real)].tobytes(), rows_int[:done, :len(k.rec_int)].tobytes(),
+                     k.string_rows(done)))
         if ok:
             return n1
         self.steps = reached = int(c.reached)
@@ -556,6 +582,8 @@ class Master:
                 u.inst.free()
             except Exception:  # pragma: no cover - cleanup must not mask the result
                 pass
+        if self.kernel is not None:
+            self.kernel.close()
 
     def rows(self) -> list[int]:
         """The communication points recorded.
@@ -587,7 +615,8 @@ class Master:
         rec = self.plan.recorded
         real = np.frombuffer(self.rec_real, dtype=np.float64).reshape(len(time), len(rec["real"]))
         ints = np.frombuffer(self.rec_int, dtype=np.int32).reshape(len(time), len(rec["int"]))
-        cols, types, units = [], [], []
+        m = len(rec["str"])
+        cols, types, units, text = [], [], [], {}
         for key in self.sc.output.variables:
             if key.startswith("signal."):
                 cols.append(self.sc.signals[key[7:]].signal.values(time))
@@ -596,7 +625,12 @@ class Master:
                 continue
             var = self.sc.variable(key)
             vec, j = self.plan.slots[key]
-            cols.append(real[:, rec["real"].index(j)] if vec == "real" else ints[:, rec["int"].index(j)].astype(float))
+            if vec == "str":
+                text[key] = self.rec_str[rec["str"].index(j)::m] if m else []
+                cols.append(np.full(len(time), np.nan))
+            else:
+                cols.append(real[:, rec["real"].index(j)] if vec == "real" else
+                            ints[:, rec["int"].index(j)].astype(float))
             types.append(kind_of(var.type))
             units.append(var.unit)
         return Result(
@@ -604,6 +638,7 @@ class Master:
             values=np.column_stack(cols) if cols else np.zeros((len(time), 0)), types=types, units=units,
             status=self.status, error=self.error, steps=self.steps, order=self.order,
             init_time=self.init_time, loop_time=self.loop_time, ended=self.ended, loop_iterations=self.iterations,
+            text=text,
             messages=[f"[{lab}] {inst}: {txt}" for inst, lab, txt in self.log.messages],
         )
 

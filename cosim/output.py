@@ -22,6 +22,8 @@ marked.
 """
 from __future__ import annotations
 
+import csv
+import io
 import json
 import math
 import os
@@ -111,19 +113,25 @@ def write_csv(path: Path, result) -> None:
     The values go through pyarrow's CSV writer: every float64 in its shortest
     round-trip form, so each value reads back bit-identical; the whole numbers of
     Integer/Boolean columns are written without a decimal point, NaN as ``nan`` and
-    infinities as ``inf``/``-inf``. (numpy.savetxt with ``%.17g`` gives the same values
+    infinities as ``inf``/``-inf``; String columns are quoted as CSV quotes them (any
+    content: commas, quotes doubled, line breaks), and so is the header (csv.writer).
+    (numpy.savetxt with ``%.17g`` gives the same values
     at about ten times the cost: 0.1-0.2 s for a 20 s run at 1 ms.)
     """
     import pyarrow as pa
     from pyarrow import csv as pa_csv
 
-    header = ",".join(["time"] + list(result.names))
+    line = io.StringIO()
+    csv.writer(line, lineterminator="\n").writerow(["time"] + list(result.names))
+    header = line.getvalue()
     values = np.asarray(result.values, float)
-    cols = [np.asarray(result.time, float)] + [values[:, j] for j in range(len(result.names))]
+    text = getattr(result, "text", {}) or {}
+    cols = [np.asarray(result.time, float)] + [pa.array(text[n], pa.string()) if n in text else values[:, j]
+                                               for j, n in enumerate(result.names)]
     table = pa.table({f"c{j}": c for j, c in enumerate(cols)})
 
     def write(fh):
-        fh.write((header + "\n").encode("utf-8"))
+        fh.write(header.encode("utf-8"))
         if len(cols[0]):
             pa_csv.write_csv(table, fh, pa_csv.WriteOptions(include_header=False))
 
@@ -145,7 +153,11 @@ def metrics(result) -> dict:
         NaN values are ignored by min/max, a column without a finite value gives None.
     """
     out = {}
+    text = getattr(result, "text", {}) or {}
     for j, name in enumerate(result.names):
+        if name in text:  # a String column: its last value
+            out[name] = {"final": text[name][-1] if text[name] else None}
+            continue
         col = np.asarray(result.values[:, j], float)
         fin = col[np.isfinite(col)]
         if len(col) == 0 or len(fin) == 0:
@@ -311,8 +323,9 @@ def plot(directory: Path, result, checks: list[dict], envelopes: dict, *,
         if tick:
             tick()
 
-    for k in range(0, len(result.names), per_fig):
-        names = result.names[k:k + per_fig]
+    numeric = [n for j, n in enumerate(result.names) if result.types[j] != "String"]
+    for k in range(0, len(numeric), per_fig):
+        names = numeric[k:k + per_fig]
         fig = Figure(figsize=(8, 1.6 * len(names) + 0.8))
         axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)
         for ax, name in zip(axes[:, 0], names):

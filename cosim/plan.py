@@ -4,8 +4,9 @@
 (no FMU is loaded). The plan holds
 
 - the value slots: every value an FMU hands back (connection sources and recorded
-  outputs) has a place in one of two vectors, "real" (fmi2Real) and "int"
-  (fmi2Integer and fmi2Boolean, both C int); the units fill them in stepping order;
+  outputs) has a place in one of three vectors, "real" (fmi2Real), "int"
+  (fmi2Integer and fmi2Boolean, both C int) and "str" (fmi2String: copies the
+  kernel keeps); the units fill them in stepping order;
 - the units in stepping order (``graph.gauss_seidel_order`` or an explicit
   ``[experiment] order``; Jacobi calls them in the same order), each with its
   ``step_multiple`` M (it steps at every M-th point over M h, the last step shorter
@@ -33,7 +34,7 @@ from .graph import gauss_seidel_order
 __all__ = ["TYPES", "Get", "Input", "Plan", "PlanError", "Set", "UnitPlan", "final_step", "kind_of", "make_plan"]
 
 #: The FMI types the kernel moves, in the order of a unit's calls.
-TYPES = ("Real", "Integer", "Boolean")
+TYPES = ("Real", "Integer", "Boolean", "String")
 
 
 class PlanError(ValueError):
@@ -46,8 +47,9 @@ def kind_of(fmi_type: str) -> str:
 
 
 def vector_of(call_type: str) -> str:
-    """The value vector of a call type: "real" for Real, "int" for Integer and Boolean."""
-    return "real" if call_type == "Real" else "int"
+    """The value vector of a call type: "real" for Real, "int" for Integer and Boolean,
+    "str" for String."""
+    return {"Real": "real", "String": "str"}.get(call_type, "int")
 
 
 @dataclass(frozen=True)
@@ -169,7 +171,7 @@ class Plan:
         [s]; point n is at ``start_time + n * step_size``, the last at ``stop_time``.
     n_steps : int
         Communication steps N.
-    n_real, n_int : int
+    n_real, n_int, n_str : int
         Sizes of the value vectors.
     slots : dict
         "fmu.var" -> (vector, index) of every value slot.
@@ -178,7 +180,7 @@ class Plan:
     every : int
         A row is recorded at points 0, every, 2 every, ... and at the last point reached.
     recorded : dict
-        Per vector ("real", "int"), the recorded slots in row order.
+        Per vector ("real", "int", "str"), the recorded slots in row order.
     events : dict
         Point index -> list of (Variable, value) set before stepping from it.
     """
@@ -196,6 +198,7 @@ class Plan:
     every: int
     recorded: dict[str, list[int]]
     events: dict[int, list]
+    n_str: int = 0
 
     @property
     def order(self) -> list[str]:
@@ -214,7 +217,7 @@ class Plan:
         sig = ", ".join(f"[{j}] {s}" for j, s in enumerate(self.signals)) or "none"
         lines = [f"run plan: {self.algorithm}, {self.n_steps} steps of {self.step_size:g} s "
                  f"from {self.start_time:g} s to {self.stop_time:g} s",
-                 f"value slots: real {self.n_real}, int {self.n_int}; signal columns: {sig}"]
+                 f"value slots: real {self.n_real}, int {self.n_int}, str {self.n_str}; signal columns: {sig}"]
         for u in self.units:
             m = u.step_multiple
             every = "every step" if m == 1 else f"every {m} steps over {m} h (the last step shorter " \
@@ -232,7 +235,7 @@ class Plan:
                 vec = vector_of(g.type)
                 lines.append(f"  fmi2Get{g.type} vr {list(g.vrs)} -> {vec}[{g.first}:{g.first + len(g.vrs)}] "
                              f"({', '.join(g.names)})")
-        rec = [slot_name[(vec, j)] for vec in ("real", "int") for j in self.recorded[vec]]
+        rec = [slot_name[(vec, j)] for vec in ("real", "int", "str") for j in self.recorded.get(vec, ())]
         lines.append(f"recorded every {self.every} step(s) and at the last point: {', '.join(rec) or 'nothing'}"
                      + (f" (+ signals {', '.join(self.signals)} from their definitions)" if self.signals else ""))
         if self.events:
@@ -259,7 +262,7 @@ class Plan:
             Naming the unit, the call and the value reference: one that the FMU does
             not define, of another type, a slot or signal column out of range.
         """
-        size = {"real": self.n_real, "int": self.n_int}
+        size = {"real": self.n_real, "int": self.n_int, "str": self.n_str}
         for u in self.units:
             types = variables_of(u.name)
             if u.step_multiple < 1:
@@ -316,7 +319,7 @@ def make_plan(sc) -> Plan:
     for u in units.values():
         u.last_from, u.last_step = final_step(ex.start_time, ex.step_size, ex.n_steps, u.step_multiple,
                                               ex.stop_time)
-    count = {"real": 0, "int": 0}
+    count = {"real": 0, "int": 0, "str": 0}
     for n in order:
         for typ in TYPES:
             if fetch[n][typ]:
@@ -342,7 +345,7 @@ def make_plan(sc) -> Plan:
         units[n].sets = [Set(t, tuple(inputs[n][t])) for t in TYPES if inputs[n][t]]
     interval = sc.output.interval
     every = 1 if interval is None else max(1, int(round(interval / ex.step_size)))
-    recorded = {"real": [], "int": []}
+    recorded = {"real": [], "int": [], "str": []}
     for key in sc.output.variables:
         if not key.startswith("signal."):
             vec, j = slots[key]
@@ -350,7 +353,7 @@ def make_plan(sc) -> Plan:
                 recorded[vec].append(j)
     return Plan(units=[units[n] for n in order], algorithm="jacobi" if ex.algorithm == "jacobi" else "gauss-seidel",
                 start_time=ex.start_time, step_size=ex.step_size, stop_time=ex.stop_time, n_steps=ex.n_steps,
-                n_real=count["real"], n_int=count["int"], slots=slots, signals=signals, every=every,
+                n_real=count["real"], n_int=count["int"], n_str=count["str"], slots=slots, signals=signals, every=every,
                 recorded=recorded, events=_events(sc))
 
 

@@ -210,7 +210,8 @@ def _decimate(res, k: int):
     idx = np.arange(0, n, k)
     if idx[-1] != n - 1:
         idx = np.append(idx, n - 1)
-    return dataclasses.replace(res, time=res.time[idx], values=res.values[idx])
+    return dataclasses.replace(res, time=res.time[idx], values=res.values[idx],
+                               text={name: [col[i] for i in idx] for name, col in res.text.items()})
 
 
 def run_file(path, output=None, quiet: bool = True, overrides: dict | None = None, *,

@@ -766,7 +766,7 @@ class _Ctx:
             raise self.error(where, shown, f"{v.key} is {_article(v.causality)}, not {_article(want)}")
         if types and v.type not in types:
             raise self.error(where, shown, f"type mismatch: {v.key} is {v.type}; " +
-                             ("signals are Real" if types == ("Real",) else "only numbers are recorded"))
+                             ("signals are Real" if types == ("Real",) else "checks apply to numbers"))
         if drive:
             if v.key in self.driven:
                 raise self.error(where, shown, f"{v.key} is already driven by {self.driven[v.key]}")
@@ -940,7 +940,7 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
                                            f"({ex.step_size!r} s)")
     if out.variables is None:
         names = [v.key for f in fmus.values() for v in f.variables.values()
-                 if v.causality == "output" and v.type != "String"] + [f"signal.{s}" for s in sigs]
+                 if v.causality == "output"] + [f"signal.{s}" for s in sigs]
     else:
         names = []
         for j, ref in enumerate(out.variables):
@@ -948,7 +948,7 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
             if ref.startswith("signal.") and ref[7:] not in sigs:
                 raise ctx.error(w, key, f"no signal named {ref[7:]!r}{suggest(ref[7:], sigs)}")
             if not ref.startswith("signal."):
-                ctx.var(w, f"variables[{j}]", ref, types=_NUMBERS)
+                ctx.var(w, f"variables[{j}]", ref)
             if ref in names:
                 raise ctx.error(w, key, "listed twice")
             names.append(ref)

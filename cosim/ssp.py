@@ -494,9 +494,14 @@ def _osp_raw(xml: Path) -> dict:
         raise ScenarioError(f"{xml.name}: not an OspSystemStructure (namespace {OSP_NS})")
     base = xml.resolve().parent
     raw: dict = {"experiment": {}, "fmu": {}, "connection": []}
-    start = root.findtext(f"{q}StartTime")
-    if start is not None:
-        raw["experiment"]["start_time"] = float(start)
+    _osp_supported(root, q, xml.name)
+    for tag, key in (("StartTime", "start_time"), ("EndTime", "stop_time")):
+        text = root.findtext(f"{q}{tag}")
+        if text is not None:
+            try:
+                raw["experiment"][key] = float(text)
+            except ValueError:
+                raise ScenarioError(f"{xml.name}: <{tag}> {text.strip()!r} is not a number") from None
     step_text = root.findtext(f"{q}BaseStepSize")
     step = float(step_text) if step_text is not None else None
     if step is not None:
@@ -527,6 +532,30 @@ def _osp_raw(xml: Path) -> dict:
             (a, av), (b, bv) = (b, bv), (a, av)
         raw["connection"].append({"from": f"{a}.{av}", "to": f"{b}.{bv}"})
     return raw
+
+
+#: What of an OSP system structure the master does not run (it would change the system).
+OSP_UNSUPPORTED = ("VariableGroupConnection", "SignalConnection", "SignalGroupConnection")
+
+
+def _osp_supported(root: ET.Element, q: str, name: str) -> None:
+    """Refuse, in one line, an OSP structure with parts the master would drop: an
+    algorithm other than fixedStep, connections of variable groups or signals, functions."""
+    algorithm = (root.findtext(f"{q}Algorithm") or "fixedStep").strip()
+    if algorithm != "fixedStep":
+        raise ScenarioError(f"{name}: <Algorithm>{algorithm}</Algorithm> is not supported (this master runs "
+                            "fixedStep only)")
+    found = [f"{len(els)} {tag}" for tag in OSP_UNSUPPORTED if (els := root.findall(f"{q}Connections/{q}{tag}"))]
+    functions = root.find(f"{q}Functions")
+    if functions is not None and len(functions):
+        found.append(f"{len(functions)} function(s) ({', '.join(sorted({_local(f.tag) for f in functions}))})")
+    if found:
+        raise ScenarioError(f"{name}: {', '.join(found)} not supported (OSP variable groups, signals and functions "
+                            "need their OspModelDescription files); connect variables with VariableConnection")
+
+
+def _local(tag: str) -> str:
+    return tag.rpartition("}")[2]
 
 
 def _merge(raw: dict, extra: dict) -> None:

@@ -377,3 +377,117 @@ def test_list_a_system_lists_each_component(tmp_path, probe, capsys):
         z.extractall(tmp_path / "sys")
     head, lines = list_lines(capsys, tmp_path / "sys" / "SystemStructure.ssd")
     assert "a.x" in lines and "b.y" in lines
+
+
+# --- String variables -------------------------------------------------------------------------
+
+STRING_TEXT = """
+[experiment]
+stop_time = 1
+step_size = 0.25
+[fmu.a]
+source = {probe}
+start = { s_in = "hello, \\"world\\"\\nsecond line" }
+[fmu.b]
+source = {probe}
+[[connection]]
+from = "a.s_out"
+to = "b.s_in"
+[[connection]]
+from = "a.b_out"
+to = "b.b_in"
+[[event]]
+time = 0.5
+set = { "a.s_in" = "é, changed" }
+[output]
+variables = ["a.s_out", "b.s_out", "b.x"]
+plot = true
+"""
+
+
+def test_strings_start_values_events_connections_and_csv(tmp_path, probe):
+    path = write_scenario(tmp_path, STRING_TEXT, probe=probe)
+    s = run_file(path, output=tmp_path / "out")
+    assert s["status"] == "ok", s["error"]
+    with open(tmp_path / "out" / "results.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["time", "a.s_out", "b.s_out", "b.x"]
+    first, second = 'hello, "world"\nsecond line', "é, changed"
+    # the event applies before the step from 0.5: a's output and b's input follow at 0.75
+    assert [r[1] for r in rows[1:]] == [first, first, first, second, second]
+    assert [r[2] for r in rows[1:]] == [r[1] for r in rows[1:]]  # b.s_out = b.s_in, connected from a.s_out
+    assert [float(r[3]) for r in rows[1:]] == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert s["metrics"]["b.s_out"] == {"final": second}
+
+
+def test_the_csv_header_quotes_names_as_csv_does(tmp_path):
+    from cosim.master import Result
+    from cosim.output import write_csv
+
+    res = Result(time=np.array([0.0]), names=['a.x,y', 'b."q"'], values=np.array([[1.0, np.nan]]),
+                 types=["Real", "String"], units=[None, None], status="ok", error=None, steps=0, order=[],
+                 text={'b."q"': ["a\r\nb"]})
+    write_csv(tmp_path / "r.csv", res)
+    with open(tmp_path / "r.csv", newline="", encoding="utf-8") as fh:
+        assert list(csv.reader(fh)) == [["time", "a.x,y", 'b."q"'], ["0", "1", "a\r\nb"]]
+
+
+@pytest.mark.parametrize("change,message", [
+    (('from = "a.s_out"\nto = "b.s_in"', 'from = "a.s_out"\nto = "b.u"'),
+     "[[connection]] #1: type mismatch: a.s_out is String, b.u is Real"),
+    (("[output]", '[signal.s]\nkind = "constant"\nvalue = 1.0\nto = ["b.s_in"]\n[output]'),
+     '[signal.s] to[0] = \'b.s_in\': type mismatch: b.s_in is String; signals are Real'),
+])
+def test_string_signals_and_string_to_real_connections_are_refused(tmp_path, probe, capsys, change, message):
+    text = STRING_TEXT.replace(*change)
+    path = write_scenario(tmp_path, text, probe=probe)
+    assert main([str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+
+
+def test_string_columns_are_thinned_out_with_the_numbers(tmp_path, probe):
+    text = STRING_TEXT.replace("plot = true", 'plot = false\ninterval = 0.5\n[[check]]\nkind = "bounds"\n'
+                                              'variable = "b.x"\nmax = 10')
+    s = run_file(write_scenario(tmp_path, text, probe=probe), output=tmp_path / "out")
+    assert s["status"] == "ok"
+    with open(tmp_path / "out" / "results.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    assert [r[0] for r in rows[1:]] == ["0", "0.5", "1"] and rows[-1][1] == "é, changed"
+
+
+# --- OSP system structures ----------------------------------------------------------------------
+
+OSP = """<?xml version="1.0" encoding="UTF-8"?>
+<OspSystemStructure xmlns="http://opensimulationplatform.com/MSMI/OSPSystemStructure" version="0.1">
+  <StartTime>0.5</StartTime>
+  <EndTime>2.0</EndTime>
+  <BaseStepSize>0.25</BaseStepSize>{algorithm}
+  <Simulators>
+    <Simulator name="a" source="{fmu}"/>
+    <Simulator name="b" source="{fmu}"/>
+  </Simulators>
+  <Connections>
+    <VariableConnection><Variable simulator="b" name="u"/><Variable simulator="a" name="x"/></VariableConnection>{more}
+  </Connections>
+</OspSystemStructure>
+"""
+
+
+@pytest.mark.parametrize("algorithm,more,message", [
+    ("", "", None),
+    ("\n  <Algorithm>ecco</Algorithm>", "", "<Algorithm>ecco</Algorithm> is not supported"),
+    ("", '\n    <SignalConnection><Signal function="f" name="in"/><Variable simulator="a" name="x"/>'
+         "</SignalConnection>", "1 SignalConnection not supported"),
+])
+def test_osp_times_algorithm_and_connections_read_whole_or_refused(tmp_path, probe, capsys, algorithm, more, message):
+    xml = tmp_path / "OspSystemStructure.xml"
+    xml.write_text(OSP.format(algorithm=algorithm, more=more, fmu=probe.as_posix()))
+    code = main([str(xml), "-o", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    if message is None:
+        assert code == 0, err
+        s = json.loads((tmp_path / "out" / "summary.json").read_text())
+        assert (s["experiment"]["start_time"], s["experiment"]["stop_time"]) == (0.5, 2.0)
+        return
+    assert code == 2 and len(err.splitlines()) == 1 and message in err, err

@@ -72,7 +72,7 @@ def test_plan_holds_units_calls_sources_recording_and_events(tmp_path, fmus):
     (inp,) = sb.inputs
     assert (inp.source, inp.index, inp.factor, inp.offset, inp.plain) == ("slot", 0, 0.7, 0.1, False)
     assert [(g.type, g.first, g.names) for g in a.gets + b.gets] == [("Real", 0, ("a.y",)), ("Real", 1, ("b.y",))]
-    assert plan.recorded == {"real": [0, 1], "int": []} and plan.every == 1
+    assert plan.recorded == {"real": [0, 1], "int": [], "str": []} and plan.every == 1
     assert list(plan.events) == [10]
     text = plan.show()
     assert "b.u (vr" in text and "<- real[0] a.y * 0.7 + 0.1" in text and "event at step 10" in text
@@ -147,7 +147,8 @@ def test_master_tests_on_the_sanitized_kernel(tmp_path):
                ASAN_OPTIONS="halt_on_error=1:exitcode=86:detect_leaks=0",
                UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87")
     env.pop("PYTEST_ADDOPTS", None)
-    files = ["tests/test_master_reference.py", "tests/test_cosim_master.py", "tests/test_kernel.py"]
+    files = ["tests/test_master_reference.py", "tests/test_cosim_master.py", "tests/test_kernel.py",
+             "tests/test_cosim_standard.py"]
     cmd = [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "-m", "not slow",
            "--basetemp", str(tmp_path / "inner"), *files]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)

@@ -61,7 +61,7 @@ class KSet(ctypes.Structure):
 
 
 class KGet(ctypes.Structure):
-    _fields_ = [("type", c_int), ("n", c_int), ("vr", P_UINT), ("first", c_int)]
+    _fields_ = [("type", c_int), ("n", c_int), ("vr", P_UINT), ("first", c_int), ("scratch", c_void_p)]
 
 
 class KUnit(ctypes.Structure):
@@ -69,21 +69,22 @@ class KUnit(ctypes.Structure):
                 ("set_boolean", c_void_p), ("get_real", c_void_p), ("get_integer", c_void_p),
                 ("get_boolean", c_void_p), ("step_multiple", c_int), ("embeds_python", c_int),
                 ("n_sets", c_int), ("n_gets", c_int), ("sets", ctypes.POINTER(KSet)), ("gets", ctypes.POINTER(KGet)),
-                ("last_from", c_ll), ("last_step", c_double)]
+                ("last_from", c_ll), ("last_step", c_double), ("set_string", c_void_p), ("get_string", c_void_p)]
 
 
 class KPlan(ctypes.Structure):
     _fields_ = [("n_units", c_int), ("units", ctypes.POINTER(KUnit)), ("jacobi", c_int), ("t0", c_double),
                 ("h", c_double), ("n_steps", c_ll), ("real", P_DOUBLE), ("ints", P_INT), ("n_signals", c_int),
                 ("every", c_ll), ("n_rec_real", c_int), ("n_rec_int", c_int), ("rec_real", P_INT),
-                ("rec_int", P_INT), ("py_err_occurred", c_void_p)]
+                ("rec_int", P_INT), ("py_err_occurred", c_void_p), ("strs", c_void_p), ("n_str", c_int),
+                ("n_rec_str", c_int), ("rec_str", P_INT)]
 
 
 class KChunk(ctypes.Structure):
     _fields_ = [("n0", c_ll), ("n1", c_ll), ("signals", P_DOUBLE), ("rows_real", P_DOUBLE), ("rows_int", P_INT),
                 ("max_rows", c_ll), ("snap_real", P_DOUBLE), ("snap_int", P_INT), ("n_rows", c_ll),
                 ("reached", c_ll), ("unit", c_int), ("call", c_int), ("type", c_int), ("status", c_int),
-                ("time", c_double)]
+                ("time", c_double), ("rows_str", c_void_p), ("snap_str", c_void_p)]
 
 
 # --- the build ------------------------------------------------------------------------------
@@ -181,6 +182,9 @@ def library(hold_gil: bool, sanitize: bool = False):
                 f = lib[name]
                 f.argtypes, f.restype = [ctypes.POINTER(KPlan), ctypes.POINTER(KChunk)], c_int
                 setattr(lib, name, f)
+            f = lib["cosim_kernel_free_strings"]
+            f.argtypes, f.restype = [c_void_p, c_ll], None
+            lib.cosim_kernel_free_strings = f
             _LOADED[key] = (lib,)
         return _LOADED[key][0]
 
@@ -232,16 +236,23 @@ class Kernel:
             self._unit(units[k], u, instances[u.name])
         self.rec_real = np.asarray(plan.recorded["real"], dtype=np.int32)
         self.rec_int = np.asarray(plan.recorded["int"], dtype=np.int32)
+        self.rec_str = np.asarray(plan.recorded["str"], dtype=np.int32)
+        self.strs = (c_void_p * max(1, plan.n_str))()  # the String slots: C heap copies
         err = _fn(ctypes.pythonapi, "PyErr_Occurred") if python else None
         self.kplan = KPlan(len(plan.units), units, int(plan.algorithm == "jacobi"), plan.start_time,
                            plan.step_size, plan.n_steps, self._ptr(self.real, P_DOUBLE), self._ptr(self.ints, P_INT),
                            len(plan.signals), plan.every, len(self.rec_real), len(self.rec_int),
-                           self._ptr(_pad(self.rec_real), P_INT), self._ptr(_pad(self.rec_int), P_INT), err)
+                           self._ptr(_pad(self.rec_real), P_INT), self._ptr(_pad(self.rec_int), P_INT), err,
+                           ctypes.addressof(self.strs), plan.n_str, len(self.rec_str),
+                           self._ptr(_pad(self.rec_str), P_INT))
         self._keep.append(units)
         self.snap_real = np.zeros(max(1, len(self.rec_real)))
         self.snap_int = np.zeros(max(1, len(self.rec_int)), dtype=np.int32)
         self.chunk = KChunk()
         self.chunk.snap_real, self.chunk.snap_int = self._ptr(self.snap_real, P_DOUBLE), self._ptr(self.snap_int, P_INT)
+        self.snap_str = (c_void_p * max(1, len(self.rec_str)))()
+        self.chunk.snap_str = ctypes.addressof(self.snap_str)
+        self.rows_str = (c_void_p * 1)()
 
     def _ptr(self, arr: np.ndarray, ptype):
         self._keep.append(arr)
@@ -264,12 +275,16 @@ class Kernel:
             s.source = _array(c_int, [i.index if i.source == "slot" else -1 - i.index for i in ins])
             s.plain = _array(c_int, [int(i.plain) for i in ins])
             s.factor, s.offset = _array(c_double, [i.factor for i in ins]), _array(c_double, [i.offset for i in ins])
-            buf = ((c_double if op.type == "Real" else c_int) * len(ins))()
+            buf = ({"Real": c_double, "String": c_void_p}.get(op.type, c_int) * len(ins))()
             s.buf = ctypes.addressof(buf)
             self._keep.append(buf)
         gets = (KGet * max(1, len(u.gets)))()
         for g, op in zip(gets, u.gets):
             g.type, g.n, g.vr, g.first = TYPES.index(op.type), len(op.vrs), _array(ctypes.c_uint, op.vrs), op.first
+            if op.type == "String":
+                scratch = (c_void_p * len(op.vrs))()
+                g.scratch = ctypes.addressof(scratch)
+                self._keep.append(scratch)
         ku.n_sets, ku.n_gets, ku.sets, ku.gets = len(u.sets), len(u.gets), sets, gets
         self._keep += [sets, gets]
 
@@ -293,6 +308,8 @@ class Kernel:
         """
         c = self.chunk
         c.n0, c.n1, c.max_rows = n0, n1, (n1 - n0) // self.plan.every + 1
+        self.rows_str = (c_void_p * max(1, c.max_rows * len(self.rec_str)))()
+        c.rows_str = ctypes.addressof(self.rows_str)
         c.signals = signals.ctypes.data_as(P_DOUBLE)
         c.rows_real, c.rows_int = rows_real.ctypes.data_as(P_DOUBLE), rows_int.ctypes.data_as(P_INT)
         return self.lib.cosim_kernel_run(ctypes.byref(self.kplan), ctypes.byref(c)) == 0
@@ -316,13 +333,40 @@ class Kernel:
         fn = CALLS[c.call] + ("" if c.call == 1 else TYPES[c.type])
         return c.unit, fn, c.status, c.time
 
-    def recorded_now(self) -> tuple[bytes, bytes]:
-        """The recorded slots now, as the bytes of one row of each vector."""
-        return self.real[self.rec_real].tobytes(), self.ints[self.rec_int].tobytes()
+    def recorded_now(self) -> tuple[bytes, bytes, list[str]]:
+        """The recorded slots now: the bytes of one row of each numeric vector, the strings."""
+        return (self.real[self.rec_real].tobytes(), self.ints[self.rec_int].tobytes(),
+                [_text(self.strs[j]) for j in self.rec_str])
 
-    def snapshot(self) -> tuple[bytes, bytes]:
+    def snapshot(self) -> tuple[bytes, bytes, list[str]]:
         """The recorded slots at the point the failed step started from."""
-        return self.snap_real[:len(self.rec_real)].tobytes(), self.snap_int[:len(self.rec_int)].tobytes()
+        return (self.snap_real[:len(self.rec_real)].tobytes(), self.snap_int[:len(self.rec_int)].tobytes(),
+                [_text(self.snap_str[i]) for i in range(len(self.rec_str))])
+
+    def string_rows(self, n_rows: int) -> list[str]:
+        """The recorded String values of the last run's first ``n_rows`` rows (row
+        after row), their copies freed."""
+        m = len(self.rec_str)
+        out = [_text(self.rows_str[i]) for i in range(n_rows * m)]
+        if m:
+            self.lib.cosim_kernel_free_strings(ctypes.addressof(self.rows_str), len(self.rows_str))
+        return out
+
+    def close(self) -> None:
+        """Free the kernel's String copies (slots and snapshot)."""
+        for arr in (self.strs, self.snap_str, self.rows_str):
+            self.lib.cosim_kernel_free_strings(ctypes.addressof(arr), len(arr))
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # pragma: no cover - interpreter shutdown
+            pass
+
+
+def _text(ptr) -> str:
+    """The UTF-8 text at a C string pointer ("" for NULL)."""
+    return ctypes.string_at(ptr).decode("utf-8", "replace") if ptr else ""
 
 
 def _pad(a: np.ndarray) -> np.ndarray:

@@ -15,6 +15,10 @@
  * rounds it), or the signal buffer's value at point n. After step n a row of the
  * recorded slots is written when (n + 1) is a multiple of `every`.
  *
+ * String values live in heap copies: the slots (p->strs, copied from the pointers an
+ * FMU's fmi2GetString returns, which are valid only until its next call), the
+ * recorded rows and snapshots (copies the caller frees with cosim_kernel_free_strings).
+ *
  * The run returns at n1 or at the first call whose status is above fmi2Warning
  * (a Warning continues, as in every FMI master), or whose FMU left a Python error
  * set in this interpreter (pythonfmu FMUs; the kernel is then called with the GIL
@@ -23,13 +27,14 @@
  * holds the recorded slots at the point the failed step started from.
  */
 #include <stddef.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "fmi2FunctionTypes.h"
 
 #define KERNEL_API __attribute__((visibility("default")))
 
-enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
+enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2, T_STRING = 3 };
 enum { CALL_SET = 0, CALL_DO_STEP = 1, CALL_GET = 2 };
 #define PYTHON_ERROR (-1)
 
@@ -51,6 +56,7 @@ typedef struct {
     int n;
     const fmi2ValueReference *vr;
     int first;
+    fmi2String *scratch; /* String: n pointers the FMU returns, copied into the slots */
 } kget;
 
 /* The FMI 2.0 call table of one instance and its calls per step. */
@@ -71,6 +77,8 @@ typedef struct {
     const kget *gets;
     long long last_from; /* the point the last step starts from */
     double last_step;    /* its size: what is left to the stop time */
+    fmi2SetStringTYPE *set_string;
+    fmi2GetStringTYPE *get_string;
 } kunit;
 
 typedef struct {
@@ -89,6 +97,10 @@ typedef struct {
     const int *rec_real; /* recorded slots */
     const int *rec_int;
     void *(*py_err_occurred)(void); /* NULL when no FMU runs Python */
+    char **strs; /* String value slots: copies on the C heap (NULL reads as "") */
+    int n_str;
+    int n_rec_str;
+    const int *rec_str;
 } kplan;
 
 typedef struct {
@@ -107,6 +119,8 @@ typedef struct {
     int type;
     int status;
     double time;
+    char **rows_str;         /* out: recorded String rows, copies the caller frees */
+    char **snap_str;         /* out: recorded String slots at the start of the failed step */
 } kchunk;
 
 static int failed(const kplan *p, const kunit *u, int status)
@@ -124,6 +138,41 @@ static int stop(kchunk *c, int unit, int call, int type, int status, double t)
     c->status = status;
     c->time = t;
     return 1;
+}
+
+/* Copy n strings into slots (the FMU's pointers are valid only until its next call).
+ * Returns 1 when out of memory. */
+static int copy_strings(char **slots, const fmi2String *from, int n)
+{
+    for (int i = 0; i < n; i++) {
+        const char *v = from[i] ? from[i] : "";
+        size_t len = strlen(v) + 1;
+        char *dst = realloc(slots[i], len);
+        if (!dst)
+            return 1;
+        memcpy(dst, v, len);
+        slots[i] = dst;
+    }
+    return 0;
+}
+
+/* A heap copy of a slot's string ("" for NULL); NULL when out of memory. */
+static char *dup_slot(const char *v)
+{
+    v = v ? v : "";
+    size_t len = strlen(v) + 1;
+    char *out = malloc(len);
+    if (out)
+        memcpy(out, v, len);
+    return out;
+}
+
+static void copy_recorded_strings(const kplan *p, char **to)
+{
+    for (int i = 0; i < p->n_rec_str; i++) {
+        free(to[i]);
+        to[i] = dup_slot(p->strs[p->rec_str[i]]);
+    }
 }
 
 static int set_inputs(const kplan *p, int k, const double *sig, kchunk *c, double t)
@@ -144,6 +193,11 @@ static int set_inputs(const kplan *p, int k, const double *sig, kchunk *c, doubl
                     buf[i] = op->factor[i] * p->real[src] + op->offset[i];
             }
             st = u->set_real(u->comp, op->vr, (size_t)op->n, buf);
+        } else if (op->type == T_STRING) {
+            fmi2String *buf = op->buf;
+            for (int i = 0; i < op->n; i++)
+                buf[i] = p->strs[op->source[i]] ? p->strs[op->source[i]] : "";
+            st = u->set_string(u->comp, op->vr, (size_t)op->n, buf);
         } else {
             int *buf = op->buf;
             for (int i = 0; i < op->n; i++)
@@ -168,6 +222,11 @@ static int get_outputs(const kplan *p, int k, kchunk *c, double t)
             st = u->get_real(u->comp, op->vr, (size_t)op->n, p->real + op->first);
         else if (op->type == T_INTEGER)
             st = u->get_integer(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
+        else if (op->type == T_STRING) {
+            st = u->get_string(u->comp, op->vr, (size_t)op->n, op->scratch);
+            if (st <= fmi2Warning && copy_strings(p->strs + op->first, op->scratch, op->n))
+                return stop(c, k, CALL_GET, op->type, fmi2Fatal, t); /* out of memory */
+        }
         else
             st = u->get_boolean(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
         int bad = failed(p, u, st);
@@ -245,12 +304,15 @@ KERNEL_API int cosim_kernel_run(const kplan *p, kchunk *c)
     c->status = 0;
     for (long long n = c->n0; n < c->n1; n++) {
         c->reached = n;
-        if (p->every > 1 && n % p->every)
+        if (p->every > 1 && n % p->every) {
             copy_recorded(p, c->snap_real, c->snap_int);
+            copy_recorded_strings(p, c->snap_str);
+        }
         if (step(p, n, c->signals + (n - c->n0) * p->n_signals, c))
             return 1;
         if ((n + 1) % p->every == 0 && c->n_rows < c->max_rows) {
             copy_recorded(p, c->rows_real + c->n_rows * p->n_rec_real, c->rows_int + c->n_rows * p->n_rec_int);
+            copy_recorded_strings(p, c->rows_str + c->n_rows * p->n_rec_str);
             c->n_rows++;
         }
     }
@@ -276,4 +338,13 @@ KERNEL_API int cosim_kernel_get_all(const kplan *p, kchunk *c)
         if (get_outputs(p, k, c, t))
             return 1;
     return 0;
+}
+
+/* Free n heap strings the kernel made (recorded rows, snapshots, slots), set them NULL. */
+KERNEL_API void cosim_kernel_free_strings(char **strings, long long n)
+{
+    for (long long i = 0; i < n; i++) {
+        free(strings[i]);
+        strings[i] = NULL;
+    }
 }
