@@ -77,7 +77,7 @@ class KPlan(ctypes.Structure):
                 ("h", c_double), ("n_steps", c_ll), ("real", P_DOUBLE), ("ints", P_INT), ("n_signals", c_int),
                 ("every", c_ll), ("n_rec_real", c_int), ("n_rec_int", c_int), ("rec_real", P_INT),
                 ("rec_int", P_INT), ("py_err_occurred", c_void_p), ("strs", c_void_p), ("n_str", c_int),
-                ("n_rec_str", c_int), ("rec_str", P_INT)]
+                ("n_rec_str", c_int), ("rec_str", P_INT), ("n_slow", c_int)]
 
 
 class KChunk(ctypes.Structure):
@@ -244,7 +244,7 @@ class Kernel:
                            len(plan.signals), plan.every, len(self.rec_real), len(self.rec_int),
                            self._ptr(_pad(self.rec_real), P_INT), self._ptr(_pad(self.rec_int), P_INT), err,
                            ctypes.addressof(self.strs), plan.n_str, len(self.rec_str),
-                           self._ptr(_pad(self.rec_str), P_INT))
+                           self._ptr(_pad(self.rec_str), P_INT), sum(u.step_multiple > 1 for u in plan.units))
         self._keep.append(units)
         self.snap_real = np.zeros(max(1, len(self.rec_real)))
         self.snap_int = np.zeros(max(1, len(self.rec_int)), dtype=np.int32)

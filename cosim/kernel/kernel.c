@@ -101,6 +101,7 @@ typedef struct {
     int n_str;
     int n_rec_str;
     const int *rec_str;
+    int n_slow; /* units with step_multiple > 1 */
 } kplan;
 
 typedef struct {
@@ -193,17 +194,17 @@ static int set_inputs(const kplan *p, int k, const double *sig, kchunk *c, doubl
                     buf[i] = op->factor[i] * p->real[src] + op->offset[i];
             }
             st = u->set_real(u->comp, op->vr, (size_t)op->n, buf);
-        } else if (op->type == T_STRING) {
-            fmi2String *buf = op->buf;
-            for (int i = 0; i < op->n; i++)
-                buf[i] = p->strs[op->source[i]] ? p->strs[op->source[i]] : "";
-            st = u->set_string(u->comp, op->vr, (size_t)op->n, buf);
-        } else {
+        } else if (op->type != T_STRING) {
             int *buf = op->buf;
             for (int i = 0; i < op->n; i++)
                 buf[i] = p->ints[op->source[i]];
             st = op->type == T_INTEGER ? u->set_integer(u->comp, op->vr, (size_t)op->n, buf)
                                        : u->set_boolean(u->comp, op->vr, (size_t)op->n, buf);
+        } else {
+            fmi2String *buf = op->buf;
+            for (int i = 0; i < op->n; i++)
+                buf[i] = p->strs[op->source[i]] ? p->strs[op->source[i]] : "";
+            st = u->set_string(u->comp, op->vr, (size_t)op->n, buf);
         }
         int bad = failed(p, u, st);
         if (bad)
@@ -222,13 +223,13 @@ static int get_outputs(const kplan *p, int k, kchunk *c, double t)
             st = u->get_real(u->comp, op->vr, (size_t)op->n, p->real + op->first);
         else if (op->type == T_INTEGER)
             st = u->get_integer(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
-        else if (op->type == T_STRING) {
+        else if (op->type == T_BOOLEAN)
+            st = u->get_boolean(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
+        else {
             st = u->get_string(u->comp, op->vr, (size_t)op->n, op->scratch);
             if (st <= fmi2Warning && copy_strings(p->strs + op->first, op->scratch, op->n))
                 return stop(c, k, CALL_GET, op->type, fmi2Fatal, t); /* out of memory */
         }
-        else
-            st = u->get_boolean(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
         int bad = failed(p, u, st);
         if (bad)
             return stop(c, k, CALL_GET, op->type, bad, t);
@@ -290,6 +291,8 @@ static int step(const kplan *p, long long n, const double *sig, kchunk *c)
     /* a slow unit's outputs are got at its own communication points only, after the
      * step that reaches one: in between, its connected and recorded outputs are those
      * of its last point at or before t (causal multi-rate) */
+    if (!p->n_slow)
+        return 0;
     double t1 = p->t0 + (double)(n + 1) * p->h;
     for (int k = 0; k < p->n_units; k++)
         if (reaches(p, &p->units[k], n) && get_outputs(p, k, c, t1))
@@ -306,13 +309,15 @@ KERNEL_API int cosim_kernel_run(const kplan *p, kchunk *c)
         c->reached = n;
         if (p->every > 1 && n % p->every) {
             copy_recorded(p, c->snap_real, c->snap_int);
-            copy_recorded_strings(p, c->snap_str);
+            if (p->n_rec_str)
+                copy_recorded_strings(p, c->snap_str);
         }
         if (step(p, n, c->signals + (n - c->n0) * p->n_signals, c))
             return 1;
         if ((n + 1) % p->every == 0 && c->n_rows < c->max_rows) {
             copy_recorded(p, c->rows_real + c->n_rows * p->n_rec_real, c->rows_int + c->n_rows * p->n_rec_int);
-            copy_recorded_strings(p, c->rows_str + c->n_rows * p->n_rec_str);
+            if (p->n_rec_str)
+                copy_recorded_strings(p, c->rows_str + c->n_rows * p->n_rec_str);
             c->n_rows++;
         }
     }
