@@ -819,7 +819,9 @@ def _fmu(ctx: _Ctx, name: str, spec: _FMU, base: Path, backend: str | None, md_c
         raise ctx.error(w, f"source = {spec.source!r}", str(e)) from None
     md = md_cache[fpath]
     if md.fmiVersion != "2.0" or md.coSimulation is None:
-        raise ctx.error(w, "source", f"{fpath.name} is not an FMI 2.0 co-simulation FMU (only those are supported)")
+        kind = "co-simulation" if md.coSimulation is not None else "model exchange"
+        raise ctx.error(w, "source", f"{fpath.name} is an FMI {md.fmiVersion} {kind} FMU; this master runs FMI 2.0 "
+                                     "co-simulation FMUs only")
     cfg = FMUConfig(name, spec.source, fpath, md, _variables(name, md), step_multiple=spec.step_multiple,
                     backend=chosen)
     for table, allowed, other in (("parameters", "parameter", "start"), ("start", "input", "parameters")):

@@ -491,3 +491,25 @@ def test_osp_times_algorithm_and_connections_read_whole_or_refused(tmp_path, pro
         assert (s["experiment"]["start_time"], s["experiment"]["stop_time"]) == (0.5, 2.0)
         return
     assert code == 2 and len(err.splitlines()) == 1 and message in err, err
+
+
+FMI1 = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="1.0" modelName="Old" modelIdentifier="Old"
+  guid="{8c4e810f-3df3-4a00-8276-176fa3c9f000}" numberOfContinuousStates="0" numberOfEventIndicators="0">
+  <ModelVariables><ScalarVariable name="y" valueReference="0" causality="output"><Real/></ScalarVariable>
+  </ModelVariables>
+  <Implementation><CoSimulation_StandAlone><Capabilities/></CoSimulation_StandAlone></Implementation>
+</fmiModelDescription>
+"""
+
+
+def test_an_fmi_1_fmu_is_refused_saying_so(tmp_path, capsys):
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "Old.fmu", "w") as z:
+        z.writestr("modelDescription.xml", FMI1)
+    path = write_scenario(tmp_path, "[experiment]\nstop_time = 1\nstep_size = 0.5\n[fmu.old]\nsource = {old}\n",
+                          old=tmp_path / "Old.fmu")
+    assert main([str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 2
+    assert capsys.readouterr().err.strip().endswith(
+        "[fmu.old] source: Old.fmu is an FMI 1.0 co-simulation FMU; this master runs FMI 2.0 co-simulation FMUs only")
