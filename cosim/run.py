@@ -502,7 +502,10 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
     if p.suffix.lower() in (".ssp", ".ssd", ".xml"):
         from .ssp import read_system
 
-        raw, _ = read_system(p)
+        names: dict[str, str] = {}
+        raw, _ = read_system(p, names)
+        flags += [f"component {orig!r} is [fmu.{ident}] in scenarios (names must be identifiers)"
+                  for orig, ident in names.items() if orig != ident]
         rows = []
         for n, spec in raw.get("fmu", {}).items():
             fpath = Path(spec["source"])

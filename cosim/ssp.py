@@ -38,6 +38,7 @@ communication step.
 from __future__ import annotations
 
 import atexit
+import re
 import shutil
 import tempfile
 import zipfile
@@ -46,7 +47,7 @@ from xml.etree import ElementTree as ET
 
 from .scenario import Scenario, ScenarioError, apply_override, from_dict, load, read_toml
 
-__all__ = ["export_ssp", "load_system", "read_system", "ssd_xml", "ssv_xml", "SSP_SUFFIXES", "NS", "main"]
+__all__ = ["export_ssp", "identifier", "load_system", "read_system", "ssd_xml", "ssv_xml", "SSP_SUFFIXES", "NS", "main"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -395,8 +396,36 @@ def _step_multiple(step: float, base: float, where: str) -> int:
     return int(round(k))
 
 
-def _ssd_raw(ssd: Path, base: Path) -> dict:
-    """The raw scenario dict of an SSD whose resources resolve against ``base``."""
+def identifier(name: str, taken) -> str:
+    """The FMU name the scenario layer uses for a component name SSP or OSP allows
+    (spaces, dots, ...): every character that is not a letter, digit or _ becomes _,
+    a leading digit gets a _ before it, and a name already taken gets _2, _3, ...
+
+    Parameters
+    ----------
+    name : str
+        The component (or simulator) name.
+    taken : collection of str
+        The names given so far.
+
+    Returns
+    -------
+    str
+        ``name`` itself when it is an identifier other than "signal".
+    """
+    base = re.sub(r"\W", "_", name, flags=re.ASCII) or "_"
+    if base[0].isdigit() or base == "signal":
+        base = "_" + base
+    out, k = base, 2
+    while out in taken:
+        out, k = f"{base}_{k}", k + 1
+    return out
+
+
+def _ssd_raw(ssd: Path, base: Path, names: dict | None = None) -> dict:
+    """The raw scenario dict of an SSD whose resources resolve against ``base``;
+    ``names`` receives {component name: FMU name} (``identifier``)."""
+    names = {} if names is None else names
     root = _parse(ssd, "system structure description")
     if root.tag != _q("ssd", "SystemStructureDescription"):
         raise ScenarioError(f"{ssd.name}: not an SSP 1.0 system structure description")
@@ -424,8 +453,9 @@ def _ssd_raw(ssd: Path, base: Path) -> dict:
     signals: dict = {}
     hints: dict[str, float] = {}
     for comp in system.findall("ssd:Elements/ssd:Component", NS):
-        name, source = comp.get("name"), comp.get("source")
-        w = f"{where}: component {name}"
+        original, source = comp.get("name") or "", comp.get("source")
+        w = f"{where}: component {original}"
+        name = names[original] = identifier(original, names.values())
         if comp.get("type", "application/x-fmu-sharedlibrary") != "application/x-fmu-sharedlibrary":
             raise ScenarioError(f"{w}: type {comp.get('type')!r} is not supported (FMUs only)")
         fmu = (base / source).resolve()
@@ -456,6 +486,7 @@ def _ssd_raw(ssd: Path, base: Path) -> dict:
         raw["fmu"][name]["step_multiple"] = _step_multiple(h, step, f"{where}: component {name}")
     for c in system.findall("ssd:Connections/ssd:Connection", NS):
         a, av, b, bv = (c.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector"))
+        a, b = names.get(a, a), names.get(b, b)
         if a in signals:
             signals[a][av].setdefault("to", []).append(f"{b}.{bv}")
             continue
@@ -486,8 +517,10 @@ def _table_signals(component: str, fmu: Path) -> dict:
                         for col in header[1:]}}
 
 
-def _osp_raw(xml: Path) -> dict:
-    """The raw scenario dict of an OSP system structure."""
+def _osp_raw(xml: Path, names: dict | None = None) -> dict:
+    """The raw scenario dict of an OSP system structure; ``names`` receives
+    {simulator name: FMU name} (``identifier``)."""
+    names = {} if names is None else names
     root = _parse(xml, "OSP system structure")
     q = f"{{{OSP_NS}}}"
     if root.tag != f"{q}OspSystemStructure":
@@ -508,8 +541,9 @@ def _osp_raw(xml: Path) -> dict:
         raw["experiment"]["step_size"] = step
     causality: dict[str, dict] = {}
     for sim in root.findall(f"{q}Simulators/{q}Simulator"):
-        name, source = sim.get("name"), sim.get("source")
-        w = f"{xml.name}: simulator {name}"
+        original, source = sim.get("name") or "", sim.get("source")
+        w = f"{xml.name}: simulator {original}"
+        name = names[original] = identifier(original, names.values())
         fmu = (base / source).resolve()
         if not fmu.is_file():
             raise ScenarioError(f"{w}: source {source!r}: no such file")
@@ -524,7 +558,7 @@ def _osp_raw(xml: Path) -> dict:
         raw["fmu"][name] = table
         causality[name] = _causalities(fmu)[0]
     for vc in root.findall(f"{q}Connections/{q}VariableConnection"):
-        ends = [(v.get("simulator"), v.get("name")) for v in vc.findall(f"{q}Variable")]
+        ends = [(names.get(v.get("simulator"), v.get("simulator")), v.get("name")) for v in vc.findall(f"{q}Variable")]
         if len(ends) != 2:
             raise ScenarioError(f"{xml.name}: a VariableConnection needs two Variable elements")
         (a, av), (b, bv) = ends
@@ -630,13 +664,16 @@ def load_system(path, overrides: dict | None = None, backend: str | None = None)
     return from_dict(raw, named, backend=backend)
 
 
-def read_system(path) -> tuple[dict, Path]:
+def read_system(path, names: dict | None = None) -> tuple[dict, Path]:
     """The raw scenario of a system file, before validation (see ``load_system``).
 
     Parameters
     ----------
     path : path-like
         ``.ssp``, ``.ssd`` or OSP ``.xml``.
+    names : dict, optional
+        Receives {component name: FMU name}: the names a scenario uses for the
+        components (``identifier``: ``DP Controller`` becomes ``DP_Controller``).
 
     Returns
     -------
@@ -665,11 +702,11 @@ def read_system(path) -> tuple[dict, Path]:
         ssd = Path(folder) / "SystemStructure.ssd"
         if not ssd.is_file():
             raise ScenarioError(f"{path.name}: the archive has no SystemStructure.ssd")
-        raw = _ssd_raw(ssd, Path(folder))
+        raw = _ssd_raw(ssd, Path(folder), names)
     elif suffix == ".ssd":
-        raw = _ssd_raw(path, path.resolve().parent)
+        raw = _ssd_raw(path, path.resolve().parent, names)
     elif suffix == ".xml":
-        raw = _osp_raw(path)
+        raw = _osp_raw(path, names)
     else:
         raise ScenarioError(f"{path.name}: not an .ssp, .ssd or OSP .xml system")
     beside = path.with_suffix(".toml")

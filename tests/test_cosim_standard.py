@@ -513,3 +513,20 @@ def test_an_fmi_1_fmu_is_refused_saying_so(tmp_path, capsys):
     assert main([str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 2
     assert capsys.readouterr().err.strip().endswith(
         "[fmu.old] source: Old.fmu is an FMI 1.0 co-simulation FMU; this master runs FMI 2.0 co-simulation FMUs only")
+
+
+def test_component_names_with_spaces_and_dots_map_to_fmu_names(tmp_path, probe, capsys):
+    from cosim.ssp import identifier
+
+    assert identifier("DP Controller", []) == "DP_Controller" and identifier("a.b", ["a_b"]) == "a_b_2"
+    assert identifier("1st", []) == "_1st" and identifier("plant", []) == "plant"
+    xml = tmp_path / "OspSystemStructure.xml"
+    text = OSP.format(algorithm="", more="", fmu=probe.as_posix())
+    xml.write_text(text.replace('"a"', '"DP Controller"').replace('"b"', '"ship.hull"'))
+    (tmp_path / "OspSystemStructure.toml").write_text('[output]\nplot = false\nvariables = ["ship_hull.y"]\n')
+    assert main([str(xml), "-o", str(tmp_path / "out"), "--quiet"]) == 0, capsys.readouterr().err
+    header, data = read_csv(tmp_path / "out" / "results.csv")
+    assert header == ["time", "ship_hull.y"] and data[-1, 1] == 2.0  # u = x of DP Controller, stepped first
+    head, lines = list_lines(capsys, xml)
+    assert "DP_Controller.x" in lines and "ship_hull.u" in lines
+    assert "component 'DP Controller' is [fmu.DP_Controller] in scenarios" in lines["component"]
