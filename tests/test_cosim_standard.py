@@ -527,6 +527,8 @@ def test_component_names_with_spaces_and_dots_map_to_fmu_names(tmp_path, probe, 
     assert main([str(xml), "-o", str(tmp_path / "out"), "--quiet"]) == 0, capsys.readouterr().err
     header, data = read_csv(tmp_path / "out" / "results.csv")
     assert header == ["time", "ship_hull.y"] and data[-1, 1] == 2.0  # u = x of DP Controller, stepped first
-    head, lines = list_lines(capsys, xml)
-    assert "DP_Controller.x" in lines and "ship_hull.u" in lines
-    assert "component 'DP Controller' is [fmu.DP_Controller] in scenarios" in lines["component"]
+    assert main([str(xml), "--list"]) == 0
+    out = capsys.readouterr().out
+    assert "\nDP_Controller.x " in out and "\nship_hull.u " in out
+    assert "component 'DP Controller' is [fmu.DP_Controller] in scenarios" in out
+    assert "component 'ship.hull' is [fmu.ship_hull] in scenarios" in out
