@@ -22,6 +22,8 @@ bounds check's limits from its ``t_start`` on, and the worst violation is marked
 """
 from __future__ import annotations
 
+import csv
+import io
 import json
 import math
 import os
@@ -115,19 +117,25 @@ def write_csv(path: Path, result) -> None:
     The values go through pyarrow's CSV writer: every float64 in its shortest
     round-trip form, so each value reads back bit-identical; the whole numbers of
     Integer/Boolean columns are written without a decimal point, NaN as ``nan`` and
-    infinities as ``inf``/``-inf``. (numpy.savetxt with ``%.17g`` gives the same values
+    infinities as ``inf``/``-inf``; String columns are quoted as CSV quotes them (any
+    content: commas, quotes doubled, line breaks), and so is the header (csv.writer).
+    (numpy.savetxt with ``%.17g`` gives the same values
     at about ten times the cost: 0.1-0.2 s for a 20 s run at 1 ms.)
     """
     import pyarrow as pa
     from pyarrow import csv as pa_csv
 
-    header = ",".join(["time"] + list(result.names))
+    line = io.StringIO()
+    csv.writer(line, lineterminator="\n").writerow(["time"] + list(result.names))
+    header = line.getvalue()
     values = np.asarray(result.values, float)
-    cols = [np.asarray(result.time, float)] + [values[:, j] for j in range(len(result.names))]
+    text = getattr(result, "text", {}) or {}
+    cols = [np.asarray(result.time, float)] + [pa.array(text[n], pa.string()) if n in text else values[:, j]
+                                               for j, n in enumerate(result.names)]
     table = pa.table({f"c{j}": c for j, c in enumerate(cols)})
 
     def write(fh):
-        fh.write((header + "\n").encode("utf-8"))
+        fh.write(header.encode("utf-8"))
         if len(cols[0]):
             pa_csv.write_csv(table, fh, pa_csv.WriteOptions(include_header=False))
 
@@ -149,7 +157,11 @@ def metrics(result) -> dict:
         NaN values are ignored by min/max, a column without a finite value gives None.
     """
     out = {}
+    text = getattr(result, "text", {}) or {}
     for j, name in enumerate(result.names):
+        if name in text:  # a String column: its last value
+            out[name] = {"final": text[name][-1] if text[name] else None}
+            continue
         col = np.asarray(result.values[:, j], float)
         fin = col[np.isfinite(col)]
         if len(col) == 0 or len(fin) == 0:
@@ -415,9 +427,10 @@ PER_FIGURE = 12
 def plot(directory: Path, result, checks: list[dict], envelopes: dict, *,
          units: dict | None = None, display_units: dict | None = None,
          tick: Callable | None = None, return_figures: bool = False):
-    """PNG figures: the recorded columns (a subplot each, up to ``PER_FIGURE`` per
-    figure, ``signals_figure``) and one figure per check (``check_<i>_envelope.png``,
-    ``envelope_figure``; ``check_<i>_bounds.png``, ``bounds_figure``).
+    """PNG figures: the recorded numeric columns (a subplot each, up to ``PER_FIGURE``
+    per figure, ``signals_figure``; String columns are in results.csv only) and one
+    figure per check (``check_<i>_envelope.png``, ``envelope_figure``;
+    ``check_<i>_bounds.png``, ``bounds_figure``).
 
     Parameters
     ----------
@@ -455,8 +468,9 @@ def plot(directory: Path, result, checks: list[dict], envelopes: dict, *,
         if tick:
             tick()
 
-    for k in range(0, len(result.names), PER_FIGURE):
-        fig = signals_figure(result, result.names[k:k + PER_FIGURE], units=units, display_units=display_units)
+    numeric = [n for j, n in enumerate(result.names) if result.types[j] != "String"]
+    for k in range(0, len(numeric), PER_FIGURE):
+        fig = signals_figure(result, numeric[k:k + PER_FIGURE], units=units, display_units=display_units)
         save(fig, "signals.png" if k == 0 else f"signals_{k // PER_FIGURE + 1}.png")
     for i, chk in enumerate(checks):
         if chk["name"] in envelopes:

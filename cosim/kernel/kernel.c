@@ -4,13 +4,21 @@
  *
  * cosim/kernel/__init__.py builds the structs below from a Plan and calls
  * cosim_kernel_run for steps n0 .. n1 - 1. Per step n (t = t0 + n h) with
- * Gauss-Seidel every unit due (step_multiple M: every M-th point, over
- * min(M, N - n) h) sets its inputs, steps and gets its outputs in turn; with
- * Jacobi all due units set, then all step, then all get. An input is a plain copy
- * of a value slot (factor 1, offset 0: no arithmetic, so -0.0 stays -0.0),
- * factor * slot + offset (compiled with -ffp-contract=off: rounded as Python
- * rounds it), or the signal buffer's value at point n (one column per signal). After step n a row of the
- * recorded slots is written when (n + 1) is a multiple of `every`.
+ * Gauss-Seidel every unit due (step_multiple M: every M-th point, over M h; its
+ * last step, from point last_from, over last_step: what is left to the stop time,
+ * cosim.plan.final_step) sets its inputs, steps and gets its outputs in turn; with
+ * Jacobi all due units set, then all step, then all get. A slow unit (M > 1) gets
+ * its outputs only when the step reaches one of its communication points, after
+ * every unit stepped: between its points its outputs are those of its last point.
+ * An input is a plain copy of a value slot (factor 1, offset 0: no arithmetic, so
+ * -0.0 stays -0.0), factor * slot + offset (compiled with -ffp-contract=off:
+ * rounded as Python rounds it), or the signal buffer's value at point n (one
+ * column per signal). After step n a row of the recorded slots is written when
+ * (n + 1) is a multiple of `every`.
+ *
+ * String values live in heap copies: the slots (p->strs, copied from the pointers an
+ * FMU's fmi2GetString returns, which are valid only until its next call), the
+ * recorded rows and snapshots (copies the caller frees with cosim_kernel_free_strings).
  *
  * The run returns at n1 or at the first call whose status is above fmi2Warning
  * (a Warning continues, as in every FMI master), or whose FMU left a Python error
@@ -20,6 +28,7 @@
  * holds the recorded slots at the point the failed step started from.
  */
 #include <stddef.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "fmi2FunctionTypes.h"
@@ -29,7 +38,7 @@
  * (benchmarks/cosim_speed.py, a'/L). */
 #define HOT static inline __attribute__((always_inline))
 
-enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
+enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2, T_STRING = 3 };
 enum { CALL_SET = 0, CALL_DO_STEP = 1, CALL_GET = 2 };
 #define PYTHON_ERROR (-1)
 
@@ -51,6 +60,7 @@ typedef struct {
     int n;
     const fmi2ValueReference *vr;
     int first;
+    fmi2String *scratch; /* String: n pointers the FMU returns, copied into the slots */
 } kget;
 
 /* The FMI 2.0 call table of one instance and its calls per step. */
@@ -69,6 +79,10 @@ typedef struct {
     int n_gets;
     const kset *sets;
     const kget *gets;
+    long long last_from; /* the point the last step starts from */
+    double last_step;    /* its size: what is left to the stop time */
+    fmi2SetStringTYPE *set_string;
+    fmi2GetStringTYPE *get_string;
 } kunit;
 
 typedef struct {
@@ -87,6 +101,11 @@ typedef struct {
     const int *rec_real; /* recorded slots */
     const int *rec_int;
     void *(*py_err_occurred)(void); /* NULL when no FMU runs Python */
+    char **strs; /* String value slots: copies on the C heap (NULL reads as "") */
+    int n_str;
+    int n_rec_str;
+    const int *rec_str;
+    int n_slow; /* units with step_multiple > 1 */
 } kplan;
 
 typedef struct {
@@ -106,6 +125,8 @@ typedef struct {
     int type;
     int status;
     double time;
+    char **rows_str;         /* out: recorded String rows, copies the caller frees */
+    char **snap_str;         /* out: recorded String slots at the start of the failed step */
 } kchunk;
 
 HOT int failed(const kplan *p, const kunit *u, int status)
@@ -123,6 +144,41 @@ HOT int stop(kchunk *c, int unit, int call, int type, int status, double t)
     c->status = status;
     c->time = t;
     return 1;
+}
+
+/* Copy n strings into slots (the FMU's pointers are valid only until its next call).
+ * Returns 1 when out of memory. */
+static int copy_strings(char **slots, const fmi2String *from, int n)
+{
+    for (int i = 0; i < n; i++) {
+        const char *v = from[i] ? from[i] : "";
+        size_t len = strlen(v) + 1;
+        char *dst = realloc(slots[i], len);
+        if (!dst)
+            return 1;
+        memcpy(dst, v, len);
+        slots[i] = dst;
+    }
+    return 0;
+}
+
+/* A heap copy of a slot's string ("" for NULL); NULL when out of memory. */
+static char *dup_slot(const char *v)
+{
+    v = v ? v : "";
+    size_t len = strlen(v) + 1;
+    char *out = malloc(len);
+    if (out)
+        memcpy(out, v, len);
+    return out;
+}
+
+static void copy_recorded_strings(const kplan *p, char **to)
+{
+    for (int i = 0; i < p->n_rec_str; i++) {
+        free(to[i]);
+        to[i] = dup_slot(p->strs[p->rec_str[i]]);
+    }
 }
 
 /* sig points at the signals of the point stepped from, signal j at sig[j * stride]. */
@@ -144,12 +200,17 @@ HOT int set_inputs(const kplan *p, int k, const double *sig, long long stride, k
                     buf[i] = op->factor[i] * p->real[src] + op->offset[i];
             }
             st = u->set_real(u->comp, op->vr, (size_t)op->n, buf);
-        } else {
+        } else if (op->type != T_STRING) {
             int *buf = op->buf;
             for (int i = 0; i < op->n; i++)
                 buf[i] = p->ints[op->source[i]];
             st = op->type == T_INTEGER ? u->set_integer(u->comp, op->vr, (size_t)op->n, buf)
                                        : u->set_boolean(u->comp, op->vr, (size_t)op->n, buf);
+        } else {
+            fmi2String *buf = op->buf;
+            for (int i = 0; i < op->n; i++)
+                buf[i] = p->strs[op->source[i]] ? p->strs[op->source[i]] : "";
+            st = u->set_string(u->comp, op->vr, (size_t)op->n, buf);
         }
         int bad = failed(p, u, st);
         if (bad)
@@ -168,8 +229,13 @@ HOT int get_outputs(const kplan *p, int k, kchunk *c, double t)
             st = u->get_real(u->comp, op->vr, (size_t)op->n, p->real + op->first);
         else if (op->type == T_INTEGER)
             st = u->get_integer(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
-        else
+        else if (op->type == T_BOOLEAN)
             st = u->get_boolean(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
+        else {
+            st = u->get_string(u->comp, op->vr, (size_t)op->n, op->scratch);
+            if (st <= fmi2Warning && copy_strings(p->strs + op->first, op->scratch, op->n))
+                return stop(c, k, CALL_GET, op->type, fmi2Fatal, t); /* out of memory */
+        }
         int bad = failed(p, u, st);
         if (bad)
             return stop(c, k, CALL_GET, op->type, bad, t);
@@ -180,12 +246,7 @@ HOT int get_outputs(const kplan *p, int k, kchunk *c, double t)
 HOT int do_step(const kplan *p, int k, long long n, kchunk *c, double t)
 {
     const kunit *u = &p->units[k];
-    long long m = u->step_multiple;
-    double h = p->h;
-    if (m != 1) {
-        long long left = p->n_steps - n;
-        h = (double)(m < left ? m : left) * p->h;
-    }
+    double h = n >= u->last_from ? u->last_step : u->step_multiple == 1 ? p->h : (double)u->step_multiple * p->h;
     int bad = failed(p, u, u->do_step(u->comp, t, h, fmi2True));
     return bad ? stop(c, k, CALL_DO_STEP, 0, bad, t) : 0;
 }
@@ -203,6 +264,13 @@ HOT void copy_recorded(const kplan *p, double *real, int *ints)
         ints[i] = p->ints[p->rec_int[i]];
 }
 
+/* A slow unit (step_multiple M > 1) reaches one of its communication points at point
+ * n + 1 (a multiple of M, or the end of the run). */
+HOT int reaches(const kplan *p, const kunit *u, long long n)
+{
+    return u->step_multiple != 1 && ((n + 1) % u->step_multiple == 0 || n + 1 == p->n_steps);
+}
+
 HOT int step(const kplan *p, long long n, kchunk *c)
 {
     const double *sig = c->signals + (n - c->n0);
@@ -210,21 +278,32 @@ HOT int step(const kplan *p, long long n, kchunk *c)
     double t = p->t0 + (double)n * p->h;
     if (!p->jacobi) {
         for (int k = 0; k < p->n_units; k++) {
-            if (!due(&p->units[k], n))
+            const kunit *u = &p->units[k];
+            if (!due(u, n))
                 continue;
-            if (set_inputs(p, k, sig, stride, c, t) || do_step(p, k, n, c, t) || get_outputs(p, k, c, t))
+            if (set_inputs(p, k, sig, stride, c, t) || do_step(p, k, n, c, t) ||
+                (u->step_multiple == 1 && get_outputs(p, k, c, t)))
                 return 1;
         }
-        return 0;
+    } else {
+        for (int k = 0; k < p->n_units; k++)
+            if (due(&p->units[k], n) && set_inputs(p, k, sig, stride, c, t))
+                return 1;
+        for (int k = 0; k < p->n_units; k++)
+            if (due(&p->units[k], n) && do_step(p, k, n, c, t))
+                return 1;
+        for (int k = 0; k < p->n_units; k++)
+            if (p->units[k].step_multiple == 1 && get_outputs(p, k, c, t))
+                return 1;
     }
+    /* a slow unit's outputs are got at its own communication points only, after the
+     * step that reaches one: in between, its connected and recorded outputs are those
+     * of its last point at or before t (causal multi-rate) */
+    if (!p->n_slow)
+        return 0;
+    double t1 = p->t0 + (double)(n + 1) * p->h;
     for (int k = 0; k < p->n_units; k++)
-        if (due(&p->units[k], n) && set_inputs(p, k, sig, stride, c, t))
-            return 1;
-    for (int k = 0; k < p->n_units; k++)
-        if (due(&p->units[k], n) && do_step(p, k, n, c, t))
-            return 1;
-    for (int k = 0; k < p->n_units; k++)
-        if (due(&p->units[k], n) && get_outputs(p, k, c, t))
+        if (reaches(p, &p->units[k], n) && get_outputs(p, k, c, t1))
             return 1;
     return 0;
 }
@@ -239,13 +318,18 @@ KERNEL_API int cosim_kernel_run(const kplan *p, kchunk *c)
     c->status = 0;
     for (long long n = c->n0; n < c->n1; n++) {
         c->reached = n;
-        if (every > 1 && left != every - 1) /* n is not a recorded point */
+        if (every > 1 && left != every - 1) { /* n is not a recorded point */
             copy_recorded(p, c->snap_real, c->snap_int);
+            if (p->n_rec_str)
+                copy_recorded_strings(p, c->snap_str);
+        }
         if (step(p, n, c))
             return 1;
         if (left == 0) {
             if (c->n_rows < c->max_rows) {
                 copy_recorded(p, c->rows_real + c->n_rows * p->n_rec_real, c->rows_int + c->n_rows * p->n_rec_int);
+                if (p->n_rec_str)
+                    copy_recorded_strings(p, c->rows_str + c->n_rows * p->n_rec_str);
                 c->n_rows++;
             }
             left = every - 1;
@@ -275,4 +359,13 @@ KERNEL_API int cosim_kernel_get_all(const kplan *p, kchunk *c)
         if (get_outputs(p, k, c, t))
             return 1;
     return 0;
+}
+
+/* Free n heap strings the kernel made (recorded rows, snapshots, slots), set them NULL. */
+KERNEL_API void cosim_kernel_free_strings(char **strings, long long n)
+{
+    for (long long i = 0; i < n; i++) {
+        free(strings[i]);
+        strings[i] = NULL;
+    }
 }
