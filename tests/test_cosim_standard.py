@@ -456,6 +456,29 @@ def test_string_columns_are_thinned_out_with_the_numbers(tmp_path, probe):
     assert [r[0] for r in rows[1:]] == ["0", "0.5", "1"] and rows[-1][1] == "é, changed"
 
 
+@pytest.mark.parametrize("interval", ["", "interval = 0.5"])
+def test_an_event_at_the_stop_time_replaces_the_last_row_strings_too(tmp_path, probe, interval):
+    """The event at the stop time re-records the last row: its strings with its numbers,
+    the earlier rows' strings unchanged (the recorded blocks hold both)."""
+    text = STRING_TEXT.replace("plot = true", f"plot = false\n{interval}").replace("[output]", """
+[[event]]
+time = 1
+set = { "a.s_in" = "at the stop" }
+[output]""")
+    s = run_file(write_scenario(tmp_path, text, probe=probe), output=tmp_path / "out")
+    assert s["status"] == "ok", s["error"]
+    with open(tmp_path / "out" / "results.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))[1:]
+    first, second = 'hello, "world"\nsecond line', "é, changed"
+    expected = [first, first, first, second, "at the stop"]
+    times = ["0", "0.25", "0.5", "0.75", "1"]
+    if interval:
+        expected, times = expected[::2], times[::2]
+    assert [r[0] for r in rows] == times
+    assert [r[1] for r in rows] == expected  # a.s_out = a.s_in (direct feedthrough, got again at the stop)
+    assert [float(r[3]) for r in rows] == [float(t) for t in times]
+
+
 # --- OSP system structures ----------------------------------------------------------------------
 
 OSP = """<?xml version="1.0" encoding="UTF-8"?>
