@@ -227,7 +227,8 @@ class Run:
 
     @property
     def status(self) -> str:
-        """"ok", "check_failed", "fmu_error" or "interrupted" (the exit codes 0, 1, 3, 130).
+        """"ok", "check_failed", "fmu_error", "interrupted" (exit codes 0, 1, 3, 130) or
+        "terminated" (an FMU ended the run early: exit 0, or 1 with checks).
 
         Returns
         -------
@@ -324,7 +325,7 @@ class Run:
         Parameters
         ----------
         variables : sequence of str, optional
-            Columns to draw (default: every recorded column).
+            Columns to draw (default: every recorded numeric column).
 
         Returns
         -------
@@ -334,14 +335,16 @@ class Run:
         Raises
         ------
         ScenarioError
-            A name that is not a recorded column.
+            A name that is not a recorded numeric column.
         """
         res = self._outcome.result
-        names = list(res.names) if variables is None else [variables] if isinstance(variables, str) \
+        numeric = [n for n, typ in zip(res.names, res.types) if typ != "String"]
+        names = numeric if variables is None else [variables] if isinstance(variables, str) \
             else list(variables)
         for n in names:
-            if n not in res.names:
-                raise ScenarioError(f"plot: {n!r} is not a recorded column{suggest(n, res.names)}")
+            if n not in numeric:
+                what = "a String column (not drawn)" if n in res.names else "not a recorded column"
+                raise ScenarioError(f"plot: {n!r} is {what}{suggest(n, numeric)}")
         if not names:
             raise ScenarioError("plot: no variables to draw")
         return _output.signals_figure(res, names, units=_run.column_units(self.scenario, res),

@@ -4,12 +4,15 @@
 (no FMU is loaded). The plan holds
 
 - the value slots: every value an FMU hands back (connection sources and recorded
-  outputs) has a place in one of two vectors, "real" (fmi2Real) and "int"
-  (fmi2Integer and fmi2Boolean, both C int); the units fill them in stepping order;
+  outputs) has a place in one of three vectors, "real" (fmi2Real), "int"
+  (fmi2Integer and fmi2Boolean, both C int) and "str" (fmi2String: copies the
+  kernel keeps); the units fill them in stepping order;
 - the units in stepping order (``graph.gauss_seidel_order`` or an explicit
   ``[experiment] order``; Jacobi calls them in the same order), each with its
   ``step_multiple`` M (it steps at every M-th point over M h, the last step shorter
-  when M does not divide the run) and its calls per step: one batched set per type
+  when M does not divide the run; its outputs are got when a step reaches one of its
+  points, so in between they are those of its last point), its last step (what is left to the stop time,
+  ``final_step``: the run ends at the stop time exactly) and its calls per step: one batched set per type
   with inputs (each input reads a slot, as ``factor * value + offset`` or as a plain
   copy when factor is 1 and offset 0, or a column of the signal buffer), then one
   batched get per type with outputs into a contiguous run of slots;
@@ -28,10 +31,10 @@ from dataclasses import dataclass, field
 
 from .graph import gauss_seidel_order
 
-__all__ = ["TYPES", "Get", "Input", "Plan", "PlanError", "Set", "UnitPlan", "kind_of", "make_plan"]
+__all__ = ["TYPES", "Get", "Input", "Plan", "PlanError", "Set", "UnitPlan", "final_step", "kind_of", "make_plan"]
 
 #: The FMI types the kernel moves, in the order of a unit's calls.
-TYPES = ("Real", "Integer", "Boolean")
+TYPES = ("Real", "Integer", "Boolean", "String")
 
 
 class PlanError(ValueError):
@@ -55,8 +58,9 @@ def kind_of(fmi_type: str) -> str:
 
 
 def vector_of(call_type: str) -> str:
-    """The value vector of a call type: "real" for Real, "int" for Integer and Boolean."""
-    return "real" if call_type == "Real" else "int"
+    """The value vector of a call type: "real" for Real, "int" for Integer and Boolean,
+    "str" for String."""
+    return {"Real": "real", "String": "str"}.get(call_type, "int")
 
 
 @dataclass(frozen=True)
@@ -98,7 +102,7 @@ class Set:
     Parameters
     ----------
     type : str
-        "Real", "Integer" or "Boolean".
+        "Real", "Integer", "Boolean" or "String".
     inputs : tuple of Input
         The inputs, in the call's order.
     """
@@ -118,7 +122,7 @@ class Get:
     Parameters
     ----------
     type : str
-        "Real", "Integer" or "Boolean".
+        "Real", "Integer", "Boolean" or "String".
     vrs : tuple of int
         The value references.
     first : int
@@ -135,24 +139,64 @@ class Get:
 
 @dataclass
 class UnitPlan:
-    """One FMU instance in the plan: its step multiple and its calls per step.
+    """One FMU instance in the plan: its step multiple, its last step and its calls per step.
 
     Parameters
     ----------
     name : str
         Instance name.
     step_multiple : int
-        M: it steps at every M-th point over M h (shorter at the end of the run).
+        M: it steps at every M-th point over M h.
     sets : list of Set
         Its input calls, before the step.
     gets : list of Get
         Its output calls, after the step.
+    last_from : int
+        The point its last step starts from.
+    last_step : float
+        That step's size [s]: what is left to the stop time (``final_step``), so that
+        the step ends at the stop time exactly, never past it.
     """
 
     name: str
     step_multiple: int
     sets: list[Set] = field(default_factory=list)
     gets: list[Get] = field(default_factory=list)
+    last_from: int = 0
+    last_step: float = 0.0
+
+
+def final_step(start_time: float, step_size: float, n_steps: int, multiple: int,
+               stop_time: float) -> tuple[int, float]:
+    """The last step of a unit that steps every ``multiple`` points: where it starts, how long.
+
+    The step from point n is ``multiple * step_size`` long (the points left, if fewer);
+    for the last one that is kept when it lands on ``stop_time`` exactly in floating
+    point, else the step is ``stop_time - t_n``, rounded down until ``t_n + step``
+    does not pass ``stop_time``.
+
+    Parameters
+    ----------
+    start_time, step_size, stop_time : float
+        [s]; point n is at ``start_time + n * step_size``.
+    n_steps : int
+        Communication steps N.
+    multiple : int
+        The unit's step multiple M.
+
+    Returns
+    -------
+    (int, float)
+        The point the last step starts from and its size [s].
+    """
+    n = (n_steps - 1) // multiple * multiple
+    t = start_time + n * step_size
+    size = (n_steps - n) * step_size
+    if t + size != stop_time:
+        size = stop_time - t
+        while t + size > stop_time:
+            size = math.nextafter(size, 0.0)
+    return n, size
 
 
 @dataclass
@@ -170,7 +214,7 @@ class Plan:
         [s]; point n is at ``start_time + n * step_size``, the last at ``stop_time``.
     n_steps : int
         Communication steps N.
-    n_real, n_int : int
+    n_real, n_int, n_str : int
         Sizes of the value vectors.
     slots : dict
         "fmu.var" -> (vector, index) of every value slot.
@@ -179,7 +223,7 @@ class Plan:
     every : int
         A row is recorded at points 0, every, 2 every, ... and at the last point reached.
     recorded : dict
-        Per vector ("real", "int"), the recorded slots in row order.
+        Per vector ("real", "int", "str"), the recorded slots in row order.
     events : dict
         Point index -> list of (Variable, value) set before stepping from it.
     """
@@ -197,6 +241,7 @@ class Plan:
     every: int
     recorded: dict[str, list[int]]
     events: dict[int, list]
+    n_str: int = 0
 
     @property
     def order(self) -> list[str]:
@@ -215,12 +260,12 @@ class Plan:
         sig = ", ".join(f"[{j}] {s}" for j, s in enumerate(self.signals)) or "none"
         lines = [f"run plan: {self.algorithm}, {self.n_steps} steps of {self.step_size:g} s "
                  f"from {self.start_time:g} s to {self.stop_time:g} s",
-                 f"value slots: real {self.n_real}, int {self.n_int}; signal columns: {sig}"]
+                 f"value slots: real {self.n_real}, int {self.n_int}, str {self.n_str}; signal columns: {sig}"]
         for u in self.units:
             m = u.step_multiple
-            last = self.n_steps % m
-            every = "every step" if m == 1 else f"every {m} steps over {m} h" + \
-                (f", the last over {last} h" if last else "")
+            every = "every step" if m == 1 else f"every {m} steps over {m} h"
+            if u.last_step != m * self.step_size:  # named only where it differs from M h
+                every += f"; the last from step {u.last_from} over {u.last_step!r} s, to the stop time"
             lines.append(f"unit {u.name}: fmi2DoStep {every}")
             for s in u.sets:
                 lines.append(f"  fmi2Set{s.type} vr {list(s.vrs)}")
@@ -233,7 +278,7 @@ class Plan:
                 vec = vector_of(g.type)
                 lines.append(f"  fmi2Get{g.type} vr {list(g.vrs)} -> {vec}[{g.first}:{g.first + len(g.vrs)}] "
                              f"({', '.join(g.names)})")
-        rec = [slot_name[(vec, j)] for vec in ("real", "int") for j in self.recorded[vec]]
+        rec = [slot_name[(vec, j)] for vec in ("real", "int", "str") for j in self.recorded.get(vec, ())]
         lines.append(f"recorded every {self.every} step(s) and at the last point: {', '.join(rec) or 'nothing'}"
                      + (f" (+ signals {', '.join(self.signals)} from their definitions)" if self.signals else ""))
         if self.events:
@@ -250,8 +295,9 @@ class Plan:
         Parameters
         ----------
         variables_of : callable
-            ``variables_of(unit_name)`` -> {value reference: FMI type} of that FMU's
-            model description.
+            ``variables_of(unit_name)`` -> {value reference: the FMI types of the
+            variables with it} of that FMU's model description (value references are
+            numbered per type: a Real and a Boolean may share one).
 
         Raises
         ------
@@ -259,19 +305,23 @@ class Plan:
             Naming the unit, the call and the value reference: one that the FMU does
             not define, of another type, a slot or signal column out of range.
         """
-        size = {"real": self.n_real, "int": self.n_int}
+        size = {"real": self.n_real, "int": self.n_int, "str": self.n_str}
         for u in self.units:
             types = variables_of(u.name)
             if u.step_multiple < 1:
                 raise PlanError(f"{u.name}: step_multiple {u.step_multiple} < 1")
+            if not (u.last_step > 0 and 0 <= u.last_from < self.n_steps):
+                raise PlanError(f"{u.name}: last step {u.last_step!r} s from point {u.last_from} is not a step "
+                                f"of the run")
             calls = [(f"fmi2Set{s.type}", s.type, s.vrs) for s in u.sets] + \
                     [(f"fmi2Get{g.type}", g.type, g.vrs) for g in u.gets]
             for fn, typ, vrs in calls:
                 for vr in vrs:
                     if vr not in types:
                         raise PlanError(f"{u.name}: {fn}: value reference {vr} is not defined by the FMU")
-                    if kind_of(types[vr]) != typ:
-                        raise PlanError(f"{u.name}: {fn}: value reference {vr} is {types[vr]}, not {typ}")
+                    if typ not in {kind_of(t) for t in types[vr]}:
+                        raise PlanError(f"{u.name}: {fn}: value reference {vr} is {' or '.join(types[vr])}, "
+                                        f"not {typ}")
             for s in u.sets:
                 for i in s.inputs:
                     limit = len(self.signals) if i.source == "signal" else size[vector_of(s.type)]
@@ -309,7 +359,10 @@ def make_plan(sc) -> Plan:
     fetch = _fetched(sc, names)
     slots: dict[str, tuple[str, int]] = {}
     units = {n: UnitPlan(n, sc.fmus[n].step_multiple) for n in names}
-    count = {"real": 0, "int": 0}
+    for u in units.values():
+        u.last_from, u.last_step = final_step(ex.start_time, ex.step_size, ex.n_steps, u.step_multiple,
+                                              ex.stop_time)
+    count = {"real": 0, "int": 0, "str": 0}
     for n in order:
         for typ in TYPES:
             if fetch[n][typ]:
@@ -335,7 +388,7 @@ def make_plan(sc) -> Plan:
         units[n].sets = [Set(t, tuple(inputs[n][t])) for t in TYPES if inputs[n][t]]
     interval = sc.output.interval
     every = 1 if interval is None else max(1, int(round(interval / ex.step_size)))
-    recorded = {"real": [], "int": []}
+    recorded = {"real": [], "int": [], "str": []}
     for key in sc.output.variables:
         if not key.startswith("signal."):
             vec, j = slots[key]
@@ -343,7 +396,7 @@ def make_plan(sc) -> Plan:
                 recorded[vec].append(j)
     return Plan(units=[units[n] for n in order], algorithm="jacobi" if ex.algorithm == "jacobi" else "gauss-seidel",
                 start_time=ex.start_time, step_size=ex.step_size, stop_time=ex.stop_time, n_steps=ex.n_steps,
-                n_real=count["real"], n_int=count["int"], slots=slots, signals=signals, every=every,
+                n_real=count["real"], n_int=count["int"], n_str=count["str"], slots=slots, signals=signals, every=every,
                 recorded=recorded, events=_events(sc))
 
 

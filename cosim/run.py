@@ -6,7 +6,9 @@ it is three steps, which ``cosim.simulate`` and ``Run.save`` share: ``prepare``
 (build the FMUs, load the scenario), ``compute`` (step, checks, the summary; nothing
 written) and ``save`` (results.csv, summary.json, plots, report.html).
 
-Exit codes: 0 ok; 1 a check failed; 2 bad scenario or option (one line on stderr,
+Exit codes: 0 ok (also when an FMU ended the run early, fmi2Discard with
+fmi2Terminated: status "terminated"); 1 a check failed, or is incomplete because an
+FMU terminated the run early; 2 bad scenario or option (one line on stderr,
 no traceback); 3 an FMU failed (results up to the last good step are written and
 the error is in summary.json); 4 a result file could not be written, or another
 run holds the output folder (one line naming the path); 130 interrupted by
@@ -60,15 +62,18 @@ from . import checks as _checks  # noqa: E402
 from . import outdir as _outdir  # noqa: E402
 from . import output as _output  # noqa: E402
 from .kernel import KernelBuildError  # noqa: E402
+from .loops import delayed  # noqa: E402
 from .master import simulate  # noqa: E402
 from .process import deferred_signals, settle  # noqa: E402
 from .scenario import ScenarioError, apply_override, from_dict, load, parse_override  # noqa: E402
 
-__all__ = ["EXIT", "REPORT", "Interrupted", "Outcome", "prepare", "output_directory", "compute", "save",
-           "run_file", "column_units", "list_variables", "build_parser", "main"]
+__all__ = ["EXIT", "LIST_COLUMNS", "REPORT", "Interrupted", "Outcome", "prepare", "output_directory", "compute",
+           "save", "run_file", "capabilities", "column_units", "exit_code", "list_variables", "build_parser", "main"]
 
-#: Exit code per run status (2 bad scenario and 4 write failure come from errors).
-EXIT = {"ok": 0, "check_failed": 1, "fmu_error": 3, "interrupted": 130}
+#: Exit code per run status (2 bad scenario and 4 write failure come from errors);
+#: "terminated" (an FMU ended the run early, as FMI 2.0 allows) exits 0, or 1 when
+#: the scenario has checks (they are incomplete: none passed), see ``exit_code``.
+EXIT = {"ok": 0, "check_failed": 1, "terminated": 0, "fmu_error": 3, "interrupted": 130}
 EXIT_BAD_SCENARIO = 2
 EXIT_WRITE_FAILED = 4
 
@@ -216,7 +221,8 @@ def _decimate(res, envelopes: dict, k: int):
         return res, envelopes
     idx = _rows(n, k)
     thin = {name: tuple(np.asarray(a)[idx[idx < len(a)]] for a in arrays) for name, arrays in envelopes.items()}
-    return dataclasses.replace(res, time=res.time[idx], values=res.values[idx]), thin
+    text = {name: [col[i] for i in idx] for name, col in res.text.items()}
+    return dataclasses.replace(res, time=res.time[idx], values=res.values[idx], text=text), thin
 
 
 @dataclass
@@ -377,6 +383,8 @@ def _status(res, checks: list[dict], interrupted: bool) -> str:
         for c in checks:  # the master may have reached the stop time in the same step
             c["passed"], c["status"] = False, "incomplete"
         return "interrupted"
+    if res.status == "terminated":
+        return "terminated"  # the checks are incomplete (cosim.checks.evaluate)
     if res.status != "ok":
         return "fmu_error"
     return "ok" if all(c["passed"] for c in checks) else "check_failed"
@@ -416,6 +424,8 @@ def _summary(sc, res, checks: list[dict], name: str, interrupted: bool, by: str 
         "fmus": {n: {"source": f.source, "file": f.path.name, "step_multiple": f.step_multiple,
                      **({"backend": f.backend} if f.backend else {})}
                  for n, f in sc.fmus.items()},
+        **({"terminated": {"fmu": res.ended[0], "time": res.ended[1]}} if res.ended else {}),
+        **({"loops": _loops(sc, res)} if sc.loops else {}),
         "checks": checks,
         "metrics": metrics,
         "display_units": dict(sc.output.display_units),
@@ -578,6 +588,21 @@ def _late_signal(summary: dict, sig, phase: str) -> bool:
     return True
 
 
+def _loops(sc, res) -> list[dict]:
+    """The summary's algebraic loops: FMUs, connections, how they ran."""
+    ex, out = sc.experiment, []
+    for lp in sc.loops:
+        d = {"fmus": list(lp.fmus), "variables": list(lp.variables),
+             "connections": [f"{c.src.key} -> {c.dst.key}" for c in lp.connections], "mode": ex.loops}
+        if ex.loops == "delay":
+            d["delayed"] = delayed(lp, res.order, ex.algorithm)
+        else:
+            d.update(tolerance=ex.loop_tolerance, max_iterations=ex.loop_iterations,
+                     iterations_used=res.loop_iterations)
+        out.append(d)
+    return out
+
+
 def _finish(summary: dict, ph: _Phases, t_begin: float) -> None:
     summary["metrics"]["wall_time_s"] = time.perf_counter() - t_begin
     summary["metrics"]["phases"] = {k: round(v, 6) for k, v in ph.times.items()}
@@ -610,73 +635,141 @@ def column_units(sc, res) -> dict:
 # --- listing variables -------------------------------------------------------------------
 
 
+#: The columns of ``--list``.
+LIST_COLUMNS = ("name", "causality", "variability", "type", "unit", "start", "min", "max", "description")
+#: The capability flags ``--list`` shows per FMU.
+CAPABILITIES = ("needsExecutionTool", "canHandleVariableCommunicationStepSize", "canInterpolateInputs",
+                "canBeInstantiatedOnlyOncePerProcess", "canGetAndSetFMUstate", "canSerializeFMUstate")
+
+
+def _literal(value) -> str:
+    """A value as the scenario file writes it (TOML: true/false, quoted strings)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(value)
+
+
 def _fmu_rows(prefix: str, md, overrides: dict | None = None) -> list[tuple]:
     rows = []
     for v in md.modelVariables:
-        unit = v.unit or (getattr(v.declaredType, "unit", None) if v.declaredType is not None else None)
+        dt = v.declaredType
+        unit = v.unit or getattr(dt, "unit", None)
+        lo = v.min if v.min is not None else getattr(dt, "min", None)
+        hi = v.max if v.max is not None else getattr(dt, "max", None)
         start = v.start if v.start is not None else ""
         if overrides and v.name in overrides:
-            start = f"{overrides[v.name]!r} (scenario; FMU {start or '-'})"
-        rows.append((prefix + v.name, v.causality or "local", v.type, unit or "", str(start),
+            start = f"{_literal(overrides[v.name])} (scenario; FMU: {start if start != '' else '-'})"
+        rows.append((prefix + v.name, v.causality or "local", v.variability or "continuous", v.type, unit or "",
+                     str(start), "" if lo in (None, "") else str(lo), "" if hi in (None, "") else str(hi),
                      (v.description or "").strip()))
     return rows
 
 
-def list_variables(source: str, overrides: dict | None = None, backend: str | None = None) -> list[tuple]:
-    """The variables of an FMU, a built-in FMU name or a scenario.
+def capabilities(name: str, md) -> str:
+    """One line: an FMU's FMI version, kind and capability flags.
+
+    Parameters
+    ----------
+    name : str
+        What to call it (instance or file).
+    md : fmpy.model_description.ModelDescription
+        Its model description.
+
+    Returns
+    -------
+    str
+        ``capabilities of NAME: FMI 2.0 co-simulation; needsExecutionTool=false, ...``.
+    """
+    cs = md.coSimulation
+    if cs is None:
+        return f"capabilities of {name}: FMI {md.fmiVersion}, no co-simulation interface"
+    flags = ", ".join(f"{f}={'true' if getattr(cs, f, False) else 'false'}" for f in CAPABILITIES)
+    return f"capabilities of {name}: FMI {md.fmiVersion} co-simulation; {flags}"
+
+
+def list_variables(source: str, overrides: dict | None = None, backend: str | None = None,
+                   flags: list | None = None) -> list[tuple]:
+    """The variables of an FMU, a built-in FMU name, a scenario or a system file.
 
     Parameters
     ----------
     source : str
-        An ``.fmu`` file, a built-in name (``EHA``, ``QFT_N``, ``QFT_FTC``) or a
-        scenario ``.toml``.
+        An ``.fmu`` file, a built-in name (``EHA``, ``QFT_N``, ``QFT_FTC``), a
+        scenario ``.toml`` or a system (``.ssp``, ``.ssd``, OSP ``.xml``).
     overrides : dict, optional
         ``--set`` overrides of a scenario.
     backend : str, optional
         Backend of built-in FMUs.
+    flags : list, optional
+        Receives one ``capabilities`` line per FMU.
 
     Returns
     -------
     list of tuple
-        ``(name, causality, type, unit, start, description)`` rows; a scenario's
-        variables are named ``instance.variable`` and its signals ``signal.<name>``
-        (causality "signal", the unit of the first input they drive), and values
-        the scenario sets are shown in the start column.
+        ``LIST_COLUMNS`` rows; a scenario's or system's variables are named
+        ``instance.variable`` and a scenario's signals ``signal.<name>`` (causality
+        "signal", the unit of the first input they drive), and values the scenario
+        sets are shown in the start column (``value (scenario; FMU: its start)``).
 
     Raises
     ------
     ScenarioError
         An unknown file or name, or a malformed scenario.
     """
+    flags = [] if flags is None else flags
     p = Path(source)
     if p.suffix == ".toml":
         sc = load(p, overrides, backend=backend)
         rows = []
         for n, cfg in sc.fmus.items():
             rows += _fmu_rows(f"{n}.", cfg.model_description, {**cfg.parameters, **cfg.start})
+            flags.append(capabilities(f"{n} ({cfg.path.name})", cfg.model_description))
         for s, scfg in sc.signals.items():
             unit = scfg.to[0].unit if scfg.to else ""
-            rows.append((f"signal.{s}", "signal", "Real", unit or "", "",
+            rows.append((f"signal.{s}", "signal", "continuous", "Real", unit or "", "", "", "",
                          f"{scfg.kind} signal driving {', '.join(v.key for v in scfg.to) or 'nothing'}"))
         return rows
     from fmpy import read_model_description
 
     from .scenario import resolve_source
 
+    if p.suffix.lower() in (".ssp", ".ssd", ".xml"):
+        from .ssp import read_system
+
+        names: dict[str, str] = {}
+        raw, _ = read_system(p, names)
+        flags += [f"component {orig!r} is [fmu.{ident}] in scenarios (names must be identifiers)"
+                  for orig, ident in names.items() if orig != ident]
+        rows = []
+        for n, spec in raw.get("fmu", {}).items():
+            fpath = Path(spec["source"])
+            try:
+                md = read_model_description(str(fpath), validate=False)
+            except Exception as e:
+                raise ScenarioError(f"--list {source}: component {n}: cannot read {fpath.name}: "
+                                    f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+            rows += _fmu_rows(f"{n}.", md, {**spec.get("parameters", {}), **spec.get("start", {})})
+            flags.append(capabilities(f"{n} ({fpath.name})", md))
+        return rows
     try:
         fpath = resolve_source(source, Path.cwd(), backend=backend)
         md = read_model_description(str(fpath), validate=False)
     except Exception as e:
         raise ScenarioError(f"--list {source}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    flags.append(capabilities(fpath.name, md))
     return _fmu_rows("", md)
 
 
-def _print_table(rows: list[tuple]) -> None:
-    head = ("name", "causality", "type", "unit", "start", "description")
+def _print_table(rows: list[tuple], flags: list[str] = ()) -> None:
+    head = LIST_COLUMNS
     cols = list(zip(head, *rows))
     widths = [max(len(str(c)) for c in col) for col in cols[:-1]]
     for row in (head, *rows):
         print("  ".join(str(c).ljust(w) for c, w in zip(row[:-1], widths)) + "  " + str(row[-1]))
+    for line in flags:
+        print(line)
 
 
 # --- the command line --------------------------------------------------------------------
@@ -696,7 +789,8 @@ examples:
   eha-run scenarios/fig10_ftc_leak.toml --export-ssp build/fig10.ssp
       the system as an SSP archive for OMSimulator, libcosim or fmpy; eha-run build/fig10.ssp runs it
 
-exit codes: 0 ok, 1 a check failed, 2 bad scenario or option, 3 FMU failure,
+exit codes: 0 ok (also when an FMU terminated the run early), 1 a check failed (or
+is incomplete: an FMU terminated early), 2 bad scenario or option, 3 FMU failure,
 4 a result file could not be written, 130 interrupted (SIGINT/SIGTERM)
 """
 
@@ -754,7 +848,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-report", action="store_true",
                         help="do not write report.html (the self-contained HTML report beside summary.json)")
     parser.add_argument("--list", action="store_true",
-                        help="list the variables (name, causality, type, unit, start, description) and exit")
+                        help="list the variables (name, causality, variability, type, unit, start, min, max, "
+                             "description) of an FMU, scenario or system, and each FMU's capability flags, and exit")
     parser.add_argument("--show-plan", action="store_true",
                         help="print the run plan (units in stepping order, their calls and inputs, value slots, "
                              "recording, events) and exit; no FMU is instantiated")
@@ -790,7 +885,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.step_size is not None:
             overrides["experiment.step_size"] = args.step_size
         if args.list:
-            _print_table(list_variables(args.scenario, overrides, args.backend))
+            flags: list[str] = []
+            _print_table(list_variables(args.scenario, overrides, args.backend, flags), flags)
             return 0
         if args.show_plan:
             from .plan import make_plan
@@ -821,7 +917,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT["interrupted"]
-    code = EXIT[summary["status"]]
+    code = exit_code(summary)
     if not args.quiet:
         print(_summary_line(summary))
         print(f"results in {summary['output_directory']}")
@@ -831,6 +927,25 @@ def main(argv: list[str] | None = None) -> int:
     elif summary["error"]:  # an error is not chatter: also under --quiet
         print(f"FMU error: {summary['error']}", file=sys.stderr)
     return code
+
+
+def exit_code(summary: dict) -> int:
+    """The exit code of a run's summary: ``EXIT`` of its status; 1 for a run an FMU
+    terminated early that has checks (incomplete, so none passed).
+
+    Parameters
+    ----------
+    summary : dict
+        The summary ``run_file`` returned.
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
+    if summary["status"] == "terminated" and summary["checks"]:
+        return EXIT["check_failed"]
+    return EXIT[summary["status"]]
 
 
 def _fmu_hint(args) -> str:
@@ -845,6 +960,8 @@ def _summary_line(summary: dict) -> str:
     display = summary.get("display_units", {})
     ex = summary["experiment"]
     line = [f"{summary['scenario']}: {summary['status']}"]
+    if summary.get("terminated"):
+        line[0] += f" by {summary['terminated']['fmu']} at t = {summary['terminated']['time']:.12g} s"
     for c in summary["checks"]:
         du, f = _output.display_scale(c.get("unit") or None, display)
         v = c.get("max_violation")

@@ -50,6 +50,8 @@ from model.validation import read_toml as _read_toml
 
 from . import signals as _signals
 from .checks import LTI
+from .loops import find_loops
+from .plan import final_step
 from .presets import ENVELOPES
 
 if sys.version_info >= (3, 11):
@@ -137,6 +139,16 @@ class Experiment:
         "gauss-seidel" or "jacobi".
     order : tuple of str or None
         An explicit Gauss-Seidel order of the FMU instances; None: from the connection graph.
+    loops : str or None
+        How algebraic loops (``cosim.loops``) are run: "delay" (a connection of each
+        loop reads the previous point) or "iterate" (fixed-point iteration of each
+        communication step); None: the scenario has none.
+    loop_tolerance : float
+        "iterate": the loop's values agree when each changes by at most
+        ``loop_tolerance * max(1, |value|)`` between two iterations.
+    loop_iterations : int
+        "iterate": at most this many iterations per communication step (and in
+        initialization).
     """
 
     start_time: float
@@ -144,6 +156,9 @@ class Experiment:
     step_size: float
     algorithm: str = "gauss-seidel"  # or "jacobi"
     order: tuple[str, ...] | None = None
+    loops: str | None = None  # "delay" | "iterate"
+    loop_tolerance: float = 1e-10
+    loop_iterations: int = 100
 
     @property
     def n_steps(self) -> int:
@@ -347,6 +362,8 @@ class Scenario:
     backend : str or None
         The backend forced on every built-in source when it was loaded (None: each
         FMU's own).
+    loops : list of cosim.loops.Loop
+        The algebraic loops of the connections (``[experiment] loops`` says how they run).
     """
 
     path: Path
@@ -359,6 +376,7 @@ class Scenario:
     checks: list[CheckConfig]
     raw: dict
     backend: str | None = None
+    loops: list = field(default_factory=list)
 
     def replace(self, *, set: dict | None = None, backend: str | None = None, experiment: dict | None = None,
                 fmu: dict | None = None, connection=None, signal: dict | None = None, event=None,
@@ -452,6 +470,9 @@ class _Experiment(Table):
     step_size: Positive
     algorithm: Literal["gauss-seidel", "jacobi"] = "gauss-seidel"
     order: list[str] | None = None
+    loops: Literal["delay", "iterate"] | None = None
+    loop_tolerance: Positive = 1e-10
+    loop_iterations: Count = 100
 
     @model_validator(mode="after")
     def _grid(self):
@@ -945,7 +966,7 @@ class _Ctx:
             raise self.error(where, shown, f"{v.key} is {_article(v.causality)}, not {_article(want)}")
         if types and v.type not in types:
             raise self.error(where, shown, f"type mismatch: {v.key} is {v.type}; " +
-                             ("signals are Real" if types == ("Real",) else "only numbers are recorded"))
+                             ("signals are Real" if types == ("Real",) else "checks apply to numbers"))
         if drive:
             if v.key in self.driven:
                 raise self.error(where, shown, f"{v.key} is already driven by {self.driven[v.key]}")
@@ -998,7 +1019,9 @@ def _fmu(ctx: _Ctx, name: str, spec: _FMU, base: Path, backend: str | None, md_c
         raise ctx.error(w, f"source = {spec.source!r}", str(e)) from None
     md = md_cache[fpath]
     if md.fmiVersion != "2.0" or md.coSimulation is None:
-        raise ctx.error(w, "source", f"{fpath.name} is not an FMI 2.0 co-simulation FMU (only those are supported)")
+        kind = "co-simulation" if md.coSimulation is not None else "model exchange"
+        raise ctx.error(w, "source", f"{fpath.name} is an FMI {md.fmiVersion} {kind} FMU; this master runs FMI 2.0 "
+                                     "co-simulation FMUs only")
     cfg = FMUConfig(name, spec.source, fpath, md, _variables(name, md), step_multiple=spec.step_multiple,
                     backend=chosen)
     for table, allowed, other in (("parameters", "parameter", "start"), ("start", "input", "parameters")):
@@ -1062,7 +1085,9 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
     if ex.order is not None and sorted(ex.order) != sorted(fmus):
         raise ctx.error("[experiment]", "order", f"must list every FMU exactly once: {', '.join(fmus)}")
     experiment = Experiment(ex.start_time, ex.stop_time, ex.step_size, ex.algorithm,
-                            tuple(ex.order) if ex.order is not None else None)
+                            tuple(ex.order) if ex.order is not None else None, ex.loops, ex.loop_tolerance,
+                            ex.loop_iterations)
+    _capabilities(ctx, experiment, fmus)
 
     connections = []
     for i, c in enumerate(doc.connection):
@@ -1078,6 +1103,7 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
         if src.type != "Real" and conv != (1.0, 0.0):
             raise ctx.error(w, "factor", f"{src.key} is {src.type}; only Real connections scale")
         connections.append(Connection(src, dst, *conv))
+    loops = _loops(ctx, experiment, fmus, connections)
 
     sigs = {name: SignalConfig(name, sig.kind, sig, tuple(
         ctx.var(f"[signal.{name}]", f"to[{j}]", ref, want="input", types=("Real",), drive=f"signal {name!r}")
@@ -1116,7 +1142,7 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
                                            f"({ex.step_size!r} s)")
     if out.variables is None:
         names = [v.key for f in fmus.values() for v in f.variables.values()
-                 if v.causality == "output" and v.type != "String"] + [f"signal.{s}" for s in sigs]
+                 if v.causality == "output"] + [f"signal.{s}" for s in sigs]
     else:
         names = []
         for j, ref in enumerate(out.variables):
@@ -1124,7 +1150,7 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
             if ref.startswith("signal.") and ref[7:] not in sigs:
                 raise ctx.error(w, key, f"no signal named {ref[7:]!r}{suggest(ref[7:], sigs)}")
             if not ref.startswith("signal."):
-                ctx.var(w, f"variables[{j}]", ref, types=_NUMBERS)
+                ctx.var(w, f"variables[{j}]", ref)
             if ref in names:
                 raise ctx.error(w, key, "listed twice")
             names.append(ref)
@@ -1152,7 +1178,52 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
     problem = size_problem(experiment, len(names), None if checks else out.interval, len(sigs))
     if problem:
         raise ctx.error("[experiment]", None, problem)
-    return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw, backend)
+    return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw, backend, loops)
+
+
+#: A step differing from the regular one by less than this (relative) is the same step
+#: (the last step of a grid whose points are not exact binary fractions).
+SAME_STEP = 1e-9
+
+
+def _capabilities(ctx, ex: Experiment, fmus: dict) -> None:
+    """Refuse what the FMUs' capability flags forbid: a variable communication step
+    for an FMU with canHandleVariableCommunicationStepSize false (its last step,
+    ``cosim.plan.final_step``, differs from its regular step), a second instance of
+    an FMU with canBeInstantiatedOnlyOncePerProcess."""
+    seen: dict = {}
+    for name, cfg in fmus.items():
+        cs, w = cfg.model_description.coSimulation, f"[fmu.{name}]"
+        regular = cfg.step_multiple * ex.step_size
+        _, last = final_step(ex.start_time, ex.step_size, ex.n_steps, cfg.step_multiple, ex.stop_time)
+        if not cs.canHandleVariableCommunicationStepSize and abs(last - regular) > SAME_STEP * regular:
+            raise ctx.error(w, "step_multiple" if cfg.step_multiple > 1 else None,
+                            f"{cfg.path.name} cannot take a variable communication step "
+                            f"(canHandleVariableCommunicationStepSize false), but its steps would be {regular:.12g} s "
+                            f"and a last one of {last:.12g} s: make the run a whole number of its steps")
+        if cs.canBeInstantiatedOnlyOncePerProcess and cfg.path in seen:
+            raise ctx.error(w, "source", f"{cfg.path.name} can be instantiated only once per process "
+                                         f"(canBeInstantiatedOnlyOncePerProcess), and [fmu.{seen[cfg.path]}] "
+                                         "is an instance already")
+        seen.setdefault(cfg.path, name)
+
+
+def _loops(ctx, ex: Experiment, fmus: dict, connections) -> list:
+    """The algebraic loops (``cosim.loops.find_loops``), refused without an explicit
+    ``[experiment] loops``; "iterate" needs every FMU to get and set its state."""
+    loops = find_loops(fmus, connections)
+    if loops and ex.loops is None:
+        raise ctx.error("[experiment]", "loops", f"algebraic loop of direct feedthrough "
+                                                 f"({'; '.join(lp.describe() for lp in loops)}): "
+                                                 'set loops = "delay" (one connection reads the previous point) '
+                                                 'or "iterate" (fixed-point iteration of each step)')
+    if loops and ex.loops == "iterate":
+        for name, cfg in fmus.items():
+            if not cfg.model_description.coSimulation.canGetAndSetFMUstate:
+                raise ctx.error("[experiment]", 'loops = "iterate"',
+                                f"rolls every FMU back between iterations, but {name} ({cfg.path.name}) "
+                                "cannot get and set its state (canGetAndSetFMUstate is false)")
+    return loops
 
 
 #: Most communication steps a run may take; the environment variable ``EHA_MAX_STEPS``
