@@ -181,19 +181,7 @@ set = { "g.offset" = -1.0 }
     assert np.all(gy[t > 0.71 + 1e-9] == 0.0)  # at the first point >= 0.7049
 
 
-def test_a_refused_step_of_a_pythonfmu_slave_ends_the_run_as_terminated(tmp_path, fmus):
-    """pythonfmu answers fmi2GetBooleanStatus(fmi2Terminated) true after its do_step
-    returned False (fmi2Discard): an ending the FMU announces, not a failure."""
-    path = write_scenario(tmp_path, scenario(lag_params="T = 0.5, fail_time = 0.5"), **fmus)
-    assert main([str(path), "-q", "-o", str(tmp_path / "out")]) == 0
-    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert summary["status"] == "terminated" and summary["error"] is None
-    assert summary["terminated"] == {"fmu": "lag", "time": 0.5}
-    _, data = read_csv(tmp_path / "out" / "results.csv")
-    assert data[-1, 0] == pytest.approx(0.5) and len(data) == 51
-
-
-@pytest.mark.parametrize("fatal", [True])
+@pytest.mark.parametrize("fatal", [False, True])
 def test_fmu_failure_keeps_results_and_exits_3(tmp_path, fmus, fatal, capsys):
     lag_params = "T = 0.5, fail_time = 0.5" + (", fail_fatal = true" if fatal else "")
     path = write_scenario(tmp_path, scenario(lag_params=lag_params), **fmus)

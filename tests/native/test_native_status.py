@@ -186,7 +186,7 @@ def _discard_only_where_a_step_cannot_complete(eha):
     assert eha("GetRealStatus", 2, C.byref(t)) == OK  # fmi2LastSuccessfulTime
     assert t.value == 0.5
     term = C.c_int()
-    assert eha("GetBooleanStatus", 3, C.byref(term)) == OK and term.value == 1  # fmi2Terminated
+    assert eha("GetBooleanStatus", 3, C.byref(term)) == OK and term.value == 0  # fmi2Terminated: a refusal is no ending
     assert eha.get("x_p") == x                        # state kept at the last good point
     assert eha.step(0.5, 1e-3) == ERROR               # step failed: terminate, reset or restore
     assert eha("Terminate") == OK

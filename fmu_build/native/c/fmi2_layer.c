@@ -822,8 +822,9 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunication
         inst->outputs_stale = 0;
         return fmi2OK;
     }
+    /* A refused step is no ending: fmi2Terminated stays false, so a host reports the
+     * failure instead of ending the run as if the model had finished. */
     inst->core.state = ST_STEP_FAILED;
-    inst->core.terminate_requested = 1;
     return fmi2Discard;
 }
 
