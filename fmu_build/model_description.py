@@ -1,11 +1,15 @@
-"""The one modelDescription.xml writer: FMI 2.0 co-simulation, from an ``FMUInterface``.
+"""The one modelDescription.xml writer: FMI 2.0 and 3.0 co-simulation, from an ``FMUInterface``.
 
 Standard library only (the pythonfmu backend carries a copy inside each FMU). Both
 backends write their model description here: the pythonfmu slaves return
 ``model_description_element`` from ``to_xml`` (pythonfmu's builder serializes it),
 the native backend writes ``model_description_xml``. So names, value references,
 units, bounds, starts, dependencies and the DefaultExperiment cannot differ
-between them.
+between them. The FMI 3.0 document (``fmi_version=3``, native backend) is written from
+the same table: Real, Integer and Boolean become Float64, Int32 and Boolean elements,
+dependencies are value references, and the independent variable ``time`` that FMI 3.0
+requires is added after the interface's variables (its value reference is the number
+of variables).
 """
 from __future__ import annotations
 
@@ -13,8 +17,8 @@ import datetime
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
 
-__all__ = ["LOG_CATEGORIES", "model_description_element", "model_description_xml",
-           "variable_list_markdown"]
+__all__ = ["FMI3_TYPES", "LOG_CATEGORIES", "TIME_NAME", "build_description_xml",
+           "model_description_element", "model_description_xml", "variable_list_markdown"]
 
 #: Log categories of pythonfmu 0.7's binary (name -> description).
 LOG_CATEGORIES = {
@@ -24,6 +28,14 @@ LOG_CATEGORIES = {
     "logStatusFatal": "Log messages with fmi2Fatal status.",
     "logAll": "Log all messages.",
 }
+
+
+#: FMI 3.0 element of each interface type.
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+#: The independent variable of an FMI 3.0 model description (value reference: the
+#: number of the interface's variables).
+TIME_NAME = "time"
 
 
 def _num(x) -> str:
@@ -47,7 +59,7 @@ def _flag(x) -> str:
 def model_description_element(interface, model_identifier: str, *, guid: str,
                               generation_tool: str, capabilities: dict,
                               source_files=(), log_categories=None,
-                              generation_date: str | None = None) -> Element:
+                              generation_date: str | None = None, fmi_version: int = 2) -> Element:
     """The model description as an ElementTree element.
 
     Parameters
@@ -57,29 +69,35 @@ def model_description_element(interface, model_identifier: str, *, guid: str,
     model_identifier : str
         ``modelIdentifier`` of <CoSimulation> (the binaries' file name).
     guid : str
-        The FMU's GUID.
+        The FMU's GUID (FMI 3.0: its ``instantiationToken``).
     generation_tool : str
         ``generationTool``, e.g. "PythonFMU 0.7.0".
     capabilities : dict
         <CoSimulation> flags (name -> bool or str), written in the given order.
     source_files : sequence of str, optional
-        Names under ``sources/`` for <SourceFiles>; () writes none.
+        Names under ``sources/`` for <SourceFiles>; () writes none. FMI 3.0 lists them in
+        ``sources/buildDescription.xml`` instead (``build_description_xml``).
     log_categories : dict, optional
         name -> description; default ``LOG_CATEGORIES``.
     generation_date : str, optional
         ``generationDateAndTime``; default now (UTC, ISO 8601, seconds).
+    fmi_version : int
+        2 (default) or 3.
 
     Returns
     -------
     xml.etree.ElementTree.Element
         The <fmiModelDescription> root.
     """
+    if fmi_version not in (2, 3):
+        raise ValueError(f"FMI version {fmi_version!r} is not 2 or 3")
     if generation_date is None:
         generation_date = datetime.datetime.now(datetime.timezone.utc).isoformat(
             timespec="seconds")
-    attrib = dict(fmiVersion="2.0", modelName=interface.model_name, guid=str(guid),
-                  generationTool=generation_tool, generationDateAndTime=generation_date,
-                  variableNamingConvention="structured")
+    token = ("fmiVersion", "2.0", "guid") if fmi_version == 2 else ("fmiVersion", "3.0", "instantiationToken")
+    attrib = {token[0]: token[1], "modelName": interface.model_name, token[2]: str(guid),
+              "generationTool": generation_tool, "generationDateAndTime": generation_date,
+              "variableNamingConvention": "structured"}
     if interface.description:
         attrib["description"] = interface.description
     if interface.author:
@@ -87,30 +105,45 @@ def model_description_element(interface, model_identifier: str, *, guid: str,
     root = Element("fmiModelDescription", attrib)
 
     cs = {k: _flag(v) for k, v in capabilities.items() if k != "modelIdentifier"}
-    cs["modelIdentifier"] = model_identifier
+    # FMI 2.0 (pythonfmu's order): the identifier last; FMI 3.0: first, as the schema lists it.
+    ident = {"modelIdentifier": model_identifier}
+    cs = {**ident, **cs} if fmi_version == 3 else {**cs, **ident}
     cosim = SubElement(root, "CoSimulation", cs)
-    if source_files:
+    if source_files and fmi_version == 2:
         files = SubElement(cosim, "SourceFiles")
         for name in source_files:
             SubElement(files, "File", name=str(name))
 
     # Schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories,
     # DefaultExperiment, VendorAnnotations, ModelVariables, ModelStructure.
-    if interface.unit_definitions:
-        units = SubElement(root, "UnitDefinitions")
-        for name, (kg, m, s, A, rad, factor) in interface.unit_definitions.items():
-            base = {k: str(v) for k, v in
-                    (("kg", kg), ("m", m), ("s", s), ("A", A), ("rad", rad)) if v}
-            if factor != 1.0:
-                base["factor"] = _num(factor)
-            SubElement(SubElement(units, "Unit", name=name), "BaseUnit", base)
-
+    _unit_definitions(root, interface)
     cats = LOG_CATEGORIES if log_categories is None else log_categories
     if cats:
         node = SubElement(root, "LogCategories")
         for name, desc in cats.items():
             SubElement(node, "Category", name=name, description=desc)
+    _default_experiment(root, interface)
+    if fmi_version == 2:
+        _variables2(SubElement(root, "ModelVariables"), interface)
+        _structure2(SubElement(root, "ModelStructure"), interface)
+    else:
+        _variables3(SubElement(root, "ModelVariables"), interface)
+        _structure3(SubElement(root, "ModelStructure"), interface)
+    return root
 
+
+def _unit_definitions(root: Element, interface) -> None:
+    if not interface.unit_definitions:
+        return
+    units = SubElement(root, "UnitDefinitions")
+    for name, (kg, m, s, A, rad, factor) in interface.unit_definitions.items():
+        base = {k: str(v) for k, v in (("kg", kg), ("m", m), ("s", s), ("A", A), ("rad", rad)) if v}
+        if factor != 1.0:
+            base["factor"] = _num(factor)
+        SubElement(SubElement(units, "Unit", name=name), "BaseUnit", base)
+
+
+def _default_experiment(root: Element, interface) -> None:
     de = interface.default_experiment
     ex = {}
     for key, value in (("startTime", de.start_time), ("stopTime", de.stop_time),
@@ -119,28 +152,54 @@ def model_description_element(interface, model_identifier: str, *, guid: str,
             ex[key] = str(float(value))
     SubElement(root, "DefaultExperiment", ex)
 
-    variables = SubElement(root, "ModelVariables")
-    for v in interface.variables:
-        sv = {"name": v.name, "valueReference": str(v.value_reference)}
-        if v.description:
-            sv["description"] = v.description
-        sv["causality"] = v.causality
-        sv["variability"] = v.variability
-        if v.initial is not None:
-            sv["initial"] = v.initial
-        node = SubElement(variables, "ScalarVariable", sv)
-        typ = {}
-        if v.start is not None:
-            typ["start"] = _value(v.type, v.start)
-        if v.unit is not None:
-            typ["unit"] = v.unit
-        for key in ("min", "max", "nominal"):
-            value = getattr(v, key)
-            if value is not None:
-                typ[key] = _value(v.type, value)
-        SubElement(node, v.type, typ)
 
-    structure = SubElement(root, "ModelStructure")
+def _type_attributes(v) -> dict:
+    typ = {}
+    if v.start is not None:
+        typ["start"] = _value(v.type, v.start)
+    if v.unit is not None:
+        typ["unit"] = v.unit
+    for key in ("min", "max", "nominal"):
+        value = getattr(v, key)
+        if value is not None:
+            typ[key] = _value(v.type, value)
+    return typ
+
+
+def _common_attributes(v) -> dict:
+    sv = {"name": v.name, "valueReference": str(v.value_reference)}
+    if v.description:
+        sv["description"] = v.description
+    sv["causality"] = v.causality
+    sv["variability"] = v.variability
+    if v.initial is not None:
+        sv["initial"] = v.initial
+    return sv
+
+
+def _variables2(variables: Element, interface) -> None:
+    for v in interface.variables:
+        node = SubElement(variables, "ScalarVariable", _common_attributes(v))
+        SubElement(node, v.type, _type_attributes(v))
+
+
+def _variables3(variables: Element, interface) -> None:
+    names = {v.name for v in interface.variables}
+    if TIME_NAME in names:
+        raise ValueError(f"{interface.model_name}: a variable named {TIME_NAME!r} clashes with the FMI 3.0 "
+                         "independent variable")
+    for v in interface.variables:
+        typ = _type_attributes(v)
+        order = ("name", "valueReference", "description", "causality", "variability", "initial")
+        attrib = {**_common_attributes(v), **typ}
+        attrib = {k: attrib[k] for k in (*order, "unit", "min", "max", "nominal", "start") if k in attrib}
+        SubElement(variables, FMI3_TYPES[v.type], attrib)
+    SubElement(variables, "Float64", name=TIME_NAME, valueReference=str(len(interface.variables)),
+               description="Simulation time", causality="independent", variability="continuous",
+               unit="s")
+
+
+def _structure2(structure: Element, interface) -> None:
     index = {v.name: v.value_reference + 1 for v in interface.variables}
     outputs = [v for v in interface.variables if v.causality == "output"]
     if outputs:
@@ -156,18 +215,55 @@ def model_description_element(interface, model_identifier: str, *, guid: str,
             if v.initial_dependencies is not None:
                 attrib["dependencies"] = " ".join(str(index[n]) for n in v.initial_dependencies)
             SubElement(node, "Unknown", attrib)
-    return root
+
+
+def _structure3(structure: Element, interface) -> None:
+    vr = {v.name: v.value_reference for v in interface.variables}
+    outputs = [v for v in interface.variables if v.causality == "output"]
+    for v in outputs:
+        SubElement(structure, "Output", valueReference=str(vr[v.name]),
+                   dependencies=" ".join(str(vr[n]) for n in v.dependencies))
+    for v in outputs:
+        if v.effective_initial == "exact":
+            continue
+        attrib = {"valueReference": str(vr[v.name])}
+        if v.initial_dependencies is not None:
+            attrib["dependencies"] = " ".join(str(vr[n]) for n in v.initial_dependencies)
+        SubElement(structure, "InitialUnknown", attrib)
+
+
+def build_description_xml(model_identifier: str, source_files) -> str:
+    """``sources/buildDescription.xml`` of an FMI 3.0 source FMU (FMI 3.0 section 2.5.1).
+
+    Parameters
+    ----------
+    model_identifier : str
+        The model identifier the sources build.
+    source_files : sequence of str
+        The C files to compile, relative to ``sources/`` (C99, headers beside them).
+
+    Returns
+    -------
+    str
+        The document, starting with the XML declaration.
+    """
+    root = Element("fmiBuildDescription", fmiVersion="3.0")
+    config = SubElement(root, "BuildConfiguration", modelIdentifier=model_identifier)
+    files = SubElement(config, "SourceFileSet", language="C99")
+    for name in source_files:
+        SubElement(files, "SourceFile", name=str(name))
+    return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8").decode("utf-8")
 
 
 def model_description_xml(interface, model_identifier: str, *, guid: str, generation_tool: str,
                           capabilities: dict, source_files=(), log_categories=None,
-                          generation_date: str | None = None) -> str:
+                          generation_date: str | None = None, fmi_version: int = 2) -> str:
     """The model description as text (UTF-8 XML, tab-indented as pythonfmu writes it).
 
     Parameters
     ----------
     interface, model_identifier, guid, generation_tool, capabilities, source_files, \
-log_categories, generation_date
+log_categories, generation_date, fmi_version
         As for ``model_description_element``.
 
     Returns
@@ -178,7 +274,7 @@ log_categories, generation_date
     root = model_description_element(
         interface, model_identifier, guid=guid, generation_tool=generation_tool,
         capabilities=capabilities, source_files=source_files, log_categories=log_categories,
-        generation_date=generation_date)
+        generation_date=generation_date, fmi_version=fmi_version)
     return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8").decode("utf-8")
 
 

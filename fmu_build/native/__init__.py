@@ -1,11 +1,16 @@
-"""Native C backend: the plant and the controllers as self-contained FMI 2.0 FMUs.
+"""Native C backend: the plant and the controllers as self-contained FMI 2.0 or 3.0 FMUs.
 
-``build(name, kind, dest, config)`` (or ``build_builtin(name, dest)``) writes an FMU
-whose binary depends on libc and libm only, so any FMI host loads it without Python.
-The C sources live in ``fmu_build/native/c/``: one shared FMI 2.0 layer
-(``fmi2_layer.c``: call-state checks, argument checks, logging, FMU state) and one
-model file each (``eha_plant.c``, a port of ``model/plant.py``; ``qft_controller.c``,
-a port of ``controllers/discrete.py``). ``generate.py`` writes the model description
+``build(name, kind, dest, config, fmi_version=2)`` (or ``build_builtin(name, dest)``)
+writes an FMU whose binary depends on libc and libm only, so any FMI host loads it
+without Python. The C sources live in ``fmu_build/native/c/``, split as the Modelica
+Reference-FMUs split theirs: one version-neutral core (``fmu_core.c``: the instance,
+call-state checks, argument checks, logging, FMU state and its serialization), an FMI
+2.0 adapter (``fmi2_layer.c``) and an FMI 3.0 adapter (``fmi3_layer.c``) over it, and
+one model file each (``eha_plant.c``, a port of ``model/plant.py``;
+``qft_controller.c``, a port of ``controllers/discrete.py``; the API between them is
+``model.h``). Compiled with ``-DFMI2_FUNCTION_PREFIX=<id>_`` (or
+``FMI3_FUNCTION_PREFIX``), the shipped ``sources/`` prefix every external symbol, so
+several of these FMUs link statically into one program. ``generate.py`` writes the model description
 and ``model_data.h`` from the interface tables in ``model/`` and ``controllers/``.
 
 Sanitizer variant (ASan + UBSan), for memory-safety runs::
@@ -24,10 +29,12 @@ the interpreter's own allocations at exit would be reported as leaks; a C host c
 leave leak detection on. A sanitize build has no ``binaries/win64``.
 """
 from .builder import (
+    FMI_VERSIONS,
     MINGW,
     NativeBuildError,
     build,
     build_builtin,
+    c_files,
     c_sources,
     compile_library,
     find_compiler,
@@ -35,5 +42,5 @@ from .builder import (
     source_key,
 )
 
-__all__ = ["MINGW", "NativeBuildError", "build", "build_builtin", "c_sources", "compile_library",
-           "find_compiler", "sanitizer_runtime", "source_key"]
+__all__ = ["FMI_VERSIONS", "MINGW", "NativeBuildError", "build", "build_builtin", "c_files", "c_sources",
+           "compile_library", "find_compiler", "sanitizer_runtime", "source_key"]

@@ -3,9 +3,12 @@
 Layout of the archive::
 
     modelDescription.xml             (fmu_build.model_description, <SourceFiles> listed)
-    binaries/linux64/<id>.so         (cc/gcc/clang; libc and libm only)
-    binaries/win64/<id>.dll          (when x86_64-w64-mingw32-gcc is installed)
+    binaries/linux64/<id>.so         (cc/gcc/clang; libc and libm only; FMI 3.0: x86_64-linux)
+    binaries/win64/<id>.dll          (when x86_64-w64-mingw32-gcc is installed; FMI 3.0: x86_64-windows)
     sources/                         (every C file and header, compiles on its own)
+
+The C sources are the version-neutral core, one FMI adapter (``fmi2_layer.c`` or
+``fmi3_layer.c``, by ``fmi_version``) and the model file.
 """
 from __future__ import annotations
 
@@ -22,17 +25,27 @@ import threading
 import zipfile
 from pathlib import Path
 
+from ..model_description import build_description_xml
 from . import generate
 
-__all__ = ["C_DIR", "MINGW", "NativeBuildError", "build", "build_builtin", "c_sources",
+__all__ = ["C_DIR", "FMI_VERSIONS", "MINGW", "NativeBuildError", "build", "build_builtin", "c_files", "c_sources",
            "compile_library", "find_compiler", "sanitizer_runtime", "source_key"]
 
 C_DIR = Path(__file__).resolve().parent / "c"
 
 #: The model file of each kind, next to the shared layer.
 MODEL_FILES = {"plant": "eha_plant.c", "controller": "qft_controller.c"}
-LAYER_FILES = ("fmi2_layer.c", "model.h")
-FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+#: The version-neutral core every FMU carries.
+CORE_FILES = ("fmu_core.c", "fmu_core.h", "model.h")
+#: FMI version -> its adapter, the headers it needs from fmpy (model.h reads the FMI 2.0
+#: status enumeration in both) and the platform folders of linux64 / win64 binaries.
+FMI_VERSIONS = {
+    2: {"adapter": "fmi2_layer.c", "platforms": ("linux64", "win64"),
+        "headers": ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")},
+    3: {"adapter": "fmi3_layer.c", "platforms": ("x86_64-linux", "x86_64-windows"),
+        "headers": ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h",
+                    "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")},
+}
 
 #: The mingw-w64 cross compiler for binaries/win64 (Debian: gcc-mingw-w64-x86-64).
 MINGW = "x86_64-w64-mingw32-gcc"
@@ -92,40 +105,68 @@ def _compiler_identity(cmd: tuple[str, ...]) -> str:
         return " ".join(cmd)
 
 
-def c_sources(kind: str) -> dict[str, bytes]:
+def _check_fmi_version(fmi_version: int) -> None:
+    if fmi_version not in FMI_VERSIONS:
+        raise ValueError(f"unknown FMI version {fmi_version!r}; valid: {', '.join(map(str, FMI_VERSIONS))}")
+
+
+def c_files(kind: str, fmi_version: int = 2) -> list[str]:
+    """The translation units of one kind of FMU: the adapter, the core, the model file.
+
+    Parameters
+    ----------
+    kind : str
+        "plant" or "controller".
+    fmi_version : int
+        2 or 3.
+
+    Returns
+    -------
+    list of str
+        File names under ``sources/``.
+    """
+    _check_fmi_version(fmi_version)
+    return [FMI_VERSIONS[fmi_version]["adapter"], "fmu_core.c", MODEL_FILES[kind]]
+
+
+def c_sources(kind: str, fmi_version: int = 2) -> dict[str, bytes]:
     """The hand-written C files of one kind of FMU.
 
     Parameters
     ----------
     kind : str
         "plant" or "controller".
+    fmi_version : int
+        2 or 3: which adapter.
 
     Returns
     -------
     dict
-        File name -> content (bytes): the shared layer, ``model.h`` and the model file.
+        File name -> content (bytes): the adapter, the core, ``model.h`` and the model file.
     """
     if kind not in MODEL_FILES:
         raise ValueError(f"unknown FMU kind {kind!r}")
-    names = (*LAYER_FILES, MODEL_FILES[kind])
+    _check_fmi_version(fmi_version)
+    names = (FMI_VERSIONS[fmi_version]["adapter"], *CORE_FILES, MODEL_FILES[kind])
     return {n: (C_DIR / n).read_bytes() for n in names}
 
 
-def _code_parts(kind: str) -> list:
+def _code_parts(kind: str, fmi_version: int = 2) -> list:
     """Everything whose change must change a native FMU (its sources, its generators)."""
     root = Path(__file__).resolve().parent.parent.parent
     files = [Path(generate.__file__), Path(__file__), root / "fmu_build" / "model_description.py",
              root / "model" / "interface.py", root / "model" / "params.py", root / "model" / "plant.py",
              root / "controllers" / "interface.py", root / "controllers" / "discrete.py"]
     parts: list = []
-    for name, data in sorted(c_sources(kind).items()):
+    for name, data in sorted(c_sources(kind, fmi_version).items()):
         parts += [name, data]
     for f in files:
         parts += [f.name, f.read_bytes()]
     return parts
 
 
-def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool = False) -> str:
+def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool = False,
+               fmi_version: int = 2) -> str:
     """Cache key of one native FMU: backend, C sources, generators, config, compilers.
 
     Parameters
@@ -138,6 +179,8 @@ def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool 
         Controller design config.
     sanitize : bool
         The ASan+UBSan variant.
+    fmi_version : int
+        2 or 3.
 
     Returns
     -------
@@ -151,7 +194,7 @@ def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool 
         cc = "no compiler"
     mingw = _compiler_identity((MINGW,)) if shutil.which(MINGW) and not sanitize else "no mingw"
     for p in ["native", name, kind, json.dumps(config, sort_keys=True), sanitize, cc, mingw,
-              *_code_parts(kind)]:
+              f"fmi{fmi_version}", *_code_parts(kind, fmi_version)]:
         h.update(p if isinstance(p, bytes) else str(p).encode())
         h.update(b"\0")
     return h.hexdigest()[:12]
@@ -242,8 +285,8 @@ def _check_controller(config: dict) -> None:
 
 
 def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: bool = False,
-          windows: bool | None = None) -> Path:
-    """Build ``<dest>/<name>.fmu`` as a native FMI 2.0 co-simulation FMU.
+          windows: bool | None = None, fmi_version: int = 2) -> Path:
+    """Build ``<dest>/<name>.fmu`` as a native co-simulation FMU (FMI 2.0 or 3.0).
 
     Parameters
     ----------
@@ -261,6 +304,8 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
     windows : bool, optional
         Add ``binaries/win64``; default: when ``x86_64-w64-mingw32-gcc`` is on PATH
         (and not ``sanitize``).
+    fmi_version : int
+        2 (default) or 3.
 
     Returns
     -------
@@ -276,19 +321,22 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
     """
     if not name.isidentifier():
         raise ValueError(f"FMU name {name!r} must be a valid identifier (letters, digits, _)")
+    _check_fmi_version(fmi_version)
     if kind == "controller":
         _check_controller(config)
     compiler = find_compiler()
     if windows is None:
         windows = shutil.which(MINGW) is not None and not sanitize
     interface = generate.interface_for(kind, name, config)
-    sources = c_sources(kind)
-    guid = generate.guid_for(name, [repr(interface), json.dumps(config, sort_keys=True),
+    sources = c_sources(kind, fmi_version)
+    guid = generate.guid_for(name, [repr(interface), json.dumps(config, sort_keys=True), f"fmi{fmi_version}",
                                     *sources.values(), Path(generate.__file__).read_bytes()])
     header = generate.model_data_header(kind, interface, guid, config)
-    c_files = ["fmi2_layer.c", MODEL_FILES[kind]]
-    md = generate.model_description(interface, guid, c_files,
-                                    f"eha-cosim fmu_build.native ({'sanitize' if sanitize else 'C99'})")
+    units = c_files(kind, fmi_version)
+    md = generate.model_description(interface, guid, units,
+                                    f"eha-cosim fmu_build.native ({'sanitize' if sanitize else 'C99'})",
+                                    fmi_version=fmi_version)
+    linux, win = FMI_VERSIONS[fmi_version]["platforms"]
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="eha_native_") as stage:
@@ -298,13 +346,14 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
         for fname, data in sources.items():
             (src / fname).write_bytes(data)
         (src / "model_data.h").write_text(header)
-        for h in FMI_HEADERS:
+        for h in FMI_VERSIONS[fmi_version]["headers"]:
             shutil.copyfile(_fmi_header_dir() / h, src / h)
         (stage / "modelDescription.xml").write_text(md, encoding="utf-8")
-        compile_library(src, c_files, stage / "binaries" / "linux64" / f"{name}.so", compiler,
-                        sanitize=sanitize)
+        if fmi_version == 3:
+            (src / "buildDescription.xml").write_text(build_description_xml(name, units), encoding="utf-8")
+        compile_library(src, units, stage / "binaries" / linux / f"{name}.so", compiler, sanitize=sanitize)
         if windows:
-            compile_library(src, c_files, stage / "binaries" / "win64" / f"{name}.dll", windows=True)
+            compile_library(src, units, stage / "binaries" / win / f"{name}.dll", windows=True)
         tmp = dest / f".{name}.{os.getpid()}.{threading.get_ident()}.native.tmp.fmu"
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
             for path in sorted(stage.rglob("*")):
@@ -315,7 +364,8 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
     return final
 
 
-def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | None = None) -> Path:
+def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | None = None,
+                  fmi_version: int = 2) -> Path:
     """Build the built-in FMU ``name`` ("EHA", "QFT_N", "QFT_FTC") natively into ``dest``.
 
     Parameters
@@ -328,6 +378,8 @@ def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | No
         The ASan+UBSan variant.
     windows : bool, optional
         As for ``build``.
+    fmi_version : int
+        2 (default) or 3.
 
     Returns
     -------
@@ -337,7 +389,7 @@ def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | No
     from .. import builtin
 
     kind, config = builtin.spec(name)
-    return build(name, kind, dest, config, sanitize=sanitize, windows=windows)
+    return build(name, kind, dest, config, sanitize=sanitize, windows=windows, fmi_version=fmi_version)
 
 
 if __name__ == "__main__":  # pragma: no cover - python -m fmu_build.native.builder NAME DEST

@@ -23,7 +23,7 @@ from model.params import MAKEUP_LAWS, check_value
 
 from ..model_description import model_description_xml
 
-__all__ = ["CAPABILITIES", "LOG_CATEGORIES", "controller_structure", "guid_for",
+__all__ = ["CAPABILITIES", "CAPABILITIES_FMI3", "LOG_CATEGORIES", "controller_structure", "guid_for",
            "interface_for", "model_data_header", "model_description", "parameter_rules"]
 
 #: <CoSimulation> capability flags of the native FMUs.
@@ -40,7 +40,22 @@ CAPABILITIES = dict(
     providesDirectionalDerivative=False,
 )
 
-#: The log categories the C layer knows (fmi2_layer.c, CATEGORY_NAMES).
+#: <CoSimulation> capability flags of the FMI 3.0 native FMUs (FMI 3.0 names; the
+#: flags left out are false by the standard's defaults).
+CAPABILITIES_FMI3 = dict(
+    needsExecutionTool=False,
+    canBeInstantiatedOnlyOncePerProcess=False,
+    canGetAndSetFMUState=True,
+    canSerializeFMUState=True,
+    providesDirectionalDerivatives=False,
+    providesAdjointDerivatives=False,
+    canHandleVariableCommunicationStepSize=True,
+    maxOutputDerivativeOrder=0,
+    hasEventMode=False,
+    canReturnEarlyAfterIntermediateUpdate=False,
+)
+
+#: The log categories the C core knows (fmu_core.c, CATEGORY_NAMES).
 LOG_CATEGORIES = {
     "logStatusError": "Messages with fmi2Error status (on from instantiation).",
     "logStatusDiscard": "Messages with fmi2Discard status.",
@@ -300,7 +315,7 @@ def model_data_header(kind: str, interface, guid: str, config: dict | None = Non
     return "\n".join(out)
 
 
-def model_description(interface, guid: str, source_files, generation_tool: str) -> str:
+def model_description(interface, guid: str, source_files, generation_tool: str, fmi_version: int = 2) -> str:
     """modelDescription.xml of a native FMU (the shared writer, native capabilities).
 
     Parameters
@@ -313,12 +328,16 @@ def model_description(interface, guid: str, source_files, generation_tool: str) 
         The C files under ``sources/`` (<SourceFiles>).
     generation_tool : str
         generationTool attribute.
+    fmi_version : int
+        2 (default) or 3.
 
     Returns
     -------
     str
         The XML text.
     """
+    caps = CAPABILITIES if fmi_version == 2 else CAPABILITIES_FMI3
     return model_description_xml(interface, interface.model_name, guid=guid,
-                                 generation_tool=generation_tool, capabilities=CAPABILITIES,
-                                 source_files=source_files, log_categories=LOG_CATEGORIES)
+                                 generation_tool=generation_tool, capabilities=caps,
+                                 source_files=source_files, log_categories=LOG_CATEGORIES,
+                                 fmi_version=fmi_version)

@@ -68,11 +68,12 @@ def test_validate_fmu_and_archive_layout(native_fmus):
         with zipfile.ZipFile(fmu) as zf:
             files = set(zf.namelist())
         kind = "eha_plant.c" if name == "EHA" else "qft_controller.c"
-        assert {f"binaries/linux64/{name}.so", "sources/fmi2_layer.c", f"sources/{kind}",
-                "sources/model_data.h", "sources/model.h", "sources/fmi2Functions.h"} <= files
+        assert {f"binaries/linux64/{name}.so", "sources/fmi2_layer.c", "sources/fmu_core.c",
+                "sources/fmu_core.h", f"sources/{kind}", "sources/model_data.h", "sources/model.h",
+                "sources/fmi2Functions.h"} <= files
         md = read_model_description(str(fmu))
         listed = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
-        assert sorted(listed) == sorted(["fmi2_layer.c", kind])
+        assert sorted(listed) == sorted(["fmi2_layer.c", "fmu_core.c", kind])
 
 
 @pytest.mark.skipif(shutil.which(native.MINGW) is None, reason=f"{native.MINGW} (mingw-w64) not installed")

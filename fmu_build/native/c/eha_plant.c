@@ -15,7 +15,7 @@
 #include "model.h"
 
 typedef struct {
-    /* parameters, applied at fmi2ExitInitializationMode */
+    /* parameters, applied at ExitInitializationMode */
     double V_d, tau_m, K_m, A_a, alpha, C, m_rod, m_L, f, k, K_a, K_b, p_c, g, u_max, p_hys, x_p0, h_max;
     int ratio; /* makeup law: 1 ratio (Eq 11), 0 charge */
     int side;  /* EHA_SIDE_A or EHA_SIDE_B */
@@ -289,7 +289,7 @@ fmi2Status model_initialize(Instance *inst, double *values, void *state)
     int bad = bad_parameter(values);
     if (bad >= 0) {
         int vr = EHA_RULES[bad].vr;
-        fmu_log(inst, fmi2Error, "fmi2ExitInitializationMode: parameter %s %s, got %.17g",
+        fmu_log(inst, fmi2Error, "%s: parameter %s %s, got %.17g", fmu_call(inst),
                 VARS[vr].name, rule_text(EHA_RULES[bad].rule), values[vr]);
         return fmi2Error;
     }
@@ -309,15 +309,15 @@ fmi2Status model_do_step(Instance *inst, double *values, void *state, double t, 
     p->F_ext = values[VR_F_ext];
     if (!advance(p, h, values[VR_u])) {
         *p = saved;
-        fmu_log(inst, fmi2Discard, "fmi2DoStep: a step of %g s would take more than %g RK4 sub-steps; "
-                "take smaller communication steps", h, MAX_SUBSTEPS);
+        fmu_log(inst, fmi2Discard, "%s: a step of %g s would take more than %g RK4 sub-steps; "
+                "take smaller communication steps", fmu_call(inst), h, MAX_SUBSTEPS);
         return fmi2Discard;
     }
     for (int i = 0; i < 5; i++) {
         if (!isfinite(p->y[i])) {
             *p = saved;
-            fmu_log(inst, fmi2Discard, "fmi2DoStep: the plant state became non-finite in [%.17g, %.17g]; "
-                    "the state is kept at %.17g", t, t + h, t);
+            fmu_log(inst, fmi2Discard, "%s: the plant state became non-finite in [%.17g, %.17g]; "
+                    "the state is kept at %.17g", fmu_call(inst), t, t + h, t);
             return fmi2Discard;
         }
     }

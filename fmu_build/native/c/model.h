@@ -1,7 +1,9 @@
-/* Interface between the shared FMI 2.0 layer (fmi2_layer.c) and one model file
+/* Interface between the version-neutral core (fmu_core.c) and one model file
  * (eha_plant.c or qft_controller.c). Part of the eha-cosim native FMUs; C99, libc/libm only.
+ * The FMI 2.0 and FMI 3.0 adapters (fmi2_layer.c, fmi3_layer.c) sit on the core; a model
+ * file knows neither.
  *
- * The layer owns the instance: the call-state machine, the value of every variable
+ * The core owns the instance: the call-state machine, the value of every variable
  * (indexed by value reference, Integer and Boolean held as doubles), argument checks,
  * logging and the FMU state. A model keeps its own plain-data state (no pointers, so
  * the layer can copy and serialize it byte for byte) and implements the hooks below.
@@ -11,7 +13,34 @@
 #define EHA_NATIVE_MODEL_H
 
 #include <stddef.h>
-#include "fmi2Functions.h"
+/* The hooks answer with fmi2Status (its enumeration only; no FMI 2.0 function is
+ * declared here). FMI 3.0 numbers its statuses alike (OK 0, Warning 1, Discard 2,
+ * Error 3, Fatal 4), so the FMI 3.0 adapter passes them on unchanged. */
+#include "fmi2FunctionTypes.h"
+
+/* Static linking beside other FMUs: with FMI2_FUNCTION_PREFIX or FMI3_FUNCTION_PREFIX
+ * defined (say -DFMI2_FUNCTION_PREFIX=EHA_), every external symbol of the core and the
+ * model file carries the prefix too, as the FMI functions do, so two of these FMUs
+ * link into one program. */
+#if defined(FMI3_FUNCTION_PREFIX)
+#define FMU_SYMBOL_PREFIX FMI3_FUNCTION_PREFIX
+#elif defined(FMI2_FUNCTION_PREFIX)
+#define FMU_SYMBOL_PREFIX FMI2_FUNCTION_PREFIX
+#endif
+#ifdef FMU_SYMBOL_PREFIX
+#define FMU_PASTE_(a, b) a##b
+#define FMU_PASTE(a, b) FMU_PASTE_(a, b)
+#define FMU_SYMBOL(name) FMU_PASTE(FMU_SYMBOL_PREFIX, name)
+#define fmu_log FMU_SYMBOL(fmu_log)
+#define fmu_start_time FMU_SYMBOL(fmu_start_time)
+#define fmu_call FMU_SYMBOL(fmu_call)
+#define model_state_size FMU_SYMBOL(model_state_size)
+#define model_reset FMU_SYMBOL(model_reset)
+#define model_initialize FMU_SYMBOL(model_initialize)
+#define model_do_step FMU_SYMBOL(model_do_step)
+#define model_outputs FMU_SYMBOL(model_outputs)
+#define model_state_valid FMU_SYMBOL(model_state_valid)
+#endif
 
 enum { VT_REAL = 0, VT_INTEGER = 1, VT_BOOLEAN = 2 };
 enum { CA_PARAMETER = 0, CA_CALCULATED_PARAMETER, CA_INPUT, CA_OUTPUT, CA_LOCAL, CA_INDEPENDENT };
@@ -29,18 +58,19 @@ typedef struct {
 
 #include "model_data.h"
 
-/* Call states of the co-simulation state machine (FMI 2.0 section 4.2.4). */
+/* Call states of the co-simulation state machine (FMI 2.0 section 4.2.4; FMI 3.0
+ * section 4.2.2 names them Instantiated, Initialization Mode, Step Mode, Terminated). */
 enum {
     ST_INSTANTIATED = 1 << 0,
     ST_INITIALIZATION = 1 << 1,
     ST_STEP_COMPLETE = 1 << 2,
-    ST_STEP_FAILED = 1 << 3,   /* the last doStep returned fmi2Discard */
+    ST_STEP_FAILED = 1 << 3,   /* the last doStep returned Discard */
     ST_TERMINATED = 1 << 4
 };
 
 typedef struct Instance Instance;
 
-/* Log through the host's logger, honouring the categories set by fmi2SetDebugLogging.
+/* Log through the host's logger, honouring the categories set by SetDebugLogging.
  * status selects the category: fmi2Error logStatusError, fmi2Discard logStatusDiscard,
  * fmi2Warning logStatusWarning, anything else logAll. */
 void fmu_log(Instance *inst, fmi2Status status, const char *fmt, ...)
@@ -48,6 +78,12 @@ void fmu_log(Instance *inst, fmi2Status status, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)))
 #endif
     ;
+
+/* The start time of the experiment (0 before initialization sets it). */
+double fmu_start_time(const Instance *inst);
+
+/* The FMI function being served, e.g. "fmi2DoStep" or "fmi3DoStep", for log lines. */
+const char *fmu_call(const Instance *inst);
 
 /* --- hooks every model implements -------------------------------------------------- */
 
@@ -57,7 +93,7 @@ size_t model_state_size(void);
 /* Back to the state after instantiation (values[] already hold the start values). */
 void model_reset(Instance *inst, double *values, void *state);
 
-/* fmi2ExitInitializationMode: check every parameter (log a line naming the first bad
+/* ExitInitializationMode: check every parameter (log a line naming the first bad
  * one and return fmi2Error), then set the initial state. */
 fmi2Status model_initialize(Instance *inst, double *values, void *state);
 

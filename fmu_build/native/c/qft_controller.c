@@ -5,7 +5,7 @@
  *
  * The structure of the design (G0 and its integrators, the direct term, F) is found in
  * Python at build time and written into model_data.h; what depends on the parameter Ts
- * (the Tustin map of continuous designs) is done here at fmi2ExitInitializationMode. */
+ * (the Tustin map of continuous designs) is done here at ExitInitializationMode. */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -309,16 +309,16 @@ fmi2Status model_initialize(Instance *inst, double *values, void *state)
     Ctrl *c = (Ctrl *)state;
     double Ts = values[VR_Ts], u_max = values[VR_u_max];
     if (!(Ts > 0.0) || !isfinite(Ts)) {
-        fmu_log(inst, fmi2Error, "fmi2ExitInitializationMode: parameter Ts must be > 0, got %.17g", Ts);
+        fmu_log(inst, fmi2Error, "%s: parameter Ts must be > 0, got %.17g", fmu_call(inst), Ts);
         return fmi2Error;
     }
     if (CTRL_TS_FIXED && Ts != CTRL_TS) {
-        fmu_log(inst, fmi2Error, "fmi2ExitInitializationMode: parameter Ts = %.17g: this discrete design "
-                "holds only for Ts = %.17g", Ts, CTRL_TS);
+        fmu_log(inst, fmi2Error, "%s: parameter Ts = %.17g: this discrete design "
+                "holds only for Ts = %.17g", fmu_call(inst), Ts, CTRL_TS);
         return fmi2Error;
     }
     if (!(u_max > 0.0)) {
-        fmu_log(inst, fmi2Error, "fmi2ExitInitializationMode: parameter u_max must be > 0, got %.17g", u_max);
+        fmu_log(inst, fmi2Error, "%s: parameter u_max must be > 0, got %.17g", fmu_call(inst), u_max);
         return fmi2Error;
     }
     memset(c, 0, sizeof *c);
@@ -350,8 +350,8 @@ fmi2Status model_initialize(Instance *inst, double *values, void *state)
         if (r0 != 0.0 || u0 != 0.0) { /* (0, 0) is the fresh controller */
             const char *why = preset(c, r0, u0);
             if (why) {
-                fmu_log(inst, fmi2Error, "fmi2ExitInitializationMode: parameters r_init = %.17g, "
-                        "u_init = %.17g: %s", r0, u0, why);
+                fmu_log(inst, fmi2Error, "%s: parameters r_init = %.17g, "
+                        "u_init = %.17g: %s", fmu_call(inst), r0, u0, why);
                 memset(c, 0, sizeof *c);
                 return fmi2Error;
             }
@@ -360,8 +360,8 @@ fmi2Status model_initialize(Instance *inst, double *values, void *state)
     return fmi2OK;
 #if !CTRL_DISCRETE
 singular:
-    fmu_log(inst, fmi2Error, "fmi2ExitInitializationMode: cannot discretize at Ts = %.17g: tustin: singular "
-            "mapping (pole at s = 2/Ts)", Ts);
+    fmu_log(inst, fmi2Error, "%s: cannot discretize at Ts = %.17g: tustin: singular "
+            "mapping (pole at s = 2/Ts)", fmu_call(inst), Ts);
     memset(c, 0, sizeof *c);
     return fmi2Error;
 #endif
@@ -374,8 +374,8 @@ fmi2Status model_do_step(Instance *inst, double *values, void *state, double t, 
     advance(c, t, h, values[VR_r], values[VR_y]);
     if (!ctrl_finite(c)) {
         *c = saved;
-        fmu_log(inst, fmi2Discard, "fmi2DoStep: controller state would become non-finite (unstable design?); "
-                "the state is kept at t = %.17g", t);
+        fmu_log(inst, fmi2Discard, "%s: controller state would become non-finite (unstable design?); "
+                "the state is kept at t = %.17g", fmu_call(inst), t);
         return fmi2Discard;
     }
     return fmi2OK;
