@@ -1,7 +1,7 @@
 """Command line of fmu_build: build the FMUs, a controller from a design file, and more.
 
-    python -m fmu_build [all] [--backend python|native] [--out DIR]
-    python -m fmu_build controller DESIGN.toml [--backend python|native] [--out DIR]
+    python -m fmu_build [all] [--backend python|native] [--fmi-version 2|3] [--out DIR]
+    python -m fmu_build controller DESIGN.toml [--backend python|native] [--fmi-version 2|3] [--out DIR]
     python -m fmu_build env
     python -m fmu_build cross-check [--out DIR]
 
@@ -31,10 +31,15 @@ backends:
   native          C FMUs (libc/libm only; any FMI 2.0 host; win64 DLL too when
                   x86_64-w64-mingw32-gcc is installed; needs a C compiler here)
 
+FMI versions (--fmi-version):
+  2 (default)     FMI 2.0 co-simulation, both backends
+  3               FMI 3.0 co-simulation, native backend only (binaries/x86_64-linux)
+
 examples:
   python -m fmu_build                                   # pythonfmu FMUs into build/fmus/
   python -m fmu_build --backend native --out build/native
   python -m fmu_build controller my_design.toml --backend native
+  python -m fmu_build --backend native --fmi-version 3 --out build/fmi3
   python -m fmu_build cross-check --out build/cross-check
 
 exit codes: 0 built; 2 a user error (one line on stderr naming it).
@@ -57,6 +62,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("design", nargs="?", help="design TOML file (controller only)")
     ap.add_argument("--backend", choices=BACKENDS, default="python",
                     help="python (pythonfmu, default) or native (C, no Python on the target)")
+    ap.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                    help="2 (FMI 2.0, default) or 3 (FMI 3.0; --backend native)")
     ap.add_argument("--out", type=Path, default=None,
                     help=f"output folder (default {DEFAULT_OUT}/, build/cross-check/ for cross-check)")
     return ap
@@ -72,16 +79,17 @@ def _out_folder(out: Path) -> Path:
     return out
 
 
-def _build_all(out: Path, backend: str) -> None:
+def _build_all(out: Path, backend: str, fmi_version: int = 2) -> None:
     from . import builtin
     from .osp import write_osp_structure
 
     for name in builtin.NAMES:
-        print(builtin.build(name, out, backend=backend))
-    print(write_osp_structure(out))
+        print(builtin.build(name, out, backend=backend, fmi_version=fmi_version))
+    if fmi_version == 2:  # OSP (libcosim) imports FMI 2.0 only
+        print(write_osp_structure(out))
 
 
-def _build_controller(design: str, out: Path, backend: str) -> None:
+def _build_controller(design: str, out: Path, backend: str, fmi_version: int = 2) -> None:
     from . import assemble, builtin
     from .design_file import DesignError, load_design
 
@@ -99,7 +107,7 @@ def _build_controller(design: str, out: Path, backend: str) -> None:
     if backend == "native":
         from . import native
 
-        print(native.build(name, "controller", out, config))
+        print(native.build(name, "controller", out, config, fmi_version=fmi_version))
     else:
         print(assemble.build(name, "controller", out, config))
 
@@ -121,6 +129,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from .native import NativeBuildError
 
+    if args.fmi_version != 2 and args.backend != "native" and args.command in ("all", "controller"):
+        ap.error(f"--fmi-version {args.fmi_version} needs --backend native (pythonfmu builds FMI 2.0 only)")
     try:
         if args.command == "env":
             from .env import env_text
@@ -129,7 +139,7 @@ def main(argv=None) -> int:
         elif args.command == "controller":
             if not args.design:
                 ap.error("controller needs a design file: python -m fmu_build controller my_design.toml")
-            _build_controller(args.design, _out_folder(args.out or DEFAULT_OUT), args.backend)
+            _build_controller(args.design, _out_folder(args.out or DEFAULT_OUT), args.backend, args.fmi_version)
         elif args.command == "cross-check":
             from .crosscheck import write_cross_check
 
@@ -138,7 +148,7 @@ def main(argv=None) -> int:
         else:
             if args.design:
                 ap.error(f"unexpected argument {args.design!r}")
-            _build_all(_out_folder(args.out or DEFAULT_OUT), args.backend)
+            _build_all(_out_folder(args.out or DEFAULT_OUT), args.backend, args.fmi_version)
     except (ValueError, NativeBuildError) as exc:  # user mistakes: one line, no traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -107,7 +107,14 @@ def cache_root(cache_dir=None) -> Path:
     return Path.home() / ".cache" / "eha-cosim" / "fmus"
 
 
-def fmu_path(name: str, cache_dir=None, backend: str = "python") -> Path:
+def _check_fmi_version(backend: str, fmi_version: int) -> None:
+    if fmi_version not in (2, 3):
+        raise ValueError(f"unknown FMI version {fmi_version!r}; valid: 2, 3")
+    if fmi_version != 2 and backend != "native":
+        raise ValueError(f"FMI {fmi_version} FMUs come from the native backend only (backend {backend!r})")
+
+
+def fmu_path(name: str, cache_dir=None, backend: str = "python", fmi_version: int = 2) -> Path:
     """Path of the built-in FMU ``name``, building it into the cache if needed.
 
     Parameters
@@ -118,6 +125,8 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python") -> Path:
         Cache folder (see ``cache_root``).
     backend : str
         One of ``BACKENDS``: "python" (pythonfmu) or "native" (C).
+    fmi_version : int
+        2 (default) or 3 (native backend only).
 
     Returns
     -------
@@ -125,15 +134,17 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python") -> Path:
         The cached ``<name>.fmu``.
     """
     _check_backend(backend)
+    _check_fmi_version(backend, fmi_version)
     kind, config = spec(name)
     if backend == "native":
         from . import native
 
-        folder = cache_root(cache_dir) / f"native-{native.source_key(name, kind, config)}"
+        key = native.source_key(name, kind, config, fmi_version=fmi_version)
+        folder = cache_root(cache_dir) / f"native-{key}"
         path = folder / f"{name}.fmu"
         if path.is_file():
             return path
-        return native.build(name, kind, folder, config)
+        return native.build(name, kind, folder, config, fmi_version=fmi_version)
     folder = cache_root(cache_dir) / assemble.source_key(name, config)
     path = folder / f"{name}.fmu"
     if path.is_file():
@@ -141,7 +152,7 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python") -> Path:
     return assemble.build(name, kind, folder, config)
 
 
-def build(name: str, dest, backend: str = "python") -> Path:
+def build(name: str, dest, backend: str = "python", fmi_version: int = 2) -> Path:
     """Build the built-in FMU ``name`` into the folder ``dest`` (no cache).
 
     Parameters
@@ -152,6 +163,8 @@ def build(name: str, dest, backend: str = "python") -> Path:
         Output folder (created).
     backend : str
         One of ``BACKENDS``.
+    fmi_version : int
+        2 (default) or 3 (native backend only).
 
     Returns
     -------
@@ -159,9 +172,10 @@ def build(name: str, dest, backend: str = "python") -> Path:
         ``<dest>/<name>.fmu``.
     """
     _check_backend(backend)
+    _check_fmi_version(backend, fmi_version)
     kind, config = spec(name)
     if backend == "native":
         from . import native
 
-        return native.build(name, kind, Path(dest), config)
+        return native.build(name, kind, Path(dest), config, fmi_version=fmi_version)
     return assemble.build(name, kind, Path(dest), config)

@@ -13,6 +13,13 @@
 #include "fmi2Functions.h"
 #include "fmu_core.h"
 
+/* fmpy's copy of fmi2Functions.h ignores FMI2_FUNCTION_PREFIX (its fmi2FullName adds
+ * none): the standard's definition, so the functions defined below carry the prefix. */
+#ifdef FMI2_FUNCTION_PREFIX
+#undef fmi2FullName
+#define fmi2FullName(name) FMU_PASTE(FMI2_FUNCTION_PREFIX, name)
+#endif
+
 #define CO_SIMULATION_ONLY "supports co-simulation only"
 
 /* The host's logger takes a printf format: escape '%'. */
