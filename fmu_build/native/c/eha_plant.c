@@ -101,56 +101,80 @@ static double substep_length(const Plant *p, double K_i)
     return p->h_max > 0.0 ? (p->h_max < autoh ? p->h_max : autoh) : autoh;
 }
 
-/* EHAPlant._rk4: the affine right-hand side with the mode fixed. */
+/* The affine right-hand side in one mode: its coefficients, set once per RK4 step (the
+ * locals of EHAPlant._rk4) and evaluated per stage; the Model Exchange interface
+ * evaluates the same function. */
+typedef struct {
+    double K_i, V_d, A_a, alpha, Cinv, aA, Minv, f, k, F0, tau, wu, K_low, p_c, beta;
+    int mode_ratio, on_b;
+} Rhs;
+
+static void rhs_setup(const Plant *p, double u_sat, int side, int extending, Rhs *r)
+{
+    const double M = p->m_rod + p->m_L;
+    r->K_i = p->K_i;
+    r->V_d = p->V_d;
+    r->A_a = p->A_a;
+    r->alpha = p->alpha;
+    r->Cinv = 1.0 / p->C;
+    r->aA = p->alpha * p->A_a;
+    r->Minv = 1.0 / M;
+    r->f = p->f;
+    r->k = p->k;
+    r->F0 = M * p->g + p->F_ext;
+    r->tau = p->tau_m;
+    r->wu = p->K_m * u_sat;
+    r->mode_ratio = p->ratio && extending;
+    r->on_b = side == EHA_SIDE_B;
+    r->K_low = r->on_b ? p->K_b : p->K_a;
+    r->p_c = p->p_c;
+    r->beta = 1.0 - p->alpha;
+}
+
+/* model.plant.derivatives at state s (with the flow terms of EHAPlant._rk4). */
+static void rhs_eval(const Rhs *r, const double s[5], double d[5])
+{
+    const double x = s[0], v = s[1], pa = s[2], pb = s[3], w = s[4];
+    const double Q_p = r->V_d * w;
+    const double Q_l = r->K_i * (pa - pb);
+    double Q_ac, Q_bc;
+    if (r->mode_ratio) {
+        if (r->on_b) {
+            Q_ac = 0.0;
+            Q_bc = r->beta * (Q_p - Q_l);
+        } else {
+            Q_ac = r->beta * (Q_p - Q_l) / r->alpha;
+            Q_bc = 0.0;
+        }
+    } else if (r->on_b) {
+        Q_ac = 0.0;
+        Q_bc = r->K_low * (r->p_c - pb);
+    } else {
+        Q_ac = r->K_low * (r->p_c - pa);
+        Q_bc = 0.0;
+    }
+    d[0] = v;
+    d[1] = (r->A_a * pa - r->aA * pb - r->f * v + r->F0 - r->k * x) * r->Minv;
+    d[2] = (Q_p + Q_ac - r->A_a * v - Q_l) * r->Cinv;
+    d[3] = (-Q_p + Q_bc + r->aA * v + Q_l) * r->Cinv;
+    d[4] = r->tau * (r->wu - w);
+}
+
+/* EHAPlant._rk4: classical RK4 with the mode fixed. */
 static void rk4(const Plant *p, const double y[5], double h, double u_sat, int side, int extending, double out[5])
 {
-    const double K_i = p->K_i;
-    const double V_d = p->V_d, A_a = p->A_a, alpha = p->alpha, Cinv = 1.0 / p->C;
-    const double aA = alpha * A_a;
-    const double M = p->m_rod + p->m_L;
-    const double Minv = 1.0 / M;
-    const double f = p->f, k = p->k;
-    const double F0 = M * p->g + p->F_ext;
-    const double tau = p->tau_m, wu = p->K_m * u_sat;
-    const int mode_ratio = p->ratio && extending;
-    const int on_b = side == EHA_SIDE_B;
-    const double K_low = on_b ? p->K_b : p->K_a;
-    const double p_c = p->p_c;
-    const double beta = 1.0 - alpha;
+    Rhs r;
     double d[4][5];
     double s[5];
-
+    rhs_setup(p, u_sat, side, extending, &r);
     for (int stage = 0; stage < 4; stage++) {
-        double x, v, pa, pb, w, Q_p, Q_l, Q_ac, Q_bc;
         if (stage == 0) {
             for (int i = 0; i < 5; i++) s[i] = y[i];
         } else {
             double c = stage == 3 ? h : 0.5 * h;
             for (int i = 0; i < 5; i++) s[i] = y[i] + c * d[stage - 1][i];
         }
-        x = s[0]; v = s[1]; pa = s[2]; pb = s[3]; w = s[4];
-        Q_p = V_d * w;
-        Q_l = K_i * (pa - pb);
-        if (mode_ratio) {
-            if (on_b) {
-                Q_ac = 0.0;
-                Q_bc = beta * (Q_p - Q_l);
-            } else {
-                Q_ac = beta * (Q_p - Q_l) / alpha;
-                Q_bc = 0.0;
-            }
-        } else if (on_b) {
-            Q_ac = 0.0;
-            Q_bc = K_low * (p_c - pb);
-        } else {
-            Q_ac = K_low * (p_c - pa);
-            Q_bc = 0.0;
-        }
-        d[stage][0] = v;
-        d[stage][1] = (A_a * pa - aA * pb - f * v + F0 - k * x) * Minv;
-        d[stage][2] = (Q_p + Q_ac - A_a * v - Q_l) * Cinv;
-        d[stage][3] = (-Q_p + Q_bc + aA * v + Q_l) * Cinv;
-        d[stage][4] = tau * (wu - w);
+        rhs_eval(&r, s, d[stage]);
     }
     {
         const double h6 = h / 6.0;
