@@ -59,7 +59,8 @@ def _flag(x) -> str:
 def model_description_element(interface, model_identifier: str, *, guid: str,
                               generation_tool: str, capabilities: dict,
                               source_files=(), log_categories=None,
-                              generation_date: str | None = None, fmi_version: int = 2) -> Element:
+                              generation_date: str | None = None, fmi_version: int = 2,
+                              model_exchange: dict | None = None) -> Element:
     """The model description as an ElementTree element.
 
     Parameters
@@ -83,6 +84,10 @@ def model_description_element(interface, model_identifier: str, *, guid: str,
         ``generationDateAndTime``; default now (UTC, ISO 8601, seconds).
     fmi_version : int
         2 (default) or 3.
+    model_exchange : dict, optional
+        <ModelExchange> flags (same modelIdentifier): the FMU offers Model Exchange
+        too, with the interface's ``states`` (their ``der()`` variables under
+        <Derivatives>) and ``event_indicators``. None: co-simulation only.
 
     Returns
     -------
@@ -102,11 +107,20 @@ def model_description_element(interface, model_identifier: str, *, guid: str,
         attrib["description"] = interface.description
     if interface.author:
         attrib["author"] = interface.author
+    if model_exchange is not None and fmi_version == 2:
+        attrib["numberOfEventIndicators"] = str(len(interface.event_indicators))
     root = Element("fmiModelDescription", attrib)
 
-    cs = {k: _flag(v) for k, v in capabilities.items() if k != "modelIdentifier"}
     # FMI 2.0 (pythonfmu's order): the identifier last; FMI 3.0: first, as the schema lists it.
     ident = {"modelIdentifier": model_identifier}
+    if model_exchange is not None:
+        me = {k: _flag(v) for k, v in model_exchange.items() if k != "modelIdentifier"}
+        me_node = SubElement(root, "ModelExchange", {**ident, **me} if fmi_version == 3 else {**me, **ident})
+        if source_files and fmi_version == 2:
+            files = SubElement(me_node, "SourceFiles")
+            for name in source_files:
+                SubElement(files, "File", name=str(name))
+    cs = {k: _flag(v) for k, v in capabilities.items() if k != "modelIdentifier"}
     cs = {**ident, **cs} if fmi_version == 3 else {**cs, **ident}
     cosim = SubElement(root, "CoSimulation", cs)
     if source_files and fmi_version == 2:
@@ -123,12 +137,13 @@ def model_description_element(interface, model_identifier: str, *, guid: str,
         for name, desc in cats.items():
             SubElement(node, "Category", name=name, description=desc)
     _default_experiment(root, interface)
+    me = model_exchange is not None
     if fmi_version == 2:
         _variables2(SubElement(root, "ModelVariables"), interface)
-        _structure2(SubElement(root, "ModelStructure"), interface)
+        _structure2(SubElement(root, "ModelStructure"), interface, me)
     else:
         _variables3(SubElement(root, "ModelVariables"), interface)
-        _structure3(SubElement(root, "ModelStructure"), interface)
+        _structure3(SubElement(root, "ModelStructure"), interface, me)
     return root
 
 
@@ -153,8 +168,10 @@ def _default_experiment(root: Element, interface) -> None:
     SubElement(root, "DefaultExperiment", ex)
 
 
-def _type_attributes(v) -> dict:
+def _type_attributes(v, reference=None) -> dict:
     typ = {}
+    if v.derivative is not None:  # FMI 2.0: the state's index; FMI 3.0: its value reference
+        typ["derivative"] = str(reference[v.derivative])
     if v.start is not None:
         typ["start"] = _value(v.type, v.start)
     if v.unit is not None:
@@ -178,9 +195,10 @@ def _common_attributes(v) -> dict:
 
 
 def _variables2(variables: Element, interface) -> None:
+    index = {v.name: v.value_reference + 1 for v in interface.variables}
     for v in interface.variables:
         node = SubElement(variables, "ScalarVariable", _common_attributes(v))
-        SubElement(node, v.type, _type_attributes(v))
+        SubElement(node, v.type, _type_attributes(v, index))
 
 
 def _variables3(variables: Element, interface) -> None:
@@ -188,18 +206,28 @@ def _variables3(variables: Element, interface) -> None:
     if TIME_NAME in names:
         raise ValueError(f"{interface.model_name}: a variable named {TIME_NAME!r} clashes with the FMI 3.0 "
                          "independent variable")
+    vr = {v.name: v.value_reference for v in interface.variables}
     for v in interface.variables:
-        typ = _type_attributes(v)
+        typ = _type_attributes(v, vr)
         order = ("name", "valueReference", "description", "causality", "variability", "initial")
         attrib = {**_common_attributes(v), **typ}
-        attrib = {k: attrib[k] for k in (*order, "unit", "min", "max", "nominal", "start") if k in attrib}
+        attrib = {k: attrib[k] for k in (*order, "unit", "min", "max", "nominal", "start", "derivative")
+                  if k in attrib}
         SubElement(variables, FMI3_TYPES[v.type], attrib)
     SubElement(variables, "Float64", name=TIME_NAME, valueReference=str(len(interface.variables)),
                description="Simulation time", causality="independent", variability="continuous",
                unit="s")
 
 
-def _structure2(structure: Element, interface) -> None:
+def _initial_unknowns(interface, me: bool) -> list:
+    """Outputs that are not exact, then (Model Exchange) the derivatives, by value reference."""
+    out = [v for v in interface.variables if v.causality == "output" and v.effective_initial != "exact"]
+    if me:
+        out += [v for v in interface.variables if v.derivative is not None]
+    return sorted(out, key=lambda v: v.value_reference)
+
+
+def _structure2(structure: Element, interface, me: bool = False) -> None:
     index = {v.name: v.value_reference + 1 for v in interface.variables}
     outputs = [v for v in interface.variables if v.causality == "output"]
     if outputs:
@@ -207,7 +235,12 @@ def _structure2(structure: Element, interface) -> None:
         for v in outputs:
             SubElement(node, "Unknown", index=str(index[v.name]),
                        dependencies=" ".join(str(index[n]) for n in v.dependencies))
-    initial = [v for v in outputs if v.effective_initial != "exact"]
+    derivatives = [v for v in interface.variables if v.derivative is not None] if me else []
+    if derivatives:
+        node = SubElement(structure, "Derivatives")
+        for v in derivatives:
+            SubElement(node, "Unknown", index=str(index[v.name]))
+    initial = _initial_unknowns(interface, me)
     if initial:
         node = SubElement(structure, "InitialUnknowns")
         for v in initial:
@@ -217,15 +250,17 @@ def _structure2(structure: Element, interface) -> None:
             SubElement(node, "Unknown", attrib)
 
 
-def _structure3(structure: Element, interface) -> None:
+def _structure3(structure: Element, interface, me: bool = False) -> None:
     vr = {v.name: v.value_reference for v in interface.variables}
     outputs = [v for v in interface.variables if v.causality == "output"]
     for v in outputs:
         SubElement(structure, "Output", valueReference=str(vr[v.name]),
                    dependencies=" ".join(str(vr[n]) for n in v.dependencies))
-    for v in outputs:
-        if v.effective_initial == "exact":
-            continue
+    if me:
+        for v in interface.variables:
+            if v.derivative is not None:
+                SubElement(structure, "ContinuousStateDerivative", valueReference=str(vr[v.name]))
+    for v in _initial_unknowns(interface, me):
         attrib = {"valueReference": str(vr[v.name])}
         if v.initial_dependencies is not None:
             attrib["dependencies"] = " ".join(str(vr[n]) for n in v.initial_dependencies)
@@ -257,13 +292,14 @@ def build_description_xml(model_identifier: str, source_files) -> str:
 
 def model_description_xml(interface, model_identifier: str, *, guid: str, generation_tool: str,
                           capabilities: dict, source_files=(), log_categories=None,
-                          generation_date: str | None = None, fmi_version: int = 2) -> str:
+                          generation_date: str | None = None, fmi_version: int = 2,
+                          model_exchange: dict | None = None) -> str:
     """The model description as text (UTF-8 XML, tab-indented as pythonfmu writes it).
 
     Parameters
     ----------
     interface, model_identifier, guid, generation_tool, capabilities, source_files, \
-log_categories, generation_date, fmi_version
+log_categories, generation_date, fmi_version, model_exchange
         As for ``model_description_element``.
 
     Returns
@@ -274,7 +310,7 @@ log_categories, generation_date, fmi_version
     root = model_description_element(
         interface, model_identifier, guid=guid, generation_tool=generation_tool,
         capabilities=capabilities, source_files=source_files, log_categories=log_categories,
-        generation_date=generation_date, fmi_version=fmi_version)
+        generation_date=generation_date, fmi_version=fmi_version, model_exchange=model_exchange)
     return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8").decode("utf-8")
 
 

@@ -21,6 +21,9 @@ from .plant import M3S_TO_LPM
 __all__ = [
     "DefaultExperiment",
     "EHA",
+    "EHA_EVENT_INDICATORS",
+    "EHA_ME",
+    "EHA_STATES",
     "FMUInterface",
     "LPM",
     "UNIT_DEFINITIONS",
@@ -49,12 +52,14 @@ UNIT_DEFINITIONS: dict[str, tuple[int, int, int, int, int, float]] = {
     "m3/Pa": (-1, 4, 2, 0, 0, 1.0),
     "m3/(s.Pa)": (-1, 4, 1, 0, 0, 1.0),
     "Pa": (1, -1, -2, 0, 0, 1.0),
+    "Pa/s": (1, -1, -3, 0, 0, 1.0),
     "N": (1, 1, -2, 0, 0, 1.0),
     "N/m": (1, 0, -2, 0, 0, 1.0),
     "N.s/m": (1, 0, -1, 0, 0, 1.0),
     "kg": (1, 0, 0, 0, 0, 1.0),
     "V": (1, 2, -3, -1, 0, 1.0),
     "rad/s": (0, 0, -1, 0, 1, 1.0),
+    "rad/s2": (0, 0, -2, 0, 1, 1.0),
     "rad/(s.V)": (-1, -2, 2, 1, 1, 1.0),
 }
 
@@ -96,6 +101,8 @@ class Variable:
     initial_dependencies : tuple of str or None
         Outputs only: the knowns an initial unknown depends on; None = all of them
         (the attribute is omitted).
+    derivative : str or None
+        Model Exchange: the continuous state this variable is the time derivative of.
     """
 
     name: str
@@ -112,6 +119,7 @@ class Variable:
     description: str = ""
     dependencies: tuple[str, ...] = ()
     initial_dependencies: tuple[str, ...] | None = None
+    derivative: str | None = None
 
     def __post_init__(self) -> None:
         if self.type not in _TYPES:
@@ -179,6 +187,11 @@ class FMUInterface:
         The units the variables use: name -> (kg, m, s, A, rad exponents, factor).
     author : str
         The model description's ``author``.
+    states : tuple of str
+        Model Exchange: the continuous states, in the order of the state vector; each
+        has a ``der(<name>)`` variable (``with_derivatives``). () = co-simulation only.
+    event_indicators : tuple of str
+        Model Exchange: what each event indicator watches, in their order.
     """
 
     model_name: str
@@ -187,6 +200,8 @@ class FMUInterface:
     default_experiment: DefaultExperiment = field(default_factory=DefaultExperiment)
     unit_definitions: dict = field(default_factory=dict)
     author: str = "eha-cosim"
+    states: tuple[str, ...] = ()
+    event_indicators: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         seen = set()
@@ -198,7 +213,7 @@ class FMUInterface:
                 raise ValueError(f"{self.model_name}: variable {v.name} declared twice")
             seen.add(v.name)
         for v in self.variables:
-            for d in v.dependencies + (v.initial_dependencies or ()):
+            for d in v.dependencies + (v.initial_dependencies or ()) + ((v.derivative,) if v.derivative else ()):
                 if d not in seen:
                     raise ValueError(f"{self.model_name}: {v.name} depends on unknown {d!r}")
         if not self.unit_definitions:
@@ -324,3 +339,59 @@ EHA = FMUInterface(
     variables=_plant_variables(),
     default_experiment=DefaultExperiment(0.0, 15.0, 1e-3, 1e-6),
 )
+
+
+# -- Model Exchange ---------------------------------------------------------------------
+
+#: The continuous states of the plant, in the order of its state vector (model.plant).
+EHA_STATES = ("x_p", "v_p", "p_a", "p_b", "omega_m")
+
+#: The plant's event indicators (eha_plant.c model_me_event_indicators): the mode
+#: changes the co-simulation plant locates inside a sub-step, and cavitation.
+EHA_EVENT_INDICATORS = (
+    "V2 side: the load pressure leaving its hysteresis band",
+    "motion direction (ratio makeup law): the sign of v_p",
+    "cavitation of chamber a: p_a reaching 0, or, while held at 0, its rate turning positive",
+    "cavitation of chamber b: p_b reaching 0, or, while held at 0, its rate turning positive",
+)
+
+
+def _derivative_unit(unit: str) -> str:
+    return {"m": "m/s", "m/s": "m/s2", "Pa": "Pa/s", "rad/s": "rad/s2"}[unit]
+
+
+def with_derivatives(interface: FMUInterface, states, event_indicators) -> FMUInterface:
+    """The interface with Model Exchange: ``der(<state>)`` variables after the others.
+
+    Parameters
+    ----------
+    interface : FMUInterface
+        The co-simulation interface.
+    states : sequence of str
+        Its continuous states (Real outputs), in state-vector order.
+    event_indicators : sequence of str
+        What each event indicator watches.
+
+    Returns
+    -------
+    FMUInterface
+        The same variables, then one local continuous Real ``der(x)`` per state (value
+        references continue the count), with ``states`` and ``event_indicators`` set.
+    """
+    by_name = {v.name: v for v in interface.variables}
+    extra = []
+    for i, name in enumerate(states):
+        v = by_name[name]
+        extra.append(Variable(name=f"der({name})", value_reference=len(interface.variables) + i, type="Real",
+                              causality="local", variability="continuous", initial="calculated",
+                              unit=_derivative_unit(v.unit),
+                              description=f"time derivative of {name}", derivative=name))
+    variables = interface.variables + tuple(extra)
+    return FMUInterface(model_name=interface.model_name, description=interface.description,
+                        variables=variables, default_experiment=interface.default_experiment,
+                        author=interface.author, states=tuple(states),
+                        event_indicators=tuple(event_indicators))
+
+
+#: ``EHA.fmu`` of the native backend: co-simulation and Model Exchange.
+EHA_ME = with_derivatives(EHA, EHA_STATES, EHA_EVENT_INDICATORS)

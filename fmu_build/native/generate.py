@@ -18,13 +18,14 @@ import uuid
 from controllers.discrete import _degree, _direct_term, split_integrators, split_integrators_z
 from controllers.interface import controller_interface
 from model import plant as plant_module
-from model.interface import EHA
+from model.interface import EHA, EHA_ME
 from model.params import MAKEUP_LAWS, check_value
 
 from ..model_description import model_description_xml
 
-__all__ = ["CAPABILITIES", "CAPABILITIES_FMI3", "LOG_CATEGORIES", "controller_structure", "guid_for",
-           "interface_for", "model_data_header", "model_description", "parameter_rules"]
+__all__ = ["CAPABILITIES", "CAPABILITIES_FMI3", "LOG_CATEGORIES", "ME_CAPABILITIES", "c_name",
+           "controller_structure", "guid_for", "interface_for", "model_data_header", "model_description",
+           "parameter_rules"]
 
 #: <CoSimulation> capability flags of the native FMUs.
 CAPABILITIES = dict(
@@ -53,6 +54,17 @@ CAPABILITIES_FMI3 = dict(
     maxOutputDerivativeOrder=0,
     hasEventMode=False,
     canReturnEarlyAfterIntermediateUpdate=False,
+)
+
+#: <ModelExchange> capability flags of the FMI 2.0 native FMUs that offer it (the plant).
+ME_CAPABILITIES = dict(
+    needsExecutionTool=False,
+    completedIntegratorStepNotNeeded=True,
+    canBeInstantiatedOnlyOncePerProcess=False,
+    canNotUseMemoryManagementFunctions=False,
+    canGetAndSetFMUstate=True,
+    canSerializeFMUstate=True,
+    providesDirectionalDerivative=False,
 )
 
 #: The log categories the C core knows (fmu_core.c, CATEGORY_NAMES).
@@ -100,10 +112,11 @@ def interface_for(kind: str, name: str, config: dict | None):
     Returns
     -------
     FMUInterface
-        ``model.interface.EHA`` or ``controllers.interface.controller_interface(name, config)``.
+        ``model.interface.EHA_ME`` (``EHA`` with Model Exchange) or
+        ``controllers.interface.controller_interface(name, config)``.
     """
     if kind == "plant":
-        return EHA
+        return EHA_ME
     return controller_interface(name, config)
 
 
@@ -273,6 +286,36 @@ def _controller_constants(config: dict) -> str:
 
 # -- the header and the model description ------------------------------------------------
 
+def c_name(name: str) -> str:
+    """The C identifier of a variable name: ``der(x_p)`` -> ``der_x_p``.
+
+    Parameters
+    ----------
+    name : str
+        Variable name.
+
+    Returns
+    -------
+    str
+        The identifier (ValueError when the name has none).
+    """
+    ident = name[4:-1] and f"der_{name[4:-1]}" if name.startswith("der(") and name.endswith(")") else name
+    if not ident.isidentifier():
+        raise ValueError(f"variable name {name!r} is not a C identifier")
+    return ident
+
+
+def _model_exchange_constants(interface) -> list[str]:
+    states = interface.states
+    out = [f"#define N_STATES {len(states)}", f"#define N_EVENT_INDICATORS {len(interface.event_indicators)}"]
+    if states:
+        out += ["#ifdef MODEL_DATA_VARIABLES",
+                f"static const int STATE_VR[N_STATES] = {{{', '.join(f'VR_{c_name(n)}' for n in states)}}};",
+                f"static const int DERIVATIVE_VR[N_STATES] = "
+                f"{{{', '.join(f'VR_der_{c_name(n)}' for n in states)}}};", "#endif"]
+    return out + [""]
+
+
 def model_data_header(kind: str, interface, guid: str, config: dict | None = None) -> str:
     """Text of ``model_data.h`` for one FMU.
 
@@ -298,9 +341,7 @@ def model_data_header(kind: str, interface, guid: str, config: dict | None = Non
            f'#define MODEL_IDENTIFIER_STRING "{name}"', f'#define MODEL_GUID "{guid}"',
            f"#define N_VARS {len(interface.variables)}", ""]
     for v in interface.variables:
-        if not v.name.isidentifier():
-            raise ValueError(f"variable name {v.name!r} is not a C identifier")
-        out.append(f"#define VR_{v.name} {v.value_reference}")
+        out.append(f"#define VR_{c_name(v.name)} {v.value_reference}")
     out += ["", "#ifdef MODEL_DATA_VARIABLES", "static const VarInfo VARS[N_VARS] = {"]
     for v in interface.variables:
         start = 0.0 if v.start is None else float(v.start)
@@ -309,7 +350,7 @@ def model_data_header(kind: str, interface, guid: str, config: dict | None = Non
                    f"{_VARIABILITY[v.variability]}, {_c(start)}, {int(lo is not None)}, "
                    f"{int(hi is not None)}, {_c(0.0 if lo is None else lo)}, "
                    f"{_c(0.0 if hi is None else hi)}}},")
-    out += ["};", "#endif", ""]
+    out += ["};", "#endif", "", *_model_exchange_constants(interface)]
     body = _plant_constants(interface) if kind == "plant" else _controller_constants(config)
     out += [body, "#endif", ""]
     return "\n".join(out)
@@ -337,7 +378,8 @@ def model_description(interface, guid: str, source_files, generation_tool: str, 
         The XML text.
     """
     caps = CAPABILITIES if fmi_version == 2 else CAPABILITIES_FMI3
+    me = ME_CAPABILITIES if interface.states and fmi_version == 2 else None
     return model_description_xml(interface, interface.model_name, guid=guid,
                                  generation_tool=generation_tool, capabilities=caps,
                                  source_files=source_files, log_categories=LOG_CATEGORIES,
-                                 fmi_version=fmi_version)
+                                 fmi_version=fmi_version, model_exchange=me)

@@ -40,9 +40,14 @@ def test_instantiate_refuses_wrong_guid_type_and_name(unpacked):
     fmu = Native(unpacked["EHA"], guid="{not-the-guid}", instantiate=False)
     assert not fmu.instantiate()
     assert "GUID" in fmu.log[-1][2]
+    ctrl = Native(unpacked["QFT_N"], instantiate=False)
+    assert not ctrl.instantiate(fmu_type=MODEL_EXCHANGE)  # a controller has no continuous states
+    assert "co-simulation only" in ctrl.log[-1][2]
     fmu = Native(unpacked["EHA"], instantiate=False)
-    assert not fmu.instantiate(fmu_type=MODEL_EXCHANGE)
-    assert "co-simulation" in fmu.log[-1][2]
+    assert not fmu.instantiate(fmu_type=7)
+    assert "neither fmi2ModelExchange nor fmi2CoSimulation" in fmu.log[-1][2]
+    assert fmu.instantiate(fmu_type=MODEL_EXCHANGE)  # the plant offers both
+    fmu.free()
     assert not fmu.instantiate(name="")
     assert fmu.instantiate(name="ok")
     fmu.free()

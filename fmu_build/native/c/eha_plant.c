@@ -20,7 +20,8 @@ typedef struct {
     int ratio; /* makeup law: 1 ratio (Eq 11), 0 charge */
     int side;  /* EHA_SIDE_A or EHA_SIDE_B */
     int extending;
-    int cavitation;          /* a pressure was clamped during the last step */
+    int cavitation;          /* a pressure was clamped during the last step (ME: is held) */
+    int held_a, held_b;      /* Model Exchange: chamber pressure held at 0 (cavitation mode) */
     double cavitation_count; /* sub-steps clamped since the start */
     double t;
     double y[5];             /* x_p, v_p, p_a, p_b, omega_m */
@@ -292,6 +293,33 @@ static int advance(Plant *p, double dt, double u)
     return 1;
 }
 
+static double saturate(const Plant *p, double u)
+{
+    double u_sat = u > -p->u_max ? u : -p->u_max;
+    return u_sat < p->u_max ? u_sat : p->u_max;
+}
+
+/* The free right-hand side at the current state and the given inputs (no pressure
+ * held), in the current mode. */
+static void free_derivatives(const Plant *p, double u, double K_i, double F_ext, double dx[5])
+{
+    Plant q = *p;
+    Rhs r;
+    q.K_i = K_i;
+    q.F_ext = F_ext;
+    rhs_setup(&q, saturate(p, u), p->side, p->extending, &r);
+    rhs_eval(&r, p->y, dx);
+}
+
+/* The Model Exchange right-hand side: the free one with a held chamber pressure's rate
+ * set to 0 (docs/model.md, cavitation as a continuous-time mode). */
+static void derivatives(const Plant *p, double u, double K_i, double F_ext, double dx[5])
+{
+    free_derivatives(p, u, K_i, F_ext, dx);
+    if (p->held_a) dx[2] = 0.0;
+    if (p->held_b) dx[3] = 0.0;
+}
+
 /* ------------------------------------------------------------------------------------ */
 /* hooks */
 
@@ -352,7 +380,7 @@ void model_outputs(Instance *inst, double *values, const void *state, int initia
 {
     const Plant *p = (const Plant *)state;
     Plant tmp;
-    double K_i = values[VR_K_i], v;
+    double K_i = values[VR_K_i], v, dx[N_STATES];
     (void)inst;
     if (!initialized) {
         /* The equilibrium the parameters and inputs set so far give (the start values
@@ -369,7 +397,11 @@ void model_outputs(Instance *inst, double *values, const void *state, int initia
         tmp.extending = 1;
         K_i = src[VR_K_i];
         p = &tmp;
+        derivatives(p, src[VR_u], src[VR_K_i], src[VR_F_ext], dx);
+    } else {
+        derivatives(p, values[VR_u], values[VR_K_i], values[VR_F_ext], dx);
     }
+    for (int i = 0; i < N_STATES; i++) values[DERIVATIVE_VR[i]] = dx[i];
     values[VR_x_p] = p->y[0];
     values[VR_v_p] = p->y[1];
     values[VR_p_a] = p->y[2];
@@ -391,7 +423,96 @@ int model_state_valid(const double *values, const void *state)
     if (p->side != EHA_SIDE_A && p->side != EHA_SIDE_B) return 0;
     if ((p->extending != 0 && p->extending != 1) || (p->ratio != 0 && p->ratio != 1)) return 0;
     if (p->cavitation != 0 && p->cavitation != 1) return 0;
+    if ((p->held_a != 0 && p->held_a != 1) || (p->held_b != 0 && p->held_b != 1)) return 0;
     for (int i = 0; i < 5; i++)
         if (!isfinite(p->y[i])) return 0;
     return isfinite(p->t) && isfinite(p->K_i) && isfinite(p->F_ext) && isfinite(p->cavitation_count);
+}
+
+/* ------------------------------------------------------------------------------------ */
+/* Model Exchange */
+
+/* A chamber pressure at or below this [Pa] that is still falling enters cavitation: the
+ * host's root finder stops within its tolerance of p = 0, on either side. */
+#define CAVITATION_ENTRY 1e-3
+
+/* Event iterations before the modes are declared chattering. */
+#define MAX_MODE_ITERATIONS 8
+
+void model_me_get_states(const void *state, double x[])
+{
+    memcpy(x, ((const Plant *)state)->y, 5 * sizeof(double));
+}
+
+void model_me_set_states(void *state, const double x[])
+{
+    memcpy(((Plant *)state)->y, x, 5 * sizeof(double));
+}
+
+void model_me_derivatives(const double *values, void *state, double dx[])
+{
+    derivatives((const Plant *)state, values[VR_u], values[VR_K_i], values[VR_F_ext], dx);
+}
+
+void model_me_event_indicators(const double *values, void *state, double z[])
+{
+    const Plant *p = (const Plant *)state;
+    double gp, gv, d[5];
+    free_derivatives(p, values[VR_u], values[VR_K_i], values[VR_F_ext], d);
+    event_values(p, p->y, &gp, &gv);
+    z[0] = gp;
+    z[1] = p->ratio ? (p->extending ? p->y[1] : -p->y[1]) : 1.0;
+    z[2] = p->held_a ? d[2] : p->y[2];
+    z[3] = p->held_b ? d[3] : p->y[3];
+}
+
+/* One pass over the modes; returns how many changed. */
+static int update_modes(Plant *p, const double *values, int *states_changed)
+{
+    double gp, gv, d[5];
+    int changed = 0;
+    event_values(p, p->y, &gp, &gv);
+    if (gp <= 0.0) {
+        p->side = p->side == EHA_SIDE_B ? EHA_SIDE_A : EHA_SIDE_B;
+        changed++;
+    }
+    if (p->ratio && ((p->extending && p->y[1] < 0.0) || (!p->extending && p->y[1] > 0.0))) {
+        p->extending = !p->extending;
+        changed++;
+    }
+    free_derivatives(p, values[VR_u], values[VR_K_i], values[VR_F_ext], d);
+    for (int c = 0; c < 2; c++) {
+        int *held = c == 0 ? &p->held_a : &p->held_b;
+        double *pr = &p->y[2 + c];
+        if (!*held && *pr <= CAVITATION_ENTRY && d[2 + c] < 0.0) {
+            *held = 1;
+            *pr = 0.0;
+            *states_changed = 1;
+            changed++;
+        } else if (*held && d[2 + c] > 0.0) {
+            *held = 0;
+            changed++;
+        }
+    }
+    p->cavitation = p->held_a || p->held_b;
+    return changed;
+}
+
+fmi2Status model_me_update(Instance *inst, const double *values, void *state, int *states_changed)
+{
+    Plant *p = (Plant *)state;
+    *states_changed = 0;
+    for (int it = 0; it < MAX_MODE_ITERATIONS; it++)
+        if (update_modes(p, values, states_changed) == 0) return fmi2OK;
+    fmu_log(inst, fmi2Error, "%s: the modes (V2 side, direction, cavitation) do not settle after %d event "
+            "iterations at x_p = %.17g, p_a = %.17g, p_b = %.17g", fmu_call(inst), MAX_MODE_ITERATIONS, p->y[0],
+            p->y[2], p->y[3]);
+    return fmi2Error;
+}
+
+void model_me_nominals(double nominal[])
+{
+    /* m, m/s, Pa, Pa, rad/s: a stroke, a rod speed, a system pressure, a motor speed */
+    static const double n[5] = {0.1, 0.1, 1e6, 1e6, 100.0};
+    memcpy(nominal, n, sizeof n);
 }

@@ -4,7 +4,8 @@
  * instance and does the checks, the state machine, logging and the FMU state; this
  * file adds what is FMI 2.0's own: its types (Integer and Boolean as int), the callback
  * structure (the host's allocator, a logger whose message is a printf format),
- * fmi2SetupExperiment apart from initialization, and the status queries. With
+ * fmi2SetupExperiment apart from initialization, the status queries and the Model
+ * Exchange functions (FMUs whose model has continuous states offer both). With
  * FMI2_FUNCTION_PREFIX defined the functions (and the core's symbols) carry the prefix
  * (fmi2Functions.h). */
 #include <stdio.h>
@@ -20,7 +21,6 @@
 #define fmi2FullName(name) FMU_PASTE(FMI2_FUNCTION_PREFIX, name)
 #endif
 
-#define CO_SIMULATION_ONLY "supports co-simulation only"
 
 /* The host's logger takes a printf format: escape '%'. */
 static void fmi2_send(const HostCallbacks *cb, const char *name, fmi2Status status, const char *category,
@@ -63,16 +63,17 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     cb.env = functions->componentEnvironment;
     cb.allocate = functions->allocateMemory;
     cb.release = functions->freeMemory;
-    if (fmuType != fmi2CoSimulation) {
+    if (fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange) {
         if (cb.log) {
             char text[256];
-            snprintf(text, sizeof text, "fmi2Instantiate: %s " CO_SIMULATION_ONLY " (fmuType %d)",
-                     MODEL_IDENTIFIER_STRING, (int)fmuType);
+            snprintf(text, sizeof text, "fmi2Instantiate: fmuType %d is neither fmi2ModelExchange nor "
+                     "fmi2CoSimulation", (int)fmuType);
             cb.log(&cb, instanceName ? instanceName : "(null)", fmi2Error, "logStatusError", text);
         }
         return NULL;
     }
-    return core_instantiate("fmi2Instantiate", instanceName, fmuGUID, &cb, loggingOn, 2);
+    return core_instantiate("fmi2Instantiate", instanceName, fmuGUID, &cb, loggingOn, 2,
+                            fmuType == fmi2ModelExchange);
 }
 
 FMI2_Export void fmi2FreeInstance(fmi2Component c) { core_free((Instance *)c); }
@@ -314,4 +315,78 @@ FMI2_Export fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind
     (void)value;
     if (!core_check(inst, "fmi2GetStringStatus", STATUS_STATES)) return fmi2Error;
     return no_status(inst, "fmi2GetStringStatus", (int)s);
+}
+
+/* ------------------------------------------------------------------------------------ */
+/* Model Exchange */
+
+FMI2_Export fmi2Status fmi2EnterEventMode(fmi2Component c)
+{
+    return core_me_enter_event_mode((Instance *)c, "fmi2EnterEventMode");
+}
+
+FMI2_Export fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo)
+{
+    Instance *inst = (Instance *)c;
+    int changed = 0;
+    fmi2Status status;
+    if (!eventInfo) {
+        if (core_check(inst, "fmi2NewDiscreteStates", ALL_STATES))
+            fmu_log(inst, fmi2Error, "fmi2NewDiscreteStates: eventInfo is NULL");
+        return fmi2Error;
+    }
+    status = core_me_update(inst, "fmi2NewDiscreteStates", &changed);
+    /* The modes settle within one call: no further iteration, no time event. */
+    eventInfo->newDiscreteStatesNeeded = fmi2False;
+    eventInfo->terminateSimulation = status > fmi2Warning ? fmi2True : fmi2False;
+    eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
+    eventInfo->valuesOfContinuousStatesChanged = changed ? fmi2True : fmi2False;
+    eventInfo->nextEventTimeDefined = fmi2False;
+    eventInfo->nextEventTime = 0.0;
+    return status;
+}
+
+FMI2_Export fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
+{
+    return core_me_enter_continuous_time((Instance *)c, "fmi2EnterContinuousTimeMode");
+}
+
+FMI2_Export fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                                   fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation)
+{
+    fmi2Status status = core_me_completed_step((Instance *)c, "fmi2CompletedIntegratorStep");
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (enterEventMode) *enterEventMode = fmi2False;
+    if (terminateSimulation) *terminateSimulation = fmi2False;
+    return status;
+}
+
+FMI2_Export fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
+{
+    return core_me_set_time((Instance *)c, "fmi2SetTime", time);
+}
+
+FMI2_Export fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx)
+{
+    return core_me_set_states((Instance *)c, "fmi2SetContinuousStates", x, nx);
+}
+
+FMI2_Export fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx)
+{
+    return core_me_vector((Instance *)c, "fmi2GetDerivatives", ME_DERIVATIVES, derivatives, nx);
+}
+
+FMI2_Export fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni)
+{
+    return core_me_vector((Instance *)c, "fmi2GetEventIndicators", ME_EVENT_INDICATORS, eventIndicators, ni);
+}
+
+FMI2_Export fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)
+{
+    return core_me_vector((Instance *)c, "fmi2GetContinuousStates", ME_STATES_VECTOR, x, nx);
+}
+
+FMI2_Export fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx)
+{
+    return core_me_vector((Instance *)c, "fmi2GetNominalsOfContinuousStates", ME_NOMINALS, x_nominal, nx);
 }

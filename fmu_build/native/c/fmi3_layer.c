@@ -89,7 +89,7 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
         return NULL;
     }
     return (fmi3Instance)core_instantiate("fmi3InstantiateCoSimulation", instanceName, instantiationToken, &cb,
-                                          loggingOn, 3);
+                                          loggingOn, 3, 0);
 }
 
 FMI3_Export fmi3Instance fmi3InstantiateScheduledExecution(

@@ -52,6 +52,7 @@ struct Instance {
     char *name;
     HostCallbacks cb;
     int fmi_version;    /* 2 or 3: the type names of log lines */
+    int me;             /* instantiated for Model Exchange */
     const char *call;   /* the FMI function being served */
     unsigned categories;
     int outputs_stale;  /* an input changed in step mode since the outputs were computed */
@@ -128,6 +129,8 @@ static const char *state_name(int state)
     case ST_STEP_COMPLETE: return "step mode";
     case ST_STEP_FAILED: return "step failed (the last doStep returned Discard)";
     case ST_TERMINATED: return "terminated";
+    case ST_EVENT_MODE: return "event mode";
+    case ST_CONTINUOUS_TIME: return "continuous-time mode";
     default: return "unknown";
     }
 }
@@ -221,7 +224,7 @@ static void instantiate_error(const HostCallbacks *cb, const char *who, const ch
 }
 
 Instance *core_instantiate(const char *fn, const char *name, const char *token, const HostCallbacks *cb,
-                           int logging_on, int fmi_version)
+                           int logging_on, int fmi_version, int model_exchange)
 {
     Instance *inst;
     const char *who = name ? name : "(null)";
@@ -232,6 +235,10 @@ Instance *core_instantiate(const char *fn, const char *name, const char *token, 
     if (!token || strcmp(token, MODEL_GUID) != 0) {
         instantiate_error(cb, who, "%s: %s '%s' does not match this FMU's '%s'", fn,
                           fmi_version >= 3 ? "instantiationToken" : "GUID", token ? token : "(null)", MODEL_GUID);
+        return NULL;
+    }
+    if (model_exchange && N_STATES == 0) {
+        instantiate_error(cb, who, "%s: %s supports co-simulation only", fn, MODEL_IDENTIFIER_STRING);
         return NULL;
     }
     inst = (Instance *)mem_alloc(cb, sizeof(Instance));
@@ -252,6 +259,7 @@ Instance *core_instantiate(const char *fn, const char *name, const char *token, 
     strcpy(inst->name, name);
     inst->magic = INSTANCE_MAGIC;
     inst->fmi_version = fmi_version;
+    inst->me = model_exchange;
     inst->call = fn;
     inst->categories = CAT_ERROR | (logging_on ? (CAT_DISCARD | CAT_WARNING | CAT_ALL) : 0u);
     inst->core.state = ST_INSTANTIATED;
@@ -297,7 +305,7 @@ fmi2Status core_exit_initialization(Instance *inst, const char *fn)
     if (!core_check(inst, fn, ST_INITIALIZATION)) return fmi2Error;
     status = model_initialize(inst, inst->core.values, inst->model);
     if (status > fmi2Warning) return fmi2Error; /* stays in initialization mode */
-    inst->core.state = ST_STEP_COMPLETE;
+    inst->core.state = inst->me ? ST_EVENT_MODE : ST_STEP_COMPLETE;
     inst->core.t_last = inst->core.t_start;
     inst->core.terminate_requested = 0;
     model_outputs(inst, inst->core.values, inst->model, 1);
@@ -306,7 +314,7 @@ fmi2Status core_exit_initialization(Instance *inst, const char *fn)
 
 fmi2Status core_terminate(Instance *inst, const char *fn)
 {
-    if (!core_check(inst, fn, ST_STEP_COMPLETE | ST_STEP_FAILED)) return fmi2Error;
+    if (!core_check(inst, fn, ST_STEP_COMPLETE | ST_STEP_FAILED | ME_STATES)) return fmi2Error;
     inst->core.state = ST_TERMINATED;
     return fmi2OK;
 }
@@ -387,7 +395,8 @@ int core_settable(Instance *inst, const char *fn, int type, unsigned vr, double 
         return 0;
     }
     if (v->causality == CA_INPUT) allowed = SET_STATES;
-    else if (v->causality == CA_PARAMETER && v->variability == VA_TUNABLE) allowed = SET_STATES;
+    else if (v->causality == CA_PARAMETER && v->variability == VA_TUNABLE)
+        allowed = ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE | ST_EVENT_MODE;
     else if (v->causality == CA_PARAMETER && v->variability == VA_FIXED)
         allowed = ST_INSTANTIATED | ST_INITIALIZATION;
     else allowed = 0;
@@ -422,7 +431,7 @@ int core_settable(Instance *inst, const char *fn, int type, unsigned vr, double 
 void core_store(Instance *inst, unsigned vr, double value)
 {
     inst->core.values[vr] = value;
-    if (inst->core.state == ST_STEP_COMPLETE) inst->outputs_stale = 1;
+    if (inst->core.state & (ST_STEP_COMPLETE | ME_STATES)) inst->outputs_stale = 1;
 }
 
 /* ------------------------------------------------------------------------------------ */
@@ -432,6 +441,10 @@ fmi2Status core_do_step(Instance *inst, const char *fn, double t, double h)
 {
     double tl;
     fmi2Status status;
+    if (inst && inst->magic == INSTANCE_MAGIC && inst->me) {
+        fmu_log(inst, fmi2Error, "%s: the instance is a Model Exchange one", fn);
+        return fmi2Error;
+    }
     if (!core_check(inst, fn, ST_STEP_COMPLETE)) return fmi2Error;
     if (!(h > 0.0) || !isfinite(h)) {
         fmu_log(inst, fmi2Error, "%s: communicationStepSize = %g must be > 0 and finite", fn, h);
@@ -509,7 +522,7 @@ static int core_valid(const Core *core)
 {
     int st = core->state;
     if (st != ST_INSTANTIATED && st != ST_INITIALIZATION && st != ST_STEP_COMPLETE &&
-        st != ST_STEP_FAILED && st != ST_TERMINATED)
+        st != ST_STEP_FAILED && st != ST_TERMINATED && st != ST_EVENT_MODE && st != ST_CONTINUOUS_TIME)
         return 0;
     if (!isfinite(core->t_start) || !isfinite(core->t_last)) return 0;
     if (core->terminate_requested != 0 && core->terminate_requested != 1) return 0;
@@ -696,3 +709,126 @@ fmi2Status core_deserialize(Instance *inst, const char *fn, const unsigned char 
     *state = s;
     return fmi2OK;
 }
+
+/* ------------------------------------------------------------------------------------ */
+/* Model Exchange */
+
+/* A live Model Exchange instance in one of the expected states. */
+static int me_check(Instance *inst, const char *fn, int expected)
+{
+    if (!core_check(inst, fn, expected)) return 0;
+    if (!inst->me) {
+        fmu_log(inst, fmi2Error, "%s: the instance is a co-simulation one", fn);
+        return 0;
+    }
+    return 1;
+}
+
+fmi2Status core_me_enter_event_mode(Instance *inst, const char *fn)
+{
+    if (!me_check(inst, fn, ME_STATES)) return fmi2Error;
+    inst->core.state = ST_EVENT_MODE;
+    return fmi2OK;
+}
+
+fmi2Status core_me_enter_continuous_time(Instance *inst, const char *fn)
+{
+    if (!me_check(inst, fn, ST_EVENT_MODE)) return fmi2Error;
+    inst->core.state = ST_CONTINUOUS_TIME;
+    return fmi2OK;
+}
+
+fmi2Status core_me_completed_step(Instance *inst, const char *fn)
+{
+    return me_check(inst, fn, ST_CONTINUOUS_TIME) ? fmi2OK : fmi2Error;
+}
+
+#if N_STATES > 0
+fmi2Status core_me_update(Instance *inst, const char *fn, int *states_changed)
+{
+    fmi2Status status;
+    *states_changed = 0;
+    if (!me_check(inst, fn, ST_EVENT_MODE)) return fmi2Error;
+    status = model_me_update(inst, inst->core.values, inst->model, states_changed);
+    inst->outputs_stale = 1;
+    return status;
+}
+
+fmi2Status core_me_set_time(Instance *inst, const char *fn, double t)
+{
+    if (!me_check(inst, fn, ME_STATES)) return fmi2Error;
+    if (!isfinite(t)) {
+        fmu_log(inst, fmi2Error, "%s: time = %g is not finite", fn, t);
+        return fmi2Error;
+    }
+    inst->core.t_last = t;
+    inst->outputs_stale = 1;
+    return fmi2OK;
+}
+
+fmi2Status core_me_set_states(Instance *inst, const char *fn, const double x[], size_t n)
+{
+    if (!me_check(inst, fn, ST_CONTINUOUS_TIME)) return fmi2Error;
+    if (!x || n != N_STATES) {
+        fmu_log(inst, fmi2Error, "%s: %lu states given (x %s), %s has %d", fn, (unsigned long)n,
+                x ? "set" : "NULL", MODEL_IDENTIFIER_STRING, N_STATES);
+        return fmi2Error;
+    }
+    for (size_t i = 0; i < n; i++) {
+        if (!isfinite(x[i])) {
+            fmu_log(inst, fmi2Error, "%s: state %s = %g is not finite", fn, VARS[STATE_VR[i]].name, x[i]);
+            return fmi2Error;
+        }
+    }
+    model_me_set_states(inst->model, x);
+    inst->outputs_stale = 1;
+    return fmi2OK;
+}
+
+fmi2Status core_me_vector(Instance *inst, const char *fn, int what, double out[], size_t n)
+{
+    size_t expected = what == ME_EVENT_INDICATORS ? N_EVENT_INDICATORS : N_STATES;
+    if (!me_check(inst, fn, GET_STATES & ~ST_INITIALIZATION)) return fmi2Error;
+    if ((!out && n > 0) || n != expected) {
+        fmu_log(inst, fmi2Error, "%s: a vector of %lu (%s) asked, %s has %lu", fn, (unsigned long)n,
+                out ? "set" : "NULL", MODEL_IDENTIFIER_STRING, (unsigned long)expected);
+        return fmi2Error;
+    }
+    switch (what) {
+    case ME_STATES_VECTOR: model_me_get_states(inst->model, out); break;
+    case ME_DERIVATIVES: model_me_derivatives(inst->core.values, inst->model, out); break;
+    case ME_EVENT_INDICATORS: model_me_event_indicators(inst->core.values, inst->model, out); break;
+    default: model_me_nominals(out); break;
+    }
+    return fmi2OK;
+}
+#else
+/* A model without states never has a Model Exchange instance: me_check logs why. */
+fmi2Status core_me_update(Instance *inst, const char *fn, int *states_changed)
+{
+    *states_changed = 0;
+    (void)me_check(inst, fn, ST_EVENT_MODE);
+    return fmi2Error;
+}
+
+fmi2Status core_me_set_time(Instance *inst, const char *fn, double t)
+{
+    (void)t;
+    (void)me_check(inst, fn, ME_STATES);
+    return fmi2Error;
+}
+
+fmi2Status core_me_set_states(Instance *inst, const char *fn, const double x[], size_t n)
+{
+    (void)x; (void)n;
+    (void)me_check(inst, fn, ST_CONTINUOUS_TIME);
+    return fmi2Error;
+}
+
+fmi2Status core_me_vector(Instance *inst, const char *fn, int what, double out[], size_t n)
+{
+    (void)what; (void)out; (void)n;
+    (void)me_check(inst, fn, GET_STATES);
+    return fmi2Error;
+}
+#endif

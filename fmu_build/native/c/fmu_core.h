@@ -40,6 +40,13 @@
 #define core_serialize FMU_SYMBOL(core_serialize)
 #define core_deserialize FMU_SYMBOL(core_deserialize)
 #define core_unsupported FMU_SYMBOL(core_unsupported)
+#define core_me_enter_event_mode FMU_SYMBOL(core_me_enter_event_mode)
+#define core_me_update FMU_SYMBOL(core_me_update)
+#define core_me_enter_continuous_time FMU_SYMBOL(core_me_enter_continuous_time)
+#define core_me_completed_step FMU_SYMBOL(core_me_completed_step)
+#define core_me_set_time FMU_SYMBOL(core_me_set_time)
+#define core_me_set_states FMU_SYMBOL(core_me_set_states)
+#define core_me_vector FMU_SYMBOL(core_me_vector)
 #endif
 
 /* What the host gave at instantiation, in the adapter's terms. */
@@ -55,16 +62,19 @@ struct HostCallbacks {
 };
 
 /* The call states of the FMI function families (ST_* bit sets). */
-#define ALL_STATES (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED)
-#define GET_STATES (ST_INITIALIZATION | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED)
-#define SET_STATES (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE)
+#define ME_STATES (ST_EVENT_MODE | ST_CONTINUOUS_TIME)
+#define ALL_STATES (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | \
+                    ME_STATES)
+#define GET_STATES (ST_INITIALIZATION | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | ME_STATES)
+#define SET_STATES (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE | ME_STATES)
 #define STATUS_STATES (ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED)
 
 /* A new instance in state Instantiated, or NULL with a log line (through cb) when the
- * name is empty, the token is not this build's GUID or memory runs out. fmi_version (2
- * or 3) selects the type names of log lines. */
+ * name is empty, the token is not this build's GUID, Model Exchange is asked of a model
+ * without states, or memory runs out. fmi_version (2 or 3) selects the type names of
+ * log lines; model_exchange the interface type. */
 Instance *core_instantiate(const char *fn, const char *name, const char *token, const HostCallbacks *cb,
-                           int logging_on, int fmi_version);
+                           int logging_on, int fmi_version, int model_exchange);
 void core_free(Instance *inst);
 
 /* inst is a live instance in one of the expected states (ST_* bits); otherwise a log
@@ -112,6 +122,19 @@ fmi2Status core_serialized_size(Instance *inst, const char *fn, const void *stat
 fmi2Status core_serialize(Instance *inst, const char *fn, const void *state, unsigned char *bytes, size_t size);
 fmi2Status core_deserialize(Instance *inst, const char *fn, const unsigned char *bytes, size_t size,
                             void **state);
+
+/* --- Model Exchange (FMI 2.0 section 3.2.3) ----------------------------------------- */
+fmi2Status core_me_enter_event_mode(Instance *inst, const char *fn);
+/* Event iteration (the model's modes): *states_changed when a continuous state moved. */
+fmi2Status core_me_update(Instance *inst, const char *fn, int *states_changed);
+fmi2Status core_me_enter_continuous_time(Instance *inst, const char *fn);
+fmi2Status core_me_completed_step(Instance *inst, const char *fn);
+fmi2Status core_me_set_time(Instance *inst, const char *fn, double t);
+fmi2Status core_me_set_states(Instance *inst, const char *fn, const double x[], size_t n);
+/* The vectors a host reads: what = ME_STATES_VECTOR, ME_DERIVATIVES, ME_EVENT_INDICATORS
+ * or ME_NOMINALS, n their length (N_STATES or N_EVENT_INDICATORS). */
+enum { ME_STATES_VECTOR, ME_DERIVATIVES, ME_EVENT_INDICATORS, ME_NOMINALS };
+fmi2Status core_me_vector(Instance *inst, const char *fn, int what, double out[], size_t n);
 
 /* A function this FMU does not provide: fmi2Error with a log line giving why. */
 fmi2Status core_unsupported(Instance *inst, const char *fn, int states, const char *why);

@@ -65,7 +65,9 @@ enum {
     ST_INITIALIZATION = 1 << 1,
     ST_STEP_COMPLETE = 1 << 2,
     ST_STEP_FAILED = 1 << 3,   /* the last doStep returned Discard */
-    ST_TERMINATED = 1 << 4
+    ST_TERMINATED = 1 << 4,
+    ST_EVENT_MODE = 1 << 5,    /* Model Exchange (FMI 2.0 section 3.2.3) */
+    ST_CONTINUOUS_TIME = 1 << 6
 };
 
 typedef struct Instance Instance;
@@ -107,5 +109,31 @@ void model_outputs(Instance *inst, double *values, const void *state, int initia
 
 /* A restored FMU state is plausible (enumerations in range, numbers finite). */
 int model_state_valid(const double *values, const void *state);
+
+/* --- Model Exchange hooks: a model whose model_data.h has N_STATES > 0 ------------- */
+#if N_STATES > 0
+#ifdef FMU_SYMBOL_PREFIX
+#define model_me_get_states FMU_SYMBOL(model_me_get_states)
+#define model_me_set_states FMU_SYMBOL(model_me_set_states)
+#define model_me_derivatives FMU_SYMBOL(model_me_derivatives)
+#define model_me_event_indicators FMU_SYMBOL(model_me_event_indicators)
+#define model_me_update FMU_SYMBOL(model_me_update)
+#define model_me_nominals FMU_SYMBOL(model_me_nominals)
+#endif
+
+/* The continuous states x[N_STATES], and writing them (finite, checked by the core). */
+void model_me_get_states(const void *state, double x[]);
+void model_me_set_states(void *state, const double x[]);
+/* Their time derivatives at the current state, time and inputs (values[]). */
+void model_me_derivatives(const double *values, void *state, double dx[]);
+/* The event indicators z[N_EVENT_INDICATORS]: a mode changes where one changes sign. */
+void model_me_event_indicators(const double *values, void *state, double z[]);
+/* Event iteration: bring the discrete state (modes) in line with the continuous one;
+ * *states_changed = 1 when that moved a continuous state. fmi2Error (with a log line)
+ * when the modes do not settle. */
+fmi2Status model_me_update(Instance *inst, const double *values, void *state, int *states_changed);
+/* Nominal magnitudes of the states (for the host's error control). */
+void model_me_nominals(double nominal[]);
+#endif
 
 #endif
