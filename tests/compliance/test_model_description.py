@@ -35,7 +35,7 @@ def test_description_complete(fmus, backend, name):
     assert float(de["startTime"]) == 0.0 and float(de["stopTime"]) > 0 and float(de["stepSize"]) > 0
     units = {u.get("name") for u in root.find("UnitDefinitions")}
     variables = list(root.find("ModelVariables"))
-    outputs = []
+    outputs, derivatives = [], []
     for i, sv in enumerate(variables, start=1):
         typ = sv[0]
         assert sv.get("description"), sv.get("name")
@@ -48,10 +48,17 @@ def test_description_complete(fmus, backend, name):
             assert sv.get("variability") == "fixed" and sv.get("initial") == "exact"
         if sv.get("causality") == "output":
             outputs.append(i)
+        if typ.get("derivative") is not None:
+            derivatives.append(i)
     st = root.find("ModelStructure")
     assert [int(u.get("index")) for u in st.find("Outputs")] == outputs
     assert all(u.get("dependencies") is not None for u in st.find("Outputs"))
-    assert [int(u.get("index")) for u in st.find("InitialUnknowns")] == outputs
+    # Model Exchange (the native plant): the derivatives are initial unknowns too.
+    assert [int(u.get("index")) for u in st.find("InitialUnknowns")] == sorted(outputs + derivatives)
+    if derivatives:
+        assert [int(u.get("index")) for u in st.find("Derivatives")] == derivatives
+        me = root.find("ModelExchange").attrib
+        assert me["modelIdentifier"] == name and int(root.get("numberOfEventIndicators")) > 0
     if is_native(backend):
         # C sources for other platforms: <SourceFiles> lists exactly the .c files shipped.
         listed = {f.get("name") for f in root.find("CoSimulation").find("SourceFiles")}
