@@ -64,7 +64,7 @@ ME_CAPABILITIES = dict(
     canNotUseMemoryManagementFunctions=False,
     canGetAndSetFMUstate=True,
     canSerializeFMUstate=True,
-    providesDirectionalDerivative=False,
+    providesDirectionalDerivative=True,
 )
 
 #: The log categories the C core knows (fmu_core.c, CATEGORY_NAMES).

@@ -177,3 +177,52 @@ def test_model_exchange_bad_calls_are_refused(eha):
         m.newDiscreteStates()
     m.terminate()
     m.freeInstance()
+
+
+KNOWNS = (*EHA_STATES, "u", "K_i", "F_ext")
+
+
+@pytest.mark.parametrize("makeup", MAKEUP_LAWS)
+@pytest.mark.parametrize("F_ext", [-2e4, 2e4])  # the two V2 sides at the equilibrium start
+def test_directional_derivatives_are_the_jacobian(eha, makeup, F_ext):
+    md, m = _model(eha)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    m.setReal([vr["u"], vr["K_i"], vr["F_ext"]], [1.5, K_I, F_ext])
+    m.setInteger([vr["makeup"]], [MAKEUP_LAWS.index(makeup)])
+    m.exitInitializationMode()
+    m.newDiscreteStates()
+    m.enterContinuousTimeMode()
+    x = (ctypes.c_double * 5)()
+    dx = (ctypes.c_double * 5)()
+    m.getContinuousStates(x, 5)
+    x0 = np.array(list(x)) + [1e-3, 2e-3, 1e4, -1e4, 5.0]  # off equilibrium, moving (extending)
+    inputs0 = {"u": 1.5, "K_i": K_I, "F_ext": F_ext}
+    nominal = dict(zip(KNOWNS, [0.1, 0.1, 1e6, 1e6, 100.0, 1.0, 1e-11, 1e4]))
+
+    def rhs(name=None, delta=0.0):
+        state, inputs = x0.copy(), dict(inputs0)
+        if name in EHA_STATES:
+            state[EHA_STATES.index(name)] += delta
+        elif name:
+            inputs[name] += delta
+        m.setReal([vr[k] for k in inputs], list(inputs.values()))
+        x[:] = state
+        m.setContinuousStates(x, 5)
+        m.getDerivatives(dx, 5)
+        return np.array(list(dx))
+
+    unknowns = [vr[f"der({s})"] for s in EHA_STATES]
+    for name in KNOWNS:
+        rhs()
+        analytic = np.array(m.getDirectionalDerivative(unknowns, [vr[name]], [1.0]))
+        h = 1e-6 * nominal[name]
+        fd = (rhs(name, h) - rhs(name, -h)) / (2 * h)
+        scale = np.abs(fd) + np.abs(analytic) + 1e-300
+        assert np.all(np.abs(analytic - fd) <= 1e-6 * scale + 1e-9 * np.max(scale)), (name, analytic, fd)
+    rhs()
+    # a state's own derivative is the identity; a seed combines the columns linearly
+    assert m.getDirectionalDerivative([vr["x_p"]], [vr["x_p"], vr["v_p"]], [2.0, 3.0]) == [2.0]
+    with pytest.raises(FMICallException, match=r"status 3 \(error\)"):  # p_L is neither
+        m.getDirectionalDerivative([vr["p_L"]], [vr["x_p"]], [1.0])
+    m.terminate()
+    m.freeInstance()

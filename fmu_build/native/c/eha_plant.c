@@ -516,3 +516,103 @@ void model_me_nominals(double nominal[])
     static const double n[5] = {0.1, 0.1, 1e6, 1e6, 100.0};
     memcpy(nominal, n, sizeof n);
 }
+
+/* Columns of the Jacobian: the 5 states, then the inputs u, K_i, F_ext. */
+#define J_COLUMNS 8
+
+/* d(derivatives)/d(states, inputs) in the current mode: the affine right-hand side's
+ * coefficients (rhs_eval), a held chamber's row zero, u's column zero when saturated. */
+static void jacobian(const Plant *p, const double *values, double J[5][J_COLUMNS])
+{
+    const double u = values[VR_u], K_i = values[VR_K_i];
+    const double M = p->m_rod + p->m_L, Minv = 1.0 / M, Cinv = 1.0 / p->C, aA = p->alpha * p->A_a;
+    const double pa = p->y[2], pb = p->y[3];
+    const int on_b = p->side == EHA_SIDE_B, ratio = p->ratio && p->extending;
+    const double K_low = on_b ? p->K_b : p->K_a, beta = 1.0 - p->alpha;
+    /* d(Q_ac), d(Q_bc) by (p_a, p_b, omega_m, K_i) */
+    double dac[4] = {0.0, 0.0, 0.0, 0.0}, dbc[4] = {0.0, 0.0, 0.0, 0.0};
+    /* d(Q_p - Q_l) by the same */
+    const double dG[4] = {-K_i, K_i, p->V_d, -(pa - pb)};
+    memset(J, 0, 5 * J_COLUMNS * sizeof(double));
+    if (ratio) {
+        double c = on_b ? beta : beta / p->alpha;
+        double *dq = on_b ? dbc : dac;
+        for (int i = 0; i < 4; i++) dq[i] = c * dG[i];
+    } else if (on_b) {
+        dbc[1] = -K_low;
+    } else {
+        dac[0] = -K_low;
+    }
+    J[0][1] = 1.0;
+    J[1][0] = -p->k * Minv;
+    J[1][1] = -p->f * Minv;
+    J[1][2] = p->A_a * Minv;
+    J[1][3] = -aA * Minv;
+    J[1][7] = Minv;
+    /* C p_a' = Q_p + Q_ac - A_a v - Q_l;  C p_b' = -Q_p + Q_bc + aA v + Q_l */
+    J[2][1] = -p->A_a * Cinv;
+    J[2][2] = (dac[0] - K_i) * Cinv;
+    J[2][3] = (dac[1] + K_i) * Cinv;
+    J[2][4] = (p->V_d + dac[2]) * Cinv;
+    J[2][6] = (dac[3] - (pa - pb)) * Cinv;
+    J[3][1] = aA * Cinv;
+    J[3][2] = (dbc[0] + K_i) * Cinv;
+    J[3][3] = (dbc[1] - K_i) * Cinv;
+    J[3][4] = (-p->V_d + dbc[2]) * Cinv;
+    J[3][6] = (dbc[3] + (pa - pb)) * Cinv;
+    J[4][4] = -p->tau_m;
+    J[4][5] = fabs(u) < p->u_max ? p->tau_m * p->K_m : 0.0;
+    if (p->held_a) memset(J[2], 0, sizeof J[2]);
+    if (p->held_b) memset(J[3], 0, sizeof J[3]);
+}
+
+/* The row of an unknown (derivative k: k; state k: 5 + k) and the column of a known. */
+static int unknown_row(unsigned vr)
+{
+    for (int k = 0; k < N_STATES; k++) {
+        if ((int)vr == DERIVATIVE_VR[k]) return k;
+        if ((int)vr == STATE_VR[k]) return N_STATES + k;
+    }
+    return -1;
+}
+
+static int known_column(unsigned vr)
+{
+    static const int inputs[3] = {VR_u, VR_K_i, VR_F_ext};
+    for (int k = 0; k < N_STATES; k++)
+        if ((int)vr == STATE_VR[k]) return k;
+    for (int k = 0; k < 3; k++)
+        if ((int)vr == inputs[k]) return N_STATES + k;
+    return -1;
+}
+
+fmi2Status model_me_directional(Instance *inst, const double *values, void *state, const unsigned unknown[],
+                                size_t n_unknown, const unsigned known[], size_t n_known, const double seed[],
+                                double out[])
+{
+    double J[5][J_COLUMNS];
+    for (size_t j = 0; j < n_known; j++) {
+        if (known_column(known[j]) < 0) {
+            fmu_log(inst, fmi2Error, "%s: value reference %u is neither a state nor an input", fmu_call(inst),
+                    known[j]);
+            return fmi2Error;
+        }
+    }
+    jacobian((const Plant *)state, values, J);
+    for (size_t i = 0; i < n_unknown; i++) {
+        int row = unknown_row(unknown[i]);
+        double s = 0.0;
+        if (row < 0) {
+            fmu_log(inst, fmi2Error, "%s: value reference %u is neither a state derivative nor a state",
+                    fmu_call(inst), unknown[i]);
+            return fmi2Error;
+        }
+        for (size_t j = 0; j < n_known; j++) {
+            int col = known_column(known[j]);
+            if (row < N_STATES) s += J[row][col] * seed[j];
+            else if (col == row - N_STATES) s += seed[j]; /* a state by itself */
+        }
+        out[i] = s;
+    }
+    return fmi2OK;
+}

@@ -224,9 +224,8 @@ FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2V
                                                     size_t nUnknown, const fmi2ValueReference vKnown_ref[],
                                                     size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 {
-    (void)vUnknown_ref; (void)nUnknown; (void)vKnown_ref; (void)nKnown; (void)dvKnown; (void)dvUnknown;
-    return core_unsupported((Instance *)c, "fmi2GetDirectionalDerivative", ALL_STATES,
-                            "not provided (providesDirectionalDerivative=false)");
+    return core_me_directional((Instance *)c, "fmi2GetDirectionalDerivative", vUnknown_ref, nUnknown, vKnown_ref,
+                               nKnown, dvKnown, dvUnknown);
 }
 
 /* ------------------------------------------------------------------------------------ */

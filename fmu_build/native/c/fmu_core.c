@@ -802,6 +802,29 @@ fmi2Status core_me_vector(Instance *inst, const char *fn, int what, double out[]
     }
     return fmi2OK;
 }
+fmi2Status core_me_directional(Instance *inst, const char *fn, const unsigned unknown[], size_t n_unknown,
+                               const unsigned known[], size_t n_known, const double seed[], double out[])
+{
+    if (!core_check(inst, fn, GET_STATES & ~ST_INITIALIZATION)) return fmi2Error;
+    if (!inst->me) {
+        fmu_log(inst, fmi2Error, "%s: not provided for co-simulation (providesDirectionalDerivative=false "
+                "in <CoSimulation>)", fn);
+        return fmi2Error;
+    }
+    if ((n_unknown > 0 && (!unknown || !out)) || (n_known > 0 && (!known || !seed))) {
+        fmu_log(inst, fmi2Error, "%s: an array is NULL with nUnknown = %lu, nKnown = %lu", fn,
+                (unsigned long)n_unknown, (unsigned long)n_known);
+        return fmi2Error;
+    }
+    for (size_t j = 0; j < n_known; j++) {
+        if (!isfinite(seed[j])) {
+            fmu_log(inst, fmi2Error, "%s: seed %g for value reference %u is not finite", fn, seed[j], known[j]);
+            return fmi2Error;
+        }
+    }
+    return model_me_directional(inst, inst->core.values, inst->model, unknown, n_unknown, known, n_known, seed,
+                                out);
+}
 #else
 /* A model without states never has a Model Exchange instance: me_check logs why. */
 fmi2Status core_me_update(Instance *inst, const char *fn, int *states_changed)
@@ -829,6 +852,15 @@ fmi2Status core_me_vector(Instance *inst, const char *fn, int what, double out[]
 {
     (void)what; (void)out; (void)n;
     (void)me_check(inst, fn, GET_STATES);
+    return fmi2Error;
+}
+
+fmi2Status core_me_directional(Instance *inst, const char *fn, const unsigned unknown[], size_t n_unknown,
+                               const unsigned known[], size_t n_known, const double seed[], double out[])
+{
+    (void)unknown; (void)n_unknown; (void)known; (void)n_known; (void)seed; (void)out;
+    if (core_check(inst, fn, ALL_STATES))
+        fmu_log(inst, fmi2Error, "%s: not provided (providesDirectionalDerivative=false)", fn);
     return fmi2Error;
 }
 #endif

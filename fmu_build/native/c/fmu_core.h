@@ -47,6 +47,7 @@
 #define core_me_set_time FMU_SYMBOL(core_me_set_time)
 #define core_me_set_states FMU_SYMBOL(core_me_set_states)
 #define core_me_vector FMU_SYMBOL(core_me_vector)
+#define core_me_directional FMU_SYMBOL(core_me_directional)
 #endif
 
 /* What the host gave at instantiation, in the adapter's terms. */
@@ -135,6 +136,10 @@ fmi2Status core_me_set_states(Instance *inst, const char *fn, const double x[], 
  * or ME_NOMINALS, n their length (N_STATES or N_EVENT_INDICATORS). */
 enum { ME_STATES_VECTOR, ME_DERIVATIVES, ME_EVENT_INDICATORS, ME_NOMINALS };
 fmi2Status core_me_vector(Instance *inst, const char *fn, int what, double out[], size_t n);
+/* Directional derivatives of a Model Exchange instance (model_me_directional); a
+ * co-simulation instance does not provide them. */
+fmi2Status core_me_directional(Instance *inst, const char *fn, const unsigned unknown[], size_t n_unknown,
+                               const unsigned known[], size_t n_known, const double seed[], double out[]);
 
 /* A function this FMU does not provide: fmi2Error with a log line giving why. */
 fmi2Status core_unsupported(Instance *inst, const char *fn, int states, const char *why);

@@ -119,6 +119,7 @@ int model_state_valid(const double *values, const void *state);
 #define model_me_event_indicators FMU_SYMBOL(model_me_event_indicators)
 #define model_me_update FMU_SYMBOL(model_me_update)
 #define model_me_nominals FMU_SYMBOL(model_me_nominals)
+#define model_me_directional FMU_SYMBOL(model_me_directional)
 #endif
 
 /* The continuous states x[N_STATES], and writing them (finite, checked by the core). */
@@ -134,6 +135,12 @@ void model_me_event_indicators(const double *values, void *state, double z[]);
 fmi2Status model_me_update(Instance *inst, const double *values, void *state, int *states_changed);
 /* Nominal magnitudes of the states (for the host's error control). */
 void model_me_nominals(double nominal[]);
+/* Directional derivative of the unknowns (derivatives or states) with respect to the
+ * knowns (states or inputs): out[i] = sum_j d unknown[i] / d known[j] seed[j], from the
+ * analytic Jacobian. fmi2Error (with a log line) for a reference it does not cover. */
+fmi2Status model_me_directional(Instance *inst, const double *values, void *state, const unsigned unknown[],
+                                size_t n_unknown, const unsigned known[], size_t n_known, const double seed[],
+                                double out[]);
 #endif
 
 #endif
