@@ -1,0 +1,173 @@
+"""The compliance checks of the FMI 2.0 co-simulation suite, for the other native forms:
+the FMI 3.0 co-simulation FMUs and the FMI 2.0 plant as Model Exchange.
+
+Each test runs on both: ``fmi3-cs`` (``fmi3_host.Native3``, fmi3DoStep) and ``fmi2-me``
+(``tests.native.host.Native`` instantiated as fmi2ModelExchange, integrated here by
+classical RK4 on 10 us steps with the FMU's event indicators watched and its event
+iteration run where one changes sign). Bad calls are answered with Error (3) and a log
+line, never a crash.
+"""
+from __future__ import annotations
+
+import ctypes as C
+
+import numpy as np
+import pytest
+from fmpy.fmi2 import fmi2EventInfo
+
+from fmu_build.builtin import fmu_path
+from tests.native.host import MODEL_EXCHANGE, Native, unpack
+
+from .fmi3_host import Native3
+
+OK, ERROR = 0, 3
+H = 1e-3  # communication step [s]
+SUB = 100  # RK4 steps per communication step (Model Exchange)
+
+
+class MEHost(Native):
+    """The plant as Model Exchange, with ``step`` as a co-simulation unit would do it."""
+
+    def __init__(self, folder, name="inst"):
+        super().__init__(folder, name=name, logging_on=True, fmu_type=MODEL_EXCHANGE)
+        self.x, self.dx = (C.c_double * 5)(), (C.c_double * 5)()
+        self.z, self.z0 = (C.c_double * 4)(), (C.c_double * 4)()
+
+    def init(self, t0=0.0, **values):
+        status = super().init(t0, **values)
+        if status == OK:
+            self.event_iteration()
+            assert self("EnterContinuousTimeMode") == OK, self.log
+        return status
+
+    def event_iteration(self):
+        info = fmi2EventInfo()
+        assert self("NewDiscreteStates", C.byref(info)) == OK, self.log
+
+    def _rhs(self, t, y):
+        self("SetTime", C.c_double(t))
+        self.x[:] = y
+        assert self("SetContinuousStates", self.x, C.c_size_t(5)) == OK, self.log
+        assert self("GetDerivatives", self.dx, C.c_size_t(5)) == OK, self.log
+        return np.array(list(self.dx))
+
+    def step(self, t, h):
+        if self("GetContinuousStates", self.x, C.c_size_t(5)) != OK:
+            return ERROR
+        y, dt = np.array(list(self.x)), h / SUB
+        self("GetEventIndicators", self.z0, C.c_size_t(4))
+        for k in range(SUB):
+            tk = t + k * dt
+            k1 = self._rhs(tk, y)
+            k2 = self._rhs(tk + dt / 2, y + dt / 2 * k1)
+            k3 = self._rhs(tk + dt / 2, y + dt / 2 * k2)
+            k4 = self._rhs(tk + dt, y + dt * k3)
+            y = y + dt / 6 * (k1 + 2 * (k2 + k3) + k4)
+            self._rhs(tk + dt, y)
+            self("GetEventIndicators", self.z, C.c_size_t(4))
+            if any((a > 0) != (b > 0) for a, b in zip(self.z0, self.z)):
+                assert self("EnterEventMode") == OK, self.log
+                self.event_iteration()
+                assert self("EnterContinuousTimeMode") == OK, self.log
+                self("GetContinuousStates", self.x, C.c_size_t(5))
+                y = np.array(list(self.x))
+                self("GetEventIndicators", self.z, C.c_size_t(4))
+            self.z0[:] = list(self.z)
+        return OK
+
+
+KINDS = ("fmi3-cs", "fmi2-me")
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fmi3_me")
+    cache = root / "cache"
+    return {"fmi3-cs": unpack(fmu_path("EHA", cache_dir=cache, backend="native", fmi_version=3), root / "eha3"),
+            "fmi2-me": unpack(fmu_path("EHA", cache_dir=cache, backend="native"), root / "eha2")}
+
+
+@pytest.fixture(params=KINDS)
+def make(request, folders):
+    kind = request.param
+    made = []
+
+    def new(name="inst"):
+        unit = Native3(folders[kind], name=name) if kind == "fmi3-cs" else MEHost(folders[kind], name=name)
+        assert unit.c, unit.log
+        made.append(unit)
+        return unit
+
+    yield new
+    for unit in made:
+        unit.free()
+
+
+def _run(unit, n, t0=0.0):
+    for i in range(n):
+        assert unit.step(t0 + i * H, H) == OK, unit.log
+    return unit.get("x_p", "p_a", "p_b", "v_p")
+
+
+def test_bad_values_are_refused_with_a_log_line(make):
+    unit = make()
+    assert unit.step(0.0, H) == ERROR  # before initialization
+    assert "illegal call sequence" in unit.messages()[-1]
+    assert unit.init(u=1.0) == OK
+    for value, says in ((float("nan"), "not finite"), (float("inf"), "not finite")):
+        assert unit.set(u=value) == ERROR
+        assert "u" in unit.messages()[-1] and says in unit.messages()[-1]
+    assert unit.set(K_i=-1e-12) == ERROR and "K_i" in unit.messages()[-1]
+    assert unit.set(m_L=10.0) == ERROR and "fixed" in unit.messages()[-1]
+    kind = "Float64" if isinstance(unit, Native3) else "Real"
+    assert unit.set_typed(kind, [9999], [0.0]) == ERROR
+    assert "unknown value reference 9999" in unit.messages()[-1]
+    assert unit.set(u=1.0) == OK
+    _run(unit, 2)
+
+
+def test_bad_parameter_is_refused_at_exit_from_initialization(make):
+    unit = make()
+    assert unit.init(C=0.0) == ERROR
+    assert "C" in unit.messages()[-1] and "must be > 0" in unit.messages()[-1]
+
+
+def test_state_serialized_into_a_fresh_instance_and_corrupt_bytes(make):
+    a = make("a")
+    assert a.init(u=1.0) == OK
+    _run(a, 20)
+    status, state = a.get_state()
+    assert status == OK
+    status, blob = a.serialize(state)
+    assert status == OK
+    want = _run(a, 20, 20 * H)
+    b = make("b")
+    assert b.init() == OK
+    status, restored = b.deserialize(blob)
+    assert status == OK and b.set_state(restored) == OK
+    assert _run(b, 20, 20 * H) == want
+    bad = bytearray(blob)
+    bad[len(bad) // 2] ^= 1
+    assert b.deserialize(bytes(bad))[0] == ERROR
+    assert "corrupt" in b.messages()[-1]
+
+
+def test_reset_and_rerun_give_the_same_run(make):
+    unit = make()
+    assert unit.init(u=-1.0) == OK
+    first = _run(unit, 30)
+    assert unit("Reset") == OK
+    assert unit.init(u=-1.0) == OK
+    assert _run(unit, 30) == first
+
+
+def test_instances_are_independent(make):
+    alone = make("alone")
+    assert alone.init(u=2.0) == OK
+    want = _run(alone, 20)
+    a, b = make("a"), make("b")
+    assert a.init(u=2.0) == OK and b.init(u=-2.0, K_i=2.4e-11) == OK
+    for i in range(20):
+        assert a.step(i * H, H) == OK and b.step(i * H, H) == OK
+    assert a.get("x_p", "p_a", "p_b", "v_p") == want
+    assert b.get("x_p") < 0.0 < a.get("x_p")
