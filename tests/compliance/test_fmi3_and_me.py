@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 from fmpy.fmi2 import fmi2EventInfo
 
+from fmu_build import native
 from fmu_build.builtin import fmu_path
 from tests.native.host import MODEL_EXCHANGE, Native, unpack
 
+from .conftest import SANITIZED, is_native, selected_backends
 from .fmi3_host import Native3
 
 OK, ERROR = 0, 3
@@ -79,12 +81,20 @@ class MEHost(Native):
 KINDS = ("fmi3-cs", "fmi2-me")
 
 
-@pytest.fixture(scope="module")
-def folders(tmp_path_factory):
+def _eha(cache, backend, fmi_version):
+    if backend == SANITIZED:
+        return native.build_builtin("EHA", cache / f"fmi{fmi_version}", sanitize=True, fmi_version=fmi_version)
+    return fmu_path("EHA", cache_dir=cache, backend=backend, fmi_version=fmi_version)
+
+
+@pytest.fixture(scope="module", params=[b for b in selected_backends() if is_native(b)])
+def folders(request, tmp_path_factory):
+    """The plant of the native backend under test ("native", or the ASan+UBSan build
+    when the memory-safety test selects "sanitized"), FMI 3.0 and 2.0, unpacked."""
     root = tmp_path_factory.mktemp("fmi3_me")
     cache = root / "cache"
-    return {"fmi3-cs": unpack(fmu_path("EHA", cache_dir=cache, backend="native", fmi_version=3), root / "eha3"),
-            "fmi2-me": unpack(fmu_path("EHA", cache_dir=cache, backend="native"), root / "eha2")}
+    return {"fmi3-cs": unpack(_eha(cache, request.param, 3), root / "eha3"),
+            "fmi2-me": unpack(_eha(cache, request.param, 2), root / "eha2")}
 
 
 @pytest.fixture(params=KINDS)

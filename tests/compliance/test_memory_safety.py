@@ -1,6 +1,7 @@
 """Memory safety of the native FMUs, with zero reports allowed:
 
-- the calling-sequence, bad-call and FMU-state tests of this suite, run in a child pytest
+- the calling-sequence, bad-call and FMU-state tests of this suite (FMI 3.0 and Model
+  Exchange included), run in a child pytest
   against the AddressSanitizer+UBSan build of the native FMUs, with the sanitizer runtime
   preloaded into the interpreter (leak detection off: the interpreter itself keeps memory
   to the end);
@@ -34,7 +35,7 @@ SANITIZER_FLAGS = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", 
 ASAN_OPTIONS = "halt_on_error=1:exitcode=86:detect_stack_use_after_return=1:strict_string_checks=1"
 UBSAN_OPTIONS = "halt_on_error=1:print_stacktrace=1:exitcode=87"
 REPORT = re.compile(r"ERROR: (AddressSanitizer|LeakSanitizer)|runtime error:|SUMMARY: \w+Sanitizer")
-SUITE = ("test_calling_sequence.py", "test_bad_calls.py", "test_fmu_state.py")
+SUITE = ("test_calling_sequence.py", "test_bad_calls.py", "test_fmu_state.py", "test_fmi3_and_me.py")
 
 
 def _libasan() -> str:
