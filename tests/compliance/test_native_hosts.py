@@ -4,7 +4,9 @@ engine (C++ on fmi4c, the command-line program shipped in the ecospy wheel), and
 Windows DLL in the C host built with mingw-w64, under wine.
 
 Every host runs one reference case per FMU (hosts.CASES) and must reproduce the
-output of the same FMU run through fmpy in this process.
+output of the same FMU run through fmpy in this process. The plant's other forms run in
+a C host of their own (me_fmi3_host.c): the FMI 3.0 co-simulation FMU, and the FMI 2.0
+plant as Model Exchange integrated by the host's RK4 with event handling.
 """
 from __future__ import annotations
 
@@ -157,3 +159,65 @@ def test_windows_dll_under_wine(native_fmus, tmp_path):
             proc = _run([wine, exe, *args, *extra], cwd=tmp_path, env=env, timeout=300)
             assert proc.returncode == 0, (n, extra, proc.stderr[-2000:])
             assert parse_output(proc.stdout) == pytest.approx(expected, rel=1e-12, abs=1e-15), (n, extra)
+
+
+@pytest.fixture(scope="module")
+def native_cache_fmi3(fmu_cache) -> Path:
+    """The FMI 3.0 native EHA.fmu."""
+    from fmu_build.builtin import fmu_path
+
+    return fmu_path("EHA", cache_dir=fmu_cache / "native", backend="native", fmi_version=3)
+
+
+@pytest.fixture(scope="module")
+def me_fmi3_host(tmp_path_factory) -> Path:
+    """tests/compliance/me_fmi3_host.c, built against fmpy's FMI headers."""
+    import fmpy
+
+    exe = tmp_path_factory.mktemp("me_fmi3_host") / "me_fmi3_host"
+    headers = Path(fmpy.__file__).resolve().parent / "c-code"
+    src = Path(__file__).with_name("me_fmi3_host.c")
+    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(headers), str(src), "-o",
+                    str(exe), "-ldl"], check=True)
+    return exe
+
+
+def _fmpy_x_p(fmu, u, steps):
+    from fmpy import simulate_fmu
+
+    res = simulate_fmu(str(fmu), stop_time=steps * 1e-3, output_interval=1e-3,
+                       start_values={"u": u}, output=["x_p"])
+    return float(res["x_p"][-1])
+
+
+def test_fmi3_co_simulation_in_a_c_host_empty_environment(native_cache_fmi3, me_fmi3_host, tmp_path):
+    """FMI 3.0: the C host (env -i) reproduces fmpy's FMU3Slave run bit for bit, and a
+    state serialized at half time and deserialized into a second instance ends the same."""
+    fmu = native_cache_fmi3
+    md = unpack(fmu)[0]
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    folder = extract(fmu, tmp_path / "EHA3")
+    proc = _run([me_fmi3_host, "fmi3", folder / "binaries" / "x86_64-linux" / "EHA.so", md.guid, vr["u"], 1.0,
+                 vr["x_p"], 1e-3, 1000], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    from tests.native.test_fmi3 import _open_loop  # fmpy's FMU3Slave, 1 ms steps, u = 1 V
+
+    rows, names = _open_loop(fmu)
+    assert parse_output(proc.stdout) == rows[-1][names.index("x_p")]
+
+
+@pytest.mark.parametrize("u, events, tol", [(1.0, 0, 1e-9), (3.0, 21, 2e-6)])
+def test_model_exchange_in_a_c_host_with_its_own_rk4(native_fmus, me_fmi3_host, tmp_path, u, events, tol):
+    """FMI 2.0 Model Exchange in the C host (env -i, RK4 at 10 us, the FMU's event
+    iteration at each sign change of an indicator) follows the co-simulation plant over
+    1 s: to 1e-9 m without events; at 3 V the V2 side switches (21 events, taken at the
+    end of the 10 us step that finds them, not located): measured 1.1e-6 m."""
+    fmu = native_fmus["EHA"]
+    md = unpack(fmu)[0]
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    folder = extract(fmu, tmp_path / "EHA")
+    proc = _run([me_fmi3_host, "me", folder / "binaries" / "linux64" / "EHA.so", md.guid, vr["u"], u, vr["x_p"],
+                 1e-3, 1000], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert f"events={events}" in proc.stdout
+    assert abs(parse_output(proc.stdout) - _fmpy_x_p(fmu, u, 1000)) < tol
