@@ -265,6 +265,9 @@ def _structure3(structure: Element, interface, me: bool = False) -> None:
         if v.initial_dependencies is not None:
             attrib["dependencies"] = " ".join(str(vr[n]) for n in v.initial_dependencies)
         SubElement(structure, "InitialUnknown", attrib)
+    if me:
+        for name in interface.event_indicators:
+            SubElement(structure, "EventIndicator", valueReference=str(vr[name]))
 
 
 def build_description_xml(model_identifier: str, source_files) -> str:

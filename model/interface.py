@@ -346,14 +346,15 @@ EHA = FMUInterface(
 #: The continuous states of the plant, in the order of its state vector (model.plant).
 EHA_STATES = ("x_p", "v_p", "p_a", "p_b", "omega_m")
 
-#: The plant's event indicators (eha_plant.c model_me_event_indicators): the mode
-#: changes the co-simulation plant locates inside a sub-step, and cavitation.
-EHA_EVENT_INDICATORS = (
-    "V2 side: the load pressure leaving its hysteresis band",
-    "motion direction (ratio makeup law): the sign of v_p",
-    "cavitation of chamber a: p_a reaching 0, or, while held at 0, its rate turning positive",
-    "cavitation of chamber b: p_b reaching 0, or, while held at 0, its rate turning positive",
-)
+#: The plant's event indicators (eha_plant.c model_me_event_indicators), name ->
+#: what it watches: the mode changes the co-simulation plant locates inside a sub-step,
+#: and cavitation. Each is a local variable too (FMI 3.0 lists them by value reference).
+EHA_EVENT_INDICATORS = {
+    "z_V2_band": "V2 side: the load pressure leaving its hysteresis band",
+    "z_direction": "motion direction (ratio makeup law): the sign of v_p",
+    "z_cavitation_a": "cavitation of chamber a: p_a reaching 0, or, while held at 0, its rate turning positive",
+    "z_cavitation_b": "cavitation of chamber b: p_b reaching 0, or, while held at 0, its rate turning positive",
+}
 
 
 def _derivative_unit(unit: str) -> str:
@@ -369,14 +370,15 @@ def with_derivatives(interface: FMUInterface, states, event_indicators) -> FMUIn
         The co-simulation interface.
     states : sequence of str
         Its continuous states (Real outputs), in state-vector order.
-    event_indicators : sequence of str
-        What each event indicator watches.
+    event_indicators : dict
+        Event indicator name -> what it watches, in their order.
 
     Returns
     -------
     FMUInterface
-        The same variables, then one local continuous Real ``der(x)`` per state (value
-        references continue the count), with ``states`` and ``event_indicators`` set.
+        The same variables, then one local continuous Real ``der(x)`` per state and one
+        per event indicator (value references continue the count; an indicator's unit
+        is "1": only its sign counts), with ``states`` and ``event_indicators`` set.
     """
     by_name = {v.name: v for v in interface.variables}
     extra = []
@@ -386,6 +388,10 @@ def with_derivatives(interface: FMUInterface, states, event_indicators) -> FMUIn
                               causality="local", variability="continuous", initial="calculated",
                               unit=_derivative_unit(v.unit),
                               description=f"time derivative of {name}", derivative=name))
+    for name, what in event_indicators.items():
+        extra.append(Variable(name=name, value_reference=len(interface.variables) + len(extra), type="Real",
+                              causality="local", variability="continuous", initial="calculated", unit="1",
+                              description=f"event indicator: {what}"))
     variables = interface.variables + tuple(extra)
     return FMUInterface(model_name=interface.model_name, description=interface.description,
                         variables=variables, default_experiment=interface.default_experiment,

@@ -23,7 +23,8 @@ from model.params import MAKEUP_LAWS, check_value
 
 from ..model_description import model_description_xml
 
-__all__ = ["CAPABILITIES", "CAPABILITIES_FMI3", "LOG_CATEGORIES", "ME_CAPABILITIES", "c_name",
+__all__ = ["CAPABILITIES", "CAPABILITIES_FMI3", "LOG_CATEGORIES", "ME_CAPABILITIES",
+           "ME_CAPABILITIES_FMI3", "c_name",
            "controller_structure", "guid_for", "interface_for", "model_data_header", "model_description",
            "parameter_rules"]
 
@@ -65,6 +66,17 @@ ME_CAPABILITIES = dict(
     canGetAndSetFMUstate=True,
     canSerializeFMUstate=True,
     providesDirectionalDerivative=True,
+)
+
+#: <ModelExchange> capability flags of the FMI 3.0 native FMUs that offer it.
+ME_CAPABILITIES_FMI3 = dict(
+    needsExecutionTool=False,
+    canBeInstantiatedOnlyOncePerProcess=False,
+    canGetAndSetFMUState=True,
+    canSerializeFMUState=True,
+    providesDirectionalDerivatives=True,
+    providesAdjointDerivatives=False,
+    needsCompletedIntegratorStep=False,
 )
 
 #: The log categories the C core knows (fmu_core.c, CATEGORY_NAMES).
@@ -312,7 +324,9 @@ def _model_exchange_constants(interface) -> list[str]:
         out += ["#ifdef MODEL_DATA_VARIABLES",
                 f"static const int STATE_VR[N_STATES] = {{{', '.join(f'VR_{c_name(n)}' for n in states)}}};",
                 f"static const int DERIVATIVE_VR[N_STATES] = "
-                f"{{{', '.join(f'VR_der_{c_name(n)}' for n in states)}}};", "#endif"]
+                f"{{{', '.join(f'VR_der_{c_name(n)}' for n in states)}}};",
+                f"static const int EVENT_VR[N_EVENT_INDICATORS] = "
+                f"{{{', '.join(f'VR_{c_name(n)}' for n in interface.event_indicators)}}};", "#endif"]
     return out + [""]
 
 
@@ -378,7 +392,7 @@ def model_description(interface, guid: str, source_files, generation_tool: str, 
         The XML text.
     """
     caps = CAPABILITIES if fmi_version == 2 else CAPABILITIES_FMI3
-    me = ME_CAPABILITIES if interface.states and fmi_version == 2 else None
+    me = (ME_CAPABILITIES if fmi_version == 2 else ME_CAPABILITIES_FMI3) if interface.states else None
     return model_description_xml(interface, interface.model_name, guid=guid,
                                  generation_tool=generation_tool, capabilities=caps,
                                  source_files=source_files, log_categories=LOG_CATEGORIES,

@@ -20,7 +20,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
 from fmpy.validation import validate_fmu
 
-from model.interface import EHA_STATES
+from model.interface import EHA_EVENT_INDICATORS, EHA_STATES
 from model.params import MAKEUP_LAWS, NOMINAL
 from model.plant import derivatives, equilibrium
 from tests.reference import sampled_loop
@@ -66,9 +66,9 @@ def _me_run(fmu, makeup, control, outputs=("x_p", "quadrant", "cavitation"), **p
                        output=list(outputs), fmi_call_logger=calls.append)
     events, t = [], None
     for line in calls:
-        if line.startswith("fmi2SetTime"):
+        if re.match(r"fmi[23]SetTime", line):
             t = float(re.search(r"time=([-+0-9.eE]+)", line).group(1))
-        elif line.startswith("fmi2EnterEventMode") and abs(t / TS - round(t / TS)) > 1e-9:
+        elif re.match(r"fmi[23]EnterEventMode", line) and abs(t / TS - round(t / TS)) > 1e-9:
             events.append(t)  # a state event (not an input sample)
     # at the samples: the last row of each sample time (after any event there)
     on_sample = res[np.abs(res["time"] / TS - np.round(res["time"] / TS)) < 1e-9]
@@ -81,6 +81,13 @@ def eha(native_fmus):
     return native_fmus["EHA"]
 
 
+@pytest.fixture(scope="module")
+def eha3(native_cache):
+    from fmu_build.builtin import fmu_path
+
+    return fmu_path("EHA", cache_dir=native_cache, backend="native", fmi_version=3)
+
+
 def test_fmi2_eha_offers_model_exchange_and_co_simulation(eha):
     assert validate_fmu(str(eha)) == []
     md = read_model_description(str(eha))
@@ -88,6 +95,23 @@ def test_fmi2_eha_offers_model_exchange_and_co_simulation(eha):
     assert md.numberOfEventIndicators == 4
     assert [d.variable.name for d in md.derivatives] == [f"der({s})" for s in EHA_STATES]
     assert [d.variable.derivative.name for d in md.derivatives] == list(EHA_STATES)
+
+
+def test_fmi3_eha_offers_model_exchange_too(eha3):
+    assert validate_fmu(str(eha3)) == []
+    md = read_model_description(str(eha3))
+    assert md.modelExchange.modelIdentifier == md.coSimulation.modelIdentifier == "EHA"
+    assert [d.variable.name for d in md.derivatives] == [f"der({s})" for s in EHA_STATES]
+    assert [e.variable.name for e in md.eventIndicators] == list(EHA_EVENT_INDICATORS)
+
+
+def test_fmi3_model_exchange_is_the_fmi2_one_bit_for_bit(eha, eha3):
+    """The same CVode run through fmpy's FMU2Model and FMU3Model: same rows, same events."""
+    control = _profile(*CASES["charge"])
+    r2, _, ev2 = _me_run(eha, "charge", control, outputs=("x_p", "p_a", "quadrant"))
+    r3, _, ev3 = _me_run(eha3, "charge", control, outputs=("x_p", "p_a", "quadrant"))
+    assert r3.tobytes() == r2.tobytes() and len(ev2) > 10
+    assert ev3.tobytes() == ev2.tobytes()
 
 
 @pytest.mark.parametrize("makeup", sorted(CASES))

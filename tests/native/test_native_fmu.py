@@ -18,7 +18,7 @@ from fmpy.validation import validate_fmu
 
 from fmu_build import builtin, native
 from fmu_build.__main__ import main
-from model.interface import EHA_STATES
+from model.interface import EHA_EVENT_INDICATORS, EHA_STATES
 
 from .host import OK, Native, unpack
 
@@ -56,10 +56,11 @@ def test_model_description_matches_the_python_fmu(native_fmus, python_fmus):
             return [(v.name, v.valueReference, v.type, v.causality, v.variability, v.initial, v.unit,
                      v.start, v.min, v.max) for v in md.modelVariables]
 
-        # the native plant adds Model Exchange: der(x) of each state after the others
+        # the native plant adds Model Exchange: der(x) of each state, then the event indicators
         extra = table(nat)[len(py.modelVariables):]
         assert table(nat)[:len(py.modelVariables)] == table(py)
-        assert [v[0] for v in extra] == ([f"der({s})" for s in EHA_STATES] if name == "EHA" else [])
+        me = [f"der({s})" for s in EHA_STATES] + list(EHA_EVENT_INDICATORS)
+        assert [v[0] for v in extra] == (me if name == "EHA" else [])
         assert [u.variable.name for u in nat.outputs] == [u.variable.name for u in py.outputs]
         assert nat.coSimulation.canGetAndSetFMUstate and nat.coSimulation.canSerializeFMUstate
         assert {c.name for c in nat.logCategories} == {"logStatusError", "logStatusDiscard",

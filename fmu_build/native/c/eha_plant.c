@@ -380,7 +380,7 @@ void model_outputs(Instance *inst, double *values, const void *state, int initia
 {
     const Plant *p = (const Plant *)state;
     Plant tmp;
-    double K_i = values[VR_K_i], v, dx[N_STATES];
+    double K_i = values[VR_K_i], v, dx[N_STATES], z[N_EVENT_INDICATORS];
     (void)inst;
     if (!initialized) {
         /* The equilibrium the parameters and inputs set so far give (the start values
@@ -398,10 +398,13 @@ void model_outputs(Instance *inst, double *values, const void *state, int initia
         K_i = src[VR_K_i];
         p = &tmp;
         derivatives(p, src[VR_u], src[VR_K_i], src[VR_F_ext], dx);
+        model_me_event_indicators(src, p, z);
     } else {
         derivatives(p, values[VR_u], values[VR_K_i], values[VR_F_ext], dx);
+        model_me_event_indicators(values, p, z);
     }
     for (int i = 0; i < N_STATES; i++) values[DERIVATIVE_VR[i]] = dx[i];
+    for (int i = 0; i < N_EVENT_INDICATORS; i++) values[EVENT_VR[i]] = z[i];
     values[VR_x_p] = p->y[0];
     values[VR_v_p] = p->y[1];
     values[VR_p_a] = p->y[2];
@@ -454,7 +457,7 @@ void model_me_derivatives(const double *values, void *state, double dx[])
     derivatives((const Plant *)state, values[VR_u], values[VR_K_i], values[VR_F_ext], dx);
 }
 
-void model_me_event_indicators(const double *values, void *state, double z[])
+void model_me_event_indicators(const double *values, const void *state, double z[])
 {
     const Plant *p = (const Plant *)state;
     double gp, gv, d[5];

@@ -6,8 +6,9 @@
  * Boolean values with the nValues count, the independent variable time (value
  * reference N_VARS, read-only), the start time given to fmi3EnterInitializationMode,
  * the results of fmi3DoStep through its pointers, a plain-text logger and libc memory.
- * The FMU offers co-simulation only, without event mode, clocks or configuration mode:
- * those functions answer fmi3Error with a log line saying so. With FMI3_FUNCTION_PREFIX
+ * Co-simulation (without event mode) for every FMU, Model Exchange for those whose model
+ * has continuous states (the plant); no clocks, no configuration mode, no scheduled
+ * execution: those functions answer fmi3Error with a log line saying so. With FMI3_FUNCTION_PREFIX
  * defined the functions (and the core's symbols) carry the prefix (fmi3Functions.h). */
 #include <stdio.h>
 #include <string.h>
@@ -16,7 +17,6 @@
 #include "fmu_core.h"
 
 #define VR_TIME N_VARS
-#define NO_ME "co-simulation only: not available in an FMU without <ModelExchange>"
 #define NO_CLOCKS "this FMU has no clocks"
 
 static void fmi3_send(const HostCallbacks *cb, const char *name, fmi2Status status, const char *category,
@@ -44,7 +44,7 @@ static fmi3Instance refuse_type(const char *fn, fmi3String instanceName, fmi3Ins
     char text[256];
     host_callbacks(&cb, env, logMessage);
     if (cb.log) {
-        snprintf(text, sizeof text, "%s: %s supports co-simulation only", fn, MODEL_IDENTIFIER_STRING);
+        snprintf(text, sizeof text, "%s: %s does not offer scheduled execution", fn, MODEL_IDENTIFIER_STRING);
         cb.log(&cb, instanceName ? instanceName : "(null)", fmi2Error, "logStatusError", text);
     }
     return NULL;
@@ -67,8 +67,11 @@ FMI3_Export fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, f
                                                       fmi3Boolean loggingOn, fmi3InstanceEnvironment env,
                                                       fmi3LogMessageCallback logMessage)
 {
-    (void)instantiationToken; (void)resourcePath; (void)visible; (void)loggingOn;
-    return refuse_type("fmi3InstantiateModelExchange", instanceName, env, logMessage);
+    HostCallbacks cb;
+    (void)resourcePath; (void)visible;
+    host_callbacks(&cb, env, logMessage);
+    return (fmi3Instance)core_instantiate("fmi3InstantiateModelExchange", instanceName, instantiationToken, &cb,
+                                          loggingOn, 3, 1);
 }
 
 FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
@@ -123,8 +126,7 @@ FMI3_Export fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
 
 FMI3_Export fmi3Status fmi3EnterEventMode(fmi3Instance instance)
 {
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3EnterEventMode", ALL_STATES,
-                                        "this FMU has no event mode (hasEventMode=false)");
+    return (fmi3Status)core_me_enter_event_mode((Instance *)instance, "fmi3EnterEventMode");
 }
 
 FMI3_Export fmi3Status fmi3Terminate(fmi3Instance instance)
@@ -355,10 +357,16 @@ FMI3_Export fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const
                                                     size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
                                                     fmi3Float64 sensitivity[], size_t nSensitivity)
 {
-    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed; (void)sensitivity;
-    (void)nSensitivity;
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3GetDirectionalDerivative", ALL_STATES,
-                                        "not provided (providesDirectionalDerivatives=false)");
+    Instance *inst = (Instance *)instance;
+    if (nSeed != nKnowns || nSensitivity != nUnknowns) {
+        if (core_check(inst, "fmi3GetDirectionalDerivative", ALL_STATES))
+            fmu_log(inst, fmi2Error, "fmi3GetDirectionalDerivative: nSeed = %lu for %lu knowns, nSensitivity = %lu "
+                    "for %lu unknowns (every variable is a scalar)", (unsigned long)nSeed, (unsigned long)nKnowns,
+                    (unsigned long)nSensitivity, (unsigned long)nUnknowns);
+        return fmi3Error;
+    }
+    return (fmi3Status)core_me_directional(inst, "fmi3GetDirectionalDerivative", unknowns, nUnknowns, knowns,
+                                           nKnowns, seed, sensitivity);
 }
 
 FMI3_Export fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
@@ -458,78 +466,85 @@ FMI3_Export fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boole
                                                 fmi3Boolean *valuesOfContinuousStatesChanged,
                                                 fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime)
 {
-    UNUSED2(discreteStatesNeedUpdate, terminateSimulation);
-    UNUSED2(nominalsOfContinuousStatesChanged, valuesOfContinuousStatesChanged);
-    UNUSED2(nextEventTimeDefined, nextEventTime);
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3UpdateDiscreteStates", ALL_STATES,
-                                        "this FMU has no event mode (hasEventMode=false)");
+    int changed = 0;
+    fmi2Status status = core_me_update((Instance *)instance, "fmi3UpdateDiscreteStates", &changed);
+    /* The modes settle within one call: no further iteration, no time event. */
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = status > fmi2Warning ? fmi3True : fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = changed ? fmi3True : fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;
+    if (nextEventTime) *nextEventTime = 0.0;
+    return (fmi3Status)status;
 }
 
 FMI3_Export fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
 {
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3EnterContinuousTimeMode", ALL_STATES, NO_ME);
+    return (fmi3Status)core_me_enter_continuous_time((Instance *)instance, "fmi3EnterContinuousTimeMode");
 }
 
 FMI3_Export fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                                    fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
 {
-    (void)noSetFMUStatePriorToCurrentPoint; UNUSED2(enterEventMode, terminateSimulation);
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3CompletedIntegratorStep", ALL_STATES, NO_ME);
+    fmi2Status status = core_me_completed_step((Instance *)instance, "fmi3CompletedIntegratorStep");
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (enterEventMode) *enterEventMode = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    return (fmi3Status)status;
 }
 
 FMI3_Export fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
 {
-    (void)time;
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3SetTime", ALL_STATES, NO_ME);
+    return (fmi3Status)core_me_set_time((Instance *)instance, "fmi3SetTime", time);
 }
 
 FMI3_Export fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
                                                size_t nContinuousStates)
 {
-    UNUSED2(continuousStates, nContinuousStates);
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3SetContinuousStates", ALL_STATES, NO_ME);
+    return (fmi3Status)core_me_set_states((Instance *)instance, "fmi3SetContinuousStates", continuousStates,
+                                          nContinuousStates);
 }
 
 FMI3_Export fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
                                                          size_t nContinuousStates)
 {
-    UNUSED2(derivatives, nContinuousStates);
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3GetContinuousStateDerivatives", ALL_STATES,
-                                        NO_ME);
+    return (fmi3Status)core_me_vector((Instance *)instance, "fmi3GetContinuousStateDerivatives", ME_DERIVATIVES,
+                                      derivatives, nContinuousStates);
 }
 
 FMI3_Export fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
                                               size_t nEventIndicators)
 {
-    UNUSED2(eventIndicators, nEventIndicators);
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3GetEventIndicators", ALL_STATES, NO_ME);
+    return (fmi3Status)core_me_vector((Instance *)instance, "fmi3GetEventIndicators", ME_EVENT_INDICATORS,
+                                      eventIndicators, nEventIndicators);
 }
 
 FMI3_Export fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
                                                size_t nContinuousStates)
 {
-    UNUSED2(continuousStates, nContinuousStates);
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3GetContinuousStates", ALL_STATES, NO_ME);
+    return (fmi3Status)core_me_vector((Instance *)instance, "fmi3GetContinuousStates", ME_STATES_VECTOR,
+                                      continuousStates, nContinuousStates);
 }
 
 FMI3_Export fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
                                                          size_t nContinuousStates)
 {
-    UNUSED2(nominals, nContinuousStates);
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3GetNominalsOfContinuousStates", ALL_STATES,
-                                        NO_ME);
+    return (fmi3Status)core_me_vector((Instance *)instance, "fmi3GetNominalsOfContinuousStates", ME_NOMINALS,
+                                      nominals, nContinuousStates);
 }
 
 FMI3_Export fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)
 {
-    (void)nEventIndicators;
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3GetNumberOfEventIndicators", ALL_STATES, NO_ME);
+    if (!core_check((Instance *)instance, "fmi3GetNumberOfEventIndicators", ALL_STATES)) return fmi3Error;
+    if (nEventIndicators) *nEventIndicators = N_EVENT_INDICATORS;
+    return fmi3OK;
 }
 
 FMI3_Export fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates)
 {
-    (void)nContinuousStates;
-    return (fmi3Status)core_unsupported((Instance *)instance, "fmi3GetNumberOfContinuousStates", ALL_STATES, NO_ME);
+    if (!core_check((Instance *)instance, "fmi3GetNumberOfContinuousStates", ALL_STATES)) return fmi3Error;
+    if (nContinuousStates) *nContinuousStates = N_STATES;
+    return fmi3OK;
 }
 
 /* ------------------------------------------------------------------------------------ */

@@ -128,7 +128,7 @@ void model_me_set_states(void *state, const double x[]);
 /* Their time derivatives at the current state, time and inputs (values[]). */
 void model_me_derivatives(const double *values, void *state, double dx[]);
 /* The event indicators z[N_EVENT_INDICATORS]: a mode changes where one changes sign. */
-void model_me_event_indicators(const double *values, void *state, double z[]);
+void model_me_event_indicators(const double *values, const void *state, double z[]);
 /* Event iteration: bring the discrete state (modes) in line with the continuous one;
  * *states_changed = 1 when that moved a continuous state. fmi2Error (with a log line)
  * when the modes do not settle. */
