@@ -32,8 +32,9 @@ backends:
                   x86_64-w64-mingw32-gcc is installed; needs a C compiler here)
 
 FMI versions (--fmi-version):
-  2 (default)     FMI 2.0 co-simulation, both backends
-  3               FMI 3.0 co-simulation, native backend only (binaries/x86_64-linux)
+  2 (default)     FMI 2.0 co-simulation, both backends (native EHA.fmu: Model Exchange too)
+  3               FMI 3.0, native backend only (binaries/x86_64-linux): co-simulation,
+                  and Model Exchange for EHA.fmu
 
 examples:
   python -m fmu_build                                   # pythonfmu FMUs into build/fmus/
