@@ -18,9 +18,10 @@ OK = 0
 
 
 class Native3:
-    """One co-simulation instance of an unpacked native FMI 3.0 FMU."""
+    """One instance of an unpacked native FMI 3.0 FMU: co-simulation, or Model Exchange
+    with ``model_exchange=True``."""
 
-    def __init__(self, folder: Path, name: str = "inst", token: str | None = None):
+    def __init__(self, folder: Path, name: str = "inst", token: str | None = None, model_exchange: bool = False):
         folder = Path(folder)
         self.md = read_model_description(str(folder))
         ident = self.md.coSimulation.modelIdentifier
@@ -33,6 +34,9 @@ class Native3:
         L.fmi3InstantiateCoSimulation.argtypes = [C.c_char_p, C.c_char_p, C.c_char_p, C.c_bool, C.c_bool, C.c_bool,
                                                   C.c_bool, C.c_void_p, C.c_size_t, C.c_void_p,
                                                   fmi3LogMessageCallback, C.c_void_p]
+        L.fmi3InstantiateModelExchange.restype = C.c_void_p
+        L.fmi3InstantiateModelExchange.argtypes = [C.c_char_p, C.c_char_p, C.c_char_p, C.c_bool, C.c_bool,
+                                                   C.c_void_p, fmi3LogMessageCallback]
         L.fmi3FreeInstance.restype = None
 
         def logger(env, status, category, message):
@@ -40,8 +44,12 @@ class Native3:
 
         self._cb = fmi3LogMessageCallback(logger)
         self.token = self.md.guid if token is None else token
-        self.c = L.fmi3InstantiateCoSimulation(name.encode(), self.token.encode(), b"", False, True, False, False,
-                                               None, 0, None, self._cb, None)
+        if model_exchange:
+            self.c = L.fmi3InstantiateModelExchange(name.encode(), self.token.encode(), b"", False, True, None,
+                                                    self._cb)
+        else:
+            self.c = L.fmi3InstantiateCoSimulation(name.encode(), self.token.encode(), b"", False, True, False,
+                                                   False, None, 0, None, self._cb, None)
 
     def __call__(self, fn, *args):
         return getattr(self.lib, "fmi3" + fn)(C.c_void_p(self.c), *args)

@@ -1,11 +1,10 @@
 """The compliance checks of the FMI 2.0 co-simulation suite, for the other native forms:
-the FMI 3.0 co-simulation FMUs and the FMI 2.0 plant as Model Exchange.
+the FMI 3.0 co-simulation FMU and the plant as Model Exchange in FMI 2.0 and 3.0.
 
-Each test runs on both: ``fmi3-cs`` (``fmi3_host.Native3``, fmi3DoStep) and ``fmi2-me``
-(``tests.native.host.Native`` instantiated as fmi2ModelExchange, integrated here by
-classical RK4 on 10 us steps with the FMU's event indicators watched and its event
-iteration run where one changes sign). Bad calls are answered with Error (3) and a log
-line, never a crash.
+Each test runs on all three: ``fmi3-cs`` (``fmi3_host.Native3``, fmi3DoStep), ``fmi2-me``
+and ``fmi3-me`` (instantiated for Model Exchange, integrated here by classical RK4 on
+10 us steps with the FMU's event indicators watched and its event iteration run where
+one changes sign). Bad calls are answered with Error (3) and a log line, never a crash.
 """
 from __future__ import annotations
 
@@ -27,11 +26,13 @@ H = 1e-3  # communication step [s]
 SUB = 100  # RK4 steps per communication step (Model Exchange)
 
 
-class MEHost(Native):
-    """The plant as Model Exchange, with ``step`` as a co-simulation unit would do it."""
+class _ModelExchange:
+    """``step`` of a Model Exchange instance as a co-simulation unit would do it: RK4
+    with event handling. The subclasses name the version's calls."""
 
-    def __init__(self, folder, name="inst"):
-        super().__init__(folder, name=name, logging_on=True, fmu_type=MODEL_EXCHANGE)
+    DERIVATIVES = "GetDerivatives"
+
+    def _arrays(self):
         self.x, self.dx = (C.c_double * 5)(), (C.c_double * 5)()
         self.z, self.z0 = (C.c_double * 4)(), (C.c_double * 4)()
 
@@ -42,15 +43,11 @@ class MEHost(Native):
             assert self("EnterContinuousTimeMode") == OK, self.log
         return status
 
-    def event_iteration(self):
-        info = fmi2EventInfo()
-        assert self("NewDiscreteStates", C.byref(info)) == OK, self.log
-
     def _rhs(self, t, y):
         self("SetTime", C.c_double(t))
         self.x[:] = y
         assert self("SetContinuousStates", self.x, C.c_size_t(5)) == OK, self.log
-        assert self("GetDerivatives", self.dx, C.c_size_t(5)) == OK, self.log
+        assert self(self.DERIVATIVES, self.dx, C.c_size_t(5)) == OK, self.log
         return np.array(list(self.dx))
 
     def step(self, t, h):
@@ -78,7 +75,34 @@ class MEHost(Native):
         return OK
 
 
-KINDS = ("fmi3-cs", "fmi2-me")
+class MEHost(_ModelExchange, Native):
+    """The FMI 2.0 plant as Model Exchange."""
+
+    def __init__(self, folder, name="inst"):
+        Native.__init__(self, folder, name=name, logging_on=True, fmu_type=MODEL_EXCHANGE)
+        self._arrays()
+
+    def event_iteration(self):
+        info = fmi2EventInfo()
+        assert self("NewDiscreteStates", C.byref(info)) == OK, self.log
+
+
+class ME3Host(_ModelExchange, Native3):
+    """The FMI 3.0 plant as Model Exchange."""
+
+    DERIVATIVES = "GetContinuousStateDerivatives"
+
+    def __init__(self, folder, name="inst"):
+        Native3.__init__(self, folder, name=name, model_exchange=True)
+        self._arrays()
+
+    def event_iteration(self):
+        flags = [C.c_bool() for _ in range(5)]
+        next_time = C.c_double()
+        assert self("UpdateDiscreteStates", *map(C.byref, flags), C.byref(next_time)) == OK, self.log
+
+
+KINDS = ("fmi3-cs", "fmi2-me", "fmi3-me")
 
 
 def _eha(cache, backend, fmi_version):
@@ -93,8 +117,8 @@ def folders(request, tmp_path_factory):
     when the memory-safety test selects "sanitized"), FMI 3.0 and 2.0, unpacked."""
     root = tmp_path_factory.mktemp("fmi3_me")
     cache = root / "cache"
-    return {"fmi3-cs": unpack(_eha(cache, request.param, 3), root / "eha3"),
-            "fmi2-me": unpack(_eha(cache, request.param, 2), root / "eha2")}
+    eha3 = unpack(_eha(cache, request.param, 3), root / "eha3")
+    return {"fmi3-cs": eha3, "fmi2-me": unpack(_eha(cache, request.param, 2), root / "eha2"), "fmi3-me": eha3}
 
 
 @pytest.fixture(params=KINDS)
@@ -103,7 +127,8 @@ def make(request, folders):
     made = []
 
     def new(name="inst"):
-        unit = Native3(folders[kind], name=name) if kind == "fmi3-cs" else MEHost(folders[kind], name=name)
+        host = {"fmi3-cs": Native3, "fmi2-me": MEHost, "fmi3-me": ME3Host}[kind]
+        unit = host(folders[kind], name=name)
         assert unit.c, unit.log
         made.append(unit)
         return unit
