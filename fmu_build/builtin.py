@@ -107,7 +107,14 @@ def cache_root(cache_dir=None) -> Path:
     return Path.home() / ".cache" / "eha-cosim" / "fmus"
 
 
-def fmu_path(name: str, cache_dir=None, backend: str = "python", platforms=None) -> Path:
+def _check_fmi_version(backend: str, fmi_version: int) -> None:
+    if fmi_version not in (2, 3):
+        raise ValueError(f"unknown FMI version {fmi_version!r}; valid: 2, 3")
+    if fmi_version != 2 and backend != "native":
+        raise ValueError(f"FMI {fmi_version} FMUs come from the native backend only (backend {backend!r})")
+
+
+def fmu_path(name: str, cache_dir=None, backend: str = "python", platforms=None, fmi_version: int = 2) -> Path:
     """Path of the built-in FMU ``name``, building it into the cache if needed.
 
     Parameters
@@ -121,6 +128,8 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python", platforms=None)
     platforms : sequence of str, optional
         Native only: the platforms (``fmu_build.native.PLATFORMS`` keys); default all
         the toolchain builds. Part of the cache key.
+    fmi_version : int
+        2 (default) or 3 (native backend only).
 
     Returns
     -------
@@ -128,16 +137,17 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python", platforms=None)
         The cached ``<name>.fmu``.
     """
     _check_backend(backend)
+    _check_fmi_version(backend, fmi_version)
     kind, config = spec(name)
     if backend == "native":
         from . import native
 
-        key = native.source_key(name, kind, config, platforms=platforms)
+        key = native.source_key(name, kind, config, platforms=platforms, fmi_version=fmi_version)
         folder = cache_root(cache_dir) / f"native-{key}"
         path = folder / f"{name}.fmu"
         if path.is_file():
             return path
-        return native.build(name, kind, folder, config, platforms=platforms)
+        return native.build(name, kind, folder, config, platforms=platforms, fmi_version=fmi_version)
     folder = cache_root(cache_dir) / assemble.source_key(name, config)
     path = folder / f"{name}.fmu"
     if path.is_file():
@@ -145,7 +155,7 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python", platforms=None)
     return assemble.build(name, kind, folder, config)
 
 
-def build(name: str, dest, backend: str = "python", platforms=None, compiler=None) -> Path:
+def build(name: str, dest, backend: str = "python", platforms=None, compiler=None, fmi_version: int = 2) -> Path:
     """Build the built-in FMU ``name`` into the folder ``dest`` (no cache).
 
     Parameters
@@ -160,6 +170,8 @@ def build(name: str, dest, backend: str = "python", platforms=None, compiler=Non
         Native only: as for ``fmu_build.native.build``.
     compiler : list of str, optional
         Native only: the compiler of this machine's platform (``--cc``).
+    fmi_version : int
+        2 (default) or 3 (native backend only).
 
     Returns
     -------
@@ -167,9 +179,11 @@ def build(name: str, dest, backend: str = "python", platforms=None, compiler=Non
         ``<dest>/<name>.fmu``.
     """
     _check_backend(backend)
+    _check_fmi_version(backend, fmi_version)
     kind, config = spec(name)
     if backend == "native":
         from . import native
 
-        return native.build(name, kind, Path(dest), config, platforms=platforms, compiler=compiler)
+        return native.build(name, kind, Path(dest), config, platforms=platforms, compiler=compiler,
+                            fmi_version=fmi_version)
     return assemble.build(name, kind, Path(dest), config)

@@ -19,15 +19,16 @@ import uuid
 from controllers.discrete import _degree, _direct_term, split_integrators, split_integrators_z
 from controllers.interface import controller_interface
 from model import plant as plant_module
-from model.interface import EHA
+from model.interface import EHA, EHA_ME
 from model.params import MAKEUP_LAWS, check_value
 
 from ..model_description import model_description_xml
 from ..runtime.table_slave import table_interface
 
-__all__ = ["CAPABILITIES", "LOG_CATEGORIES", "controller_structure", "guid_for",
-           "interface_for", "model_data_header", "model_description", "parameter_rules",
-           "TABLE_INTERPOLATIONS", "table_constants"]
+__all__ = ["CAPABILITIES", "CAPABILITIES_FMI3", "LOG_CATEGORIES", "ME_CAPABILITIES",
+           "ME_CAPABILITIES_FMI3", "c_name",
+           "controller_structure", "guid_for", "interface_for", "model_data_header", "model_description",
+           "parameter_rules", "TABLE_INTERPOLATIONS", "table_constants"]
 
 #: <CoSimulation> capability flags of the native FMUs.
 CAPABILITIES = dict(
@@ -43,7 +44,44 @@ CAPABILITIES = dict(
     providesDirectionalDerivative=False,
 )
 
-#: The log categories the C layer knows (fmi2_layer.c, CATEGORY_NAMES).
+#: <CoSimulation> capability flags of the FMI 3.0 native FMUs (FMI 3.0 names; the
+#: flags left out are false by the standard's defaults).
+CAPABILITIES_FMI3 = dict(
+    needsExecutionTool=False,
+    canBeInstantiatedOnlyOncePerProcess=False,
+    canGetAndSetFMUState=True,
+    canSerializeFMUState=True,
+    providesDirectionalDerivatives=False,
+    providesAdjointDerivatives=False,
+    canHandleVariableCommunicationStepSize=True,
+    maxOutputDerivativeOrder=0,
+    hasEventMode=False,
+    canReturnEarlyAfterIntermediateUpdate=False,
+)
+
+#: <ModelExchange> capability flags of the FMI 2.0 native FMUs that offer it (the plant).
+ME_CAPABILITIES = dict(
+    needsExecutionTool=False,
+    completedIntegratorStepNotNeeded=True,
+    canBeInstantiatedOnlyOncePerProcess=False,
+    canNotUseMemoryManagementFunctions=False,
+    canGetAndSetFMUstate=True,
+    canSerializeFMUstate=True,
+    providesDirectionalDerivative=True,
+)
+
+#: <ModelExchange> capability flags of the FMI 3.0 native FMUs that offer it.
+ME_CAPABILITIES_FMI3 = dict(
+    needsExecutionTool=False,
+    canBeInstantiatedOnlyOncePerProcess=False,
+    canGetAndSetFMUState=True,
+    canSerializeFMUState=True,
+    providesDirectionalDerivatives=True,
+    providesAdjointDerivatives=False,
+    needsCompletedIntegratorStep=False,
+)
+
+#: The log categories the C core knows (fmu_core.c, CATEGORY_NAMES).
 LOG_CATEGORIES = {
     "logStatusError": "Messages with fmi2Error status (on from instantiation).",
     "logStatusDiscard": "Messages with fmi2Discard status.",
@@ -88,11 +126,12 @@ def interface_for(kind: str, name: str, config: dict | None):
     Returns
     -------
     FMUInterface
-        ``model.interface.EHA``, ``controllers.interface.controller_interface(name, config)``
-        or ``fmu_build.runtime.table_slave.table_interface``.
+        ``model.interface.EHA_ME`` (``EHA`` with Model Exchange),
+        ``controllers.interface.controller_interface(name, config)`` or
+        ``fmu_build.runtime.table_slave.table_interface``.
     """
     if kind == "plant":
-        return EHA
+        return EHA_ME
     if kind == "table":
         return table_interface(name, config["columns"], config["experiment"])
     return controller_interface(name, config)
@@ -322,6 +361,38 @@ def table_constants(config: dict) -> str:
 
 # -- the header and the model description ------------------------------------------------
 
+def c_name(name: str) -> str:
+    """The C identifier of a variable name: ``der(x_p)`` -> ``der_x_p``.
+
+    Parameters
+    ----------
+    name : str
+        Variable name.
+
+    Returns
+    -------
+    str
+        The identifier (ValueError when the name has none).
+    """
+    ident = name[4:-1] and f"der_{name[4:-1]}" if name.startswith("der(") and name.endswith(")") else name
+    if not ident.isidentifier():
+        raise ValueError(f"variable name {name!r} is not a C identifier")
+    return ident
+
+
+def _model_exchange_constants(interface) -> list[str]:
+    states = interface.states
+    out = [f"#define N_STATES {len(states)}", f"#define N_EVENT_INDICATORS {len(interface.event_indicators)}"]
+    if states:
+        out += ["#ifdef MODEL_DATA_VARIABLES",
+                f"static const int STATE_VR[N_STATES] = {{{', '.join(f'VR_{c_name(n)}' for n in states)}}};",
+                f"static const int DERIVATIVE_VR[N_STATES] = "
+                f"{{{', '.join(f'VR_der_{c_name(n)}' for n in states)}}};",
+                f"static const int EVENT_VR[N_EVENT_INDICATORS] = "
+                f"{{{', '.join(f'VR_{c_name(n)}' for n in interface.event_indicators)}}};", "#endif"]
+    return out + [""]
+
+
 def model_data_header(kind: str, interface, guid: str, config: dict | None = None) -> str:
     """Text of ``model_data.h`` for one FMU.
 
@@ -347,9 +418,7 @@ def model_data_header(kind: str, interface, guid: str, config: dict | None = Non
            f'#define MODEL_IDENTIFIER_STRING "{name}"', f'#define MODEL_GUID "{guid}"',
            f"#define N_VARS {len(interface.variables)}", ""]
     for v in interface.variables:
-        if not v.name.isidentifier():
-            raise ValueError(f"variable name {v.name!r} is not a C identifier")
-        out.append(f"#define VR_{v.name} {v.value_reference}")
+        out.append(f"#define VR_{c_name(v.name)} {v.value_reference}")
     out += ["", "#ifdef MODEL_DATA_VARIABLES", "static const VarInfo VARS[N_VARS] = {"]
     for v in interface.variables:
         start = 0.0 if v.start is None else float(v.start)
@@ -358,14 +427,14 @@ def model_data_header(kind: str, interface, guid: str, config: dict | None = Non
                    f"{_VARIABILITY[v.variability]}, {_c(start)}, {int(lo is not None)}, "
                    f"{int(hi is not None)}, {_c(0.0 if lo is None else lo)}, "
                    f"{_c(0.0 if hi is None else hi)}}},")
-    out += ["};", "#endif", ""]
+    out += ["};", "#endif", "", *_model_exchange_constants(interface)]
     body = {"plant": lambda: _plant_constants(interface), "controller": lambda: _controller_constants(config),
             "table": lambda: table_constants(config)}[kind]()
     out += [body, "#endif", ""]
     return "\n".join(out)
 
 
-def model_description(interface, guid: str, source_files, generation_tool: str) -> str:
+def model_description(interface, guid: str, source_files, generation_tool: str, fmi_version: int = 2) -> str:
     """modelDescription.xml of a native FMU (the shared writer, native capabilities).
 
     Parameters
@@ -378,12 +447,17 @@ def model_description(interface, guid: str, source_files, generation_tool: str) 
         The C files under ``sources/`` (<SourceFiles>).
     generation_tool : str
         generationTool attribute.
+    fmi_version : int
+        2 (default) or 3.
 
     Returns
     -------
     str
         The XML text.
     """
+    caps = CAPABILITIES if fmi_version == 2 else CAPABILITIES_FMI3
+    me = (ME_CAPABILITIES if fmi_version == 2 else ME_CAPABILITIES_FMI3) if interface.states else None
     return model_description_xml(interface, interface.model_name, guid=guid,
-                                 generation_tool=generation_tool, capabilities=CAPABILITIES,
-                                 source_files=source_files, log_categories=LOG_CATEGORIES)
+                                 generation_tool=generation_tool, capabilities=caps,
+                                 source_files=source_files, log_categories=LOG_CATEGORIES,
+                                 fmi_version=fmi_version, model_exchange=me)

@@ -48,8 +48,11 @@ class Platform:
     Attributes
     ----------
     folder : str
-        The folder under ``binaries/`` (the FMI 2.0 platform name, or the FMI 3.0
-        platform tuple where FMI 2.0 names none).
+        The folder under ``binaries/`` of an FMI 2.0 FMU (the FMI 2.0 platform name, or
+        the FMI 3.0 platform tuple where FMI 2.0 names none); also the platform's key.
+    fmi3_folder : str
+        The folder under ``binaries/`` of an FMI 3.0 FMU (its platform tuple,
+        ``<arch>-<os>``).
     zig_target : str
         The ``-target`` of zig's cc (architecture-os-abi, glibc version for Linux).
     suffix : str
@@ -62,6 +65,7 @@ class Platform:
     """
 
     folder: str
+    fmi3_folder: str
     zig_target: str
     suffix: str
     system_cc: tuple[str, ...]
@@ -71,6 +75,10 @@ class Platform:
     def name(self) -> str:
         """The platform's name (its folder)."""
         return self.folder
+
+    def folder_for(self, fmi_version: int) -> str:
+        """The folder under ``binaries/`` in an FMU of ``fmi_version`` (2 or 3)."""
+        return self.fmi3_folder if fmi_version == 3 else self.folder
 
     @property
     def windows(self) -> bool:
@@ -85,13 +93,13 @@ class Platform:
 
 #: Every platform a native FMU can carry, by folder name.
 PLATFORMS: dict[str, Platform] = {p.folder: p for p in (
-    Platform("linux64", "x86_64-linux-gnu.2.17", ".so", SYSTEM_CC,
+    Platform("linux64", "x86_64-linux", "x86_64-linux-gnu.2.17", ".so", SYSTEM_CC,
              "the whole test suite, in-process and in the C host"),
-    Platform("win64", "x86_64-windows-gnu", ".dll", (MINGW,),
+    Platform("win64", "x86_64-windows", "x86_64-windows-gnu", ".dll", (MINGW,),
              "the C host built for Windows, under wine"),
-    Platform("darwin64", "x86_64-macos", ".dylib", (),
+    Platform("darwin64", "x86_64-darwin", "x86_64-macos", ".dylib", (),
              "not run: Mach-O header, architecture and exports inspected"),
-    Platform("aarch64-linux", "aarch64-linux-gnu.2.17", ".so", ("aarch64-linux-gnu-gcc",),
+    Platform("aarch64-linux", "aarch64-linux", "aarch64-linux-gnu.2.17", ".so", ("aarch64-linux-gnu-gcc",),
              "the C host built for aarch64, under qemu-aarch64"),
 )}
 

@@ -18,6 +18,7 @@ from fmpy.validation import validate_fmu
 
 from fmu_build import builtin, native
 from fmu_build.__main__ import main
+from model.interface import EHA_EVENT_INDICATORS, EHA_STATES
 from tests.system import require
 
 from .host import OK, Native, unpack
@@ -56,7 +57,11 @@ def test_model_description_matches_the_python_fmu(native_fmus, python_fmus):
             return [(v.name, v.valueReference, v.type, v.causality, v.variability, v.initial, v.unit,
                      v.start, v.min, v.max) for v in md.modelVariables]
 
-        assert table(nat) == table(py)
+        # the native plant adds Model Exchange: der(x) of each state, then the event indicators
+        extra = table(nat)[len(py.modelVariables):]
+        assert table(nat)[:len(py.modelVariables)] == table(py)
+        me = [f"der({s})" for s in EHA_STATES] + list(EHA_EVENT_INDICATORS)
+        assert [v[0] for v in extra] == (me if name == "EHA" else [])
         assert [u.variable.name for u in nat.outputs] == [u.variable.name for u in py.outputs]
         assert nat.coSimulation.canGetAndSetFMUstate and nat.coSimulation.canSerializeFMUstate
         assert {c.name for c in nat.logCategories} == {"logStatusError", "logStatusDiscard",
@@ -69,11 +74,12 @@ def test_validate_fmu_and_archive_layout(native_fmus):
         with zipfile.ZipFile(fmu) as zf:
             files = set(zf.namelist())
         kind = "eha_plant.c" if name == "EHA" else "qft_controller.c"
-        assert {f"binaries/linux64/{name}.so", "sources/fmi2_layer.c", f"sources/{kind}",
-                "sources/model_data.h", "sources/model.h", "sources/fmi2Functions.h"} <= files
+        assert {f"binaries/linux64/{name}.so", "sources/fmi2_layer.c", "sources/fmu_core.c",
+                "sources/fmu_core.h", f"sources/{kind}", "sources/model_data.h", "sources/model.h",
+                "sources/fmi2Functions.h"} <= files
         md = read_model_description(str(fmu))
         listed = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
-        assert sorted(listed) == sorted(["fmi2_layer.c", kind])
+        assert sorted(listed) == sorted(["fmi2_layer.c", "fmu_core.c", kind])
 
 
 def _simulate(fmu, **kw):
