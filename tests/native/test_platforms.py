@@ -1,7 +1,8 @@
 """The platforms of the native FMUs (fmu_build/native/toolchain.py): every binary is for its
-platform (format, architecture, C library, exported FMI 2.0 functions), read with lief,
+platform (format, architecture, C library, exported FMI functions), read with lief,
 which parses ELF, PE and Mach-O alike. The macOS binaries cannot run on this machine:
-this header, architecture and export check is all the testing they get here.
+this header, architecture and export check is all the testing they get here. The FMI 3.0
+FMUs carry the same platforms in the folders of their FMI 3.0 platform tuples.
 ``--platforms`` selects, the cache tells the platform sets apart, ``env`` reports the
 toolchain, and ``--cc`` builds this machine's binary with a system compiler."""
 from __future__ import annotations
@@ -13,26 +14,50 @@ from pathlib import Path
 import fmpy
 import lief
 import pytest
+from fmpy import read_model_description
 
 from fmu_build import builtin, native
 from fmu_build.__main__ import main
 from fmu_build.native import toolchain
 from tests.system import require
 
-HEADER = Path(fmpy.__file__).resolve().parent / "c-code" / "fmi2Functions.h"
+from .host import unpack
+
+HEADERS = Path(fmpy.__file__).resolve().parent / "c-code"
 GLIBC_BASELINE = (2, 17)
+#: The name of an FMI 2.0 or 3.0 function.
+FMI_FUNCTION = re.compile(r"fmi[23][A-Z]")
 
 
-def cs_functions() -> set[str]:
-    """The FMI 2.0 functions a co-simulation FMU exports: every function of the standard's
-    header but those of its Model Exchange section."""
-    text = HEADER.read_text()
+def cs_functions(model_exchange: bool = False) -> set[str]:
+    """The FMI 2.0 functions an FMU exports: every function of the standard's header but
+    those of its Model Exchange section, which an FMU with Model Exchange adds."""
+    text = (HEADERS / "fmi2Functions.h").read_text()
     every = set(re.findall(r"#define (fmi2\w+)\s+fmi2FullName", text))
     me_start = text.rindex("Functions for FMI2 for Model Exchange")
     me_end = text.rindex("Functions for FMI2 for Co-Simulation")
     me = set(re.findall(r"\b(fmi2\w+)TYPE\s+fmi2\w+;", text[me_start:me_end]))
     assert len(every) == 44 and len(me) == 10, (len(every), len(me))
-    return every - me
+    return every if model_exchange else every - me
+
+
+def fmi3_functions() -> set[str]:
+    """The FMI 3.0 functions an FMI 3.0 FMU exports: every function of the standard's
+    header (FMI 3.0 section 2.2: all of them, whatever interfaces the FMU offers)."""
+    every = set(re.findall(r"#define (fmi3\w+)\s+fmi3FullName", (HEADERS / "fmi3Functions.h").read_text()))
+    assert len(every) == 75, len(every)
+    return every
+
+
+def exported_functions(folder: Path) -> set[str]:
+    """The FMI functions the binaries of the unpacked FMU ``folder`` must export, from
+    its model description's FMI version. The one FMI 2.0 adapter (fmi2_layer.c) carries
+    the Model Exchange functions in every FMU; where the model description declares no
+    <ModelExchange> (no states) the core refuses a Model Exchange instance."""
+    md = read_model_description(str(folder))
+    if md.fmiVersion.startswith("3."):
+        return fmi3_functions()
+    return cs_functions(model_exchange=True)
 
 
 def _elf(path: Path, arch) -> set[str]:
@@ -45,7 +70,7 @@ def _elf(path: Path, arch) -> set[str]:
             version = str(s.symbol_version.symbol_version_auxiliary)
             assert version.startswith("GLIBC_"), (s.name, version)
             assert tuple(int(x) for x in version[6:].split(".")) <= GLIBC_BASELINE, (path, s.name, version)
-    return {s.name for s in elf.exported_symbols if s.name.startswith("fmi2")}
+    return {s.name for s in elf.exported_symbols if FMI_FUNCTION.match(s.name)}
 
 
 def _pe(path: Path) -> set[str]:
@@ -54,7 +79,7 @@ def _pe(path: Path) -> set[str]:
     assert pe.header.has_characteristic(lief.PE.Header.CHARACTERISTICS.DLL), path
     imports = {i.name for i in pe.imports}
     assert all(n == "KERNEL32.dll" or n.lower().startswith("api-ms-win-crt-") for n in imports), imports
-    return {e.name for e in pe.get_export().entries if e.name.startswith("fmi2")}
+    return {e.name for e in pe.get_export().entries if FMI_FUNCTION.match(e.name)}
 
 
 def _macho(path: Path) -> set[str]:
@@ -65,7 +90,7 @@ def _macho(path: Path) -> set[str]:
     assert m.header.file_type == lief.MachO.Header.FILE_TYPE.DYLIB, m.header.file_type
     assert [lib.name for lib in m.libraries] == [f"@rpath/{path.name}", "/usr/lib/libSystem.B.dylib"], \
         [lib.name for lib in m.libraries]  # its own install name first
-    return {s.name[1:] for s in m.exported_symbols if s.name.startswith("_fmi2")}  # C names carry a "_"
+    return {s.name[1:] for s in m.exported_symbols if FMI_FUNCTION.match(s.name[1:])}  # C names carry a "_"
 
 
 INSPECT = {"linux64": lambda p: _elf(p, lief.ELF.ARCH.X86_64),
@@ -73,17 +98,30 @@ INSPECT = {"linux64": lambda p: _elf(p, lief.ELF.ARCH.X86_64),
            "win64": _pe, "darwin64": _macho}
 
 
-def test_every_platform_binary_is_for_its_platform(unpacked):
-    """Each FMU carries every platform of the table by default; each binary has its
-    platform's format and architecture, links only the C library (glibc <= 2.17 on Linux)
-    and exports exactly the FMI 2.0 co-simulation functions."""
+@pytest.fixture(scope="module")
+def unpacked3(native_cache, tmp_path_factory) -> dict:
+    """{"EHA": folder, ...}: the FMI 3.0 native FMUs extracted."""
+    root = tmp_path_factory.mktemp("fmi3_unpacked")
+    return {name: unpack(builtin.fmu_path(name, cache_dir=native_cache, backend="native", fmi_version=3),
+                         root / name) for name in builtin.NAMES}
+
+
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_every_platform_binary_is_for_its_platform(fmi_version, request):
+    """Each FMU carries every platform of the table by default, in the folders of its FMI
+    version; each binary has its platform's format and architecture, links only the C
+    library (glibc <= 2.17 on Linux) and exports exactly the FMI functions of its version
+    (``exported_functions``)."""
     assert set(INSPECT) == set(native.PLATFORMS) == set(native.DEFAULT_PLATFORMS)
-    wanted = cs_functions()
+    unpacked = request.getfixturevalue("unpacked" if fmi_version == 2 else "unpacked3")
+    folders = {p.folder_for(fmi_version) for p in native.PLATFORMS.values()}
+    assert len(folders) == len(native.PLATFORMS)
     for name, folder in unpacked.items():
-        assert sorted(p.name for p in (folder / "binaries").iterdir()) == sorted(native.PLATFORMS)
+        wanted = exported_functions(folder)
+        assert sorted(p.name for p in (folder / "binaries").iterdir()) == sorted(folders)
         for platform, inspect in INSPECT.items():
             plat = native.PLATFORMS[platform]
-            files = list((folder / "binaries" / plat.folder).iterdir())
+            files = list((folder / "binaries" / plat.folder_for(fmi_version)).iterdir())
             assert [f.name for f in files] == [f"{name}{plat.suffix}"], files  # no import library, no .pdb
             assert inspect(files[0]) == wanted, (name, platform)
             data = files[0].read_bytes()
@@ -155,4 +193,4 @@ def test_cc_builds_this_machines_binary_with_a_system_compiler(tmp_path):
     assert b"GCC:" in comment, comment  # gcc built linux64 ...
     dll = tmp_path / "EHA.dll"
     dll.write_bytes(members["binaries/win64/EHA.dll"])
-    assert _pe(dll) == cs_functions()  # ... and zig win64
+    assert _pe(dll) == cs_functions(model_exchange=True)  # ... and zig win64
