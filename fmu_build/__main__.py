@@ -1,7 +1,7 @@
 """Command line of fmu_build: build the FMUs, a controller from a design file, and more.
 
-    python -m fmu_build [all] [--backend python|native] [--out DIR] [--platforms P,...] [--cc CC]
-    python -m fmu_build controller DESIGN.toml [--backend python|native] [--out DIR] [...]
+    python -m fmu_build [all] [--backend python|native] [--fmi-version 2|3] [--out DIR] [--platforms P,...] [--cc CC]
+    python -m fmu_build controller DESIGN.toml [--backend python|native] [--fmi-version 2|3] [--out DIR] [...]
     python -m fmu_build env
     python -m fmu_build cross-check [--out DIR]
 
@@ -35,11 +35,18 @@ backends:
                   --platforms selects, --cc (or $CC) compiles this machine's with a
                   system compiler
 
+FMI versions (--fmi-version):
+  2 (default)     FMI 2.0 co-simulation, both backends (native EHA.fmu: Model Exchange too)
+  3               FMI 3.0, native backend only (the same platforms, in binaries/
+                  x86_64-linux, x86_64-windows, x86_64-darwin, aarch64-linux):
+                  co-simulation, and Model Exchange for EHA.fmu
+
 examples:
   python -m fmu_build                                   # pythonfmu FMUs into build/fmus/
   python -m fmu_build --backend native --out build/native
   python -m fmu_build --backend native --platforms linux64,win64
   python -m fmu_build controller my_design.toml --backend native
+  python -m fmu_build --backend native --fmi-version 3 --out build/fmi3
   python -m fmu_build cross-check --out build/cross-check
 
 exit codes: 0 built; 2 a user error (one line on stderr naming it).
@@ -62,6 +69,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("design", nargs="?", help="design TOML file (controller only)")
     ap.add_argument("--backend", choices=BACKENDS, default="python",
                     help="python (pythonfmu, default) or native (C, no Python on the target)")
+    ap.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                    help="2 (FMI 2.0, default) or 3 (FMI 3.0; --backend native)")
     ap.add_argument("--out", type=Path, default=None,
                     help=f"output folder (default {DEFAULT_OUT}/, build/cross-check/ for cross-check)")
     ap.add_argument("--platforms", default=None, metavar="P,...",
@@ -103,16 +112,17 @@ def _out_folder(out: Path) -> Path:
     return out
 
 
-def _build_all(out: Path, backend: str, native: dict) -> None:
+def _build_all(out: Path, backend: str, native: dict, fmi_version: int = 2) -> None:
     from . import builtin
     from .osp import write_osp_structure
 
     for name in builtin.NAMES:
-        print(builtin.build(name, out, backend=backend, **native))
-    print(write_osp_structure(out))
+        print(builtin.build(name, out, backend=backend, **native, fmi_version=fmi_version))
+    if fmi_version == 2:  # OSP (libcosim) imports FMI 2.0 only
+        print(write_osp_structure(out))
 
 
-def _build_controller(design: str, out: Path, backend: str, native_options: dict) -> None:
+def _build_controller(design: str, out: Path, backend: str, native_options: dict, fmi_version: int = 2) -> None:
     from . import assemble, builtin
     from .design_file import DesignError, load_design
 
@@ -130,7 +140,7 @@ def _build_controller(design: str, out: Path, backend: str, native_options: dict
     if backend == "native":
         from . import native
 
-        print(native.build(name, "controller", out, config, **native_options))
+        print(native.build(name, "controller", out, config, **native_options, fmi_version=fmi_version))
     else:
         print(assemble.build(name, "controller", out, config))
 
@@ -152,6 +162,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from .native import NativeBuildError
 
+    if args.fmi_version != 2 and args.backend != "native" and args.command in ("all", "controller"):
+        ap.error(f"--fmi-version {args.fmi_version} needs --backend native (pythonfmu builds FMI 2.0 only)")
     try:
         if args.command == "env":
             from .env import env_text
@@ -164,7 +176,8 @@ def main(argv=None) -> int:
             if not args.design:
                 ap.error("controller needs a design file: python -m fmu_build controller my_design.toml")
             native = _native_options(args)
-            _build_controller(args.design, _out_folder(args.out or DEFAULT_OUT), args.backend, native)
+            _build_controller(args.design, _out_folder(args.out or DEFAULT_OUT), args.backend, native,
+                              args.fmi_version)
         elif args.command == "cross-check":
             from .crosscheck import write_cross_check
 
@@ -174,7 +187,7 @@ def main(argv=None) -> int:
             if args.design:
                 ap.error(f"unexpected argument {args.design!r}")
             native = _native_options(args)
-            _build_all(_out_folder(args.out or DEFAULT_OUT), args.backend, native)
+            _build_all(_out_folder(args.out or DEFAULT_OUT), args.backend, native, args.fmi_version)
     except (ValueError, NativeBuildError) as exc:  # user mistakes: one line, no traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2

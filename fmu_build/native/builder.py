@@ -5,11 +5,15 @@ Layout of the archive::
     modelDescription.xml             (fmu_build.model_description, <SourceFiles> listed)
     binaries/<platform>/<id>.<ext>   (one per platform of fmu_build.native.toolchain.PLATFORMS:
                                       linux64 .so, win64 .dll, darwin64 .dylib,
-                                      aarch64-linux .so; libc and libm only)
+                                      aarch64-linux .so; libc and libm only; FMI 3.0:
+                                      x86_64-linux, x86_64-windows, x86_64-darwin,
+                                      aarch64-linux)
     sources/                         (every C file and header, compiles on its own)
 
-The platforms compile in parallel (one compiler process each); zig caches every
-compilation by its inputs, so a rebuild of unchanged sources costs little.
+The C sources are the version-neutral core, one FMI adapter (``fmi2_layer.c`` or
+``fmi3_layer.c``, by ``fmi_version``) and the model file. The platforms compile in
+parallel (one compiler process each); zig caches every compilation by its inputs, so a
+rebuild of unchanged sources costs little.
 """
 from __future__ import annotations
 
@@ -25,6 +29,7 @@ import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from ..model_description import build_description_xml
 from . import generate
 from .toolchain import (
     MINGW,
@@ -39,7 +44,7 @@ from .toolchain import (
     sanitizer_compiler,
 )
 
-__all__ = ["C_DIR", "MINGW", "NativeBuildError", "build", "build_builtin", "c_sources",
+__all__ = ["C_DIR", "FMI_VERSIONS", "MINGW", "NativeBuildError", "build", "build_builtin", "c_files", "c_sources",
            "compile_library", "find_compiler", "resolve_platforms", "sanitizer_compiler", "sanitizer_runtime",
            "source_key"]
 
@@ -47,8 +52,18 @@ C_DIR = Path(__file__).resolve().parent / "c"
 
 #: The model file of each kind, next to the shared layer.
 MODEL_FILES = {"plant": "eha_plant.c", "controller": "qft_controller.c", "table": "signal_table.c"}
-LAYER_FILES = ("fmi2_layer.c", "model.h")
-FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+#: The version-neutral core every FMU carries.
+CORE_FILES = ("fmu_core.c", "fmu_core.h", "model.h")
+#: FMI version -> its adapter and the headers it needs from fmpy (model.h reads the FMI
+#: 2.0 status enumeration in both). The platform folders of each version are columns of
+#: ``toolchain.PLATFORMS`` (``Platform.folder_for``).
+FMI_VERSIONS = {
+    2: {"adapter": "fmi2_layer.c",
+        "headers": ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")},
+    3: {"adapter": "fmi3_layer.c",
+        "headers": ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h",
+                    "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")},
+}
 
 #: Flags of every build. -ffp-contract=off: no fused multiply-add (which aarch64 and
 #: x86-64 with FMA would otherwise use), so the C plant rounds exactly as the Python
@@ -66,26 +81,53 @@ def _fmi_header_dir() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def c_sources(kind: str) -> dict[str, bytes]:
+def _check_fmi_version(fmi_version: int) -> None:
+    if fmi_version not in FMI_VERSIONS:
+        raise ValueError(f"unknown FMI version {fmi_version!r}; valid: {', '.join(map(str, FMI_VERSIONS))}")
+
+
+def c_files(kind: str, fmi_version: int = 2) -> list[str]:
+    """The translation units of one kind of FMU: the adapter, the core, the model file.
+
+    Parameters
+    ----------
+    kind : str
+        "plant", "controller" or "table".
+    fmi_version : int
+        2 or 3.
+
+    Returns
+    -------
+    list of str
+        File names under ``sources/``.
+    """
+    _check_fmi_version(fmi_version)
+    return [FMI_VERSIONS[fmi_version]["adapter"], "fmu_core.c", MODEL_FILES[kind]]
+
+
+def c_sources(kind: str, fmi_version: int = 2) -> dict[str, bytes]:
     """The hand-written C files of one kind of FMU.
 
     Parameters
     ----------
     kind : str
         "plant" or "controller".
+    fmi_version : int
+        2 or 3: which adapter.
 
     Returns
     -------
     dict
-        File name -> content (bytes): the shared layer, ``model.h`` and the model file.
+        File name -> content (bytes): the adapter, the core, ``model.h`` and the model file.
     """
     if kind not in MODEL_FILES:
         raise ValueError(f"unknown FMU kind {kind!r}")
-    names = (*LAYER_FILES, MODEL_FILES[kind])
+    _check_fmi_version(fmi_version)
+    names = (FMI_VERSIONS[fmi_version]["adapter"], *CORE_FILES, MODEL_FILES[kind])
     return {n: (C_DIR / n).read_bytes() for n in names}
 
 
-def _code_parts(kind: str) -> list:
+def _code_parts(kind: str, fmi_version: int = 2) -> list:
     """Everything whose change must change a native FMU (its sources, its generators)."""
     root = Path(__file__).resolve().parent.parent.parent
     files = [Path(generate.__file__), Path(__file__), Path(__file__).with_name("toolchain.py"),
@@ -93,7 +135,7 @@ def _code_parts(kind: str) -> list:
              root / "model" / "interface.py", root / "model" / "params.py", root / "model" / "plant.py",
              root / "controllers" / "interface.py", root / "controllers" / "discrete.py"]
     parts: list = []
-    for name, data in sorted(c_sources(kind).items()):
+    for name, data in sorted(c_sources(kind, fmi_version).items()):
         parts += [name, data]
     for f in files:
         parts += [f.name, f.read_bytes()]
@@ -137,9 +179,9 @@ def _platform_compilers(platforms, sanitize: bool, compiler) -> dict[str, list[s
 
 
 def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool = False,
-               platforms=None, compiler: list[str] | None = None) -> str:
+               platforms=None, compiler: list[str] | None = None, fmi_version: int = 2) -> str:
     """Cache key of one native FMU: backend, C sources, generators, config, platforms and
-    the compiler of each.
+    the compiler of each, FMI version.
 
     Parameters
     ----------
@@ -155,6 +197,8 @@ def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool 
         As for ``build``.
     compiler : list of str, optional
         As for ``build``.
+    fmi_version : int
+        2 or 3.
 
     Returns
     -------
@@ -169,7 +213,7 @@ def source_key(name: str, kind: str, config: dict | None = None, sanitize: bool 
     except (NativeBuildError, ValueError) as exc:
         tools = [f"unbuildable: {exc}"]
     for p in ["native", name, kind, json.dumps(config, sort_keys=True), sanitize, *tools,
-              *_code_parts(kind)]:
+              f"fmi{fmi_version}", *_code_parts(kind, fmi_version)]:
         h.update(p if isinstance(p, bytes) else str(p).encode())
         h.update(b"\0")
     return h.hexdigest()[:12]
@@ -290,8 +334,9 @@ def _check_controller(config: dict) -> None:
 
 
 def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: bool = False,
-          windows: bool | None = None, platforms=None, compiler: list[str] | None = None) -> Path:
-    """Build ``<dest>/<name>.fmu`` as a native FMI 2.0 co-simulation FMU.
+          windows: bool | None = None, platforms=None, compiler: list[str] | None = None,
+          fmi_version: int = 2) -> Path:
+    """Build ``<dest>/<name>.fmu`` as a native co-simulation FMU (FMI 2.0 or 3.0).
 
     Parameters
     ----------
@@ -311,9 +356,12 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
         win64; default every platform.
     platforms : str or sequence of str, optional
         Keys of ``toolchain.PLATFORMS`` (or "all"); default every platform the toolchain
-        here builds (with zig: all of them).
+        here builds (with zig: all of them). An FMI 3.0 FMU puts them in the folders of
+        their FMI 3.0 platform tuples (``Platform.fmi3_folder``).
     compiler : list of str, optional
         The compiler of this machine's platform (``--cc``); default ``$CC``, else zig's cc.
+    fmi_version : int
+        2 (default) or 3.
 
     Returns
     -------
@@ -329,28 +377,32 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
     """
     if not name.isidentifier():
         raise ValueError(f"FMU name {name!r} must be a valid identifier (letters, digits, _)")
+    _check_fmi_version(fmi_version)
     if kind == "controller":
         _check_controller(config)
     chosen = resolve_platforms(platforms, sanitize=sanitize, windows=windows, compiler=compiler)
     compilers = _platform_compilers(chosen, sanitize, compiler)
     interface = generate.interface_for(kind, name, config)
-    sources = c_sources(kind)
-    guid = generate.guid_for(name, [repr(interface), json.dumps(config, sort_keys=True),
+    sources = c_sources(kind, fmi_version)
+    guid = generate.guid_for(name, [repr(interface), json.dumps(config, sort_keys=True), f"fmi{fmi_version}",
                                     *sources.values(), Path(generate.__file__).read_bytes()])
     header = generate.model_data_header(kind, interface, guid, config)
-    c_files = ["fmi2_layer.c", MODEL_FILES[kind]]
-    md = generate.model_description(interface, guid, c_files,
-                                    f"eha-cosim fmu_build.native ({'sanitize' if sanitize else 'C99'})")
+    units = c_files(kind, fmi_version)
+    md = generate.model_description(interface, guid, units,
+                                    f"eha-cosim fmu_build.native ({'sanitize' if sanitize else 'C99'})",
+                                    fmi_version=fmi_version)
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     files = {**sources, "model_data.h": header.encode()}
-    files.update({h: (_fmi_header_dir() / h).read_bytes() for h in FMI_HEADERS})
+    files.update({h: (_fmi_header_dir() / h).read_bytes() for h in FMI_VERSIONS[fmi_version]["headers"]})
+    if fmi_version == 3:
+        files["buildDescription.xml"] = build_description_xml(name, units).encode()
     src = _source_folder(files)
     with tempfile.TemporaryDirectory(prefix="eha_native_") as stage:
         stage = Path(stage)
         shutil.copytree(src, stage / "sources")
         (stage / "modelDescription.xml").write_text(md, encoding="utf-8")
-        _compile_platforms(src, c_files, stage / "binaries", name, compilers, sanitize)
+        _compile_platforms(src, units, stage / "binaries", name, compilers, sanitize, fmi_version)
         tmp = dest / f".{name}.{os.getpid()}.{threading.get_ident()}.native.tmp.fmu"
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
             for path in sorted(stage.rglob("*")):
@@ -389,11 +441,14 @@ def _source_folder(files: dict[str, bytes]) -> Path:
     return folder
 
 
-def _compile_platforms(src: Path, c_files, binaries: Path, name: str, compilers: dict, sanitize: bool) -> None:
-    """Compile ``binaries/<platform>/<name><suffix>`` for every platform, in parallel
-    (each compiler is a process of its own; the first error is raised)."""
+def _compile_platforms(src: Path, c_files, binaries: Path, name: str, compilers: dict, sanitize: bool,
+                       fmi_version: int) -> None:
+    """Compile ``binaries/<folder>/<name><suffix>`` for every platform (the folder of
+    ``fmi_version``), in parallel (each compiler is a process of its own; the first error
+    is raised)."""
     def one(platform):
-        out = binaries / PLATFORMS[platform].folder / f"{name}{PLATFORMS[platform].suffix}"
+        plat = PLATFORMS[platform]
+        out = binaries / plat.folder_for(fmi_version) / f"{name}{plat.suffix}"
         return compile_library(src, c_files, out, compilers[platform], sanitize=sanitize, platform=platform)
 
     with ThreadPoolExecutor(max_workers=max(1, min(len(compilers), os.cpu_count() or 1))) as pool:
@@ -402,7 +457,7 @@ def _compile_platforms(src: Path, c_files, binaries: Path, name: str, compilers:
 
 
 def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | None = None,
-                  platforms=None, compiler: list[str] | None = None) -> Path:
+                  platforms=None, compiler: list[str] | None = None, fmi_version: int = 2) -> Path:
     """Build the built-in FMU ``name`` ("EHA", "QFT_N", "QFT_FTC") natively into ``dest``.
 
     Parameters
@@ -415,6 +470,8 @@ def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | No
         The ASan+UBSan variant.
     windows, platforms, compiler
         As for ``build``.
+    fmi_version : int
+        2 (default) or 3.
 
     Returns
     -------
@@ -425,7 +482,7 @@ def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | No
 
     kind, config = builtin.spec(name)
     return build(name, kind, dest, config, sanitize=sanitize, windows=windows, platforms=platforms,
-                 compiler=compiler)
+                 compiler=compiler, fmi_version=fmi_version)
 
 
 if __name__ == "__main__":  # pragma: no cover - python -m fmu_build.native.builder NAME DEST
