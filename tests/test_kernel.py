@@ -120,6 +120,7 @@ def test_no_compiler_stops_before_anything_is_instantiated(tmp_path, fmus, monke
     import cosim.master
 
     monkeypatch.setenv("CC", "no-such-compiler-here")
+    monkeypatch.setenv("PATH", str(tmp_path))  # nor gcc, the sanitized kernel's compiler
     made = []
     monkeypatch.setattr(cosim.master, "Instance", lambda *a, **k: made.append(a))
     path = write_scenario(tmp_path, CHAIN, **fmus)
