@@ -31,14 +31,16 @@ commands:
 backends:
   python          pythonfmu FMUs (need a Python 3.11 in the host process)
   native          C FMUs (libc/libm only; any FMI 2.0 host), compiled by zig's cc
-                  (the ziglang package) for linux64, win64, darwin64 and aarch64-linux;
+                  (the ziglang package) for linux64, win64, darwin64, aarch64-linux and
+                  aarch64-darwin;
                   --platforms selects, --cc (or $CC) compiles this machine's with a
                   system compiler
 
 FMI versions (--fmi-version):
   2 (default)     FMI 2.0 co-simulation, both backends (native EHA.fmu: Model Exchange too)
   3               FMI 3.0, native backend only (the same platforms, in binaries/
-                  x86_64-linux, x86_64-windows, x86_64-darwin, aarch64-linux):
+                  x86_64-linux, x86_64-windows, x86_64-darwin, aarch64-linux,
+                  aarch64-darwin):
                   co-simulation, and Model Exchange for EHA.fmu
 
 examples:
@@ -61,6 +63,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     from .builtin import BACKENDS
+    from .native.toolchain import PLATFORMS
 
     ap = _Parser(prog="python -m fmu_build", description=__doc__.split("\n")[0],
                  epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -74,8 +77,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=Path, default=None,
                     help=f"output folder (default {DEFAULT_OUT}/, build/cross-check/ for cross-check)")
     ap.add_argument("--platforms", default=None, metavar="P,...",
-                    help="native: the platforms, comma-separated, of linux64, win64, darwin64, "
-                         "aarch64-linux (default: all the toolchain builds)")
+                    help=f"native: the platforms, comma-separated, of {', '.join(PLATFORMS)} "
+                         "(default: all the toolchain builds)")
     ap.add_argument("--cc", default=None, metavar="CC",
                     help="native: a system compiler command for this machine's platform (default $CC, "
                          "else zig's cc)")

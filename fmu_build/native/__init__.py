@@ -4,10 +4,10 @@
 writes an FMU whose binaries depend on libc and libm only, so any FMI host loads it
 without Python. The binaries are compiled by zig's cc (the ``ziglang`` wheel, a
 dependency of the project) for every platform of ``PLATFORMS`` (``toolchain.py``):
-linux64 against glibc 2.17, win64, darwin64 (x86_64) and aarch64-linux; ``platforms=``
-selects, ``$CC`` or ``compiler=`` replaces zig for this machine's platform. An FMI 3.0
+linux64 against glibc 2.17, win64, darwin64 (x86_64), aarch64-linux and
+aarch64-darwin; ``platforms=`` selects, ``$CC`` or ``compiler=`` replaces zig for this machine's platform. An FMI 3.0
 FMU carries the same platforms in the folders of their FMI 3.0 platform tuples
-(x86_64-linux, x86_64-windows, x86_64-darwin, aarch64-linux).
+(x86_64-linux, x86_64-windows, x86_64-darwin, aarch64-linux, aarch64-darwin).
 The C sources live in ``fmu_build/native/c/``, split as the Modelica Reference-FMUs
 split theirs: one version-neutral core (``fmu_core.c``: the instance, call-state checks,
 argument checks, logging, FMU state and its serialization), an FMI 2.0 adapter

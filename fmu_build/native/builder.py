@@ -5,9 +5,10 @@ Layout of the archive::
     modelDescription.xml             (fmu_build.model_description, <SourceFiles> listed)
     binaries/<platform>/<id>.<ext>   (one per platform of fmu_build.native.toolchain.PLATFORMS:
                                       linux64 .so, win64 .dll, darwin64 .dylib,
-                                      aarch64-linux .so; libc and libm only; FMI 3.0:
-                                      x86_64-linux, x86_64-windows, x86_64-darwin,
-                                      aarch64-linux)
+                                      aarch64-linux .so, aarch64-darwin .dylib; libc
+                                      and libm only; FMI 3.0: x86_64-linux,
+                                      x86_64-windows, x86_64-darwin, aarch64-linux,
+                                      aarch64-darwin)
     sources/                         (every C file and header, compiles on its own)
 
 The C sources are the version-neutral core, one FMI adapter (``fmi2_layer.c`` or

@@ -101,6 +101,8 @@ PLATFORMS: dict[str, Platform] = {p.folder: p for p in (
              "not run: Mach-O header, architecture and exports inspected"),
     Platform("aarch64-linux", "aarch64-linux", "aarch64-linux-gnu.2.17", ".so", ("aarch64-linux-gnu-gcc",),
              "the C host built for aarch64, under qemu-aarch64"),
+    Platform("aarch64-darwin", "aarch64-darwin", "aarch64-macos", ".dylib", (),
+             "not run: Mach-O header, architecture and exports inspected"),
 )}
 
 #: The platforms built when none are named: all of them (those the toolchain can build).
@@ -119,7 +121,7 @@ def host_platform() -> str:
     key = {("linux", "x86_64"): "linux64", ("linux", "amd64"): "linux64",
            ("linux", "aarch64"): "aarch64-linux", ("linux", "arm64"): "aarch64-linux",
            ("win32", "amd64"): "win64", ("win32", "x86_64"): "win64",
-           ("darwin", "x86_64"): "darwin64"}.get((sys.platform, machine))
+           ("darwin", "x86_64"): "darwin64", ("darwin", "arm64"): "aarch64-darwin"}.get((sys.platform, machine))
     if key is None:
         raise NativeBuildError(f"no native FMU platform for this machine ({sys.platform}, {machine})")
     return key

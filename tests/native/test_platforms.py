@@ -82,11 +82,11 @@ def _pe(path: Path) -> set[str]:
     return {e.name for e in pe.get_export().entries if FMI_FUNCTION.match(e.name)}
 
 
-def _macho(path: Path) -> set[str]:
+def _macho(path: Path, cpu) -> set[str]:
     fat = lief.MachO.parse(str(path))
     assert fat is not None and fat.size == 1, path
     m = fat.at(0)
-    assert m.header.cpu_type == lief.MachO.Header.CPU_TYPE.X86_64, m.header.cpu_type
+    assert m.header.cpu_type == cpu, m.header.cpu_type
     assert m.header.file_type == lief.MachO.Header.FILE_TYPE.DYLIB, m.header.file_type
     assert [lib.name for lib in m.libraries] == [f"@rpath/{path.name}", "/usr/lib/libSystem.B.dylib"], \
         [lib.name for lib in m.libraries]  # its own install name first
@@ -95,7 +95,8 @@ def _macho(path: Path) -> set[str]:
 
 INSPECT = {"linux64": lambda p: _elf(p, lief.ELF.ARCH.X86_64),
            "aarch64-linux": lambda p: _elf(p, lief.ELF.ARCH.AARCH64),
-           "win64": _pe, "darwin64": _macho}
+           "win64": _pe, "darwin64": lambda p: _macho(p, lief.MachO.Header.CPU_TYPE.X86_64),
+           "aarch64-darwin": lambda p: _macho(p, lief.MachO.Header.CPU_TYPE.ARM64)}
 
 
 @pytest.fixture(scope="module")
@@ -157,7 +158,7 @@ def test_cache_is_keyed_by_platform(native_cache, native_fmus):
 
 @pytest.mark.parametrize("args, message", [
     (["--backend", "native", "--platforms", "mars"],
-     "unknown platform 'mars'; valid platforms: linux64, win64, darwin64, aarch64-linux"),
+     "unknown platform 'mars'; valid platforms: linux64, win64, darwin64, aarch64-linux, aarch64-darwin"),
     (["--backend", "native", "--platforms", ","], "--platforms: empty list"),
     (["--platforms", "linux64", "--backend", "python"], "--platforms applies to --backend native only"),
     (["--cc", "no-such-cc"], "--cc applies to --backend native only"),
