@@ -156,13 +156,16 @@ def test_results_are_deterministic(tmp_path):
 #: of its launchers, whether the first has a session of its own and ends on the EOF of
 #: its input alone, and the sweep run with them.
 _FORKED = """
-import json, os, sys
+import json, os, sys, time
 from cosim import sweep_exec
 from cosim.sweep import run_sweep
 runner, sweep, out = sys.argv[1:]
 launchers = sweep_exec.Launchers(runner, 2)
 first, second = launchers._all
 kinds = [type(x.proc).__name__ for x in (first, second)]
+deadline = time.monotonic() + 10  # the forked child calls setsid() soon after the fork
+while os.getsid(first.proc.pid) != first.proc.pid and time.monotonic() < deadline:
+    time.sleep(0.01)
 session = os.getsid(first.proc.pid) == first.proc.pid != os.getsid(0)
 first.used = True  # so that close_stdin ends it by EOF, not by a kill
 first.close_stdin()
