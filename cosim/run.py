@@ -317,13 +317,18 @@ def output_directory(sc, output=None, stem: str | None = None) -> Path:
     cosim.output.OutputError
         It cannot be created.
     """
-    outdir = Path(output) if output is not None else (
-        sc.output.directory or Path("results") / (stem or Path(sc.path).stem))
+    outdir = _output_path(sc, output, stem)
     try:
         outdir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise _output.OutputError(f"cannot create the output directory {outdir} ({e.strerror})") from None
     return outdir
+
+
+def _output_path(sc, output, stem: str | None) -> Path:
+    """The output directory of ``output_directory``, not created."""
+    return Path(output) if output is not None else (
+        sc.output.directory or Path("results") / (stem or Path(sc.path).stem))
 
 
 def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_time: float | None = None,
@@ -560,7 +565,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         sc = prepare(path, overrides, backend, output_interval, ph)
         if sig.first:
             raise Interrupted(f"{path.name}: interrupted by {sig.first} before the run started")
-        outdir = Path(output) if output is not None else (sc.output.directory or Path("results") / path.stem)
+        outdir = _output_path(sc, output, path.stem)
         with _outdir.claim(outdir, _running_summary(path, sc)):
             outcome = compute(sc, name=path.name, phases=ph, real_time=real_time, t_begin=t_begin, sig=sig)
             return save(outcome, outdir, report=report, sig=sig)
