@@ -402,13 +402,17 @@ class Instance:
         ``fmi2GetBooleanStatus(fmi2Terminated)`` and
         ``fmi2GetRealStatus(fmi2LastSuccessfulTime)``; an FMU that does not support an
         inquiry (any status other than fmi2OK, or a missing function) answers "no" and
-        "unknown".
+        "unknown". A pythonfmu FMU answers "no": pythonfmu says fmi2Terminated true after
+        every Discard (its ``do_step`` returned False), whether the slave finished or
+        refused the step, so its answer says nothing of the model.
 
         Returns
         -------
         (bool, float or None)
             Terminated, and the last successful time [s] (None when not given).
         """
+        if self.embeds_python:
+            return False, None
         flag, when = c_int(0), c_double(0.0)
         try:
             if self.call("fmi2GetBooleanStatus", c_int(FMI2_TERMINATED), ctypes.byref(flag)) != 0 or not flag.value:

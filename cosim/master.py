@@ -547,13 +547,7 @@ class Master:
         if function != "fmi2DoStep" or status != 2:
             return False
         name = self.plan.units[index].name
-        inst = self.units[name].inst
-        if inst.embeds_python:
-            # pythonfmu answers fmi2Terminated = true after every Discard (its do_step
-            # returned False) whether the slave finished or refused the step, so the
-            # answer says nothing of the model: a Discard of such an FMU is a failure
-            return False
-        done, when = inst.terminated()
+        done, when = self.units[name].inst.terminated()
         if not done:
             return False
         when = t if when is None else min(max(when, t), self.stop)
