@@ -5,7 +5,6 @@ and figures that are drawn (not blank). Skipped where Chromium is missing, excep
 (CI=true), where ``.ci/run`` installs it."""
 import io
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +14,7 @@ import cosim
 from cosim import html_report
 
 from .browser import find_chromium, open_page
+from .system import missing
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG8 = ROOT / "scenarios" / "fig8_ftc_step.toml"
@@ -37,9 +37,7 @@ PROBES = {
 def chromium():
     path = find_chromium()
     if path is None:
-        if os.environ.get("CI") == "true":
-            pytest.fail("chromium is not installed (.ci/run installs Debian's chromium)")
-        pytest.skip("chromium is not installed (Debian: apt-get install chromium)")
+        missing("chromium (opens the reports)", "chromium")
     return path
 
 
