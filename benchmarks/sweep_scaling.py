@@ -58,7 +58,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.sweep_exec import default_workers
+from cosim.sweep.execute import default_workers
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -131,7 +131,7 @@ def master_cpu(sweep: Path, runs: int | None = None) -> float:
     here in this process one after the other (scenario loaded outside the timing)."""
     from cosim.master import simulate
     from cosim.scenario import load
-    from cosim.sweep_spec import load_sweep
+    from cosim.sweep.spec import load_sweep
 
     spec = load_sweep(sweep)
     total, todo = 0.0, spec.runs()[:runs]

@@ -395,7 +395,7 @@ def sweep(sweep, *, set: dict | None = None, workers: int | None = None, schedul
 
     Parameters
     ----------
-    sweep : str, Path, dict or cosim.sweep_spec.SweepSpec
+    sweep : str, Path, dict or cosim.sweep.spec.SweepSpec
         A sweep file, its parsed form, or the tables of a sweep file as a dict (its
         ``base`` relative to the working directory).
     set : dict, optional
@@ -428,8 +428,8 @@ def sweep(sweep, *, set: dict | None = None, workers: int | None = None, schedul
     >>> sw.table[["m_L", "status"]].to_dict("records")
     [{'m_L': 0.0, 'status': 'ok'}, {'m_L': 300.0, 'status': 'ok'}]
     """
-    from .sweep import run_sweep
-    from .sweep_spec import SweepError
+    from .sweep.cli import run_sweep
+    from .sweep.spec import SweepError
 
     try:
         spec = _sweep_spec(sweep, flatten_overrides(set))
@@ -445,7 +445,7 @@ def _sweep_spec(sweep, overrides: dict):
     """The parsed sweep with ``overrides`` added to its ``[set]`` (validated as if the
     sweep file had them there)."""
     from .scenario import _plain, read_toml
-    from .sweep_spec import SweepError, SweepSpec, parse_sweep
+    from .sweep.spec import SweepError, SweepSpec, parse_sweep
 
     if isinstance(sweep, SweepSpec):
         for d in sweep.dimensions:
@@ -472,7 +472,7 @@ class SweepRun:
 
     Parameters
     ----------
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep.
     summary : dict
         What ``run_sweep`` returned.
@@ -533,7 +533,7 @@ class SweepRun:
         list of matplotlib.figure.Figure
             Drawn again from the runs' results (open pyplot figures: close them when done).
         """
-        from .sweep_report import collect, plot_responses, plot_scatters
+        from .sweep.report import collect, plot_responses, plot_scatters
 
         rows = collect(self.spec, self._runs(), self.directory / "runs")
         figs: list = []

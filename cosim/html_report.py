@@ -252,12 +252,12 @@ def sweep_report(spec, summary: dict, rows: list[dict], out_dir) -> str:
 
     Parameters
     ----------
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep.
     summary : dict
         Its summary (summary.json of the sweep).
     rows : list of dict
-        The table of runs (``cosim.sweep_report.collect``).
+        The table of runs (``cosim.sweep.report.collect``).
     out_dir : str or Path
         The sweep's results folder (figures, ``runs/<run_id>/report.html``).
 
@@ -316,7 +316,7 @@ def write_sweep_report(path, spec, summary: dict, rows: list[dict], out_dir) -> 
     ----------
     path : str or Path
         The file.
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep.
     summary : dict
         Its summary.
@@ -330,7 +330,7 @@ def write_sweep_report(path, spec, summary: dict, rows: list[dict], out_dir) -> 
 
 
 # Compiled and looked up on import (about 60 ms with jinja2's import): a sweep's
-# launchers import this module once (cosim.sweep_exec.PRELOAD), and every run they fork
+# launchers import this module once (cosim.sweep.execute.PRELOAD), and every run they fork
 # writes its report without importing, compiling or searching the installed packages again.
 _template("run_report.html.j2")
 _project_version()

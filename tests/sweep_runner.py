@@ -15,7 +15,7 @@ import signal
 import time
 from pathlib import Path
 
-from cosim.sweep_exec import resolve_runner
+from cosim.sweep.execute import resolve_runner
 
 RUNNER = f"{Path(__file__).resolve()}:run"
 DISK_FULL_FLAG = "SWEEP_TEST_DISK_FULL"

@@ -432,7 +432,7 @@ def test_entry_points_are_the_python_m_commands():
 
     scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
     assert {"eha-run", "eha-sweep", "eha-fmu-build", "eha-qft-verify", "eha-loopshape"} <= set(scripts)
-    assert scripts["eha-run"] == "cosim.run:cli" and scripts["eha-sweep"] == "cosim.sweep:cli"
+    assert scripts["eha-run"] == "cosim.run:cli" and scripts["eha-sweep"] == "cosim.sweep.cli:cli"
     for name, target in scripts.items():
         module, func = target.split(":")
         assert callable(getattr(importlib.import_module(module), func)), name

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from cosim.sweep import main, run_sweep
-from cosim.sweep_spec import load_sweep
+from cosim.sweep.spec import load_sweep
 
 RUNNER = f"{Path(__file__).resolve()}:fake_run"
 
@@ -157,7 +157,7 @@ def test_results_are_deterministic(tmp_path):
 #: its input alone, and the sweep run with them.
 _FORKED = """
 import json, os, sys, time
-from cosim import sweep_exec
+from cosim.sweep import execute as sweep_exec
 from cosim.sweep import run_sweep
 runner, sweep, out = sys.argv[1:]
 launchers = sweep_exec.Launchers(runner, 2)
@@ -184,7 +184,7 @@ def test_launchers_are_forked_while_the_sweep_has_no_thread_and_fresh_otherwise(
     import subprocess
     import threading
 
-    from cosim import sweep_exec
+    from cosim.sweep import execute as sweep_exec
 
     path = write_sweep(tmp_path)
     proc = subprocess.run([sys.executable, "-c", _FORKED, RUNNER, str(path), str(tmp_path / "forked")],
@@ -434,7 +434,7 @@ def test_dask_local_records_failures(tmp_path):
 def test_bad_scheduler_is_a_one_line_error(tmp_path):
     import dask
 
-    from cosim.sweep_spec import SweepError
+    from cosim.sweep.spec import SweepError
 
     with dask.config.set({"distributed.comm.timeouts.connect": "2s"}), pytest.raises(
             SweepError, match=r"^--scheduler tcp://127.0.0.1:9: cannot connect"):
@@ -518,7 +518,7 @@ def test_dask_command_line_cluster_survives_a_lost_worker(tmp_path):
 
 
 def test_figure_name_comes_from_the_sweep_file(tmp_path):
-    from cosim.sweep_spec import SweepError
+    from cosim.sweep.spec import SweepError
 
     path = write_sweep(tmp_path)
     spec = load_sweep(path)
@@ -576,7 +576,7 @@ def test_a_failed_table_write_keeps_the_previous_table(tmp_path, monkeypatch):
 
     import pyarrow.parquet as pq
 
-    from cosim.sweep_report import OutputError
+    from cosim.sweep.report import OutputError
 
     path = write_sweep(tmp_path)
     out = tmp_path / "res"

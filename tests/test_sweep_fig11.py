@@ -17,7 +17,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from cosim.sweep_spec import load_sweep
+from cosim.sweep.spec import load_sweep
 from model.params import RANGES
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"

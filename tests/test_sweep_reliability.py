@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pytest
 
-from cosim import sweep_report
 from cosim.sweep import main, run_sweep
-from cosim.sweep_spec import SweepError, load_sweep
+from cosim.sweep import report as sweep_report
+from cosim.sweep.spec import SweepError, load_sweep
 
 from .sweep_runner import DISK_FULL_FLAG, RUNNER
 from .test_sweep_exec import read_csv, write_sweep
@@ -111,7 +111,7 @@ def test_a_signal_while_writing_lets_the_writing_finish_and_the_summary_say_so(t
                                                                                sigint_handled, where):
     """Ctrl-C while the table, the figures or the summary are written: they are all
     written, the summary says interrupted, then KeyboardInterrupt (exit 130)."""
-    sweep_module = importlib.import_module("cosim.sweep")  # the module, not cosim.sweep()
+    sweep_module = importlib.import_module("cosim.sweep.cli")  # the module, not cosim.sweep()
 
     real = getattr(sweep_module, where)
     calls = []
@@ -168,8 +168,8 @@ def test_a_signal_while_the_command_starts_is_exit_130_and_one_line(tmp_path, si
 
 @pytest.mark.parametrize("runner, words", [
     ("nosuch:fn", "no module named 'nosuch'"),
-    ("cosim.sweep_spec:no_function", "cosim.sweep_spec has no function 'no_function'"),
-    ("cosim.sweep_exec:GRACE_S", "'GRACE_S' in cosim.sweep_exec is not a function"),
+    ("cosim.sweep.spec:no_function", "cosim.sweep.spec has no function 'no_function'"),
+    ("cosim.sweep.execute:GRACE_S", "'GRACE_S' in cosim.sweep.execute is not a function"),
     ("missing_runner.py:run", "no such file missing_runner.py"),
     ("broken.py:run", "importing broken.py raised ZeroDivisionError: division by zero"),
     ("no_colon", "expected 'module:function' or 'file.py:function'"),
@@ -230,7 +230,7 @@ def test_a_full_disk_when_the_table_is_written_is_exit_4(tmp_path, capsys, monke
     def no_space(*args, **kwargs):
         raise sweep_report.OutputError(f"cannot write {tmp_path / 'res' / 'runs.csv'} (No space left on device)")
 
-    monkeypatch.setattr(importlib.import_module("cosim.sweep"), "write_table", no_space)
+    monkeypatch.setattr(importlib.import_module("cosim.sweep.cli"), "write_table", no_space)
     code = main([str(write_sweep(tmp_path)), "-o", str(tmp_path / "res"), "--runner", RUNNER, "-q", "-j", "2"])
     assert code == 4
     assert capsys.readouterr().err == f"error: cannot write {tmp_path / 'res' / 'runs.csv'} (No space left on device)\n"

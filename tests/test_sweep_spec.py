@@ -9,7 +9,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from cosim.sweep_spec import SweepError, load_sweep, run_id
+from cosim.sweep.spec import SweepError, load_sweep, run_id
 
 
 def write(tmp_path, body, base="base.toml"):

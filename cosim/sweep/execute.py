@@ -16,7 +16,7 @@ itself, and every run starts from the same clean state.
   the thread waits for it (with an optional timeout) and reads them back. Launchers
   run in a session of their own: Ctrl-C reaches the sweep only, which stops the
   running children (SIGTERM, then SIGKILL) and records their runs as "interrupted".
-* Dask: each run is one task; the task starts ``python -m cosim.sweep_exec TASK.json``
+* Dask: each run is one task; the task starts ``python -m cosim.sweep.execute TASK.json``
   as a subprocess (dask worker processes are daemonic and may not fork children of
   their own) in a scratch directory on the worker and returns the files of the run
   directory as bytes, so the cluster needs the project installed and the scenario files
@@ -62,9 +62,9 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 
-from .output import OutputError
-from .sweep_signals import Interruption
-from .sweep_spec import canonical_json
+from ..output import OutputError
+from .signals import Interruption
+from .spec import canonical_json
 
 __all__ = [
     "DEFAULT_RUNNER", "MARKER", "SUMMARY", "ERROR_STATUS", "INTERRUPTED", "Tally", "Launchers",
@@ -140,7 +140,7 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
 
     Parameters
     ----------
-    run : cosim.sweep_spec.Run
+    run : cosim.sweep.spec.Run
         The run (id, index, dimension values, overrides).
     base : str or Path
         The base scenario file.
@@ -467,8 +467,8 @@ def prepare(base: str, overrides: dict) -> None:
     """
     import numpy as np
 
-    from . import run
-    from .fmi import library, unzip
+    from .. import run
+    from ..fmi import library, unzip
 
     # through cosim.run's own loading, so that the runs find the base file parsed and
     # the built-in FMUs built in this process (and fmu_build imported where needed)
@@ -498,7 +498,7 @@ def _send(fd: int, obj) -> None:
 
 
 def serve(runner: str) -> None:
-    """The launcher: ``python -m cosim.sweep_exec --serve RUNNER``.
+    """The launcher: ``python -m cosim.sweep.execute --serve RUNNER``.
 
     Reads one JSON line at a time from stdin: ``{"prepare": [base, overrides]}``
     (answered ``{"prepared": null}`` or ``{"prepared": "one-line error"}``), or a task,
@@ -671,7 +671,7 @@ class _Launcher:
 
     The process is forked from this one when ``inherited`` is given (a list of the
     descriptors of the launchers forked before it, extended by this one's), else a
-    fresh interpreter (``python -m cosim.sweep_exec --serve``)."""
+    fresh interpreter (``python -m cosim.sweep.execute --serve``)."""
 
     def __init__(self, runner: str, scratch: Path, inherited: list[int] | None = None):
         self.tmp = Path(tempfile.mkdtemp(prefix="launcher-", dir=scratch))
@@ -680,7 +680,7 @@ class _Launcher:
             inherited += [self.proc.stdin.fileno(), self.proc.stdout.fileno()]
         else:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "cosim.sweep_exec", "--serve", runner],
+                [sys.executable, "-m", "cosim.sweep.execute", "--serve", runner],
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
                 bufsize=0,
@@ -766,7 +766,7 @@ def _subprocess_run(task: dict, stop: threading.Event) -> int | str:
     with tempfile.TemporaryDirectory() as tmp:
         spec = Path(tmp) / "task.json"
         spec.write_text(json.dumps(task), encoding="utf-8")
-        proc = subprocess.Popen([sys.executable, "-m", "cosim.sweep_exec", str(spec)], stdout=subprocess.DEVNULL,
+        proc = subprocess.Popen([sys.executable, "-m", "cosim.sweep.execute", str(spec)], stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, env=dict(os.environ, TMPDIR=tmp))
         deadline = None if task.get("timeout") is None else time.monotonic() + task["timeout"]
         while proc.poll() is None:
@@ -890,7 +890,7 @@ def dask_task(task: dict) -> dict[str, bytes]:
             try:
                 # the run dies with this worker (SWEEP_DIE_WITH_PARENT) rather than run on as an orphan
                 proc = subprocess.run(
-                    [sys.executable, "-m", "cosim.sweep_exec", str(spec)],
+                    [sys.executable, "-m", "cosim.sweep.execute", str(spec)],
                     capture_output=True,
                     text=True,
                     timeout=task.get("timeout"),
@@ -1250,7 +1250,7 @@ def _run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tal
         try:
             client = Client(scheduler)  # timeout: dask config distributed.comm.timeouts.connect
         except (OSError, TimeoutError, ValueError) as exc:
-            from .sweep_spec import SweepError
+            from .spec import SweepError
 
             raise SweepError(f"--scheduler {scheduler}: cannot connect ({_one_line(exc, 200)})") from None
     else:
@@ -1317,7 +1317,7 @@ def _die_with_parent() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m cosim.sweep_exec TASK.json``: run one task in this process.
+    """``python -m cosim.sweep.execute TASK.json``: run one task in this process.
 
     Parameters
     ----------
@@ -1335,7 +1335,7 @@ def main(argv: list[str] | None = None) -> int:
         serve(argv[1])
         return 0
     if len(argv) != 1:
-        print("usage: python -m cosim.sweep_exec TASK.json", file=sys.stderr)
+        print("usage: python -m cosim.sweep.execute TASK.json", file=sys.stderr)
         return 2
     if os.environ.get("SWEEP_DIE_WITH_PARENT"):
         _die_with_parent()

@@ -42,8 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .output import OutputError, atomic_write, json_safe
-from .sweep_exec import ERROR_STATUS, INTERRUPTED, SUMMARY, read_marker
+from ..output import OutputError, atomic_write, json_safe
+from .execute import ERROR_STATUS, INTERRUPTED, SUMMARY, read_marker
 
 __all__ = [
     "OutputError", "SCATTER_PNG", "lookup", "run_row", "collect", "write_table",
@@ -143,9 +143,9 @@ def run_row(spec, run, run_dir) -> dict:
 
     Parameters
     ----------
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep.
-    run : cosim.sweep_spec.Run
+    run : cosim.sweep.spec.Run
         The run.
     run_dir : str or Path
         Its directory.
@@ -183,9 +183,9 @@ def collect(spec, runs, runs_dir) -> list[dict]:
 
     Parameters
     ----------
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep.
-    runs : list of cosim.sweep_spec.Run
+    runs : list of cosim.sweep.spec.Run
         The runs.
     runs_dir : str or Path
         The folder of the run directories.
@@ -289,7 +289,7 @@ def figure_name(spec) -> str:
 
     Parameters
     ----------
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep.
 
     Returns
@@ -305,7 +305,7 @@ def worst_key(spec) -> str | None:
 
     Parameters
     ----------
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep.
 
     Returns
@@ -324,7 +324,7 @@ def summarize(spec, rows: list[dict], n_worst: int = 5, extra: dict | None = Non
 
     Parameters
     ----------
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep.
     rows : list of dict
         The table rows.
@@ -455,7 +455,7 @@ class _Envelopes:
 
     def check(self, name):
         if self._checks is None:
-            from .scenario import load
+            from ..scenario import load
 
             try:
                 self._checks = {c.name: c for c in load(self.base).checks if c.kind == "envelope"}
@@ -475,7 +475,7 @@ class _Envelopes:
         if key not in self._cache:
             import warnings
 
-            from .checks import envelope
+            from ..checks import envelope
 
             with warnings.catch_warnings():  # scipy's BadCoefficients on the ZOH of T_L
                 warnings.simplefilter("ignore")
@@ -488,7 +488,7 @@ def plot_responses(spec, rows: list[dict], runs_dir, out_dir, keep: list | None 
 
     Parameters
     ----------
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep (its ``[figure]`` table and ``figure_name``).
     rows : list of dict
         The table rows (failed runs are drawn red, on top).
@@ -585,7 +585,7 @@ def plot_scatters(spec, rows: list[dict], out_dir, keep: list | None = None) -> 
 
     Parameters
     ----------
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep.
     rows : list of dict
         The table rows.
@@ -615,7 +615,7 @@ def plot_scatter(spec, rows: list[dict], key: str, path: Path, keep: list | None
 
     Parameters
     ----------
-    spec : cosim.sweep_spec.SweepSpec
+    spec : cosim.sweep.spec.SweepSpec
         The sweep.
     rows : list of dict
         The table rows.

@@ -56,7 +56,7 @@ Values: numbers, strings and booleans are passed through; for sampled and ranged
 dimensions the values are floats. ``[set]`` keys may not also be dimension targets.
 ``label`` and ``unit`` (strings) of a dimension name it in figures.
 
-Two more optional tables shape the results, documented in ``cosim.sweep_report``:
+Two more optional tables shape the results, documented in ``cosim.sweep.report``:
 ``[columns]`` (named table columns picked from each run's summary) and ``[figure]``
 (the Fig 11 panels and the scatter plots); ``figure_name`` (top level, default
 ``"responses.png"``) names the file of the overlaid responses.
@@ -190,9 +190,9 @@ class SweepSpec:
     pairing : str
         "spread" or "cross": how sampled points combine with the grid (module docstring).
     columns : dict
-        Named table columns picked from each run's summary (``cosim.sweep_report``).
+        Named table columns picked from each run's summary (``cosim.sweep.report``).
     figure : dict
-        The Fig 11 panels and the scatter plots (``cosim.sweep_report``).
+        The Fig 11 panels and the scatter plots (``cosim.sweep.report``).
     description : str
         One line for reports.
     figure_name : str

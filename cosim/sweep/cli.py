@@ -6,9 +6,9 @@
 
 The sweep file format (base scenario, ``[set]``, ``[dimension.NAME]`` grids, ranges
 with levels, seeded ``lhs``/``random`` samples, and how they combine) is documented in
-``cosim.sweep_spec``; the table, summary and figure options in ``cosim.sweep_report``;
+``cosim.sweep.spec``; the table, summary and figure options in ``cosim.sweep.report``;
 execution (one process per run, local pool or dask.distributed, resuming) in
-``cosim.sweep_exec``.
+``cosim.sweep.execute``.
 
 Results directory (default ``results/<sweep name>``)::
 
@@ -30,7 +30,7 @@ their checks or errored. A changed dimension value or base scenario makes new ru
 directories of runs no longer in the sweep are left alone and are not in the table.
 Ctrl-C (or SIGTERM) stops the running runs, records them as interrupted and writes
 the table and summary of what is there; further signals are recorded (``signals`` in
-the summary) and ignored until they are written (``cosim.sweep_signals``). A full
+the summary) and ignored until they are written (``cosim.sweep.signals``). A full
 disk stops the sweep the same way, with the run that found it left unfinished, so
 that the rerun runs it again. Exit status: 0 when every run passed its checks, 1
 when some run failed or errored, 2 on bad input, 4 when a result file cannot be
@@ -41,7 +41,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from . import sweep_signals
+from . import signals as sweep_signals
 
 if __name__ == "__main__" or Path(sys.argv[0] if sys.argv else "").name == "eha-sweep":
     sweep_signals.guard_start()  # the command: a signal while the modules below import ends it at once
@@ -53,7 +53,7 @@ import os  # noqa: E402
 import signal  # noqa: E402
 import time  # noqa: E402
 
-from .sweep_exec import (  # noqa: E402
+from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
     Launchers,
     StorageFull,
@@ -65,7 +65,7 @@ from .sweep_exec import (  # noqa: E402
     read_marker,
     run_tasks,
 )
-from .sweep_report import (  # noqa: E402
+from .report import (  # noqa: E402
     OutputError,
     atomic_write,
     collect,
@@ -75,8 +75,8 @@ from .sweep_report import (  # noqa: E402
     write_summary,
     write_table,
 )
-from .sweep_signals import EXIT_INTERRUPTED, Interruption  # noqa: E402
-from .sweep_spec import SweepError, SweepSpec, load_sweep  # noqa: E402
+from .signals import EXIT_INTERRUPTED, Interruption  # noqa: E402
+from .spec import SweepError, SweepSpec, load_sweep  # noqa: E402
 
 try:
     from fmu_build.builtin import BACKENDS
@@ -117,7 +117,7 @@ def _validate_base(spec: SweepSpec, overrides: dict) -> None:
     the same keys), so that a bad target fails once, with the master's one-line message;
     it also builds the built-in FMUs once before parallel runs would race to build them.
     (Local sweeps of the default runner have their launchers do this instead.)"""
-    from .scenario import ScenarioError, load
+    from ..scenario import ScenarioError, load
 
     try:
         load(spec.base, overrides=dict(overrides))
@@ -145,7 +145,7 @@ def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
         return {}
     if backend not in BACKENDS:
         raise SweepError(f"--backend {backend!r}: expected one of {', '.join(BACKENDS)}")
-    from .scenario import read_toml
+    from ..scenario import read_toml
 
     raw = read_toml(spec.base, error=SweepError)
     out = {}
@@ -346,7 +346,7 @@ def _results(spec, stop: Interruption, runs, out: Path, extra: dict, figures: bo
             summary["figures"] = [p.name for p in figs if p is not None]
         write_summary(out / "summary.json", summary)
         if storage is None:
-            from .html_report import write_sweep_report
+            from ..html_report import write_sweep_report
 
             write_sweep_report(out / REPORT, spec, summary, rows, out)
         if len(stop.received) != n_signals:  # a signal while writing: the summary says so
@@ -497,7 +497,7 @@ def _command(args, stop: Interruption) -> int:
 def cli() -> None:
     """The console script (``eha-sweep``, ``python -m cosim.sweep``): ``main``, then the
     process ends at once (``cosim.process.finish``)."""
-    from .process import finish
+    from ..process import finish
 
     code = main()
     sweep_signals.release_start()  # ending: a late signal has nothing left to stop
