@@ -1,8 +1,9 @@
 """A runner for sweeps under stress: the fake master of ``tests/test_sweep_exec.py``
 with two further modes. The sweep imports this file by path (``RUNNER``).
 
-* ``fake.mode = "stubborn"``: the run ignores SIGTERM and sleeps, so that a sweep
-  stopping it is in its grace period when the next signal comes.
+* ``fake.mode = "stubborn"``: the run ignores SIGTERM (and says so with a file
+  ``stubborn`` in its folder) and sleeps, so that a sweep stopping it is in its grace
+  period when the next signal comes.
 * the environment variable ``SWEEP_TEST_DISK_FULL`` names an existing file: every run
   finds the disk full (``cosim.output`` raising for a write that found no space, as it
   does on a full file system).
@@ -35,5 +36,6 @@ def run(path, output=None, quiet=True, overrides=None):
         atomic_write(Path(output) / "results.csv", no_space)
     if mode == "stubborn":
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        (Path(output) / "stubborn").write_text("")  # SIGTERM is ignored from now on
         time.sleep(30)
     return fake_run(path, output, quiet, overrides)

@@ -65,7 +65,7 @@ def fake_run(path, output=None, quiet=True, overrides=None):
         "status": "ok" if passed else "check_failed",
         "checks": [{"kind": "envelope", "variable": "plant.x", "passed": passed, "max_violation_mm": 1e3 * viol}],
         "metrics": {"plant.x": {"final": float(x[-1]), "max_abs": float(np.max(np.abs(x)))},
-                    "wall_time_s": 0.01, "pid": os.getpid()},
+                    "wall_time_s": 0.01, "pid": os.getpid(), "sid": os.getsid(0)},
     }
     if scratch:
         summary["scratch"] = scratch
@@ -108,8 +108,9 @@ def read_csv(path):
 
 
 def same_results(path):
-    """The rows of a runs.csv without what differs between processes (pid, wall time)."""
-    return [{k: v for k, v in r.items() if k not in ("metric.pid", "process_wall_time")} for r in read_csv(path)]
+    """The rows of a runs.csv without what differs between processes (pid, session, wall time)."""
+    return [{k: v for k, v in r.items() if k not in ("metric.pid", "metric.sid", "process_wall_time")}
+            for r in read_csv(path)]
 
 
 def test_local_pool_table_summary_figures(tmp_path):
@@ -152,59 +153,44 @@ def test_results_are_deterministic(tmp_path):
     assert a["worst"] == b["worst"]
 
 
-#: A sweep process of its own (as a user's command is, with no other thread): the kind
-#: of its launchers, whether the first has a session of its own and ends on the EOF of
-#: its input alone, and the sweep run with them.
-_FORKED = """
-import json, os, sys, time
-from cosim.sweep import execute as sweep_exec
+#: A sweep process of its own (as a user's command is, with no other thread): its
+#: session and the sweep run in it.
+_ALONE = """
+import json, os, sys
 from cosim.sweep import run_sweep
 runner, sweep, out = sys.argv[1:]
-launchers = sweep_exec.Launchers(runner, 2)
-first, second = launchers._all
-kinds = [type(x.proc).__name__ for x in (first, second)]
-deadline = time.monotonic() + 10  # the forked child calls setsid() soon after the fork
-while os.getsid(first.proc.pid) != first.proc.pid and time.monotonic() < deadline:
-    time.sleep(0.01)
-session = os.getsid(first.proc.pid) == first.proc.pid != os.getsid(0)
-first.used = True  # so that close_stdin ends it by EOF, not by a kill
-first.close_stdin()
-ended = first.proc.wait(timeout=20) == 0 and second.proc.poll() is None
-launchers.close()
 s = run_sweep(sweep, output=out, workers=2, runner=runner, progress=False, figures=False)
-print(json.dumps([kinds, session, ended, s["passed"]]))
+print(json.dumps([os.getsid(0), s["passed"]]))
 """
 
 
-def test_launchers_are_forked_while_the_sweep_has_no_thread_and_fresh_otherwise(tmp_path):
-    """A sweep with no other thread forks its launchers (they start with its imports);
-    one with a thread starts fresh interpreters; the results are the same. A forked
-    launcher holds none of its siblings' pipes (each sees the end of its own input) and
-    has a session of its own (Ctrl-C in the terminal reaches the sweep only)."""
-    import subprocess
+def test_workers_have_a_session_of_their_own_and_the_sweeps_threads_do_not_matter(tmp_path):
+    """The runs' worker processes are not in the sweep's session (Ctrl-C in the terminal
+    reaches the sweep only, which stops them), and a sweep started from a process with
+    other threads (the workers are forked from a server, not from it) gives the same
+    results as one started from a process of its own."""
     import threading
 
-    from cosim.sweep import execute as sweep_exec
-
     path = write_sweep(tmp_path)
-    proc = subprocess.run([sys.executable, "-c", _FORKED, RUNNER, str(path), str(tmp_path / "forked")],
+    proc = subprocess.run([sys.executable, "-c", _ALONE, RUNNER, str(path), str(tmp_path / "alone")],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert json.loads(proc.stdout.splitlines()[-1]) == [["_Forked", "_Forked"], True, True, 4]
+    sid, passed = json.loads(proc.stdout.splitlines()[-1])
+    assert passed == 4
+    sids = {r["metric.sid"] for r in read_csv(tmp_path / "alone" / "runs.csv")}
+    assert len(sids) == 6 and str(sid) not in sids
     release = threading.Event()
     other = threading.Thread(target=release.wait)
     other.start()
     try:
-        fresh = sweep_exec.Launchers(RUNNER, 1)
-        assert isinstance(fresh._all[0].proc, subprocess.Popen)
-        fresh.close()
-        spawned = run_sweep(path, output=tmp_path / "fresh", workers=2, runner=RUNNER, progress=False,
-                            figures=False)
+        threaded = run_sweep(path, output=tmp_path / "threaded", workers=2, runner=RUNNER, progress=False,
+                             figures=False)
     finally:
         release.set()
         other.join()
-    assert spawned["passed"] == 4
-    assert same_results(tmp_path / "forked" / "runs.csv") == same_results(tmp_path / "fresh" / "runs.csv")
+    assert threaded["passed"] == 4
+    assert str(os.getsid(0)) not in {r["metric.sid"] for r in read_csv(tmp_path / "threaded" / "runs.csv")}
+    assert same_results(tmp_path / "alone" / "runs.csv") == same_results(tmp_path / "threaded" / "runs.csv")
 
 
 #: A dimension whose runs succeed, raise in the runner, and kill their process.
@@ -337,13 +323,14 @@ def test_ctrl_c_stops_the_runs_and_the_rerun_resumes(tmp_path):
     inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)
+                                text=True, env=dict(os.environ, **{TAG: str(tmp_path)}))
     finally:
         signal.signal(signal.SIGINT, inherited)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and len(list((out / "runs").glob("*/summary.json"))) < 2:
+    while time.monotonic() < deadline and (len(list((out / "runs").glob("*/summary.json"))) < 2 or len(
+            list((out / "runs").glob("*/"))) < 3):  # two runs done, a third begun (its folder made)
         time.sleep(0.05)
-    time.sleep(0.3)  # the next two runs are mid-sleep
+    time.sleep(0.3)  # the runs begun are mid-sleep
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground process group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
@@ -357,25 +344,33 @@ def test_ctrl_c_stops_the_runs_and_the_rerun_resumes(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["interrupted"] is True and s["stopped"] == s["interrupted_runs"] == len(cut) and s["errored"] == 0
     assert s["executed"] == len(done) + len(cut) and s["not_started"] == 6 - s["executed"]
-    assert not [p for p in psutil_children(proc.pid)]
+    assert not processes_tagged(str(tmp_path))  # no worker left behind
     again = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
     assert again["executed"] == 6 - len(done) and again["runs"] == 6 and again["errored"] == 0
     assert again["rerun"] == len(cut) and again["stopped"] == again["interrupted_runs"] == 0
 
 
-def psutil_children(pid):
-    """Processes of the sweep's launchers still alive (their sessions are their own pids)."""
-    alive = []
-    for p in Path("/proc").iterdir():
-        if p.name.isdigit():
-            try:
-                stat = (p / "stat").read_text()
-                cmd = (p / "cmdline").read_bytes()
-            except OSError:
-                continue
-            if b"--serve" in cmd and RUNNER.encode() in cmd and f" {pid} " in stat:
-                alive.append(int(p.name))
-    return alive
+#: environment variable naming a sweep's processes in a test: its workers inherit it
+TAG = "SWEEP_TEST_TAG"
+
+
+def processes_tagged(tag: str, wait: float = 10.0) -> list[int]:
+    """Processes (the sweep's pool server and workers) whose environment holds ``TAG=tag``,
+    after waiting up to ``wait`` seconds for them to end."""
+    needle = f"{TAG}={tag}".encode() + b"\0"
+    deadline = time.monotonic() + wait
+    while True:
+        alive = []
+        for p in Path("/proc").iterdir():
+            if p.name.isdigit() and int(p.name) != os.getpid():
+                try:
+                    if needle in (p / "environ").read_bytes():
+                        alive.append(int(p.name))
+                except OSError:
+                    continue
+        if not alive or time.monotonic() > deadline:
+            return alive
+        time.sleep(0.05)
 
 
 def test_timeout_kills_a_run(tmp_path):

@@ -22,7 +22,7 @@ from cosim.sweep import report as sweep_report
 from cosim.sweep.spec import SweepError, load_sweep
 
 from .sweep_runner import DISK_FULL_FLAG, RUNNER
-from .test_sweep_exec import read_csv, write_sweep
+from .test_sweep_exec import TAG, processes_tagged, read_csv, write_sweep
 
 
 def mode_sweep(tmp_path, modes=("ok", "stubborn")):
@@ -39,13 +39,14 @@ def mode_sweep(tmp_path, modes=("ok", "stubborn")):
     return path
 
 
-def start(cmd):
+def start(cmd, tag: str = ""):
     """The sweep as a foreground command: SIGINT not ignored (as it is in a background
-    job's children, which this suite may be)."""
+    job's children, which this suite may be); its processes tagged ``tag``
+    (``processes_tagged``)."""
     inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)
+                                text=True, env=dict(os.environ, **{TAG: tag}))
     finally:
         signal.signal(signal.SIGINT, inherited)
 
@@ -78,9 +79,9 @@ def test_repeated_signals_keep_the_table_and_summary(tmp_path, signals):
     path = mode_sweep(tmp_path)
     out = tmp_path / "res"
     proc = start([sys.executable, "-m", "cosim.sweep", str(path), "-o", str(out), "-j", "2", "--runner", RUNNER,
-                  "-q", "--no-figures"])
+                  "-q", "--no-figures"], tag=str(tmp_path))
     wait_for(lambda: len(list((out / "runs").glob("*/summary.json"))) >= 2)
-    time.sleep(0.5)  # the stubborn runs are under way, SIGTERM ignored
+    wait_for(lambda: len(list((out / "runs").glob("*/stubborn"))) >= 2)  # the stubborn runs ignore SIGTERM
     for i, name in enumerate(signals):
         os.kill(proc.pid, getattr(signal, name))
         time.sleep(0.2 if i == 0 else 0.05)
@@ -94,7 +95,7 @@ def test_repeated_signals_keep_the_table_and_summary(tmp_path, signals):
     s = json.loads((out / "summary.json").read_text())
     assert s["signals"] == list(signals) and s["interrupted"] is True
     assert s["stopped"] == s["interrupted_runs"] == 2 and s["executed"] == 4 and s["errored"] == 0
-    assert not processes_naming(str(out))  # no launcher or run left behind
+    assert not processes_naming(str(out)) and not processes_tagged(str(tmp_path))  # no worker left behind
 
 
 @pytest.fixture
@@ -169,7 +170,7 @@ def test_a_signal_while_the_command_starts_is_exit_130_and_one_line(tmp_path, si
 @pytest.mark.parametrize("runner, words", [
     ("nosuch:fn", "no module named 'nosuch'"),
     ("cosim.sweep.spec:no_function", "cosim.sweep.spec has no function 'no_function'"),
-    ("cosim.sweep.execute:GRACE_S", "'GRACE_S' in cosim.sweep.execute is not a function"),
+    ("cosim.sweep.execute:MARKER", "'MARKER' in cosim.sweep.execute is not a function"),
     ("missing_runner.py:run", "no such file missing_runner.py"),
     ("broken.py:run", "importing broken.py raised ZeroDivisionError: division by zero"),
     ("no_colon", "expected 'module:function' or 'file.py:function'"),

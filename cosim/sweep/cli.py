@@ -49,13 +49,11 @@ if __name__ == "__main__" or Path(sys.argv[0] if sys.argv else "").name == "eha-
 import argparse  # noqa: E402 - after the guard
 import contextlib  # noqa: E402
 import json  # noqa: E402
-import os  # noqa: E402
 import signal  # noqa: E402
 import time  # noqa: E402
 
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
-    Launchers,
     StorageFull,
     Tally,
     check_runner,
@@ -63,8 +61,8 @@ from .execute import (  # noqa: E402
     is_done,
     make_task,
     read_marker,
-    run_tasks,
 )
+from .pool import run_tasks, shares_workers  # noqa: E402
 from .report import (  # noqa: E402
     OutputError,
     atomic_write,
@@ -112,17 +110,17 @@ def _plan(spec: SweepSpec, runs) -> dict:
     }
 
 
-def _validate_base(spec: SweepSpec, overrides: dict) -> None:
+def _validate_base(spec: SweepSpec, task: dict):
     """Load the base scenario with one run's overrides in this process (every run sets
-    the same keys), so that a bad target fails once, with the master's one-line message;
-    it also builds the built-in FMUs once before parallel runs would race to build them.
-    (Local sweeps of the default runner have their launchers do this instead.)"""
+    the same keys), so that a bad target fails once, with the master's one-line message
+    naming the run; it also builds the built-in FMUs once before parallel runs would
+    race to build them. Returns the scenario."""
     from ..scenario import ScenarioError, load
 
     try:
-        load(spec.base, overrides=dict(overrides))
+        return load(spec.base, overrides=dict(task["overrides"]))
     except ScenarioError as exc:
-        raise SweepError(f"{spec.path.name}: {exc}") from None
+        raise SweepError(f"{spec.path.name}: run {task['run_id']}: {exc}") from None
 
 
 def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
@@ -262,54 +260,40 @@ def _tasks(spec, runs, out: Path, runner, timeout, retries, backend, rerun_faile
     return tasks, todo, previous
 
 
-def _prepare(spec, todo, runner, launchers) -> None:
-    """Validate the base scenario once with the first run's overrides (and have the
-    launchers of the default runner prepare it); SweepError on a bad one."""
+def _prepare(spec, todo, runner) -> bool:
+    """Validate the base scenario once with the first run's overrides (SweepError on a
+    bad one); whether the runs may share worker processes (``shares_workers``)."""
     if runner != DEFAULT_RUNNER or not todo:
-        return
-    first = todo[0]
-    if launchers is not None and hasattr(os, "fork"):
-        error = launchers.prepare(first["base"], first["overrides"])
-        if error:
-            raise SweepError(f"{spec.path.name}: run {first['run_id']}: {error}")
-    else:
-        _validate_base(spec, first["overrides"])
+        return False
+    return shares_workers(todo, _validate_base(spec, todo[0]))
 
 
 def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, runner, limit, timeout, progress,
            figures, rerun_failed, retries, backend) -> dict:
     """``run_sweep`` with the signals in ``stop``'s hands: the runs, then the results."""
-    local = not (scheduler or dask_local)
-    n_launch = min(workers or default_workers(), limit or spec.n_runs()) if local else 0
-    # started first: their preloading overlaps sampling the sweep here
-    launchers = Launchers(runner, n_launch) if local else None
     tally = Tally()
-    interrupted, storage, wall = False, None, 0.0
+    interrupted, storage = False, None
+    out = Path(output) if output is not None else Path("results") / spec.name
+    runs = spec.runs()
+    if limit is not None:
+        runs = runs[:limit]
+    tasks, todo, previous = _tasks(spec, runs, out, runner, timeout, retries, backend, rerun_failed)
+    t0 = time.perf_counter()
     try:
-        out = Path(output) if output is not None else Path("results") / spec.name
-        runs = spec.runs()
-        if limit is not None:
-            runs = runs[:limit]
-        tasks, todo, previous = _tasks(spec, runs, out, runner, timeout, retries, backend, rerun_failed)
-        t0 = time.perf_counter()
-        try:
-            with stop.armed():  # the first signal stops the runs at once (or starts none)
-                _prepare(spec, todo, runner, launchers)
-                gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local,
-                                progress=progress, launchers=launchers, tally=tally)
-                try:
-                    for _ in gen:
-                        pass
-                finally:
-                    gen.close()
-        except KeyboardInterrupt:
-            interrupted = True
-        except StorageFull as exc:  # a run found the disk full: it stays unfinished
-            storage = exc
-        wall = time.perf_counter() - t0
-    finally:
-        if launchers is not None:
-            launchers.close()
+        with stop.armed():  # the first signal stops the runs at once (or starts none)
+            shared = _prepare(spec, todo, runner)
+            gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local,
+                            progress=progress, tally=tally, shared=shared)
+            try:
+                for _ in gen:
+                    pass
+            finally:
+                gen.close()
+    except KeyboardInterrupt:
+        interrupted = True
+    except StorageFull as exc:  # a run found the disk full: it stays unfinished
+        storage = exc
+    wall = time.perf_counter() - t0
     extra = {
         "executed": len(tally.started),
         "attempts": tally.attempts,

@@ -1,0 +1,297 @@
+"""Local sweep runs on a library process pool, and the driver of local and dask runs.
+
+Local runs go to a ``pebble.ProcessPool`` of ``workers`` processes started by
+multiprocessing's *forkserver*: a server process imports the master and its heavy
+dependencies once (``PRELOAD``, ``set_forkserver_preload``) and forks every worker
+from that clean state, whatever threads the sweep's own process has. The pool gives
+what a sweep needs of its workers:
+
+* isolation: a worker that dies (an FMU aborting) fails its own task only, with the
+  exit code (``pebble.ProcessExpired``); the pool starts a new worker for the rest;
+* timeouts: a task past its ``timeout`` has its worker stopped (SIGTERM, SIGKILL after
+  pebble's grace of 3 s) and fails with ``TimeoutError``;
+* stopping: ``ProcessPool.stop`` ends every worker the same way.
+
+A run whose FMUs all embed no Python (native FMUs) may share its worker with later
+runs (``max_tasks=0``): the worker keeps the FMUs extracted and their libraries loaded
+(``cosim.fmi``'s per-process caches), and instantiates and frees them per run. Any
+other run (pythonfmu FMUs, a custom runner) has a fresh worker (``max_tasks=1``).
+
+Why pebble: ``concurrent.futures.ProcessPoolExecutor`` and ``loky`` were measured
+beside it (500 trivial tasks, 2 workers, forkserver): a task costs 0.2 ms on a shared
+worker in each of them, and with a fresh worker per task about 12 ms
+(ProcessPoolExecutor, ``max_tasks_per_child=1``) against pebble's 50 ms (it replaces
+an ended worker on a 0.1 s poll); but a worker that dies breaks the whole executor of
+the other two (``BrokenProcessPool`` / ``TerminatedWorkerError`` on every task in
+flight, with no word of which one killed it), and neither has per-task timeouts. So a
+crash or hang would cost its neighbours too; pebble keeps it to the one run.
+
+Workers run in a session of their own (Ctrl-C in the terminal reaches the sweep only,
+which stops them), with the sweep's environment and with their temporary files in a folder the sweep removes. As
+with every forkserver or spawn pool, a worker imports the main module of a script
+that started the sweep (not ``python -m cosim.sweep``'s): such a script runs its
+sweep under ``if __name__ == "__main__":``.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import re
+import shutil
+import sys
+import tempfile
+import time
+import zipfile
+from collections.abc import Iterator
+from concurrent.futures import FIRST_COMPLETED, wait
+
+from pebble import ProcessExpired, ProcessPool
+
+from . import dask_exec
+from .execute import (
+    DEFAULT_RUNNER,
+    ERROR_STATUS,
+    StorageFull,
+    Tally,
+    _hold_signals,
+    _interrupted,
+    _isolated,
+    _one_line,
+    default_workers,
+    read_marker,
+    write_marker,
+)
+
+__all__ = ["PRELOAD", "run_tasks", "run_local", "shares_workers"]
+
+#: Modules the forkserver imports once, so that no worker imports them again: the
+#: master, the envelope check's scipy, the results writer's pyarrow, the report's templates.
+PRELOAD = ("numpy", "scipy.linalg", "scipy.signal", "fmpy", "fmpy.fmi2", "pyarrow", "pyarrow.csv",
+           "cosim.output", "cosim.checks", "cosim.html_report", "cosim.run", "cosim.sweep.pool")
+
+#: override keys that choose an FMU (its file or backend)
+_FMU_CHOICE = re.compile(r"^fmu\.[^.]+\.(source|backend)$")
+
+
+def _embeds_python(path) -> bool:
+    """Whether an .fmu is a pythonfmu FMU (its slave module named in its resources)."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            return "resources/slavemodule.txt" in z.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return True  # unknown: give it a process of its own
+
+
+def shares_workers(tasks: list[dict], scenario) -> bool:
+    """Whether the runs of ``tasks`` may share worker processes.
+
+    Parameters
+    ----------
+    tasks : list of dict
+        The tasks (``cosim.sweep.execute.make_task``).
+    scenario : cosim.scenario.Scenario or None
+        The base scenario loaded with the first task's overrides (None: not known).
+
+    Returns
+    -------
+    bool
+        True when the tasks use the default runner, every FMU of ``scenario`` embeds
+        no Python and no task chooses other FMUs than the first.
+    """
+    if scenario is None or not tasks or any(t["runner"] != DEFAULT_RUNNER for t in tasks):
+        return False
+    choice = {k: v for k, v in tasks[0]["overrides"].items() if _FMU_CHOICE.match(k)}
+    for t in tasks:
+        if {k: v for k, v in t["overrides"].items() if _FMU_CHOICE.match(k)} != choice:
+            return False
+    return not any(_embeds_python(f.path) for f in scenario.fmus.values())
+
+
+def _worker_start(scratch: str, environ: dict) -> None:
+    """A worker's start: a session of its own, the sweep's environment ``environ`` (the
+    forkserver has the one of its own start), temporary files under ``scratch``."""
+    if hasattr(os, "setsid"):
+        os.setsid()
+    os.environ.clear()
+    os.environ.update(environ)
+    tmp = tempfile.mkdtemp(prefix="worker-", dir=scratch)
+    os.environ["TMPDIR"] = tmp
+    tempfile.tempdir = tmp
+
+
+def _one_run(task: dict) -> tuple[dict, float]:
+    """A task in a worker: its marker and the ``time.time()`` it began."""
+    began = time.time()
+    return _isolated(task), began
+
+
+def _context(runner: str):
+    """The forkserver context, its preload set for ``runner`` (taken when the server
+    starts); the spawn context where there is no forkserver (Windows)."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():  # pragma: no cover
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    module = runner.rpartition(":")[0]
+    extra = () if module.endswith(".py") or module in PRELOAD else (module,)
+    ctx.set_forkserver_preload([*PRELOAD, *extra])
+    return ctx
+
+
+def _outcome(fut, task: dict, attempt: int, t0: float, tally: Tally) -> dict | None:
+    """The marker of a finished attempt; None when its worker died and it runs again."""
+    tally.start(task["run_id"])
+    try:
+        marker, _ = fut.result()
+        return marker
+    except StorageFull:
+        raise  # stops the sweep; the run stays unfinished
+    except TimeoutError:
+        return write_marker(task, ERROR_STATUS, f"timeout after {task['timeout']} s", time.perf_counter() - t0)
+    except ProcessExpired as exc:
+        marker = read_marker(task["out_dir"])
+        if marker is not None and marker.get("run_id") == task["run_id"]:
+            return marker  # the run's result was written before its worker ended
+        if attempt <= task.get("retries", 0):
+            return None
+        extra = f" (attempt {attempt} of {task['retries'] + 1})" if task.get("retries") else ""
+        return write_marker(task, ERROR_STATUS, f"worker process died with exit code {exc.exitcode}{extra}",
+                            time.perf_counter() - t0, attempts=attempt)
+    except Exception as exc:  # noqa: BLE001 - the pool failed the task (an unpicklable result): one run
+        return write_marker(task, ERROR_STATUS, _one_line(f"pool: {type(exc).__name__}: {exc}"),
+                            time.perf_counter() - t0)
+
+
+def _stop(pool: ProcessPool, running: dict, tally: Tally) -> None:
+    """Stop the pool's workers and record the runs they had under way as interrupted
+    (those whose result was complete keep it)."""
+    started = [v for f, v in running.items() if f.running() or f.done()]
+    pool.stop()
+    pool.join()  # each worker: SIGTERM, SIGKILL after pebble's grace
+    for task, _, t0 in started:
+        tally.start(task["run_id"])
+        marker = read_marker(task["out_dir"])
+        if marker is None or marker.get("run_id") != task["run_id"] or marker.get("status") not in (
+                "ok", "check_failed"):
+            try:
+                _interrupted(task, t0, tally)
+            except StorageFull:
+                pass  # no marker: unfinished all the same
+
+
+def run_local(tasks: list[dict], workers: int | None, tally: Tally, shared: bool = False) -> Iterator[dict]:
+    """The markers of ``tasks`` run on a local pool, in completion order.
+
+    Parameters
+    ----------
+    tasks : list of dict
+        The tasks.
+    workers : int, optional
+        Worker processes (default all cores).
+    tally : Tally
+        Counts of what happened.
+    shared : bool
+        Workers run task after task (``shares_workers``) instead of one task each.
+
+    Yields
+    ------
+    dict
+        The markers. On an interruption (or a full disk) the workers are stopped and
+        their runs recorded as "interrupted" before it propagates.
+    """
+    if not tasks:
+        return
+    workers = min(workers or default_workers(), len(tasks))
+    scratch = tempfile.mkdtemp(prefix="sweep-")
+    pool = ProcessPool(max_workers=workers, max_tasks=0 if shared else 1, initializer=_worker_start,
+                       initargs=(scratch, dict(os.environ)), context=_context(tasks[0]["runner"]))
+    running: dict = {}
+
+    def submit(task: dict, attempt: int) -> None:
+        running[pool.schedule(_one_run, args=(task,), timeout=task.get("timeout"))] = (
+            task, attempt, time.perf_counter())
+
+    try:
+        for task in tasks:
+            submit(task, 1)
+        while running:
+            done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for fut in done:
+                task, attempt, t0 = running.pop(fut)
+                marker = _outcome(fut, task, attempt, t0, tally)
+                if marker is None:
+                    submit(task, attempt + 1)
+                    continue
+                if fut.exception() is None:  # from the run's start in its worker to its marker here
+                    tally.wall(task["run_id"], time.time() - fut.result()[1])
+                yield marker
+    except BaseException:
+        _hold_signals()
+        _stop(pool, running, tally)
+        raise
+    finally:
+        pool.stop()
+        pool.join()
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def run_tasks(
+    tasks: list[dict],
+    workers: int | None = None,
+    scheduler: str | None = None,
+    dask_local: bool = False,
+    progress: bool | None = None,
+    tally: Tally | None = None,
+    shared: bool = False,
+) -> Iterator[dict]:
+    """Execute ``tasks`` and yield their markers as they finish (completion order).
+
+    Parameters
+    ----------
+    tasks : list of dict
+        The tasks (``cosim.sweep.execute.make_task``).
+    workers : int, optional
+        Local processes (default all cores) or, with ``dask_local``, the LocalCluster's
+        worker processes.
+    scheduler : str, optional
+        Address of a running dask scheduler.
+    dask_local : bool
+        Run on a dask LocalCluster.
+    progress : bool, optional
+        tqdm bar (default: when stderr is a terminal).
+    tally : Tally, optional
+        Counts of what happened, filled in as runs stop.
+    shared : bool
+        Local workers may run task after task (``shares_workers``).
+
+    Returns
+    -------
+    iterator of dict
+        The markers. On KeyboardInterrupt the running runs are stopped and recorded
+        as "interrupted" before it propagates.
+    """
+    if progress is None:
+        progress = sys.stderr.isatty()
+    tally = tally if tally is not None else Tally()
+    bar = source = None
+    if progress and tasks:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), unit="run", dynamic_ncols=True)
+    try:
+        if scheduler or dask_local:
+            source = dask_exec.run_dask(tasks, workers, scheduler, tally)
+        else:
+            source = run_local(tasks, workers, tally, shared)
+        not_ok = {"check_failed": 0, "fmu_error": 0, ERROR_STATUS: 0}
+        for marker in source:
+            if bar is not None:
+                if marker["status"] in not_ok:
+                    not_ok[marker["status"]] += 1
+                    bar.set_postfix_str(", ".join(f"{n} {k}" for k, n in not_ok.items() if n), refresh=False)
+                bar.update(1)
+            yield marker
+    finally:
+        if source is not None:
+            source.close()  # stops and records the running runs when we were interrupted
+        if bar is not None:
+            bar.close()
