@@ -36,12 +36,20 @@ Figures:
   reaches >= 95 %.
 
 ``--backends`` adds the Fig 11 FTC sweep (``scenarios/fig11_ftc_sweep.toml``, its first
-``--backend-runs`` runs, Table 1 samples included) on native against pythonfmu FMUs: the
-same sweep with ``[set]`` overrides of the two FMU sources to the files
-``fmu_build.builtin.fmu_path(name, backend=...)`` builds, 1 worker, alternated; CPU time
-of the whole process tree and wall time (target: native >= 4x faster). Other jobs on the machine share the
-cores: compare only numbers of one invocation. The last table gives every target's
-verdict; the exit status is 1 when one of them is missed.
+``--backend-runs`` runs, all 243 by default, Table 1 samples included) on native against
+pythonfmu FMUs: the same sweep with ``[set]`` overrides of the two FMU sources to the
+files ``fmu_build.builtin.fmu_path(name, backend=...)`` builds, 1 worker, alternated;
+CPU time of the whole process tree (target: native >= 10x less) and wall time. Per
+backend it prints the per-run ``simulate()`` time (CPU, the same runs simulated one after
+the other in the benchmark's process) and the per-run overhead beyond it: CPU of the
+process tree per run minus that, split into the runner's own share in its worker (its
+``process_cpu_time`` minus ``simulate()``: loading, checks, writing results) and the
+sweep's (the command, the pool and its workers, the table, shared out over the runs);
+targets <= 0.01 s native, <= 0.1 s pythonfmu. The process tree is counted whole on
+Linux: the benchmark reaps the sweep's orphaned descendants (``PR_SET_CHILD_SUBREAPER``),
+the pool's server among them. Other jobs on the machine share the cores: compare only
+numbers of one invocation. The last table gives every target's verdict; the exit status
+is 1 when one of them is missed.
 """
 from __future__ import annotations
 
@@ -90,6 +98,30 @@ def master_time(row: dict) -> float | None:
     return float(value) if value else None
 
 
+def _subreaper() -> bool:
+    """Linux: make this process the reaper of its orphaned descendants (the sweep's pool
+    server outlives the sweep's own process for a moment, and is nobody's child then),
+    so that their CPU time reaches ``RUSAGE_CHILDREN``; False where that is not possible."""
+    try:
+        import ctypes
+
+        return ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0) == 0  # PR_SET_CHILD_SUBREAPER
+    except (OSError, AttributeError):
+        return False
+
+
+SUBREAPER = _subreaper()
+
+
+def _reap() -> None:
+    """Wait for every descendant left (the orphans this process reaps)."""
+    while True:
+        try:
+            os.waitpid(-1, 0)
+        except ChildProcessError:
+            return
+
+
 def _tree_cpu() -> float:
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
     return ru.ru_utime + ru.ru_stime
@@ -105,6 +137,7 @@ def one(sweep: Path, out: Path, workers: int, extra=()) -> dict:
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    _reap()
     cpu = _tree_cpu() - c0
     summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").is_file() else None
     if proc.returncode not in (0, 1) or summary is None or summary["errored"]:
@@ -184,10 +217,16 @@ def fig11_with_sources(tmp: Path, backend: str, stop: float) -> Path:
     return path
 
 
+def run_cpu(out: Path) -> float:
+    """Mean CPU time [s] of the runner in its worker (``process_cpu_time`` of the markers)."""
+    cpus = [json.loads(p.read_text()).get("process_cpu_time") for p in (out / "runs").glob("*/sweep_run.json")]
+    return statistics.fmean(c for c in cpus if c is not None)
+
+
 def backends(tmp: Path, stop: float, repeat: int, runs: int) -> dict | None:
     """The Fig 11 FTC sweep (its first ``runs`` runs) on native against pythonfmu FMUs,
-    1 worker, alternated; medians of the process tree's CPU time and of wall time
-    (returned, None when there is no native backend)."""
+    1 worker, alternated; medians of the process tree's CPU time, of wall time and of
+    the per-run figures (returned, None when there is no native backend)."""
     try:
         from fmu_build.builtin import BACKENDS
     except ImportError:
@@ -196,24 +235,33 @@ def backends(tmp: Path, stop: float, repeat: int, runs: int) -> dict | None:
         print("backends: fmu_build has no native backend here; skipped")
         return None
     files = {b: fig11_with_sources(tmp, b, stop) for b in ("python", "native")}
-    cpu: dict[str, list] = {"python": [], "native": []}
-    wall: dict[str, list] = {"python": [], "native": []}
-    master: dict[str, list] = {"python": [], "native": []}
+    got: dict[str, list] = {"python": [], "native": []}
     for rep in range(repeat):
         for b in ("python", "native"):
             r = one(files[b], tmp / f"b_{b}", 1, ("--limit", str(runs)))
-            cpu[b].append(r["cpu_per_run"] * len(r["rows"]))
-            wall[b].append(r["wall"])
-            master[b].append(r["master"])
-            print(f"  rep {rep + 1}, {b}: sweep {r['wall']:6.2f} s wall, {cpu[b][-1]:6.2f} s CPU of the process tree; "
-                  f"per run: master simulate() {r['master']:.3f} s, overhead {r['overhead']:.3f} s")
-    cp, cn = statistics.median(cpu["python"]), statistics.median(cpu["native"])
-    wp, wn = statistics.median(wall["python"]), statistics.median(wall["native"])
-    mp, mn = statistics.median(master["python"]), statistics.median(master["native"])
+            r["cpu"], r["run_cpu"] = r["cpu_per_run"] * len(r["rows"]), run_cpu(tmp / f"b_{b}")
+            got[b].append(r)
+            print(f"  rep {rep + 1}, {b}: sweep {r['wall']:6.2f} s wall, {r['cpu']:6.2f} s CPU of the process tree; "
+                  f"per run: simulate() {r['master']:.3f} s wall, overhead beyond it {r['overhead']:.3f} s wall; "
+                  f"CPU: tree {r['cpu_per_run']:.3f} s, runner in its worker {r['run_cpu']:.3f} s")
+    # simulate() alone, in this process, over a sample of the runs (every run costs about the same)
+    sim = {b: master_cpu(files[b], min(runs, 8)) for b in files}
+    med = {b: {k: statistics.median(r[k] for r in got[b]) for k in ("cpu", "cpu_per_run", "run_cpu", "wall",
+                                                                      "master", "overhead")} for b in files}
+    for b in files:
+        m = med[b]
+        m["sim_cpu"] = sim[b]
+        m["beyond"] = m["cpu_per_run"] - sim[b]
+        print(f"{b}: per run simulate() {sim[b]:.3f} s CPU ({m['master']:.3f} s wall in the sweep); beyond it "
+              f"{m['beyond']:.3f} s CPU: the runner's own {m['run_cpu'] - sim[b]:.3f} s (loading, checks, writing "
+              f"results), the sweep's {m['cpu_per_run'] - m['run_cpu']:.3f} s (command, pool, table, shared out)")
+    cp, cn = med["python"]["cpu"], med["native"]["cpu"]
     print(f"Fig 11 FTC sweep, first {runs} runs of {stop:g} s, 1 worker, medians: pythonfmu {cp:.2f} s CPU "
-          f"({wp:.2f} s wall), native {cn:.2f} s CPU ({wn:.2f} s wall): native {cp / cn:.1f}x faster in CPU time, "
-          f"{wp / wn:.1f}x in wall time (target >= 4x); the master's simulate() alone {mp / mn:.1f}x")
-    return {"cpu": (cp, cn), "wall": (wp, wn), "master": (mp, mn), "runs": runs}
+          f"({med['python']['wall']:.2f} s wall), native {cn:.2f} s CPU ({med['native']['wall']:.2f} s wall): "
+          f"native {cp / cn:.1f}x faster in CPU time (target >= 10x), "
+          f"{med['python']['wall'] / med['native']['wall']:.1f}x in wall time; "
+          f"simulate() alone {sim['python'] / sim['native']:.1f}x")
+    return {"med": med, "runs": runs}
 
 
 def table(scaling: dict | None, back: dict | None, n: int) -> tuple[str, list[str]]:
@@ -228,10 +276,17 @@ def table(scaling: dict | None, back: dict | None, n: int) -> tuple[str, list[st
             missed.append(name)
 
     if back is not None:
-        (cp, cn), (wp, wn), (mp, mn) = back["cpu"], back["wall"], back["master"]
-        row(f"Fig 11 FTC sweep ({back['runs']} runs, 1 worker), pythonfmu / native CPU",
-            f"{cp:.2f} s / {cn:.2f} s = **{cp / cn:.2f}x** (wall {wp / wn:.2f}x; simulate() alone {mp / mn:.1f}x)",
-            ">= 4x", cp / cn >= 4.0)
+        mp, mn = back["med"]["python"], back["med"]["native"]
+        row(f"Fig 11 FTC sweep ({back['runs']} runs, 1 worker), pythonfmu / native CPU of the process tree",
+            f"{mp['cpu']:.2f} s / {mn['cpu']:.2f} s = **{mp['cpu'] / mn['cpu']:.2f}x** (wall "
+            f"{mp['wall'] / mn['wall']:.2f}x; simulate() alone {mp['sim_cpu'] / mn['sim_cpu']:.1f}x)",
+            ">= 10x", mp["cpu"] / mn["cpu"] >= 10.0)
+        for name, m, target in (("native", mn, 0.01), ("pythonfmu", mp, 0.1)):
+            row(f"per-run simulate(), {name} (CPU)", f"{m['sim_cpu']:.3f} s", "-", None)
+            row(f"per-run overhead beyond simulate(), {name} (CPU of the process tree)",
+                f"**{m['beyond']:.3f} s** (runner's own {m['run_cpu'] - m['sim_cpu']:.3f}, sweep's "
+                f"{m['cpu_per_run'] - m['run_cpu']:.3f}; wall {m['overhead']:.3f})", f"<= {target} s",
+                m["beyond"] <= target)
     if scaling is not None:
         med, speedup, ceiling = scaling["med"], scaling["speedup"], scaling["ceiling"]
         m1 = med[1]
@@ -269,7 +324,8 @@ def main() -> int:
     ap.add_argument("--keep", help="keep the results under this directory")
     ap.add_argument("--backends", action="store_true", help="also native against pythonfmu FMUs")
     ap.add_argument("--only-backends", action="store_true", help="only native against pythonfmu FMUs")
-    ap.add_argument("--backend-runs", type=int, default=16, help="runs of the Fig 11 FTC sweep per backend (16)")
+    ap.add_argument("--backend-runs", type=int, default=243,
+                    help="runs of the Fig 11 FTC sweep per backend (default 243, all of them)")
     args = ap.parse_args()
     tmp = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="sweep_scaling-"))
     tmp.mkdir(parents=True, exist_ok=True)

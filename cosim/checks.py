@@ -6,8 +6,8 @@ specifications"), taken relative to the reference's initial value r0 (its value
 just before the start time, where the loop is at rest): bound = r0 + T (r - r0),
 which is T r when r0 = 0. The responses are computed exactly for the sampled
 reference the loop sees (r held over each communication step: zero-order hold),
-with a ZOH discretization in second-order sections (scipy.linalg.expm) applied by FFT
-convolution (numpy.fft, the same pocketfft scipy.fft runs).
+with a ZOH discretization in second-order sections (``scipy.signal.cont2discrete``)
+applied by FFT convolution (``scipy.signal.fftconvolve``).
 
 ``evaluate(scenario, result)`` evaluates every check of a scenario on a run's
 result. A check over a run that did not reach its stop time is ``incomplete``,
@@ -165,6 +165,11 @@ class LTI:
         numpy.ndarray
             Output samples, shape (n,), in the unit of u times the gain's unit.
         """
+        # scipy.signal is imported where a response is computed, not with the module:
+        # loading a scenario needs LTI but not the import's 0.85 s of CPU (a sweep's
+        # workers have it from their forkserver, cosim.sweep.pool.PRELOAD)
+        from scipy import signal
+
         u = np.asarray(u, float)
         N = len(u)
         key = (self, float(dt), N)
@@ -173,7 +178,7 @@ class LTI:
             A, B, C, D = self.state_space()
             if A.shape[0] == 0 or N < 2:
                 return float(D[0, 0]) * u if A.shape[0] == 0 else np.full(N, float(D[0, 0]) * u[0] if N else 0.0)
-            Ad, Bd = _zoh(A, B, dt)
+            Ad, Bd, *_ = signal.cont2discrete((A, B, C, D), dt, method="zoh")
             P, Apow = Bd, Ad
             while P.shape[1] < N - 1:
                 P = np.hstack([P, Apow @ P])
@@ -185,60 +190,13 @@ class LTI:
             hit = _MARKOV[key] = (float(D[0, 0]), g)
         d0, g = hit
         y = d0 * u
-        y[1:] += _fftconvolve(u, g)[:N - 1]
+        y[1:] += signal.fftconvolve(u, g)[:N - 1]
         return y
 
 
 #: Markov parameters (D, g) by (LTI, dt, number of samples): the same bounds over the
 #: same grid (every run of a sweep) are discretized once per process.
 _MARKOV: dict[tuple, tuple[float, np.ndarray]] = {}
-
-
-# scipy.signal takes about a second of CPU to import (a sweep's launchers pay it once
-# each, a cosim.run command once); the two operations the envelope needs are written
-# here with the calls scipy.signal makes (1.17), so the numbers are the same to the
-# bit (tests/test_cosim_checks_zoh.py compares them with scipy.signal.cont2discrete
-# and scipy.signal.fftconvolve). The convolution runs on numpy.fft: numpy and scipy
-# share pocketfft, and importing scipy.fft (which imports scipy.special) costs a run
-# about 0.1 s that nothing else needs.
-def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretization (A_d, B_d) of dx/dt = A x + B u over ``dt`` [s]:
-    the blocks of expm(dt [[A, B], [0, 0]]), as ``scipy.signal.cont2discrete`` with
-    ``method="zoh"`` computes them (C and D are unchanged by it)."""
-    from scipy.linalg import expm
-
-    n, m = A.shape[0], B.shape[1]
-    em = np.vstack((np.hstack((A, B)), np.hstack((np.zeros((m, n)), np.zeros((m, m))))))
-    ms = expm(dt * em)[:n, :]
-    return ms[:, :n], ms[:, n:]
-
-
-def _fast_len(n: int) -> int:
-    """The smallest 5-smooth number (2^a 3^b 5^c) >= ``n`` >= 1: the FFT length
-    ``scipy.fft.next_fast_len(n, real=True)`` pads a real convolution to."""
-    best = 1 << max(0, (n - 1).bit_length())  # the power of two
-    p5 = 1
-    while p5 < best:
-        p35 = p5
-        while p35 < best:
-            # the least power of two lifting p35 to at least n
-            m = p35 << max(0, (-(-n // p35) - 1).bit_length())
-            best = min(best, m)
-            p35 *= 3
-        p5 *= 5
-    return best
-
-
-def _fftconvolve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Full linear convolution of two real 1-D arrays by FFT, as
-    ``scipy.signal.fftconvolve(a, b)`` computes it (real FFTs padded to the next fast
-    length, the result cut to ``len(a) + len(b) - 1``)."""
-    if a.size == 0 or b.size == 0:
-        return np.asarray([])
-    shape = a.shape[0] + b.shape[0] - 1
-    n = _fast_len(shape)
-    ret = np.fft.irfft(np.fft.rfft(a, n) * np.fft.rfft(b, n), n)
-    return ret[:shape].copy()
 
 
 def _groups(roots) -> list[np.ndarray]:

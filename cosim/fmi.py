@@ -124,6 +124,26 @@ def unzip(path: Path) -> str:
     return d
 
 
+def use_extraction(path: Path, folder: str) -> None:
+    """Have ``unzip(path)`` answer ``folder`` in this process: an extraction of ``path``
+    made by another process (a sweep extracts its FMUs once for all its workers), which
+    this process leaves in place at its exit.
+
+    Parameters
+    ----------
+    path : Path
+        The .fmu file.
+    folder : str
+        The folder it is extracted to.
+    """
+    st = path.stat()
+    _EXTRACTED[(str(path), st.st_size, st.st_mtime_ns)] = folder
+    _BORROWED.add(folder)
+
+
+#: extractions made by another process (``use_extraction``): not removed at exit
+_BORROWED: set[str] = set()
+
 _LIBRARIES: dict[tuple, object] = {}
 
 
@@ -160,7 +180,8 @@ def library(path: Path, model_description):
 @atexit.register
 def _cleanup():
     for d in _EXTRACTED.values():
-        shutil.rmtree(d, ignore_errors=True)
+        if d not in _BORROWED:
+            shutil.rmtree(d, ignore_errors=True)
 
 
 # --- FMU logger --------------------------------------------------------------------------

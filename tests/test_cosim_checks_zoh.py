@@ -1,9 +1,8 @@
-"""The envelope's ZOH responses without scipy.signal: the same numbers to the bit.
+"""The envelope's ZOH responses are scipy.signal's to the bit.
 
-cosim.checks discretizes with scipy.linalg and convolves with numpy.fft directly (importing
-scipy.signal costs about a second of CPU per process, scipy.fft about 0.1 s); these tests
-hold that code to scipy.signal's own ``cont2discrete(..., method="zoh")`` and
-``fftconvolve``.
+cosim.checks computes the Markov parameters of the ZOH discretization by doubling and
+caches them per process; these tests hold the result to the plain computation on
+``scipy.signal.cont2discrete(..., method="zoh")`` and ``scipy.signal.fftconvolve``.
 """
 import numpy as np
 import pytest
@@ -68,37 +67,6 @@ def test_the_article_bounds_are_scipy_signals_to_the_bit():
             assert new.view(np.int64).tolist() == old.view(np.int64).tolist()
             found += 1
     assert found >= 2
-
-
-def test_fftconvolve_and_zoh_match_scipy_signal():
-    from scipy import signal
-
-    rng = np.random.default_rng(1)
-    for n1, n2 in ((1, 1), (7, 3), (1000, 999), (1013, 17), (20001, 20000), (2, 30011)):
-        a, b = rng.standard_normal(n1), rng.standard_normal(n2)
-        assert checks._fftconvolve(a, b).view(np.int64).tolist() == signal.fftconvolve(a, b).view(np.int64).tolist()
-    A, B = rng.standard_normal((3, 3)), rng.standard_normal((3, 1))
-    Ad, Bd = checks._zoh(A, B, 1e-3)
-    Ad0, Bd0, *_ = signal.cont2discrete((A, B, np.ones((1, 3)), np.zeros((1, 1))), 1e-3, method="zoh")
-    assert np.array_equal(Ad, Ad0) and np.array_equal(Bd, Bd0)
-
-
-def test_fft_length_is_scipys():
-    from scipy.fft import next_fast_len
-
-    sizes = list(range(1, 5000)) + [39999, 40001, 65537, 199999, 1_000_003, 2 ** 20 + 1]
-    assert [checks._fast_len(n) for n in sizes] == [next_fast_len(n, True) for n in sizes]
-
-
-def test_evaluating_a_check_does_not_import_scipy_signal():
-    import subprocess
-    import sys
-
-    code = ("import sys, numpy as np; from cosim.checks import LTI; "
-            "LTI((), (-5.0, -50.0), 250.0).response(np.ones(3000), 1e-3); "
-            "print(sorted(m for m in ('scipy.signal', 'scipy.fft', 'scipy.special') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "[]"
 
 
 def test_cached_markov_parameters_give_the_same_bits():

@@ -62,7 +62,7 @@ from .execute import (  # noqa: E402
     make_task,
     read_marker,
 )
-from .pool import run_tasks, shares_workers  # noqa: E402
+from .pool import run_tasks  # noqa: E402
 from .report import (  # noqa: E402
     OutputError,
     atomic_write,
@@ -260,12 +260,12 @@ def _tasks(spec, runs, out: Path, runner, timeout, retries, backend, rerun_faile
     return tasks, todo, previous
 
 
-def _prepare(spec, todo, runner) -> bool:
+def _prepare(spec, todo, runner):
     """Validate the base scenario once with the first run's overrides (SweepError on a
-    bad one); whether the runs may share worker processes (``shares_workers``)."""
+    bad one); the scenario loaded (None for another runner than the default)."""
     if runner != DEFAULT_RUNNER or not todo:
-        return False
-    return shares_workers(todo, _validate_base(spec, todo[0]))
+        return None
+    return _validate_base(spec, todo[0])
 
 
 def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, runner, limit, timeout, progress,
@@ -281,9 +281,9 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
     t0 = time.perf_counter()
     try:
         with stop.armed():  # the first signal stops the runs at once (or starts none)
-            shared = _prepare(spec, todo, runner)
+            scenario = _prepare(spec, todo, runner)
             gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local,
-                            progress=progress, tally=tally, shared=shared)
+                            progress=progress, tally=tally, scenario=scenario)
             try:
                 for _ in gen:
                     pass

@@ -44,6 +44,7 @@ import time
 import zipfile
 from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, wait
+from pathlib import Path
 
 from pebble import ProcessExpired, ProcessPool
 
@@ -65,9 +66,14 @@ from .execute import (
 __all__ = ["PRELOAD", "run_tasks", "run_local", "shares_workers"]
 
 #: Modules the forkserver imports once, so that no worker imports them again: the
-#: master, the envelope check's scipy, the results writer's pyarrow, the report's templates.
-PRELOAD = ("numpy", "scipy.linalg", "scipy.signal", "fmpy", "fmpy.fmi2", "pyarrow", "pyarrow.csv",
-           "cosim.output", "cosim.checks", "cosim.html_report", "cosim.run", "cosim.sweep.pool")
+#: master, fmpy's loader and validation, the envelope check's scipy, the results writer's
+#: pyarrow (which imports pandas, where installed, when it builds a table), the report's
+#: templates, the compiled kernel's loader (which finds its library through fmu_build's
+#: cache and compiler). A module that is not installed is skipped.
+PRELOAD = ("numpy", "scipy.linalg", "scipy.signal", "lxml.etree", "fmpy", "fmpy.fmi2", "fmpy.validation",
+           "pyarrow", "pyarrow.csv", "pyarrow.compute", "pandas", "pyarrow.pandas_compat", "cosim.output",
+           "cosim.checks", "cosim.html_report", "cosim.run", "cosim.kernel", "fmu_build.builtin",
+           "fmu_build.native", "cosim.sweep.pool")
 
 #: override keys that choose an FMU (its file or backend)
 _FMU_CHOICE = re.compile(r"^fmu\.[^.]+\.(source|backend)$")
@@ -107,16 +113,48 @@ def shares_workers(tasks: list[dict], scenario) -> bool:
     return not any(_embeds_python(f.path) for f in scenario.fmus.values())
 
 
-def _worker_start(scratch: str, environ: dict) -> None:
+def _worker_start(scratch: str, environ: dict, extracted: dict) -> None:
     """A worker's start: a session of its own, the sweep's environment ``environ`` (the
-    forkserver has the one of its own start), temporary files under ``scratch``."""
+    forkserver has the one of its own start), the sweep's extractions of its FMUs
+    (``extracted``: .fmu path -> folder), temporary files under ``scratch``."""
+    from ..fmi import use_extraction
+
     if hasattr(os, "setsid"):
         os.setsid()
     os.environ.clear()
     os.environ.update(environ)
+    for path, folder in extracted.items():
+        use_extraction(Path(path), folder)
     tmp = tempfile.mkdtemp(prefix="worker-", dir=scratch)
     os.environ["TMPDIR"] = tmp
     tempfile.tempdir = tmp
+
+
+def extract_once(scenario, scratch: str) -> dict:
+    """Extract the FMUs of ``scenario`` under ``scratch`` for every worker to use: each
+    worker then finds them extracted, with the bytecode of a pythonfmu FMU's modules
+    that the first worker to import them left beside them.
+
+    Parameters
+    ----------
+    scenario : cosim.scenario.Scenario or None
+        The base scenario as the runs load it (None: nothing to extract).
+    scratch : str
+        The sweep's temporary folder.
+
+    Returns
+    -------
+    dict
+        .fmu path -> folder.
+    """
+    from fmpy import extract
+
+    out = {}
+    for i, f in enumerate(scenario.fmus.values() if scenario is not None else ()):
+        path = str(f.path)  # as the runs' loading names it (cosim.fmi.unzip's key)
+        if path not in out:
+            out[path] = extract(path, unzipdir=os.path.join(scratch, f"fmu-{i}"))
+    return out
 
 
 def _one_run(task: dict) -> tuple[dict, float]:
@@ -178,7 +216,7 @@ def _stop(pool: ProcessPool, running: dict, tally: Tally) -> None:
                 pass  # no marker: unfinished all the same
 
 
-def run_local(tasks: list[dict], workers: int | None, tally: Tally, shared: bool = False) -> Iterator[dict]:
+def run_local(tasks: list[dict], workers: int | None, tally: Tally, scenario=None) -> Iterator[dict]:
     """The markers of ``tasks`` run on a local pool, in completion order.
 
     Parameters
@@ -189,8 +227,10 @@ def run_local(tasks: list[dict], workers: int | None, tally: Tally, shared: bool
         Worker processes (default all cores).
     tally : Tally
         Counts of what happened.
-    shared : bool
-        Workers run task after task (``shares_workers``) instead of one task each.
+    scenario : cosim.scenario.Scenario, optional
+        The base scenario loaded with the first task's overrides (default runner only):
+        its FMUs are extracted once for every worker, and workers run task after task
+        where ``shares_workers`` allows it (else one task each).
 
     Yields
     ------
@@ -202,8 +242,10 @@ def run_local(tasks: list[dict], workers: int | None, tally: Tally, shared: bool
         return
     workers = min(workers or default_workers(), len(tasks))
     scratch = tempfile.mkdtemp(prefix="sweep-")
+    shared = shares_workers(tasks, scenario)
     pool = ProcessPool(max_workers=workers, max_tasks=0 if shared else 1, initializer=_worker_start,
-                       initargs=(scratch, dict(os.environ)), context=_context(tasks[0]["runner"]))
+                       initargs=(scratch, dict(os.environ), extract_once(scenario, scratch)),
+                       context=_context(tasks[0]["runner"]))
     running: dict = {}
 
     def submit(task: dict, attempt: int) -> None:
@@ -241,7 +283,7 @@ def run_tasks(
     dask_local: bool = False,
     progress: bool | None = None,
     tally: Tally | None = None,
-    shared: bool = False,
+    scenario=None,
 ) -> Iterator[dict]:
     """Execute ``tasks`` and yield their markers as they finish (completion order).
 
@@ -260,8 +302,9 @@ def run_tasks(
         tqdm bar (default: when stderr is a terminal).
     tally : Tally, optional
         Counts of what happened, filled in as runs stop.
-    shared : bool
-        Local workers may run task after task (``shares_workers``).
+    scenario : cosim.scenario.Scenario, optional
+        The base scenario loaded with the first task's overrides, for the local pool
+        (``run_local``).
 
     Returns
     -------
@@ -281,7 +324,7 @@ def run_tasks(
         if scheduler or dask_local:
             source = dask_exec.run_dask(tasks, workers, scheduler, tally)
         else:
-            source = run_local(tasks, workers, tally, shared)
+            source = run_local(tasks, workers, tally, scenario)
         not_ok = {"check_failed": 0, "fmu_error": 0, ERROR_STATUS: 0}
         for marker in source:
             if bar is not None:
