@@ -644,3 +644,77 @@ def test_a_run_that_cannot_write_its_results_records_the_one_line_output_error(t
     assert row["status"] == "error"
     assert row["error"].startswith(f"OutputError: cannot write {out / 'results.csv'} ("), row["error"]
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_a_shared_worker_runs_task_after_task_and_is_restarted_after_a_crash(tmp_path, monkeypatch):
+    """Workers that may run task after task (native FMUs, ``cosim.sweep.pool.shares_workers``)
+    do: the runs before a crash share one process; the crash costs its own run only,
+    recorded with the exit code, and the runs after it get a new process."""
+    from cosim.sweep import pool
+    from cosim.sweep.execute import Tally, make_task
+
+    monkeypatch.setattr(pool, "shares_workers", lambda tasks, scenario: True)
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["ok", "crash"]
+    """
+    spec = load_sweep(write_sweep(tmp_path, extra, gains=(1.0,)))
+    ok = [r for r in spec.runs() if r.values["mode"] == "ok"]
+    crash = [r for r in spec.runs() if r.values["mode"] == "crash"]
+    todo = [ok[0], ok[1], crash[0]]
+    tasks = [make_task(r, spec.base, tmp_path / "runs" / r.run_id, RUNNER) for r in todo]
+    markers = {m["run_id"]: m for m in pool.run_local(tasks, 1, Tally(), scenario=None)}
+    assert [markers[r.run_id]["status"] for r in todo] == ["ok", "ok", "error"]
+    assert markers[crash[0].run_id]["error"] == "worker process died with exit code 3"
+    pids = [json.loads((tmp_path / "runs" / r.run_id / "summary.json").read_text())["metrics"]["pid"]
+            for r in todo[:2]]
+    assert pids[0] == pids[1]  # one worker, task after task
+    after = [make_task(crash[1], spec.base, tmp_path / "runs" / crash[1].run_id, RUNNER)]
+    tasks = [make_task(ok[0], spec.base, tmp_path / "again" / ok[0].run_id, RUNNER), after[0],
+             make_task(ok[1], spec.base, tmp_path / "again" / ok[1].run_id, RUNNER)]
+    markers = list(pool.run_local(tasks, 1, Tally(), scenario=None))
+    assert [m["status"] for m in markers] == ["ok", "error", "ok"]
+    first, last = (json.loads((tmp_path / "again" / r.run_id / "summary.json").read_text())["metrics"]["pid"]
+                   for r in (ok[0], ok[1]))
+    assert first != last  # the worker that crashed was replaced
+
+
+def test_which_runs_share_workers(tmp_path):
+    """Native FMUs only, the default runner, and the same FMUs in every run."""
+    from types import SimpleNamespace
+
+    from cosim.sweep.execute import DEFAULT_RUNNER
+    from cosim.sweep.pool import shares_workers
+    from fmu_build.builtin import fmu_path
+
+    native = SimpleNamespace(fmus={"plant": SimpleNamespace(path=fmu_path("EHA", backend="native"))})
+    python = SimpleNamespace(fmus={"plant": SimpleNamespace(path=fmu_path("EHA", backend="python"))})
+
+    def task(runner=DEFAULT_RUNNER, **overrides):
+        return {"runner": runner, "overrides": {"fmu.plant.parameters.m_L": 1.0, **overrides}}
+
+    assert shares_workers([task(), task()], native)
+    assert not shares_workers([task(), task()], python)
+    assert not shares_workers([task(), task()], None)
+    assert not shares_workers([task(), task(RUNNER)], native)
+    assert not shares_workers([task(), task(**{"fmu.plant.backend": "python"})], native)
+    assert shares_workers([task(**{"fmu.plant.backend": "native"})] * 2, native)
+
+
+def test_sweep_workers_start_with_scipy_signal_imported(tmp_path):
+    """The envelope check's scipy.signal is imported once, by the pool's server, not by
+    every run (nor every worker)."""
+    probe = tmp_path / "probe.py"
+    probe.write_text(textwrap.dedent("""
+        import json, sys
+        from pathlib import Path
+        def run(path, output=None, quiet=True, overrides=None):
+            s = {"status": "ok", "checks": [], "metrics": {"preloaded": "scipy.signal" in sys.modules}}
+            (Path(output) / "summary.json").write_text(json.dumps(s))
+            return s
+        """))
+    s = run_sweep(write_sweep(tmp_path), output=tmp_path / "res", workers=2, runner=f"{probe}:run",
+                  progress=False, figures=False)
+    assert s["runs"] == 6
+    assert {r["metric.preloaded"] for r in read_csv(tmp_path / "res" / "runs.csv")} == {"1"}

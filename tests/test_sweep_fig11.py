@@ -150,3 +150,23 @@ def test_bad_target_fails_before_any_run(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("error: bad.toml: run 00000-")
     assert "parameters.m_LL: no such variable" in lines[0]
     assert not list((tmp_path / "res" / "runs").glob("*"))
+
+
+def test_native_runs_on_a_shared_worker_give_the_results_of_fresh_ones(tmp_path, monkeypatch):
+    """Native FMUs are instantiated and freed per run in a worker that runs task after
+    task: every run's results file is the one a worker of its own writes, to the byte."""
+    from cosim.sweep import pool, run_sweep
+
+    grid = {"step": [0.15], "m_L": [0.0, 300.0], "k": [130e3], "K_i": [0.0, 2.4e-11]}
+    path = reduced(tmp_path, "fig11_ftc_sweep.toml", grid)
+    path.write_text(path.read_text().replace("[set]\n", '[set]\n"experiment.stop_time" = 0.5\n', 1))
+    kw = dict(workers=1, progress=False, figures=False, backend="native")
+    shared = run_sweep(path, output=tmp_path / "shared", **kw)
+    seen = []
+    real = pool.shares_workers
+    monkeypatch.setattr(pool, "shares_workers", lambda tasks, sc: seen.append(real(tasks, sc)) or False)
+    fresh = run_sweep(path, output=tmp_path / "fresh", **kw)
+    assert seen == [True] and shared["runs"] == fresh["runs"] == 4 and shared["errored"] == 0
+    for row in rows_of(tmp_path / "shared"):
+        a, b = (tmp_path / out / "runs" / row["run_id"] / "results.csv" for out in ("shared", "fresh"))
+        assert a.read_bytes() == b.read_bytes(), row["run_id"]
