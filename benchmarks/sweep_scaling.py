@@ -7,15 +7,15 @@ The sweep is the Fig 11 base scenario (``scenarios/fig11_base_ftc.toml``) over a
 grid (step 50/150 mm, m_L 0/300 kg, k 0/130 kN/m, K_i end value 0/2.4e-11), shortened
 to ``--stop-time`` seconds (20 s by default, as in Fig 11), run through the command
 line (``python -m cosim.sweep``) as a user runs it, so that the wall times include
-starting the sweep and its launchers. Each repetition runs, one after the other,
+starting the sweep and its process pool. Each repetition runs, one after the other,
 the machine's own ceiling (below; two alternated pairs of 1 and N processes), the
 sweep on 1 worker, on ``--workers`` (default all cores), and the ceiling again (two
 more pairs); the medians over ``--repeat`` repetitions (default 5) are reported.
 
 Figures:
 
-* per-run overhead: the wall time of a run as the pool sees it (handing it to a
-  launcher until its result is collected, ``run_wall_s`` of the sweep summary) minus
+* per-run overhead: the wall time of a run as the pool sees it (from its start in a
+  worker until its result is collected, ``run_wall_s`` of the sweep summary) minus
   the master's own ``simulate()`` time (``metrics.phases.step``, or ``metrics.wall_time_s``,
   of the run's summary),
   split into the run's process (loading the scenario, instantiating, checks, writing
@@ -26,7 +26,8 @@ Figures:
   after the other in the benchmark's process), which shares the fixed costs out over
   the runs.
 * fixed cost: sweep wall time minus the runs' pool wall times / workers (starting the
-  command and the launchers, preparing the base scenario, the table and summary).
+  command and the pool's server and workers, preparing the base scenario, the table
+  and summary).
 * speedup: 1-worker wall / N-worker wall, against the machine's ceiling: the same
   pure-Python CPU loop in 1 process and in N processes at once (no I/O, nothing
   shared), the best any process-parallel sweep can reach on these cores. Each

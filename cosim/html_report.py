@@ -329,8 +329,8 @@ def write_sweep_report(path, spec, summary: dict, rows: list[dict], out_dir) -> 
     atomic_write(Path(path), lambda fh: fh.write(text))
 
 
-# Compiled and looked up on import (about 60 ms with jinja2's import): a sweep's
-# launchers import this module once (cosim.sweep.execute.PRELOAD), and every run they fork
-# writes its report without importing, compiling or searching the installed packages again.
+# Compiled and looked up on import (about 60 ms with jinja2's import): a sweep's pool
+# server imports this module once (cosim.sweep.pool.PRELOAD), and every worker it forks
+# writes its reports without importing, compiling or searching the installed packages again.
 _template("run_report.html.j2")
 _project_version()

@@ -144,7 +144,7 @@ class _Stepper:
 
 
 #: Parsed scenario files of this process: resolved path -> (file bytes, raw table).
-#: A sweep's runs, forked from a launcher that read the base once, parse it no more.
+#: The runs a sweep's worker runs one after the other parse their base once.
 _RAW: dict[Path, tuple[bytes, dict]] = {}
 
 #: Built-in FMUs (name, backend) this process has already had built (fmu_path).

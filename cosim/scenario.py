@@ -788,8 +788,8 @@ _MODEL_DESCRIPTIONS: dict[tuple, object] = {}
 
 def _read_md(path: Path, validate_md: bool):
     """fmpy's model description of an .fmu, read once per process and file version
-    (path, size, mtime; about 4 ms each: a sweep's runs, forked from a launcher that
-    loaded the base scenario, find theirs read). Treated as read-only."""
+    (path, size, mtime; about 4 ms each: the runs a sweep's worker runs one after the
+    other find theirs read). Treated as read-only."""
     from fmpy import read_model_description
 
     try:

@@ -279,7 +279,7 @@ def add_bytecode(fmu: Path) -> None:
     One ``__pycache__/<name>.<tag>.pyc`` beside each ``resources/**.py``, hash-checked
     (PEP 552: valid whatever the file times an extraction gives, recompiled when a
     source differs), with the date of its source entry, so the same sources give the
-    same FMU. A host that extracts the FMU afresh (each launcher of a sweep, each
+    same FMU. A host that extracts the FMU afresh (a sweep, each
     ``eha-run``, any importer) then imports its runtime without compiling it, about
     40 ms of the FMU's instantiation; other Python versions ignore them.
 

@@ -52,7 +52,7 @@ def start(cmd, tag: str = ""):
 
 
 def processes_naming(text: str) -> list[int]:
-    """Processes whose command line holds ``text`` (the sweep's and its forked launchers')."""
+    """Processes whose command line holds ``text``."""
     found = []
     for p in Path("/proc").iterdir():
         if p.name.isdigit():

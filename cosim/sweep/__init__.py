@@ -1,9 +1,10 @@
 """Robustness sweeps: many runs of one scenario over grids and samples of its inputs.
 
 The package's modules: ``spec`` (the sweep file format and the expanded runs),
-``execute`` (running the runs: one process per run, a local pool or dask.distributed,
-resuming), ``report`` (the table, summary and figures), ``signals`` (SIGINT and SIGTERM
-of a sweep, whatever arrives when) and ``cli`` (``run_sweep`` and the command line
+``execute`` (running one run, the marker it leaves, resuming), ``pool`` (the local
+process pool and the driver of the runs), ``dask_exec`` (runs on dask.distributed),
+``report`` (the table, summary and figures), ``signals`` (SIGINT and SIGTERM of a
+sweep, whatever arrives when) and ``cli`` (``run_sweep`` and the command line
 ``eha-sweep`` / ``python -m cosim.sweep``).
 
 The names ``run_sweep``, ``main``, ``cli``, ``backend_overrides``, ``SweepError`` and

@@ -7,8 +7,8 @@
 The sweep file format (base scenario, ``[set]``, ``[dimension.NAME]`` grids, ranges
 with levels, seeded ``lhs``/``random`` samples, and how they combine) is documented in
 ``cosim.sweep.spec``; the table, summary and figure options in ``cosim.sweep.report``;
-execution (one process per run, local pool or dask.distributed, resuming) in
-``cosim.sweep.execute``.
+execution in ``cosim.sweep.execute`` (a run, resuming), ``cosim.sweep.pool`` (the local
+process pool) and ``cosim.sweep.dask_exec`` (dask.distributed).
 
 Results directory (default ``results/<sweep name>``)::
 

@@ -113,25 +113,10 @@ def _unpack(task: dict, files: dict[str, bytes]) -> dict:
 
 
 def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
-    """The markers of ``tasks`` run on a dask cluster, in completion order.
-
-    Parameters
-    ----------
-    tasks : list of dict
-        The tasks (``cosim.sweep.execute.make_task``).
-    workers : int, optional
-        Worker processes of the LocalCluster started when no ``scheduler`` is given.
-    scheduler : str, optional
-        Address of a running dask scheduler.
-    tally : Tally
-        Counts of what happened.
-
-    Yields
-    ------
-    dict
-        The markers; on an interruption the tasks executing on a worker are recorded as
-        "interrupted" before it propagates.
-    """
+    """The markers of ``tasks`` (``make_task``) run on the dask scheduler at ``scheduler``
+    or on a LocalCluster of ``workers`` processes, in completion order, counted in
+    ``tally``; on an interruption the tasks executing on a worker are recorded as
+    "interrupted" before it propagates."""
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None

@@ -292,8 +292,7 @@ def run_tasks(
     tasks : list of dict
         The tasks (``cosim.sweep.execute.make_task``).
     workers : int, optional
-        Local processes (default all cores) or, with ``dask_local``, the LocalCluster's
-        worker processes.
+        Local processes (default all cores), or the LocalCluster's with ``dask_local``.
     scheduler : str, optional
         Address of a running dask scheduler.
     dask_local : bool
@@ -309,13 +308,12 @@ def run_tasks(
     Returns
     -------
     iterator of dict
-        The markers. On KeyboardInterrupt the running runs are stopped and recorded
+        The markers; on KeyboardInterrupt the running runs are stopped and recorded
         as "interrupted" before it propagates.
     """
     if progress is None:
         progress = sys.stderr.isatty()
-    tally = tally if tally is not None else Tally()
-    bar = source = None
+    tally, bar, source = tally if tally is not None else Tally(), None, None
     if progress and tasks:
         from tqdm import tqdm
 
