@@ -62,7 +62,7 @@ from .execute import (  # noqa: E402
     make_task,
     read_marker,
 )
-from .pool import run_tasks  # noqa: E402
+from .pool import run_tasks, start_server  # noqa: E402
 from .report import (  # noqa: E402
     OutputError,
     atomic_write,
@@ -271,6 +271,9 @@ def _prepare(spec, todo, runner):
 def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, runner, limit, timeout, progress,
            figures, rerun_failed, retries, backend) -> dict:
     """``run_sweep`` with the signals in ``stop``'s hands: the runs, then the results."""
+    if not (scheduler or dask_local):
+        # the pool's preloading and preparing run beside the sampling below
+        start_server(runner, spec.base, {**spec.constants, **backend_overrides(spec, backend)})
     tally = Tally()
     interrupted, storage = False, None
     out = Path(output) if output is not None else Path("results") / spec.name

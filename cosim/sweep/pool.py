@@ -34,6 +34,7 @@ sweep under ``if __name__ == "__main__":``.
 """
 from __future__ import annotations
 
+import json
 import multiprocessing
 import os
 import re
@@ -63,17 +64,21 @@ from .execute import (
     write_marker,
 )
 
-__all__ = ["PRELOAD", "run_tasks", "run_local", "shares_workers"]
+__all__ = ["PRELOAD", "PREPARE_ENV", "run_tasks", "run_local", "shares_workers", "start_server", "extract_once"]
 
 #: Modules the forkserver imports once, so that no worker imports them again: the
 #: master, fmpy's loader and validation, the envelope check's scipy, the results writer's
 #: pyarrow (which imports pandas, where installed, when it builds a table), the report's
 #: templates, the compiled kernel's loader (which finds its library through fmu_build's
-#: cache and compiler). A module that is not installed is skipped.
+#: cache and compiler); last, the base scenario prepared (``cosim.sweep.prepared``). A
+#: module that is not installed is skipped.
 PRELOAD = ("numpy", "scipy.linalg", "scipy.signal", "lxml.etree", "fmpy", "fmpy.fmi2", "fmpy.validation",
            "pyarrow", "pyarrow.csv", "pyarrow.compute", "pandas", "pyarrow.pandas_compat", "cosim.output",
            "cosim.checks", "cosim.html_report", "cosim.run", "cosim.kernel", "fmu_build.builtin",
-           "fmu_build.native", "cosim.sweep.pool")
+           "fmu_build.native", "cosim.sweep.pool", "cosim.sweep.prepared")
+
+#: environment variable of the forkserver naming what it prepares (``cosim.sweep.prepared``)
+PREPARE_ENV = "COSIM_SWEEP_PREPARE"
 
 #: override keys that choose an FMU (its file or backend)
 _FMU_CHOICE = re.compile(r"^fmu\.[^.]+\.(source|backend)$")
@@ -173,6 +178,34 @@ def _context(runner: str):
     extra = () if module.endswith(".py") or module in PRELOAD else (module,)
     ctx.set_forkserver_preload([*PRELOAD, *extra])
     return ctx
+
+
+def start_server(runner: str, base=None, overrides: dict | None = None) -> None:
+    """Start the pool's forkserver now, so that its preloading (``PRELOAD``, some 2.5 s
+    of CPU) runs beside what the sweep does before its first run (sampling, loading the
+    base scenario) rather than after it. Nothing happens where it runs already or where
+    there is no forkserver.
+
+    Parameters
+    ----------
+    runner : str
+        The sweep's runner (its module is preloaded too).
+    base : str or Path, optional
+        The base scenario the server prepares for the default runner
+        (``cosim.sweep.prepared``).
+    overrides : dict, optional
+        The overrides every run applies.
+    """
+    from multiprocessing import forkserver
+
+    if _context(runner).get_start_method() != "forkserver":  # pragma: no cover
+        return
+    if runner == DEFAULT_RUNNER and base is not None:
+        os.environ[PREPARE_ENV] = json.dumps([str(base), dict(overrides or {})])
+    try:
+        forkserver.ensure_running()  # the server takes this process's environment
+    finally:
+        os.environ.pop(PREPARE_ENV, None)
 
 
 def _outcome(fut, task: dict, attempt: int, t0: float, tally: Tally) -> dict | None:
