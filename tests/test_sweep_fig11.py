@@ -170,3 +170,27 @@ def test_native_runs_on_a_shared_worker_give_the_results_of_fresh_ones(tmp_path,
     for row in rows_of(tmp_path / "shared"):
         a, b = (tmp_path / out / "runs" / row["run_id"] / "results.csv" for out in ("shared", "fresh"))
         assert a.read_bytes() == b.read_bytes(), row["run_id"]
+
+
+def test_the_pool_server_prepares_the_base_scenario_named_in_its_environment(tmp_path):
+    """Importing cosim.sweep.prepared (the forkserver's last preload) with
+    ``cosim.sweep.pool.PREPARE_ENV`` set extracts the FMUs, imports a pythonfmu FMU's
+    modules and discretizes the envelope bounds; without it, nothing happens."""
+    import json
+    import os
+    import subprocess
+
+    from cosim.sweep.pool import PREPARE_ENV
+
+    code = ("import json, sys; import cosim.sweep.prepared; from cosim import checks, fmi; "
+            "mods = [m for m, v in list(sys.modules.items()) if any(str(getattr(v, '__file__', '') or '')"
+            ".startswith(str(d)) for d in fmi._EXTRACTED.values())]; "
+            "print(json.dumps([len(fmi._EXTRACTED), len(checks._MARKOV), len(mods)]))")
+    base = str(SCENARIOS / "fig11_base_ftc.toml")
+    env = dict(os.environ, **{PREPARE_ENV: json.dumps([base, {"experiment.stop_time": 0.5}])})
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    extracted, bounds, modules = json.loads(out.stdout)
+    assert extracted == 2 and bounds == 2 and modules >= 2
+    env.pop(PREPARE_ENV)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert json.loads(out.stdout) == [0, 0, 0]

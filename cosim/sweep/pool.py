@@ -158,7 +158,7 @@ def extract_once(scenario, scratch: str) -> dict:
     for i, f in enumerate(scenario.fmus.values() if scenario is not None else ()):
         path = str(f.path)  # as the runs' loading names it (cosim.fmi.unzip's key)
         if path not in out:
-            out[path] = extract(path, unzipdir=os.path.join(scratch, f"fmu-{i}"))
+            out[path] = str(extract(path, unzipdir=os.path.join(scratch, f"fmu-{i}")))
     return out
 
 
