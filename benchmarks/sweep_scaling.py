@@ -160,15 +160,19 @@ def one(sweep: Path, out: Path, workers: int, extra=()) -> dict:
     }
 
 
-def master_cpu(sweep: Path, runs: int | None = None) -> float:
-    """Mean CPU time [s] of the master's ``simulate()`` alone over the sweep's runs, run
-    here in this process one after the other (scenario loaded outside the timing)."""
+def master_cpu(sweep: Path, runs: int | None = None, sample: int | None = None) -> float:
+    """Mean CPU time [s] of the master's ``simulate()`` alone over the sweep's first
+    ``runs`` runs (or ``sample`` of them, evenly spread: runs differ in cost), run here
+    in this process one after the other (scenario loaded outside the timing)."""
     from cosim.master import simulate
     from cosim.scenario import load
     from cosim.sweep.spec import load_sweep
 
     spec = load_sweep(sweep)
-    total, todo = 0.0, spec.runs()[:runs]
+    todo = spec.runs()[:runs]
+    if sample is not None and len(todo) > sample:
+        todo = [todo[round(i * (len(todo) - 1) / (sample - 1))] for i in range(sample)]
+    total = 0.0
     for run in todo:
         sc = load(spec.base, overrides=dict(run.overrides))
         c0 = time.process_time()
@@ -245,8 +249,8 @@ def backends(tmp: Path, stop: float, repeat: int, runs: int) -> dict | None:
             print(f"  rep {rep + 1}, {b}: sweep {r['wall']:6.2f} s wall, {r['cpu']:6.2f} s CPU of the process tree; "
                   f"per run: simulate() {r['master']:.3f} s wall, overhead beyond it {r['overhead']:.3f} s wall; "
                   f"CPU: tree {r['cpu_per_run']:.3f} s, runner in its worker {r['run_cpu']:.3f} s")
-    # simulate() alone, in this process, over a sample of the runs (every run costs about the same)
-    sim = {b: master_cpu(files[b], min(runs, 8)) for b in files}
+    # simulate() alone, in this process, over 16 of the runs, spread over the sweep
+    sim = {b: master_cpu(files[b], runs, 16) for b in files}
     med = {b: {k: statistics.median(r[k] for r in got[b]) for k in ("cpu", "cpu_per_run", "run_cpu", "wall",
                                                                       "master", "overhead")} for b in files}
     for b in files:

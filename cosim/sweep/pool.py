@@ -18,19 +18,23 @@ runs (``max_tasks=0``): the worker keeps the FMUs extracted and their libraries 
 other run (pythonfmu FMUs, a custom runner) has a fresh worker (``max_tasks=1``).
 
 Why pebble: ``concurrent.futures.ProcessPoolExecutor`` and ``loky`` were measured
-beside it (500 trivial tasks, 2 workers, forkserver): a task costs 0.2 ms on a shared
-worker in each of them, and with a fresh worker per task about 12 ms
-(ProcessPoolExecutor, ``max_tasks_per_child=1``) against pebble's 50 ms (it replaces
-an ended worker on a 0.1 s poll); but a worker that dies breaks the whole executor of
-the other two (``BrokenProcessPool`` / ``TerminatedWorkerError`` on every task in
-flight, with no word of which one killed it), and neither has per-task timeouts. So a
-crash or hang would cost its neighbours too; pebble keeps it to the one run.
+beside it (trivial tasks on 2 workers, forkserver, on a shared 2-core machine): on a
+worker that runs task after task a task costs 0.1 ms (pebble), 0.3 ms
+(ProcessPoolExecutor), 0.9 ms (loky); on a fresh worker per task 120 ms (pebble,
+``max_tasks=1``: it replaces an ended worker on a 0.1 s poll) against 55 ms
+(ProcessPoolExecutor, ``max_tasks_per_child=1``; loky has no such option). But with 8
+tasks of which the fourth kills its worker, ProcessPoolExecutor and loky fail six of
+them (``BrokenProcessPool``, ``TerminatedWorkerError``: the whole executor breaks, with
+no word of which task killed it), and neither has per-task timeouts; pebble fails the
+fourth alone (``ProcessExpired`` with its exit code). A crash or hang must cost its
+own run only: pebble. Its slower worker replacement costs the pythonfmu runs that need
+a fresh worker; the native runs share theirs.
 
 Workers run in a session of their own (Ctrl-C in the terminal reaches the sweep only,
-which stops them), with the sweep's environment and with their temporary files in a folder the sweep removes. As
-with every forkserver or spawn pool, a worker imports the main module of a script
-that started the sweep (not ``python -m cosim.sweep``'s): such a script runs its
-sweep under ``if __name__ == "__main__":``.
+which stops them), with the sweep's environment and with their temporary files in a
+folder the sweep removes. As with every forkserver or spawn pool, a worker imports the
+main module of a script that started the sweep (not ``python -m cosim.sweep``'s): such
+a script runs its sweep under ``if __name__ == "__main__":``.
 """
 from __future__ import annotations
 
