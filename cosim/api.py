@@ -390,7 +390,7 @@ def _pandas():
 
 
 def sweep(sweep, *, set: dict | None = None, workers: int | None = None, scheduler: str | None = None,
-          output=None) -> SweepRun:
+          output=None, keep_runs: bool = False) -> SweepRun:
     """Run a sweep (``cosim.sweep.run_sweep``, as ``eha-sweep``) and return its table.
 
     Parameters
@@ -408,6 +408,9 @@ def sweep(sweep, *, set: dict | None = None, workers: int | None = None, schedul
     output : str or Path, optional
         Results directory; an existing one resumes as ``eha-sweep`` does. Default: a
         temporary directory removed with the ``SweepRun`` (``SweepRun.save`` keeps it).
+    keep_runs : bool
+        Keep each run's folder with the master's full-resolution outputs and report
+        (``--keep-runs``); by default the traces are in the sweep's trace dataset only.
 
     Returns
     -------
@@ -435,7 +438,8 @@ def sweep(sweep, *, set: dict | None = None, workers: int | None = None, schedul
         spec = _sweep_spec(sweep, flatten_overrides(set))
         tmp = None if output is not None else tempfile.TemporaryDirectory(prefix=f"eha-sweep-{spec.name}-")
         out = Path(output) if output is not None else Path(tmp.name)
-        summary = run_sweep(spec, output=out, workers=workers, scheduler=scheduler, progress=False)
+        summary = run_sweep(spec, output=out, workers=workers, scheduler=scheduler, progress=False,
+                            keep_runs=keep_runs)
     except SweepError as e:
         raise ScenarioError(str(e)) from None
     return SweepRun(spec, summary, out, tmp)
@@ -531,16 +535,41 @@ class SweepRun:
         Returns
         -------
         list of matplotlib.figure.Figure
-            Drawn again from the runs' results (open pyplot figures: close them when done).
+            Drawn again from the sweep's run ledger and trace dataset (open pyplot
+            figures: close them when done).
         """
+        from .sweep.dataset import TraceReader
+        from .sweep.ledger import LEDGER, Ledger
         from .sweep.report import collect, plot_responses, plot_scatters
 
-        rows = collect(self.spec, self._runs(), self.directory / "runs")
+        ledger = Ledger(self.directory / LEDGER)
+        try:
+            rows = collect(self.spec, self._runs(), ledger)
+            traces = TraceReader(self.directory, ledger.places())
+        finally:
+            ledger.close()
         figs: list = []
         with tempfile.TemporaryDirectory() as scratch:
-            plot_responses(self.spec, rows, self.directory / "runs", scratch, keep=figs)
+            plot_responses(self.spec, rows, traces, scratch, keep=figs)
             plot_scatters(self.spec, rows, scratch, keep=figs)
         return figs
+
+    def traces(self, run_id: str) -> dict:
+        """One run's traces from the sweep's trace dataset (at its ``trace_interval``).
+
+        Parameters
+        ----------
+        run_id : str
+            The run's id (a ``run_id`` of ``table``) or index.
+
+        Returns
+        -------
+        dict
+            ``{"time": t, name: values}`` (numpy arrays), empty for a run without traces.
+        """
+        from .sweep.show import load_run
+
+        return load_run(self.directory, str(run_id))[1] or {}
 
     def _runs(self):
         ids = set(self.table["run_id"])

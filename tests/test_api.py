@@ -245,10 +245,11 @@ def test_sweep_table_and_summary(tiny_sweep, tmp_path):
     assert len(figs) == 2 and figs[0].axes[0].get_lines()
     out = tiny_sweep.save(tmp_path / "copy")
     assert {"runs.csv", "summary.json", "report.html", "responses.png"} <= {p.name for p in out.iterdir()}
-    html = (out / "report.html").read_text()
+    assert {"runs.sqlite", "traces"} <= {p.name for p in out.iterdir()}
     for run_id in t["run_id"]:
-        assert f'href="runs/{run_id}/report.html"' in html
-        assert (out / "runs" / run_id / "report.html").is_file()
+        assert not (out / "runs" / run_id).exists()  # the run's traces are in the dataset
+        tr = tiny_sweep.traces(run_id)
+        assert len(tr["time"]) == 101 and tr["time"][1] == pytest.approx(0.01) and len(tr["plant.x_p"]) == 101
 
 
 def test_sweep_errors():

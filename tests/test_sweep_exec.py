@@ -10,6 +10,7 @@ import csv
 import json
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import textwrap
@@ -105,6 +106,19 @@ def write_sweep(tmp_path, extra="", gains=(1.0, 1.05, 1.5)):
 def read_csv(path):
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
+
+
+def recorded(out) -> int:
+    """How many runs have a result in the sweep's ledger (0 before it exists)."""
+    if not (Path(out) / "runs.sqlite").is_file():
+        return 0
+    con = sqlite3.connect(Path(out) / "runs.sqlite", timeout=30)
+    try:
+        return con.execute("SELECT COUNT(*) FROM runs WHERE status != 'pending'").fetchone()[0]
+    except sqlite3.OperationalError:  # the sweep is creating its tables
+        return 0
+    finally:
+        con.close()
 
 
 def same_results(path):
@@ -352,7 +366,7 @@ def test_ctrl_c_stops_the_runs_and_the_rerun_resumes(tmp_path):
     done = [r for r in rows if r["status"] in ("ok", "check_failed")]
     cut = [r for r in rows if r["status"] == "interrupted"]
     # the runs under way were stopped and are recorded as such, never as an error
-    assert len(done) >= 2 and len(cut) >= 1, [r["status"] for r in rows]
+    assert len(done) >= 2 and len(cut) >= 1, ([r["status"] for r in rows], err)
     assert all(r["status"] in ("ok", "check_failed", "interrupted", "missing") for r in rows)
     s = json.loads((out / "summary.json").read_text())
     assert s["interrupted"] is True and s["stopped"] == s["interrupted_runs"] == len(cut) and s["errored"] == 0
@@ -403,16 +417,15 @@ def test_dask_cluster_matches_the_local_pool(tmp_path):
     local = run_sweep(path, output=tmp_path / "local", workers=2, runner=RUNNER, progress=False, figures=False)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         dask = run_sweep(path, output=tmp_path / "dask", scheduler=cluster.scheduler_address, runner=RUNNER,
-                         progress=False, figures=False)
+                         progress=False, figures=False, keep_runs=True)
     assert same_results(tmp_path / "dask" / "runs.csv") == same_results(tmp_path / "local" / "runs.csv")
     assert dask["passed"] == local["passed"] == 4 and dask["executed"] == 6
     # the tasks ran in subprocesses of the dask workers: one process per run
     assert len({r["metric.pid"] for r in read_csv(tmp_path / "dask" / "runs.csv")}) == 6
-    # the dask path copies every file of the run directory back
+    # the dask path copies every file of the run directory back (kept with keep_runs)
     rid = read_csv(tmp_path / "dask" / "runs.csv")[0]["run_id"]
-    assert sorted(p.name for p in (tmp_path / "dask" / "runs" / rid).iterdir()) == [
-        "results.csv", "summary.json", "sweep_run.json"
-    ]
+    assert sorted(p.name for p in (tmp_path / "dask" / "runs" / rid).iterdir()) == ["results.csv", "summary.json"]
+    assert not (tmp_path / "local" / "runs" / rid).exists()  # by default the dataset holds the traces
     # resumed from the dask results by the local pool: nothing to do
     again = run_sweep(path, output=tmp_path / "dask", workers=2, runner=RUNNER, progress=False, figures=False)
     assert again["executed"] == 0
@@ -490,7 +503,7 @@ def test_dask_command_line_cluster_survives_a_lost_worker(tmp_path):
                RUNNER, "-q", "--timeout", "4", "--no-figures"]
         sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and len(list((out / "runs").glob("*/sweep_run.json"))) < 2:
+        while time.monotonic() < deadline and recorded(out) < 2:
             time.sleep(0.05)
         assert sweep.poll() is None, "the sweep ended before a worker could be lost"
         os.killpg(victim.pid, signal.SIGKILL)  # a lost machine: no goodbye to the scheduler
@@ -553,8 +566,10 @@ def test_backend_is_set_on_every_built_in_fmu(tmp_path):
     (tmp_path / "f" / "base.toml").write_text('[fmu.plant]\nsource = "EHA"\n')
     out = tmp_path / "res"
     run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False, backend="native")
-    marker = json.loads(next((out / "runs").glob("*/sweep_run.json")).read_text())
-    assert marker["overrides"]["fmu.plant.backend"] == "native"
+    con = sqlite3.connect(out / "runs.sqlite")
+    overrides = [json.loads(o) for (o,) in con.execute("SELECT overrides FROM runs")]
+    con.close()
+    assert len(overrides) == 6 and all(o["fmu.plant.backend"] == "native" for o in overrides)
     again = run_sweep(path, output=out, workers=1, runner=RUNNER, progress=False, figures=False, backend="python")
     assert again["executed"] == 6 and again["backend"] == "python"
     assert main([str(path), "-o", str(out), "--runner", RUNNER, "-q", "--backend", "wasm"]) == 2
@@ -566,7 +581,8 @@ def test_what_runs_leave_in_the_temporary_folder_is_removed(tmp_path):
     "fake.mode" = "tmp"
     """
     out = tmp_path / "res"
-    run_sweep(write_sweep(tmp_path, extra), output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    run_sweep(write_sweep(tmp_path, extra), output=out, workers=2, runner=RUNNER, progress=False, figures=False,
+              keep_runs=True)
     left = [json.loads(p.read_text())["scratch"] for p in sorted((out / "runs").glob("*/summary.json"))]
     assert len(left) == 6 and not [d for d in left if Path(d).exists()]
 

@@ -22,7 +22,7 @@ from cosim.sweep import report as sweep_report
 from cosim.sweep.spec import SweepError, load_sweep
 
 from .sweep_runner import DISK_FULL_FLAG, RUNNER
-from .test_sweep_exec import read_csv, write_sweep
+from .test_sweep_exec import read_csv, recorded, write_sweep
 
 
 def mode_sweep(tmp_path, modes=("ok", "stubborn")):
@@ -249,7 +249,7 @@ def test_dask_counts_after_an_interruption_are_what_ran(tmp_path):
     out = tmp_path / "res"
     proc = start([sys.executable, "-m", "cosim.sweep", str(path), "-o", str(out), "--dask-local", "-j", "2",
                   "--runner", RUNNER, "-q", "--no-figures"])
-    wait_for(lambda: len(list((out / "runs").glob("*/sweep_run.json"))) >= 2, timeout=120)
+    wait_for(lambda: recorded(out) >= 2, timeout=120)
     time.sleep(0.3)
     os.kill(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)

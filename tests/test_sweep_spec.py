@@ -140,7 +140,7 @@ seed = 1
          "sweep.toml: [dimension.a] target: expected dotted override key"),
         ("stop = 3\n[dimension.a]\ntarget = 'x.y'\nvalues = [1]\n",
          "sweep.toml: stop: unknown key (keys: base, name, description, set, dimension, sample, columns, figure, "
-         "figure_name)"),
+         "figure_name, trace_interval)"),
     ],
 )
 def test_bad_sweep_files_give_one_line_errors(tmp_path, body, message):

@@ -2,7 +2,8 @@
 
     python -m cosim.sweep scenarios/fig11_ftc_sweep.toml [--output DIR] [--workers N]
         [--scheduler ADDRESS | --dask-local] [--limit N] [--timeout S] [--retries N]
-        [--rerun-failed] [--backend native|python] [--list] [--quiet]
+        [--rerun-failed] [--backend native|python] [--keep-runs] [--list] [--quiet]
+    python -m cosim.sweep show DIR RUN_ID [--plot [PNG]] [--csv CSV]
 
 The sweep file format (base scenario, ``[set]``, ``[dimension.NAME]`` grids, ranges
 with levels, seeded ``lhs``/``random`` samples, and how they combine) is documented in
@@ -13,8 +14,15 @@ execution (one process per run, local pool or dask.distributed, resuming) in
 Results directory (default ``results/<sweep name>``)::
 
     sweep.json                 the expanded sweep: base, dimensions, every run's values
-    runs/<run_id>/             the master's outputs of one run + sweep_run.json
-    runs.csv, runs.parquet     one row per run (parameters, status, checks, metrics)
+    runs.sqlite                the run ledger: every run's parameters, status, attempts,
+                               error, timings and the master's summary (cosim.sweep.ledger)
+    traces/part-<n>.parquet    every run's traces at the sweep's trace_interval, one row
+                               group per run, zstd (cosim.sweep.dataset)
+    runs/<run_id>/             a run's own folder while it runs and until its traces are
+                               in the dataset; kept for runs that errored, and for every
+                               run with --keep-runs (the master's full-resolution outputs)
+    runs.csv, runs.parquet     one row per run (parameters, status, checks, metrics),
+                               exported from the ledger
     summary.json               counts passed/failed/errored, maxima, the worst runs
     report.html                the summary, worst runs (linked to their reports), figures
                                and the sortable table of runs, in one self-contained page
@@ -24,10 +32,13 @@ Results directory (default ``results/<sweep name>``)::
     scatter_<column>.png       further columns against each dimension ([figure] scatter)
 
 Every table and summary file is written to a temporary file and renamed into place.
-Rerunning the same command resumes: finished runs are kept, runs that were
+Rerunning the same command resumes (from the ledger): finished runs are kept, runs that were
 interrupted or never started run; ``--rerun-failed`` also runs again those that failed
 their checks or errored. A changed dimension value or base scenario makes new runs;
-directories of runs no longer in the sweep are left alone and are not in the table.
+runs no longer in the sweep stay in the ledger and are not in the table. A results
+directory of an earlier eha-sweep (a ``sweep_run.json`` per run folder, no ledger) is
+taken over: its finished runs go into the ledger and the dataset (and their folders,
+unless ``--keep-runs``) and the sweep resumes.
 Ctrl-C (or SIGTERM) stops the running runs, records them as interrupted and writes
 the table and summary of what is there; further signals are recorded (``signals`` in
 the summary) and ignored until they are written (``cosim.sweep.signals``). A full
@@ -50,25 +61,28 @@ import argparse  # noqa: E402 - after the guard
 import contextlib  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
+import shutil  # noqa: E402
 import signal  # noqa: E402
 import time  # noqa: E402
 
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
+    MARKER,
     Launchers,
     StorageFull,
     Tally,
     check_runner,
     default_workers,
-    is_done,
+    file_digest,
     make_task,
-    read_marker,
     run_tasks,
 )
 from .report import (  # noqa: E402
     OutputError,
     atomic_write,
     collect,
+    load_series,
+    load_summary,
     plot_responses,
     plot_scatters,
     summarize,
@@ -76,7 +90,7 @@ from .report import (  # noqa: E402
     write_table,
 )
 from .signals import EXIT_INTERRUPTED, Interruption  # noqa: E402
-from .spec import SweepError, SweepSpec, load_sweep  # noqa: E402
+from .spec import SweepError, SweepSpec, canonical_json, load_sweep  # noqa: E402
 
 try:
     from fmu_build.builtin import BACKENDS
@@ -174,6 +188,7 @@ def run_sweep(
     rerun_failed: bool = False,
     retries: int = 0,
     backend: str | None = None,
+    keep_runs: bool = False,
 ) -> dict:
     """Run (or resume) a sweep and write its table, summary and figures.
 
@@ -210,6 +225,10 @@ def run_sweep(
         is recorded as an error (and kept, so that a poison run cannot loop).
     backend : str, optional
         "python" or "native": the backend of every built-in FMU of the base scenario.
+    keep_runs : bool
+        Keep every run's folder with the master's full-resolution outputs (by default
+        a run's folder goes once its traces are in the trace dataset; the folders of
+        runs that errored or were interrupted stay).
 
     Returns
     -------
@@ -240,25 +259,103 @@ def run_sweep(
     with contextlib.nullcontext(current) if current is not None else Interruption() as stop:
         return _sweep(spec, stop, output, workers=workers, scheduler=scheduler, dask_local=dask_local,
                       runner=runner, limit=limit, timeout=timeout, progress=progress, figures=figures,
-                      rerun_failed=rerun_failed, retries=retries, backend=backend)
+                      rerun_failed=rerun_failed, retries=retries, backend=backend, keep_runs=keep_runs)
 
 
-def _tasks(spec, runs, out: Path, runner, timeout, retries, backend, rerun_failed):
-    """Write sweep.json and make the tasks; (tasks, those to run, how many of those had
-    a result before)."""
-    runs_dir = out / "runs"
-    try:
-        runs_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise OutputError(f"cannot create {runs_dir} ({e.strerror or e})") from None
+#: statuses whose runs recorded traces (their folders go once the traces are in the dataset)
+TRACED = ("ok", "check_failed", "fmu_error")
+
+
+class _Store:
+    """The sweep's run ledger and trace dataset in results directory ``out``: the
+    tasks' bookkeeping, and each finished run's traces collected as it arrives."""
+
+    def __init__(self, spec, out: Path, keep_runs: bool):
+        from .dataset import TraceWriter
+        from .ledger import LEDGER, Ledger, LedgerError
+
+        self.out, self.runs_dir, self.keep_runs = out, out / "runs", keep_runs
+        try:
+            self.runs_dir.mkdir(parents=True, exist_ok=True)
+            fresh = not (out / LEDGER).exists()
+            self.ledger = Ledger(out / LEDGER)
+        except OSError as e:
+            what = e if isinstance(e, LedgerError) else f"cannot create {self.runs_dir} ({e.strerror or e})"
+            raise OutputError(str(what)) from None
+        self.adopt = fresh and any(True for _ in self.runs_dir.glob(f"*/{MARKER}"))
+        self.invocation = f"{os.getpid()}-{time.time_ns()}"
+        self.writer = TraceWriter(out, self.ledger, spec.trace_interval)
+
+    def todo(self, tasks: list[dict], rerun_failed: bool) -> tuple[list[dict], int]:
+        """Enter ``tasks`` in the ledger; (the tasks to run, how many of them had a result)."""
+        from .ledger import kept
+
+        self.ledger.plan(tasks)
+        if self.adopt:
+            self._adopt(tasks)
+        lost = self._recover()
+        results = self.ledger.results()
+        todo = [t for t in tasks if t["run_id"] in lost or not kept(results.get(t["run_id"]), t, rerun_failed)]
+        return todo, sum(1 for t in todo if t["run_id"] in results)
+
+    def _adopt(self, tasks: list[dict]) -> None:
+        """Record the runs of a results directory of an earlier eha-sweep (a marker file
+        per run folder, no ledger) whose markers match their task."""
+        for t in tasks:
+            try:
+                marker = json.loads((Path(t["out_dir"]) / MARKER).read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue
+            if canonical_json(marker.get("overrides")) == canonical_json(t["overrides"]) and marker.get(
+                    "base_sha256") == t["base_sha256"] and marker.get("status"):
+                self.ledger.record({**t, **marker, "index": t["index"], "values": t["values"]},
+                                   load_summary(t["out_dir"]))
+
+    def _recover(self) -> set[str]:
+        """Collect the traces of finished runs that have none in the dataset yet (a
+        sweep that stopped before writing them); the ids of those whose folder is gone."""
+        lost = set()
+        for rid in self.ledger.untraced():
+            run_dir = self.runs_dir / rid
+            series = load_series(run_dir)
+            if series is None and not (run_dir / "summary.json").is_file():
+                lost.add(rid)
+            else:
+                self._drop(self.writer.add(rid, run_dir, series))
+        return lost
+
+    def add(self, marker: dict) -> None:
+        """Collect one finished run's traces (runs of other statuses keep their folder)."""
+        if marker["status"] in TRACED:
+            run_dir = self.runs_dir / marker["run_id"]
+            self._drop(self.writer.add(marker["run_id"], run_dir, load_series(run_dir)))
+
+    def flush(self) -> None:
+        """Write the collected traces and remove their runs' folders (unless keep_runs)."""
+        self._drop(self.writer.flush())
+
+    def _drop(self, dirs: list[Path]) -> None:
+        if not self.keep_runs:
+            for d in dirs:
+                shutil.rmtree(d, ignore_errors=True)
+
+    def close(self) -> None:
+        self.ledger.close()
+
+
+def _tasks(spec, runs, store: _Store, runner, timeout, retries, backend, rerun_failed):
+    """Write sweep.json, make the tasks and enter them in the ledger; (tasks, those to
+    run, how many of those had a result before)."""
+    out = store.out
     extra_ov = backend_overrides(spec, backend)
     plan = json.dumps(_plan(spec, runs), indent=1)
     atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
-    tasks = [make_task(r, spec.base, runs_dir / r.run_id, runner, timeout, retries) for r in runs]
+    digest = file_digest(spec.base)
+    tasks = [make_task(r, spec.base, store.runs_dir / r.run_id, runner, timeout, retries, ledger=store.ledger.path,
+                       invocation=store.invocation, base_sha256=digest) for r in runs]
     for t in tasks:
         t["overrides"] = {**t["overrides"], **extra_ov}
-    todo = [t for t in tasks if not is_done(t, rerun_failed)]
-    previous = sum(1 for t in todo if read_marker(t["out_dir"]) is not None)
+    todo, previous = store.todo(tasks, rerun_failed)
     return tasks, todo, previous
 
 
@@ -277,20 +374,21 @@ def _prepare(spec, todo, runner, launchers) -> None:
 
 
 def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, runner, limit, timeout, progress,
-           figures, rerun_failed, retries, backend) -> dict:
+           figures, rerun_failed, retries, backend, keep_runs) -> dict:
     """``run_sweep`` with the signals in ``stop``'s hands: the runs, then the results."""
     local = not (scheduler or dask_local)
     n_launch = min(workers or default_workers(), limit or spec.n_runs()) if local else 0
     # started first: their preloading overlaps sampling the sweep here
     launchers = Launchers(runner, n_launch) if local else None
     tally = Tally()
-    interrupted, storage, wall = False, None, 0.0
+    interrupted, storage, wall, store = False, None, 0.0, None
     try:
         out = Path(output) if output is not None else Path("results") / spec.name
         runs = spec.runs()
         if limit is not None:
             runs = runs[:limit]
-        tasks, todo, previous = _tasks(spec, runs, out, runner, timeout, retries, backend, rerun_failed)
+        store = _Store(spec, out, keep_runs)
+        tasks, todo, previous = _tasks(spec, runs, store, runner, timeout, retries, backend, rerun_failed)
         t0 = time.perf_counter()
         try:
             with stop.armed():  # the first signal stops the runs at once (or starts none)
@@ -298,8 +396,9 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
                 gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local,
                                 progress=progress, launchers=launchers, tally=tally)
                 try:
-                    for _ in gen:
-                        pass
+                    for marker in gen:
+                        with stop.disarmed():  # its traces are collected whole
+                            store.add(marker)
                 finally:
                     gen.close()
         except KeyboardInterrupt:
@@ -307,6 +406,10 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
         except StorageFull as exc:  # a run found the disk full: it stays unfinished
             storage = exc
         wall = time.perf_counter() - t0
+    except BaseException:
+        if store is not None:
+            store.close()
+        raise
     finally:
         if launchers is not None:
             launchers.close()
@@ -324,25 +427,34 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
         "backend": backend,
         "interrupted": interrupted,
     }
-    return _results(spec, stop, runs, out, extra, figures, storage)
+    try:
+        return _results(spec, stop, runs, store, extra, figures, storage)
+    finally:
+        store.close()
 
 
-def _results(spec, stop: Interruption, runs, out: Path, extra: dict, figures: bool, storage) -> dict:
-    """Write the table, figures and summary; then raise what ended the sweep early.
+def _results(spec, stop: Interruption, runs, store: _Store, extra: dict, figures: bool, storage) -> dict:
+    """Write the traces collected, the table, figures and summary; then raise what
+    ended the sweep early.
 
     Signals that come meanwhile are recorded only (the writing finishes); the summary
     says whether any came (``interrupted``, ``signals``), written again when one came
     while it was written. Raises ``storage`` (the StorageFull of a run) when given,
     else KeyboardInterrupt when interrupted."""
-    rows = collect(spec, runs, out / "runs")
+    from .dataset import TraceReader
+
+    out = store.out
     try:
+        store.flush()
+        rows = collect(spec, runs, store.ledger)
         write_table(rows, out)
         n_signals = len(stop.received)
         extra.update(interrupted=extra["interrupted"] or bool(n_signals), signals=list(stop.received),
                      output_error=None if storage is None else str(storage))
         summary = summarize(spec, rows, extra=extra)
         if figures and storage is None:
-            figs = [plot_responses(spec, rows, out / "runs", out)] + plot_scatters(spec, rows, out)
+            traces = TraceReader(out, store.ledger.places())
+            figs = [plot_responses(spec, rows, traces, out)] + plot_scatters(spec, rows, out)
             summary["figures"] = [p.name for p in figs if p is not None]
         write_summary(out / "summary.json", summary)
         if storage is None:
@@ -388,7 +500,8 @@ def main(argv: list[str] | None = None) -> int:
     Parameters
     ----------
     argv : list of str, optional
-        The arguments (default ``sys.argv[1:]``).
+        The arguments (default ``sys.argv[1:]``); ``show DIR RUN_ID [--plot]``
+        prints one run of a results directory (``show``).
 
     Returns
     -------
@@ -396,6 +509,9 @@ def main(argv: list[str] | None = None) -> int:
         0 every run passed, 1 some run failed or errored, 2 bad input, 4 a result
         file could not be written, 130 interrupted.
     """
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["show"]:
+        return show(argv[1:])
     ap = argparse.ArgumentParser(
         prog="python -m cosim.sweep", description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -429,6 +545,8 @@ exit codes: 0 every run passed, 1 some run failed or errored, 2 bad input,
     ap.add_argument("--backend", choices=BACKENDS, help="backend of every built-in FMU (default: the scenario's)")
     ap.add_argument("--runner", default=DEFAULT_RUNNER, metavar="MODULE:FUNCTION",
                     help="function called per run with run_file's signature (default %(default)s)")
+    ap.add_argument("--keep-runs", action="store_true",
+                    help="keep every run's folder with its full-resolution outputs (default: the trace dataset only)")
     ap.add_argument("--list", action="store_true", help="print the runs and exit")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     ap.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
@@ -480,6 +598,7 @@ def _command(args, stop: Interruption) -> int:
             rerun_failed=args.rerun_failed,
             retries=args.retries,
             backend=args.backend,
+            keep_runs=args.keep_runs,
         )
     except SweepError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -492,6 +611,47 @@ def _command(args, stop: Interruption) -> int:
         return EXIT_INTERRUPTED
     _print_summary(summary)
     return 0 if summary["passed"] == summary["runs"] else 1
+
+
+def show(argv: list[str]) -> int:
+    """``eha-sweep show DIR RUN_ID [--plot [PNG]] [--csv CSV]``: one run of a sweep's
+    results directory, read back from its ledger and trace dataset.
+
+    Prints the run's status, error, parameters and its traces' extent; ``--plot``
+    draws each traced variable against time (to PNG, default ``DIR/<RUN_ID>.png``),
+    ``--csv`` writes the traces.
+
+    Parameters
+    ----------
+    argv : list of str
+        The arguments after ``show``.
+
+    Returns
+    -------
+    int
+        0 shown, 2 no such directory or run (one line), 4 a file could not be written.
+    """
+    ap = argparse.ArgumentParser(prog="eha-sweep show", description=show.__doc__.split("\n\n")[0])
+    ap.add_argument("directory", help="a sweep's results directory")
+    ap.add_argument("run_id", help="the run (its id, or its index)")
+    ap.add_argument("--plot", nargs="?", const="", metavar="PNG", help="draw the traces (default DIR/RUN_ID.png)")
+    ap.add_argument("--csv", metavar="CSV", help="write the traces as CSV")
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as e:
+        return int(e.code or 0)
+    from .show import ShowError, show_run
+
+    try:
+        for line in show_run(args.directory, args.run_id, plot=args.plot, csv=args.csv):
+            print(line)
+    except ShowError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OutputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 4
+    return 0
 
 
 def cli() -> None:

@@ -22,19 +22,24 @@ itself, and every run starts from the same clean state.
   directory as bytes, so the cluster needs the project installed and the scenario files
   at the same paths, but no shared result filesystem. A worker lost mid-run is dask's
   to handle: the scheduler hands its tasks to another worker.
+  to handle: the scheduler hands its tasks to another worker. The sweep submits
+  ``IN_FLIGHT_PER_THREAD`` tasks per worker thread and tops up as results come back,
+  so the client holds a bounded number of futures whatever the run count.
 
-A finished run directory holds the master's outputs (``summary.json`` among them), what
-the run printed (``run.log``, when anything) and ``sweep_run.json``, written last and
-atomically: the run's id, index, dimension values, overrides, the SHA-256 of the base
-scenario text, its status and the error message. Statuses: those of the master's
+A run's result, its *marker*, is written last (``write_marker``), by the run's own
+process or by the sweep for a run whose process died: the run's id, index, dimension
+values, overrides, the SHA-256 of the base scenario text, its status, the error
+message, timings and the invocation that ran it, as one transaction in the sweep's
+run ledger (``cosim.sweep.ledger``, with the master's summary), or as
+``sweep_run.json`` in the scratch run directory of a Dask worker (the sweep records
+it). The run directory holds the master's outputs (``summary.json`` among them) and
+what the run printed (``run.log``, when anything). Statuses: those of the master's
 summary ("ok", "check_failed", "fmu_error", and "interrupted" when the master stopped
 early on a signal), "error" when the runner raised, the run timed out or its process
-died (after ``retries`` further attempts), and "interrupted" when the sweep stopped
-it. ``is_done`` uses the marker to resume: every run with a current marker is kept
-except interrupted ones; with ``rerun_failed`` only runs that passed are kept.
+died (after ``retries`` further attempts), and "interrupted" when the sweep stopped it.
 
 A full disk (no space or quota left, ``StorageFull``) is no outcome of a run: the run's
-process writes no marker and ends with ``EXIT_STORAGE``, the sweep stops its other
+process records no marker and ends with ``EXIT_STORAGE``, the sweep stops its other
 runs (recorded as interrupted) and raises, so that every run it touched stays
 unfinished and a later invocation runs it again.
 """
@@ -46,6 +51,7 @@ import gc
 import hashlib
 import importlib
 import importlib.util
+import itertools
 import json
 import os
 import select
@@ -64,11 +70,10 @@ from pathlib import Path
 
 from ..output import OutputError
 from .signals import Interruption
-from .spec import canonical_json
 
 __all__ = [
     "DEFAULT_RUNNER", "MARKER", "SUMMARY", "ERROR_STATUS", "INTERRUPTED", "Tally", "Launchers",
-    "make_task", "read_marker", "is_done", "resolve_runner", "write_marker", "execute", "prepare",
+    "make_task", "read_marker", "resolve_runner", "write_marker", "execute", "prepare",
     "serve", "dask_task", "run_tasks", "default_workers", "file_digest", "main", "StorageFull",
     "EXIT_STORAGE", "check_runner",
 ]
@@ -135,7 +140,7 @@ def file_digest(path) -> str:
 
 
 def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float | None = None,
-              retries: int = 0) -> dict:
+              retries: int = 0, ledger=None, invocation: str | None = None, base_sha256: str | None = None) -> dict:
     """The JSON-able description of one run handed to a worker.
 
     Parameters
@@ -152,6 +157,13 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         Seconds after which the run's process is killed (None: no limit).
     retries : int
         Further attempts when the run's process dies without a result.
+    ledger : str or Path, optional
+        The sweep's run ledger (``cosim.sweep.ledger``) the run's result goes to;
+        None: a ``sweep_run.json`` marker in ``out_dir`` (a Dask worker's scratch run).
+    invocation : str, optional
+        The sweep invocation running it: only a result it recorded is the run's outcome.
+    base_sha256 : str, optional
+        The base file's digest, when the caller has it (default: computed).
 
     Returns
     -------
@@ -164,61 +176,38 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         "values": run.values,
         "overrides": run.overrides,
         "base": str(base),
-        "base_sha256": file_digest(base),
+        "base_sha256": base_sha256 or file_digest(base),
         "out_dir": str(out_dir),
         "runner": runner,
         "timeout": None if timeout is None else float(timeout),
         "retries": int(retries),
+        "ledger": None if ledger is None else str(ledger),
+        "invocation": invocation,
     }
 
 
-def read_marker(out_dir) -> dict | None:
-    """The ``sweep_run.json`` of a run directory.
-
-    Parameters
-    ----------
-    out_dir : str or Path
-        The run directory.
-
-    Returns
-    -------
-    dict or None
-        The marker, None when absent or unreadable.
-    """
-    try:
-        return json.loads((Path(out_dir) / MARKER).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-
-
-def is_done(task: dict, rerun_failed: bool = False) -> bool:
-    """Whether the run directory holds a finished, current result for ``task``.
+def read_marker(task: dict) -> dict | None:
+    """The recorded result of ``task``: its ledger row when this invocation recorded
+    it, else (a task without a ledger) the ``sweep_run.json`` of its run directory.
 
     Parameters
     ----------
     task : dict
         The task (``make_task``).
-    rerun_failed : bool
-        Count only passed runs (status "ok") as done, so that failed and errored runs
-        run again.
 
     Returns
     -------
-    bool
-        False for a missing, stale (other overrides or base scenario) or interrupted
-        run, and for a run whose master summary is missing.
+    dict or None
+        The marker, None when there is none (or it is unreadable).
     """
-    marker = read_marker(task["out_dir"])
-    if (
-        marker is None
-        or canonical_json(marker.get("overrides")) != canonical_json(task["overrides"])
-        or marker.get("base_sha256") != task["base_sha256"]
-    ):
-        return False
-    status = marker.get("status")
-    if status == INTERRUPTED or (rerun_failed and status != "ok"):
-        return False
-    return status == ERROR_STATUS or (Path(task["out_dir"]) / SUMMARY).is_file()
+    if task.get("ledger"):
+        from .ledger import fetch
+
+        return fetch(task["ledger"], task["run_id"], task.get("invocation"))
+    try:
+        return json.loads((Path(task["out_dir"]) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
 
 
 def resolve_runner(spec: str) -> Callable:
@@ -310,7 +299,9 @@ def _write_json_atomic(path: Path, obj) -> None:
 
 
 def write_marker(task: dict, status: str, error: str = "", wall_time: float | None = None, **extra) -> dict:
-    """Write the run's ``sweep_run.json`` (atomically) and return it.
+    """Record the run's result and return its marker: one transaction in the task's
+    ledger (with the master's summary.json of the run directory, but for an error),
+    or ``sweep_run.json`` in the run directory (atomically) for a task without one.
 
     Parameters
     ----------
@@ -328,7 +319,7 @@ def write_marker(task: dict, status: str, error: str = "", wall_time: float | No
     Returns
     -------
     dict
-        The marker. Raises StorageFull when the disk is full (no marker is left).
+        The marker. Raises StorageFull when the disk is full (nothing is recorded).
     """
     marker = {
         "run_id": task["run_id"],
@@ -340,13 +331,34 @@ def write_marker(task: dict, status: str, error: str = "", wall_time: float | No
         "status": status,
         "error": error,
         "process_wall_time": wall_time,
+        "invocation": task.get("invocation"),
         **extra,
     }
     out = Path(task["out_dir"])
+    if task.get("ledger"):
+        import sqlite3
+
+        from .ledger import record
+
+        summary = None if status == ERROR_STATUS else _read_summary(out)
+        try:
+            record(task["ledger"], marker, summary)
+        except sqlite3.OperationalError as exc:
+            if "full" in str(exc):
+                raise StorageFull(f"cannot write {task['ledger']} ({exc})") from None
+            raise
+        return marker
     with _storage():
         out.mkdir(parents=True, exist_ok=True)
         _write_json_atomic(out / MARKER, marker)
     return marker
+
+
+def _read_summary(out: Path) -> dict | None:
+    try:
+        return json.loads((out / SUMMARY).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
 
 
 def execute(task: dict) -> dict:
@@ -367,7 +379,7 @@ def execute(task: dict) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     out = Path(task["out_dir"])
     out.mkdir(parents=True, exist_ok=True)
-    for stale in (MARKER, "error.txt"):  # of an earlier attempt
+    for stale in (MARKER, SUMMARY, "error.txt"):  # of an earlier attempt
         (out / stale).unlink(missing_ok=True)
     try:
         runner = resolve_runner(task["runner"])
@@ -848,7 +860,7 @@ def _finish(task: dict, outcome, t0: float) -> dict | None:
     "timeout"); None when the process died without writing one."""
     if outcome == "timeout":
         return write_marker(task, ERROR_STATUS, f"timeout after {task['timeout']} s", time.perf_counter() - t0)
-    marker = read_marker(task["out_dir"])
+    marker = read_marker(task)
     if marker is None or marker.get("run_id") != task["run_id"]:
         return None
     return marker
@@ -880,7 +892,7 @@ def dask_task(task: dict) -> dict[str, bytes]:
     """
     scratch = Path(tempfile.mkdtemp(prefix=f"sweep-{task['run_id']}-"))
     try:
-        remote = dict(task, out_dir=str(scratch / "run"))
+        remote = dict(task, out_dir=str(scratch / "run"), ledger=None)  # the sweep records the result
         spec = scratch / "task.json"
         spec.write_text(json.dumps(remote), encoding="utf-8")
         t0 = time.perf_counter()
@@ -899,9 +911,9 @@ def dask_task(task: dict) -> dict[str, bytes]:
             except subprocess.TimeoutExpired:
                 write_marker(remote, ERROR_STATUS, f"timeout after {task['timeout']} s", time.perf_counter() - t0)
                 break
-            if proc.returncode == EXIT_STORAGE and read_marker(remote["out_dir"]) is None and proc.stderr.strip():
+            if proc.returncode == EXIT_STORAGE and read_marker(remote) is None and proc.stderr.strip():
                 raise StorageFull(f"on dask worker {socket.gethostname()}: {proc.stderr.strip().splitlines()[-1]}")
-            if read_marker(remote["out_dir"]) is not None:
+            if read_marker(remote) is not None:
                 break
             if attempt > task.get("retries", 0):
                 extra = f" (attempt {attempt} of {task.get('retries', 0) + 1})" if task.get("retries") else ""
@@ -915,10 +927,11 @@ def dask_task(task: dict) -> dict[str, bytes]:
 
 
 def _unpack(task: dict, files: dict[str, bytes]) -> dict:
+    """Write a Dask run's files into its run directory and record its result (the
+    marker of the worker's scratch run) in the task's ledger."""
     out = Path(task["out_dir"])
     with _storage():
         out.mkdir(parents=True, exist_ok=True)
-        (out / MARKER).unlink(missing_ok=True)
         for name, data in files.items():
             if name == MARKER:
                 continue
@@ -926,9 +939,8 @@ def _unpack(task: dict, files: dict[str, bytes]) -> dict:
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(data)
     marker = json.loads(files[MARKER])
-    marker["base"] = task["base"]
-    _write_json_atomic(out / MARKER, marker)  # last: the completion marker
-    return marker
+    extra = {k: marker[k] for k in ("attempts", "process_cpu_time") if k in marker}
+    return write_marker(task, marker["status"], marker.get("error", ""), marker.get("process_wall_time"), **extra)
 
 
 # --------------------------------------------------------------------------- driver
@@ -1204,7 +1216,7 @@ def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | No
                     if outcome == EXIT_STORAGE and launcher.error:
                         raise StorageFull(launcher.error)  # stops the sweep; the run stays unfinished
             if stop.is_set():
-                marker = read_marker(task["out_dir"])
+                marker = read_marker(task)
                 finished = marker is not None and marker.get("run_id") == task["run_id"] and marker.get(
                     "status") in ("ok", "check_failed")
                 return marker if finished else _interrupted(task, t0, tally)
@@ -1242,28 +1254,57 @@ def _run_local(tasks: list[dict], workers: int | None, launchers: Launchers | No
             launchers.close()
 
 
-def _run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
-    from distributed import Client, LocalCluster, as_completed
+#: tasks in flight on a Dask cluster per worker thread: enough to keep every worker
+#: busy while results travel back, few enough that the client holds a bounded number
+#: of futures whatever the run count
+IN_FLIGHT_PER_THREAD = 4
 
-    cluster = None
+
+def _dask_client(workers: int | None, scheduler: str | None):
+    """(client, cluster): connected to ``scheduler``, or to a LocalCluster of ``workers``
+    processes (cluster None for a scheduler)."""
+    from distributed import Client, LocalCluster
+
     if scheduler:
         try:
-            client = Client(scheduler)  # timeout: dask config distributed.comm.timeouts.connect
+            return Client(scheduler), None  # timeout: dask config distributed.comm.timeouts.connect
         except (OSError, TimeoutError, ValueError) as exc:
             from .spec import SweepError
 
             raise SweepError(f"--scheduler {scheduler}: cannot connect ({_one_line(exc, 200)})") from None
-    else:
-        cluster = LocalCluster(
-            n_workers=workers or default_workers(), threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        client = Client(cluster)
-    futures = {}
-    try:
-        for t in tasks:
+    cluster = LocalCluster(
+        n_workers=workers or default_workers(), threads_per_worker=1, processes=True, dashboard_address=None
+    )
+    return Client(cluster), cluster
+
+
+def _in_flight(client) -> int:
+    """How many tasks may be in flight: ``IN_FLIGHT_PER_THREAD`` per worker thread
+    the cluster has now (at least one worker's worth while none has joined)."""
+    threads = sum(client.nthreads().values())
+    return IN_FLIGHT_PER_THREAD * max(1, threads)
+
+
+def _run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
+    """Submit ``tasks`` in bounded batches (``_in_flight``), topping up as results come
+    back (``as_completed``), and yield each run's marker once it is recorded."""
+    from distributed import as_completed
+
+    client, cluster = _dask_client(workers, scheduler)
+    futures: dict = {}
+    queue = iter(tasks)
+
+    def submit(n: int) -> list:
+        new = []
+        for t in itertools.islice(queue, max(0, n)):
             fut = client.submit(dask_task, t, key=f"sweep-{t['run_id']}-{t['base_sha256'][:8]}", pure=False)
             futures[fut] = t
-        for fut in as_completed(list(futures)):
+            new.append(fut)
+        return new
+
+    try:
+        done = as_completed(submit(_in_flight(client)))
+        for fut in done:
             task = futures.pop(fut)
             tally.start(task["run_id"])
             try:
@@ -1273,26 +1314,32 @@ def _run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tal
             except Exception as exc:  # noqa: BLE001 - a task that killed its workers fails one run only
                 marker = write_marker(task, ERROR_STATUS, _one_line(f"dask: {type(exc).__name__}: {exc}"))
             fut.release()
+            done.update(submit(_in_flight(client) - len(futures)))
             yield marker
     except BaseException:
-        # the tasks executing on a worker now were started: record them as interrupted
-        # (the scheduler's "processing" also lists the tasks queued on each worker)
-        _hold_signals()
-        try:
-            running = {k for keys in client.run(_executing_keys, on_error="ignore").values() for k in keys}
-        except Exception:  # noqa: BLE001 - a lost cluster: nothing is known to run
-            running = set()
-        for fut, task in futures.items():
-            if fut.key in running:
-                tally.start(task["run_id"])
-                with contextlib.suppress(StorageFull):  # no marker: unfinished all the same
-                    _interrupted(task, time.perf_counter(), tally)
-        client.cancel(list(futures))
+        _stop_dask(client, futures, tally)
         raise
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _stop_dask(client, futures: dict, tally: Tally) -> None:
+    """Record the tasks executing on a worker now as interrupted (they were started;
+    the scheduler's "processing" also lists the tasks queued on each worker) and cancel
+    every task in flight."""
+    _hold_signals()
+    try:
+        running = {k for keys in client.run(_executing_keys, on_error="ignore").values() for k in keys}
+    except Exception:  # noqa: BLE001 - a lost cluster: nothing is known to run
+        running = set()
+    for fut, task in futures.items():
+        if fut.key in running:
+            tally.start(task["run_id"])
+            with contextlib.suppress(StorageFull):  # nothing recorded: unfinished all the same
+                _interrupted(task, time.perf_counter(), tally)
+    client.cancel(list(futures))
 
 
 def _executing_keys(dask_worker) -> list:

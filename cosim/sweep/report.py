@@ -43,7 +43,8 @@ from pathlib import Path
 import numpy as np
 
 from ..output import OutputError, atomic_write, json_safe
-from .execute import ERROR_STATUS, INTERRUPTED, SUMMARY, read_marker
+from .execute import ERROR_STATUS, INTERRUPTED, SUMMARY
+from .ledger import PENDING
 
 __all__ = [
     "OutputError", "SCATTER_PNG", "lookup", "run_row", "collect", "write_table",
@@ -138,7 +139,7 @@ def load_summary(run_dir) -> dict | None:
         return None
 
 
-def run_row(spec, run, run_dir) -> dict:
+def run_row(spec, run, recorded) -> dict:
     """The table row of one run (its dimension values even when it never ran).
 
     Parameters
@@ -147,18 +148,21 @@ def run_row(spec, run, run_dir) -> dict:
         The sweep.
     run : cosim.sweep.spec.Run
         The run.
-    run_dir : str or Path
-        Its directory.
+    recorded : mapping or None
+        Its ledger row (``cosim.sweep.ledger``: status, error, summary JSON,
+        process_wall_time), None when it has none.
 
     Returns
     -------
     dict
         Column name -> value (None for an empty cell), in the order of the module docs.
     """
-    marker = read_marker(run_dir) or {}
-    summary = load_summary(run_dir) if marker else None
-    status = marker.get("status", "missing")
-    row = {"index": run.index, "run_id": run.run_id, "status": status, "error": marker.get("error", "")}
+    if recorded is not None and recorded["status"] == PENDING:
+        recorded = None
+    summary = json.loads(recorded["summary"]) if recorded is not None and recorded["summary"] else None
+    status = recorded["status"] if recorded is not None else "missing"
+    row = {"index": run.index, "run_id": run.run_id, "status": status,
+           "error": recorded["error"] if recorded is not None else ""}
     for d in spec.dimensions:
         row[d.name] = run.values[d.name]
     checks = (summary or {}).get("checks") or []
@@ -174,12 +178,12 @@ def run_row(spec, run, run_dir) -> dict:
         except PathError:
             row[name] = None
     row.update(_flatten_metrics((summary or {}).get("metrics")))
-    row["process_wall_time"] = marker.get("process_wall_time")
+    row["process_wall_time"] = recorded["process_wall_time"] if recorded is not None else None
     return row
 
 
-def collect(spec, runs, runs_dir) -> list[dict]:
-    """The table rows of ``runs`` (``run_row``), in their order.
+def collect(spec, runs, ledger) -> list[dict]:
+    """The table rows of ``runs`` (``run_row``) from the sweep's ledger, in their order.
 
     Parameters
     ----------
@@ -187,15 +191,16 @@ def collect(spec, runs, runs_dir) -> list[dict]:
         The sweep.
     runs : list of cosim.sweep.spec.Run
         The runs.
-    runs_dir : str or Path
-        The folder of the run directories.
+    ledger : cosim.sweep.ledger.Ledger
+        The sweep's run ledger.
 
     Returns
     -------
     list of dict
         One row per run.
     """
-    return [run_row(spec, r, Path(runs_dir) / r.run_id) for r in runs]
+    recorded = ledger.rows(r.run_id for r in runs)
+    return [run_row(spec, r, recorded.get(r.run_id)) for r in runs]
 
 
 def _columns(rows: list[dict]) -> list[str]:
@@ -483,7 +488,7 @@ class _Envelopes:
         return self._cache[key]
 
 
-def plot_responses(spec, rows: list[dict], runs_dir, out_dir, keep: list | None = None) -> Path | None:
+def plot_responses(spec, rows: list[dict], traces, out_dir, keep: list | None = None) -> Path | None:
     """All runs overlaid, one axes per ``[[figure.panel]]`` (the article's Fig 11).
 
     Parameters
@@ -492,8 +497,8 @@ def plot_responses(spec, rows: list[dict], runs_dir, out_dir, keep: list | None 
         The sweep (its ``[figure]`` table and ``figure_name``).
     rows : list of dict
         The table rows (failed runs are drawn red, on top).
-    runs_dir : str or Path
-        The folder of the run directories.
+    traces : cosim.sweep.dataset.TraceReader
+        The runs' traces (the sweep's trace dataset).
     out_dir : str or Path
         Where the figure goes.
     keep : list, optional
@@ -525,7 +530,7 @@ def plot_responses(spec, rows: list[dict], runs_dir, out_dir, keep: list | None 
     for row in order:
         if row["status"] in ("missing", ERROR_STATUS, INTERRUPTED):
             continue
-        series = load_series(Path(runs_dir) / row["run_id"])
+        series = traces.series(row["run_id"])
         if series is None:
             continue
         failed = row.get("passed") == 0 or row["status"] != "ok"

@@ -101,6 +101,21 @@ class Interruption:
         finally:
             self._armed = False
 
+    @contextlib.contextmanager
+    def disarmed(self):
+        """A section inside an armed one that a first signal does not cut short (the
+        sweep recording a finished run): the signal is recorded, and KeyboardInterrupt
+        raised when the section ends."""
+        was = self._armed
+        self._armed = False
+        try:
+            yield self
+        finally:
+            self._armed = was
+        if was and self.received:
+            self._armed = False
+            raise KeyboardInterrupt
+
     def hold(self) -> None:
         """From now on every signal is only recorded (the sweep is stopping anyway)."""
         self._armed = False

@@ -61,6 +61,12 @@ Two more optional tables shape the results, documented in ``cosim.sweep.report``
 (the Fig 11 panels and the scatter plots); ``figure_name`` (top level, default
 ``"responses.png"``) names the file of the overlaid responses.
 
+``trace_interval`` (top level, seconds > 0, default 0.01, or ``"every step"``) is the
+interval of the traces the sweep keeps of every run in its trace dataset
+(``cosim.sweep.dataset``): every k-th recorded row, k the interval over the run's
+recording step, rounded. Each run's checks see every step all the same (they are the
+master's); ``--keep-runs`` keeps each run's full-resolution outputs besides.
+
 The file's structure is declared as pydantic models (``_Sweep``, ``_Dimension``,
 ``_Sample``) validated through ``model.validation``: errors are one line naming the
 file, the table and the key, e.g. ``sweep.toml: [dimension.k] range: lo 2.0 > hi 1.0``.
@@ -85,6 +91,10 @@ __all__ = ["SweepError", "Dimension", "Run", "SweepSpec", "load_sweep", "parse_s
 
 SAMPLE_METHODS = ("lhs", "random")
 PAIRINGS = ("spread", "cross")
+
+
+#: default ``trace_interval`` [s]: the figures' own resolution of the article's 20 s runs
+DEFAULT_TRACE_INTERVAL = 0.01
 
 
 class SweepError(ValueError):
@@ -197,6 +207,9 @@ class SweepSpec:
         One line for reports.
     figure_name : str
         File name of the response figure.
+    trace_interval : float or None
+        Interval [s] of the traces kept in the sweep's trace dataset
+        (``cosim.sweep.dataset``); None: every recorded step.
     """
 
     path: Path
@@ -212,6 +225,7 @@ class SweepSpec:
     figure: dict = field(default_factory=dict)
     description: str = ""
     figure_name: str = "responses.png"
+    trace_interval: float | None = DEFAULT_TRACE_INTERVAL
 
     @property
     def grid_dimensions(self) -> tuple[Dimension, ...]:
@@ -439,6 +453,7 @@ class _Sweep(Table):
     columns: dict[str, str] = {}
     figure: dict[str, Any] = {}
     figure_name: str = "responses.png"
+    trace_interval: Annotated[float, Field(gt=0)] | Literal["every step"] = DEFAULT_TRACE_INTERVAL
 
     @field_validator("name")
     @classmethod
@@ -508,6 +523,7 @@ def parse_sweep(data: dict, path: Path) -> SweepSpec:
         figure=dict(doc.figure),
         description=doc.description,
         figure_name=doc.figure_name,
+        trace_interval=None if doc.trace_interval == "every step" else float(doc.trace_interval),
     )
 
 
