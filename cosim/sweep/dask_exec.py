@@ -1,0 +1,241 @@
+"""Sweep runs on a dask.distributed cluster (``--scheduler`` or ``--dask-local``).
+
+Each run is one task; the task starts ``python -m cosim.sweep.execute TASK.json`` as a
+subprocess (dask worker processes are daemonic and may not fork children of their own)
+in a scratch directory on the worker and returns the files of the run directory as
+bytes, so the cluster needs the project installed and the scenario files at the same
+paths, but no shared result filesystem. A worker lost mid-run is dask's to handle: the
+scheduler hands its tasks to another worker. The sweep submits ``IN_FLIGHT_PER_THREAD``
+tasks per worker thread and tops up as results come back, so that its memory does not
+grow with the run count. The run directory and its marker are those of
+``cosim.sweep.execute``: a worker's scratch run writes ``sweep_run.json`` (no ledger
+there), which the sweep records in its ledger when the result arrives.
+"""
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+from .execute import (
+    ERROR_STATUS,
+    EXIT_STORAGE,
+    MARKER,
+    StorageFull,
+    Tally,
+    _hold_signals,
+    _interrupted,
+    _one_line,
+    _storage,
+    default_workers,
+    read_marker,
+    write_marker,
+)
+
+__all__ = ["dask_task", "run_dask"]
+
+
+def _pack_dir(path: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def dask_task(task: dict) -> dict[str, bytes]:
+    """Run ``task`` on a dask worker in a subprocess; return the run directory's files.
+
+    Parameters
+    ----------
+    task : dict
+        The task; its ``out_dir`` is replaced by a scratch folder on the worker.
+
+    Returns
+    -------
+    dict
+        ``{relative path: bytes}`` of the run directory, ``sweep_run.json`` among them.
+        Raises StorageFull when the worker's disk is full.
+    """
+    scratch = Path(tempfile.mkdtemp(prefix=f"sweep-{task['run_id']}-"))
+    try:
+        remote = dict(task, out_dir=str(scratch / "run"), ledger=None)  # the sweep records the result
+        spec = scratch / "task.json"
+        spec.write_text(json.dumps(remote), encoding="utf-8")
+        t0 = time.perf_counter()
+        attempt = 0
+        while True:
+            attempt += 1
+            try:
+                # the run dies with this worker (SWEEP_DIE_WITH_PARENT) rather than run on as an orphan
+                proc = subprocess.run(
+                    [sys.executable, "-m", "cosim.sweep.execute", str(spec)],
+                    capture_output=True,
+                    text=True,
+                    timeout=task.get("timeout"),
+                    env=dict(os.environ, TMPDIR=str(scratch), SWEEP_DIE_WITH_PARENT="1"),
+                )
+            except subprocess.TimeoutExpired:
+                write_marker(remote, ERROR_STATUS, f"timeout after {task['timeout']} s", time.perf_counter() - t0)
+                break
+            if proc.returncode == EXIT_STORAGE and read_marker(remote) is None and proc.stderr.strip():
+                raise StorageFull(f"on dask worker {socket.gethostname()}: {proc.stderr.strip().splitlines()[-1]}")
+            if read_marker(remote) is not None:
+                break
+            if attempt > task.get("retries", 0):
+                extra = f" (attempt {attempt} of {task.get('retries', 0) + 1})" if task.get("retries") else ""
+                write_marker(remote, ERROR_STATUS, f"worker process died with exit code {proc.returncode}{extra}: "
+                             f"{_one_line(proc.stderr[-300:])}".rstrip(": "), time.perf_counter() - t0,
+                             attempts=attempt)
+                break
+        return _pack_dir(Path(remote["out_dir"]))
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _unpack(task: dict, files: dict[str, bytes]) -> dict:
+    """Write a Dask run's files into its run directory and record its result (the
+    marker of the worker's scratch run) as the task's marker."""
+    out = Path(task["out_dir"])
+    with _storage():
+        out.mkdir(parents=True, exist_ok=True)
+        for name, data in files.items():
+            if name == MARKER:
+                continue
+            target = out / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(data)
+    marker = json.loads(files[MARKER])
+    extra = {k: marker[k] for k in ("attempts", "process_cpu_time") if k in marker}
+    return write_marker(task, marker["status"], marker.get("error", ""), marker.get("process_wall_time"), **extra)
+
+
+#: tasks in flight on the cluster per worker thread: enough to keep every worker busy
+#: while results travel back, few enough that the client holds a bounded number of
+#: futures (and their results) whatever the run count
+IN_FLIGHT_PER_THREAD = 4
+
+
+def _client(workers: int | None, scheduler: str | None):
+    """(client, cluster): connected to ``scheduler``, or to a LocalCluster of ``workers``
+    processes (cluster None for a scheduler)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler), None  # timeout: dask config distributed.comm.timeouts.connect
+        except (OSError, TimeoutError, ValueError) as exc:
+            from .spec import SweepError
+
+            raise SweepError(f"--scheduler {scheduler}: cannot connect ({_one_line(exc, 200)})") from None
+    cluster = LocalCluster(
+        n_workers=workers or default_workers(), threads_per_worker=1, processes=True, dashboard_address=None
+    )
+    return Client(cluster), cluster
+
+
+def in_flight(client) -> int:
+    """How many tasks may be in flight: ``IN_FLIGHT_PER_THREAD`` per worker thread the
+    cluster has now (one worker's worth while none has joined).
+
+    Parameters
+    ----------
+    client : distributed.Client
+        The sweep's client.
+
+    Returns
+    -------
+    int
+        The bound, at least ``IN_FLIGHT_PER_THREAD``.
+    """
+    return IN_FLIGHT_PER_THREAD * max(1, sum(client.nthreads().values()))
+
+
+def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
+    """The markers of ``tasks`` run on a dask cluster, in completion order.
+
+    The tasks go to the scheduler in bounded batches: ``in_flight`` at first, then as
+    many as have come back, each time one comes back (``as_completed``), so that the
+    client holds a bounded number of futures whatever the run count; each result is
+    recorded as it comes.
+
+    Parameters
+    ----------
+    tasks : list of dict
+        The tasks (``cosim.sweep.execute.make_task``).
+    workers : int, optional
+        Worker processes of the LocalCluster started when no ``scheduler`` is given.
+    scheduler : str, optional
+        Address of a running dask scheduler.
+    tally : Tally
+        Counts of what happened.
+
+    Yields
+    ------
+    dict
+        The markers; on an interruption the tasks executing on a worker are recorded as
+        "interrupted" before it propagates.
+    """
+    from distributed import as_completed
+
+    client, cluster = _client(workers, scheduler)
+    futures: dict = {}
+    queue = iter(tasks)
+
+    def submit(n: int) -> list:
+        new = []
+        for t in itertools.islice(queue, max(0, n)):
+            fut = client.submit(dask_task, t, key=f"sweep-{t['run_id']}-{t['base_sha256'][:8]}", pure=False)
+            futures[fut] = t
+            new.append(fut)
+        return new
+
+    try:
+        arrived = as_completed(submit(in_flight(client)))
+        for fut in arrived:
+            task = futures.pop(fut)
+            tally.start(task["run_id"])
+            try:
+                marker = _unpack(task, fut.result())
+            except StorageFull:
+                raise  # stops the sweep: the run stays unfinished
+            except Exception as exc:  # noqa: BLE001 - a task that killed its workers fails one run only
+                marker = write_marker(task, ERROR_STATUS, _one_line(f"dask: {type(exc).__name__}: {exc}"))
+            fut.release()
+            arrived.update(submit(in_flight(client) - len(futures)))
+            yield marker
+    except BaseException:
+        _stop(client, futures, tally)
+        raise
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _stop(client, futures: dict, tally: Tally) -> None:
+    """Record the tasks executing on a worker now as interrupted (they were started;
+    the scheduler's "processing" also lists the tasks queued on each worker) and
+    cancel every task in flight."""
+    _hold_signals()
+    try:
+        running = {k for keys in client.run(_executing_keys, on_error="ignore").values() for k in keys}
+    except Exception:  # noqa: BLE001 - a lost cluster: nothing is known to run
+        running = set()
+    for fut, task in futures.items():
+        if fut.key in running:
+            tally.start(task["run_id"])
+            with contextlib.suppress(StorageFull):  # nothing recorded: unfinished all the same
+                _interrupted(task, time.perf_counter(), tally)
+    client.cancel(list(futures))
+
+
+def _executing_keys(dask_worker) -> list:
+    """The keys of the tasks a dask worker is executing (run on the worker by
+    ``Client.run``, which passes the worker as ``dask_worker``)."""
+    return [ts.key for ts in dask_worker.state.executing | dask_worker.state.long_running]
