@@ -21,7 +21,9 @@ writes it from the sweep's own process only.)
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
+import threading
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -100,6 +102,27 @@ def _summary_text(summary) -> str | None:
     return None if summary is None else json.dumps(summary, separators=(",", ":"), allow_nan=True)
 
 
+#: this process's connection to the ledger it last wrote, (pid, path) -> connection (a
+#: forked child opens its own)
+_OPEN: dict = {}
+_OPEN_LOCK = threading.Lock()
+
+
+def _shared(path) -> sqlite3.Connection:
+    """This process's connection to the ledger at ``path``, kept open for the next call
+    (opening one costs the schema check, about a millisecond); the connection to
+    another ledger it held before is closed (those a fork inherited from its parent are
+    left alone: not ours to close). Called with ``_OPEN_LOCK`` held."""
+    key = (os.getpid(), str(path))
+    con = _OPEN.get(key)
+    if con is None:
+        for old in [k for k in _OPEN if k[0] == key[0]]:
+            _OPEN.pop(old).close()
+        con = _OPEN[key] = connect(path)
+        con.row_factory = sqlite3.Row
+    return con
+
+
 def record(path, marker: dict, summary: dict | None = None) -> None:
     """Record one run's result (its marker fields and the master's summary) in one transaction.
 
@@ -112,11 +135,8 @@ def record(path, marker: dict, summary: dict | None = None) -> None:
     summary : dict, optional
         The master's summary of the run.
     """
-    con = connect(path)
-    try:
-        _upsert(con, marker, summary)
-    finally:
-        con.close()
+    with _OPEN_LOCK:
+        _upsert(_shared(path), marker, summary)
 
 
 def _upsert(con: sqlite3.Connection, marker: dict, summary) -> None:
@@ -159,12 +179,8 @@ def fetch(path, run_id: str, invocation: str | None = None) -> dict | None:
         The marker fields; None for a run without a result (pending, absent, or of
         another invocation).
     """
-    con = connect(path)
-    con.row_factory = sqlite3.Row
-    try:
-        row = con.execute("SELECT * FROM runs WHERE run_id = ?", (run_id,)).fetchone()
-    finally:
-        con.close()
+    with _OPEN_LOCK:
+        row = _shared(path).execute("SELECT * FROM runs WHERE run_id = ?", (run_id,)).fetchone()
     if row is None or row["status"] == PENDING or (invocation is not None and row["invocation"] != invocation):
         return None
     return _marker(row)

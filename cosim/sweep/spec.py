@@ -453,7 +453,7 @@ class _Sweep(Table):
     columns: dict[str, str] = {}
     figure: dict[str, Any] = {}
     figure_name: str = "responses.png"
-    trace_interval: Annotated[float, Field(gt=0)] | Literal["every step"] = DEFAULT_TRACE_INTERVAL
+    trace_interval: float | str = DEFAULT_TRACE_INTERVAL
 
     @field_validator("name")
     @classmethod
@@ -462,6 +462,13 @@ class _Sweep(Table):
         if v and ("/" in v or "\\" in v or "\0" in v or v in (".", "..")):
             fail(f"expected a folder name (no path: the results go to results/<name>), got {v!r}")
         return v
+
+    @field_validator("trace_interval")
+    @classmethod
+    def _interval(cls, v):
+        if v == "every step" or (not isinstance(v, str) and math.isfinite(v) and v > 0):
+            return v
+        fail(f"expected seconds > 0 or \"every step\", got {v!r}")
 
     @field_validator("figure_name")
     @classmethod

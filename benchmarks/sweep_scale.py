@@ -1,0 +1,416 @@
+"""Sweeps at scale: disk, bookkeeping, resume and Dask submission, measured.
+
+    python benchmarks/sweep_scale.py [--fig11-runs N] [--runs 10000] [--dask 1000,10000]
+        [--skip fig11,bookkeeping,resume,dask] [--keep DIR]
+
+Sections (each prints its figures and its targets' verdicts; the exit status is 1 when
+one target is missed):
+
+* ``fig11``: ``eha-sweep scenarios/fig11_ftc_sweep.toml --backend native --keep-runs``
+  (its first ``--fig11-runs`` runs, default all 243), then the bytes of the results
+  directory without ``runs/`` (what a sweep leaves by default: ledger, trace dataset,
+  tables, summary, report, figures) against ``runs/`` (every run's full-resolution
+  folder, the per-run layout). Target: <= 20 MB for the 243 runs. The figures are
+  compared with those drawn from the full-resolution folders: the response figure
+  drawn both ways, metric ``pixels differing`` (fraction of pixels whose RGB differs by
+  more than 0.1 of full scale) and ``max |envelope difference|`` [mm] (the dashed
+  bounds from the 10 ms reference against those from the 1 ms reference, sampled at
+  the same instants); the curves themselves are the recorded samples at 10 ms both
+  ways (the figure draws at most 2000 points per curve). Target: < 1 % of pixels.
+* ``bookkeeping``: ``--runs`` synthetic finished runs of 0.05 s at 1 ms (51 rows, 3
+  traces): per run, the ledger write as a run's process does it (``ledger.record``, a
+  connection of its own) plus the dataset write (``TraceWriter.add``, its flushes
+  included), median CPU and wall time over 3 repetitions. Target <= 2 ms per run.
+* ``resume``: a ``--runs``-run sweep with half of its runs recorded (ledger and dataset
+  written as by an earlier invocation); the command is started again and the time from
+  its start to the first new run's start is measured (the run records the instant and
+  stops the sweep with SIGINT). Target < 2 s.
+* ``dask``: a LocalCluster of 2 workers (1 thread each) here, and the sweep's client
+  as a command of its own (``--scheduler``) for each run count of ``--dask``: runs of
+  the synthetic runner executed inside the worker (``inprocess_task`` in place of the
+  subprocess of ``cosim.sweep.dask_exec.dask_task``, so that what is measured is the
+  scheduler, the client, the ledger and the dataset, not an interpreter start per run);
+  per run the client's wall and CPU time, and the client's peak RSS. Target: the peak
+  RSS at the largest count within 10 % (or 20 MB) of the smallest count's; the most
+  tasks the scheduler held at once is at most the sweep's bound (4 per worker thread).
+* projection: from the fig11 and dask figures, 1e6 Fig 11 runs on 100 workers.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+RUNNER = f"{Path(__file__).resolve()}:quick_run"
+FIRST_FILE = "SWEEP_SCALE_FIRST"  # env: the file where the first quick_run records the instant it started
+
+
+def quick_run(path, output=None, quiet=True, overrides=None):
+    """A synthetic master: 0.05 s at 1 ms of three traces, one envelope check."""
+    first = os.environ.get(FIRST_FILE)
+    if first:  # the first run records the instant it started (later ones find the file there)
+        try:
+            fd = os.open(first, os.O_WRONLY | os.O_CREAT | os.O_EXCL)
+        except FileExistsError:
+            pass
+        else:
+            os.write(fd, repr(time.time()).encode())
+            os.close(fd)
+    a = float((overrides or {}).get("signal.ref.amplitude", 0.1))
+    t = np.round(np.arange(51) * 1e-3, 12)
+    x = a * (1.0 - np.exp(-40.0 * t))
+    out = Path(output)
+    with open(out / "results.csv", "w") as fh:
+        fh.write("time,plant.x,ctrl.u,signal.ref\n")
+        np.savetxt(fh, np.column_stack([t, x, 1.0 - x, np.full_like(t, a)]), delimiter=",", fmt="%.17g")
+    summary = {"status": "ok", "checks": [{"kind": "envelope", "variable": "plant.x", "passed": True,
+                                          "max_violation_mm": 0.0}],
+               "metrics": {"plant.x": {"final": float(x[-1])}}}
+    (out / "summary.json").write_text(json.dumps(summary))
+    return summary
+
+
+def inprocess_task(task: dict) -> dict:
+    """``dask_task`` with the run executed in the worker's own process (no subprocess)."""
+    from cosim.sweep.dask_exec import _pack_dir
+    from cosim.sweep.execute import execute
+
+    scratch = Path(tempfile.mkdtemp(prefix="sweep-scale-"))
+    try:
+        remote = dict(task, out_dir=str(scratch / "run"), ledger=None)
+        execute(remote)
+        return _pack_dir(Path(remote["out_dir"]))
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def write_sweep(folder: Path, n: int, interval="0.01") -> Path:
+    """A sweep file of ``n`` synthetic runs (one dimension of ``n`` levels)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "base.toml").write_text("# the synthetic runner ignores the base\n")
+    path = folder / "sweep.toml"
+    path.write_text(f'base = "base.toml"\nname = "scale"\ntrace_interval = {interval}\n'
+                    f'[dimension.amp]\ntarget = "signal.ref.amplitude"\nrange = [0.05, 0.15]\nlevels = {n}\n')
+    return path
+
+
+def du(path: Path, exclude: str | None = None) -> int:
+    """Bytes of the files under ``path`` (without the top-level entry ``exclude``)."""
+    total = 0
+    for p in path.rglob("*"):
+        if p.is_file() and not (exclude and p.relative_to(path).parts[0] == exclude):
+            total += p.stat().st_size
+    return total
+
+
+# --------------------------------------------------------------------------- dask
+def dask_client(address: str, n: int, folder: Path) -> dict:
+    """The sweep's client (this process): ``n`` synthetic runs on ``address``."""
+    from cosim.sweep import dask_exec
+    from cosim.sweep.cli import run_sweep
+
+    dask_exec.dask_task = inprocess_task  # the run inside the worker: cluster and client cost alone
+    path = write_sweep(folder, n)
+    c0, t0 = time.process_time(), time.perf_counter()
+    s = run_sweep(path, output=folder / "res", scheduler=address, runner=RUNNER, progress=False, figures=False)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return {"runs": n, "passed": s["passed"], "wall_per_run_ms": 1e3 * wall / n, "cpu_per_run_ms": 1e3 * cpu / n,
+            "peak_rss_mb": rss}
+
+
+def _watch(scheduler, most: list, done: threading.Event) -> None:
+    """The most tasks ``scheduler`` (in this process) holds at once, into ``most[0]``."""
+    while not done.is_set():
+        most[0] = max(most[0], len(scheduler.tasks))
+        time.sleep(0.005)
+
+
+def dask_counts(counts: list[int], keep: Path) -> list[dict]:
+    """Each count's client as a command of its own against one LocalCluster of 2 workers."""
+    from distributed import LocalCluster
+
+    out = []
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        for n in counts:
+            most, done = [0], threading.Event()
+            watcher = threading.Thread(target=_watch, args=(cluster.scheduler, most, done), daemon=True)
+            watcher.start()
+            cmd = [sys.executable, __file__, "--dask-client", cluster.scheduler_address, str(n), str(keep / f"dask{n}")]
+            proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, MPLBACKEND="Agg"))
+            done.set()
+            watcher.join()
+            if proc.returncode:
+                raise SystemExit(f"dask client for {n} runs failed: {proc.stderr[-2000:]}")
+            row = json.loads(proc.stdout.strip().splitlines()[-1])
+            row["most_tasks_on_scheduler"] = most[0]
+            out.append(row)
+    return out
+
+
+def _dask_verdicts(rows: list[dict]) -> list[tuple[str, bool]]:
+    print("\nDask, 2 workers x 1 thread, synthetic runs inside the workers:")
+    print(f"{'runs':>7} {'passed':>7} {'wall/run ms':>12} {'client CPU/run ms':>18} {'client peak RSS MB':>19} "
+          f"{'most tasks held':>16}")
+    for r in rows:
+        print(f"{r['runs']:>7} {r['passed']:>7} {r['wall_per_run_ms']:>12.2f} {r['cpu_per_run_ms']:>18.2f} "
+              f"{r['peak_rss_mb']:>19.1f} {r['most_tasks_on_scheduler']:>16}")
+    lo, hi = rows[0]["peak_rss_mb"], rows[-1]["peak_rss_mb"]
+    flat = hi <= max(1.1 * lo, lo + 20.0)
+    bounded = all(r["most_tasks_on_scheduler"] <= 4 * 2 for r in rows)
+    complete = all(r["passed"] == r["runs"] for r in rows)
+    return [(f"client peak RSS {hi:.0f} MB at {rows[-1]['runs']} runs vs {lo:.0f} MB at {rows[0]['runs']}"
+             " (within 10 % or 20 MB)", flat), ("tasks held by the scheduler <= 4 per worker thread", bounded),
+            ("every run recorded and passed", complete)]
+
+
+# --------------------------------------------------------------------------- bookkeeping
+def _synthetic_task(i: int, ledger: Path, digest: str) -> dict:
+    return {"run_id": f"{i:05d}-synthetic", "index": i, "values": {"amp": 0.1}, "overrides": {"a.b": i},
+            "base": "base.toml", "base_sha256": digest, "out_dir": "", "ledger": str(ledger), "invocation": "bench"}
+
+
+def bookkeeping_once(n: int, rows: int, folder: Path) -> tuple[float, float]:
+    """(CPU, wall) [s] per run of ledger record + dataset add over ``n`` runs of ``rows`` rows."""
+    from cosim.sweep.dataset import TraceWriter
+    from cosim.sweep.ledger import Ledger, record
+
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    ledger = Ledger(folder / "runs.sqlite")
+    tasks = [_synthetic_task(i, ledger.path, "0" * 64) for i in range(n)]
+    ledger.plan(tasks)
+    writer = TraceWriter(folder, ledger, 0.01)
+    t = np.round(np.arange(rows) * 1e-3, 12)
+    series = {"time": t, "plant.x": np.sin(t), "ctrl.u": np.cos(t), "signal.ref": np.ones_like(t)}
+    summary = {"status": "ok", "checks": [{"kind": "envelope", "passed": True}], "metrics": {"x": {"final": 1.0}}}
+    c0, t0 = time.process_time(), time.perf_counter()
+    for task in tasks:
+        record(task["ledger"], {**task, "status": "ok", "error": "", "attempts": 1}, summary)
+        writer.add(task["run_id"], folder / "none", series)
+    writer.flush()
+    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+    ledger.close()
+    return cpu / n, wall / n
+
+
+def section_bookkeeping(n: int, keep: Path, repeat: int = 3) -> list[tuple[str, bool]]:
+    print(f"\nper-run bookkeeping, {n} runs (ledger record in a connection of its own + dataset write):")
+    verdicts = []
+    for rows, what in ((51, "0.05 s at 1 ms"), (20001, "20 s at 1 ms (Fig 11)")):
+        m = n if rows < 1000 else max(1, n // 20)
+        res = [bookkeeping_once(m, rows, keep / "bookkeeping") for _ in range(repeat)]
+        cpu, wall = statistics.median(r[0] for r in res), statistics.median(r[1] for r in res)
+        size = du(keep / "bookkeeping") / m
+        print(f"  {what:>22}, {m} runs: CPU {1e3 * cpu:.3f} ms/run, wall {1e3 * wall:.3f} ms/run, "
+              f"{size / 1e3:.1f} kB/run on disk")
+        if rows < 1000:
+            verdicts.append((f"bookkeeping {1e3 * cpu:.2f} ms CPU per run at {n} runs (<= 2 ms)", cpu <= 2e-3))
+    return verdicts
+
+
+# --------------------------------------------------------------------------- resume
+def section_resume(n: int, keep: Path) -> list[tuple[str, bool]]:
+    """Half of an ``n``-run sweep recorded; the time from the command's start to its first new run."""
+    from cosim.sweep.cli import _Store, _tasks
+    from cosim.sweep.spec import load_sweep
+
+    folder = keep / "resume"
+    shutil.rmtree(folder, ignore_errors=True)
+    path = write_sweep(folder, n)
+    spec = load_sweep(path)
+    runs = spec.runs()
+    store = _Store(spec, folder / "res", keep_runs=False)
+    tasks, _, _ = _tasks(spec, runs, store, RUNNER, None, 0, None, False)
+    t = np.round(np.arange(6) * 1e-2, 12)
+    summary = {"status": "ok", "checks": [], "metrics": {}}
+    for task in tasks[: n // 2]:  # as an earlier invocation left them
+        store.ledger.record({**task, "status": "ok", "error": "", "attempts": 1}, summary)
+        store.writer.add(task["run_id"], folder / "none", {"time": t, "plant.x": t})
+    store.flush()
+    store.close()
+    first = folder / "first"
+    cmd = [sys.executable, "-m", "cosim.sweep", str(path), "-o", str(folder / "res"), "--runner", RUNNER, "-q",
+           "--no-figures", "-j", "2"]
+    t0 = time.time()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, **{FIRST_FILE: str(first)}), start_new_session=True)
+    while not first.exists() and proc.poll() is None:
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGINT)  # the first new run is under way: stop the sweep
+    proc.communicate(timeout=600)
+    started = float(first.read_text()) - t0
+    print(f"\nresume of a {n}-run sweep with {n // 2} recorded: first new run started {started:.2f} s after the "
+          f"command (exit {proc.returncode})")
+    return [(f"resume: first new run {started:.2f} s after the command starts (< 2 s)", started < 2.0)]
+
+
+# --------------------------------------------------------------------------- fig11
+class _Folders:
+    """Traces read from the runs' full-resolution folders (the per-run layout)."""
+
+    def __init__(self, runs_dir: Path):
+        self.runs_dir = runs_dir
+
+    def series(self, run_id: str):
+        from cosim.sweep.report import load_series
+
+        return load_series(self.runs_dir / run_id)
+
+
+def _pixels_differing(a: Path, b: Path) -> float:
+    import matplotlib.image as mpimg
+
+    x, y = mpimg.imread(a)[..., :3], mpimg.imread(b)[..., :3]
+    if x.shape != y.shape:
+        return 1.0
+    return float(np.mean(np.max(np.abs(x - y), axis=-1) > 0.1))
+
+
+def _envelope_difference_mm(spec, out: Path, rows) -> float:
+    """Max |bound from the 10 ms reference - bound from the 1 ms reference at the same instants| [mm]."""
+    from cosim.sweep.dataset import TraceReader
+    from cosim.sweep.ledger import Ledger
+    from cosim.sweep.report import _Envelopes, _panels
+
+    ledger = Ledger(out / "runs.sqlite")
+    reader, folders = TraceReader(out, ledger.places()), _Folders(out / "runs")
+    ledger.close()
+    worst = 0.0
+    for p in _panels(spec):
+        if not isinstance(p.get("envelope"), str):
+            continue
+        env = _Envelopes(spec.base)
+        for row in rows[:: max(1, len(rows) // 9)]:
+            coarse, fine = reader.series(row["run_id"]), folders.series(row["run_id"])
+            bc, bf = env.bounds(p["envelope"], coarse), env.bounds(p["envelope"], fine)
+            if bc is None or bf is None:
+                continue
+            k = int(round((coarse["time"][1] - coarse["time"][0]) / (fine["time"][1] - fine["time"][0])))
+            for c, f in zip(bc, bf):
+                n = min(len(c), len(f[::k]))
+                worst = max(worst, float(np.max(np.abs(c[:n] - f[::k][:n]))) * float(p.get("scale", 1.0)))
+    return worst
+
+
+def section_fig11(n_runs: int | None, keep: Path) -> tuple[list[tuple[str, bool]], dict]:
+    from cosim.sweep.dataset import TraceReader
+    from cosim.sweep.ledger import Ledger
+    from cosim.sweep.report import collect, plot_responses
+    from cosim.sweep.spec import load_sweep
+
+    out = keep / "fig11"
+    shutil.rmtree(out, ignore_errors=True)
+    sweep = ROOT / "scenarios" / "fig11_ftc_sweep.toml"
+    cmd = [sys.executable, "-m", "cosim.sweep", str(sweep), "--backend", "native", "--keep-runs", "-o", str(out), "-q"]
+    if n_runs:
+        cmd += ["--limit", str(n_runs)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode not in (0, 1):
+        raise SystemExit(f"fig11 sweep failed: {proc.stderr[-2000:]}")
+    summary = json.loads((out / "summary.json").read_text())
+    runs = summary["runs"]
+    kept, full = du(out, exclude="runs"), du(out / "runs")
+    spec = load_sweep(sweep)
+    ledger = Ledger(out / "runs.sqlite")
+    rows = collect(spec, spec.runs()[:runs], ledger)
+    cpu = [r["process_cpu_time"] for r in ledger.results().values() if r["process_cpu_time"]]
+    ledger.close()
+    scratch = keep / "fig11-figures"
+    shutil.rmtree(scratch, ignore_errors=True)
+    (scratch / "folders").mkdir(parents=True)
+    (scratch / "dataset").mkdir()
+    ledger = Ledger(out / "runs.sqlite")
+    a = plot_responses(spec, rows, TraceReader(out, ledger.places()), scratch / "dataset")
+    ledger.close()
+    b = plot_responses(spec, rows, _Folders(out / "runs"), scratch / "folders")
+    pixels = _pixels_differing(a, b)
+    env_mm = _envelope_difference_mm(spec, out, rows)
+    scaled = kept * 243 / runs
+    print(f"\nFig 11 FTC sweep, native, {runs} runs ({wall:.0f} s wall, {summary['passed']} passed):")
+    print(f"  default layout (ledger, trace dataset, tables, report, figures): {kept / 1e6:.2f} MB"
+          f" ({scaled / 1e6:.2f} MB for 243 runs)")
+    print(f"  per-run folders at full resolution (--keep-runs, the per-run layout): {full / 1e6:.1f} MB")
+    print(f"  response figure from the dataset vs from the full-resolution folders: {100 * pixels:.3f} % of pixels"
+          f" differ; max |envelope difference| {env_mm:.3g} mm")
+    facts = {"bytes_per_run": kept / runs, "cpu_per_run_s": statistics.median(cpu) if cpu else None,
+             "wall_s": wall, "runs": runs}
+    return [(f"Fig 11 on disk {scaled / 1e6:.1f} MB for 243 runs (<= 20 MB)", scaled <= 20e6),
+            (f"figures match: {100 * pixels:.2f} % of pixels differ (< 1 %)", pixels < 0.01)], facts
+
+
+def projection(fig11: dict | None, dask_rows: list[dict] | None) -> None:
+    """1e6 Fig 11 runs on 100 workers, from the measured per-run figures."""
+    if not fig11 or fig11.get("cpu_per_run_s") is None:
+        return
+    n, workers = 1_000_000, 100
+    run_s = fig11["cpu_per_run_s"]
+    client_ms = dask_rows[-1]["cpu_per_run_ms"] if dask_rows else None
+    compute_h = n * run_s / workers / 3600
+    print(f"\nprojection, {n:.0e} Fig 11 runs on {workers} workers:")
+    print(f"  runs: {n:.0e} x {run_s:.2f} s CPU / {workers} workers = {compute_h:.1f} h")
+    if client_ms is not None:
+        client_h = n * client_ms / 1e3 / 3600
+        print(f"  client (scheduler round trip, ledger, dataset): {n:.0e} x {client_ms:.2f} ms = {client_h:.1f} h,"
+              f" serial but overlapping the runs: it keeps up while {client_ms:.2f} ms < {1e3 * run_s / workers:.1f} ms"
+              " per run")
+    print(f"  disk: {n:.0e} x {fig11['bytes_per_run'] / 1e3:.1f} kB = {n * fig11['bytes_per_run'] / 1e9:.1f} GB"
+          " (ledger + trace dataset), in about 4000 part files of 256 runs")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--fig11-runs", type=int, help="only the first N runs of the Fig 11 sweep (default all 243)")
+    ap.add_argument("--runs", type=int, default=10_000, help="runs of the bookkeeping and resume sections")
+    ap.add_argument("--dask", default="1000,10000", help="run counts of the Dask section")
+    ap.add_argument("--skip", default="", help="sections to skip: fig11,bookkeeping,resume,dask")
+    ap.add_argument("--keep", help="folder for the sweeps (default a temporary one, removed)")
+    ap.add_argument("--dask-client", nargs=3, metavar=("ADDRESS", "N", "DIR"), help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.dask_client:
+        address, n, folder = args.dask_client
+        print(json.dumps(dask_client(address, int(n), Path(folder))))
+        return 0
+    skip = set(filter(None, args.skip.split(",")))
+    keep = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="sweep-scale-"))
+    verdicts, fig11, dask_rows = [], None, None
+    try:
+        if "fig11" not in skip:
+            v, fig11 = section_fig11(args.fig11_runs, keep)
+            verdicts += v
+        if "bookkeeping" not in skip:
+            verdicts += section_bookkeeping(args.runs, keep)
+        if "resume" not in skip:
+            verdicts += section_resume(args.runs, keep)
+        if "dask" not in skip:
+            counts = [int(c) for c in args.dask.split(",")]
+            dask_rows = dask_counts(counts, keep)
+            verdicts += _dask_verdicts(dask_rows)
+        projection(fig11, dask_rows)
+    finally:
+        if not args.keep:
+            shutil.rmtree(keep, ignore_errors=True)
+    print("\ntargets:")
+    for text, ok in verdicts:
+        print(f"  {'ok  ' if ok else 'MISS'} {text}")
+    return 0 if all(ok for _, ok in verdicts) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

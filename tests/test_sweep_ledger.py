@@ -1,0 +1,231 @@
+"""The sweep's run ledger (SQLite) and trace dataset (Parquet): round trip, resume,
+concurrent writers, a killed sweep, an earlier sweep's folder, bounded Dask submission.
+
+The runner is the fake master of ``tests/test_sweep_exec.py`` (51 rows at 0.1 s).
+"""
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.sweep import main, run_sweep
+from cosim.sweep.dataset import TRACES, TraceReader
+from cosim.sweep.ledger import LEDGER, Ledger, record
+
+from .test_sweep_exec import RUNNER, read_csv, recorded, write_sweep
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def interval_sweep(tmp_path, extra=""):
+    """The fake sweep (6 runs) keeping every second row (0.2 s of the runner's 0.1 s)."""
+    path = write_sweep(tmp_path, extra)
+    path.write_text("trace_interval = 0.2\n" + path.read_text(), encoding="utf-8")
+    return path
+
+
+def csv_series(path: Path) -> dict:
+    header = path.read_text().splitlines()[0].split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {h: data[:, i] for i, h in enumerate(header)}
+
+
+def integrity(out: Path) -> str:
+    con = sqlite3.connect(out / LEDGER)
+    try:
+        return con.execute("PRAGMA integrity_check").fetchone()[0]
+    finally:
+        con.close()
+
+
+def test_traces_round_trip_at_the_trace_interval(tmp_path, capsys):
+    """Every run's traces come back from the dataset as the recorded rows at 0.2 s, to
+    the bit; ``eha-sweep show`` reads one back, prints it, writes CSV and PNG."""
+    out = tmp_path / "res"
+    s = run_sweep(interval_sweep(tmp_path), output=out, workers=2, runner=RUNNER, progress=False, keep_runs=True)
+    assert s["runs"] == 6 and sorted(p.name for p in (out / TRACES).iterdir()) == ["part-000000.parquet"]
+    ledger = Ledger(out / LEDGER)
+    places = ledger.places()
+    ledger.close()
+    reader = TraceReader(out, places)
+    for row in read_csv(out / "runs.csv"):
+        full = csv_series(out / "runs" / row["run_id"] / "results.csv")
+        got = reader.series(row["run_id"])
+        assert list(got) == list(full) and len(got["time"]) == 26
+        for name, values in full.items():
+            assert np.array_equal(got[name], values[::2]), name
+    import pyarrow.parquet as pq
+
+    pf = pq.ParquetFile(out / TRACES / "part-000000.parquet")
+    assert pf.metadata.num_row_groups == 6 and pf.metadata.row_group(0).column(1).compression == "ZSTD"
+    rid = read_csv(out / "runs.csv")[4]["run_id"]
+    assert main(["show", str(out), rid, "--csv", str(tmp_path / "one.csv"), "--plot"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == f"run {rid} (index 4): ok" and "  amp = 0.1" in lines
+    assert "26 rows, t = 0 .. 5 s every 0.2 s; plant.x, env.lower, env.upper" in lines[3]
+    back = csv_series(tmp_path / "one.csv")
+    assert np.array_equal(back["plant.x"], csv_series(out / "runs" / rid / "results.csv")["plant.x"][::2])
+    assert (out / f"{rid}.png").stat().st_size > 1000
+    assert main(["show", str(out), "4"]) == 0 and capsys.readouterr().out.startswith(f"run {rid} (index 4)")
+    assert main(["show", str(out), "nope"]) == 2
+    assert capsys.readouterr().err == f"error: {out}: no run 'nope' in runs.sqlite\n"
+    assert main(["show", str(tmp_path), "1"]) == 2
+    assert "no runs.sqlite (not the results directory of a sweep)" in capsys.readouterr().err
+
+
+def test_run_folders_go_once_traced_and_errored_ones_stay(tmp_path):
+    """By default the dataset holds the traces: the folders of finished runs are
+    removed, that of a run that raised stays (its traceback); the figure is drawn
+    from the dataset."""
+    extra = """
+    [dimension.mode]
+    target = "fake.mode"
+    values = ["ok", "raise"]
+    """
+    out = tmp_path / "res"
+    s = run_sweep(interval_sweep(tmp_path, extra), output=out, workers=2, runner=RUNNER, progress=False)
+    assert (s["runs"], s["errored"]) == (12, 6)
+    left = sorted(p.name for p in (out / "runs").iterdir())
+    errored = sorted(r["run_id"] for r in read_csv(out / "runs.csv") if r["status"] == "error")
+    assert left == errored and all((out / "runs" / r / "error.txt").is_file() for r in left)
+    assert s["figures"][0] == "responses.png" and (out / "responses.png").stat().st_size > 10_000
+
+
+def test_resume_retries_and_rerun_failed_query_the_ledger(tmp_path):
+    """A second invocation keeps what the ledger holds; --rerun-failed runs the failed
+    ones again and their new results replace the old rows."""
+    path = interval_sweep(tmp_path)
+    out = tmp_path / "res"
+    first = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    assert (first["executed"], first["failed"]) == (6, 2)
+    again = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    assert (again["executed"], again["skipped_finished"]) == (0, 6)
+    rerun = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False, rerun_failed=True)
+    assert (rerun["executed"], rerun["rerun"], rerun["skipped_finished"]) == (2, 2, 4)
+    con = sqlite3.connect(out / LEDGER)
+    rows = con.execute("SELECT status, COUNT(DISTINCT invocation), COUNT(*) FROM runs GROUP BY status").fetchall()
+    con.close()
+    assert sorted(rows) == [("check_failed", 1, 2), ("ok", 1, 4)]  # the failed ones: the last invocation's
+
+
+def _writer(path: str, first: int, n: int) -> None:
+    for i in range(first, first + n):
+        marker = {"run_id": f"r{i:05d}", "index": i, "values": {"i": i}, "overrides": {"k": i},
+                  "base_sha256": "0" * 64, "status": "ok", "error": "", "attempts": 1, "invocation": "x"}
+        record(path, marker, {"metrics": {"i": i}})
+
+
+def test_concurrent_writers_never_corrupt_the_ledger(tmp_path):
+    """Four processes record 300 runs each while the sweep's own connection enters runs
+    and places traces: every row is there, whole, and the file checks clean."""
+    path = tmp_path / LEDGER
+    ledger = Ledger(path)
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=_writer, args=(str(path), 300 * k, 300)) for k in range(4)]
+    for p in procs:
+        p.start()
+    tasks = [{"run_id": f"p{i:05d}", "index": i, "values": {}, "overrides": {}, "base_sha256": "0" * 64}
+             for i in range(2000)]
+    for k in range(0, 2000, 100):
+        ledger.plan(tasks[k:k + 100])
+        ledger.set_traces((t["run_id"], "part-000000.parquet", j) for j, t in enumerate(tasks[k:k + 100]))
+    for p in procs:
+        p.join(timeout=120)
+        assert p.exitcode == 0
+    rows = ledger.results()
+    ledger.close()
+    assert integrity(tmp_path) == "ok"
+    written = {rid: r for rid, r in rows.items() if rid.startswith("r")}
+    assert len(written) == 1200 and all(json.loads(r["summary"])["metrics"]["i"] == r["idx"] for r in written.values())
+    assert len(Ledger(path).places()) == 2000
+
+
+def test_a_killed_sweep_leaves_a_consistent_ledger_and_the_rerun_completes(tmp_path):
+    """SIGKILL of the sweep (no chance to write anything) after two runs: the ledger
+    checks clean, the finished runs keep their results and their traces reach the
+    dataset on the rerun (from their folders), the rest run."""
+    path = interval_sweep(tmp_path, '\n[set]\n"fake.mode" = "sleep"\n')
+    out = tmp_path / "res"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.sweep", str(path), "-o", str(out), "-j", "2", "--runner",
+                             RUNNER, "-q"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while recorded(out) < 2:
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(1.0)  # the runs under way (their workers have their own sessions) end and record
+    assert integrity(out) == "ok"
+    done = recorded(out)
+    assert not (out / TRACES).exists() or not list((out / TRACES).glob("*.parquet"))  # nothing was flushed
+    again = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    assert again["executed"] == 6 - done and again["runs"] == 6 and again["passed"] + again["failed"] == 6
+    ledger = Ledger(out / LEDGER)
+    assert len(ledger.places()) == 6 and not ledger.untraced()
+    ledger.close()
+    assert not list((out / "runs").iterdir())
+
+
+def test_a_results_folder_of_an_earlier_sweep_is_taken_over(tmp_path):
+    """A folder per run with its sweep_run.json and no ledger (what eha-sweep wrote
+    before the ledger): its runs are recorded, their traces go to the dataset, nothing
+    runs again; a ledger that is not one is refused with one line."""
+    path = interval_sweep(tmp_path)
+    out = tmp_path / "res"
+    run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False, keep_runs=True)
+    ledger = Ledger(out / LEDGER)
+    for rid, row in ledger.results().items():
+        marker = {"run_id": rid, "index": row["idx"], "values": json.loads(row["run_values"]),
+                  "overrides": json.loads(row["overrides"]), "base": str(path.with_name("base.toml")),
+                  "base_sha256": row["base_sha256"], "status": row["status"], "error": "",
+                  "process_wall_time": 0.1}
+        (out / "runs" / rid / "sweep_run.json").write_text(json.dumps(marker))
+    ledger.close()
+    before = read_csv(out / "runs.csv")
+    for p in [*out.glob(f"{LEDGER}*"), *out.glob(f"{TRACES}/*")]:
+        p.unlink()
+    again = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
+    assert (again["executed"], again["skipped_finished"]) == (0, 6)
+    assert [(r["run_id"], r["status"], r["max_x"]) for r in read_csv(out / "runs.csv")] == [
+        (r["run_id"], r["status"], r["max_x"]) for r in before]
+    ledger = Ledger(out / LEDGER)
+    assert len(ledger.places()) == 6
+    ledger.close()
+    assert not list((out / "runs").iterdir())  # taken over: the dataset holds them now
+    (out / LEDGER).write_bytes(b"not a database, but 32 bytes long or more......")
+    assert main([str(path), "-o", str(out), "--runner", RUNNER, "-q"]) == 4
+
+
+def test_a_bad_trace_interval_is_one_line(tmp_path, capsys):
+    path = write_sweep(tmp_path)
+    path.write_text("trace_interval = -1\n" + path.read_text(), encoding="utf-8")
+    assert main([str(path), "--runner", RUNNER, "-q"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: sweep.toml: trace_interval:"), err
+
+
+@pytest.mark.slow
+def test_dask_client_memory_is_flat_in_the_run_count(tmp_path):
+    """A LocalCluster of 2 workers, the sweep's client a process of its own, 300 and
+    3000 synthetic runs (``benchmarks/sweep_scale.py``, runs executed inside the
+    workers): every run recorded, the scheduler never holds more than the bound of 4
+    tasks per worker thread, and the client's peak RSS does not grow with the count."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import sweep_scale
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    small, large = sweep_scale.dask_counts([300, 3000], tmp_path)
+    assert small["passed"] == 300 and large["passed"] == 3000
+    assert small["most_tasks_on_scheduler"] <= 8 and large["most_tasks_on_scheduler"] <= 8
+    assert large["peak_rss_mb"] <= max(1.1 * small["peak_rss_mb"], small["peak_rss_mb"] + 20), (small, large)
