@@ -134,9 +134,15 @@ def dask_client(address: str, n: int, folder: Path) -> dict:
 
 
 def _watch(scheduler, most: list, done: threading.Event) -> None:
-    """The most tasks ``scheduler`` (in this process) holds at once, into ``most[0]``."""
+    """The most tasks in flight on ``scheduler`` (in this process) at once, into
+    ``most[0]``: tasks in any state but "memory" (a result the client has yet to
+    release) and "released"/"forgotten"."""
     while not done.is_set():
-        most[0] = max(most[0], len(scheduler.tasks))
+        try:
+            states = [ts.state for ts in list(scheduler.tasks.values())]
+        except RuntimeError:  # the scheduler's thread changed the dict meanwhile
+            continue
+        most[0] = max(most[0], sum(1 for st in states if st not in ("memory", "released", "forgotten")))
         time.sleep(0.005)
 
 
@@ -243,6 +249,12 @@ def section_resume(n: int, keep: Path) -> list[tuple[str, bool]]:
         store.writer.add(task["run_id"], folder / "none", {"time": t, "plant.x": t})
     store.flush()
     store.close()
+    t0 = time.perf_counter()  # the ledger's part of a resume: open it, enter the tasks, choose those to run
+    spec = load_sweep(path)
+    store = _Store(spec, folder / "res", keep_runs=False)
+    _, todo, _ = _tasks(spec, spec.runs(), store, RUNNER, None, 0, None, False)
+    store.close()
+    ledger_s = time.perf_counter() - t0
     first = folder / "first"
     cmd = [sys.executable, "-m", "cosim.sweep", str(path), "-o", str(folder / "res"), "--runner", RUNNER, "-q",
            "--no-figures", "-j", "2"]
@@ -255,8 +267,10 @@ def section_resume(n: int, keep: Path) -> list[tuple[str, bool]]:
     proc.communicate(timeout=600)
     started = float(first.read_text()) - t0
     print(f"\nresume of a {n}-run sweep with {n // 2} recorded: first new run started {started:.2f} s after the "
-          f"command (exit {proc.returncode})")
-    return [(f"resume: first new run {started:.2f} s after the command starts (< 2 s)", started < 2.0)]
+          f"command (exit {proc.returncode}); of which the sweep file, the ledger and choosing the {len(todo)} runs"
+          f" to run: {ledger_s:.2f} s (the rest: the interpreter and its imports, starting the pool's workers)")
+    return [(f"resume: first new run {started:.2f} s after the command starts (< 2 s)", started < 2.0),
+            (f"resume: the ledger's part {ledger_s:.2f} s (< 1 s)", ledger_s < 1.0)]
 
 
 # --------------------------------------------------------------------------- fig11

@@ -125,6 +125,14 @@ def _plan(spec: SweepSpec, runs) -> dict:
     }
 
 
+def _plan_text(plan: dict) -> str:
+    """sweep.json's text: the plan indented, one line per run (json's indenting
+    encoder is pure Python: some 100 us a run, a second at 1e4 runs)."""
+    head = json.dumps({k: v for k, v in plan.items() if k != "runs"}, indent=1)
+    runs = ",\n  ".join(json.dumps(r) for r in plan["runs"])
+    return f'{head[:-2]},\n "runs": [\n  {runs}\n ]\n}}' if plan["runs"] else head[:-2] + ',\n "runs": []\n}'
+
+
 def _validate_base(spec: SweepSpec, task: dict):
     """Load the base scenario with one run's overrides in this process (every run sets
     the same keys), so that a bad target fails once, with the master's one-line message
@@ -347,7 +355,7 @@ def _tasks(spec, runs, store: _Store, runner, timeout, retries, backend, rerun_f
     run, how many of those had a result before)."""
     out = store.out
     extra_ov = backend_overrides(spec, backend)
-    plan = json.dumps(_plan(spec, runs), indent=1)
+    plan = _plan_text(_plan(spec, runs))
     atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
     digest = file_digest(spec.base)
     tasks = [make_task(r, spec.base, store.runs_dir / r.run_id, runner, timeout, retries, ledger=store.ledger.path,

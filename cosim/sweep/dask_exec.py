@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import math
 import os
 import shutil
 import socket
@@ -139,27 +140,31 @@ def _client(workers: int | None, scheduler: str | None):
     return Client(cluster), cluster
 
 
-def in_flight(client) -> int:
+#: seconds between two looks at the cluster's worker threads (a scheduler round trip)
+NTHREADS_EVERY_S = 5.0
+
+
+class _Bound:
     """How many tasks may be in flight: ``IN_FLIGHT_PER_THREAD`` per worker thread the
-    cluster has now (one worker's worth while none has joined).
+    cluster has (one worker's worth while none has joined), looked up again every
+    ``NTHREADS_EVERY_S`` seconds as workers come and go."""
 
-    Parameters
-    ----------
-    client : distributed.Client
-        The sweep's client.
+    def __init__(self, client):
+        self.client = client
+        self._at = -math.inf
+        self._n = IN_FLIGHT_PER_THREAD
 
-    Returns
-    -------
-    int
-        The bound, at least ``IN_FLIGHT_PER_THREAD``.
-    """
-    return IN_FLIGHT_PER_THREAD * max(1, sum(client.nthreads().values()))
+    def __call__(self) -> int:
+        if time.monotonic() - self._at >= NTHREADS_EVERY_S:
+            self._n = IN_FLIGHT_PER_THREAD * max(1, sum(self.client.nthreads().values()))
+            self._at = time.monotonic()
+        return self._n
 
 
 def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
     """The markers of ``tasks`` run on a dask cluster, in completion order.
 
-    The tasks go to the scheduler in bounded batches: ``in_flight`` at first, then as
+    The tasks go to the scheduler in bounded batches: ``_Bound`` at first, then as
     many as have come back, each time one comes back (``as_completed``), so that the
     client holds a bounded number of futures whatever the run count; each result is
     recorded as it comes.
@@ -184,6 +189,7 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
     from distributed import as_completed
 
     client, cluster = _client(workers, scheduler)
+    in_flight = _Bound(client)
     futures: dict = {}
     queue = iter(tasks)
 
@@ -196,7 +202,7 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
         return new
 
     try:
-        arrived = as_completed(submit(in_flight(client)))
+        arrived = as_completed(submit(in_flight()))
         for fut in arrived:
             task = futures.pop(fut)
             tally.start(task["run_id"])
@@ -207,7 +213,7 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
             except Exception as exc:  # noqa: BLE001 - a task that killed its workers fails one run only
                 marker = write_marker(task, ERROR_STATUS, _one_line(f"dask: {type(exc).__name__}: {exc}"))
             fut.release()
-            arrived.update(submit(in_flight(client) - len(futures)))
+            arrived.update(submit(in_flight() - len(futures)))
             yield marker
     except BaseException:
         _stop(client, futures, tally)

@@ -238,8 +238,9 @@ class Ledger:
         tasks : iterable of dict
             The tasks (``cosim.sweep.execute.make_task``).
         """
+        known = {r[0] for r in self.con.execute("SELECT run_id FROM runs")}
         rows = ((t["run_id"], t["index"], canonical_json(t["values"]), canonical_json(t["overrides"]),
-                 t["base_sha256"]) for t in tasks)
+                 t["base_sha256"]) for t in tasks if t["run_id"] not in known)
         with self.con:
             self.con.execute("BEGIN")
             self.con.executemany("INSERT OR IGNORE INTO runs (run_id, idx, run_values, overrides, base_sha256) "

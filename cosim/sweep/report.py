@@ -416,7 +416,9 @@ def load_series(run_dir) -> dict[str, np.ndarray] | None:
         try:  # pyarrow's reader is some ten times faster than loadtxt
             from pyarrow import csv as pa_csv
 
-            table = pa_csv.read_csv(path)
+            # one thread: the same CPU time for a 20 s run at 1 ms, eight times less for
+            # a run of 51 rows (benchmarks/sweep_scale.py), beside the workers on the cores
+            table = pa_csv.read_csv(path, read_options=pa_csv.ReadOptions(use_threads=False))
             cols = {n: np.asarray(table.column(n).to_numpy(), float) for n in table.column_names}
             return {**cols, "time": cols[table.column_names[0]]}
         except ImportError:
