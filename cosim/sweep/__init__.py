@@ -2,9 +2,10 @@
 
 The package's modules: ``spec`` (the sweep file format and the expanded runs),
 ``execute`` (running the runs: one process per run, a local pool or dask.distributed,
-resuming), ``report`` (the table, summary and figures), ``signals`` (SIGINT and SIGTERM
-of a sweep, whatever arrives when) and ``cli`` (``run_sweep`` and the command line
-``eha-sweep`` / ``python -m cosim.sweep``).
+resuming), ``ledger`` (the run ledger, ``runs.sqlite``), ``dataset`` (the trace
+dataset, ``traces/``), ``report`` (the table, summary and figures), ``show`` (one run
+read back), ``signals`` (SIGINT and SIGTERM of a sweep, whatever arrives when) and
+``cli`` (``run_sweep`` and the command line ``eha-sweep`` / ``python -m cosim.sweep``).
 
 The names ``run_sweep``, ``main``, ``cli``, ``backend_overrides``, ``SweepError`` and
 ``load_sweep`` are read from their modules when first asked for, so that importing one
