@@ -219,7 +219,9 @@ def test_dask_client_memory_is_flat_in_the_run_count(tmp_path):
     """A LocalCluster of 2 workers, the sweep's client a process of its own, 300 and
     3000 synthetic runs (``benchmarks/sweep_scale.py``, runs executed inside the
     workers): every run recorded, the scheduler never holds more than the bound of 4
-    tasks per worker thread, and the client's peak RSS does not grow with the count."""
+    tasks per worker thread, and the client's RSS while the runs run does not grow with
+    the count (scaled down from the 1e3 against 1e4 of ``benchmarks/sweep_scale.py``:
+    the runs here are synthetic and run inside the workers, as there)."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
         import sweep_scale
@@ -228,4 +230,4 @@ def test_dask_client_memory_is_flat_in_the_run_count(tmp_path):
     small, large = sweep_scale.dask_counts([300, 3000], tmp_path)
     assert small["passed"] == 300 and large["passed"] == 3000
     assert small["most_tasks_on_scheduler"] <= 8 and large["most_tasks_on_scheduler"] <= 8
-    assert large["peak_rss_mb"] <= max(1.1 * small["peak_rss_mb"], small["peak_rss_mb"] + 20), (small, large)
+    assert large["running_rss_mb"] <= max(1.1 * small["running_rss_mb"], small["running_rss_mb"] + 20), (small, large)
