@@ -373,8 +373,14 @@ def section_fig11(n_runs: int | None, keep: Path) -> tuple[list[tuple[str, bool]
     spec = load_sweep(sweep)
     ledger = Ledger(out / "runs.sqlite")
     rows = collect(spec, spec.runs()[:runs], ledger)
-    cpu = [r["process_cpu_time"] for r in ledger.results().values() if r["process_cpu_time"]]
+    walls = [r["process_wall_time"] for r in ledger.results().values() if r["process_wall_time"]]
     ledger.close()
+    from cosim.sweep.report import load_series
+
+    c0 = time.process_time()  # what the sweep's process spends reading one run's full-resolution CSV
+    for row in rows[:20]:
+        load_series(out / "runs" / row["run_id"])
+    parse_s = (time.process_time() - c0) / min(20, len(rows))
     scratch = keep / "fig11-figures"
     shutil.rmtree(scratch, ignore_errors=True)
     (scratch / "folders").mkdir(parents=True)
@@ -392,29 +398,30 @@ def section_fig11(n_runs: int | None, keep: Path) -> tuple[list[tuple[str, bool]
     print(f"  per-run folders at full resolution (--keep-runs, the per-run layout): {full / 1e6:.1f} MB")
     print(f"  response figure from the dataset vs from the full-resolution folders: {100 * pixels:.3f} % of pixels"
           f" differ; max |envelope difference| {env_mm:.3g} mm")
-    facts = {"bytes_per_run": kept / runs, "cpu_per_run_s": statistics.median(cpu) if cpu else None,
-             "wall_s": wall, "runs": runs}
+    facts = {"bytes_per_run": kept / runs, "run_wall_s": statistics.median(walls) if walls else None,
+             "parse_s": parse_s, "sweep_wall_s": wall, "runs": runs}
     return [(f"Fig 11 on disk {scaled / 1e6:.1f} MB for 243 runs (<= 20 MB)", scaled <= 20e6),
             (f"figures match: {100 * pixels:.2f} % of pixels differ (< 1 %)", pixels < 0.01)], facts
 
 
 def projection(fig11: dict | None, dask_rows: list[dict] | None) -> None:
     """1e6 Fig 11 runs on 100 workers, from the measured per-run figures."""
-    if not fig11 or fig11.get("cpu_per_run_s") is None:
+    if not fig11 or fig11.get("run_wall_s") is None:
         return
     n, workers = 1_000_000, 100
-    run_s = fig11["cpu_per_run_s"]
-    client_ms = dask_rows[-1]["cpu_per_run_ms"] if dask_rows else None
-    compute_h = n * run_s / workers / 3600
+    run_s = fig11["run_wall_s"]
     print(f"\nprojection, {n:.0e} Fig 11 runs on {workers} workers:")
-    print(f"  runs: {n:.0e} x {run_s:.2f} s CPU / {workers} workers = {compute_h:.1f} h")
-    if client_ms is not None:
-        client_h = n * client_ms / 1e3 / 3600
-        print(f"  client (scheduler round trip, ledger, dataset): {n:.0e} x {client_ms:.2f} ms = {client_h:.1f} h,"
-              f" serial but overlapping the runs: it keeps up while {client_ms:.2f} ms < {1e3 * run_s / workers:.1f} ms"
-              " per run")
-    print(f"  disk: {n:.0e} x {fig11['bytes_per_run'] / 1e3:.1f} kB = {n * fig11['bytes_per_run'] / 1e9:.1f} GB"
-          " (ledger + trace dataset), in about 4000 part files of 256 runs")
+    print(f"  runs: {n:.0e} x {run_s:.3f} s (median wall of a run's process here) / {workers} workers ="
+          f" {n * run_s / workers / 3600:.2f} h")
+    if dask_rows:
+        client_s = dask_rows[-1]["cpu_per_run_ms"] / 1e3 + fig11["parse_s"] + 1.0e-3
+        print(f"  client, serial: {1e3 * dask_rows[-1]['cpu_per_run_ms']:.0f} us (Dask round trip, ledger, synthetic"
+              f" run) + {1e3 * fig11['parse_s']:.1f} ms (reading the run's 1 ms CSV) + 1.0 ms (its dataset write)"
+              f" = {1e3 * client_s:.1f} ms a run: {n * client_s / 3600:.2f} h; it keeps up with the workers while"
+              f" {1e3 * client_s:.1f} ms < {1e3 * run_s / workers:.1f} ms")
+        print(f"  wall: about max of the two, {max(n * run_s / workers, n * client_s) / 3600:.2f} h")
+    print(f"  disk: {n:.0e} x {fig11['bytes_per_run'] / 1e3:.1f} kB = {n * fig11['bytes_per_run'] / 1e9:.0f} GB"
+          f" (ledger, trace dataset, tables, report), {n // 256} part files of 256 runs")
 
 
 def main(argv=None) -> int:
