@@ -164,10 +164,8 @@ class _Bound:
 def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
     """The markers of ``tasks`` run on a dask cluster, in completion order.
 
-    The tasks go to the scheduler in bounded batches: ``_Bound`` at first, then as
-    many as have come back, each time one comes back (``as_completed``), so that the
-    client holds a bounded number of futures whatever the run count; each result is
-    recorded as it comes.
+    The tasks go to the scheduler in bounded batches (``_Bound``), topped up each time
+    one comes back (``as_completed``); each result is recorded as it comes.
 
     Parameters
     ----------
