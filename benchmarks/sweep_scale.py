@@ -42,7 +42,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import shutil
 import signal
 import statistics
@@ -137,10 +136,9 @@ def dask_client(address: str, n: int, folder: Path) -> dict:
     c0, t0 = time.process_time(), time.perf_counter()
     s = cli.run_sweep(path, output=folder / "res", scheduler=address, runner=RUNNER, progress=False, figures=False)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    sampler.stop()
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    sampler.stop()  # (not ru_maxrss: Linux carries it over exec from the process that started this one)
     return {"runs": n, "passed": s["passed"], "wall_per_run_ms": 1e3 * wall / n, "cpu_per_run_ms": 1e3 * cpu / n,
-            "peak_rss_mb": rss, "running_rss_mb": running[0] / 2**20}
+            "peak_rss_mb": sampler.most / 2**20, "running_rss_mb": running[0] / 2**20}
 
 
 class _RSS:
@@ -415,10 +413,10 @@ def projection(fig11: dict | None, dask_rows: list[dict] | None) -> None:
           f" {n * run_s / workers / 3600:.2f} h")
     if dask_rows:
         client_s = dask_rows[-1]["cpu_per_run_ms"] / 1e3 + fig11["parse_s"] + 1.0e-3
-        print(f"  client, serial: {1e3 * dask_rows[-1]['cpu_per_run_ms']:.0f} us (Dask round trip, ledger, synthetic"
+        print(f"  client, serial: {dask_rows[-1]['cpu_per_run_ms']:.1f} ms (Dask round trip, ledger, synthetic"
               f" run) + {1e3 * fig11['parse_s']:.1f} ms (reading the run's 1 ms CSV) + 1.0 ms (its dataset write)"
-              f" = {1e3 * client_s:.1f} ms a run: {n * client_s / 3600:.2f} h; it keeps up with the workers while"
-              f" {1e3 * client_s:.1f} ms < {1e3 * run_s / workers:.1f} ms")
+              f" = {1e3 * client_s:.1f} ms a run: {n * client_s / 3600:.2f} h; it keeps up with the workers only"
+              f" while that is < {1e3 * run_s / workers:.1f} ms (a run's wall / workers)")
         print(f"  wall: about max of the two, {max(n * run_s / workers, n * client_s) / 3600:.2f} h")
     print(f"  disk: {n:.0e} x {fig11['bytes_per_run'] / 1e3:.1f} kB = {n * fig11['bytes_per_run'] / 1e9:.0f} GB"
           f" (ledger, trace dataset, tables, report), {n // 256} part files of 256 runs")
