@@ -1,11 +1,12 @@
 """Robustness sweeps: many runs of one scenario over grids and samples of its inputs.
 
 The package's modules: ``spec`` (the sweep file format and the expanded runs),
-``execute`` (running one run, the marker it leaves, resuming), ``pool`` (the local
-process pool and the driver of the runs), ``dask_exec`` (runs on dask.distributed),
-``report`` (the table, summary and figures), ``signals`` (SIGINT and SIGTERM of a
-sweep, whatever arrives when) and ``cli`` (``run_sweep`` and the command line
-``eha-sweep`` / ``python -m cosim.sweep``).
+``execute`` (running one run, the marker it leaves), ``pool`` (the local process pool
+and the driver of the runs), ``dask_exec`` (runs on dask.distributed), ``ledger`` (the
+run ledger, ``runs.sqlite``), ``dataset`` (the trace dataset, ``traces/``), ``report``
+(the table, summary and figures), ``show`` (one run read back), ``signals`` (SIGINT and
+SIGTERM of a sweep, whatever arrives when) and ``cli`` (``run_sweep`` and the command
+line ``eha-sweep`` / ``python -m cosim.sweep``).
 
 The names ``run_sweep``, ``main``, ``cli``, ``backend_overrides``, ``SweepError`` and
 ``load_sweep`` are read from their modules when first asked for, so that importing one

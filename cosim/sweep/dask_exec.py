@@ -5,13 +5,18 @@ subprocess (dask worker processes are daemonic and may not fork children of thei
 in a scratch directory on the worker and returns the files of the run directory as
 bytes, so the cluster needs the project installed and the scenario files at the same
 paths, but no shared result filesystem. A worker lost mid-run is dask's to handle: the
-scheduler hands its tasks to another worker. The run directory and its marker are
-those of ``cosim.sweep.execute``.
+scheduler hands its tasks to another worker. The sweep submits ``IN_FLIGHT_PER_THREAD``
+tasks per worker thread and tops up as results come back, so that its memory does not
+grow with the run count. The run directory and its marker are those of
+``cosim.sweep.execute``: a worker's scratch run writes ``sweep_run.json`` (no ledger
+there), which the sweep records in its ledger when the result arrives.
 """
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
+import math
 import os
 import shutil
 import socket
@@ -32,7 +37,6 @@ from .execute import (
     _interrupted,
     _one_line,
     _storage,
-    _write_json_atomic,
     default_workers,
     read_marker,
     write_marker,
@@ -61,7 +65,7 @@ def dask_task(task: dict) -> dict[str, bytes]:
     """
     scratch = Path(tempfile.mkdtemp(prefix=f"sweep-{task['run_id']}-"))
     try:
-        remote = dict(task, out_dir=str(scratch / "run"))
+        remote = dict(task, out_dir=str(scratch / "run"), ledger=None)  # the sweep records the result
         spec = scratch / "task.json"
         spec.write_text(json.dumps(remote), encoding="utf-8")
         t0 = time.perf_counter()
@@ -80,9 +84,9 @@ def dask_task(task: dict) -> dict[str, bytes]:
             except subprocess.TimeoutExpired:
                 write_marker(remote, ERROR_STATUS, f"timeout after {task['timeout']} s", time.perf_counter() - t0)
                 break
-            if proc.returncode == EXIT_STORAGE and read_marker(remote["out_dir"]) is None and proc.stderr.strip():
+            if proc.returncode == EXIT_STORAGE and read_marker(remote) is None and proc.stderr.strip():
                 raise StorageFull(f"on dask worker {socket.gethostname()}: {proc.stderr.strip().splitlines()[-1]}")
-            if read_marker(remote["out_dir"]) is not None:
+            if read_marker(remote) is not None:
                 break
             if attempt > task.get("retries", 0):
                 extra = f" (attempt {attempt} of {task.get('retries', 0) + 1})" if task.get("retries") else ""
@@ -96,10 +100,11 @@ def dask_task(task: dict) -> dict[str, bytes]:
 
 
 def _unpack(task: dict, files: dict[str, bytes]) -> dict:
+    """Write a Dask run's files into its run directory and record its result (the
+    marker of the worker's scratch run) as the task's marker."""
     out = Path(task["out_dir"])
     with _storage():
         out.mkdir(parents=True, exist_ok=True)
-        (out / MARKER).unlink(missing_ok=True)
         for name, data in files.items():
             if name == MARKER:
                 continue
@@ -107,37 +112,96 @@ def _unpack(task: dict, files: dict[str, bytes]) -> dict:
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(data)
     marker = json.loads(files[MARKER])
-    marker["base"] = task["base"]
-    _write_json_atomic(out / MARKER, marker)  # last: the completion marker
-    return marker
+    extra = {k: marker[k] for k in ("attempts", "process_cpu_time") if k in marker}
+    return write_marker(task, marker["status"], marker.get("error", ""), marker.get("process_wall_time"), **extra)
 
 
-def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
-    """The markers of ``tasks`` (``make_task``) run on the dask scheduler at ``scheduler``
-    or on a LocalCluster of ``workers`` processes, in completion order, counted in
-    ``tally``; on an interruption the tasks executing on a worker are recorded as
-    "interrupted" before it propagates."""
-    from distributed import Client, LocalCluster, as_completed
+#: tasks in flight on the cluster per worker thread: enough to keep every worker busy
+#: while results travel back, few enough that the client holds a bounded number of
+#: futures (and their results) whatever the run count
+IN_FLIGHT_PER_THREAD = 4
 
-    cluster = None
+
+def _client(workers: int | None, scheduler: str | None):
+    """(client, cluster): connected to ``scheduler``, or to a LocalCluster of ``workers``
+    processes (cluster None for a scheduler)."""
+    from distributed import Client, LocalCluster
+
     if scheduler:
         try:
-            client = Client(scheduler)  # timeout: dask config distributed.comm.timeouts.connect
+            return Client(scheduler), None  # timeout: dask config distributed.comm.timeouts.connect
         except (OSError, TimeoutError, ValueError) as exc:
             from .spec import SweepError
 
             raise SweepError(f"--scheduler {scheduler}: cannot connect ({_one_line(exc, 200)})") from None
-    else:
-        cluster = LocalCluster(
-            n_workers=workers or default_workers(), threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        client = Client(cluster)
-    futures = {}
-    try:
-        for t in tasks:
+    cluster = LocalCluster(
+        n_workers=workers or default_workers(), threads_per_worker=1, processes=True, dashboard_address=None
+    )
+    return Client(cluster), cluster
+
+
+#: seconds between two looks at the cluster's worker threads (a scheduler round trip)
+NTHREADS_EVERY_S = 5.0
+
+
+class _Bound:
+    """How many tasks may be in flight: ``IN_FLIGHT_PER_THREAD`` per worker thread the
+    cluster has (one worker's worth while none has joined), looked up again every
+    ``NTHREADS_EVERY_S`` seconds as workers come and go."""
+
+    def __init__(self, client):
+        self.client = client
+        self._at = -math.inf
+        self._n = IN_FLIGHT_PER_THREAD
+
+    def __call__(self) -> int:
+        if time.monotonic() - self._at >= NTHREADS_EVERY_S:
+            self._n = IN_FLIGHT_PER_THREAD * max(1, sum(self.client.nthreads().values()))
+            self._at = time.monotonic()
+        return self._n
+
+
+def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
+    """The markers of ``tasks`` run on a dask cluster, in completion order.
+
+    The tasks go to the scheduler in bounded batches (``_Bound``), topped up each time
+    one comes back (``as_completed``); each result is recorded as it comes.
+
+    Parameters
+    ----------
+    tasks : list of dict
+        The tasks (``cosim.sweep.execute.make_task``).
+    workers : int, optional
+        Worker processes of the LocalCluster started when no ``scheduler`` is given.
+    scheduler : str, optional
+        Address of a running dask scheduler.
+    tally : Tally
+        Counts of what happened.
+
+    Yields
+    ------
+    dict
+        The markers; on an interruption the tasks executing on a worker are recorded as
+        "interrupted" before it propagates.
+    """
+    from distributed import as_completed
+
+    client, cluster = _client(workers, scheduler)
+    in_flight = _Bound(client)
+    futures: dict = {}
+    queue = iter(tasks)
+
+    def submit(n: int) -> list:
+        new = []
+        for t in itertools.islice(queue, max(0, n)):
             fut = client.submit(dask_task, t, key=f"sweep-{t['run_id']}-{t['base_sha256'][:8]}", pure=False)
             futures[fut] = t
-        for fut in as_completed(list(futures)):
+            new.append(fut)
+        return new
+
+    try:
+        arrived = as_completed(submit(in_flight()))
+        for fut in arrived:
             task = futures.pop(fut)
             tally.start(task["run_id"])
             try:
@@ -147,26 +211,32 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
             except Exception as exc:  # noqa: BLE001 - a task that killed its workers fails one run only
                 marker = write_marker(task, ERROR_STATUS, _one_line(f"dask: {type(exc).__name__}: {exc}"))
             fut.release()
+            arrived.update(submit(in_flight() - len(futures)))
             yield marker
     except BaseException:
-        # the tasks executing on a worker now were started: record them as interrupted
-        # (the scheduler's "processing" also lists the tasks queued on each worker)
-        _hold_signals()
-        try:
-            running = {k for keys in client.run(_executing_keys, on_error="ignore").values() for k in keys}
-        except Exception:  # noqa: BLE001 - a lost cluster: nothing is known to run
-            running = set()
-        for fut, task in futures.items():
-            if fut.key in running:
-                tally.start(task["run_id"])
-                with contextlib.suppress(StorageFull):  # no marker: unfinished all the same
-                    _interrupted(task, time.perf_counter(), tally)
-        client.cancel(list(futures))
+        _stop(client, futures, tally)
         raise
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _stop(client, futures: dict, tally: Tally) -> None:
+    """Record the tasks executing on a worker now as interrupted (they were started;
+    the scheduler's "processing" also lists the tasks queued on each worker) and
+    cancel every task in flight."""
+    _hold_signals()
+    try:
+        running = {k for keys in client.run(_executing_keys, on_error="ignore").values() for k in keys}
+    except Exception:  # noqa: BLE001 - a lost cluster: nothing is known to run
+        running = set()
+    for fut, task in futures.items():
+        if fut.key in running:
+            tally.start(task["run_id"])
+            with contextlib.suppress(StorageFull):  # nothing recorded: unfinished all the same
+                _interrupted(task, time.perf_counter(), tally)
+    client.cancel(list(futures))
 
 
 def _executing_keys(dask_worker) -> list:

@@ -7,18 +7,20 @@ of a local process pool (``cosim.sweep.pool``) or of a dask.distributed cluster
 (``cosim.sweep.dask_exec``, whose tasks run ``python -m cosim.sweep.execute TASK.json``,
 ``main`` here).
 
-A finished run directory holds the master's outputs (``summary.json`` among them), what
-the run printed (``run.log``, when anything) and ``sweep_run.json``, written last and
-atomically: the run's id, index, dimension values, overrides, the SHA-256 of the base
-scenario text, its status and the error message. Statuses: those of the master's
+A run's result, its *marker*, is written last (``write_marker``), by the run's own
+process or by the sweep for a run whose process died: the run's id, index, dimension
+values, overrides, the SHA-256 of the base scenario text, its status, the error
+message, timings and the invocation that ran it, as one transaction in the sweep's
+run ledger (``cosim.sweep.ledger``, with the master's summary), or as
+``sweep_run.json`` in the scratch run directory of a Dask worker (the sweep records
+it). The run directory holds the master's outputs (``summary.json`` among them) and
+what the run printed (``run.log``, when anything). Statuses: those of the master's
 summary ("ok", "check_failed", "fmu_error", and "interrupted" when the master stopped
 early on a signal), "error" when the runner raised, the run timed out or its process
-died (after ``retries`` further attempts), and "interrupted" when the sweep stopped
-it. ``is_done`` uses the marker to resume: every run with a current marker is kept
-except interrupted ones; with ``rerun_failed`` only runs that passed are kept.
+died (after ``retries`` further attempts), and "interrupted" when the sweep stopped it.
 
 A full disk (no space or quota left, ``StorageFull``) is no outcome of a run: the run's
-process writes no marker and ends with ``EXIT_STORAGE``, the sweep stops its other
+process records no marker and ends with ``EXIT_STORAGE``, the sweep stops its other
 runs (recorded as interrupted) and raises, so that every run it touched stays
 unfinished and a later invocation runs it again.
 """
@@ -41,11 +43,10 @@ from pathlib import Path
 
 from ..output import OutputError
 from .signals import Interruption
-from .spec import canonical_json
 
 __all__ = [
     "DEFAULT_RUNNER", "MARKER", "SUMMARY", "ERROR_STATUS", "INTERRUPTED", "Tally",
-    "make_task", "read_marker", "is_done", "resolve_runner", "write_marker", "execute",
+    "make_task", "read_marker", "resolve_runner", "write_marker", "execute",
     "default_workers", "file_digest", "main", "StorageFull",
     "EXIT_STORAGE", "check_runner",
 ]
@@ -110,7 +111,7 @@ def file_digest(path) -> str:
 
 
 def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float | None = None,
-              retries: int = 0) -> dict:
+              retries: int = 0, ledger=None, invocation: str | None = None, base_sha256: str | None = None) -> dict:
     """The JSON-able description of one run handed to a worker.
 
     Parameters
@@ -127,6 +128,13 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         Seconds after which the run's process is killed (None: no limit).
     retries : int
         Further attempts when the run's process dies without a result.
+    ledger : str or Path, optional
+        The sweep's run ledger (``cosim.sweep.ledger``) the run's result goes to;
+        None: a ``sweep_run.json`` marker in ``out_dir`` (a Dask worker's scratch run).
+    invocation : str, optional
+        The sweep invocation running it: only a result it recorded is the run's outcome.
+    base_sha256 : str, optional
+        The base file's digest, when the caller has it (default: computed).
 
     Returns
     -------
@@ -139,61 +147,38 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         "values": run.values,
         "overrides": run.overrides,
         "base": str(base),
-        "base_sha256": file_digest(base),
+        "base_sha256": base_sha256 or file_digest(base),
         "out_dir": str(out_dir),
         "runner": runner,
         "timeout": None if timeout is None else float(timeout),
         "retries": int(retries),
+        "ledger": None if ledger is None else str(ledger),
+        "invocation": invocation,
     }
 
 
-def read_marker(out_dir) -> dict | None:
-    """The ``sweep_run.json`` of a run directory.
-
-    Parameters
-    ----------
-    out_dir : str or Path
-        The run directory.
-
-    Returns
-    -------
-    dict or None
-        The marker, None when absent or unreadable.
-    """
-    try:
-        return json.loads((Path(out_dir) / MARKER).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-
-
-def is_done(task: dict, rerun_failed: bool = False) -> bool:
-    """Whether the run directory holds a finished, current result for ``task``.
+def read_marker(task: dict) -> dict | None:
+    """The recorded result of ``task``: its ledger row when this invocation recorded
+    it, else (a task without a ledger) the ``sweep_run.json`` of its run directory.
 
     Parameters
     ----------
     task : dict
         The task (``make_task``).
-    rerun_failed : bool
-        Count only passed runs (status "ok") as done, so that failed and errored runs
-        run again.
 
     Returns
     -------
-    bool
-        False for a missing, stale (other overrides or base scenario) or interrupted
-        run, and for a run whose master summary is missing.
+    dict or None
+        The marker, None when there is none (or it is unreadable).
     """
-    marker = read_marker(task["out_dir"])
-    if (
-        marker is None
-        or canonical_json(marker.get("overrides")) != canonical_json(task["overrides"])
-        or marker.get("base_sha256") != task["base_sha256"]
-    ):
-        return False
-    status = marker.get("status")
-    if status == INTERRUPTED or (rerun_failed and status != "ok"):
-        return False
-    return status == ERROR_STATUS or (Path(task["out_dir"]) / SUMMARY).is_file()
+    if task.get("ledger"):
+        from .ledger import fetch
+
+        return fetch(task["ledger"], task["run_id"], task.get("invocation"))
+    try:
+        return json.loads((Path(task["out_dir"]) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
 
 
 def resolve_runner(spec: str) -> Callable:
@@ -285,7 +270,9 @@ def _write_json_atomic(path: Path, obj) -> None:
 
 
 def write_marker(task: dict, status: str, error: str = "", wall_time: float | None = None, **extra) -> dict:
-    """Write the run's ``sweep_run.json`` (atomically) and return it.
+    """Record the run's result and return its marker: one transaction in the task's
+    ledger (with the master's summary.json of the run directory, but for an error),
+    or ``sweep_run.json`` in the run directory (atomically) for a task without one.
 
     Parameters
     ----------
@@ -303,7 +290,7 @@ def write_marker(task: dict, status: str, error: str = "", wall_time: float | No
     Returns
     -------
     dict
-        The marker. Raises StorageFull when the disk is full (no marker is left).
+        The marker. Raises StorageFull when the disk is full (nothing is recorded).
     """
     marker = {
         "run_id": task["run_id"],
@@ -315,13 +302,34 @@ def write_marker(task: dict, status: str, error: str = "", wall_time: float | No
         "status": status,
         "error": error,
         "process_wall_time": wall_time,
+        "invocation": task.get("invocation"),
         **extra,
     }
     out = Path(task["out_dir"])
+    if task.get("ledger"):
+        import sqlite3
+
+        from .ledger import record
+
+        summary = None if status == ERROR_STATUS else _read_summary(out)
+        try:
+            record(task["ledger"], marker, summary)
+        except sqlite3.OperationalError as exc:
+            if "full" in str(exc):
+                raise StorageFull(f"cannot write {task['ledger']} ({exc})") from None
+            raise
+        return marker
     with _storage():
         out.mkdir(parents=True, exist_ok=True)
         _write_json_atomic(out / MARKER, marker)
     return marker
+
+
+def _read_summary(out: Path) -> dict | None:
+    try:
+        return json.loads((out / SUMMARY).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
 
 
 def execute(task: dict) -> dict:
@@ -342,7 +350,7 @@ def execute(task: dict) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     out = Path(task["out_dir"])
     out.mkdir(parents=True, exist_ok=True)
-    for stale in (MARKER, "error.txt"):  # of an earlier attempt
+    for stale in (MARKER, SUMMARY, "error.txt"):  # of an earlier attempt
         (out / stale).unlink(missing_ok=True)
     try:
         runner = resolve_runner(task["runner"])

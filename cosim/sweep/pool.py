@@ -223,7 +223,7 @@ def _outcome(fut, task: dict, attempt: int, t0: float, tally: Tally) -> dict | N
     except TimeoutError:
         return write_marker(task, ERROR_STATUS, f"timeout after {task['timeout']} s", time.perf_counter() - t0)
     except ProcessExpired as exc:
-        marker = read_marker(task["out_dir"])
+        marker = read_marker(task)
         if marker is not None and marker.get("run_id") == task["run_id"]:
             return marker  # the run's result was written before its worker ended
         if attempt <= task.get("retries", 0):
@@ -244,7 +244,7 @@ def _stop(pool: ProcessPool, running: dict, tally: Tally) -> None:
     pool.join()  # each worker: SIGTERM, SIGKILL after pebble's grace
     for task, _, t0 in started:
         tally.start(task["run_id"])
-        marker = read_marker(task["out_dir"])
+        marker = read_marker(task)
         if marker is None or marker.get("run_id") != task["run_id"] or marker.get("status") not in (
                 "ok", "check_failed"):
             try:
