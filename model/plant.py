@@ -16,9 +16,8 @@ sub-step, the crossing is located by regula falsi (Illinois variant) on the RK4
 solution from the sub-step's start, to ~1e-10 of the sub-step, and the sub-step is
 split there, so each piece keeps RK4's order.
 
-The leakage law is ``leakage_flow``; the hand-inlined RK4 right-hand side
-(``EHAPlant._rk4``) repeats it and ``derivatives`` for speed, tied to them by
-tests/test_plant_accuracy.py.
+The right-hand side is ``derivatives`` (with the leakage law ``leakage_flow``); the
+V2 switching thresholds are ``switch_threshold``.
 """
 from __future__ import annotations
 
@@ -29,7 +28,7 @@ from .params import NOMINAL, EHAParams
 __all__ = [
     "M3S_TO_LPM", "SIDE_A", "SIDE_B", "SUBSTEP_FRACTION", "MAX_SUBSTEPS", "SUBSTEP_LIMIT_MESSAGE",
     "POLL_SUBSTEPS", "StepRefused", "EHAPlant", "derivatives",
-    "equilibrium", "fastest_rate", "leakage_flow",
+    "equilibrium", "fastest_rate", "leakage_flow", "switch_threshold",
 ]
 
 SIDE_A = 0  # cap side a joined (p_L < 0, solenoid z): quadrants II, III
@@ -80,9 +79,11 @@ def leakage_flow(K_i: float, p_a: float, p_b: float) -> float:
 def derivatives(p: EHAParams, x, v, pa, pb, w, u_sat, K_i, F_ext, side, extending):
     """State derivative of the plant in one mode.
 
-    Pure function of its arguments; used by the linearization (``model.linear``),
-    the scipy reference in the tests and, as the definition, by the RK4 stepper's
-    inlined copy.
+    Pure function of its arguments, the plant's one right-hand side: the RK4 stepper
+    (``EHAPlant``), the linearization (``model.linear``) and the scipy reference in
+    the tests evaluate it. The C port (``fmu_build/native/c/eha_plant.c``) evaluates
+    the same terms in the same order (multiplying by 1/C and 1/M, the external force
+    folded into M g + F_ext), so the two agree to the bit (tests/native/).
 
     Parameters
     ----------
@@ -106,10 +107,11 @@ def derivatives(p: EHAParams, x, v, pa, pb, w, u_sat, K_i, F_ext, side, extendin
     tuple of 5 floats
         (x' [m/s], v' [m/s2], p_a' [Pa/s], p_b' [Pa/s], w' [rad/s2]).
     """
+    A_a, alpha = p.A_a, p.alpha
+    aA = alpha * A_a
+    M = p.m_rod + p.m_L
     Q_p = p.V_d * w
     Q_l = leakage_flow(K_i, pa, pb)
-    A_a = p.A_a
-    alpha = p.alpha
     Q_ac = Q_bc = 0.0
     if p.makeup == "ratio" and extending:
         if side == SIDE_B:
@@ -120,12 +122,34 @@ def derivatives(p: EHAParams, x, v, pa, pb, w, u_sat, K_i, F_ext, side, extendin
         Q_bc = p.K_b * (p.p_c - pb)
     else:
         Q_ac = p.K_a * (p.p_c - pa)
-    M = p.m_rod + p.m_L
-    dpa = (Q_p + Q_ac - A_a * v - Q_l) / p.C
-    dpb = (-Q_p + Q_bc + alpha * A_a * v + Q_l) / p.C
-    dv = (A_a * pa - alpha * A_a * pb - p.f * v + M * p.g - p.k * x + F_ext) / M
-    dw = p.tau_m * (p.K_m * u_sat - w)
-    return v, dv, dpa, dpb, dw
+    Cinv = 1.0 / p.C
+    return (
+        v,
+        (A_a * pa - aA * pb - p.f * v + (M * p.g + F_ext) - p.k * x) * (1.0 / M),
+        (Q_p + Q_ac - A_a * v - Q_l) * Cinv,
+        (-Q_p + Q_bc + aA * v + Q_l) * Cinv,
+        p.tau_m * (p.K_m * u_sat - w),
+    )
+
+
+def switch_threshold(p: EHAParams, side: int) -> float:
+    """The load pressure at which V2 leaves ``side`` (the edge of its hysteresis band).
+
+    Parameters
+    ----------
+    p : EHAParams
+        Parameter set (SI).
+    side : int
+        ``SIDE_A`` or ``SIDE_B``, the side joined now.
+
+    Returns
+    -------
+    float
+        p_L [Pa]: on ``SIDE_B`` the valve switches to a when p_L falls below
+        -p_hys/2, on ``SIDE_A`` to b when p_L rises above +p_hys/2.
+    """
+    half = 0.5 * p.p_hys
+    return -half if side == SIDE_B else half
 
 
 def equilibrium(p: EHAParams, x_p0: float | None = None, K_i: float = 0.0, F_ext: float = 0.0):
@@ -378,10 +402,6 @@ class EHAPlant:
                                       f"sub-steps ({reason}); the state is kept")
         return y
 
-    def _switch_threshold(self, side: int) -> float:
-        half = 0.5 * self.params.p_hys
-        return -half if side == SIDE_B else half
-
     def _event_values(self, y) -> tuple[float, float]:
         """Distances to the mode boundaries, > 0 while inside the current mode.
 
@@ -389,7 +409,7 @@ class EHAPlant:
         current direction [m/s], +inf for charge.)
         """
         pL = y[2] - self.params.alpha * y[3]
-        thr = self._switch_threshold(self.side)
+        thr = switch_threshold(self.params, self.side)
         gp = (pL - thr) if self.side == SIDE_B else (thr - pL)
         if self.params.makeup != "ratio":
             return gp, math.inf
@@ -463,51 +483,17 @@ class EHAPlant:
         return x, v, pa, pb, w
 
     def _rk4(self, y, h, u_sat, side, extending):
-        # Hand-inlined hot loop: the affine right-hand side of `derivatives` (and the
-        # leakage law `leakage_flow`, written out as K_i * (pa - pb)) with the mode
-        # fixed; calling them here costs measurable time (docs in the module
-        # docstring); kept equal to them by tests/test_plant_accuracy.py.
-        p = self.params
-        K_i = self.K_i
-        V_d, A_a, alpha, Cinv = p.V_d, p.A_a, p.alpha, 1.0 / p.C
-        aA = alpha * A_a
-        M = p.m_rod + p.m_L
-        Minv = 1.0 / M
-        f, k = p.f, p.k
-        F0 = M * p.g + self.F_ext
-        tau, wu = p.tau_m, p.K_m * u_sat
-        mode_ratio = p.makeup == "ratio" and extending
-        on_b = side == SIDE_B
-        K_low = p.K_b if on_b else p.K_a
-        p_c = p.p_c
-        beta = 1.0 - alpha
-
-        def f_(x, v, pa, pb, w):
-            Q_p = V_d * w
-            Q_l = K_i * (pa - pb)
-            if mode_ratio:
-                if on_b:
-                    Q_ac, Q_bc = 0.0, beta * (Q_p - Q_l)
-                else:
-                    Q_ac, Q_bc = beta * (Q_p - Q_l) / alpha, 0.0
-            elif on_b:
-                Q_ac, Q_bc = 0.0, K_low * (p_c - pb)
-            else:
-                Q_ac, Q_bc = K_low * (p_c - pa), 0.0
-            return (
-                v,
-                (A_a * pa - aA * pb - f * v + F0 - k * x) * Minv,
-                (Q_p + Q_ac - A_a * v - Q_l) * Cinv,
-                (-Q_p + Q_bc + aA * v + Q_l) * Cinv,
-                tau * (wu - w),
-            )
-
+        """One classical RK4 step of length h of ``derivatives`` in the given mode."""
+        p, K_i, F_ext = self.params, self.K_i, self.F_ext
         x, v, pa, pb, w = y
         h2 = 0.5 * h
-        a1, b1, c1, d1, e1 = f_(x, v, pa, pb, w)
-        a2, b2, c2, d2, e2 = f_(x + h2 * a1, v + h2 * b1, pa + h2 * c1, pb + h2 * d1, w + h2 * e1)
-        a3, b3, c3, d3, e3 = f_(x + h2 * a2, v + h2 * b2, pa + h2 * c2, pb + h2 * d2, w + h2 * e2)
-        a4, b4, c4, d4, e4 = f_(x + h * a3, v + h * b3, pa + h * c3, pb + h * d3, w + h * e3)
+        a1, b1, c1, d1, e1 = derivatives(p, x, v, pa, pb, w, u_sat, K_i, F_ext, side, extending)
+        a2, b2, c2, d2, e2 = derivatives(p, x + h2 * a1, v + h2 * b1, pa + h2 * c1, pb + h2 * d1, w + h2 * e1,
+                                         u_sat, K_i, F_ext, side, extending)
+        a3, b3, c3, d3, e3 = derivatives(p, x + h2 * a2, v + h2 * b2, pa + h2 * c2, pb + h2 * d2, w + h2 * e2,
+                                         u_sat, K_i, F_ext, side, extending)
+        a4, b4, c4, d4, e4 = derivatives(p, x + h * a3, v + h * b3, pa + h * c3, pb + h * d3, w + h * e3,
+                                         u_sat, K_i, F_ext, side, extending)
         h6 = h / 6.0
         return (
             x + h6 * (a1 + 2.0 * (a2 + a3) + a4),

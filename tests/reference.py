@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from model.plant import SIDE_B, derivatives, equilibrium
+from model.plant import SIDE_B, derivatives, equilibrium, switch_threshold
 
 ATOL = np.array([1e-13, 1e-13, 1e-5, 1e-5, 1e-10])
 
@@ -26,7 +26,6 @@ def sampled_loop(p, n, Ts, control, K_i=lambda t: 0.0, F_ext=0.0, rtol=1e-11, ev
     x0, v0, pa, pb, w, side = equilibrium(p, K_i=K_i(0.0), F_ext=F_ext)
     y = np.array([x0, v0, pa, pb, w])
     extending = True
-    half = 0.5 * p.p_hys
     out = np.empty(n + 1)
     out[0] = y[0]
     for i in range(n):
@@ -35,7 +34,7 @@ def sampled_loop(p, n, Ts, control, K_i=lambda t: 0.0, F_ext=0.0, rtol=1e-11, ev
         Ki = K_i(i * Ts)
         t0, t1 = i * Ts, (i + 1) * Ts
         while True:
-            thr = -half if side == SIDE_B else half
+            thr = switch_threshold(p, side)
 
             def ev_p(t, z, thr=thr):
                 return z[2] - p.alpha * z[3] - thr

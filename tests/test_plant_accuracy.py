@@ -84,7 +84,7 @@ def test_stiffest_corner_matches_solve_ivp():
 
 @pytest.mark.parametrize("makeup", ["charge", "ratio"])
 @pytest.mark.parametrize("side, extending", [(SIDE_A, True), (SIDE_A, False), (SIDE_B, True), (SIDE_B, False)])
-def test_inlined_rk4_equals_rk4_on_derivatives(makeup, side, extending):
+def test_the_stepper_is_rk4_on_derivatives(makeup, side, extending):
     p = NOMINAL.replace(makeup=makeup, m_L=150.0)
     plant = EHAPlant(p, K_i=1.7e-11, F_ext=123.0)
     plant.set_inputs(u=2.5)
@@ -104,9 +104,51 @@ def test_inlined_rk4_equals_rk4_on_derivatives(makeup, side, extending):
     assert np.allclose(got, want, rtol=1e-13, atol=0.0)
 
 
+def test_the_plant_has_one_right_hand_side(monkeypatch):
+    """EHAPlant steps model.plant.derivatives itself: a changed right-hand side there
+    changes the trajectory, and the stepper calls it four times per RK4 step."""
+    import model.plant as mp
+
+    calls = []
+    real = mp.derivatives
+
+    def counted(*args):
+        calls.append(args[-2:])
+        return real(*args)
+
+    plant = EHAPlant(NOMINAL, K_i=2e-11)
+    plant.set_inputs(u=1.0)
+    monkeypatch.setattr(mp, "derivatives", counted)
+    plant.advance(1e-3)
+    assert len(calls) == 4 * math.ceil(1e-3 / plant.substep() - 1e-9)
+    x_ref = plant.x_p
+
+    def stiffer(p, x, *rest):
+        d = real(p, x, *rest)
+        return (d[0], d[1] + 1.0, *d[2:])
+
+    monkeypatch.setattr(mp, "derivatives", stiffer)
+    other = EHAPlant(NOMINAL, K_i=2e-11)
+    other.set_inputs(u=1.0)
+    other.advance(1e-3)
+    assert other.x_p != x_ref
+
+
+def test_the_switch_thresholds_are_the_reference_ones():
+    """tests/reference.py and the plant read the V2 thresholds from switch_threshold."""
+    import inspect
+
+    from model.plant import switch_threshold
+    from tests import reference
+
+    p = NOMINAL.replace(p_hys=8e3)
+    assert (switch_threshold(p, SIDE_A), switch_threshold(p, SIDE_B)) == (4e3, -4e3)
+    assert "switch_threshold(p, side)" in inspect.getsource(reference.sampled_loop)
+
+
 def test_leakage_law_is_the_one_named():
     """derivatives, equilibrium and EHAPlant.Q_l use model.plant.leakage_flow: replacing
-    the law changes all three (and the inlined RK4 is tied to derivatives above)."""
+    the law changes all three."""
     import model.plant as mp
 
     p = NOMINAL.replace(k=130e3)
