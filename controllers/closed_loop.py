@@ -48,7 +48,7 @@ class LoopResult:
     cavitation: bool = False
 
 
-def controller_for(name: str, Ts: float = 1e-3, u_max: float = 10.0,
+def controller_for(name: str, Ts: float = 1e-3, u_max: float = NOMINAL.u_max,
                    G: CornerTF | None = None, F: CornerTF | None = None) -> TwoDofController:
     """The discrete controller of a design of ``controllers.designs.REGISTRY``.
 

@@ -30,6 +30,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
+from fmu_build.catalog import BACKENDS
 from model.tf_forms import TF
 from model.validation import (
     MAX_DEPTH,
@@ -66,9 +67,6 @@ __all__ = [
     "size_problem",
 ]
 
-#: Backends of the built-in FMUs (``fmu_build.builtin.BACKENDS``, restated because cosim
-#: imports fmu_build only to build an FMU).
-BACKENDS = ("python", "native")
 
 
 class ScenarioError(ValueError):

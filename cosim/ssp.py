@@ -19,7 +19,7 @@ Structure and Parameterization) that OMSimulator, OSP libcosim
   ``--parameterSet`` gives); the same values in ``SYSTEM_SSV``, bound to the system and
   named "component.variable" (the set ``fmpy.ssp.simulate_ssp`` takes);
 - SSP has no signal generators, so the scenario's generated signals go into a signal
-  table FMU (``fmu_build.table``), component ``signals``, whose outputs feed the inputs
+  table FMU (``fmu_build.builtin.build_signal_table``), component ``signals``, whose outputs feed the inputs
   the signals drive: with the native backend a C FMU, where a table signal keeps its rows
   and interpolation, a ramp its corners and the other signals are held at their samples
   at the communication points; else a pythonfmu FMU holding those samples.
@@ -308,13 +308,9 @@ def _export_backend(backend: str | None) -> str | None:
     """"auto": the native backend where a C compiler is found, else the scenario's own."""
     if backend != "auto":
         return backend
-    from fmu_build.native import NativeBuildError, find_compiler  # built-in FMUs only
+    from fmu_build.builtin import native_compiler_found
 
-    try:
-        find_compiler()
-    except NativeBuildError:
-        return None
-    return "native"
+    return "native" if native_compiler_found() else None
 
 
 def export_ssp(scenario, path, overrides: dict | None = None, backend: str | None = "auto") -> Path:
@@ -358,7 +354,7 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
         table = None
         sampled = _signal_table(sc)
         if sampled is not None:
-            from fmu_build.table import build_signal_table  # a built-in FMU kind, built on demand
+            from fmu_build.builtin import build_signal_table  # a built-in FMU kind, built on demand
 
             columns, times, rows, targets = sampled
             name = _TABLE_COMPONENT

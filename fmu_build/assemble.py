@@ -3,8 +3,9 @@
 The code an FMU carries is a package of its own, ``eha_fmu_rt_<Model>_<key>``: the
 runtime adapters of ``fmu_build/runtime/`` plus copies of the modules ``RUNTIME_MODULES``
 lists (``model/params.py``, ``model/plant.py``, ``model/interface.py``,
-``controllers/discrete.py``, ``controllers/interface.py``, ``fmu_build/model_description.py``;
-relative imports intact). The key covers those files, pythonfmu's version, the model
+``controllers/discrete.py``, ``controllers/interface.py``; relative imports intact; the
+model description is written at build time by ``fmu_build/model_description.py``, which the
+FMU does not carry). The key covers those files, the writer, pythonfmu's version, the model
 and its configuration, so a host that has ``model`` imported never shadows the FMU's
 copy (pythonfmu puts the FMU's ``resources/`` on ``sys.path``). The name is per model,
 not shared between FMUs that carry the same code: a package imported from one FMU's
@@ -26,6 +27,8 @@ from pathlib import Path
 
 import pythonfmu
 
+from .model_description import CO_SIMULATION_FLAGS, model_description_element
+
 __all__ = ["OPTIONS", "RUNTIME_FILES", "RUNTIME_MODULES", "add_bytecode", "build", "packaged_source",
            "runtime_hash", "runtime_package", "source_key"]
 
@@ -42,7 +45,6 @@ RUNTIME_MODULES = {
     "fmu_build.runtime.plant_slave": ("plant_slave.py", RUNTIME / "plant_slave.py"),
     "fmu_build.runtime.controller_slave": ("controller_slave.py", RUNTIME / "controller_slave.py"),
     "fmu_build.runtime.table_slave": ("table_slave.py", RUNTIME / "table_slave.py"),
-    "fmu_build.model_description": ("model_description.py", HERE / "model_description.py"),
     "model.params": ("params.py", ROOT / "model" / "params.py"),
     "model.plant": ("plant.py", ROOT / "model" / "plant.py"),
     "model.interface": ("model_interface.py", ROOT / "model" / "interface.py"),
@@ -100,17 +102,7 @@ def packaged_source(module: str) -> str:
 
 
 #: Capability flags written into <CoSimulation> (pythonfmu builder options).
-#: needsExecutionTool=false: the model runs inside the FMU's own binary; the Python
-#: runtime it needs is a shared library (see ``python -m fmu_build env``), not a tool
-#: the FMU talks to.
-OPTIONS = dict(
-    needsExecutionTool=False,
-    canHandleVariableCommunicationStepSize=True,
-    canInterpolateInputs=False,
-    canBeInstantiatedOnlyOncePerProcess=False,
-    canGetAndSetFMUstate=True,
-    canSerializeFMUstate=True,
-)
+OPTIONS = CO_SIMULATION_FLAGS
 
 
 def _digest(parts) -> str:
@@ -168,7 +160,7 @@ def source_key(model: str, config: dict | None = None) -> str:
     str
         12 hex digits.
     """
-    parts = [runtime_hash(), Path(__file__).read_bytes(), model,
+    parts = [runtime_hash(), Path(__file__).read_bytes(), (HERE / "model_description.py").read_bytes(), model,
              json.dumps(config, sort_keys=True)]
     return _digest(parts)
 
@@ -178,7 +170,7 @@ from {pkg}.{module} import {base}
 
 # pythonfmu 0.7's findClass Py_DECREFs this module's __dict__ (a borrowed reference)
 # on every fmi2Instantiate. A slave class without methods then has its dict freed
-# and the second instantiation in a process segfaults (seen). One pin at import and
+# and the second instantiation in a process segfaults. One pin at import and
 # one per instance keep the count positive whatever else findClass leaks.
 _PINS = [globals()]
 
@@ -190,6 +182,42 @@ class {model}({base}):
         _PINS.append(globals())
         super().__init__(**kwargs)
 '''
+
+
+def model_description(slave):
+    """The model description of a pythonfmu slave of ours (``fmu_build.model_description``).
+
+    Parameters
+    ----------
+    slave : fmu_build.runtime.fmi_base.RobustSlave
+        An instance (pythonfmu's builder makes one to describe the FMU).
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The <fmiModelDescription> root pythonfmu's builder writes, with the
+        <CoSimulation> flags of ``OPTIONS`` (and pythonfmu's binary's own).
+    """
+    from pythonfmu._version import __version__
+    from pythonfmu.fmi2slave import FMI2_MODEL_OPTIONS
+
+    caps = {o.name: o.value for o in FMI2_MODEL_OPTIONS}
+    caps.update(OPTIONS)
+    caps["canNotUseMemoryManagementFunctions"] = True  # pythonfmu's binary
+    return model_description_element(slave.interface, slave.interface.model_name, guid=str(slave.guid),
+                                     generation_tool=f"PythonFMU {__version__}", capabilities=caps)
+
+
+def _describe_with_the_build_writer(stage: Path, pkg: str, module: str, base: str) -> None:
+    """Import the staged runtime's slave class ``base`` and give it ``to_xml`` from
+    ``model_description``: pythonfmu's builder imports the script, whose import of the
+    package then finds this module object, and calls ``to_xml``. The runtime the FMU
+    carries has no model description writer."""
+    import importlib
+
+    sys.path.insert(0, str(stage))
+    cls = getattr(importlib.import_module(f"{pkg}.{module}"), base)
+    cls.to_xml = lambda self, model_options=None: model_description(self)
 
 
 def build(model: str, kind: str, dest: Path, config: dict | None = None, resources=()) -> Path:
@@ -257,6 +285,7 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None, resourc
         path_before = list(sys.path)
         tmp_fmu = dest / f".{model}.{os.getpid()}.{threading.get_ident()}.{key}.tmp.fmu"
         try:
+            _describe_with_the_build_writer(stage, pkg, module, base)
             out = FmuBuilder.build_FMU(script, dest=tmp_fmu, project_files=[pdir, *map(Path, resources)],
                                         **OPTIONS)
         finally:

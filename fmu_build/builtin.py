@@ -12,99 +12,32 @@ rename it into place, so two processes building at once are safe.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from . import assemble
+from .catalog import BACKENDS, NAMES, cache_root, design_config, spec
+from .catalog import check_backend as _check_backend
+from .table import TABLE_MODEL, build_signal_table
 
-__all__ = ["BACKENDS", "NAMES", "build", "cache_root", "design_config", "fmu_path", "spec"]
-
-NAMES = ("EHA", "QFT_N", "QFT_FTC")
-
-#: The ways to build an FMU: pythonfmu, or native C (no Python on the target).
-BACKENDS = ("python", "native")
-
-#: Default controller parameters of the built-in designs.
-TS_DEFAULT = 1e-3  # [s]
-U_MAX_DEFAULT = 10.0  # [V], the motor's saturation (model.params u_max)
+__all__ = ["BACKENDS", "NAMES", "TABLE_MODEL", "build", "build_signal_table", "cache_root", "design_config",
+           "fmu_path", "native_compiler_found", "spec"]
 
 
-def design_config(name: str) -> dict:
-    """Design config of a built-in controller (continuous G and F of the article).
-
-    Parameters
-    ----------
-    name : str
-        "QFT_N" or "QFT_FTC".
+def native_compiler_found() -> bool:
+    """Whether the native backend finds a C compiler for this machine (``fmu_build.native``).
 
     Returns
     -------
-    dict
-        G, F (num/den in s), Ts [s], u_max [V], Ts_fixed, units, description: the
-        format ``fmu_build.design_file.load_design`` returns.
+    bool
+        True when ``fmu_build.native.find_compiler`` finds one.
     """
-    from controllers.designs import DESIGNS
+    from .native import NativeBuildError, find_compiler
 
-    key = name.split("_", 1)[1]
-    G, F = DESIGNS[key]
-    label = {"N": "normal-operation design G_N, F_N (Eqs 28, 31)",
-             "FTC": "fault-tolerant integrating design G_FTC, F_FTC (Eqs 29, 32)"}[key]
-    return {
-        "G": {"num": G.num(), "den": G.den(), "discrete": False},
-        "F": {"num": F.num(), "den": F.den(), "discrete": False},
-        "Ts": TS_DEFAULT, "u_max": U_MAX_DEFAULT, "Ts_fixed": False,
-        "units": {"r": "m", "y": "m", "u": "V"},
-        "description": f"QFT two-degree-of-freedom controller u = sat(G (F r - y)), {label}, "
-                       "Tustin at Ts",
-    }
-
-
-def spec(name: str) -> tuple[str, dict | None]:
-    """Kind and design config of the built-in FMU ``name``.
-
-    Parameters
-    ----------
-    name : str
-        "EHA", "QFT_N" or "QFT_FTC".
-
-    Returns
-    -------
-    tuple
-        ("plant", None) or ("controller", design config); ValueError naming the
-        valid names for any other.
-    """
-    if name not in NAMES:
-        raise ValueError(f"unknown built-in FMU {name!r}; valid names: {', '.join(NAMES)}")
-    if name == "EHA":
-        return "plant", None
-    return "controller", design_config(name)
-
-
-
-def _check_backend(backend: str) -> None:
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown FMU backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
-
-
-def cache_root(cache_dir=None) -> Path:
-    """The FMU cache folder.
-
-    Parameters
-    ----------
-    cache_dir : path-like, optional
-        Explicit folder; default ``$EHA_FMU_CACHE`` or ``~/.cache/eha-cosim/fmus``.
-
-    Returns
-    -------
-    Path
-        The folder (not created here).
-    """
-    if cache_dir is not None:
-        return Path(cache_dir)
-    env = os.environ.get("EHA_FMU_CACHE")
-    if env:
-        return Path(env)
-    return Path.home() / ".cache" / "eha-cosim" / "fmus"
+    try:
+        find_compiler()
+    except NativeBuildError:
+        return False
+    return True
 
 
 def _check_fmi_version(backend: str, fmi_version: int) -> None:

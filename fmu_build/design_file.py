@@ -8,7 +8,7 @@ outputs ``u``, ``r_f``, ``e``; parameters ``Ts``, ``u_max``). Format::
     name = "MyDesign"          # FMU name = modelIdentifier: letters, digits, _
     description = "PI test"    # optional
     Ts = 1e-3                  # [s] default of the parameter Ts (default 1e-3)
-    u_max = 10.0               # [V] default of the parameter u_max (default 10)
+    u_max = 10.0               # [V] default of the parameter u_max (default: the motor's, model.params)
     discrete = false           # true: G and F are given in z at Ts (default false)
 
     [G]                        # required; polynomials highest power first
@@ -48,6 +48,7 @@ from typing import Literal
 
 from pydantic import model_validator
 
+from model.params import NOMINAL
 from model.tf_forms import TF, Corner, NumDen, Zpk
 from model.validation import Positive, Table, fail, read_toml, validate
 
@@ -71,7 +72,7 @@ class _Design(Table):
     name: str
     description: str | None = None
     Ts: Positive = 1e-3
-    u_max: Positive = 10.0
+    u_max: Positive = NOMINAL.u_max
     discrete: bool = False
     G: TF
     F: TF = NumDen(num=[1.0], den=[1.0])

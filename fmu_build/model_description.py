@@ -17,8 +17,22 @@ import datetime
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
 
-__all__ = ["FMI3_TYPES", "LOG_CATEGORIES", "TIME_NAME", "build_description_xml",
+__all__ = ["CO_SIMULATION_FLAGS", "FMI3_TYPES", "LOG_CATEGORIES", "TIME_NAME", "build_description_xml",
            "model_description_element", "model_description_xml", "variable_list_markdown"]
+
+#: The <CoSimulation> capability flags of the FMI 2.0 FMUs of both backends (pythonfmu's
+#: builder options; the native model descriptions add the flags only they set).
+#: needsExecutionTool=false: the model runs inside the FMU's own binary; the Python
+#: runtime a pythonfmu FMU needs is a shared library (see ``python -m fmu_build env``),
+#: not a tool the FMU talks to.
+CO_SIMULATION_FLAGS = dict(
+    needsExecutionTool=False,
+    canHandleVariableCommunicationStepSize=True,
+    canInterpolateInputs=False,
+    canBeInstantiatedOnlyOncePerProcess=False,
+    canGetAndSetFMUstate=True,
+    canSerializeFMUstate=True,
+)
 
 #: Log categories of pythonfmu 0.7's binary (name -> description).
 LOG_CATEGORIES = {

@@ -28,13 +28,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from . import assemble
+from .catalog import BACKENDS
 
-__all__ = ["build_signal_table", "TABLE_MODEL", "BACKENDS"]
+__all__ = ["build_signal_table", "TABLE_MODEL"]
 
 #: modelName of every signal table FMU; importers recognize the FMU by it.
 TABLE_MODEL = "SignalTable"
-#: The backends of ``build_signal_table``.
-BACKENDS = ("python", "native")
 
 
 def _samples_csv(names: list[str], times: Sequence[float], rows: Sequence[Sequence[float]]) -> str:

@@ -53,6 +53,8 @@ import os  # noqa: E402
 import signal  # noqa: E402
 import time  # noqa: E402
 
+from fmu_build.catalog import BACKENDS  # noqa: E402
+
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
     Launchers,
@@ -77,11 +79,6 @@ from .report import (  # noqa: E402
 )
 from .signals import EXIT_INTERRUPTED, Interruption  # noqa: E402
 from .spec import SweepError, SweepSpec, load_sweep  # noqa: E402
-
-try:
-    from fmu_build.builtin import BACKENDS
-except ImportError:  # until the native backend is merged: the contract's names
-    BACKENDS = ("python", "native")
 
 #: The sweep's HTML report (``cosim.html_report``), beside summary.json.
 REPORT = "report.html"

@@ -30,6 +30,7 @@ import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from ..catalog import cache_root, spec
 from ..model_description import build_description_xml
 from . import generate
 from .toolchain import (
@@ -420,11 +421,9 @@ def _source_folder(files: dict[str, bytes]) -> Path:
     zig's cc caches a compilation by its inputs including the files' paths, so the same
     sources compiled from the same folder are a cache hit (a warm rebuild of every
     platform then costs about as much as one; ``benchmarks/native_build.py``). The folder
-    lives in ``native-sources/`` of the FMU cache (``fmu_build.builtin.cache_root``) and is
+    lives in ``native-sources/`` of the FMU cache (``fmu_build.catalog.cache_root``) and is
     renamed into place complete, so concurrent builds share it safely.
     """
-    from ..builtin import cache_root
-
     h = hashlib.sha256()
     for fname, data in sorted(files.items()):
         h.update(fname.encode() + b"\0" + hashlib.sha256(data).digest())
@@ -479,9 +478,7 @@ def build_builtin(name: str, dest, *, sanitize: bool = False, windows: bool | No
     Path
         The .fmu.
     """
-    from .. import builtin
-
-    kind, config = builtin.spec(name)
+    kind, config = spec(name)
     return build(name, kind, dest, config, sanitize=sanitize, windows=windows, platforms=platforms,
                  compiler=compiler, fmi_version=fmi_version)
 

@@ -22,7 +22,7 @@ from model import plant as plant_module
 from model.interface import EHA, EHA_ME
 from model.params import MAKEUP_LAWS, check_value
 
-from ..model_description import model_description_xml
+from ..model_description import CO_SIMULATION_FLAGS, model_description_xml
 from ..runtime.table_slave import table_interface
 
 __all__ = ["CAPABILITIES", "CAPABILITIES_FMI3", "LOG_CATEGORIES", "ME_CAPABILITIES",
@@ -30,17 +30,13 @@ __all__ = ["CAPABILITIES", "CAPABILITIES_FMI3", "LOG_CATEGORIES", "ME_CAPABILITI
            "controller_structure", "guid_for", "interface_for", "model_data_header", "model_description",
            "parameter_rules", "TABLE_INTERPOLATIONS", "table_constants"]
 
-#: <CoSimulation> capability flags of the native FMUs.
+#: <CoSimulation> capability flags of the native FMUs: those of both backends and the
+#: FMI 2.0 flags only the native model descriptions write.
 CAPABILITIES = dict(
-    needsExecutionTool=False,
-    canHandleVariableCommunicationStepSize=True,
-    canInterpolateInputs=False,
+    CO_SIMULATION_FLAGS,
     maxOutputDerivativeOrder=0,
     canRunAsynchronuously=False,
-    canBeInstantiatedOnlyOncePerProcess=False,
     canNotUseMemoryManagementFunctions=False,
-    canGetAndSetFMUstate=True,
-    canSerializeFMUstate=True,
     providesDirectionalDerivative=False,
 )
 

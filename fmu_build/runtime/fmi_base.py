@@ -37,15 +37,11 @@ import sys
 import threading
 from contextlib import contextmanager
 from pathlib import Path
-from xml.etree.ElementTree import Element
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
-from pythonfmu._version import __version__ as PYTHONFMU_VERSION
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
-from pythonfmu.fmi2slave import FMI2_MODEL_OPTIONS
 
-from fmu_build.model_description import model_description_element
 from model.interface import UNIT_DEFINITIONS
 
 __all__ = ["RobustSlave", "UNIT_TABLE", "guard_interpreter_exit", "signal_watch"]
@@ -296,27 +292,6 @@ class RobustSlave(Fmi2Slave):
             self._getters[v.type][vr] = getter
             if setter is not None:
                 self._setters[v.type][vr] = (v.name, setter)
-
-    # -- modelDescription -----------------------------------------------------------
-    def to_xml(self, model_options=None) -> Element:
-        """The model description of this FMU (``fmu_build.model_description``).
-
-        Parameters
-        ----------
-        model_options : dict, optional
-            pythonfmu builder options (the <CoSimulation> capability flags).
-
-        Returns
-        -------
-        xml.etree.ElementTree.Element
-            The <fmiModelDescription> root pythonfmu's builder writes.
-        """
-        caps = {o.name: o.value for o in FMI2_MODEL_OPTIONS}
-        caps.update(model_options or {})
-        caps["canNotUseMemoryManagementFunctions"] = True  # pythonfmu's binary
-        return model_description_element(
-            self.interface, self.interface.model_name, guid=str(self.guid),
-            generation_tool=f"PythonFMU {PYTHONFMU_VERSION}", capabilities=caps)
 
     # -- error bookkeeping ----------------------------------------------------------
     def _record(self, key: str, text: str) -> None:
