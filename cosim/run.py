@@ -65,7 +65,7 @@ from .kernel import KernelBuildError  # noqa: E402
 from .loops import delayed  # noqa: E402
 from .master import simulate  # noqa: E402
 from .process import deferred_signals, settle  # noqa: E402
-from .scenario import ScenarioError, apply_override, from_dict, load, parse_override  # noqa: E402
+from .scenario import SSP_SUFFIXES, ScenarioError, apply_override, from_dict, load, parse_override  # noqa: E402
 
 __all__ = ["EXIT", "LIST_COLUMNS", "REPORT", "Interrupted", "Outcome", "prepare", "output_directory", "compute",
            "save", "run_file", "capabilities", "column_units", "exit_code", "list_variables", "build_parser", "main"]
@@ -169,7 +169,7 @@ def _raw_with(path: Path, overrides: dict | None) -> dict:
 
 def _load(path: Path, overrides: dict | None, backend: str | None):
     """``cosim.scenario.load`` of ``path``, reusing this process's parse of the file."""
-    if path.suffix.lower() in (".ssp", ".ssd", ".xml"):
+    if path.suffix.lower() in SSP_SUFFIXES:
         return load(path, overrides, backend=backend)
     return from_dict(_raw_with(path, overrides), path, backend=backend)
 
@@ -740,7 +740,7 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
 
     from .scenario import resolve_source
 
-    if p.suffix.lower() in (".ssp", ".ssd", ".xml"):
+    if p.suffix.lower() in SSP_SUFFIXES:
         from .ssp import read_system
 
         names: dict[str, str] = {}

@@ -62,11 +62,17 @@ else:  # pragma: no cover
 
 __all__ = [
     "ScenarioError", "Variable", "Experiment", "FMUConfig", "Connection", "SignalConfig", "Event", "OutputConfig",
-    "CheckConfig", "Scenario", "BACKENDS", "load", "from_dict", "read_toml", "parse_override", "apply_override",
+    "CheckConfig", "Scenario", "BACKENDS", "SSP_SUFFIXES", "load", "from_dict", "read_toml", "parse_override",
+    "apply_override",
     "resolve_source", "flatten_overrides", "unsafe_member", "MAX_STEPS", "RESULT_MEMORY_SHARE", "result_bytes",
     "size_problem",
 ]
 
+
+
+#: File suffixes of system files (``cosim.ssp.load_system``): SSP archives, SSDs, OSP
+#: structures (any ``.xml``).
+SSP_SUFFIXES = (".ssp", ".ssd", ".xml")
 
 
 class ScenarioError(ValueError):
@@ -921,7 +927,7 @@ def load(path, overrides: dict | None = None, backend: str | None = None) -> Sce
         A malformed scenario; the message is one line naming file, table and key.
     """
     path = Path(path)
-    if path.suffix.lower() in (".ssp", ".ssd", ".xml"):
+    if path.suffix.lower() in SSP_SUFFIXES:
         from .ssp import load_system  # systems from other tools: SSP archives, OSP structures
 
         problem = _input_problem(path)

@@ -49,7 +49,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .scenario import Scenario, ScenarioError, apply_override, from_dict, load, read_toml
+from .scenario import SSP_SUFFIXES, Scenario, ScenarioError, apply_override, from_dict, load, read_toml
 
 __all__ = ["export_ssp", "identifier", "load_system", "read_system", "ssd_xml", "ssv_xml", "system_ssv_xml",
            "SSP_SUFFIXES", "NS", "PARAMETER_SET", "SYSTEM_SSV", "main"]
@@ -62,8 +62,6 @@ NS = {
     "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
-#: File suffixes ``load_system`` reads (an OSP structure is any ``.xml``).
-SSP_SUFFIXES = (".ssp", ".ssd", ".xml")
 
 _TABLE_MODEL = "SignalTable"  # modelName of fmu_build.table's FMUs
 _TABLE_COMPONENT = "signals"
