@@ -30,6 +30,7 @@ import numpy as np
 
 from model.linear import printed_coefficients
 from model.params import NOMINAL, RANGES, EHAParams
+from model.sampling import check_method, unit_design
 
 from .batchlti import polyval_rows
 
@@ -283,7 +284,7 @@ def vertices(K_i=(0.0,), quadrants=QUADRANTS, base: EHAParams = NOMINAL) -> Plan
 
 
 def random(n: int, seed: int = 0, leak: bool = True, quadrants=QUADRANTS,
-           base: EHAParams = NOMINAL, method: str = "uniform") -> PlantSet:
+           base: EHAParams = NOMINAL, method: str = "random") -> PlantSet:
     """Seeded samples uniform over Table 1's box, quadrants drawn uniformly.
 
     Parameters
@@ -299,21 +300,17 @@ def random(n: int, seed: int = 0, leak: bool = True, quadrants=QUADRANTS,
     base : EHAParams
         Fixed parameters.
     method : str
-        'uniform' (numpy Generator) or 'lhs' (scipy.stats.qmc Latin hypercube).
+        One of ``model.sampling.METHODS``: 'random' (numpy Generator) or 'lhs'
+        (scipy.stats.qmc Latin hypercube), both from ``numpy.random.default_rng(seed)``.
 
     Returns
     -------
     PlantSet
     """
     names = list(COMMON) + ["K_a", "K_b"] + (["K_i"] if leak else [])
+    check_method(method, "random: method")
     rng = np.random.default_rng(seed)
-    if method == "lhs":
-        from scipy.stats import qmc
-        u = qmc.LatinHypercube(d=len(names), seed=rng).random(n)
-    elif method == "uniform":
-        u = rng.random((n, len(names)))
-    else:
-        raise ValueError(f"random: method must be 'uniform' or 'lhs', got {method!r}")
+    u = unit_design(method, n, len(names), rng)
     vals = {nm: np.full(n, getattr(base, nm)) for nm in VARYING}
     for j, nm in enumerate(names):
         lo, hi = RANGES[nm]

@@ -78,12 +78,13 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
+from model.sampling import METHODS, unit_design
 from model.validation import Count, Finite, Table, fail, read_toml, shaped, validate
 
 __all__ = ["SweepError", "Dimension", "Run", "SweepSpec", "load_sweep", "parse_sweep",
            "canonical_json", "run_id"]
 
-SAMPLE_METHODS = ("lhs", "random")
+SAMPLE_METHODS = METHODS  # model.sampling
 PAIRINGS = ("spread", "cross")
 
 
@@ -245,16 +246,7 @@ class SweepSpec:
         numpy.ndarray
             Shape (n_points, number of sampled dimensions), values in [0, 1).
         """
-        d = len(self.sampled_dimensions)
-        if self.method == "lhs":
-            from scipy.stats import qmc
-
-            try:  # scipy >= 1.15 spells the seed `rng`
-                engine = qmc.LatinHypercube(d, rng=np.random.default_rng(self.seed))
-            except TypeError:  # pragma: no cover
-                engine = qmc.LatinHypercube(d, seed=np.random.default_rng(self.seed))
-            return engine.random(n_points)
-        return np.random.default_rng(self.seed).random((n_points, d))
+        return unit_design(self.method, n_points, len(self.sampled_dimensions), self.seed)
 
     def runs(self) -> list[Run]:
         """All runs, in index order (grid combination major, sample point minor).
