@@ -47,6 +47,8 @@ from pathlib import Path
 import numpy as np
 from scipy import optimize, signal
 
+from model.cli import CommandParser
+
 from . import batchlti as bl
 from . import designs
 from . import specs as sp
@@ -738,7 +740,7 @@ def main(argv=None) -> int:
     int
         Exit status: 0 done, 2 failed.
     """
-    ap = argparse.ArgumentParser(prog="python -m controllers.loopshape",
+    ap = CommandParser(prog="python -m controllers.loopshape",
                                  description="Automatic QFT loop shaping of a fault-tolerant G "
                                              "and its prefilter F, verified against G_FTC.",
                                  epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from model.cli import CommandParser
+
 from . import batchlti as bl
 from . import designs
 from . import specs as sp
@@ -940,7 +942,7 @@ def main(argv=None) -> int:
     int
         Exit status: 0 done, 2 bad input.
     """
-    ap = argparse.ArgumentParser(
+    ap = CommandParser(
         prog="python -m controllers.verify",
         description="Verify a QFT design over the Table 1 uncertainty set: closed-loop "
                     "poles, every spec of controllers.specs, step responses; writes a "

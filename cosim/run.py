@@ -56,6 +56,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from model.cli import CommandParser  # noqa: E402
 from model.validation import decode_text, parse_toml, read_input  # noqa: E402
 
 from . import checks as _checks  # noqa: E402
@@ -810,13 +811,6 @@ def _positive(text: str) -> float:
     return v
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line usage errors (exit code 2)."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``cosim.run``.
 
@@ -825,7 +819,7 @@ def build_parser() -> argparse.ArgumentParser:
     argparse.ArgumentParser
         Its ``--help`` lists every option with examples and the exit codes.
     """
-    parser = _Parser(
+    parser = CommandParser(
         prog="python -m cosim.run",
         description="Run an FMI 2.0 co-simulation scenario (TOML) and write results.csv, summary.json,\n"
                     "PNG plots and report.html (the run on one self-contained page); or list the variables\n"

@@ -798,9 +798,11 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
+    from model.cli import CommandParser
+
     from .scenario import parse_override
 
-    ap = argparse.ArgumentParser(
+    ap = CommandParser(
         prog="python -m cosim.ssp",
         description="Export a scenario as an SSP 1.0 archive (SystemStructure.ssd, the FMUs, .ssv "
                     "parameter sets, the generated signals as a signal table FMU).",

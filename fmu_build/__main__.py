@@ -16,6 +16,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from model.cli import CommandParser
+
 __all__ = ["main"]
 
 DEFAULT_OUT = Path("build/fmus")
@@ -55,17 +57,11 @@ exit codes: 0 built; 2 a user error (one line on stderr naming it).
 """
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, no usage block
-        print(f"{self.prog}: error: {message} (see --help)", file=sys.stderr)
-        sys.exit(2)
-
-
 def _parser() -> argparse.ArgumentParser:
     from .builtin import BACKENDS
     from .native.toolchain import PLATFORMS
 
-    ap = _Parser(prog="python -m fmu_build", description=__doc__.split("\n")[0],
+    ap = CommandParser(prog="python -m fmu_build", description=__doc__.split("\n")[0],
                  epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("command", nargs="?", default="all",
                     choices=["all", "controller", "env", "cross-check"], help="what to build (default: all)")

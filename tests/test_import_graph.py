@@ -33,8 +33,9 @@ ALLOWED = {
         "fmu_build": {"fmu_build.builtin", "fmu_build.catalog",
                       # the C compiler of the stepping kernel (cosim/kernel)
                       "fmu_build.native", "fmu_build.native.builder", "fmu_build.native.toolchain"},
-        # the validation layer of the TOML files, transfer functions in files, the sampler
-        "model": {"model.validation", "model.tf_forms", "model.sampling"},
+        # the validation layer of the TOML files, transfer functions in files, the sampler,
+        # the command-line parser
+        "model": {"model.validation", "model.tf_forms", "model.sampling", "model.cli"},
     },
 }
 

@@ -54,6 +54,7 @@ import signal  # noqa: E402
 import time  # noqa: E402
 
 from fmu_build.catalog import BACKENDS  # noqa: E402
+from model.cli import CommandParser  # noqa: E402
 
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
@@ -393,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
         0 every run passed, 1 some run failed or errored, 2 bad input, 4 a result
         file could not be written, 130 interrupted.
     """
-    ap = argparse.ArgumentParser(
+    ap = CommandParser(
         prog="python -m cosim.sweep", description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="""examples:
