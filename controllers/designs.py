@@ -1,10 +1,11 @@
 """The QFT designs (the article's and the loop-shaped one) and the specs' values
 (docs/model.md, the QFT designs; article Eqs 25-32).
 
-Standard library only at import: the controller FMUs take their coefficients from
-here. ``REGISTRY`` holds every design by name (``design(name)`` looks one up,
-case-insensitive); ``tf(name)`` gives a python-control ``TransferFunction`` for
-analysis. The specs themselves (what is bounded, how) are ``controllers.specs``.
+The controller FMUs take their coefficients from here. The corner form is
+``model.tf_forms.CornerTF``, the one type of it (design files read into it too).
+``REGISTRY`` holds every design by name (``design(name)`` looks one up,
+case-insensitive); ``tf(name)`` gives a python-control ``TransferFunction`` for analysis.
+The specs themselves (what is bounded, how) are ``controllers.specs``.
 
 A design is held in the article's corner-frequency form
 
@@ -18,100 +19,12 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass
 
+from model.tf_forms import CornerTF, poly_mul
+
 __all__ = [
     "DESIGNS", "F_FTC", "F_LS", "F_N", "G_FTC", "G_LS", "G_N", "REGISTRY", "SENSITIVITY_SPEC",
     "STABILITY_SPEC", "T_L", "T_U", "CornerTF", "Design", "design", "poly_mul", "tf",
 ]
-
-
-@dataclass(frozen=True)
-class CornerTF:
-    """K prod(s/z+1) / (s^n_int prod(s/p+1)), the article's corner-frequency form.
-
-    Parameters
-    ----------
-    gain : float
-        K (V/m for a controller, 1 for a prefilter; times s^n_int).
-    zeros : tuple of float
-        Corner frequencies of the zeros [rad/s].
-    poles : tuple of float
-        Corner frequencies of the poles [rad/s].
-    n_int : int
-        Number of integrators.
-    """
-
-    gain: float
-    zeros: tuple[float, ...] = ()
-    poles: tuple[float, ...] = ()
-    n_int: int = 0
-
-    def num(self) -> list[float]:
-        """Numerator coefficients, highest power of s first.
-
-        Returns
-        -------
-        list of float
-            Coefficients in the units of the gain (V/m for a controller, 1 for a
-            prefilter) times s^k [s^k].
-        """
-        return [self.gain * c for c in _corner_poly(self.zeros)]
-
-    def den(self) -> list[float]:
-        """Denominator coefficients, highest power of s first.
-
-        Returns
-        -------
-        list of float
-            Coefficients [s^k], constant term 0 for each integrator.
-        """
-        return _corner_poly(self.poles) + [0.0] * self.n_int
-
-    def __call__(self, s: complex) -> complex:
-        """Value at a complex frequency.
-
-        Parameters
-        ----------
-        s : complex or ndarray of complex
-            Laplace variable [rad/s].
-
-        Returns
-        -------
-        complex or ndarray of complex
-            The transfer function's value there.
-        """
-        out = complex(self.gain)
-        for z in self.zeros:
-            out *= s / z + 1.0
-        for p in self.poles:
-            out /= s / p + 1.0
-        return out / s**self.n_int if self.n_int else out
-
-
-def poly_mul(a: list[float], b: list[float]) -> list[float]:
-    """Product of two polynomials.
-
-    Parameters
-    ----------
-    a, b : list of float
-        Coefficients, highest power first.
-
-    Returns
-    -------
-    list of float
-        Coefficients of a * b, highest power first.
-    """
-    out = [0.0] * (len(a) + len(b) - 1)
-    for i, ai in enumerate(a):
-        for j, bj in enumerate(b):
-            out[i + j] += ai * bj
-    return out
-
-
-def _corner_poly(corners) -> list[float]:
-    p = [1.0]
-    for c in corners:
-        p = poly_mul(p, [1.0 / c, 1.0])
-    return p
 
 
 #: Eq 28, controller for normal operation.

@@ -23,6 +23,8 @@ message naming both forms (roots and corners used to share those keys). Design f
 """
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -31,7 +33,7 @@ from pydantic_core import PydanticCustomError
 
 from .validation import Finite, Positive, Table, fail, tagged, type_name
 
-__all__ = ["NumDen", "Zpk", "Corner", "TF", "LEGACY_HINT"]
+__all__ = ["NumDen", "Zpk", "Corner", "CornerTF", "TF", "LEGACY_HINT", "poly_mul"]
 
 
 def _root(v: Any) -> complex:
@@ -68,6 +70,110 @@ def _poly(key: str, roots) -> list[float]:
     if np.max(np.abs(c.imag)) > 1e-9 * np.max(np.abs(c.real)):
         fail("complex roots must come in conjugate pairs", key)
     return [float(x) for x in c.real]
+
+
+@dataclass(frozen=True)
+class CornerTF:
+    """K prod(s/z+1) / (s^n_int prod(s/p+1)), the article's corner-frequency form.
+
+    Parameters
+    ----------
+    gain : float
+        K (V/m for a controller, 1 for a prefilter; times s^n_int).
+    zeros : tuple of float
+        Corner frequencies of the zeros [rad/s].
+    poles : tuple of float
+        Corner frequencies of the poles [rad/s].
+    n_int : int
+        Number of integrators.
+    """
+
+    gain: float
+    zeros: tuple[float, ...] = ()
+    poles: tuple[float, ...] = ()
+    n_int: int = 0
+
+    def num(self) -> list[float]:
+        """Numerator coefficients, highest power of s first.
+
+        Returns
+        -------
+        list of float
+            Coefficients in the units of the gain (V/m for a controller, 1 for a
+            prefilter) times s^k [s^k].
+        """
+        return [self.gain * c for c in _corner_poly(self.zeros)]
+
+    def den(self) -> list[float]:
+        """Denominator coefficients, highest power of s first.
+
+        Returns
+        -------
+        list of float
+            Coefficients [s^k], constant term 0 for each integrator.
+        """
+        return _corner_poly(self.poles) + [0.0] * self.n_int
+
+    def __call__(self, s: complex) -> complex:
+        """Value at a complex frequency.
+
+        Parameters
+        ----------
+        s : complex or ndarray of complex
+            Laplace variable [rad/s].
+
+        Returns
+        -------
+        complex or ndarray of complex
+            The transfer function's value there.
+        """
+        out = complex(self.gain)
+        for z in self.zeros:
+            out *= s / z + 1.0
+        for p in self.poles:
+            out /= s / p + 1.0
+        return out / s**self.n_int if self.n_int else out
+
+
+    def zpk(self) -> tuple[tuple, tuple, float]:
+        """Zeros, poles [rad/s] and the zpk gain K prod(p) / prod(z).
+
+        Returns
+        -------
+        tuple
+            (zeros, poles, k): the roots -z and -p, and n_int poles at 0.
+        """
+        z = tuple(-float(c) for c in self.zeros)
+        p = tuple(-float(c) for c in self.poles) + (0.0,) * self.n_int
+        k = float(self.gain) * math.prod(float(c) for c in self.poles) / math.prod(float(c) for c in self.zeros)
+        return z, p, float(k)
+
+
+def poly_mul(a: list[float], b: list[float]) -> list[float]:
+    """Product of two polynomials.
+
+    Parameters
+    ----------
+    a, b : list of float
+        Coefficients, highest power first.
+
+    Returns
+    -------
+    list of float
+        Coefficients of a * b, highest power first.
+    """
+    out = [0.0] * (len(a) + len(b) - 1)
+    for i, ai in enumerate(a):
+        for j, bj in enumerate(b):
+            out[i + j] += ai * bj
+    return out
+
+
+def _corner_poly(corners) -> list[float]:
+    p = [1.0]
+    for c in corners:
+        p = poly_mul(p, [1.0 / c, 1.0])
+    return p
 
 
 class NumDen(Table):
@@ -192,35 +298,37 @@ class Corner(Table):
             fail("must be proper (no more zeros than poles and integrators)", "zeros")
         return self
 
+    def tf(self) -> CornerTF:
+        """The transfer function this table gives.
+
+        Returns
+        -------
+        CornerTF
+            The corner-form transfer function (gain, zeros, poles, n_int).
+        """
+        return CornerTF(float(self.gain), tuple(float(z) for z in self.zeros),
+                        tuple(float(p) for p in self.poles), int(self.n_int))
+
     def num_den(self) -> tuple[list[float], list[float]]:
         """Numerator and denominator polynomials in s (highest power first).
 
         Returns
         -------
         tuple of list of float
-            (gain * prod(s/z + 1), s^n_int prod(s/p + 1)).
+            (gain * prod(s/z + 1), s^n_int prod(s/p + 1)), ``CornerTF.num`` and ``den``.
         """
-        num = np.array([float(self.gain)])
-        for z in self.zeros:
-            num = np.polymul(num, [1.0 / z, 1.0])
-        den = np.array([1.0])
-        for p in self.poles:
-            den = np.polymul(den, [1.0 / p, 1.0])
-        den = np.polymul(den, [1.0] + [0.0] * self.n_int)
-        return [float(x) for x in num], [float(x) for x in den]
+        tf = self.tf()
+        return tf.num(), tf.den()
 
     def zpk(self) -> tuple[tuple, tuple, float]:
-        """Zeros, poles [rad/s] and the zpk gain K prod(p) / prod(z).
+        """Zeros, poles [rad/s] and the zpk gain K prod(p) / prod(z) (``CornerTF.zpk``).
 
         Returns
         -------
         tuple
             (zeros, poles, k).
         """
-        z = tuple(-float(c) for c in self.zeros)
-        p = tuple(-float(c) for c in self.poles) + (0.0,) * self.n_int
-        k = float(self.gain) * np.prod([float(c) for c in self.poles]) / np.prod([float(c) for c in self.zeros])
-        return z, p, float(k)
+        return self.tf().zpk()
 
 
 #: The message for gain/zeros/poles without a form.
