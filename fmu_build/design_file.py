@@ -27,7 +27,7 @@ outputs ``u``, ``r_f``, ``e``; parameters ``Ts``, ``u_max``). Format::
 
 A transfer function may also take ``form = "corner"`` (corner frequencies, continuous
 designs only); the forms are those of ``model.tf_forms``. A table with gain/zeros/poles
-and no ``form`` is read as roots, as design files always were, and the build says so
+and no ``form`` is read as roots (the ``zpk`` form), and the build says so
 on stderr; unless, in a continuous design, a root lies in the right half plane, which suggests corner
 frequencies copied from an envelope bound: that is an error asking for the form.
 

@@ -15,7 +15,7 @@ __all__ = ["METHODS", "RENAMED", "check_method", "unit_design"]
 #: The sampling methods.
 METHODS = ("lhs", "random")
 
-#: Names the methods had before; a one-line error points from each to today's.
+#: Earlier names of the methods; a one-line error points from each to its name in ``METHODS``.
 RENAMED = {"uniform": "random"}
 
 

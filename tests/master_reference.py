@@ -5,12 +5,11 @@ with Jacobi, multi-rate stepping, events, several instances and failures). The s
 reference ``tests/data/master_reference.json`` holds per case the SHA-256 of the exact
 bytes of the recorded time and values, the column names and types, status, error,
 steps and stepping order, and every k-th row as ``float.hex`` (exact, readable in a
-failing test's diff). It was recorded with the master as it was before its rewrite
-(commit 54d87b2, the 360-line ``simulate``):
+failing test's diff). It is recorded with:
 
     python -m tests.master_reference     # rewrites the file: only on purpose
 
-``tests/test_master_reference.py`` runs every case with today's master and compares.
+``tests/test_master_reference.py`` runs every case with the master and compares.
 """
 from __future__ import annotations
 

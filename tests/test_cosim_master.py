@@ -1,6 +1,5 @@
 """The generic master on small pythonfmu FMUs (a gain and an exact first-order lag):
-stepping order, Jacobi, multi-rate, events, instances, failures, outputs (issue 4
-items 1-3)."""
+stepping order, Jacobi, multi-rate, events, instances, failures, outputs."""
 import csv
 import json
 import math
@@ -257,7 +256,7 @@ def test_table_signal_relative_to_the_scenario(tmp_path, fmus):
     assert np.max(np.abs(data[:, 5] - np.interp(t, [0, 0.5, 1.0], [0, 1, 1]))) < 1e-15
 
 
-# --- the stepping core (issue 10, contract 5) ------------------------------------------------
+# --- the stepping core ------------------------------------------------
 
 
 def load(tmp_path, fmus, text, overrides=None):

@@ -132,7 +132,7 @@ def test_a_bound_copied_into_a_design_file_is_refused(tmp_path, capsys):
     with pytest.raises(DesignError, match=r'\[G\] form: missing, and a root lies in the right half plane; corner '
                                           r'frequencies\? state form = "corner"'):
         _design(tmp_path, "gain = 1.0\nzeros = [0.55]\npoles = [0.9, 1.0, 1.0]")
-    # roots in the left half plane without a form: read as roots, as design files always were, and said so
+    # roots in the left half plane without a form: read as roots (zpk), and said so
     name, d = _design(tmp_path, "gain = 2.0\npoles = [-1.0]")
     assert d["G"]["num"] == [2.0] and d["G"]["den"] == [1.0, 1.0]
     assert 'gain/zeros/poles read as roots (form = "zpk")' in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""Scenario validation (issue 4 item 3): one-line errors naming the key, exit code 2,
+"""Scenario validation: one-line errors naming the key, exit code 2,
 and the dotted-key overrides of run_file / --set."""
 import subprocess
 import sys

@@ -186,8 +186,8 @@ def guard_trajectory(folder) -> dict:
 
 
 def test_fast_paths_are_bit_identical_to_the_recorded_trajectory(tmp_path):
-    """Recorded before the controller guard snapshot and the get/set fast paths
-    (commit e2ddc6b); values, statuses and messages must stay exactly the same."""
+    """The recorded trajectory (tests/data/fmu_guard_trajectory.json) through the checked
+    path: values, statuses and messages of the get/set fast paths are exactly the same."""
     import json
     import sys
 

@@ -1,5 +1,4 @@
-"""The master's results are bit-identical to those recorded before its rewrite
-(issue 10 item 2): every case of ``tests.master_reference`` against the stored digests."""
+"""The master's results are bit-identical to the recorded ones: every case of ``tests.master_reference`` against the stored digests."""
 import json
 
 import pytest

@@ -1,5 +1,5 @@
-"""Verification of the article's designs over the 3-level Table 1 grid (issue 5 item 6,
-docs/model.md, the QFT designs)."""
+"""Verification of the article's designs over the 3-level Table 1 grid (docs/model.md,
+the QFT designs)."""
 import numpy as np
 import pytest
 

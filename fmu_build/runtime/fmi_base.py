@@ -400,7 +400,7 @@ class RobustSlave(Fmi2Slave):
     # Fast paths: per batch of value references (the tuple a master passes every
     # step), a plan made once: the getters or setters of that batch, bound. On any
     # failure (unknown value reference, a getter raising, a setter refusing, a pending
-    # error) today's checked path runs from the start, which alone logs and records,
+    # error) the checked path runs from the start, which alone logs and records,
     # so statuses and messages are its own. Getters have no side effects and setters
     # store only accepted values, so the rerun is harmless.
     _PLANS_MAX = 256  # batches remembered per kind (a master uses a handful)

@@ -1,4 +1,4 @@
-"""FMU state of the native FMUs (issue 9 item 5): get/set/free/serialize/deserialize of
+"""FMU state of the native FMUs: get/set/free/serialize/deserialize of
 the whole state; serialized bytes carry a version and the model's identity; corrupt or
 foreign bytes give fmi2Error, never a crash."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""FMI statuses of the native FMUs (issue 9 item 4): fmi2Error for bad values, unknown
+"""FMI statuses of the native FMUs: fmi2Error for bad values, unknown
 value references, outputs set, calls out of order; bad parameters rejected at
 fmi2ExitInitializationMode with a log line naming them; fmi2Discard only from a
 doStep that cannot complete; log categories honoured by fmi2SetDebugLogging."""
