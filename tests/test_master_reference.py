@@ -1,4 +1,5 @@
-"""The master's results are bit-identical to the recorded ones: every case of ``tests.master_reference`` against the stored digests."""
+"""The master's results are bit-identical to the recorded ones: every case of
+``tests.master_reference`` against the stored digests."""
 import json
 
 import pytest
