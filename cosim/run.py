@@ -56,6 +56,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from model.cli import CommandParser  # noqa: E402
 from model.validation import decode_text, parse_toml, read_input  # noqa: E402
 
 from . import checks as _checks  # noqa: E402
@@ -65,7 +66,7 @@ from .kernel import KernelBuildError  # noqa: E402
 from .loops import delayed  # noqa: E402
 from .master import simulate  # noqa: E402
 from .process import deferred_signals, settle  # noqa: E402
-from .scenario import ScenarioError, apply_override, from_dict, load, parse_override  # noqa: E402
+from .scenario import SSP_SUFFIXES, ScenarioError, apply_override, from_dict, load, parse_override  # noqa: E402
 
 __all__ = ["EXIT", "LIST_COLUMNS", "REPORT", "Interrupted", "Outcome", "prepare", "output_directory", "compute",
            "save", "run_file", "capabilities", "column_units", "exit_code", "list_variables", "build_parser", "main"]
@@ -169,7 +170,7 @@ def _raw_with(path: Path, overrides: dict | None) -> dict:
 
 def _load(path: Path, overrides: dict | None, backend: str | None):
     """``cosim.scenario.load`` of ``path``, reusing this process's parse of the file."""
-    if path.suffix.lower() in (".ssp", ".ssd", ".xml"):
+    if path.suffix.lower() in SSP_SUFFIXES:
         return load(path, overrides, backend=backend)
     return from_dict(_raw_with(path, overrides), path, backend=backend)
 
@@ -740,7 +741,7 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
 
     from .scenario import resolve_source
 
-    if p.suffix.lower() in (".ssp", ".ssd", ".xml"):
+    if p.suffix.lower() in SSP_SUFFIXES:
         from .ssp import read_system
 
         names: dict[str, str] = {}
@@ -810,13 +811,6 @@ def _positive(text: str) -> float:
     return v
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line usage errors (exit code 2)."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``cosim.run``.
 
@@ -825,7 +819,7 @@ def build_parser() -> argparse.ArgumentParser:
     argparse.ArgumentParser
         Its ``--help`` lists every option with examples and the exit codes.
     """
-    parser = _Parser(
+    parser = CommandParser(
         prog="python -m cosim.run",
         description="Run an FMI 2.0 co-simulation scenario (TOML) and write results.csv, summary.json,\n"
                     "PNG plots and report.html (the run on one self-contained page); or list the variables\n"

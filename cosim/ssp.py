@@ -19,7 +19,7 @@ Structure and Parameterization) that OMSimulator, OSP libcosim
   ``--parameterSet`` gives); the same values in ``SYSTEM_SSV``, bound to the system and
   named "component.variable" (the set ``fmpy.ssp.simulate_ssp`` takes);
 - SSP has no signal generators, so the scenario's generated signals go into a signal
-  table FMU (``fmu_build.table``), component ``signals``, whose outputs feed the inputs
+  table FMU (``fmu_build.builtin.build_signal_table``), component ``signals``, whose outputs feed the inputs
   the signals drive: with the native backend a C FMU, where a table signal keeps its rows
   and interpolation, a ramp its corners and the other signals are held at their samples
   at the communication points; else a pythonfmu FMU holding those samples.
@@ -49,7 +49,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .scenario import Scenario, ScenarioError, apply_override, from_dict, load, read_toml
+from .scenario import SSP_SUFFIXES, Scenario, ScenarioError, apply_override, from_dict, load, read_toml
 
 __all__ = ["export_ssp", "identifier", "load_system", "read_system", "ssd_xml", "ssv_xml", "system_ssv_xml",
            "SSP_SUFFIXES", "NS", "PARAMETER_SET", "SYSTEM_SSV", "main"]
@@ -62,8 +62,6 @@ NS = {
     "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
-#: File suffixes ``load_system`` reads (an OSP structure is any ``.xml``).
-SSP_SUFFIXES = (".ssp", ".ssd", ".xml")
 
 _TABLE_MODEL = "SignalTable"  # modelName of fmu_build.table's FMUs
 _TABLE_COMPONENT = "signals"
@@ -308,13 +306,9 @@ def _export_backend(backend: str | None) -> str | None:
     """"auto": the native backend where a C compiler is found, else the scenario's own."""
     if backend != "auto":
         return backend
-    from fmu_build.native import NativeBuildError, find_compiler  # built-in FMUs only
+    from fmu_build.builtin import native_compiler_found
 
-    try:
-        find_compiler()
-    except NativeBuildError:
-        return None
-    return "native"
+    return "native" if native_compiler_found() else None
 
 
 def export_ssp(scenario, path, overrides: dict | None = None, backend: str | None = "auto") -> Path:
@@ -358,7 +352,7 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
         table = None
         sampled = _signal_table(sc)
         if sampled is not None:
-            from fmu_build.table import build_signal_table  # a built-in FMU kind, built on demand
+            from fmu_build.builtin import build_signal_table  # a built-in FMU kind, built on demand
 
             columns, times, rows, targets = sampled
             name = _TABLE_COMPONENT
@@ -804,9 +798,11 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
+    from model.cli import CommandParser
+
     from .scenario import parse_override
 
-    ap = argparse.ArgumentParser(
+    ap = CommandParser(
         prog="python -m cosim.ssp",
         description="Export a scenario as an SSP 1.0 archive (SystemStructure.ssd, the FMUs, .ssv "
                     "parameter sets, the generated signals as a signal table FMU).",

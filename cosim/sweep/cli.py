@@ -65,6 +65,9 @@ import shutil  # noqa: E402
 import signal  # noqa: E402
 import time  # noqa: E402
 
+from fmu_build.catalog import BACKENDS  # noqa: E402
+from model.cli import CommandParser  # noqa: E402
+
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
     MARKER,
@@ -90,11 +93,6 @@ from .report import (  # noqa: E402
 )
 from .signals import EXIT_INTERRUPTED, Interruption  # noqa: E402
 from .spec import SweepError, SweepSpec, canonical_json, load_sweep  # noqa: E402
-
-try:
-    from fmu_build.builtin import BACKENDS
-except ImportError:  # until the native backend is merged: the contract's names
-    BACKENDS = ("python", "native")
 
 #: The sweep's HTML report (``cosim.html_report``), beside summary.json.
 REPORT = "report.html"
@@ -508,7 +506,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["show"]:
         return show(argv[1:])
-    ap = argparse.ArgumentParser(
+    ap = CommandParser(
         prog="python -m cosim.sweep", description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="""examples:
@@ -627,7 +625,7 @@ def show(argv: list[str]) -> int:
     int
         0 shown, 2 no such directory or run (one line), 4 a file could not be written.
     """
-    ap = argparse.ArgumentParser(prog="eha-sweep show", description=show.__doc__.split("\n\n")[0])
+    ap = CommandParser(prog="eha-sweep show", description=show.__doc__.split("\n\n")[0])
     ap.add_argument("directory", help="a sweep's results directory")
     ap.add_argument("run_id", help="the run (its id, or its index)")
     ap.add_argument("--plot", nargs="?", const="", metavar="PNG", help="draw the traces (default DIR/RUN_ID.png)")
