@@ -861,6 +861,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--export-ssp", metavar="FILE.ssp",
                         help="write the scenario as an SSP 1.0 archive (FMUs, connections, parameters, the "
                              "signals as a signal table FMU; native FMUs unless --backend python) and exit")
+    parser.add_argument("--strict", action="store_true",
+                        help="with --export-ssp: refuse a scenario with parts an SSP cannot hold (events, checks, "
+                             "signals other than tables, a stepping order) instead of a warning line for each")
     return parser
 
 
@@ -903,7 +906,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.export_ssp:
             from .ssp import export_ssp
 
-            print(export_ssp(args.scenario, args.export_ssp, overrides, backend=args.backend or "auto"))
+            print(export_ssp(args.scenario, args.export_ssp, overrides, backend=args.backend or "auto",
+                             strict=args.strict))
             return 0
         settle()  # the run handles signals from here on
         summary = run_file(args.scenario, output=args.output, quiet=args.quiet, overrides=overrides,

@@ -52,7 +52,7 @@ from xml.etree import ElementTree as ET
 from .scenario import Scenario, ScenarioError, apply_override, from_dict, load, read_toml
 
 __all__ = ["export_ssp", "identifier", "load_system", "read_system", "ssd_xml", "ssv_xml", "system_ssv_xml",
-           "SSP_SUFFIXES", "NS", "PARAMETER_SET", "SYSTEM_SSV", "main"]
+           "ssp_limits", "SSP_SUFFIXES", "NS", "PARAMETER_SET", "SYSTEM_SSV", "main"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -156,8 +156,150 @@ def _signal_table(sc: Scenario):
     return columns, times.tolist(), rows, targets
 
 
+def _connector_names(sc: Scenario, table: dict | None) -> dict[str, set[str]]:
+    """FMU instance -> the variables that get a connector: both ends of every
+    connection, the inputs the signal table drives, the recorded variables and the
+    parameters the scenario sets (their ``.ssv`` values bind to them)."""
+    out = {name: set(cfg.parameters) for name, cfg in sc.fmus.items()}
+    ends = [v for c in sc.connections for v in (c.src, c.dst)]
+    ends += [v for _, v in table["targets"]] if table is not None else []
+    for v in ends:
+        out[v.fmu].add(v.name)
+    for key in sc.output.variables:
+        fmu, _, var = key.partition(".")
+        if fmu in sc.fmus and var in sc.fmus[fmu].variables:
+            out[fmu].add(var)
+    return out
+
+
+def _enumeration(cfg, name: str, enums: dict) -> str:
+    """The SSD name of a variable's enumeration type, entered into ``enums`` (SSD name
+    -> items): the type's own name, or "instance.type" where another FMU defines a
+    different type of that name."""
+    var = next(v for v in cfg.model_description.modelVariables if v.name == name)
+    dt = var.declaredType
+    items = tuple((it.name, int(it.value)) for it in dt.items)
+    key = dt.name if enums.get(dt.name, items) == items else f"{cfg.name}.{dt.name}"
+    enums[key] = items
+    return key
+
+
+def _connector(conns, cfg, v, enums: dict) -> None:
+    """One ``ssd:Connector`` of its variable's own type (``ssc:Enumeration`` naming its
+    type, ``ssc:String``); a variable of another causality (local) gets none."""
+    if v.causality not in ("input", "output", "parameter", "calculatedParameter"):
+        return
+    c = ET.SubElement(conns, _q("ssd", "Connector"), name=v.name, kind=v.causality)
+    if v.type == "Enumeration":
+        ET.SubElement(c, _q("ssc", "Enumeration"), name=_enumeration(cfg, v.name, enums))
+    else:
+        _type_element(c, "ssc", v.type, v.unit)
+
+
+def _component(elements, name: str, cfg, source: str, wanted: set[str], step: float, enums: dict) -> None:
+    """The ``ssd:Component`` of one FMU instance: its connectors (none: no element),
+    its parameter binding, an OSP ``StepSizeHint`` for a step multiple."""
+    comp = ET.SubElement(elements, _q("ssd", "Component"), name=name, source=source,
+                         type="application/x-fmu-sharedlibrary")
+    conns = ET.Element(_q("ssd", "Connectors"))
+    for v in cfg.variables.values():
+        if v.name in wanted:
+            _connector(conns, cfg, v, enums)
+    if len(conns):
+        comp.append(conns)
+    if cfg.parameters or cfg.start:
+        binds = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
+        ET.SubElement(binds, _q("ssd", "ParameterBinding"), source=f"resources/{name}.ssv",
+                      type="application/x-ssp-parameter-set")
+    if cfg.step_multiple != 1:
+        ann = ET.SubElement(ET.SubElement(comp, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                            type="com.opensimulationplatform")
+        ET.SubElement(ann, _q("osp", "StepSizeHint"), value=_num(step * cfg.step_multiple))
+
+
+def _table_component(elements, table: dict) -> None:
+    comp = ET.SubElement(elements, _q("ssd", "Component"), name=table["name"], source=table["source"],
+                         type="application/x-fmu-sharedlibrary")
+    conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+    for col in table["columns"]:
+        c = ET.SubElement(conns, _q("ssd", "Connector"), name=col["name"], kind="output")
+        _type_element(c, "ssc", "Real", col["unit"])
+
+
+def _links(sc: Scenario, table: dict | None) -> list[tuple]:
+    """(start, connector, end, connector, factor, offset, convert) of every connection:
+    the scenario's with the transformation it wrote (SSP applies unit conversion between
+    connectors of different units by itself), then the signal table's."""
+    explicit = {(r.get("from"), r.get("to")): r for r in sc.raw.get("connection", []) if isinstance(r, dict)}
+    links = []
+    for c in sc.connections:
+        r = explicit.get((c.src.key, c.dst.key), {})
+        links.append((c.src.fmu, c.src.name, c.dst.fmu, c.dst.name, float(r.get("factor", 1.0)),
+                      float(r.get("offset", 0.0)), bool(r.get("convert", True))))
+    if table is not None:
+        links += [(table["name"], s, v.fmu, v.name, 1.0, 0.0, True) for s, v in table["targets"]]
+    return links
+
+
+def _connections(system, links: list[tuple]) -> None:
+    """``ssd:Connections`` (no element without a connection: the schema forbids it empty)."""
+    if not links:
+        return
+    connections = ET.SubElement(system, _q("ssd", "Connections"))
+    for a, av, b, bv, factor, offset, convert in links:
+        c = ET.SubElement(connections, _q("ssd", "Connection"), startElement=a, startConnector=av,
+                          endElement=b, endConnector=bv)
+        if not convert:
+            c.set("suppressUnitConversion", "true")
+        if factor != 1.0 or offset != 0.0:
+            ET.SubElement(c, _q("ssc", "LinearTransformation"), factor=_num(factor), offset=_num(offset))
+
+
+def _enumerations(root, enums: dict) -> None:
+    if not enums:
+        return
+    node = ET.SubElement(root, _q("ssd", "Enumerations"))
+    for name, items in enums.items():
+        el = ET.SubElement(node, _q("ssc", "Enumeration"), name=name)
+        for item, value in items:
+            ET.SubElement(el, _q("ssc", "Item"), name=item, value=str(value))
+
+
+def _unit_definitions(root, sc: Scenario) -> None:
+    used = {v.unit for cfg in sc.fmus.values() for v in cfg.variables.values() if v.unit}
+    units = {n: u for n, u in _units(sc).items() if n in used}
+    if not units:
+        return
+    unode = ET.SubElement(root, _q("ssd", "Units"))
+    for uname, u in sorted(units.items()):
+        el = ET.SubElement(unode, _q("ssc", "Unit"), name=uname)
+        bu = u.baseUnit
+        attrib = {k: str(getattr(bu, k)) for k in _BASE_UNITS if bu is not None and getattr(bu, k, 0)}
+        if bu is not None and float(bu.factor) != 1.0:
+            attrib["factor"] = _num(bu.factor)
+        if bu is not None and float(bu.offset) != 0.0:
+            attrib["offset"] = _num(bu.offset)
+        ET.SubElement(el, _q("ssc", "BaseUnit"), attrib)
+
+
+def _default_experiment(root, ex) -> None:
+    """Start and stop time; the communication step in OSP's ``FixedStepAlgorithm``."""
+    de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_num(ex.start_time),
+                       stopTime=_num(ex.stop_time))
+    ann = ET.SubElement(ET.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                        type="com.opensimulationplatform")
+    alg = ET.SubElement(ann, _q("osp", "Algorithm"))
+    ET.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_num(ex.step_size))
+
+
 def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) -> str:
     """The ``SystemStructure.ssd`` text of a scenario.
+
+    A component's connectors are the variables the system uses: both ends of every
+    connection, the inputs the signal table drives, the recorded variables and the
+    parameters the scenario sets, each of its own type (``ssc:Enumeration`` naming its
+    type in ``ssd:Enumerations``, ``ssc:String``). Elements the SSP schema forbids empty
+    (``Connectors``, ``Connections``) are left out.
 
     Parameters
     ----------
@@ -166,8 +308,8 @@ def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) ->
     sources : dict of str to str
         FMU instance name -> its path inside the archive (``resources/X.fmu``).
     table : dict, optional
-        The signal table component: ``{"source": str, "columns": list, "targets":
-        [(signal, Variable), ...]}``.
+        The signal table component: ``{"name": str, "source": str, "columns": list,
+        "targets": [(signal, Variable), ...]}``.
 
     Returns
     -------
@@ -181,68 +323,16 @@ def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) ->
         ET.SubElement(ET.SubElement(system, _q("ssd", "ParameterBindings")), _q("ssd", "ParameterBinding"),
                       source=SYSTEM_SSV, type="application/x-ssp-parameter-set")
     elements = ET.SubElement(system, _q("ssd", "Elements"))
+    wanted, enums = _connector_names(sc, table), {}
     for name, cfg in sc.fmus.items():
-        comp = ET.SubElement(elements, _q("ssd", "Component"), name=name, source=sources[name],
-                             type="application/x-fmu-sharedlibrary")
-        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
-        for v in cfg.variables.values():
-            if v.causality in ("input", "output") or v.name in cfg.parameters:
-                c = ET.SubElement(conns, _q("ssd", "Connector"), name=v.name, kind=v.causality)
-                _type_element(c, "ssc", v.type, v.unit)
-        values = {**cfg.parameters, **cfg.start}
-        if values:
-            binds = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
-            ET.SubElement(binds, _q("ssd", "ParameterBinding"), source=f"resources/{name}.ssv",
-                          type="application/x-ssp-parameter-set")
-        if cfg.step_multiple != 1:
-            ann = ET.SubElement(ET.SubElement(comp, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
-                                type="com.opensimulationplatform")
-            ET.SubElement(ann, _q("osp", "StepSizeHint"), value=_num(ex.step_size * cfg.step_multiple))
+        _component(elements, name, cfg, sources[name], wanted[name], ex.step_size, enums)
     if table is not None:
-        comp = ET.SubElement(elements, _q("ssd", "Component"), name=table["name"], source=table["source"],
-                             type="application/x-fmu-sharedlibrary")
-        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
-        for col in table["columns"]:
-            c = ET.SubElement(conns, _q("ssd", "Connector"), name=col["name"], kind="output")
-            _type_element(c, "ssc", "Real", col["unit"])
-    connections = ET.SubElement(system, _q("ssd", "Connections"))
-    # The explicit transformation of each connection, as the scenario wrote it: SSP
-    # applies unit conversion between connectors of different units by itself.
-    explicit = {(r.get("from"), r.get("to")): r for r in sc.raw.get("connection", []) if isinstance(r, dict)}
-    links = []
-    for c in sc.connections:
-        r = explicit.get((c.src.key, c.dst.key), {})
-        links.append((c.src.fmu, c.src.name, c.dst.fmu, c.dst.name, float(r.get("factor", 1.0)),
-                      float(r.get("offset", 0.0)), bool(r.get("convert", True))))
-    if table is not None:
-        links += [(table["name"], s, v.fmu, v.name, 1.0, 0.0, True) for s, v in table["targets"]]
-    for a, av, b, bv, factor, offset, convert in links:
-        c = ET.SubElement(connections, _q("ssd", "Connection"), startElement=a, startConnector=av,
-                          endElement=b, endConnector=bv)
-        if not convert:
-            c.set("suppressUnitConversion", "true")
-        if factor != 1.0 or offset != 0.0:
-            ET.SubElement(c, _q("ssc", "LinearTransformation"), factor=_num(factor), offset=_num(offset))
+        _table_component(elements, table)
+    _connections(system, _links(sc, table))
     _oms_annotation(system, ex.step_size)
-    used = {v.unit for cfg in sc.fmus.values() for v in cfg.variables.values() if v.unit}
-    units = {n: u for n, u in _units(sc).items() if n in used}
-    if units:
-        unode = ET.SubElement(root, _q("ssd", "Units"))
-        for uname, u in sorted(units.items()):
-            el = ET.SubElement(unode, _q("ssc", "Unit"), name=uname)
-            bu = u.baseUnit
-            attrib = {k: str(getattr(bu, k)) for k in _BASE_UNITS if bu is not None and getattr(bu, k, 0)}
-            if bu is not None and float(bu.factor) != 1.0:
-                attrib["factor"] = _num(bu.factor)
-            if bu is not None and float(bu.offset) != 0.0:
-                attrib["offset"] = _num(bu.offset)
-            ET.SubElement(el, _q("ssc", "BaseUnit"), attrib)
-    de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_num(ex.start_time),
-                       stopTime=_num(ex.stop_time))
-    ann = ET.SubElement(ET.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
-                        type="com.opensimulationplatform")
-    alg = ET.SubElement(ann, _q("osp", "Algorithm"))
-    ET.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_num(ex.step_size))
+    _enumerations(root, enums)
+    _unit_definitions(root, sc)
+    _default_experiment(root, ex)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode", xml_declaration=True)
 
@@ -304,6 +394,63 @@ def ssv_xml(name: str, cfg) -> str:
     return _ssv((vname, cfg.variables[vname].type, value) for vname, value in {**cfg.parameters, **cfg.start}.items())
 
 
+def _held_signals(sc: Scenario, table_backend: str) -> list[str]:
+    """The signals the table holds as samples at the communication points (a native
+    table keeps a table signal's rows and a ramp's corners; a constant is exact held)."""
+    return [name for name, s in sc.signals.items()
+            if s.kind != "constant" and (table_backend != "native" or not _breakpoints(s.signal))]
+
+
+def ssp_limits(sc: Scenario, table_backend: str = "native") -> list[str]:
+    """One line for each part of a scenario an SSP 1.0 archive cannot hold.
+
+    Parameters
+    ----------
+    sc : cosim.scenario.Scenario
+        The validated scenario.
+    table_backend : str
+        "native" or "python": the backend of the signal table FMU.
+
+    Returns
+    -------
+    list of str
+        Events, checks, signals exported only as their samples at the communication
+        points, a stepping order other than Jacobi, iterated loops; empty: the archive
+        holds the whole scenario.
+    """
+    out = []
+    ex = sc.experiment
+    if sc.events:
+        times = ", ".join(f"{e.time:g}" for e in sc.events)
+        out.append(f"[[event]]: {len(sc.events)} event(s) at t = {times} s not exported (an SSP has no events)")
+    if sc.checks:
+        names = ", ".join(c.name for c in sc.checks)
+        out.append(f"[[check]]: {len(sc.checks)} check(s) ({names}) not exported (an SSP has no checks)")
+    held = _held_signals(sc, table_backend)
+    if held:
+        out.append(f"[signal.{', signal.'.join(held)}]: exported as samples at the communication points "
+                   f"(the signal table holds them between points), not as the signal itself")
+    if ex.algorithm != "jacobi" and len(sc.fmus) > 1:
+        out.append(f"[experiment] algorithm = {ex.algorithm!r}: an SSP holds no stepping order (fixed-step "
+                   "tools step Jacobi, each connection one step late)")
+    if ex.loops == "iterate":
+        out.append("[experiment] loops = 'iterate': an SSP holds no loop iteration")
+    return out
+
+
+def _limits(sc: Scenario, table_backend: str, strict: bool, path: Path) -> None:
+    """Print ``ssp_limits`` to stderr, one ``warning:`` line each; under ``strict`` refuse
+    the export instead (ScenarioError, one line)."""
+    import sys
+
+    lines = ssp_limits(sc, table_backend)
+    if lines and strict:
+        raise ScenarioError(f"{path.name}: --strict: the SSP cannot hold {len(lines)} part(s) of the scenario: "
+                            + "; ".join(lines))
+    for line in lines:
+        print(f"warning: {path.name}: {line}", file=sys.stderr)
+
+
 def _export_backend(backend: str | None) -> str | None:
     """"auto": the native backend where a C compiler is found, else the scenario's own."""
     if backend != "auto":
@@ -317,7 +464,8 @@ def _export_backend(backend: str | None) -> str | None:
     return "native"
 
 
-def export_ssp(scenario, path, overrides: dict | None = None, backend: str | None = "auto") -> Path:
+def export_ssp(scenario, path, overrides: dict | None = None, backend: str | None = "auto",
+               strict: bool = False) -> Path:
     """Write a scenario as an SSP 1.0 archive.
 
     Parameters
@@ -332,6 +480,9 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
         Backend of the scenario's built-in FMUs: "native" (self-contained C FMUs any
         tool runs without Python), "python", None (as the scenario says) or "auto"
         (the default: native where a C compiler is found, else as the scenario says).
+    strict : bool, optional
+        Refuse a scenario with parts the archive cannot hold (``ssp_limits``) instead
+        of writing a ``warning:`` line on stderr for each.
 
     Returns
     -------
@@ -341,12 +492,14 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
     Raises
     ------
     cosim.scenario.ScenarioError
-        For a bad scenario or an archive that cannot be written (one line).
+        For a bad scenario, a refusal under ``strict`` or an archive that cannot be
+        written (one line).
     """
     backend = _export_backend(backend)
     sc = scenario if isinstance(scenario, Scenario) else load(Path(scenario), overrides, backend=backend)
     table_backend = "native" if backend == "native" else "python"
     path = Path(path)
+    _limits(sc, table_backend, strict, path)
     sources, files = {}, {}
     for name, cfg in sc.fmus.items():
         arc = f"resources/{cfg.path.name}"
@@ -818,13 +971,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("ssp", help="the .ssp archive to write")
     ap.add_argument("--set", dest="sets", metavar="KEY=VALUE", action="append", default=[],
                     help="override a dotted key of the scenario (TOML syntax)")
+    ap.add_argument("--strict", action="store_true",
+                    help="refuse a scenario with parts an SSP cannot hold (events, checks, signals other than "
+                         "tables, a stepping order) instead of a warning line for each")
     ap.add_argument("--backend", choices=["auto", "native", "python"], default="auto",
                     help="backend of the built-in FMUs in the archive (default auto: native where a C "
                          "compiler is found, so the archive runs in tools without Python)")
     args = ap.parse_args(argv)
     try:
         overrides = dict(parse_override(s) for s in args.sets)
-        out = export_ssp(args.scenario, args.ssp, overrides, backend=args.backend)
+        out = export_ssp(args.scenario, args.ssp, overrides, backend=args.backend, strict=args.strict)
     except ScenarioError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -555,3 +555,134 @@ def test_component_names_with_spaces_and_dots_map_to_fmu_names(tmp_path, probe, 
     assert "\nDP_Controller.x " in out and "\nship_hull.u " in out
     assert "component 'DP Controller' is [fmu.DP_Controller] in scenarios" in out
     assert "component 'ship.hull' is [fmu.ship_hull] in scenarios" in out
+
+
+# --- SSP export -------------------------------------------------------------------------------
+
+SSP_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}
+
+TYPED = """
+[experiment]
+stop_time = 1
+step_size = 0.25
+algorithm = "jacobi"
+[fmu.a]
+source = {probe}
+parameters = { k = 2.0, c = 1.0 }
+start = { e_in = 3, s_in = "text" }
+[fmu.b]
+source = {probe}
+[[connection]]
+from = "a.y"
+to = "b.u"
+[[connection]]
+from = "a.e_out"
+to = "b.e_in"
+[[connection]]
+from = "a.s_out"
+to = "b.s_in"
+[output]
+variables = ["b.y", "b.e_out", "b.s_out"]
+plot = false
+"""
+
+
+def _ssd(ssp):
+    import zipfile
+
+    from fmpy.ssp.ssd import validate_tree
+    from lxml import etree
+
+    with zipfile.ZipFile(ssp) as z:
+        tree = etree.fromstring(z.read("SystemStructure.ssd"))
+    validate_tree(tree, "SystemStructureDescription.xsd")  # raises with the schema's log
+    return tree
+
+
+def _connectors(tree) -> dict:
+    out = {}
+    for comp in tree.findall("ssd:System/ssd:Elements/ssd:Component", SSP_NS):
+        for c in comp.findall("ssd:Connectors/ssd:Connector", SSP_NS):
+            (typ,) = list(c)
+            out[f"{comp.get('name')}.{c.get('name')}"] = (c.get("kind"), typ.tag.rpartition("}")[2], typ.get("name"))
+    return out
+
+
+def test_ssp_connectors_are_what_the_system_uses_with_their_own_types(tmp_path, probe, capsys):
+    """Connectors only for connected, recorded and set variables, Enumeration and String
+    as themselves; the archive validates, runs again in the master to the same rows and
+    its Jacobi run needs no warning."""
+    from cosim.ssp import main as ssp_main
+
+    path = write_scenario(tmp_path, TYPED, probe=probe)
+    assert ssp_main(["export", str(path), str(tmp_path / "typed.ssp"), "--strict"]) == 0
+    assert capsys.readouterr().err == ""
+    tree = _ssd(tmp_path / "typed.ssp")
+    assert _connectors(tree) == {
+        "a.y": ("output", "Real", None), "a.k": ("parameter", "Real", None), "a.c": ("parameter", "Real", None),
+        "a.e_out": ("output", "Enumeration", "Mode"), "a.s_out": ("output", "String", None),
+        "b.u": ("input", "Real", None), "b.y": ("output", "Real", None),
+        "b.e_in": ("input", "Enumeration", "Mode"), "b.e_out": ("output", "Enumeration", "Mode"),
+        "b.s_in": ("input", "String", None), "b.s_out": ("output", "String", None)}
+    (mode,) = tree.findall("ssd:Enumerations/ssc:Enumeration", SSP_NS)
+    assert mode.get("name") == "Mode" and [(i.get("name"), i.get("value")) for i in mode] == [
+        ("off", "1"), ("hold", "2"), ("track", "3")]
+    s = run_file(path, output=tmp_path / "out")
+    ov = {"output.variables": ["b.y", "b.e_out", "b.s_out"], "output.plot": False}
+    again = run_file(tmp_path / "typed.ssp", output=tmp_path / "ssp_out", overrides=ov)  # the SSD alone
+    assert s["status"] == again["status"] == "ok", (s["error"], again["error"])
+    text = (tmp_path / "out" / "results.csv").read_text()
+    assert text == (tmp_path / "ssp_out" / "results.csv").read_text()
+    assert text.splitlines()[-1] == '1,1,3,"text"'  # b.y = a.y = k 0 + c, the enumeration and the string passed
+
+
+ALONE = """
+[experiment]
+stop_time = 1
+step_size = 0.25
+[fmu.m]
+source = {probe}
+[[event]]
+time = 0.5
+set = { "m.c" = 2.0 }
+[[check]]
+kind = "bounds"
+variable = "m.y"
+max = 10
+[signal.w]
+kind = "square"
+amplitude = 1.0
+period = 0.5
+to = ["m.u"]
+[output]
+variables = ["m.x", "m.e_out"]
+plot = false
+"""
+
+
+def test_ssp_export_names_each_part_it_cannot_hold_or_refuses_under_strict(tmp_path, probe, capsys):
+    """A scenario without connections: no empty Connections, a warning line each for
+    the events, the checks and the signal held as samples; --strict refuses it in one
+    line (exit 2) and writes nothing, through python -m cosim.ssp and eha-run."""
+    from cosim.ssp import main as ssp_main
+
+    path = write_scenario(tmp_path, ALONE.replace("[signal.w]", "[unused]").replace(
+        'kind = "square"\namplitude = 1.0\nperiod = 0.5\nto = ["m.u"]\n', ""), probe=probe)
+    path.write_text(path.read_text().replace("[unused]\n", ""))
+    out = tmp_path / "alone.ssp"
+    assert ssp_main(["export", str(path), str(out), "--backend", "native"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["warning: alone.ssp: [[event]]: 1 event(s) at t = 0.5 s not exported (an SSP has no events)",
+                   "warning: alone.ssp: [[check]]: 1 check(s) (bounds:m.y) not exported (an SSP has no checks)"]
+    tree = _ssd(out)
+    assert tree.find("ssd:System/ssd:Connections", SSP_NS) is None
+    assert set(_connectors(tree)) == {"m.x", "m.e_out", "m.y"}  # recorded (m.y for its check)
+    path = write_scenario(tmp_path, ALONE, probe=probe)
+    strict = tmp_path / "strict.ssp"
+    for argv in (["export", str(path), str(strict), "--strict"], None):
+        code = ssp_main(argv) if argv else main([str(path), "--export-ssp", str(strict), "--strict"])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and len(err.splitlines()) == 1 and not strict.exists(), err
+        assert err.startswith("error: strict.ssp: --strict: the SSP cannot hold 3 part(s) of the scenario: ")
+        assert "[signal.w]: exported as samples at the communication points" in err

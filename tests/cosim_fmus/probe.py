@@ -2,9 +2,10 @@
 
 ``build_probe(dest, **flags)`` compiles ``c/probe.c`` with the project's C toolchain
 (``fmu_build.native.builder.compile_library``) and zips it with a model description
-written here: every FMI 2.0 type, output dependencies declared (``y`` on ``u``,
-``i_out`` on ``i_in``, ``b_out`` on ``b_in``, ``s_out`` on ``s_in``; ``x`` and ``n`` on
-none), and the capability flags given as keywords.
+written here: every FMI 2.0 type (an Enumeration of the type ``Mode`` among them),
+output dependencies declared (``y`` on ``u``, ``i_out`` on ``i_in``, ``b_out`` on
+``b_in``, ``s_out`` on ``s_in``, ``e_out`` on ``e_in``; ``x`` and ``n`` on none), and
+the capability flags given as keywords.
 """
 from __future__ import annotations
 
@@ -34,8 +35,12 @@ VARIABLES = [
     ("terminate", "Boolean", "parameter", "fixed", "true", "at t_end: terminate (else refuse the step)"),
     ("s_in", "String", "input", "discrete", "", "input"),
     ("s_out", "String", "output", "discrete", None, "s_in"),
+    ("e_in", "Enumeration", "input", "discrete", "1", "input of the enumeration type Mode"),
+    ("e_out", "Enumeration", "output", "discrete", None, "e_in"),
 ]
-DEPENDS = {"y": "u", "i_out": "i_in", "b_out": "b_in", "s_out": "s_in", "x": None, "n": None}
+DEPENDS = {"y": "u", "i_out": "i_in", "b_out": "b_in", "s_out": "s_in", "e_out": "e_in", "x": None, "n": None}
+#: The enumeration type of e_in and e_out: (item, value)
+MODE = (("off", 1), ("hold", 2), ("track", 3))
 
 DEFAULT_FLAGS = {"canHandleVariableCommunicationStepSize": True, "canBeInstantiatedOnlyOncePerProcess": False,
                  "canGetAndSetFMUstate": True, "needsExecutionTool": False}
@@ -46,10 +51,12 @@ def _xml(identifier: str, guid: str, flags: dict, dependencies: bool) -> str:
     index, rows = {}, []
     for i, (name, typ, caus, var, start, desc) in enumerate(VARIABLES):
         index[name] = i + 1
-        attrs = f'name="{name}" valueReference="{vr[typ]}" causality="{caus}" variability="{var}"'
+        kind = "Integer" if typ == "Enumeration" else typ  # an Enumeration is an fmi2Integer
+        attrs = f'name="{name}" valueReference="{vr[kind]}" causality="{caus}" variability="{var}"'
         init = ' initial="exact"' if caus == "parameter" else ""
-        vr[typ] += 1
-        inner = f'<{typ} start="{start}"/>' if start is not None else f"<{typ}/>"
+        vr[kind] += 1
+        declared = ' declaredType="Mode"' if typ == "Enumeration" else ""
+        inner = f'<{typ}{declared} start="{start}"/>' if start is not None else f"<{typ}{declared}/>"
         rows.append(f'    <ScalarVariable {attrs}{init} description="{desc}">{inner}</ScalarVariable>')
     outs = []
     for name, _t, caus, *_ in VARIABLES:
@@ -61,10 +68,12 @@ def _xml(identifier: str, guid: str, flags: dict, dependencies: bool) -> str:
                 deps = ""
             outs.append(f'      <Unknown index="{index[name]}"{deps}/>')
     caps = " ".join(f'{k}="{str(v).lower()}"' for k, v in flags.items())
+    items = "".join(f'<Item name="{n}" value="{v}"/>' for n, v in MODE)
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="{identifier}" guid="{guid}" generationTool="eha-cosim tests"
   variableNamingConvention="flat">
   <CoSimulation modelIdentifier="{identifier}" {caps}/>
+  <TypeDefinitions><SimpleType name="Mode"><Enumeration>{items}</Enumeration></SimpleType></TypeDefinitions>
   <ModelVariables>
 {chr(10).join(rows)}
   </ModelVariables>

@@ -6,7 +6,8 @@
  * Value references:
  *   Real     0 u (input), 1 y = k u + c (output, depends on u), 2 k, 3 c (tunable
  *            parameters), 4 t_end (fixed parameter), 5 x (output: the time reached)
- *   Integer  0 i_in (input), 1 i_out = i_in (output), 2 n (output: steps made)
+ *   Integer  0 i_in (input), 1 i_out = i_in (output), 2 n (output: steps made),
+ *            3 e_in (Enumeration input, start 1), 4 e_out = e_in (Enumeration output)
  *   Boolean  0 b_in (input), 1 b_out = b_in (output), 2 strict, 3 terminate (fixed
  *            parameters)
  *   String   0 s_in (input), 1 s_out = s_in (output)
@@ -28,7 +29,7 @@
 
 typedef struct {
     double real[6];
-    int ints[3];
+    int ints[5];
     int bools[4];
     char str[2][STR_MAX];
     double time;
@@ -58,6 +59,7 @@ static void outputs(Probe *p)
     State *s = &p->s;
     s->real[1] = s->real[2] * s->real[0] + s->real[3];
     s->ints[1] = s->ints[0];
+    s->ints[4] = s->ints[3];
     s->bools[1] = s->bools[0];
     memcpy(s->str[1], s->str[0], STR_MAX);
 }
@@ -84,6 +86,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     snprintf(p->name, sizeof p->name, "%s", name ? name : "");
     memcpy(p->s.real, REAL_START, sizeof REAL_START);
     p->s.bools[2] = p->s.bools[3] = 1;
+    p->s.ints[3] = 1;
     return p;
 }
 
@@ -146,7 +149,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[])
 {
     Probe *p = c;
-    if (bad_vr(p, vr, n, 3, "fmi2GetInteger"))
+    if (bad_vr(p, vr, n, 5, "fmi2GetInteger"))
         return fmi2Error;
     outputs(p);
     for (size_t i = 0; i < n; i++)
@@ -191,7 +194,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[])
 {
     Probe *p = c;
-    if (bad_vr(p, vr, n, 3, "fmi2SetInteger"))
+    if (bad_vr(p, vr, n, 5, "fmi2SetInteger"))
         return fmi2Error;
     for (size_t i = 0; i < n; i++)
         p->s.ints[vr[i]] = v[i];
