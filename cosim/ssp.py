@@ -657,72 +657,88 @@ def _ssd_raw(ssd: Path, base: Path, names: dict | None = None) -> dict:
     if system is None:
         raise ScenarioError(f"{where}: no System")
     raw: dict = {"experiment": {}, "fmu": {}, "connection": []}
-    de = root.find("ssd:DefaultExperiment", NS)
-    step = None
-    if de is not None:
-        if de.get("startTime") is not None:
-            raw["experiment"]["start_time"] = float(de.get("startTime"))
-        if de.get("stopTime") is not None:
-            raw["experiment"]["stop_time"] = float(de.get("stopTime"))
-        alg = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
-        if alg is not None:
-            step = float(alg.get("baseStepSize"))
-            raw["experiment"]["step_size"] = step
+    step = _ssd_experiment(root.find("ssd:DefaultExperiment", NS), raw["experiment"])
     for tag in ("System", "SignalDictionaryReference"):
         nested = system.find(f"ssd:Elements/ssd:{tag}", NS)
         if nested is not None:
             raise ScenarioError(f"{where}: element {nested.get('name')!r} is an ssd:{tag}; only FMU "
                                 "components at the top level are supported")
     signals: dict = {}
-    hints: dict[str, float] = {}
     for comp in system.findall("ssd:Elements/ssd:Component", NS):
-        original, source = comp.get("name") or "", comp.get("source")
-        w = f"{where}: component {original}"
+        original = comp.get("name") or ""
         name = names[original] = identifier(original, names.values())
-        if comp.get("type", "application/x-fmu-sharedlibrary") != "application/x-fmu-sharedlibrary":
-            raise ScenarioError(f"{w}: type {comp.get('type')!r} is not supported (FMUs only)")
-        fmu = (base / source).resolve()
-        if not fmu.is_file():
-            raise ScenarioError(f"{w}: source {source!r}: no such file in the archive")
-        _, model_name = _causalities(fmu)
-        if model_name == _TABLE_MODEL:
-            signals.update(_table_signals(name, fmu))
-            continue
-        table = {"source": str(fmu)}
-        for b in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-            if b.get("source"):
-                ssv = _parse(base / b.get("source"), "parameter values file")
-                values = _ssv_values(ssv, f"{w}: {b.get('source')}")
-            else:
-                inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
-                values = _ssv_values(inline, w) if inline is not None else {}
-            prefix = b.get("prefix") or ""
-            values = {k[len(prefix):] if prefix and k.startswith(prefix) else k: v for k, v in values.items()}
-            _bind(table, fmu, values, w)
-        hint = comp.find("ssd:Annotations/ssc:Annotation/osp:StepSizeHint", NS)
-        if hint is not None:
-            hints[name] = float(hint.get("value"))
-        raw["fmu"][name] = table
-    for name, h in hints.items():
-        if step is None:
-            raise ScenarioError(f"{where}: component {name} has a step size hint but the system no base step")
-        raw["fmu"][name]["step_multiple"] = _step_multiple(h, step, f"{where}: component {name}")
+        table = _ssd_component(comp, base, step, f"{where}: component {original}", name, signals)
+        if table is not None:
+            raw["fmu"][name] = table
     for c in system.findall("ssd:Connections/ssd:Connection", NS):
         a, av, b, bv = (c.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector"))
         a, b = names.get(a, a), names.get(b, b)
         if a in signals:
             signals[a][av].setdefault("to", []).append(f"{b}.{bv}")
-            continue
-        conn = {"from": f"{a}.{av}", "to": f"{b}.{bv}"}
-        lt = c.find("ssc:LinearTransformation", NS)
-        if lt is not None:
-            conn["factor"] = float(lt.get("factor", 1.0))
-            conn["offset"] = float(lt.get("offset", 0.0))
-        if c.get("suppressUnitConversion", "false").strip().lower() in ("true", "1"):
-            conn["convert"] = False
-        raw["connection"].append(conn)
+        else:
+            raw["connection"].append(_ssd_connection(c, f"{a}.{av}", f"{b}.{bv}"))
     raw["signal"] = {s: spec for comp in signals.values() for s, spec in comp.items() if spec.get("to")}
     return raw
+
+
+def _ssd_experiment(de: ET.Element | None, experiment: dict) -> float | None:
+    """Start and stop time of a DefaultExperiment into ``experiment``, and the base step
+    of its OSP ``FixedStepAlgorithm`` (returned; None without one)."""
+    if de is None:
+        return None
+    for attr, key in (("startTime", "start_time"), ("stopTime", "stop_time")):
+        if de.get(attr) is not None:
+            experiment[key] = float(de.get(attr))
+    alg = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+    if alg is None:
+        return None
+    experiment["step_size"] = step = float(alg.get("baseStepSize"))
+    return step
+
+
+def _ssd_component(comp: ET.Element, base: Path, step: float | None, w: str, name: str,
+                   signals: dict) -> dict | None:
+    """The ``[fmu]`` table of one SSD component: its source, bound values, step multiple
+    (from an OSP ``StepSizeHint``). A signal table component goes into ``signals``
+    instead (None)."""
+    source = comp.get("source")
+    if comp.get("type", "application/x-fmu-sharedlibrary") != "application/x-fmu-sharedlibrary":
+        raise ScenarioError(f"{w}: type {comp.get('type')!r} is not supported (FMUs only)")
+    fmu = (base / source).resolve()
+    if not fmu.is_file():
+        raise ScenarioError(f"{w}: source {source!r}: no such file in the archive")
+    if _causalities(fmu)[1] == _TABLE_MODEL:
+        signals.update(_table_signals(name, fmu))
+        return None
+    table = {"source": str(fmu)}
+    for b in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+        if b.get("source"):
+            values = _ssv_values(_parse(base / b.get("source"), "parameter values file"), f"{w}: {b.get('source')}")
+        else:
+            inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+            values = _ssv_values(inline, w) if inline is not None else {}
+        prefix = b.get("prefix") or ""
+        values = {k[len(prefix):] if prefix and k.startswith(prefix) else k: v for k, v in values.items()}
+        _bind(table, fmu, values, w)
+    hint = comp.find("ssd:Annotations/ssc:Annotation/osp:StepSizeHint", NS)
+    if hint is not None:
+        if step is None:
+            raise ScenarioError(f"{w} has a step size hint but the system no base step")
+        table["step_multiple"] = _step_multiple(float(hint.get("value")), step, w)
+    return table
+
+
+def _ssd_connection(c: ET.Element, src: str, dst: str) -> dict:
+    """A ``[[connection]]`` of an ``ssd:Connection``: its linear transformation and
+    ``suppressUnitConversion``."""
+    conn = {"from": src, "to": dst}
+    lt = c.find("ssc:LinearTransformation", NS)
+    if lt is not None:
+        conn["factor"] = float(lt.get("factor", 1.0))
+        conn["offset"] = float(lt.get("offset", 0.0))
+    if c.get("suppressUnitConversion", "false").strip().lower() in ("true", "1"):
+        conn["convert"] = False
+    return conn
 
 
 def _table_signals(component: str, fmu: Path) -> dict:

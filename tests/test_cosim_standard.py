@@ -686,3 +686,84 @@ def test_ssp_export_names_each_part_it_cannot_hold_or_refuses_under_strict(tmp_p
         assert code == 2 and len(err.splitlines()) == 1 and not strict.exists(), err
         assert err.startswith("error: strict.ssp: --strict: the SSP cannot hold 3 part(s) of the scenario: ")
         assert "[signal.w]: exported as samples at the communication points" in err
+
+
+#: libcosim in a process of its own: the named Real variables at every point they were observed.
+LIBCOSIM_SERIES = r'''
+import json, sys
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimEnums import CosimVariableType
+log_output_level(CosimLogLevel.ERROR)
+ex = CosimExecution.from_ssp_file(sys.argv[1])
+n, stop = int(sys.argv[2]), float(sys.argv[3])
+obs = CosimObserver.create_time_series(buffer_size=n + 1)
+ex.add_observer(obs)
+refs = []
+for key in sys.argv[4:]:
+    fmu, var = key.split(".")
+    i = ex.slave_index_from_instance_name(fmu)
+    refs.append((key, i, {v.name.decode(): v.reference for v in ex.slave_variables(i)}[var]))
+    obs.start_time_series(i, refs[-1][2], CosimVariableType.REAL)
+ok = ex.simulate_until(int(round(stop * 1e9)))
+out = {}
+for key, i, vr in refs:
+    t, steps, x = obs.time_series_real_samples(i, vr, 0, n + 1)
+    out[key] = [[v * 1e-9 for v in t], list(x)]
+print(json.dumps({"ok": bool(ok), **out}))
+'''
+
+MULTI_RATE = """
+[experiment]
+stop_time = 3
+step_size = 0.25
+algorithm = "jacobi"
+[fmu.a]
+source = {probe}
+step_multiple = 4
+[fmu.b]
+source = {probe}
+[[connection]]
+from = "a.x"
+to = "b.u"
+[[connection]]
+from = "b.x"
+to = "a.u"
+[output]
+variables = ["a.x", "a.y", "b.y"]
+plot = false
+"""
+
+
+def test_multi_rate_holds_agree_point_by_point_with_libcosim(tmp_path, probe):
+    """The exported multi-rate system (a steps every 4 points, StepSizeHint) in libcosim
+    and in the master (Jacobi, as libcosim steps): every value libcosim observed, at
+    every point it observed it, equals the master's row at that time. b reads a's x
+    of a's last point at or before t; a reads b's x at its own points only."""
+    import subprocess
+    import sys
+
+    from cosim.ssp import export_ssp
+
+    path = write_scenario(tmp_path, MULTI_RATE, probe=probe)
+    s, header, data = run(tmp_path, MULTI_RATE, probe)
+    assert s["status"] == "ok", s["error"]
+    ssp = export_ssp(path, tmp_path / "multi.ssp")
+    proc = subprocess.run([sys.executable, "-c", LIBCOSIM_SERIES, str(ssp), "12", "3", "a.x", "a.y", "b.y"],
+                          capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    assert proc.returncode == 0 and lines, proc.stderr[-2000:]
+    out = json.loads(lines[-1])
+    assert out["ok"]
+    rows = {t: row for t, row in zip(data[:, 0], data)}
+    compared = 0
+    for j, key in enumerate(("a.x", "a.y", "b.y"), 1):
+        t, x = out[key]
+        assert len(t) >= (3 if key.startswith("a.") else 12), (key, t)
+        for ti, xi in zip(t, x):
+            assert rows[round(ti, 12)][j] == xi, (key, ti, xi, rows[round(ti, 12)])
+            compared += 1
+    assert compared >= 18
+    assert list(data[:, 3]) == [0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2]  # b.y: a.x of 1 s from 1.25 s on
+    assert list(data[:, 2]) == [0] * 8 + [1] * 4 + [2]  # a.y at 2 s: u = b.x(1 s), read at a's point 1 s
