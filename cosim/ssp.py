@@ -4,8 +4,10 @@
 Structure and Parameterization) that OMSimulator, OSP libcosim
 (``CosimExecution.from_ssp_file``) and ``fmpy.ssp`` load:
 
-- ``SystemStructure.ssd``: one component per FMU instance with its connectors (every
-  input and output, and the parameters the scenario sets; types and units), the
+- ``SystemStructure.ssd``: one component per FMU instance with its connectors (the
+  variables the system uses: connected, driven by a signal, recorded, and the
+  parameters the scenario sets; each of its own type, ``ssc:Enumeration`` naming its
+  type in ``ssd:Enumerations``, with units), the
   connections (an ``ssc:LinearTransformation`` where the scenario gives ``factor`` or
   ``offset``; ``suppressUnitConversion`` for ``convert = false``: unit conversion
   between connectors of different units is the importing tool's job, as in SSP), the
@@ -24,6 +26,10 @@ Structure and Parameterization) that OMSimulator, OSP libcosim
   and interpolation, a ramp its corners and the other signals are held at their samples
   at the communication points; else a pythonfmu FMU holding those samples.
 
+What an SSP cannot hold (events, checks, signals exported as their samples, a
+Gauss-Seidel stepping order, iterated loops: ``ssp_limits``) gets a ``warning:`` line on
+stderr each, or refuses the export with ``strict`` (``--strict``).
+
 ``load_system(path)`` reads an ``.ssp`` archive, an ``.ssd`` file or an
 ``OspSystemStructure.xml`` into a ``cosim.scenario.Scenario``, so ``cosim.run`` runs
 them directly. A TOML file beside it with the same stem (``system.toml`` beside
@@ -31,7 +37,11 @@ them directly. A TOML file beside it with the same stem (``system.toml`` beside
 experiment and the FMUs' parameters. Honoured: components and their sources,
 parameter bindings (``.ssv`` files or inline values), connections with linear
 transformations, the default experiment, per-component step sizes (OSP's
-``stepSize`` or ``StepSizeHint``, as a whole multiple of the base step). A signal table
+``stepSize`` or ``StepSizeHint``, as a whole multiple of the base step). From an OSP
+structure also ``StartTime``/``EndTime``, variable group connections (resolved through
+the OspModelDescription files, as libcosim does) and signal connections through
+``LinearTransformation`` functions; ``Sum``/``VectorSum`` functions and an algorithm
+other than fixedStep are refused in one line. A signal table
 component written by ``export_ssp`` turns back into ``table`` signals, so a scenario
 exported and imported again runs as before.
 
@@ -778,12 +788,12 @@ def _osp_raw(xml: Path, names: dict | None = None) -> dict:
     step = float(step_text) if step_text is not None else None
     if step is not None:
         raw["experiment"]["step_size"] = step
-    causality: dict[str, dict] = {}
+    fmus: dict[str, Path] = {}
     for sim in root.findall(f"{q}Simulators/{q}Simulator"):
         original, source = sim.get("name") or "", sim.get("source")
         w = f"{xml.name}: simulator {original}"
         name = names[original] = identifier(original, names.values())
-        fmu = (base / source).resolve()
+        fmu = fmus[name] = (base / source).resolve()
         if not fmu.is_file():
             raise ScenarioError(f"{w}: source {source!r}: no such file")
         table = {"source": str(fmu)}
@@ -795,36 +805,141 @@ def _osp_raw(xml: Path, names: dict | None = None) -> dict:
             if k != 1:
                 table["step_multiple"] = k
         raw["fmu"][name] = table
-        causality[name] = _causalities(fmu)[0]
-    for vc in root.findall(f"{q}Connections/{q}VariableConnection"):
-        ends = [(names.get(v.get("simulator"), v.get("simulator")), v.get("name")) for v in vc.findall(f"{q}Variable")]
-        if len(ends) != 2:
-            raise ScenarioError(f"{xml.name}: a VariableConnection needs two Variable elements")
-        (a, av), (b, bv) = ends
-        if causality.get(a, {}).get(av) == "input":  # OSP does not fix the order of the two ends
-            (a, av), (b, bv) = (b, bv), (a, av)
-        raw["connection"].append({"from": f"{a}.{av}", "to": f"{b}.{bv}"})
+    raw["connection"] = _OspConnections(root, xml, names, fmus).resolve()
     return raw
 
 
-#: What of an OSP system structure the master does not run (it would change the system).
-OSP_UNSUPPORTED = ("VariableGroupConnection", "SignalConnection", "SignalGroupConnection")
+#: The namespace of OspModelDescription files (an FMU's variable groups).
+OSP_MD_NS = "http://opensimulationplatform.com/MSMI/OSPModelDescription"
+
+
+class _OspConnections:
+    """The connections of an OSP system structure, each as ``[[connection]]``:
+    ``VariableConnection`` as it is, ``VariableGroupConnection`` resolved through the
+    simulators' OspModelDescription files (``<model name>_OspModelDescription.xml``
+    beside the structure or the FMU, as libcosim reads them) into its variables pair by
+    pair in document order (nested groups depth first), ``SignalConnection`` through a
+    ``LinearTransformation`` function into one connection with its factor and offset.
+    Each pair runs from the output to the input, whichever end OSP names first."""
+
+    def __init__(self, root: ET.Element, xml: Path, names: dict, fmus: dict[str, Path]):
+        self.root, self.xml, self.names, self.fmus = root, xml, names, fmus
+        self.q = f"{{{OSP_NS}}}"
+        self.causality = {name: _causalities(fmu)[0] for name, fmu in fmus.items()}
+        self.groups: dict[str, dict] = {}
+
+    def resolve(self) -> list[dict]:
+        q, out = self.q, []
+        for vc in self.root.findall(f"{q}Connections/{q}VariableConnection"):
+            ends = [self._end(v) for v in vc.findall(f"{q}Variable")]
+            if len(ends) != 2:
+                raise ScenarioError(f"{self.xml.name}: a VariableConnection needs two Variable elements")
+            out.append(self._pair(*ends))
+        for gc in self.root.findall(f"{q}Connections/{q}VariableGroupConnection"):
+            out += self._group_pairs(gc)
+        out += self._signals()
+        return out
+
+    def _end(self, v: ET.Element) -> tuple[str, str]:
+        sim = v.get("simulator")
+        return self.names.get(sim, sim), v.get("name")
+
+    def _pair(self, a: tuple[str, str], b: tuple[str, str]) -> dict:
+        if self.causality.get(a[0], {}).get(a[1]) == "input":  # OSP does not fix the order of the two ends
+            a, b = b, a
+        return {"from": f"{a[0]}.{a[1]}", "to": f"{b[0]}.{b[1]}"}
+
+    def _group(self, el: ET.Element) -> tuple[str, list[str]]:
+        """(type, variables) of the variable group a ``VariableGroup`` element names."""
+        fmu, name = self._end(el)
+        if fmu not in self.fmus:
+            raise ScenarioError(f"{self.xml.name}: VariableGroup {name!r}: no simulator {el.get('simulator')!r}")
+        groups = self.groups.get(fmu)
+        if groups is None:
+            groups = self.groups[fmu] = self._model_groups(fmu)
+        if name not in groups:
+            raise ScenarioError(f"{self.xml.name}: simulator {el.get('simulator')}: no variable group {name!r} "
+                                f"in its OspModelDescription (groups: {', '.join(sorted(groups)) or 'none'})")
+        group = groups[name]
+        refs = [v.get("ref") or v.get("name") for v in group.iter(f"{{{OSP_MD_NS}}}Variable")]
+        return _local(group.tag), refs
+
+    def _model_groups(self, fmu: str) -> dict[str, ET.Element]:
+        """Group name -> element of an FMU's OspModelDescription file."""
+        path = self.fmus[fmu]
+        model = _causalities(path)[1]
+        for folder in (self.xml.resolve().parent, path.parent):
+            for stem in dict.fromkeys((model, path.stem)):
+                candidate = folder / f"{stem}_OspModelDescription.xml"
+                if candidate.is_file():
+                    top = _parse(candidate, "OspModelDescription").find(f"{{{OSP_MD_NS}}}VariableGroups")
+                    return {el.get("name"): el for el in (top.iter() if top is not None else ())
+                            if el is not top and el.get("name") and _local(el.tag) != "Variable"}
+        raise ScenarioError(f"{self.xml.name}: simulator {fmu}: a VariableGroupConnection needs its "
+                            f"{model}_OspModelDescription.xml beside the structure or {path.name}; none found")
+
+    def _group_pairs(self, gc: ET.Element) -> list[dict]:
+        ends = gc.findall(f"{self.q}VariableGroup")
+        if len(ends) != 2:
+            raise ScenarioError(f"{self.xml.name}: a VariableGroupConnection needs two VariableGroup elements")
+        (ta, va), (tb, vb) = (self._group(e) for e in ends)
+        label = " - ".join(f"{e.get('simulator')}.{e.get('name')}" for e in ends)
+        if ta != tb or len(va) != len(vb):
+            raise ScenarioError(f"{self.xml.name}: VariableGroupConnection {label}: groups of different kinds "
+                                f"({ta} of {len(va)} variables, {tb} of {len(vb)})")
+        (a, _), (b, _) = (self._end(e) for e in ends)
+        return [self._pair((a, x), (b, y)) for x, y in zip(va, vb)]
+
+    def _signals(self) -> list[dict]:
+        """Each ``LinearTransformation`` function's input source to its output's targets."""
+        q, src, dst = self.q, {}, {}
+        for sc in self.root.findall(f"{q}Connections/{q}SignalConnection"):
+            var, sig = sc.find(f"{q}Variable"), sc.find(f"{q}Signal")
+            if var is None or sig is None:
+                raise ScenarioError(f"{self.xml.name}: a SignalConnection needs a Variable and a Signal")
+            end, fn = self._end(var), sig.get("function")
+            if sig.get("name") == "in":
+                src[fn] = end
+            else:
+                dst.setdefault(fn, []).append(end)
+        out, functions = [], self.root.findall(f"{q}Functions/{q}LinearTransformation")
+        unknown = sorted((set(src) | set(dst)) - {lt.get("name") for lt in functions}, key=str)
+        if unknown:
+            raise ScenarioError(f"{self.xml.name}: SignalConnection to function {unknown[0]!r}: no such function "
+                                "in <Functions>")
+        for lt in functions:
+            fn = lt.get("name")
+            if fn in dst and fn not in src:
+                raise ScenarioError(f"{self.xml.name}: function {fn!r}: its output is connected, its input 'in' not")
+            for a, av in dst.get(fn, []):
+                s, sv = src[fn]
+                out.append({"from": f"{s}.{sv}", "to": f"{a}.{av}", "factor": float(lt.get("factor", 1.0)),
+                            "offset": float(lt.get("offset", 0.0))})
+        return out
+
+
+#: OSP functions the master does not run (an input fed by several outputs).
+OSP_UNSUPPORTED = ("Sum", "VectorSum")
 
 
 def _osp_supported(root: ET.Element, q: str, name: str) -> None:
     """Refuse, in one line, an OSP structure with parts the master would drop: an
-    algorithm other than fixedStep, connections of variable groups or signals, functions."""
+    algorithm other than fixedStep, a Sum or VectorSum function (and the signal group
+    connections only a VectorSum has)."""
     algorithm = (root.findtext(f"{q}Algorithm") or "fixedStep").strip()
     if algorithm != "fixedStep":
         raise ScenarioError(f"{name}: <Algorithm>{algorithm}</Algorithm> is not supported (this master runs "
                             "fixedStep only)")
-    found = [f"{len(els)} {tag}" for tag in OSP_UNSUPPORTED if (els := root.findall(f"{q}Connections/{q}{tag}"))]
     functions = root.find(f"{q}Functions")
-    if functions is not None and len(functions):
-        found.append(f"{len(functions)} function(s) ({', '.join(sorted({_local(f.tag) for f in functions}))})")
+    found = [f"function {f.get('name')!r} ({_local(f.tag)})" for f in (functions if functions is not None else ())
+             if _local(f.tag) != "LinearTransformation"]
+    groups = root.findall(f"{q}Connections/{q}SignalGroupConnection")
+    if groups:
+        found.append(f"{len(groups)} SignalGroupConnection")
     if found:
-        raise ScenarioError(f"{name}: {', '.join(found)} not supported (OSP variable groups, signals and functions "
-                            "need their OspModelDescription files); connect variables with VariableConnection")
+        raise ScenarioError(f"{name}: {', '.join(found)} not supported (the master feeds each input from one "
+                            "output; a sum of outputs has no such connection): use LinearTransformation functions, "
+                            "VariableConnection or VariableGroupConnection")
 
 
 def _local(tag: str) -> str:

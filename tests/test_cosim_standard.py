@@ -501,7 +501,9 @@ OSP = """<?xml version="1.0" encoding="UTF-8"?>
     ("", "", None),
     ("\n  <Algorithm>ecco</Algorithm>", "", "<Algorithm>ecco</Algorithm> is not supported"),
     ("", '\n    <SignalConnection><Signal function="f" name="in"/><Variable simulator="a" name="x"/>'
-         "</SignalConnection>", "1 SignalConnection not supported"),
+         "</SignalConnection>", "SignalConnection to function 'f': no such function in <Functions>"),
+    ('\n  <Functions><Sum name="total" inputCount="2"/></Functions>', "",
+     "function 'total' (Sum) not supported (the master feeds each input from one output"),
 ])
 def test_osp_times_algorithm_and_connections_read_whole_or_refused(tmp_path, probe, capsys, algorithm, more, message):
     xml = tmp_path / "OspSystemStructure.xml"
@@ -767,3 +769,98 @@ def test_multi_rate_holds_agree_point_by_point_with_libcosim(tmp_path, probe):
     assert compared >= 18
     assert list(data[:, 3]) == [0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2]  # b.y: a.x of 1 s from 1.25 s on
     assert list(data[:, 2]) == [0] * 8 + [1] * 4 + [2]  # a.y at 2 s: u = b.x(1 s), read at a's point 1 s
+
+
+OSP_GROUPS = """<?xml version="1.0" encoding="UTF-8"?>
+<OspSystemStructure xmlns="http://opensimulationplatform.com/MSMI/OSPSystemStructure" version="0.1">
+  <StartTime>0.0</StartTime>
+  <BaseStepSize>0.25</BaseStepSize>
+  <Algorithm>fixedStep</Algorithm>
+  <Simulators>
+    <Simulator name="a" source="Probe.fmu"/>
+    <Simulator name="b" source="Probe.fmu"/>
+  </Simulators>
+  <Functions>
+    <LinearTransformation name="scale" factor="2.0" offset="1.0"/>
+  </Functions>
+  <Connections>
+    <VariableGroupConnection>
+      <VariableGroup simulator="b" name="sense"/><VariableGroup simulator="a" name="drive"/>
+    </VariableGroupConnection>
+    <SignalConnection><Variable simulator="b" name="x"/><Signal function="scale" name="in"/></SignalConnection>
+    <SignalConnection><Signal function="scale" name="out"/><Variable simulator="a" name="u"/></SignalConnection>
+  </Connections>
+</OspSystemStructure>
+"""
+
+#: The probe's variable groups: a nested Generic group, the Integer step count with the time reached.
+OSP_MODEL = """<?xml version="1.0" encoding="utf-8" ?>
+<OspModelDescription xmlns="http://opensimulationplatform.com/MSMI/OSPModelDescription">
+  <VariableGroups>
+    <Generic name="drive"><Generic name="drive_time"><Variable ref="x"/></Generic><Variable ref="n"/></Generic>
+    <Generic name="sense"><Generic name="sense_time"><Variable ref="u"/></Generic><Variable ref="i_in"/></Generic>
+    <Generic name="short"><Variable ref="u"/></Generic>
+  </VariableGroups>
+</OspModelDescription>
+"""
+
+
+def _osp_system(tmp_path, probe, text=OSP_GROUPS, model=OSP_MODEL):
+    import shutil
+
+    shutil.copy(probe, tmp_path / "Probe.fmu")
+    (tmp_path / "OspSystemStructure.xml").write_text(text)
+    if model is not None:
+        (tmp_path / "Probe_OspModelDescription.xml").write_text(model)
+    return tmp_path / "OspSystemStructure.xml"
+
+
+def test_osp_variable_groups_and_linear_transformations_agree_with_libcosim(tmp_path, probe):
+    """A VariableGroupConnection (nested groups, resolved through the probe's
+    OspModelDescription, the ends in either order) and a SignalConnection through a
+    LinearTransformation: the connections the master builds, and every value libcosim
+    observes on the same structure equal to the master's row (Jacobi, as libcosim)."""
+    import subprocess
+    import sys
+
+    from cosim.scenario import load
+
+    xml = _osp_system(tmp_path, probe)
+    (tmp_path / "OspSystemStructure.toml").write_text(
+        '[experiment]\nstop_time = 2.0\nalgorithm = "jacobi"\n[output]\nvariables = ["a.u", "a.y", "b.u", "b.n"]\n'
+        'plot = false\ndirectory = "out"\n')
+    sc = load(xml)
+    assert [(c.src.key, c.dst.key, c.factor, c.offset) for c in sc.connections] == [
+        ("a.x", "b.u", 1.0, 0.0), ("a.n", "b.i_in", 1.0, 0.0), ("b.x", "a.u", 2.0, 1.0)]
+    assert main([str(xml), "--quiet"]) == 0
+    header, data = read_csv(tmp_path / "out" / "results.csv")
+    # a.u = 2 b.x + 1, b.x = t of the previous point (Jacobi)
+    assert list(data[:, 1]) == [1.0 + 2.0 * 0.25 * max(n - 1, 0) for n in range(9)]
+    code = LIBCOSIM_SERIES.replace("from_ssp_file(sys.argv[1])", "from_osp_config_file(sys.argv[1])")
+    proc = subprocess.run([sys.executable, "-c", code, str(xml), "8", "2", "a.u", "a.y", "b.u"],
+                          capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    assert proc.returncode == 0 and lines, proc.stderr[-2000:]
+    out = json.loads(lines[-1])
+    rows = {t: row for t, row in zip(data[:, 0], data)}
+    for j, key in enumerate(("a.u", "a.y", "b.u"), 1):
+        t, x = out[key]
+        assert len(t) >= 8, (key, t)
+        for ti, xi in zip(t, x):
+            assert rows[round(ti, 12)][j] == xi, (key, ti, xi, rows[round(ti, 12)])
+
+
+@pytest.mark.parametrize("change,model,message", [
+    (("drive", "nosuch"), OSP_MODEL, "simulator a: no variable group 'nosuch' in its OspModelDescription"),
+    (("", ""), None, "simulator b: a VariableGroupConnection needs its Probe_OspModelDescription.xml"),
+    (('name="drive"', 'name="short"'), OSP_MODEL,
+     "VariableGroupConnection b.sense - a.short: groups of different kinds (Generic of 2 variables, Generic of 1)"),
+    (('<Signal function="scale" name="in"/>', '<Signal function="scale" name="other"/>'), OSP_MODEL,
+     "function 'scale': its output is connected, its input 'in' not"),
+])
+def test_osp_groups_and_functions_that_do_not_resolve_are_refused_in_one_line(tmp_path, probe, capsys, change,
+                                                                              model, message):
+    xml = _osp_system(tmp_path, probe, OSP_GROUPS.replace(*change), model)
+    assert main([str(xml), "-o", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
