@@ -518,41 +518,52 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
         files[arc] = cfg.path
         sources[name] = arc
     with tempfile.TemporaryDirectory(prefix="eha_ssp_") as tmp:
-        table = None
-        sampled = _signal_table(sc)
-        if sampled is not None:
-            from fmu_build.table import build_signal_table  # a built-in FMU kind, built on demand
-
-            columns, times, rows, targets = sampled
-            name = _TABLE_COMPONENT
-            while name in sc.fmus:
-                name += "_"
-            from .signals import EPS
-
-            fmu = build_signal_table(tmp, columns, times, rows, model=_TABLE_MODEL, backend=table_backend,
-                                     time_slack=EPS)
-            arc = f"resources/{name}.fmu"
-            files[arc] = fmu
-            table = {"name": name, "source": arc, "columns": columns, "targets": targets}
+        table = _table_fmu(sc, tmp, table_backend, files)
         texts = {"SystemStructure.ssd": ssd_xml(sc, sources, table)}
         for name, cfg in sc.fmus.items():
             if cfg.parameters or cfg.start:
                 texts[f"resources/{name}.ssv"] = ssv_xml(name, cfg)
         if any(cfg.parameters or cfg.start for cfg in sc.fmus.values()):
             texts[SYSTEM_SSV] = system_ssv_xml(sc)
-        tmp_path = path.with_name(f".{path.name}.tmp")
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as z:
-                for arc, text in texts.items():
-                    z.writestr(arc, text)
-                for arc, src in files.items():
-                    z.write(src, arc)
-            tmp_path.replace(path)
-        except OSError as e:
-            tmp_path.unlink(missing_ok=True)
-            raise ScenarioError(f"{path}: cannot write the SSP archive ({e.strerror or e})") from None
+        _write_archive(path, texts, files)
     return path
+
+
+def _table_fmu(sc: Scenario, tmp: str, table_backend: str, files: dict) -> dict | None:
+    """Build the signal table FMU of the scenario's signals into ``tmp``, enter it into
+    ``files`` (archive name -> file) and return its component (see ``ssd_xml``); None
+    without signals."""
+    sampled = _signal_table(sc)
+    if sampled is None:
+        return None
+    from fmu_build.table import build_signal_table  # a built-in FMU kind, built on demand
+
+    from .signals import EPS
+
+    columns, times, rows, targets = sampled
+    name = _TABLE_COMPONENT
+    while name in sc.fmus:
+        name += "_"
+    fmu = build_signal_table(tmp, columns, times, rows, model=_TABLE_MODEL, backend=table_backend, time_slack=EPS)
+    arc = f"resources/{name}.fmu"
+    files[arc] = fmu
+    return {"name": name, "source": arc, "columns": columns, "targets": targets}
+
+
+def _write_archive(path: Path, texts: dict, files: dict) -> None:
+    """Write the archive atomically: ``texts`` (name -> text) and ``files`` (name -> file)."""
+    tmp_path = path.with_name(f".{path.name}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as z:
+            for arc, text in texts.items():
+                z.writestr(arc, text)
+            for arc, src in files.items():
+                z.write(src, arc)
+        tmp_path.replace(path)
+    except OSError as e:
+        tmp_path.unlink(missing_ok=True)
+        raise ScenarioError(f"{path}: cannot write the SSP archive ({e.strerror or e})") from None
 
 
 # --- import ------------------------------------------------------------------------------
