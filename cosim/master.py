@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernel as _kernel
+from .derivatives import InputDerivatives
 from .fmi import CTYPE, STATUS, FMUError, Instance, PythonError, c_double, c_size_t, c_uint, shared_log
 from .plan import Plan, kind_of, make_plan
 from .scenario import Scenario
@@ -242,6 +243,7 @@ class Master:
         # per loop, the value slots of its connections' sources (what its inputs read)
         self.watch = [sorted({p.slots[c.src.key] for c in lp.connections}) for lp in sc.loops]
         self.iterations = 0  # "iterate": the most iterations a step (or initialization) took
+        self.derivatives = InputDerivatives(sc, p)  # canInterpolateInputs: stepped one point at a time
         # blocks of rows: (real, int, the recorded strings row after row)
         self.recorded: list[tuple[np.ndarray, np.ndarray, list[str]]] = []
 
@@ -477,6 +479,9 @@ class Master:
                 while pending and pending[0] <= n:
                     pending.pop(0)
                 end = min(N, n + min(length, cap), pending[0] if pending else N)
+                if self.derivatives:
+                    self.derivatives.before_step(n, self.t0 + n * self.h, k.real, self.units)
+                    end = n + 1
                 t_chunk, n0 = _time.perf_counter(), n
                 n = self._iterated(n0) if self.iterate else self._chunk(n0, end)
                 if self.status == "terminated":

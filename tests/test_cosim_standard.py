@@ -864,3 +864,92 @@ def test_osp_groups_and_functions_that_do_not_resolve_are_refused_in_one_line(tm
     assert main([str(xml), "-o", str(tmp_path / "out"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err, err
+
+
+# --- input derivatives (canInterpolateInputs) ----------------------------------------------------
+
+INTERPOLATED = """
+[experiment]
+stop_time = 4
+step_size = 0.01
+algorithm = "{algorithm}"
+[fmu.a]
+source = {{probe}}
+[fmu.b]
+source = {{slow}}
+step_multiple = {m}
+[signal.s]
+kind = "sine"
+amplitude = 1.0
+frequency = 0.5
+phase = 1.5707963267948966
+to = ["a.u"]
+[[connection]]
+from = "a.y"
+to = "b.u"
+[output]
+variables = ["b.z", "b.x"]
+plot = false
+"""
+
+
+@pytest.fixture(scope="module")
+def probe_interp(tmp_path_factory):
+    return build_probe(tmp_path_factory.mktemp("probe_interp"), "ProbeInterp", canInterpolateInputs=True)
+
+
+def _integral_error(tmp_path, probe, slow, algorithm, m) -> float:
+    """Largest |b.z - sin(w t) / w| at b's points: b integrates a.y = cos(w t) (w = pi)."""
+    from cosim.master import simulate
+    from cosim.scenario import load
+
+    path = write_scenario(tmp_path, INTERPOLATED.format(algorithm=algorithm, m=m), probe=probe, slow=slow)
+    r = simulate(load(path))
+    assert r.status == "ok", r.error
+    points = np.arange(len(r.time)) % m == 0
+    return float(np.max(np.abs(r["b.z"] - np.sin(math.pi * r.time) / math.pi)[points]))
+
+
+@pytest.mark.parametrize("algorithm,m,gain", [("gauss-seidel", 1, 20), ("gauss-seidel", 10, 10),
+                                              ("jacobi", 10, 4)])
+def test_input_derivatives_make_a_slow_fmu_integrate_its_input_more_accurately(tmp_path, probe, probe_interp,
+                                                                                algorithm, m, gain):
+    """b (every m points) integrates a's output cos(pi t): held over b's step the error
+    grows with m; with canInterpolateInputs the master passes the slope of a.y over the
+    last point (fmi2SetRealInputDerivatives) and b extrapolates it. Measured, stop 4 s,
+    h = 0.01 s (hold / derivatives): Gauss-Seidel m = 1 1.0e-2 / 2.9e-4, m = 10 1.0e-1 /
+    7.7e-3; Jacobi m = 10 1.2e-1 / 2.2e-2 (its extra step of delay stays)."""
+    held = _integral_error(tmp_path / "held", probe, probe, algorithm, m)
+    interpolated = _integral_error(tmp_path / "interp", probe, probe_interp, algorithm, m)
+    print(f"{algorithm} m = {m}: hold {held:.3g}, input derivatives {interpolated:.3g}")
+    assert held > gain * interpolated, (held, interpolated)
+
+
+def test_input_derivatives_go_only_to_fmus_that_declare_them_from_fast_sources(tmp_path, probe, probe_interp):
+    """a (interpolating, every 4 points) reads the fast b: derivatives; c
+    (interpolating) reads the slow a: none; b (not interpolating): none."""
+    from cosim.master import Master
+    from cosim.scenario import load
+
+    text = """
+[experiment]
+stop_time = 1
+step_size = 0.25
+[fmu.a]
+source = {slow}
+step_multiple = 4
+[fmu.b]
+source = {probe}
+[fmu.c]
+source = {slow}
+[[connection]]
+from = "b.x"
+to = "a.u"
+[[connection]]
+from = "a.x"
+to = "b.u"
+[[connection]]
+from = "a.x"
+to = "c.u"
+"""
+    assert Master(load(write_scenario(tmp_path, text, probe=probe, slow=probe_interp))).derivatives.names == ["a"]

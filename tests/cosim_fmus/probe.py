@@ -37,8 +37,10 @@ VARIABLES = [
     ("s_out", "String", "output", "discrete", None, "s_in"),
     ("e_in", "Enumeration", "input", "discrete", "1", "input of the enumeration type Mode"),
     ("e_out", "Enumeration", "output", "discrete", None, "e_in"),
+    ("z", "Real", "output", "continuous", None, "the integral of u (extrapolated with its input derivative)"),
 ]
-DEPENDS = {"y": "u", "i_out": "i_in", "b_out": "b_in", "s_out": "s_in", "e_out": "e_in", "x": None, "n": None}
+DEPENDS = {"y": "u", "i_out": "i_in", "b_out": "b_in", "s_out": "s_in", "e_out": "e_in", "x": None, "n": None,
+           "z": None}
 #: The enumeration type of e_in and e_out: (item, value)
 MODE = (("off", 1), ("hold", 2), ("track", 3))
 

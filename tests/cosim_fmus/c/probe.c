@@ -5,7 +5,9 @@
  *
  * Value references:
  *   Real     0 u (input), 1 y = k u + c (output, depends on u), 2 k, 3 c (tunable
- *            parameters), 4 t_end (fixed parameter), 5 x (output: the time reached)
+ *            parameters), 4 t_end (fixed parameter), 5 x (output: the time reached),
+ *            6 z (output: the integral of u over time, u extrapolated over each step
+ *            with the first derivative fmi2SetRealInputDerivatives last gave it)
  *   Integer  0 i_in (input), 1 i_out = i_in (output), 2 n (output: steps made),
  *            3 e_in (Enumeration input, start 1), 4 e_out = e_in (Enumeration output)
  *   Boolean  0 b_in (input), 1 b_out = b_in (output), 2 strict, 3 terminate (fixed
@@ -28,7 +30,8 @@
 #define STR_MAX 256
 
 typedef struct {
-    double real[6];
+    double real[7];
+    double du; /* first derivative of u over a step (fmi2SetRealInputDerivatives) */
     int ints[5];
     int bools[4];
     char str[2][STR_MAX];
@@ -45,7 +48,7 @@ typedef struct {
     int initialized;
 } Probe;
 
-static const double REAL_START[6] = {0.0, 0.0, 1.0, 0.0, 1e300, 0.0};
+static const double REAL_START[7] = {0.0, 0.0, 1.0, 0.0, 1e300, 0.0, 0.0};
 
 static void say(Probe *p, fmi2Status st, const char *msg)
 {
@@ -137,7 +140,7 @@ static int bad_vr(Probe *p, const fmi2ValueReference vr[], size_t n, unsigned co
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
 {
     Probe *p = c;
-    if (bad_vr(p, vr, n, 6, "fmi2GetReal"))
+    if (bad_vr(p, vr, n, 7, "fmi2GetReal"))
         return fmi2Error;
     if (!p->initialized)
         outputs(p);
@@ -182,7 +185,7 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
 {
     Probe *p = c;
-    if (bad_vr(p, vr, n, 6, "fmi2SetReal"))
+    if (bad_vr(p, vr, n, 7, "fmi2SetReal"))
         return fmi2Error;
     for (size_t i = 0; i < n; i++)
         p->s.real[vr[i]] = v[i];
@@ -276,8 +279,18 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                        const fmi2Integer order[], const fmi2Real v[])
 {
-    (void)c; (void)vr; (void)n; (void)order; (void)v;
-    return fmi2Error;
+    Probe *p = c;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] != 0 || order[i] != 1) {
+            char msg[96];
+            snprintf(msg, sizeof msg, "fmi2SetRealInputDerivatives: vr %u order %d (u, order 1 only)", vr[i],
+                     order[i]);
+            say(p, fmi2Error, msg);
+            return fmi2Error;
+        }
+        p->s.du = v[i];
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -320,6 +333,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
         return fmi2Discard;
     }
     s->time = s->real[5] = t + h;
+    s->real[6] += h * (s->real[0] + 0.5 * h * s->du);
     s->ints[2] += 1;
     outputs(p);
     return fmi2OK;
