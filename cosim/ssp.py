@@ -4,8 +4,10 @@
 Structure and Parameterization) that OMSimulator, OSP libcosim
 (``CosimExecution.from_ssp_file``) and ``fmpy.ssp`` load:
 
-- ``SystemStructure.ssd``: one component per FMU instance with its connectors (every
-  input and output, and the parameters the scenario sets; types and units), the
+- ``SystemStructure.ssd``: one component per FMU instance with its connectors (the
+  variables the system uses: connected, driven by a signal, recorded, and the
+  parameters the scenario sets; each of its own type, ``ssc:Enumeration`` naming its
+  type in ``ssd:Enumerations``, with units), the
   connections (an ``ssc:LinearTransformation`` where the scenario gives ``factor`` or
   ``offset``; ``suppressUnitConversion`` for ``convert = false``: unit conversion
   between connectors of different units is the importing tool's job, as in SSP), the
@@ -24,6 +26,10 @@ Structure and Parameterization) that OMSimulator, OSP libcosim
   and interpolation, a ramp its corners and the other signals are held at their samples
   at the communication points; else a pythonfmu FMU holding those samples.
 
+What an SSP cannot hold (events, checks, signals exported as their samples, a
+Gauss-Seidel stepping order, iterated loops: ``ssp_limits``) gets a ``warning:`` line on
+stderr each, or refuses the export with ``strict`` (``--strict``).
+
 ``load_system(path)`` reads an ``.ssp`` archive, an ``.ssd`` file or an
 ``OspSystemStructure.xml`` into a ``cosim.scenario.Scenario``, so ``cosim.run`` runs
 them directly. A TOML file beside it with the same stem (``system.toml`` beside
@@ -31,7 +37,11 @@ them directly. A TOML file beside it with the same stem (``system.toml`` beside
 experiment and the FMUs' parameters. Honoured: components and their sources,
 parameter bindings (``.ssv`` files or inline values), connections with linear
 transformations, the default experiment, per-component step sizes (OSP's
-``stepSize`` or ``StepSizeHint``, as a whole multiple of the base step). A signal table
+``stepSize`` or ``StepSizeHint``, as a whole multiple of the base step). From an OSP
+structure also ``StartTime``/``EndTime``, variable group connections (resolved through
+the OspModelDescription files, as libcosim does) and signal connections through
+``LinearTransformation`` functions; ``Sum``/``VectorSum`` functions and an algorithm
+other than fixedStep are refused in one line. A signal table
 component written by ``export_ssp`` turns back into ``table`` signals, so a scenario
 exported and imported again runs as before.
 
@@ -52,7 +62,7 @@ from xml.etree import ElementTree as ET
 from .scenario import SSP_SUFFIXES, Scenario, ScenarioError, apply_override, from_dict, load, read_toml
 
 __all__ = ["export_ssp", "identifier", "load_system", "read_system", "ssd_xml", "ssv_xml", "system_ssv_xml",
-           "SSP_SUFFIXES", "NS", "PARAMETER_SET", "SYSTEM_SSV", "main"]
+           "ssp_limits", "SSP_SUFFIXES", "NS", "PARAMETER_SET", "SYSTEM_SSV", "main"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -154,8 +164,150 @@ def _signal_table(sc: Scenario):
     return columns, times.tolist(), rows, targets
 
 
+def _connector_names(sc: Scenario, table: dict | None) -> dict[str, set[str]]:
+    """FMU instance -> the variables that get a connector: both ends of every
+    connection, the inputs the signal table drives, the recorded variables and the
+    parameters the scenario sets (their ``.ssv`` values bind to them)."""
+    out = {name: set(cfg.parameters) for name, cfg in sc.fmus.items()}
+    ends = [v for c in sc.connections for v in (c.src, c.dst)]
+    ends += [v for _, v in table["targets"]] if table is not None else []
+    for v in ends:
+        out[v.fmu].add(v.name)
+    for key in sc.output.variables:
+        fmu, _, var = key.partition(".")
+        if fmu in sc.fmus and var in sc.fmus[fmu].variables:
+            out[fmu].add(var)
+    return out
+
+
+def _enumeration(cfg, name: str, enums: dict) -> str:
+    """The SSD name of a variable's enumeration type, entered into ``enums`` (SSD name
+    -> items): the type's own name, or "instance.type" where another FMU defines a
+    different type of that name."""
+    var = next(v for v in cfg.model_description.modelVariables if v.name == name)
+    dt = var.declaredType
+    items = tuple((it.name, int(it.value)) for it in dt.items)
+    key = dt.name if enums.get(dt.name, items) == items else f"{cfg.name}.{dt.name}"
+    enums[key] = items
+    return key
+
+
+def _connector(conns, cfg, v, enums: dict) -> None:
+    """One ``ssd:Connector`` of its variable's own type (``ssc:Enumeration`` naming its
+    type, ``ssc:String``); a variable of another causality (local) gets none."""
+    if v.causality not in ("input", "output", "parameter", "calculatedParameter"):
+        return
+    c = ET.SubElement(conns, _q("ssd", "Connector"), name=v.name, kind=v.causality)
+    if v.type == "Enumeration":
+        ET.SubElement(c, _q("ssc", "Enumeration"), name=_enumeration(cfg, v.name, enums))
+    else:
+        _type_element(c, "ssc", v.type, v.unit)
+
+
+def _component(elements, name: str, cfg, source: str, wanted: set[str], step: float, enums: dict) -> None:
+    """The ``ssd:Component`` of one FMU instance: its connectors (none: no element),
+    its parameter binding, an OSP ``StepSizeHint`` for a step multiple."""
+    comp = ET.SubElement(elements, _q("ssd", "Component"), name=name, source=source,
+                         type="application/x-fmu-sharedlibrary")
+    conns = ET.Element(_q("ssd", "Connectors"))
+    for v in cfg.variables.values():
+        if v.name in wanted:
+            _connector(conns, cfg, v, enums)
+    if len(conns):
+        comp.append(conns)
+    if cfg.parameters or cfg.start:
+        binds = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
+        ET.SubElement(binds, _q("ssd", "ParameterBinding"), source=f"resources/{name}.ssv",
+                      type="application/x-ssp-parameter-set")
+    if cfg.step_multiple != 1:
+        ann = ET.SubElement(ET.SubElement(comp, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                            type="com.opensimulationplatform")
+        ET.SubElement(ann, _q("osp", "StepSizeHint"), value=_num(step * cfg.step_multiple))
+
+
+def _table_component(elements, table: dict) -> None:
+    comp = ET.SubElement(elements, _q("ssd", "Component"), name=table["name"], source=table["source"],
+                         type="application/x-fmu-sharedlibrary")
+    conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+    for col in table["columns"]:
+        c = ET.SubElement(conns, _q("ssd", "Connector"), name=col["name"], kind="output")
+        _type_element(c, "ssc", "Real", col["unit"])
+
+
+def _links(sc: Scenario, table: dict | None) -> list[tuple]:
+    """(start, connector, end, connector, factor, offset, convert) of every connection:
+    the scenario's with the transformation it wrote (SSP applies unit conversion between
+    connectors of different units by itself), then the signal table's."""
+    explicit = {(r.get("from"), r.get("to")): r for r in sc.raw.get("connection", []) if isinstance(r, dict)}
+    links = []
+    for c in sc.connections:
+        r = explicit.get((c.src.key, c.dst.key), {})
+        links.append((c.src.fmu, c.src.name, c.dst.fmu, c.dst.name, float(r.get("factor", 1.0)),
+                      float(r.get("offset", 0.0)), bool(r.get("convert", True))))
+    if table is not None:
+        links += [(table["name"], s, v.fmu, v.name, 1.0, 0.0, True) for s, v in table["targets"]]
+    return links
+
+
+def _connections(system, links: list[tuple]) -> None:
+    """``ssd:Connections`` (no element without a connection: the schema forbids it empty)."""
+    if not links:
+        return
+    connections = ET.SubElement(system, _q("ssd", "Connections"))
+    for a, av, b, bv, factor, offset, convert in links:
+        c = ET.SubElement(connections, _q("ssd", "Connection"), startElement=a, startConnector=av,
+                          endElement=b, endConnector=bv)
+        if not convert:
+            c.set("suppressUnitConversion", "true")
+        if factor != 1.0 or offset != 0.0:
+            ET.SubElement(c, _q("ssc", "LinearTransformation"), factor=_num(factor), offset=_num(offset))
+
+
+def _enumerations(root, enums: dict) -> None:
+    if not enums:
+        return
+    node = ET.SubElement(root, _q("ssd", "Enumerations"))
+    for name, items in enums.items():
+        el = ET.SubElement(node, _q("ssc", "Enumeration"), name=name)
+        for item, value in items:
+            ET.SubElement(el, _q("ssc", "Item"), name=item, value=str(value))
+
+
+def _unit_definitions(root, sc: Scenario) -> None:
+    used = {v.unit for cfg in sc.fmus.values() for v in cfg.variables.values() if v.unit}
+    units = {n: u for n, u in _units(sc).items() if n in used}
+    if not units:
+        return
+    unode = ET.SubElement(root, _q("ssd", "Units"))
+    for uname, u in sorted(units.items()):
+        el = ET.SubElement(unode, _q("ssc", "Unit"), name=uname)
+        bu = u.baseUnit
+        attrib = {k: str(getattr(bu, k)) for k in _BASE_UNITS if bu is not None and getattr(bu, k, 0)}
+        if bu is not None and float(bu.factor) != 1.0:
+            attrib["factor"] = _num(bu.factor)
+        if bu is not None and float(bu.offset) != 0.0:
+            attrib["offset"] = _num(bu.offset)
+        ET.SubElement(el, _q("ssc", "BaseUnit"), attrib)
+
+
+def _default_experiment(root, ex) -> None:
+    """Start and stop time; the communication step in OSP's ``FixedStepAlgorithm``."""
+    de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_num(ex.start_time),
+                       stopTime=_num(ex.stop_time))
+    ann = ET.SubElement(ET.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                        type="com.opensimulationplatform")
+    alg = ET.SubElement(ann, _q("osp", "Algorithm"))
+    ET.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_num(ex.step_size))
+
+
 def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) -> str:
     """The ``SystemStructure.ssd`` text of a scenario.
+
+    A component's connectors are the variables the system uses: both ends of every
+    connection, the inputs the signal table drives, the recorded variables and the
+    parameters the scenario sets, each of its own type (``ssc:Enumeration`` naming its
+    type in ``ssd:Enumerations``, ``ssc:String``). Elements the SSP schema forbids empty
+    (``Connectors``, ``Connections``) are left out.
 
     Parameters
     ----------
@@ -164,8 +316,8 @@ def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) ->
     sources : dict of str to str
         FMU instance name -> its path inside the archive (``resources/X.fmu``).
     table : dict, optional
-        The signal table component: ``{"source": str, "columns": list, "targets":
-        [(signal, Variable), ...]}``.
+        The signal table component: ``{"name": str, "source": str, "columns": list,
+        "targets": [(signal, Variable), ...]}``.
 
     Returns
     -------
@@ -179,68 +331,16 @@ def ssd_xml(sc: Scenario, sources: dict[str, str], table: dict | None = None) ->
         ET.SubElement(ET.SubElement(system, _q("ssd", "ParameterBindings")), _q("ssd", "ParameterBinding"),
                       source=SYSTEM_SSV, type="application/x-ssp-parameter-set")
     elements = ET.SubElement(system, _q("ssd", "Elements"))
+    wanted, enums = _connector_names(sc, table), {}
     for name, cfg in sc.fmus.items():
-        comp = ET.SubElement(elements, _q("ssd", "Component"), name=name, source=sources[name],
-                             type="application/x-fmu-sharedlibrary")
-        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
-        for v in cfg.variables.values():
-            if v.causality in ("input", "output") or v.name in cfg.parameters:
-                c = ET.SubElement(conns, _q("ssd", "Connector"), name=v.name, kind=v.causality)
-                _type_element(c, "ssc", v.type, v.unit)
-        values = {**cfg.parameters, **cfg.start}
-        if values:
-            binds = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
-            ET.SubElement(binds, _q("ssd", "ParameterBinding"), source=f"resources/{name}.ssv",
-                          type="application/x-ssp-parameter-set")
-        if cfg.step_multiple != 1:
-            ann = ET.SubElement(ET.SubElement(comp, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
-                                type="com.opensimulationplatform")
-            ET.SubElement(ann, _q("osp", "StepSizeHint"), value=_num(ex.step_size * cfg.step_multiple))
+        _component(elements, name, cfg, sources[name], wanted[name], ex.step_size, enums)
     if table is not None:
-        comp = ET.SubElement(elements, _q("ssd", "Component"), name=table["name"], source=table["source"],
-                             type="application/x-fmu-sharedlibrary")
-        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
-        for col in table["columns"]:
-            c = ET.SubElement(conns, _q("ssd", "Connector"), name=col["name"], kind="output")
-            _type_element(c, "ssc", "Real", col["unit"])
-    connections = ET.SubElement(system, _q("ssd", "Connections"))
-    # The explicit transformation of each connection, as the scenario wrote it: SSP
-    # applies unit conversion between connectors of different units by itself.
-    explicit = {(r.get("from"), r.get("to")): r for r in sc.raw.get("connection", []) if isinstance(r, dict)}
-    links = []
-    for c in sc.connections:
-        r = explicit.get((c.src.key, c.dst.key), {})
-        links.append((c.src.fmu, c.src.name, c.dst.fmu, c.dst.name, float(r.get("factor", 1.0)),
-                      float(r.get("offset", 0.0)), bool(r.get("convert", True))))
-    if table is not None:
-        links += [(table["name"], s, v.fmu, v.name, 1.0, 0.0, True) for s, v in table["targets"]]
-    for a, av, b, bv, factor, offset, convert in links:
-        c = ET.SubElement(connections, _q("ssd", "Connection"), startElement=a, startConnector=av,
-                          endElement=b, endConnector=bv)
-        if not convert:
-            c.set("suppressUnitConversion", "true")
-        if factor != 1.0 or offset != 0.0:
-            ET.SubElement(c, _q("ssc", "LinearTransformation"), factor=_num(factor), offset=_num(offset))
+        _table_component(elements, table)
+    _connections(system, _links(sc, table))
     _oms_annotation(system, ex.step_size)
-    used = {v.unit for cfg in sc.fmus.values() for v in cfg.variables.values() if v.unit}
-    units = {n: u for n, u in _units(sc).items() if n in used}
-    if units:
-        unode = ET.SubElement(root, _q("ssd", "Units"))
-        for uname, u in sorted(units.items()):
-            el = ET.SubElement(unode, _q("ssc", "Unit"), name=uname)
-            bu = u.baseUnit
-            attrib = {k: str(getattr(bu, k)) for k in _BASE_UNITS if bu is not None and getattr(bu, k, 0)}
-            if bu is not None and float(bu.factor) != 1.0:
-                attrib["factor"] = _num(bu.factor)
-            if bu is not None and float(bu.offset) != 0.0:
-                attrib["offset"] = _num(bu.offset)
-            ET.SubElement(el, _q("ssc", "BaseUnit"), attrib)
-    de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_num(ex.start_time),
-                       stopTime=_num(ex.stop_time))
-    ann = ET.SubElement(ET.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
-                        type="com.opensimulationplatform")
-    alg = ET.SubElement(ann, _q("osp", "Algorithm"))
-    ET.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_num(ex.step_size))
+    _enumerations(root, enums)
+    _unit_definitions(root, sc)
+    _default_experiment(root, ex)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode", xml_declaration=True)
 
@@ -302,6 +402,63 @@ def ssv_xml(name: str, cfg) -> str:
     return _ssv((vname, cfg.variables[vname].type, value) for vname, value in {**cfg.parameters, **cfg.start}.items())
 
 
+def _held_signals(sc: Scenario, table_backend: str) -> list[str]:
+    """The signals the table holds as samples at the communication points (a native
+    table keeps a table signal's rows and a ramp's corners; a constant is exact held)."""
+    return [name for name, s in sc.signals.items()
+            if s.kind != "constant" and (table_backend != "native" or not _breakpoints(s.signal))]
+
+
+def ssp_limits(sc: Scenario, table_backend: str = "native") -> list[str]:
+    """One line for each part of a scenario an SSP 1.0 archive cannot hold.
+
+    Parameters
+    ----------
+    sc : cosim.scenario.Scenario
+        The validated scenario.
+    table_backend : str
+        "native" or "python": the backend of the signal table FMU.
+
+    Returns
+    -------
+    list of str
+        Events, checks, signals exported only as their samples at the communication
+        points, a stepping order other than Jacobi, iterated loops; empty: the archive
+        holds the whole scenario.
+    """
+    out = []
+    ex = sc.experiment
+    if sc.events:
+        times = ", ".join(f"{e.time:g}" for e in sc.events)
+        out.append(f"[[event]]: {len(sc.events)} event(s) at t = {times} s not exported (an SSP has no events)")
+    if sc.checks:
+        names = ", ".join(c.name for c in sc.checks)
+        out.append(f"[[check]]: {len(sc.checks)} check(s) ({names}) not exported (an SSP has no checks)")
+    held = _held_signals(sc, table_backend)
+    if held:
+        out.append(f"[signal.{', signal.'.join(held)}]: exported as samples at the communication points "
+                   f"(the signal table holds them between points), not as the signal itself")
+    if ex.algorithm != "jacobi" and len(sc.fmus) > 1:
+        out.append(f"[experiment] algorithm = {ex.algorithm!r}: an SSP holds no stepping order (fixed-step "
+                   "tools step Jacobi, each connection one step late)")
+    if ex.loops == "iterate":
+        out.append("[experiment] loops = 'iterate': an SSP holds no loop iteration")
+    return out
+
+
+def _limits(sc: Scenario, table_backend: str, strict: bool, path: Path) -> None:
+    """Print ``ssp_limits`` to stderr, one ``warning:`` line each; under ``strict`` refuse
+    the export instead (ScenarioError, one line)."""
+    import sys
+
+    lines = ssp_limits(sc, table_backend)
+    if lines and strict:
+        raise ScenarioError(f"{path.name}: --strict: the SSP cannot hold {len(lines)} part(s) of the scenario: "
+                            + "; ".join(lines))
+    for line in lines:
+        print(f"warning: {path.name}: {line}", file=sys.stderr)
+
+
 def _export_backend(backend: str | None) -> str | None:
     """"auto": the native backend where a C compiler is found, else the scenario's own."""
     if backend != "auto":
@@ -311,7 +468,8 @@ def _export_backend(backend: str | None) -> str | None:
     return "native" if native_compiler_found() else None
 
 
-def export_ssp(scenario, path, overrides: dict | None = None, backend: str | None = "auto") -> Path:
+def export_ssp(scenario, path, overrides: dict | None = None, backend: str | None = "auto",
+               strict: bool = False) -> Path:
     """Write a scenario as an SSP 1.0 archive.
 
     Parameters
@@ -326,6 +484,9 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
         Backend of the scenario's built-in FMUs: "native" (self-contained C FMUs any
         tool runs without Python), "python", None (as the scenario says) or "auto"
         (the default: native where a C compiler is found, else as the scenario says).
+    strict : bool, optional
+        Refuse a scenario with parts the archive cannot hold (``ssp_limits``) instead
+        of writing a ``warning:`` line on stderr for each.
 
     Returns
     -------
@@ -335,12 +496,14 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
     Raises
     ------
     cosim.scenario.ScenarioError
-        For a bad scenario or an archive that cannot be written (one line).
+        For a bad scenario, a refusal under ``strict`` or an archive that cannot be
+        written (one line).
     """
     backend = _export_backend(backend)
     sc = scenario if isinstance(scenario, Scenario) else load(Path(scenario), overrides, backend=backend)
     table_backend = "native" if backend == "native" else "python"
     path = Path(path)
+    _limits(sc, table_backend, strict, path)
     sources, files = {}, {}
     for name, cfg in sc.fmus.items():
         arc = f"resources/{cfg.path.name}"
@@ -349,41 +512,52 @@ def export_ssp(scenario, path, overrides: dict | None = None, backend: str | Non
         files[arc] = cfg.path
         sources[name] = arc
     with tempfile.TemporaryDirectory(prefix="eha_ssp_") as tmp:
-        table = None
-        sampled = _signal_table(sc)
-        if sampled is not None:
-            from fmu_build.builtin import build_signal_table  # a built-in FMU kind, built on demand
-
-            columns, times, rows, targets = sampled
-            name = _TABLE_COMPONENT
-            while name in sc.fmus:
-                name += "_"
-            from .signals import EPS
-
-            fmu = build_signal_table(tmp, columns, times, rows, model=_TABLE_MODEL, backend=table_backend,
-                                     time_slack=EPS)
-            arc = f"resources/{name}.fmu"
-            files[arc] = fmu
-            table = {"name": name, "source": arc, "columns": columns, "targets": targets}
+        table = _table_fmu(sc, tmp, table_backend, files)
         texts = {"SystemStructure.ssd": ssd_xml(sc, sources, table)}
         for name, cfg in sc.fmus.items():
             if cfg.parameters or cfg.start:
                 texts[f"resources/{name}.ssv"] = ssv_xml(name, cfg)
         if any(cfg.parameters or cfg.start for cfg in sc.fmus.values()):
             texts[SYSTEM_SSV] = system_ssv_xml(sc)
-        tmp_path = path.with_name(f".{path.name}.tmp")
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as z:
-                for arc, text in texts.items():
-                    z.writestr(arc, text)
-                for arc, src in files.items():
-                    z.write(src, arc)
-            tmp_path.replace(path)
-        except OSError as e:
-            tmp_path.unlink(missing_ok=True)
-            raise ScenarioError(f"{path}: cannot write the SSP archive ({e.strerror or e})") from None
+        _write_archive(path, texts, files)
     return path
+
+
+def _table_fmu(sc: Scenario, tmp: str, table_backend: str, files: dict) -> dict | None:
+    """Build the signal table FMU of the scenario's signals into ``tmp``, enter it into
+    ``files`` (archive name -> file) and return its component (see ``ssd_xml``); None
+    without signals."""
+    sampled = _signal_table(sc)
+    if sampled is None:
+        return None
+    from fmu_build.builtin import build_signal_table  # a built-in FMU kind, built on demand
+
+    from .signals import EPS
+
+    columns, times, rows, targets = sampled
+    name = _TABLE_COMPONENT
+    while name in sc.fmus:
+        name += "_"
+    fmu = build_signal_table(tmp, columns, times, rows, model=_TABLE_MODEL, backend=table_backend, time_slack=EPS)
+    arc = f"resources/{name}.fmu"
+    files[arc] = fmu
+    return {"name": name, "source": arc, "columns": columns, "targets": targets}
+
+
+def _write_archive(path: Path, texts: dict, files: dict) -> None:
+    """Write the archive atomically: ``texts`` (name -> text) and ``files`` (name -> file)."""
+    tmp_path = path.with_name(f".{path.name}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as z:
+            for arc, text in texts.items():
+                z.writestr(arc, text)
+            for arc, src in files.items():
+                z.write(src, arc)
+        tmp_path.replace(path)
+    except OSError as e:
+        tmp_path.unlink(missing_ok=True)
+        raise ScenarioError(f"{path}: cannot write the SSP archive ({e.strerror or e})") from None
 
 
 # --- import ------------------------------------------------------------------------------
@@ -498,72 +672,88 @@ def _ssd_raw(ssd: Path, base: Path, names: dict | None = None) -> dict:
     if system is None:
         raise ScenarioError(f"{where}: no System")
     raw: dict = {"experiment": {}, "fmu": {}, "connection": []}
-    de = root.find("ssd:DefaultExperiment", NS)
-    step = None
-    if de is not None:
-        if de.get("startTime") is not None:
-            raw["experiment"]["start_time"] = float(de.get("startTime"))
-        if de.get("stopTime") is not None:
-            raw["experiment"]["stop_time"] = float(de.get("stopTime"))
-        alg = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
-        if alg is not None:
-            step = float(alg.get("baseStepSize"))
-            raw["experiment"]["step_size"] = step
+    step = _ssd_experiment(root.find("ssd:DefaultExperiment", NS), raw["experiment"])
     for tag in ("System", "SignalDictionaryReference"):
         nested = system.find(f"ssd:Elements/ssd:{tag}", NS)
         if nested is not None:
             raise ScenarioError(f"{where}: element {nested.get('name')!r} is an ssd:{tag}; only FMU "
                                 "components at the top level are supported")
     signals: dict = {}
-    hints: dict[str, float] = {}
     for comp in system.findall("ssd:Elements/ssd:Component", NS):
-        original, source = comp.get("name") or "", comp.get("source")
-        w = f"{where}: component {original}"
+        original = comp.get("name") or ""
         name = names[original] = identifier(original, names.values())
-        if comp.get("type", "application/x-fmu-sharedlibrary") != "application/x-fmu-sharedlibrary":
-            raise ScenarioError(f"{w}: type {comp.get('type')!r} is not supported (FMUs only)")
-        fmu = (base / source).resolve()
-        if not fmu.is_file():
-            raise ScenarioError(f"{w}: source {source!r}: no such file in the archive")
-        _, model_name = _causalities(fmu)
-        if model_name == _TABLE_MODEL:
-            signals.update(_table_signals(name, fmu))
-            continue
-        table = {"source": str(fmu)}
-        for b in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-            if b.get("source"):
-                ssv = _parse(base / b.get("source"), "parameter values file")
-                values = _ssv_values(ssv, f"{w}: {b.get('source')}")
-            else:
-                inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
-                values = _ssv_values(inline, w) if inline is not None else {}
-            prefix = b.get("prefix") or ""
-            values = {k[len(prefix):] if prefix and k.startswith(prefix) else k: v for k, v in values.items()}
-            _bind(table, fmu, values, w)
-        hint = comp.find("ssd:Annotations/ssc:Annotation/osp:StepSizeHint", NS)
-        if hint is not None:
-            hints[name] = float(hint.get("value"))
-        raw["fmu"][name] = table
-    for name, h in hints.items():
-        if step is None:
-            raise ScenarioError(f"{where}: component {name} has a step size hint but the system no base step")
-        raw["fmu"][name]["step_multiple"] = _step_multiple(h, step, f"{where}: component {name}")
+        table = _ssd_component(comp, base, step, f"{where}: component {original}", name, signals)
+        if table is not None:
+            raw["fmu"][name] = table
     for c in system.findall("ssd:Connections/ssd:Connection", NS):
         a, av, b, bv = (c.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector"))
         a, b = names.get(a, a), names.get(b, b)
         if a in signals:
             signals[a][av].setdefault("to", []).append(f"{b}.{bv}")
-            continue
-        conn = {"from": f"{a}.{av}", "to": f"{b}.{bv}"}
-        lt = c.find("ssc:LinearTransformation", NS)
-        if lt is not None:
-            conn["factor"] = float(lt.get("factor", 1.0))
-            conn["offset"] = float(lt.get("offset", 0.0))
-        if c.get("suppressUnitConversion", "false").strip().lower() in ("true", "1"):
-            conn["convert"] = False
-        raw["connection"].append(conn)
+        else:
+            raw["connection"].append(_ssd_connection(c, f"{a}.{av}", f"{b}.{bv}"))
     raw["signal"] = {s: spec for comp in signals.values() for s, spec in comp.items() if spec.get("to")}
     return raw
+
+
+def _ssd_experiment(de: ET.Element | None, experiment: dict) -> float | None:
+    """Start and stop time of a DefaultExperiment into ``experiment``, and the base step
+    of its OSP ``FixedStepAlgorithm`` (returned; None without one)."""
+    if de is None:
+        return None
+    for attr, key in (("startTime", "start_time"), ("stopTime", "stop_time")):
+        if de.get(attr) is not None:
+            experiment[key] = float(de.get(attr))
+    alg = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+    if alg is None:
+        return None
+    experiment["step_size"] = step = float(alg.get("baseStepSize"))
+    return step
+
+
+def _ssd_component(comp: ET.Element, base: Path, step: float | None, w: str, name: str,
+                   signals: dict) -> dict | None:
+    """The ``[fmu]`` table of one SSD component: its source, bound values, step multiple
+    (from an OSP ``StepSizeHint``). A signal table component goes into ``signals``
+    instead (None)."""
+    source = comp.get("source")
+    if comp.get("type", "application/x-fmu-sharedlibrary") != "application/x-fmu-sharedlibrary":
+        raise ScenarioError(f"{w}: type {comp.get('type')!r} is not supported (FMUs only)")
+    fmu = (base / source).resolve()
+    if not fmu.is_file():
+        raise ScenarioError(f"{w}: source {source!r}: no such file in the archive")
+    if _causalities(fmu)[1] == _TABLE_MODEL:
+        signals.update(_table_signals(name, fmu))
+        return None
+    table = {"source": str(fmu)}
+    for b in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+        if b.get("source"):
+            values = _ssv_values(_parse(base / b.get("source"), "parameter values file"), f"{w}: {b.get('source')}")
+        else:
+            inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+            values = _ssv_values(inline, w) if inline is not None else {}
+        prefix = b.get("prefix") or ""
+        values = {k[len(prefix):] if prefix and k.startswith(prefix) else k: v for k, v in values.items()}
+        _bind(table, fmu, values, w)
+    hint = comp.find("ssd:Annotations/ssc:Annotation/osp:StepSizeHint", NS)
+    if hint is not None:
+        if step is None:
+            raise ScenarioError(f"{w} has a step size hint but the system no base step")
+        table["step_multiple"] = _step_multiple(float(hint.get("value")), step, w)
+    return table
+
+
+def _ssd_connection(c: ET.Element, src: str, dst: str) -> dict:
+    """A ``[[connection]]`` of an ``ssd:Connection``: its linear transformation and
+    ``suppressUnitConversion``."""
+    conn = {"from": src, "to": dst}
+    lt = c.find("ssc:LinearTransformation", NS)
+    if lt is not None:
+        conn["factor"] = float(lt.get("factor", 1.0))
+        conn["offset"] = float(lt.get("offset", 0.0))
+    if c.get("suppressUnitConversion", "false").strip().lower() in ("true", "1"):
+        conn["convert"] = False
+    return conn
 
 
 def _table_signals(component: str, fmu: Path) -> dict:
@@ -603,12 +793,12 @@ def _osp_raw(xml: Path, names: dict | None = None) -> dict:
     step = float(step_text) if step_text is not None else None
     if step is not None:
         raw["experiment"]["step_size"] = step
-    causality: dict[str, dict] = {}
+    fmus: dict[str, Path] = {}
     for sim in root.findall(f"{q}Simulators/{q}Simulator"):
         original, source = sim.get("name") or "", sim.get("source")
         w = f"{xml.name}: simulator {original}"
         name = names[original] = identifier(original, names.values())
-        fmu = (base / source).resolve()
+        fmu = fmus[name] = (base / source).resolve()
         if not fmu.is_file():
             raise ScenarioError(f"{w}: source {source!r}: no such file")
         table = {"source": str(fmu)}
@@ -620,36 +810,141 @@ def _osp_raw(xml: Path, names: dict | None = None) -> dict:
             if k != 1:
                 table["step_multiple"] = k
         raw["fmu"][name] = table
-        causality[name] = _causalities(fmu)[0]
-    for vc in root.findall(f"{q}Connections/{q}VariableConnection"):
-        ends = [(names.get(v.get("simulator"), v.get("simulator")), v.get("name")) for v in vc.findall(f"{q}Variable")]
-        if len(ends) != 2:
-            raise ScenarioError(f"{xml.name}: a VariableConnection needs two Variable elements")
-        (a, av), (b, bv) = ends
-        if causality.get(a, {}).get(av) == "input":  # OSP does not fix the order of the two ends
-            (a, av), (b, bv) = (b, bv), (a, av)
-        raw["connection"].append({"from": f"{a}.{av}", "to": f"{b}.{bv}"})
+    raw["connection"] = _OspConnections(root, xml, names, fmus).resolve()
     return raw
 
 
-#: What of an OSP system structure the master does not run (it would change the system).
-OSP_UNSUPPORTED = ("VariableGroupConnection", "SignalConnection", "SignalGroupConnection")
+#: The namespace of OspModelDescription files (an FMU's variable groups).
+OSP_MD_NS = "http://opensimulationplatform.com/MSMI/OSPModelDescription"
+
+
+class _OspConnections:
+    """The connections of an OSP system structure, each as ``[[connection]]``:
+    ``VariableConnection`` as it is, ``VariableGroupConnection`` resolved through the
+    simulators' OspModelDescription files (``<model name>_OspModelDescription.xml``
+    beside the structure or the FMU, as libcosim reads them) into its variables pair by
+    pair in document order (nested groups depth first), ``SignalConnection`` through a
+    ``LinearTransformation`` function into one connection with its factor and offset.
+    Each pair runs from the output to the input, whichever end OSP names first."""
+
+    def __init__(self, root: ET.Element, xml: Path, names: dict, fmus: dict[str, Path]):
+        self.root, self.xml, self.names, self.fmus = root, xml, names, fmus
+        self.q = f"{{{OSP_NS}}}"
+        self.causality = {name: _causalities(fmu)[0] for name, fmu in fmus.items()}
+        self.groups: dict[str, dict] = {}
+
+    def resolve(self) -> list[dict]:
+        q, out = self.q, []
+        for vc in self.root.findall(f"{q}Connections/{q}VariableConnection"):
+            ends = [self._end(v) for v in vc.findall(f"{q}Variable")]
+            if len(ends) != 2:
+                raise ScenarioError(f"{self.xml.name}: a VariableConnection needs two Variable elements")
+            out.append(self._pair(*ends))
+        for gc in self.root.findall(f"{q}Connections/{q}VariableGroupConnection"):
+            out += self._group_pairs(gc)
+        out += self._signals()
+        return out
+
+    def _end(self, v: ET.Element) -> tuple[str, str]:
+        sim = v.get("simulator")
+        return self.names.get(sim, sim), v.get("name")
+
+    def _pair(self, a: tuple[str, str], b: tuple[str, str]) -> dict:
+        if self.causality.get(a[0], {}).get(a[1]) == "input":  # OSP does not fix the order of the two ends
+            a, b = b, a
+        return {"from": f"{a[0]}.{a[1]}", "to": f"{b[0]}.{b[1]}"}
+
+    def _group(self, el: ET.Element) -> tuple[str, list[str]]:
+        """(type, variables) of the variable group a ``VariableGroup`` element names."""
+        fmu, name = self._end(el)
+        if fmu not in self.fmus:
+            raise ScenarioError(f"{self.xml.name}: VariableGroup {name!r}: no simulator {el.get('simulator')!r}")
+        groups = self.groups.get(fmu)
+        if groups is None:
+            groups = self.groups[fmu] = self._model_groups(fmu)
+        if name not in groups:
+            raise ScenarioError(f"{self.xml.name}: simulator {el.get('simulator')}: no variable group {name!r} "
+                                f"in its OspModelDescription (groups: {', '.join(sorted(groups)) or 'none'})")
+        group = groups[name]
+        refs = [v.get("ref") or v.get("name") for v in group.iter(f"{{{OSP_MD_NS}}}Variable")]
+        return _local(group.tag), refs
+
+    def _model_groups(self, fmu: str) -> dict[str, ET.Element]:
+        """Group name -> element of an FMU's OspModelDescription file."""
+        path = self.fmus[fmu]
+        model = _causalities(path)[1]
+        for folder in (self.xml.resolve().parent, path.parent):
+            for stem in dict.fromkeys((model, path.stem)):
+                candidate = folder / f"{stem}_OspModelDescription.xml"
+                if candidate.is_file():
+                    top = _parse(candidate, "OspModelDescription").find(f"{{{OSP_MD_NS}}}VariableGroups")
+                    return {el.get("name"): el for el in (top.iter() if top is not None else ())
+                            if el is not top and el.get("name") and _local(el.tag) != "Variable"}
+        raise ScenarioError(f"{self.xml.name}: simulator {fmu}: a VariableGroupConnection needs its "
+                            f"{model}_OspModelDescription.xml beside the structure or {path.name}; none found")
+
+    def _group_pairs(self, gc: ET.Element) -> list[dict]:
+        ends = gc.findall(f"{self.q}VariableGroup")
+        if len(ends) != 2:
+            raise ScenarioError(f"{self.xml.name}: a VariableGroupConnection needs two VariableGroup elements")
+        (ta, va), (tb, vb) = (self._group(e) for e in ends)
+        label = " - ".join(f"{e.get('simulator')}.{e.get('name')}" for e in ends)
+        if ta != tb or len(va) != len(vb):
+            raise ScenarioError(f"{self.xml.name}: VariableGroupConnection {label}: groups of different kinds "
+                                f"({ta} of {len(va)} variables, {tb} of {len(vb)})")
+        (a, _), (b, _) = (self._end(e) for e in ends)
+        return [self._pair((a, x), (b, y)) for x, y in zip(va, vb)]
+
+    def _signals(self) -> list[dict]:
+        """Each ``LinearTransformation`` function's input source to its output's targets."""
+        q, src, dst = self.q, {}, {}
+        for sc in self.root.findall(f"{q}Connections/{q}SignalConnection"):
+            var, sig = sc.find(f"{q}Variable"), sc.find(f"{q}Signal")
+            if var is None or sig is None:
+                raise ScenarioError(f"{self.xml.name}: a SignalConnection needs a Variable and a Signal")
+            end, fn = self._end(var), sig.get("function")
+            if sig.get("name") == "in":
+                src[fn] = end
+            else:
+                dst.setdefault(fn, []).append(end)
+        out, functions = [], self.root.findall(f"{q}Functions/{q}LinearTransformation")
+        unknown = sorted((set(src) | set(dst)) - {lt.get("name") for lt in functions}, key=str)
+        if unknown:
+            raise ScenarioError(f"{self.xml.name}: SignalConnection to function {unknown[0]!r}: no such function "
+                                "in <Functions>")
+        for lt in functions:
+            fn = lt.get("name")
+            if fn in dst and fn not in src:
+                raise ScenarioError(f"{self.xml.name}: function {fn!r}: its output is connected, its input 'in' not")
+            for a, av in dst.get(fn, []):
+                s, sv = src[fn]
+                out.append({"from": f"{s}.{sv}", "to": f"{a}.{av}", "factor": float(lt.get("factor", 1.0)),
+                            "offset": float(lt.get("offset", 0.0))})
+        return out
+
+
+#: OSP functions the master does not run (an input fed by several outputs).
+OSP_UNSUPPORTED = ("Sum", "VectorSum")
 
 
 def _osp_supported(root: ET.Element, q: str, name: str) -> None:
     """Refuse, in one line, an OSP structure with parts the master would drop: an
-    algorithm other than fixedStep, connections of variable groups or signals, functions."""
+    algorithm other than fixedStep, a Sum or VectorSum function (and the signal group
+    connections only a VectorSum has)."""
     algorithm = (root.findtext(f"{q}Algorithm") or "fixedStep").strip()
     if algorithm != "fixedStep":
         raise ScenarioError(f"{name}: <Algorithm>{algorithm}</Algorithm> is not supported (this master runs "
                             "fixedStep only)")
-    found = [f"{len(els)} {tag}" for tag in OSP_UNSUPPORTED if (els := root.findall(f"{q}Connections/{q}{tag}"))]
     functions = root.find(f"{q}Functions")
-    if functions is not None and len(functions):
-        found.append(f"{len(functions)} function(s) ({', '.join(sorted({_local(f.tag) for f in functions}))})")
+    found = [f"function {f.get('name')!r} ({_local(f.tag)})" for f in (functions if functions is not None else ())
+             if _local(f.tag) != "LinearTransformation"]
+    groups = root.findall(f"{q}Connections/{q}SignalGroupConnection")
+    if groups:
+        found.append(f"{len(groups)} SignalGroupConnection")
     if found:
-        raise ScenarioError(f"{name}: {', '.join(found)} not supported (OSP variable groups, signals and functions "
-                            "need their OspModelDescription files); connect variables with VariableConnection")
+        raise ScenarioError(f"{name}: {', '.join(found)} not supported (the master feeds each input from one "
+                            "output; a sum of outputs has no such connection): use LinearTransformation functions, "
+                            "VariableConnection or VariableGroupConnection")
 
 
 def _local(tag: str) -> str:
@@ -814,13 +1109,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("ssp", help="the .ssp archive to write")
     ap.add_argument("--set", dest="sets", metavar="KEY=VALUE", action="append", default=[],
                     help="override a dotted key of the scenario (TOML syntax)")
+    ap.add_argument("--strict", action="store_true",
+                    help="refuse a scenario with parts an SSP cannot hold (events, checks, signals other than "
+                         "tables, a stepping order) instead of a warning line for each")
     ap.add_argument("--backend", choices=["auto", "native", "python"], default="auto",
                     help="backend of the built-in FMUs in the archive (default auto: native where a C "
                          "compiler is found, so the archive runs in tools without Python)")
     args = ap.parse_args(argv)
     try:
         overrides = dict(parse_override(s) for s in args.sets)
-        out = export_ssp(args.scenario, args.ssp, overrides, backend=args.backend)
+        out = export_ssp(args.scenario, args.ssp, overrides, backend=args.backend, strict=args.strict)
     except ScenarioError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -501,7 +501,9 @@ OSP = """<?xml version="1.0" encoding="UTF-8"?>
     ("", "", None),
     ("\n  <Algorithm>ecco</Algorithm>", "", "<Algorithm>ecco</Algorithm> is not supported"),
     ("", '\n    <SignalConnection><Signal function="f" name="in"/><Variable simulator="a" name="x"/>'
-         "</SignalConnection>", "1 SignalConnection not supported"),
+         "</SignalConnection>", "SignalConnection to function 'f': no such function in <Functions>"),
+    ('\n  <Functions><Sum name="total" inputCount="2"/></Functions>', "",
+     "function 'total' (Sum) not supported (the master feeds each input from one output"),
 ])
 def test_osp_times_algorithm_and_connections_read_whole_or_refused(tmp_path, probe, capsys, algorithm, more, message):
     xml = tmp_path / "OspSystemStructure.xml"
@@ -555,3 +557,399 @@ def test_component_names_with_spaces_and_dots_map_to_fmu_names(tmp_path, probe, 
     assert "\nDP_Controller.x " in out and "\nship_hull.u " in out
     assert "component 'DP Controller' is [fmu.DP_Controller] in scenarios" in out
     assert "component 'ship.hull' is [fmu.ship_hull] in scenarios" in out
+
+
+# --- SSP export -------------------------------------------------------------------------------
+
+SSP_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}
+
+TYPED = """
+[experiment]
+stop_time = 1
+step_size = 0.25
+algorithm = "jacobi"
+[fmu.a]
+source = {probe}
+parameters = { k = 2.0, c = 1.0 }
+start = { e_in = 3, s_in = "text" }
+[fmu.b]
+source = {probe}
+[[connection]]
+from = "a.y"
+to = "b.u"
+[[connection]]
+from = "a.e_out"
+to = "b.e_in"
+[[connection]]
+from = "a.s_out"
+to = "b.s_in"
+[output]
+variables = ["b.y", "b.e_out", "b.s_out"]
+plot = false
+"""
+
+
+def _ssd(ssp):
+    import zipfile
+
+    from fmpy.ssp.ssd import validate_tree
+    from lxml import etree
+
+    with zipfile.ZipFile(ssp) as z:
+        tree = etree.fromstring(z.read("SystemStructure.ssd"))
+    validate_tree(tree, "SystemStructureDescription.xsd")  # raises with the schema's log
+    return tree
+
+
+def _connectors(tree) -> dict:
+    out = {}
+    for comp in tree.findall("ssd:System/ssd:Elements/ssd:Component", SSP_NS):
+        for c in comp.findall("ssd:Connectors/ssd:Connector", SSP_NS):
+            (typ,) = list(c)
+            out[f"{comp.get('name')}.{c.get('name')}"] = (c.get("kind"), typ.tag.rpartition("}")[2], typ.get("name"))
+    return out
+
+
+def test_ssp_connectors_are_what_the_system_uses_with_their_own_types(tmp_path, probe, capsys):
+    """Connectors only for connected, recorded and set variables, Enumeration and String
+    as themselves; the archive validates, runs again in the master to the same rows and
+    its Jacobi run needs no warning."""
+    from cosim.ssp import main as ssp_main
+
+    path = write_scenario(tmp_path, TYPED, probe=probe)
+    assert ssp_main(["export", str(path), str(tmp_path / "typed.ssp"), "--strict"]) == 0
+    assert capsys.readouterr().err == ""
+    tree = _ssd(tmp_path / "typed.ssp")
+    assert _connectors(tree) == {
+        "a.y": ("output", "Real", None), "a.k": ("parameter", "Real", None), "a.c": ("parameter", "Real", None),
+        "a.e_out": ("output", "Enumeration", "Mode"), "a.s_out": ("output", "String", None),
+        "b.u": ("input", "Real", None), "b.y": ("output", "Real", None),
+        "b.e_in": ("input", "Enumeration", "Mode"), "b.e_out": ("output", "Enumeration", "Mode"),
+        "b.s_in": ("input", "String", None), "b.s_out": ("output", "String", None)}
+    (mode,) = tree.findall("ssd:Enumerations/ssc:Enumeration", SSP_NS)
+    assert mode.get("name") == "Mode" and [(i.get("name"), i.get("value")) for i in mode] == [
+        ("off", "1"), ("hold", "2"), ("track", "3")]
+    s = run_file(path, output=tmp_path / "out")
+    ov = {"output.variables": ["b.y", "b.e_out", "b.s_out"], "output.plot": False}
+    again = run_file(tmp_path / "typed.ssp", output=tmp_path / "ssp_out", overrides=ov)  # the SSD alone
+    assert s["status"] == again["status"] == "ok", (s["error"], again["error"])
+    text = (tmp_path / "out" / "results.csv").read_text()
+    assert text == (tmp_path / "ssp_out" / "results.csv").read_text()
+    assert text.splitlines()[-1] == '1,1,3,"text"'  # b.y = a.y = k 0 + c, the enumeration and the string passed
+
+
+ALONE = """
+[experiment]
+stop_time = 1
+step_size = 0.25
+[fmu.m]
+source = {probe}
+[[event]]
+time = 0.5
+set = { "m.c" = 2.0 }
+[[check]]
+kind = "bounds"
+variable = "m.y"
+max = 10
+[signal.w]
+kind = "square"
+amplitude = 1.0
+period = 0.5
+to = ["m.u"]
+[output]
+variables = ["m.x", "m.e_out"]
+plot = false
+"""
+
+
+def test_ssp_export_names_each_part_it_cannot_hold_or_refuses_under_strict(tmp_path, probe, capsys):
+    """A scenario without connections: no empty Connections, a warning line each for
+    the events, the checks and the signal held as samples; --strict refuses it in one
+    line (exit 2) and writes nothing, through python -m cosim.ssp and eha-run."""
+    from cosim.ssp import main as ssp_main
+
+    path = write_scenario(tmp_path, ALONE.replace("[signal.w]", "[unused]").replace(
+        'kind = "square"\namplitude = 1.0\nperiod = 0.5\nto = ["m.u"]\n', ""), probe=probe)
+    path.write_text(path.read_text().replace("[unused]\n", ""))
+    out = tmp_path / "alone.ssp"
+    assert ssp_main(["export", str(path), str(out), "--backend", "native"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["warning: alone.ssp: [[event]]: 1 event(s) at t = 0.5 s not exported (an SSP has no events)",
+                   "warning: alone.ssp: [[check]]: 1 check(s) (bounds:m.y) not exported (an SSP has no checks)"]
+    tree = _ssd(out)
+    assert tree.find("ssd:System/ssd:Connections", SSP_NS) is None
+    assert set(_connectors(tree)) == {"m.x", "m.e_out", "m.y"}  # recorded (m.y for its check)
+    path = write_scenario(tmp_path, ALONE, probe=probe)
+    strict = tmp_path / "strict.ssp"
+    for argv in (["export", str(path), str(strict), "--strict"], None):
+        code = ssp_main(argv) if argv else main([str(path), "--export-ssp", str(strict), "--strict"])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and len(err.splitlines()) == 1 and not strict.exists(), err
+        assert err.startswith("error: strict.ssp: --strict: the SSP cannot hold 3 part(s) of the scenario: ")
+        assert "[signal.w]: exported as samples at the communication points" in err
+
+
+#: libcosim in a process of its own: the named Real variables at every point they were observed.
+LIBCOSIM_SERIES = r'''
+import json, sys
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimEnums import CosimVariableType
+log_output_level(CosimLogLevel.ERROR)
+ex = CosimExecution.from_ssp_file(sys.argv[1])
+n, stop = int(sys.argv[2]), float(sys.argv[3])
+obs = CosimObserver.create_time_series(buffer_size=n + 1)
+ex.add_observer(obs)
+refs = []
+for key in sys.argv[4:]:
+    fmu, var = key.split(".")
+    i = ex.slave_index_from_instance_name(fmu)
+    refs.append((key, i, {v.name.decode(): v.reference for v in ex.slave_variables(i)}[var]))
+    obs.start_time_series(i, refs[-1][2], CosimVariableType.REAL)
+ok = ex.simulate_until(int(round(stop * 1e9)))
+out = {}
+for key, i, vr in refs:
+    t, steps, x = obs.time_series_real_samples(i, vr, 0, n + 1)
+    out[key] = [[v * 1e-9 for v in t], list(x)]
+print(json.dumps({"ok": bool(ok), **out}))
+'''
+
+MULTI_RATE = """
+[experiment]
+stop_time = 3
+step_size = 0.25
+algorithm = "jacobi"
+[fmu.a]
+source = {probe}
+step_multiple = 4
+[fmu.b]
+source = {probe}
+[[connection]]
+from = "a.x"
+to = "b.u"
+[[connection]]
+from = "b.x"
+to = "a.u"
+[output]
+variables = ["a.x", "a.y", "b.y"]
+plot = false
+"""
+
+
+def test_multi_rate_holds_agree_point_by_point_with_libcosim(tmp_path, probe):
+    """The exported multi-rate system (a steps every 4 points, StepSizeHint) in libcosim
+    and in the master (Jacobi, as libcosim steps): every value libcosim observed, at
+    every point it observed it, equals the master's row at that time. b reads a's x
+    of a's last point at or before t; a reads b's x at its own points only."""
+    import subprocess
+    import sys
+
+    from cosim.ssp import export_ssp
+
+    path = write_scenario(tmp_path, MULTI_RATE, probe=probe)
+    s, header, data = run(tmp_path, MULTI_RATE, probe)
+    assert s["status"] == "ok", s["error"]
+    ssp = export_ssp(path, tmp_path / "multi.ssp")
+    proc = subprocess.run([sys.executable, "-c", LIBCOSIM_SERIES, str(ssp), "12", "3", "a.x", "a.y", "b.y"],
+                          capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    assert proc.returncode == 0 and lines, proc.stderr[-2000:]
+    out = json.loads(lines[-1])
+    assert out["ok"]
+    rows = {t: row for t, row in zip(data[:, 0], data)}
+    compared = 0
+    for j, key in enumerate(("a.x", "a.y", "b.y"), 1):
+        t, x = out[key]
+        assert len(t) >= (3 if key.startswith("a.") else 12), (key, t)
+        for ti, xi in zip(t, x):
+            assert rows[round(ti, 12)][j] == xi, (key, ti, xi, rows[round(ti, 12)])
+            compared += 1
+    assert compared >= 18
+    assert list(data[:, 3]) == [0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2]  # b.y: a.x of 1 s from 1.25 s on
+    assert list(data[:, 2]) == [0] * 8 + [1] * 4 + [2]  # a.y at 2 s: u = b.x(1 s), read at a's point 1 s
+
+
+OSP_GROUPS = """<?xml version="1.0" encoding="UTF-8"?>
+<OspSystemStructure xmlns="http://opensimulationplatform.com/MSMI/OSPSystemStructure" version="0.1">
+  <StartTime>0.0</StartTime>
+  <BaseStepSize>0.25</BaseStepSize>
+  <Algorithm>fixedStep</Algorithm>
+  <Simulators>
+    <Simulator name="a" source="Probe.fmu"/>
+    <Simulator name="b" source="Probe.fmu"/>
+  </Simulators>
+  <Functions>
+    <LinearTransformation name="scale" factor="2.0" offset="1.0"/>
+  </Functions>
+  <Connections>
+    <VariableGroupConnection>
+      <VariableGroup simulator="b" name="sense"/><VariableGroup simulator="a" name="drive"/>
+    </VariableGroupConnection>
+    <SignalConnection><Variable simulator="b" name="x"/><Signal function="scale" name="in"/></SignalConnection>
+    <SignalConnection><Signal function="scale" name="out"/><Variable simulator="a" name="u"/></SignalConnection>
+  </Connections>
+</OspSystemStructure>
+"""
+
+#: The probe's variable groups: a nested Generic group, the Integer step count with the time reached.
+OSP_MODEL = """<?xml version="1.0" encoding="utf-8" ?>
+<OspModelDescription xmlns="http://opensimulationplatform.com/MSMI/OSPModelDescription">
+  <VariableGroups>
+    <Generic name="drive"><Generic name="drive_time"><Variable ref="x"/></Generic><Variable ref="n"/></Generic>
+    <Generic name="sense"><Generic name="sense_time"><Variable ref="u"/></Generic><Variable ref="i_in"/></Generic>
+    <Generic name="short"><Variable ref="u"/></Generic>
+  </VariableGroups>
+</OspModelDescription>
+"""
+
+
+def _osp_system(tmp_path, probe, text=OSP_GROUPS, model=OSP_MODEL):
+    import shutil
+
+    shutil.copy(probe, tmp_path / "Probe.fmu")
+    (tmp_path / "OspSystemStructure.xml").write_text(text)
+    if model is not None:
+        (tmp_path / "Probe_OspModelDescription.xml").write_text(model)
+    return tmp_path / "OspSystemStructure.xml"
+
+
+def test_osp_variable_groups_and_linear_transformations_agree_with_libcosim(tmp_path, probe):
+    """A VariableGroupConnection (nested groups, resolved through the probe's
+    OspModelDescription, the ends in either order) and a SignalConnection through a
+    LinearTransformation: the connections the master builds, and every value libcosim
+    observes on the same structure equal to the master's row (Jacobi, as libcosim)."""
+    import subprocess
+    import sys
+
+    from cosim.scenario import load
+
+    xml = _osp_system(tmp_path, probe)
+    (tmp_path / "OspSystemStructure.toml").write_text(
+        '[experiment]\nstop_time = 2.0\nalgorithm = "jacobi"\n[output]\nvariables = ["a.u", "a.y", "b.u", "b.n"]\n'
+        'plot = false\ndirectory = "out"\n')
+    sc = load(xml)
+    assert [(c.src.key, c.dst.key, c.factor, c.offset) for c in sc.connections] == [
+        ("a.x", "b.u", 1.0, 0.0), ("a.n", "b.i_in", 1.0, 0.0), ("b.x", "a.u", 2.0, 1.0)]
+    assert main([str(xml), "--quiet"]) == 0
+    header, data = read_csv(tmp_path / "out" / "results.csv")
+    # a.u = 2 b.x + 1, b.x = t of the previous point (Jacobi)
+    assert list(data[:, 1]) == [1.0 + 2.0 * 0.25 * max(n - 1, 0) for n in range(9)]
+    code = LIBCOSIM_SERIES.replace("from_ssp_file(sys.argv[1])", "from_osp_config_file(sys.argv[1])")
+    proc = subprocess.run([sys.executable, "-c", code, str(xml), "8", "2", "a.u", "a.y", "b.u"],
+                          capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    assert proc.returncode == 0 and lines, proc.stderr[-2000:]
+    out = json.loads(lines[-1])
+    rows = {t: row for t, row in zip(data[:, 0], data)}
+    for j, key in enumerate(("a.u", "a.y", "b.u"), 1):
+        t, x = out[key]
+        assert len(t) >= 8, (key, t)
+        for ti, xi in zip(t, x):
+            assert rows[round(ti, 12)][j] == xi, (key, ti, xi, rows[round(ti, 12)])
+
+
+@pytest.mark.parametrize("change,model,message", [
+    (("drive", "nosuch"), OSP_MODEL, "simulator a: no variable group 'nosuch' in its OspModelDescription"),
+    (("", ""), None, "simulator b: a VariableGroupConnection needs its Probe_OspModelDescription.xml"),
+    (('name="drive"', 'name="short"'), OSP_MODEL,
+     "VariableGroupConnection b.sense - a.short: groups of different kinds (Generic of 2 variables, Generic of 1)"),
+    (('<Signal function="scale" name="in"/>', '<Signal function="scale" name="other"/>'), OSP_MODEL,
+     "function 'scale': its output is connected, its input 'in' not"),
+])
+def test_osp_groups_and_functions_that_do_not_resolve_are_refused_in_one_line(tmp_path, probe, capsys, change,
+                                                                              model, message):
+    xml = _osp_system(tmp_path, probe, OSP_GROUPS.replace(*change), model)
+    assert main([str(xml), "-o", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+
+
+# --- input derivatives (canInterpolateInputs) ----------------------------------------------------
+
+INTERPOLATED = """
+[experiment]
+stop_time = 4
+step_size = 0.01
+algorithm = "{algorithm}"
+[fmu.a]
+source = {{probe}}
+[fmu.b]
+source = {{slow}}
+step_multiple = {m}
+[signal.s]
+kind = "sine"
+amplitude = 1.0
+frequency = 0.5
+phase = 1.5707963267948966
+to = ["a.u"]
+[[connection]]
+from = "a.y"
+to = "b.u"
+[output]
+variables = ["b.z", "b.x"]
+plot = false
+"""
+
+
+@pytest.fixture(scope="module")
+def probe_interp(tmp_path_factory):
+    return build_probe(tmp_path_factory.mktemp("probe_interp"), "ProbeInterp", canInterpolateInputs=True)
+
+
+def _integral_error(tmp_path, probe, slow, algorithm, m) -> float:
+    """Largest |b.z - sin(w t) / w| at b's points: b integrates a.y = cos(w t) (w = pi)."""
+    from cosim.master import simulate
+    from cosim.scenario import load
+
+    path = write_scenario(tmp_path, INTERPOLATED.format(algorithm=algorithm, m=m), probe=probe, slow=slow)
+    r = simulate(load(path))
+    assert r.status == "ok", r.error
+    points = np.arange(len(r.time)) % m == 0
+    return float(np.max(np.abs(r["b.z"] - np.sin(math.pi * r.time) / math.pi)[points]))
+
+
+@pytest.mark.parametrize("algorithm,m,gain", [("gauss-seidel", 1, 20), ("gauss-seidel", 10, 10),
+                                              ("jacobi", 10, 4)])
+def test_input_derivatives_make_a_slow_fmu_integrate_its_input_more_accurately(tmp_path, probe, probe_interp,
+                                                                                algorithm, m, gain):
+    """b (every m points) integrates a's output cos(pi t): held over b's step the error
+    grows with m; with canInterpolateInputs the master passes the slope of a.y over the
+    last point (fmi2SetRealInputDerivatives) and b extrapolates it. Measured, stop 4 s,
+    h = 0.01 s (hold / derivatives): Gauss-Seidel m = 1 1.0e-2 / 2.9e-4, m = 10 1.0e-1 /
+    7.7e-3; Jacobi m = 10 1.2e-1 / 2.2e-2 (its extra step of delay stays)."""
+    held = _integral_error(tmp_path / "held", probe, probe, algorithm, m)
+    interpolated = _integral_error(tmp_path / "interp", probe, probe_interp, algorithm, m)
+    print(f"{algorithm} m = {m}: hold {held:.3g}, input derivatives {interpolated:.3g}")
+    assert held > gain * interpolated, (held, interpolated)
+
+
+def test_input_derivatives_go_only_to_fmus_that_declare_them_from_fast_sources(tmp_path, probe, probe_interp):
+    """a (interpolating, every 4 points) reads the fast b: derivatives; c
+    (interpolating) reads the slow a: none; b (not interpolating): none."""
+    from cosim.master import Master
+    from cosim.scenario import load
+
+    text = """
+[experiment]
+stop_time = 1
+step_size = 0.25
+[fmu.a]
+source = {slow}
+step_multiple = 4
+[fmu.b]
+source = {probe}
+[fmu.c]
+source = {slow}
+[[connection]]
+from = "b.x"
+to = "a.u"
+[[connection]]
+from = "a.x"
+to = "b.u"
+[[connection]]
+from = "a.x"
+to = "c.u"
+"""
+    assert Master(load(write_scenario(tmp_path, text, probe=probe, slow=probe_interp))).derivatives.names == ["a"]

@@ -5,8 +5,11 @@
  *
  * Value references:
  *   Real     0 u (input), 1 y = k u + c (output, depends on u), 2 k, 3 c (tunable
- *            parameters), 4 t_end (fixed parameter), 5 x (output: the time reached)
- *   Integer  0 i_in (input), 1 i_out = i_in (output), 2 n (output: steps made)
+ *            parameters), 4 t_end (fixed parameter), 5 x (output: the time reached),
+ *            6 z (output: the integral of u over time, u extrapolated over each step
+ *            with the first derivative fmi2SetRealInputDerivatives last gave it)
+ *   Integer  0 i_in (input), 1 i_out = i_in (output), 2 n (output: steps made),
+ *            3 e_in (Enumeration input, start 1), 4 e_out = e_in (Enumeration output)
  *   Boolean  0 b_in (input), 1 b_out = b_in (output), 2 strict, 3 terminate (fixed
  *            parameters)
  *   String   0 s_in (input), 1 s_out = s_in (output)
@@ -27,8 +30,9 @@
 #define STR_MAX 256
 
 typedef struct {
-    double real[6];
-    int ints[3];
+    double real[7];
+    double du; /* first derivative of u over a step (fmi2SetRealInputDerivatives) */
+    int ints[5];
     int bools[4];
     char str[2][STR_MAX];
     double time;
@@ -44,7 +48,7 @@ typedef struct {
     int initialized;
 } Probe;
 
-static const double REAL_START[6] = {0.0, 0.0, 1.0, 0.0, 1e300, 0.0};
+static const double REAL_START[7] = {0.0, 0.0, 1.0, 0.0, 1e300, 0.0, 0.0};
 
 static void say(Probe *p, fmi2Status st, const char *msg)
 {
@@ -58,6 +62,7 @@ static void outputs(Probe *p)
     State *s = &p->s;
     s->real[1] = s->real[2] * s->real[0] + s->real[3];
     s->ints[1] = s->ints[0];
+    s->ints[4] = s->ints[3];
     s->bools[1] = s->bools[0];
     memcpy(s->str[1], s->str[0], STR_MAX);
 }
@@ -84,6 +89,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     snprintf(p->name, sizeof p->name, "%s", name ? name : "");
     memcpy(p->s.real, REAL_START, sizeof REAL_START);
     p->s.bools[2] = p->s.bools[3] = 1;
+    p->s.ints[3] = 1;
     return p;
 }
 
@@ -134,7 +140,7 @@ static int bad_vr(Probe *p, const fmi2ValueReference vr[], size_t n, unsigned co
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
 {
     Probe *p = c;
-    if (bad_vr(p, vr, n, 6, "fmi2GetReal"))
+    if (bad_vr(p, vr, n, 7, "fmi2GetReal"))
         return fmi2Error;
     if (!p->initialized)
         outputs(p);
@@ -146,7 +152,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[])
 {
     Probe *p = c;
-    if (bad_vr(p, vr, n, 3, "fmi2GetInteger"))
+    if (bad_vr(p, vr, n, 5, "fmi2GetInteger"))
         return fmi2Error;
     outputs(p);
     for (size_t i = 0; i < n; i++)
@@ -179,7 +185,7 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
 {
     Probe *p = c;
-    if (bad_vr(p, vr, n, 6, "fmi2SetReal"))
+    if (bad_vr(p, vr, n, 7, "fmi2SetReal"))
         return fmi2Error;
     for (size_t i = 0; i < n; i++)
         p->s.real[vr[i]] = v[i];
@@ -191,7 +197,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[])
 {
     Probe *p = c;
-    if (bad_vr(p, vr, n, 3, "fmi2SetInteger"))
+    if (bad_vr(p, vr, n, 5, "fmi2SetInteger"))
         return fmi2Error;
     for (size_t i = 0; i < n; i++)
         p->s.ints[vr[i]] = v[i];
@@ -273,8 +279,18 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                        const fmi2Integer order[], const fmi2Real v[])
 {
-    (void)c; (void)vr; (void)n; (void)order; (void)v;
-    return fmi2Error;
+    Probe *p = c;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] != 0 || order[i] != 1) {
+            char msg[96];
+            snprintf(msg, sizeof msg, "fmi2SetRealInputDerivatives: vr %u order %d (u, order 1 only)", vr[i],
+                     order[i]);
+            say(p, fmi2Error, msg);
+            return fmi2Error;
+        }
+        p->s.du = v[i];
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -317,6 +333,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
         return fmi2Discard;
     }
     s->time = s->real[5] = t + h;
+    s->real[6] += h * (s->real[0] + 0.5 * h * s->du);
     s->ints[2] += 1;
     outputs(p);
     return fmi2OK;
