@@ -51,7 +51,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernel as _kernel
-from .fmi import CTYPE, STATUS, FMUError, Instance, PythonError, c_double, c_size_t, c_uint, shared_log
+from .fmi import STATUS, FMUError, Instance, PythonError, call_type, shared_log
+from .me import instance
 from .plan import Plan, kind_of, make_plan
 from .scenario import Scenario
 
@@ -189,17 +190,9 @@ class Unit:
         for var, value in items:
             by_type.setdefault(kind_of(var.type), []).append((var.vr, value))
         for typ, pairs in by_type.items():
-            n = len(pairs)
-            vr = (c_uint * n)(*[p[0] for p in pairs])
-            if typ == "Real":
-                buf = (c_double * n)(*[p[1] for p in pairs])
-            elif typ in ("Integer", "Boolean"):
-                buf = (CTYPE[typ] * n)(*[int(p[1]) for p in pairs])
-            else:
-                buf = (CTYPE[typ] * n)(*[p[1].encode("utf-8") for p in pairs])
-            st = self.inst.call(f"fmi2Set{typ}", vr, c_size_t(n), buf, time=t)
+            st = self.inst.set_values(typ, [p[0] for p in pairs], [p[1] for p in pairs], time=t)
             if st > 1:
-                raise FMUError(self.name, f"fmi2Set{typ} ({label})", st, t)
+                raise FMUError(self.name, f"{self.inst.fn('Set' + typ)} ({label})", st, t)
 
 
 # --- the master --------------------------------------------------------------------------
@@ -265,11 +258,11 @@ class Master:
         t0 = self.t0
         for n in self.names:
             cfg = self.sc.fmus[n]
-            inst = Instance(n, cfg.path, cfg.model_description, self.log, t0)
+            inst = instance(n, cfg, self.log, t0)
             unit = self.units[n] = Unit(n, cfg, inst, self.log)
             st = inst.setup_experiment(t0, self.stop)
             if st > 1:
-                raise FMUError(n, "fmi2SetupExperiment", st, t0, self.log.last(n))
+                raise FMUError(n, inst.fn("SetupExperiment"), st, t0, self.log.last(n))
             items = [(cfg.variables[k], v) for k, v in cfg.parameters.items()]
             items += [(cfg.variables[k], v) for k, v in cfg.start.items()]
             unit.set_values(items, t0, "parameters")
@@ -278,10 +271,11 @@ class Master:
 
     def _types_of(self, name: str) -> dict[int, tuple[str, ...]]:
         """{value reference: the FMI types using it} of the FMU of instance ``name``
-        (its model description; FMI 2.0 numbers value references per type)."""
+        (its model description, FMI 3.0 types as their call types; FMI 2.0 numbers value
+        references per type)."""
         out: dict[int, tuple[str, ...]] = {}
         for v in self.sc.fmus[name].model_description.modelVariables:
-            out[v.valueReference] = out.get(v.valueReference, ()) + (v.type,)
+            out[v.valueReference] = out.get(v.valueReference, ()) + (call_type(v.type),)
         return out
 
     def initialize(self) -> None:
@@ -289,7 +283,7 @@ class Master:
         until they no longer change (at most one pass per FMU and one more); exit, get
         the outputs, record the first row. Raises FMUError."""
         t0, k = self.t0, self.kernel
-        self._mode("fmi2EnterInitializationMode", "enter_initialization_mode")
+        self._mode("EnterInitializationMode", "enter_initialization_mode")
         self.apply_events(0, t0)
         self.events.pop(0, None)
         sig0 = self.signal_chunk(0, 1)
@@ -303,7 +297,7 @@ class Master:
                 break
             prev = values
             self._check(k.set_all(0, sig0))
-        self._mode("fmi2ExitInitializationMode", "exit_initialization_mode")
+        self._mode("ExitInitializationMode", "exit_initialization_mode")
         self.initialized = True
         self._check(k.get_all(0))
         self.record(k.recorded_now())
@@ -352,7 +346,7 @@ class Master:
         for u in units:
             st = u.inst.save_state(t)
             if st > 1:
-                raise FMUError(u.name, "fmi2GetFMUstate", st, t, self.log.last(u.name))
+                raise FMUError(u.name, u.inst.fn("GetFMUstate"), st, t, self.log.last(u.name))
         real0, ints0 = k.real.copy(), k.ints.copy()
         mark = len(self.recorded)
         prev = self._watched()
@@ -370,7 +364,7 @@ class Master:
             for u in units:
                 st = u.inst.restore_state(t)
                 if st > 1:
-                    raise FMUError(u.name, "fmi2SetFMUstate", st, t, self.log.last(u.name))
+                    raise FMUError(u.name, u.inst.fn("SetFMUstate"), st, t, self.log.last(u.name))
             k.real[:], k.ints[:] = real0, ints0
             for w, values in zip(self.watch, cur):
                 for (vec, j), v in zip(w, values):
@@ -380,9 +374,10 @@ class Master:
 
     def _mode(self, function: str, method: str) -> None:
         for n in self.names:
-            st = getattr(self.units[n].inst, method)()
+            inst = self.units[n].inst
+            st = getattr(inst, method)()
             if st > 1:
-                raise FMUError(n, function, st, self.t0, self.log.last(n))
+                raise FMUError(n, inst.fn(function), st, self.t0, self.log.last(n))
 
     def _check(self, ok: bool) -> None:
         """Raise the FMUError of the kernel's failed call unless ``ok``."""
@@ -540,19 +535,24 @@ class Master:
     def _terminated(self, n: int) -> bool:
         """After the kernel's failed call: True (status "terminated") when it was an
         fmi2DoStep that returned Discard from an FMU that says it has terminated
-        (``Instance.terminated``). The outputs of every FMU are then got once more and
+        (``Instance.terminated``), or an fmi3DoStep whose terminateSimulation was true
+        (its lastSuccessfulTime kept by the kernel). The outputs of every FMU are then got once more and
         recorded as the last row, at the FMU's last successful time (the point stepped
         from, point n, when it gives none), unless that is point n itself."""
         index, function, status, t = self.kernel.failed_call()
-        if function != "fmi2DoStep" or status != 2:
-            return False
         name = self.plan.units[index].name
-        done, when = self.units[name].inst.terminated()
+        if status == _kernel.TERMINATED:
+            done, when = True, self.kernel.last_successful(index)
+        elif function == "fmi2DoStep" and status == 2:
+            done, when = self.units[name].inst.terminated()
+        else:
+            return False
         if not done:
             return False
         when = t if when is None else min(max(when, t), self.stop)
         self.status, self.ended = "terminated", (name, when)
-        self.log.messages.append((name, "OK", f"terminated at t = {when!r} s (fmi2Terminated after fmi2Discard)"))
+        how = "terminateSimulation" if status == _kernel.TERMINATED else "fmi2Terminated after fmi2Discard"
+        self.log.messages.append((name, "OK", f"terminated at t = {when!r} s ({how})"))
         if when > t:
             self._check(self.kernel.get_all(n))
             self.record(self.kernel.recorded_now())

@@ -65,7 +65,15 @@ from .kernel import KernelBuildError  # noqa: E402
 from .loops import delayed  # noqa: E402
 from .master import simulate  # noqa: E402
 from .process import deferred_signals, settle  # noqa: E402
-from .scenario import ScenarioError, apply_override, from_dict, load, parse_override  # noqa: E402
+from .scenario import (  # noqa: E402
+    FMI_VERSIONS,
+    ScenarioError,
+    apply_override,
+    builtin_overrides,
+    from_dict,
+    load,
+    parse_override,
+)
 
 __all__ = ["EXIT", "LIST_COLUMNS", "REPORT", "Interrupted", "Outcome", "prepare", "output_directory", "compute",
            "save", "run_file", "capabilities", "column_units", "exit_code", "list_variables", "build_parser", "main"]
@@ -147,8 +155,8 @@ class _Stepper:
 #: A sweep's runs, forked from a launcher that read the base once, parse it no more.
 _RAW: dict[Path, tuple[bytes, dict]] = {}
 
-#: Built-in FMUs (name, backend) this process has already had built (fmu_path).
-_BUILT: set[tuple[str, str]] = set()
+#: Built-in FMUs (name, backend, FMI version) this process has already had built (fmu_path).
+_BUILT: set[tuple[str, str, int]] = set()
 
 
 def _raw_with(path: Path, overrides: dict | None) -> dict:
@@ -182,27 +190,27 @@ def _prebuild(path: Path, overrides: dict | None, backend: str | None, bar=None)
     bar = bar or _NO_BAR
     try:
         raw = _raw_with(path, overrides)
-        todo = [(spec.get("source"), backend or spec.get("backend") or "python")
+        todo = [(spec.get("source"), backend or spec.get("backend") or "python", spec.get("fmi_version") or 2)
                 for spec in raw.get("fmu", {}).values() if isinstance(spec, dict)]
     except Exception:  # the loader reports it
         return
-    todo = [(n, b) for n, b in todo if isinstance(n, str) and isinstance(b, str) and (n, b) not in _BUILT
-            and not n.lower().endswith(".fmu")]
+    todo = [(n, b, v) for n, b, v in todo if isinstance(n, str) and isinstance(b, str) and (n, b, v) not in _BUILT
+            and not n.lower().endswith(".fmu") and v in FMI_VERSIONS]
     if not todo:
         return
     try:
         from fmu_build import builtin
     except ImportError:
         return
-    todo = [(n, b) for n, b in todo if n in builtin.NAMES and b in builtin.BACKENDS]
+    todo = [(n, b, v) for n, b, v in todo if n in builtin.NAMES and b in builtin.BACKENDS]
     bar.reset(total=max(len(todo), 1))
-    for n, b in todo:
-        bar.set_postfix_str(f"{n} ({b})")
+    for n, b, v in todo:
+        bar.set_postfix_str(f"{n} ({b}{', FMI 3.0' if v == 3 else ''})")
         try:
-            builtin.fmu_path(n, backend=b)
+            builtin.fmu_path(n, backend=b, fmi_version=v)
         except Exception:  # the loader reports it
             return
-        _BUILT.add((n, b))
+        _BUILT.add((n, b, v))
         bar.update(1)
 
 
@@ -427,7 +435,8 @@ def _summary(sc, res, checks: list[dict], name: str, interrupted: bool, by: str 
             "steps": ex.n_steps, "steps_done": steps_done, "time_reached": reached,
         },
         "fmus": {n: {"source": f.source, "file": f.path.name, "step_multiple": f.step_multiple,
-                     **({"backend": f.backend} if f.backend else {})}
+                     **({"backend": f.backend} if f.backend else {}), "fmi_version": f.fmi_version,
+                     **({"solver": f.solver} if f.solver is not None else {})}
                  for n, f in sc.fmus.items()},
         **({"terminated": {"fmu": res.ended[0], "time": res.ended[1]}} if res.ended else {}),
         **({"loops": _loops(sc, res)} if sc.loops else {}),
@@ -685,17 +694,23 @@ def capabilities(name: str, md) -> str:
     Returns
     -------
     str
-        ``capabilities of NAME: FMI 2.0 co-simulation; needsExecutionTool=false, ...``.
+        ``capabilities of NAME: FMI 2.0 co-simulation and model exchange (5 continuous
+        states, 4 event indicators); needsExecutionTool=false, ...`` (the flags of
+        the co-simulation interface).
     """
-    cs = md.coSimulation
+    cs, me = md.coSimulation, md.modelExchange
+    kinds = " and ".join(k for k, i in (("co-simulation", cs), ("model exchange", me)) if i is not None) or \
+        "no interface"
+    if me is not None:
+        kinds += f" ({md.numberOfContinuousStates} continuous states, {md.numberOfEventIndicators} event indicators)"
     if cs is None:
-        return f"capabilities of {name}: FMI {md.fmiVersion}, no co-simulation interface"
+        return f"capabilities of {name}: FMI {md.fmiVersion} {kinds}"
     flags = ", ".join(f"{f}={'true' if getattr(cs, f, False) else 'false'}" for f in CAPABILITIES)
-    return f"capabilities of {name}: FMI {md.fmiVersion} co-simulation; {flags}"
+    return f"capabilities of {name}: FMI {md.fmiVersion} {kinds}; {flags}"
 
 
 def list_variables(source: str, overrides: dict | None = None, backend: str | None = None,
-                   flags: list | None = None) -> list[tuple]:
+                   flags: list | None = None, fmi_version: int | None = None) -> list[tuple]:
     """The variables of an FMU, a built-in FMU name, a scenario or a system file.
 
     Parameters
@@ -709,6 +724,9 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
         Backend of built-in FMUs.
     flags : list, optional
         Receives one ``capabilities`` line per FMU.
+    fmi_version : int, optional
+        FMI version of a built-in FMU name (2 or 3; a scenario's come from its
+        ``fmi_version`` keys).
 
     Returns
     -------
@@ -759,12 +777,45 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
             flags.append(capabilities(f"{n} ({fpath.name})", md))
         return rows
     try:
-        fpath = resolve_source(source, Path.cwd(), backend=backend)
+        fpath = resolve_source(source, Path.cwd(), backend=backend, fmi_version=fmi_version or 2)
         md = read_model_description(str(fpath), validate=False)
     except Exception as e:
         raise ScenarioError(f"--list {source}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
     flags.append(capabilities(fpath.name, md))
     return _fmu_rows("", md)
+
+
+def fmi_version_overrides(path, overrides: dict | None, version: int | None) -> dict:
+    """The overrides of ``--fmi-version``: ``fmi_version`` of every built-in FMU of a scenario.
+
+    Parameters
+    ----------
+    path : str or Path
+        The scenario file (TOML).
+    overrides : dict or None
+        Its other overrides.
+    version : int or None
+        2 or 3; None: no overrides.
+
+    Returns
+    -------
+    dict
+        ``{"fmu.NAME.fmi_version": version}`` per built-in source.
+
+    Raises
+    ------
+    ScenarioError
+        The file is not a TOML scenario or names no built-in FMU.
+    """
+    if version is None:
+        return {}
+    p = Path(path)
+    if p.suffix.lower() != ".toml":
+        raise ScenarioError(f"--fmi-version applies to the built-in FMUs of a TOML scenario; {p.name} is not one")
+    out = builtin_overrides(_raw_with(p, overrides), p.resolve().parent, {"fmi_version": version})
+    if not out:
+        raise ScenarioError(f"{p.name}: --fmi-version {version}: the scenario names no built-in FMU")
+    return out
 
 
 def _print_table(rows: list[tuple], flags: list[str] = ()) -> None:
@@ -850,6 +901,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "(default 1); the achieved factor is reported")
     parser.add_argument("--backend", choices=("python", "native"),
                         help="backend of every built-in FMU source (default: the scenario's, else python)")
+    parser.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS,
+                        help="FMI version of every built-in FMU source (3: FMI 3.0, from the native backend; "
+                             "default: each [fmu.NAME] fmi_version, else 2)")
     parser.add_argument("--no-report", action="store_true",
                         help="do not write report.html (the self-contained HTML report beside summary.json)")
     parser.add_argument("--list", action="store_true",
@@ -891,8 +945,11 @@ def main(argv: list[str] | None = None) -> int:
             overrides["experiment.step_size"] = args.step_size
         if args.list:
             flags: list[str] = []
-            _print_table(list_variables(args.scenario, overrides, args.backend, flags), flags)
+            if Path(args.scenario).suffix == ".toml":
+                overrides.update(fmi_version_overrides(args.scenario, overrides, args.fmi_version))
+            _print_table(list_variables(args.scenario, overrides, args.backend, flags, args.fmi_version), flags)
             return 0
+        overrides.update(fmi_version_overrides(args.scenario, overrides, args.fmi_version))
         if args.show_plan:
             from .plan import make_plan
 

@@ -50,7 +50,9 @@ from model.validation import read_toml as _read_toml
 
 from . import signals as _signals
 from .checks import LTI
+from .fmi import call_type, fmi_version, interface_of
 from .loops import find_loops
+from .me import SOLVERS
 from .plan import final_step
 from .presets import ENVELOPES
 
@@ -62,13 +64,16 @@ else:  # pragma: no cover
 __all__ = [
     "ScenarioError", "Variable", "Experiment", "FMUConfig", "Connection", "SignalConfig", "Event", "OutputConfig",
     "CheckConfig", "Scenario", "BACKENDS", "load", "from_dict", "read_toml", "parse_override", "apply_override",
-    "resolve_source", "flatten_overrides", "unsafe_member", "MAX_STEPS", "RESULT_MEMORY_SHARE", "result_bytes",
+    "resolve_source", "flatten_overrides", "unsafe_member", "builtin_overrides", "FMI_VERSIONS", "MAX_STEPS",
+    "RESULT_MEMORY_SHARE", "result_bytes",
     "size_problem",
 ]
 
 #: Backends of the built-in FMUs (``fmu_build.builtin.BACKENDS``, restated because cosim
 #: imports fmu_build only to build an FMU).
 BACKENDS = ("python", "native")
+#: FMI versions the master runs (the built-in FMUs in FMI 3.0 come from the native backend).
+FMI_VERSIONS = (2, 3)
 
 
 class ScenarioError(ValueError):
@@ -196,6 +201,11 @@ class FMUConfig:
         The instance steps every ``step_multiple`` communication steps (multi-rate).
     backend : str or None
         "python" or "native" for a built-in source; None for a file.
+    solver : dict or None
+        A Model Exchange unit's ``solver`` table (``method`` and its settings); None
+        for a co-simulation unit.
+    fmi_version : int
+        2 or 3, from the model description.
     """
 
     name: str
@@ -207,6 +217,13 @@ class FMUConfig:
     start: dict[str, Any] = field(default_factory=dict)
     step_multiple: int = 1
     backend: str | None = None
+    solver: dict | None = None
+    fmi_version: int = 2
+
+    @property
+    def interface(self) -> str:
+        """The interface the unit runs: "coSimulation" or "modelExchange"."""
+        return "modelExchange" if self.solver is not None else "coSimulation"
 
 
 @dataclass(frozen=True)
@@ -484,9 +501,29 @@ class _Experiment(Table):
         return self
 
 
+class _Solver(Table):
+    method: Literal[SOLVERS] = "cvode"
+    step: Positive | None = None
+    rtol: Positive | None = None
+    atol: Positive | None = None
+    max_step: Positive | None = None
+
+    @model_validator(mode="after")
+    def _settings(self):
+        fixed = self.method != "cvode"
+        if fixed and self.step is None:
+            fail(f"method {self.method!r} needs step = the longest sub-step [s]", "step")
+        wrong = [k for k in (("step",) if not fixed else ("rtol", "atol", "max_step")) if getattr(self, k) is not None]
+        if wrong:
+            fail(f"does not apply to method {self.method!r}", wrong[0])
+        return self
+
+
 class _FMU(Table):
     source: str
     backend: Literal[BACKENDS] | None = None
+    fmi_version: Literal[FMI_VERSIONS] | None = None
+    solver: _Solver | None = None
     parameters: dict[str, Any] = {}
     start: dict[str, Any] = {}
     step_multiple: Count = 1
@@ -745,7 +782,7 @@ def flatten_overrides(overrides: dict | None) -> dict:
 # --- FMU resolution ------------------------------------------------------------------
 
 
-def resolve_source(source: str, base_dir: Path, backend: str | None = None) -> Path:
+def resolve_source(source: str, base_dir: Path, backend: str | None = None, fmi_version: int = 2) -> Path:
     """A path (relative to ``base_dir``) to an existing .fmu, or a built-in FMU name.
 
     Parameters
@@ -756,6 +793,8 @@ def resolve_source(source: str, base_dir: Path, backend: str | None = None) -> P
         Folder a relative path resolves against.
     backend : str, optional
         Backend of a built-in FMU ("python" or "native"; None: python).
+    fmi_version : int
+        FMI version of a built-in FMU (2 or 3; 3 from the native backend).
 
     Returns
     -------
@@ -777,10 +816,36 @@ def resolve_source(source: str, base_dir: Path, backend: str | None = None) -> P
     except ImportError as e:
         raise ValueError(f"{source!r} is not a file and built-in FMUs are unavailable ({e})") from None
     try:
-        return Path(fmu_path(source, backend=backend or "python"))
+        return Path(fmu_path(source, backend=backend or "python", fmi_version=fmi_version))
     except ValueError as e:
         msg = str(e).splitlines()[0] if str(e) else f"unknown built-in FMU {source!r}"
         raise ValueError(msg) from None
+
+
+def builtin_overrides(raw: dict, base_dir: Path, values: dict) -> dict:
+    """Overrides that set keys of every ``[fmu.NAME]`` whose source is a built-in name.
+
+    Parameters
+    ----------
+    raw : dict
+        A scenario's raw table (overrides applied).
+    base_dir : pathlib.Path
+        The folder its relative sources resolve against.
+    values : dict
+        Key -> value for each such FMU, e.g. ``{"fmi_version": 3}``.
+
+    Returns
+    -------
+    dict
+        ``{"fmu.NAME.KEY": value}``.
+    """
+    out = {}
+    for name, table in (raw.get("fmu") or {}).items():
+        source = (table or {}).get("source") if isinstance(table, dict) else None
+        if isinstance(source, str) and not source.endswith(".fmu") and "/" not in source and "\\" not in source \
+                and not (base_dir / source).exists():
+            out.update({f"fmu.{name}.{k}": v for k, v in values.items()})
+    return out
 
 
 _MODEL_DESCRIPTIONS: dict[tuple, object] = {}
@@ -855,7 +920,7 @@ def _variables(fmu: str, md) -> dict[str, Variable]:
         lo = v.min if v.min is not None else getattr(dt, "min", None)
         hi = v.max if v.max is not None else getattr(dt, "max", None)
         items = tuple(int(it.value) for it in dt.items) if v.type == "Enumeration" and dt is not None else None
-        out[v.name] = Variable(fmu, v.name, int(v.valueReference), v.type, v.causality or "local",
+        out[v.name] = Variable(fmu, v.name, int(v.valueReference), call_type(v.type), v.causality or "local",
                                v.variability or "continuous", unit, _float_or_none(lo), _float_or_none(hi), items)
     return out
 
@@ -962,6 +1027,9 @@ class _Ctx:
         if name not in vs:
             raise self.error(where, shown, f"no such variable in {self.fmus[fmu].path.name}{suggest(name, vs)}")
         v = vs[name]
+        if v.type not in _PY_TYPES:
+            raise self.error(where, shown, f"{v.key} has type {v.type}, which this master does not move "
+                                           "(FMI 3.0 Float64, Int32, Boolean, String and Enumeration only)")
         if want and v.causality != want:
             raise self.error(where, shown, f"{v.key} is {_article(v.causality)}, not {_article(want)}")
         if types and v.type not in types:
@@ -1008,22 +1076,24 @@ def _fmu(ctx: _Ctx, name: str, spec: _FMU, base: Path, backend: str | None, md_c
     if not name.isidentifier() or name == "signal":
         raise ctx.error(w, None, "an FMU name must be an identifier (letters, digits, _) other than 'signal'")
     is_file = spec.source.endswith(".fmu") or Path(spec.source).is_absolute() or (base / spec.source).exists()
-    if spec.backend is not None and is_file:
-        raise ctx.error(w, "backend", f"applies to built-in sources only; {spec.source!r} is a file")
+    for key in ("backend", "fmi_version"):
+        if getattr(spec, key) is not None and is_file:
+            raise ctx.error(w, key, f"applies to built-in sources only; {spec.source!r} is a file")
     chosen = None if is_file else (backend or spec.backend or "python")
+    version = spec.fmi_version or 2
+    if version == 3 and chosen == "python":
+        raise ctx.error(w, "fmi_version = 3", 'FMI 3.0 built-in FMUs come from the native backend: set backend = '
+                                              '"native" (or --backend native)')
     try:
-        fpath = resolve_source(spec.source, base, chosen).resolve()
+        fpath = resolve_source(spec.source, base, chosen, version).resolve()
         if fpath not in md_cache:
             md_cache[fpath] = _read_md(fpath, spec.validate_md)
     except ValueError as e:
         raise ctx.error(w, f"source = {spec.source!r}", str(e)) from None
     md = md_cache[fpath]
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        kind = "co-simulation" if md.coSimulation is not None else "model exchange"
-        raise ctx.error(w, "source", f"{fpath.name} is an FMI {md.fmiVersion} {kind} FMU; this master runs FMI 2.0 "
-                                     "co-simulation FMUs only")
+    solver = _interface(ctx, w, fpath, md, spec.solver)
     cfg = FMUConfig(name, spec.source, fpath, md, _variables(name, md), step_multiple=spec.step_multiple,
-                    backend=chosen)
+                    backend=chosen, solver=solver, fmi_version=fmi_version(md))
     for table, allowed, other in (("parameters", "parameter", "start"), ("start", "input", "parameters")):
         for vname, value in getattr(spec, table).items():
             key, var = f"{table}.{vname}", cfg.variables.get(vname)
@@ -1037,6 +1107,22 @@ def _fmu(ctx: _Ctx, name: str, spec: _FMU, base: Path, backend: str | None, md_c
                 raise ctx.error(w, key, f"{var.key} is a constant")
             getattr(cfg, table)[vname] = _value_for(ctx, w, key, var, value)
     return cfg
+
+
+def _interface(ctx: _Ctx, w: str, fpath: Path, md, solver: _Solver | None) -> dict | None:
+    """The unit's solver settings (None: it runs co-simulation), checked against the
+    FMU's FMI version and interfaces; an FMU with Model Exchange only gets CVode."""
+    if fmi_version(md) not in FMI_VERSIONS:
+        raise ctx.error(w, "source", f"{fpath.name} is an FMI {md.fmiVersion} FMU; this master runs FMI 2.0 and "
+                                     "3.0 FMUs")
+    try:
+        me = interface_of(md, solver is not None) == "modelExchange"
+    except ValueError:
+        raise ctx.error(w, "solver", f"applies to Model Exchange units; {fpath.name} offers co-simulation only") \
+            from None
+    if not me:
+        return None
+    return {k: v for k, v in (solver or _Solver()).model_dump().items() if v is not None}
 
 
 def _conversion(c: _Connection, src: Variable, dst: Variable, fmus: dict) -> tuple[float, float] | str:
@@ -1193,10 +1279,11 @@ def _capabilities(ctx, ex: Experiment, fmus: dict) -> None:
     an FMU with canBeInstantiatedOnlyOncePerProcess."""
     seen: dict = {}
     for name, cfg in fmus.items():
-        cs, w = cfg.model_description.coSimulation, f"[fmu.{name}]"
+        cs, w = getattr(cfg.model_description, cfg.interface), f"[fmu.{name}]"
         regular = cfg.step_multiple * ex.step_size
         _, last = final_step(ex.start_time, ex.step_size, ex.n_steps, cfg.step_multiple, ex.stop_time)
-        if not cs.canHandleVariableCommunicationStepSize and abs(last - regular) > SAME_STEP * regular:
+        variable = cfg.solver is not None or cs.canHandleVariableCommunicationStepSize  # ME: any step
+        if not variable and abs(last - regular) > SAME_STEP * regular:
             raise ctx.error(w, "step_multiple" if cfg.step_multiple > 1 else None,
                             f"{cfg.path.name} cannot take a variable communication step "
                             f"(canHandleVariableCommunicationStepSize false), but its steps would be {regular:.12g} s "
@@ -1219,6 +1306,10 @@ def _loops(ctx, ex: Experiment, fmus: dict, connections) -> list:
                                                  'or "iterate" (fixed-point iteration of each step)')
     if loops and ex.loops == "iterate":
         for name, cfg in fmus.items():
+            if cfg.solver is not None:
+                raise ctx.error("[experiment]", 'loops = "iterate"',
+                                f"rolls every FMU back between iterations, but {name} is a Model Exchange unit "
+                                "(its solver is not rolled back)")
             if not cfg.model_description.coSimulation.canGetAndSetFMUstate:
                 raise ctx.error("[experiment]", 'loops = "iterate"',
                                 f"rolls every FMU back between iterations, but {name} ({cfg.path.name}) "

@@ -7,9 +7,11 @@ the native FMUs, among them -ffp-contract=off) into the FMU cache
 FMI headers, the builder and the compiler command, once per machine.
 
 ``Kernel(plan, instances)`` lays a ``cosim.plan.Plan`` out as the C structs of
-``kernel.c`` (value references, sources, factors, buffers; the FMI 2.0 call table of
-each instance: the addresses of the functions its loaded library exports and its
-component handle) and runs chunks of steps with ``run(n0, n1, signals)``.
+``kernel.c`` (value references, sources, factors, buffers; the call table of each
+instance, ``CALL_TABLE`` of its FMI version: the addresses of the functions its loaded
+library exports, or of the integrator standing in for fmi2DoStep/fmi3DoStep of a Model
+Exchange unit, ``cosim.fmi.Instance.address``, and its component handle) and runs chunks
+of steps with ``run(n0, n1, signals)``.
 
 The library is called through a ``ctypes.PyDLL`` handle (the GIL stays held) when an
 FMU embeds Python (pythonfmu: each of its calls takes the GIL itself, and the kernel
@@ -29,16 +31,32 @@ from pathlib import Path
 
 import numpy as np
 
+from ..fmi import FMI3_CALL_TYPE
 from ..plan import TYPES, Plan
 
-__all__ = ["CALLS", "SANITIZE_ENV", "KernelBuildError", "Kernel", "library", "library_path", "sanitize_default"]
+__all__ = ["CALLS", "CALL_TABLE", "PYTHON_ERROR", "TERMINATED", "SANITIZE_ENV", "KernelBuildError", "Kernel",
+           "library", "library_path", "sanitize_default"]
 
 SOURCE = Path(__file__).resolve().parent / "kernel.c"
-FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h", "fmi3FunctionTypes.h",
+               "fmi3PlatformTypes.h")
 
 #: the kernel's call codes (``kchunk.call``)
-CALLS = ("fmi2Set", "fmi2DoStep", "fmi2Get")
-PYTHON_ERROR = -1
+CALLS = ("Set", "DoStep", "Get")
+#: ``kchunk.status`` of a call that left a Python error set, and of an FMI 3.0 step after
+#: which the unit asked to end the run (fmi3DoStep's terminateSimulation)
+PYTHON_ERROR, TERMINATED = -1, -2
+
+#: Per FMI version, the kernel's call table of a unit: ``kunit`` field -> FMI function
+#: (``Instance.address`` gives its address).
+CALL_TABLE = {
+    2: {"do_step": "fmi2DoStep", "set_real": "fmi2SetReal", "set_integer": "fmi2SetInteger",
+        "set_boolean": "fmi2SetBoolean", "set_string": "fmi2SetString", "get_real": "fmi2GetReal",
+        "get_integer": "fmi2GetInteger", "get_boolean": "fmi2GetBoolean", "get_string": "fmi2GetString"},
+    3: {"do_step3": "fmi3DoStep", "set_float64": "fmi3SetFloat64", "set_int32": "fmi3SetInt32",
+        "set_boolean3": "fmi3SetBoolean", "set_string3": "fmi3SetString", "get_float64": "fmi3GetFloat64",
+        "get_int32": "fmi3GetInt32", "get_boolean3": "fmi3GetBoolean", "get_string3": "fmi3GetString"},
+}
 
 #: Set to 1, the master runs the AddressSanitizer+UBSan build of the kernel (the
 #: memory-safety tests set it, with the ASan runtime preloaded into the interpreter).
@@ -65,11 +83,12 @@ class KernelBuildError(RuntimeError):
 
 class KSet(ctypes.Structure):
     _fields_ = [("type", c_int), ("n", c_int), ("vr", P_UINT), ("source", P_INT), ("plain", P_INT),
-                ("factor", P_DOUBLE), ("offset", P_DOUBLE), ("buf", c_void_p)]
+                ("factor", P_DOUBLE), ("offset", P_DOUBLE), ("buf", c_void_p), ("bools", c_void_p)]
 
 
 class KGet(ctypes.Structure):
-    _fields_ = [("type", c_int), ("n", c_int), ("vr", P_UINT), ("first", c_int), ("scratch", c_void_p)]
+    _fields_ = [("type", c_int), ("n", c_int), ("vr", P_UINT), ("first", c_int), ("scratch", c_void_p),
+                ("bools", c_void_p)]
 
 
 class KUnit(ctypes.Structure):
@@ -77,7 +96,8 @@ class KUnit(ctypes.Structure):
                 ("set_boolean", c_void_p), ("get_real", c_void_p), ("get_integer", c_void_p),
                 ("get_boolean", c_void_p), ("step_multiple", c_int), ("embeds_python", c_int),
                 ("n_sets", c_int), ("n_gets", c_int), ("sets", ctypes.POINTER(KSet)), ("gets", ctypes.POINTER(KGet)),
-                ("last_from", c_ll), ("last_step", c_double), ("set_string", c_void_p), ("get_string", c_void_p)]
+                ("last_from", c_ll), ("last_step", c_double), ("set_string", c_void_p), ("get_string", c_void_p),
+                ("fmi3", c_int)] + [(f, c_void_p) for f in CALL_TABLE[3]] + [("last_successful", c_double)]
 
 
 class KPlan(ctypes.Structure):
@@ -240,6 +260,7 @@ class Kernel:
         python = self.HOLD_GIL and any(instances[u.name].embeds_python for u in plan.units)
         self.lib = library(hold_gil=python, sanitize=sanitize)
         self._keep: list = []  # every ctypes object the structs point into
+        self.versions = [instances[u.name].fmi_version for u in plan.units]
         self.real = np.zeros(max(1, plan.n_real))
         self.ints = np.zeros(max(1, plan.n_int), dtype=np.int32)
         units = (KUnit * len(plan.units))()
@@ -270,12 +291,10 @@ class Kernel:
         return arr.ctypes.data_as(ptype)
 
     def _unit(self, ku: KUnit, u, inst) -> None:
-        dll = inst.dll
         ku.comp = inst.component.value
-        ku.do_step = _fn(dll, "fmi2DoStep")
-        for typ in TYPES:
-            setattr(ku, f"set_{typ.lower()}", _fn(dll, f"fmi2Set{typ}"))
-            setattr(ku, f"get_{typ.lower()}", _fn(dll, f"fmi2Get{typ}"))
+        ku.fmi3 = int(inst.fmi_version == 3)
+        for fld, function in CALL_TABLE[inst.fmi_version].items():
+            setattr(ku, fld, inst.address(function))
         ku.step_multiple, ku.embeds_python = u.step_multiple, int(inst.embeds_python)
         ku.last_from, ku.last_step = u.last_from, u.last_step
         sets = (KSet * max(1, len(u.sets)))()
@@ -287,8 +306,9 @@ class Kernel:
             s.plain = _array(c_int, [int(i.plain) for i in ins])
             s.factor, s.offset = _array(c_double, [i.factor for i in ins]), _array(c_double, [i.offset for i in ins])
             buf = ({"Real": c_double, "String": c_void_p}.get(op.type, c_int) * len(ins))()
-            s.buf = ctypes.addressof(buf)
-            self._keep.append(buf)
+            bools = (ctypes.c_bool * len(ins))()  # FMI 3.0 Boolean values
+            s.buf, s.bools = ctypes.addressof(buf), ctypes.addressof(bools)
+            self._keep += [buf, bools]
         gets = (KGet * max(1, len(u.gets)))()
         for g, op in zip(gets, u.gets):
             g.type, g.n, g.vr, g.first = TYPES.index(op.type), len(op.vrs), _array(ctypes.c_uint, op.vrs), op.first
@@ -296,6 +316,10 @@ class Kernel:
                 scratch = (c_void_p * len(op.vrs))()
                 g.scratch = ctypes.addressof(scratch)
                 self._keep.append(scratch)
+            elif op.type == "Boolean":
+                bools = (ctypes.c_bool * len(op.vrs))()  # FMI 3.0 Boolean values
+                g.bools = ctypes.addressof(bools)
+                self._keep.append(bools)
         ku.n_sets, ku.n_gets, ku.sets, ku.gets = len(u.sets), len(u.gets), sets, gets
         self._keep += [sets, gets]
 
@@ -367,11 +391,28 @@ class Kernel:
         -------
         tuple
             (unit index in stepping order, FMI function name, status, time [s]);
-            status -1 for a Python error.
+            status ``PYTHON_ERROR`` for a Python error, ``TERMINATED`` for an FMI 3.0
+            step after which the unit asked to end the run.
         """
         c = self.chunk
-        fn = CALLS[c.call] + ("" if c.call == 1 else TYPES[c.type])
-        return c.unit, fn, c.status, c.time
+        version = self.versions[c.unit]
+        typ = "" if c.call == 1 else (TYPES[c.type] if version == 2 else FMI3_CALL_TYPE[TYPES[c.type]])
+        return c.unit, f"fmi{version}{CALLS[c.call]}{typ}", c.status, c.time
+
+    def last_successful(self, index: int) -> float:
+        """fmi3DoStep's lastSuccessfulTime of the unit's ``TERMINATED`` step.
+
+        Parameters
+        ----------
+        index : int
+            The unit's index in stepping order.
+
+        Returns
+        -------
+        float
+            The time [s].
+        """
+        return self.kplan.units[index].last_successful
 
     def recorded_now(self) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """The recorded slots now.

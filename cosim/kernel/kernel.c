@@ -1,6 +1,6 @@
 /* The stepping kernel: executes a run plan (cosim/plan.py) for a chunk of
- * communication steps, calling the FMUs through the FMI 2.0 function pointers of
- * their loaded libraries.
+ * communication steps, calling the FMUs through the function pointers of their
+ * loaded libraries: per unit an FMI 2.0 or an FMI 3.0 call table.
  *
  * cosim/kernel/__init__.py builds the structs below from a Plan and calls
  * cosim_kernel_run for steps n0 .. n1 - 1. Per step n (t = t0 + n h) with
@@ -20,6 +20,12 @@
  * FMU's fmi2GetString returns, which are valid only until its next call), the
  * recorded rows and snapshots (copies the caller frees with cosim_kernel_free_strings).
  *
+ * An FMI 3.0 unit is called through fmi3DoStep (its out-arguments: a
+ * terminateSimulation ends the chunk with status TERMINATED and the unit's
+ * lastSuccessfulTime kept in the unit), fmi3Set/GetFloat64, Int32, Boolean and
+ * String; fmi3Boolean is a C bool, so Boolean values pass through a bool buffer of
+ * the call (`bools`) to and from the int slots.
+ *
  * The run returns at n1 or at the first call whose status is above fmi2Warning
  * (a Warning continues, as in every FMI master), or whose FMU left a Python error
  * set in this interpreter (pythonfmu FMUs; the kernel is then called with the GIL
@@ -32,6 +38,7 @@
 #include <string.h>
 
 #include "fmi2FunctionTypes.h"
+#include "fmi3FunctionTypes.h"
 
 #define KERNEL_API __attribute__((visibility("default")))
 /* The per-call helpers are inlined into the step loop: a call less per FMI call
@@ -41,6 +48,8 @@
 enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2, T_STRING = 3 };
 enum { CALL_SET = 0, CALL_DO_STEP = 1, CALL_GET = 2 };
 #define PYTHON_ERROR (-1)
+/* the status of a step after which an FMI 3.0 unit asked to end the run (terminateSimulation) */
+#define TERMINATED (-2)
 
 /* One batched fmi2Set<type> of a unit's inputs of one type. */
 typedef struct {
@@ -52,6 +61,7 @@ typedef struct {
     const double *factor; /* per input */
     const double *offset; /* per input */
     void *buf;            /* n values of the type (double or int) */
+    fmi3Boolean *bools;   /* FMI 3.0 Boolean: the n values as fmi3Boolean */
 } kset;
 
 /* One batched fmi2Get<type> into the slots first .. first + n - 1. */
@@ -61,9 +71,10 @@ typedef struct {
     const fmi2ValueReference *vr;
     int first;
     fmi2String *scratch; /* String: n pointers the FMU returns, copied into the slots */
+    fmi3Boolean *bools;  /* FMI 3.0 Boolean: the n values as the FMU returns them */
 } kget;
 
-/* The FMI 2.0 call table of one instance and its calls per step. */
+/* The call table of one instance (FMI 2.0, or FMI 3.0 when fmi3 is 1) and its calls per step. */
 typedef struct {
     fmi2Component comp;
     fmi2DoStepTYPE *do_step;
@@ -83,11 +94,22 @@ typedef struct {
     double last_step;    /* its size: what is left to the stop time */
     fmi2SetStringTYPE *set_string;
     fmi2GetStringTYPE *get_string;
+    int fmi3;
+    fmi3DoStepTYPE *do_step3;
+    fmi3SetFloat64TYPE *set_float64;
+    fmi3SetInt32TYPE *set_int32;
+    fmi3SetBooleanTYPE *set_boolean3;
+    fmi3SetStringTYPE *set_string3;
+    fmi3GetFloat64TYPE *get_float64;
+    fmi3GetInt32TYPE *get_int32;
+    fmi3GetBooleanTYPE *get_boolean3;
+    fmi3GetStringTYPE *get_string3;
+    double last_successful; /* out: fmi3DoStep's lastSuccessfulTime of a TERMINATED step */
 } kunit;
 
 typedef struct {
     int n_units;
-    const kunit *units; /* stepping order */
+    kunit *units; /* stepping order (do_step writes an FMI 3.0 unit's last_successful) */
     int jacobi;
     double t0;
     double h;
@@ -181,13 +203,39 @@ static void copy_recorded_strings(const kplan *p, char **to)
     }
 }
 
+/* One batched set of a unit's inputs of one type, the values in op->buf (double,
+ * int or string pointers); FMI 3.0 Boolean values are handed over as fmi3Boolean. */
+HOT int set_call(const kunit *u, const kset *op)
+{
+    size_t n = (size_t)op->n;
+    if (!u->fmi3) {
+        switch (op->type) {
+        case T_REAL: return u->set_real(u->comp, op->vr, n, op->buf);
+        case T_INTEGER: return u->set_integer(u->comp, op->vr, n, op->buf);
+        case T_BOOLEAN: return u->set_boolean(u->comp, op->vr, n, op->buf);
+        default: return u->set_string(u->comp, op->vr, n, op->buf);
+        }
+    }
+    const fmi3ValueReference *vr = (const fmi3ValueReference *)op->vr;
+    switch (op->type) {
+    case T_REAL: return u->set_float64(u->comp, vr, n, op->buf, n);
+    case T_INTEGER: return u->set_int32(u->comp, vr, n, op->buf, n);
+    case T_BOOLEAN: {
+        const int *v = op->buf;
+        for (int i = 0; i < op->n; i++)
+            op->bools[i] = v[i] != 0;
+        return u->set_boolean3(u->comp, vr, n, op->bools, n);
+    }
+    default: return u->set_string3(u->comp, vr, n, op->buf, n);
+    }
+}
+
 /* sig points at the signals of the point stepped from, signal j at sig[j * stride]. */
 HOT int set_inputs(const kplan *p, int k, const double *sig, long long stride, kchunk *c, double t)
 {
     const kunit *u = &p->units[k];
     for (int s = 0; s < u->n_sets; s++) {
         const kset *op = &u->sets[s];
-        fmi2Status st;
         if (op->type == T_REAL) {
             double *buf = op->buf;
             for (int i = 0; i < op->n; i++) {
@@ -199,24 +247,47 @@ HOT int set_inputs(const kplan *p, int k, const double *sig, long long stride, k
                 else
                     buf[i] = op->factor[i] * p->real[src] + op->offset[i];
             }
-            st = u->set_real(u->comp, op->vr, (size_t)op->n, buf);
         } else if (op->type != T_STRING) {
             int *buf = op->buf;
             for (int i = 0; i < op->n; i++)
                 buf[i] = p->ints[op->source[i]];
-            st = op->type == T_INTEGER ? u->set_integer(u->comp, op->vr, (size_t)op->n, buf)
-                                       : u->set_boolean(u->comp, op->vr, (size_t)op->n, buf);
         } else {
             fmi2String *buf = op->buf;
             for (int i = 0; i < op->n; i++)
                 buf[i] = p->strs[op->source[i]] ? p->strs[op->source[i]] : "";
-            st = u->set_string(u->comp, op->vr, (size_t)op->n, buf);
         }
-        int bad = failed(p, u, st);
+        int bad = failed(p, u, set_call(u, op));
         if (bad)
             return stop(c, k, CALL_SET, op->type, bad, t);
     }
     return 0;
+}
+
+/* One batched get of a unit's outputs of one type into the slots (String: the FMU's
+ * pointers into op->scratch); FMI 3.0 Boolean values come as fmi3Boolean. */
+HOT int get_call(const kplan *p, const kunit *u, const kget *op)
+{
+    size_t n = (size_t)op->n;
+    if (!u->fmi3) {
+        switch (op->type) {
+        case T_REAL: return u->get_real(u->comp, op->vr, n, p->real + op->first);
+        case T_INTEGER: return u->get_integer(u->comp, op->vr, n, p->ints + op->first);
+        case T_BOOLEAN: return u->get_boolean(u->comp, op->vr, n, p->ints + op->first);
+        default: return u->get_string(u->comp, op->vr, n, op->scratch);
+        }
+    }
+    const fmi3ValueReference *vr = (const fmi3ValueReference *)op->vr;
+    switch (op->type) {
+    case T_REAL: return u->get_float64(u->comp, vr, n, p->real + op->first, n);
+    case T_INTEGER: return u->get_int32(u->comp, vr, n, p->ints + op->first, n);
+    case T_BOOLEAN: {
+        int st = u->get_boolean3(u->comp, vr, n, op->bools, n);
+        for (int i = 0; i < op->n; i++)
+            p->ints[op->first + i] = op->bools[i] ? 1 : 0;
+        return st;
+    }
+    default: return u->get_string3(u->comp, vr, n, op->scratch, n);
+    }
 }
 
 HOT int get_outputs(const kplan *p, int k, kchunk *c, double t)
@@ -224,18 +295,9 @@ HOT int get_outputs(const kplan *p, int k, kchunk *c, double t)
     const kunit *u = &p->units[k];
     for (int g = 0; g < u->n_gets; g++) {
         const kget *op = &u->gets[g];
-        fmi2Status st;
-        if (op->type == T_REAL)
-            st = u->get_real(u->comp, op->vr, (size_t)op->n, p->real + op->first);
-        else if (op->type == T_INTEGER)
-            st = u->get_integer(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
-        else if (op->type == T_BOOLEAN)
-            st = u->get_boolean(u->comp, op->vr, (size_t)op->n, p->ints + op->first);
-        else {
-            st = u->get_string(u->comp, op->vr, (size_t)op->n, op->scratch);
-            if (st <= fmi2Warning && copy_strings(p->strs + op->first, op->scratch, op->n))
-                return stop(c, k, CALL_GET, op->type, fmi2Fatal, t); /* out of memory */
-        }
+        int st = get_call(p, u, op);
+        if (op->type == T_STRING && st <= fmi2Warning && copy_strings(p->strs + op->first, op->scratch, op->n))
+            return stop(c, k, CALL_GET, op->type, fmi2Fatal, t); /* out of memory */
         int bad = failed(p, u, st);
         if (bad)
             return stop(c, k, CALL_GET, op->type, bad, t);
@@ -243,11 +305,26 @@ HOT int get_outputs(const kplan *p, int k, kchunk *c, double t)
     return 0;
 }
 
+/* fmi3DoStep; a terminateSimulation (with a status up to Discard) is TERMINATED, its
+ * lastSuccessfulTime kept in the unit. */
+HOT int do_step3(kunit *u, double t, double h)
+{
+    fmi3Boolean event = fmi3False, terminate = fmi3False, early = fmi3False;
+    fmi3Float64 last = t + h;
+    int st = u->do_step3(u->comp, t, h, fmi3True, &event, &terminate, &early, &last);
+    if (terminate && st <= fmi2Discard) {
+        u->last_successful = last;
+        return TERMINATED;
+    }
+    return st;
+}
+
 HOT int do_step(const kplan *p, int k, long long n, kchunk *c, double t)
 {
-    const kunit *u = &p->units[k];
+    kunit *u = &p->units[k];
     double h = n >= u->last_from ? u->last_step : u->step_multiple == 1 ? p->h : (double)u->step_multiple * p->h;
-    int bad = failed(p, u, u->do_step(u->comp, t, h, fmi2True));
+    int st = u->fmi3 ? do_step3(u, t, h) : u->do_step(u->comp, t, h, fmi2True);
+    int bad = st == TERMINATED ? TERMINATED : failed(p, u, st);
     return bad ? stop(c, k, CALL_DO_STEP, 0, bad, t) : 0;
 }
 

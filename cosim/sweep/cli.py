@@ -53,6 +53,7 @@ import os  # noqa: E402
 import signal  # noqa: E402
 import time  # noqa: E402
 
+from ..scenario import FMI_VERSIONS  # noqa: E402
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
     Launchers,
@@ -125,8 +126,9 @@ def _validate_base(spec: SweepSpec, overrides: dict) -> None:
         raise SweepError(f"{spec.path.name}: {exc}") from None
 
 
-def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
-    """The overrides that make every built-in FMU of the base scenario use ``backend``.
+def backend_overrides(spec: SweepSpec, backend: str | None, fmi_version: int | None = None) -> dict:
+    """The overrides that make every built-in FMU of the base scenario use ``backend``
+    (and ``fmi_version``).
 
     Parameters
     ----------
@@ -134,16 +136,22 @@ def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
         The sweep.
     backend : str or None
         "python" or "native"; None: no overrides.
+    fmi_version : int or None
+        2 or 3; None: no overrides.
 
     Returns
     -------
     dict
-        ``{"fmu.<name>.backend": backend}`` for each ``[fmu.<name>]`` whose ``source``
-        (after the sweep's ``[set]``) names a built-in FMU rather than a file.
+        ``{"fmu.<name>.backend": backend, "fmu.<name>.fmi_version": fmi_version}`` (those
+        given) for each ``[fmu.<name>]`` whose ``source`` (after the sweep's ``[set]``)
+        names a built-in FMU rather than a file.
     """
-    if backend is None:
+    keys = {k: v for k, v in (("backend", backend), ("fmi_version", fmi_version)) if v is not None}
+    if not keys:
         return {}
-    if backend not in BACKENDS:
+    if fmi_version is not None and fmi_version not in FMI_VERSIONS:
+        raise SweepError(f"--fmi-version {fmi_version!r}: expected one of {', '.join(map(str, FMI_VERSIONS))}")
+    if backend is not None and backend not in BACKENDS:
         raise SweepError(f"--backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     from ..scenario import read_toml
 
@@ -156,7 +164,7 @@ def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
         builtin = not source.endswith(".fmu") and "/" not in source and "\\" not in source and not (
             spec.base.parent / source).exists()
         if builtin:
-            out[f"fmu.{name}.backend"] = backend
+            out.update({f"fmu.{name}.{k}": v for k, v in keys.items()})
     return out
 
 
@@ -174,6 +182,7 @@ def run_sweep(
     rerun_failed: bool = False,
     retries: int = 0,
     backend: str | None = None,
+    fmi_version: int | None = None,
 ) -> dict:
     """Run (or resume) a sweep and write its table, summary and figures.
 
@@ -210,6 +219,8 @@ def run_sweep(
         is recorded as an error (and kept, so that a poison run cannot loop).
     backend : str, optional
         "python" or "native": the backend of every built-in FMU of the base scenario.
+    fmi_version : int, optional
+        2 or 3: the FMI version of every built-in FMU of the base scenario.
 
     Returns
     -------
@@ -240,10 +251,10 @@ def run_sweep(
     with contextlib.nullcontext(current) if current is not None else Interruption() as stop:
         return _sweep(spec, stop, output, workers=workers, scheduler=scheduler, dask_local=dask_local,
                       runner=runner, limit=limit, timeout=timeout, progress=progress, figures=figures,
-                      rerun_failed=rerun_failed, retries=retries, backend=backend)
+                      rerun_failed=rerun_failed, retries=retries, backend=backend, fmi_version=fmi_version)
 
 
-def _tasks(spec, runs, out: Path, runner, timeout, retries, backend, rerun_failed):
+def _tasks(spec, runs, out: Path, runner, timeout, retries, backend, rerun_failed, fmi_version=None):
     """Write sweep.json and make the tasks; (tasks, those to run, how many of those had
     a result before)."""
     runs_dir = out / "runs"
@@ -251,7 +262,7 @@ def _tasks(spec, runs, out: Path, runner, timeout, retries, backend, rerun_faile
         runs_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise OutputError(f"cannot create {runs_dir} ({e.strerror or e})") from None
-    extra_ov = backend_overrides(spec, backend)
+    extra_ov = backend_overrides(spec, backend, fmi_version)
     plan = json.dumps(_plan(spec, runs), indent=1)
     atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
     tasks = [make_task(r, spec.base, runs_dir / r.run_id, runner, timeout, retries) for r in runs]
@@ -277,7 +288,7 @@ def _prepare(spec, todo, runner, launchers) -> None:
 
 
 def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, runner, limit, timeout, progress,
-           figures, rerun_failed, retries, backend) -> dict:
+           figures, rerun_failed, retries, backend, fmi_version=None) -> dict:
     """``run_sweep`` with the signals in ``stop``'s hands: the runs, then the results."""
     local = not (scheduler or dask_local)
     n_launch = min(workers or default_workers(), limit or spec.n_runs()) if local else 0
@@ -290,7 +301,8 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
         runs = spec.runs()
         if limit is not None:
             runs = runs[:limit]
-        tasks, todo, previous = _tasks(spec, runs, out, runner, timeout, retries, backend, rerun_failed)
+        tasks, todo, previous = _tasks(spec, runs, out, runner, timeout, retries, backend, rerun_failed,
+                                       fmi_version)
         t0 = time.perf_counter()
         try:
             with stop.armed():  # the first signal stops the runs at once (or starts none)
@@ -322,6 +334,7 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
         "run_wall_s": sum(tally.walls.values()) / len(tally.walls) if tally.walls else None,
         "workers": "dask:" + scheduler if scheduler else (workers or default_workers()),
         "backend": backend,
+        "fmi_version": fmi_version,
         "interrupted": interrupted,
     }
     return _results(spec, stop, runs, out, extra, figures, storage)
@@ -427,6 +440,8 @@ exit codes: 0 every run passed, 1 some run failed or errored, 2 bad input,
                     help="run again a run whose process dies up to N times, then record it as an error "
                          "(default %(default)s)")
     ap.add_argument("--backend", choices=BACKENDS, help="backend of every built-in FMU (default: the scenario's)")
+    ap.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS,
+                    help="FMI version of every built-in FMU (3 from the native backend; default: the scenario's)")
     ap.add_argument("--runner", default=DEFAULT_RUNNER, metavar="MODULE:FUNCTION",
                     help="function called per run with run_file's signature (default %(default)s)")
     ap.add_argument("--list", action="store_true", help="print the runs and exit")
@@ -480,6 +495,7 @@ def _command(args, stop: Interruption) -> int:
             rerun_failed=args.rerun_failed,
             retries=args.retries,
             backend=args.backend,
+            fmi_version=args.fmi_version,
         )
     except SweepError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -1,0 +1,135 @@
+"""The master on FMI 3.0 co-simulation units and on Model Exchange units.
+
+- fig8 and fig10 with the FMI 3.0 native FMUs give results bit-identical to the FMI 2.0
+  ones (the same C code), through the API and through ``eha-run --fmi-version 3``;
+- the plant as a Model Exchange unit (FMI 2.0 and 3.0; fixed-step RK4 and CVode)
+  reproduces fig8 and fig10 within a stated tolerance of the co-simulation plant, and
+  the article's outcomes (the checks pass);
+- bad keys (an unknown ``fmi_version``, ``solver`` on a co-simulation-only unit, a
+  setting of the other solver method, FMI 3.0 from the pythonfmu backend) are one-line
+  errors naming the key, before anything runs; a failed integration ends the run as an
+  FMU error naming the unit and the time.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cosim
+from cosim.scenario import ScenarioError
+
+pytestmark = pytest.mark.fmu
+
+ROOT = Path(__file__).resolve().parents[1]
+SC = ROOT / "scenarios"
+FIGS = {"fig8": SC / "fig8_ftc_step.toml", "fig10": SC / "fig10_ftc_leak.toml"}
+BOTH = {"fmu.plant.fmi_version": 3, "fmu.ctrl.fmi_version": 3}
+#: x_p of the Model Exchange plant against the co-simulation plant [m]: RK4 on sub-steps
+#: of 1e-4 s against the plant's own RK4 sub-steps (measured: see the README's table)
+ME_TOLERANCE = 1e-6
+RK4 = {"method": "rk4", "step": 1e-4}
+
+
+def _run(fig: str, stop: float | None = None, **overrides):
+    return cosim.simulate(FIGS[fig], backend="native", stop_time=stop, set=overrides or None)
+
+
+@pytest.mark.parametrize("fig", sorted(FIGS))
+def test_fmi3_cosimulation_bit_identical(fig):
+    r2, r3 = _run(fig), _run(fig, **BOTH)
+    assert r2.status == r3.status == "ok" and r2.passed == r3.passed
+    assert r2.result.dtype == r3.result.dtype and r2.result.tobytes() == r3.result.tobytes()
+
+
+def test_fmi3_mixed_versions_bit_identical():
+    """An FMI 3.0 controller beside an FMI 2.0 plant (one kernel, two call tables)."""
+    r2, r3 = _run("fig10", 10.0), _run("fig10", 10.0, **{"fmu.ctrl.fmi_version": 3})
+    assert r2.result.tobytes() == r3.result.tobytes()
+
+
+def test_eha_run_fmi_version_results_csv(tmp_path):
+    out = {}
+    for v in (2, 3):
+        out[v] = tmp_path / f"fmi{v}"
+        cmd = [sys.executable, "-m", "cosim.run", str(FIGS["fig8"]), "--backend", "native", "--fmi-version", str(v),
+               "--stop-time", "5", "-o", str(out[v]), "-q", "--no-report", "--set", "output.plot=false"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        assert proc.returncode == 0, proc.stderr
+    assert (out[2] / "results.csv").read_bytes() == (out[3] / "results.csv").read_bytes()
+
+
+@pytest.mark.parametrize("fig", sorted(FIGS))
+@pytest.mark.parametrize("version", [2, 3])
+def test_model_exchange_plant_rk4(fig, version):
+    """The ME plant with RK4: the article's outcome, x_p within ME_TOLERANCE of the CS plant."""
+    cs = _run(fig)
+    me = _run(fig, **{"fmu.plant.solver": RK4, "fmu.plant.fmi_version": version})
+    assert me.status == "ok", me.error
+    assert me.passed == cs.passed
+    dx = np.max(np.abs(me.result["plant.x_p"] - cs.result["plant.x_p"]))
+    assert dx <= ME_TOLERANCE, dx
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_model_exchange_rk4_reproducible(version):
+    ov = {"fmu.plant.solver": RK4, "fmu.plant.fmi_version": version}
+    a, b = _run("fig8", 2.0, **ov), _run("fig8", 2.0, **ov)
+    assert a.result.tobytes() == b.result.tobytes()
+
+
+def test_model_exchange_versions_agree():
+    """FMI 2.0 and 3.0 ME plants under the same fixed-step solver: the same numbers."""
+    a = _run("fig10", 10.0, **{"fmu.plant.solver": RK4})
+    b = _run("fig10", 10.0, **{"fmu.plant.solver": RK4, "fmu.plant.fmi_version": 3})
+    assert a.result.tobytes() == b.result.tobytes()
+
+
+def test_model_exchange_plant_cvode():
+    cs = _run("fig8")
+    me = _run("fig8", **{"fmu.plant.solver": {"method": "cvode", "rtol": 1e-9, "atol": 1e-12}})
+    assert me.status == "ok", me.error
+    assert me.passed == cs.passed
+    assert np.max(np.abs(me.result["plant.x_p"] - cs.result["plant.x_p"])) <= ME_TOLERANCE
+
+
+def test_failed_integration_names_unit_and_time():
+    """Explicit Euler on 1 ms sub-steps diverges on the stiff plant: the FMU refuses the
+    state, the run ends as an FMU error naming the unit, the call and the time."""
+    r = _run("fig8", 2.0, **{"fmu.plant.solver": {"method": "euler", "step": 1e-3}})
+    assert r.status == "fmu_error"
+    assert r.error.startswith("plant: fmi2DoStep returned Error at t = ") and "at t = " in r.error.split(": ", 2)[2]
+
+
+@pytest.mark.parametrize(("overrides", "key"), [
+    ({"fmu.plant.fmi_version": 4}, "[fmu.plant] fmi_version"),
+    ({"fmu.plant.fmi_version": 3}, "[fmu.plant] fmi_version = 3"),  # python backend
+    ({"fmu.plant.solver": {"method": "rk4"}}, "[fmu.plant] solver.step"),
+    ({"fmu.plant.solver": {"method": "cvode", "step": 1e-3}}, "[fmu.plant] solver.step"),
+    ({"fmu.plant.solver": {"method": "rk4", "step": 1e-4, "rtol": 1e-6}}, "[fmu.plant] solver.rtol"),
+    ({"fmu.plant.solver": {"method": "dopri"}}, "[fmu.plant] solver.method"),
+    ({"fmu.ctrl.solver": {"method": "cvode"}}, "[fmu.ctrl] solver"),
+])
+def test_bad_keys(overrides, key):
+    backend = None if overrides.get("fmu.plant.fmi_version") == 3 else "native"
+    with pytest.raises(ScenarioError) as e:
+        cosim.load(FIGS["fig8"], set=overrides, backend=backend)
+    msg = str(e.value)
+    assert "\n" not in msg and key in msg, msg
+
+
+def test_eha_run_bad_fmi_version_is_one_line():
+    proc = subprocess.run([sys.executable, "-m", "cosim.run", str(FIGS["fig8"]), "--fmi-version", "3"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "fmi_version = 3" in proc.stderr and "native" in proc.stderr
+
+
+def test_list_shows_interfaces():
+    proc = subprocess.run([sys.executable, "-m", "cosim.run", "EHA", "--list", "--backend", "native",
+                           "--fmi-version", "3"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert "FMI 3.0 co-simulation and model exchange (5 continuous states, 4 event indicators)" in proc.stdout
