@@ -285,8 +285,9 @@ class CVode:
         """
         try:
             root, _, t_reached = self.solver.step(t, t_stop)
-        except RuntimeError as e:
-            raise IntegrationError(str(e)) from None
+        except RuntimeError:
+            code, _, _, msg = self.solver.error_info or (None, "", "", "failed")
+            raise IntegrationError(f"CVode error {code}: {msg.strip()}") from None
         if not root:
             t_reached = t_stop
         self._set_time(t_reached)
@@ -365,11 +366,11 @@ class ModelExchange(Instance):
                 self.solver = FixedStep(self.model, s["method"], s["step"])
             self.solver.reset(self._time)
         except IntegrationError as e:
-            return self._failed(str(e), self._time)
+            return self._failed(str(e))
         return st
 
-    def _failed(self, reason: str, t: float) -> int:
-        self.log.messages.append((self.name, "Error", f"{reason} at t = {t:.9g} s"))
+    def _failed(self, reason: str) -> int:
+        self.log.messages.append((self.name, "Error", reason))
         return ERROR
 
     def _iterate(self, t: float) -> None:
@@ -418,9 +419,9 @@ class ModelExchange(Instance):
         try:
             return self._integrate(t, t + h)
         except IntegrationError as e:
-            return self._failed(str(e), t)
+            return self._failed(str(e))
         except Exception as e:  # a callback's own failure: never lost in ctypes
-            return self._failed(f"{type(e).__name__}: {e}", t)
+            return self._failed(f"{type(e).__name__}: {e}")
 
     def _integrate(self, t: float, t_end: float) -> int:
         m = self.model

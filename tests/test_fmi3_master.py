@@ -22,16 +22,16 @@ import pytest
 import cosim
 from cosim.scenario import ScenarioError
 
-pytestmark = pytest.mark.fmu
-
 ROOT = Path(__file__).resolve().parents[1]
 SC = ROOT / "scenarios"
 FIGS = {"fig8": SC / "fig8_ftc_step.toml", "fig10": SC / "fig10_ftc_leak.toml"}
 BOTH = {"fmu.plant.fmi_version": 3, "fmu.ctrl.fmi_version": 3}
-#: x_p of the Model Exchange plant against the co-simulation plant [m]: RK4 on sub-steps
-#: of 1e-4 s against the plant's own RK4 sub-steps (measured: see the README's table)
-ME_TOLERANCE = 1e-6
+#: x_p of the Model Exchange plant against the co-simulation plant [m] over fig8 and
+#: fig10: RK4 on sub-steps of at most 1e-4 s (measured 1.9e-10 / 2.0e-10 m), CVode at
+#: rtol 1e-9, atol 1e-12 (measured 6.6e-9 / 2.4e-8 m)
+RK4_TOLERANCE, CVODE_TOLERANCE = 1e-9, 1e-7
 RK4 = {"method": "rk4", "step": 1e-4}
+CVODE = {"method": "cvode", "rtol": 1e-9, "atol": 1e-12}
 
 
 def _run(fig: str, stop: float | None = None, **overrides):
@@ -62,16 +62,20 @@ def test_eha_run_fmi_version_results_csv(tmp_path):
     assert (out[2] / "results.csv").read_bytes() == (out[3] / "results.csv").read_bytes()
 
 
-@pytest.mark.parametrize("fig", sorted(FIGS))
-@pytest.mark.parametrize("version", [2, 3])
-def test_model_exchange_plant_rk4(fig, version):
-    """The ME plant with RK4: the article's outcome, x_p within ME_TOLERANCE of the CS plant."""
+@pytest.mark.parametrize(("fig", "solver", "tolerance"), [
+    ("fig8", RK4, RK4_TOLERANCE), ("fig8", CVODE, CVODE_TOLERANCE),
+    pytest.param("fig10", RK4, RK4_TOLERANCE, marks=pytest.mark.slow),
+    pytest.param("fig10", CVODE, CVODE_TOLERANCE, marks=pytest.mark.slow),
+])
+def test_model_exchange_plant(fig, solver, tolerance):
+    """The ME plant in the master: the article's outcome (the checks pass, as with the
+    CS plant), x_p within the tolerance of the CS plant at every recorded point."""
     cs = _run(fig)
-    me = _run(fig, **{"fmu.plant.solver": RK4, "fmu.plant.fmi_version": version})
+    me = _run(fig, **{"fmu.plant.solver": solver})
     assert me.status == "ok", me.error
-    assert me.passed == cs.passed
+    assert me.passed and cs.passed
     dx = np.max(np.abs(me.result["plant.x_p"] - cs.result["plant.x_p"]))
-    assert dx <= ME_TOLERANCE, dx
+    assert dx <= tolerance, dx
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -81,27 +85,24 @@ def test_model_exchange_rk4_reproducible(version):
     assert a.result.tobytes() == b.result.tobytes()
 
 
-def test_model_exchange_versions_agree():
-    """FMI 2.0 and 3.0 ME plants under the same fixed-step solver: the same numbers."""
-    a = _run("fig10", 10.0, **{"fmu.plant.solver": RK4})
-    b = _run("fig10", 10.0, **{"fmu.plant.solver": RK4, "fmu.plant.fmi_version": 3})
+@pytest.mark.parametrize("solver", [RK4, CVODE], ids=["rk4", "cvode"])
+def test_model_exchange_versions_agree(solver):
+    """FMI 2.0 and 3.0 ME plants (with FMI 2.0 and 3.0 controllers) under the same
+    solver: the same numbers."""
+    a = _run("fig10", 8.0, **{"fmu.plant.solver": solver})
+    b = _run("fig10", 8.0, **{"fmu.plant.solver": solver, **BOTH})
+    assert a.status == b.status == "ok", (a.error, b.error)
     assert a.result.tobytes() == b.result.tobytes()
 
 
-def test_model_exchange_plant_cvode():
-    cs = _run("fig8")
-    me = _run("fig8", **{"fmu.plant.solver": {"method": "cvode", "rtol": 1e-9, "atol": 1e-12}})
-    assert me.status == "ok", me.error
-    assert me.passed == cs.passed
-    assert np.max(np.abs(me.result["plant.x_p"] - cs.result["plant.x_p"])) <= ME_TOLERANCE
-
-
 def test_failed_integration_names_unit_and_time():
-    """Explicit Euler on 1 ms sub-steps diverges on the stiff plant: the FMU refuses the
-    state, the run ends as an FMU error naming the unit, the call and the time."""
-    r = _run("fig8", 2.0, **{"fmu.plant.solver": {"method": "euler", "step": 1e-3}})
-    assert r.status == "fmu_error"
-    assert r.error.startswith("plant: fmi2DoStep returned Error at t = ") and "at t = " in r.error.split(": ", 2)[2]
+    """CVode held to steps of 1e-9 s gives up (mxstep) within the first communication
+    step: the run ends as an FMU error naming the unit, the call, the communication point
+    and CVode's reason with the time it reached."""
+    r = _run("fig8", 1.0, **{"fmu.plant.solver": {"method": "cvode", "max_step": 1e-9}})
+    assert r.status == "fmu_error" and len(r.result) == 1  # the initial row only
+    assert r.error.startswith("plant: fmi2DoStep returned Error at t = 0 s: CVode error -1: At t = "), r.error
+    assert "mxstep steps taken before reaching tout" in r.error and "\n" not in r.error
 
 
 @pytest.mark.parametrize(("overrides", "key"), [
