@@ -415,7 +415,7 @@ class Instance:
         md = model_description
         self.name, self.md, self.log, self._time = name, md, log, time
         self.fmi_version, self.interface = fmi_version(md), interface
-        self._functions: dict = {}
+        self._fns: dict = {}
         self._experiment = (0.0, None)  # FMI 3.0: start and stop time, given at initialization
         self.state = None
         try:
@@ -518,9 +518,9 @@ class Instance:
         AttributeError
             The library does not export the function.
         """
-        f = self._functions.get(function)
+        f = self._fns.get(function)
         if f is None:
-            f = self._functions[function] = self.dll[function]
+            f = self._fns[function] = self.dll[function]
         try:
             return f(self.component, *args)
         except Exception as e:  # a Python error left set (PyDLL handle)
@@ -722,7 +722,7 @@ class Instance:
         self.call("fmi3GetNumberOfEventIndicators", ctypes.byref(nz))
         return nx.value, nz.value
 
-    def me_functions(self) -> dict:
+    def me_calls(self) -> dict:
         """Model Exchange: the raw functions of the integration, by role: "set_time",
         "set_x", "get_x", "get_dx", "get_z", "nominals" (each takes the component, then
         a time, or an array and its length as ``c_size_t``), "completed" (see

@@ -95,7 +95,7 @@ class _Model:
     """The integration's view of an ME instance: time, states, derivatives, indicators."""
 
     def __init__(self, inst: Instance, nx: int, nz: int):
-        f = inst.me_functions()
+        f = inst.me_calls()
         self.comp, self.nx, self.nz = inst.component, nx, nz
         self.n_x, self.n_z = c_size_t(nx), c_size_t(nz)
         self._set_time, self._set_x, self._get_x = f["set_time"], f["set_x"], f["get_x"]

@@ -1113,8 +1113,9 @@ def _interface(ctx: _Ctx, w: str, fpath: Path, md, solver: _Solver | None) -> di
     """The unit's solver settings (None: it runs co-simulation), checked against the
     FMU's FMI version and interfaces; an FMU with Model Exchange only gets CVode."""
     if fmi_version(md) not in FMI_VERSIONS:
-        raise ctx.error(w, "source", f"{fpath.name} is an FMI {md.fmiVersion} FMU; this master runs FMI 2.0 and "
-                                     "3.0 FMUs")
+        kind = "co-simulation" if md.coSimulation is not None else "model exchange"
+        raise ctx.error(w, "source", f"{fpath.name} is an FMI {md.fmiVersion} {kind} FMU; this master runs FMI 2.0 "
+                                     "and 3.0 FMUs")
     try:
         me = interface_of(md, solver is not None) == "modelExchange"
     except ValueError:

@@ -535,7 +535,7 @@ def test_an_fmi_1_fmu_is_refused_saying_so(tmp_path, capsys):
                           old=tmp_path / "Old.fmu")
     assert main([str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 2
     assert capsys.readouterr().err.strip().endswith(
-        "[fmu.old] source: Old.fmu is an FMI 1.0 co-simulation FMU; this master runs FMI 2.0 co-simulation FMUs only")
+        "[fmu.old] source: Old.fmu is an FMI 1.0 co-simulation FMU; this master runs FMI 2.0 and 3.0 FMUs")
 
 
 def test_component_names_with_spaces_and_dots_map_to_fmu_names(tmp_path, probe, capsys):

@@ -133,8 +133,8 @@ def test_no_compiler_stops_before_anything_is_instantiated(tmp_path, fmus, monke
 
 @pytest.mark.slow
 def test_master_tests_on_the_sanitized_kernel(tmp_path):
-    """The master's tests and reference cases on the ASan+UBSan build of the kernel
-    (gcc), the ASan runtime preloaded: all pass, no sanitizer report. libstdc++ is
+    """The master's tests and reference cases (FMI 3.0 and Model Exchange units among
+    them) on the ASan+UBSan build of the kernel (gcc), the ASan runtime preloaded: all pass, no sanitizer report. libstdc++ is
     preloaded too: the pythonfmu binaries are C++, and ASan's __cxa_throw interceptor
     needs the real one at start-up."""
     from fmu_build.native import NativeBuildError, sanitizer_runtime
@@ -149,7 +149,7 @@ def test_master_tests_on_the_sanitized_kernel(tmp_path):
                UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:exitcode=87")
     env.pop("PYTEST_ADDOPTS", None)
     files = ["tests/test_master_reference.py", "tests/test_cosim_master.py", "tests/test_kernel.py",
-             "tests/test_cosim_standard.py"]
+             "tests/test_cosim_standard.py", "tests/test_fmi3_master.py"]
     cmd = [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "-m", "not slow",
            "--basetemp", str(tmp_path / "inner"), *files]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)
