@@ -140,6 +140,33 @@ def test_ecos_empty_environment(native_fmus, ecos, tmp_path, name):
     assert abs(expected[-1]) > 1e-3  # the case moved the output well above the resolution
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_ecos_fmi3_empty_environment(native_fmus, ecos, fmu_cache, tmp_path, name):
+    """ecos (fmi4c) loads the FMI 3.0 native FMUs too: each alone, the same scenario and
+    environment as above, its CSV within its 6 decimals of fmpy's run of the FMI 2.0 FMU
+    (the same C code) at every step."""
+    from fmu_build.builtin import fmu_path
+
+    exe, env = ecos
+    fmu2 = native_fmus[name]
+    fmu = fmu_path(name, cache_dir=fmu_cache / "native", backend="native", fmi_version=3)
+    c = case(name, fmu2)
+    (tmp_path / "scenario.xml").write_text(SCENARIO.format(input=c.input, value=c.value))
+    proc = _run([exe, "simulate", "--path", fmu, "--stepSize", repr(c.step),
+                 "--stopTime", repr(c.step * (c.n + 0.5)), "--scenarioConfig", tmp_path / "scenario.xml",
+                 "--noParallel", "--logLevel", "warn"], cwd=tmp_path, env=env)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
+    assert "Loading FMI version 3" in proc.stdout + proc.stderr
+    with open(tmp_path / f"{name}.csv", newline="") as f:
+        rows = list(csv.reader(f, skipinitialspace=True))
+    col = rows[0].index(f"instance::{c.output}[REAL]")
+    got = [float(r[col]) for r in rows[2:]]
+    expected = trajectory(c, fmu2)
+    assert len(got) == c.n and max(abs(a - b) for a, b in zip(got, expected)) <= 0.501e-6
+    assert abs(expected[-1]) > 1e-3
+
+
 # -- Windows -------------------------------------------------------------------------------
 
 
