@@ -191,7 +191,7 @@ def unzip(path: Path) -> str:
     Parameters
     ----------
     path : Path
-        The .fmu file.
+        The .fmu file, or the folder of an unpacked FMU (returned as it is).
 
     Returns
     -------
@@ -200,6 +200,8 @@ def unzip(path: Path) -> str:
     """
     from fmpy import extract
 
+    if Path(path).is_dir():  # an FMU unpacked already
+        return str(path)
     st = path.stat()
     key = (str(path), st.st_size, st.st_mtime_ns)
     d = _EXTRACTED.get(key)
@@ -256,14 +258,14 @@ def _cleanup():
 
 
 class Log:
-    """The FMU loggers of both versions, keeping the last 100 messages of all instances.
+    """The FMU loggers of both versions, keeping the last ``maxlen`` messages of all instances.
 
     ``callbacks`` is the fmi2CallbackFunctions struct; ``logger3`` the
     fmi3LogMessageCallback, which FMI 3.0 calls with the instance environment an
     instance was given (``environment(name)``) instead of its name.
     """
 
-    def __init__(self):
+    def __init__(self, maxlen: int | None = 100):
         from fmpy import calloc, free
         from fmpy.fmi2 import (
             fmi2CallbackAllocateMemoryTYPE,
@@ -273,7 +275,7 @@ class Log:
         )
         from fmpy.fmi3 import fmi3LogMessageCallback
 
-        self.messages: deque = deque(maxlen=100)
+        self.messages: deque = deque(maxlen=maxlen)  # (instance, status name, text)
         self.logger3 = fmi3LogMessageCallback(self._log3)
         self._names: list[str] = []  # instance environment k + 1 -> the instance's name
         self.callbacks = fmi2CallbackFunctions()

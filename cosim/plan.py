@@ -156,6 +156,10 @@ class UnitPlan:
     last_step : float
         That step's size [s]: what is left to the stop time (``final_step``), so that
         the step ends at the stop time exactly, never past it.
+    fmi_version : int
+        2 or 3: the call table the kernel uses.
+    solver : dict or None
+        A Model Exchange unit's solver (its step is an integration, ``cosim.me``).
     """
 
     name: str
@@ -164,6 +168,27 @@ class UnitPlan:
     gets: list[Get] = field(default_factory=list)
     last_from: int = 0
     last_step: float = 0.0
+    fmi_version: int = 2
+    solver: dict | None = None
+
+    def function(self, call: str, typ: str = "") -> str:
+        """The FMI function of a call of this unit ("DoStep", "Set", "Get" and a type).
+
+        Parameters
+        ----------
+        call : str
+            "DoStep", "Set" or "Get".
+        typ : str
+            The call type of a Set or Get.
+
+        Returns
+        -------
+        str
+            e.g. "fmi2SetReal", "fmi3SetFloat64".
+        """
+        if self.fmi_version == 3:
+            typ = {"Real": "Float64", "Integer": "Int32"}.get(typ, typ)
+        return f"fmi{self.fmi_version}{call}{typ}"
 
 
 def final_step(start_time: float, step_size: float, n_steps: int, multiple: int,
@@ -266,9 +291,11 @@ class Plan:
             every = "every step" if m == 1 else f"every {m} steps over {m} h"
             if u.last_step != m * self.step_size:  # named only where it differs from M h
                 every += f"; the last from step {u.last_from} over {u.last_step!r} s, to the stop time"
-            lines.append(f"unit {u.name}: fmi2DoStep {every}")
+            how = u.function("DoStep") if u.solver is None else \
+                f"Model Exchange ({', '.join(f'{k} = {v!r}' for k, v in u.solver.items())}) integrated"
+            lines.append(f"unit {u.name}: {how} {every}")
             for s in u.sets:
-                lines.append(f"  fmi2Set{s.type} vr {list(s.vrs)}")
+                lines.append(f"  {u.function('Set', s.type)} vr {list(s.vrs)}")
                 for i in s.inputs:
                     src = f"signal[{i.index}] {self.signals[i.index]}" if i.source == "signal" else \
                         f"{vector_of(s.type)}[{i.index}] {slot_name[(vector_of(s.type), i.index)]}"
@@ -276,8 +303,8 @@ class Plan:
                     lines.append(f"    {i.name} (vr {i.vr}) <- {src}{conv}")
             for g in u.gets:
                 vec = vector_of(g.type)
-                lines.append(f"  fmi2Get{g.type} vr {list(g.vrs)} -> {vec}[{g.first}:{g.first + len(g.vrs)}] "
-                             f"({', '.join(g.names)})")
+                lines.append(f"  {u.function('Get', g.type)} vr {list(g.vrs)} -> "
+                             f"{vec}[{g.first}:{g.first + len(g.vrs)}] ({', '.join(g.names)})")
         rec = [slot_name[(vec, j)] for vec in ("real", "int", "str") for j in self.recorded.get(vec, ())]
         lines.append(f"recorded every {self.every} step(s) and at the last point: {', '.join(rec) or 'nothing'}"
                      + (f" (+ signals {', '.join(self.signals)} from their definitions)" if self.signals else ""))
@@ -358,7 +385,8 @@ def make_plan(sc) -> Plan:
     order = list(ex.order) if ex.order else _graph_order(sc, names)
     fetch = _fetched(sc, names)
     slots: dict[str, tuple[str, int]] = {}
-    units = {n: UnitPlan(n, sc.fmus[n].step_multiple) for n in names}
+    units = {n: UnitPlan(n, sc.fmus[n].step_multiple, fmi_version=sc.fmus[n].fmi_version,
+                         solver=sc.fmus[n].solver) for n in names}
     for u in units.values():
         u.last_from, u.last_step = final_step(ex.start_time, ex.step_size, ex.n_steps, u.step_multiple,
                                               ex.stop_time)

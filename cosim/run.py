@@ -725,8 +725,8 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
     flags : list, optional
         Receives one ``capabilities`` line per FMU.
     fmi_version : int, optional
-        FMI version of a built-in FMU name (2 or 3; a scenario's come from its
-        ``fmi_version`` keys).
+        FMI version of a built-in FMU name, or of every built-in FMU of a scenario
+        (``--fmi-version``); None: 2, or a scenario's ``fmi_version`` keys.
 
     Returns
     -------
@@ -744,6 +744,7 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
     flags = [] if flags is None else flags
     p = Path(source)
     if p.suffix == ".toml":
+        overrides = {**(overrides or {}), **fmi_version_overrides(p, overrides, fmi_version)}
         sc = load(p, overrides, backend=backend)
         rows = []
         for n, cfg in sc.fmus.items():
@@ -945,8 +946,6 @@ def main(argv: list[str] | None = None) -> int:
             overrides["experiment.step_size"] = args.step_size
         if args.list:
             flags: list[str] = []
-            if Path(args.scenario).suffix == ".toml":
-                overrides.update(fmi_version_overrides(args.scenario, overrides, args.fmi_version))
             _print_table(list_variables(args.scenario, overrides, args.backend, flags, args.fmi_version), flags)
             return 0
         overrides.update(fmi_version_overrides(args.scenario, overrides, args.fmi_version))

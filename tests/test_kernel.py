@@ -134,9 +134,9 @@ def test_no_compiler_stops_before_anything_is_instantiated(tmp_path, fmus, monke
 @pytest.mark.slow
 def test_master_tests_on_the_sanitized_kernel(tmp_path):
     """The master's tests and reference cases (FMI 3.0 and Model Exchange units among
-    them) on the ASan+UBSan build of the kernel (gcc), the ASan runtime preloaded: all pass, no sanitizer report. libstdc++ is
-    preloaded too: the pythonfmu binaries are C++, and ASan's __cxa_throw interceptor
-    needs the real one at start-up."""
+    them) on the ASan+UBSan build of the kernel (gcc), the ASan runtime preloaded: all
+    pass, no sanitizer report. libstdc++ is preloaded too: the pythonfmu binaries are
+    C++, and ASan's __cxa_throw interceptor needs the real one at start-up."""
     from fmu_build.native import NativeBuildError, sanitizer_runtime
 
     try:

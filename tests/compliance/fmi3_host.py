@@ -1,71 +1,59 @@
-"""A ctypes FMI 3.0 co-simulation host for the compliance tests: raw statuses, captured log.
+"""The FMI 3.0 host of the compliance tests: ``cosim.fmi.Instance`` with raw statuses
+and the instance's own log.
 
 The counterpart of ``tests/native/host.py`` (FMI 2.0): the same method names, so one
 test body drives either. fmpy's ``FMU3Slave`` raises above Warning; these tests need
-the status itself and the FMU's log line.
+the status itself and the FMU's log line, which the project's one ctypes host gives.
 """
 from __future__ import annotations
 
+import copy
 import ctypes as C
 from pathlib import Path
 
 from fmpy import read_model_description
-from fmpy.fmi3 import fmi3LogMessageCallback
+
+from cosim.fmi import FMUError, Instance, Log
 
 __all__ = ["Native3"]
 
 OK = 0
 
 
-class Native3:
+class Native3(Instance):
     """One instance of an unpacked native FMI 3.0 FMU: co-simulation, or Model Exchange
-    with ``model_exchange=True``."""
+    with ``model_exchange=True``; ``c`` is its handle (None when the instantiation
+    returned NULL), ``log`` a ``cosim.fmi.Log`` of its own, keeping every message."""
 
     def __init__(self, folder: Path, name: str = "inst", token: str | None = None, model_exchange: bool = False):
-        folder = Path(folder)
-        self.md = read_model_description(str(folder))
-        ident = self.md.coSimulation.modelIdentifier
-        self.lib = C.CDLL(str(folder / "binaries" / "x86_64-linux" / f"{ident}.so"))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.types = {v.name: v.type for v in self.md.modelVariables}
-        self.log: list[tuple[int, str, str]] = []
-        L = self.lib
-        L.fmi3InstantiateCoSimulation.restype = C.c_void_p
-        L.fmi3InstantiateCoSimulation.argtypes = [C.c_char_p, C.c_char_p, C.c_char_p, C.c_bool, C.c_bool, C.c_bool,
-                                                  C.c_bool, C.c_void_p, C.c_size_t, C.c_void_p,
-                                                  fmi3LogMessageCallback, C.c_void_p]
-        L.fmi3InstantiateModelExchange.restype = C.c_void_p
-        L.fmi3InstantiateModelExchange.argtypes = [C.c_char_p, C.c_char_p, C.c_char_p, C.c_bool, C.c_bool,
-                                                   C.c_void_p, fmi3LogMessageCallback]
-        L.fmi3FreeInstance.restype = None
-
-        def logger(env, status, category, message):
-            self.log.append((status, category.decode(errors="replace"), message.decode(errors="replace")))
-
-        self._cb = fmi3LogMessageCallback(logger)
-        self.token = self.md.guid if token is None else token
-        if model_exchange:
-            self.c = L.fmi3InstantiateModelExchange(name.encode(), self.token.encode(), b"", False, True, None,
-                                                    self._cb)
-        else:
-            self.c = L.fmi3InstantiateCoSimulation(name.encode(), self.token.encode(), b"", False, True, False,
-                                                   False, None, 0, None, self._cb, None)
+        md = read_model_description(str(folder))
+        if token is not None:
+            md = copy.copy(md)
+            md.guid = token
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.types = {v.name: v.type for v in md.modelVariables}
+        try:
+            super().__init__(name, Path(folder), md, Log(maxlen=None), 0.0,
+                             interface="modelExchange" if model_exchange else "coSimulation")
+            self.c = self.component.value
+        except FMUError:
+            self.c = None
 
     def __call__(self, fn, *args):
-        return getattr(self.lib, "fmi3" + fn)(C.c_void_p(self.c), *args)
+        return self.call("fmi3" + fn, *args)
 
     def free(self):
         if self.c:
-            self.lib.fmi3FreeInstance(C.c_void_p(self.c))
+            super().free()
             self.c = None
 
     def init(self, t0=0.0, **values):
-        status = self("EnterInitializationMode", C.c_bool(False), C.c_double(0.0), C.c_double(t0), C.c_bool(False),
-                      C.c_double(0.0))
+        self.setup_experiment(t0, None)
+        status = self.enter_initialization_mode()
         assert status == OK, self.log
         s = self.set(**values) if values else OK
         assert s == OK, self.log
-        return self("ExitInitializationMode")
+        return self.exit_initialization_mode()
 
     def step(self, t, h):
         flags = [C.c_bool() for _ in range(3)]
@@ -84,11 +72,9 @@ class Native3:
         return self("Set" + kind, (C.c_uint32 * len(refs))(*refs), n, (ctype * len(values))(*values), n)
 
     def get(self, *names):
-        out = (C.c_double * len(names))()
-        n = C.c_size_t(len(names))
-        status = self("GetFloat64", (C.c_uint32 * len(names))(*[self.vr[k] for k in names]), n, out, n)
+        status, out = self.get_values("Real", [self.vr[k] for k in names])
         assert status == OK, self.log
-        return list(out) if len(names) > 1 else out[0]
+        return out if len(names) > 1 else out[0]
 
     def get_state(self, state=None):
         s = C.c_void_p(state)
@@ -113,4 +99,4 @@ class Native3:
         return status, s.value
 
     def messages(self) -> list[str]:
-        return [m for _, _, m in self.log]
+        return [text for inst, _, text in self.log.messages if inst == self.name]
