@@ -263,6 +263,11 @@ class Log:
     ``callbacks`` is the fmi2CallbackFunctions struct; ``logger3`` the
     fmi3LogMessageCallback, which FMI 3.0 calls with the instance environment an
     instance was given (``environment(name)``) instead of its name.
+
+    Parameters
+    ----------
+    maxlen : int or None
+        The messages kept (None: all).
     """
 
     def __init__(self, maxlen: int | None = 100):
