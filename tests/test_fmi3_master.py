@@ -134,3 +134,25 @@ def test_list_shows_interfaces():
                            "--fmi-version", "3"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     assert "FMI 3.0 co-simulation and model exchange (5 continuous states, 4 event indicators)" in proc.stdout
+
+
+def test_eha_sweep_fmi_version(tmp_path):
+    """``eha-sweep --fmi-version 3`` runs the FMI 3.0 FMUs: the runs' table equals the
+    FMI 2.0 sweep's (the same numbers), and the summary says the version."""
+    import csv
+    import json
+
+    tables = {}
+    for v in (2, 3):
+        out = tmp_path / f"fmi{v}"
+        cmd = [sys.executable, "-m", "cosim.sweep", str(SC / "fig11_ftc_sweep.toml"), "--backend", "native",
+               "--fmi-version", str(v), "--limit", "2", "--workers", "1", "--no-figures", "-q", "-o", str(out)]
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        assert proc.returncode in (0, 1), proc.stderr[-2000:]
+        assert json.loads((out / "summary.json").read_text())["fmi_version"] == v
+        with open(out / "runs.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+        timings = ("time", "phases", "per_step")
+        tables[v] = [{k: r[k] for k in r if not any(w in k for w in timings)} for r in rows]
+        assert len(rows) == 2 and all(r["status"] == "ok" for r in rows), rows
+    assert tables[2] == tables[3]
