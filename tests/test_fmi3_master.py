@@ -63,9 +63,10 @@ def test_eha_run_fmi_version_results_csv(tmp_path):
 
 
 @pytest.mark.parametrize(("fig", "solver", "tolerance"), [
-    ("fig8", RK4, RK4_TOLERANCE), ("fig8", CVODE, CVODE_TOLERANCE),
-    pytest.param("fig10", RK4, RK4_TOLERANCE, marks=pytest.mark.slow),
-    pytest.param("fig10", CVODE, CVODE_TOLERANCE, marks=pytest.mark.slow),
+    pytest.param("fig8", RK4, RK4_TOLERANCE, id="fig8-rk4"),
+    pytest.param("fig8", CVODE, CVODE_TOLERANCE, id="fig8-cvode"),
+    pytest.param("fig10", RK4, RK4_TOLERANCE, marks=pytest.mark.slow, id="fig10-rk4"),
+    pytest.param("fig10", CVODE, CVODE_TOLERANCE, marks=pytest.mark.slow, id="fig10-cvode"),
 ])
 def test_model_exchange_plant(fig, solver, tolerance):
     """The ME plant in the master: the article's outcome (the checks pass, as with the
