@@ -151,6 +151,9 @@ def test_eha_sweep_fmi_version(tmp_path):
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         assert proc.returncode in (0, 1), proc.stderr[-2000:]
         assert json.loads((out / "summary.json").read_text())["fmi_version"] == v
+        for run in (out / "runs").iterdir():  # each run's FMUs were of that version
+            fmus = json.loads((run / "summary.json").read_text())["fmus"]
+            assert {f["fmi_version"] for f in fmus.values()} == {v}
         with open(out / "runs.csv", newline="") as f:
             rows = list(csv.DictReader(f))
         timings = ("time", "phases", "per_step")
