@@ -12,6 +12,7 @@
 """
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -59,6 +60,8 @@ def test_eha_run_fmi_version_results_csv(tmp_path):
                "--stop-time", "5", "-o", str(out[v]), "-q", "--no-report", "--set", "output.plot=false"]
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         assert proc.returncode == 0, proc.stderr
+        fmus = json.loads((out[v] / "summary.json").read_text())["fmus"]
+        assert {f["fmi_version"] for f in fmus.values()} == {v}
     assert (out[2] / "results.csv").read_bytes() == (out[3] / "results.csv").read_bytes()
 
 
@@ -141,7 +144,6 @@ def test_eha_sweep_fmi_version(tmp_path):
     """``eha-sweep --fmi-version 3`` runs the FMI 3.0 FMUs: the runs' table equals the
     FMI 2.0 sweep's (the same numbers), and the summary says the version."""
     import csv
-    import json
 
     tables = {}
     for v in (2, 3):
