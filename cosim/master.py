@@ -1,4 +1,8 @@
-"""The co-simulation master: a fixed-step FMI 2.0 master whose stepping loop is a C kernel.
+"""The co-simulation master: a fixed-step FMI 2.0 / 3.0 master whose stepping loop is a C kernel.
+
+Its units are co-simulation FMUs of either version (the kernel calls each through
+the call table of its version), or Model Exchange FMUs integrated over every
+communication step by ``cosim.me``.
 
 ``simulate(scenario)`` runs a validated ``cosim.scenario.Scenario``. Its run plan
 (``cosim.plan.make_plan``: units in stepping order, their calls, the value slots,

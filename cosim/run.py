@@ -879,7 +879,7 @@ def build_parser() -> argparse.ArgumentParser:
     """
     parser = _Parser(
         prog="python -m cosim.run",
-        description="Run an FMI 2.0 co-simulation scenario (TOML) and write results.csv, summary.json,\n"
+        description="Run an FMI 2.0 or 3.0 co-simulation scenario (TOML) and write results.csv, summary.json,\n"
                     "PNG plots and report.html (the run on one self-contained page); or list the variables\n"
                     "of an FMU or a scenario (--list).",
         epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
