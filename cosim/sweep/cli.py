@@ -68,6 +68,7 @@ import time  # noqa: E402
 from fmu_build.catalog import BACKENDS  # noqa: E402
 from model.cli import CommandParser  # noqa: E402
 
+from ..scenario import FMI_VERSIONS  # noqa: E402
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
     MARKER,
@@ -144,8 +145,9 @@ def _validate_base(spec: SweepSpec, task: dict):
         raise SweepError(f"{spec.path.name}: run {task['run_id']}: {exc}") from None
 
 
-def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
-    """The overrides that make every built-in FMU of the base scenario use ``backend``.
+def backend_overrides(spec: SweepSpec, backend: str | None, fmi_version: int | None = None) -> dict:
+    """The overrides that make every built-in FMU of the base scenario use ``backend``
+    (and ``fmi_version``).
 
     Parameters
     ----------
@@ -153,16 +155,22 @@ def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
         The sweep.
     backend : str or None
         "python" or "native"; None: no overrides.
+    fmi_version : int or None
+        2 or 3; None: no overrides.
 
     Returns
     -------
     dict
-        ``{"fmu.<name>.backend": backend}`` for each ``[fmu.<name>]`` whose ``source``
-        (after the sweep's ``[set]``) names a built-in FMU rather than a file.
+        ``{"fmu.<name>.backend": backend, "fmu.<name>.fmi_version": fmi_version}`` (those
+        given) for each ``[fmu.<name>]`` whose ``source`` (after the sweep's ``[set]``)
+        names a built-in FMU rather than a file.
     """
-    if backend is None:
+    keys = {k: v for k, v in (("backend", backend), ("fmi_version", fmi_version)) if v is not None}
+    if not keys:
         return {}
-    if backend not in BACKENDS:
+    if fmi_version is not None and fmi_version not in FMI_VERSIONS:
+        raise SweepError(f"--fmi-version {fmi_version!r}: expected one of {', '.join(map(str, FMI_VERSIONS))}")
+    if backend is not None and backend not in BACKENDS:
         raise SweepError(f"--backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     from ..scenario import read_toml
 
@@ -175,7 +183,7 @@ def backend_overrides(spec: SweepSpec, backend: str | None) -> dict:
         builtin = not source.endswith(".fmu") and "/" not in source and "\\" not in source and not (
             spec.base.parent / source).exists()
         if builtin:
-            out[f"fmu.{name}.backend"] = backend
+            out.update({f"fmu.{name}.{k}": v for k, v in keys.items()})
     return out
 
 
@@ -194,6 +202,7 @@ def run_sweep(
     retries: int = 0,
     backend: str | None = None,
     keep_runs: bool = False,
+    fmi_version: int | None = None,
 ) -> dict:
     """Run (or resume) a sweep and write its table, summary and figures.
 
@@ -234,6 +243,8 @@ def run_sweep(
         Keep every run's folder with the master's full-resolution outputs (by default
         a run's folder goes once its traces are in the trace dataset; the folders of
         runs that errored or were interrupted stay).
+    fmi_version : int, optional
+        2 or 3: the FMI version of every built-in FMU of the base scenario.
 
     Returns
     -------
@@ -264,7 +275,8 @@ def run_sweep(
     with contextlib.nullcontext(current) if current is not None else Interruption() as stop:
         return _sweep(spec, stop, output, workers=workers, scheduler=scheduler, dask_local=dask_local,
                       runner=runner, limit=limit, timeout=timeout, progress=progress, figures=figures,
-                      rerun_failed=rerun_failed, retries=retries, backend=backend, keep_runs=keep_runs)
+                      rerun_failed=rerun_failed, retries=retries, backend=backend, keep_runs=keep_runs,
+                      fmi_version=fmi_version)
 
 
 #: statuses whose runs recorded traces (their folders go once the traces are in the dataset)
@@ -348,11 +360,11 @@ class _Store:
         self.ledger.close()
 
 
-def _tasks(spec, runs, store: _Store, runner, timeout, retries, backend, rerun_failed):
+def _tasks(spec, runs, store: _Store, runner, timeout, retries, backend, rerun_failed, fmi_version=None):
     """Write sweep.json, make the tasks and enter them in the ledger; (tasks, those to
     run, how many of those had a result before)."""
     out = store.out
-    extra_ov = backend_overrides(spec, backend)
+    extra_ov = backend_overrides(spec, backend, fmi_version)
     plan = _plan_text(_plan(spec, runs))
     atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
     digest = file_digest(spec.base)
@@ -373,11 +385,11 @@ def _prepare(spec, todo, runner):
 
 
 def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, runner, limit, timeout, progress,
-           figures, rerun_failed, retries, backend, keep_runs) -> dict:
+           figures, rerun_failed, retries, backend, keep_runs, fmi_version=None) -> dict:
     """``run_sweep`` with the signals in ``stop``'s hands: the runs, then the results."""
     if not (scheduler or dask_local):
         # the pool's preloading and preparing run beside the sampling below
-        start_server(runner, spec.base, {**spec.constants, **backend_overrides(spec, backend)})
+        start_server(runner, spec.base, {**spec.constants, **backend_overrides(spec, backend, fmi_version)})
     tally = Tally()
     interrupted, storage, wall = False, None, 0.0
     out = Path(output) if output is not None else Path("results") / spec.name
@@ -386,7 +398,8 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
         runs = runs[:limit]
     store = _Store(spec, out, keep_runs)
     try:
-        tasks, todo, previous = _tasks(spec, runs, store, runner, timeout, retries, backend, rerun_failed)
+        tasks, todo, previous = _tasks(spec, runs, store, runner, timeout, retries, backend, rerun_failed,
+                                       fmi_version)
         t0 = time.perf_counter()
         try:
             with stop.armed():  # the first signal stops the runs at once (or starts none)
@@ -419,6 +432,7 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
         "run_wall_s": sum(tally.walls.values()) / len(tally.walls) if tally.walls else None,
         "workers": "dask:" + scheduler if scheduler else (workers or default_workers()),
         "backend": backend,
+        "fmi_version": fmi_version,
         "interrupted": interrupted,
     }
     try:
@@ -537,6 +551,8 @@ exit codes: 0 every run passed, 1 some run failed or errored, 2 bad input,
                     help="run again a run whose process dies up to N times, then record it as an error "
                          "(default %(default)s)")
     ap.add_argument("--backend", choices=BACKENDS, help="backend of every built-in FMU (default: the scenario's)")
+    ap.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS,
+                    help="FMI version of every built-in FMU (3 from the native backend; default: the scenario's)")
     ap.add_argument("--runner", default=DEFAULT_RUNNER, metavar="MODULE:FUNCTION",
                     help="function called per run with run_file's signature (default %(default)s)")
     ap.add_argument("--keep-runs", action="store_true",
@@ -593,6 +609,7 @@ def _command(args, stop: Interruption) -> int:
             retries=args.retries,
             backend=args.backend,
             keep_runs=args.keep_runs,
+            fmi_version=args.fmi_version,
         )
     except SweepError as exc:
         print(f"error: {exc}", file=sys.stderr)
