@@ -50,8 +50,9 @@ class InputDerivatives:
         fast = {name for name, cfg in sc.fmus.items() if cfg.step_multiple == 1}
         self.targets: list[_Target] = []
         for name, cfg in sc.fmus.items():
-            cs = cfg.model_description.coSimulation
-            if cs is None or not cs.canInterpolateInputs:
+            md = cfg.model_description
+            cs = md.coSimulation
+            if md.fmiVersion != "2.0" or cs is None or not cs.canInterpolateInputs:  # an FMI 2.0 capability
                 continue
             conns = [c for c in sc.connections if c.dst.fmu == name and c.dst.type == "Real"
                      and c.src.type == "Real" and c.src.fmu in fast]
