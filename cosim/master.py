@@ -53,6 +53,7 @@ import numpy as np
 from . import kernel as _kernel
 from .fmi import CTYPE, STATUS, FMUError, Instance, PythonError, c_double, c_size_t, c_uint, shared_log
 from .plan import Plan, kind_of, make_plan
+from .recording import Recording
 from .scenario import Scenario
 
 __all__ = ["CHUNK_SECONDS", "STATUS", "FMUError", "LoopError", "Master", "Result", "Unit", "simulate"]
@@ -215,10 +216,14 @@ class Master:
     sanitize : bool, optional
         Run the AddressSanitizer+UBSan build of the kernel (the process must have the
         ASan runtime preloaded); default ``cosim.kernel.sanitize_default()``.
+    recording : cosim.recording.Recording, optional
+        Receives the recorded rows of ``[output] variables`` after each chunk (default:
+        one that keeps them all in memory).
     """
 
-    def __init__(self, sc: Scenario, sanitize: bool | None = None):
+    def __init__(self, sc: Scenario, sanitize: bool | None = None, recording: Recording | None = None):
         self.sc = sc
+        self.recording = recording if recording is not None else Recording(sc.output.variables)
         self.sanitize = _kernel.sanitize_default() if sanitize is None else sanitize
         self.plan: Plan = make_plan(sc)
         p = self.plan
@@ -231,19 +236,17 @@ class Master:
         self.broken: set = set()  # instances whose last call returned Error or Fatal
         self.initialized = False  # every instance left initialization mode
         self.ended: tuple[str, float] | None = None  # (FMU, time) of an FMU that terminated the run
-        self.end_time: float | None = None  # time of a last row between two points
         self.status, self.error, self.steps = "ok", None, 0
         self.init_time = self.loop_time = 0.0
         self.events = {n: list(items) for n, items in p.events.items()}
-        self.started = False  # the first row is recorded
         ex = sc.experiment
         self.iterate = ex.loops == "iterate" and bool(sc.loops)
         self.tol, self.max_iterations = ex.loop_tolerance, ex.loop_iterations
         # per loop, the value slots of its connections' sources (what its inputs read)
         self.watch = [sorted({p.slots[c.src.key] for c in lp.connections}) for lp in sc.loops]
         self.iterations = 0  # "iterate": the most iterations a step (or initialization) took
-        # blocks of rows: (real, int, the recorded strings row after row)
-        self.recorded: list[tuple[np.ndarray, np.ndarray, list[str]]] = []
+        # blocks of rows not yet final: (times, real, int, the recorded strings row after row)
+        self.recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]] = []
 
     # --- the four phases ---
 
@@ -306,8 +309,7 @@ class Master:
         self._mode("fmi2ExitInitializationMode", "exit_initialization_mode")
         self.initialized = True
         self._check(k.get_all(0))
-        self.record(k.recorded_now())
-        self.started = True
+        self.record(k.recorded_now(), self._times([0]))
 
     def _initialize_loops(self, sig0: np.ndarray) -> None:
         """"iterate": in initialization mode, set and get every FMU's connected values
@@ -392,24 +394,58 @@ class Master:
         name = self.plan.units[index].name
         raise FMUError(name, function, status, t, self.log.last(name))
 
-    def record(self, rows: tuple[np.ndarray, np.ndarray, list[str]]) -> None:
-        """Append a block of recorded rows.
+    def record(self, rows: tuple[np.ndarray, np.ndarray, list[str]], time: np.ndarray) -> None:
+        """Append a block of recorded rows (kept until ``flush``).
 
         Parameters
         ----------
         rows : tuple
             (k, n recorded real) float64, (k, n recorded int) int32 and the k rows'
             recorded strings (list of str, row after row).
+        time : numpy.ndarray
+            (k,) their times [s].
         """
-        self.recorded.append(rows)
+        self.recorded.append((time, *rows))
+
+    def _times(self, points) -> np.ndarray:
+        """The times [s] of communication points: t0 + n h, the stop time at point N."""
+        points = np.asarray(points, dtype=np.int64)
+        time = self.t0 + self.h * points
+        time[points == self.N] = self.stop
+        return time
 
     def _drop_last_row(self) -> None:
-        """Remove the last recorded row."""
-        real, ints, strs = self.recorded[-1]
+        """Remove the last recorded row (not yet flushed)."""
+        time, real, ints, strs = self.recorded[-1]
         if len(real) == 1:
             self.recorded.pop()
         else:
-            self.recorded[-1] = (real[:-1], ints[:-1], strs[:len(strs) - len(self.kernel.rec_str)])
+            self.recorded[-1] = (time[:-1], real[:-1], ints[:-1], strs[:len(strs) - len(self.kernel.rec_str)])
+
+    def flush(self) -> None:
+        """Hand the recorded blocks to ``recording``, as the ``[output] variables``
+        columns (signals evaluated at the blocks' times)."""
+        for block in self.recorded:
+            self.recording.add(*self._columns(*block))
+        self.recorded.clear()
+
+    def _columns(self, time, real, ints, strs) -> tuple[np.ndarray, np.ndarray, dict]:
+        """A block's (time, values, text) in the order of ``[output] variables``."""
+        rec = self.plan.recorded
+        m = len(rec["str"])
+        cols, text = [], {}
+        for key in self.sc.output.variables:
+            if key.startswith("signal."):
+                cols.append(self.sc.signals[key[7:]].signal.values(time))
+                continue
+            vec, j = self.plan.slots[key]
+            if vec == "str":
+                text[key] = strs[rec["str"].index(j)::m]
+                cols.append(np.full(len(time), np.nan))
+            else:
+                cols.append(real[:, rec["real"].index(j)] if vec == "real" else
+                            ints[:, rec["int"].index(j)].astype(float))
+        return time, np.column_stack(cols) if cols else np.zeros((len(time), 0)), text
 
     def signal_chunk(self, n0: int, n1: int) -> np.ndarray:
         """The signal buffer of points ``n0 .. n1 - 1``.
@@ -481,6 +517,8 @@ class Master:
                 n = self._iterated(n0) if self.iterate else self._chunk(n0, end)
                 if self.status == "terminated":
                     break
+                if n < N or N not in self.events:  # else the last row changes: _events_at_stop
+                    self.flush()
                 length = _adapt(length, _time.perf_counter() - t_chunk, n - n0)
                 if progress is not None:
                     progress(n, N)
@@ -494,7 +532,7 @@ class Master:
         if n == N and N in self.events:
             self._events_at_stop()
         elif n % self.every and self.status != "terminated":
-            self.record(k.recorded_now())
+            self.record(k.recorded_now(), self._times([n]))
 
     def _events_at_stop(self) -> None:
         """Apply the events at the stop time, get every FMU's outputs and record the
@@ -504,7 +542,7 @@ class Master:
         self._check(k.get_all(self.N))
         if self.N % self.every == 0:  # the kernel recorded point N: replace it
             self._drop_last_row()
-        self.record(k.recorded_now())
+        self.record(k.recorded_now(), self._times([self.N]))
 
     def _chunk(self, n0: int, n1: int) -> int:
         """Run steps n0 .. n1 - 1 in the kernel, append the recorded rows; returns n1.
@@ -523,12 +561,14 @@ class Master:
         done = int(c.n_rows)
         strs = k.string_rows(done)  # frees the kernel's copies
         if done:
-            self.record((rows_real[:done, :len(k.rec_real)], rows_int[:done, :len(k.rec_int)], strs))
+            first = (n0 // every + 1) * every  # the first recorded point after n0
+            self.record((rows_real[:done, :len(k.rec_real)], rows_int[:done, :len(k.rec_int)], strs),
+                        self._times(first + every * np.arange(done)))
         if ok:
             return n1
         self.steps = reached = int(c.reached)
         if reached % every:
-            self.record(k.snapshot())  # the last point every FMU reached
+            self.record(k.snapshot(), self._times([reached]))  # the last point every FMU reached
         if raised is None and self._terminated(reached):
             return reached
         if raised is not None:
@@ -555,8 +595,7 @@ class Master:
         self.log.messages.append((name, "OK", f"terminated at t = {when!r} s (fmi2Terminated after fmi2Discard)"))
         if when > t:
             self._check(self.kernel.get_all(n))
-            self.record(self.kernel.recorded_now())
-            self.end_time = when
+            self.record(self.kernel.recorded_now(), np.array([when]))
         return True
 
     def fail(self, e: FMUError) -> None:
@@ -590,61 +629,32 @@ class Master:
         if self.kernel is not None:
             self.kernel.close()
 
-    def rows(self) -> list[int]:
-        """The communication points recorded.
-
-        Returns
-        -------
-        list of int
-            0, k, 2k, ... up to the last point reached, and that point (k = ``every``).
-        """
-        if not self.started:
-            return []
-        rows = list(range(0, self.steps + 1, self.every))
-        return rows + [self.steps] if self.steps % self.every else rows
-
     def collect(self) -> Result:
-        """The recorded rows, columns in the order of ``[output] variables``.
+        """The recorded rows (``recording.finish``), columns in the order of ``[output] variables``.
 
         Returns
         -------
         Result
             Times [s] and values of the recorded rows, with the run's status and timings.
         """
-        rows = np.asarray(self.rows(), dtype=np.int64)
-        time = self.t0 + self.h * rows
-        if len(rows) and rows[-1] == self.N:
-            time[-1] = self.stop
-        if self.end_time is not None:
-            time = np.append(time, self.end_time)
-        rec = self.plan.recorded
-        blocks = self.recorded or [(np.zeros((0, len(rec["real"]))), np.zeros((0, len(rec["int"])), np.int32), [])]
-        real, ints = (np.concatenate([b[i] for b in blocks]) for i in (0, 1))
-        strs = [s for b in blocks for s in b[2]]
-        m = len(rec["str"])
-        cols, types, units, text = [], [], [], {}
+        self.flush()
+        time, values, text = self.recording.finish()
+        types, units, strings = [], [], {}
         for key in self.sc.output.variables:
             if key.startswith("signal."):
-                cols.append(self.sc.signals[key[7:]].signal.values(time))
                 types.append("Real")
                 units.append(None)
                 continue
             var = self.sc.variable(key)
-            vec, j = self.plan.slots[key]
-            if vec == "str":
-                text[key] = strs[rec["str"].index(j)::m]
-                cols.append(np.full(len(time), np.nan))
-            else:
-                cols.append(real[:, rec["real"].index(j)] if vec == "real" else
-                            ints[:, rec["int"].index(j)].astype(float))
             types.append(kind_of(var.type))
             units.append(var.unit)
+            if types[-1] == "String":
+                strings[key] = text.get(key, [])
         return Result(
-            time=time, names=list(self.sc.output.variables),
-            values=np.column_stack(cols) if cols else np.zeros((len(time), 0)), types=types, units=units,
+            time=time, names=list(self.sc.output.variables), values=values, types=types, units=units,
             status=self.status, error=self.error, steps=self.steps, order=self.order,
             init_time=self.init_time, loop_time=self.loop_time, ended=self.ended, loop_iterations=self.iterations,
-            text=text,
+            text=strings,
             messages=[f"[{lab}] {inst}: {txt}" for inst, lab, txt in self.log.messages],
         )
 
@@ -665,7 +675,8 @@ def _pace(t_start: float, wall: float) -> None:
         _time.sleep(ahead)
 
 
-def simulate(sc: Scenario, progress=None, should_stop=None, real_time: float | None = None) -> Result:
+def simulate(sc: Scenario, progress=None, should_stop=None, real_time: float | None = None,
+             recording: Recording | None = None) -> Result:
     """Run a scenario with the fixed-step master.
 
     Parameters
@@ -680,15 +691,18 @@ def simulate(sc: Scenario, progress=None, should_stop=None, real_time: float | N
         run ends with status "interrupted" and the rows up to the point reached.
     real_time : float, optional
         Pace the stepping to ``real_time`` simulated seconds per wall second.
+    recording : cosim.recording.Recording, optional
+        Receives the recorded rows after each chunk (and may stream them to the results
+        file); default: every row kept in memory.
 
     Returns
     -------
     Result
-        Never raises for FMU failures: they end up in ``Result.status`` ("fmu_error")
+        The rows ``recording`` kept. Never raises for FMU failures: they end up in ``Result.status`` ("fmu_error")
         and ``Result.error``; the rows go up to the last point every FMU reached.
     """
     t_wall = _time.perf_counter()
-    m = Master(sc)
+    m = Master(sc, recording=recording)
     try:
         m.instantiate()
         m.initialize()

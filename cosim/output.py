@@ -38,6 +38,9 @@ __all__ = [
     "atomic_write",
     "json_safe",
     "write_csv",
+    "csv_header",
+    "csv_rows",
+    "ResultsStream",
     "metrics",
     "write_summary",
     "display_scale",
@@ -77,7 +80,7 @@ def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
     try:
         # O_EXCL with mode 0o666 honours the umask, as a plain open() would (mkstemp's
         # files are 0600: results other users could not read)
-        tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+        tmp = _temporary(path)
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         kw = {"newline": "\n", "encoding": "utf-8"} if "b" not in mode else {}
         with os.fdopen(fd, mode, **kw) as fh:
@@ -94,6 +97,11 @@ def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
                 os.unlink(tmp)
             except OSError:
                 pass
+
+
+def _temporary(path: Path) -> Path:
+    """The temporary file of ``path``: ``.<name>.<pid>.<8 hex>.tmp`` in its folder."""
+    return path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
 
 
 def write_csv(path: Path, result) -> None:
@@ -121,25 +129,147 @@ def write_csv(path: Path, result) -> None:
     content: commas, quotes doubled, line breaks), and so is the header (csv.writer).
     (numpy.savetxt with ``%.17g`` gives the same values
     at about ten times the cost: 0.1-0.2 s for a 20 s run at 1 ms.)
+    ``ResultsStream`` writes the same file a block of rows at a time.
+    """
+    names = list(result.names)
+    text = getattr(result, "text", {}) or {}
+
+    def write(fh):
+        fh.write(csv_header(names))
+        fh.write(csv_rows(result.time, result.values, names, text))
+
+    atomic_write(path, write, "wb")
+
+
+def csv_header(names) -> bytes:
+    """The header line of results.csv: ``time`` and the column names (csv.writer quoting).
+
+    Parameters
+    ----------
+    names : sequence of str
+        Column names after time.
+
+    Returns
+    -------
+    bytes
+        The line, UTF-8, ending in ``\\n``.
+    """
+    line = io.StringIO()
+    csv.writer(line, lineterminator="\n").writerow(["time"] + list(names))
+    return line.getvalue().encode("utf-8")
+
+
+def csv_rows(time, values, names, text: dict | None = None) -> bytes:
+    """Rows of results.csv (see ``write_csv``).
+
+    Parameters
+    ----------
+    time : numpy.ndarray
+        (n,) times [s].
+    values : numpy.ndarray
+        (n, len(names)) float64.
+    names : sequence of str
+        Column names.
+    text : dict, optional
+        ``{name: list of str}``: the String columns' values (their ``values`` column is ignored).
+
+    Returns
+    -------
+    bytes
+        The n lines, each ending in ``\\n`` (empty for n = 0).
     """
     import pyarrow as pa
     from pyarrow import csv as pa_csv
 
-    line = io.StringIO()
-    csv.writer(line, lineterminator="\n").writerow(["time"] + list(result.names))
-    header = line.getvalue()
-    values = np.asarray(result.values, float)
-    text = getattr(result, "text", {}) or {}
-    cols = [np.asarray(result.time, float)] + [pa.array(text[n], pa.string()) if n in text else values[:, j]
-                                               for j, n in enumerate(result.names)]
-    table = pa.table({f"c{j}": c for j, c in enumerate(cols)})
+    time = np.asarray(time, float)
+    if not len(time):
+        return b""
+    values, text = np.asarray(values, float), text or {}
+    cols = [time] + [pa.array(text[n], pa.string()) if n in text else values[:, j] for j, n in enumerate(names)]
+    sink = pa.BufferOutputStream()
+    pa_csv.write_csv(pa.table({f"c{j}": c for j, c in enumerate(cols)}), sink,
+                     pa_csv.WriteOptions(include_header=False))
+    return sink.getvalue().to_pybytes()
 
-    def write(fh):
-        fh.write(header.encode("utf-8"))
-        if len(cols[0]):
-            pa_csv.write_csv(table, fh, pa_csv.WriteOptions(include_header=False))
 
-    atomic_write(path, write, "wb")
+class ResultsStream:
+    """results.csv written while the run goes: the header at once, each block of rows
+    as it is recorded, into the temporary file of ``atomic_write`` (``.results.csv.<pid>.<hex>.tmp``);
+    ``commit`` renames it into place.
+
+    Each block goes to the file in one ``write`` system call of whole lines, so a run
+    that is killed leaves every row up to its last block complete in the temporary file.
+
+    Parameters
+    ----------
+    path : Path
+        Final file name.
+    names : sequence of str
+        Column names after time.
+
+    Raises
+    ------
+    OutputError
+        The temporary file cannot be created or written (one line naming ``path``).
+    """
+
+    def __init__(self, path: Path, names):
+        self.path, self.names = Path(path), list(names)
+        self.tmp: Path | None = _temporary(self.path)
+        self.rows = 0
+        try:
+            self.fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except OSError as e:
+            self.tmp = None
+            raise OutputError(f"cannot write {self.path} ({e.strerror or e})") from None
+        self._write(csv_header(self.names))
+
+    def write(self, time, values, text: dict | None = None) -> None:
+        """Append rows (``csv_rows``).
+
+        Parameters
+        ----------
+        time, values, text
+            As ``csv_rows``.
+        """
+        self._write(csv_rows(time, values, self.names, text))
+        self.rows += len(time)
+
+    def _write(self, data: bytes) -> None:
+        view = memoryview(data)
+        try:
+            while view:
+                view = view[os.write(self.fd, view):]
+        except OSError as e:
+            self.abort()
+            raise OutputError(f"cannot write {self.path} ({e.strerror or e})") from None
+
+    def commit(self) -> None:
+        """fsync the temporary file and rename it to ``path``. Raises OutputError."""
+        try:
+            os.fsync(self.fd)
+            os.close(self.fd)
+            self.fd = -1
+            os.replace(self.tmp, self.path)
+            self.tmp = None
+        except OSError as e:
+            self.abort()
+            raise OutputError(f"cannot write {self.path} ({e.strerror or e})") from None
+
+    def abort(self) -> None:
+        """Close and remove the temporary file (nothing is left); never raises."""
+        if self.fd >= 0:
+            try:
+                os.close(self.fd)
+            except OSError:  # pragma: no cover - already closed by the system
+                pass
+            self.fd = -1
+        if self.tmp is not None:
+            try:
+                os.unlink(self.tmp)
+            except OSError:
+                pass
+            self.tmp = None
 
 
 def metrics(result) -> dict:

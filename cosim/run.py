@@ -65,6 +65,7 @@ from .kernel import KernelBuildError  # noqa: E402
 from .loops import delayed  # noqa: E402
 from .master import simulate  # noqa: E402
 from .process import deferred_signals, settle  # noqa: E402
+from .recording import Recording, thin_index  # noqa: E402
 from .scenario import ScenarioError, apply_override, from_dict, load, parse_override  # noqa: E402
 
 __all__ = ["EXIT", "LIST_COLUMNS", "REPORT", "Interrupted", "Outcome", "prepare", "output_directory", "compute",
@@ -206,23 +207,11 @@ def _prebuild(path: Path, overrides: dict | None, backend: str | None, bar=None)
         bar.update(1)
 
 
-def _rows(n: int, k: int) -> np.ndarray:
-    """Every k-th of n rows, and the last one."""
-    idx = np.arange(0, n, k)
-    if n and idx[-1] != n - 1:
-        idx = np.append(idx, n - 1)
-    return idx
-
-
-def _decimate(res, envelopes: dict, k: int):
-    """Every k-th row of a result and of the envelope arrays on its time grid (and the last one)."""
-    n = len(res.time)
-    if k <= 1 or n == 0:
-        return res, envelopes
-    idx = _rows(n, k)
-    thin = {name: tuple(np.asarray(a)[idx[idx < len(a)]] for a in arrays) for name, arrays in envelopes.items()}
-    text = {name: [col[i] for i in idx] for name, col in res.text.items()}
-    return dataclasses.replace(res, time=res.time[idx], values=res.values[idx], text=text), thin
+def _thin_envelopes(envelopes: dict, n: int, k: int) -> dict:
+    """The envelope arrays of ``n`` rows (every communication step) at the rows kept
+    when every k-th and the last are (``cosim.recording.thin_index``)."""
+    idx = thin_index(n, k)
+    return {name: tuple(np.asarray(a)[idx[idx < len(a)]] for a in arrays) for name, arrays in envelopes.items()}
 
 
 @dataclass
@@ -245,6 +234,8 @@ class Outcome:
         ``time.perf_counter()`` at the start; ``wall_time_s`` counts from it.
     interrupted : bool
         Stopped by a signal (or the master's should_stop).
+    stream : cosim.output.ResultsStream, optional
+        results.csv as the run wrote it, to be committed by ``save``.
     """
 
     scenario: Any
@@ -254,6 +245,7 @@ class Outcome:
     phases: _Phases
     t_begin: float
     interrupted: bool
+    stream: Any = None
 
 
 def prepare(path, overrides: dict | None = None, backend: str | None = None,
@@ -332,7 +324,7 @@ def _output_path(sc, output, stem: str | None) -> Path:
 
 
 def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_time: float | None = None,
-            t_begin: float | None = None, sig=None) -> Outcome:
+            t_begin: float | None = None, sig=None, stream=None) -> Outcome:
     """Run a loaded scenario and evaluate it: phases ``step`` and ``checks``; nothing is written.
 
     Parameters
@@ -350,12 +342,20 @@ def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_
     sig : cosim.process.Guard, optional
         The record of SIGINT/SIGTERM the stepping loop polls (default: one installed
         for the stepping loop alone, ``cosim.process.deferred_signals``).
+    stream : cosim.output.ResultsStream, optional
+        Receives the rows of results.csv after each chunk of steps (``save`` commits it).
 
     Returns
     -------
     Outcome
         The result, the checks and the summary. SIGINT and SIGTERM during the
         stepping loop end the run between two steps (status "interrupted").
+
+    Notes
+    -----
+    With checks and an ``[output] interval``, the master records every step; the
+    recording keeps the checked variables at every step and the rest every
+    ``interval`` (``cosim.recording.Recording``).
     """
     t_begin = time.perf_counter() if t_begin is None else t_begin
     ph = phases or _Phases(False)
@@ -363,24 +363,36 @@ def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_
     keep_every = 1 if interval is None else max(1, int(round(interval / sc.experiment.step_size)))
     display = dict(sc.output.display_units)
     ex = sc.experiment
-    sc_run = sc
+    sc_run, thin = sc, 1
     if sc.checks and interval is not None:
-        # checks are exact only on every communication step: record all, thin out after
+        # checks are exact only on every communication step: record every step, keep
+        # the checked variables at each and the rest every keep_every
         sc_run = dataclasses.replace(sc, output=dataclasses.replace(sc.output, interval=None))
+        thin = keep_every
+    recording = Recording(sc.output.variables, thin, [c.variable for c in sc.checks], stream)
     with ph.phase("step", total=ex.n_steps, unit="step") as bar, \
             (contextlib.nullcontext(sig) if sig is not None else deferred_signals()) as sig:
         st = _Stepper(bar, sig)
         res = simulate(sc_run, st.progress if ph.enabled else None, should_stop=st.should_stop,
-                       real_time=real_time)
+                       real_time=real_time, recording=recording)
     interrupted = sig.first is not None or res.status == "interrupted"
 
+    dense = recording.dense()
+    checked = res if dense is None else _dense_result(res, recording, *dense)
     with ph.phase("checks", total=max(len(sc.checks), 1), unit="check") as bar:
-        checks, envelopes = _checks.evaluate(sc, res, display, tick=lambda: bar.update(1))
-    if keep_every > 1 and sc_run is not sc:
-        res, envelopes = _decimate(res, envelopes, keep_every)  # the checks above used every step
+        checks, envelopes = _checks.evaluate(sc, checked, display, tick=lambda: bar.update(1))
+    if dense is not None:
+        envelopes = _thin_envelopes(envelopes, len(dense[0]), thin)  # the checks above used every step
     summary = _summary(sc, res, checks, name or Path(sc.path).name, interrupted, sig.first, real_time)
     _finish(summary, ph, t_begin)
-    return Outcome(sc, res, envelopes, summary, ph, t_begin, interrupted)
+    return Outcome(sc, res, envelopes, summary, ph, t_begin, interrupted, stream)
+
+
+def _dense_result(res, recording: Recording, time: np.ndarray, values: np.ndarray):
+    """``res`` with the rows of every step of the checked variables (``Recording.dense``)."""
+    cols = [res.names.index(n) for n in recording.dense_names]
+    return dataclasses.replace(res, time=time, names=list(recording.dense_names), values=values,
+                               types=[res.types[j] for j in cols], units=[res.units[j] for j in cols], text={})
 
 
 def _status(res, checks: list[dict], interrupted: bool) -> str:
@@ -478,7 +490,11 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None) -> dict:
     display = summary["display_units"]
     files = []
     with ph.phase("write", total=2 if sc.output.csv else 1, unit="file") as bar:
-        if sc.output.csv:
+        if outcome.stream is not None:
+            outcome.stream.commit()
+            files.append("results.csv")
+            bar.update(1)
+        elif sc.output.csv:
             _output.write_csv(outdir / "results.csv", res)
             files.append("results.csv")
             bar.update(1)
@@ -567,8 +583,14 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
             raise Interrupted(f"{path.name}: interrupted by {sig.first} before the run started")
         outdir = _output_path(sc, output, path.stem)
         with _outdir.claim(outdir, _running_summary(path, sc)):
-            outcome = compute(sc, name=path.name, phases=ph, real_time=real_time, t_begin=t_begin, sig=sig)
-            return save(outcome, outdir, report=report, sig=sig)
+            stream = _output.ResultsStream(outdir / "results.csv", sc.output.variables) if sc.output.csv else None
+            try:
+                outcome = compute(sc, name=path.name, phases=ph, real_time=real_time, t_begin=t_begin, sig=sig,
+                                  stream=stream)
+                return save(outcome, outdir, report=report, sig=sig)
+            finally:
+                if stream is not None:
+                    stream.abort()  # unless committed: no temporary file is left
 
 
 class Interrupted(Exception):
