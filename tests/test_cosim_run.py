@@ -461,7 +461,7 @@ def test_a_master_that_polls_should_stop_gives_partial_results(tmp_path, monkeyp
     calls = {}
     before = signal.getsignal(signal.SIGINT)  # SIG_IGN where the suite runs as a background job
 
-    def fake_simulate(sc, progress=None, should_stop=None, real_time=None):
+    def fake_simulate(sc, progress=None, should_stop=None, real_time=None, recording=None):
         n = sc.experiment.n_steps
         for i in range(n):
             if i == 40:
@@ -471,6 +471,8 @@ def test_a_master_that_polls_should_stop_gives_partial_results(tmp_path, monkeyp
         calls["steps"] = i
         t = np.arange(i + 1) * sc.experiment.step_size
         res = _result(sc, t, np.zeros(i + 1), status="interrupted")
+        recording.add(res.time, res.values, {})  # the rows go through the run's recording
+        res.time, res.values, _ = recording.finish()
         res.steps = i
         return res
 

@@ -214,7 +214,7 @@ def test_signals_during_stepping_and_writing_give_partial_results_and_130(tmp_pa
     monkeypatch.setattr(cosim.master, "CHUNK_MAX", 1)  # should_stop is then asked before every step
     real = R.simulate
 
-    def simulate(sc, progress=None, should_stop=None, real_time=None):
+    def simulate(sc, progress=None, should_stop=None, real_time=None, recording=None):
         calls = {"n": 0}
 
         def stop():
@@ -222,10 +222,10 @@ def test_signals_during_stepping_and_writing_give_partial_results_and_130(tmp_pa
             if calls["n"] in (30, 31, 60):
                 os.kill(os.getpid(), signal.SIGINT)  # the first, and more while it winds down
             return should_stop()
-        return real(sc, progress, should_stop=stop)
+        return real(sc, progress, should_stop=stop, recording=recording)
 
     monkeypatch.setattr(R, "simulate", simulate)
-    monkeypatch.setattr(O, "write_csv", _with_signal(O.write_csv, "before"))
+    monkeypatch.setattr(O.ResultsStream, "commit", _with_signal(O.ResultsStream.commit, "before"))
     monkeypatch.setattr(O, "write_summary", _with_signal(O.write_summary, "after"))
     s = R.run_file(FIG8, output=tmp_path, overrides={"experiment.stop_time": 1.0})
     assert s["status"] == "interrupted" and R.EXIT[s["status"]] == 130
@@ -234,9 +234,10 @@ def test_signals_during_stepping_and_writing_give_partial_results_and_130(tmp_pa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report.html", "results.csv", "summary.json"]
 
 
-@pytest.mark.parametrize("phase", ["write_csv", "plot"])
+@pytest.mark.parametrize("phase", ["commit", "plot"])
 def test_a_signal_while_writing_or_plotting_is_one_consistent_answer(tmp_path, monkeypatch, sigint_raises, phase):
-    monkeypatch.setattr(O, phase, _with_signal(getattr(O, phase), "before"))
+    owner = O.ResultsStream if phase == "commit" else O  # results.csv is committed, the plots written
+    monkeypatch.setattr(owner, phase, _with_signal(getattr(owner, phase), "before"))
     s = R.run_file(FIG8, output=tmp_path, overrides={"experiment.stop_time": 0.5})
     back = summary_of(tmp_path)
     assert s["status"] == back["status"] == "interrupted" and "SIGINT" in back["error"]
@@ -250,7 +251,7 @@ def test_a_signal_ends_its_own_run_only(tmp_path, monkeypatch, sigint_raises):
     import threading
 
     over = {"experiment.stop_time": 0.05, "output.plot": False}
-    monkeypatch.setattr(O, "write_csv", _with_signal(O.write_csv, "before"))
+    monkeypatch.setattr(O.ResultsStream, "commit", _with_signal(O.ResultsStream.commit, "before"))
     assert R.run_file(FIG8, output=tmp_path / "a", overrides=over)["status"] == "interrupted"
     monkeypatch.undo()
     got = {}
