@@ -198,7 +198,9 @@ class ResultsStream:
     ``commit`` renames it into place.
 
     Each block goes to the file in one ``write`` system call of whole lines, so a run
-    that is killed leaves every row up to its last block complete in the temporary file.
+    that is killed leaves every row up to its last block complete in the temporary file
+    (a SIGKILL that lands inside that call can cut the rows of the block being
+    written: Linux ends a regular-file write early at a page for a fatal signal).
 
     Parameters
     ----------
@@ -214,6 +216,8 @@ class ResultsStream:
     """
 
     def __init__(self, path: Path, names):
+        from pyarrow import csv as _  # noqa: F401  imported before the run steps, not in its first chunk
+
         self.path, self.names = Path(path), list(names)
         self.tmp: Path | None = _temporary(self.path)
         self.rows = 0
