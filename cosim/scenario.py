@@ -62,7 +62,8 @@ else:  # pragma: no cover
 __all__ = [
     "ScenarioError", "Variable", "Experiment", "FMUConfig", "Connection", "SignalConfig", "Event", "OutputConfig",
     "CheckConfig", "Scenario", "BACKENDS", "load", "from_dict", "read_toml", "parse_override", "apply_override",
-    "resolve_source", "flatten_overrides", "unsafe_member", "MAX_STEPS", "RESULT_MEMORY_SHARE", "result_bytes",
+    "resolve_source", "flatten_overrides", "unsafe_member", "MAX_STEPS", "RESULT_MEMORY_SHARE", "CHECK_FLOATS",
+    "result_bytes",
     "size_problem",
 ]
 
@@ -1175,7 +1176,7 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
 
     output = OutputConfig(directory, tuple(names), out.plot, out.csv, out.interval,
                           _display_units(ctx, out.display_units, fmus))
-    problem = size_problem(experiment, len(names), None if checks else out.interval, len(sigs))
+    problem = size_problem(experiment, len(names), out.interval, len({c.variable for c in checks}), len(checks))
     if problem:
         raise ctx.error("[experiment]", None, problem)
     return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw, backend, loops)
@@ -1235,12 +1236,20 @@ MAX_STEPS = 10**9
 RESULT_MEMORY_SHARE = 0.8
 
 
-def result_bytes(n_steps: int, columns: int, every: int = 1, signals: int = 0) -> int:
+#: float64 values per communication step one check holds at most while it is evaluated
+#: (an envelope check over 1e6 steps: 13.6 at its peak, its reference, bounds and the FFT
+#: convolution's buffers; 3 of them stay for its figure).
+CHECK_FLOATS = 16
+
+
+def result_bytes(n_steps: int, columns: int, every: int = 1, checked: int = 0, checks: int = 0) -> int:
     """Estimated peak memory of a run's recorded results [bytes].
 
-    Rows recorded (``n_steps / every + 1``) times time plus ``columns`` float64 values,
-    twice (the recording and the result's arrays), plus the signals evaluated on the
-    whole communication grid (``n_steps + 1`` times, a float64 and a Python float each).
+    The rows recorded (``n_steps / every + 1``: time and ``columns`` float64 values),
+    twice (the blocks and the result's arrays); with checks and ``every`` > 1 the
+    ``checked`` variables and time at every step, twice as well; and per check
+    ``CHECK_FLOATS`` float64 values per step. The steps not recorded take the memory
+    of one chunk (``cosim.recording``), not counted.
 
     Parameters
     ----------
@@ -1250,16 +1259,20 @@ def result_bytes(n_steps: int, columns: int, every: int = 1, signals: int = 0) -
         Recorded columns besides time.
     every : int
         Steps per recorded row.
-    signals : int
-        Generated signals.
+    checked : int
+        Variables the checks read (recorded at every step).
+    checks : int
+        Checks.
 
     Returns
     -------
     int
         Bytes.
     """
+    steps = n_steps + 2
     rows = n_steps // max(1, every) + 2
-    return 2 * 8 * rows * (columns + 1) + (n_steps + 1) * (8 + 40 * signals)
+    dense = 2 * 8 * steps * (checked + 1) if checks and every > 1 else 0
+    return 2 * 8 * rows * (columns + 1) + dense + 8 * steps * CHECK_FLOATS * checks
 
 
 def _env_limit(name: str, default):
@@ -1290,7 +1303,8 @@ def _memory_available() -> int | None:
         return None
 
 
-def size_problem(ex: Experiment, columns: int, interval: float | None = None, signals: int = 0) -> str | None:
+def size_problem(ex: Experiment, columns: int, interval: float | None = None, checked: int = 0,
+                 checks: int = 0) -> str | None:
     """Why a run of ``ex`` is too large to start, or None: more than ``MAX_STEPS``
     communication steps (``EHA_MAX_STEPS``), or recorded results whose estimate
     (``result_bytes``) exceeds ``EHA_MAX_RESULT_MB`` MiB, by default
@@ -1304,8 +1318,10 @@ def size_problem(ex: Experiment, columns: int, interval: float | None = None, si
         Recorded columns besides time.
     interval : float, optional
         Recording interval [s] (None: every step).
-    signals : int
-        Generated signals.
+    checked : int
+        Variables the checks read.
+    checks : int
+        Checks.
 
     Returns
     -------
@@ -1318,7 +1334,7 @@ def size_problem(ex: Experiment, columns: int, interval: float | None = None, si
         return (f"(stop_time - start_time) / step_size = {n:.4g} steps of {ex.step_size:g} s, more than the "
                 f"limit of {max_steps:.4g} (EHA_MAX_STEPS sets another)")
     every = 1 if interval is None else max(1, int(round(interval / ex.step_size)))
-    need = result_bytes(ex.n_steps, columns, every, signals)
+    need = result_bytes(ex.n_steps, columns, every, checked, checks)
     mb = _env_limit("EHA_MAX_RESULT_MB", None)
     if mb is not None:
         limit, what = mb * 2**20, "the limit set by EHA_MAX_RESULT_MB"
@@ -1330,7 +1346,8 @@ def size_problem(ex: Experiment, columns: int, interval: float | None = None, si
         what = (f"{RESULT_MEMORY_SHARE:.0%} of the {_size(avail)} of memory available "
                 "(EHA_MAX_RESULT_MB sets another limit)")
     if need > limit:
-        return (f"{ex.n_steps} steps recording {columns + 1} columns every {every} step(s) need an estimated "
+        dense = f" and {checked} checked variable(s) every step" if checks and every > 1 else ""
+        return (f"{ex.n_steps} steps recording {columns + 1} columns every {every} step(s){dense} need an estimated "
                 f"{_size(need)} of memory, more than {_size(limit)}: {what}; shorten the run, take longer "
                 "steps or record less often ([output] interval, without checks)")
     return None

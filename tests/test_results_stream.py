@@ -175,3 +175,19 @@ def test_a_killed_run_leaves_every_row_up_to_its_last_chunk(tmp_path):
     n = len(rows) - 1  # points 0 .. n
     assert 0 < n < 10**6 and n % CHUNK == 0  # mid-run (of 1e7 steps), the last row the end of a chunk
     np.testing.assert_array_equal(rows[:, 0], np.arange(n + 1) * sc.experiment.step_size)
+
+
+FIG10 = ROOT / "scenarios" / "fig10_ftc_leak.toml"
+
+
+def test_the_memory_estimate_counts_rows_kept_not_steps_stepped(monkeypatch):
+    from cosim.scenario import ScenarioError
+
+    monkeypatch.setenv("EHA_MAX_RESULT_MB", "64")
+    over = {"experiment.stop_time": 1e5, "output.interval": 1.0}  # 1e8 steps, 1e5 rows
+    sc = load(FIG10, {**over, "check": []}, backend="native")
+    assert sc.experiment.n_steps == 10**8
+    with pytest.raises(ScenarioError, match=r"^fig10_ftc_leak.toml: \[experiment\]: 100000000 steps recording "
+                                            r"\d+ columns every 1000 step\(s\) and 1 checked variable\(s\) every step "
+                                            r"need an estimated [\d.]+ GiB of memory"):
+        load(FIG10, over, backend="native")  # its check reads x_p at every step
