@@ -245,8 +245,9 @@ class Master:
         # per loop, the value slots of its connections' sources (what its inputs read)
         self.watch = [sorted({p.slots[c.src.key] for c in lp.connections}) for lp in sc.loops]
         self.iterations = 0  # "iterate": the most iterations a step (or initialization) took
-        # blocks of rows not yet final: (times, real, int, the recorded strings row after row)
-        self.recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]] = []
+        # blocks of rows not yet final: (times, real, int, the recorded strings row after
+        # row, the signals at the times (rows, signals) or None: evaluated when flushed)
+        self.recorded: list[tuple] = []
 
     # --- the four phases ---
 
@@ -394,7 +395,8 @@ class Master:
         name = self.plan.units[index].name
         raise FMUError(name, function, status, t, self.log.last(name))
 
-    def record(self, rows: tuple[np.ndarray, np.ndarray, list[str]], time: np.ndarray) -> None:
+    def record(self, rows: tuple[np.ndarray, np.ndarray, list[str]], time: np.ndarray,
+               signals: np.ndarray | None = None) -> None:
         """Append a block of recorded rows (kept until ``flush``).
 
         Parameters
@@ -404,8 +406,10 @@ class Master:
             recorded strings (list of str, row after row).
         time : numpy.ndarray
             (k,) their times [s].
+        signals : numpy.ndarray, optional
+            (k, n signals): every signal at ``time`` (default: evaluated by ``flush``).
         """
-        self.recorded.append((time, *rows))
+        self.recorded.append((time, *rows, signals))
 
     def _times(self, points) -> np.ndarray:
         """The times [s] of communication points: t0 + n h, the stop time at point N."""
@@ -416,11 +420,12 @@ class Master:
 
     def _drop_last_row(self) -> None:
         """Remove the last recorded row (not yet flushed)."""
-        time, real, ints, strs = self.recorded[-1]
+        time, real, ints, strs, sigs = self.recorded[-1]
         if len(real) == 1:
             self.recorded.pop()
         else:
-            self.recorded[-1] = (time[:-1], real[:-1], ints[:-1], strs[:len(strs) - len(self.kernel.rec_str)])
+            self.recorded[-1] = (time[:-1], real[:-1], ints[:-1], strs[:len(strs) - len(self.kernel.rec_str)],
+                                 None if sigs is None else sigs[:-1])
 
     def flush(self) -> None:
         """Hand the recorded blocks to ``recording``, as the ``[output] variables``
@@ -429,14 +434,15 @@ class Master:
             self.recording.add(*self._columns(*block))
         self.recorded.clear()
 
-    def _columns(self, time, real, ints, strs) -> tuple[np.ndarray, np.ndarray, dict]:
+    def _columns(self, time, real, ints, strs, sigs) -> tuple[np.ndarray, np.ndarray, dict]:
         """A block's (time, values, text) in the order of ``[output] variables``."""
         rec = self.plan.recorded
         m = len(rec["str"])
         cols, text = [], {}
         for key in self.sc.output.variables:
             if key.startswith("signal."):
-                cols.append(self.sc.signals[key[7:]].signal.values(time))
+                cols.append(self.sc.signals[key[7:]].signal.values(time) if sigs is None else
+                            sigs[:, self.plan.signals.index(key[7:])])
                 continue
             vec, j = self.plan.slots[key]
             if vec == "str":
@@ -465,6 +471,11 @@ class Master:
         for j, s in enumerate(self.plan.signals):
             buf[j] = self.sc.signals[s].signal.values(grid)
         return buf
+
+    def _signals_at(self, time: np.ndarray) -> np.ndarray:
+        """(len(time), n signals): every signal at ``time``."""
+        return np.column_stack([self.sc.signals[s].signal.values(time) for s in self.plan.signals]
+                               or [np.zeros(len(time))])
 
     def apply_events(self, n: int, t: float) -> None:
         """Set the event assignments of point n, batched per FMU. Raises FMUError.
@@ -553,8 +564,11 @@ class Master:
         rows_real = np.empty((rows, max(1, len(k.rec_real))))
         rows_int = np.empty((rows, max(1, len(k.rec_int))), dtype=np.int32)
         raised = None
+        # the signals at points n0 .. n1: the kernel reads n0 .. n1 - 1, the rows recorded
+        # in (n0, n1] take theirs from it too (no second evaluation)
+        sig = self.signal_chunk(n0, n1 + 1)
         try:
-            ok = k.run(n0, n1, self.signal_chunk(n0, n1), rows_real, rows_int)
+            ok = k.run(n0, n1, sig, rows_real, rows_int)
         except Exception as exc:  # a Python error a slave left set (PyDLL handle)
             ok, raised = False, exc
         c = k.chunk
@@ -562,8 +576,12 @@ class Master:
         strs = k.string_rows(done)  # frees the kernel's copies
         if done:
             first = (n0 // every + 1) * every  # the first recorded point after n0
-            self.record((rows_real[:done, :len(k.rec_real)], rows_int[:done, :len(k.rec_int)], strs),
-                        self._times(first + every * np.arange(done)))
+            points = first + every * np.arange(done)
+            time = self._times(points)
+            at = sig[:len(self.plan.signals), points - n0].T
+            if points[-1] == self.N and time[-1] != self.t0 + self.h * self.N:  # the stop time, not t0 + N h
+                at = np.vstack([at[:-1], self._signals_at(time[-1:])])
+            self.record((rows_real[:done, :len(k.rec_real)], rows_int[:done, :len(k.rec_int)], strs), time, at)
         if ok:
             return n1
         self.steps = reached = int(c.reached)
