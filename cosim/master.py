@@ -239,6 +239,7 @@ class Master:
         self.status, self.error, self.steps = "ok", None, 0
         self.init_time = self.loop_time = 0.0
         self.events = {n: list(items) for n, items in p.events.items()}
+        self.layout = self._layout()  # where each [output] variables column comes from
         ex = sc.experiment
         self.iterate = ex.loops == "iterate" and bool(sc.loops)
         self.tol, self.max_iterations = ex.loop_tolerance, ex.loop_iterations
@@ -404,8 +405,8 @@ class Master:
         rows : tuple
             (k, n recorded real) float64, (k, n recorded int) int32 and the k rows'
             recorded strings (list of str, row after row).
-        time : numpy.ndarray
-            (k,) their times [s].
+        time : numpy.ndarray or range
+            (k,) their times [s], or their communication points (``_times``).
         signals : numpy.ndarray, optional
             (k, n signals): every signal at ``time`` (default: evaluated by ``flush``).
         """
@@ -415,7 +416,8 @@ class Master:
         """The times [s] of communication points: t0 + n h, the stop time at point N."""
         points = np.asarray(points, dtype=np.int64)
         time = self.t0 + self.h * points
-        time[points == self.N] = self.stop
+        if len(points) and points[-1] == self.N:  # only the last can be point N
+            time[-1] = self.stop
         return time
 
     def _drop_last_row(self) -> None:
@@ -427,31 +429,62 @@ class Master:
             self.recorded[-1] = (time[:-1], real[:-1], ints[:-1], strs[:len(strs) - len(self.kernel.rec_str)],
                                  None if sigs is None else sigs[:-1])
 
-    def flush(self) -> None:
+    def flush(self, final: bool = False) -> None:
         """Hand the recorded blocks to ``recording``, as the ``[output] variables``
-        columns (signals evaluated at the blocks' times)."""
-        for block in self.recorded:
+        columns (signals evaluated at the blocks' times).
+
+        A recording that keeps every row and streams nothing (``Recording.live``
+        false) gets them all at the end (``final``): a block's rows then stay in
+        the kernel's buffers until the run ends, rather than being copied into
+        columns in fresh memory after every chunk (benchmarks/cosim_speed.py, a':
+        that copy costs about 0.05 us per step of 8 columns, most of it in page
+        faults).
+
+        Parameters
+        ----------
+        final : bool
+            The run has ended: hand over every block.
+        """
+        if not (final or self.recording.live):
+            return
+        blocks, self.recorded = self.recorded, []
+        for i, block in enumerate(blocks):
+            blocks[i] = None  # each block's buffers freed once its columns are made
             self.recording.add(*self._columns(*block))
-        self.recorded.clear()
+
+    def _layout(self) -> list[tuple[int, str, int]]:
+        """Where each ``[output] variables`` column comes from: (column, source, index)
+        with source "real" or "int" (a recorded slot, index in the recorded row),
+        "signal" (index in ``plan.signals``) or "str"."""
+        rec, out = self.plan.recorded, []
+        for col, key in enumerate(self.sc.output.variables):
+            if key.startswith("signal."):
+                out.append((col, "signal", self.plan.signals.index(key[7:])))
+            else:
+                src, slot = self.plan.slots[key]
+                out.append((col, src, rec[src].index(slot)))
+        return out
 
     def _columns(self, time, real, ints, strs, sigs) -> tuple[np.ndarray, np.ndarray, dict]:
-        """A block's (time, values, text) in the order of ``[output] variables``."""
-        rec = self.plan.recorded
-        m = len(rec["str"])
-        cols, text = [], {}
-        for key in self.sc.output.variables:
-            if key.startswith("signal."):
-                cols.append(self.sc.signals[key[7:]].signal.values(time) if sigs is None else
-                            sigs[:, self.plan.signals.index(key[7:])])
-                continue
-            vec, j = self.plan.slots[key]
-            if vec == "str":
-                text[key] = strs[rec["str"].index(j)::m]
-                cols.append(np.full(len(time), np.nan))
+        """A block's (time, values, text) in the order of ``[output] variables`` (a
+        block given by its points gets their times here).
+
+        Each column is copied on its own (a strided copy, a few ns per value; a fancy
+        index over all columns at once costs several times as much per value)."""
+        if isinstance(time, range):
+            time = self._times(np.arange(time.start, time.stop, time.step))
+        values = np.empty((len(time), len(self.layout)))
+        if sigs is None and any(src == "signal" for _, src, _ in self.layout):
+            sigs = self._signals_at(time)
+        rows, text = {"real": real, "int": ints, "signal": sigs}, {}
+        m = len(self.plan.recorded["str"])
+        for col, src, j in self.layout:
+            if src == "str":
+                values[:, col] = np.nan
+                text[self.sc.output.variables[col]] = strs[j::m]
             else:
-                cols.append(real[:, rec["real"].index(j)] if vec == "real" else
-                            ints[:, rec["int"].index(j)].astype(float))
-        return time, np.column_stack(cols) if cols else np.zeros((len(time), 0)), text
+                values[:, col] = rows[src][:, j]
+        return time, values, text
 
     def signal_chunk(self, n0: int, n1: int) -> np.ndarray:
         """The signal buffer of points ``n0 .. n1 - 1``.
@@ -564,9 +597,9 @@ class Master:
         rows_real = np.empty((rows, max(1, len(k.rec_real))))
         rows_int = np.empty((rows, max(1, len(k.rec_int))), dtype=np.int32)
         raised = None
-        # the signals at points n0 .. n1: the kernel reads n0 .. n1 - 1, the rows recorded
-        # in (n0, n1] take theirs from it too (no second evaluation)
-        sig = self.signal_chunk(n0, n1 + 1)
+        # the signals at points n0 .. n1 - 1 for the kernel; with a live recording up to
+        # n1, so that the rows recorded in (n0, n1] take theirs from it too
+        sig = self.signal_chunk(n0, n1 + 1 if self.recording.live else n1)
         try:
             ok = k.run(n0, n1, sig, rows_real, rows_int)
         except Exception as exc:  # a Python error a slave left set (PyDLL handle)
@@ -576,12 +609,11 @@ class Master:
         strs = k.string_rows(done)  # frees the kernel's copies
         if done:
             first = (n0 // every + 1) * every  # the first recorded point after n0
-            points = first + every * np.arange(done)
-            time = self._times(points)
-            at = sig[:len(self.plan.signals), points - n0].T
-            if points[-1] == self.N and time[-1] != self.t0 + self.h * self.N:  # the stop time, not t0 + N h
-                at = np.vstack([at[:-1], self._signals_at(time[-1:])])
-            self.record((rows_real[:done, :len(k.rec_real)], rows_int[:done, :len(k.rec_int)], strs), time, at)
+            points = range(first, first + every * done, every)
+            at = None  # the signals at the rows' points: evaluated by flush, or taken from the chunk's buffer
+            if self.recording.live and points[-1] != self.N:  # (at point N the time is the stop time)
+                at = sig[:len(self.plan.signals), first - n0:first - n0 + every * done:every].T  # a view
+            self.record((rows_real[:done, :len(k.rec_real)], rows_int[:done, :len(k.rec_int)], strs), points, at)
         if ok:
             return n1
         self.steps = reached = int(c.reached)
@@ -655,7 +687,7 @@ class Master:
         Result
             Times [s] and values of the recorded rows, with the run's status and timings.
         """
-        self.flush()
+        self.flush(final=True)
         time, values, text = self.recording.finish()
         types, units, strings = [], [], {}
         for key in self.sc.output.variables:

@@ -66,6 +66,13 @@ class Recording:
         self._dense: list[tuple] = []  # (time, values) blocks of the dense columns
         self._last: tuple | None = None  # the last row received when it is not an output row (yet)
 
+    @property
+    def live(self) -> bool:
+        """Whether blocks should come as each chunk completes: they are streamed, or
+        thinned (then a block's rows not kept are dropped at once). Otherwise every
+        row is kept and blocks may as well come at the end of the run."""
+        return self.stream is not None or self.thin > 1
+
     def add(self, time: np.ndarray, values: np.ndarray, text: dict) -> None:
         """Receive a block of rows (final: no row of it changes later).
 
