@@ -37,7 +37,7 @@ LOCK = ".eha-run.lock"
 #: The summary file.
 SUMMARY = "summary.json"
 
-#: Temporary files of ``cosim.output.atomic_write``: ``.<name>.<pid>.<8 hex>.tmp``.
+#: Temporary files of ``cosim.output.atomic_write`` and ``ResultsStream``: ``.<name>.<pid>.<8 hex>.tmp``.
 _TMP = re.compile(r"^\..+\.(\d+)\.[0-9a-f]{8}\.tmp$")
 #: Result files a run writes besides summary.json.
 _RESULTS = re.compile(r"^(results\.csv|report\.html|signals(_\d+)?\.png|check_\d+_(envelope|bounds)\.png)$")
