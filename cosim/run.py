@@ -359,17 +359,9 @@ def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_
     """
     t_begin = time.perf_counter() if t_begin is None else t_begin
     ph = phases or _Phases(False)
-    interval = sc.output.interval
-    keep_every = 1 if interval is None else max(1, int(round(interval / sc.experiment.step_size)))
     display = dict(sc.output.display_units)
     ex = sc.experiment
-    sc_run, thin = sc, 1
-    if sc.checks and interval is not None:
-        # checks are exact only on every communication step: record every step, keep
-        # the checked variables at each and the rest every keep_every
-        sc_run = dataclasses.replace(sc, output=dataclasses.replace(sc.output, interval=None))
-        thin = keep_every
-    recording = Recording(sc.output.variables, thin, [c.variable for c in sc.checks], stream)
+    sc_run, recording = _recording(sc, stream)
     with ph.phase("step", total=ex.n_steps, unit="step") as bar, \
             (contextlib.nullcontext(sig) if sig is not None else deferred_signals()) as sig:
         st = _Stepper(bar, sig)
@@ -382,10 +374,23 @@ def compute(sc, *, name: str | None = None, phases: _Phases | None = None, real_
     with ph.phase("checks", total=max(len(sc.checks), 1), unit="check") as bar:
         checks, envelopes = _checks.evaluate(sc, checked, display, tick=lambda: bar.update(1))
     if dense is not None:
-        envelopes = _thin_envelopes(envelopes, len(dense[0]), thin)  # the checks above used every step
+        envelopes = _thin_envelopes(envelopes, len(dense[0]), recording.thin)  # the checks used every step
     summary = _summary(sc, res, checks, name or Path(sc.path).name, interrupted, sig.first, real_time)
     _finish(summary, ph, t_begin)
     return Outcome(sc, res, envelopes, summary, ph, t_begin, interrupted, stream)
+
+
+def _recording(sc, stream):
+    """The scenario the master runs and the recording of its rows: with checks and an
+    ``[output] interval``, every step is recorded (checks are exact only on every
+    communication step); the recording keeps the checked variables at each and the
+    rest every interval."""
+    interval = sc.output.interval
+    if not (sc.checks and interval is not None):
+        return sc, Recording(sc.output.variables, 1, (), stream)
+    thin = max(1, int(round(interval / sc.experiment.step_size)))
+    sc_run = dataclasses.replace(sc, output=dataclasses.replace(sc.output, interval=None))
+    return sc_run, Recording(sc.output.variables, thin, [c.variable for c in sc.checks], stream)
 
 
 def _dense_result(res, recording: Recording, time: np.ndarray, values: np.ndarray):
@@ -490,12 +495,7 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None) -> dict:
     display = summary["display_units"]
     files = []
     with ph.phase("write", total=2 if sc.output.csv else 1, unit="file") as bar:
-        if outcome.stream is not None:
-            outcome.stream.commit()
-            files.append("results.csv")
-            bar.update(1)
-        elif sc.output.csv:
-            _output.write_csv(outdir / "results.csv", res)
+        if _write_results(outcome, outdir):
             files.append("results.csv")
             bar.update(1)
         summary["files"] = files + ["summary.json"]
@@ -526,6 +526,15 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None) -> dict:
     _output.write_summary(outdir / "summary.json", summary)
     summary["output_directory"] = str(outdir)
     return summary
+
+
+def _write_results(outcome: Outcome, outdir: Path) -> bool:
+    """results.csv: the run's stream committed, or written from the result; whether there is one."""
+    if outcome.stream is not None:
+        outcome.stream.commit()
+    elif outcome.scenario.output.csv:
+        _output.write_csv(outdir / "results.csv", outcome.result)
+    return outcome.stream is not None or outcome.scenario.output.csv
 
 
 def run_file(path, output=None, quiet: bool = True, overrides: dict | None = None, *,
@@ -583,14 +592,19 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
             raise Interrupted(f"{path.name}: interrupted by {sig.first} before the run started")
         outdir = _output_path(sc, output, path.stem)
         with _outdir.claim(outdir, _running_summary(path, sc)):
-            stream = _output.ResultsStream(outdir / "results.csv", sc.output.variables) if sc.output.csv else None
-            try:
-                outcome = compute(sc, name=path.name, phases=ph, real_time=real_time, t_begin=t_begin, sig=sig,
-                                  stream=stream)
-                return save(outcome, outdir, report=report, sig=sig)
-            finally:
-                if stream is not None:
-                    stream.abort()  # unless committed: no temporary file is left
+            return _streamed(sc, outdir, report=report, sig=sig, name=path.name, phases=ph, real_time=real_time,
+                             t_begin=t_begin)
+
+
+def _streamed(sc, outdir: Path, *, report: bool, sig, **kw) -> dict:
+    """``compute`` with results.csv streamed into ``outdir`` as the run goes, then ``save``;
+    the temporary file is removed unless ``save`` committed it."""
+    stream = _output.ResultsStream(outdir / "results.csv", sc.output.variables) if sc.output.csv else None
+    try:
+        return save(compute(sc, sig=sig, stream=stream, **kw), outdir, report=report, sig=sig)
+    finally:
+        if stream is not None:
+            stream.abort()
 
 
 class Interrupted(Exception):
