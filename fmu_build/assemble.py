@@ -26,6 +26,8 @@ from pathlib import Path
 
 import pythonfmu
 
+from . import guard
+
 __all__ = ["OPTIONS", "RUNTIME_FILES", "RUNTIME_MODULES", "add_bytecode", "build", "packaged_source",
            "runtime_hash", "runtime_package", "source_key"]
 
@@ -241,6 +243,7 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None, resourc
     else:
         raise ValueError(f"unknown FMU kind {kind!r}")
 
+    guard.check(f"building the pythonfmu FMU {model!r} (assemble.build)")
     with tempfile.TemporaryDirectory(prefix="eha_fmu_stage_") as stage:
         stage = Path(stage)
         pdir = stage / pkg

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from . import assemble
+from . import assemble, guard
 
 __all__ = ["BACKENDS", "NAMES", "build", "cache_root", "design_config", "fmu_path", "spec"]
 
@@ -138,6 +138,7 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python", platforms=None,
     """
     _check_backend(backend)
     _check_fmi_version(backend, fmi_version)
+    guard.check(f"the built-in FMU {name!r}, backend {backend!r} (fmu_path)")
     kind, config = spec(name)
     if backend == "native":
         from . import native

@@ -30,6 +30,7 @@ import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from .. import guard
 from ..model_description import build_description_xml
 from . import generate
 from .toolchain import (
@@ -270,6 +271,7 @@ def compile_library(sources: Path, c_files, out: Path, compiler: list[str] | Non
     NativeBuildError
         On a compiler error, with the compiler's first error line.
     """
+    guard.check(f"compiling {out.name} (compile_library)")
     platform = "win64" if windows else (platform or host_platform())
     if platform not in PLATFORMS:
         raise ValueError(f"unknown platform {platform!r}; valid platforms: {', '.join(PLATFORMS)}")

@@ -25,6 +25,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from .. import guard
+
 __all__ = ["DEFAULT_PLATFORMS", "MINGW", "PLATFORMS", "NativeBuildError", "Platform", "buildable_platforms",
            "compiler_identity", "find_compiler", "host_platform", "is_zig", "parse_platforms",
            "platform_compiler", "sanitizer_compiler", "system_compilers", "toolchain_report",
@@ -201,6 +203,7 @@ def find_compiler() -> list[str]:
     NativeBuildError
         When there is none, with a one-line message naming what to install.
     """
+    guard.check("the C compiler (find_compiler)")
     cmd = _from_env() or zig_command()
     if cmd:
         return cmd
@@ -235,6 +238,7 @@ def platform_compiler(platform: str, compiler: list[str] | None = None) -> list[
     NativeBuildError
         When nothing here builds for it.
     """
+    guard.check(f"the C compiler for {platform} (platform_compiler)")
     plat = PLATFORMS[platform]
     if compiler and (is_zig(compiler) or platform == host_platform()):
         return list(compiler)
@@ -264,6 +268,7 @@ def sanitizer_compiler() -> list[str]:
     NativeBuildError
         Without gcc, naming the package.
     """
+    guard.check("the sanitizer compiler (sanitizer_compiler)")
     path = shutil.which("gcc")
     if path is None:
         raise NativeBuildError("the AddressSanitizer build needs gcc and its libasan runtime "

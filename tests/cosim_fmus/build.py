@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from fmu_build import guard
+
 HERE = Path(__file__).resolve().parent
 SCRIPTS = {"lag": "cosim_test_lag.py", "gain": "cosim_test_gain.py", "echo": "cosim_test_echo.py"}
 
@@ -14,6 +16,7 @@ SCRIPTS = {"lag": "cosim_test_lag.py", "gain": "cosim_test_gain.py", "echo": "co
 def build_all(dest) -> dict[str, Path]:
     from pythonfmu import FmuBuilder
 
+    guard.check("the cosim test FMUs (tests.cosim_fmus.build.build_all)")
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     out = {}
@@ -24,6 +27,7 @@ def build_all(dest) -> dict[str, Path]:
 
 def cached(tmp_path_factory) -> dict[str, Path]:
     """Build once per pytest session (shared by the test modules)."""
+    guard.check("the cosim test FMUs (tests.cosim_fmus.build.cached)")
     dest = tmp_path_factory.getbasetemp() / "cosim_fmus"
     paths = {name: dest / (script[:-3].title().replace("_", "") + ".fmu") for name, script in SCRIPTS.items()}
     if all(p.is_file() for p in paths.values()):
