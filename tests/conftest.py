@@ -114,7 +114,17 @@ def _counting(check):
     return counted
 
 
+#: The tier markers and what each means.
+MARKERS = {
+    "unit": "builds no FMU and uses no C compiler; given to every test neither fmu nor slow",
+    "fmu": "builds or loads a built-in or test FMU, or compiles C",
+    "slow": "long-running checks (full scenarios, sweeps, external importers, QFT verification); CI runs them",
+}
+
+
 def pytest_configure(config):
+    for name, doc in MARKERS.items():
+        config.addinivalue_line("markers", f"{name}: {doc}")
     fd, log = tempfile.mkstemp(prefix="eha_refused_", suffix=".log")
     os.close(fd)
     _state["log"] = log
