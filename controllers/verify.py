@@ -816,6 +816,19 @@ def run(design: str, Ts=None, levels: int = 3, out="build/qft", figures: bool = 
     -------
     str
         The report (Markdown).
+
+    Examples
+    --------
+    G_N on the 1-level grid, frequency domain only:
+
+    >>> import tempfile
+    >>> from controllers.verify import run
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     report = run("N", levels=1, out=d, figures=False, time_domain=False)
+    >>> print(report.splitlines()[0])
+    # QFT verification: design N
+    >>> print(next(line for line in report.splitlines() if line.startswith("| closed loop stable")))
+    | closed loop stable (poles) | all; max Re p = -0.859 | all; max Re p = -0.859 |
     """
     from pathlib import Path
 

@@ -686,6 +686,16 @@ def simulate(sc: Scenario, progress=None, should_stop=None, real_time: float | N
     Result
         Never raises for FMU failures: they end up in ``Result.status`` ("fmu_error")
         and ``Result.error``; the rows go up to the last point every FMU reached.
+
+    Examples
+    --------
+    >>> from cosim.master import simulate
+    >>> from cosim.scenario import load
+    >>> res = simulate(load("scenarios/fig8_ftc_step.toml", {"experiment.stop_time": 0.5}))
+    >>> res.status, res.names[:2], float(res.time[-1]), len(res.time)
+    ('ok', ['plant.x_p', 'ctrl.u'], 0.5, 501)
+    >>> round(float(res.values[-1, res.names.index("plant.x_p")]), 5)
+    0.00429
     """
     t_wall = _time.perf_counter()
     m = Master(sc)

@@ -557,6 +557,19 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         holds the folder (``cosim.outdir.FolderBusy``; exit code 4).
     Interrupted
         A signal arrived before the run began (exit code 130).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from cosim.run import run_file
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     summary = run_file("scenarios/fig8_ftc_step.toml", d, overrides={"experiment.stop_time": 0.5},
+    ...                        report=False)
+    ...     sorted(p.name for p in Path(d).iterdir())
+    ['check_1_envelope.png', 'results.csv', 'signals.png', 'summary.json']
+    >>> summary["status"], summary["experiment"]["stop_time"]
+    ('ok', 0.5)
     """
     t_begin = time.perf_counter() if t_start is None else t_start
     path = Path(path)

@@ -135,6 +135,16 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python", platforms=None,
     -------
     Path
         The cached ``<name>.fmu``.
+
+    Examples
+    --------
+    >>> import fmpy
+    >>> from fmu_build.builtin import fmu_path
+    >>> path = fmu_path("QFT_N")  # built on first use, then from the cache
+    >>> path.name, fmpy.read_model_description(path).modelName
+    ('QFT_N.fmu', 'QFT_N')
+    >>> fmu_path("QFT_N") == path
+    True
     """
     _check_backend(backend)
     _check_fmi_version(backend, fmi_version)

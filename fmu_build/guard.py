@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import os
 
+__all__ = ["ENV", "BuildRefused", "check"]
+
 #: The environment variable that turns refusal on; its value is the refusal log.
 ENV = "EHA_NO_FMU_BUILD"
 

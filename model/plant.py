@@ -206,6 +206,17 @@ class EHAPlant:
         Initial leakage coefficient [m3/(s Pa)] (default ``params.K_i``).
     F_ext : float
         Initial external force along +x [N].
+
+    Examples
+    --------
+    One second at 2 V from rest, nominal parameters:
+
+    >>> from model.plant import EHAPlant
+    >>> plant = EHAPlant(u=2.0)
+    >>> for _ in range(100):
+    ...     plant.advance(0.01)
+    >>> round(plant.t, 9), round(plant.x_p, 6), round(plant.v_p, 6), plant.quadrant
+    (1.0, 0.02451, 0.024963, 1)
     """
 
     def __init__(self, params: EHAParams = NOMINAL, h_max: float = 0.0,

@@ -25,7 +25,7 @@ MODULES = (
     "cosim.sweep", "cosim.sweep.cli", "cosim.sweep.execute", "cosim.sweep.report", "cosim.sweep.spec",
     "cosim.sweep.signals",
     "fmu_build.__main__", "fmu_build.assemble", "fmu_build.builtin", "fmu_build.crosscheck",
-    "fmu_build.design_file", "fmu_build.env", "fmu_build.interfaces",
+    "fmu_build.design_file", "fmu_build.env", "fmu_build.guard", "fmu_build.interfaces",
     "fmu_build.model_description", "fmu_build.osp", "fmu_build.table",
     "fmu_build.native", "fmu_build.native.builder", "fmu_build.native.generate",
     "fmu_build.runtime.fmi_base", "fmu_build.runtime.plant_slave",

@@ -228,6 +228,32 @@ def run_sweep(
         among it, before anything is written) and OutputError when a result file
         cannot be written (StorageFull when a run found the disk full: the table and
         summary are written where space is left, the run stays unfinished).
+
+    Examples
+    --------
+    Two loads on a short Fig 8 step, one worker:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from cosim.sweep.cli import run_sweep
+    >>> base = Path("scenarios/fig8_ftc_step.toml").resolve().as_posix()
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     sweep = Path(d) / "loads.toml"
+    ...     _ = sweep.write_text(f'''name = "loads"
+    ... base = "{base}"
+    ... [set]
+    ... "experiment.stop_time" = 0.5
+    ... "output.plot" = false
+    ... [dimension.m_L]
+    ... target = "fmu.plant.parameters.m_L"
+    ... values = [0.0, 300.0]
+    ... unit = "kg"
+    ... ''')
+    ...     summary = run_sweep(sweep, Path(d) / "out", workers=1, figures=False)
+    ...     "runs.csv" in {p.name for p in (Path(d) / "out").iterdir()}
+    True
+    >>> summary["runs"], summary["passed"], summary["errored"]
+    (2, 2, 0)
     """
     spec = sweep if isinstance(sweep, SweepSpec) else load_sweep(sweep)
     if retries < 0:

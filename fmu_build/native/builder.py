@@ -377,6 +377,21 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
         No C compiler, or the compiler failed.
     ValueError
         A bad name, platform or controller design.
+
+    Examples
+    --------
+    The built-in controller G_N for this machine's platform only:
+
+    >>> import tempfile, zipfile
+    >>> import fmpy
+    >>> from fmu_build import native
+    >>> from fmu_build.builtin import spec
+    >>> kind, config = spec("QFT_N")
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     fmu = native.build("QFT_N", kind, d, config, platforms=[native.host_platform()])
+    ...     binaries = [n for n in zipfile.ZipFile(fmu).namelist() if n.startswith("binaries/")]
+    ...     fmu.name, fmpy.read_model_description(fmu).modelName, len(binaries)
+    ('QFT_N.fmu', 'QFT_N', 1)
     """
     if not name.isidentifier():
         raise ValueError(f"FMU name {name!r} must be a valid identifier (letters, digits, _)")
