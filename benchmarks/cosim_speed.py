@@ -453,6 +453,15 @@ def report(med, out, diffs, stop, N, repeat) -> list[str]:
         if "an-dn" in diffs:
             print(f"{'master overhead, native (a - d)':34s} {diffs['an-dn'] * us:8.2f}  us per communication step "
                   f"({diffs['an-dn'] / med['an']:.0%} of a')")
+    _compare_trajectories(out)
+    if misses:
+        print(f"\ntargets missed: {', '.join(misses)}")
+    return misses
+
+
+def _compare_trajectories(out) -> None:
+    """Assert that the variants which make the same calls give x_p bit for bit, and print
+    the distance of the others from (a)."""
     xa = out["a"]["plant.x_p"]
     assert np.array_equal(out["d"], xa), "the floor's x_p differs from the master's: not the same calls"
     assert np.array_equal(out["dg"], xa), "(d\") differs from (a)"
@@ -473,9 +482,6 @@ def report(med, out, diffs, stop, N, repeat) -> list[str]:
     if "L" in out:
         assert np.array_equal(out["L"], out["an"]["plant.x_p"]), "(L) differs from (a')"
         print("x_p of (L) equals that of (a') bit for bit")
-    if misses:
-        print(f"\ntargets missed: {', '.join(misses)}")
-    return misses
 
 
 if __name__ == "__main__":

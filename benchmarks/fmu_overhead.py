@@ -64,56 +64,62 @@ def _set_fast_paths(flag: bool) -> None:
             mod.RobustSlave.FAST_PATHS = flag
 
 
-def _paths_table(n: int, repeats: int) -> None:
-    """Fast against checked paths, per call [us], medians of CPU time."""
+def _path_calls(fast: bool):
+    """(label, fn, calls per unit) of the timed FMI calls on the EHA and QFT_FTC slaves of
+    the fast or the checked path; ``fn(k)`` makes ``k`` calls."""
     from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
+    p, vr = _slave("EHA", fast)
+    c, cvr = _slave("QFT_FTC", fast)
+    outs = [vr[v] for v in ("x_p", "v_p", "p_a", "p_b", "p_L", "omega_m", "Q_l")]
+    a = dict(vr_u=(fmi2ValueReference * 1)(vr["u"]), val_u=(fmi2Real * 1)(1.0),
+             vr_out=(fmi2ValueReference * 7)(*outs), val_out=(fmi2Real * 7)(),
+             vr_ry=(fmi2ValueReference * 2)(cvr["r"], cvr["y"]),
+             val_ry=(fmi2Real * 2)(0.1, 0.0), vr_cu=(fmi2ValueReference * 1)(cvr["u"]),
+             val_cu=(fmi2Real * 1)())
+    f, g = p._functions, c._functions
+    t = {"p": 0.0, "c": 0.0}
+
+    def p_set(k, f=f, p=p, a=a):
+        for _ in range(k):
+            f["fmi2SetReal"](p.component, a["vr_u"], 1, a["val_u"])
+
+    def p_get(k, f=f, p=p, a=a):
+        for _ in range(k):
+            f["fmi2GetReal"](p.component, a["vr_out"], 7, a["val_out"])
+
+    def p_step(k, f=f, p=p, t=t):
+        for _ in range(k):
+            f["fmi2DoStep"](p.component, t["p"], H, 1)
+            t["p"] += H
+
+    def c_set(k, g=g, c=c, a=a):
+        for _ in range(k):
+            g["fmi2SetReal"](c.component, a["vr_ry"], 2, a["val_ry"])
+
+    def c_get(k, g=g, c=c, a=a):
+        for _ in range(k):
+            g["fmi2GetReal"](c.component, a["vr_cu"], 1, a["val_cu"])
+
+    def c_step(k, g=g, c=c, t=t):
+        for _ in range(k):
+            g["fmi2DoStep"](c.component, t["c"], H, 1)
+            t["c"] += H
+
+    return (("EHA setReal u (1 value)", p_set, 4),
+            ("EHA getReal 7 outputs", p_get, 4),
+            ("EHA doStep 1 ms", p_step, 1),
+            ("QFT_FTC setReal r, y", c_set, 4),
+            ("QFT_FTC getReal u", c_get, 4),
+            ("QFT_FTC doStep (1 sample)", c_step, 1))
+
+
+def _paths_table(n: int, repeats: int) -> None:
+    """Fast against checked paths, per call [us], medians of CPU time."""
     _slave("EHA"), _slave("QFT_FTC")  # load the runtime packages
     ops = {}
     for fast in (True, False):
-        p, vr = _slave("EHA", fast)
-        c, cvr = _slave("QFT_FTC", fast)
-        outs = [vr[v] for v in ("x_p", "v_p", "p_a", "p_b", "p_L", "omega_m", "Q_l")]
-        a = dict(vr_u=(fmi2ValueReference * 1)(vr["u"]), val_u=(fmi2Real * 1)(1.0),
-                 vr_out=(fmi2ValueReference * 7)(*outs), val_out=(fmi2Real * 7)(),
-                 vr_ry=(fmi2ValueReference * 2)(cvr["r"], cvr["y"]),
-                 val_ry=(fmi2Real * 2)(0.1, 0.0), vr_cu=(fmi2ValueReference * 1)(cvr["u"]),
-                 val_cu=(fmi2Real * 1)())
-        f, g = p._functions, c._functions
-        t = {"p": 0.0, "c": 0.0}
-
-        def p_set(k, f=f, p=p, a=a):
-            for _ in range(k):
-                f["fmi2SetReal"](p.component, a["vr_u"], 1, a["val_u"])
-
-        def p_get(k, f=f, p=p, a=a):
-            for _ in range(k):
-                f["fmi2GetReal"](p.component, a["vr_out"], 7, a["val_out"])
-
-        def p_step(k, f=f, p=p, t=t):
-            for _ in range(k):
-                f["fmi2DoStep"](p.component, t["p"], H, 1)
-                t["p"] += H
-
-        def c_set(k, g=g, c=c, a=a):
-            for _ in range(k):
-                g["fmi2SetReal"](c.component, a["vr_ry"], 2, a["val_ry"])
-
-        def c_get(k, g=g, c=c, a=a):
-            for _ in range(k):
-                g["fmi2GetReal"](c.component, a["vr_cu"], 1, a["val_cu"])
-
-        def c_step(k, g=g, c=c, t=t):
-            for _ in range(k):
-                g["fmi2DoStep"](c.component, t["c"], H, 1)
-                t["c"] += H
-
-        for label, fn, mult in (("EHA setReal u (1 value)", p_set, 4),
-                                ("EHA getReal 7 outputs", p_get, 4),
-                                ("EHA doStep 1 ms", p_step, 1),
-                                ("QFT_FTC setReal r, y", c_set, 4),
-                                ("QFT_FTC getReal u", c_get, 4),
-                                ("QFT_FTC doStep (1 sample)", c_step, 1)):
+        for label, fn, mult in _path_calls(fast):
             ops.setdefault(label, {})[fast] = (fn, mult)
     samples = {label: {True: [], False: []} for label in ops}
     for rep in range(repeats):
@@ -265,20 +271,9 @@ def _per_call(fn, n) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
-def main(argv=None):
-    """Run the benchmark and print its tables.
-
-    Parameters
-    ----------
-    argv : list of str, optional
-        Command line (default ``sys.argv[1:]``).
-    """
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--repeats", type=int, default=7)
-    args = ap.parse_args(argv)
-    n = args.steps
-
+def _inproc_calls():
+    """The in-process plant step, plant output reads and controller step; each ``fn(n)``
+    makes ``n`` of them."""
     plant = EHAPlant(NOMINAL)
 
     def plant_inproc(n):
@@ -292,7 +287,23 @@ def main(argv=None):
             _ = (plant.x_p, plant.v_p, plant.p_a, plant.p_b, plant.p_L, plant.omega_m,
                  plant.Q_l)
 
-    s, vr = _slave("EHA")
+    G, F = DESIGNS["FTC"]
+    ctrl = TwoDofController((G.num(), G.den()), (F.num(), F.den()), 1e-3, u_max=10.0)
+    cstate = {"t": 0.0}
+
+    def ctrl_inproc(n):
+        t = cstate["t"]
+        for _ in range(n):
+            ctrl.advance(t, H, 0.1, 0.0)
+            t += H
+        cstate["t"] = t
+
+    return plant_inproc, plant_getset_inproc, ctrl_inproc
+
+
+def _plant_fmu_calls(s, vr):
+    """The plant FMU ``s`` stepped, read and set through fmpy and through its raw ctypes
+    functions, by name; each ``fn(n)`` makes ``n`` of those calls."""
     outs = [vr[v] for v in ("x_p", "v_p", "p_a", "p_b", "p_L", "omega_m", "Q_l")]
     state = {"t": 0.0}
 
@@ -336,18 +347,12 @@ def main(argv=None):
             t += H
         state["t"] = t
 
-    G, F = DESIGNS["FTC"]
-    ctrl = TwoDofController((G.num(), G.den()), (F.num(), F.den()), 1e-3, u_max=10.0)
-    cstate = {"t": 0.0}
+    return {"step": plant_fmu, "get": plant_fmu_get, "set": plant_fmu_set,
+            "raw_set": plant_raw_set, "raw_get": plant_raw_get, "raw_step": plant_raw_step}
 
-    def ctrl_inproc(n):
-        t = cstate["t"]
-        for _ in range(n):
-            ctrl.advance(t, H, 0.1, 0.0)
-            t += H
-        cstate["t"] = t
 
-    c, cvr = _slave("QFT_FTC")
+def _ctrl_fmu_call(c, cvr):
+    """``fn(n)``: ``n`` steps of the controller FMU ``c`` at r = 0.1."""
     c.setReal([cvr["r"]], [0.1])
     cs = {"t": 0.0}
 
@@ -358,16 +363,39 @@ def main(argv=None):
             t += H
         cs["t"] = t
 
+    return ctrl_fmu
+
+
+def main(argv=None):
+    """Run the benchmark and print its tables.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command line (default ``sys.argv[1:]``).
+    """
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--repeats", type=int, default=7)
+    args = ap.parse_args(argv)
+    n = args.steps
+
+    plant_inproc, plant_getset_inproc, ctrl_inproc = _inproc_calls()
+    s, vr = _slave("EHA")
+    fmu = _plant_fmu_calls(s, vr)
+    c, cvr = _slave("QFT_FTC")
+    ctrl_fmu = _ctrl_fmu_call(c, cvr)
+    plant_fmu = fmu["step"]
     plant_inproc(50), plant_fmu(50)  # warm up
     rows = [
         ("plant step (set u + advance 1 ms)", _per_call(plant_inproc, n), _per_call(plant_fmu, n)),
-        ("plant step, raw ctypes", _per_call(plant_inproc, n), _per_call(plant_raw_step, n)),
-        ("plant set u (1 Real)", None, _per_call(plant_fmu_set, 4 * n)),
-        ("plant set u, raw ctypes", None, _per_call(plant_raw_set, 4 * n)),
+        ("plant step, raw ctypes", _per_call(plant_inproc, n), _per_call(fmu["raw_step"], n)),
+        ("plant set u (1 Real)", None, _per_call(fmu["set"], 4 * n)),
+        ("plant set u, raw ctypes", None, _per_call(fmu["raw_set"], 4 * n)),
         ("plant get 7 outputs (1 call)", _per_call(plant_getset_inproc, 4 * n),
-         _per_call(plant_fmu_get, 4 * n)),
+         _per_call(fmu["get"], 4 * n)),
         ("plant get 7 outputs, raw ctypes", _per_call(plant_getset_inproc, 4 * n),
-         _per_call(plant_raw_get, 4 * n)),
+         _per_call(fmu["raw_get"], 4 * n)),
         ("QFT_FTC step (1 sample)", _per_call(ctrl_inproc, n), _per_call(ctrl_fmu, n)),
     ]
     print(f"{'':38s} {'in-process':>12s} {'FMU (fmpy)':>12s} {'ratio':>7s}   [us per call]")

@@ -481,10 +481,32 @@ def verify_frequency(pset: PlantSet, G, F, w=None, Ts=None, mode=None, label="",
     loop = Loop(pset, G, F, Ts, mode)
     w = np.asarray(W_DEFAULT if w is None else w, dtype=float)
     w = w[w < loop.nyquist()]
-    n = len(pset)
     peaks = sp.by_kind("peak", specs)
     ranged = sp.by_kind("spread", specs) + sp.by_kind("envelope", specs)
-    stats, arg = {}, {}
+    stats, arg, per_member = _scan(loop, w, len(pset), peaks, ranged, chunk, tick)
+    worst = {spec.name: _refine_peak(loop, w, per_member[spec.name], spec) for spec in peaks}
+    bands = {}
+    curves = dict(stats)
+    for spec in ranged:
+        _ranged_checks(spec, loop, pset, w, stats, arg, curves, bands, worst)
+    stab = loop.stability()
+    n_bad = loop.n_unstable() if stab.value >= (0.0 if mode == "continuous" else 1.0) else 0
+    stab.where = pset.describe(stab.member)
+    for wc in worst.values():
+        wc.where = pset.describe(wc.member)
+    tick(0.2)
+    return Verification(
+        label=label, n=len(pset), mode=mode, Ts=Ts, w=w, stable=n_bad == 0, n_unstable=n_bad,
+        worst_pole=stab, worst=worst, bands=bands, curves=curves, specs=tuple(specs),
+        seconds=time.perf_counter() - t0)
+
+
+def _scan(loop, w, n, peaks, ranged, chunk, tick):
+    """The members in batches of ``chunk``: the extreme dB value over the set at each
+    frequency and which member holds it (``stats``, ``arg``; peak specs by name, spread
+    and envelope specs as ``<name>_max`` and ``<name>_min``), and each member's peak
+    magnitude and its frequency index per peak spec (``per_member``)."""
+    stats = {}
     for spec in peaks:
         stats[spec.name] = np.full(w.size, -np.inf)
     for spec in ranged:
@@ -512,52 +534,43 @@ def verify_frequency(pset: PlantSet, G, F, w=None, Ts=None, mode=None, label="",
             stats[key][upd] = v[upd]
             arg[key][upd] = red[upd] + start
         tick(0.8 / n_chunks)
+    return stats, arg, per_member
 
-    worst = {spec.name: _refine_peak(loop, w, per_member[spec.name], spec) for spec in peaks}
-    bands = {}
-    curves = dict(stats)
-    for spec in ranged:
-        curves[spec.name + "_upper"] = up = db(spec.upper(1j * w))
-        curves[spec.name + "_lower"] = lo_ = db(spec.lower(1j * w))
-        if spec.kind == "spread":
-            excess = (stats[spec.name + "_max"] - stats[spec.name + "_min"]) - (up - lo_)
-            curves[spec.name] = excess
-            bands[spec.name] = []
+
+def _ranged_checks(spec, loop, pset, w, stats, arg, curves, bands, worst) -> None:
+    """A spread or envelope spec's excess curves, violated bands and worst cases, added
+    to ``curves``, ``bands`` and ``worst`` (a spread spec under its name, an envelope
+    spec as ``<name>:above`` and ``<name>:below``)."""
+    curves[spec.name + "_upper"] = up = db(spec.upper(1j * w))
+    curves[spec.name + "_lower"] = lo_ = db(spec.lower(1j * w))
+    if spec.kind == "spread":
+        excess = (stats[spec.name + "_max"] - stats[spec.name + "_min"]) - (up - lo_)
+        curves[spec.name] = excess
+        bands[spec.name] = []
+        for lo, hi in _bands(w, excess):
+            sel = (w >= lo) & (w <= hi)
+            i = int(np.flatnonzero(sel)[np.argmax(excess[sel])])
+            bands[spec.name].append(Band(lo, hi, Worst(float(excess[i]), float(w[i]),
+                                                       int(arg[spec.name + "_max"][i]))))
+        checks = [(spec.name, excess, spec.name + "_max")]
+    else:
+        checks = []
+        for side, excess, key in (("above", stats[spec.name + "_max"] - up, "_max"),
+                                  ("below", lo_ - stats[spec.name + "_min"], "_min")):
+            name = f"{spec.name}:{side}"
+            curves[name] = excess
+            bands[name] = []
             for lo, hi in _bands(w, excess):
-                sel = (w >= lo) & (w <= hi)
-                i = int(np.flatnonzero(sel)[np.argmax(excess[sel])])
-                bands[spec.name].append(Band(lo, hi, Worst(float(excess[i]), float(w[i]),
-                                                           int(arg[spec.name + "_max"][i]))))
-            checks = [(spec.name, excess, spec.name + "_max")]
+                wc, lo, hi = _refine_band(loop, w, lo, hi, spec, side)
+                wc.where = pset.describe(wc.member)
+                bands[name].append(Band(lo, hi, wc))
+            checks.append((name, excess, spec.name + key))
+    for name, excess, key in checks:
+        if bands[name]:
+            worst[name] = max((b.worst for b in bands[name]), key=lambda x: x.value)
         else:
-            checks = []
-            for side, excess, key in (("above", stats[spec.name + "_max"] - up, "_max"),
-                                      ("below", lo_ - stats[spec.name + "_min"], "_min")):
-                name = f"{spec.name}:{side}"
-                curves[name] = excess
-                bands[name] = []
-                for lo, hi in _bands(w, excess):
-                    wc, lo, hi = _refine_band(loop, w, lo, hi, spec, side)
-                    wc.where = pset.describe(wc.member)
-                    bands[name].append(Band(lo, hi, wc))
-                checks.append((name, excess, spec.name + key))
-        for name, excess, key in checks:
-            if bands[name]:
-                worst[name] = max((b.worst for b in bands[name]), key=lambda x: x.value)
-            else:
-                i = int(np.argmax(excess))
-                worst[name] = Worst(float(excess[i]), float(w[i]), int(arg[key][i]))
-
-    stab = loop.stability()
-    n_bad = loop.n_unstable() if stab.value >= (0.0 if mode == "continuous" else 1.0) else 0
-    stab.where = pset.describe(stab.member)
-    for wc in worst.values():
-        wc.where = pset.describe(wc.member)
-    tick(0.2)
-    return Verification(
-        label=label, n=n, mode=mode, Ts=Ts, w=w, stable=n_bad == 0, n_unstable=n_bad,
-        worst_pole=stab, worst=worst, bands=bands, curves=curves, specs=tuple(specs),
-        seconds=time.perf_counter() - t0)
+            i = int(np.argmax(excess))
+            worst[name] = Worst(float(excess[i]), float(w[i]), int(arg[key][i]))
 
 
 # -- time domain -------------------------------------------------------------------

@@ -4,9 +4,14 @@ sections (numpydoc's own validator), and every public module declares ``__all__`
 ``MODULES`` is the list checked: every public module of ``model``, ``controllers``,
 ``cosim`` and ``fmu_build`` (the FMU runtime and the native generator included; not the
 slave scripts ``fmu_build.assemble`` generates at build time). A new module goes here.
+
+``test_functions_are_at_most_60_lines`` holds every function of those packages to 60 lines
+(its docstring aside), but for the ``LONG_FUNCTIONS`` listed.
 """
+import ast
 import importlib
 import inspect
+from pathlib import Path
 
 import pytest
 
@@ -71,3 +76,53 @@ def test_public_docstrings_have_numpydoc_sections(modname):
         res = numpydoc_validate.validate(path)
         problems += [f"{path}: {code} {msg}" for code, msg in res["errors"] if code in CHECKS]
     assert not problems, "\n".join(problems)
+
+
+#: The longest a function may be: lines from its ``def`` to its last line, without its docstring.
+MAX_FUNCTION_LINES = 60
+#: Functions longer than that, in files being rewritten on other branches; to shrink.
+LONG_FUNCTIONS = {
+    "cosim/scenario.py": {"from_dict"},
+    "cosim/ssp.py": {"ssd_xml", "_ssd_raw"},
+    "cosim/sweep/execute.py": {"serve", "_run_local"},
+    "cosim/sweep/report.py": {"plot_responses"},
+}
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def function_lengths(path: Path) -> dict[str, int]:
+    """Lines of each function (and method, and nested function) of a module, its
+    docstring left out; by qualified name."""
+    lengths = {}
+
+    def visit(node, prefix):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = child.end_lineno - child.lineno + 1
+                first = child.body[0]
+                if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) \
+                        and isinstance(first.value.value, str):
+                    n -= first.end_lineno - first.lineno + 1
+                lengths[prefix + child.name] = n
+                visit(child, f"{prefix}{child.name}.")
+            elif isinstance(child, ast.ClassDef):
+                visit(child, f"{prefix}{child.name}.")
+            else:
+                visit(child, prefix)
+
+    visit(ast.parse(path.read_text(encoding="utf-8")), "")
+    return lengths
+
+
+def test_functions_are_at_most_60_lines():
+    too_long, stale = [], []
+    for package in ("cosim", "fmu_build", "model", "controllers"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            allowed = LONG_FUNCTIONS.get(rel, set())
+            lengths = function_lengths(path)
+            long = {name for name, n in lengths.items() if n > MAX_FUNCTION_LINES}
+            too_long += [f"{rel}: {name} has {lengths[name]} lines" for name in sorted(long - allowed)]
+            stale += [f"{rel}: {name}" for name in sorted(allowed - long)]
+    assert not too_long, f"functions over {MAX_FUNCTION_LINES} lines (docstrings aside):\n" + "\n".join(too_long)
+    assert not stale, "LONG_FUNCTIONS lists functions that are no longer too long (remove them):\n" + "\n".join(stale)
