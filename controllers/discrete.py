@@ -471,6 +471,11 @@ class TwoDofController:
             raise ValueError("preset: G has no finite DC gain after removing its integrators")
         w = G0_dc * e
         self._G0.reset_to(e, w)
+        self.r_f, self.e, self.u = r_f, e, self._preset_G(r, u, e)
+
+    def _preset_G(self, r: float, u: float, e: float) -> float:
+        """Preset the integrators of G (G0 already holds its steady state for ``e``) so
+        that the output is ``u``; the steady output."""
         if self._I:
             # e is 0 up to the rounding of F's coefficients (F(1) = 1 + O(1e-12)):
             # G0 holds its steady state for that e, the integrators before the last
@@ -483,15 +488,14 @@ class TwoDofController:
             last.reset_to(0.0, 0.0)
             if last.z:
                 last.z[0] = (u - self._d * e) - last.b[0] * x
-            u_ss = u
-        else:
-            v = self._G0.output(e) + self._d * e
-            u_ss = min(max(v, -self.u_max), self.u_max)
-            if abs(u_ss - u) > 1e-9 * max(1.0, abs(u), self.u_max):
-                raise ValueError(
-                    f"preset: u_init = {u!r} cannot be held at r = y = {r!r}: G has no "
-                    f"integrator, so its steady output there is G(0) e = {u_ss!r}")
-        self.r_f, self.e, self.u = r_f, e, u_ss
+            return u
+        v = self._G0.output(e) + self._d * e
+        u_ss = min(max(v, -self.u_max), self.u_max)
+        if abs(u_ss - u) > 1e-9 * max(1.0, abs(u), self.u_max):
+            raise ValueError(
+                f"preset: u_init = {u!r} cannot be held at r = y = {r!r}: G has no "
+                f"integrator, so its steady output there is G(0) e = {u_ss!r}")
+        return u_ss
 
     def snapshot(self) -> tuple:
         """A cheap copy of the whole state, for ``restore`` (not plain JSON).

@@ -19,4 +19,5 @@ FMUs (standard library only) around copies of ``model/params.py``, ``model/plant
 - ``fmu_build.osp``: ``OspSystemStructure.xml`` of the closed loop for OSP libcosim
 - ``fmu_build.crosscheck``: the FMI cross-check layout
 - ``fmu_build.env``: what non-Python hosts need (``python -m fmu_build env``)
+- ``fmu_build.guard``: refuses FMU builds and C compilers under ``EHA_NO_FMU_BUILD`` (the unit test tier)
 """
