@@ -739,38 +739,13 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
     flags = [] if flags is None else flags
     p = Path(source)
     if p.suffix == ".toml":
-        sc = load(p, overrides, backend=backend)
-        rows = []
-        for n, cfg in sc.fmus.items():
-            rows += _fmu_rows(f"{n}.", cfg.model_description, {**cfg.parameters, **cfg.start})
-            flags.append(capabilities(f"{n} ({cfg.path.name})", cfg.model_description))
-        for s, scfg in sc.signals.items():
-            unit = scfg.to[0].unit if scfg.to else ""
-            rows.append((f"signal.{s}", "signal", "continuous", "Real", unit or "", "", "", "",
-                         f"{scfg.kind} signal driving {', '.join(v.key for v in scfg.to) or 'nothing'}"))
-        return rows
+        return _scenario_rows(load(p, overrides, backend=backend), flags)
     from fmpy import read_model_description
 
     from .scenario import resolve_source
 
     if p.suffix.lower() in (".ssp", ".ssd", ".xml"):
-        from .ssp import read_system
-
-        names: dict[str, str] = {}
-        raw, _ = read_system(p, names)
-        flags += [f"component {orig!r} is [fmu.{ident}] in scenarios (names must be identifiers)"
-                  for orig, ident in names.items() if orig != ident]
-        rows = []
-        for n, spec in raw.get("fmu", {}).items():
-            fpath = Path(spec["source"])
-            try:
-                md = read_model_description(str(fpath), validate=False)
-            except Exception as e:
-                raise ScenarioError(f"--list {source}: component {n}: cannot read {fpath.name}: "
-                                    f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
-            rows += _fmu_rows(f"{n}.", md, {**spec.get("parameters", {}), **spec.get("start", {})})
-            flags.append(capabilities(f"{n} ({fpath.name})", md))
-        return rows
+        return _system_rows(source, flags)
     try:
         fpath = resolve_source(source, Path.cwd(), backend=backend)
         md = read_model_description(str(fpath), validate=False)
@@ -778,6 +753,43 @@ def list_variables(source: str, overrides: dict | None = None, backend: str | No
         raise ScenarioError(f"--list {source}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
     flags.append(capabilities(fpath.name, md))
     return _fmu_rows("", md)
+
+
+def _scenario_rows(sc, flags: list) -> list[tuple]:
+    """``list_variables`` of a loaded scenario: its FMUs' variables, then its signals."""
+    rows = []
+    for n, cfg in sc.fmus.items():
+        rows += _fmu_rows(f"{n}.", cfg.model_description, {**cfg.parameters, **cfg.start})
+        flags.append(capabilities(f"{n} ({cfg.path.name})", cfg.model_description))
+    for s, scfg in sc.signals.items():
+        unit = scfg.to[0].unit if scfg.to else ""
+        rows.append((f"signal.{s}", "signal", "continuous", "Real", unit or "", "", "", "",
+                     f"{scfg.kind} signal driving {', '.join(v.key for v in scfg.to) or 'nothing'}"))
+    return rows
+
+
+def _system_rows(source: str, flags: list) -> list[tuple]:
+    """``list_variables`` of a system file (``.ssp``, ``.ssd``, OSP ``.xml``): each
+    component's variables, with the values the system sets."""
+    from fmpy import read_model_description
+
+    from .ssp import read_system
+
+    names: dict[str, str] = {}
+    raw, _ = read_system(Path(source), names)
+    flags += [f"component {orig!r} is [fmu.{ident}] in scenarios (names must be identifiers)"
+              for orig, ident in names.items() if orig != ident]
+    rows = []
+    for n, spec in raw.get("fmu", {}).items():
+        fpath = Path(spec["source"])
+        try:
+            md = read_model_description(str(fpath), validate=False)
+        except Exception as e:
+            raise ScenarioError(f"--list {source}: component {n}: cannot read {fpath.name}: "
+                                f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+        rows += _fmu_rows(f"{n}.", md, {**spec.get("parameters", {}), **spec.get("start", {})})
+        flags.append(capabilities(f"{n} ({fpath.name})", md))
+    return rows
 
 
 def _print_table(rows: list[tuple], flags: list[str] = ()) -> None:
@@ -897,26 +909,8 @@ def main(argv: list[str] | None = None) -> int:
         return int(e.code or 0)
     t_start = _T_START if argv is None else time.perf_counter()
     try:
-        overrides = dict(parse_override(s) for s in args.sets)
-        if args.stop_time is not None:
-            overrides["experiment.stop_time"] = args.stop_time
-        if args.step_size is not None:
-            overrides["experiment.step_size"] = args.step_size
-        if args.list:
-            flags: list[str] = []
-            _print_table(list_variables(args.scenario, overrides, args.backend, flags), flags)
-            return 0
-        if args.show_plan:
-            from .plan import make_plan
-
-            if args.output_interval is not None:
-                overrides["output.interval"] = args.output_interval
-            print(make_plan(load(args.scenario, overrides, backend=args.backend)).show())
-            return 0
-        if args.export_ssp:
-            from .ssp import export_ssp
-
-            print(export_ssp(args.scenario, args.export_ssp, overrides, backend=args.backend or "auto"))
+        overrides = _overrides(args)
+        if _inspect(args, overrides):
             return 0
         settle()  # the run handles signals from here on
         summary = run_file(args.scenario, output=args.output, quiet=args.quiet, overrides=overrides,
@@ -935,8 +929,45 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT["interrupted"]
-    code = exit_code(summary)
-    if not args.quiet:
+    _print_outcome(summary, args.quiet)
+    return exit_code(summary)
+
+
+def _overrides(args) -> dict:
+    """The dotted overrides of ``--set``, ``--stop-time`` and ``--step-size``."""
+    overrides = dict(parse_override(s) for s in args.sets)
+    if args.stop_time is not None:
+        overrides["experiment.stop_time"] = args.stop_time
+    if args.step_size is not None:
+        overrides["experiment.step_size"] = args.step_size
+    return overrides
+
+
+def _inspect(args, overrides: dict) -> bool:
+    """Print what ``--list``, ``--show-plan`` or ``--export-ssp`` asks for; whether one did."""
+    if args.list:
+        flags: list[str] = []
+        _print_table(list_variables(args.scenario, overrides, args.backend, flags), flags)
+        return True
+    if args.show_plan:
+        from .plan import make_plan
+
+        if args.output_interval is not None:
+            overrides["output.interval"] = args.output_interval
+        print(make_plan(load(args.scenario, overrides, backend=args.backend)).show())
+        return True
+    if args.export_ssp:
+        from .ssp import export_ssp
+
+        print(export_ssp(args.scenario, args.export_ssp, overrides, backend=args.backend or "auto"))
+        return True
+    return False
+
+
+def _print_outcome(summary: dict, quiet: bool) -> None:
+    """The closing lines of a run: its summary and folder (not under ``--quiet``), and
+    on stderr why it stopped early or the FMU error."""
+    if not quiet:
         print(_summary_line(summary))
         print(f"results in {summary['output_directory']}")
     if summary["status"] == "interrupted":
@@ -944,7 +975,6 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
     elif summary["error"]:  # an error is not chatter: also under --quiet
         print(f"FMU error: {summary['error']}", file=sys.stderr)
-    return code
 
 
 def exit_code(summary: dict) -> int:
