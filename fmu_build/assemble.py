@@ -27,6 +27,7 @@ from pathlib import Path
 
 import pythonfmu
 
+from . import guard
 from .model_description import CO_SIMULATION_FLAGS, model_description_element
 
 __all__ = ["OPTIONS", "RUNTIME_FILES", "RUNTIME_MODULES", "add_bytecode", "build", "packaged_source",
@@ -269,6 +270,7 @@ def build(model: str, kind: str, dest: Path, config: dict | None = None, resourc
     else:
         raise ValueError(f"unknown FMU kind {kind!r}")
 
+    guard.check(f"building the pythonfmu FMU {model!r} (assemble.build)")
     with tempfile.TemporaryDirectory(prefix="eha_fmu_stage_") as stage:
         stage = Path(stage)
         pdir = stage / pkg

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import assemble
+from . import assemble, guard
 from .catalog import BACKENDS, NAMES, cache_root, design_config, spec
 from .catalog import check_backend as _check_backend
 from .table import TABLE_MODEL, build_signal_table
@@ -68,9 +68,20 @@ def fmu_path(name: str, cache_dir=None, backend: str = "python", platforms=None,
     -------
     Path
         The cached ``<name>.fmu``.
+
+    Examples
+    --------
+    >>> import fmpy
+    >>> from fmu_build.builtin import fmu_path
+    >>> path = fmu_path("QFT_N")  # built on first use, then from the cache
+    >>> path.name, fmpy.read_model_description(path).modelName
+    ('QFT_N.fmu', 'QFT_N')
+    >>> fmu_path("QFT_N") == path
+    True
     """
     _check_backend(backend)
     _check_fmi_version(backend, fmi_version)
+    guard.check(f"the built-in FMU {name!r}, backend {backend!r} (fmu_path)")
     kind, config = spec(name)
     if backend == "native":
         from . import native
