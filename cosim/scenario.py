@@ -1180,8 +1180,26 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
                             ex.loop_iterations)
     _capabilities(ctx, experiment, fmus)
 
+    connections = _connections(ctx, doc.connection, fmus)
+    loops = _loops(ctx, experiment, fmus, connections)
+    sigs = _signal_configs(ctx, doc.signal)
+    events = _events(ctx, doc.event, ex)
+    directory, names = _output_names(ctx, doc.output, ex, base, fmus, sigs)
+    checks = _checks(ctx, doc.check, ex, sigs, names)
+    out = doc.output
+    output = OutputConfig(directory, tuple(names), out.plot, out.csv, out.interval,
+                          _display_units(ctx, out.display_units, fmus))
+    problem = size_problem(experiment, len(names), out.interval, len({c.variable for c in checks}), len(checks))
+    if problem:
+        raise ctx.error("[experiment]", None, problem)
+    return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw, backend, loops)
+
+
+def _connections(ctx, specs, fmus: dict) -> list:
+    """The ``[[connection]]`` tables as Connections: an output to an input of the same
+    type (Integer and Enumeration interchangeable), scaled only between Reals."""
     connections = []
-    for i, c in enumerate(doc.connection):
+    for i, c in enumerate(specs):
         w = f"[[connection]] #{i + 1}"
         src = ctx.var(w, "from", c.from_, want="output")
         dst = ctx.var(w, "to", c.to, want="input")
@@ -1194,17 +1212,26 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
         if src.type != "Real" and conv != (1.0, 0.0):
             raise ctx.error(w, "factor", f"{src.key} is {src.type}; only Real connections scale")
         connections.append(Connection(src, dst, *conv))
-    loops = _loops(ctx, experiment, fmus, connections)
+    return connections
 
+
+def _signal_configs(ctx, specs: dict) -> dict:
+    """The ``[signal.NAME]`` tables as SignalConfigs (each drives Real inputs), with
+    their sums resolved."""
     sigs = {name: SignalConfig(name, sig.kind, sig, tuple(
         ctx.var(f"[signal.{name}]", f"to[{j}]", ref, want="input", types=("Real",), drive=f"signal {name!r}")
-        for j, ref in enumerate(sig.to))) for name, sig in doc.signal.items()}
+        for j, ref in enumerate(sig.to))) for name, sig in specs.items()}
     problem = _signals.resolve_sums({n: s.signal for n, s in sigs.items()})
     if problem:
         raise ctx.error(f"[signal.{problem[0]}]", problem[1], problem[2])
+    return sigs
 
+
+def _events(ctx, specs, ex) -> list:
+    """The ``[[event]]`` tables as Events in time order (same-time events in file
+    order): each sets inputs no connection or signal drives, and tunable parameters."""
     events = []
-    for i, e in enumerate(doc.event):
+    for i, e in enumerate(specs):
         w = f"[[event]] #{i + 1}"
         if not ex.start_time <= e.time <= ex.stop_time:
             raise ctx.error(w, "time", f"{e.time!r} is outside [start_time, stop_time] = "
@@ -1223,8 +1250,13 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
             sets[var.key] = (var, _value_for(ctx, w, key, var, value))
         events.append(Event(e.time, sets))
     events.sort(key=lambda ev: ev.time)  # stable: same-time events keep file order
+    return events
 
-    out, w = doc.output, "[output]"
+
+def _output_names(ctx, out, ex, base: Path, fmus: dict, sigs: dict) -> tuple[Path | None, list[str]]:
+    """``[output]``: its folder (resolved against ``base``) and the recorded names
+    (default: every output and signal); the interval a whole number of steps."""
+    w = "[output]"
     directory = None if out.directory is None else Path(os.path.normpath(base / out.directory))
     if out.interval is not None:
         n = out.interval / ex.step_size
@@ -1232,22 +1264,26 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
             raise ctx.error(w, "interval", f"{out.interval!r} s must be a whole multiple of step_size "
                                            f"({ex.step_size!r} s)")
     if out.variables is None:
-        names = [v.key for f in fmus.values() for v in f.variables.values()
-                 if v.causality == "output"] + [f"signal.{s}" for s in sigs]
-    else:
-        names = []
-        for j, ref in enumerate(out.variables):
-            key = f"variables[{j}] = {ref!r}"
-            if ref.startswith("signal.") and ref[7:] not in sigs:
-                raise ctx.error(w, key, f"no signal named {ref[7:]!r}{suggest(ref[7:], sigs)}")
-            if not ref.startswith("signal."):
-                ctx.var(w, f"variables[{j}]", ref)
-            if ref in names:
-                raise ctx.error(w, key, "listed twice")
-            names.append(ref)
+        return directory, [v.key for f in fmus.values() for v in f.variables.values()
+                           if v.causality == "output"] + [f"signal.{s}" for s in sigs]
+    names: list[str] = []
+    for j, ref in enumerate(out.variables):
+        key = f"variables[{j}] = {ref!r}"
+        if ref.startswith("signal.") and ref[7:] not in sigs:
+            raise ctx.error(w, key, f"no signal named {ref[7:]!r}{suggest(ref[7:], sigs)}")
+        if not ref.startswith("signal."):
+            ctx.var(w, f"variables[{j}]", ref)
+        if ref in names:
+            raise ctx.error(w, key, "listed twice")
+        names.append(ref)
+    return directory, names
 
+
+def _checks(ctx, specs, ex, sigs: dict, names: list[str]) -> list:
+    """The ``[[check]]`` tables as CheckConfigs; a checked variable is added to the
+    recorded ``names``."""
     checks = []
-    for i, c in enumerate(doc.check):
+    for i, c in enumerate(specs):
         w = f"[[check]] #{i + 1}"
         var = ctx.var(w, "variable", c.variable, types=_NUMBERS)
         chk = CheckConfig(c.kind, c.name or f"{c.kind}:{var.key}", var.key, tolerance=c.tolerance)
@@ -1263,13 +1299,7 @@ def from_dict(raw: dict, path: Path, backend: str | None = None) -> Scenario:
         if var.key not in names:
             names.append(var.key)  # a checked variable is always recorded
         checks.append(chk)
-
-    output = OutputConfig(directory, tuple(names), out.plot, out.csv, out.interval,
-                          _display_units(ctx, out.display_units, fmus))
-    problem = size_problem(experiment, len(names), out.interval, len({c.variable for c in checks}), len(checks))
-    if problem:
-        raise ctx.error("[experiment]", None, problem)
-    return Scenario(path, experiment, fmus, connections, sigs, events, output, checks, raw, backend, loops)
+    return checks
 
 
 #: A step differing from the regular one by less than this (relative) is the same step

@@ -81,13 +81,8 @@ def test_public_docstrings_have_numpydoc_sections(modname):
 
 #: The longest a function may be: lines from its ``def`` to its last line, without its docstring.
 MAX_FUNCTION_LINES = 60
-#: Functions longer than that, in files being rewritten on other branches; to shrink.
-LONG_FUNCTIONS = {
-    "cosim/scenario.py": {"from_dict"},
-    "cosim/ssp.py": {"ssd_xml", "_ssd_raw"},
-    "cosim/sweep/execute.py": {"serve", "_run_local"},
-    "cosim/sweep/report.py": {"plot_responses"},
-}
+#: Functions allowed to be longer than that (each entry must still be too long).
+LONG_FUNCTIONS: dict[str, set[str]] = {}
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -546,6 +546,28 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["show"]:
         return show(argv[1:])
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:
+        return int(e.code or 0)
+    problem = _argument_problem(args)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    # SIGTERM ends a sweep as Ctrl-C does; from the first signal on, the others are
+    # recorded and ignored until the table and summary are written
+    with Interruption((signal.SIGINT, signal.SIGTERM), notify=True) as stop:
+        return _command(args, stop)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``eha-sweep``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        Its ``--help`` lists every option with examples and the exit codes.
+    """
     ap = CommandParser(
         prog="python -m cosim.sweep", description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -586,25 +608,20 @@ exit codes: 0 every run passed, 1 some run failed or errored, 2 bad input,
     ap.add_argument("--list", action="store_true", help="print the runs and exit")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     ap.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
-    try:
-        args = ap.parse_args(argv)
-    except SystemExit as e:
-        return int(e.code or 0)
+    return ap
+
+
+def _argument_problem(args) -> str | None:
+    """What is wrong with the parsed arguments' values, in one line; None if nothing."""
     for name in ("workers", "limit"):
         v = getattr(args, name)
         if v is not None and v < 1:
-            print(f"error: --{name} must be >= 1, got {v}", file=sys.stderr)
-            return 2
+            return f"--{name} must be >= 1, got {v}"
     if args.retries < 0:
-        print(f"error: --retries must be >= 0, got {args.retries}", file=sys.stderr)
-        return 2
+        return f"--retries must be >= 0, got {args.retries}"
     if args.scheduler and args.dask_local:
-        print("error: give --scheduler or --dask-local, not both", file=sys.stderr)
-        return 2
-    # SIGTERM ends a sweep as Ctrl-C does; from the first signal on, the others are
-    # recorded and ignored until the table and summary are written
-    with Interruption((signal.SIGINT, signal.SIGTERM), notify=True) as stop:
-        return _command(args, stop)
+        return "give --scheduler or --dask-local, not both"
+    return None
 
 
 def _command(args, stop: Interruption) -> int:

@@ -538,29 +538,8 @@ def plot_responses(spec, rows: list[dict], traces, out_dir, keep: list | None = 
         failed = row.get("passed") == 0 or row["status"] != "ok"
         n_plotted += 1
         n_failed += failed
-        t = series["time"]
         for k, (ax, p) in enumerate(zip(axes, panels)):
-            y = series.get(p["variable"])
-            if y is None:
-                continue
-            scale = float(p.get("scale", 1.0))
-            ax.plot(*_decimate(t, y * scale), lw=0.6, alpha=0.6 if failed else 0.35,
-                    color="tab:red" if failed else "tab:blue")
-            env = p.get("envelope")
-            if isinstance(env, list) and len(env) == 2 and all(e in series for e in env):
-                lo, hi = series[env[0]], series[env[1]]
-            elif isinstance(env, str):
-                b = envelopes.bounds(env, series)
-                if b is None:
-                    continue
-                lo, hi = b
-            else:
-                continue
-            sig = (round(float(lo[-1]), 12), round(float(hi[-1]), 12), len(lo))
-            if sig not in drawn[k]:  # one dashed pair per distinct envelope (per step size)
-                drawn[k].add(sig)
-                for b in (lo, hi):
-                    ax.plot(*_decimate(t[: len(b)], b * scale), "k--", lw=0.9, zorder=3)
+            _draw_run(ax, p, series, failed, envelopes, drawn[k])
     for k, (ax, p) in enumerate(zip(axes, panels)):
         ax.set_xlabel("time [s]")
         ax.set_ylabel(p.get("label", p["variable"]))
@@ -575,6 +554,32 @@ def plot_responses(spec, rows: list[dict], traces, out_dir, keep: list | None = 
     atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=120), mode="wb")
     _close_or_keep(fig, keep)
     return path
+
+
+def _draw_run(ax, panel: dict, series: dict, failed: bool, envelopes: _Envelopes, drawn: set) -> None:
+    """One run's trace on the axes of ``panel``, and its envelope (dashed) unless one of
+    the same end values and length is in ``drawn`` already."""
+    t, y = series["time"], series.get(panel["variable"])
+    if y is None:
+        return
+    scale = float(panel.get("scale", 1.0))
+    ax.plot(*_decimate(t, y * scale), lw=0.6, alpha=0.6 if failed else 0.35,
+            color="tab:red" if failed else "tab:blue")
+    env = panel.get("envelope")
+    if isinstance(env, list) and len(env) == 2 and all(e in series for e in env):
+        lo, hi = series[env[0]], series[env[1]]
+    elif isinstance(env, str):
+        b = envelopes.bounds(env, series)
+        if b is None:
+            return
+        lo, hi = b
+    else:
+        return
+    sig = (round(float(lo[-1]), 12), round(float(hi[-1]), 12), len(lo))
+    if sig not in drawn:  # one dashed pair per distinct envelope (per step size)
+        drawn.add(sig)
+        for b in (lo, hi):
+            ax.plot(*_decimate(t[: len(b)], b * scale), "k--", lw=0.9, zorder=3)
 
 
 def _close_or_keep(fig, keep: list | None) -> None:
