@@ -11,6 +11,7 @@ functions are in powers of z with ``den[0] == 1`` after normalization.
 from __future__ import annotations
 
 import math
+import sys
 from itertools import chain
 from math import comb, hypot
 
@@ -397,6 +398,10 @@ class TwoDofController:
     def advance(self, t: float, h: float, r: float, y: float) -> int:
         """Run every sample instant n Ts in [t, t + h) with r and y held.
 
+        Both ends are taken ``tol`` early: 1e-9 Ts, or 64 ulps of t + h where those are
+        more, so that the rounding of t and of n Ts (an ulp of 1e5 s is 1.5e-11 s)
+        never takes a sample twice or drops one at large times.
+
         Parameters
         ----------
         t, h : float
@@ -411,8 +416,9 @@ class TwoDofController:
         """
         count = 0
         Ts, n = self.Ts, self.n_next
-        tol = 1e-9 * Ts
-        first, stop = t - tol, (t + h) - tol
+        end = t + h
+        tol = max(1e-9 * Ts, 64.0 * sys.float_info.epsilon * abs(end))
+        first, stop = t - tol, end - tol
         while n * Ts < stop:
             if n * Ts >= first:
                 self.sample(r, y)

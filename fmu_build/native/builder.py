@@ -13,8 +13,9 @@ Layout of the archive::
 
 The C sources are the version-neutral core, one FMI adapter (``fmi2_layer.c`` or
 ``fmi3_layer.c``, by ``fmi_version``) and the model file. The platforms compile in
-parallel (one compiler process each); zig caches every compilation by its inputs, so a
-rebuild of unchanged sources costs little.
+parallel (one compiler process each). Each compiled library is cached under a hash of
+everything that goes into it (``binary_key``), so a rebuild of unchanged sources copies
+files and starts no compiler.
 """
 from __future__ import annotations
 
@@ -45,9 +46,9 @@ from .toolchain import (
     sanitizer_compiler,
 )
 
-__all__ = ["C_DIR", "FMI_VERSIONS", "MINGW", "NativeBuildError", "build", "build_builtin", "c_files", "c_sources",
-           "compile_library", "find_compiler", "resolve_platforms", "sanitizer_compiler", "sanitizer_runtime",
-           "source_key"]
+__all__ = ["C_DIR", "FMI_VERSIONS", "MINGW", "NativeBuildError", "binary_key", "build", "build_builtin", "c_files",
+           "c_sources", "compile_library", "find_compiler", "resolve_platforms", "sanitizer_compiler",
+           "sanitizer_runtime", "source_key"]
 
 C_DIR = Path(__file__).resolve().parent / "c"
 
@@ -236,6 +237,16 @@ def _compile_command(compiler: list[str], platform: str, sanitize: bool, out_nam
     return cmd
 
 
+def _library_command(compiler: list[str], platform: str, sanitize: bool, out_name: str, sources: Path,
+                     c_files, target: Path) -> list[str]:
+    """The whole command that compiles ``c_files`` of ``sources`` into ``target``."""
+    cmd = [*_compile_command(compiler, platform, sanitize, out_name), "-I", str(sources),
+           *[str(sources / f) for f in c_files], "-o", str(target)]
+    if not PLATFORMS[platform].windows:
+        cmd.append("-lm")
+    return cmd
+
+
 def compile_library(sources: Path, c_files, out: Path, compiler: list[str] | None = None,
                     sanitize: bool = False, windows: bool = False, *, platform: str | None = None) -> Path:
     """Compile the C files in ``sources`` into the shared library ``out``.
@@ -281,10 +292,7 @@ def compile_library(sources: Path, c_files, out: Path, compiler: list[str] | Non
     with tempfile.TemporaryDirectory(prefix=".cc_", dir=out.parent) as tmp:
         # A folder of its own: zig writes an import library and debug data beside a DLL.
         target = Path(tmp) / out.name
-        cmd = [*_compile_command(compiler, platform, sanitize, out.name), "-I", str(sources),
-               *[str(sources / f) for f in c_files], "-o", str(target)]
-        if not PLATFORMS[platform].windows:
-            cmd.append("-lm")
+        cmd = _library_command(compiler, platform, sanitize, out.name, sources, c_files, target)
         try:
             res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
         except (OSError, subprocess.SubprocessError) as exc:
@@ -403,7 +411,7 @@ def build(name: str, kind: str, dest, config: dict | None = None, *, sanitize: b
         stage = Path(stage)
         shutil.copytree(src, stage / "sources")
         (stage / "modelDescription.xml").write_text(md, encoding="utf-8")
-        _compile_platforms(src, units, stage / "binaries", name, compilers, sanitize, fmi_version)
+        _compile_platforms(files, src, units, stage / "binaries", name, compilers, sanitize, fmi_version)
         tmp = dest / f".{name}.{os.getpid()}.{threading.get_ident()}.native.tmp.fmu"
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
             for path in sorted(stage.rglob("*")):
@@ -418,17 +426,14 @@ def _source_folder(files: dict[str, bytes]) -> Path:
     """The C sources of a build in a folder named by their hash, written once.
 
     zig's cc caches a compilation by its inputs including the files' paths, so the same
-    sources compiled from the same folder are a cache hit (a warm rebuild of every
-    platform then costs about as much as one; ``benchmarks/native_build.py``). The folder
-    lives in ``native-sources/`` of the FMU cache (``fmu_build.builtin.cache_root``) and is
+    sources compiled from the same folder are a hit of zig's cache too (for a library the
+    binary cache of ``_cached_library`` does not hold). The folder lives in
+    ``native-sources/`` of the FMU cache (``fmu_build.builtin.cache_root``) and is
     renamed into place complete, so concurrent builds share it safely.
     """
     from ..builtin import cache_root
 
-    h = hashlib.sha256()
-    for fname, data in sorted(files.items()):
-        h.update(fname.encode() + b"\0" + hashlib.sha256(data).digest())
-    folder = cache_root() / "native-sources" / h.hexdigest()[:16]
+    folder = cache_root() / "native-sources" / _files_digest(files)[:16]
     if folder.is_dir():
         return folder
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -442,15 +447,89 @@ def _source_folder(files: dict[str, bytes]) -> Path:
     return folder
 
 
-def _compile_platforms(src: Path, c_files, binaries: Path, name: str, compilers: dict, sanitize: bool,
-                       fmi_version: int) -> None:
-    """Compile ``binaries/<folder>/<name><suffix>`` for every platform (the folder of
-    ``fmi_version``), in parallel (each compiler is a process of its own; the first error
-    is raised)."""
+def _files_digest(files: dict[str, bytes]) -> str:
+    """sha256 (hex) of file names and contents."""
+    h = hashlib.sha256()
+    for fname, data in sorted(files.items()):
+        h.update(fname.encode() + b"\0" + hashlib.sha256(data).digest())
+    return h.hexdigest()
+
+
+def binary_key(files: dict[str, bytes], c_files, out_name: str, compiler: list[str], platform: str,
+               sanitize: bool = False) -> str:
+    """Cache key of one compiled library: everything that goes into the binary.
+
+    The hash covers every file of the sources folder (hand-written C, the generated
+    ``model_data.h`` with its tables, the FMI headers), the whole compile command as
+    ``compile_library`` runs it (compiler, ``-target``, every flag, the translation
+    units, the output's name, with the folders replaced by fixed names) and what the
+    compiler is (``toolchain.compiler_identity``: zig's version, or a system compiler's
+    ``--version`` line).
+
+    Parameters
+    ----------
+    files : dict
+        File name -> content of the sources folder.
+    c_files : sequence of str
+        The translation units.
+    out_name : str
+        File name of the library (``EHA.so``): a Mach-O library records it.
+    compiler : list of str
+        The compiler command of ``platform``.
+    platform : str
+        A key of ``toolchain.PLATFORMS``.
+    sanitize : bool
+        The ASan+UBSan variant.
+
+    Returns
+    -------
+    str
+        64 hex digits.
+    """
+    cmd = _library_command(compiler, platform, sanitize, out_name, Path("sources"), c_files, Path("out") / out_name)
+    h = hashlib.sha256()
+    for part in ["native-binary", _files_digest(files), compiler_identity(tuple(compiler)), *cmd]:
+        h.update(part.encode() + b"\0")
+    return h.hexdigest()
+
+
+def _cached_library(files: dict[str, bytes], src: Path, c_files, out: Path, compiler: list[str], platform: str,
+                    sanitize: bool) -> Path:
+    """``compile_library`` through the binary cache: ``native-binaries/<binary_key>/`` of the
+    FMU cache (``fmu_build.builtin.cache_root``) holds each library once.
+
+    A hit copies the cached file and starts no compiler (zig's cc costs about 0.15 s of CPU
+    even when its own cache has the result, which made a warm build of five platforms
+    cost 2.2x one platform; ``benchmarks/native_build.py``). A miss compiles into the
+    cache folder under a temporary name and renames it into place, so concurrent builds
+    share the cache safely.
+    """
+    from ..builtin import cache_root
+
+    cached = cache_root() / "native-binaries" / binary_key(files, c_files, out.name, compiler, platform,
+                                                           sanitize)[:24] / out.name
+    if not cached.is_file():
+        # compiled under its own name (a Mach-O library records it) in a folder of its own
+        tmp = cached.parent / f".tmp-{os.getpid()}-{threading.get_ident()}"
+        try:
+            compile_library(src, c_files, tmp / out.name, compiler, sanitize=sanitize, platform=platform)
+            os.replace(tmp / out.name, cached)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(cached, out)
+    return out
+
+
+def _compile_platforms(files: dict[str, bytes], src: Path, c_files, binaries: Path, name: str, compilers: dict,
+                       sanitize: bool, fmi_version: int) -> None:
+    """Put ``binaries/<folder>/<name><suffix>`` for every platform (the folder of
+    ``fmi_version``) from the binary cache, compiling the missing ones in parallel (each
+    compiler is a process of its own; the first error is raised)."""
     def one(platform):
         plat = PLATFORMS[platform]
         out = binaries / plat.folder_for(fmi_version) / f"{name}{plat.suffix}"
-        return compile_library(src, c_files, out, compilers[platform], sanitize=sanitize, platform=platform)
+        return _cached_library(files, src, c_files, out, compilers[platform], platform, sanitize)
 
     with ThreadPoolExecutor(max_workers=max(1, min(len(compilers), os.cpu_count() or 1))) as pool:
         for future in [pool.submit(one, p) for p in compilers]:

@@ -11,10 +11,12 @@ from pathlib import Path
 
 from .fmi_host import OK, Slave, uniform
 
-__all__ = ["CASES", "Case", "case", "compile_host", "extract", "parse_output", "reference", "trajectory"]
+__all__ = ["CASES", "Case", "case", "compile_host", "compile_me_host", "extract", "parse_output", "reference",
+           "trajectory"]
 
 HERE = Path(__file__).resolve().parent
 HOST_C = HERE / "fmi2_host.c"
+ME_HOST_C = HERE / "me_fmi3_host.c"
 
 #: One run per FMU: the input held from t = 0, the output read at the end.
 CASES = {"EHA": ("u", 2.0, "x_p"), "QFT_N": ("r", 0.1, "u"), "QFT_FTC": ("r", 0.1, "u")}
@@ -170,6 +172,40 @@ def compile_host(dest: Path, *, platform: str | None = None, compiler=None, flag
     exe = dest / ("fmi2_host.exe" if plat.windows else "fmi2_host")
     libs = [] if plat.windows else ["-ldl"]
     cmd += ["-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", *flags, "-o", str(exe), str(HOST_C), *libs]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return exe
+
+
+def compile_me_host(dest: Path, *, compiler=None, flags=()) -> Path:
+    """Build the C host of the plant's other forms, me_fmi3_host.c, for this machine
+    against fmpy's FMI headers (zig's cc by default).
+
+    Parameters
+    ----------
+    dest : Path
+        Folder for the executable.
+    compiler : list of str, optional
+        Compiler command; default this machine's (``toolchain.platform_compiler``).
+    flags : sequence of str
+        Extra compiler flags (e.g. the sanitizer flags).
+
+    Returns
+    -------
+    Path
+        ``dest/me_fmi3_host``.
+    """
+    import fmpy
+
+    from fmu_build.native.toolchain import PLATFORMS, host_platform, is_zig, platform_compiler
+
+    cmd = list(compiler or platform_compiler(host_platform()))
+    if is_zig(cmd):
+        cmd += ["-target", PLATFORMS[host_platform()].zig_target]
+    exe = dest / "me_fmi3_host"
+    headers = Path(fmpy.__file__).resolve().parent / "c-code"
+    cmd += ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", *flags, "-I", str(headers), str(ME_HOST_C),
+            "-o", str(exe), "-ldl"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return exe

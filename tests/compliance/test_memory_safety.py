@@ -8,7 +8,10 @@
 - the C host's whole life cycle (--state: get/set/serialize/deserialize state, a second
   instance, reset, free) under the sanitizers with leak detection on, the host built with
   -fsanitize as well;
-- the same under valgrind's memcheck on the plain native build, leaks included.
+- the same under valgrind's memcheck on the plain native build, leaks included;
+- the C host of the plant's other forms (me_fmi3_host.c: FMI 2.0 Model Exchange with its
+  own RK4 and event iteration, FMI 3.0 co-simulation with its state serialized into a
+  second instance) under the sanitizers and under valgrind in the same way.
 
 The sanitizer builds use gcc (its libasan runtime); without gcc or valgrind the tests that
 need them skip naming the package (tests/system.py; a failure under CI=true).
@@ -31,7 +34,7 @@ import pytest
 from fmu_build.builtin import NAMES
 from tests.system import missing, require
 
-from .hosts import case, compile_host, extract, parse_output, reference
+from .hosts import case, compile_host, compile_me_host, extract, parse_output, reference
 from .subproc import ROOT
 
 SANITIZER_FLAGS = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g")
@@ -146,3 +149,90 @@ def test_c_host_life_cycle_under_valgrind(native_fmus, plain_host, tmp_path, nam
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert "ERROR SUMMARY: 0 errors" in proc.stderr, proc.stderr[-4000:]
     assert parse_output(proc.stdout) == reference(c, native_fmus[name])
+
+
+#: The runs of me_fmi3_host: its mode, the FMU's FMI version and binaries folder, u [V].
+#: At 3 V the V2 side switches within the 0.3 s, so the event iteration runs too.
+ME_RUNS = {"me": (2, "linux64", 3.0), "fmi3": (3, "x86_64-linux", 1.0)}
+ME_STEPS = 300
+
+
+@pytest.fixture(scope="module")
+def me_fmus(tmp_path_factory) -> dict:
+    """{FMI version: EHA.fmu}: the plain plant of each version (linux64)."""
+    from fmu_build.native import build_builtin
+
+    root = tmp_path_factory.mktemp("me_fmus")
+    return {v: build_builtin("EHA", root / f"fmi{v}", platforms="linux64", fmi_version=v) for v in (2, 3)}
+
+
+@pytest.fixture(scope="module")
+def sanitized_me_fmus(tmp_path_factory) -> dict:
+    """{FMI version: EHA.fmu}: the ASan+UBSan plant of each version (gcc; skips without)."""
+    from fmu_build.native import build_builtin
+
+    _gcc()
+    root = tmp_path_factory.mktemp("asan_me_fmus")
+    return {v: build_builtin("EHA", root / f"fmi{v}", sanitize=True, fmi_version=v) for v in (2, 3)}
+
+
+def _me_args(fmu: Path, mode: str, dest: Path) -> list[str]:
+    """me_fmi3_host's arguments for ``mode`` on ``fmu`` (extracted into ``dest``)."""
+    from fmpy import read_model_description
+
+    version, folder_name, u = ME_RUNS[mode]
+    folder = extract(fmu, dest)
+    md = read_model_description(str(folder))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    binary = folder / "binaries" / folder_name / "EHA.so"
+    return [mode, str(binary), md.guid, str(vr["u"]), repr(u), str(vr["x_p"]), "1e-3", str(ME_STEPS)]
+
+
+def _me_plain_run(me_fmus, mode, tmp_path, host) -> str:
+    """The plain host on the plain FMU: the output the checked runs must print."""
+    proc = subprocess.run([str(host), *_me_args(me_fmus[ME_RUNS[mode][0]], mode, tmp_path / "plain")],
+                          env={}, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return proc.stdout
+
+
+@pytest.fixture(scope="module")
+def sanitized_me_host(tmp_path_factory) -> Path:
+    return compile_me_host(tmp_path_factory.mktemp("asan_me_host"), compiler=_gcc(), flags=SANITIZER_FLAGS)
+
+
+@pytest.fixture(scope="module")
+def plain_me_host(tmp_path_factory) -> Path:
+    return compile_me_host(tmp_path_factory.mktemp("vg_me_host"), flags=("-g",))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", list(ME_RUNS))
+def test_me_host_under_sanitizers(sanitized_me_host, sanitized_me_fmus, plain_me_host, me_fmus, tmp_path, mode):
+    """me_fmi3_host (built with -fsanitize) on the sanitized plant, leak detection on: no
+    report, and the run prints what the plain host prints on the plain plant."""
+    want = _me_plain_run(me_fmus, mode, tmp_path, plain_me_host)
+    args = _me_args(sanitized_me_fmus[ME_RUNS[mode][0]], mode, tmp_path / "asan")
+    proc = subprocess.run([str(sanitized_me_host), *args], cwd=tmp_path, env=_sanitizer_env(detect_leaks=True),
+                          capture_output=True, text=True, timeout=600)
+    assert not _reports(proc.stderr), _excerpt(proc.stderr)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert parse_output(proc.stdout) == pytest.approx(parse_output(want), rel=1e-12, abs=1e-15)
+    assert proc.stdout.split("x_p=")[0] == want.split("x_p=")[0]  # the same event count
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", list(ME_RUNS))
+def test_me_host_under_valgrind(plain_me_host, me_fmus, tmp_path, mode):
+    """me_fmi3_host on the plain plant under memcheck, leaks included: 0 errors, and the
+    output of the run without valgrind."""
+    valgrind = require("valgrind", "valgrind", "memcheck of the Model Exchange and FMI 3.0 C host")
+    want = _me_plain_run(me_fmus, mode, tmp_path, plain_me_host)
+    args = _me_args(me_fmus[ME_RUNS[mode][0]], mode, tmp_path / "vg")
+    cmd = [valgrind, "--tool=memcheck", "--error-exitcode=99", "--leak-check=full",
+           "--show-leak-kinds=definite,indirect,possible", "--errors-for-leak-kinds=definite,indirect,possible",
+           "--track-origins=yes", str(plain_me_host), *args]
+    proc = subprocess.run(cmd, cwd=tmp_path, env={}, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert "ERROR SUMMARY: 0 errors" in proc.stderr, proc.stderr[-4000:]
+    assert proc.stdout == want

@@ -24,7 +24,7 @@ from fmu_build.builtin import NAMES
 from tests.system import MISSING, require
 
 from .fmi_host import unpack
-from .hosts import case, compile_host, extract, parse_output, reference, trajectory
+from .hosts import case, compile_host, compile_me_host, extract, parse_output, reference, trajectory
 
 
 @pytest.fixture(scope="module")
@@ -187,14 +187,7 @@ def native_cache_fmi3(fmu_cache) -> Path:
 @pytest.fixture(scope="module")
 def me_fmi3_host(tmp_path_factory) -> Path:
     """tests/compliance/me_fmi3_host.c, built against fmpy's FMI headers."""
-    import fmpy
-
-    exe = tmp_path_factory.mktemp("me_fmi3_host") / "me_fmi3_host"
-    headers = Path(fmpy.__file__).resolve().parent / "c-code"
-    src = Path(__file__).with_name("me_fmi3_host.c")
-    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(headers), str(src), "-o",
-                    str(exe), "-ldl"], check=True)
-    return exe
+    return compile_me_host(tmp_path_factory.mktemp("me_fmi3_host"))
 
 
 def _fmpy_x_p(fmu, u, steps):

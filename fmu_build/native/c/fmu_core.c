@@ -32,7 +32,12 @@
 #define STATE_MAGIC "EHAFMUS"
 #define SERIAL_MAGIC "EHAFMU2S"
 #define SERIAL_VERSION 1u
-#define TIME_TOL 1e-9 /* relative to max(1, |t|): masters counting nanoseconds round */
+/* How far a doStep's currentCommunicationPoint may lie from the expected one (the last
+ * point plus the last step): TIME_TOL_REL of the time, some 4500 ulps, far above the
+ * rounding of t0 + n h or of a running sum (a few ulps each), plus TIME_TOL_STEP of the
+ * step, for masters that round their time grid (to whole nanoseconds, say). */
+#define TIME_TOL_REL 1e-12
+#define TIME_TOL_STEP 1e-6
 
 enum { CAT_ERROR = 1, CAT_DISCARD = 2, CAT_WARNING = 4, CAT_ALL = 8 };
 static const char *const CATEGORY_NAMES[] = {"logStatusError", "logStatusDiscard",
@@ -43,7 +48,8 @@ typedef struct {
     int state;          /* ST_* */
     int terminate_requested;
     double t_start;
-    double t_last;      /* the last communication point */
+    double t_last;      /* the next expected communication point: the master's last
+                         * point plus its step (never a running sum of the FMU's own) */
     double values[N_VARS];
 } Core;
 
@@ -437,6 +443,14 @@ void core_store(Instance *inst, unsigned vr, double value)
 /* ------------------------------------------------------------------------------------ */
 /* stepping */
 
+/* Whether currentCommunicationPoint t is the expected point tl, to within TIME_TOL_REL
+ * of the time and TIME_TOL_STEP of the step h. */
+static int is_expected_time(double t, double tl, double h)
+{
+    double scale = fabs(t) > fabs(tl) ? fabs(t) : fabs(tl);
+    return isfinite(t) && fabs(t - tl) <= TIME_TOL_REL * scale + TIME_TOL_STEP * h;
+}
+
 fmi2Status core_do_step(Instance *inst, const char *fn, double t, double h)
 {
     double tl;
@@ -451,14 +465,16 @@ fmi2Status core_do_step(Instance *inst, const char *fn, double t, double h)
         return fmi2Error;
     }
     tl = inst->core.t_last;
-    if (!isfinite(t) || fabs(t - tl) > TIME_TOL * (fabs(t) > 1.0 ? fabs(t) : 1.0)) {
+    if (!is_expected_time(t, tl, h)) {
         fmu_log(inst, fmi2Error, "%s: currentCommunicationPoint = %.17g is not the last "
                 "communication point %.17g", fn, t, tl);
         return fmi2Error;
     }
-    status = model_do_step(inst, inst->core.values, inst->model, tl, h);
+    /* The step runs from the master's t: a master stepping t0 + n h and one summing its
+     * steps are both followed exactly, at any step count. */
+    status = model_do_step(inst, inst->core.values, inst->model, t, h);
     if (status == fmi2OK) {
-        inst->core.t_last = tl + h;
+        inst->core.t_last = t + h;
         model_outputs(inst, inst->core.values, inst->model, 1);
         inst->outputs_stale = 0;
         return fmi2OK;

@@ -6,6 +6,7 @@
  * The structure of the design (G0 and its integrators, the direct term, F) is found in
  * Python at build time and written into model_data.h; what depends on the parameter Ts
  * (the Tustin map of continuous designs) is done here at ExitInitializationMode. */
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -223,10 +224,12 @@ static void sample(Ctrl *c, double r, double y)
     c->u = u;
 }
 
-/* TwoDofController.advance */
+/* TwoDofController.advance (its tolerance: 1e-9 Ts, or 64 ulps of the interval's end
+ * where those are more) */
 static void advance(Ctrl *c, double t, double h, double r, double y)
 {
-    double end = t + h, tol = 1e-9 * c->Ts;
+    double end = t + h, tol = 1e-9 * c->Ts, tol_t = 64.0 * DBL_EPSILON * fabs(end);
+    if (tol_t > tol) tol = tol_t;
     while ((double)c->n_next * c->Ts < end - tol) {
         if ((double)c->n_next * c->Ts >= t - tol) sample(c, r, y);
         c->n_next += 1;
