@@ -462,7 +462,8 @@ def binary_key(files: dict[str, bytes], c_files, out_name: str, compiler: list[s
     The hash covers every file of the sources folder (hand-written C, the generated
     ``model_data.h`` with its tables, the FMI headers), the whole compile command as
     ``compile_library`` runs it (compiler, ``-target``, every flag, the translation
-    units, the output's name, with the folders replaced by fixed names) and what the
+    units, the output's name, with the folders replaced by fixed names), the platform
+    and its target (named even where a system compiler takes no ``-target``) and what the
     compiler is (``toolchain.compiler_identity``: zig's version, or a system compiler's
     ``--version`` line).
 
@@ -488,7 +489,9 @@ def binary_key(files: dict[str, bytes], c_files, out_name: str, compiler: list[s
     """
     cmd = _library_command(compiler, platform, sanitize, out_name, Path("sources"), c_files, Path("out") / out_name)
     h = hashlib.sha256()
-    for part in ["native-binary", _files_digest(files), compiler_identity(tuple(compiler)), *cmd]:
+    parts = ["native-binary", _files_digest(files), platform, PLATFORMS[platform].zig_target,
+             compiler_identity(tuple(compiler)), *cmd]
+    for part in parts:
         h.update(part.encode() + b"\0")
     return h.hexdigest()
 
