@@ -13,7 +13,7 @@ pythonfmu backend assigns; ``FMUInterface`` checks it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from .params import _NON_NEGATIVE, _POSITIVE, DESCRIPTIONS, MAKEUP_LAWS, NOMINAL, UNITS, field_names
 from .plant import M3S_TO_LPM
@@ -346,6 +346,11 @@ EHA = FMUInterface(
 #: The continuous states of the plant, in the order of its state vector (model.plant).
 EHA_STATES = ("x_p", "v_p", "p_a", "p_b", "omega_m")
 
+#: The nominal magnitude of each state (a stroke, a rod speed, a system pressure, a motor
+#: speed, in the states' units): the ``nominal`` of its variable in the Model Exchange
+#: interface, by which a host's solver scales its error control.
+EHA_STATE_NOMINALS = {"x_p": 0.1, "v_p": 0.1, "p_a": 1e6, "p_b": 1e6, "omega_m": 100.0}
+
 #: The plant's event indicators (eha_plant.c model_me_event_indicators), name ->
 #: what it watches: the mode changes the co-simulation plant locates inside a sub-step,
 #: and cavitation. Each is a local variable too (FMI 3.0 lists them by value reference).
@@ -361,7 +366,7 @@ def _derivative_unit(unit: str) -> str:
     return {"m": "m/s", "m/s": "m/s2", "Pa": "Pa/s", "rad/s": "rad/s2"}[unit]
 
 
-def with_derivatives(interface: FMUInterface, states, event_indicators) -> FMUInterface:
+def with_derivatives(interface: FMUInterface, states, event_indicators, nominals=None) -> FMUInterface:
     """The interface with Model Exchange: ``der(<state>)`` variables after the others.
 
     Parameters
@@ -372,13 +377,16 @@ def with_derivatives(interface: FMUInterface, states, event_indicators) -> FMUIn
         Its continuous states (Real outputs), in state-vector order.
     event_indicators : dict
         Event indicator name -> what it watches, in their order.
+    nominals : dict, optional
+        State name -> its nominal magnitude, set as the ``nominal`` of its variable.
 
     Returns
     -------
     FMUInterface
-        The same variables, then one local continuous Real ``der(x)`` per state and one
-        per event indicator (value references continue the count; an indicator's unit
-        is "1": only its sign counts), with ``states`` and ``event_indicators`` set.
+        The same variables (the states with their ``nominals``), then one local
+        continuous Real ``der(x)`` per state and one per event indicator (value
+        references continue the count; an indicator's unit is "1": only its sign
+        counts), with ``states`` and ``event_indicators`` set.
     """
     by_name = {v.name: v for v in interface.variables}
     extra = []
@@ -392,7 +400,9 @@ def with_derivatives(interface: FMUInterface, states, event_indicators) -> FMUIn
         extra.append(Variable(name=name, value_reference=len(interface.variables) + len(extra), type="Real",
                               causality="local", variability="continuous", initial="calculated", unit="1",
                               description=f"event indicator: {what}"))
-    variables = interface.variables + tuple(extra)
+    nominals = nominals or {}
+    variables = tuple(replace(v, nominal=nominals[v.name]) if v.name in nominals else v
+                      for v in interface.variables) + tuple(extra)
     return FMUInterface(model_name=interface.model_name, description=interface.description,
                         variables=variables, default_experiment=interface.default_experiment,
                         author=interface.author, states=tuple(states),
@@ -400,4 +410,4 @@ def with_derivatives(interface: FMUInterface, states, event_indicators) -> FMUIn
 
 
 #: ``EHA.fmu`` of the native backend: co-simulation and Model Exchange.
-EHA_ME = with_derivatives(EHA, EHA_STATES, EHA_EVENT_INDICATORS)
+EHA_ME = with_derivatives(EHA, EHA_STATES, EHA_EVENT_INDICATORS, EHA_STATE_NOMINALS)

@@ -384,7 +384,9 @@ def _model_exchange_constants(interface) -> list[str]:
     states = interface.states
     out = [f"#define N_STATES {len(states)}", f"#define N_EVENT_INDICATORS {len(interface.event_indicators)}"]
     if states:
+        nominal = {v.name: v.nominal for v in interface.variables}
         out += ["#ifdef MODEL_DATA_VARIABLES",
+                _c_array("STATE_NOMINAL", [nominal[n] for n in states]).rstrip("\n"),
                 f"static const int STATE_VR[N_STATES] = {{{', '.join(f'VR_{c_name(n)}' for n in states)}}};",
                 f"static const int DERIVATIVE_VR[N_STATES] = "
                 f"{{{', '.join(f'VR_der_{c_name(n)}' for n in states)}}};",

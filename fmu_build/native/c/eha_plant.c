@@ -509,13 +509,6 @@ fmi2Status model_me_update(Instance *inst, const double *values, void *state, in
     return fmi2Error;
 }
 
-void model_me_nominals(double nominal[])
-{
-    /* m, m/s, Pa, Pa, rad/s: a stroke, a rod speed, a system pressure, a motor speed */
-    static const double n[5] = {0.1, 0.1, 1e6, 1e6, 100.0};
-    memcpy(nominal, n, sizeof n);
-}
-
 /* Columns of the Jacobian: the 5 states, then the inputs u, K_i, F_ext. */
 #define J_COLUMNS 8
 

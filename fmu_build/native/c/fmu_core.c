@@ -816,7 +816,7 @@ fmi2Status core_me_vector(Instance *inst, const char *fn, int what, double out[]
     case ME_STATES_VECTOR: model_me_get_states(inst->model, out); break;
     case ME_DERIVATIVES: model_me_derivatives(inst->core.values, inst->model, out); break;
     case ME_EVENT_INDICATORS: model_me_event_indicators(inst->core.values, inst->model, out); break;
-    default: model_me_nominals(out); break;
+    default: memcpy(out, STATE_NOMINAL, sizeof STATE_NOMINAL); break; /* model.interface's */
     }
     return fmi2OK;
 }

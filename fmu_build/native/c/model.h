@@ -118,7 +118,6 @@ int model_state_valid(const double *values, const void *state);
 #define model_me_derivatives FMU_SYMBOL(model_me_derivatives)
 #define model_me_event_indicators FMU_SYMBOL(model_me_event_indicators)
 #define model_me_update FMU_SYMBOL(model_me_update)
-#define model_me_nominals FMU_SYMBOL(model_me_nominals)
 #define model_me_directional FMU_SYMBOL(model_me_directional)
 #endif
 
@@ -133,8 +132,6 @@ void model_me_event_indicators(const double *values, const void *state, double z
  * *states_changed = 1 when that moved a continuous state. fmi2Error (with a log line)
  * when the modes do not settle. */
 fmi2Status model_me_update(Instance *inst, const double *values, void *state, int *states_changed);
-/* Nominal magnitudes of the states (for the host's error control). */
-void model_me_nominals(double nominal[]);
 /* Directional derivative of the unknowns (derivatives or states) with respect to the
  * knowns (states or inputs): out[i] = sum_j d unknown[i] / d known[j] seed[j], from the
  * analytic Jacobian. fmi2Error (with a log line) for a reference it does not cover. */
