@@ -9,8 +9,10 @@ linux64 alone (target: warm, every platform at most 2x linux64 alone).
   CPU time (user + system of the command and its compilers) and of the wall time.
 
 Each command runs in a fresh process with a fresh ``--out`` folder and its own FMU cache
-(``EHA_FMU_CACHE``, shared by the runs: it holds the hashed source folders zig's cache
-needs). Exit code 1 when the warm CPU ratio misses the target.
+(``EHA_FMU_CACHE``, shared by the runs: it holds the builder's binary cache, filled by
+the cold build or, with ``--no-cold``, by one build first, so a warm build starts no
+compiler, and the hashed source folders zig's own cache needs). Exit code 1 when the
+warm CPU ratio misses the target.
 """
 from __future__ import annotations
 
@@ -56,7 +58,7 @@ def main(argv=None) -> int:
             wall, cpu = run(tmp / "out", env, None)
             print(f"cold, every platform:   wall {wall:7.1f} s   CPU {cpu:7.1f} s  (empty zig cache)")
         else:
-            run(tmp / "out", env, None)  # fills the source folders of this run's FMU cache
+            run(tmp / "out", env, None)  # fills this run's binary cache
         times = {"every platform": [], "linux64 alone": []}
         for _ in range(args.repeat):
             times["every platform"].append(run(tmp / "out", env, None))
