@@ -20,7 +20,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
 from fmpy.validation import validate_fmu
 
-from model.interface import EHA_EVENT_INDICATORS, EHA_STATES
+from model.interface import EHA_EVENT_INDICATORS, EHA_STATE_NOMINALS, EHA_STATES
 from model.params import MAKEUP_LAWS, NOMINAL
 from model.plant import derivatives, equilibrium
 from tests.reference import sampled_loop
@@ -221,7 +221,7 @@ def test_directional_derivatives_are_the_jacobian(eha, makeup, F_ext):
     m.getContinuousStates(x, 5)
     x0 = np.array(list(x)) + [1e-3, 2e-3, 1e4, -1e4, 5.0]  # off equilibrium, moving (extending)
     inputs0 = {"u": 1.5, "K_i": K_I, "F_ext": F_ext}
-    nominal = dict(zip(KNOWNS, [0.1, 0.1, 1e6, 1e6, 100.0, 1.0, 1e-11, 1e4]))
+    nominal = {**EHA_STATE_NOMINALS, "u": 1.0, "K_i": 1e-11, "F_ext": 1e4}  # finite-difference scales
 
     def rhs(name=None, delta=0.0):
         state, inputs = x0.copy(), dict(inputs0)
