@@ -362,12 +362,12 @@ class RobustSlave(Fmi2Slave):
             t_last = me._t_last
             if 0.0 < step_size < _INF and -tol <= current_time - t_last <= tol:
                 try:
-                    err = advance(t_last, step_size)
+                    err = advance(current_time, step_size)
                 except Exception as exc:  # as in the checked path
                     return me._refuse(f"internal error: {exc!r}")
                 if err:
                     return me._refuse(err)
-                me._t_last = t_last + step_size
+                me._t_last = current_time + step_size
                 return True
             return checked(current_time, step_size)
         return do_step
@@ -731,10 +731,11 @@ class RobustSlave(Fmi2Slave):
             if not math.isfinite(t) or abs(t - self._t_last) > self.TIME_TOL * max(1.0, abs(t)):
                 return self._refuse(f"currentCommunicationPoint {t!r} is not the last "
                                     f"communication point {self._t_last!r}")
-            err = self._advance(self._t_last, h)
+            # from the master's t: t0 + n h and a running sum are both followed exactly
+            err = self._advance(t, h)
             if err:
                 return self._refuse(err)
-            self._t_last = self._t_last + h
+            self._t_last = t + h
             return True
         except Exception as exc:  # a bug must not kill the host: Discard, state kept
             return self._refuse(f"internal error: {exc!r}")
