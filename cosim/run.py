@@ -863,7 +863,7 @@ def _system_rows(source: str, flags: list) -> list[tuple]:
     component's variables, with the values the system sets."""
     from fmpy import read_model_description
 
-    from .ssp import read_system
+    from .systems import read_system
 
     names: dict[str, str] = {}
     raw, _ = read_system(Path(source), names)

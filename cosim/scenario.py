@@ -51,11 +51,13 @@ from model.validation import read_toml as _read_toml
 
 from . import signals as _signals
 from .checks import LTI
+from .errors import ScenarioError
 from .fmi import call_type, fmi_version, interface_of
 from .loops import find_loops
 from .me import SOLVERS
 from .plan import final_step
 from .presets import ENVELOPES
+from .systems import SSP_SUFFIXES, read_system
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -73,15 +75,8 @@ __all__ = [
 
 
 
-#: File suffixes of system files (``cosim.ssp.load_system``): SSP archives, SSDs, OSP
-#: structures (any ``.xml``).
-SSP_SUFFIXES = (".ssp", ".ssd", ".xml")
 #: FMI versions the master runs (the built-in FMUs in FMI 3.0 come from the native backend).
 FMI_VERSIONS = (2, 3)
-
-
-class ScenarioError(ValueError):
-    """A malformed scenario; str(err) is the one-line message."""
 
 
 # --- what a loaded scenario is ---------------------------------------------------------
@@ -970,7 +965,7 @@ def load(path, overrides: dict | None = None, backend: str | None = None) -> Sce
     """Read, override and validate a scenario file.
 
     An ``.ssp`` archive, an ``.ssd`` or an OSP ``.xml`` system structure is read by
-    ``cosim.ssp.load_system`` (with a ``.toml`` of the same stem beside it merged in).
+    ``cosim.systems.read_system`` (with a ``.toml`` of the same stem beside it merged in).
 
     Parameters
     ----------
@@ -991,19 +986,17 @@ def load(path, overrides: dict | None = None, backend: str | None = None) -> Sce
     ScenarioError
         A malformed scenario; the message is one line naming file, table and key.
     """
-    path = Path(path)
-    if path.suffix.lower() in SSP_SUFFIXES:
-        from .ssp import load_system  # systems from other tools: SSP archives, OSP structures
-
+    path = named = Path(path)
+    if path.suffix.lower() in SSP_SUFFIXES:  # systems from other tools: SSP archives, OSP structures
         problem = _input_problem(path)
         if problem:
             raise ScenarioError(f"{path}: {problem}")
-
-        return load_system(path, overrides, backend=backend)
-    raw = read_toml(path)
+        raw, named = read_system(path)  # named: the file relative paths resolve against
+    else:
+        raw = read_toml(path)
     for key, value in (overrides or {}).items():
         apply_override(raw, str(key), value, label=f"{path.name}: override")
-    return from_dict(raw, path, backend=backend)
+    return from_dict(raw, named, backend=backend)
 
 
 class _Ctx:

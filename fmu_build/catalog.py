@@ -12,13 +12,17 @@ from pathlib import Path
 from controllers.designs import DESIGNS
 from model.params import NOMINAL
 
-__all__ = ["BACKENDS", "NAMES", "TS_DEFAULT", "U_MAX_DEFAULT", "cache_root", "check_backend", "design_config",
-           "spec"]
+__all__ = ["BACKENDS", "NAMES", "TABLE_MODEL", "TS_DEFAULT", "U_MAX_DEFAULT", "cache_root", "check_backend",
+           "design_config", "spec"]
 
 NAMES = ("EHA", "QFT_N", "QFT_FTC")
 
 #: The ways to build an FMU: pythonfmu, or native C (no Python on the target).
 BACKENDS = ("python", "native")
+
+#: modelName of the signal table FMUs (``fmu_build.table``): how a system file's table
+#: component is recognized when it is read back.
+TABLE_MODEL = "SignalTable"
 
 #: Default controller parameters of the built-in designs.
 TS_DEFAULT = 1e-3  # [s]

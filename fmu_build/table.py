@@ -28,12 +28,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from . import assemble
-from .catalog import BACKENDS
+from .catalog import BACKENDS, TABLE_MODEL
 
 __all__ = ["build_signal_table", "TABLE_MODEL"]
-
-#: modelName of every signal table FMU; importers recognize the FMU by it.
-TABLE_MODEL = "SignalTable"
 
 
 def _samples_csv(names: list[str], times: Sequence[float], rows: Sequence[Sequence[float]]) -> str:

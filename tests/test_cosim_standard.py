@@ -541,7 +541,7 @@ def test_an_fmi_1_fmu_is_refused_saying_so(tmp_path, capsys):
 
 
 def test_component_names_with_spaces_and_dots_map_to_fmu_names(tmp_path, probe, capsys):
-    from cosim.ssp import identifier
+    from cosim.systems import identifier
 
     assert identifier("DP Controller", []) == "DP_Controller" and identifier("a.b", ["a_b"]) == "a_b_2"
     assert identifier("1st", []) == "_1st" and identifier("plant", []) == "plant"

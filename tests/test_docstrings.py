@@ -26,7 +26,7 @@ MODULES = (
     "controllers.templates", "controllers.uncertainty", "controllers.verify",
     "cosim", "cosim.api", "cosim.checks", "cosim.fmi", "cosim.graph", "cosim.html_report", "cosim.kernel",
     "cosim.master", "cosim.output", "cosim.plan",
-    "cosim.presets", "cosim.run", "cosim.scenario", "cosim.signals", "cosim.ssp",
+    "cosim.presets", "cosim.run", "cosim.scenario", "cosim.signals", "cosim.ssp", "cosim.systems",
     "cosim.sweep", "cosim.sweep.cli", "cosim.sweep.execute", "cosim.sweep.pool", "cosim.sweep.report",
     "cosim.sweep.spec",
     "cosim.sweep.signals",

@@ -39,13 +39,6 @@ ALLOWED = {
     },
 }
 
-#: Cycles not yet broken, each with what closes it. Listed so that any other cycle fails
-#: here; ``test_open_cycles_are_still_open`` fails once one is gone (then drop it here).
-OPEN_CYCLES = {
-    ("cosim.scenario", "cosim.ssp"): "cosim.scenario.load reads SSP/OSP system files through "
-                                     "cosim.ssp.load_system, and cosim.ssp exports loaded scenarios",
-}
-
 #: cosim modules that may import the native toolchain (the kernel compiles its C loop)
 NATIVE_TOOLCHAIN_USERS = {"cosim.kernel"}
 
@@ -155,12 +148,7 @@ def test_the_packages_depend_only_along_the_allowed_edges():
 
 
 def test_no_import_cycle_not_even_through_function_level_imports():
-    assert [c for c in cycles(graph()) if tuple(c) not in OPEN_CYCLES] == []
-
-
-@pytest.mark.xfail(strict=True, reason="; ".join(OPEN_CYCLES.values()))
-def test_open_cycles_are_still_open():
-    assert not [c for c in cycles(graph()) if tuple(c) in OPEN_CYCLES]
+    assert cycles(graph()) == []
 
 
 def test_the_checks_find_a_seeded_back_edge_and_cycle():

@@ -15,8 +15,9 @@ import pytest
 from cosim.master import simulate
 from cosim.run import main as run_main
 from cosim.scenario import ScenarioError, load
-from cosim.ssp import NS, export_ssp, load_system
+from cosim.ssp import export_ssp, load_system
 from cosim.ssp import main as ssp_main
+from cosim.systems import NS
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG10 = ROOT / "scenarios" / "fig10_ftc_leak.toml"
