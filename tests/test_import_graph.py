@@ -106,41 +106,22 @@ def layering_violations(edges: dict[str, set[str]]) -> list[str]:
 
 
 def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
-    """Strongly connected components of more than one module (Tarjan); an edge from a
-    module to a package that contains it is left out (importing a module imports its
-    packages first anyway)."""
-    def real(src, dst):
-        return not src.startswith(dst + ".")
+    """Strongly connected components of more than one module (scipy's csgraph); an edge
+    from a module to a package that contains it is left out (importing a module imports
+    its packages first anyway)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
 
-    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
-
-    def visit(v):
-        index[v] = low[v] = counter[0]
-        counter[0] += 1
-        stack.append(v)
-        on.add(v)
-        for w in (w for w in edges.get(v, ()) if real(v, w)):
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
-            if len(comp) > 1:
-                out.append(sorted(comp))
-
-    sys.setrecursionlimit(max(sys.getrecursionlimit(), 10000))
-    for v in sorted(edges):
-        if v not in index:
-            visit(v)
-    return out
+    nodes = sorted(set(edges).union(*edges.values()))
+    at = {n: i for i, n in enumerate(nodes)}
+    pairs = [(at[s], at[d]) for s, ds in edges.items() for d in ds if not s.startswith(d + ".")]
+    rows, cols = zip(*pairs) if pairs else ((), ())
+    adjacency = coo_matrix(([1] * len(pairs), (rows, cols)), shape=(len(nodes), len(nodes)))
+    _, label = connected_components(adjacency, directed=True, connection="strong")
+    groups: dict[int, list[str]] = {}
+    for n, g in zip(nodes, label):
+        groups.setdefault(int(g), []).append(n)
+    return sorted(g for g in groups.values() if len(g) > 1)
 
 
 def test_the_packages_depend_only_along_the_allowed_edges():
