@@ -11,13 +11,18 @@ from __future__ import annotations
 
 from model.interface import DefaultExperiment, FMUInterface, Variable
 
-__all__ = ["TS_MIN", "controller_interface"]
+__all__ = ["REFERENCES", "TS_MIN", "controller_interface"]
 
 #: Smallest sample time [s] a controller FMU with continuous G, F accepts: the
 #: declared (inclusive) ``min`` of ``Ts``, and what its setter enforces. FMI's min
 #: is inclusive, so "> 0" cannot be declared; 1 ns is far below any sample time a
 #: host steps an EHA controller at, and Tustin's 2/Ts stays well inside float range.
 TS_MIN = 1e-9
+
+#: Value reference of each variable of every controller FMU (QFT_N, QFT_FTC and design
+#: files alike): the rows below name theirs from here, so their order may change and a
+#: new variable takes the next free number.
+REFERENCES = {"r": 0, "y": 1, "u": 2, "r_f": 3, "e": 4, "Ts": 5, "u_max": 6, "r_init": 7, "u_init": 8}
 
 
 def controller_interface(model_name: str, config: dict) -> FMUInterface:
@@ -49,7 +54,7 @@ def controller_interface(model_name: str, config: dict) -> FMUInterface:
     v: list[Variable] = []
 
     def add(**kw):
-        v.append(Variable(value_reference=len(v), type="Real", **kw))
+        v.append(Variable(value_reference=REFERENCES[kw["name"]], type="Real", **kw))
 
     add(name="r", causality="input", variability="continuous", unit=ur, start=0.0,
         description="reference")
@@ -69,7 +74,6 @@ def controller_interface(model_name: str, config: dict) -> FMUInterface:
     add(name="u_max", causality="parameter", variability="fixed", initial="exact", unit=uu,
         start=float(config["u_max"]), min=0.0,
         description="saturation of u, with anti-windup of G (> 0)")
-    # Appended after the parameters of the first FMUs, so their value references stay.
     add(name="r_init", causality="parameter", variability="fixed", initial="exact", unit=ur,
         start=0.0, description="reference = measurement the controller starts in steady "
                                "state at (with u_init)")

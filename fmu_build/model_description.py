@@ -208,9 +208,14 @@ def _common_attributes(v) -> dict:
     return sv
 
 
+def _indices(interface) -> dict[str, int]:
+    """FMI 2.0 index (1-based position in ModelVariables, written in value-reference order) by name."""
+    return {v.name: i + 1 for i, v in enumerate(interface.by_reference)}
+
+
 def _variables2(variables: Element, interface) -> None:
-    index = {v.name: v.value_reference + 1 for v in interface.variables}
-    for v in interface.variables:
+    index = _indices(interface)
+    for v in interface.by_reference:
         node = SubElement(variables, "ScalarVariable", _common_attributes(v))
         SubElement(node, v.type, _type_attributes(v, index))
 
@@ -221,7 +226,7 @@ def _variables3(variables: Element, interface) -> None:
         raise ValueError(f"{interface.model_name}: a variable named {TIME_NAME!r} clashes with the FMI 3.0 "
                          "independent variable")
     vr = {v.name: v.value_reference for v in interface.variables}
-    for v in interface.variables:
+    for v in interface.by_reference:
         typ = _type_attributes(v, vr)
         order = ("name", "valueReference", "description", "causality", "variability", "initial")
         attrib = {**_common_attributes(v), **typ}
@@ -242,14 +247,14 @@ def _initial_unknowns(interface, me: bool) -> list:
 
 
 def _structure2(structure: Element, interface, me: bool = False) -> None:
-    index = {v.name: v.value_reference + 1 for v in interface.variables}
-    outputs = [v for v in interface.variables if v.causality == "output"]
+    index = _indices(interface)
+    outputs = [v for v in interface.by_reference if v.causality == "output"]
     if outputs:
         node = SubElement(structure, "Outputs")
         for v in outputs:
             SubElement(node, "Unknown", index=str(index[v.name]),
                        dependencies=" ".join(str(index[n]) for n in v.dependencies))
-    derivatives = [v for v in interface.variables if v.derivative is not None] if me else []
+    derivatives = [v for v in interface.by_reference if v.derivative is not None] if me else []
     if derivatives:
         node = SubElement(structure, "Derivatives")
         for v in derivatives:
@@ -266,12 +271,12 @@ def _structure2(structure: Element, interface, me: bool = False) -> None:
 
 def _structure3(structure: Element, interface, me: bool = False) -> None:
     vr = {v.name: v.value_reference for v in interface.variables}
-    outputs = [v for v in interface.variables if v.causality == "output"]
+    outputs = [v for v in interface.by_reference if v.causality == "output"]
     for v in outputs:
         SubElement(structure, "Output", valueReference=str(vr[v.name]),
                    dependencies=" ".join(str(vr[n]) for n in v.dependencies))
     if me:
-        for v in interface.variables:
+        for v in interface.by_reference:
             if v.derivative is not None:
                 SubElement(structure, "ContinuousStateDerivative", valueReference=str(vr[v.name]))
     for v in _initial_unknowns(interface, me):

@@ -8,8 +8,13 @@ unit definitions and the DefaultExperiment. The pythonfmu slave
 (``fmu_build/model_description.py``), the cross-check layout and the README's
 variable list all read it; nothing else spells a variable of the plant FMU.
 
-Value references are the positions in ``variables`` (0, 1, ...), which is what the
-pythonfmu backend assigns; ``FMUInterface`` checks it.
+Every row names its value reference explicitly: the rows are grouped for a reader
+(inputs, outputs by kind, parameters), and their order may change without renumbering
+a variable. The released numbers are data (``tests/data/released_value_references.json``)
+and a test holds them. ``FMUInterface`` checks that the references of one FMU are
+unique and dense (0 .. N-1: pythonfmu numbers in registration order and the native
+FMUs index their variable arrays by reference); the backends read the variables in
+reference order (``FMUInterface.by_reference``).
 """
 from __future__ import annotations
 
@@ -23,6 +28,7 @@ __all__ = [
     "EHA",
     "EHA_EVENT_INDICATORS",
     "EHA_ME",
+    "EHA_ME_REFERENCES",
     "EHA_STATES",
     "FMUInterface",
     "LPM",
@@ -180,7 +186,8 @@ class FMUInterface:
     description : str
         The model's one-line description.
     variables : tuple of Variable
-        In value-reference order; ``variables[i].value_reference == i``.
+        In the table's order (grouped for a reader); their value references are
+        unique and dense, 0 .. N-1, in any order.
     default_experiment : DefaultExperiment
         Start/stop time, step [s] and relative tolerance.
     unit_definitions : dict
@@ -205,19 +212,29 @@ class FMUInterface:
 
     def __post_init__(self) -> None:
         seen = set()
-        for i, v in enumerate(self.variables):
-            if v.value_reference != i:
-                raise ValueError(f"{self.model_name}: variable {v.name} has value reference "
-                                 f"{v.value_reference}, expected its position {i}")
+        for v in self.variables:
             if v.name in seen:
                 raise ValueError(f"{self.model_name}: variable {v.name} declared twice")
             seen.add(v.name)
+        _check_references(self.model_name, self.variables)
         for v in self.variables:
             for d in v.dependencies + (v.initial_dependencies or ()) + ((v.derivative,) if v.derivative else ()):
                 if d not in seen:
                     raise ValueError(f"{self.model_name}: {v.name} depends on unknown {d!r}")
         if not self.unit_definitions:
             object.__setattr__(self, "unit_definitions", unit_definitions(self.variables))
+
+    @property
+    def by_reference(self) -> tuple[Variable, ...]:
+        """The variables in value-reference order (0, 1, ...), the order every backend
+        declares them in.
+
+        Returns
+        -------
+        tuple of Variable
+            ``by_reference[i].value_reference == i``.
+        """
+        return tuple(sorted(self.variables, key=lambda v: v.value_reference))
 
     def variable(self, name: str) -> Variable:
         """The variable called ``name``.
@@ -250,7 +267,25 @@ class FMUInterface:
         tuple of str
             In value-reference order.
         """
-        return tuple(v.name for v in self.variables if causality in (None, v.causality))
+        return tuple(v.name for v in self.by_reference if causality in (None, v.causality))
+
+
+def _check_references(model_name: str, variables) -> None:
+    """Raise ValueError unless the value references of ``variables`` are 0 .. N-1, each once."""
+    owner: dict[int, str] = {}
+    for v in variables:
+        if not isinstance(v.value_reference, int) or isinstance(v.value_reference, bool) \
+                or v.value_reference < 0:
+            raise ValueError(f"{model_name}: variable {v.name} has value reference "
+                             f"{v.value_reference!r}, not an integer >= 0")
+        if v.value_reference in owner:
+            raise ValueError(f"{model_name}: variables {owner[v.value_reference]} and {v.name} "
+                             f"share value reference {v.value_reference}")
+        owner[v.value_reference] = v.name
+    gaps = sorted(set(range(len(owner))) - set(owner))
+    if gaps:
+        raise ValueError(f"{model_name}: value references must be 0 .. {len(owner) - 1} without gaps; "
+                         f"{gaps[0]} is unused (variable {owner[max(owner)]} has {max(owner)})")
 
 
 def unit_definitions(variables) -> dict[str, tuple]:
@@ -272,63 +307,82 @@ def unit_definitions(variables) -> dict[str, tuple]:
 
 # -- the plant ------------------------------------------------------------------------
 
+# Each row names its value reference: released numbers never change, and a new
+# variable takes the next free number wherever its row stands.
+
 _INPUTS = (
-    # name, unit, description, min
-    ("u", "V", "motor voltage command (saturated at u_max)", None),
-    ("K_i", UNITS["K_i"], DESCRIPTIONS["K_i"], 0.0),
-    ("F_ext", "N", "external force along +x", None),
+    # value reference, name, unit, description, min
+    (0, "u", "V", "motor voltage command (saturated at u_max)", None),
+    (1, "K_i", UNITS["K_i"], DESCRIPTIONS["K_i"], 0.0),
+    (2, "F_ext", "N", "external force along +x", None),
 )
 
 _OUTPUTS = (
-    # name, unit, description, min, direct dependencies
-    ("x_p", "m", "piston position", None, ()),
-    ("v_p", "m/s", "piston velocity", None, ()),
-    ("p_a", "Pa", "cap-side chamber pressure, absolute above tank", 0.0, ()),
-    ("p_b", "Pa", "rod-side chamber pressure, absolute above tank", 0.0, ()),
-    ("p_L", "Pa", "load pressure p_a - alpha p_b", None, ()),
-    ("omega_m", "rad/s", "motor (pump) speed", None, ()),
-    # Q_l = K_i (p_a - p_b): the leakage input passes through.
-    ("Q_l", "m3/s", "internal leakage flow a -> b", None, ("K_i",)),
-    ("Q_l_lpm", "L/min", "internal leakage flow a -> b", None, ("K_i",)),
+    # value reference, name, unit, description, min, direct dependencies
+    # the continuous states, in the order of the state vector (EHA_STATES)
+    (3, "x_p", "m", "piston position", None, ()),
+    (4, "v_p", "m/s", "piston velocity", None, ()),
+    (5, "p_a", "Pa", "cap-side chamber pressure, absolute above tank", 0.0, ()),
+    (6, "p_b", "Pa", "rod-side chamber pressure, absolute above tank", 0.0, ()),
+    (8, "omega_m", "rad/s", "motor (pump) speed", None, ()),
+    # derived from the states; Q_l = K_i (p_a - p_b): the leakage input passes through.
+    (7, "p_L", "Pa", "load pressure p_a - alpha p_b", None, ()),
+    (9, "Q_l", "m3/s", "internal leakage flow a -> b", None, ("K_i",)),
+    (10, "Q_l_lpm", "L/min", "internal leakage flow a -> b", None, ("K_i",)),
 )
+
+#: Value references of the discrete outputs (the operating mode).
+_MODE_REFERENCES = {"quadrant": 11, "cavitation": 12}
+
+#: Value references of the parameters: every field of model.params.EHAParams but K_i
+#: (an input), then the solver's h_max.
+_PARAMETER_REFERENCES = {
+    "V_d": 13, "tau_m": 14, "K_m": 15, "A_a": 16, "alpha": 17, "C": 18, "m_rod": 19, "m_L": 20,
+    "f": 21, "k": 22, "K_a": 23, "K_b": 24, "p_c": 25, "g": 26, "u_max": 27, "p_hys": 28,
+    "makeup": 29, "x_p0": 30, "h_max": 31,
+}
+
+
+def _parameter(name: str) -> Variable:
+    vr = _PARAMETER_REFERENCES[name]
+    if name == "makeup":
+        return Variable(name="makeup", value_reference=vr, type="Integer", causality="parameter",
+                        variability="fixed", initial="exact", start=MAKEUP_LAWS.index(NOMINAL.makeup),
+                        min=0, max=len(MAKEUP_LAWS) - 1,
+                        description="auxiliary makeup law: 0 charge (physical), 1 ratio (Eq 11)")
+    if name == "h_max":
+        return Variable(name="h_max", value_reference=vr, type="Real", causality="parameter",
+                        variability="fixed", initial="exact", unit="s", start=0.0, min=0.0,
+                        description="largest internal RK4 sub-step; 0 = automatic "
+                                    "(0.3 of the fastest time scale)")
+    # The bounds are model.params.check_value's: FMI's min is inclusive, so "> 0"
+    # goes into the description; alpha is in (0, 1].
+    desc = DESCRIPTIONS[name] + (" (> 0)" if name in _POSITIVE else "")
+    return Variable(name=name, value_reference=vr, type="Real", causality="parameter",
+                    variability="fixed", initial="exact", unit=UNITS[name] or "1",
+                    start=float(getattr(NOMINAL, name)),
+                    min=0.0 if name in _NON_NEGATIVE or name == "alpha" else None,
+                    max=1.0 if name == "alpha" else None, description=desc)
 
 
 def _plant_variables() -> tuple[Variable, ...]:
-    out: list[Variable] = []
-
-    def add(**kw):
-        out.append(Variable(value_reference=len(out), **kw))
-
-    for name, unit, desc, lo in _INPUTS:
-        add(name=name, type="Real", causality="input", variability="continuous", unit=unit,
-            start=float(getattr(NOMINAL, name, 0.0)), min=lo, description=desc)
-    for name, unit, desc, lo, deps in _OUTPUTS:
-        add(name=name, type="Real", causality="output", variability="continuous", unit=unit,
-            min=lo, description=desc, dependencies=deps)
-    add(name="quadrant", type="Integer", causality="output", variability="discrete",
-        min=1, max=4, description="article quadrant 1-4 (docs/model.md section 2)")
-    add(name="cavitation", type="Boolean", causality="output", variability="discrete",
-        description="a chamber pressure was clamped at 0 during the last step")
-    for name in field_names():
-        if name == "K_i":
-            continue  # an input
-        if name == "makeup":
-            add(name="makeup", type="Integer", causality="parameter", variability="fixed",
-                initial="exact", start=MAKEUP_LAWS.index(NOMINAL.makeup), min=0,
-                max=len(MAKEUP_LAWS) - 1,
-                description="auxiliary makeup law: 0 charge (physical), 1 ratio (Eq 11)")
-            continue
-        # The bounds are model.params.check_value's: FMI's min is inclusive, so "> 0"
-        # goes into the description; alpha is in (0, 1].
-        desc = DESCRIPTIONS[name] + (" (> 0)" if name in _POSITIVE else "")
-        add(name=name, type="Real", causality="parameter", variability="fixed",
-            initial="exact", unit=UNITS[name] or "1", start=float(getattr(NOMINAL, name)),
-            min=0.0 if name in _NON_NEGATIVE or name == "alpha" else None,
-            max=1.0 if name == "alpha" else None, description=desc)
-    add(name="h_max", type="Real", causality="parameter", variability="fixed", initial="exact",
-        unit="s", start=0.0, min=0.0,
-        description="largest internal RK4 sub-step; 0 = automatic (0.3 of the fastest time scale)")
-    return tuple(out)
+    params = [n for n in field_names() if n != "K_i"] + ["h_max"]
+    if set(params) != set(_PARAMETER_REFERENCES):
+        raise ValueError(f"EHA: parameters {sorted(set(params) ^ set(_PARAMETER_REFERENCES))} "
+                         "need a value reference in _PARAMETER_REFERENCES, or have one but no field")
+    out = [Variable(name=name, value_reference=vr, type="Real", causality="input", variability="continuous",
+                    unit=unit, start=float(getattr(NOMINAL, name, 0.0)), min=lo, description=desc)
+           for vr, name, unit, desc, lo in _INPUTS]
+    out += [Variable(name=name, value_reference=vr, type="Real", causality="output", variability="continuous",
+                     unit=unit, min=lo, description=desc, dependencies=deps)
+            for vr, name, unit, desc, lo, deps in _OUTPUTS]
+    out.append(Variable(name="quadrant", value_reference=_MODE_REFERENCES["quadrant"], type="Integer",
+                        causality="output", variability="discrete", min=1, max=4,
+                        description="article quadrant 1-4 (docs/model.md section 2)"))
+    out.append(Variable(name="cavitation", value_reference=_MODE_REFERENCES["cavitation"], type="Boolean",
+                        causality="output", variability="discrete",
+                        description="a chamber pressure was clamped at 0 during the last step"))
+    return tuple(out) + tuple(_parameter(name) for name in params)
 
 
 #: The interface of ``EHA.fmu``.
@@ -366,7 +420,16 @@ def _derivative_unit(unit: str) -> str:
     return {"m": "m/s", "m/s": "m/s2", "Pa": "Pa/s", "rad/s": "rad/s2"}[unit]
 
 
-def with_derivatives(interface: FMUInterface, states, event_indicators, nominals=None) -> FMUInterface:
+#: Value references of the Model Exchange variables of ``EHA.fmu``: the state
+#: derivatives, then the event indicators.
+EHA_ME_REFERENCES = {
+    "der(x_p)": 32, "der(v_p)": 33, "der(p_a)": 34, "der(p_b)": 35, "der(omega_m)": 36,
+    "z_V2_band": 37, "z_direction": 38, "z_cavitation_a": 39, "z_cavitation_b": 40,
+}
+
+
+def with_derivatives(interface: FMUInterface, states, event_indicators, references,
+                     nominals=None) -> FMUInterface:
     """The interface with Model Exchange: ``der(<state>)`` variables after the others.
 
     Parameters
@@ -377,6 +440,8 @@ def with_derivatives(interface: FMUInterface, states, event_indicators, nominals
         Its continuous states (Real outputs), in state-vector order.
     event_indicators : dict
         Event indicator name -> what it watches, in their order.
+    references : dict
+        Value reference of each added variable: ``der(<state>)`` and indicator name -> int.
     nominals : dict, optional
         State name -> its nominal magnitude, set as the ``nominal`` of its variable.
 
@@ -384,22 +449,18 @@ def with_derivatives(interface: FMUInterface, states, event_indicators, nominals
     -------
     FMUInterface
         The same variables (the states with their ``nominals``), then one local
-        continuous Real ``der(x)`` per state and one per event indicator (value
-        references continue the count; an indicator's unit is "1": only its sign
-        counts), with ``states`` and ``event_indicators`` set.
+        continuous Real ``der(x)`` per state and one per event indicator (an
+        indicator's unit is "1": only its sign counts), with ``states`` and
+        ``event_indicators`` set.
     """
     by_name = {v.name: v for v in interface.variables}
-    extra = []
-    for i, name in enumerate(states):
-        v = by_name[name]
-        extra.append(Variable(name=f"der({name})", value_reference=len(interface.variables) + i, type="Real",
-                              causality="local", variability="continuous", initial="calculated",
-                              unit=_derivative_unit(v.unit),
-                              description=f"time derivative of {name}", derivative=name))
-    for name, what in event_indicators.items():
-        extra.append(Variable(name=name, value_reference=len(interface.variables) + len(extra), type="Real",
-                              causality="local", variability="continuous", initial="calculated", unit="1",
-                              description=f"event indicator: {what}"))
+    extra = [Variable(name=f"der({name})", value_reference=references[f"der({name})"], type="Real",
+                      causality="local", variability="continuous", initial="calculated",
+                      unit=_derivative_unit(by_name[name].unit),
+                      description=f"time derivative of {name}", derivative=name) for name in states]
+    extra += [Variable(name=name, value_reference=references[name], type="Real",
+                       causality="local", variability="continuous", initial="calculated", unit="1",
+                       description=f"event indicator: {what}") for name, what in event_indicators.items()]
     nominals = nominals or {}
     variables = tuple(replace(v, nominal=nominals[v.name]) if v.name in nominals else v
                       for v in interface.variables) + tuple(extra)
@@ -410,4 +471,4 @@ def with_derivatives(interface: FMUInterface, states, event_indicators, nominals
 
 
 #: ``EHA.fmu`` of the native backend: co-simulation and Model Exchange.
-EHA_ME = with_derivatives(EHA, EHA_STATES, EHA_EVENT_INDICATORS, EHA_STATE_NOMINALS)
+EHA_ME = with_derivatives(EHA, EHA_STATES, EHA_EVENT_INDICATORS, EHA_ME_REFERENCES, EHA_STATE_NOMINALS)

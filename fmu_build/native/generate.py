@@ -189,7 +189,7 @@ def parameter_rules(interface=EHA) -> list[tuple[str, str]]:
         at the probe values -1, 0, 0.5, 1 and 1.5.
     """
     out = []
-    for v in interface.variables:
+    for v in interface.by_reference:
         if v.causality != "parameter" or v.type != "Real":
             continue
         probe = {x: _raises(v.name, x) for x in (-1.0, 0.0, 0.5, 1.0, 1.5)}
@@ -415,10 +415,12 @@ def model_data_header(kind: str, interface, guid: str, config: dict | None = Non
            "#ifndef EHA_NATIVE_MODEL_DATA_H", "#define EHA_NATIVE_MODEL_DATA_H", "",
            f'#define MODEL_IDENTIFIER_STRING "{name}"', f'#define MODEL_GUID "{guid}"',
            f"#define N_VARS {len(interface.variables)}", ""]
-    for v in interface.variables:
+    for v in interface.by_reference:
         out.append(f"#define VR_{c_name(v.name)} {v.value_reference}")
+    # VARS[vr] is the variable of value reference vr (the C code indexes it, and the
+    # instance's values, by reference): references are dense, so by_reference fills it.
     out += ["", "#ifdef MODEL_DATA_VARIABLES", "static const VarInfo VARS[N_VARS] = {"]
-    for v in interface.variables:
+    for v in interface.by_reference:
         start = 0.0 if v.start is None else float(v.start)
         lo, hi = v.min, v.max
         out.append(f'    {{"{v.name}", {_TYPE[v.type]}, {_CAUSALITY[v.causality]}, '

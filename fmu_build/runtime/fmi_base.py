@@ -276,7 +276,7 @@ class RobustSlave(Fmi2Slave):
         if extra or missing:
             raise ValueError(f"{self.interface.model_name}: bindings do not match the interface "
                              f"(missing {sorted(missing)}, unknown {sorted(extra)})")
-        for v in self.interface.variables:
+        for v in self.interface.by_reference:
             getter, setter = bindings[v.name]
             var = _KINDS[v.type](v.name, causality=_CAUS[v.causality],
                                  variability=_VAR[v.variability],
