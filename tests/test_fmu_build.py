@@ -190,7 +190,7 @@ def test_built_model_description_is_the_interface_table(name):
             float(md.defaultExperiment.stepSize), float(md.defaultExperiment.tolerance)) == (
         de.start_time, de.stop_time, de.step_size, de.tolerance)
     assert len(md.modelVariables) == len(itf.variables)
-    for sv, v in zip(md.modelVariables, itf.variables):
+    for sv, v in zip(md.modelVariables, itf.by_reference):
         got = (sv.name, sv.valueReference, sv.type, sv.causality, sv.variability,
                sv.description, sv.unit)
         assert got == (v.name, v.value_reference, v.type, v.causality, v.variability,
@@ -209,13 +209,13 @@ def test_built_model_description_is_the_interface_table(name):
     for uname, (kg, m, s_, A, rad, factor) in itf.unit_definitions.items():
         bu = units[uname].baseUnit
         assert (bu.kg, bu.m, bu.s, bu.A, bu.rad, bu.factor) == (kg, m, s_, A, rad, factor)
-    index = {v.name: i for i, v in enumerate(itf.variables)}
-    outs = [v for v in itf.variables if v.causality == "output"]
+    index = {v.name: i for i, v in enumerate(itf.by_reference)}
+    outs = [v for v in itf.by_reference if v.causality == "output"]
     assert [u.variable.name for u in md.outputs] == [v.name for v in outs]
     for u, v in zip(md.outputs, outs):
         assert [d.name for d in u.dependencies] == list(v.dependencies)
     for u in md.initialUnknowns:
-        v = itf.variables[index[u.variable.name]]
+        v = itf.by_reference[index[u.variable.name]]
         if v.initial_dependencies is None:
             assert u.dependencies is None or u.dependencies == []
         else:
@@ -239,7 +239,7 @@ def test_variables_keep_their_names_references_units_and_starts(name):
     before = json.loads((ROOT / "tests" / "data" / "fmu_variables_before.json").read_text())
     itf = _interface(name)
     for row in before[name]:
-        v = itf.variables[row["valueReference"]]
+        v = itf.by_reference[row["valueReference"]]
         assert (v.name, v.type, v.causality, v.variability, v.unit) == (
             row["name"], row["type"], row["causality"], row["variability"], row["unit"])
         if row["start"] is None:
