@@ -36,6 +36,7 @@ import ctypes
 import math
 
 from .fmi import Instance, c_double, c_size_t, interface_of
+from .kernel import ME_AFTER, ME_FALLBACK, P_DOUBLE, TERMINATED, KMe
 
 __all__ = ["EVENT_TIME_TOLERANCE", "MAX_EVENT_ITERATIONS", "SOLVERS", "IntegrationError", "ModelExchange",
            "instance"]
@@ -297,6 +298,9 @@ class CVode:
 class ModelExchange(Instance):
     """A Model Exchange FMU as a unit of the co-simulation (see the module docstring).
 
+    ``C_STEPPER`` (default True): the kernel steps a fixed-step unit in C
+    (``kernel_stepper``); False: every step through the Python callback.
+
     Parameters
     ----------
     name, path, model_description, log, time
@@ -306,10 +310,16 @@ class ModelExchange(Instance):
         (``step``; ``rtol``, ``atol``, ``max_step``).
     """
 
+    #: The kernel steps a fixed-step (rk4, euler) unit by its C sub-stepper
+    #: (benchmarks/me_master.py measures both ways).
+    C_STEPPER = True
+
     def __init__(self, name, path, model_description, log, time, solver: dict):
         super().__init__(name, path, model_description, log, time, interface="modelExchange")
         self.settings = {"method": "cvode", **solver}
         self.ended: float | None = None  # the time the FMU asked to end the run
+        self._kme = None  # the kernel's C sub-stepper of the unit (``kernel_stepper``)
+        self._zc = None  # its event indicators, once sized
         self.next_time: float | None = None  # the next time event [s]
         self.z: list[float] = []
         self.solver = None
@@ -356,6 +366,7 @@ class ModelExchange(Instance):
             return st
         nx, nz = self.sizes()
         self.model = _Model(self, nx, nz)
+        self._size_c(nx, nz)
         try:
             self._iterate(self._time)
             s = self.settings
@@ -435,17 +446,104 @@ class ModelExchange(Instance):
         while t < t_end and self.ended is None:
             t_stop = t_end if self.next_time is None or self.next_time >= t_end else max(t, self.next_time)
             t, event = self.solver.integrate(t, t_stop, self.z)
-            st, enter, stop = self.completed_integrator_step()
-            if st > 1:
-                raise IntegrationError(f"{self.fn('CompletedIntegratorStep')} returned status {st}")
-            if stop:
-                self.ended = t
-                break
-            if event or enter or (self.next_time is not None and t >= self.next_time):
-                self._event(t)
-            else:
-                self.z = m.indicators()
+            self._completed(t, event, *self.completed_integrator_step())
         return DISCARD if self.ended is not None and self.fmi_version == 2 else OK
+
+    def _completed(self, t: float, event: bool, st: int, enter: bool, stop: bool) -> None:
+        """After an integration to t and fmi2/fmi3CompletedIntegratorStep (its status,
+        enterEventMode, terminateSimulation): the end of the run, an event, or the
+        indicators taken."""
+        if st > 1:
+            raise IntegrationError(f"{self.fn('CompletedIntegratorStep')} returned status {st}")
+        if stop:
+            self.ended = t
+        elif event or enter or (self.next_time is not None and t >= self.next_time):
+            self._event(t)
+        else:
+            self.z = self.model.indicators()
+
+    def _after_c(self, t: float, st: int, enter: int, stop: int) -> int:
+        """The kernel's C sub-stepper completed a step to t and CompletedIntegratorStep
+        asked for Event Mode or the end (or failed): what ``step`` does then."""
+        try:
+            self._completed(t, False, st, bool(enter), bool(stop))
+        except IntegrationError as e:
+            return self._failed(str(e))
+        except Exception as e:  # a callback's own failure: never lost in ctypes
+            return self._failed(f"{type(e).__name__}: {e}")
+        return self._status_c()
+
+    def _step_c(self, t: float, h: float) -> int:
+        """The kernel's C sub-stepper hands the whole step to ``step``."""
+        return self._status_c(self.step(t, h))
+
+    def _status_c(self, st: int = OK) -> int:
+        """The status of a step for the kernel: an FMI 3.0 unit that ended the run is
+        ``TERMINATED`` (the time in the ``KMe``), FMI 2.0 Discard."""
+        if self.ended is None:
+            return st
+        if self.fmi_version == 2:
+            return DISCARD
+        self._kme.ended = self.ended
+        return TERMINATED
+
+    @property
+    def z(self) -> list[float]:
+        """The event indicators after the last step (held in the ``KMe`` when the kernel
+        steps the unit in C)."""
+        return self._z if self._zc is None else list(self._zc[:self._kme.nz])
+
+    @z.setter
+    def z(self, value: list[float]) -> None:
+        self._z = value
+        if self._zc is not None:
+            self._zc[:len(value)] = value
+
+    @property
+    def next_time(self) -> float | None:
+        """The next time event [s], None for none."""
+        return self._next_time
+
+    @next_time.setter
+    def next_time(self, value: float | None) -> None:
+        self._next_time = value
+        if self._kme is not None:
+            self._kme.next_time = math.inf if value is None else value
+
+    def kernel_stepper(self) -> int | None:
+        """The address of the ``KMe`` through which the kernel steps this unit in C
+        (fixed-step methods when ``C_STEPPER``), else None (the kernel calls ``address``'s
+        DoStep callback).
+
+        Returns
+        -------
+        int or None
+            The ``kme``'s address.
+        """
+        method = self.settings["method"]
+        if not self.C_STEPPER or method == "cvode":
+            return None
+        if self._kme is None:
+            f = self.me_calls()
+            addr = [ctypes.cast(f[k], ctypes.c_void_p).value
+                    for k in ("set_time", "set_x", "get_x", "get_dx", "get_z", "completed")]
+            fallback, after = ME_FALLBACK(self._step_c), ME_AFTER(self._after_c)
+            self._keep_c = [fallback, after]
+            self._kme = KMe(self.component.value, int(self.fmi_version == 3), int(method == "rk4"),
+                            self.settings["step"], 0, 0, math.inf, math.nan, None, None, *addr,
+                            ctypes.cast(fallback, ctypes.c_void_p).value, ctypes.cast(after, ctypes.c_void_p).value)
+        return ctypes.addressof(self._kme)
+
+    def _size_c(self, nx: int, nz: int) -> None:
+        """The ``KMe``'s sizes and buffers, once they are known (after initialization)."""
+        if self._kme is None:
+            return
+        work, zbuf = (c_double * max(1, 7 * nx + 2 * nz))(), (c_double * max(1, nz))()
+        self._keep_c.append(work)
+        self._zc = zbuf
+        k = self._kme
+        k.nx, k.nz, k.work, k.z = nx, nz, ctypes.cast(work, P_DOUBLE), ctypes.cast(zbuf, P_DOUBLE)
+        self.z, self.next_time = self._z, self._next_time
 
     def terminated(self) -> tuple[bool, float | None]:
         """After a Discard of ``step``: the FMU asked to end the run, and when.

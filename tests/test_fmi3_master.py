@@ -162,3 +162,28 @@ def test_eha_sweep_fmi_version(tmp_path):
         tables[v] = [{k: r[k] for k in r if not any(w in k for w in timings)} for r in rows]
         assert len(rows) == 2 and all(r["status"] == "ok" for r in rows), rows
     assert tables[2] == tables[3]
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_model_exchange_c_stepper_bit_identical(version, monkeypatch):
+    """The kernel's C sub-stepper of a fixed-step ME unit and the Python integrator give
+    bit-identical results over fig8's first 3 s, with events (the steps the C stepper
+    hands back to Python) and steps made in C both counted."""
+    from cosim.me import ModelExchange
+
+    units, stepper = [], ModelExchange.kernel_stepper
+
+    def kept(self):
+        units.append(self)
+        return stepper(self)
+
+    monkeypatch.setattr(ModelExchange, "kernel_stepper", kept)
+    ov = {"fmu.plant.solver": RK4, **({"fmu.plant.fmi_version": 3} if version == 3 else {})}
+    c = _run("fig8", 3.0, **ov)
+    kme = units[-1]._kme
+    monkeypatch.setattr(ModelExchange, "C_STEPPER", False)
+    py = _run("fig8", 3.0, **ov)
+    assert c.status == py.status == "ok", (c.error, py.error)
+    assert units[-1]._kme is None
+    assert kme.c_steps > 2900 and kme.py_steps > 0, (kme.c_steps, kme.py_steps)
+    assert c.result.tobytes() == py.result.tobytes()

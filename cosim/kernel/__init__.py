@@ -34,7 +34,8 @@ import numpy as np
 from ..fmi import FMI3_CALL_TYPE
 from ..plan import TYPES, Plan
 
-__all__ = ["CALLS", "CALL_TABLE", "PYTHON_ERROR", "TERMINATED", "SANITIZE_ENV", "KernelBuildError", "Kernel",
+__all__ = ["CALLS", "CALL_TABLE", "KMe", "ME_AFTER", "ME_FALLBACK",
+           "PYTHON_ERROR", "TERMINATED", "SANITIZE_ENV", "KernelBuildError", "Kernel",
            "library", "library_path", "sanitize_default"]
 
 SOURCE = Path(__file__).resolve().parent / "kernel.c"
@@ -97,7 +98,8 @@ class KUnit(ctypes.Structure):
                 ("get_boolean", c_void_p), ("step_multiple", c_int), ("embeds_python", c_int),
                 ("n_sets", c_int), ("n_gets", c_int), ("sets", ctypes.POINTER(KSet)), ("gets", ctypes.POINTER(KGet)),
                 ("last_from", c_ll), ("last_step", c_double), ("set_string", c_void_p), ("get_string", c_void_p),
-                ("fmi3", c_int)] + [(f, c_void_p) for f in CALL_TABLE[3]] + [("last_successful", c_double)]
+                ("fmi3", c_int)] + [(f, c_void_p) for f in CALL_TABLE[3]] + [("last_successful", c_double),
+                                                                     ("me", c_void_p)]
 
 
 class KPlan(ctypes.Structure):
@@ -106,6 +108,22 @@ class KPlan(ctypes.Structure):
                 ("every", c_ll), ("n_rec_real", c_int), ("n_rec_int", c_int), ("rec_real", P_INT),
                 ("rec_int", P_INT), ("py_err_occurred", c_void_p), ("strs", c_void_p), ("n_str", c_int),
                 ("n_rec_str", c_int), ("rec_str", P_INT), ("n_slow", c_int)]
+
+
+class KMe(ctypes.Structure):
+    """``kme`` of kernel.c: a Model Exchange unit stepped by fixed sub-steps in C."""
+
+    _fields_ = [("comp", c_void_p), ("fmi3", c_int), ("rk4", c_int), ("step", c_double), ("nx", c_int),
+                ("nz", c_int), ("next_time", c_double), ("ended", c_double), ("work", P_DOUBLE), ("z", P_DOUBLE),
+                ("set_time", c_void_p), ("set_x", c_void_p), ("get_x", c_void_p), ("get_dx", c_void_p),
+                ("get_z", c_void_p), ("completed", c_void_p), ("fallback", c_void_p), ("after", c_void_p),
+                ("c_steps", c_ll), ("py_steps", c_ll)]
+
+
+#: ``kme``'s Python callbacks: the whole step (t, h), and what follows a completed step
+#: that asked for Event Mode or the end (t, status, enterEventMode, terminateSimulation).
+ME_FALLBACK = ctypes.CFUNCTYPE(c_int, c_double, c_double)
+ME_AFTER = ctypes.CFUNCTYPE(c_int, c_double, c_int, c_int, c_int)
 
 
 class KChunk(ctypes.Structure):
@@ -295,6 +313,7 @@ class Kernel:
         ku.fmi3 = int(inst.fmi_version == 3)
         for fld, function in CALL_TABLE[inst.fmi_version].items():
             setattr(ku, fld, inst.address(function))
+        ku.me = getattr(inst, "kernel_stepper", lambda: None)()  # cosim.me.ModelExchange: a KMe or None
         ku.step_multiple, ku.embeds_python = u.step_multiple, int(inst.embeds_python)
         ku.last_from, ku.last_step = u.last_from, u.last_step
         sets = (KSet * max(1, len(u.sets)))()

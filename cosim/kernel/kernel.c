@@ -33,6 +33,8 @@
  * step, the unit, the call, the type and the status (-1 for a Python error), and
  * holds the recorded slots at the point the failed step started from.
  */
+#include <math.h>
+#include <stdbool.h>
 #include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
@@ -105,6 +107,7 @@ typedef struct {
     fmi3GetBooleanTYPE *get_boolean3;
     fmi3GetStringTYPE *get_string3;
     double last_successful; /* out: fmi3DoStep's lastSuccessfulTime of a TERMINATED step */
+    void *me; /* a Model Exchange unit's kme (steps through cosim_me_step), or NULL */
 } kunit;
 
 typedef struct {
@@ -319,11 +322,181 @@ HOT int do_step3(kunit *u, double t, double h)
     return st;
 }
 
+/* A Model Exchange unit's communication step with fixed RK4 or Euler sub-steps,
+ * through the FMU's own Model Exchange functions: the same calls, in the same
+ * order and with the same arithmetic as cosim/me.py's FixedStep and
+ * ModelExchange._integrate (compiled with -ffp-contract=off), so the results are
+ * bit-identical. A step is handed to the Python integrator (`fallback`, which
+ * handles it exactly as it handles every step) before any state is changed when a
+ * time event is due at or before t + h, when the inputs set at t moved an event
+ * indicator across zero, when an indicator changes sign over a sub-step (the FMU's
+ * time and states are set back to t first), or when a call returns above Warning;
+ * after a completed step whose fmi2/fmi3CompletedIntegratorStep asks for Event
+ * Mode or the end of the run, `after` does what the Python integrator does then. */
+typedef int me_fallback_t(double t, double h);
+typedef int me_after_t(double t, int status, int enter, int terminate);
+typedef int me_set_time_t(void *comp, double t);
+typedef int me_vector_t(void *comp, double *v, size_t n);
+typedef int me_completed2_t(void *comp, int no_prior, int *enter, int *terminate);
+typedef int me_completed3_t(void *comp, bool no_prior, bool *enter, bool *terminate);
+
+typedef struct {
+    void *comp;
+    int fmi3;
+    int rk4;         /* 1: classical RK4, 0: explicit Euler */
+    double step;     /* the longest sub-step [s] */
+    int nx;
+    int nz;
+    double next_time; /* the next time event [s], +inf for none */
+    double ended;     /* out: the time the FMU ended the run (fallback's TERMINATED) */
+    double *work;     /* 7 nx + 2 nz doubles: x0, x, xt, k1 .. k4, z, z1 */
+    double *z;        /* in/out: the indicators after the last step (nz) */
+    me_set_time_t *set_time;
+    me_vector_t *set_x; /* SetContinuousStates (const input) */
+    me_vector_t *get_x;
+    me_vector_t *get_dx;
+    me_vector_t *get_z;
+    void *completed;
+    me_fallback_t *fallback;
+    me_after_t *after;
+    long long c_steps;  /* out: steps made here */
+    long long py_steps; /* out: steps handed to fallback */
+} kme;
+
+#define ME_BAD(st) ((st) > fmi2Warning)
+
+static int me_crossed(const double *z0, const double *z1, int n)
+{
+    for (int i = 0; i < n; i++)
+        if ((z0[i] > 0.0) != (z1[i] > 0.0))
+            return 1;
+    return 0;
+}
+
+/* SetTime(t), SetContinuousStates(x) (when there are states), GetDerivatives(dx). */
+static int me_derivatives(const kme *m, double t, double *x, double *dx)
+{
+    if (ME_BAD(m->set_time(m->comp, t)) || (m->nx && ME_BAD(m->set_x(m->comp, x, (size_t)m->nx))))
+        return 1;
+    return ME_BAD(m->get_dx(m->comp, dx, (size_t)m->nx));
+}
+
+/* One sub-step of h from (t, x) into out; the FMU's states are left as the last
+ * derivative evaluation set them. */
+static int me_advance(const kme *m, double t, const double *x, double h, double *out)
+{
+    int nx = m->nx;
+    double *xt = m->work + 2 * nx, *k1 = xt + nx, *k2 = k1 + nx, *k3 = k2 + nx, *k4 = k3 + nx;
+    memcpy(xt, x, sizeof(double) * (size_t)nx);
+    if (me_derivatives(m, t, xt, k1))
+        return 1;
+    if (!m->rk4) {
+        for (int i = 0; i < nx; i++)
+            out[i] = x[i] + h * k1[i];
+        return 0;
+    }
+    for (int i = 0; i < nx; i++)
+        xt[i] = x[i] + 0.5 * h * k1[i];
+    if (me_derivatives(m, t + 0.5 * h, xt, k2))
+        return 1;
+    for (int i = 0; i < nx; i++)
+        xt[i] = x[i] + 0.5 * h * k2[i];
+    if (me_derivatives(m, t + 0.5 * h, xt, k3))
+        return 1;
+    for (int i = 0; i < nx; i++)
+        xt[i] = x[i] + h * k3[i];
+    if (me_derivatives(m, t + h, xt, k4))
+        return 1;
+    for (int i = 0; i < nx; i++)
+        out[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    return 0;
+}
+
+/* SetTime(t), SetContinuousStates(x), GetEventIndicators(z): the point of a sub-step's end. */
+static int me_at(const kme *m, double t, double *x, double *z)
+{
+    if (ME_BAD(m->set_time(m->comp, t)) || (m->nx && ME_BAD(m->set_x(m->comp, x, (size_t)m->nx))))
+        return 1;
+    return m->nz && ME_BAD(m->get_z(m->comp, z, (size_t)m->nz));
+}
+
+/* The sub-steps from t to t_stop. Returns 0 when done, 1 at an indicator's change
+ * of sign or a failed call (the FMU then set back to t and the states x0). */
+static int me_substeps(kme *m, double t, double t_stop)
+{
+    int nx = m->nx;
+    double *x0 = m->work, *x = x0 + nx, *z0 = m->work + 7 * nx, *z1 = z0 + m->nz;
+    double t_start = t;
+    memcpy(x, x0, sizeof(double) * (size_t)nx);
+    memcpy(z0, m->z, sizeof(double) * (size_t)m->nz);
+    double c = ceil((t_stop - t) / m->step - 1e-9);
+    long long n = c < 1.0 ? 1 : (long long)c;
+    for (long long i = 0; i < n; i++) {
+        double t1 = i == n - 1 ? t_stop : t + (t_stop - t) / (double)(n - i);
+        if (me_advance(m, t, x, t1 - t, x) || me_at(m, t1, x, z1) || me_crossed(z0, z1, m->nz)) {
+            m->set_time(m->comp, t_start);
+            if (nx)
+                m->set_x(m->comp, x0, (size_t)nx);
+            return 1;
+        }
+        memcpy(z0, z1, sizeof(double) * (size_t)m->nz);
+        t = t1;
+    }
+    return 0;
+}
+
+static int me_completed(const kme *m, int *enter, int *terminate)
+{
+    if (!m->fmi3)
+        return ((me_completed2_t *)m->completed)(m->comp, 1, enter, terminate);
+    bool e = false, s = false;
+    int st = ((me_completed3_t *)m->completed)(m->comp, true, &e, &s);
+    *enter = e, *terminate = s;
+    return st;
+}
+
+static int me_fallback(kme *m, double t, double h)
+{
+    m->py_steps++;
+    return m->fallback(t, h);
+}
+
+/* The unit's step from t over h: the status the kernel sees (TERMINATED with
+ * me->ended when an FMI 3.0 unit ended the run). */
+static int me_step(kme *m, double t, double h)
+{
+    double t_end = t + h;
+    double *z1 = m->work + 7 * m->nx + m->nz;
+    if (m->next_time <= t_end || ME_BAD(m->set_time(m->comp, t)) ||
+        (m->nz && ME_BAD(m->get_z(m->comp, z1, (size_t)m->nz))) || me_crossed(m->z, z1, m->nz))
+        return me_fallback(m, t, h);
+    memcpy(m->z, z1, sizeof(double) * (size_t)m->nz);
+    if (ME_BAD(m->get_x(m->comp, m->work, (size_t)m->nx)) || me_substeps(m, t, t_end))
+        return me_fallback(m, t, h);
+    m->c_steps++;
+    int enter = 0, terminate = 0;
+    int st = me_completed(m, &enter, &terminate);
+    if (ME_BAD(st) || enter || terminate)
+        return m->after(t_end, st, enter, terminate);
+    if (m->nz && ME_BAD(m->get_z(m->comp, m->z, (size_t)m->nz)))
+        return m->after(t_end, fmi2OK, 0, 0);
+    return fmi2OK;
+}
+
+HOT int me_do_step(kunit *u, double t, double h)
+{
+    kme *m = u->me;
+    int st = me_step(m, t, h);
+    if (st == TERMINATED)
+        u->last_successful = m->ended;
+    return st;
+}
+
 HOT int do_step(const kplan *p, int k, long long n, kchunk *c, double t)
 {
     kunit *u = &p->units[k];
     double h = n >= u->last_from ? u->last_step : u->step_multiple == 1 ? p->h : (double)u->step_multiple * p->h;
-    int st = u->fmi3 ? do_step3(u, t, h) : u->do_step(u->comp, t, h, fmi2True);
+    int st = u->me ? me_do_step(u, t, h) : u->fmi3 ? do_step3(u, t, h) : u->do_step(u->comp, t, h, fmi2True);
     int bad = st == TERMINATED ? TERMINATED : failed(p, u, st);
     return bad ? stop(c, k, CALL_DO_STEP, 0, bad, t) : 0;
 }
