@@ -8,12 +8,24 @@ A ``ModelExchange`` unit steps through the stepping kernel like any unit: its ca
 table holds the FMU's own setters and getters (the kernel sets its inputs and gets its
 outputs in continuous-time mode), and in place of fmi2DoStep / fmi3DoStep a ctypes
 callback, ``step``, which integrates the FMU from t to t + h with its solver
-(``[fmu.NAME] solver``):
+(``[fmu.NAME] solver``), or for a fixed-step solver the kernel's C sub-stepper
+(``kernel_stepper``):
 
 - ``method = "rk4"`` or ``"euler"``: fixed sub-steps of at most ``step`` seconds (the
   communication step divided into equal sub-steps), bit-reproducible. A state event
   (an event indicator changing sign over a sub-step) is located by bisection of that
   sub-step to ``EVENT_TIME_TOLERANCE``; the unit goes on from just after it.
+  By default (``ModelExchange.C_STEPPER``) the kernel makes these steps in C
+  (``me_step`` in ``cosim/kernel/kernel.c``: the same FMU calls in the same order and
+  the same arithmetic), and hands a step to the Python integrator, which makes it
+  exactly as it makes every step, only where an event may be in it: a time event due
+  by t + h, the inputs set at t moving an indicator across zero, an indicator
+  changing sign over a sub-step (the FMU set back to t first), a call above Warning,
+  or a completed step after which the FMU asks for Event Mode or the end. The
+  results are bit-identical either way; the C path is the default because it is 36x
+  faster on the Fig 10 loop (6.2 against 223 us per communication step,
+  ``benchmarks/me_master.py``): the Python path spends its time in about 15 ctypes
+  calls per RK4 sub-step.
 - ``method = "cvode"``: CVode (BDF, dense Newton) from fmpy's bundled SUNDIALS
   (``fmpy.sundials.CVodeSolver``), with ``rtol``, ``atol`` (default ``rtol`` times the
   states' nominals) and ``max_step``; its root finding locates the state events. The
