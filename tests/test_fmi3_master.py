@@ -164,8 +164,8 @@ def test_eha_sweep_fmi_version(tmp_path):
     assert tables[2] == tables[3]
 
 
-@pytest.mark.parametrize("version", [2, 3])
-def test_model_exchange_c_stepper_bit_identical(version, monkeypatch):
+@pytest.mark.parametrize(("version", "method"), [(2, "rk4"), (3, "rk4"), (2, "euler")])
+def test_model_exchange_c_stepper_bit_identical(version, method, monkeypatch):
     """The kernel's C sub-stepper of a fixed-step ME unit and the Python integrator give
     bit-identical results over fig8's first 3 s, with events (the steps the C stepper
     hands back to Python) and steps made in C both counted."""
@@ -178,7 +178,7 @@ def test_model_exchange_c_stepper_bit_identical(version, monkeypatch):
         return stepper(self)
 
     monkeypatch.setattr(ModelExchange, "kernel_stepper", kept)
-    ov = {"fmu.plant.solver": RK4, **({"fmu.plant.fmi_version": 3} if version == 3 else {})}
+    ov = {"fmu.plant.solver": {**RK4, "method": method}, **({"fmu.plant.fmi_version": 3} if version == 3 else {})}
     c = _run("fig8", 3.0, **ov)
     kme = units[-1]._kme
     monkeypatch.setattr(ModelExchange, "C_STEPPER", False)
