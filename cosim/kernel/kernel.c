@@ -26,6 +26,10 @@
  * String; fmi3Boolean is a C bool, so Boolean values pass through a bool buffer of
  * the call (`bools`) to and from the int slots.
  *
+ * A Model Exchange unit with a fixed-step solver (cosim/me.py) has a kme (`me`): its
+ * steps go through me_step below, which integrates it in C and calls back into
+ * Python only for a step with an event.
+ *
  * The run returns at n1 or at the first call whose status is above fmi2Warning
  * (a Warning continues, as in every FMI master), or whose FMU left a Python error
  * set in this interpreter (pythonfmu FMUs; the kernel is then called with the GIL
