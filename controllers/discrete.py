@@ -398,9 +398,11 @@ class TwoDofController:
     def advance(self, t: float, h: float, r: float, y: float) -> int:
         """Run every sample instant n Ts in [t, t + h) with r and y held.
 
-        Both ends are taken ``tol`` early: 1e-9 Ts, or 64 ulps of t + h where those are
+        Both ends are taken ``tol`` early: 1e-6 Ts, or 64 ulps of t + h where those are
         more, so that the rounding of t and of n Ts (an ulp of 1e5 s is 1.5e-11 s)
-        never takes a sample twice or drops one at large times.
+        never takes a sample twice or drops one at large times, and neither does the
+        drift of a host that sums its steps (t += h: under 1e-9 s after 1e5 steps of
+        1 ms, where 1e-6 Ts is 1e-9 s).
 
         Parameters
         ----------
@@ -417,7 +419,7 @@ class TwoDofController:
         count = 0
         Ts, n = self.Ts, self.n_next
         end = t + h
-        tol = max(1e-9 * Ts, 64.0 * sys.float_info.epsilon * abs(end))
+        tol = max(1e-6 * Ts, 64.0 * sys.float_info.epsilon * abs(end))
         first, stop = t - tol, end - tol
         while n * Ts < stop:
             if n * Ts >= first:

@@ -393,6 +393,10 @@ def sweep(sweep, *, set: dict | None = None, workers: int | None = None, schedul
           output=None, keep_runs: bool = False) -> SweepRun:
     """Run a sweep (``cosim.sweep.run_sweep``, as ``eha-sweep``) and return its table.
 
+    Local runs go to worker processes started by Python's forkserver, which imports the
+    calling script again in each worker (as every Python process pool does outside
+    ``fork``): a script calls ``sweep`` under ``if __name__ == "__main__":``.
+
     Parameters
     ----------
     sweep : str, Path, dict or cosim.sweep.spec.SweepSpec

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "RESULTS_CSV",
     "OutputError",
     "atomic_write",
     "json_safe",
@@ -50,6 +51,9 @@ __all__ = [
     "PER_FIGURE",
     "plot",
 ]
+
+#: File name of a run's results in its output folder.
+RESULTS_CSV = "results.csv"
 
 
 class OutputError(OSError):

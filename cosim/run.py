@@ -507,7 +507,7 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None) -> dict:
     files = []
     with ph.phase("write", total=2 if sc.output.csv else 1, unit="file") as bar:
         if _write_results(outcome, outdir):
-            files.append("results.csv")
+            files.append(_output.RESULTS_CSV)
             bar.update(1)
         summary["files"] = files + ["summary.json"]
         _finish(summary, ph, outcome.t_begin)
@@ -544,7 +544,7 @@ def _write_results(outcome: Outcome, outdir: Path) -> bool:
     if outcome.stream is not None:
         outcome.stream.commit()
     elif outcome.scenario.output.csv:
-        _output.write_csv(outdir / "results.csv", outcome.result)
+        _output.write_csv(outdir / _output.RESULTS_CSV, outcome.result)
     return outcome.stream is not None or outcome.scenario.output.csv
 
 
@@ -623,7 +623,7 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
 def _streamed(sc, outdir: Path, *, report: bool, sig, **kw) -> dict:
     """``compute`` with results.csv streamed into ``outdir`` as the run goes, then ``save``;
     the temporary file is removed unless ``save`` committed it."""
-    stream = _output.ResultsStream(outdir / "results.csv", sc.output.variables) if sc.output.csv else None
+    stream = _output.ResultsStream(outdir / _output.RESULTS_CSV, sc.output.variables) if sc.output.csv else None
     try:
         return save(compute(sc, sig=sig, stream=stream, **kw), outdir, report=report, sig=sig)
     finally:

@@ -6,7 +6,8 @@ The normal (not fault-tolerant) loop of scenarios/fig7_normal_step.toml, shorten
 10 s, over two load masses and two leakage coefficients, none and 2.4e-11 m3/(s.Pa)
 from the start: four runs. The table has one row per run (the dimensions,
 status, the named columns and every metric); pandas ranks the runs, averages over the
-leakage and picks the runs that left the envelope.
+leakage and picks the runs that left the envelope. As with any Python process pool, the
+sweep is started under ``if __name__ == "__main__":``.
 """
 import sys
 from pathlib import Path
@@ -30,15 +31,23 @@ sweep = {
     "figure": {"worst": "max_violation_mm"},
 }
 
-sw = cosim.sweep(sweep, workers=2)
-table = sw.table
-print(table[["m_L", "K_i", "status", "max_violation_mm", "max_leak_lpm"]].to_string(index=False))
-print()
-print("mean max violation by leakage [mm]:")
-print(table.groupby("K_i")["max_violation_mm"].mean().to_string())
-worst = table.sort_values("max_violation_mm", ascending=False).iloc[0]
-print(f"worst run {worst['run_id']}: m_L = {worst['m_L']:g} kg, K_i = {worst['K_i']:g} m3/(s.Pa), "
-      f"{worst['max_violation_mm']:.3f} mm outside")
-failed = sw.failed()
-print(f"{len(failed)} of {len(table)} runs did not pass: leakage {sorted(set(failed['K_i']))}")
-print("results in", sw.save(sys.argv[1] if len(sys.argv) > 1 else "results/load_and_spring"))
+
+def main() -> None:
+    sw = cosim.sweep(sweep, workers=2)
+    table = sw.table
+    print(table[["m_L", "K_i", "status", "max_violation_mm", "max_leak_lpm"]].to_string(index=False))
+    print()
+    print("mean max violation by leakage [mm]:")
+    print(table.groupby("K_i")["max_violation_mm"].mean().to_string())
+    worst = table.sort_values("max_violation_mm", ascending=False).iloc[0]
+    print(f"worst run {worst['run_id']}: m_L = {worst['m_L']:g} kg, K_i = {worst['K_i']:g} m3/(s.Pa), "
+          f"{worst['max_violation_mm']:.3f} mm outside")
+    failed = sw.failed()
+    print(f"{len(failed)} of {len(table)} runs did not pass: leakage {sorted(set(failed['K_i']))}")
+    print("results in", sw.save(sys.argv[1] if len(sys.argv) > 1 else "results/load_and_spring"))
+
+
+# The sweep's workers start from a fresh interpreter that imports this file again
+# (Python's forkserver), so the sweep runs only under the main guard.
+if __name__ == "__main__":
+    main()

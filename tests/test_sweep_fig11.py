@@ -160,7 +160,7 @@ def test_native_runs_on_a_shared_worker_give_the_results_of_fresh_ones(tmp_path,
     grid = {"step": [0.15], "m_L": [0.0, 300.0], "k": [130e3], "K_i": [0.0, 2.4e-11]}
     path = reduced(tmp_path, "fig11_ftc_sweep.toml", grid)
     path.write_text(path.read_text().replace("[set]\n", '[set]\n"experiment.stop_time" = 0.5\n', 1))
-    kw = dict(workers=1, progress=False, figures=False, backend="native")
+    kw = dict(workers=1, progress=False, figures=False, backend="native", keep_runs=True)
     shared = run_sweep(path, output=tmp_path / "shared", **kw)
     seen = []
     real = pool.shares_workers

@@ -85,8 +85,8 @@ def test_traces_round_trip_at_the_trace_interval(tmp_path, capsys):
 
 def test_run_folders_go_once_traced_and_errored_ones_stay(tmp_path):
     """By default the dataset holds the traces: the folders of finished runs are
-    removed, that of a run that raised stays (its traceback); the figure is drawn
-    from the dataset."""
+    removed but for the worst runs' (the report links their reports), that of a run
+    that raised stays (its traceback); the figure is drawn from the dataset."""
     extra = """
     [dimension.mode]
     target = "fake.mode"
@@ -97,7 +97,9 @@ def test_run_folders_go_once_traced_and_errored_ones_stay(tmp_path):
     assert (s["runs"], s["errored"]) == (12, 6)
     left = sorted(p.name for p in (out / "runs").iterdir())
     errored = sorted(r["run_id"] for r in read_csv(out / "runs.csv") if r["status"] == "error")
-    assert left == errored and all((out / "runs" / r / "error.txt").is_file() for r in left)
+    worst = sorted(w["run_id"] for w in s["worst"])
+    assert worst and left == sorted(errored + worst)
+    assert all((out / "runs" / r / "error.txt").is_file() for r in errored)
     assert s["figures"][0] == "responses.png" and (out / "responses.png").stat().st_size > 10_000
 
 
@@ -164,16 +166,23 @@ def test_a_killed_sweep_leaves_a_consistent_ledger_and_the_rerun_completes(tmp_p
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    time.sleep(1.0)  # the runs under way (their workers have their own sessions) end and record
+    # the runs under way (their workers have their own sessions) end and record: wait
+    # until the count holds for 2 s
+    done, since, deadline = recorded(out), time.monotonic(), time.monotonic() + 30
+    while time.monotonic() - since < 2.0 and time.monotonic() < deadline:
+        time.sleep(0.1)
+        if recorded(out) != done:
+            done, since = recorded(out), time.monotonic()
     assert integrity(out) == "ok"
-    done = recorded(out)
     assert not (out / TRACES).exists() or not list((out / TRACES).glob("*.parquet"))  # nothing was flushed
     again = run_sweep(path, output=out, workers=2, runner=RUNNER, progress=False, figures=False)
     assert again["executed"] == 6 - done and again["runs"] == 6 and again["passed"] + again["failed"] == 6
     ledger = Ledger(out / LEDGER)
     assert len(ledger.places()) == 6 and not ledger.untraced()
     ledger.close()
-    assert not list((out / "runs").iterdir())
+    # the folders left are worst runs' (those of the rerun; the first invocation's went
+    # when their traces were recovered)
+    assert {p.name for p in (out / "runs").iterdir()} <= {w["run_id"] for w in again["worst"]}
 
 
 def test_a_results_folder_of_an_earlier_sweep_is_taken_over(tmp_path):

@@ -68,6 +68,7 @@ import time  # noqa: E402
 from fmu_build.catalog import BACKENDS  # noqa: E402
 from model.cli import CommandParser  # noqa: E402
 
+from ..output import RESULTS_CSV  # noqa: E402
 from ..scenario import FMI_VERSIONS  # noqa: E402
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
@@ -81,6 +82,7 @@ from .execute import (  # noqa: E402
 )
 from .pool import run_tasks, start_server  # noqa: E402
 from .report import (  # noqa: E402
+    N_WORST,
     OutputError,
     atomic_write,
     collect,
@@ -88,6 +90,7 @@ from .report import (  # noqa: E402
     load_summary,
     plot_responses,
     plot_scatters,
+    ranking_value,
     summarize,
     write_summary,
     write_table,
@@ -309,9 +312,28 @@ def run_sweep(
 TRACED = ("ok", "check_failed", "fmu_error")
 
 
+class _WorstRuns:
+    """The runs ranked worst so far (``N_WORST`` of them, as the summary ranks them),
+    whose folders a sweep keeps so that its report links their reports."""
+
+    def __init__(self, spec):
+        self.spec = spec
+        self.top: list[tuple[float, int, str]] = []  # (-value, index, run_id), best kept first
+
+    def offer(self, marker: dict, run_dir: Path) -> None:
+        """Rank a finished run by its master summary in ``run_dir``."""
+        value = ranking_value(self.spec, load_summary(run_dir))
+        if value is not None:
+            self.top = sorted([*self.top, (-value, marker.get("index", 0), marker["run_id"])])[:N_WORST]
+
+    def __contains__(self, run_id: str) -> bool:
+        return any(rid == run_id for *_, rid in self.top)
+
+
 class _Store:
     """The sweep's run ledger and trace dataset in results directory ``out``: the
-    tasks' bookkeeping, and each finished run's traces collected as it arrives."""
+    tasks' bookkeeping, and each finished run's traces collected as it arrives (the
+    folders of runs whose traces are written go, but for the worst runs')."""
 
     def __init__(self, spec, out: Path, keep_runs: bool):
         from .dataset import TraceWriter
@@ -328,6 +350,7 @@ class _Store:
         self.adopt = fresh and any(True for _ in self.runs_dir.glob(f"*/{MARKER}"))
         self.invocation = f"{os.getpid()}-{time.time_ns()}"
         self.writer = TraceWriter(out, self.ledger, spec.trace_interval)
+        self.worst, self.held = _WorstRuns(spec), set()
 
     def todo(self, tasks: list[dict], rerun_failed: bool) -> tuple[list[dict], int]:
         """Enter ``tasks`` in the ledger; (the tasks to run, how many of them had a result)."""
@@ -371,6 +394,7 @@ class _Store:
         """Collect one finished run's traces (runs of other statuses keep their folder)."""
         if marker["status"] in TRACED:
             run_dir = self.runs_dir / marker["run_id"]
+            self.worst.offer(marker, run_dir)
             self._drop(self.writer.add(marker["run_id"], run_dir, load_series(run_dir)))
 
     def flush(self) -> None:
@@ -378,9 +402,25 @@ class _Store:
         self._drop(self.writer.flush())
 
     def _drop(self, dirs: list[Path]) -> None:
-        if not self.keep_runs:
-            for d in dirs:
+        """Remove the folders ``dirs`` of runs whose traces are written, and those held
+        before for runs no longer among the worst; hold the worst runs' folders, their
+        report and summary (the results file goes: its traces are in the dataset)."""
+        if self.keep_runs:
+            return
+        self.held.update(dirs)
+        for d in list(self.held):
+            if d.name in self.worst:  # its report stays; its results are in the dataset
+                (d / RESULTS_CSV).unlink(missing_ok=True)
+            else:
                 shutil.rmtree(d, ignore_errors=True)
+                self.held.discard(d)
+
+    def keep_only(self, worst: set[str]) -> None:
+        """Remove the folders held for runs that the summary does not list as worst
+        (its ranking covers the runs of earlier invocations too)."""
+        for d in [d for d in self.held if d.name not in worst]:
+            shutil.rmtree(d, ignore_errors=True)
+            self.held.discard(d)
 
     def close(self) -> None:
         self.ledger.close()
@@ -486,6 +526,7 @@ def _results(spec, stop: Interruption, runs, store: _Store, extra: dict, figures
         extra.update(interrupted=extra["interrupted"] or bool(n_signals), signals=list(stop.received),
                      output_error=None if storage is None else str(storage))
         summary = summarize(spec, rows, extra=extra)
+        store.keep_only({w["run_id"] for w in summary["worst"]})
         if figures and storage is None:
             traces = TraceReader(out, store.ledger.places())
             figs = [plot_responses(spec, rows, traces, out)] + plot_scatters(spec, rows, out)

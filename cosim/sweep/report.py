@@ -324,7 +324,42 @@ def worst_key(spec) -> str | None:
     return next(iter(spec.columns), None)
 
 
-def summarize(spec, rows: list[dict], n_worst: int = 5, extra: dict | None = None) -> dict:
+#: How many of the worst runs a summary lists (a sweep keeps their run folders, so that
+#: its report links their reports).
+N_WORST = 5
+
+
+def ranking_value(spec, summary: dict | None) -> float | None:
+    """The value that ranks a run among the worst (``worst_key``'s column), from its
+    master summary.
+
+    Parameters
+    ----------
+    spec : cosim.sweep.spec.SweepSpec
+        The sweep.
+    summary : dict or None
+        The run's summary.json.
+
+    Returns
+    -------
+    float or None
+        The value, None when the run is not ranked (no such column, no number).
+    """
+    key = worst_key(spec)
+    if not key or summary is None:
+        return None
+    if key in spec.columns:
+        try:
+            value = _scalar(lookup(summary, spec.columns[key]))
+        except PathError:
+            value = None
+    else:
+        value = _flatten_metrics(summary.get("metrics")).get(key)
+    ranked = isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isnan(value)
+    return float(value) if ranked else None
+
+
+def summarize(spec, rows: list[dict], n_worst: int = N_WORST, extra: dict | None = None) -> dict:
     """The sweep's summary: counts by outcome, column extremes and the worst runs.
 
     Parameters

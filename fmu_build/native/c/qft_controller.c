@@ -224,11 +224,11 @@ static void sample(Ctrl *c, double r, double y)
     c->u = u;
 }
 
-/* TwoDofController.advance (its tolerance: 1e-9 Ts, or 64 ulps of the interval's end
+/* TwoDofController.advance (its tolerance: 1e-6 Ts, or 64 ulps of the interval's end
  * where those are more) */
 static void advance(Ctrl *c, double t, double h, double r, double y)
 {
-    double end = t + h, tol = 1e-9 * c->Ts, tol_t = 64.0 * DBL_EPSILON * fabs(end);
+    double end = t + h, tol = 1e-6 * c->Ts, tol_t = 64.0 * DBL_EPSILON * fabs(end);
     if (tol_t > tol) tol = tol_t;
     while ((double)c->n_next * c->Ts < end - tol) {
         if ((double)c->n_next * c->Ts >= t - tol) sample(c, r, y);
