@@ -246,8 +246,11 @@ def test_sweep_table_and_summary(tiny_sweep, tmp_path):
     out = tiny_sweep.save(tmp_path / "copy")
     assert {"runs.csv", "summary.json", "report.html", "responses.png"} <= {p.name for p in out.iterdir()}
     assert {"runs.sqlite", "traces"} <= {p.name for p in out.iterdir()}
+    worst = {w["run_id"] for w in s["worst"]}
     for run_id in t["run_id"]:
-        assert not (out / "runs" / run_id).exists()  # the run's traces are in the dataset
+        # the run's traces are in the dataset; a worst run keeps its report and summary
+        kept = {p.name for p in (out / "runs" / run_id).iterdir()} if (out / "runs" / run_id).exists() else set()
+        assert kept == ({"report.html", "summary.json"} if run_id in worst else set()), kept
         tr = tiny_sweep.traces(run_id)
         assert len(tr["time"]) == 101 and tr["time"][1] == pytest.approx(0.01) and len(tr["plant.x_p"]) == 101
 

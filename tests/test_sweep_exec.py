@@ -420,7 +420,8 @@ def test_dask_cluster_matches_the_local_pool(tmp_path):
     # the dask path copies every file of the run directory back (kept with keep_runs)
     rid = read_csv(tmp_path / "dask" / "runs.csv")[0]["run_id"]
     assert sorted(p.name for p in (tmp_path / "dask" / "runs" / rid).iterdir()) == ["results.csv", "summary.json"]
-    assert not (tmp_path / "local" / "runs" / rid).exists()  # by default the dataset holds the traces
+    # by default the dataset holds the traces (a worst run's folder keeps only its report and summary)
+    assert not (tmp_path / "local" / "runs" / rid / "results.csv").exists()
     # resumed from the dask results by the local pool: nothing to do
     again = run_sweep(path, output=tmp_path / "dask", workers=2, runner=RUNNER, progress=False, figures=False)
     assert again["executed"] == 0
