@@ -26,7 +26,7 @@ from ..model_description import CO_SIMULATION_FLAGS, model_description_xml
 from ..runtime.table_slave import table_interface
 
 __all__ = ["CAPABILITIES", "CAPABILITIES_FMI3", "LOG_CATEGORIES", "ME_CAPABILITIES",
-           "ME_CAPABILITIES_FMI3", "c_name",
+           "ME_CAPABILITIES_FMI3", "FMI3_FLAG_NAMES", "c_name", "fmi3_flags",
            "controller_structure", "guid_for", "interface_for", "model_data_header", "model_description",
            "parameter_rules", "TABLE_INTERPOLATIONS", "table_constants"]
 
@@ -40,21 +40,6 @@ CAPABILITIES = dict(
     providesDirectionalDerivative=False,
 )
 
-#: <CoSimulation> capability flags of the FMI 3.0 native FMUs (FMI 3.0 names; the
-#: flags left out are false by the standard's defaults).
-CAPABILITIES_FMI3 = dict(
-    needsExecutionTool=False,
-    canBeInstantiatedOnlyOncePerProcess=False,
-    canGetAndSetFMUState=True,
-    canSerializeFMUState=True,
-    providesDirectionalDerivatives=False,
-    providesAdjointDerivatives=False,
-    canHandleVariableCommunicationStepSize=True,
-    maxOutputDerivativeOrder=0,
-    hasEventMode=False,
-    canReturnEarlyAfterIntermediateUpdate=False,
-)
-
 #: <ModelExchange> capability flags of the FMI 2.0 native FMUs that offer it (the plant).
 ME_CAPABILITIES = dict(
     needsExecutionTool=False,
@@ -66,16 +51,42 @@ ME_CAPABILITIES = dict(
     providesDirectionalDerivative=True,
 )
 
+#: FMI 2.0 capability flag -> its FMI 3.0 name, and whether FMI 3.0 states it negated
+#: (``completedIntegratorStepNotNeeded`` true is ``needsCompletedIntegratorStep`` false).
+FMI3_FLAG_NAMES = {
+    "needsExecutionTool": ("needsExecutionTool", False),
+    "canBeInstantiatedOnlyOncePerProcess": ("canBeInstantiatedOnlyOncePerProcess", False),
+    "canGetAndSetFMUstate": ("canGetAndSetFMUState", False),
+    "canSerializeFMUstate": ("canSerializeFMUState", False),
+    "providesDirectionalDerivative": ("providesDirectionalDerivatives", False),
+    "canHandleVariableCommunicationStepSize": ("canHandleVariableCommunicationStepSize", False),
+    "maxOutputDerivativeOrder": ("maxOutputDerivativeOrder", False),
+    "completedIntegratorStepNotNeeded": ("needsCompletedIntegratorStep", True),
+}
+
+
+def fmi3_flags(flags: dict, **only_fmi3) -> dict:
+    """The FMI 3.0 capability flags that state what the FMI 2.0 ``flags`` state.
+
+    Flags FMI 3.0 does not have (``canInterpolateInputs``, ``canRunAsynchronuously``,
+    ``canNotUseMemoryManagementFunctions``) are left out; ``only_fmi3`` adds the flags
+    FMI 2.0 does not have.
+    """
+    out = {}
+    for name, value in flags.items():
+        if name in FMI3_FLAG_NAMES:
+            new, negated = FMI3_FLAG_NAMES[name]
+            out[new] = (not value) if negated else value
+    return {**out, **only_fmi3}
+
+
+#: <CoSimulation> capability flags of the FMI 3.0 native FMUs (the flags left out are
+#: false by the standard's defaults).
+CAPABILITIES_FMI3 = fmi3_flags(CAPABILITIES, providesAdjointDerivatives=False, hasEventMode=False,
+                               canReturnEarlyAfterIntermediateUpdate=False)
+
 #: <ModelExchange> capability flags of the FMI 3.0 native FMUs that offer it.
-ME_CAPABILITIES_FMI3 = dict(
-    needsExecutionTool=False,
-    canBeInstantiatedOnlyOncePerProcess=False,
-    canGetAndSetFMUState=True,
-    canSerializeFMUState=True,
-    providesDirectionalDerivatives=True,
-    providesAdjointDerivatives=False,
-    needsCompletedIntegratorStep=False,
-)
+ME_CAPABILITIES_FMI3 = fmi3_flags(ME_CAPABILITIES, providesAdjointDerivatives=False)
 
 #: The log categories the C core knows (fmu_core.c, CATEGORY_NAMES).
 LOG_CATEGORIES = {
