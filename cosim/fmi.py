@@ -29,20 +29,28 @@ set (pythonfmu does not check its conversions of the values a slave returns) at 
 call that left it, instead of at some later line of the host; ``PythonError`` is
 that, and ``Instance.HOLD_GIL = False`` turns the handle off (benchmarks).
 
+The calls that take the component alone (``terminate``, ...) are made by one
+method factory from their names; ``function_name`` gives a function's name in a
+version. The tests drive the FMUs through subclasses of ``Instance`` (raw statuses,
+``instantiate=False`` and ``instantiate``, a log of each instance's own): this is the
+project's one ctypes FMI host.
+
 Also here: ``FMUError`` (a failed call, naming the FMU, the function, the status and
-the time), the process-wide FMU logger and the extraction cache.
+the time), the FMU loggers (``Log``: any number per process, each getting its own
+instances' messages; ``shared_log``, the master's) and the extraction cache.
 """
 from __future__ import annotations
 
 import atexit
 import ctypes
+import functools
 import os
 import shutil
 from collections import deque
 from pathlib import Path
 
-__all__ = ["CALL_TYPE", "FMI3_CALL_TYPE", "INTERFACES", "STATUS", "FMUError", "Instance", "Log", "PythonError",
-           "call_type", "fmi_version", "interface_of", "library", "shared_log", "unzip"]
+__all__ = ["CALL_TYPE", "FMI3_CALL_TYPE", "INTERFACES", "STATUS", "FMUError", "Instance", "ListLog", "Log",
+           "PythonError", "call_type", "fmi_version", "function_name", "interface_of", "library", "shared_log", "unzip"]
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
@@ -277,13 +285,38 @@ def _cleanup():
 
 # --- FMU logger --------------------------------------------------------------------------
 
+#: Every ``Log`` made in the process, in order: FMI 2.0 messages come back with the
+#: componentEnvironment of the Log they were instantiated with, its position here + 1.
+#: Logs are never dropped, since an FMU may keep the callbacks struct's pointer.
+_LOGS: list[Log] = []
+#: The fmi2CallbackLoggerTYPE that every Log's callbacks struct carries (made once), and
+#: the Log installed last, which gets messages that name no Log of this process.
+_FMI2 = {"logger": None, "installed": None}
+
+
+def _text(s: bytes | None) -> str:
+    """A C string the FMU passed, decoded ("" for NULL)."""
+    return s.decode("utf-8", "replace") if s else ""
+
+
+def _log2(env, instance, status, category, message):
+    """The fmi2CallbackLogger of every Log (behind fmpy's proxy, which formats the
+    message): hands the message to the Log that ``env`` names."""
+    k = (env or 0) - 1
+    log = _LOGS[k] if 0 <= k < len(_LOGS) else _FMI2["installed"]
+    if log is not None:
+        log.add(_text(instance) or "?", status, _text(category), _text(message))
+
 
 class Log:
-    """The FMU loggers of both versions, keeping the last ``maxlen`` messages of all instances.
+    """The FMU loggers of both versions, keeping the last ``maxlen`` messages of their instances.
 
-    ``callbacks`` is the fmi2CallbackFunctions struct; ``logger3`` the
-    fmi3LogMessageCallback, which FMI 3.0 calls with the instance environment an
-    instance was given (``environment(name)``) instead of its name.
+    ``callbacks`` is the fmi2CallbackFunctions struct, whose componentEnvironment names
+    this Log, so that every Log of the process gets its own instances' messages;
+    ``logger3`` the fmi3LogMessageCallback, which FMI 3.0 calls with the instance
+    environment an instance was given (``environment(name)``) instead of its name.
+    Every message goes through ``add``; a subclass may keep more of it (the raw status,
+    the category).
 
     Parameters
     ----------
@@ -301,44 +334,56 @@ class Log:
         )
         from fmpy.fmi3 import fmi3LogMessageCallback
 
+        if _FMI2["logger"] is None:
+            _FMI2["logger"] = fmi2CallbackLoggerTYPE(_log2)
         self.messages: deque = deque(maxlen=maxlen)  # (instance, status name, text)
         self.logger3 = fmi3LogMessageCallback(self._log3)
         self._names: list[str] = []  # instance environment k + 1 -> the instance's name
         self.callbacks = fmi2CallbackFunctions()
-        self._logger = fmi2CallbackLoggerTYPE(self._log)
-        self.callbacks.logger = self._logger
         self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        _LOGS.append(self)
+        self.callbacks.componentEnvironment = len(_LOGS)
         self.install()
 
     def install(self) -> None:
-        """Make this the process's FMU logger.
+        """Make the Logs' FMI 2.0 logger the process's, this Log the one that gets
+        messages naming no Log.
 
         fmpy's native logger proxy (it formats the variadic message in C) forwards
         to one Python logger per process, the last one installed, so every run
         installs ours again in case another fmpy user in the process took it.
         """
+        _FMI2["installed"] = self
+        # addLoggerProxy stores callbacks.logger and puts the proxy in its place:
+        # restore the Python logger first, or the proxy would forward to itself.
+        self.callbacks.logger = _FMI2["logger"]
         try:
             from fmpy.logging import addLoggerProxy
         except Exception:  # pragma: no cover - platform without the proxy
             return
-        # addLoggerProxy stores callbacks.logger and puts the proxy in its place:
-        # restore the Python logger first, or the proxy would forward to itself.
-        self.callbacks.logger = self._logger
         addLoggerProxy(ctypes.byref(self.callbacks))
 
-    def _log(self, env, instance, status, category, message):
-        inst = instance.decode("utf-8", "replace") if instance else "?"
-        text = message.decode("utf-8", "replace") if message else ""
+    def add(self, instance: str, status: int, category: str, text: str) -> None:
+        """Keep one message an FMU logged: (instance, status name, text stripped) in ``messages``.
+
+        Parameters
+        ----------
+        instance : str
+            The instance name the FMU gave ("?" for none).
+        status : int
+            The status of the message (fmi2Status / fmi3Status).
+        category : str
+            Its category ("" for none).
+        text : str
+            The message, formatted, as the FMU gave it.
+        """
         label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
-        self.messages.append((inst, label, text.strip()))
+        self.messages.append((instance, label, text.strip()))
 
     def _log3(self, env, status, category, message):
         k = (env or 0) - 1
-        inst = self._names[k] if 0 <= k < len(self._names) else "?"
-        text = message.decode("utf-8", "replace") if message else ""
-        label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
-        self.messages.append((inst, label, text.strip()))
+        self.add(self._names[k] if 0 <= k < len(self._names) else "?", status, _text(category), _text(message))
 
     def environment(self, instance: str) -> c_void_p:
         """The FMI 3.0 instance environment that makes ``logger3`` name ``instance``.
@@ -377,6 +422,35 @@ class Log:
         return ""
 
 
+class ListLog(list, Log):
+    """A ``Log`` that is also the list of every message it got, as (status, category,
+    text): the status as the int the FMU gave, the text unstripped;
+    ``messages`` and ``last`` as a ``Log`` keeping all. Given to one instance, it is
+    that instance's log (the hosts of the tests).
+    """
+
+    def __init__(self):
+        list.__init__(self)
+        Log.__init__(self, maxlen=None)
+
+    def add(self, instance: str, status: int, category: str, text: str) -> None:
+        """Keep the message as ``Log.add`` does, and append (status, category, text).
+
+        Parameters
+        ----------
+        instance : str
+            The instance name the FMU gave (not kept).
+        status : int
+            The status of the message.
+        category : str
+            Its category ("" for none).
+        text : str
+            The message, formatted.
+        """
+        Log.add(self, instance, status, category, text)
+        self.append((status, category, text))
+
+
 _LOG: Log | None = None
 
 
@@ -403,8 +477,53 @@ def shared_log() -> Log:
 # --- one FMU instance --------------------------------------------------------------------
 
 
+@functools.cache
+def function_name(version: int, base: str) -> str:
+    """The name of an FMI function in a version.
+
+    Parameters
+    ----------
+    version : int
+        2 or 3.
+    base : str
+        The name without its prefix, as FMI 2.0 spells it ("DoStep", "GetFMUstate",
+        "DeSerializeFMUstate", "SetReal", ...).
+
+    Returns
+    -------
+    str
+        "fmi2" + base, or the FMI 3.0 name ("fmi3GetFMUState", "fmi3DeserializeFMUState",
+        "fmi3SetFloat64").
+    """
+    if version == 2:
+        return "fmi2" + base
+    for t2, t3 in FMI3_CALL_TYPE.items():
+        if base.endswith(t2) and base[:3] in ("Get", "Set"):
+            base = base[:-len(t2)] + t3
+    return "fmi3" + base.replace("FMUstate", "FMUState").replace("DeSerialize", "Deserialize")
+
+
+def _component_call(base: str):
+    """An ``Instance`` method that makes the FMI call ``base`` (its FMI 2.0 name without
+    the prefix) with the component alone and returns the status."""
+    names = {2: function_name(2, base), 3: function_name(3, base)}
+
+    def method(self) -> int:
+        return self.call(names[self.fmi_version])
+
+    method.__name__ = method.__qualname__ = "".join("_" + c.lower() if c.isupper() else c for c in base)[1:]
+    method.__doc__ = f"""{names[2]} / {names[3]}.
+
+        Returns
+        -------
+        int
+            The status.
+        """
+    return method
+
+
 class Instance:
-    """One instantiated FMU (FMI 2.0 or 3.0, co-simulation or Model Exchange): its raw
+    """One FMU instance (FMI 2.0 or 3.0, co-simulation or Model Exchange): its raw
     functions and component.
 
     ``call(name, *args)`` calls a raw function (``dll[name]``, no argtypes) with the
@@ -417,7 +536,7 @@ class Instance:
     name : str
         The instance name.
     path : Path
-        The .fmu file.
+        The .fmu file, or the folder of an unpacked FMU.
     model_description : fmpy.model_description.ModelDescription
         Its model description (version, GUID or token, model identifier).
     log : Log
@@ -428,6 +547,9 @@ class Instance:
         "coSimulation" or "modelExchange".
     logging : bool
         loggingOn of the instantiation.
+    instantiate : bool
+        Instantiate now (default); False: only load the library, for ``instantiate``
+        to make the call.
 
     Raises
     ------
@@ -439,13 +561,14 @@ class Instance:
     HOLD_GIL = True
 
     def __init__(self, name: str, path: Path, model_description, log: Log, time: float,
-                 interface: str = "coSimulation", logging: bool = True):
+                 interface: str = "coSimulation", logging: bool = True, instantiate: bool = True):
         md = model_description
         self.name, self.md, self.log, self._time = name, md, log, time
         self.fmi_version, self.interface = fmi_version(md), interface
         self._fns: dict = {}
         self._experiment = (0.0, None)  # FMI 3.0: start and stop time, given at initialization
         self.state = None
+        self.component = None
         try:
             self._slave = library(path, md, interface)
             dll = self._slave.dll
@@ -458,19 +581,39 @@ class Instance:
             raise FMUError(name, "loading the FMU", None, time,
                            str(e).splitlines()[0] if str(e) else type(e).__name__) from None
         self._free.restype = None
-        comp = self._instantiate(logging)
-        if not comp:  # the library stays loaded, as after fmi2FreeInstance
+        if instantiate and not self.instantiate(logging):  # the library stays loaded, as after FreeInstance
             raise FMUError(name, self.fn("Instantiate"), None, time, log.last(name) or "returned NULL")
-        self.component = c_void_p(comp)
 
-    def _instantiate(self, logging: bool):
-        """The raw instantiation call of the version and interface; the component or None."""
-        md, log, name = self.md, self.log, self.name.encode()
-        folder = Path(self._slave.unzipDirectory, "resources")
+    def instantiate(self, logging: bool = True, fmu_type: int | None = None) -> int | None:
+        """The instantiation call of the version and interface, as ``name`` (None: a NULL
+        name), the model description's GUID or token and the instance's ``log``; sets
+        ``component``.
+
+        Parameters
+        ----------
+        logging : bool
+            loggingOn.
+        fmu_type : int, optional
+            FMI 2.0: the fmuType passed (default that of ``interface``: fmi2CoSimulation
+            1, fmi2ModelExchange 0), any int, for the tests of the FMU's refusal.
+
+        Returns
+        -------
+        int or None
+            The component's address, None when the FMU returned NULL.
+
+        Raises
+        ------
+        PythonError
+            For a Python error the FMU left set.
+        """
+        md, log = self.md, self.log
+        name = None if self.name is None else self.name.encode()
+        folder = Path(self._slave.unzipDirectory, "resources").absolute()
         if self.fmi_version == 2:
-            fn, args = "fmi2Instantiate", (name, c_int(int(self.interface == "coSimulation")), md.guid.encode(),
-                                           folder.as_uri().encode(), ctypes.byref(log.callbacks), c_int(0),
-                                           c_int(int(logging)))
+            kind = int(self.interface == "coSimulation") if fmu_type is None else fmu_type
+            fn, args = "fmi2Instantiate", (name, c_int(kind), md.guid.encode(), folder.as_uri().encode(),
+                                           ctypes.byref(log.callbacks), c_int(0), c_int(int(logging)))
         elif self.interface == "coSimulation":
             fn, args = "fmi3InstantiateCoSimulation", (
                 name, md.guid.encode(), (str(folder) + os.sep).encode(), c_bool(False), c_bool(logging),
@@ -482,12 +625,14 @@ class Instance:
         f = self.dll[fn]
         f.restype = c_void_p
         try:
-            return f(*args)
+            comp = f(*args)
         except Exception as e:  # a Python error left set (PyDLL handle)
             raise PythonError(self.name, fn, e, self._time) from None
+        self.component = c_void_p(comp) if comp else None
+        return comp
 
     def fn(self, base: str) -> str:
-        """The name of an FMI function in the instance's version.
+        """The name of an FMI function in the instance's version (``function_name``).
 
         Parameters
         ----------
@@ -500,12 +645,7 @@ class Instance:
         str
             "fmi2" + base, or the FMI 3.0 name ("fmi3GetFMUState", "fmi3SetFloat64").
         """
-        if self.fmi_version == 2:
-            return "fmi2" + base
-        for t2, t3 in FMI3_CALL_TYPE.items():
-            if base.endswith(t2) and base[:3] in ("Get", "Set"):
-                base = base[:-len(t2)] + t3
-        return "fmi3" + base.replace("FMUstate", "FMUState")
+        return function_name(self.fmi_version, base)
 
     def address(self, function: str) -> int:
         """The address of an exported function (the stepping kernel's call table).
@@ -521,6 +661,30 @@ class Instance:
             The address.
         """
         return ctypes.cast(self.dll[function], c_void_p).value
+
+    def function(self, name: str):
+        """An exported function, as ``call`` calls it: fetched once per instance, without
+        argtypes (every argument a ctypes object, the status a C int).
+
+        Parameters
+        ----------
+        name : str
+            Its name, e.g. "fmi2DoStep".
+
+        Returns
+        -------
+        ctypes function object
+            The function (first argument the component).
+
+        Raises
+        ------
+        AttributeError
+            The library does not export it.
+        """
+        f = self._fns.get(name)
+        if f is None:
+            f = self._fns[name] = self.dll[name]
+        return f
 
     def call(self, function: str, *args, time: float | None = None) -> int:
         """An FMI call outside the stepping loop.
@@ -546,13 +710,19 @@ class Instance:
         AttributeError
             The library does not export the function.
         """
-        f = self._fns.get(function)
-        if f is None:
-            f = self._fns[function] = self.dll[function]
+        f = self._fns.get(function) or self.function(function)
         try:
             return f(self.component, *args)
+        except ctypes.ArgumentError:  # an argument ctypes cannot pass: the caller's mistake
+            raise
         except Exception as e:  # a Python error left set (PyDLL handle)
             raise PythonError(self.name, function, e, self._time if time is None else time) from None
+
+    #: The calls that take the component alone.
+    exit_initialization_mode = _component_call("ExitInitializationMode")
+    terminate = _component_call("Terminate")
+    enter_event_mode = _component_call("EnterEventMode")
+    enter_continuous_time_mode = _component_call("EnterContinuousTimeMode")
 
     def setup_experiment(self, start: float, stop: float | None) -> int:
         """fmi2SetupExperiment without tolerance, with a stop time; FMI 3.0 keeps both
@@ -591,26 +761,6 @@ class Instance:
         return self.call("fmi3EnterInitializationMode", c_bool(False), c_double(0.0), c_double(start),
                          c_bool(stop is not None), c_double(stop or 0.0))
 
-    def exit_initialization_mode(self) -> int:
-        """fmi2ExitInitializationMode / fmi3ExitInitializationMode.
-
-        Returns
-        -------
-        int
-            The status.
-        """
-        return self.call(self.fn("ExitInitializationMode"))
-
-    def terminate(self) -> int:
-        """fmi2Terminate / fmi3Terminate.
-
-        Returns
-        -------
-        int
-            The status.
-        """
-        return self.call(self.fn("Terminate"))
-
     def set_values(self, typ: str, vrs, values, time: float | None = None) -> int:
         """One batched set of values of a call type.
 
@@ -630,14 +780,12 @@ class Instance:
         int
             The status.
         """
-        n = len(vrs)
         ctype = (CTYPE if self.fmi_version == 2 else CTYPE3)[typ]
         if typ == "String":
-            buf = (ctype * n)(*[v.encode("utf-8") for v in values])
+            buf = (ctype * len(vrs))(*[v.encode("utf-8") for v in values])
         else:
-            buf = (ctype * n)(*[float(v) if typ == "Real" else int(v) for v in values])
-        args = (c_size_t(n),) * (1 if self.fmi_version == 2 else 2)
-        return self.call(self.fn("Set" + typ), (c_uint * n)(*vrs), args[0], buf, *args[1:], time=time)
+            buf = (ctype * len(vrs))(*[float(v) if typ == "Real" else int(v) for v in values])
+        return self._array_call("Set" + typ, vrs, buf, time)
 
     def get_values(self, typ: str, vrs, time: float | None = None) -> tuple[int, list]:
         """One batched get of values of a call type.
@@ -656,15 +804,20 @@ class Instance:
         (int, list)
             The status and the values (float, int, bool or str).
         """
-        n = len(vrs)
-        buf = ((CTYPE if self.fmi_version == 2 else CTYPE3)[typ] * n)()
-        args = (c_size_t(n),) * (1 if self.fmi_version == 2 else 2)
-        st = self.call(self.fn("Get" + typ), (c_uint * n)(*vrs), args[0], buf, *args[1:], time=time)
+        buf = ((CTYPE if self.fmi_version == 2 else CTYPE3)[typ] * len(vrs))()
+        st = self._array_call("Get" + typ, vrs, buf, time)
         if typ == "Boolean":
             return st, [bool(v) for v in buf]
         if typ == "String":
             return st, [(v or b"").decode("utf-8", "replace") for v in buf]
         return st, list(buf)
+
+    def _array_call(self, function: str, vrs, buf, time: float | None) -> int:
+        """fmi2Get/Set<type> (vrs, nvr, values) or fmi3Get/Set<type> (vrs, nvr, values,
+        nValues) of ``function`` ("SetReal", ...) with the value array ``buf``."""
+        n = c_size_t(len(vrs))
+        counts = (n,) if self.fmi_version == 2 else (n, n)
+        return self.call(self.fn(function), (c_uint * len(vrs))(*vrs), counts[0], buf, *counts[1:], time=time)
 
     def terminated(self) -> tuple[bool, float | None]:
         """After an FMI 2.0 Discard: has the FMU terminated, and its last successful time.
@@ -726,11 +879,29 @@ class Instance:
         """
         return self.call(self.fn("SetFMUstate"), self.state, time=time)
 
-    def free_state(self) -> None:
-        """fmi2FreeFMUstate / fmi3FreeFMUState of the saved state, if there is one."""
+    def free_state(self, state=None) -> int:
+        """fmi2FreeFMUstate / fmi3FreeFMUState of ``state``, or else of the state
+        ``save_state`` saved (if there is one).
+
+        Parameters
+        ----------
+        state : int or ctypes.c_void_p, optional
+            An FMU state handle of a raw fmi2GetFMUstate call; a ``c_void_p`` is set to
+            NULL by the call. Default: the instance's own state.
+
+        Returns
+        -------
+        int
+            The status (0 OK when there was no state to free).
+        """
+        if state is not None:
+            return self.call(self.fn("FreeFMUstate"),
+                             ctypes.byref(state if isinstance(state, c_void_p) else c_void_p(state)))
+        st = 0
         if self.state is not None and self.state.value:
-            self.call(self.fn("FreeFMUstate"), ctypes.byref(self.state))
+            st = self.call(self.fn("FreeFMUstate"), ctypes.byref(self.state))
         self.state = None
+        return st
 
     # --- Model Exchange ---
 
@@ -780,26 +951,6 @@ class Instance:
         st = self.call(self.fn("CompletedIntegratorStep"), flag(1), ctypes.byref(enter), ctypes.byref(stop))
         return st, bool(enter.value), bool(stop.value)
 
-    def enter_event_mode(self) -> int:
-        """fmi2EnterEventMode / fmi3EnterEventMode.
-
-        Returns
-        -------
-        int
-            The status.
-        """
-        return self.call(self.fn("EnterEventMode"))
-
-    def enter_continuous_time_mode(self) -> int:
-        """fmi2EnterContinuousTimeMode / fmi3EnterContinuousTimeMode.
-
-        Returns
-        -------
-        int
-            The status.
-        """
-        return self.call(self.fn("EnterContinuousTimeMode"))
-
     def update_discrete_states(self) -> tuple[int, dict]:
         """One event iteration: fmi2NewDiscreteStates / fmi3UpdateDiscreteStates.
 
@@ -831,8 +982,10 @@ class Instance:
     def free(self) -> None:
         """fmi2FreeInstance / fmi3FreeInstance. The library stays loaded: pythonfmu keeps
         Python objects whose code lives in it, and unloading it has been seen to abort
-        the process at exit."""
-        self._free(self.component)
+        the process at exit. Once only: the component is None after it."""
+        if self.component:
+            self._free(self.component)
+        self.component = None
 
 
 def _embeds_python(dll, unzip_dir) -> bool:

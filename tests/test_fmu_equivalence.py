@@ -2,7 +2,6 @@
 bit for bit, and the controllers sample only at t = n Ts."""
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pytest
@@ -164,7 +163,7 @@ def guard_trajectory(folder) -> dict:
     ]
     out["errors"] = [[st, vals] if len(ev) == 2 else [ev[0]]
                      for ev in events for st, vals in [ev if len(ev) == 2 else (ev[0], None)]]
-    out["plant_messages"] = [re.sub(r"#\d+:", ":", m) for m in p.messages()]
+    out["plant_messages"] = p.messages()
     p.free(), c.free()
     # The overflow guard.
     path = assemble.build("UnstableGuard", "controller", Path(folder) / "unstable", _UNSTABLE)
@@ -180,7 +179,7 @@ def guard_trajectory(folder) -> dict:
             t += h
     out["unstable_status"] = statuses
     out["unstable_u"] = us
-    out["unstable_messages"] = [re.sub(r"#\d+:", ":", m) for m in u.messages()]
+    out["unstable_messages"] = u.messages()
     u.free()
     return out
 

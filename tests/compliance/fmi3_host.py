@@ -13,7 +13,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from cosim.fmi import FMUError, Instance, Log
+from cosim.fmi import Instance, ListLog
 
 __all__ = ["Native3"]
 
@@ -23,7 +23,8 @@ OK = 0
 class Native3(Instance):
     """One instance of an unpacked native FMI 3.0 FMU: co-simulation, or Model Exchange
     with ``model_exchange=True``; ``c`` is its handle (None when the instantiation
-    returned NULL), ``log`` a ``cosim.fmi.Log`` of its own, keeping every message."""
+    returned NULL), ``log`` a ``cosim.fmi.ListLog`` of its own: (status, category,
+    message) of every message."""
 
     def __init__(self, folder: Path, name: str = "inst", token: str | None = None, model_exchange: bool = False):
         md = read_model_description(str(folder))
@@ -32,12 +33,9 @@ class Native3(Instance):
             md.guid = token
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.types = {v.name: v.type for v in md.modelVariables}
-        try:
-            super().__init__(name, Path(folder), md, Log(maxlen=None), 0.0,
-                             interface="modelExchange" if model_exchange else "coSimulation")
-            self.c = self.component.value
-        except FMUError:
-            self.c = None
+        super().__init__(name, Path(folder), md, ListLog(), 0.0,
+                         interface="modelExchange" if model_exchange else "coSimulation", instantiate=False)
+        self.c = self.instantiate()
 
     def __call__(self, fn, *args):
         return self.call("fmi3" + fn, *args)
@@ -99,4 +97,4 @@ class Native3(Instance):
         return status, s.value
 
     def messages(self) -> list[str]:
-        return [text for inst, _, text in self.log.messages if inst == self.name]
+        return [text for _, _, text in self.log]

@@ -1,83 +1,41 @@
-"""A small FMI 2.0 co-simulation host on fmpy's raw calls, for the compliance tests.
+"""The FMI 2.0 co-simulation host of the compliance tests: ``cosim.fmi.Instance`` with
+raw statuses and the instance's own log.
 
-``Slave(path)`` instantiates (debug logging on, log lines collected in ``.log``);
-``status(fname, *args)`` calls an FMI function and returns its status instead of
-raising, which fmpy's wrappers do above fmi2Warning.
+``Slave(path)`` instantiates (debug logging on, log lines collected in ``.log``, a
+``cosim.fmi.ListLog`` of (status, category, message)); ``status(fname, *args)`` calls an FMI function and returns its
+status instead of raising, which fmpy's wrappers do above fmi2Warning.
 """
 from __future__ import annotations
 
 import ctypes
 from ctypes import byref
+from pathlib import Path
 
-from fmpy import extract, read_model_description
-from fmpy.fmi1 import calloc, free
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2Boolean,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    fmi2Integer,
-    fmi2Real,
-    fmi2ValueReference,
-)
+from fmpy import read_model_description
+
+from cosim.fmi import FMUError, Instance, ListLog, unzip
 
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 
-_EXTRACTED: dict[str, tuple] = {}
-_LOGS: dict[str, list] = {}
-_COUNT = 0
-_CALLBACKS = []
-
-
-def _callbacks():
-    """One callback set for all instances: fmpy's logger proxy keeps a single Python
-    logger per process, so lines are routed to the instance by its name. Another
-    host in the process (the master) may have installed its own logger since, so
-    ours is installed again for every new instance."""
-    from fmpy.logging import addLoggerProxy
-
-    if not _CALLBACKS:
-        def logger(component, instance, status, category, message):
-            _LOGS.setdefault(instance.decode(), []).append(
-                (status, message.decode("utf-8", "replace")))
-
-        cb = fmi2CallbackFunctions()
-        py_logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        _CALLBACKS.append((cb, py_logger))
-    cb, py_logger = _CALLBACKS[0]
-    # addLoggerProxy stores cb.logger and puts its C proxy in its place: restore
-    # the Python logger first, or the proxy would forward to itself.
-    cb.logger = py_logger
-    addLoggerProxy(byref(cb))
-    return cb
+_DESCRIPTIONS: dict[str, object] = {}
 
 
 def unpack(path):
-    """(model description, unzip dir) of an FMU, extracted once per process."""
-    key = str(path)
-    if key not in _EXTRACTED:
-        _EXTRACTED[key] = (read_model_description(key), extract(key))
-    return _EXTRACTED[key]
+    """(model description, unzip dir) of an FMU, extracted once per process (``cosim.fmi.unzip``)."""
+    folder = unzip(Path(path))
+    if folder not in _DESCRIPTIONS:
+        _DESCRIPTIONS[folder] = read_model_description(folder)
+    return _DESCRIPTIONS[folder], folder
 
 
-class Slave:
+class Slave(Instance):
+    """One instance of an FMU (either backend), instantiated for co-simulation."""
+
     def __init__(self, path, name="instance", logging=True):
-        self.md, folder = unpack(path)
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.log: list[tuple[int, str]] = []
-        global _COUNT
-        _COUNT += 1
-        name = f"{name}#{_COUNT}"  # unique: log lines are dispatched by instance name
-        _LOGS[name] = self.log
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=folder,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self.fmu.instantiate(callbacks=_callbacks(), loggingOn=logging)
-        self.c = self.fmu.component
+        md, folder = unpack(path)
+        self.vars = {v.name: v for v in md.modelVariables}
+        super().__init__(name, Path(folder), md, ListLog(), 0.0, logging=logging)
+        self.c = self.component
         self.stepping = False  # initialized and neither terminated nor reset since
 
     # -- raw calls ------------------------------------------------------------------
@@ -89,14 +47,14 @@ class Slave:
         fname : str
             The function's name, e.g. "fmi2DoStep".
         *args
-            Its arguments after the component, as ctypes values.
+            Its arguments after the component, as ctypes values (or int).
 
         Returns
         -------
         int
             The fmi2Status (0 OK ... 4 Fatal), never raised.
         """
-        st = self.fmu._functions[fname](self.c, *args)
+        st = self.call(fname, *args)
         if fname == "fmi2ExitInitializationMode" and st <= WARNING:
             self.stepping = True
         elif fname in ("fmi2Terminate", "fmi2Reset") and st <= WARNING:
@@ -104,8 +62,7 @@ class Slave:
         return st
 
     def setup(self, start=0.0) -> int:
-        return self.status("fmi2SetupExperiment", fmi2Boolean(0), fmi2Real(0.0),
-                           fmi2Real(start), fmi2Boolean(0), fmi2Real(0.0))
+        return self.setup_experiment(start, None)
 
     def init(self, start=0.0, **values) -> int:
         s = [self.setup(start), self.status("fmi2EnterInitializationMode")]
@@ -115,32 +72,24 @@ class Slave:
         return max(s)
 
     def step(self, t, h) -> int:
-        return self.status("fmi2DoStep", fmi2Real(t), fmi2Real(h), fmi2Boolean(1))
+        return self.call("fmi2DoStep", ctypes.c_double(t), ctypes.c_double(h), ctypes.c_int(1))
 
     def set(self, **values) -> int:
         worst = OK
         for name, value in values.items():
             v = self.vars[name]
-            vr = (fmi2ValueReference * 1)(v.valueReference)
-            if v.type == "Real":
-                st = self.status("fmi2SetReal", vr, 1, (fmi2Real * 1)(value))
-            elif v.type == "Integer":
-                st = self.status("fmi2SetInteger", vr, 1, (fmi2Integer * 1)(value))
-            else:
-                st = self.status("fmi2SetBoolean", vr, 1, (fmi2Boolean * 1)(bool(value)))
-            worst = max(worst, st)
+            worst = max(worst, self.set_values(v.type, [v.valueReference], [value]))
         return worst
 
     def get(self, *names):
+        """The values of variables by name; an error above fmi2Warning is raised."""
         out = []
         for name in names:
             v = self.vars[name]
-            if v.type == "Real":
-                out.append(self.fmu.getReal([v.valueReference])[0])
-            elif v.type == "Integer":
-                out.append(self.fmu.getInteger([v.valueReference])[0])
-            else:
-                out.append(bool(self.fmu.getBoolean([v.valueReference])[0]))
+            st, (value,) = self.get_values(v.type, [v.valueReference])
+            if st > WARNING:
+                raise FMUError(self.name, self.fn("Get" + v.type), st, 0.0, "; ".join(self.messages(WARNING)[-1:]))
+            out.append(value)
         return out if len(out) != 1 else out[0]
 
     def get_state(self):
@@ -151,11 +100,8 @@ class Slave:
     def set_state(self, state) -> int:
         return self.status("fmi2SetFMUstate", state)
 
-    def free_state(self, state) -> int:
-        return self.status("fmi2FreeFMUstate", byref(state))
-
     def messages(self, level=DISCARD) -> list[str]:
-        return [m for s, m in self.log if s >= level]
+        return [m for s, _, m in self.log if s >= level]
 
     def free(self):
         """fmi2Terminate (where the calling sequence allows it: after initialization, before
@@ -163,7 +109,7 @@ class Slave:
         if self.stepping:
             st = self.status("fmi2Terminate")
             assert st == OK, (st, self.messages())
-        self.fmu.freeInstance()
+        super().free()
 
 
 def run(slave: Slave, steps, outputs, inputs=None):

@@ -49,7 +49,7 @@ def logged(s, call):
     # (status of call(), the log lines above fmi2OK it wrote)
     n = len(s.log)
     st = call()
-    return st, [m for level, m in s.log[n:] if level >= WARNING]
+    return st, [m for level, _, m in s.log[n:] if level >= WARNING]
 
 def recovers(s, steps=2):
     # fmi2Reset, initialize again, step: the run equals a fresh instance's

@@ -93,7 +93,7 @@ def test_bad_state_bytes(fmus, backend):
                 st = eha.set_state(state)
                 eha.free_state(state)
             assert st == ERROR, data[:40]
-            assert [m for level, m in eha.log[n:] if level >= ERROR], data[:40]
+            assert [m for level, _, m in eha.log[n:] if level >= ERROR], data[:40]
         else:
             assert st == OK
             assert eha.set_state(state) == OK

@@ -41,12 +41,12 @@ for phase in ("initialization", "stepping"):
             values = (ctype * 1)(value) if op == "set" else (ctype * 1)()
             before = len(s.log)
             status = s.status(f"fmi2{op.capitalize()}{kind}", vr, 1, values)
-            log = [m for _, m in s.log[before:]]
+            log = [m for _, _, m in s.log[before:]]
             if phase == "initialization":
                 s.status("fmi2ExitInitializationMode")
             before = len(s.log)
             step = s.step(0.0, 1e-3)
-            step_log = [m for _, m in s.log[before:]]
+            step_log = [m for _, _, m in s.log[before:]]
             # the references below N of this type are served
             own = [v.valueReference for v in s.md.modelVariables if v.type == kind]
             served = None

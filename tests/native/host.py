@@ -1,27 +1,27 @@
-"""A minimal ctypes FMI 2.0 host for the native FMUs' tests: raw statuses, captured log.
+"""The FMI 2.0 host of the native FMUs' tests: ``cosim.fmi.Instance`` with raw statuses
+and the instance's own log of (status, category, message).
 
 fmpy raises on any status above Warning; the status tests need the status itself,
-and the differential tests need calls cheap enough for 200 cases x 5000 steps.
+the instantiation tests a NULL answer (a wrong GUID, fmuType or name), and the
+differential tests calls cheap enough for 200 cases x 5000 steps: ``Instance.call``
+passes prepared ctypes arguments to the exported function, converting nothing.
 """
 from __future__ import annotations
 
+import copy
 import ctypes as C
 import zipfile
 from pathlib import Path
 
-from fmpy import calloc, free, read_model_description
-from fmpy.fmi2 import (
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    fmi2StepFinishedTYPE,
-)
+from fmpy import read_model_description
 
-__all__ = ["OK", "WARNING", "DISCARD", "ERROR", "Native", "unpack"]
+from cosim.fmi import Instance, ListLog
+
+__all__ = ["OK", "WARNING", "DISCARD", "ERROR", "CO_SIMULATION", "MODEL_EXCHANGE", "Native", "unpack"]
 
 OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
 CO_SIMULATION, MODEL_EXCHANGE = 1, 0
+_TRUE = C.c_int(1)
 
 
 def unpack(fmu: Path, dest: Path) -> Path:
@@ -33,103 +33,72 @@ def unpack(fmu: Path, dest: Path) -> Path:
     return dest
 
 
-class Native:
-    """One instance of an unpacked native FMU, driven through its C API.
+class Native(Instance):
+    """One instance of an unpacked native FMI 2.0 FMU, driven through its C API.
 
-    ``log`` collects (status, category, message) of every logger call.
+    ``c`` is the component's address (None before instantiation or when it returned
+    NULL); ``log`` a ``cosim.fmi.ListLog`` of its own: (status, category, message)
+    of every logger call; ``guid`` replaces the model
+    description's GUID in the instantiation; ``instantiate=False`` leaves the
+    instantiation to ``instantiate``.
     """
 
     def __init__(self, folder: Path, name: str = "inst", logging_on: bool = False,
                  guid: str | None = None, fmu_type: int = CO_SIMULATION, instantiate: bool = True):
         folder = Path(folder)
-        self.md = read_model_description(str(folder))
-        ident = self.md.coSimulation.modelIdentifier
-        self.lib = C.CDLL(str(folder / "binaries" / "linux64" / f"{ident}.so"))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.log: list[tuple[int, str, str]] = []
-        L = self.lib
-        L.fmi2Instantiate.restype = C.c_void_p
-        L.fmi2Instantiate.argtypes = [C.c_char_p, C.c_int, C.c_char_p, C.c_char_p,
-                                      C.POINTER(fmi2CallbackFunctions), C.c_int, C.c_int]
-        for fn in ("SetupExperiment", "EnterInitializationMode", "ExitInitializationMode", "Terminate",
-                   "Reset", "DoStep", "GetReal", "SetReal", "GetInteger", "SetInteger", "GetBoolean",
-                   "SetBoolean", "GetString", "SetString", "SetDebugLogging", "GetFMUstate",
-                   "SetFMUstate", "FreeFMUstate", "SerializedFMUstateSize", "SerializeFMUstate",
-                   "DeSerializeFMUstate", "GetRealStatus", "GetBooleanStatus", "GetStatus",
-                   "CancelStep", "GetDirectionalDerivative", "SetRealInputDerivatives",
-                   "GetRealOutputDerivatives", "GetIntegerStatus", "GetStringStatus"):
-            getattr(L, "fmi2" + fn).restype = C.c_int
-        L.fmi2FreeInstance.restype = None
-        L.fmi2DoStep.argtypes = [C.c_void_p, C.c_double, C.c_double, C.c_int]
-        L.fmi2SetupExperiment.argtypes = [C.c_void_p, C.c_int, C.c_double, C.c_double, C.c_int,
-                                          C.c_double]
-        for fn in ("SetFMUstate",):
-            getattr(L, "fmi2" + fn).argtypes = [C.c_void_p, C.c_void_p]
-
-        def logger(env, inst, status, category, message):
-            self.log.append((status, category.decode(errors="replace"), message.decode(errors="replace")))
-
-        self._cb_logger = fmi2CallbackLoggerTYPE(logger)
-        self._cb_alloc = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb_free = fmi2CallbackFreeMemoryTYPE(free)
-        self.callbacks = fmi2CallbackFunctions(self._cb_logger, self._cb_alloc, self._cb_free,
-                                               fmi2StepFinishedTYPE(), None)
-        self.guid = self.md.guid if guid is None else guid
-        self.resources = (folder / "resources").absolute().as_uri().encode()
+        md = read_model_description(str(folder))
+        if guid is not None:
+            md = copy.copy(md)
+            md.guid = guid
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.types = {v.name: v.type for v in md.modelVariables}
+        interface = "modelExchange" if fmu_type == MODEL_EXCHANGE else "coSimulation"
+        super().__init__(name, folder, md, ListLog(), 0.0, interface=interface, instantiate=False)
         self.c = None
         if instantiate:
-            self.instantiate(name, logging_on, fmu_type)
+            self.instantiate(name=name, logging=logging_on, fmu_type=fmu_type)
 
     # -- life cycle --------------------------------------------------------------
-    def instantiate(self, name="inst", logging_on=False, fmu_type=CO_SIMULATION):
-        self.c = self.lib.fmi2Instantiate(name.encode() if name is not None else None, fmu_type,
-                                          self.guid.encode(), self.resources, C.byref(self.callbacks),
-                                          0, int(logging_on))
+    def instantiate(self, logging=False, fmu_type=None, name="inst"):
+        """fmi2Instantiate as ``name`` (None: NULL); the component's address or None."""
+        self.name = name
+        self.c = super().instantiate(logging, fmu_type)
         return self.c
 
     def free(self):
         if self.c:
-            self.lib.fmi2FreeInstance(C.c_void_p(self.c))
+            super().free()
             self.c = None
 
     def __call__(self, fn, *args):
-        return getattr(self.lib, "fmi2" + fn)(C.c_void_p(self.c), *args)
+        return self.call("fmi2" + fn, *args)
 
     def setup(self, t0=0.0):
-        return self("SetupExperiment", 0, 0.0, t0, 0, 0.0)
+        return self.setup_experiment(t0, None)
 
     def init(self, t0=0.0, **values):
-        for s in (self.setup(t0), self("EnterInitializationMode")):
+        for s in (self.setup(t0), self.enter_initialization_mode()):
             assert s == OK, self.log
         s = self.set(**values) if values else OK
         assert s == OK, self.log
-        return self("ExitInitializationMode")
+        return self.exit_initialization_mode()
 
     def step(self, t, h):
-        return self.lib.fmi2DoStep(C.c_void_p(self.c), t, h, 1)
+        return self.call("fmi2DoStep", C.c_double(t), C.c_double(h), _TRUE)
 
     # -- values --------------------------------------------------------------------
-    def _refs(self, names):
-        return (C.c_uint * len(names))(*[self.vr[n] if isinstance(n, str) else n for n in names])
-
     def set(self, **values) -> int:
         """Set variables by name with the setter of their type; the worst status."""
         worst = OK
         for name, value in values.items():
-            var = next(v for v in self.md.modelVariables if v.name == name)
-            worst = max(worst, self.set_typed(var.type, [name], [value]))
+            worst = max(worst, self.set_typed(self.types[name], [name], [value]))
         return worst
 
     def set_typed(self, kind, names, values) -> int:
-        ctype = {"Real": C.c_double, "Integer": C.c_int, "Boolean": C.c_int}[kind]
-        vals = (ctype * len(values))(*values)
-        return self("Set" + kind, self._refs(names), C.c_size_t(len(names)), vals)
+        return self.set_values(kind, [self.vr[n] if isinstance(n, str) else n for n in names], values)
 
     def get_typed(self, kind, names):
-        ctype = {"Real": C.c_double, "Integer": C.c_int, "Boolean": C.c_int}[kind]
-        out = (ctype * len(names))()
-        status = self("Get" + kind, self._refs(names), C.c_size_t(len(names)), out)
-        return status, list(out)
+        return self.get_values(kind, [self.vr[n] if isinstance(n, str) else n for n in names])
 
     def get(self, *names):
         status, values = self.get_typed("Real", list(names))
@@ -144,10 +113,6 @@ class Native:
 
     def set_state(self, state) -> int:
         return self("SetFMUstate", C.c_void_p(state))
-
-    def free_state(self, state) -> int:
-        s = C.c_void_p(state)
-        return self("FreeFMUstate", C.byref(s))
 
     def serialize(self, state) -> tuple[int, bytes]:
         size = C.c_size_t()

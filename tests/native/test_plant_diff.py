@@ -84,7 +84,7 @@ def run_native(fmu: Native, case: dict):
     assert fmu.setup() == OK and fmu("EnterInitializationMode") == OK
     assert fmu.set(**p, h_max=case["h_max"], makeup=makeup, u=u0, K_i=K0, F_ext=F0) == OK, fmu.log
     assert fmu("ExitInitializationMode") == OK, fmu.log
-    lib, c = fmu.lib, C.c_void_p(fmu.c)
+    fn, c = fmu.function, fmu.component
     vin = (C.c_uint * 3)(*(fmu.vr[n] for n in ("u", "K_i", "F_ext")))
     vout = (C.c_uint * 3)(*(fmu.vr[n] for n in ("x_p", "p_a", "p_b")))
     vq = (C.c_uint * 1)(fmu.vr["quadrant"])
@@ -92,8 +92,8 @@ def run_native(fmu: Native, case: dict):
     xin, xout = (C.c_double * 3)(), (C.c_double * 3)()
     q, cav = (C.c_int * 1)(), (C.c_int * 1)()
     n3, n1 = C.c_size_t(3), C.c_size_t(1)
-    set_real, get_real, do_step = lib.fmi2SetReal, lib.fmi2GetReal, lib.fmi2DoStep
-    get_int, get_bool = lib.fmi2GetInteger, lib.fmi2GetBoolean
+    set_real, get_real, do_step = fn("fmi2SetReal"), fn("fmi2GetReal"), fn("fmi2DoStep")
+    get_int, get_bool = fn("fmi2GetInteger"), fn("fmi2GetBoolean")
     out = []
     t = 0.0
     h = C.c_double(DT)
