@@ -98,7 +98,7 @@ class InputDerivatives:
             slope = np.zeros_like(now) if before is None else target.factors * (now - before) / self.h
             k = len(slope)
             inst = units[target.name].inst
-            st = inst.dll["fmi2SetRealInputDerivatives"](inst.component, target.vr, c_size_t(k),
-                                                         (c_int * k)(*([1] * k)), (c_double * k)(*slope))
+            st = inst.call("fmi2SetRealInputDerivatives", target.vr, c_size_t(k), (c_int * k)(*([1] * k)),
+                           (c_double * k)(*slope), time=t)
             if st > 1:
                 raise FMUError(target.name, "fmi2SetRealInputDerivatives", st, t)

@@ -20,6 +20,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
 from fmpy.validation import validate_fmu
 
+from cosim.fmi import Instance, ListLog
 from model.interface import EHA_EVENT_INDICATORS, EHA_STATE_NOMINALS, EHA_STATES
 from model.params import MAKEUP_LAWS, NOMINAL
 from model.plant import derivatives, equilibrium
@@ -186,8 +187,12 @@ def test_derivatives_are_the_plants_right_hand_side(eha):
 def test_model_exchange_bad_calls_are_refused(eha):
     md, m = _model(eha)
     m.exitInitializationMode()
-    do_step = m.dll.fmi2DoStep  # a co-simulation call on a Model Exchange instance
-    assert do_step(ctypes.c_void_p(m.component), ctypes.c_double(0.0), ctypes.c_double(1e-3), 1) == 3
+    me = Instance("me-cs", eha, md, ListLog(), 0.0, interface="modelExchange")
+    assert me.setup_experiment(0.0, None) == me.enter_initialization_mode() == me.exit_initialization_mode() == 0
+    # a co-simulation call on a Model Exchange instance
+    assert me.call("fmi2DoStep", ctypes.c_double(0.0), ctypes.c_double(1e-3), ctypes.c_int(1)) == 3
+    assert "fmi2DoStep" in me.log[-1][2], me.log
+    me.free()
     m.newDiscreteStates()
     with pytest.raises(FMICallException, match=r"status 3 \(error\)"):  # states are set in continuous-time mode only
         m.setContinuousStates((ctypes.c_double * 5)(), 5)

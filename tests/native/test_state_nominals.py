@@ -5,12 +5,12 @@ return the same values in state-vector order."""
 from __future__ import annotations
 
 import ctypes
+from pathlib import Path
 
 import pytest
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Model
-from fmpy.fmi3 import FMU3Model
 
+from cosim.fmi import Instance, ListLog
 from fmu_build.builtin import fmu_path
 from model.interface import EHA_STATE_NOMINALS, EHA_STATES
 
@@ -34,21 +34,13 @@ def test_the_model_description_declares_the_table_nominals(plant):
 
 def test_the_fmu_returns_the_table_nominals(plant):
     version, folder, md = plant
-    cls = FMU2Model if version == 2 else FMU3Model
-    m = cls(guid=md.guid if version == 2 else md.instantiationToken, unzipDirectory=folder,
-            modelIdentifier=md.modelExchange.modelIdentifier, instanceName="nominals")
-    m.instantiate()
+    inst = Instance("nominals", Path(folder), md, ListLog(), 0.0, interface="modelExchange")
     try:
-        if version == 2:
-            m.setupExperiment(startTime=0.0)
-        m.enterInitializationMode()
-        m.exitInitializationMode()
+        assert inst.setup_experiment(0.0, None) == 0
+        assert inst.enter_initialization_mode() == inst.exit_initialization_mode() == 0, inst.log
         out = (ctypes.c_double * len(WANT))()
-        if version == 2:
-            m.fmi2GetNominalsOfContinuousStates(m.component, out, len(WANT))
-        else:
-            m.fmi3GetNominalsOfContinuousStates(m.component, out, len(WANT))
+        assert inst.call(inst.fn("GetNominalsOfContinuousStates"), out, ctypes.c_size_t(len(WANT))) == 0, inst.log
         assert list(out) == WANT
     finally:
-        m.terminate()
-        m.freeInstance()
+        inst.terminate()
+        inst.free()
