@@ -511,7 +511,8 @@ def _component_call(base: str):
     def method(self) -> int:
         return self.call(names[self.fmi_version])
 
-    method.__name__ = method.__qualname__ = "".join("_" + c.lower() if c.isupper() else c for c in base)[1:]
+    method.__name__ = "".join("_" + c.lower() if c.isupper() else c for c in base)[1:]  # "Terminate" -> "terminate"
+    method.__qualname__ = "Instance." + method.__name__
     method.__doc__ = f"""{names[2]} / {names[3]}.
 
         Returns
