@@ -140,13 +140,11 @@ def bench_floor(stop, backend="python", release=False, fmus=None):
     (p_int_vr, p_int_k), p_int = vrs(p_int_op.vrs), view(ints, ctypes.c_int, p_int_op)
     ci, pi = c.inst, p.inst
     cc, pc = ci.component, pi.component
-    if release:  # the loaded library's handle: the same functions
-        cl, pl = (ctypes.CDLL(i._slave.dll._name, handle=i._slave.dll._handle) for i in (ci, pi))
-        ci = type("GilReleased", (), {f: cl[f] for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")})
-        pi = type("GilReleased", (), {f: pl[f] for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal",
-                                                         "fmi2GetInteger")})
-    c_set, c_step, c_get = ci.fmi2SetReal, ci.fmi2DoStep, ci.fmi2GetReal
-    p_set, p_step, p_get, p_geti = pi.fmi2SetReal, pi.fmi2DoStep, pi.fmi2GetReal, pi.fmi2GetInteger
+    # function objects of their own (no argtypes) of the instances' handles; with release
+    # the loaded libraries through ctypes.CDLL handles: the same functions
+    cl, pl = ((ctypes.CDLL(i.dll._name, handle=i.dll._handle) if release else i.dll) for i in (ci, pi))
+    c_set, c_step, c_get = cl["fmi2SetReal"], cl["fmi2DoStep"], cl["fmi2GetReal"]
+    p_set, p_step, p_get, p_geti = pl["fmi2SetReal"], pl["fmi2DoStep"], pl["fmi2GetReal"], pl["fmi2GetInteger"]
     T, Hs = c_double(), c_double(m.h)
     t0, h, N = m.t0, m.h, m.N
     j_x = plan.slots["plant.x_p"][1]
@@ -316,9 +314,9 @@ def bench_native_plant(stop, u, k_i):
     par_vr, par = (ctypes.c_uint * 2)(vrs["m_L"], vrs["k"]), (c_double * 2)(300.0, 130e3)
     in_vr, buf, two = (ctypes.c_uint * 2)(vrs["u"], vrs["K_i"]), (c_double * 2)(), ctypes.c_size_t(2)
     assert inst.setup_experiment(0.0, stop) <= 1
-    assert inst.fmi2SetReal(comp, par_vr, two, par) <= 1
+    assert inst.call("fmi2SetReal", par_vr, two, par) <= 1
     assert inst.enter_initialization_mode() <= 1 and inst.exit_initialization_mode() <= 1
-    set_real, do_step = inst.fmi2SetReal, inst.fmi2DoStep
+    set_real, do_step = inst.dll["fmi2SetReal"], inst.dll["fmi2DoStep"]
     T, Hs = c_double(), c_double(H)
     N = int(round(stop / H))
     try:
