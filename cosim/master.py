@@ -72,6 +72,12 @@ CHUNK_SECONDS = 0.05
 #: are fresh pages from the OS each time, and evaluating the signals then costs about
 #: 3 times as much per step (benchmarks/cosim_speed.py, a').
 CHUNK_FIRST, CHUNK_MAX = 64, 1 << 13
+#: The size [bytes] of the recorded real values of a slab of rows (``cosim.kernel.RowSlab``,
+#: the rows of many chunks; more when a chunk needs more): 4 MiB, numpy's threshold for
+#: asking the OS for huge pages (``madvise``), so that writing the rows takes a page fault
+#: per 2 MiB rather than per 4 kB (benchmarks/cosim_speed.py, a': about 5 % of its time).
+SLAB_BYTES = 4 << 20
+
 @dataclass
 class Result:
     """Recorded trajectories: ``values[i, j]`` is column ``names[j]`` at ``time[i]``.
@@ -248,6 +254,9 @@ class Master:
         # blocks of rows not yet final: (times, real, int, the recorded strings row after
         # row, the signals at the times (rows, signals) or None: evaluated when flushed)
         self.recorded: list[tuple] = []
+        self._slab: _kernel.RowSlab | None = None  # where the kernel writes the rows
+        self._signals = self._signal_buffer(CHUNK_MAX + 1)  # for the kernel's chunks
+        self._held = (0, 0)  # the points whose signals it holds: n0 .. n1 - 1
 
     # --- the four phases ---
 
@@ -500,11 +509,60 @@ class Master:
         numpy.ndarray
             (n_signals, n1 - n0) float64: row j ``Signal.values`` of signal j at ``t0 + n h``.
         """
-        buf = np.empty((max(1, len(self.plan.signals)), n1 - n0))
-        grid = self.t0 + self.h * np.arange(n0, n1)
+        return self._fill_signals(self._signal_buffer(n1 - n0), n0, n1)
+
+    def _signal_buffer(self, points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """Room for the signals of ``points`` points: the buffer (n_signals, points), its
+        address, and the step counts 0 .. points - 1 and room for the time grid."""
+        buf = np.empty((max(1, len(self.plan.signals)), points))
+        return buf, np.arange(points, dtype=float), np.empty(points), buf.ctypes.data
+
+    def _fill_signals(self, room: tuple, n0: int, n1: int) -> np.ndarray:
+        """The signals of points ``n0 .. n1 - 1`` into ``room`` (``_signal_buffer``):
+        the buffer's first n1 - n0 columns. The time grid t0 + n h is made in place in
+        the room's arrays (the same values as ``t0 + h * np.arange(n0, n1)``: its steps
+        are whole numbers, exact in float64), as the signals go into a buffer reused from
+        chunk to chunk: fresh arrays of a chunk's length cost more than the copies
+        (benchmarks/cosim_speed.py, a')."""
+        buf, steps, grid, _ = room
+        m = n1 - n0  # at most the room's points
+        grid = np.add(steps[:m], n0, out=grid[:m])
+        grid *= self.h
+        grid += self.t0
         for j, s in enumerate(self.plan.signals):
-            buf[j] = self.sc.signals[s].signal.values(grid)
-        return buf
+            buf[j, :m] = self.sc.signals[s].signal.values(grid)
+        return buf[:, :m]
+
+    def _chunk_signals(self, n0: int, n1: int) -> tuple[tuple[int, int], np.ndarray]:
+        """The signals of points ``n0 .. n1 - 1`` in the reused buffer: (the address of
+        point n0's and the buffer's row length, for ``Kernel.run``), and their columns.
+
+        The buffer is filled for as many points from n0 on as it holds (to point N), so
+        the short chunks of a run's start and those cut by events read the values of one
+        evaluation: each ``Signal.values`` call costs some 10 us whatever its length
+        (benchmarks/cosim_speed.py, a'). A longer buffer is made when the points do not
+        fit."""
+        first, end = self._held
+        if not first <= n0 < n1 <= end:
+            if n1 - n0 > self._signals[0].shape[1]:
+                self._signals = self._signal_buffer(n1 - n0)
+            first, end = n0, max(n1, min(self.N + 1, n0 + self._signals[0].shape[1]))
+            self._fill_signals(self._signals, first, end)
+            self._held = first, end
+        buf, _, _, address = self._signals
+        return (address + 8 * (n0 - first), buf.shape[1]), buf[:, n0 - first:n1 - first]
+
+    def _room(self, n0: int, n1: int) -> tuple[_kernel.RowSlab, tuple[int, int]]:
+        """The slab of recorded rows (a new one of ``SLAB_BYTES`` when the last is full)
+        and the addresses of room in it for the rows of steps n0 .. n1 - 1."""
+        slab, rows = self._slab, (n1 - n0) // self.every + 1
+        where = None if slab is None else slab.room(rows)
+        if where is None:
+            k = self.kernel
+            per_row = 8 * max(1, len(k.rec_real))
+            slab = self._slab = _kernel.RowSlab(max(rows, -(-SLAB_BYTES // per_row)), len(k.rec_real), len(k.rec_int))
+            where = slab.room(rows)
+        return slab, where
 
     def _signals_at(self, time: np.ndarray) -> np.ndarray:
         """(len(time), n signals): every signal at ``time``."""
@@ -597,15 +655,13 @@ class Master:
         At a failed call: the row of the point reached (when it is not one already),
         then FMUError."""
         k, every = self.kernel, self.every
-        rows = (n1 - n0) // every + 1
-        rows_real = np.empty((rows, max(1, len(k.rec_real))))
-        rows_int = np.empty((rows, max(1, len(k.rec_int))), dtype=np.int32)
+        slab, rows = self._room(n0, n1)
         raised = None
         # the signals at points n0 .. n1 - 1 for the kernel; with a live recording up to
         # n1, so that the rows recorded in (n0, n1] take theirs from it too
-        sig = self.signal_chunk(n0, n1 + 1 if self.recording.live else n1)
+        where, sig = self._chunk_signals(n0, n1 + 1 if self.recording.live else n1)
         try:
-            ok = k.run(n0, n1, sig, rows_real, rows_int)
+            ok = k.run(n0, n1, where, rows)
         except Exception as exc:  # a Python error a slave left set (PyDLL handle)
             ok, raised = False, exc
         c = k.chunk
@@ -614,10 +670,10 @@ class Master:
         if done:
             first = (n0 // every + 1) * every  # the first recorded point after n0
             points = range(first, first + every * done, every)
-            at = None  # the signals at the rows' points: evaluated by flush, or taken from the chunk's buffer
+            at = None  # the signals at the rows' points: evaluated by flush, or copied from the chunk's buffer
             if self.recording.live and points[-1] != self.N:  # (at point N the time is the stop time)
-                at = sig[:len(self.plan.signals), first - n0:first - n0 + every * done:every].T  # a view
-            self.record((rows_real[:done, :len(k.rec_real)], rows_int[:done, :len(k.rec_int)], strs), points, at)
+                at = sig[:len(self.plan.signals), first - n0:first - n0 + every * done:every].T.copy()
+            self.record((*slab.take(done), strs), points, at)
         if ok:
             return n1
         self.steps = reached = int(c.reached)

@@ -35,7 +35,7 @@ from ..fmi import FMI3_CALL_TYPE
 from ..plan import TYPES, Plan
 
 __all__ = ["CALLS", "CALL_TABLE", "KMe", "ME_AFTER", "ME_FALLBACK",
-           "PYTHON_ERROR", "TERMINATED", "SANITIZE_ENV", "KernelBuildError", "Kernel",
+           "PYTHON_ERROR", "TERMINATED", "SANITIZE_ENV", "KernelBuildError", "Kernel", "RowSlab",
            "library", "library_path", "sanitize_default"]
 
 SOURCE = Path(__file__).resolve().parent / "kernel.c"
@@ -96,10 +96,10 @@ class KUnit(ctypes.Structure):
     _fields_ = [("comp", c_void_p), ("do_step", c_void_p), ("set_real", c_void_p), ("set_integer", c_void_p),
                 ("set_boolean", c_void_p), ("get_real", c_void_p), ("get_integer", c_void_p),
                 ("get_boolean", c_void_p), ("step_multiple", c_int), ("embeds_python", c_int),
-                ("n_sets", c_int), ("n_gets", c_int), ("sets", ctypes.POINTER(KSet)), ("gets", ctypes.POINTER(KGet)),
-                ("last_from", c_ll), ("last_step", c_double), ("set_string", c_void_p), ("get_string", c_void_p),
-                ("fmi3", c_int)] + [(f, c_void_p) for f in CALL_TABLE[3]] + [("last_successful", c_double),
-                                                                     ("me", c_void_p)]
+                ("n_sets", c_int), ("n_gets", c_int), ("fmi3", c_int), ("sets", ctypes.POINTER(KSet)),
+                ("gets", ctypes.POINTER(KGet)), ("last_from", c_ll), ("last_step", c_double), ("me", c_void_p),
+                ("set_string", c_void_p), ("get_string", c_void_p)] + [(f, c_void_p) for f in CALL_TABLE[3]] + [
+                ("last_successful", c_double)]
 
 
 class KPlan(ctypes.Structure):
@@ -127,8 +127,9 @@ ME_AFTER = ctypes.CFUNCTYPE(c_int, c_double, c_int, c_int, c_int)
 
 
 class KChunk(ctypes.Structure):
-    _fields_ = [("n0", c_ll), ("n1", c_ll), ("signals", P_DOUBLE), ("signal_stride", c_ll),
-                ("rows_real", P_DOUBLE), ("rows_int", P_INT),
+    # the buffers of a chunk as addresses (ints): set per chunk without ctypes pointer objects
+    _fields_ = [("n0", c_ll), ("n1", c_ll), ("signals", c_void_p), ("signal_stride", c_ll),
+                ("rows_real", c_void_p), ("rows_int", c_void_p),
                 ("max_rows", c_ll), ("snap_real", P_DOUBLE), ("snap_int", P_INT), ("n_rows", c_ll),
                 ("reached", c_ll), ("unit", c_int), ("call", c_int), ("type", c_int), ("status", c_int),
                 ("time", c_double), ("rows_str", c_void_p), ("snap_str", c_void_p)]
@@ -241,8 +242,29 @@ def library(hold_gil: bool, sanitize: bool = False):
 # --- a plan laid out for the kernel ---------------------------------------------------------
 
 
-def _array(ctype, values):
-    return (ctype * max(1, len(values)))(*values)
+class _Arena:
+    """The plan's small arrays (value references, sources, factors, buffers of the
+    calls) side by side in 4 kB blocks, in the order they are made: the kernel reads a
+    unit's at every step, after the FMU's step evicted them from L1, so the fewer cache
+    lines they take the better (benchmarks/cosim_speed.py, a'/L)."""
+
+    BLOCK = 4096
+
+    def __init__(self):
+        self.blocks: list = []
+        self.used = self.BLOCK
+
+    def array(self, ctype, values=(), n: int | None = None):
+        """A ctypes array of ``ctype`` holding ``values`` (or ``n`` zeros), at least one element."""
+        n = max(1, len(values) if n is None else n)
+        size, at = ctypes.sizeof(ctype) * n, -(-self.used // 8) * 8
+        if at + size > len(self.blocks[-1] if self.blocks else b""):
+            self.blocks.append((ctypes.c_char * max(self.BLOCK, size))())
+            at = 0
+        arr = (ctype * n).from_buffer(self.blocks[-1], at)
+        self.used = at + size
+        arr[:len(values)] = values
+        return arr
 
 
 def _fn(dll, name: str) -> int:
@@ -278,31 +300,40 @@ class Kernel:
         python = self.HOLD_GIL and any(instances[u.name].embeds_python for u in plan.units)
         self.lib = library(hold_gil=python, sanitize=sanitize)
         self._keep: list = []  # every ctypes object the structs point into
+        # the structs, the value slots and the small arrays the kernel reads at every step,
+        # in one arena (cache lines)
+        a = self._arena = _Arena()
         self.versions = [instances[u.name].fmi_version for u in plan.units]
-        self.real = np.zeros(max(1, plan.n_real))
-        self.ints = np.zeros(max(1, plan.n_int), dtype=np.int32)
-        units = (KUnit * len(plan.units))()
+        kplan, self.chunk = a.array(KPlan)[0], a.array(KChunk)[0]
+        units = a.array(KUnit, n=len(plan.units))
         for k, u in enumerate(plan.units):
             self._unit(units[k], u, instances[u.name])
         self.rec_real = np.asarray(plan.recorded["real"], dtype=np.int32)
         self.rec_int = np.asarray(plan.recorded["int"], dtype=np.int32)
         self.rec_str = np.asarray(plan.recorded["str"], dtype=np.int32)
+        real, ints = a.array(c_double, n=plan.n_real), a.array(c_int, n=plan.n_int)
+        self.real, self.ints = np.frombuffer(real, dtype=np.float64), np.frombuffer(ints, dtype=np.int32)
         self.strs = (c_void_p * max(1, plan.n_str))()  # the String slots: C heap copies
         err = _fn(ctypes.pythonapi, "PyErr_Occurred") if python else None
-        self.kplan = KPlan(len(plan.units), units, int(plan.algorithm == "jacobi"), plan.start_time,
-                           plan.step_size, plan.n_steps, self._ptr(self.real, P_DOUBLE), self._ptr(self.ints, P_INT),
-                           len(plan.signals), plan.every, len(self.rec_real), len(self.rec_int),
-                           self._ptr(_pad(self.rec_real), P_INT), self._ptr(_pad(self.rec_int), P_INT), err,
-                           ctypes.addressof(self.strs), plan.n_str, len(self.rec_str),
-                           self._ptr(_pad(self.rec_str), P_INT), sum(u.step_multiple > 1 for u in plan.units))
-        self._keep.append(units)
+        kplan.n_units, kplan.units, kplan.jacobi = len(plan.units), units, int(plan.algorithm == "jacobi")
+        kplan.t0, kplan.h, kplan.n_steps, kplan.real, kplan.ints = (plan.start_time, plan.step_size, plan.n_steps,
+                                                                    real, ints)
+        kplan.n_signals, kplan.every, kplan.py_err_occurred = len(plan.signals), plan.every, err
+        kplan.n_rec_real, kplan.n_rec_int, kplan.n_rec_str = len(self.rec_real), len(self.rec_int), len(self.rec_str)
+        kplan.rec_real, kplan.rec_int, kplan.rec_str = (a.array(c_int, self.rec_real.tolist()),
+                                                        a.array(c_int, self.rec_int.tolist()),
+                                                        a.array(c_int, self.rec_str.tolist()))
+        kplan.strs, kplan.n_str = ctypes.addressof(self.strs), plan.n_str
+        kplan.n_slow = sum(u.step_multiple > 1 for u in plan.units)
+        self.kplan = kplan
         self.snap_real = np.zeros(max(1, len(self.rec_real)))
         self.snap_int = np.zeros(max(1, len(self.rec_int)), dtype=np.int32)
         self.chunk = KChunk()
         self.chunk.snap_real, self.chunk.snap_int = self._ptr(self.snap_real, P_DOUBLE), self._ptr(self.snap_int, P_INT)
         self.snap_str = (c_void_p * max(1, len(self.rec_str)))()
         self.chunk.snap_str = ctypes.addressof(self.snap_str)
-        self.rows_str = (c_void_p * 1)()
+        self.rows_str = (c_void_p * 1)()  # a run's recorded String rows (run: room for them)
+        self.chunk.rows_str = ctypes.addressof(self.rows_str)
 
     def _ptr(self, arr: np.ndarray, ptype):
         self._keep.append(arr)
@@ -316,43 +347,44 @@ class Kernel:
         ku.me = getattr(inst, "kernel_stepper", lambda: None)()  # cosim.me.ModelExchange: a KMe or None
         ku.step_multiple, ku.embeds_python = u.step_multiple, int(inst.embeds_python)
         ku.last_from, ku.last_step = u.last_from, u.last_step
-        sets = (KSet * max(1, len(u.sets)))()
+        a = self._arena
+        sets, gets = a.array(KSet, n=len(u.sets)), a.array(KGet, n=len(u.gets))
         for s, op in zip(sets, u.sets):
             ins = op.inputs
             s.type, s.n = TYPES.index(op.type), len(ins)
-            s.vr = _array(ctypes.c_uint, op.vrs)
-            s.source = _array(c_int, [i.index if i.source == "slot" else -1 - i.index for i in ins])
-            s.plain = _array(c_int, [int(i.plain) for i in ins])
-            s.factor, s.offset = _array(c_double, [i.factor for i in ins]), _array(c_double, [i.offset for i in ins])
-            buf = ({"Real": c_double, "String": c_void_p}.get(op.type, c_int) * len(ins))()
-            bools = (ctypes.c_bool * len(ins))()  # FMI 3.0 Boolean values
+            s.vr = a.array(ctypes.c_uint, op.vrs)
+            s.source = a.array(c_int, [i.index if i.source == "slot" else -1 - i.index for i in ins])
+            s.plain = a.array(c_int, [int(i.plain) for i in ins])
+            s.factor, s.offset = a.array(c_double, [i.factor for i in ins]), a.array(c_double, [i.offset for i in ins])
+            buf = a.array({"Real": c_double, "String": c_void_p}.get(op.type, c_int), n=len(ins))
+            bools = a.array(ctypes.c_bool, n=len(ins))  # FMI 3.0 Boolean values
             s.buf, s.bools = ctypes.addressof(buf), ctypes.addressof(bools)
-            self._keep += [buf, bools]
-        gets = (KGet * max(1, len(u.gets)))()
         for g, op in zip(gets, u.gets):
-            g.type, g.n, g.vr, g.first = TYPES.index(op.type), len(op.vrs), _array(ctypes.c_uint, op.vrs), op.first
+            g.type, g.n, g.vr, g.first = TYPES.index(op.type), len(op.vrs), a.array(ctypes.c_uint, op.vrs), op.first
             if op.type == "String":
-                scratch = (c_void_p * len(op.vrs))()
-                g.scratch = ctypes.addressof(scratch)
-                self._keep.append(scratch)
+                g.scratch = ctypes.addressof(a.array(c_void_p, n=len(op.vrs)))
             elif op.type == "Boolean":
-                bools = (ctypes.c_bool * len(op.vrs))()  # FMI 3.0 Boolean values
-                g.bools = ctypes.addressof(bools)
-                self._keep.append(bools)
-        ku.n_sets, ku.n_gets, ku.sets, ku.gets = len(u.sets), len(u.gets), sets, gets
-        self._keep += [sets, gets]
+                g.bools = ctypes.addressof(a.array(ctypes.c_bool, n=len(op.vrs)))  # FMI 3.0 Boolean values
+        ku.n_sets, ku.n_gets = len(u.sets), len(u.gets)
+        ku.sets, ku.gets = ctypes.cast(sets, ctypes.POINTER(KSet)), ctypes.cast(gets, ctypes.POINTER(KGet))
 
-    def run(self, n0: int, n1: int, signals: np.ndarray, rows_real: np.ndarray, rows_int: np.ndarray) -> bool:
+    def run(self, n0: int, n1: int, signals: tuple[int, int], rows: tuple[int, int]) -> bool:
         """Steps ``n0 .. n1 - 1``.
+
+        The buffers come as addresses (a numpy array's ``ctypes.data``), which the
+        caller takes once per buffer it reuses (``RowSlab``): getting one from an
+        array costs about 2 us.
 
         Parameters
         ----------
         n0, n1 : int
             The first step and the end (exclusive).
-        signals : numpy.ndarray
-            (n_signals, n1 - n0) float64, C order: signal j at point n0 + k in [j, k].
-        rows_real, rows_int : numpy.ndarray
-            Receive the recorded rows (float64, int32; room for (n1 - n0) // every + 1 rows).
+        signals : (int, int)
+            The address of a C-order float64 array and its row length (the stride):
+            signal j at point n0 + k in [j, k], for k < n1 - n0.
+        rows : (int, int)
+            The addresses where the recorded rows go: float64 (n, len(rec_real)) and
+            int32 (n, len(rec_int)), C order, with n = (n1 - n0) // every + 1.
 
         Returns
         -------
@@ -362,10 +394,11 @@ class Kernel:
         """
         c = self.chunk
         c.n0, c.n1, c.max_rows = n0, n1, (n1 - n0) // self.plan.every + 1
-        self.rows_str = (c_void_p * max(1, c.max_rows * len(self.rec_str)))()
-        c.rows_str = ctypes.addressof(self.rows_str)
-        c.signals, c.signal_stride = signals.ctypes.data_as(P_DOUBLE), signals.shape[1]
-        c.rows_real, c.rows_int = rows_real.ctypes.data_as(P_DOUBLE), rows_int.ctypes.data_as(P_INT)
+        if len(self.rec_str):
+            self.rows_str = (c_void_p * (c.max_rows * len(self.rec_str)))()
+            c.rows_str = ctypes.addressof(self.rows_str)
+        c.signals, c.signal_stride = signals
+        c.rows_real, c.rows_int = rows
         return self.lib.cosim_kernel_run(ctypes.byref(self.kplan), ctypes.byref(c)) == 0
 
     def set_all(self, n: int, signals: np.ndarray) -> bool:
@@ -384,7 +417,7 @@ class Kernel:
             False at a failed call (``failed_call`` says which).
         """
         c = self.chunk
-        c.n0, c.signals, c.signal_stride = n, signals.ctypes.data_as(P_DOUBLE), signals.shape[1]
+        c.n0, c.signals, c.signal_stride = n, signals.ctypes.data, signals.shape[1]
         return self.lib.cosim_kernel_set_all(ctypes.byref(self.kplan), ctypes.byref(c)) == 0
 
     def get_all(self, n: int) -> bool:
@@ -487,10 +520,65 @@ class Kernel:
             pass
 
 
+class RowSlab:
+    """Room for recorded rows, handed out a chunk at a time.
+
+    One float64 and one int32 array whose addresses are taken once, each chunk's rows
+    written after those of the chunks before (``room``, then ``take`` of the rows the
+    chunk recorded): two fresh arrays and their addresses per chunk cost about 6 us
+    (benchmarks/cosim_speed.py, a').
+
+    Parameters
+    ----------
+    capacity : int
+        Rows.
+    n_real, n_int : int
+        The recorded real and int slots of a row.
+    """
+
+    def __init__(self, capacity: int, n_real: int, n_int: int):
+        self.capacity, self.used, self.n_real, self.n_int = capacity, 0, n_real, n_int
+        self.real = np.empty((capacity, max(1, n_real)))
+        self.ints = np.empty((capacity, max(1, n_int)), dtype=np.int32)
+        self._base = (self.real.ctypes.data, self.ints.ctypes.data)
+        self._row = (self.real.strides[0], self.ints.strides[0])
+
+    def room(self, rows: int) -> tuple[int, int] | None:
+        """The addresses of room for ``rows`` rows after those taken (``Kernel.run``'s
+        ``rows``); None when there is not that much room.
+
+        Parameters
+        ----------
+        rows : int
+            The rows wanted.
+
+        Returns
+        -------
+        (int, int) or None
+            The float64 and int32 rows' addresses.
+        """
+        if self.used + rows > self.capacity:
+            return None
+        return self._base[0] + self.used * self._row[0], self._base[1] + self.used * self._row[1]
+
+    def take(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
+        """The next ``rows`` rows (views of the recorded slots), marked as taken.
+
+        Parameters
+        ----------
+        rows : int
+            The rows the kernel wrote at ``room``.
+
+        Returns
+        -------
+        (numpy.ndarray, numpy.ndarray)
+            (rows, n_real) float64 and (rows, n_int) int32 views.
+        """
+        u = self.used
+        self.used += rows
+        return self.real[u:self.used, :self.n_real], self.ints[u:self.used, :self.n_int]
+
+
 def _text(ptr) -> str:
     """The UTF-8 text at a C string pointer ("" for NULL)."""
     return ctypes.string_at(ptr).decode("utf-8", "replace") if ptr else ""
-
-
-def _pad(a: np.ndarray) -> np.ndarray:
-    return a if len(a) else np.zeros(1, dtype=a.dtype)

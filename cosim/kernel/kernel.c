@@ -80,7 +80,9 @@ typedef struct {
     fmi3Boolean *bools;  /* FMI 3.0 Boolean: the n values as the FMU returns them */
 } kget;
 
-/* The call table of one instance (FMI 2.0, or FMI 3.0 when fmi3 is 1) and its calls per step. */
+/* The call table of one instance (FMI 2.0, or FMI 3.0 when fmi3 is 1) and its calls per step.
+ * What every step of an FMI 2.0 unit reads comes first, in two cache lines (an FMU's
+ * step evicts them from L1: benchmarks/cosim_speed.py, a'/L). */
 typedef struct {
     fmi2Component comp;
     fmi2DoStepTYPE *do_step;
@@ -94,13 +96,14 @@ typedef struct {
     int embeds_python;
     int n_sets;
     int n_gets;
+    int fmi3;
     const kset *sets;
     const kget *gets;
     long long last_from; /* the point the last step starts from */
     double last_step;    /* its size: what is left to the stop time */
+    void *me; /* a Model Exchange unit's kme (steps through cosim_me_step), or NULL */
     fmi2SetStringTYPE *set_string;
     fmi2GetStringTYPE *get_string;
-    int fmi3;
     fmi3DoStepTYPE *do_step3;
     fmi3SetFloat64TYPE *set_float64;
     fmi3SetInt32TYPE *set_int32;
@@ -111,7 +114,6 @@ typedef struct {
     fmi3GetBooleanTYPE *get_boolean3;
     fmi3GetStringTYPE *get_string3;
     double last_successful; /* out: fmi3DoStep's lastSuccessfulTime of a TERMINATED step */
-    void *me; /* a Model Exchange unit's kme (steps through cosim_me_step), or NULL */
 } kunit;
 
 typedef struct {
