@@ -206,3 +206,41 @@ def test_integer_and_boolean_inputs_are_copied(tmp_path, fmus, algorithm):
         assert np.array_equal(n_out, n) and np.array_equal(flag_out, flag)
     else:
         assert np.array_equal(n_out[1:], n[:-1]) and np.array_equal(flag_out[1:], flag[:-1])
+
+
+@pytest.mark.parametrize("thin", [1, 2])
+def test_short_chunks_read_shared_signal_buffers_and_row_slabs(tmp_path, fmus, monkeypatch, thin):
+    """Chunks of a few steps read their signals from one buffer filled for the chunks
+    after them too, and write their rows into slabs shared by several chunks (and
+    renewed when full): the rows equal those of the default chunks bit for bit, kept
+    until the end (thin 1) and handed over after every chunk (thin 2, live)."""
+    from cosim import master
+    from cosim.recording import Recording
+
+    sc = chain(tmp_path, fmus)
+
+    def run():
+        return simulate(sc, recording=Recording(sc.output.variables, thin=thin))
+
+    default = run()
+    monkeypatch.setattr(master, "CHUNK_FIRST", 3)
+    monkeypatch.setattr(master, "CHUNK_MAX", 5)
+    monkeypatch.setattr(master, "SLAB_BYTES", 48)  # 3 rows: a new slab for every chunk of 5 steps
+    short = run()
+    assert default.status == short.status == "ok" and len(short.time) == (21 if thin == 1 else 11)
+    assert np.array_equal(default.time, short.time) and np.array_equal(default.values, short.values)
+
+
+def test_chunk_signals_are_those_of_their_points(tmp_path, fmus, monkeypatch):
+    """The signals a chunk reads from the reused buffer (at the address of its first
+    point) are ``signal_chunk``'s, within the points it holds, past them and for more
+    points than it holds."""
+    from cosim import master
+
+    monkeypatch.setattr(master, "CHUNK_MAX", 7)
+    m = Master(chain(tmp_path, fmus))
+    for n0, n1 in [(0, 3), (2, 8), (5, 9), (4, 20), (6, 7)]:
+        (address, stride), sig = m._chunk_signals(n0, n1)
+        buf = m._signals[0]
+        assert address == buf.ctypes.data + 8 * (n0 - m._held[0]) and stride == buf.shape[1]
+        assert np.array_equal(sig, m.signal_chunk(n0, n1)) and m._held[0] <= n0 and n1 <= m._held[1]
