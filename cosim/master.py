@@ -20,9 +20,10 @@ orchestrates, in four phases, the methods of ``Master``:
     through the graph until they no longer change, then the first row recorded;
 ``run``
     chunks of steps: between two chunks Python applies the events of the point
-    reached, evaluates the signals over the next chunk (``Signal.values``,
-    vectorized), polls ``should_stop``, reports progress, paces to wall time
-    (``real_time``) and appends the recorded rows. The chunk length adapts so that
+    reached, evaluates the signals over the next chunks (``Signal.values``,
+    vectorized, into a buffer that holds ``CHUNK_MAX`` + 1 points), polls
+    ``should_stop``, reports progress, paces to wall time (``real_time``) and
+    appends the recorded rows. The chunk length adapts so that
     a chunk takes about ``CHUNK_SECONDS`` of wall time (of simulated time divided by
     the real-time factor when pacing), which bounds how late an interrupt, the
     progress bar and the pacing answer;
@@ -67,8 +68,8 @@ __all__ = ["CHUNK_SECONDS", "STATUS", "FMUError", "LoopError", "Master", "Result
 #: Wall time [s] a chunk of steps aims at: the latency of interrupts, progress and pacing.
 CHUNK_SECONDS = 0.05
 #: Bounds of the chunk length [steps]: the first chunk, and the longest. The longest
-#: keeps each array of a chunk (the time grid, a signal's values and numpy's
-#: temporaries, 8 bytes per step) below glibc's 128 kB mmap threshold: larger arrays
+#: keeps the arrays of an evaluation of the signals (a signal's values and numpy's
+#: temporaries, 8 bytes per point) below glibc's 128 kB mmap threshold: larger arrays
 #: are fresh pages from the OS each time, and evaluating the signals then costs about
 #: 3 times as much per step (benchmarks/cosim_speed.py, a').
 CHUNK_FIRST, CHUNK_MAX = 64, 1 << 13

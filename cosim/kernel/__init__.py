@@ -11,7 +11,8 @@ FMI headers, the builder and the compiler command, once per machine.
 instance, ``CALL_TABLE`` of its FMI version: the addresses of the functions its loaded
 library exports, or of the integrator standing in for fmi2DoStep/fmi3DoStep of a Model
 Exchange unit, ``cosim.fmi.Instance.address``, and its component handle) and runs chunks
-of steps with ``run(n0, n1, signals)``.
+of steps with ``run(n0, n1, signals, rows)``; the buffers a chunk reads and writes come
+as addresses (``RowSlab`` holds the recorded rows of many chunks).
 
 The library is called through a ``ctypes.PyDLL`` handle (the GIL stays held) when an
 FMU embeds Python (pythonfmu: each of its calls takes the GIL itself, and the kernel
