@@ -33,9 +33,11 @@ its variants take ``time.process_time``). Loading and initialization are not tim
      the native FMUs with the connections hard-wired and the signals precomputed,
      timed in C; its x_p must equal (a')'s bit for bit.
 
-Each round runs every variant once, in an order rotated from round to round; the
-figures are medians over ``--repeat`` rounds. Targets: a/c <= 2.2, (a - d)/a <= 10 %,
-a'/c <= 0.6, a'/L <= 1.3, a' <= b'. Exits 1 when one is missed.
+Each round runs every variant once, in an order rotated from round to round, and (a')
+and (L) back to back ``PAIR_RUNS`` times (their order alternating); the figures are
+medians over ``--repeat`` rounds, a'/L the median over rounds of their ratio (``PAIRS``).
+Targets: a/c <= 2.2, (a - d)/a <= 10 %, a'/c <= 0.6, a'/L <= 1.3, a' <= b'. Exits 1 when
+one is missed.
 """
 from __future__ import annotations
 
@@ -334,21 +336,64 @@ def bench_native_plant(stop, u, k_i):
     return elapsed, None
 
 
+#: Variants run back to back in every round, ``PAIR_RUNS`` times (their order alternating),
+#: so that each ratio of the two sees one load of the shared machine: a'/L is the median
+#: over rounds of the median of a round's ratios. (a') and (L) take about 5 ms each, and
+#: over the variants of a round the load of the machine changes by more than the target's
+#: margin.
+PAIRS = {"an": "L"}
+PAIR_RUNS = 5
+
+
+def _order(names, r):
+    """Round r's order: ``names`` rotated by r, each ``PAIRS`` pair as one tuple in
+    the place of its first variant (reversed in odd rounds)."""
+    partners = {b for a, b in PAIRS.items() if a in names and b in names}
+    rest = [n for n in names if n not in partners]
+    out = []
+    for n in rest[r % len(rest):] + rest[:r % len(rest)]:
+        pair = (n, PAIRS[n]) if PAIRS.get(n) in partners else None
+        out.append(n if pair is None else pair if r % 2 == 0 else pair[::-1])
+    return out
+
+
+def _pair(variants, pair, last):
+    """Run a pair ``PAIR_RUNS`` times, alternating which goes first: the median CPU
+    time of each and the median of the ratios first / second of ``PAIRS`` order."""
+    ts = {n: [] for n in pair}
+    for j in range(PAIR_RUNS):
+        for n in (pair if j % 2 == 0 else pair[::-1]):
+            t, last[n] = variants[n]()
+            ts[n].append(t)
+    a, b = sorted(pair, key=lambda n: n not in PAIRS)
+    return {n: statistics.median(v) for n, v in ts.items()}, statistics.median(
+        [x / y for x, y in zip(ts[a], ts[b])])
+
+
 def _rounds(variants, repeat):
-    """Run every variant once per round, the order rotated each round.
+    """Run every variant once per round (each ``PAIRS`` pair ``PAIR_RUNS`` times), the
+    order rotated each round (``_order``).
 
     Returns the median CPU time per variant, the last output per variant and the
-    median over rounds of the per-round difference a - d (and a' - d')."""
+    median over rounds of the per-round difference a - d (and a' - d') and of each
+    pair's per-round ratio ("an/L")."""
     times = {name: [] for name in variants}
+    ratios = {f"{a}/{b}": [] for a, b in PAIRS.items() if a in variants and b in variants}
     last = {}
-    names = list(variants)
     for r in range(repeat):
-        for name in names[r % len(names):] + names[:r % len(names)]:
-            t, out = variants[name]()
-            times[name].append(t)
-            last[name] = out
+        for step in _order(list(variants), r):
+            if isinstance(step, tuple):
+                med, ratio = _pair(variants, step, last)
+                for n, t in med.items():
+                    times[n].append(t)
+                a = step[0] if step[0] in PAIRS else step[1]
+                ratios[f"{a}/{PAIRS[a]}"].append(ratio)
+            else:
+                t, last[step] = variants[step]()
+                times[step].append(t)
     diffs = {f"{a}-{d}": statistics.median([x - y for x, y in zip(times[a], times[d])])
              for a, d in (("a", "d"), ("ag", "dg"), ("an", "dn")) if a in times and d in times}
+    diffs.update({k: statistics.median(v) for k, v in ratios.items()})
     return {name: statistics.median(ts) for name, ts in times.items()}, last, diffs
 
 
@@ -443,7 +488,8 @@ def report(med, out, diffs, stop, N, repeat) -> list[str]:
     if "an" in med:
         target("a' / c", med["an"] / c, 0.6)
         if "L" in med:
-            target("a' / L (master / the limit)", med["an"] / med["L"], 1.3)
+            target("a' / L (master / the limit)", diffs["an/L"], 1.3)
+            print(f"{'  (ratio of the medians)':34s} {med['an'] / med['L']:8.2f}")
         if "bn" in med:
             target("a' / b'", med["an"] / med["bn"], 1.0)
         share = "e / a' (native plant share)"
