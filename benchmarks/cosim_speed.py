@@ -1,4 +1,4 @@
-"""Speed of the co-simulation master on the Fig 10 loop (issue 10 item 3), variants side by side.
+"""Speed of the co-simulation master on the Fig 10 loop, variants side by side.
 
     python benchmarks/cosim_speed.py [--stop-time 20] [--repeat 5] [--no-libcosim] [--no-native]
                                      [--baseline CTRL_FMU PLANT_FMU]
