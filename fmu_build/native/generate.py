@@ -71,6 +71,18 @@ def fmi3_flags(flags: dict, **only_fmi3) -> dict:
     Flags FMI 3.0 does not have (``canInterpolateInputs``, ``canRunAsynchronuously``,
     ``canNotUseMemoryManagementFunctions``) are left out; ``only_fmi3`` adds the flags
     FMI 2.0 does not have.
+
+    Parameters
+    ----------
+    flags : dict
+        FMI 2.0 flag name -> value (bool or int).
+    **only_fmi3
+        FMI 3.0 flags with no FMI 2.0 counterpart, name -> value.
+
+    Returns
+    -------
+    dict
+        FMI 3.0 flag name -> value, in the order of ``flags``, then ``only_fmi3``.
     """
     out = {}
     for name, value in flags.items():
