@@ -22,9 +22,15 @@ one target is missed):
   connection of its own) plus the dataset write (``TraceWriter.add``, its flushes
   included), median CPU and wall time over 3 repetitions. Target <= 2 ms per run.
 * ``resume``: a ``--runs``-run sweep with half of its runs recorded (ledger and dataset
-  written as by an earlier invocation); the command is started again and the time from
-  its start to the first new run's start is measured (the run records the instant and
-  stops the sweep with SIGINT). Target < 2 s.
+  written as by an earlier invocation); the command is started again (2 workers) and
+  the time from its start to the first new run's start is measured (that run's ledger
+  record less its process wall time; then the sweep is stopped with SIGINT), median
+  of 3, for the synthetic runner (target < 2 s) and, for information, for the default
+  runner on native FMUs (the Fig 11 base scenario, 0.05 s a run). Beside it, what the
+  time is made of: the command's imports (CPU of a fresh interpreter importing
+  ``cosim.sweep.cli``), the pool's forkserver preloading for that runner
+  (``cosim.sweep.pool.preload``, CPU of a fresh interpreter importing it), and the
+  sweep file, ledger and choice of the runs to run (in this process; target < 1 s).
 * ``dask``: a LocalCluster of 2 workers (1 thread each) here, and the sweep's client
   as a command of its own (``--scheduler``) for each run count of ``--dask``: runs of
   the synthetic runner executed inside the worker (``inprocess_task`` in place of the
@@ -57,20 +63,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 RUNNER = f"{Path(__file__).resolve()}:quick_run"
-FIRST_FILE = "SWEEP_SCALE_FIRST"  # env: the file where the first quick_run records the instant it started
 
 
 def quick_run(path, output=None, quiet=True, overrides=None):
     """A synthetic master: 0.05 s at 1 ms of three traces, one envelope check."""
-    first = os.environ.get(FIRST_FILE)
-    if first:  # the first run records the instant it started (later ones find the file there)
-        try:
-            fd = os.open(first, os.O_WRONLY | os.O_CREAT | os.O_EXCL)
-        except FileExistsError:
-            pass
-        else:
-            os.write(fd, repr(time.time()).encode())
-            os.close(fd)
     a = float((overrides or {}).get("signal.ref.amplitude", 0.1))
     t = np.round(np.arange(51) * 1e-3, 12)
     x = a * (1.0 - np.exp(-40.0 * t))
@@ -85,16 +81,16 @@ def quick_run(path, output=None, quiet=True, overrides=None):
     return summary
 
 
-def inprocess_task(task: dict) -> dict:
+def inprocess_task(task: dict, traces: tuple | None = None) -> dict:
     """``dask_task`` with the run executed in the worker's own process (no subprocess)."""
-    from cosim.sweep.dask_exec import _pack_dir
+    from cosim.sweep.dask_exec import pack_run
     from cosim.sweep.execute import execute
 
     scratch = Path(tempfile.mkdtemp(prefix="sweep-scale-"))
     try:
         remote = dict(task, out_dir=str(scratch / "run"), ledger=None)
         execute(remote)
-        return _pack_dir(Path(remote["out_dir"]))
+        return pack_run(Path(remote["out_dir"]), traces)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
@@ -184,24 +180,30 @@ def dask_counts(counts: list[int], keep: Path) -> list[dict]:
             watcher = threading.Thread(target=_watch, args=(cluster.scheduler, most, done), daemon=True)
             watcher.start()
             cmd = [sys.executable, __file__, "--dask-client", cluster.scheduler_address, str(n), str(keep / f"dask{n}")]
+            c0 = time.process_time()  # this process's: the scheduler's (and the watcher's, polling every 5 ms)
             proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, MPLBACKEND="Agg"))
+            scheduler_cpu = time.process_time() - c0
             done.set()
             watcher.join()
             if proc.returncode:
                 raise SystemExit(f"dask client for {n} runs failed: {proc.stderr[-2000:]}")
             row = json.loads(proc.stdout.strip().splitlines()[-1])
             row["most_tasks_on_scheduler"] = most[0]
+            row["scheduler_cpu_per_run_ms"] = 1e3 * scheduler_cpu / n
             out.append(row)
     return out
 
 
 def _dask_verdicts(rows: list[dict]) -> list[tuple[str, bool]]:
-    print("\nDask, 2 workers x 1 thread, synthetic runs inside the workers:")
-    print(f"{'runs':>7} {'passed':>7} {'wall/run ms':>12} {'client CPU/run ms':>18} {'client RSS MB, runs':>20} "
-          f"{'peak RSS MB, + tables':>22} {'most tasks in flight':>21}")
+    print("\nDask, 2 workers x 1 thread, synthetic runs inside the workers (traces thinned there):")
+    print(f"{'runs':>7} {'passed':>7} {'wall/run ms':>12} {'client CPU/run ms':>18} {'scheduler CPU/run ms':>21} "
+          f"{'sched.+client ms':>17} {'client RSS MB, runs':>20} {'peak RSS MB, + tables':>22} "
+          f"{'most tasks in flight':>21}")
     for r in rows:
+        both = r["cpu_per_run_ms"] + r["scheduler_cpu_per_run_ms"]
         print(f"{r['runs']:>7} {r['passed']:>7} {r['wall_per_run_ms']:>12.2f} {r['cpu_per_run_ms']:>18.2f} "
-              f"{r['running_rss_mb']:>20.1f} {r['peak_rss_mb']:>22.1f} {r['most_tasks_on_scheduler']:>21}")
+              f"{r['scheduler_cpu_per_run_ms']:>21.2f} {both:>17.2f} {r['running_rss_mb']:>20.1f} "
+              f"{r['peak_rss_mb']:>22.1f} {r['most_tasks_on_scheduler']:>21}")
     lo, hi = rows[0]["running_rss_mb"], rows[-1]["running_rss_mb"]
     flat = hi <= max(1.1 * lo, lo + 20.0)
     bounded = all(r["most_tasks_on_scheduler"] <= 4 * 2 for r in rows)
@@ -257,47 +259,117 @@ def section_bookkeeping(n: int, keep: Path, repeat: int = 3) -> list[tuple[str, 
 
 
 # --------------------------------------------------------------------------- resume
-def section_resume(n: int, keep: Path) -> list[tuple[str, bool]]:
-    """Half of an ``n``-run sweep recorded; the time from the command's start to its first new run."""
+#: the sweep of the resume section with the default runner: the Fig 11 base scenario on
+#: native FMUs, 0.05 s of simulated time a run
+NATIVE_SET = '[set]\n"experiment.stop_time" = 0.05\n"output.plot" = false\n'
+
+
+def _fresh_cpu(code: str) -> float:
+    """CPU time [s] of ``code`` in a fresh interpreter (it prints it)."""
+    out = subprocess.run([sys.executable, "-c", "import time; c = time.process_time()\n" + code +
+                          "\nprint(time.process_time() - c)"], capture_output=True, text=True, check=True, cwd=ROOT)
+    return float(out.stdout.split()[-1])
+
+
+def _first_start(ledger: Path, setup: str, proc) -> float | None:
+    """The ``time.time()`` at which the first run recorded by another invocation than
+    ``setup`` started (its record's instant less its process wall time); polled until
+    one is recorded or ``proc`` ends."""
+    import sqlite3
+
+    con = sqlite3.connect(f"file:{ledger}?mode=ro", uri=True, timeout=60)
+    try:
+        while True:
+            row = con.execute("SELECT finished - process_wall_time FROM runs WHERE invocation != ? AND status IN "
+                              "('ok', 'check_failed', 'fmu_error', 'error') ORDER BY finished LIMIT 1",
+                              (setup,)).fetchone()
+            if row is not None or proc.poll() is not None:
+                return None if row is None else float(row[0])
+            time.sleep(0.01)
+    finally:
+        con.close()
+
+
+def _half_done(folder: Path, n: int, runner: str, backend: str | None) -> Path:
+    """A sweep of ``n`` runs with its first half recorded as an earlier invocation leaves
+    them (ledger and dataset); the sweep file."""
     from cosim.sweep.cli import _Store, _tasks
     from cosim.sweep.spec import load_sweep
 
-    folder = keep / "resume"
     shutil.rmtree(folder, ignore_errors=True)
     path = write_sweep(folder, n)
+    if runner != RUNNER:
+        base = (ROOT / "scenarios" / "fig11_base_ftc.toml").as_posix()
+        path.write_text(path.read_text().replace('"base.toml"', f'"{base}"') + NATIVE_SET)
     spec = load_sweep(path)
-    runs = spec.runs()
     store = _Store(spec, folder / "res", keep_runs=False)
-    tasks, _, _ = _tasks(spec, runs, store, RUNNER, None, 0, None, False)
+    tasks, _, _ = _tasks(spec, spec.runs(), store, runner, None, 0, backend, False)
     t = np.round(np.arange(6) * 1e-2, 12)
     summary = {"status": "ok", "checks": [], "metrics": {}}
-    for task in tasks[: n // 2]:  # as an earlier invocation left them
+    for task in tasks[: n // 2]:
         store.ledger.record({**task, "status": "ok", "error": "", "attempts": 1}, summary)
         store.writer.add(task["run_id"], folder / "none", {"time": t, "plant.x": t})
     store.flush()
     store.close()
+    return path
+
+
+def resume_once(n: int, folder: Path, runner: str, backend: str | None) -> dict:
+    """Half of an ``n``-run sweep recorded; the time from the command's start to its first
+    new run's start [s], and the ledger's part of it (in this process)."""
+    from cosim.sweep.cli import _Store, _tasks
+    from cosim.sweep.spec import load_sweep
+
+    path = _half_done(folder, n, runner, backend)
+    setup = _Store(load_sweep(path), folder / "res", keep_runs=False)
+    invocations = {r["invocation"] for r in setup.ledger.results().values()}
+    setup.close()
     t0 = time.perf_counter()  # the ledger's part of a resume: open it, enter the tasks, choose those to run
     spec = load_sweep(path)
     store = _Store(spec, folder / "res", keep_runs=False)
-    _, todo, _ = _tasks(spec, spec.runs(), store, RUNNER, None, 0, None, False)
+    _, todo, _ = _tasks(spec, spec.runs(), store, runner, None, 0, backend, False)
     store.close()
     ledger_s = time.perf_counter() - t0
-    first = folder / "first"
-    cmd = [sys.executable, "-m", "cosim.sweep", str(path), "-o", str(folder / "res"), "--runner", RUNNER, "-q",
-           "--no-figures", "-j", "2"]
+    cmd = [sys.executable, "-m", "cosim.sweep", str(path), "-o", str(folder / "res"), "-q", "--no-figures", "-j", "2"]
+    cmd += ["--runner", runner] + (["--backend", backend] if backend else [])
     t0 = time.time()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ, **{FIRST_FILE: str(first)}), start_new_session=True)
-    while not first.exists() and proc.poll() is None:
-        time.sleep(0.01)
-    os.kill(proc.pid, signal.SIGINT)  # the first new run is under way: stop the sweep
-    proc.communicate(timeout=600)
-    started = float(first.read_text()) - t0
-    print(f"\nresume of a {n}-run sweep with {n // 2} recorded: first new run started {started:.2f} s after the "
-          f"command (exit {proc.returncode}); of which the sweep file, the ledger and choosing the {len(todo)} runs"
-          f" to run: {ledger_s:.2f} s (the rest: the interpreter and its imports, starting the pool's workers)")
-    return [(f"resume: first new run {started:.2f} s after the command starts (< 2 s)", started < 2.0),
-            (f"resume: the ledger's part {ledger_s:.2f} s (< 1 s)", ledger_s < 1.0)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    first = _first_start(folder / "res" / "runs.sqlite", invocations.pop(), proc)
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGINT)  # the first new run is recorded: stop the sweep
+    _, err = proc.communicate(timeout=600)
+    if first is None:
+        raise SystemExit(f"resume: no new run was recorded (exit {proc.returncode}): {err[-2000:]}")
+    return {"first_s": first - t0, "ledger_s": ledger_s, "todo": len(todo)}
+
+
+def section_resume(n: int, keep: Path, repeat: int = 3) -> list[tuple[str, bool]]:
+    """Resume of an ``n``-run sweep half done, with the synthetic runner and with the
+    default one on native FMUs: the median over ``repeat`` of the time from the
+    command's start to its first new run, and where it goes."""
+    from cosim.sweep.pool import preload
+
+    print(f"\nresume of a {n}-run sweep with {n // 2} recorded, 2 workers (median of {repeat}):")
+    imports = statistics.median(_fresh_cpu("import cosim.sweep.cli") for _ in range(repeat))
+    print(f"  the command's imports: {imports:.2f} s CPU (a fresh interpreter importing cosim.sweep.cli)")
+    verdicts = []
+    for what, runner, backend in (("synthetic runner", RUNNER, None), ("default runner, native FMUs",
+                                                                       "cosim.run:run_file", "native")):
+        code = "\n".join(f"import {m}" for m in preload(runner))
+        if runner == RUNNER:
+            code += f"\nfrom cosim.sweep.execute import resolve_runner; resolve_runner({runner!r})"
+        server = statistics.median(_fresh_cpu(code) for _ in range(repeat))
+        res = [resume_once(n, keep / "resume", runner, backend) for _ in range(repeat)]
+        first = statistics.median(r["first_s"] for r in res)
+        ledger_s = statistics.median(r["ledger_s"] for r in res)
+        each = ", ".join(f"{r['first_s']:.2f}" for r in res)
+        print(f"  {what}: first new run {first:.2f} s after the command (runs {each}); "
+              f"beside it the pool's forkserver preloading {server:.2f} s CPU, the sweep file, the ledger and"
+              f" choosing the {res[0]['todo']} runs to run {ledger_s:.2f} s")
+        if runner == RUNNER:
+            verdicts += [(f"resume: first new run {first:.2f} s after the command starts (< 2 s)", first < 2.0),
+                         (f"resume: the ledger's part {ledger_s:.2f} s (< 1 s)", ledger_s < 1.0)]
+    return verdicts
 
 
 # --------------------------------------------------------------------------- fig11
@@ -407,16 +479,18 @@ def projection(fig11: dict | None, dask_rows: list[dict] | None) -> None:
     if not fig11 or fig11.get("run_wall_s") is None:
         return
     n, workers = 1_000_000, 100
-    run_s = fig11["run_wall_s"]
+    run_s = fig11["run_wall_s"] + fig11["parse_s"]  # the worker reads and thins the run's traces
     print(f"\nprojection, {n:.0e} Fig 11 runs on {workers} workers:")
-    print(f"  runs: {n:.0e} x {run_s:.3f} s (median wall of a run's process here) / {workers} workers ="
+    print(f"  runs: {n:.0e} x ({fig11['run_wall_s']:.3f} s, median wall of a run's process here, + "
+          f"{1e3 * fig11['parse_s']:.1f} ms, the worker reading its 1 ms CSV) / {workers} workers ="
           f" {n * run_s / workers / 3600:.2f} h")
     if dask_rows:
-        client_s = dask_rows[-1]["cpu_per_run_ms"] / 1e3 + fig11["parse_s"] + 1.0e-3
-        print(f"  client, serial: {dask_rows[-1]['cpu_per_run_ms']:.1f} ms (Dask round trip, ledger, synthetic"
-              f" run) + {1e3 * fig11['parse_s']:.1f} ms (reading the run's 1 ms CSV) + 1.0 ms (its dataset write)"
-              f" = {1e3 * client_s:.1f} ms a run: {n * client_s / 3600:.2f} h; it keeps up with the workers only"
-              f" while that is < {1e3 * run_s / workers:.1f} ms (a run's wall / workers)")
+        sched = dask_rows[-1]["cpu_per_run_ms"] + dask_rows[-1]["scheduler_cpu_per_run_ms"]
+        client_s = sched / 1e3 + 1.0e-3
+        print(f"  scheduler and client, serial: {sched:.1f} ms (Dask round trip, ledger, dataset of the synthetic"
+              f" run) + 1.0 ms (the dataset write of a Fig 11 run at 10 ms) = {1e3 * client_s:.1f} ms a run:"
+              f" {n * client_s / 3600:.2f} h; they keep up with the workers while that is < "
+              f"{1e3 * run_s / workers:.1f} ms (a run's wall / workers)")
         print(f"  wall: about max of the two, {max(n * run_s / workers, n * client_s) / 3600:.2f} h")
     print(f"  disk: {n:.0e} x {fig11['bytes_per_run'] / 1e3:.1f} kB = {n * fig11['bytes_per_run'] / 1e9:.0f} GB"
           f" (ledger, trace dataset, tables, report), {n // 256} part files of 256 runs")

@@ -719,19 +719,41 @@ def test_which_runs_share_workers(tmp_path):
     assert shares_workers([task(**{"fmu.plant.backend": "native"})] * 2, native)
 
 
-def test_sweep_workers_start_with_scipy_signal_imported(tmp_path):
-    """The envelope check's scipy.signal is imported once, by the pool's server, not by
-    every run (nor every worker)."""
+def test_the_pool_server_imports_the_runner_and_what_it_imports_once(tmp_path):
+    """The pool's server imports what the runs of the sweep's runner need, once: a file
+    runner and its imports (here scipy.signal) are imported by the server, not by the
+    runs' workers; the master's modules are the default runner's preload, not another
+    runner's (none of its runs imports pandas). The command runs in a process of its
+    own: the forkserver is one per process, started by its first sweep."""
+    from cosim.sweep.execute import DEFAULT_RUNNER
+    from cosim.sweep.pool import preload
+
     probe = tmp_path / "probe.py"
     probe.write_text(textwrap.dedent("""
-        import json, sys
+        import json, os, sys
         from pathlib import Path
+        import scipy.signal
+        IMPORTED_BY = os.getpid()
         def run(path, output=None, quiet=True, overrides=None):
-            s = {"status": "ok", "checks": [], "metrics": {"preloaded": "scipy.signal" in sys.modules}}
+            m = {"imported_here": IMPORTED_BY == os.getpid(), "pandas": "pandas" in sys.modules}
+            s = {"status": "ok", "checks": [], "metrics": m}
             (Path(output) / "summary.json").write_text(json.dumps(s))
             return s
         """))
-    s = run_sweep(write_sweep(tmp_path), output=tmp_path / "res", workers=2, runner=f"{probe}:run",
-                  progress=False, figures=False)
-    assert s["runs"] == 6
-    assert {r["metric.preloaded"] for r in read_csv(tmp_path / "res" / "runs.csv")} == {"1"}
+    proc = subprocess.run([sys.executable, "-m", "cosim.sweep", str(write_sweep(tmp_path)), "-o", str(tmp_path / "res"),
+                           "-j", "2", "--runner", f"{probe}:run", "-q", "--no-figures"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    rows = read_csv(tmp_path / "res" / "runs.csv")
+    assert len(rows) == 6 and {(r["metric.imported_here"], r["metric.pandas"]) for r in rows} == {("0", "0")}
+    assert "scipy.signal" in preload(DEFAULT_RUNNER) and "scipy.signal" not in preload(f"{probe}:run")
+    assert preload("json:dumps")[-1] == "json"
+
+
+def test_a_worker_imports_the_preload_its_server_lacks(tmp_path):
+    """A worker forked from a server started for another sweep of the same process
+    imports the modules of its own sweep's preload at its start."""
+    code = ("import sys, tempfile; from cosim.sweep import pool; assert 'json.tool' not in sys.modules; "
+            "pool._worker_start(tempfile.mkdtemp(), {}, {}, ['json.tool', 'no_such_module_here']); "
+            "print('json.tool' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "True"

@@ -83,10 +83,17 @@ def test_traces_round_trip_at_the_trace_interval(tmp_path, capsys):
     assert "no runs.sqlite (not the results directory of a sweep)" in capsys.readouterr().err
 
 
-def test_run_folders_go_once_traced_and_errored_ones_stay(tmp_path):
+def test_run_folders_go_once_traced_and_errored_ones_stay(tmp_path, monkeypatch):
     """By default the dataset holds the traces: the folders of finished runs are
-    removed but for the worst runs' (the report links their reports), that of a run
-    that raised stays (its traceback); the figure is drawn from the dataset."""
+    removed but for the worst runs' (the report links their reports, ranked by the
+    summaries their ledger rows hold: the sweep reads no run's summary.json), that of a
+    run that raised stays (its traceback); the figure is drawn from the dataset."""
+    from cosim.sweep import cli
+
+    def no_read(run_dir):
+        raise AssertionError(f"summary.json of {run_dir} read again")
+
+    monkeypatch.setattr(cli, "load_summary", no_read)
     extra = """
     [dimension.mode]
     target = "fake.mode"

@@ -66,11 +66,10 @@ import shutil  # noqa: E402
 import signal  # noqa: E402
 import time  # noqa: E402
 
-from fmu_build.catalog import BACKENDS  # noqa: E402
 from model.cli import CommandParser  # noqa: E402
 
 from ..output import RESULTS_CSV  # noqa: E402
-from ..scenario import FMI_VERSIONS  # noqa: E402
+from .dask_exec import TRACES_KEY  # noqa: E402
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
     MARKER,
@@ -81,7 +80,7 @@ from .execute import (  # noqa: E402
     file_digest,
     make_task,
 )
-from .pool import run_tasks, start_server  # noqa: E402
+from .pool import early_pool, run_tasks, start_server  # noqa: E402
 from .report import (  # noqa: E402
     N_WORST,
     OutputError,
@@ -172,6 +171,10 @@ def backend_overrides(spec: SweepSpec, backend: str | None, fmi_version: int | N
     keys = {k: v for k, v in (("backend", backend), ("fmi_version", fmi_version)) if v is not None}
     if not keys:
         return {}
+    from fmu_build.catalog import BACKENDS
+
+    from ..scenario import FMI_VERSIONS
+
     if fmi_version is not None and fmi_version not in FMI_VERSIONS:
         raise SweepError(f"--fmi-version {fmi_version!r}: expected one of {', '.join(map(str, FMI_VERSIONS))}")
     if backend is not None and backend not in BACKENDS:
@@ -321,9 +324,9 @@ class _WorstRuns:
         self.spec = spec
         self.top: list[tuple[float, int, str]] = []  # (-value, index, run_id), best kept first
 
-    def offer(self, marker: dict, run_dir: Path) -> None:
-        """Rank a finished run by its master summary in ``run_dir``."""
-        value = ranking_value(self.spec, load_summary(run_dir))
+    def offer(self, marker: dict, summary: dict | None) -> None:
+        """Rank a finished run by its master summary (as its ledger row holds it)."""
+        value = ranking_value(self.spec, summary)
         if value is not None:
             self.top = sorted([*self.top, (-value, marker.get("index", 0), marker["run_id"])])[:N_WORST]
 
@@ -392,11 +395,14 @@ class _Store:
         return lost
 
     def add(self, marker: dict) -> None:
-        """Collect one finished run's traces (runs of other statuses keep their folder)."""
+        """Collect one finished run's traces (runs of other statuses keep their folder):
+        those its marker carries (a Dask worker's, at the trace interval already, which
+        ``decimate`` leaves as they are), else those of its results file."""
         if marker["status"] in TRACED:
             run_dir = self.runs_dir / marker["run_id"]
-            self.worst.offer(marker, run_dir)
-            self._drop(self.writer.add(marker["run_id"], run_dir, load_series(run_dir)))
+            self.worst.offer(marker, self.ledger.summary(marker["run_id"]))
+            series = marker[TRACES_KEY] if TRACES_KEY in marker else load_series(run_dir)
+            self._drop(self.writer.add(marker["run_id"], run_dir, series))
 
     def flush(self) -> None:
         """Write the collected traces and remove their runs' folders (unless keep_runs)."""
@@ -434,10 +440,10 @@ def _tasks(spec, runs, store: _Store, runner, timeout, retries, backend, rerun_f
     extra_ov = backend_overrides(spec, backend, fmi_version)
     plan = _plan_text(_plan(spec, runs))
     atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
-    digest = file_digest(spec.base)
-    tasks = [make_task(r, spec.base, store.runs_dir / r.run_id, runner, timeout, retries, ledger=store.ledger.path,
+    digest, runs_dir, base, ledger = file_digest(spec.base), str(store.runs_dir), str(spec.base), str(store.ledger.path)
+    tasks = [make_task(r, base, os.path.join(runs_dir, r.run_id), runner, timeout, retries, ledger=ledger,
                        invocation=store.invocation, base_sha256=digest) for r in runs]
-    for t in tasks:
+    for t in tasks if extra_ov else ():
         t["overrides"] = {**t["overrides"], **extra_ov}
     todo, previous = store.todo(tasks, rerun_failed)
     return tasks, todo, previous
@@ -464,7 +470,10 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
     if limit is not None:
         runs = runs[:limit]
     store = _Store(spec, out, keep_runs)
+    pool = None
     try:
+        if not (scheduler or dask_local):  # its workers start while _tasks reads the ledger
+            pool = early_pool(runner, workers, len(runs))
         tasks, todo, previous = _tasks(spec, runs, store, runner, timeout, retries, backend, rerun_failed,
                                        fmi_version)
         t0 = time.perf_counter()
@@ -472,7 +481,8 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
             with stop.armed():  # the first signal stops the runs at once (or starts none)
                 scenario = _prepare(spec, todo, runner)
                 gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local,
-                                progress=progress, tally=tally, scenario=scenario)
+                                progress=progress, tally=tally, scenario=scenario, pool=pool,
+                                traces=(spec.trace_interval, keep_runs))
                 try:
                     for marker in gen:
                         with stop.disarmed():  # its traces are collected whole
@@ -487,6 +497,9 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
     except BaseException:
         store.close()
         raise
+    finally:
+        if pool is not None:
+            pool.close()
     extra = {
         "executed": len(tally.started),
         "attempts": tally.attempts,
@@ -602,6 +615,28 @@ def main(argv: list[str] | None = None) -> int:
         return _command(args, stop)
 
 
+class _Choices:
+    """The allowed values of an option, read from the module that defines them (``name``
+    in ``module``) when argparse first asks for them (the option given, ``--help``, a
+    usage error; the options name a ``metavar``, else argparse lists the values as each
+    option is added): the command parses its arguments without importing the scenario
+    machinery, some 0.4 s of the time before a sweep's first run."""
+
+    def __init__(self, module: str, name: str):
+        self.module, self.name = module, name
+
+    def _values(self) -> tuple:
+        import importlib
+
+        return tuple(getattr(importlib.import_module(self.module), self.name))
+
+    def __contains__(self, value) -> bool:
+        return value in self._values()
+
+    def __iter__(self):
+        return iter(self._values())
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``eha-sweep``.
 
@@ -640,9 +675,11 @@ exit codes: 0 every run passed, 1 some run failed or errored, 2 bad input,
     ap.add_argument("--retries", type=int, default=0, metavar="N",
                     help="run again a run whose process dies up to N times, then record it as an error "
                          "(default %(default)s)")
-    ap.add_argument("--backend", choices=BACKENDS, help="backend of every built-in FMU (default: the scenario's)")
-    ap.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS,
-                    help="FMI version of every built-in FMU (3 from the native backend; default: the scenario's)")
+    ap.add_argument("--backend", choices=_Choices("fmu_build.catalog", "BACKENDS"), metavar="BACKEND",
+                    help="backend of every built-in FMU: %(choices)s (default: the scenario's)")
+    ap.add_argument("--fmi-version", type=int, choices=_Choices("cosim.scenario", "FMI_VERSIONS"), metavar="N",
+                    help="FMI version of every built-in FMU: %(choices)s (3 from the native backend; default: the "
+                         "scenario's)")
     ap.add_argument("--runner", default=DEFAULT_RUNNER, metavar="MODULE:FUNCTION",
                     help="function called per run with run_file's signature (default %(default)s)")
     ap.add_argument("--keep-runs", action="store_true",

@@ -4,7 +4,10 @@ Each run is one task; the task starts ``python -m cosim.sweep.execute TASK.json`
 subprocess (dask worker processes are daemonic and may not fork children of their own)
 in a scratch directory on the worker and returns the files of the run directory as
 bytes, so the cluster needs the project installed and the scenario files at the same
-paths, but no shared result filesystem. A worker lost mid-run is dask's to handle: the
+paths, but no shared result filesystem. The worker reads the run's traces and thins
+them to the sweep's trace interval itself (``pack_run``): the sweep's process writes
+them to its dataset as they arrive, without parsing a full-resolution results file per
+run (sent only with ``--keep-runs``). A worker lost mid-run is dask's to handle: the
 scheduler hands its tasks to another worker. The sweep submits ``IN_FLIGHT_PER_THREAD``
 tasks per worker thread and tops up as results come back, so that its memory does not
 grow with the run count. The run directory and its marker are those of
@@ -42,26 +45,66 @@ from .execute import (
     write_marker,
 )
 
-__all__ = ["dask_task", "run_dask"]
+__all__ = ["TRACES_KEY", "dask_task", "pack_run", "run_dask"]
 
 
-def _pack_dir(path: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+def _pack_dir(path: Path, skip: tuple[str, ...] = ()) -> dict[str, bytes]:
+    return {name: p.read_bytes() for p in sorted(path.rglob("*"))
+            if p.is_file() and (name := str(p.relative_to(path))) not in skip}
 
 
-def dask_task(task: dict) -> dict[str, bytes]:
-    """Run ``task`` on a dask worker in a subprocess; return the run directory's files.
+#: the key of a Dask run's result holding its traces at the sweep's trace interval
+#: (``pack_run``); its other keys are the run directory's files
+TRACES_KEY = "traces"
+
+
+def pack_run(run_dir: Path, traces: tuple | None) -> dict:
+    """What a Dask worker sends back of a finished run in ``run_dir``.
+
+    Parameters
+    ----------
+    run_dir : Path
+        The worker's scratch run directory.
+    traces : tuple or None
+        ``(trace_interval, keep_runs)`` of the sweep: the worker reads the run's traces
+        and thins them to the trace interval (``cosim.sweep.dataset.decimate``), so that
+        the sweep's process writes them to its dataset as they come, and sends the
+        full-resolution results file only with ``keep_runs``. None: every file as it is.
+
+    Returns
+    -------
+    dict
+        ``{relative path: bytes}`` of the run directory (``sweep_run.json`` among them),
+        and with ``traces`` the key ``TRACES_KEY``: ``{"time": t, name: values}`` (numpy
+        arrays) or None for a run that recorded none.
+    """
+    if traces is None:
+        return _pack_dir(run_dir)
+    from ..output import RESULTS_CSV
+    from .dataset import decimate
+    from .report import load_series
+
+    interval, keep_runs = traces
+    series = load_series(run_dir)
+    out: dict = _pack_dir(run_dir, skip=() if keep_runs else (RESULTS_CSV,))
+    out[TRACES_KEY] = None if series is None else decimate(series, interval)
+    return out
+
+
+def dask_task(task: dict, traces: tuple | None = None) -> dict:
+    """Run ``task`` on a dask worker in a subprocess; return what the sweep needs of it.
 
     Parameters
     ----------
     task : dict
         The task; its ``out_dir`` is replaced by a scratch folder on the worker.
+    traces : tuple, optional
+        ``(trace_interval, keep_runs)`` (``pack_run``).
 
     Returns
     -------
     dict
-        ``{relative path: bytes}`` of the run directory, ``sweep_run.json`` among them.
-        Raises StorageFull when the worker's disk is full.
+        ``pack_run``'s files and traces. Raises StorageFull when the worker's disk is full.
     """
     scratch = Path(tempfile.mkdtemp(prefix=f"sweep-{task['run_id']}-"))
     try:
@@ -94,26 +137,31 @@ def dask_task(task: dict) -> dict[str, bytes]:
                              f"{_one_line(proc.stderr[-300:])}".rstrip(": "), time.perf_counter() - t0,
                              attempts=attempt)
                 break
-        return _pack_dir(Path(remote["out_dir"]))
+        return pack_run(Path(remote["out_dir"]), traces)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
-def _unpack(task: dict, files: dict[str, bytes]) -> dict:
+def _unpack(task: dict, files: dict) -> dict:
     """Write a Dask run's files into its run directory and record its result (the
-    marker of the worker's scratch run) as the task's marker."""
+    marker of the worker's scratch run) as the task's marker; the marker carries the
+    run's traces under ``TRACES_KEY`` when the worker sent them (``pack_run``)."""
     out = Path(task["out_dir"])
     with _storage():
         out.mkdir(parents=True, exist_ok=True)
         for name, data in files.items():
-            if name == MARKER:
+            if name in (MARKER, TRACES_KEY):
                 continue
             target = out / name
-            target.parent.mkdir(parents=True, exist_ok=True)
+            if "/" in name:
+                target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(data)
     marker = json.loads(files[MARKER])
     extra = {k: marker[k] for k in ("attempts", "process_cpu_time") if k in marker}
-    return write_marker(task, marker["status"], marker.get("error", ""), marker.get("process_wall_time"), **extra)
+    marker = write_marker(task, marker["status"], marker.get("error", ""), marker.get("process_wall_time"), **extra)
+    if TRACES_KEY in files:
+        marker[TRACES_KEY] = files[TRACES_KEY]
+    return marker
 
 
 #: tasks in flight on the cluster per worker thread: enough to keep every worker busy
@@ -161,7 +209,8 @@ class _Bound:
         return self._n
 
 
-def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
+def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally,
+             traces: tuple | None = None) -> Iterator[dict]:
     """The markers of ``tasks`` run on a dask cluster, in completion order.
 
     The tasks go to the scheduler in bounded batches (``_Bound``), topped up each time
@@ -177,12 +226,16 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
         Address of a running dask scheduler.
     tally : Tally
         Counts of what happened.
+    traces : tuple, optional
+        ``(trace_interval, keep_runs)``: the workers send each run's traces thinned to
+        the trace interval and the results file only with ``keep_runs`` (``pack_run``);
+        None: every file of the run.
 
     Yields
     ------
     dict
-        The markers; on an interruption the tasks executing on a worker are recorded as
-        "interrupted" before it propagates.
+        The markers (with ``TRACES_KEY`` given ``traces``); on an interruption the
+        tasks executing on a worker are recorded as "interrupted" before it propagates.
     """
     from distributed import as_completed
 
@@ -194,7 +247,7 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
     def submit(n: int) -> list:
         new = []
         for t in itertools.islice(queue, max(0, n)):
-            fut = client.submit(dask_task, t, key=f"sweep-{t['run_id']}-{t['base_sha256'][:8]}", pure=False)
+            fut = client.submit(dask_task, t, traces, key=f"sweep-{t['run_id']}-{t['base_sha256'][:8]}", pure=False)
             futures[fut] = t
             new.append(fut)
         return new

@@ -273,6 +273,22 @@ class Ledger:
         want = set(run_ids)
         return {r["run_id"]: r for r in self.con.execute("SELECT * FROM runs") if r["run_id"] in want}
 
+    def summary(self, run_id: str) -> dict | None:
+        """The master's summary of one run as recorded.
+
+        Parameters
+        ----------
+        run_id : str
+            The run.
+
+        Returns
+        -------
+        dict or None
+            The summary; None for a run without one (pending, errored, absent).
+        """
+        row = self.con.execute("SELECT summary FROM runs WHERE run_id = ?", (run_id,)).fetchone()
+        return json.loads(row[0]) if row is not None and row[0] else None
+
     def record(self, marker: dict, summary: dict | None = None) -> None:
         """``record`` on this connection.
 

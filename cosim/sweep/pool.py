@@ -30,6 +30,15 @@ fourth alone (``ProcessExpired`` with its exit code). A crash or hang must cost 
 own run only: pebble. Its slower worker replacement costs the pythonfmu runs that need
 a fresh worker; the native runs share theirs.
 
+What the server preloads depends on the sweep's runner (``preload``): for the default
+runner the master and its dependencies (``PRELOAD``, some 2 s of CPU: ``scipy.signal``
+alone is 0.8 s); for any other runner the sweep's own execution modules and the runner
+itself (a module, or a file imported by path: ``RUNNER_ENV``) with what it imports,
+since such a runner need not use the master at all. The forkserver is one per process
+and keeps the preload of its start: a worker forked from a server started for another
+sweep of the same process imports what this sweep's runner needs and the server lacks
+(once per worker, ``_worker_start``).
+
 Workers run in a session of their own (Ctrl-C in the terminal reaches the sweep only,
 which stops them), with the sweep's environment and with their temporary files in a
 folder the sweep removes. As with every forkserver or spawn pool, a worker imports the
@@ -38,6 +47,8 @@ a script runs its sweep under ``if __name__ == "__main__":``.
 """
 from __future__ import annotations
 
+import contextlib
+import itertools
 import json
 import multiprocessing
 import os
@@ -45,6 +56,7 @@ import re
 import shutil
 import sys
 import tempfile
+import threading
 import time
 import zipfile
 from collections.abc import Iterator
@@ -65,10 +77,12 @@ from .execute import (
     _one_line,
     default_workers,
     read_marker,
+    resolve_runner,
     write_marker,
 )
 
-__all__ = ["PRELOAD", "PREPARE_ENV", "run_tasks", "run_local", "shares_workers", "start_server", "extract_once"]
+__all__ = ["PRELOAD", "RUNNER_PRELOAD", "PREPARE_ENV", "RUNNER_ENV", "preload", "run_tasks", "run_local", "LocalPool",
+           "early_pool", "shares_workers", "start_server", "extract_once"]
 
 #: Modules the forkserver imports once, so that no worker imports them again: the
 #: master, fmpy's loader and validation, the envelope check's scipy, the results writer's
@@ -81,8 +95,21 @@ PRELOAD = ("numpy", "scipy.linalg", "scipy.signal", "lxml.etree", "fmpy", "fmpy.
            "cosim.checks", "cosim.html_report", "cosim.run", "cosim.kernel", "fmu_build.builtin",
            "fmu_build.native", "cosim.sweep.pool", "cosim.sweep.prepared")
 
+#: tasks handed to the pool per worker process at once, topped up as each finishes:
+#: enough that a worker finds its next task waiting, few enough that the sweep's process
+#: neither pickles every task before the first run starts nor waits on all of them each
+#: time one finishes (``concurrent.futures.wait`` goes through every future it is given)
+IN_FLIGHT_PER_WORKER = 4
+
+#: What the forkserver imports for a sweep of another runner than the default, before the
+#: runner itself: this module (the sweep's execution: ``cosim.sweep.execute``, numpy).
+RUNNER_PRELOAD = ("cosim.sweep.pool",)
+
 #: environment variable of the forkserver naming what it prepares (``cosim.sweep.prepared``)
 PREPARE_ENV = "COSIM_SWEEP_PREPARE"
+#: environment variable of the forkserver naming the runner it imports (``RUNNER_ENV``
+#: unset for the default runner, whose modules ``PRELOAD`` lists)
+RUNNER_ENV = "COSIM_SWEEP_RUNNER"
 
 #: override keys that choose an FMU (its file or backend)
 _FMU_CHOICE = re.compile(r"^fmu\.[^.]+\.(source|backend)$")
@@ -122,12 +149,40 @@ def shares_workers(tasks: list[dict], scenario) -> bool:
     return not any(_embeds_python(f.path) for f in scenario.fmus.values())
 
 
-def _worker_start(scratch: str, environ: dict, extracted: dict) -> None:
+def preload(runner: str) -> list[str]:
+    """The modules the pool's forkserver imports for a sweep of ``runner``.
+
+    Parameters
+    ----------
+    runner : str
+        The sweep's runner (``module:function`` or ``file.py:function``).
+
+    Returns
+    -------
+    list of str
+        ``PRELOAD`` for the default runner; else ``RUNNER_PRELOAD`` and the runner's
+        module (a file runner is imported by ``_import_runner``, not by name).
+    """
+    if runner == DEFAULT_RUNNER:
+        return list(PRELOAD)
+    module = runner.rpartition(":")[0]
+    return [*RUNNER_PRELOAD, *(() if module.endswith(".py") else (module,))]
+
+
+def _worker_start(scratch: str, environ: dict, extracted: dict, modules: list[str]) -> None:
     """A worker's start: a session of its own, the sweep's environment ``environ`` (the
     forkserver has the one of its own start), the sweep's extractions of its FMUs
-    (``extracted``: .fmu path -> folder), temporary files under ``scratch``."""
+    (``extracted``: .fmu path -> folder), temporary files under ``scratch``, and the
+    ``modules`` of the sweep's preload imported (the server has them, but for one
+    started for another sweep of this process: ``preload``)."""
+    import importlib
+
     from ..fmi import use_extraction
 
+    for name in modules:
+        if name not in sys.modules:
+            with contextlib.suppress(ImportError):  # as the forkserver skips a module not installed
+                importlib.import_module(name)
     if hasattr(os, "setsid"):
         os.setsid()
     os.environ.clear()
@@ -156,10 +211,10 @@ def extract_once(scenario, scratch: str) -> dict:
     dict
         .fmu path -> folder.
     """
-    from fmpy import extract
-
     out = {}
     for i, f in enumerate(scenario.fmus.values() if scenario is not None else ()):
+        from fmpy import extract
+
         path = str(f.path)  # as the runs' loading names it (cosim.fmi.unzip's key)
         if path not in out:
             out[path] = str(extract(path, unzipdir=os.path.join(scratch, f"fmu-{i}")))
@@ -178,17 +233,15 @@ def _context(runner: str):
     if "forkserver" not in multiprocessing.get_all_start_methods():  # pragma: no cover
         return multiprocessing.get_context("spawn")
     ctx = multiprocessing.get_context("forkserver")
-    module = runner.rpartition(":")[0]
-    extra = () if module.endswith(".py") or module in PRELOAD else (module,)
-    ctx.set_forkserver_preload([*PRELOAD, *extra])
+    ctx.set_forkserver_preload(preload(runner))
     return ctx
 
 
 def start_server(runner: str, base=None, overrides: dict | None = None) -> None:
-    """Start the pool's forkserver now, so that its preloading (``PRELOAD``, some 2.5 s
-    of CPU) runs beside what the sweep does before its first run (sampling, loading the
-    base scenario) rather than after it. Nothing happens where it runs already or where
-    there is no forkserver.
+    """Start the pool's forkserver now, so that its preloading (``preload``: some 2 s of
+    CPU for the default runner) runs beside what the sweep does before its first run
+    (entering its runs in the ledger, loading the base scenario) rather than after it.
+    Nothing happens where it runs already or where there is no forkserver.
 
     Parameters
     ----------
@@ -206,10 +259,13 @@ def start_server(runner: str, base=None, overrides: dict | None = None) -> None:
         return
     if runner == DEFAULT_RUNNER and base is not None:
         os.environ[PREPARE_ENV] = json.dumps([str(base), dict(overrides or {})])
+    elif runner != DEFAULT_RUNNER:
+        os.environ[RUNNER_ENV] = runner
     try:
         forkserver.ensure_running()  # the server takes this process's environment
     finally:
         os.environ.pop(PREPARE_ENV, None)
+        os.environ.pop(RUNNER_ENV, None)
 
 
 def _outcome(fut, task: dict, attempt: int, t0: float, tally: Tally) -> dict | None:
@@ -253,7 +309,82 @@ def _stop(pool: ProcessPool, running: dict, tally: Tally) -> None:
                 pass  # no marker: unfinished all the same
 
 
-def run_local(tasks: list[dict], workers: int | None, tally: Tally, scenario=None) -> Iterator[dict]:
+class LocalPool:
+    """The sweep's ``pebble.ProcessPool``, its workers started in the background at once,
+    so that they fork from the forkserver (once it has preloaded) while the sweep still
+    reads its ledger.
+
+    Parameters
+    ----------
+    runner : str
+        The sweep's runner.
+    workers : int
+        Worker processes.
+    shared : bool
+        Workers run task after task (``shares_workers``), else one task each.
+    scenario : cosim.scenario.Scenario, optional
+        The base scenario whose FMUs are extracted once for every worker.
+    """
+
+    def __init__(self, runner: str, workers: int, shared: bool = False, scenario=None):
+        self.workers, self.closed = workers, False
+        self.scratch = tempfile.mkdtemp(prefix="sweep-")
+        self.pool = ProcessPool(max_workers=workers, max_tasks=0 if shared else 1, initializer=_worker_start,
+                                initargs=(self.scratch, dict(os.environ), extract_once(scenario, self.scratch),
+                                          preload(runner)), context=_context(runner))
+        self._starting = threading.Thread(target=self._start, name="sweep-pool-start", daemon=True)
+        self._starting.start()
+
+    def _start(self) -> bool:
+        # pebble starts its workers when first asked whether the pool is active (a
+        # worker's start waits for the forkserver's preloading: hence this thread)
+        with contextlib.suppress(Exception):  # the first schedule raises it again
+            return self.pool.active
+        return False
+
+    def schedule(self, task: dict):
+        """The future of ``task`` run in a worker (``_one_run``)."""
+        self._starting.join()
+        return self.pool.schedule(_one_run, args=(task,), timeout=task.get("timeout"))
+
+    def close(self) -> None:
+        """Stop the workers (SIGTERM, SIGKILL after pebble's grace) and remove their
+        temporary files; again, nothing happens."""
+        if self.closed:
+            return
+        self.closed = True
+        self._starting.join()
+        self.pool.stop()
+        self.pool.join()
+        shutil.rmtree(self.scratch, ignore_errors=True)
+
+
+def early_pool(runner: str, workers: int | None, n_tasks: int) -> LocalPool | None:
+    """A pool for a sweep of another runner than the default, started before its tasks
+    are known (``LocalPool``); None for the default runner, whose pool depends on the
+    base scenario (made by ``run_local``), or without tasks.
+
+    Parameters
+    ----------
+    runner : str
+        The sweep's runner.
+    workers : int, optional
+        Worker processes (default all cores).
+    n_tasks : int
+        The most tasks the sweep may run (fewer workers when fewer).
+
+    Returns
+    -------
+    LocalPool or None
+        The pool, for ``run_local``.
+    """
+    if runner == DEFAULT_RUNNER or n_tasks < 1:
+        return None
+    return LocalPool(runner, min(workers or default_workers(), n_tasks))
+
+
+def run_local(tasks: list[dict], workers: int | None, tally: Tally, scenario=None,
+              pool: LocalPool | None = None) -> Iterator[dict]:
     """The markers of ``tasks`` run on a local pool, in completion order.
 
     Parameters
@@ -268,6 +399,9 @@ def run_local(tasks: list[dict], workers: int | None, tally: Tally, scenario=Non
         The base scenario loaded with the first task's overrides (default runner only):
         its FMUs are extracted once for every worker, and workers run task after task
         where ``shares_workers`` allows it (else one task each).
+    pool : LocalPool, optional
+        The pool to run them on (``early_pool``); default one made here. It is closed
+        when the runs end.
 
     Yields
     ------
@@ -276,21 +410,20 @@ def run_local(tasks: list[dict], workers: int | None, tally: Tally, scenario=Non
         their runs recorded as "interrupted" before it propagates.
     """
     if not tasks:
+        if pool is not None:
+            pool.close()
         return
-    workers = min(workers or default_workers(), len(tasks))
-    scratch = tempfile.mkdtemp(prefix="sweep-")
-    shared = shares_workers(tasks, scenario)
-    pool = ProcessPool(max_workers=workers, max_tasks=0 if shared else 1, initializer=_worker_start,
-                       initargs=(scratch, dict(os.environ), extract_once(scenario, scratch)),
-                       context=_context(tasks[0]["runner"]))
+    if pool is None:
+        n = min(workers or default_workers(), len(tasks))
+        pool = LocalPool(tasks[0]["runner"], n, shares_workers(tasks, scenario), scenario)
     running: dict = {}
+    queue = iter(tasks)
 
     def submit(task: dict, attempt: int) -> None:
-        running[pool.schedule(_one_run, args=(task,), timeout=task.get("timeout"))] = (
-            task, attempt, time.perf_counter())
+        running[pool.schedule(task)] = (task, attempt, time.perf_counter())
 
     try:
-        for task in tasks:
+        for task in itertools.islice(queue, IN_FLIGHT_PER_WORKER * pool.workers):
             submit(task, 1)
         while running:
             done, _ = wait(list(running), return_when=FIRST_COMPLETED)
@@ -300,17 +433,17 @@ def run_local(tasks: list[dict], workers: int | None, tally: Tally, scenario=Non
                 if marker is None:
                     submit(task, attempt + 1)
                     continue
+                for nxt in itertools.islice(queue, 1):
+                    submit(nxt, 1)
                 if fut.exception() is None:  # from the run's start in its worker to its marker here
                     tally.wall(task["run_id"], time.time() - fut.result()[1])
                 yield marker
     except BaseException:
         _hold_signals()
-        _stop(pool, running, tally)
+        _stop(pool.pool, running, tally)
         raise
     finally:
-        pool.stop()
-        pool.join()
-        shutil.rmtree(scratch, ignore_errors=True)
+        pool.close()
 
 
 def run_tasks(
@@ -321,6 +454,8 @@ def run_tasks(
     progress: bool | None = None,
     tally: Tally | None = None,
     scenario=None,
+    pool: LocalPool | None = None,
+    traces: tuple | None = None,
 ) -> Iterator[dict]:
     """Execute ``tasks`` and yield their markers as they finish (completion order).
 
@@ -341,6 +476,11 @@ def run_tasks(
     scenario : cosim.scenario.Scenario, optional
         The base scenario loaded with the first task's overrides, for the local pool
         (``run_local``).
+    pool : LocalPool, optional
+        The local pool to run on (``early_pool``); closed here in any case.
+    traces : tuple, optional
+        ``(trace_interval, keep_runs)`` of the sweep, for the Dask workers
+        (``cosim.sweep.dask_exec.pack_run``).
 
     Returns
     -------
@@ -357,9 +497,9 @@ def run_tasks(
         bar = tqdm(total=len(tasks), unit="run", dynamic_ncols=True)
     try:
         if scheduler or dask_local:
-            source = dask_exec.run_dask(tasks, workers, scheduler, tally)
+            source = dask_exec.run_dask(tasks, workers, scheduler, tally, traces)
         else:
-            source = run_local(tasks, workers, tally, scenario)
+            source = run_local(tasks, workers, tally, scenario, pool)
         not_ok = {"check_failed": 0, "fmu_error": 0, ERROR_STATUS: 0}
         for marker in source:
             if bar is not None:
@@ -371,5 +511,20 @@ def run_tasks(
     finally:
         if source is not None:
             source.close()  # stops and records the running runs when we were interrupted
+        if pool is not None:  # run_local closes it, but for a generator closed before it began
+            pool.close()
         if bar is not None:
             bar.close()
+
+
+def _import_runner() -> None:
+    """In the pool's forkserver (``start_server``): import the runner that ``RUNNER_ENV``
+    names, a module or a file, so that every worker forked from it finds the runner and
+    what it imports imported. Errors are the runs' to report: each resolves its runner."""
+    runner = os.environ.get(RUNNER_ENV)
+    if runner:
+        with contextlib.suppress(Exception):
+            resolve_runner(runner)
+
+
+_import_runner()
