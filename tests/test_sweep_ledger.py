@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from cosim.sweep import main, run_sweep
+from cosim.sweep.dask_exec import write_files
 from cosim.sweep.dataset import TRACES, TraceReader
 from cosim.sweep.ledger import LEDGER, Ledger, record
 
@@ -247,3 +248,51 @@ def test_dask_client_memory_is_flat_in_the_run_count(tmp_path):
     assert small["passed"] == 300 and large["passed"] == 3000
     assert small["most_tasks_on_scheduler"] <= 8 and large["most_tasks_on_scheduler"] <= 8
     assert large["running_rss_mb"] <= max(1.1 * small["running_rss_mb"], small["running_rss_mb"] + 20), (small, large)
+
+
+@pytest.mark.slow
+def test_dask_workers_send_the_traces_thinned_and_the_client_reads_no_results_file(tmp_path, monkeypatch):
+    """On Dask the workers thin each run's traces to the trace interval and send them
+    with the run's result: the sweep's process parses no results file, its dataset
+    holds the traces the local pool's does, to the bit, and the only run folders it
+    writes are those it keeps (the worst runs', with their summary and no results file)."""
+    from distributed import LocalCluster
+
+    from cosim.sweep import cli
+
+    path = write_sweep(tmp_path, gains=(1.5, 1.2, 1.1, 1.05, 1.02, 1.0))  # 12 runs, the worst first
+    path.write_text("trace_interval = 0.2\n" + path.read_text(), encoding="utf-8")
+    local = run_sweep(path, output=tmp_path / "local", workers=2, runner=RUNNER, progress=False, figures=False)
+
+    def no_parse(run_dir):
+        raise AssertionError(f"the sweep's process parsed the results file of {run_dir}")
+
+    monkeypatch.setattr(cli, "load_series", no_parse)
+    written = []
+    monkeypatch.setattr(cli, "write_files", lambda out, files: written.append(out.name) or write_files(out, files))
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        dask = run_sweep(path, output=tmp_path / "dask", scheduler=cluster.scheduler_address, runner=RUNNER,
+                         progress=False, figures=False)
+    assert dask["runs"] == local["runs"] == 12 and dask["passed"] == local["passed"]
+    readers = {}
+    for name in ("local", "dask"):
+        ledger = Ledger(tmp_path / name / LEDGER)
+        readers[name] = TraceReader(tmp_path / name, ledger.places())
+        ledger.close()
+    for row in read_csv(tmp_path / "dask" / "runs.csv"):
+        a, b = readers["local"].series(row["run_id"]), readers["dask"].series(row["run_id"])
+        assert list(a) == list(b) and len(a["time"]) == 26
+        assert all(np.array_equal(a[k], b[k]) for k in a), row["run_id"]
+    # written: the runs among the 5 worst so far when they arrived (in the order the ledger recorded them)
+    rows = {r["run_id"]: r for r in read_csv(tmp_path / "dask" / "runs.csv")}
+    con = sqlite3.connect(tmp_path / "dask" / LEDGER)
+    arrived = [r[0] for r in con.execute("SELECT run_id FROM runs ORDER BY finished")]
+    con.close()
+    top, entered = [], []
+    for rid in arrived:
+        top = sorted([*top, (-float(rows[rid]["max_violation_mm"]), int(rows[rid]["index"]), rid)])[:5]
+        entered += [rid] if any(t[2] == rid for t in top) else []
+    worst = {w["run_id"] for w in dask["worst"]}
+    assert sorted(written) == sorted(entered) and len(entered) < 12
+    assert {p.name for p in (tmp_path / "dask" / "runs").iterdir()} == worst
+    assert all(sorted(p.name for p in (tmp_path / "dask" / "runs" / r).iterdir()) == ["summary.json"] for r in worst)

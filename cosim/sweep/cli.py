@@ -69,7 +69,7 @@ import time  # noqa: E402
 from model.cli import CommandParser  # noqa: E402
 
 from ..output import RESULTS_CSV  # noqa: E402
-from .dask_exec import TRACES_KEY  # noqa: E402
+from .dask_exec import FILES_KEY, TRACES_KEY, write_files  # noqa: E402
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
     MARKER,
@@ -80,6 +80,7 @@ from .execute import (  # noqa: E402
     file_digest,
     make_task,
 )
+from .ledger import TRACED  # noqa: E402
 from .pool import early_pool, run_tasks, start_server  # noqa: E402
 from .report import (  # noqa: E402
     N_WORST,
@@ -312,8 +313,6 @@ def run_sweep(
                       fmi_version=fmi_version)
 
 
-#: statuses whose runs recorded traces (their folders go once the traces are in the dataset)
-TRACED = ("ok", "check_failed", "fmu_error")
 
 
 class _WorstRuns:
@@ -397,12 +396,18 @@ class _Store:
     def add(self, marker: dict) -> None:
         """Collect one finished run's traces (runs of other statuses keep their folder):
         those its marker carries (a Dask worker's, at the trace interval already, which
-        ``decimate`` leaves as they are), else those of its results file."""
+        ``decimate`` leaves as they are), else those of its results file. The files of a
+        Dask run that come with its marker are written to its folder only where they
+        stay: with keep_runs, and while it ranks among the worst runs (one that does not
+        when it arrives never will)."""
         if marker["status"] in TRACED:
-            run_dir = self.runs_dir / marker["run_id"]
-            self.worst.offer(marker, self.ledger.summary(marker["run_id"]))
+            rid = marker["run_id"]
+            run_dir = self.runs_dir / rid
+            self.worst.offer(marker, self.ledger.summary(rid))
+            if FILES_KEY in marker and (self.keep_runs or rid in self.worst):
+                write_files(run_dir, marker[FILES_KEY])
             series = marker[TRACES_KEY] if TRACES_KEY in marker else load_series(run_dir)
-            self._drop(self.writer.add(marker["run_id"], run_dir, series))
+            self._drop(self.writer.add(rid, run_dir, series))
 
     def flush(self) -> None:
         """Write the collected traces and remove their runs' folders (unless keep_runs)."""

@@ -34,6 +34,7 @@ from .execute import (
     ERROR_STATUS,
     EXIT_STORAGE,
     MARKER,
+    SUMMARY,
     StorageFull,
     Tally,
     _hold_signals,
@@ -45,7 +46,7 @@ from .execute import (
     write_marker,
 )
 
-__all__ = ["TRACES_KEY", "dask_task", "pack_run", "run_dask"]
+__all__ = ["FILES_KEY", "TRACES_KEY", "dask_task", "pack_run", "run_dask", "write_files"]
 
 
 def _pack_dir(path: Path, skip: tuple[str, ...] = ()) -> dict[str, bytes]:
@@ -142,25 +143,45 @@ def dask_task(task: dict, traces: tuple | None = None) -> dict:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
-def _unpack(task: dict, files: dict) -> dict:
-    """Write a Dask run's files into its run directory and record its result (the
-    marker of the worker's scratch run) as the task's marker; the marker carries the
-    run's traces under ``TRACES_KEY`` when the worker sent them (``pack_run``)."""
-    out = Path(task["out_dir"])
+#: the key of a marker from ``run_dask`` holding the files of a run whose traces came
+#: with it (``TRACES_KEY``), for the sweep to write into its folder where they stay
+#: (``write_files``); the folder of any other run is written when it arrives
+FILES_KEY = "files"
+
+
+def write_files(out: Path, files: dict[str, bytes]) -> None:
+    """Write a Dask run's files (relative path -> bytes) into its folder ``out``.
+    Raises StorageFull when the disk is full."""
     with _storage():
         out.mkdir(parents=True, exist_ok=True)
         for name, data in files.items():
-            if name in (MARKER, TRACES_KEY):
-                continue
             target = out / name
             if "/" in name:
                 target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(data)
-    marker = json.loads(files[MARKER])
-    extra = {k: marker[k] for k in ("attempts", "process_cpu_time") if k in marker}
-    marker = write_marker(task, marker["status"], marker.get("error", ""), marker.get("process_wall_time"), **extra)
+
+
+def _unpack(task: dict, files: dict) -> dict:
+    """Record a Dask run's result (the marker of the worker's scratch run, the master's
+    summary it sent) as the task's marker. A run that sent its traces (``pack_run``) and
+    recorded some carries them under ``TRACES_KEY`` and its files under ``FILES_KEY``;
+    any other run's files are written into its folder here."""
+    from .ledger import TRACED
+
+    sent = json.loads(files[MARKER])
+    status = sent["status"]
+    summary = json.loads(files[SUMMARY]) if SUMMARY in files and status != ERROR_STATUS else None
+    rest = {n: d for n, d in files.items() if n not in (MARKER, TRACES_KEY)}
+    deferred = TRACES_KEY in files and status in TRACED
+    if not deferred:
+        write_files(Path(task["out_dir"]), rest)
+    extra = {k: sent[k] for k in ("attempts", "process_cpu_time") if k in sent}
+    marker = write_marker(task, status, sent.get("error", ""), sent.get("process_wall_time"), summary=summary,
+                          **extra)
     if TRACES_KEY in files:
         marker[TRACES_KEY] = files[TRACES_KEY]
+    if deferred:
+        marker[FILES_KEY] = rest
     return marker
 
 

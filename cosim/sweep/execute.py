@@ -269,7 +269,12 @@ def _write_json_atomic(path: Path, obj) -> None:
         raise
 
 
-def write_marker(task: dict, status: str, error: str = "", wall_time: float | None = None, **extra) -> dict:
+#: ``write_marker``'s default summary: the run directory's summary.json
+_FROM_RUN_DIR = object()
+
+
+def write_marker(task: dict, status: str, error: str = "", wall_time: float | None = None, *,
+                 summary=_FROM_RUN_DIR, **extra) -> dict:
     """Record the run's result and return its marker: one transaction in the task's
     ledger (with the master's summary.json of the run directory, but for an error),
     or ``sweep_run.json`` in the run directory (atomically) for a task without one.
@@ -284,6 +289,9 @@ def write_marker(task: dict, status: str, error: str = "", wall_time: float | No
         One-line error message ("" when none).
     wall_time : float, optional
         Wall time [s] of the run's process.
+    summary : dict or None, optional
+        The master's summary to record in the ledger (default: the run directory's
+        summary.json, none for an error).
     **extra
         Further fields (``attempts``, ``process_cpu_time``).
 
@@ -311,7 +319,8 @@ def write_marker(task: dict, status: str, error: str = "", wall_time: float | No
 
         from .ledger import record
 
-        summary = None if status == ERROR_STATUS else _read_summary(out)
+        if summary is _FROM_RUN_DIR:
+            summary = None if status == ERROR_STATUS else _read_summary(out)
         try:
             record(task["ledger"], marker, summary)
         except sqlite3.OperationalError as exc:

@@ -30,11 +30,13 @@ from pathlib import Path
 
 from .spec import canonical_json
 
-__all__ = ["LEDGER", "FORMAT", "PENDING", "LedgerError", "connect", "Ledger", "record", "fetch", "kept"]
+__all__ = ["LEDGER", "FORMAT", "PENDING", "TRACED", "LedgerError", "connect", "Ledger", "record", "fetch", "kept"]
 
 LEDGER = "runs.sqlite"
 FORMAT = "eha-sweep-ledger-1"
 PENDING = "pending"
+#: statuses whose runs recorded traces (written to the trace dataset, ``cosim.sweep.dataset``)
+TRACED = ("ok", "check_failed", "fmu_error")
 #: milliseconds a writer waits for another one before SQLite gives up
 BUSY_MS = 60_000
 
@@ -309,8 +311,9 @@ class Ledger:
         list of str
             Their run ids, in index order.
         """
-        cur = self.con.execute("SELECT run_id FROM runs WHERE status IN ('ok', 'check_failed', 'fmu_error') "
-                               "AND traces IS NULL ORDER BY idx")
+        marks = ", ".join("?" * len(TRACED))
+        cur = self.con.execute(f"SELECT run_id FROM runs WHERE status IN ({marks}) AND traces IS NULL ORDER BY idx",
+                               TRACED)
         return [r[0] for r in cur]
 
     def set_traces(self, placed: Iterable[tuple[str, str, int]]) -> None:
