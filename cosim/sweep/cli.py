@@ -363,7 +363,7 @@ class _Store:
         if self.adopt:
             self._adopt(tasks)
         lost = self._recover()
-        results = self.ledger.results()
+        results = self.ledger.outcomes()
         todo = [t for t in tasks if t["run_id"] in lost or not kept(results.get(t["run_id"]), t, rerun_failed)]
         return todo, sum(1 for t in todo if t["run_id"] in results)
 
@@ -476,9 +476,8 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
         runs = runs[:limit]
     store = _Store(spec, out, keep_runs)
     pool = None
-    try:
-        if not (scheduler or dask_local):  # its workers start while _tasks reads the ledger
-            pool = early_pool(runner, workers, len(runs))
+    try:  # the early pool's workers start while _tasks reads the ledger
+        pool = None if scheduler or dask_local else early_pool(runner, workers, len(runs))
         tasks, todo, previous = _tasks(spec, runs, store, runner, timeout, retries, backend, rerun_failed,
                                        fmi_version)
         t0 = time.perf_counter()
@@ -501,10 +500,9 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
         wall = time.perf_counter() - t0
     except BaseException:
         store.close()
-        raise
-    finally:
-        if pool is not None:
+        if pool is not None:  # run_tasks closes it once it runs
             pool.close()
+        raise
     extra = {
         "executed": len(tally.started),
         "attempts": tally.attempts,

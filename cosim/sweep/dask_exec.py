@@ -232,10 +232,9 @@ class _Bound:
 
 def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally,
              traces: tuple | None = None) -> Iterator[dict]:
-    """The markers of ``tasks`` run on a dask cluster, in completion order.
-
-    The tasks go to the scheduler in bounded batches (``_Bound``), topped up each time
-    one comes back (``as_completed``); each result is recorded as it comes.
+    """The markers of ``tasks`` run on a dask cluster, in completion order: the tasks go
+    to the scheduler in bounded batches (``_Bound``), topped up each time one comes back
+    (``as_completed``); each result is recorded as it comes.
 
     Parameters
     ----------
@@ -248,22 +247,18 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
     tally : Tally
         Counts of what happened.
     traces : tuple, optional
-        ``(trace_interval, keep_runs)``: the workers send each run's traces thinned to
-        the trace interval and the results file only with ``keep_runs`` (``pack_run``);
-        None: every file of the run.
+        ``(trace_interval, keep_runs)`` for the workers (``pack_run``).
 
     Yields
     ------
     dict
-        The markers (with ``TRACES_KEY`` given ``traces``); on an interruption the
-        tasks executing on a worker are recorded as "interrupted" before it propagates.
+        The markers (with ``TRACES_KEY`` given ``traces``); on an interruption the tasks executing on a worker
+        are recorded as "interrupted" before it propagates.
     """
     from distributed import as_completed
 
     client, cluster = _client(workers, scheduler)
-    in_flight = _Bound(client)
-    futures: dict = {}
-    queue = iter(tasks)
+    in_flight, futures, queue = _Bound(client), {}, iter(tasks)
 
     def submit(n: int) -> list:
         new = []

@@ -194,7 +194,7 @@ def kept(row, task: dict, rerun_failed: bool = False) -> bool:
     Parameters
     ----------
     row : sqlite3.Row or None
-        The run's ledger row (``Ledger.results``).
+        The run's ledger row (``Ledger.results`` or ``Ledger.outcomes``).
     task : dict
         The task (``cosim.sweep.execute.make_task``).
     rerun_failed : bool
@@ -257,6 +257,18 @@ class Ledger:
             The rows (``sqlite3.Row``, columns of the module docs).
         """
         cur = self.con.execute("SELECT * FROM runs WHERE status != ?", (PENDING,))
+        return {r["run_id"]: r for r in cur}
+
+    def outcomes(self) -> dict[str, sqlite3.Row]:
+        """Every run that has a result, with what ``kept`` reads of it (status, overrides,
+        base digest; not the summaries, some kilobytes a run).
+
+        Returns
+        -------
+        dict
+            run id -> row (``sqlite3.Row``).
+        """
+        cur = self.con.execute("SELECT run_id, status, overrides, base_sha256 FROM runs WHERE status != ?", (PENDING,))
         return {r["run_id"]: r for r in cur}
 
     def rows(self, run_ids: Iterable[str]) -> dict[str, sqlite3.Row]:

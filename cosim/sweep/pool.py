@@ -177,8 +177,6 @@ def _worker_start(scratch: str, environ: dict, extracted: dict, modules: list[st
     started for another sweep of this process: ``preload``)."""
     import importlib
 
-    from ..fmi import use_extraction
-
     for name in modules:
         if name not in sys.modules:
             with contextlib.suppress(ImportError):  # as the forkserver skips a module not installed
@@ -188,6 +186,8 @@ def _worker_start(scratch: str, environ: dict, extracted: dict, modules: list[st
     os.environ.clear()
     os.environ.update(environ)
     for path, folder in extracted.items():
+        from ..fmi import use_extraction
+
         use_extraction(Path(path), folder)
     tmp = tempfile.mkdtemp(prefix="worker-", dir=scratch)
     os.environ["TMPDIR"] = tmp
@@ -400,8 +400,7 @@ def run_local(tasks: list[dict], workers: int | None, tally: Tally, scenario=Non
         its FMUs are extracted once for every worker, and workers run task after task
         where ``shares_workers`` allows it (else one task each).
     pool : LocalPool, optional
-        The pool to run them on (``early_pool``); default one made here. It is closed
-        when the runs end.
+        The pool to run them on (``early_pool``; default one made here), closed at the end.
 
     Yields
     ------
@@ -446,17 +445,9 @@ def run_local(tasks: list[dict], workers: int | None, tally: Tally, scenario=Non
         pool.close()
 
 
-def run_tasks(
-    tasks: list[dict],
-    workers: int | None = None,
-    scheduler: str | None = None,
-    dask_local: bool = False,
-    progress: bool | None = None,
-    tally: Tally | None = None,
-    scenario=None,
-    pool: LocalPool | None = None,
-    traces: tuple | None = None,
-) -> Iterator[dict]:
+def run_tasks(tasks: list[dict], workers: int | None = None, scheduler: str | None = None, dask_local: bool = False,
+              progress: bool | None = None, tally: Tally | None = None, scenario=None, pool: LocalPool | None = None,
+              traces: tuple | None = None) -> Iterator[dict]:
     """Execute ``tasks`` and yield their markers as they finish (completion order).
 
     Parameters
@@ -477,10 +468,9 @@ def run_tasks(
         The base scenario loaded with the first task's overrides, for the local pool
         (``run_local``).
     pool : LocalPool, optional
-        The local pool to run on (``early_pool``); closed here in any case.
+        The local pool to run on (``early_pool``), closed here.
     traces : tuple, optional
-        ``(trace_interval, keep_runs)`` of the sweep, for the Dask workers
-        (``cosim.sweep.dask_exec.pack_run``).
+        ``(trace_interval, keep_runs)``, for the Dask workers (``dask_exec.pack_run``).
 
     Returns
     -------
