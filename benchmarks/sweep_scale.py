@@ -35,11 +35,12 @@ one target is missed):
   as a command of its own (``--scheduler``) for each run count of ``--dask``: runs of
   the synthetic runner executed inside the worker (``inprocess_task`` in place of the
   subprocess of ``cosim.sweep.dask_exec.dask_task``, so that what is measured is the
-  scheduler, the client, the ledger and the dataset, not an interpreter start per run);
-  per run the client's wall and CPU time, the client's most RSS while the runs run
-  (sampled every 10 ms) and its peak RSS with the table and report written after them
-  (those hold one row per run). Target: the RSS while running at the largest count
-  within 10 % (or 20 MB) of the smallest count's; the most tasks in flight on the
+  scheduler, the client, the ledger and the dataset, not an interpreter start per run;
+  the workers thin the traces, ``cosim.sweep.dask_exec.pack_run``); per run the
+  client's wall and CPU time, the scheduler's CPU time (this process's, which hosts it),
+  the client's most RSS while the runs run (sampled every 10 ms) and its peak RSS with
+  the table and report written after them (those hold one row per run). Target: the RSS
+  while running at the largest count within 10 % (or 20 MB) of the smallest count's; the most tasks in flight on the
   scheduler at once at most the sweep's bound (4 per worker thread).
 * projection: from the fig11 and dask figures, 1e6 Fig 11 runs on 100 workers.
 """

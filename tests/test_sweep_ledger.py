@@ -237,8 +237,9 @@ def test_dask_client_memory_is_flat_in_the_run_count(tmp_path):
     3000 synthetic runs (``benchmarks/sweep_scale.py``, runs executed inside the
     workers): every run recorded, the scheduler never holds more than the bound of 4
     tasks per worker thread, and the client's RSS while the runs run does not grow with
-    the count (scaled down from the 1e3 against 1e4 of ``benchmarks/sweep_scale.py``:
-    the runs here are synthetic and run inside the workers, as there)."""
+    the count (scaled down from the 1e3 against 1e4 of ``benchmarks/sweep_scale.py``,
+    some 40 ms of wall time a run on 2 shared cores, 7 minutes for both counts: the runs
+    here are synthetic and run inside the workers, as there)."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
         import sweep_scale
