@@ -150,8 +150,15 @@ FILES_KEY = "files"
 
 
 def write_files(out: Path, files: dict[str, bytes]) -> None:
-    """Write a Dask run's files (relative path -> bytes) into its folder ``out``.
-    Raises StorageFull when the disk is full."""
+    """Write a Dask run's files into its folder.
+
+    Parameters
+    ----------
+    out : Path
+        The run's folder (created).
+    files : dict
+        Relative path -> bytes. Raises StorageFull when the disk is full.
+    """
     with _storage():
         out.mkdir(parents=True, exist_ok=True)
         for name, data in files.items():

@@ -343,7 +343,18 @@ class LocalPool:
         return False
 
     def schedule(self, task: dict):
-        """The future of ``task`` run in a worker (``_one_run``)."""
+        """Hand one task to the pool (once its workers are started).
+
+        Parameters
+        ----------
+        task : dict
+            The task.
+
+        Returns
+        -------
+        concurrent.futures.Future
+            Of ``_one_run``'s (marker, start time).
+        """
         self._starting.join()
         return self.pool.schedule(_one_run, args=(task,), timeout=task.get("timeout"))
 
