@@ -180,6 +180,7 @@ def dask_counts(counts: list[int], keep: Path) -> list[dict]:
             most, done = [0], threading.Event()
             watcher = threading.Thread(target=_watch, args=(cluster.scheduler, most, done), daemon=True)
             watcher.start()
+            shutil.rmtree(keep / f"dask{n}", ignore_errors=True)  # a fresh sweep, not a resume of an earlier one
             cmd = [sys.executable, __file__, "--dask-client", cluster.scheduler_address, str(n), str(keep / f"dask{n}")]
             c0 = time.process_time()  # this process's: the scheduler's (and the watcher's, polling every 5 ms)
             proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, MPLBACKEND="Agg"))

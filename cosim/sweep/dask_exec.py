@@ -267,12 +267,11 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
     client, cluster = _client(workers, scheduler)
     in_flight, futures, queue = _Bound(client), {}, iter(tasks)
 
-    def submit(n: int) -> list:
-        new = []
-        for t in itertools.islice(queue, max(0, n)):
-            fut = client.submit(dask_task, t, traces, key=f"sweep-{t['run_id']}-{t['base_sha256'][:8]}", pure=False)
-            futures[fut] = t
-            new.append(fut)
+    def submit(n: int) -> list:  # one graph for the batch: the scheduler's cost is per graph as much as per task
+        batch = list(itertools.islice(queue, max(0, n)))
+        keys = [f"sweep-{t['run_id']}-{t['base_sha256'][:8]}" for t in batch]
+        new = client.map(dask_task, batch, [traces] * len(batch), key=keys, pure=False) if batch else []
+        futures.update(zip(new, batch))
         return new
 
     try:
@@ -287,7 +286,8 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
             except Exception as exc:  # noqa: BLE001 - a task that killed its workers fails one run only
                 marker = write_marker(task, ERROR_STATUS, _one_line(f"dask: {type(exc).__name__}: {exc}"))
             fut.release()
-            arrived.update(submit(in_flight() - len(futures)))
+            if len(futures) <= in_flight() // 2:  # topped up by half the bound at once
+                arrived.update(submit(in_flight() - len(futures)))
             yield marker
     except BaseException:
         _stop(client, futures, tally)
