@@ -4,7 +4,10 @@ Each run is one task; the task starts ``python -m cosim.sweep.execute TASK.json`
 subprocess (dask worker processes are daemonic and may not fork children of their own)
 in a scratch directory on the worker and returns the files of the run directory as
 bytes, so the cluster needs the project installed and the scenario files at the same
-paths, but no shared result filesystem. A worker lost mid-run is dask's to handle: the
+paths, but no shared result filesystem. The worker reads the run's traces and thins
+them to the sweep's trace interval itself (``pack_run``): the sweep's process writes
+them to its dataset as they arrive, without parsing a full-resolution results file per
+run (sent only with ``--keep-runs``). A worker lost mid-run is dask's to handle: the
 scheduler hands its tasks to another worker. The sweep submits ``IN_FLIGHT_PER_THREAD``
 tasks per worker thread and tops up as results come back, so that its memory does not
 grow with the run count. The run directory and its marker are those of
@@ -31,6 +34,7 @@ from .execute import (
     ERROR_STATUS,
     EXIT_STORAGE,
     MARKER,
+    SUMMARY,
     StorageFull,
     Tally,
     _hold_signals,
@@ -42,26 +46,66 @@ from .execute import (
     write_marker,
 )
 
-__all__ = ["dask_task", "run_dask"]
+__all__ = ["FILES_KEY", "TRACES_KEY", "dask_task", "pack_run", "run_dask", "write_files"]
 
 
-def _pack_dir(path: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+def _pack_dir(path: Path, skip: tuple[str, ...] = ()) -> dict[str, bytes]:
+    return {name: p.read_bytes() for p in sorted(path.rglob("*"))
+            if p.is_file() and (name := str(p.relative_to(path))) not in skip}
 
 
-def dask_task(task: dict) -> dict[str, bytes]:
-    """Run ``task`` on a dask worker in a subprocess; return the run directory's files.
+#: the key of a Dask run's result holding its traces at the sweep's trace interval
+#: (``pack_run``); its other keys are the run directory's files
+TRACES_KEY = "traces"
+
+
+def pack_run(run_dir: Path, traces: tuple | None) -> dict:
+    """What a Dask worker sends back of a finished run in ``run_dir``.
+
+    Parameters
+    ----------
+    run_dir : Path
+        The worker's scratch run directory.
+    traces : tuple or None
+        ``(trace_interval, keep_runs)`` of the sweep: the worker reads the run's traces
+        and thins them to the trace interval (``cosim.sweep.dataset.decimate``), so that
+        the sweep's process writes them to its dataset as they come, and sends the
+        full-resolution results file only with ``keep_runs``. None: every file as it is.
+
+    Returns
+    -------
+    dict
+        ``{relative path: bytes}`` of the run directory (``sweep_run.json`` among them),
+        and with ``traces`` the key ``TRACES_KEY``: ``{"time": t, name: values}`` (numpy
+        arrays) or None for a run that recorded none.
+    """
+    if traces is None:
+        return _pack_dir(run_dir)
+    from ..output import RESULTS_CSV
+    from .dataset import decimate
+    from .report import load_series
+
+    interval, keep_runs = traces
+    series = load_series(run_dir)
+    out: dict = _pack_dir(run_dir, skip=() if keep_runs else (RESULTS_CSV,))
+    out[TRACES_KEY] = None if series is None else decimate(series, interval)
+    return out
+
+
+def dask_task(task: dict, traces: tuple | None = None) -> dict:
+    """Run ``task`` on a dask worker in a subprocess; return what the sweep needs of it.
 
     Parameters
     ----------
     task : dict
         The task; its ``out_dir`` is replaced by a scratch folder on the worker.
+    traces : tuple, optional
+        ``(trace_interval, keep_runs)`` (``pack_run``).
 
     Returns
     -------
     dict
-        ``{relative path: bytes}`` of the run directory, ``sweep_run.json`` among them.
-        Raises StorageFull when the worker's disk is full.
+        ``pack_run``'s files and traces. Raises StorageFull when the worker's disk is full.
     """
     scratch = Path(tempfile.mkdtemp(prefix=f"sweep-{task['run_id']}-"))
     try:
@@ -94,26 +138,58 @@ def dask_task(task: dict) -> dict[str, bytes]:
                              f"{_one_line(proc.stderr[-300:])}".rstrip(": "), time.perf_counter() - t0,
                              attempts=attempt)
                 break
-        return _pack_dir(Path(remote["out_dir"]))
+        return pack_run(Path(remote["out_dir"]), traces)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
-def _unpack(task: dict, files: dict[str, bytes]) -> dict:
-    """Write a Dask run's files into its run directory and record its result (the
-    marker of the worker's scratch run) as the task's marker."""
-    out = Path(task["out_dir"])
+#: the key of a marker from ``run_dask`` holding the files of a run whose traces came
+#: with it (``TRACES_KEY``), for the sweep to write into its folder where they stay
+#: (``write_files``); the folder of any other run is written when it arrives
+FILES_KEY = "files"
+
+
+def write_files(out: Path, files: dict[str, bytes]) -> None:
+    """Write a Dask run's files into its folder.
+
+    Parameters
+    ----------
+    out : Path
+        The run's folder (created).
+    files : dict
+        Relative path -> bytes. Raises StorageFull when the disk is full.
+    """
     with _storage():
         out.mkdir(parents=True, exist_ok=True)
         for name, data in files.items():
-            if name == MARKER:
-                continue
             target = out / name
-            target.parent.mkdir(parents=True, exist_ok=True)
+            if "/" in name:
+                target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(data)
-    marker = json.loads(files[MARKER])
-    extra = {k: marker[k] for k in ("attempts", "process_cpu_time") if k in marker}
-    return write_marker(task, marker["status"], marker.get("error", ""), marker.get("process_wall_time"), **extra)
+
+
+def _unpack(task: dict, files: dict) -> dict:
+    """Record a Dask run's result (the marker of the worker's scratch run, the master's
+    summary it sent) as the task's marker. A run that sent its traces (``pack_run``) and
+    recorded some carries them under ``TRACES_KEY`` and its files under ``FILES_KEY``;
+    any other run's files are written into its folder here."""
+    from .ledger import TRACED
+
+    sent = json.loads(files[MARKER])
+    status = sent["status"]
+    summary = json.loads(files[SUMMARY]) if SUMMARY in files and status != ERROR_STATUS else None
+    rest = {n: d for n, d in files.items() if n not in (MARKER, TRACES_KEY)}
+    deferred = TRACES_KEY in files and status in TRACED
+    if not deferred:
+        write_files(Path(task["out_dir"]), rest)
+    extra = {k: sent[k] for k in ("attempts", "process_cpu_time") if k in sent}
+    marker = write_marker(task, status, sent.get("error", ""), sent.get("process_wall_time"), summary=summary,
+                          **extra)
+    if TRACES_KEY in files:
+        marker[TRACES_KEY] = files[TRACES_KEY]
+    if deferred:
+        marker[FILES_KEY] = rest
+    return marker
 
 
 #: tasks in flight on the cluster per worker thread: enough to keep every worker busy
@@ -161,11 +237,11 @@ class _Bound:
         return self._n
 
 
-def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally) -> Iterator[dict]:
-    """The markers of ``tasks`` run on a dask cluster, in completion order.
-
-    The tasks go to the scheduler in bounded batches (``_Bound``), topped up each time
-    one comes back (``as_completed``); each result is recorded as it comes.
+def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally,
+             traces: tuple | None = None) -> Iterator[dict]:
+    """The markers of ``tasks`` run on a dask cluster, in completion order: the tasks go
+    to the scheduler in bounded batches (``_Bound``), topped up each time one comes back
+    (``as_completed``); each result is recorded as it comes.
 
     Parameters
     ----------
@@ -177,26 +253,25 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
         Address of a running dask scheduler.
     tally : Tally
         Counts of what happened.
+    traces : tuple, optional
+        ``(trace_interval, keep_runs)`` for the workers (``pack_run``).
 
     Yields
     ------
     dict
-        The markers; on an interruption the tasks executing on a worker are recorded as
-        "interrupted" before it propagates.
+        The markers (with ``TRACES_KEY`` given ``traces``); on an interruption the tasks executing on a worker
+        are recorded as "interrupted" before it propagates.
     """
     from distributed import as_completed
 
     client, cluster = _client(workers, scheduler)
-    in_flight = _Bound(client)
-    futures: dict = {}
-    queue = iter(tasks)
+    in_flight, futures, queue = _Bound(client), {}, iter(tasks)
 
-    def submit(n: int) -> list:
-        new = []
-        for t in itertools.islice(queue, max(0, n)):
-            fut = client.submit(dask_task, t, key=f"sweep-{t['run_id']}-{t['base_sha256'][:8]}", pure=False)
-            futures[fut] = t
-            new.append(fut)
+    def submit(n: int) -> list:  # one graph for the batch: the scheduler's cost is per graph as much as per task
+        batch = list(itertools.islice(queue, max(0, n)))
+        keys = [f"sweep-{t['run_id']}-{t['base_sha256'][:8]}" for t in batch]
+        new = client.map(dask_task, batch, [traces] * len(batch), key=keys, pure=False) if batch else []
+        futures.update(zip(new, batch))
         return new
 
     try:
@@ -211,7 +286,8 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
             except Exception as exc:  # noqa: BLE001 - a task that killed its workers fails one run only
                 marker = write_marker(task, ERROR_STATUS, _one_line(f"dask: {type(exc).__name__}: {exc}"))
             fut.release()
-            arrived.update(submit(in_flight() - len(futures)))
+            if len(futures) <= in_flight() // 2:  # topped up by half the bound at once
+                arrived.update(submit(in_flight() - len(futures)))
             yield marker
     except BaseException:
         _stop(client, futures, tally)

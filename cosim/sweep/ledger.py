@@ -30,11 +30,13 @@ from pathlib import Path
 
 from .spec import canonical_json
 
-__all__ = ["LEDGER", "FORMAT", "PENDING", "LedgerError", "connect", "Ledger", "record", "fetch", "kept"]
+__all__ = ["LEDGER", "FORMAT", "PENDING", "TRACED", "LedgerError", "connect", "Ledger", "record", "fetch", "kept"]
 
 LEDGER = "runs.sqlite"
 FORMAT = "eha-sweep-ledger-1"
 PENDING = "pending"
+#: statuses whose runs recorded traces (written to the trace dataset, ``cosim.sweep.dataset``)
+TRACED = ("ok", "check_failed", "fmu_error")
 #: milliseconds a writer waits for another one before SQLite gives up
 BUSY_MS = 60_000
 
@@ -192,7 +194,7 @@ def kept(row, task: dict, rerun_failed: bool = False) -> bool:
     Parameters
     ----------
     row : sqlite3.Row or None
-        The run's ledger row (``Ledger.results``).
+        The run's ledger row (``Ledger.results`` or ``Ledger.outcomes``).
     task : dict
         The task (``cosim.sweep.execute.make_task``).
     rerun_failed : bool
@@ -257,6 +259,18 @@ class Ledger:
         cur = self.con.execute("SELECT * FROM runs WHERE status != ?", (PENDING,))
         return {r["run_id"]: r for r in cur}
 
+    def outcomes(self) -> dict[str, sqlite3.Row]:
+        """Every run that has a result, with what ``kept`` reads of it (status, overrides,
+        base digest; not the summaries, some kilobytes a run).
+
+        Returns
+        -------
+        dict
+            run id -> row (``sqlite3.Row``).
+        """
+        cur = self.con.execute("SELECT run_id, status, overrides, base_sha256 FROM runs WHERE status != ?", (PENDING,))
+        return {r["run_id"]: r for r in cur}
+
     def rows(self, run_ids: Iterable[str]) -> dict[str, sqlite3.Row]:
         """The rows of ``run_ids`` that are in the ledger (pending ones too).
 
@@ -272,6 +286,22 @@ class Ledger:
         """
         want = set(run_ids)
         return {r["run_id"]: r for r in self.con.execute("SELECT * FROM runs") if r["run_id"] in want}
+
+    def summary(self, run_id: str) -> dict | None:
+        """The master's summary of one run as recorded.
+
+        Parameters
+        ----------
+        run_id : str
+            The run.
+
+        Returns
+        -------
+        dict or None
+            The summary; None for a run without one (pending, errored, absent).
+        """
+        row = self.con.execute("SELECT summary FROM runs WHERE run_id = ?", (run_id,)).fetchone()
+        return json.loads(row[0]) if row is not None and row[0] else None
 
     def record(self, marker: dict, summary: dict | None = None) -> None:
         """``record`` on this connection.
@@ -293,8 +323,9 @@ class Ledger:
         list of str
             Their run ids, in index order.
         """
-        cur = self.con.execute("SELECT run_id FROM runs WHERE status IN ('ok', 'check_failed', 'fmu_error') "
-                               "AND traces IS NULL ORDER BY idx")
+        marks = ", ".join("?" * len(TRACED))
+        cur = self.con.execute(f"SELECT run_id FROM runs WHERE status IN ({marks}) AND traces IS NULL ORDER BY idx",
+                               TRACED)
         return [r[0] for r in cur]
 
     def set_traces(self, placed: Iterable[tuple[str, str, int]]) -> None:
