@@ -223,9 +223,18 @@ def fig11_with_sources(tmp: Path, backend: str, stop: float) -> Path:
 
 
 def run_cpu(out: Path) -> float:
-    """Mean CPU time [s] of the runner in its worker (``process_cpu_time`` of the markers)."""
-    cpus = [json.loads(p.read_text()).get("process_cpu_time") for p in (out / "runs").glob("*/sweep_run.json")]
-    return statistics.fmean(c for c in cpus if c is not None)
+    """Mean CPU time [s] of the runner in its worker (``process_cpu_time`` in the sweep's
+    run ledger, ``cosim.sweep.ledger``)."""
+    import sqlite3
+
+    from cosim.sweep.ledger import LEDGER
+
+    con = sqlite3.connect(out / LEDGER)
+    try:
+        cpus = [r[0] for r in con.execute("SELECT process_cpu_time FROM runs WHERE process_cpu_time IS NOT NULL")]
+    finally:
+        con.close()
+    return statistics.fmean(cpus)
 
 
 def backends(tmp: Path, stop: float, repeat: int, runs: int) -> dict | None:

@@ -20,6 +20,7 @@ The bounds come from the scenario (``lower``/``upper`` in one of the forms of
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -185,18 +186,33 @@ class LTI:
                 Apow = Apow @ Apow
             g = (C @ P[:, :N - 1]).ravel()
             g.flags.writeable = False
-            if len(_MARKOV) >= 16:
-                _MARKOV.pop(next(iter(_MARKOV)))
-            hit = _MARKOV[key] = (float(D[0, 0]), g)
-        d0, g = hit
-        y = d0 * u
-        y[1:] += signal.fftconvolve(u, g)[:N - 1]
-        return y
+            _bounded_put(_MARKOV, key, (float(D[0, 0]), g))
+            hit = _MARKOV[key]
+        ukey = (key, hashlib.blake2b(np.ascontiguousarray(u).view(np.uint8), digest_size=16).digest())
+        y = _RESPONSES.get(ukey)
+        if y is None:
+            d0, g = hit
+            y = d0 * u
+            y[1:] += signal.fftconvolve(u, g)[:N - 1]
+            y.flags.writeable = False
+            _bounded_put(_RESPONSES, ukey, y)
+        return y.copy()
+
+
+def _bounded_put(cache: dict, key, value, size: int = 16) -> None:
+    """``cache[key] = value``, the oldest entry dropped when ``cache`` holds ``size``."""
+    if key not in cache and len(cache) >= size:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
 
 
 #: Markov parameters (D, g) by (LTI, dt, number of samples): the same bounds over the
 #: same grid (every run of a sweep) are discretized once per process.
 _MARKOV: dict[tuple, tuple[float, np.ndarray]] = {}
+#: Responses by (the ``_MARKOV`` key, a digest of the input's bytes): the runs of a sweep
+#: that share a reference (the same step, say) convolve it once per process (an FFT
+#: convolution of 20,001 samples is some 4 ms; the digest 0.1 ms).
+_RESPONSES: dict[tuple, np.ndarray] = {}
 
 
 def _groups(roots) -> list[np.ndarray]:

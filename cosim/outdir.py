@@ -9,7 +9,7 @@
    the file no longer runs) is taken over with a warning on stderr;
 2. removes the stray temporary files (``.<name>.<pid>.<hex>.tmp``) of runs that are no
    longer running, and the results of the previous run: the files its summary.json
-   lists, ``results.csv``, ``signals*.png`` and ``check_*_envelope.png`` (nothing
+   lists, ``results.csv``, ``results.arrow``, ``signals*.png`` and ``check_*_envelope.png`` (nothing
    else in the folder is touched);
 3. writes ``summary.json`` with ``"status": "running"`` (and the pid), atomically, so a
    run killed later (SIGKILL, power loss) leaves that, never the previous run's result.
@@ -40,7 +40,7 @@ SUMMARY = "summary.json"
 #: Temporary files of ``cosim.output.atomic_write`` and ``ResultsStream``: ``.<name>.<pid>.<8 hex>.tmp``.
 _TMP = re.compile(r"^\..+\.(\d+)\.[0-9a-f]{8}\.tmp$")
 #: Result files a run writes besides summary.json.
-_RESULTS = re.compile(r"^(results\.csv|report\.html|signals(_\d+)?\.png|check_\d+_(envelope|bounds)\.png)$")
+_RESULTS = re.compile(r"^(results\.(csv|arrow)|report\.html|signals(_\d+)?\.png|check_\d+_(envelope|bounds)\.png)$")
 
 
 class FolderBusy(OutputError):
@@ -128,7 +128,7 @@ def stale_temporaries(directory: Path) -> list[Path]:
 
 def previous_results(directory: Path) -> list[Path]:
     """The files of an earlier run in ``directory``: those its summary.json lists (plain
-    names only), every results.csv, report.html, signals*.png, check_*_envelope.png and
+    names only), every results.csv and results.arrow, report.html, signals*.png, check_*_envelope.png and
     check_*_bounds.png, and the summary itself.
 
     Parameters

@@ -35,10 +35,13 @@ import numpy as np
 
 __all__ = [
     "RESULTS_CSV",
+    "RESULTS_ARROW",
     "OutputError",
     "atomic_write",
     "json_safe",
     "write_csv",
+    "write_arrow",
+    "read_arrow",
     "csv_header",
     "csv_rows",
     "ResultsStream",
@@ -54,6 +57,9 @@ __all__ = [
 
 #: File name of a run's results in its output folder.
 RESULTS_CSV = "results.csv"
+#: File name of a run's results as an Arrow IPC file (``write_arrow``), for a caller that
+#: reads them back as arrays (a sweep's runs).
+RESULTS_ARROW = "results.arrow"
 
 
 class OutputError(OSError):
@@ -143,6 +149,81 @@ def write_csv(path: Path, result) -> None:
         fh.write(csv_rows(result.time, result.values, names, text))
 
     atomic_write(path, write, "wb")
+
+
+def write_arrow(path: Path, result) -> None:
+    """Write the recorded rows as an Arrow IPC file (time first): the same columns and
+    float64 values as results.csv, without formatting them as text.
+
+    Parameters
+    ----------
+    path : Path
+        File to write (atomically).
+    result : cosim.master.Result
+        The recorded trajectories (without String columns: those go to results.csv).
+
+    Raises
+    ------
+    OutputError
+        The file could not be written (one line naming ``path``).
+
+    Notes
+    -----
+    A sweep reads each run's rows back (``read_arrow``) into its trace dataset. Formatting
+    results.csv and parsing it again costs some 0.05 s of CPU per 20 s run at 1 ms
+    (20,001 rows, 8 columns); this file about a millisecond (benchmarks/sweep_scaling.py).
+    """
+    import pyarrow as pa
+
+    values = np.asarray(result.values, float)
+    cols = [np.asarray(result.time, float)] + [values[:, j] for j in range(values.shape[1])]
+    table = pa.Table.from_arrays([pa.array(c) for c in cols], names=["time", *result.names])
+
+    def write(fh):
+        with pa.ipc.new_file(fh, table.schema) as w:
+            w.write_table(table)
+
+    atomic_write(path, write, "wb")
+
+
+def read_arrow(path: Path) -> dict[str, np.ndarray] | None:
+    """The rows of a ``write_arrow`` file, as results.csv reads back.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+
+    Returns
+    -------
+    dict or None
+        ``{"time": t, name: values, ...}`` (float64 arrays, time first, then the columns
+        in their order), None without a readable file. The values are those that
+        results.csv reads back as with pyarrow's CSV reader (``_as_csv_reads``).
+    """
+    import pyarrow as pa
+
+    try:
+        with pa.OSFile(str(path)) as fh:
+            table = pa.ipc.open_file(fh).read_all()
+    except (OSError, pa.ArrowInvalid):
+        return None
+    return {name: _as_csv_reads(np.asarray(table.column(name).to_numpy(), float)) for name in table.column_names}
+
+
+def _as_csv_reads(col: np.ndarray) -> np.ndarray:
+    """A float64 column as results.csv reads back: NaN as the one NaN the text "nan"
+    parses to, and a column whose every value is written as an integer literal read
+    as integers (the CSV reader's type), so -0 as 0; every other value as it is (the
+    file's text is round-trip exact)."""
+    nan = np.isnan(col)
+    if nan.any():
+        return np.where(nan, np.nan, col)
+    if not (np.isfinite(col).all() and np.array_equal(col, np.trunc(col))):
+        return col
+    distinct = np.unique(col)
+    text = csv_rows(distinct, np.zeros((len(distinct), 0)), []).split()
+    return col + 0.0 if all(line.lstrip(b"-").isdigit() for line in text) else col
 
 
 def csv_header(names) -> bytes:

@@ -473,7 +473,7 @@ def _summary(sc, res, checks: list[dict], name: str, interrupted: bool, by: str 
 REPORT = "report.html"
 
 
-def save(outcome: Outcome, outdir, *, report: bool = True, sig=None) -> dict:
+def save(outcome: Outcome, outdir, *, report: bool = True, sig=None, results: str = "csv") -> dict:
     """Write a computed run: results.csv, summary.json, the plots and report.html
     (phases ``write``, ``plot``, ``report``).
 
@@ -488,6 +488,10 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None) -> dict:
     sig : cosim.process.Guard, optional
         The run's signal record: a signal while writing lets the results and the
         summary finish, which then say ``interrupted`` (no plots, no report).
+    results : {"csv", "arrow"}
+        The results file: ``results.csv``, or ``results.arrow`` (``cosim.output.write_arrow``;
+        results.csv all the same for a run with String columns). The outcome's stream,
+        when it has one, is results.csv.
 
     Returns
     -------
@@ -506,8 +510,9 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None) -> dict:
     display = summary["display_units"]
     files = []
     with ph.phase("write", total=2 if sc.output.csv else 1, unit="file") as bar:
-        if _write_results(outcome, outdir):
-            files.append(_output.RESULTS_CSV)
+        written = _write_results(outcome, outdir, results)
+        if written:
+            files.append(written)
             bar.update(1)
         summary["files"] = files + ["summary.json"]
         _finish(summary, ph, outcome.t_begin)
@@ -539,19 +544,25 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None) -> dict:
     return summary
 
 
-def _write_results(outcome: Outcome, outdir: Path) -> bool:
-    """results.csv: the run's stream committed, or written from the result; whether there is one."""
+def _write_results(outcome: Outcome, outdir: Path, results: str = "csv") -> str | None:
+    """The results file: the run's stream committed, or written from the result as
+    ``results`` asks; its name, None when the scenario writes none."""
     if outcome.stream is not None:
         outcome.stream.commit()
-    elif outcome.scenario.output.csv:
-        _output.write_csv(outdir / _output.RESULTS_CSV, outcome.result)
-    return outcome.stream is not None or outcome.scenario.output.csv
+        return _output.RESULTS_CSV
+    if not outcome.scenario.output.csv:
+        return None
+    if results == "arrow" and not getattr(outcome.result, "text", None):
+        _output.write_arrow(outdir / _output.RESULTS_ARROW, outcome.result)
+        return _output.RESULTS_ARROW
+    _output.write_csv(outdir / _output.RESULTS_CSV, outcome.result)
+    return _output.RESULTS_CSV
 
 
 def run_file(path, output=None, quiet: bool = True, overrides: dict | None = None, *,
              backend: str | None = None, real_time: float | None = None,
              output_interval: float | None = None, t_start: float | None = None,
-             report: bool = True) -> dict:
+             report: bool = True, results: str = "csv") -> dict:
     """Run a scenario file and write its results: ``prepare``, ``compute``, ``save``.
 
     Parameters
@@ -578,6 +589,10 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         ``wall_time_s`` counts from it.
     report : bool
         Write ``report.html`` beside summary.json.
+    results : {"csv", "arrow"}
+        The results file: ``results.csv`` streamed as the run goes, or ``results.arrow``
+        written at its end (``cosim.output.write_arrow``: the same values, for a caller
+        that reads them back as arrays, as a sweep does).
 
     Returns
     -------
@@ -616,16 +631,19 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
             raise Interrupted(f"{path.name}: interrupted by {sig.first} before the run started")
         outdir = _output_path(sc, output, path.stem)
         with _outdir.claim(outdir, _running_summary(path, sc)):
-            return _streamed(sc, outdir, report=report, sig=sig, name=path.name, phases=ph, real_time=real_time,
-                             t_begin=t_begin)
+            return _streamed(sc, outdir, report=report, sig=sig, results=results, name=path.name, phases=ph,
+                             real_time=real_time, t_begin=t_begin)
 
 
-def _streamed(sc, outdir: Path, *, report: bool, sig, **kw) -> dict:
-    """``compute`` with results.csv streamed into ``outdir`` as the run goes, then ``save``;
-    the temporary file is removed unless ``save`` committed it."""
-    stream = _output.ResultsStream(outdir / _output.RESULTS_CSV, sc.output.variables) if sc.output.csv else None
+def _streamed(sc, outdir: Path, *, report: bool, sig, results: str = "csv", **kw) -> dict:
+    """``compute`` with results.csv streamed into ``outdir`` as the run goes (``results``
+    "csv"), then ``save``; the temporary file is removed unless ``save`` committed it."""
+    if results not in ("csv", "arrow"):
+        raise ValueError(f"results={results!r}: expected 'csv' or 'arrow'")
+    streamed = sc.output.csv and results == "csv"
+    stream = _output.ResultsStream(outdir / _output.RESULTS_CSV, sc.output.variables) if streamed else None
     try:
-        return save(compute(sc, sig=sig, stream=stream, **kw), outdir, report=report, sig=sig)
+        return save(compute(sc, sig=sig, stream=stream, **kw), outdir, report=report, sig=sig, results=results)
     finally:
         if stream is not None:
             stream.abort()

@@ -69,7 +69,7 @@ import time  # noqa: E402
 from fmu_build.catalog import BACKENDS  # noqa: E402
 from model.cli import CommandParser  # noqa: E402
 
-from ..output import RESULTS_CSV  # noqa: E402
+from ..output import RESULTS_ARROW, RESULTS_CSV  # noqa: E402
 from ..scenario import FMI_VERSIONS  # noqa: E402
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
@@ -411,7 +411,8 @@ class _Store:
         self.held.update(dirs)
         for d in list(self.held):
             if d.name in self.worst:  # its report stays; its results are in the dataset
-                (d / RESULTS_CSV).unlink(missing_ok=True)
+                for name in (RESULTS_CSV, RESULTS_ARROW):
+                    (d / name).unlink(missing_ok=True)
             else:
                 shutil.rmtree(d, ignore_errors=True)
                 self.held.discard(d)
@@ -436,7 +437,8 @@ def _tasks(spec, runs, store: _Store, runner, timeout, retries, backend, rerun_f
     atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
     digest = file_digest(spec.base)
     tasks = [make_task(r, spec.base, store.runs_dir / r.run_id, runner, timeout, retries, ledger=store.ledger.path,
-                       invocation=store.invocation, base_sha256=digest) for r in runs]
+                       invocation=store.invocation, base_sha256=digest,
+                       results="csv" if store.keep_runs else "arrow") for r in runs]
     for t in tasks:
         t["overrides"] = {**t["overrides"], **extra_ov}
     todo, previous = store.todo(tasks, rerun_failed)

@@ -111,7 +111,8 @@ def file_digest(path) -> str:
 
 
 def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float | None = None,
-              retries: int = 0, ledger=None, invocation: str | None = None, base_sha256: str | None = None) -> dict:
+              retries: int = 0, ledger=None, invocation: str | None = None, base_sha256: str | None = None,
+              results: str = "csv") -> dict:
     """The JSON-able description of one run handed to a worker.
 
     Parameters
@@ -135,6 +136,9 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         The sweep invocation running it: only a result it recorded is the run's outcome.
     base_sha256 : str, optional
         The base file's digest, when the caller has it (default: computed).
+    results : {"csv", "arrow"}
+        The default runner's results file (``cosim.run.run_file``'s ``results``):
+        "arrow" where the sweep only reads the rows back into its trace dataset.
 
     Returns
     -------
@@ -154,6 +158,7 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         "retries": int(retries),
         "ledger": None if ledger is None else str(ledger),
         "invocation": invocation,
+        "results": results,
     }
 
 
@@ -354,7 +359,9 @@ def execute(task: dict) -> dict:
         (out / stale).unlink(missing_ok=True)
     try:
         runner = resolve_runner(task["runner"])
-        summary = runner(task["base"], output=str(out), quiet=True, overrides=dict(task["overrides"]))
+        # the default runner writes the results file the sweep asks for; others their own
+        kw = {"results": task["results"]} if task["runner"] == DEFAULT_RUNNER and task.get("results") else {}
+        summary = runner(task["base"], output=str(out), quiet=True, overrides=dict(task["overrides"]), **kw)
         if not isinstance(summary, dict):
             raise TypeError(f"runner returned {type(summary).__name__}, expected the summary dict")
         if not (out / SUMMARY).is_file():  # custom runners need not write it themselves

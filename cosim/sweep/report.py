@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..output import OutputError, atomic_write, json_safe
+from ..output import RESULTS_ARROW, OutputError, atomic_write, json_safe, read_arrow
 from .execute import ERROR_STATUS, INTERRUPTED, SUMMARY
 from .ledger import PENDING
 
@@ -430,8 +430,9 @@ def load_series(run_dir) -> dict[str, np.ndarray] | None:
     Parameters
     ----------
     run_dir : str or Path
-        The run directory; its CSV output (``results.csv`` preferred) is read, first
-        row the column names, first column time [s].
+        The run directory; its ``results.arrow`` (``cosim.output.write_arrow``) is read
+        where there is one, else its CSV output (``results.csv`` preferred), first row
+        the column names, first column time [s].
 
     Returns
     -------
@@ -439,6 +440,8 @@ def load_series(run_dir) -> dict[str, np.ndarray] | None:
         ``{"time": t, name: values, ...}`` (float arrays), None without a readable file.
     """
     run_dir = Path(run_dir)
+    if (run_dir / RESULTS_ARROW).is_file():
+        return read_arrow(run_dir / RESULTS_ARROW)
     candidates = [p for p in sorted(run_dir.glob("*.csv"))]
     if not candidates:
         return None
