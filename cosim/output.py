@@ -10,9 +10,11 @@ error, checks, metrics (per recorded column: final, min, max, max_abs; wall time
 its phases, real-time factor). It is valid JSON in every ending: non-finite numbers
 are written as ``null``.
 
-Every file is written to a temporary file in the output directory and renamed into
-place, so an interrupted or failed write never leaves half a file. A failed write
-raises ``OutputError`` naming the path.
+Every file is written to a temporary file in the output directory, made durable
+(fsync) and renamed into place, so an interrupted or failed write never leaves half a
+file. A failed write raises ``OutputError`` naming the path. Inside ``unsynced()`` the
+files are renamed into place without the fsync (a sweep's runs: the sweep's ledger is
+their record).
 
 Plots: every axis carries its unit (in the scenario's display unit where
 ``[output] display_units`` maps it, e.g. m -> mm); Integer and Boolean columns are
@@ -22,6 +24,7 @@ bounds check's limits from its ``t_start`` on, and the worst violation is marked
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -38,6 +41,7 @@ __all__ = [
     "RESULTS_ARROW",
     "OutputError",
     "atomic_write",
+    "unsynced",
     "json_safe",
     "write_csv",
     "write_arrow",
@@ -64,6 +68,39 @@ RESULTS_ARROW = "results.arrow"
 
 class OutputError(OSError):
     """A result file could not be written; str(err) is one line naming the path."""
+
+
+#: Whether a written file is fsynced before it is renamed into place (``unsynced``).
+_SYNC = [True]
+
+
+@contextlib.contextmanager
+def unsynced():
+    """Write files inside without fsyncing them: each still goes through a temporary
+    file renamed into place (a killed process leaves the old file or the new one,
+    whole), but a power loss may lose it.
+
+    For the runs of a sweep: the run's folder is scratch until the sweep has its
+    results, and the sweep's ledger (``cosim.sweep.ledger``) is what says that a run is
+    done. An fsync costs some 4 ms of wall time and 0.3-1 ms of CPU per file; a run
+    writes four or five files (benchmarks/sweep_scaling.py). Not thread-aware: meant for
+    a process that runs one run at a time.
+
+    Yields
+    ------
+    None
+    """
+    before = _SYNC[0]
+    _SYNC[0] = False
+    try:
+        yield
+    finally:
+        _SYNC[0] = before
+
+
+def _fsync(fd: int) -> None:
+    if _SYNC[0]:
+        os.fsync(fd)
 
 
 def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
@@ -96,7 +133,7 @@ def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
         with os.fdopen(fd, mode, **kw) as fh:
             write(fh)
             fh.flush()
-            os.fsync(fh.fileno())
+            _fsync(fh.fileno())
         os.replace(tmp, path)
         tmp = None
     except OSError as e:
@@ -221,6 +258,8 @@ def _as_csv_reads(col: np.ndarray) -> np.ndarray:
         return np.where(nan, np.nan, col)
     if not (np.isfinite(col).all() and np.array_equal(col, np.trunc(col))):
         return col
+    if not col.any():  # zeros: "0" and "-0"
+        return col + 0.0
     distinct = np.unique(col)
     text = csv_rows(distinct, np.zeros((len(distinct), 0)), []).split()
     return col + 0.0 if all(line.lstrip(b"-").isdigit() for line in text) else col
@@ -334,9 +373,10 @@ class ResultsStream:
             raise OutputError(f"cannot write {self.path} ({e.strerror or e})") from None
 
     def commit(self) -> None:
-        """fsync the temporary file and rename it to ``path``. Raises OutputError."""
+        """fsync the temporary file (but inside ``unsynced``) and rename it to ``path``.
+        Raises OutputError."""
         try:
-            os.fsync(self.fd)
+            _fsync(self.fd)
             os.close(self.fd)
             self.fd = -1
             os.replace(self.tmp, self.path)

@@ -172,6 +172,41 @@ def test_native_runs_on_a_shared_worker_give_the_results_of_fresh_ones(tmp_path,
         assert a.read_bytes() == b.read_bytes(), row["run_id"]
 
 
+@pytest.mark.fmu
+def test_a_sweep_that_keeps_no_run_folder_writes_the_dataset_of_one_that_keeps_them(tmp_path):
+    """Without --keep-runs the runs write results.arrow (no results.csv, no fsync), the
+    sweep reads it back: the trace dataset and the table are those of a sweep that
+    writes and parses results.csv, to the bit (a zero leakage column of -0 included)."""
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from cosim.sweep import run_sweep
+
+    grid = {"step": [0.15], "m_L": [300.0], "k": [130e3], "K_i": [0.0, 2.4e-11]}
+    path = reduced(tmp_path, "fig11_ftc_sweep.toml", grid)
+    path.write_text(path.read_text().replace("[set]\n", '[set]\n"experiment.stop_time" = 0.5\n', 1))
+    kw = dict(workers=1, progress=False, figures=False, backend="native")
+    kept = run_sweep(path, output=tmp_path / "kept", keep_runs=True, **kw)
+    lean = run_sweep(path, output=tmp_path / "lean", keep_runs=False, **kw)
+    assert kept["runs"] == lean["runs"] == 2 and kept["errored"] == lean["errored"] == 0
+    assert all(not list(d.glob("results.*")) for d in (tmp_path / "lean" / "runs").iterdir())
+
+    def traces(out):
+        table = pq.read_table(out / "traces").sort_by("run_id")
+        return {c: np.asarray(table.column(c).to_numpy(zero_copy_only=False)) for c in table.column_names}
+
+    a, b = traces(tmp_path / "kept"), traces(tmp_path / "lean")
+    assert list(a) == list(b)
+    assert (a["plant.Q_l_lpm"] == 0).any()
+    for c in a:
+        assert (a[c].tobytes() if c != "run_id" else list(a[c])) == (b[c].tobytes() if c != "run_id" else
+                                                                     list(b[c])), c
+    timing = ("time", "wall", "phases", "us_per_step", "real_time_factor")
+    for x, y in zip(rows_of(tmp_path / "kept"), rows_of(tmp_path / "lean")):
+        assert {k: v for k, v in x.items() if not any(t in k for t in timing)} == {
+            k: v for k, v in y.items() if not any(t in k for t in timing)}
+
+
 def test_the_pool_server_prepares_the_base_scenario_named_in_its_environment(tmp_path):
     """Importing cosim.sweep.prepared (the forkserver's last preload) with
     ``cosim.sweep.pool.PREPARE_ENV`` set extracts the FMUs, imports a pythonfmu FMU's

@@ -41,7 +41,7 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-from ..output import OutputError
+from ..output import OutputError, unsynced
 from .signals import Interruption
 
 __all__ = [
@@ -138,7 +138,9 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         The base file's digest, when the caller has it (default: computed).
     results : {"csv", "arrow"}
         The default runner's results file (``cosim.run.run_file``'s ``results``):
-        "arrow" where the sweep only reads the rows back into its trace dataset.
+        "arrow" where the sweep does not keep the run's folder (it only reads the rows
+        back into its trace dataset); the files of such a folder are written without
+        fsync (``cosim.output.unsynced``): the ledger's record says that the run is done.
 
     Returns
     -------
@@ -361,7 +363,9 @@ def execute(task: dict) -> dict:
         runner = resolve_runner(task["runner"])
         # the default runner writes the results file the sweep asks for; others their own
         kw = {"results": task["results"]} if task["runner"] == DEFAULT_RUNNER and task.get("results") else {}
-        summary = runner(task["base"], output=str(out), quiet=True, overrides=dict(task["overrides"]), **kw)
+        # a folder the sweep does not keep is scratch (no fsyncs): the record below says the run is done
+        with unsynced() if task.get("results") == "arrow" else contextlib.nullcontext():
+            summary = runner(task["base"], output=str(out), quiet=True, overrides=dict(task["overrides"]), **kw)
         if not isinstance(summary, dict):
             raise TypeError(f"runner returned {type(summary).__name__}, expected the summary dict")
         if not (out / SUMMARY).is_file():  # custom runners need not write it themselves

@@ -1,0 +1,108 @@
+"""results.arrow reads back as results.csv does; ``unsynced`` skips the fsyncs; the
+envelope bounds' responses are cached per input."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from cosim import checks, output
+from cosim.master import Result
+from cosim.sweep.report import load_series
+
+#: columns whose CSV text reads back in each way: floats with -0, NaNs of either sign, infinities
+#: and the smallest subnormal; whole numbers with -0 (read as integers); whole numbers
+#: written with an exponent (read as floats); zeros of both signs
+COLUMNS = {
+    "float": [-0.0, 0.1, 1.0000000000000002, -2.5, 5e-324],
+    "nan": [np.nan, -np.nan, 1.0, np.inf, -np.inf],
+    "whole": [-0.0, 3.0, -7.0, 0.0, 12.0],
+    "exponent": [-0.0, 1e15, 2e16, 0.0, -1e20],
+    "zeros": [-0.0, 0.0, -0.0, -0.0, 0.0],
+}
+
+
+def result(columns: dict) -> Result:
+    names = list(columns)
+    values = np.column_stack([np.array(v, float) for v in columns.values()])
+    n = len(values)
+    return Result(time=np.arange(n) * 1e-3, names=names, values=values, types=["Real"] * len(names),
+                  units=[None] * len(names), status="ok", error=None, steps=n - 1, order=[])
+
+
+def test_results_arrow_reads_back_bit_for_bit_as_results_csv(tmp_path):
+    """The rows of results.arrow are those pyarrow's CSV reader gives for results.csv:
+    the same columns in the same order, the same bits (-0 of a whole-number column as 0,
+    NaN as the NaN "nan" parses to, -0 of a float column kept)."""
+    res = result(COLUMNS)
+    (tmp_path / "csv").mkdir()
+    (tmp_path / "arrow").mkdir()
+    output.write_csv(tmp_path / "csv" / output.RESULTS_CSV, res)
+    output.write_arrow(tmp_path / "arrow" / output.RESULTS_ARROW, res)
+    a, b = load_series(tmp_path / "csv"), load_series(tmp_path / "arrow")
+    assert list(a) == list(b) == ["time", *COLUMNS]
+    for name in a:
+        assert a[name].dtype == b[name].dtype == np.float64
+        assert a[name].tobytes() == b[name].tobytes(), name
+    assert np.signbit(b["float"][0]) and not np.signbit(b["whole"][0]) and not np.signbit(b["zeros"]).any()
+
+
+def test_a_truncated_results_arrow_reads_as_no_series(tmp_path):
+    output.write_arrow(tmp_path / output.RESULTS_ARROW, result(COLUMNS))
+    data = (tmp_path / output.RESULTS_ARROW).read_bytes()
+    (tmp_path / output.RESULTS_ARROW).write_bytes(data[: len(data) // 2])
+    assert output.read_arrow(tmp_path / output.RESULTS_ARROW) is None
+
+
+def test_unsynced_writes_whole_files_without_fsync(tmp_path, monkeypatch):
+    """Inside ``unsynced`` atomic writes and the results stream rename complete files into
+    place without fsync; outside, each file is fsynced before it is renamed."""
+    synced = []
+    real = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: synced.append(fd) or real(fd))
+    res = result(COLUMNS)
+
+    def write_all(folder):
+        folder.mkdir()
+        output.write_summary(folder / "summary.json", {"status": "ok"})
+        output.write_arrow(folder / output.RESULTS_ARROW, res)
+        stream = output.ResultsStream(folder / output.RESULTS_CSV, res.names)
+        stream.write(res.time, res.values)
+        stream.commit()
+
+    with output.unsynced():
+        write_all(tmp_path / "scratch")
+    assert synced == []
+    write_all(tmp_path / "durable")
+    assert len(synced) == 3
+    for name in ("summary.json", output.RESULTS_ARROW, output.RESULTS_CSV):
+        assert (tmp_path / "scratch" / name).read_bytes() == (tmp_path / "durable" / name).read_bytes()
+    assert not [p for p in (tmp_path / "scratch").iterdir() if p.name.startswith(".")]
+
+
+def test_unsynced_restores_fsync_when_its_block_raises(monkeypatch):
+    with pytest.raises(RuntimeError), output.unsynced():
+        raise RuntimeError("run failed")
+    synced = []
+    monkeypatch.setattr(os, "fsync", synced.append)
+    output._fsync(7)
+    assert synced == [7]
+
+
+def test_a_cached_bound_response_is_the_computed_one_and_keyed_by_the_input_bits(monkeypatch):
+    """A response served from the cache equals the one computed afresh, bit for bit; an
+    input differing in one bit (0 against -0) is computed, not served."""
+    bound = checks.LTI.from_tf([1.0], [0.02, 1.0])
+    u = np.full(2001, 0.15)
+    u[0] = 0.0
+    first = bound.response(u, 1e-3)
+    first[5] = 99.0  # the caller's copy: the cache is not changed through it
+    monkeypatch.setattr(checks, "_RESPONSES", {})
+    fresh = bound.response(u, 1e-3)
+    again = bound.response(u.copy(), 1e-3)
+    assert again.tobytes() == fresh.tobytes() and fresh[5] != 99.0
+    v = u.copy()
+    v[0] = -0.0
+    other = bound.response(v, 1e-3)
+    assert len(checks._RESPONSES) == 2 and np.signbit(other[0])
