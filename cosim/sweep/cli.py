@@ -19,9 +19,10 @@ Results directory (default ``results/<sweep name>``)::
     traces/part-<n>.parquet    every run's traces at the sweep's trace_interval, one row
                                group per run, zstd (cosim.sweep.dataset)
     runs/<run_id>/             a run's own folder while it runs and until its traces are
-                               in the dataset; kept for runs that errored, its report and
-                               summary for the worst runs the summary lists, and whole for
-                               every run with --keep-runs (the full-resolution outputs)
+                               in the dataset (its rows in results.arrow, read back);
+                               kept for runs that errored, its report and summary for the
+                               worst runs the summary lists, and whole for every run with
+                               --keep-runs (the full-resolution outputs, results.csv)
     runs.csv, runs.parquet     one row per run (parameters, status, checks, metrics),
                                exported from the ledger
     summary.json               counts passed/failed/errored, maxima, the worst runs

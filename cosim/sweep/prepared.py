@@ -11,9 +11,12 @@ base scenario parsed and its model descriptions read, its FMUs extracted (with t
 Python modules of pythonfmu FMUs imported, the shared libraries of the others loaded,
 none instantiated), the envelope bounds discretized over the run's grid. A failure
 here changes nothing but that saving: the runs load and report everything themselves.
+What the server holds then is frozen (``gc.freeze``): the collections of the workers
+leave it alone.
 """
 from __future__ import annotations
 
+import gc
 import importlib
 import json
 import os
@@ -74,7 +77,8 @@ def prepare(base: str, overrides: dict) -> None:
 
 
 def _prepare_from_environment() -> None:
-    """``prepare`` what ``PREPARE_ENV`` names, when it is set; errors are the runs' to report."""
+    """``prepare`` what ``PREPARE_ENV`` names, when it is set, and freeze what this process then
+    holds (``gc.freeze``); errors are the runs' to report."""
     spec = os.environ.get(PREPARE_ENV)
     if not spec:
         return
@@ -83,6 +87,10 @@ def _prepare_from_environment() -> None:
         prepare(base, overrides)
     except Exception:  # noqa: BLE001 - the runs load and report everything themselves
         pass
+    # what the server holds now is what every worker inherits: out of the collector's
+    # sight, a worker's full collections skip it (some 75 ms each, 23 ms frozen, in a
+    # native worker that ran 80 Fig 11 runs) and leave its pages shared with the server
+    gc.freeze()
 
 
 _prepare_from_environment()
