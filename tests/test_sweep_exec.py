@@ -641,6 +641,8 @@ def test_results_csv_values_are_the_17_digit_ones_to_the_bit(tmp_path):
 def test_a_run_that_cannot_write_its_results_records_the_one_line_output_error(tmp_path):
     """A write failure inside a sweep run is cosim.run's OutputError (the one line that
     is exit 4 on the command line), recorded as the run's error; no temporary file left."""
+    from cosim import output
+
     base = Path(__file__).resolve().parents[1] / "scenarios" / "fig11_base_ftc.toml"
     sweep = tmp_path / "sweep.toml"
     sweep.write_text(textwrap.dedent(f"""
@@ -655,11 +657,12 @@ def test_a_run_that_cannot_write_its_results_records_the_one_line_output_error(t
         """), encoding="utf-8")
     run_id = load_sweep(sweep).runs()[0].run_id
     out = tmp_path / "out" / "runs" / run_id
-    (out / "results.csv").mkdir(parents=True)  # a directory where the file goes
+    # a directory where the results file goes (results.arrow: the sweep does not keep the folder)
+    (out / output.RESULTS_ARROW).mkdir(parents=True)
     run_sweep(sweep, output=tmp_path / "out", workers=1, figures=False)
     (row,) = read_csv(tmp_path / "out" / "runs.csv")
     assert row["status"] == "error"
-    assert row["error"].startswith(f"OutputError: cannot write {out / 'results.csv'} ("), row["error"]
+    assert row["error"].startswith(f"OutputError: cannot write {out / output.RESULTS_ARROW} ("), row["error"]
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
 
 
