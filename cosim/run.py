@@ -623,6 +623,8 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     ('ok', 0.5)
     """
     t_begin = time.perf_counter() if t_start is None else t_start
+    if results not in ("csv", "arrow"):
+        raise ValueError(f"results={results!r}: expected 'csv' or 'arrow'")
     path = Path(path)
     ph = _Phases(not quiet and sys.stderr.isatty())
     with deferred_signals() as sig:
@@ -638,8 +640,6 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
 def _streamed(sc, outdir: Path, *, report: bool, sig, results: str = "csv", **kw) -> dict:
     """``compute`` with results.csv streamed into ``outdir`` as the run goes (``results``
     "csv"), then ``save``; the temporary file is removed unless ``save`` committed it."""
-    if results not in ("csv", "arrow"):
-        raise ValueError(f"results={results!r}: expected 'csv' or 'arrow'")
     streamed = sc.output.csv and results == "csv"
     stream = _output.ResultsStream(outdir / _output.RESULTS_CSV, sc.output.variables) if streamed else None
     try:
