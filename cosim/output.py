@@ -10,9 +10,11 @@ error, checks, metrics (per recorded column: final, min, max, max_abs; wall time
 its phases, real-time factor). It is valid JSON in every ending: non-finite numbers
 are written as ``null``.
 
-Every file is written to a temporary file in the output directory and renamed into
-place, so an interrupted or failed write never leaves half a file. A failed write
-raises ``OutputError`` naming the path.
+Every file is written to a temporary file in the output directory, made durable
+(fsync) and renamed into place, so an interrupted or failed write never leaves half a
+file. A failed write raises ``OutputError`` naming the path. Inside ``unsynced()`` the
+files are renamed into place without the fsync (a sweep's runs: the sweep's ledger is
+their record).
 
 Plots: every axis carries its unit (in the scenario's display unit where
 ``[output] display_units`` maps it, e.g. m -> mm); Integer and Boolean columns are
@@ -22,6 +24,7 @@ bounds check's limits from its ``t_start`` on, and the worst violation is marked
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -35,10 +38,14 @@ import numpy as np
 
 __all__ = [
     "RESULTS_CSV",
+    "RESULTS_ARROW",
     "OutputError",
     "atomic_write",
+    "unsynced",
     "json_safe",
     "write_csv",
+    "write_arrow",
+    "read_arrow",
     "csv_header",
     "csv_rows",
     "ResultsStream",
@@ -54,10 +61,46 @@ __all__ = [
 
 #: File name of a run's results in its output folder.
 RESULTS_CSV = "results.csv"
+#: File name of a run's results as an Arrow IPC file (``write_arrow``), for a caller that
+#: reads them back as arrays (a sweep's runs).
+RESULTS_ARROW = "results.arrow"
 
 
 class OutputError(OSError):
     """A result file could not be written; str(err) is one line naming the path."""
+
+
+#: Whether a written file is fsynced before it is renamed into place (``unsynced``).
+_SYNC = [True]
+
+
+@contextlib.contextmanager
+def unsynced():
+    """Write files inside without fsyncing them: each still goes through a temporary
+    file renamed into place (a killed process leaves the old file or the new one,
+    whole), but a power loss may lose it.
+
+    For the runs of a sweep: the run's folder is scratch until the sweep has its
+    results, and the sweep's ledger (``cosim.sweep.ledger``) is what says that a run is
+    done. An fsync costs some 4 ms of wall time and 0.3-1 ms of CPU per file; a run
+    writes four or five files (benchmarks/sweep_scaling.py). Not thread-aware: meant for
+    a process that runs one run at a time.
+
+    Yields
+    ------
+    None
+    """
+    before = _SYNC[0]
+    _SYNC[0] = False
+    try:
+        yield
+    finally:
+        _SYNC[0] = before
+
+
+def _fsync(fd: int) -> None:
+    if _SYNC[0]:
+        os.fsync(fd)
 
 
 def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
@@ -90,7 +133,7 @@ def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
         with os.fdopen(fd, mode, **kw) as fh:
             write(fh)
             fh.flush()
-            os.fsync(fh.fileno())
+            _fsync(fh.fileno())
         os.replace(tmp, path)
         tmp = None
     except OSError as e:
@@ -143,6 +186,83 @@ def write_csv(path: Path, result) -> None:
         fh.write(csv_rows(result.time, result.values, names, text))
 
     atomic_write(path, write, "wb")
+
+
+def write_arrow(path: Path, result) -> None:
+    """Write the recorded rows as an Arrow IPC file (time first): the same columns and
+    float64 values as results.csv, without formatting them as text.
+
+    Parameters
+    ----------
+    path : Path
+        File to write (atomically).
+    result : cosim.master.Result
+        The recorded trajectories (without String columns: those go to results.csv).
+
+    Raises
+    ------
+    OutputError
+        The file could not be written (one line naming ``path``).
+
+    Notes
+    -----
+    A sweep reads each run's rows back (``read_arrow``) into its trace dataset. Formatting
+    results.csv and parsing it again costs some 0.05 s of CPU per 20 s run at 1 ms
+    (20,001 rows, 8 columns); this file about a millisecond (benchmarks/sweep_scaling.py).
+    """
+    import pyarrow as pa
+
+    values = np.asarray(result.values, float)
+    cols = [np.asarray(result.time, float)] + [values[:, j] for j in range(values.shape[1])]
+    table = pa.Table.from_arrays([pa.array(c) for c in cols], names=["time", *result.names])
+
+    def write(fh):
+        with pa.ipc.new_file(fh, table.schema) as w:
+            w.write_table(table)
+
+    atomic_write(path, write, "wb")
+
+
+def read_arrow(path: Path) -> dict[str, np.ndarray] | None:
+    """The rows of a ``write_arrow`` file, as results.csv reads back.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+
+    Returns
+    -------
+    dict or None
+        ``{"time": t, name: values, ...}`` (float64 arrays, time first, then the columns
+        in their order), None without a readable file. The values are those that
+        results.csv reads back as with pyarrow's CSV reader (``_as_csv_reads``).
+    """
+    import pyarrow as pa
+
+    try:
+        with pa.OSFile(str(path)) as fh:
+            table = pa.ipc.open_file(fh).read_all()
+    except (OSError, pa.ArrowInvalid):
+        return None
+    return {name: _as_csv_reads(np.asarray(table.column(name).to_numpy(), float)) for name in table.column_names}
+
+
+def _as_csv_reads(col: np.ndarray) -> np.ndarray:
+    """A float64 column as results.csv reads back: NaN as the one NaN the text "nan"
+    parses to, and a column whose every value is written as an integer literal read
+    as integers (the CSV reader's type), so -0 as 0; every other value as it is (the
+    file's text is round-trip exact)."""
+    nan = np.isnan(col)
+    if nan.any():
+        return np.where(nan, np.nan, col)
+    if not (np.isfinite(col).all() and np.array_equal(col, np.trunc(col))):
+        return col
+    if not col.any():  # zeros: "0" and "-0"
+        return col + 0.0
+    distinct = np.unique(col)
+    text = csv_rows(distinct, np.zeros((len(distinct), 0)), []).split()
+    return col + 0.0 if all(line.lstrip(b"-").isdigit() for line in text) else col
 
 
 def csv_header(names) -> bytes:
@@ -253,9 +373,10 @@ class ResultsStream:
             raise OutputError(f"cannot write {self.path} ({e.strerror or e})") from None
 
     def commit(self) -> None:
-        """fsync the temporary file and rename it to ``path``. Raises OutputError."""
+        """fsync the temporary file (but inside ``unsynced``) and rename it to ``path``.
+        Raises OutputError."""
         try:
-            os.fsync(self.fd)
+            _fsync(self.fd)
             os.close(self.fd)
             self.fd = -1
             os.replace(self.tmp, self.path)

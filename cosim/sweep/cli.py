@@ -19,9 +19,10 @@ Results directory (default ``results/<sweep name>``)::
     traces/part-<n>.parquet    every run's traces at the sweep's trace_interval, one row
                                group per run, zstd (cosim.sweep.dataset)
     runs/<run_id>/             a run's own folder while it runs and until its traces are
-                               in the dataset; kept for runs that errored, its report and
-                               summary for the worst runs the summary lists, and whole for
-                               every run with --keep-runs (the full-resolution outputs)
+                               in the dataset (its rows in results.arrow, read back);
+                               kept for runs that errored, its report and summary for the
+                               worst runs the summary lists, and whole for every run with
+                               --keep-runs (the full-resolution outputs, results.csv)
     runs.csv, runs.parquet     one row per run (parameters, status, checks, metrics),
                                exported from the ledger
     summary.json               counts passed/failed/errored, maxima, the worst runs
@@ -68,7 +69,7 @@ import time  # noqa: E402
 
 from model.cli import CommandParser  # noqa: E402
 
-from ..output import RESULTS_CSV  # noqa: E402
+from ..output import RESULTS_ARROW, RESULTS_CSV  # noqa: E402
 from .dask_exec import FILES_KEY, TRACES_KEY, write_files  # noqa: E402
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
@@ -422,7 +423,8 @@ class _Store:
         self.held.update(dirs)
         for d in list(self.held):
             if d.name in self.worst:  # its report stays; its results are in the dataset
-                (d / RESULTS_CSV).unlink(missing_ok=True)
+                for name in (RESULTS_CSV, RESULTS_ARROW):
+                    (d / name).unlink(missing_ok=True)
             else:
                 shutil.rmtree(d, ignore_errors=True)
                 self.held.discard(d)
@@ -447,7 +449,8 @@ def _tasks(spec, runs, store: _Store, runner, timeout, retries, backend, rerun_f
     atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
     digest, runs_dir, base, ledger = file_digest(spec.base), str(store.runs_dir), str(spec.base), str(store.ledger.path)
     tasks = [make_task(r, base, os.path.join(runs_dir, r.run_id), runner, timeout, retries, ledger=ledger,
-                       invocation=store.invocation, base_sha256=digest) for r in runs]
+                       invocation=store.invocation, base_sha256=digest,
+                       results="csv" if store.keep_runs else "arrow") for r in runs]
     for t in tasks if extra_ov else ():
         t["overrides"] = {**t["overrides"], **extra_ov}
     todo, previous = store.todo(tasks, rerun_failed)

@@ -70,7 +70,8 @@ def pack_run(run_dir: Path, traces: tuple | None) -> dict:
         ``(trace_interval, keep_runs)`` of the sweep: the worker reads the run's traces
         and thins them to the trace interval (``cosim.sweep.dataset.decimate``), so that
         the sweep's process writes them to its dataset as they come, and sends the
-        full-resolution results file only with ``keep_runs``. None: every file as it is.
+        full-resolution results file (``results.csv``; ``results.arrow`` is the run's own
+        without ``keep_runs``) only with ``keep_runs``. None: every file as it is.
 
     Returns
     -------
@@ -81,13 +82,13 @@ def pack_run(run_dir: Path, traces: tuple | None) -> dict:
     """
     if traces is None:
         return _pack_dir(run_dir)
-    from ..output import RESULTS_CSV
+    from ..output import RESULTS_ARROW, RESULTS_CSV
     from .dataset import decimate
     from .report import load_series
 
     interval, keep_runs = traces
     series = load_series(run_dir)
-    out: dict = _pack_dir(run_dir, skip=() if keep_runs else (RESULTS_CSV,))
+    out: dict = _pack_dir(run_dir, skip=() if keep_runs else (RESULTS_CSV, RESULTS_ARROW))
     out[TRACES_KEY] = None if series is None else decimate(series, interval)
     return out
 

@@ -41,7 +41,7 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-from ..output import OutputError
+from ..output import OutputError, unsynced
 from .signals import Interruption
 
 __all__ = [
@@ -111,7 +111,8 @@ def file_digest(path) -> str:
 
 
 def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float | None = None,
-              retries: int = 0, ledger=None, invocation: str | None = None, base_sha256: str | None = None) -> dict:
+              retries: int = 0, ledger=None, invocation: str | None = None, base_sha256: str | None = None,
+              results: str = "csv") -> dict:
     """The JSON-able description of one run handed to a worker.
 
     Parameters
@@ -135,6 +136,11 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         The sweep invocation running it: only a result it recorded is the run's outcome.
     base_sha256 : str, optional
         The base file's digest, when the caller has it (default: computed).
+    results : {"csv", "arrow"}
+        The default runner's results file (``cosim.run.run_file``'s ``results``):
+        "arrow" where the sweep does not keep the run's folder (it only reads the rows
+        back into its trace dataset); the files of such a folder are written without
+        fsync (``cosim.output.unsynced``): the ledger's record says that the run is done.
 
     Returns
     -------
@@ -154,6 +160,7 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         "retries": int(retries),
         "ledger": None if ledger is None else str(ledger),
         "invocation": invocation,
+        "results": results,
     }
 
 
@@ -363,7 +370,11 @@ def execute(task: dict) -> dict:
         (out / stale).unlink(missing_ok=True)
     try:
         runner = resolve_runner(task["runner"])
-        summary = runner(task["base"], output=str(out), quiet=True, overrides=dict(task["overrides"]))
+        # the default runner writes the results file the sweep asks for; others their own
+        kw = {"results": task["results"]} if task["runner"] == DEFAULT_RUNNER and task.get("results") else {}
+        # a folder the sweep does not keep is scratch (no fsyncs): the record below says the run is done
+        with unsynced() if task.get("results") == "arrow" else contextlib.nullcontext():
+            summary = runner(task["base"], output=str(out), quiet=True, overrides=dict(task["overrides"]), **kw)
         if not isinstance(summary, dict):
             raise TypeError(f"runner returned {type(summary).__name__}, expected the summary dict")
         if not (out / SUMMARY).is_file():  # custom runners need not write it themselves
