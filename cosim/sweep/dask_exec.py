@@ -70,8 +70,7 @@ def pack_run(run_dir: Path, traces: tuple | None) -> dict:
         ``(trace_interval, keep_runs)`` of the sweep: the worker reads the run's traces
         and thins them to the trace interval (``cosim.sweep.dataset.decimate``), so that
         the sweep's process writes them to its dataset as they come, and sends the
-        full-resolution results file (``results.csv``; ``results.arrow`` is the run's own
-        without ``keep_runs``) only with ``keep_runs``. None: every file as it is.
+        run's full-resolution results file only with ``keep_runs``. None: every file as it is.
 
     Returns
     -------
