@@ -161,7 +161,6 @@ def write_csv(path: Path, result) -> None:
     result : cosim.master.Result
         The recorded trajectories.
 
-
     Raises
     ------
     OutputError
