@@ -701,11 +701,12 @@ def test_a_shared_worker_runs_task_after_task_and_is_restarted_after_a_crash(tmp
 
 
 def test_which_runs_share_workers(tmp_path):
-    """Native FMUs only, the default runner, and the same FMUs in every run."""
+    """The default runner and the same FMUs in every run; a worker of pythonfmu runs
+    takes ``PYTHON_TASKS_PER_WORKER`` of them, a worker of native runs all."""
     from types import SimpleNamespace
 
     from cosim.sweep.execute import DEFAULT_RUNNER
-    from cosim.sweep.pool import shares_workers
+    from cosim.sweep.pool import PYTHON_TASKS_PER_WORKER, shares_workers, tasks_per_worker
     from fmu_build.builtin import fmu_path
 
     native = SimpleNamespace(fmus={"plant": SimpleNamespace(path=fmu_path("EHA", backend="native"))})
@@ -715,7 +716,9 @@ def test_which_runs_share_workers(tmp_path):
         return {"runner": runner, "overrides": {"fmu.plant.parameters.m_L": 1.0, **overrides}}
 
     assert shares_workers([task(), task()], native)
-    assert not shares_workers([task(), task()], python)
+    assert shares_workers([task(), task()], python)
+    assert tasks_per_worker(python, True) == PYTHON_TASKS_PER_WORKER and tasks_per_worker(native, True) == 0
+    assert tasks_per_worker(native, False) == tasks_per_worker(python, False) == 1
     assert not shares_workers([task(), task()], None)
     assert not shares_workers([task(), task(RUNNER)], native)
     assert not shares_workers([task(), task(**{"fmu.plant.backend": "python"})], native)

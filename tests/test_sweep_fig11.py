@@ -172,6 +172,47 @@ def test_native_runs_on_a_shared_worker_give_the_results_of_fresh_ones(tmp_path,
         assert a.read_bytes() == b.read_bytes(), row["run_id"]
 
 
+def _traces(out: Path) -> dict:
+    """The trace dataset of a sweep: column -> its bytes (the run ids as a list), rows by run and time."""
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out / "traces").sort_by([("run_id", "ascending"), ("time", "ascending")])
+    return {c: table.column(c).to_pylist() if c == "run_id" else np.asarray(table.column(c)).tobytes()
+            for c in table.column_names}
+
+
+def _untimed(out: Path) -> list[dict]:
+    """The rows of a sweep's runs.csv without its timings."""
+    timing = ("time", "wall", "phases", "us_per_step", "real_time_factor")
+    return [{k: v for k, v in r.items() if not any(t in k for t in timing)} for r in rows_of(out)]
+
+
+@pytest.mark.fmu
+def test_pythonfmu_runs_on_a_shared_worker_give_the_results_of_fresh_ones(tmp_path, monkeypatch):
+    """pythonfmu FMUs run their slaves in the worker's interpreter: a worker that runs
+    them task after task (instantiated and freed per run) leaves no state from one run
+    to the next, so the trace dataset and the table are those of a fresh worker per run,
+    to the bit."""
+    from cosim.sweep import pool, run_sweep
+
+    grid = {"step": [0.05, 0.15], "m_L": [0.0, 300.0], "k": [130e3], "K_i": [2.4e-11]}
+    path = reduced(tmp_path, "fig11_ftc_sweep.toml", grid)
+    path.write_text(path.read_text().replace("[set]\n", '[set]\n"experiment.stop_time" = 1.0\n', 1))
+    kw = dict(workers=1, progress=False, figures=False, backend="python")
+    seen = []
+    real, bound = pool.shares_workers, pool.tasks_per_worker
+    monkeypatch.setattr(pool, "shares_workers", lambda tasks, sc: seen.append(real(tasks, sc)) or seen[-1])
+    monkeypatch.setattr(pool, "tasks_per_worker", lambda sc, shared: seen.append(bound(sc, shared)) or seen[-1])
+    shared = run_sweep(path, output=tmp_path / "shared", **kw)
+    assert seen == [True, pool.PYTHON_TASKS_PER_WORKER]  # a worker runs them all
+    monkeypatch.setattr(pool, "shares_workers", lambda tasks, sc: False)
+    fresh = run_sweep(path, output=tmp_path / "fresh", **kw)
+    assert shared["runs"] == fresh["runs"] == 4 and shared["errored"] == fresh["errored"] == 0
+    assert _traces(tmp_path / "shared") == _traces(tmp_path / "fresh")
+    assert _untimed(tmp_path / "shared") == _untimed(tmp_path / "fresh")
+
+
 @pytest.mark.fmu
 def test_a_sweep_that_keeps_no_run_folder_writes_the_dataset_of_one_that_keeps_them(tmp_path):
     """Without --keep-runs the runs write results.arrow (no results.csv, no fsync), the

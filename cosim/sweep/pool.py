@@ -12,10 +12,26 @@ what a sweep needs of its workers:
   pebble's grace of 3 s) and fails with ``TimeoutError``;
 * stopping: ``ProcessPool.stop`` ends every worker the same way.
 
-A run whose FMUs all embed no Python (native FMUs) may share its worker with later
-runs (``max_tasks=0``): the worker keeps the FMUs extracted and their libraries loaded
-(``cosim.fmi``'s per-process caches), and instantiates and frees them per run. Any
-other run (pythonfmu FMUs, a custom runner) has a fresh worker (``max_tasks=1``).
+Runs of one sweep that all use the default runner and the same FMUs share their
+workers: a worker runs task after task, keeps the FMUs extracted and their libraries
+loaded (``cosim.fmi``'s per-process caches), and instantiates and frees them per run.
+That holds for pythonfmu FMUs too, whose binary runs the slave in the worker's own
+interpreter. What survives a run in such a worker changes no later run: the carried
+runtime (``fmu_build/runtime/``, ``model/``, ``controllers/``) keeps no mutable module
+or class state, every value lives on the instance; a slave raising a Python exception
+gets fmi2Fatal and the master makes no further call to that FMU in that run (nor frees
+it); the fmpy and ``cosim.fmi`` caches are keyed by file. pythonfmu 0.7's
+fmi2Instantiate leaves garbage behind in the process, though: it inserts the FMU's
+``resources/`` into ``sys.path`` again (two entries per Fig 11 run), and re-executes
+the slave script to find its class, keeping that class (the worker's RSS grows about
+24 kB per run: 201.9 MB after the first of 200 Fig 11 runs, 206.6 MB after the last).
+So a worker of pythonfmu runs ends after ``PYTHON_TASKS_PER_WORKER`` of them and the
+pool starts a fresh one; native workers run until the sweep ends. A run on a shared
+worker gives the results of one on a fresh worker to the bit (``runs.csv`` and the
+trace dataset; tests/test_sweep_fig11.py holds both backends to that). Sharing saves a
+pythonfmu run pebble's replacement of its worker (0.1 s poll) and the fork; a crash or
+a hang still costs its own run (the worker is replaced). Runs of a custom runner, or
+that choose other FMUs than the first run, have a fresh worker each (``max_tasks=1``).
 
 Why pebble: ``concurrent.futures.ProcessPoolExecutor`` and ``loky`` were measured
 beside it (trivial tasks on 2 workers, forkserver, on a shared 2-core machine): on a
@@ -27,8 +43,8 @@ tasks of which the fourth kills its worker, ProcessPoolExecutor and loky fail si
 them (``BrokenProcessPool``, ``TerminatedWorkerError``: the whole executor breaks, with
 no word of which task killed it), and neither has per-task timeouts; pebble fails the
 fourth alone (``ProcessExpired`` with its exit code). A crash or hang must cost its
-own run only: pebble. Its slower worker replacement costs the pythonfmu runs that need
-a fresh worker; the native runs share theirs.
+own run only: pebble. Its slower worker replacement costs only the runs that need a
+fresh worker each.
 
 What the server preloads depends on the sweep's runner (``preload``): for the default
 runner the master and its dependencies (``PRELOAD``, some 2 s of CPU: ``scipy.signal``
@@ -82,7 +98,8 @@ from .execute import (
 )
 
 __all__ = ["PRELOAD", "RUNNER_PRELOAD", "PREPARE_ENV", "RUNNER_ENV", "preload", "run_tasks", "run_local", "LocalPool",
-           "early_pool", "shares_workers", "start_server", "extract_once"]
+           "early_pool", "shares_workers", "tasks_per_worker", "start_server", "extract_once",
+           "PYTHON_TASKS_PER_WORKER"]
 
 #: Modules the forkserver imports once, so that no worker imports them again: the
 #: master, fmpy's loader and validation, the envelope check's scipy, the results writer's
@@ -111,6 +128,11 @@ PREPARE_ENV = "COSIM_SWEEP_PREPARE"
 #: unset for the default runner, whose modules ``PRELOAD`` lists)
 RUNNER_ENV = "COSIM_SWEEP_RUNNER"
 
+#: runs a worker of a sweep with pythonfmu FMUs runs before the pool replaces it: each
+#: run leaves pythonfmu's garbage in the process (``sys.path`` entries, slave classes;
+#: about 24 kB of RSS per Fig 11 run), which this bounds; a new worker costs some 0.1 s
+PYTHON_TASKS_PER_WORKER = 100
+
 #: override keys that choose an FMU (its file or backend)
 _FMU_CHOICE = re.compile(r"^fmu\.[^.]+\.(source|backend)$")
 
@@ -137,16 +159,36 @@ def shares_workers(tasks: list[dict], scenario) -> bool:
     Returns
     -------
     bool
-        True when the tasks use the default runner, every FMU of ``scenario`` embeds
-        no Python and no task chooses other FMUs than the first.
+        True when the tasks use the default runner and no task chooses other FMUs
+        than the first (``tasks_per_worker`` says how many runs a worker then takes).
     """
     if scenario is None or not tasks or any(t["runner"] != DEFAULT_RUNNER for t in tasks):
         return False
     choice = {k: v for k, v in tasks[0]["overrides"].items() if _FMU_CHOICE.match(k)}
-    for t in tasks:
-        if {k: v for k, v in t["overrides"].items() if _FMU_CHOICE.match(k)} != choice:
-            return False
-    return not any(_embeds_python(f.path) for f in scenario.fmus.values())
+    return all({k: v for k, v in t["overrides"].items() if _FMU_CHOICE.match(k)} == choice for t in tasks)
+
+
+def tasks_per_worker(scenario, shared: bool) -> int:
+    """The runs a worker takes before the pool replaces it (pebble's ``max_tasks``).
+
+    Parameters
+    ----------
+    scenario : cosim.scenario.Scenario or None
+        The base scenario (``shares_workers``).
+    shared : bool
+        Whether the runs may share workers (``shares_workers``).
+
+    Returns
+    -------
+    int
+        1 for runs that may not share; ``PYTHON_TASKS_PER_WORKER`` when an FMU of
+        ``scenario`` embeds Python (pythonfmu); else 0 (no limit).
+    """
+    if not shared:
+        return 1
+    if scenario is None or any(_embeds_python(f.path) for f in scenario.fmus.values()):
+        return PYTHON_TASKS_PER_WORKER
+    return 0
 
 
 def preload(runner: str) -> list[str]:
@@ -321,7 +363,8 @@ class LocalPool:
     workers : int
         Worker processes.
     shared : bool
-        Workers run task after task (``shares_workers``), else one task each.
+        Workers run task after task (``shares_workers``; as many as
+        ``tasks_per_worker`` allows), else one task each.
     scenario : cosim.scenario.Scenario, optional
         The base scenario whose FMUs are extracted once for every worker.
     """
@@ -329,7 +372,8 @@ class LocalPool:
     def __init__(self, runner: str, workers: int, shared: bool = False, scenario=None):
         self.workers, self.closed = workers, False
         self.scratch = tempfile.mkdtemp(prefix="sweep-")
-        self.pool = ProcessPool(max_workers=workers, max_tasks=0 if shared else 1, initializer=_worker_start,
+        self.pool = ProcessPool(max_workers=workers, max_tasks=tasks_per_worker(scenario, shared),
+                                initializer=_worker_start,
                                 initargs=(self.scratch, dict(os.environ), extract_once(scenario, self.scratch),
                                           preload(runner)), context=_context(runner))
         self._starting = threading.Thread(target=self._start, name="sweep-pool-start", daemon=True)
