@@ -763,3 +763,67 @@ def test_a_worker_imports_the_preload_its_server_lacks(tmp_path):
             "print('json.tool' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "True"
+
+
+@pytest.mark.fmu
+def test_a_pythonfmu_slave_raising_costs_its_own_run_on_a_shared_worker(tmp_path, tmp_path_factory, monkeypatch):
+    """A slave that raises (fmi2Fatal) or leaves a Python error set (fmi2GetReal) ends its
+    own run as "fmu_error"; the runs after it on the same worker give the results of
+    fresh workers, to the bit."""
+    from cosim.sweep import pool
+    from tests.cosim_fmus.build import cached, write_scenario
+
+    fmus = cached(tmp_path_factory)
+    write_scenario(tmp_path, textwrap.dedent("""
+        [experiment]
+        stop_time = 1.0
+        step_size = 0.01
+        [fmu.g]
+        source = {gain}
+        parameters = { k = 2.0 }
+        [fmu.lag]
+        source = {lag}
+        parameters = { T = 0.5, fail_fatal = true }
+        [[connection]]
+        from = "g.y"
+        to = "lag.u"
+        [signal.ref]
+        kind = "step"
+        amplitude = 1.0
+        to = ["g.u"]
+        [output]
+        plot = false
+        """), **fmus)
+    sweep = tmp_path / "faults.toml"
+    sweep.write_text(textwrap.dedent("""
+        base = "scenario.toml"
+        [dimension.fail]
+        target = "fmu.lag.parameters.fail_time"
+        values = [0.5, 1e300, 1e300]
+        [dimension.garbage]
+        target = "fmu.g.parameters.garbage_time"
+        values = [1e300, 0.3]
+        [dimension.k]
+        target = "fmu.g.parameters.k"
+        values = [2.0, 3.0]
+        [columns]
+        final = "metrics/lag.y/final"
+        """))
+    seen = []
+    real = pool.shares_workers
+    monkeypatch.setattr(pool, "shares_workers", lambda tasks, sc: seen.append(real(tasks, sc)) or seen[-1])
+    kw = dict(workers=1, progress=False, figures=False, keep_runs=True)
+    run_sweep(sweep, output=tmp_path / "shared", **kw)
+    monkeypatch.setattr(pool, "shares_workers", lambda tasks, sc: False)
+    run_sweep(sweep, output=tmp_path / "fresh", **kw)
+    assert seen == [True]
+    timing = ("time", "wall", "phases", "us_per_step", "real_time_factor")
+    shared, fresh = ([{k: v for k, v in r.items() if not any(t in k for t in timing)}
+                      for r in read_csv(tmp_path / out / "runs.csv")] for out in ("shared", "fresh"))
+    assert shared == fresh and len(shared) == 12
+    assert [r["status"] for r in shared].count("fmu_error") == 8
+    assert sum("RuntimeError('lag failed at t = 0.5')" in r["error"] for r in shared) == 2  # fmi2Fatal
+    assert sum("fmi2GetReal left a Python error set at t = 0.29 s: TypeError" in r["error"] for r in shared) == 6
+    for r in shared:
+        a, b = (tmp_path / out / "runs" / r["run_id"] / "results.csv" for out in ("shared", "fresh"))
+        assert a.read_bytes() == b.read_bytes(), r["run_id"]
