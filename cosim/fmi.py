@@ -46,6 +46,7 @@ import ctypes
 import functools
 import os
 import shutil
+import sys
 from collections import deque
 from pathlib import Path
 
@@ -625,6 +626,8 @@ class Instance:
                 log.environment(self.name), log.logger3)
         f = self.dll[fn]
         f.restype = c_void_p
+        if self.embeds_python:
+            _pin_slave_module(folder)
         try:
             comp = f(*args)
         except Exception as e:  # a Python error left set (PyDLL handle)
@@ -987,6 +990,35 @@ class Instance:
         if self.component:
             self._free(self.component)
         self.component = None
+
+
+#: The ``__dict__`` of a pythonfmu FMU's slave module, once per instantiation of the FMU in
+#: this process: pythonfmu 0.7's fmi2Instantiate releases a reference to it that it does
+#: not own (a borrowed ``PyModule_GetDict``), so the dict of a slave script that defines no
+#: function of its own is freed at its first instantiation and the second one in the
+#: process crashes. Each pin makes up for one release; the list grows by one entry per
+#: instantiation (a sweep's worker of pythonfmu runs is replaced after a bounded number).
+_PINNED: list = []
+
+
+def _pin_slave_module(resources: Path) -> None:
+    """Pin the ``__dict__`` of the slave module named in ``resources/slavemodule.txt``,
+    imported first where this process lacks it, as the FMU's binary imports it (from
+    ``resources`` at the front of ``sys.path``); an import that fails is the
+    instantiation's to report."""
+    try:
+        name = (resources / "slavemodule.txt").read_text(encoding="utf-8").strip()
+    except OSError:
+        return
+    if name not in sys.modules:
+        import importlib
+
+        sys.path.insert(0, str(resources))
+        try:
+            importlib.import_module(name)
+        except Exception:  # noqa: BLE001 - fmi2Instantiate imports it again and reports
+            return
+    _PINNED.append(vars(sys.modules[name]))
 
 
 def _embeds_python(dll, unzip_dir) -> bool:

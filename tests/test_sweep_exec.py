@@ -827,3 +827,55 @@ def test_a_pythonfmu_slave_raising_costs_its_own_run_on_a_shared_worker(tmp_path
     for r in shared:
         a, b = (tmp_path / out / "runs" / r["run_id"] / "results.csv" for out in ("shared", "fresh"))
         assert a.read_bytes() == b.read_bytes(), r["run_id"]
+
+
+_BARE_BASE = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+class CosimTestBareBase(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.y = 1.0
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+_BARE = '''
+from cosim_test_bare_base import CosimTestBareBase
+
+
+class CosimTestBare(CosimTestBareBase):
+    description = "a slave class without a method of its own"
+'''
+
+_INSTANTIATE_3 = """
+import sys
+from pathlib import Path
+from fmpy import read_model_description
+from cosim.fmi import Instance, Log
+path = Path(sys.argv[1])
+md, log = read_model_description(str(path)), Log()
+for _ in range(3):
+    Instance("bare", path, md, log, 0.0).free()
+print("ok")
+"""
+
+
+@pytest.mark.fmu
+def test_a_pythonfmu_slave_script_without_functions_instantiates_again_and_again(tmp_path):
+    """pythonfmu 0.7's fmi2Instantiate releases a reference to the slave module's dict
+    that it does not own: a script that defines no function loses the dict at the first
+    instantiation in a process and crashes the second, unless the host pins it
+    (``cosim.fmi``) — as a worker that runs pythonfmu runs task after task needs."""
+    from pythonfmu import FmuBuilder
+
+    (tmp_path / "cosim_test_bare_base.py").write_text(_BARE_BASE)
+    (tmp_path / "cosim_test_bare.py").write_text(_BARE)
+    fmu = FmuBuilder.build_FMU(tmp_path / "cosim_test_bare.py", dest=tmp_path, needsExecutionTool="false",
+                               project_files=[tmp_path / "cosim_test_bare_base.py"])
+    proc = subprocess.run([sys.executable, "-c", _INSTANTIATE_3, str(fmu)], capture_output=True, text=True,
+                          cwd=tmp_path.parent)
+    assert (proc.returncode, proc.stdout.strip()) == (0, "ok"), proc.stderr[-500:]

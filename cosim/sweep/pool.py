@@ -23,8 +23,11 @@ gets fmi2Fatal and the master makes no further call to that FMU in that run (nor
 it); the fmpy and ``cosim.fmi`` caches are keyed by file. pythonfmu 0.7's
 fmi2Instantiate leaves garbage behind in the process, though: it inserts the FMU's
 ``resources/`` into ``sys.path`` again (two entries per Fig 11 run), and re-executes
-the slave script to find its class, keeping that class (the worker's RSS grows about
-24 kB per run: 201.9 MB after the first of 200 Fig 11 runs, 206.6 MB after the last).
+the slave script to find its class and keeps that class alive (the worker's RSS grows
+about 24 kB per run: 201.9 MB after the first of 200 Fig 11 runs of 0.2 s, 206.6 MB
+after the last); and it releases a reference to the slave module's ``__dict__`` that
+it does not own, which ``cosim.fmi`` makes up for before every instantiation (else a
+slave script that defines no function crashes its second instantiation in a process).
 So a worker of pythonfmu runs ends after ``PYTHON_TASKS_PER_WORKER`` of them and the
 pool starts a fresh one; native workers run until the sweep ends. A run on a shared
 worker gives the results of one on a fresh worker to the bit (``runs.csv`` and the
