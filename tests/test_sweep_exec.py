@@ -701,11 +701,12 @@ def test_a_shared_worker_runs_task_after_task_and_is_restarted_after_a_crash(tmp
 
 
 def test_which_runs_share_workers(tmp_path):
-    """Native FMUs only, the default runner, and the same FMUs in every run."""
+    """The default runner and the same FMUs in every run; a worker of pythonfmu runs
+    takes ``PYTHON_TASKS_PER_WORKER`` of them, a worker of native runs all."""
     from types import SimpleNamespace
 
     from cosim.sweep.execute import DEFAULT_RUNNER
-    from cosim.sweep.pool import shares_workers
+    from cosim.sweep.pool import PYTHON_TASKS_PER_WORKER, shares_workers, tasks_per_worker
     from fmu_build.builtin import fmu_path
 
     native = SimpleNamespace(fmus={"plant": SimpleNamespace(path=fmu_path("EHA", backend="native"))})
@@ -715,7 +716,9 @@ def test_which_runs_share_workers(tmp_path):
         return {"runner": runner, "overrides": {"fmu.plant.parameters.m_L": 1.0, **overrides}}
 
     assert shares_workers([task(), task()], native)
-    assert not shares_workers([task(), task()], python)
+    assert shares_workers([task(), task()], python)
+    assert tasks_per_worker(python, True) == PYTHON_TASKS_PER_WORKER and tasks_per_worker(native, True) == 0
+    assert tasks_per_worker(native, False) == tasks_per_worker(python, False) == 1
     assert not shares_workers([task(), task()], None)
     assert not shares_workers([task(), task(RUNNER)], native)
     assert not shares_workers([task(), task(**{"fmu.plant.backend": "python"})], native)
@@ -760,3 +763,119 @@ def test_a_worker_imports_the_preload_its_server_lacks(tmp_path):
             "print('json.tool' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "True"
+
+
+@pytest.mark.fmu
+def test_a_pythonfmu_slave_raising_costs_its_own_run_on_a_shared_worker(tmp_path, tmp_path_factory, monkeypatch):
+    """A slave that raises (fmi2Fatal) or leaves a Python error set (fmi2GetReal) ends its
+    own run as "fmu_error"; the runs after it on the same worker give the results of
+    fresh workers, to the bit."""
+    from cosim.sweep import pool
+    from tests.cosim_fmus.build import cached, write_scenario
+
+    fmus = cached(tmp_path_factory)
+    write_scenario(tmp_path, textwrap.dedent("""
+        [experiment]
+        stop_time = 1.0
+        step_size = 0.01
+        [fmu.g]
+        source = {gain}
+        parameters = { k = 2.0 }
+        [fmu.lag]
+        source = {lag}
+        parameters = { T = 0.5, fail_fatal = true }
+        [[connection]]
+        from = "g.y"
+        to = "lag.u"
+        [signal.ref]
+        kind = "step"
+        amplitude = 1.0
+        to = ["g.u"]
+        [output]
+        plot = false
+        """), **fmus)
+    sweep = tmp_path / "faults.toml"
+    sweep.write_text(textwrap.dedent("""
+        base = "scenario.toml"
+        [dimension.fail]
+        target = "fmu.lag.parameters.fail_time"
+        values = [0.5, 1e300, 1e300]
+        [dimension.garbage]
+        target = "fmu.g.parameters.garbage_time"
+        values = [1e300, 0.3]
+        [dimension.k]
+        target = "fmu.g.parameters.k"
+        values = [2.0, 3.0]
+        [columns]
+        final = "metrics/lag.y/final"
+        """))
+    seen = []
+    real = pool.shares_workers
+    monkeypatch.setattr(pool, "shares_workers", lambda tasks, sc: seen.append(real(tasks, sc)) or seen[-1])
+    kw = dict(workers=1, progress=False, figures=False, keep_runs=True)
+    run_sweep(sweep, output=tmp_path / "shared", **kw)
+    monkeypatch.setattr(pool, "shares_workers", lambda tasks, sc: False)
+    run_sweep(sweep, output=tmp_path / "fresh", **kw)
+    assert seen == [True]
+    timing = ("time", "wall", "phases", "us_per_step", "real_time_factor")
+    shared, fresh = ([{k: v for k, v in r.items() if not any(t in k for t in timing)}
+                      for r in read_csv(tmp_path / out / "runs.csv")] for out in ("shared", "fresh"))
+    assert shared == fresh and len(shared) == 12
+    assert [r["status"] for r in shared].count("fmu_error") == 8
+    assert sum("RuntimeError('lag failed at t = 0.5')" in r["error"] for r in shared) == 2  # fmi2Fatal
+    assert sum("fmi2GetReal left a Python error set at t = 0.29 s: TypeError" in r["error"] for r in shared) == 6
+    for r in shared:
+        a, b = (tmp_path / out / "runs" / r["run_id"] / "results.csv" for out in ("shared", "fresh"))
+        assert a.read_bytes() == b.read_bytes(), r["run_id"]
+
+
+_BARE_BASE = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+class CosimTestBareBase(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.y = 1.0
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+_BARE = '''
+from cosim_test_bare_base import CosimTestBareBase
+
+
+class CosimTestBare(CosimTestBareBase):
+    description = "a slave class without a method of its own"
+'''
+
+_INSTANTIATE_3 = """
+import sys
+from pathlib import Path
+from fmpy import read_model_description
+from cosim.fmi import Instance, Log
+path = Path(sys.argv[1])
+md, log = read_model_description(str(path)), Log()
+for _ in range(3):
+    Instance("bare", path, md, log, 0.0).free()
+print("ok")
+"""
+
+
+@pytest.mark.fmu
+def test_a_pythonfmu_slave_script_without_functions_instantiates_again_and_again(tmp_path):
+    """pythonfmu 0.7's fmi2Instantiate releases a reference to the slave module's dict
+    that it does not own: a script that defines no function loses the dict at the first
+    instantiation in a process and crashes the second, unless the host pins it
+    (``cosim.fmi``) — as a worker that runs pythonfmu runs task after task needs."""
+    from pythonfmu import FmuBuilder
+
+    (tmp_path / "cosim_test_bare_base.py").write_text(_BARE_BASE)
+    (tmp_path / "cosim_test_bare.py").write_text(_BARE)
+    fmu = FmuBuilder.build_FMU(tmp_path / "cosim_test_bare.py", dest=tmp_path, needsExecutionTool="false",
+                               project_files=[tmp_path / "cosim_test_bare_base.py"])
+    proc = subprocess.run([sys.executable, "-c", _INSTANTIATE_3, str(fmu)], capture_output=True, text=True,
+                          cwd=tmp_path.parent)
+    assert (proc.returncode, proc.stdout.strip()) == (0, "ok"), proc.stderr[-500:]
