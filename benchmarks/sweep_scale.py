@@ -116,11 +116,14 @@ def du(path: Path, exclude: str | None = None) -> int:
 
 
 # --------------------------------------------------------------------------- dask
-def dask_client(address: str, n: int, folder: Path) -> dict:
-    """The sweep's client (this process): ``n`` synthetic runs on ``address``."""
+def dask_client(address: str, n: int, folder: Path, kind: str = "native") -> dict:
+    """The sweep's client (this process): ``n`` runs on ``address``, of ``kind``: "native"
+    (the default runner, the Fig 11 base scenario on native FMUs, 0.05 s a run, run by
+    ``cosim.sweep.dask_exec.dask_task`` on the workers) or "synthetic" (``quick_run``
+    inside the worker's own process, ``inprocess_task``: the cluster and client alone)."""
     from cosim.sweep import cli, dask_exec
+    from cosim.sweep.execute import DEFAULT_RUNNER
 
-    dask_exec.dask_task = inprocess_task  # the run inside the worker: cluster and client cost alone
     results, running = cli._results, [0.0]
 
     def after_the_runs(*args, **kwargs):  # the most RSS sampled while the runs ran, then the tables
@@ -129,9 +132,17 @@ def dask_client(address: str, n: int, folder: Path) -> dict:
 
     cli._results = after_the_runs
     path = write_sweep(folder, n)
+    runner, backend = RUNNER, None
+    if kind == "native":
+        base = (ROOT / "scenarios" / "fig11_base_ftc.toml").as_posix()
+        path.write_text(path.read_text().replace('"base.toml"', f'"{base}"') + NATIVE_SET)
+        runner, backend = DEFAULT_RUNNER, "native"
+    else:
+        dask_exec.dask_task = inprocess_task  # the run inside the worker: cluster and client cost alone
     sampler = _RSS()
     c0, t0 = time.process_time(), time.perf_counter()
-    s = cli.run_sweep(path, output=folder / "res", scheduler=address, runner=RUNNER, progress=False, figures=False)
+    s = cli.run_sweep(path, output=folder / "res", scheduler=address, runner=runner, backend=backend,
+                      progress=False, figures=False)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     sampler.stop()  # (not ru_maxrss: Linux carries it over exec from the process that started this one)
     return {"runs": n, "passed": s["passed"], "wall_per_run_ms": 1e3 * wall / n, "cpu_per_run_ms": 1e3 * cpu / n,
@@ -170,18 +181,25 @@ def _watch(scheduler, most: list, done: threading.Event) -> None:
         time.sleep(0.005)
 
 
-def dask_counts(counts: list[int], keep: Path) -> list[dict]:
-    """Each count's client as a command of its own against one LocalCluster of 2 workers."""
+def dask_counts(counts: list[int], keep: Path, kind: str = "native", children: str = "warm") -> list[dict]:
+    """Each count's client (runs of ``kind``, ``dask_client``) as a command of its own
+    against one LocalCluster of 2 workers, which run their tasks on warm children
+    (``children`` "warm": the workers are not daemonic) or in a fresh interpreter each
+    ("fresh": daemonic workers, which may not start children of their own)."""
+    import dask
     from distributed import LocalCluster
 
     out = []
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with dask.config.set({"distributed.worker.daemon": children == "fresh"}):
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    with cluster:
         for n in counts:
             most, done = [0], threading.Event()
             watcher = threading.Thread(target=_watch, args=(cluster.scheduler, most, done), daemon=True)
             watcher.start()
             shutil.rmtree(keep / f"dask{n}", ignore_errors=True)  # a fresh sweep, not a resume of an earlier one
-            cmd = [sys.executable, __file__, "--dask-client", cluster.scheduler_address, str(n), str(keep / f"dask{n}")]
+            cmd = [sys.executable, __file__, "--dask-client", cluster.scheduler_address, str(n), str(keep / f"dask{n}"),
+                   kind]
             c0 = time.process_time()  # this process's: the scheduler's (and the watcher's, polling every 5 ms)
             proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, MPLBACKEND="Agg"))
             scheduler_cpu = time.process_time() - c0
@@ -196,8 +214,10 @@ def dask_counts(counts: list[int], keep: Path) -> list[dict]:
     return out
 
 
-def _dask_verdicts(rows: list[dict]) -> list[tuple[str, bool]]:
-    print("\nDask, 2 workers x 1 thread, synthetic runs inside the workers (traces thinned there):")
+def _dask_verdicts(rows: list[dict], kind: str = "native", children: str = "warm") -> list[tuple[str, bool]]:
+    what = ("synthetic runs inside the workers" if kind == "synthetic" else
+            f"Fig 11 base runs of 0.05 s on native FMUs, on {children} children of the workers")
+    print(f"\nDask, 2 workers x 1 thread, {what} (traces thinned there):")
     print(f"{'runs':>7} {'passed':>7} {'wall/run ms':>12} {'client CPU/run ms':>18} {'scheduler CPU/run ms':>21} "
           f"{'sched.+client ms':>17} {'client RSS MB, runs':>20} {'peak RSS MB, + tables':>22} "
           f"{'most tasks in flight':>21}")
@@ -503,13 +523,19 @@ def main(argv=None) -> int:
     ap.add_argument("--fig11-runs", type=int, help="only the first N runs of the Fig 11 sweep (default all 243)")
     ap.add_argument("--runs", type=int, default=10_000, help="runs of the bookkeeping and resume sections")
     ap.add_argument("--dask", default="1000,10000", help="run counts of the Dask section")
+    ap.add_argument("--dask-runs", choices=("native", "synthetic"), default="native",
+                    help="runs of the Dask section: the default runner on native FMUs, or synthetic runs inside "
+                         "the workers (default %(default)s)")
+    ap.add_argument("--dask-children", choices=("warm", "fresh"), default="warm",
+                    help="the Dask workers run each task on a warm child, or in a fresh interpreter (default "
+                         "%(default)s)")
     ap.add_argument("--skip", default="", help="sections to skip: fig11,bookkeeping,resume,dask")
     ap.add_argument("--keep", help="folder for the sweeps (default a temporary one, removed)")
-    ap.add_argument("--dask-client", nargs=3, metavar=("ADDRESS", "N", "DIR"), help=argparse.SUPPRESS)
+    ap.add_argument("--dask-client", nargs=4, metavar=("ADDRESS", "N", "DIR", "KIND"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.dask_client:
-        address, n, folder = args.dask_client
-        print(json.dumps(dask_client(address, int(n), Path(folder))))
+        address, n, folder, kind = args.dask_client
+        print(json.dumps(dask_client(address, int(n), Path(folder), kind)))
         return 0
     skip = set(filter(None, args.skip.split(",")))
     keep = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="sweep-scale-"))
@@ -524,8 +550,8 @@ def main(argv=None) -> int:
             verdicts += section_resume(args.runs, keep)
         if "dask" not in skip:
             counts = [int(c) for c in args.dask.split(",")]
-            dask_rows = dask_counts(counts, keep)
-            verdicts += _dask_verdicts(dask_rows)
+            dask_rows = dask_counts(counts, keep, args.dask_runs, args.dask_children)
+            verdicts += _dask_verdicts(dask_rows, args.dask_runs, args.dask_children)
         projection(fig11, dask_rows)
     finally:
         if not args.keep:

@@ -245,7 +245,7 @@ def test_dask_client_memory_is_flat_in_the_run_count(tmp_path):
         import sweep_scale
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
-    small, large = sweep_scale.dask_counts([300, 3000], tmp_path)
+    small, large = sweep_scale.dask_counts([300, 3000], tmp_path, kind="synthetic")
     assert small["passed"] == 300 and large["passed"] == 3000
     assert small["most_tasks_on_scheduler"] <= 8 and large["most_tasks_on_scheduler"] <= 8
     assert large["running_rss_mb"] <= max(1.1 * small["running_rss_mb"], small["running_rss_mb"] + 20), (small, large)

@@ -16,16 +16,19 @@ there), which the sweep records in its ledger when the result arrives.
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
 import itertools
 import json
 import math
+import multiprocessing
 import os
 import shutil
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -92,8 +95,8 @@ def pack_run(run_dir: Path, traces: tuple | None) -> dict:
     return out
 
 
-def dask_task(task: dict, traces: tuple | None = None) -> dict:
-    """Run ``task`` on a dask worker in a subprocess; return what the sweep needs of it.
+def dask_task(task: dict, traces: tuple | None = None, warm: tuple = (1, ())) -> dict:
+    """Run ``task`` on a dask worker in a child process; return what the sweep needs of it.
 
     Parameters
     ----------
@@ -101,6 +104,12 @@ def dask_task(task: dict, traces: tuple | None = None) -> dict:
         The task; its ``out_dir`` is replaced by a scratch folder on the worker.
     traces : tuple, optional
         ``(trace_interval, keep_runs)`` (``pack_run``).
+    warm : tuple
+        ``(tasks_per_child, fmus)``: the runs a warm child of this worker takes before
+        it is replaced (``cosim.sweep.pool.tasks_per_worker``: 0 no limit, 1 a child per
+        run) and the .fmu files the worker extracts once for its children
+        (``_warm_pool``). A daemonic worker process, which may not start children of
+        its own, runs each task in a fresh interpreter instead (``_run_fresh``).
 
     Returns
     -------
@@ -110,37 +119,153 @@ def dask_task(task: dict, traces: tuple | None = None) -> dict:
     scratch = Path(tempfile.mkdtemp(prefix=f"sweep-{task['run_id']}-"))
     try:
         remote = dict(task, out_dir=str(scratch / "run"), ledger=None)  # the sweep records the result
-        spec = scratch / "task.json"
-        spec.write_text(json.dumps(remote), encoding="utf-8")
-        t0 = time.perf_counter()
-        attempt = 0
-        while True:
-            attempt += 1
-            try:
-                # the run dies with this worker (SWEEP_DIE_WITH_PARENT) rather than run on as an orphan
-                proc = subprocess.run(
-                    [sys.executable, "-m", "cosim.sweep.execute", str(spec)],
-                    capture_output=True,
-                    text=True,
-                    timeout=task.get("timeout"),
-                    env=dict(os.environ, TMPDIR=str(scratch), SWEEP_DIE_WITH_PARENT="1"),
-                )
-            except subprocess.TimeoutExpired:
-                write_marker(remote, ERROR_STATUS, f"timeout after {task['timeout']} s", time.perf_counter() - t0)
-                break
-            if proc.returncode == EXIT_STORAGE and read_marker(remote) is None and proc.stderr.strip():
-                raise StorageFull(f"on dask worker {socket.gethostname()}: {proc.stderr.strip().splitlines()[-1]}")
-            if read_marker(remote) is not None:
-                break
-            if attempt > task.get("retries", 0):
-                extra = f" (attempt {attempt} of {task.get('retries', 0) + 1})" if task.get("retries") else ""
-                write_marker(remote, ERROR_STATUS, f"worker process died with exit code {proc.returncode}{extra}: "
-                             f"{_one_line(proc.stderr[-300:])}".rstrip(": "), time.perf_counter() - t0,
-                             attempts=attempt)
-                break
+        if multiprocessing.current_process().daemon:
+            _run_fresh(remote, scratch)
+        else:
+            _run_warm(remote, scratch, warm)
         return pack_run(Path(remote["out_dir"]), traces)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _run_fresh(remote: dict, scratch: Path) -> None:
+    """Run ``remote`` as ``python -m cosim.sweep.execute TASK.json`` (with ``retries``
+    further attempts when its process dies), its temporary files in ``scratch``; the
+    marker is in its ``out_dir`` after it."""
+    spec = scratch / "task.json"
+    spec.write_text(json.dumps(remote), encoding="utf-8")
+    t0 = time.perf_counter()
+    attempt = 0
+    while True:
+        attempt += 1
+        try:
+            # the run dies with this worker (SWEEP_DIE_WITH_PARENT) rather than run on as an orphan
+            proc = subprocess.run(
+                [sys.executable, "-m", "cosim.sweep.execute", str(spec)],
+                capture_output=True,
+                text=True,
+                timeout=remote.get("timeout"),
+                env=dict(os.environ, TMPDIR=str(scratch), SWEEP_DIE_WITH_PARENT="1"),
+            )
+        except subprocess.TimeoutExpired:
+            write_marker(remote, ERROR_STATUS, f"timeout after {remote['timeout']} s", time.perf_counter() - t0)
+            return
+        if proc.returncode == EXIT_STORAGE and read_marker(remote) is None and proc.stderr.strip():
+            raise StorageFull(f"on dask worker {socket.gethostname()}: {proc.stderr.strip().splitlines()[-1]}")
+        if read_marker(remote) is not None:
+            return
+        if attempt > remote.get("retries", 0):
+            extra = f" (attempt {attempt} of {remote.get('retries', 0) + 1})" if remote.get("retries") else ""
+            write_marker(remote, ERROR_STATUS, f"worker process died with exit code {proc.returncode}{extra}: "
+                         f"{_one_line(proc.stderr[-300:])}".rstrip(": "), time.perf_counter() - t0,
+                         attempts=attempt)
+            return
+
+
+def _run_warm(remote: dict, scratch: Path, warm: tuple) -> None:
+    """Run ``remote`` on a warm child of this worker (``_warm_pool``) as the local pool
+    runs a task (``cosim.sweep.pool._outcome``: a child that dies fails this run alone,
+    with its exit code, after ``retries`` further attempts; past its ``timeout`` the
+    child is stopped), its temporary files in ``scratch``; the marker is in its
+    ``out_dir`` after it."""
+    from .pool import _outcome
+
+    pool = _warm_pool(remote["runner"], *warm)
+    tmp = scratch / "tmp"
+    tmp.mkdir()
+    t0 = time.perf_counter()
+    attempt = 0
+    while True:
+        attempt += 1
+        fut = pool.schedule(_warm_run, args=(remote, str(tmp)), timeout=remote.get("timeout"))
+        try:
+            if _outcome(fut, remote, attempt, t0, Tally()) is not None:
+                return
+        except StorageFull as exc:
+            raise StorageFull(f"on dask worker {socket.gethostname()}: {exc}") from None
+
+
+#: the warm pools of this dask worker process, made as its first task of each kind
+#: comes (``_warm_pool``): (runner, tasks per child, .fmu files) -> (pool, its folder)
+_POOLS: dict[tuple, tuple] = {}
+_POOLS_LOCK = threading.Lock()
+
+
+def _warm_pool(runner: str, tasks_per_child: int, fmus: tuple):
+    """This worker's ``pebble.ProcessPool`` for tasks of ``runner``: as many children as
+    the worker has threads, forked from a forkserver with the runner's preload
+    (``cosim.sweep.pool._context``), each taking ``tasks_per_child`` tasks (0: no
+    limit), started as the local pool's (``cosim.sweep.pool._worker_start``) with the
+    ``fmus`` extracted once for all of them, and ended with SIGKILL when the forkserver,
+    and so this worker, ends (``_child_start``). Stopped, and its folder removed, when
+    the worker's process exits."""
+    from distributed import get_worker
+    from pebble import ProcessPool
+
+    from .pool import _context, preload
+
+    key = (runner, tasks_per_child, tuple(fmus))
+    with _POOLS_LOCK:
+        if key in _POOLS:
+            return _POOLS[key][0]
+        folder = tempfile.mkdtemp(prefix="sweep-warm-")
+        try:
+            threads = get_worker().state.nthreads
+        except ValueError:  # not in a dask worker (called directly)
+            threads = 1
+        pool = ProcessPool(max_workers=threads, max_tasks=tasks_per_child, initializer=_child_start,
+                           initargs=(folder, dict(os.environ), _extract(fmus, folder), preload(runner)),
+                           context=_context(runner))
+        if not _POOLS:
+            atexit.register(_close_pools)
+        _POOLS[key] = pool, folder
+        return pool
+
+
+def _extract(fmus: tuple, folder: str) -> dict:
+    """``fmus`` extracted under ``folder``: .fmu path -> its folder."""
+    from fmpy import extract
+
+    return {p: str(extract(p, unzipdir=os.path.join(folder, f"fmu-{i}"))) for i, p in enumerate(dict.fromkeys(fmus))}
+
+
+def _child_start(*initargs) -> None:
+    """A warm child's start: the local pool's worker start (``initargs`` its), then
+    SIGKILL for this child when its parent, the forkserver of the dask worker, ends
+    (the server ends with the worker): no child outlives its worker."""
+    from .execute import _die_with_parent
+    from .pool import _worker_start
+
+    _worker_start(*initargs)
+    _die_with_parent()
+
+
+def _warm_run(task: dict, tmp: str) -> tuple[dict, float]:
+    """In a warm child: ``task`` run (``cosim.sweep.pool._one_run``) with its temporary
+    files in ``tmp``, the child's own temporary folder back in place after it."""
+    from .pool import _one_run
+
+    saved = os.environ.get("TMPDIR"), tempfile.tempdir
+    os.environ["TMPDIR"] = tempfile.tempdir = tmp
+    try:
+        return _one_run(task)
+    finally:
+        if saved[0] is None:
+            os.environ.pop("TMPDIR", None)
+        else:
+            os.environ["TMPDIR"] = saved[0]
+        tempfile.tempdir = saved[1]
+
+
+def _close_pools() -> None:
+    """Stop this worker's warm pools (each child: SIGTERM, SIGKILL after pebble's
+    grace) and remove their folders."""
+    with _POOLS_LOCK:
+        for pool, folder in _POOLS.values():
+            pool.stop()
+            pool.join()
+            shutil.rmtree(folder, ignore_errors=True)
+        _POOLS.clear()
 
 
 #: the key of a marker from ``run_dask`` holding the files of a run whose traces came
@@ -210,9 +335,12 @@ def _client(workers: int | None, scheduler: str | None):
             from .spec import SweepError
 
             raise SweepError(f"--scheduler {scheduler}: cannot connect ({_one_line(exc, 200)})") from None
-    cluster = LocalCluster(
-        n_workers=workers or default_workers(), threads_per_worker=1, processes=True, dashboard_address=None
-    )
+    import dask
+
+    with dask.config.set({"distributed.worker.daemon": False}):  # the workers may start warm children
+        cluster = LocalCluster(
+            n_workers=workers or default_workers(), threads_per_worker=1, processes=True, dashboard_address=None
+        )
     return Client(cluster), cluster
 
 
@@ -237,8 +365,31 @@ class _Bound:
         return self._n
 
 
+def warm_children(tasks: list[dict], scenario) -> tuple:
+    """``dask_task``'s ``warm`` for ``tasks``: the runs a warm child takes, as on the
+    local pool (``cosim.sweep.pool.shares_workers``, ``tasks_per_worker``), and the .fmu
+    files of ``scenario`` for each dask worker to extract once.
+
+    Parameters
+    ----------
+    tasks : list of dict
+        The tasks.
+    scenario : cosim.scenario.Scenario or None
+        The base scenario loaded with the first task's overrides (default runner only).
+
+    Returns
+    -------
+    tuple
+        ``(tasks_per_child, fmus)``.
+    """
+    from .pool import shares_workers, tasks_per_worker
+
+    fmus = tuple(str(f.path) for f in scenario.fmus.values()) if scenario is not None else ()
+    return tasks_per_worker(scenario, shares_workers(tasks, scenario)), fmus
+
+
 def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally,
-             traces: tuple | None = None) -> Iterator[dict]:
+             traces: tuple | None = None, scenario=None) -> Iterator[dict]:
     """The markers of ``tasks`` run on a dask cluster, in completion order: the tasks go
     to the scheduler in bounded batches (``_Bound``), topped up each time one comes back
     (``as_completed``); each result is recorded as it comes.
@@ -255,6 +406,9 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
         Counts of what happened.
     traces : tuple, optional
         ``(trace_interval, keep_runs)`` for the workers (``pack_run``).
+    scenario : cosim.scenario.Scenario, optional
+        The base scenario loaded with the first task's overrides: its runs share the
+        workers' warm children where the local pool's would (``warm_children``).
 
     Yields
     ------
@@ -266,11 +420,13 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
 
     client, cluster = _client(workers, scheduler)
     in_flight, futures, queue = _Bound(client), {}, iter(tasks)
+    warm = warm_children(tasks, scenario)
 
     def submit(n: int) -> list:  # one graph for the batch: the scheduler's cost is per graph as much as per task
         batch = list(itertools.islice(queue, max(0, n)))
         keys = [f"sweep-{t['run_id']}-{t['base_sha256'][:8]}" for t in batch]
-        new = client.map(dask_task, batch, [traces] * len(batch), key=keys, pure=False) if batch else []
+        new = client.map(dask_task, batch, [traces] * len(batch), [warm] * len(batch), key=keys,
+                         pure=False) if batch else []
         futures.update(zip(new, batch))
         return new
 

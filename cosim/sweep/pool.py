@@ -524,7 +524,7 @@ def run_tasks(tasks: list[dict], workers: int | None = None, scheduler: str | No
         Counts of what happened, filled in as runs stop.
     scenario : cosim.scenario.Scenario, optional
         The base scenario loaded with the first task's overrides, for the local pool
-        (``run_local``).
+        (``run_local``) or the Dask workers' warm children (``dask_exec.run_dask``).
     pool : LocalPool, optional
         The local pool to run on (``early_pool``), closed here.
     traces : tuple, optional
@@ -545,7 +545,7 @@ def run_tasks(tasks: list[dict], workers: int | None = None, scheduler: str | No
         bar = tqdm(total=len(tasks), unit="run", dynamic_ncols=True)
     try:
         if scheduler or dask_local:
-            source = dask_exec.run_dask(tasks, workers, scheduler, tally, traces)
+            source = dask_exec.run_dask(tasks, workers, scheduler, tally, traces, scenario)
         else:
             source = run_local(tasks, workers, tally, scenario, pool)
         not_ok = {"check_failed": 0, "fmu_error": 0, ERROR_STATUS: 0}
