@@ -1,6 +1,7 @@
 """Sweeps at scale: disk, bookkeeping, resume and Dask submission, measured.
 
     python benchmarks/sweep_scale.py [--fig11-runs N] [--runs 10000] [--dask 1000,10000]
+        [--dask-runs native|synthetic] [--dask-children warm|fresh]
         [--skip fig11,bookkeeping,resume,dask] [--keep DIR]
 
 Sections (each prints its figures and its targets' verdicts; the exit status is 1 when
@@ -32,11 +33,15 @@ one target is missed):
   (``cosim.sweep.pool.preload``, CPU of a fresh interpreter importing it), and the
   sweep file, ledger and choice of the runs to run (in this process; target < 1 s).
 * ``dask``: a LocalCluster of 2 workers (1 thread each) here, and the sweep's client
-  as a command of its own (``--scheduler``) for each run count of ``--dask``: runs of
-  the synthetic runner executed inside the worker (``inprocess_task`` in place of the
-  subprocess of ``cosim.sweep.dask_exec.dask_task``, so that what is measured is the
-  scheduler, the client, the ledger and the dataset, not an interpreter start per run;
-  the workers thin the traces, ``cosim.sweep.dask_exec.pack_run``); per run the
+  as a command of its own (``--scheduler``) for each run count of ``--dask``: with
+  ``--dask-runs native`` (default) runs of the default runner on the Fig 11 base
+  scenario, native FMUs, 0.05 s each, run by ``cosim.sweep.dask_exec.dask_task`` on
+  warm children of the workers (``--dask-children warm``, default) or in a fresh
+  interpreter each (``fresh``: daemonic workers); with ``--dask-runs synthetic`` runs of
+  the synthetic runner executed inside the worker (``inprocess_task`` in place of
+  ``dask_task``, so that what is measured is the scheduler, the client, the ledger and
+  the dataset alone); the workers thin the traces
+  (``cosim.sweep.dask_exec.pack_run``); per run the
   client's wall and CPU time, the scheduler's CPU time (this process's, which hosts it),
   the client's most RSS while the runs run (sampled every 10 ms) and its peak RSS with
   the table and report written after them (those hold one row per run). Target: the RSS

@@ -1,18 +1,32 @@
 """Sweep runs on a dask.distributed cluster (``--scheduler`` or ``--dask-local``).
 
-Each run is one task; the task starts ``python -m cosim.sweep.execute TASK.json`` as a
-subprocess (dask worker processes are daemonic and may not fork children of their own)
-in a scratch directory on the worker and returns the files of the run directory as
-bytes, so the cluster needs the project installed and the scenario files at the same
-paths, but no shared result filesystem. The worker reads the run's traces and thins
-them to the sweep's trace interval itself (``pack_run``): the sweep's process writes
-them to its dataset as they arrive, without parsing a full-resolution results file per
-run (sent only with ``--keep-runs``). A worker lost mid-run is dask's to handle: the
-scheduler hands its tasks to another worker. The sweep submits ``IN_FLIGHT_PER_THREAD``
-tasks per worker thread and tops up as results come back, so that its memory does not
-grow with the run count. The run directory and its marker are those of
-``cosim.sweep.execute``: a worker's scratch run writes ``sweep_run.json`` (no ledger
-there), which the sweep records in its ledger when the result arrives.
+Each run is one task, run in a scratch directory on the worker, which returns the files
+of the run directory as bytes, so the cluster needs the project installed and the
+scenario files at the same paths, but no shared result filesystem. The worker runs the
+task on a warm child process (``_warm_pool``): a ``pebble.ProcessPool`` per worker
+process and runner, made at its first such task, its children forked from a forkserver
+that preloaded the runner's modules, as the local pool's (``cosim.sweep.pool``). Runs
+that may share a process on the local pool share a child here too (the sweep's
+``warm_children``: native FMUs, no limit; pythonfmu FMUs, ``PYTHON_TASKS_PER_WORKER``
+runs a child); others get a child each. A child that dies fails its run only (with its
+exit code, after ``retries``), a run past its ``timeout`` has its child stopped, and a
+child ends with SIGKILL when its worker does (through the forkserver's end). A daemonic
+worker process may not start children: the sweep's LocalCluster makes its workers
+non-daemonic (dask config ``distributed.worker.daemon``; ``dask worker --no-nanny``
+workers are not daemonic either), and a daemonic worker runs each task as
+``python -m cosim.sweep.execute TASK.json`` in a fresh interpreter instead, which
+imports the master for every run: 0.05 s runs of the default runner on native FMUs,
+2 workers on a loaded 2-core machine, take 3.3 s of wall time a run that way against
+42 ms on warm children (``benchmarks/sweep_scale.py --dask-children fresh|warm``).
+The worker reads the run's traces and thins them to the sweep's trace interval itself
+(``pack_run``): the sweep's process writes them to its dataset as they arrive, without
+parsing a full-resolution results file per run (sent only with ``--keep-runs``). A
+worker lost mid-run is dask's to handle: the scheduler hands its tasks to another
+worker. The sweep submits ``IN_FLIGHT_PER_THREAD`` tasks per worker thread and tops up
+as results come back, so that its memory does not grow with the run count. The run
+directory and its marker are those of ``cosim.sweep.execute``: a worker's scratch run
+writes ``sweep_run.json`` (no ledger there), which the sweep records in its ledger when
+the result arrives.
 """
 from __future__ import annotations
 
