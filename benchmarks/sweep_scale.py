@@ -87,8 +87,9 @@ def quick_run(path, output=None, quiet=True, overrides=None):
     return summary
 
 
-def inprocess_task(task: dict, traces: tuple | None = None) -> dict:
-    """``dask_task`` with the run executed in the worker's own process (no subprocess)."""
+def inprocess_task(task: dict, traces: tuple | None = None, warm: tuple = ()) -> dict:
+    """``dask_task`` with the run executed in the worker's own process (no child; ``warm``
+    unused)."""
     from cosim.sweep.dask_exec import pack_run
     from cosim.sweep.execute import execute
 
