@@ -13,7 +13,7 @@ import os
 import pytest
 
 from cosim.sweep import dask_exec
-from cosim.sweep.execute import MARKER, SUMMARY, make_task
+from cosim.sweep.execute import MARKER, SUMMARY, StorageFull, make_task
 from cosim.sweep.spec import load_sweep
 
 from .test_sweep_exec import RUNNER, write_sweep
@@ -84,3 +84,25 @@ def test_a_run_crashing_its_warm_child_costs_that_run_only(tmp_path, one_worker)
     again = _run(one_worker, _tasks(tmp_path / "b", ["crash_once"], retries=1), (0, ()))
     marker = json.loads(again[0][MARKER])
     assert marker["status"] in ("ok", "check_failed"), marker
+
+
+#: a runner whose results file finds the disk full (a file runner: imported by path)
+FULL_DISK_RUNNER = """
+import errno
+from pathlib import Path
+
+
+def run(path, output=None, quiet=True, overrides=None):
+    raise OSError(errno.ENOSPC, "No space left on device", str(Path(output) / "results.csv"))
+"""
+
+
+@pytest.mark.slow
+def test_a_full_disk_on_a_warm_child_is_storage_full(tmp_path):
+    """A run that finds the worker's disk full records nothing and raises StorageFull
+    (which stops the sweep), naming the worker and the file."""
+    task = _tasks(tmp_path / "a", ["ok"])[0]
+    (tmp_path / "full_disk.py").write_text(FULL_DISK_RUNNER, encoding="utf-8")
+    task["runner"] = f"{tmp_path / 'full_disk.py'}:run"
+    with pytest.raises(StorageFull, match=r"^on dask worker .+: cannot write .+results\.csv \(No space left"):
+        dask_exec.dask_task(task, None, (0, ()))
