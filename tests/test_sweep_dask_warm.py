@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -106,3 +110,41 @@ def test_a_full_disk_on_a_warm_child_is_storage_full(tmp_path):
     task["runner"] = f"{tmp_path / 'full_disk.py'}:run"
     with pytest.raises(StorageFull, match=r"^on dask worker .+: cannot write .+results\.csv \(No space left"):
         dask_exec.dask_task(task, None, (0, ()))
+
+
+def _children() -> list[int]:
+    """On a dask worker: the pids of its warm children."""
+    import multiprocessing
+
+    return [p.pid for p in multiprocessing.active_children()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return False
+    return "\nState:\tZ" not in status  # a zombie has ended
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_warm_child_does_not_outlive_its_dask_worker(tmp_path, one_worker):
+    """A worker killed outright (SIGKILL) while its child runs a hanging run: the child
+    ends too."""
+    task = _tasks(tmp_path / "a", ["hang"])[0]
+    fut = one_worker.submit(dask_exec.dask_task, task, None, (0, ()), pure=False)
+    deadline = time.monotonic() + 60
+    children = []
+    while not children and time.monotonic() < deadline:
+        time.sleep(0.2)
+        children = next(iter(one_worker.run(_children).values()))
+    assert children, "no warm child started"
+    time.sleep(0.5)  # the run is under way in its child
+    worker_pid = next(iter(one_worker.run(os.getpid).values()))
+    os.kill(worker_pid, signal.SIGKILL)
+    deadline = time.monotonic() + 20
+    while any(map(_alive, children)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(map(_alive, children)), children
+    fut.cancel()

@@ -10,7 +10,7 @@ that may share a process on the local pool share a child here too (the sweep's
 ``warm_children``: native FMUs, no limit; pythonfmu FMUs, ``PYTHON_TASKS_PER_WORKER``
 runs a child); others get a child each. A child that dies fails its run only (with its
 exit code, after ``retries``), a run past its ``timeout`` has its child stopped, and a
-child ends with SIGKILL when its worker does (through the forkserver's end). A daemonic
+child ends with SIGKILL when its worker does (a thread of the child watches it). A daemonic
 worker process may not start children: the sweep's LocalCluster makes its workers
 non-daemonic (dask config ``distributed.worker.daemon``; ``dask worker --no-nanny``
 workers are not daemonic either), and a daemonic worker runs each task as
@@ -37,7 +37,9 @@ import json
 import math
 import multiprocessing
 import os
+import select
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -210,8 +212,8 @@ def _warm_pool(runner: str, tasks_per_child: int, fmus: tuple):
     the worker has threads, forked from a forkserver with the runner's preload
     (``cosim.sweep.pool._context``), each taking ``tasks_per_child`` tasks (0: no
     limit), started as the local pool's (``cosim.sweep.pool._worker_start``) with the
-    ``fmus`` extracted once for all of them, and ended with SIGKILL when the forkserver,
-    and so this worker, ends (``_child_start``). Stopped, and its folder removed, when
+    ``fmus`` extracted once for all of them, and ended with SIGKILL when this worker
+    ends (``_child_start``). Stopped, and its folder removed, when
     the worker's process exits."""
     from distributed import get_worker
     from pebble import ProcessPool
@@ -228,7 +230,8 @@ def _warm_pool(runner: str, tasks_per_child: int, fmus: tuple):
         except ValueError:  # not in a dask worker (called directly)
             threads = 1
         pool = ProcessPool(max_workers=threads, max_tasks=tasks_per_child, initializer=_child_start,
-                           initargs=(folder, dict(os.environ), _extract(fmus, folder), preload(runner)),
+                           initargs=(os.getpid(), folder, dict(os.environ), _extract(fmus, folder),
+                                     preload(runner)),
                            context=_context(runner))
         if not _POOLS:
             atexit.register(_close_pools)
@@ -243,15 +246,41 @@ def _extract(fmus: tuple, folder: str) -> dict:
     return {p: str(extract(p, unzipdir=os.path.join(folder, f"fmu-{i}"))) for i, p in enumerate(dict.fromkeys(fmus))}
 
 
-def _child_start(*initargs) -> None:
-    """A warm child's start: the local pool's worker start (``initargs`` its), then
-    SIGKILL for this child when its parent, the forkserver of the dask worker, ends
-    (the server ends with the worker): no child outlives its worker."""
-    from .execute import _die_with_parent
+def _child_start(worker: int, *initargs) -> None:
+    """A warm child's start: the local pool's worker start (``initargs`` its), then a
+    thread that ends this child with SIGKILL when the dask worker process ``worker``
+    ends (``_watch``): no child outlives its worker. (The forkserver, the child's
+    parent, outlives the worker as long as a child does: every child it forks holds a
+    copy of the descriptor whose closing would end it.)"""
     from .pool import _worker_start
 
     _worker_start(*initargs)
-    _die_with_parent()
+    threading.Thread(target=_watch, args=(worker,), name="sweep-watch-worker", daemon=True).start()
+
+
+def _watch(pid: int) -> None:
+    """SIGKILL for this process once process ``pid`` has ended (a pidfd where the system
+    has them, else a look every second)."""
+    try:
+        fd = os.pidfd_open(pid)
+    except (AttributeError, OSError):  # no pidfd (not Linux >= 5.3), or ended already
+        fd = None
+    if fd is not None:
+        select.select([fd], [], [])
+    else:
+        while _exists(pid):
+            time.sleep(1.0)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _exists(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _warm_run(task: dict, tmp: str) -> tuple[dict, float]:
