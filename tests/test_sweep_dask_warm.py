@@ -1,5 +1,6 @@
 """Dask workers run their tasks on warm children (``cosim.sweep.dask_exec``): runs that
-may share a process share one, and a run that kills its child costs that run only.
+may share a process share one, a run that kills its child costs that run only, a full
+disk there stops the sweep (StorageFull), and a child ends with its worker.
 
 The tasks go straight to ``dask_task`` on a LocalCluster of one worker (made as the
 sweep makes it, ``dask_exec._client``), with the fake runner of
