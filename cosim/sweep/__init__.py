@@ -1,10 +1,10 @@
 """Robustness sweeps: many runs of one scenario over grids and samples of its inputs.
 
 The package's modules: ``spec`` (the sweep file format and the expanded runs),
-``execute`` (running one run, the marker it leaves), ``pool`` (the local process pool
-and the driver of the runs), ``dask_exec`` (runs on dask.distributed), ``ledger`` (the
-run ledger, ``runs.sqlite``), ``dataset`` (the trace dataset, ``traces/``), ``report``
-(the table, summary and figures), ``show`` (one run read back), ``signals`` (SIGINT and
+``execute`` (running one run, the marker it leaves), ``pool`` (the local process
+pool), ``dask_exec`` (runs on dask.distributed), ``dispatch`` (the driver of the runs on
+either), ``ledger`` (the run ledger, ``runs.sqlite``), ``dataset`` (the trace dataset,
+``traces/``), ``report`` (the table, summary and figures), ``show`` (one run read back), ``signals`` (SIGINT and
 SIGTERM of a sweep, whatever arrives when) and ``cli`` (``run_sweep`` and the command
 line ``eha-sweep`` / ``python -m cosim.sweep``).
 

@@ -71,6 +71,7 @@ from model.cli import CommandParser  # noqa: E402
 
 from ..output import RESULTS_ARROW, RESULTS_CSV  # noqa: E402
 from .dask_exec import FILES_KEY, TRACES_KEY, write_files  # noqa: E402
+from .dispatch import run_tasks  # noqa: E402
 from .execute import (  # noqa: E402
     DEFAULT_RUNNER,
     MARKER,
@@ -82,7 +83,7 @@ from .execute import (  # noqa: E402
     make_task,
 )
 from .ledger import TRACED  # noqa: E402
-from .pool import early_pool, run_tasks, start_server  # noqa: E402
+from .pool import early_pool, start_server  # noqa: E402
 from .report import (  # noqa: E402
     N_WORST,
     OutputError,
