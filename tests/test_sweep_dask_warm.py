@@ -129,7 +129,7 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the processes in /proc (Linux)")
 def test_a_warm_child_does_not_outlive_its_dask_worker(tmp_path, one_worker):
     """A worker killed outright (SIGKILL) while its child runs a hanging run: the child
     ends too."""
