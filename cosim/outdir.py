@@ -30,7 +30,7 @@ from pathlib import Path
 
 from .output import OutputError, write_summary
 
-__all__ = ["LOCK", "SUMMARY", "FolderBusy", "claim", "stale_temporaries", "previous_results"]
+__all__ = ["LOCK", "SUMMARY", "FolderBusy", "claim", "pid_alive", "stale_temporaries", "previous_results"]
 
 #: The lock file in an output folder.
 LOCK = ".eha-run.lock"
@@ -47,7 +47,19 @@ class FolderBusy(OutputError):
     """The output folder is held by another running run; str(err) names folder and pid."""
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process exists, another user's included.
+
+    Parameters
+    ----------
+    pid : int
+        The process id; 0 and below name no process.
+
+    Returns
+    -------
+    bool
+        True while process ``pid`` exists.
+    """
     if pid <= 0:
         return False
     try:
@@ -121,7 +133,7 @@ def stale_temporaries(directory: Path) -> list[Path]:
     out = []
     for p in directory.iterdir():
         m = _TMP.match(p.name)
-        if m and not _alive(int(m.group(1))) and p.is_file():
+        if m and not pid_alive(int(m.group(1))) and p.is_file():
             out.append(p)
     return sorted(out)
 

@@ -261,6 +261,8 @@ def _child_start(worker: int, *initargs) -> None:
 def _watch(pid: int) -> None:
     """SIGKILL for this process once process ``pid`` has ended (a pidfd where the system
     has them, else a look every second)."""
+    from ..outdir import pid_alive
+
     try:
         fd = os.pidfd_open(pid)
     except (AttributeError, OSError):  # no pidfd (not Linux >= 5.3), or ended already
@@ -268,19 +270,9 @@ def _watch(pid: int) -> None:
     if fd is not None:
         select.select([fd], [], [])
     else:
-        while _exists(pid):
+        while pid_alive(pid):
             time.sleep(1.0)
     os.kill(os.getpid(), signal.SIGKILL)
-
-
-def _exists(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _warm_run(task: dict, tmp: str) -> tuple[dict, float]:
