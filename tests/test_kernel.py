@@ -244,3 +244,118 @@ def test_chunk_signals_are_those_of_their_points(tmp_path, fmus, monkeypatch):
         buf = m._signals[0]
         assert address == buf.ctypes.data + 8 * (n0 - m._held[0]) and stride == buf.shape[1]
         assert np.array_equal(sig, m.signal_chunk(n0, n1)) and m._held[0] <= n0 and n1 <= m._held[1]
+
+
+# --- the kernel's direct path ------------------------------------------------------------
+
+LOOP = """
+[experiment]
+stop_time = {stop}
+step_size = 1e-3
+{experiment}
+
+[fmu.ctrl]
+source = "QFT_FTC"
+parameters = {{ Ts = 1e-3 }}
+
+[fmu.plant]
+source = "EHA"
+parameters = {{ m_L = 300.0, k = 130e3 }}
+
+[[connection]]
+from = "ctrl.u"
+to = "plant.u"
+
+[[connection]]
+from = "plant.x_p"
+to = "ctrl.y"
+factor = {factor}
+offset = {offset}
+
+[signal.ref]
+kind = "square"
+amplitude = 0.1
+period = 0.2
+to = ["ctrl.r"]
+
+[signal.leak]
+kind = "ramp"
+t_end = 0.3
+end_value = {leak}
+to = ["plant.K_i"]
+
+[output]
+plot = false
+variables = ["plant.x_p", "ctrl.u", "ctrl.e", "plant.p_L", "plant.quadrant", "signal.ref"]
+"""
+
+
+def _loop(tmp_path, stop=0.5, factor=1.0, offset=0.0, leak=2.4e-11, experiment=""):
+    text = LOOP.format(stop=stop, factor=factor, offset=offset, leak=leak, experiment=experiment)
+    return load(write_scenario(tmp_path, text), backend="native")
+
+
+def _both_paths(sc, monkeypatch):
+    """The run of ``sc`` through the kernel's direct path and through its general step:
+    (result, error message or None, whether the direct path stepped it) for each."""
+    from cosim import kernel
+    from cosim.master import FMUError
+
+    out = []
+    for direct in (True, False):
+        monkeypatch.setattr(kernel.Kernel, "DIRECT", direct)
+        m = Master(sc)
+        try:
+            m.instantiate()
+            m.initialize()
+            taken = m.kernel.direct
+            error = None
+            try:
+                m.run()
+            except FMUError as e:
+                error = str(e)
+                m.fail(e)
+        finally:
+            m.free()
+        out.append((m.collect(), error, taken))
+    return out
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("case", ["plain", "factor_offset", "later_start", "set_refused"])
+def test_the_direct_path_steps_as_the_general_step_does(tmp_path, monkeypatch, case):
+    """Native FMI 2.0 units stepping at every point (Gauss-Seidel): the kernel's direct
+    path makes the calls of its general step, to the bit: the recorded rows (the last
+    step what is left to the stop time), the time reached, and a refused call (a
+    negative leakage coefficient: fmi2SetReal returns Error) named alike."""
+    kw = {"plain": {}, "factor_offset": {"factor": 0.7, "offset": 1e-3},
+          "later_start": {"stop": 0.8, "experiment": "start_time = 0.3"}, "set_refused": {"leak": -1e-12}}[case]
+    (a, err_a, taken_a), (b, err_b, taken_b) = _both_paths(_loop(tmp_path, **kw), monkeypatch)
+    assert taken_a and not taken_b
+    assert a.status == b.status == ("fmu_error" if case == "set_refused" else "ok")
+    assert err_a == err_b and (err_a is None) == (case != "set_refused")
+    if case == "set_refused":
+        assert "plant: fmi2SetReal returned Error" in err_a, err_a
+    assert np.array_equal(a.time, b.time) and np.array_equal(a.values, b.values, equal_nan=True)
+    assert len(a.time) > 1
+
+
+@pytest.mark.fmu
+def test_the_direct_path_is_taken_only_where_it_applies(tmp_path, fmus):
+    """Jacobi, a slow unit and FMUs that embed Python (pythonfmu) go through the
+    general step."""
+    def direct(sc):
+        m = Master(sc)
+        try:
+            m.instantiate()
+            return m.kernel.direct
+        finally:
+            m.free()
+
+    assert direct(_loop(tmp_path / "gs"))
+    assert not direct(_loop(tmp_path / "jacobi", experiment='algorithm = "jacobi"'))
+    slow = load(write_scenario(tmp_path / "slow", LOOP.format(stop=0.5, factor=1.0, offset=0.0, leak=2.4e-11,
+                                                                experiment="").replace(
+        "parameters = { m_L", "step_multiple = 2\nparameters = { m_L")), backend="native")
+    assert not direct(slow)
+    assert not direct(chain(tmp_path / "python", fmus))

@@ -12,7 +12,10 @@ instance, ``CALL_TABLE`` of its FMI version: the addresses of the functions its 
 library exports, or of the integrator standing in for fmi2DoStep/fmi3DoStep of a Model
 Exchange unit, ``cosim.fmi.Instance.address``, and its component handle) and runs chunks
 of steps with ``run(n0, n1, signals, rows)``; the buffers a chunk reads and writes come
-as addresses (``RowSlab`` holds the recorded rows of many chunks).
+as addresses (``RowSlab`` holds the recorded rows of many chunks). A plan of FMI 2.0
+co-simulation units that embed no Python, all stepping at every point with
+Gauss-Seidel, is stepped through the kernel's direct path (``Kernel.direct``; kernel.c
+explains it); ``Kernel.DIRECT = False`` sends every plan through the general step.
 
 The library is called through a ``ctypes.PyDLL`` handle (the GIL stays held) when an
 FMU embeds Python (pythonfmu: each of its calls takes the GIL itself, and the kernel
@@ -108,7 +111,7 @@ class KPlan(ctypes.Structure):
                 ("h", c_double), ("n_steps", c_ll), ("real", P_DOUBLE), ("ints", P_INT), ("n_signals", c_int),
                 ("every", c_ll), ("n_rec_real", c_int), ("n_rec_int", c_int), ("rec_real", P_INT),
                 ("rec_int", P_INT), ("py_err_occurred", c_void_p), ("strs", c_void_p), ("n_str", c_int),
-                ("n_rec_str", c_int), ("rec_str", P_INT), ("n_slow", c_int)]
+                ("n_rec_str", c_int), ("rec_str", P_INT), ("n_slow", c_int), ("direct", c_int)]
 
 
 class KMe(ctypes.Structure):
@@ -233,6 +236,9 @@ def library(hold_gil: bool, sanitize: bool = False):
                 f = lib[name]
                 f.argtypes, f.restype = [ctypes.POINTER(KPlan), ctypes.POINTER(KChunk)], c_int
                 setattr(lib, name, f)
+            f = lib["cosim_kernel_direct"]
+            f.argtypes, f.restype = [ctypes.POINTER(KPlan)], c_int
+            lib.cosim_kernel_direct = f
             f = lib["cosim_kernel_free_strings"]
             f.argtypes, f.restype = [c_void_p, c_ll], None
             lib.cosim_kernel_free_strings = f
@@ -296,6 +302,10 @@ class Kernel:
     #: not seen).
     HOLD_GIL = True
 
+    #: Step the plans ``kernel.c``'s direct path takes through it (True), or every plan
+    #: through its general step (False: the tests compare the two, bit for bit).
+    DIRECT = True
+
     def __init__(self, plan: Plan, instances: dict, sanitize: bool = False):
         self.plan = plan
         python = self.HOLD_GIL and any(instances[u.name].embeds_python for u in plan.units)
@@ -326,6 +336,7 @@ class Kernel:
                                                         a.array(c_int, self.rec_str.tolist()))
         kplan.strs, kplan.n_str = ctypes.addressof(self.strs), plan.n_str
         kplan.n_slow = sum(u.step_multiple > 1 for u in plan.units)
+        kplan.direct = int(self.DIRECT)
         self.kplan = kplan
         self.snap_real = np.zeros(max(1, len(self.rec_real)))
         self.snap_int = np.zeros(max(1, len(self.rec_int)), dtype=np.int32)
@@ -401,6 +412,11 @@ class Kernel:
         c.signals, c.signal_stride = signals
         c.rows_real, c.rows_int = rows
         return self.lib.cosim_kernel_run(ctypes.byref(self.kplan), ctypes.byref(c)) == 0
+
+    @property
+    def direct(self) -> bool:
+        """True when the plan's chunks are stepped by the kernel's direct path."""
+        return bool(self.lib.cosim_kernel_direct(ctypes.byref(self.kplan)))
 
     def set_all(self, n: int, signals: np.ndarray) -> bool:
         """Every unit (stepping order) sets its inputs at point ``n``.

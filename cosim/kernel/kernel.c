@@ -137,6 +137,7 @@ typedef struct {
     int n_rec_str;
     const int *rec_str;
     int n_slow; /* units with step_multiple > 1 */
+    int direct; /* 1: plans direct_ok allows are stepped by direct_step; 0: by step */
 } kplan;
 
 typedef struct {
@@ -564,6 +565,143 @@ HOT int step(const kplan *p, long long n, kchunk *c)
     return 0;
 }
 
+/* The direct path. A plan of FMI 2.0 co-simulation units only, none embedding Python
+ * or integrated by the kernel (Model Exchange), all stepping at every point,
+ * Gauss-Seidel, no String slots, each unit setting at most one batch of Real inputs
+ * and getting at most DIRECT_GETS batches of Real, Integer or Boolean outputs, is
+ * stepped by direct_step from a table built for the chunk on the stack: per unit its
+ * component and functions, and per input the address it reads (a value slot, or the
+ * signal column shifted so that point n reads element n) with 0 or 1 as the factor of
+ * n. The calls, their order, their arguments and the handling of every status are
+ * those of step (the tests compare the two paths, bit for bit, by plan.direct = 0).
+ * step resolves an input's source, the unit's FMI version and kind, and the Python
+ * error check at every call, through pointers into the plan that an FMU's step
+ * evicts from the caches: the table costs benchmarks/cosim_speed.py's a'/L some 0.15
+ * (1.33-1.41 -> 1.18-1.24, old and new in alternating processes). */
+#define DIRECT_UNITS 8
+#define DIRECT_INPUTS 8
+#define DIRECT_GETS 4
+
+typedef struct {
+    int type;
+    size_t n;
+    const fmi2ValueReference *vr;
+    void *to; /* the first slot (double or int) */
+} kdget;
+
+typedef struct {
+    fmi2Component comp;
+    fmi2SetRealTYPE *set_real;
+    fmi2DoStepTYPE *do_step;
+    fmi2GetRealTYPE *get_real;
+    fmi2GetIntegerTYPE *get_integer;
+    fmi2GetBooleanTYPE *get_boolean;
+    int n_inputs; /* of the unit's Real batch (0: no inputs) */
+    int n_gets;
+    const fmi2ValueReference *vr; /* of the inputs */
+    double *buf; /* the inputs' values */
+    long long last_from;
+    double last_step;
+    const double *from[DIRECT_INPUTS]; /* input i reads from[i][moves[i] * n] */
+    long long moves[DIRECT_INPUTS];
+    int plain[DIRECT_INPUTS]; /* 1: a copy; 0: factor * value + offset */
+    double factor[DIRECT_INPUTS];
+    double offset[DIRECT_INPUTS];
+    kdget gets[DIRECT_GETS];
+} kdirect;
+
+/* 1 when step's work for the plan can be done by direct_step. */
+static int direct_ok(const kplan *p)
+{
+    if (!p->direct || p->jacobi || p->n_slow || p->n_str || p->n_units > DIRECT_UNITS)
+        return 0;
+    for (int k = 0; k < p->n_units; k++) {
+        const kunit *u = &p->units[k];
+        if (u->fmi3 || u->me || u->embeds_python || u->step_multiple != 1 || u->n_sets > 1 ||
+            u->n_gets > DIRECT_GETS)
+            return 0;
+        if (u->n_sets && (u->sets[0].type != T_REAL || u->sets[0].n > DIRECT_INPUTS))
+            return 0;
+        for (int g = 0; g < u->n_gets; g++)
+            if (u->gets[g].type == T_STRING)
+                return 0;
+    }
+    return 1;
+}
+
+static void direct_table(const kplan *p, const kchunk *c, kdirect *d)
+{
+    for (int k = 0; k < p->n_units; k++) {
+        const kunit *u = &p->units[k];
+        kdirect *x = &d[k];
+        x->comp = u->comp;
+        x->set_real = u->set_real;
+        x->do_step = u->do_step;
+        x->get_real = u->get_real;
+        x->get_integer = u->get_integer;
+        x->get_boolean = u->get_boolean;
+        x->last_from = u->last_from;
+        x->last_step = u->last_step;
+        const kset *op = u->n_sets ? &u->sets[0] : NULL;
+        x->n_inputs = op ? op->n : 0;
+        x->vr = op ? op->vr : NULL;
+        x->buf = op ? op->buf : NULL;
+        for (int i = 0; i < x->n_inputs; i++) {
+            int src = op->source[i];
+            x->moves[i] = src < 0;
+            x->from[i] = src < 0 ? c->signals + (long long)(-1 - src) * c->signal_stride - c->n0 : p->real + src;
+            x->plain[i] = op->plain[i];
+            x->factor[i] = op->factor[i];
+            x->offset[i] = op->offset[i];
+        }
+        x->n_gets = u->n_gets;
+        for (int g = 0; g < u->n_gets; g++) {
+            const kget *op = &u->gets[g];
+            x->gets[g] = (kdget){op->type, (size_t)op->n, op->vr,
+                                 op->type == T_REAL ? (void *)(p->real + op->first) : (void *)(p->ints + op->first)};
+        }
+    }
+}
+
+HOT int direct_get(const kdirect *x, const kdget *g)
+{
+    switch (g->type) {
+    case T_REAL: return x->get_real(x->comp, g->vr, g->n, g->to);
+    case T_INTEGER: return x->get_integer(x->comp, g->vr, g->n, g->to);
+    default: return x->get_boolean(x->comp, g->vr, g->n, g->to);
+    }
+}
+
+/* step for a plan of direct_ok, from the chunk's table d. */
+HOT int direct_step(const kplan *p, const kdirect *d, long long n, kchunk *c)
+{
+    double t = p->t0 + (double)n * p->h;
+    for (int k = 0; k < p->n_units; k++) {
+        const kdirect *x = &d[k];
+        int st;
+        if (x->n_inputs) {
+            for (int i = 0; i < x->n_inputs; i++) {
+                double v = x->from[i][x->moves[i] * n];
+                x->buf[i] = x->plain[i] ? v : x->factor[i] * v + x->offset[i];
+            }
+            if ((st = x->set_real(x->comp, x->vr, (size_t)x->n_inputs, x->buf)) > fmi2Warning)
+                return stop(c, k, CALL_SET, T_REAL, st, t);
+        }
+        if ((st = x->do_step(x->comp, t, n >= x->last_from ? x->last_step : p->h, fmi2True)) > fmi2Warning)
+            return stop(c, k, CALL_DO_STEP, 0, st, t);
+        for (int g = 0; g < x->n_gets; g++)
+            if ((st = direct_get(x, &x->gets[g])) > fmi2Warning)
+                return stop(c, k, CALL_GET, x->gets[g].type, st, t);
+    }
+    return 0;
+}
+
+/* 1 when the plan's chunks are stepped by direct_step. */
+KERNEL_API int cosim_kernel_direct(const kplan *p)
+{
+    return direct_ok(p);
+}
+
 /* Steps c->n0 .. c->n1 - 1. Returns 0 when all are done, 1 at a failed call. */
 KERNEL_API int cosim_kernel_run(const kplan *p, kchunk *c)
 {
@@ -572,6 +710,10 @@ KERNEL_API int cosim_kernel_run(const kplan *p, kchunk *c)
     long long every = p->every, left = (every - (c->n0 + 1) % every) % every;
     c->n_rows = 0;
     c->status = 0;
+    kdirect d[DIRECT_UNITS];
+    int direct = direct_ok(p);
+    if (direct)
+        direct_table(p, c, d);
     for (long long n = c->n0; n < c->n1; n++) {
         c->reached = n;
         if (every > 1 && left != every - 1) { /* n is not a recorded point */
@@ -579,7 +721,7 @@ KERNEL_API int cosim_kernel_run(const kplan *p, kchunk *c)
             if (p->n_rec_str)
                 copy_recorded_strings(p, c->snap_str);
         }
-        if (step(p, n, c))
+        if (direct ? direct_step(p, d, n, c) : step(p, n, c))
             return 1;
         if (left == 0) {
             if (c->n_rows < c->max_rows) {
