@@ -25,6 +25,7 @@ bounds check's limits from its ``t_start`` on, and the worst violation is marked
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import csv
 import io
 import json
@@ -70,8 +71,9 @@ class OutputError(OSError):
     """A result file could not be written; str(err) is one line naming the path."""
 
 
-#: Whether a written file is fsynced before it is renamed into place (``unsynced``).
-_SYNC = [True]
+#: Whether a written file is fsynced before it is renamed into place (``unsynced``), in
+#: the current thread (a new thread starts with the default).
+_SYNC: contextvars.ContextVar[bool] = contextvars.ContextVar("cosim_output_sync", default=True)
 
 
 @contextlib.contextmanager
@@ -83,23 +85,22 @@ def unsynced():
     For the runs of a sweep: the run's folder is scratch until the sweep has its
     results, and the sweep's ledger (``cosim.sweep.ledger``) is what says that a run is
     done. An fsync costs some 4 ms of wall time and 0.3-1 ms of CPU per file; a run
-    writes four or five files (benchmarks/sweep_scaling.py). Not thread-aware: meant for
-    a process that runs one run at a time.
+    writes four or five files (benchmarks/sweep_scaling.py). It holds in the thread
+    that enters it; files other threads write meanwhile are fsynced.
 
     Yields
     ------
     None
     """
-    before = _SYNC[0]
-    _SYNC[0] = False
+    token = _SYNC.set(False)
     try:
         yield
     finally:
-        _SYNC[0] = before
+        _SYNC.reset(token)
 
 
 def _fsync(fd: int) -> None:
-    if _SYNC[0]:
+    if _SYNC.get():
         os.fsync(fd)
 
 

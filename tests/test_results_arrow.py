@@ -90,6 +90,20 @@ def test_unsynced_restores_fsync_when_its_block_raises(monkeypatch):
     assert synced == [7]
 
 
+def test_unsynced_holds_in_its_own_thread_only(monkeypatch):
+    """A file another thread writes while one thread is inside ``unsynced`` is fsynced."""
+    import threading
+
+    synced = []
+    monkeypatch.setattr(os, "fsync", synced.append)
+    with output.unsynced():
+        other = threading.Thread(target=output._fsync, args=(5,))
+        other.start()
+        other.join()
+        output._fsync(6)
+    assert synced == [5]
+
+
 def test_a_cached_bound_response_is_the_computed_one_and_keyed_by_the_input_bits(monkeypatch):
     """A response served from the cache equals the one computed afresh, bit for bit; an
     input differing in one bit (0 against -0) is computed, not served."""
