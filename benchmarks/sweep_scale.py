@@ -175,15 +175,18 @@ class _RSS:
 
 
 def _watch(scheduler, most: list, done: threading.Event) -> None:
-    """The most tasks in flight on ``scheduler`` (in this process) at once, into
-    ``most[0]``: tasks in any state but "memory" (a result the client has yet to
-    release) and "released"/"forgotten"."""
+    """The most Dask tasks in flight on ``scheduler`` (in this process) at once, into
+    ``most[0]``, and the most runs they held, into ``most[1]``: tasks in any state but
+    "memory" (a result the client has yet to release) and "released"/"forgotten"; a
+    task's runs are read off its key (``sweep-<token>-<first run id>-x<runs>``,
+    ``cosim.sweep.dask_exec._Feed.submit``)."""
     while not done.is_set():
         try:
-            states = [ts.state for ts in list(scheduler.tasks.values())]
+            keys = [k for k, ts in list(scheduler.tasks.items()) if ts.state not in ("memory", "released", "forgotten")]
         except RuntimeError:  # the scheduler's thread changed the dict meanwhile
             continue
-        most[0] = max(most[0], sum(1 for st in states if st not in ("memory", "released", "forgotten")))
+        most[0] = max(most[0], len(keys))
+        most[1] = max(most[1], sum(int(str(k).rsplit("-x", 1)[1]) for k in keys))
         time.sleep(0.005)
 
 
@@ -200,7 +203,7 @@ def dask_counts(counts: list[int], keep: Path, kind: str = "native", children: s
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
     with cluster:
         for n in counts:
-            most, done = [0], threading.Event()
+            most, done = [0, 0], threading.Event()
             watcher = threading.Thread(target=_watch, args=(cluster.scheduler, most, done), daemon=True)
             watcher.start()
             shutil.rmtree(keep / f"dask{n}", ignore_errors=True)  # a fresh sweep, not a resume of an earlier one
@@ -214,10 +217,19 @@ def dask_counts(counts: list[int], keep: Path, kind: str = "native", children: s
             if proc.returncode:
                 raise SystemExit(f"dask client for {n} runs failed: {proc.stderr[-2000:]}")
             row = json.loads(proc.stdout.strip().splitlines()[-1])
-            row["most_tasks_on_scheduler"] = most[0]
+            row["most_tasks_on_scheduler"], row["most_runs_on_scheduler"] = most
             row["scheduler_cpu_per_run_ms"] = 1e3 * scheduler_cpu / n
             out.append(row)
     return out
+
+
+def dask_bound(threads: int = 2) -> tuple[int, int]:
+    """(Dask tasks, runs) the sweep may have in flight on ``threads`` worker threads
+    (``cosim.sweep.dask_exec``: ``IN_FLIGHT_PER_THREAD`` tasks a thread, each of at most
+    ``MAX_BATCH`` runs)."""
+    from cosim.sweep.dask_exec import IN_FLIGHT_PER_THREAD, MAX_BATCH
+
+    return IN_FLIGHT_PER_THREAD * threads, IN_FLIGHT_PER_THREAD * threads * MAX_BATCH
 
 
 def _dask_verdicts(rows: list[dict], kind: str = "native", children: str = "warm") -> list[tuple[str, bool]]:
@@ -226,18 +238,21 @@ def _dask_verdicts(rows: list[dict], kind: str = "native", children: str = "warm
     print(f"\nDask, 2 workers x 1 thread, {what} (traces thinned there):")
     print(f"{'runs':>7} {'passed':>7} {'wall/run ms':>12} {'client CPU/run ms':>18} {'scheduler CPU/run ms':>21} "
           f"{'sched.+client ms':>17} {'client RSS MB, runs':>20} {'peak RSS MB, + tables':>22} "
-          f"{'most tasks in flight':>21}")
+          f"{'most tasks / runs in flight':>28}")
     for r in rows:
         both = r["cpu_per_run_ms"] + r["scheduler_cpu_per_run_ms"]
+        flight = f"{r['most_tasks_on_scheduler']} / {r['most_runs_on_scheduler']}"
         print(f"{r['runs']:>7} {r['passed']:>7} {r['wall_per_run_ms']:>12.2f} {r['cpu_per_run_ms']:>18.2f} "
               f"{r['scheduler_cpu_per_run_ms']:>21.2f} {both:>17.2f} {r['running_rss_mb']:>20.1f} "
-              f"{r['peak_rss_mb']:>22.1f} {r['most_tasks_on_scheduler']:>21}")
+              f"{r['peak_rss_mb']:>22.1f} {flight:>28}")
     lo, hi = rows[0]["running_rss_mb"], rows[-1]["running_rss_mb"]
     flat = hi <= max(1.1 * lo, lo + 20.0)
-    bounded = all(r["most_tasks_on_scheduler"] <= 4 * 2 for r in rows)
+    tasks, runs = dask_bound()
+    bounded = all(r["most_tasks_on_scheduler"] <= tasks and r["most_runs_on_scheduler"] <= runs for r in rows)
     complete = all(r["passed"] == r["runs"] for r in rows)
     return [(f"client RSS while running {hi:.0f} MB at {rows[-1]['runs']} runs vs {lo:.0f} MB at {rows[0]['runs']}"
-             " (within 10 % or 20 MB)", flat), ("tasks held by the scheduler <= 4 per worker thread", bounded),
+             " (within 10 % or 20 MB)", flat),
+            (f"in flight on the scheduler <= {tasks} Dask tasks (4 per worker thread) and {runs} runs", bounded),
             ("every run recorded and passed", complete)]
 
 

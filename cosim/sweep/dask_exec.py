@@ -1,19 +1,21 @@
 """Sweep runs on a dask.distributed cluster (``--scheduler`` or ``--dask-local``).
 
-Each run is one task, run in a scratch directory on the worker, which returns the files
-of the run directory as bytes, so the cluster needs the project installed and the
-scenario files at the same paths, but no shared result filesystem. The worker runs the
-task on a warm child process (``_warm_pool``): a ``pebble.ProcessPool`` per worker
-process and runner, made at its first such task, its children forked from a forkserver
-that preloaded the runner's modules, as the local pool's (``cosim.sweep.pool``). Runs
-that may share a process on the local pool share a child here too (the sweep's
-``warm_children``: native FMUs, no limit; pythonfmu FMUs, ``PYTHON_TASKS_PER_WORKER``
-runs a child); others get a child each. A child that dies fails its run only (with its
-exit code, after ``retries``), a run past its ``timeout`` has its child stopped, and a
-child ends with SIGKILL when its worker does (a thread of the child watches it). A daemonic
-worker process may not start children: the sweep's LocalCluster makes its workers
+The runs go to the cluster in batches, a Dask task each (``dask_batch``, ``batch_size``:
+as many runs as take about half a second, at most ``MAX_BATCH``, fewer towards the
+end); a worker runs each in a scratch directory and sends back the files of the run
+directory as bytes, so the cluster needs the project installed and the scenario files
+at the same paths, but no shared result filesystem. The worker runs each run on a warm
+child process (``_warm_pool``): a ``pebble.ProcessPool`` per worker process and runner,
+made at its first such run, its children forked from a forkserver that preloaded the
+runner's modules, as the local pool's (``cosim.sweep.pool``). Runs that may share a
+process on the local pool share a child here too (the sweep's ``warm_children``: native
+FMUs, no limit; pythonfmu FMUs, ``PYTHON_TASKS_PER_WORKER`` runs a child); others get a
+child each. A child that dies fails its run only (with its exit code, after
+``retries``), a run past its ``timeout`` has its child stopped, and a child ends with
+SIGKILL when its worker does (a thread of the child watches it). A daemonic worker
+process may not start children: the sweep's LocalCluster makes its workers
 non-daemonic (dask config ``distributed.worker.daemon``; ``dask worker --no-nanny``
-workers are not daemonic either), and a daemonic worker runs each task as
+workers are not daemonic either), and a daemonic worker runs each run as
 ``python -m cosim.sweep.execute TASK.json`` in a fresh interpreter instead, which
 imports the master for every run: 0.05 s runs of the default runner on native FMUs,
 2 workers on a loaded 2-core machine, take 3.3 s of wall time a run that way against
@@ -21,18 +23,21 @@ imports the master for every run: 0.05 s runs of the default runner on native FM
 The worker reads the run's traces and thins them to the sweep's trace interval itself
 (``pack_run``): the sweep's process writes them to its dataset as they arrive, without
 parsing a full-resolution results file per run (sent only with ``--keep-runs``). A
-worker lost mid-run is dask's to handle: the scheduler hands its tasks to another
-worker. The sweep submits ``IN_FLIGHT_PER_THREAD`` tasks per worker thread and tops up
-as results come back, so that its memory does not grow with the run count. The run
-directory and its marker are those of ``cosim.sweep.execute``: a worker's scratch run
-writes ``sweep_run.json`` (no ledger there), which the sweep records in its ledger when
-the result arrives.
+worker lost mid-batch is dask's to handle: the scheduler hands its tasks to another
+worker, which runs the batch again. A batch whose Dask task fails for good (its runs
+killed the workers) goes again one run to a task, so that a poison run fails alone.
+The sweep keeps ``IN_FLIGHT_PER_THREAD`` Dask tasks per worker thread in flight and
+tops up as results come back, so that its memory does not grow with the run count,
+and records the results that have come in one ledger transaction. The run directory
+and its marker are those of ``cosim.sweep.execute``: a worker's scratch run writes
+``sweep_run.json`` (no ledger there), which the sweep records in its ledger when the
+result arrives.
 """
 from __future__ import annotations
 
 import atexit
+import collections
 import contextlib
-import itertools
 import json
 import math
 import multiprocessing
@@ -46,6 +51,7 @@ import sys
 import tempfile
 import threading
 import time
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -65,7 +71,8 @@ from .execute import (
     write_marker,
 )
 
-__all__ = ["FILES_KEY", "TRACES_KEY", "dask_task", "pack_run", "run_dask", "write_files"]
+__all__ = ["FILES_KEY", "TRACES_KEY", "batch_size", "dask_batch", "dask_task", "pack_run", "run_dask",
+           "write_files"]
 
 
 def _pack_dir(path: Path, skip: tuple[str, ...] = ()) -> dict[str, bytes]:
@@ -352,10 +359,103 @@ def _unpack(task: dict, files: dict) -> dict:
     return marker
 
 
-#: tasks in flight on the cluster per worker thread: enough to keep every worker busy
-#: while results travel back, few enough that the client holds a bounded number of
+#: Dask tasks in flight on the cluster per worker thread: enough to keep every worker
+#: busy while results travel back, few enough that the client holds a bounded number of
 #: futures (and their results) whatever the run count
 IN_FLIGHT_PER_THREAD = 4
+#: the most runs one Dask task takes (``batch_size``): with it, the runs in flight are at
+#: most ``IN_FLIGHT_PER_THREAD * MAX_BATCH`` per worker thread
+MAX_BATCH = 16
+#: the wall time [s] a Dask task of several runs aims at (``batch_size``)
+TASK_SECONDS = 0.5
+#: a batch takes at most the runs not yet submitted over this many per worker thread
+#: (``batch_size``)
+SHARES_PER_THREAD = 8
+
+
+def batch_size(remaining: int, threads: int, run_s: float | None) -> int:
+    """How many runs the next Dask task takes.
+
+    A Dask task costs the scheduler and the client some milliseconds whatever it does
+    (its state transitions, a result gathered through the scheduler, a future
+    released), as much as a short run itself; a task of several runs (``dask_batch``)
+    pays it once for them. The batch is as many runs as take about ``TASK_SECONDS``
+    at the mean wall time of the runs so far (one run until a result has come back,
+    so that long runs go one to a task and arrive as they finish), at most
+    ``MAX_BATCH``, and at most the runs not yet submitted over ``SHARES_PER_THREAD``
+    per worker thread, so that the last batches shrink to single runs and the workers
+    finish together (guided self-scheduling).
+
+    Parameters
+    ----------
+    remaining : int
+        Runs not yet submitted.
+    threads : int
+        Worker threads of the cluster.
+    run_s : float or None
+        Mean wall time [s] of a run on a worker so far (None: none has come back).
+
+    Returns
+    -------
+    int
+        At least 1.
+    """
+    by_time = 1 if run_s is None else int(TASK_SECONDS / max(run_s, 1e-4))
+    by_count = math.ceil(remaining / (SHARES_PER_THREAD * max(1, threads)))
+    return max(1, min(MAX_BATCH, by_time, by_count))
+
+
+#: runs under way in this dask worker process, ``(token, run_id)``, and the tokens of the
+#: sweeps that stopped (``dask_batch``, ``_stop_runs``)
+_RUNNING: set[tuple[str, str]] = set()
+_STOPPED: set[str] = set()
+_RUNS_LOCK = threading.Lock()
+
+
+def dask_batch(tasks: list[dict], token: str, run=None, traces: tuple | None = None,
+               warm: tuple = (1, ())) -> list[tuple[dict, float]]:
+    """Run ``tasks`` one after another on a dask worker (``run``, default ``dask_task``).
+
+    Parameters
+    ----------
+    tasks : list of dict
+        The tasks of one Dask task (``batch_size``).
+    token : str
+        The sweep's: once the sweep stops (``_stop_runs``) no further run of it starts here.
+    run : callable, optional
+        ``run(task, traces, warm)`` -> the run's result (default ``dask_task``).
+    traces, warm : tuple
+        ``dask_task``'s.
+
+    Returns
+    -------
+    list of (dict, float)
+        Each run's result and its wall time [s] here, in the order of ``tasks`` (fewer
+        when the sweep stopped). A run that raises (StorageFull) fails the Dask task.
+    """
+    run = dask_task if run is None else run
+    out = []
+    for task in tasks:
+        mine = (token, task["run_id"])
+        with _RUNS_LOCK:
+            if token in _STOPPED:
+                break
+            _RUNNING.add(mine)
+        t0 = time.perf_counter()
+        try:
+            out.append((run(task, traces, warm), time.perf_counter() - t0))
+        finally:
+            with _RUNS_LOCK:
+                _RUNNING.discard(mine)
+    return out
+
+
+def _stop_runs(token: str, dask_worker=None) -> list[str]:
+    """On a dask worker (``Client.run``): start no further run of the sweep ``token``;
+    the ids of its runs under way here."""
+    with _RUNS_LOCK:
+        _STOPPED.add(token)
+        return [rid for t, rid in _RUNNING if t == token]
 
 
 def _client(workers: int | None, scheduler: str | None):
@@ -384,20 +484,24 @@ NTHREADS_EVERY_S = 5.0
 
 
 class _Bound:
-    """How many tasks may be in flight: ``IN_FLIGHT_PER_THREAD`` per worker thread the
-    cluster has (one worker's worth while none has joined), looked up again every
-    ``NTHREADS_EVERY_S`` seconds as workers come and go."""
+    """The cluster's worker threads (``threads``, one while none has joined), looked up
+    again every ``NTHREADS_EVERY_S`` seconds as workers come and go; called, how many
+    Dask tasks may be in flight: ``IN_FLIGHT_PER_THREAD`` per worker thread."""
 
     def __init__(self, client):
         self.client = client
         self._at = -math.inf
-        self._n = IN_FLIGHT_PER_THREAD
+        self._n = 1
 
-    def __call__(self) -> int:
+    @property
+    def threads(self) -> int:
         if time.monotonic() - self._at >= NTHREADS_EVERY_S:
-            self._n = IN_FLIGHT_PER_THREAD * max(1, sum(self.client.nthreads().values()))
+            self._n = max(1, sum(self.client.nthreads().values()))
             self._at = time.monotonic()
         return self._n
+
+    def __call__(self) -> int:
+        return IN_FLIGHT_PER_THREAD * self.threads
 
 
 def warm_children(tasks: list[dict], scenario) -> tuple:
@@ -423,11 +527,116 @@ def warm_children(tasks: list[dict], scenario) -> tuple:
     return tasks_per_worker(scenario, shares_workers(tasks, scenario)), fmus
 
 
+class _Feed:
+    """The sweep's runs going to a dask cluster in batches (``batch_size``), at most
+    ``_Bound`` Dask tasks in flight, and their results recorded as they come back
+    (``collect``). The runs of a batch whose Dask task fails (its workers died, dask
+    gave up on it) go again one to a task, so that such a run fails alone."""
+
+    def __init__(self, client, tasks: list[dict], traces: tuple | None, warm: tuple):
+        self.client, self.tasks, self.traces, self.warm = client, tasks, traces, warm
+        self.bound, self.futures, self.singles = _Bound(client), {}, collections.deque()
+        self.next, self.token = 0, uuid.uuid4().hex
+        self._walls = [0.0, 0]  # the runs' wall times on the workers: sum, count
+
+    def submit(self) -> list:
+        """Top up the tasks in flight to the bound, once they are down to half of it
+        (one graph for several tasks: the scheduler's cost is per graph as much as per
+        task); the new futures."""
+        room = self.bound() - len(self.futures)
+        if room < max(1, self.bound() // 2) or not (self.singles or self.next < len(self.tasks)):
+            return []
+        batches = []
+        while room > 0 and self.singles:
+            batches.append([self.singles.popleft()])
+            room -= 1
+        run_s = self._walls[0] / self._walls[1] if self._walls[1] else None
+        while room > 0 and self.next < len(self.tasks):
+            n = batch_size(len(self.tasks) - self.next, self.bound.threads, run_s)
+            batches.append(self.tasks[self.next:self.next + n])
+            self.next += n
+            room -= 1
+        keys = [f"sweep-{self.token[:8]}-{b[0]['run_id']}-x{len(b)}" for b in batches]
+        new = self.client.map(dask_batch, batches, key=keys, pure=False, token=self.token, run=dask_task,
+                              traces=self.traces, warm=self.warm)
+        self.futures.update(zip(new, batches))
+        return new
+
+    def collect(self, ready: list, tally: Tally) -> list[dict]:
+        """The markers of the runs of ``ready`` (``(future, result)`` from
+        ``as_completed``), recorded in the ledger in one transaction."""
+        markers = []
+        with _recording(self.tasks[0]):
+            for fut, result in ready:
+                batch = self.futures.pop(fut)
+                if fut.status == "finished":
+                    markers += self._unpack(batch, result, tally)
+                else:  # "error" (result: type, exception, traceback) or "cancelled"
+                    exc = result[1] if isinstance(result, tuple) else result
+                    if isinstance(exc, StorageFull):
+                        raise exc  # stops the sweep: its runs stay unfinished
+                    if len(batch) > 1:
+                        self.singles.extend(batch)
+                    else:  # a task that killed its workers fails one run only
+                        tally.start(batch[0]["run_id"])
+                        markers.append(write_marker(batch[0], ERROR_STATUS,
+                                                    _one_line(f"dask: {type(exc).__name__}: {exc}")))
+                fut.release()
+        return markers
+
+    def _unpack(self, batch: list[dict], result: list, tally: Tally) -> list[dict]:
+        self.singles.extend(batch[len(result):])  # none but where the sweep stopped
+        out = []
+        for task, (files, seconds) in zip(batch, result):
+            tally.start(task["run_id"])
+            out.append(_unpack(task, files))
+            self._walls[0] += seconds
+            self._walls[1] += 1
+        return out
+
+    def stop(self, tally: Tally) -> None:
+        """Start no further run on the workers, record the runs under way there now as
+        interrupted (they were started) and cancel every task in flight."""
+        _hold_signals()
+        try:
+            running = {r for ids in self.client.run(_stop_runs, self.token, on_error="ignore").values() for r in ids}
+        except Exception:  # noqa: BLE001 - a lost cluster: nothing is known to run
+            running = set()
+        for batch in self.futures.values():
+            for task in batch:
+                if task["run_id"] in running:
+                    tally.start(task["run_id"])
+                    with contextlib.suppress(StorageFull):  # nothing recorded: unfinished all the same
+                        _interrupted(task, time.perf_counter(), tally)
+        self.client.cancel(list(self.futures))
+
+
+@contextlib.contextmanager
+def _recording(task: dict):
+    """The ledger records of the block in one transaction (``cosim.sweep.ledger.recording``),
+    for tasks with a ledger; a full disk is StorageFull (nothing recorded)."""
+    if not task.get("ledger"):
+        yield
+        return
+    import sqlite3
+
+    from .ledger import recording
+
+    try:
+        with recording(task["ledger"]):
+            yield
+    except sqlite3.OperationalError as exc:
+        if "full" in str(exc):
+            raise StorageFull(f"cannot write {task['ledger']} ({exc})") from None
+        raise
+
+
 def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tally: Tally,
              traces: tuple | None = None, scenario=None) -> Iterator[dict]:
     """The markers of ``tasks`` run on a dask cluster, in completion order: the tasks go
-    to the scheduler in bounded batches (``_Bound``), topped up each time one comes back
-    (``as_completed``); each result is recorded as it comes.
+    to the scheduler in batches of runs (``batch_size``), at most ``_Bound`` Dask tasks
+    in flight, topped up as they come back (``as_completed``, their results gathered
+    in the background); the results that have come are recorded together (``_Feed``).
 
     Parameters
     ----------
@@ -448,65 +657,25 @@ def run_dask(tasks: list[dict], workers: int | None, scheduler: str | None, tall
     Yields
     ------
     dict
-        The markers (with ``TRACES_KEY`` given ``traces``); on an interruption the tasks executing on a worker
+        The markers (with ``TRACES_KEY`` given ``traces``); on an interruption the runs under way on a worker
         are recorded as "interrupted" before it propagates.
     """
     from distributed import as_completed
 
+    if not tasks:
+        return
     client, cluster = _client(workers, scheduler)
-    in_flight, futures, queue = _Bound(client), {}, iter(tasks)
-    warm = warm_children(tasks, scenario)
-
-    def submit(n: int) -> list:  # one graph for the batch: the scheduler's cost is per graph as much as per task
-        batch = list(itertools.islice(queue, max(0, n)))
-        keys = [f"sweep-{t['run_id']}-{t['base_sha256'][:8]}" for t in batch]
-        new = client.map(dask_task, batch, [traces] * len(batch), [warm] * len(batch), key=keys,
-                         pure=False) if batch else []
-        futures.update(zip(new, batch))
-        return new
-
+    feed = _Feed(client, tasks, traces, warm_children(tasks, scenario))
     try:
-        arrived = as_completed(submit(in_flight()))
-        for fut in arrived:
-            task = futures.pop(fut)
-            tally.start(task["run_id"])
-            try:
-                marker = _unpack(task, fut.result())
-            except StorageFull:
-                raise  # stops the sweep: the run stays unfinished
-            except Exception as exc:  # noqa: BLE001 - a task that killed its workers fails one run only
-                marker = write_marker(task, ERROR_STATUS, _one_line(f"dask: {type(exc).__name__}: {exc}"))
-            fut.release()
-            if len(futures) <= in_flight() // 2:  # topped up by half the bound at once
-                arrived.update(submit(in_flight() - len(futures)))
-            yield marker
+        arrived = as_completed(feed.submit(), with_results=True, raise_errors=False)
+        for ready in arrived.batches():
+            markers = feed.collect(ready, tally)
+            arrived.update(feed.submit())
+            yield from markers
     except BaseException:
-        _stop(client, futures, tally)
+        feed.stop(tally)
         raise
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
-
-
-def _stop(client, futures: dict, tally: Tally) -> None:
-    """Record the tasks executing on a worker now as interrupted (they were started;
-    the scheduler's "processing" also lists the tasks queued on each worker) and
-    cancel every task in flight."""
-    _hold_signals()
-    try:
-        running = {k for keys in client.run(_executing_keys, on_error="ignore").values() for k in keys}
-    except Exception:  # noqa: BLE001 - a lost cluster: nothing is known to run
-        running = set()
-    for fut, task in futures.items():
-        if fut.key in running:
-            tally.start(task["run_id"])
-            with contextlib.suppress(StorageFull):  # nothing recorded: unfinished all the same
-                _interrupted(task, time.perf_counter(), tally)
-    client.cancel(list(futures))
-
-
-def _executing_keys(dask_worker) -> list:
-    """The keys of the tasks a dask worker is executing (run on the worker by
-    ``Client.run``, which passes the worker as ``dask_worker``)."""
-    return [ts.key for ts in dask_worker.state.executing | dask_worker.state.long_running]

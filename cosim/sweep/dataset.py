@@ -64,6 +64,39 @@ def _table(run_id: str, series: dict[str, np.ndarray]):
     return pa.Table.from_arrays(cols, names=["run_id"] + names)
 
 
+def _row_groups(runs: list[tuple[str, dict]]) -> list:
+    """The tables of ``runs`` ((run id, series) each), in their order, each with
+    ``run_id``, ``time`` and the run's variables. The runs that recorded the same
+    variables (a sweep's usual case: all of them) are slices of one table built from
+    their columns joined end to end (``_joined``): a few Arrow arrays in all, where a
+    table of its own per run (``_table``) cost about 1 ms a run."""
+    groups: dict[tuple, list[int]] = {}
+    for i, (_, series) in enumerate(runs):
+        groups.setdefault(tuple(series), []).append(i)
+    out: list = [None] * len(runs)
+    for members in groups.values():
+        for i, table in zip(members, _joined([runs[i] for i in members])):
+            out[i] = table
+    return out
+
+
+def _joined(runs: list[tuple[str, dict]]) -> list:
+    """``_table`` of each of ``runs`` (the same variables, in the same order), as slices
+    of one table."""
+    import pyarrow as pa
+
+    if len(runs) == 1:
+        return [_table(*runs[0])]
+    names = ["time"] + [n for n in runs[0][1] if n != "time"]
+    lengths = np.array([len(s["time"]) for _, s in runs])
+    ids = pa.DictionaryArray.from_arrays(pa.array(np.repeat(np.arange(len(runs)), lengths)),
+                                         pa.array([rid for rid, _ in runs], pa.string())).cast(pa.string())
+    cols = [ids] + [pa.array(np.concatenate([np.asarray(s[n], dtype=np.float64) for _, s in runs])) for n in names]
+    whole = pa.Table.from_arrays(cols, names=["run_id"] + names)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    return [whole.slice(int(a), int(n)) for a, n in zip(starts, lengths)]
+
+
 class TraceWriter:
     """Collects the traces of finished runs and writes them as part files.
 
@@ -81,7 +114,7 @@ class TraceWriter:
         self.folder = Path(out_dir) / TRACES
         self.ledger = ledger
         self.interval = interval
-        self._tables: list = []
+        self._runs: list[tuple[str, dict]] = []
         self._dirs: list[tuple[str, Path]] = []
         self._since = time.monotonic()
 
@@ -103,7 +136,7 @@ class TraceWriter:
             The run folders whose traces were written by this call (a flush), else [].
         """
         if series is not None:
-            self._tables.append((run_id, _table(run_id, decimate(series, self.interval))))
+            self._runs.append((run_id, decimate(series, self.interval)))
         self._dirs.append((run_id, Path(run_dir)))
         if len(self._dirs) >= FLUSH_RUNS or time.monotonic() - self._since >= FLUSH_S:
             return self.flush()
@@ -117,8 +150,9 @@ class TraceWriter:
         list of Path
             The run folders of the collected runs (their traces are written).
         """
-        tables, dirs = self._tables, self._dirs
-        self._tables, self._dirs, self._since = [], [], time.monotonic()
+        runs, dirs = self._runs, self._dirs
+        self._runs, self._dirs, self._since = [], [], time.monotonic()
+        tables = list(zip((rid for rid, _ in runs), _row_groups(runs)))
         name = ""
         if tables:
             import pyarrow as pa

@@ -20,6 +20,7 @@ writes it from the sweep's own process only.)
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sqlite3
@@ -30,7 +31,8 @@ from pathlib import Path
 
 from .spec import canonical_json
 
-__all__ = ["LEDGER", "FORMAT", "PENDING", "TRACED", "LedgerError", "connect", "Ledger", "record", "fetch", "kept"]
+__all__ = ["LEDGER", "FORMAT", "PENDING", "TRACED", "LedgerError", "connect", "Ledger", "record", "recording",
+           "fetch", "kept"]
 
 LEDGER = "runs.sqlite"
 FORMAT = "eha-sweep-ledger-1"
@@ -107,7 +109,7 @@ def _summary_text(summary) -> str | None:
 #: this process's connection to the ledger it last wrote, (pid, path) -> connection (a
 #: forked child opens its own)
 _OPEN: dict = {}
-_OPEN_LOCK = threading.Lock()
+_OPEN_LOCK = threading.RLock()
 
 
 def _shared(path) -> sqlite3.Connection:
@@ -139,6 +141,29 @@ def record(path, marker: dict, summary: dict | None = None) -> None:
     """
     with _OPEN_LOCK:
         _upsert(_shared(path), marker, summary)
+
+
+@contextlib.contextmanager
+def recording(path):
+    """The ``record`` calls of this thread inside go into one transaction on the ledger
+    at ``path``, committed at the end (rolled back, nothing recorded, when the block
+    raises): the sweep's process records a batch of arriving results at once, one
+    commit for all. Other threads' calls wait until it ends.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ledger file.
+    """
+    with _OPEN_LOCK:
+        con = _shared(path)
+        con.execute("BEGIN IMMEDIATE")
+        try:
+            yield
+        except BaseException:
+            con.execute("ROLLBACK")
+            raise
+        con.execute("COMMIT")
 
 
 def _upsert(con: sqlite3.Connection, marker: dict, summary) -> None:
