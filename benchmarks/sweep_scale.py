@@ -44,9 +44,11 @@ one target is missed):
   (``cosim.sweep.dask_exec.pack_run``); per run the
   client's wall and CPU time, the scheduler's CPU time (this process's, which hosts it),
   the client's most RSS while the runs run (sampled every 10 ms) and its peak RSS with
-  the table and report written after them (those hold one row per run). Target: the RSS
-  while running at the largest count within 10 % (or 20 MB) of the smallest count's; the most tasks in flight on the
-  scheduler at once at most the sweep's bound (4 per worker thread).
+  the table and report written after them (those hold one row per run). The runs go
+  to the workers in batches of up to 16 a Dask task (``cosim.sweep.dask_exec.batch_size``).
+  Targets: the RSS while running at the largest count at most ``RSS_SLACK_MB`` above the
+  smallest count's; the most Dask tasks in flight on the scheduler at once at most 4 per
+  worker thread, and the runs in them at most 64 per worker thread (``dask_bound``).
 * projection: from the fig11 and dask figures, 1e6 Fig 11 runs on 100 workers.
 """
 from __future__ import annotations
@@ -72,14 +74,18 @@ RUNNER = f"{Path(__file__).resolve()}:quick_run"
 
 
 def quick_run(path, output=None, quiet=True, overrides=None):
-    """A synthetic master: 0.05 s at 1 ms of three traces, one envelope check."""
+    """A synthetic master: 0.05 s at 1 ms of three traces, one envelope check; its rows
+    go to ``results.arrow`` as the default runner's in a sweep (``cosim.output.write_arrow``)."""
+    from types import SimpleNamespace
+
+    from cosim.output import RESULTS_ARROW, write_arrow
+
     a = float((overrides or {}).get("signal.ref.amplitude", 0.1))
     t = np.round(np.arange(51) * 1e-3, 12)
     x = a * (1.0 - np.exp(-40.0 * t))
     out = Path(output)
-    with open(out / "results.csv", "w") as fh:
-        fh.write("time,plant.x,ctrl.u,signal.ref\n")
-        np.savetxt(fh, np.column_stack([t, x, 1.0 - x, np.full_like(t, a)]), delimiter=",", fmt="%.17g")
+    write_arrow(out / RESULTS_ARROW, SimpleNamespace(time=t, values=np.column_stack([x, 1.0 - x, np.full_like(t, a)]),
+                                                     names=["plant.x", "ctrl.u", "signal.ref"]))
     summary = {"status": "ok", "checks": [{"kind": "envelope", "variable": "plant.x", "passed": True,
                                           "max_violation_mm": 0.0}],
                "metrics": {"plant.x": {"final": float(x[-1])}}}
@@ -223,13 +229,23 @@ def dask_counts(counts: list[int], keep: Path, kind: str = "native", children: s
     return out
 
 
+#: the target's bound on what the sweep holds in flight on the scheduler, per worker
+#: thread: Dask tasks (the issue's "a few times the worker threads") and the runs in them
+#: (``cosim.sweep.dask_exec``: ``IN_FLIGHT_PER_THREAD`` tasks, each of at most ``MAX_BATCH`` runs)
+BOUND_TASKS_PER_THREAD, BOUND_RUNS_PER_THREAD = 4, 64
+#: how much more the client's RSS while the runs run may be at the largest count than at
+#: the smallest [MB]: what does grow with the run count is the sweep's plan, a run and a
+#: task (dicts of its values and paths) each, about 1.2 kB a run (tracemalloc: 1.3 MB
+#: for 1e3 runs, 11.8 MB for 1e4), some 11 MB from 1e3 to 1e4 runs; the rest is slack for
+#: the allocator. A client that holds a future and a result per run (everything submitted
+#: at once) measured 84 MB more at 1e4 than at 1e3.
+RSS_SLACK_MB = 20.0
+
+
 def dask_bound(threads: int = 2) -> tuple[int, int]:
     """(Dask tasks, runs) the sweep may have in flight on ``threads`` worker threads
-    (``cosim.sweep.dask_exec``: ``IN_FLIGHT_PER_THREAD`` tasks a thread, each of at most
-    ``MAX_BATCH`` runs)."""
-    from cosim.sweep.dask_exec import IN_FLIGHT_PER_THREAD, MAX_BATCH
-
-    return IN_FLIGHT_PER_THREAD * threads, IN_FLIGHT_PER_THREAD * threads * MAX_BATCH
+    (``BOUND_TASKS_PER_THREAD``, ``BOUND_RUNS_PER_THREAD``)."""
+    return BOUND_TASKS_PER_THREAD * threads, BOUND_RUNS_PER_THREAD * threads
 
 
 def _dask_verdicts(rows: list[dict], kind: str = "native", children: str = "warm") -> list[tuple[str, bool]]:
@@ -246,13 +262,13 @@ def _dask_verdicts(rows: list[dict], kind: str = "native", children: str = "warm
               f"{r['scheduler_cpu_per_run_ms']:>21.2f} {both:>17.2f} {r['running_rss_mb']:>20.1f} "
               f"{r['peak_rss_mb']:>22.1f} {flight:>28}")
     lo, hi = rows[0]["running_rss_mb"], rows[-1]["running_rss_mb"]
-    flat = hi <= max(1.1 * lo, lo + 20.0)
+    flat = hi <= lo + RSS_SLACK_MB
     tasks, runs = dask_bound()
     bounded = all(r["most_tasks_on_scheduler"] <= tasks and r["most_runs_on_scheduler"] <= runs for r in rows)
     complete = all(r["passed"] == r["runs"] for r in rows)
     return [(f"client RSS while running {hi:.0f} MB at {rows[-1]['runs']} runs vs {lo:.0f} MB at {rows[0]['runs']}"
-             " (within 10 % or 20 MB)", flat),
-            (f"in flight on the scheduler <= {tasks} Dask tasks (4 per worker thread) and {runs} runs", bounded),
+             f" (at most {RSS_SLACK_MB:.0f} MB more)", flat),
+            (f"in flight on the scheduler <= {tasks} Dask tasks and {runs} runs (2 worker threads)", bounded),
             ("every run recorded and passed", complete)]
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.sweep import main, run_sweep
+from cosim.sweep import dask_exec, main, run_sweep
 from cosim.sweep.dask_exec import write_files
 from cosim.sweep.dataset import TRACES, TraceReader
 from cosim.sweep.ledger import LEDGER, Ledger, record
@@ -233,30 +233,34 @@ def test_a_bad_trace_interval_is_one_line(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_dask_client_memory_is_flat_in_the_run_count(tmp_path):
-    """A LocalCluster of 2 workers, the sweep's client a process of its own, 300 and
-    3000 synthetic runs (``benchmarks/sweep_scale.py``, runs executed inside the
-    workers): every run recorded, the scheduler never holds more than the bound of 4
-    tasks per worker thread, and the client's RSS while the runs run does not grow with
-    the count (scaled down from the 1e3 against 1e4 of ``benchmarks/sweep_scale.py``,
-    some 40 ms of wall time a run on 2 shared cores, 7 minutes for both counts: the runs
-    here are synthetic and run inside the workers, as there)."""
+    """A LocalCluster of 2 workers, the sweep's client a process of its own, 1e3 and 1e4
+    synthetic runs of 0.05 s (``benchmarks/sweep_scale.py``: its synthetic runner,
+    executed inside the workers, so that what runs is the scheduler, the client, the
+    ledger and the dataset): every run recorded; the scheduler never holds more than 4
+    Dask tasks per worker thread, nor more than 64 runs per worker thread in them (the
+    runs go in batches of up to 16 a task); the client's peak RSS while the runs run is
+    at most ``sweep_scale.RSS_SLACK_MB`` (20 MB) higher at 1e4 runs than at 1e3: what may
+    grow is the sweep's plan, about 1.2 kB a run (11 MB), while a client holding a future
+    and result per run measured 84 MB more. About 80 s on 2 shared cores."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
         import sweep_scale
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
-    small, large = sweep_scale.dask_counts([300, 3000], tmp_path, kind="synthetic")
-    assert small["passed"] == 300 and large["passed"] == 3000
-    assert small["most_tasks_on_scheduler"] <= 8 and large["most_tasks_on_scheduler"] <= 8
-    assert large["running_rss_mb"] <= max(1.1 * small["running_rss_mb"], small["running_rss_mb"] + 20), (small, large)
+    small, large = sweep_scale.dask_counts([1000, 10_000], tmp_path, kind="synthetic")
+    assert small["passed"] == 1000 and large["passed"] == 10_000
+    for row in (small, large):
+        assert row["most_tasks_on_scheduler"] <= 4 * 2 and row["most_runs_on_scheduler"] <= 64 * 2, row
+    assert large["running_rss_mb"] <= small["running_rss_mb"] + sweep_scale.RSS_SLACK_MB, (small, large)
 
 
 @pytest.mark.slow
 def test_dask_workers_send_the_traces_thinned_and_the_client_reads_no_results_file(tmp_path, monkeypatch):
     """On Dask the workers thin each run's traces to the trace interval and send them
-    with the run's result: the sweep's process parses no results file, its dataset
-    holds the traces the local pool's does, to the bit, and the only run folders it
-    writes are those it keeps (the worst runs', with their summary and no results file)."""
+    with the run's result, 4 runs to a Dask task: the sweep's process parses no results
+    file, its dataset holds the traces the local pool's does, to the bit, and the only
+    run folders it writes are those it keeps (the worst runs', with their summary and no
+    results file)."""
     from distributed import LocalCluster
 
     from cosim.sweep import cli
@@ -269,6 +273,7 @@ def test_dask_workers_send_the_traces_thinned_and_the_client_reads_no_results_fi
         raise AssertionError(f"the sweep's process parsed the results file of {run_dir}")
 
     monkeypatch.setattr(cli, "load_series", no_parse)
+    monkeypatch.setattr(dask_exec, "batch_size", lambda remaining, threads, run_s: 4)  # 3 Dask tasks of 4 runs
     written = []
     monkeypatch.setattr(cli, "write_files", lambda out, files: written.append(out.name) or write_files(out, files))
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
