@@ -79,7 +79,9 @@ def _deadly(task, traces, warm):
 def test_a_batch_whose_task_kills_its_workers_costs_the_poison_run_only(tmp_path, monkeypatch):
     """Batches of 4 runs; one run kills its worker. Dask gives up on that batch's task
     (no retry: ``allowed-failures`` 0); its runs go again one to a task, and only the
-    poison run is an error ("dask: KilledWorker"); every other run has its result."""
+    poison run is an error ("dask: KilledWorker"); every other run has its result. (A
+    worker holds no task beyond the one it runs, ``worker-saturation`` 1.0: with no
+    retries, dask would fail a task queued on the dying worker too.)"""
     import dask
     from distributed import LocalCluster
 
@@ -95,7 +97,8 @@ def test_a_batch_whose_task_kills_its_workers_costs_the_poison_run_only(tmp_path
         return new
 
     monkeypatch.setattr(dask_exec._Feed, "submit", counting)
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0, "distributed.worker.daemon": False}):
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0,
+                          "distributed.worker.daemon": False}):
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
             s = run_sweep(path, output=tmp_path / "res", scheduler=cluster.scheduler_address, runner=RUNNER,
                           progress=False, figures=False)
@@ -104,7 +107,4 @@ def test_a_batch_whose_task_kills_its_workers_costs_the_poison_run_only(tmp_path
     poison = rows.pop(("0.1", "1.5"))
     assert poison["status"] == "error" and poison["error"].startswith("dask: KilledWorker"), poison
     assert all(r["status"] in ("ok", "check_failed") for r in rows.values()), rows
-    # the poison's batch went again one run to a task (and any other batch dask gave up on
-    # when the poison's worker died with it queued there)
-    singles = submitted[3:]
-    assert submitted[:3] == [4, 4, 4] and set(singles) == {1} and len(singles) in (4, 8), submitted
+    assert submitted == [4, 4, 4, 1, 1, 1, 1], submitted  # the poison's batch went again one run to a task

@@ -284,13 +284,18 @@ def _watch(pid: int) -> None:
 
 def _warm_run(task: dict, tmp: str) -> tuple[dict, float]:
     """In a warm child: ``task`` run (``cosim.sweep.pool._one_run``) with its temporary
-    files in ``tmp``, the child's own temporary folder back in place after it."""
+    files in ``tmp``, the child's own temporary folder back in place after it. Its run
+    folder is the worker's scratch, sent back and removed: nothing in it is fsynced
+    (``cosim.output.unsynced``; the sweep's ledger records the run), with ``--keep-runs``
+    too."""
+    from ..output import unsynced
     from .pool import _one_run
 
     saved = os.environ.get("TMPDIR"), tempfile.tempdir
     os.environ["TMPDIR"] = tempfile.tempdir = tmp
     try:
-        return _one_run(task)
+        with unsynced():
+            return _one_run(task)
     finally:
         if saved[0] is None:
             os.environ.pop("TMPDIR", None)
@@ -450,7 +455,7 @@ def dask_batch(tasks: list[dict], token: str, run=None, traces: tuple | None = N
     return out
 
 
-def _stop_runs(token: str, dask_worker=None) -> list[str]:
+def _stop_runs(token: str) -> list[str]:
     """On a dask worker (``Client.run``): start no further run of the sweep ``token``;
     the ids of its runs under way here."""
     with _RUNS_LOCK:
