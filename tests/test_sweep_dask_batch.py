@@ -1,8 +1,9 @@
 """Dask runs go to the cluster in batches (``cosim.sweep.dask_exec``): the batch size,
-a sweep's stop reaching the runs of a batch under way, and a batch whose Dask task
-kills its workers going again one run to a task, so that the poison run fails alone.
+a sweep's stop reaching the runs of a batch under way, a batch whose Dask task kills
+its workers going again one run to a task, so that the poison run fails alone, and a
+worker lost mid-batch losing no run.
 
-The cluster test runs the fake sweep of ``tests/test_sweep_exec.py`` on a LocalCluster
+The cluster tests run the fake sweep of ``tests/test_sweep_exec.py`` on a LocalCluster
 of 2 workers, in batches of 4 runs.
 """
 from __future__ import annotations
@@ -108,3 +109,44 @@ def test_a_batch_whose_task_kills_its_workers_costs_the_poison_run_only(tmp_path
     assert poison["status"] == "error" and poison["error"].startswith("dask: KilledWorker"), poison
     assert all(r["status"] in ("ok", "check_failed") for r in rows.values()), rows
     assert submitted == [4, 4, 4, 1, 1, 1, 1], submitted  # the poison's batch went again one run to a task
+
+
+@pytest.mark.slow
+def test_a_worker_lost_mid_batch_loses_no_run(tmp_path, monkeypatch):
+    """Batches of 4 runs of 0.8 s on 2 workers; once the first results are in, one
+    worker is killed outright (SIGKILL) while it runs a batch: dask runs that batch
+    again elsewhere, and every run has its result exactly once."""
+    import signal
+
+    from distributed import Client, LocalCluster
+
+    from .test_sweep_exec import recorded
+
+    extra = """
+    [set]
+    "fake.mode" = "sleep"
+    """
+    path = write_sweep(tmp_path, extra, gains=(1.0, 1.02, 1.05, 1.1, 1.2, 1.5))  # 12 runs
+    monkeypatch.setattr(dask_exec, "batch_size", lambda remaining, threads, run_s: 4)
+    out = tmp_path / "res"
+    killed = []
+
+    def kill_one(address):
+        deadline = time.monotonic() + 120
+        while recorded(out) < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        with Client(address) as client:
+            pid = next(iter(client.run(os.getpid).values()))
+        os.kill(pid, signal.SIGKILL)
+        killed.append(pid)
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        killer = threading.Thread(target=kill_one, args=(cluster.scheduler_address,))
+        killer.start()
+        s = run_sweep(path, output=out, scheduler=cluster.scheduler_address, runner=RUNNER, progress=False,
+                      figures=False)
+        killer.join(60)
+    assert killed and recorded(out) == 12 > s["passed"] >= 1  # the gain 1.5 runs fail their check
+    rows = read_csv(out / "runs.csv")
+    assert len(rows) == 12 and len({r["run_id"] for r in rows}) == 12
+    assert all(r["status"] in ("ok", "check_failed") for r in rows), rows
