@@ -56,6 +56,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import signal
 import statistics
@@ -192,7 +193,7 @@ def _watch(scheduler, most: list, done: threading.Event) -> None:
         except RuntimeError:  # the scheduler's thread changed the dict meanwhile
             continue
         most[0] = max(most[0], len(keys))
-        most[1] = max(most[1], sum(int(str(k).rsplit("-x", 1)[1]) for k in keys))
+        most[1] = max(most[1], sum(int(m.group(1)) if (m := re.search(r"-x(\d+)$", str(k))) else 1 for k in keys))
         time.sleep(0.005)
 
 

@@ -249,8 +249,9 @@ def test_dask_client_memory_is_flat_in_the_run_count(tmp_path):
         sys.path.remove(str(ROOT / "benchmarks"))
     small, large = sweep_scale.dask_counts([1000, 10_000], tmp_path, kind="synthetic")
     assert small["passed"] == 1000 and large["passed"] == 10_000
+    tasks, runs = sweep_scale.dask_bound(threads=2)  # 8 Dask tasks, 128 runs
     for row in (small, large):
-        assert row["most_tasks_on_scheduler"] <= 4 * 2 and row["most_runs_on_scheduler"] <= 64 * 2, row
+        assert row["most_tasks_on_scheduler"] <= tasks and row["most_runs_on_scheduler"] <= runs, row
     assert large["running_rss_mb"] <= small["running_rss_mb"] + sweep_scale.RSS_SLACK_MB, (small, large)
 
 
