@@ -44,9 +44,11 @@ one target is missed):
   (``cosim.sweep.dask_exec.pack_run``); per run the
   client's wall and CPU time, the scheduler's CPU time (this process's, which hosts it),
   the client's most RSS while the runs run (sampled every 10 ms) and its peak RSS with
-  the table and report written after them (those hold one row per run). Target: the RSS
-  while running at the largest count within 10 % (or 20 MB) of the smallest count's; the most tasks in flight on the
-  scheduler at once at most the sweep's bound (4 per worker thread).
+  the table and report written after them (those hold one row per run). The runs go
+  to the workers in batches of up to 16 a Dask task (``cosim.sweep.dask_exec.batch_size``).
+  Targets: the RSS while running at the largest count at most ``RSS_SLACK_MB`` above the
+  smallest count's; the most Dask tasks in flight on the scheduler at once at most 4 per
+  worker thread, and the runs in them at most 64 per worker thread (``dask_bound``).
 * projection: from the fig11 and dask figures, 1e6 Fig 11 runs on 100 workers.
 """
 from __future__ import annotations
@@ -54,6 +56,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import signal
 import statistics
@@ -72,14 +75,18 @@ RUNNER = f"{Path(__file__).resolve()}:quick_run"
 
 
 def quick_run(path, output=None, quiet=True, overrides=None):
-    """A synthetic master: 0.05 s at 1 ms of three traces, one envelope check."""
+    """A synthetic master: 0.05 s at 1 ms of three traces, one envelope check; its rows
+    go to ``results.arrow`` as the default runner's in a sweep (``cosim.output.write_arrow``)."""
+    from types import SimpleNamespace
+
+    from cosim.output import RESULTS_ARROW, write_arrow
+
     a = float((overrides or {}).get("signal.ref.amplitude", 0.1))
     t = np.round(np.arange(51) * 1e-3, 12)
     x = a * (1.0 - np.exp(-40.0 * t))
     out = Path(output)
-    with open(out / "results.csv", "w") as fh:
-        fh.write("time,plant.x,ctrl.u,signal.ref\n")
-        np.savetxt(fh, np.column_stack([t, x, 1.0 - x, np.full_like(t, a)]), delimiter=",", fmt="%.17g")
+    write_arrow(out / RESULTS_ARROW, SimpleNamespace(time=t, values=np.column_stack([x, 1.0 - x, np.full_like(t, a)]),
+                                                     names=["plant.x", "ctrl.u", "signal.ref"]))
     summary = {"status": "ok", "checks": [{"kind": "envelope", "variable": "plant.x", "passed": True,
                                           "max_violation_mm": 0.0}],
                "metrics": {"plant.x": {"final": float(x[-1])}}}
@@ -175,15 +182,18 @@ class _RSS:
 
 
 def _watch(scheduler, most: list, done: threading.Event) -> None:
-    """The most tasks in flight on ``scheduler`` (in this process) at once, into
-    ``most[0]``: tasks in any state but "memory" (a result the client has yet to
-    release) and "released"/"forgotten"."""
+    """The most Dask tasks in flight on ``scheduler`` (in this process) at once, into
+    ``most[0]``, and the most runs they held, into ``most[1]``: tasks in any state but
+    "memory" (a result the client has yet to release) and "released"/"forgotten"; a
+    task's runs are read off its key (``sweep-<token>-<first run id>-x<runs>``,
+    ``cosim.sweep.dask_exec._Feed.submit``)."""
     while not done.is_set():
         try:
-            states = [ts.state for ts in list(scheduler.tasks.values())]
+            keys = [k for k, ts in list(scheduler.tasks.items()) if ts.state not in ("memory", "released", "forgotten")]
         except RuntimeError:  # the scheduler's thread changed the dict meanwhile
             continue
-        most[0] = max(most[0], sum(1 for st in states if st not in ("memory", "released", "forgotten")))
+        most[0] = max(most[0], len(keys))
+        most[1] = max(most[1], sum(int(m.group(1)) if (m := re.search(r"-x(\d+)$", str(k))) else 1 for k in keys))
         time.sleep(0.005)
 
 
@@ -200,7 +210,7 @@ def dask_counts(counts: list[int], keep: Path, kind: str = "native", children: s
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
     with cluster:
         for n in counts:
-            most, done = [0], threading.Event()
+            most, done = [0, 0], threading.Event()
             watcher = threading.Thread(target=_watch, args=(cluster.scheduler, most, done), daemon=True)
             watcher.start()
             shutil.rmtree(keep / f"dask{n}", ignore_errors=True)  # a fresh sweep, not a resume of an earlier one
@@ -214,10 +224,29 @@ def dask_counts(counts: list[int], keep: Path, kind: str = "native", children: s
             if proc.returncode:
                 raise SystemExit(f"dask client for {n} runs failed: {proc.stderr[-2000:]}")
             row = json.loads(proc.stdout.strip().splitlines()[-1])
-            row["most_tasks_on_scheduler"] = most[0]
+            row["most_tasks_on_scheduler"], row["most_runs_on_scheduler"] = most
             row["scheduler_cpu_per_run_ms"] = 1e3 * scheduler_cpu / n
             out.append(row)
     return out
+
+
+#: the target's bound on what the sweep holds in flight on the scheduler, per worker
+#: thread: Dask tasks (the issue's "a few times the worker threads") and the runs in them
+#: (``cosim.sweep.dask_exec``: ``IN_FLIGHT_PER_THREAD`` tasks, each of at most ``MAX_BATCH`` runs)
+BOUND_TASKS_PER_THREAD, BOUND_RUNS_PER_THREAD = 4, 64
+#: how much more the client's RSS while the runs run may be at the largest count than at
+#: the smallest [MB]: what does grow with the run count is the sweep's plan, a run and a
+#: task (dicts of its values and paths) each, about 1.2 kB a run (tracemalloc: 1.3 MB
+#: for 1e3 runs, 11.8 MB for 1e4), some 11 MB from 1e3 to 1e4 runs; the rest is slack for
+#: the allocator. A client that holds a future and a result per run (everything submitted
+#: at once) measured 84 MB more at 1e4 than at 1e3.
+RSS_SLACK_MB = 20.0
+
+
+def dask_bound(threads: int = 2) -> tuple[int, int]:
+    """(Dask tasks, runs) the sweep may have in flight on ``threads`` worker threads
+    (``BOUND_TASKS_PER_THREAD``, ``BOUND_RUNS_PER_THREAD``)."""
+    return BOUND_TASKS_PER_THREAD * threads, BOUND_RUNS_PER_THREAD * threads
 
 
 def _dask_verdicts(rows: list[dict], kind: str = "native", children: str = "warm") -> list[tuple[str, bool]]:
@@ -226,18 +255,21 @@ def _dask_verdicts(rows: list[dict], kind: str = "native", children: str = "warm
     print(f"\nDask, 2 workers x 1 thread, {what} (traces thinned there):")
     print(f"{'runs':>7} {'passed':>7} {'wall/run ms':>12} {'client CPU/run ms':>18} {'scheduler CPU/run ms':>21} "
           f"{'sched.+client ms':>17} {'client RSS MB, runs':>20} {'peak RSS MB, + tables':>22} "
-          f"{'most tasks in flight':>21}")
+          f"{'most tasks / runs in flight':>28}")
     for r in rows:
         both = r["cpu_per_run_ms"] + r["scheduler_cpu_per_run_ms"]
+        flight = f"{r['most_tasks_on_scheduler']} / {r['most_runs_on_scheduler']}"
         print(f"{r['runs']:>7} {r['passed']:>7} {r['wall_per_run_ms']:>12.2f} {r['cpu_per_run_ms']:>18.2f} "
               f"{r['scheduler_cpu_per_run_ms']:>21.2f} {both:>17.2f} {r['running_rss_mb']:>20.1f} "
-              f"{r['peak_rss_mb']:>22.1f} {r['most_tasks_on_scheduler']:>21}")
+              f"{r['peak_rss_mb']:>22.1f} {flight:>28}")
     lo, hi = rows[0]["running_rss_mb"], rows[-1]["running_rss_mb"]
-    flat = hi <= max(1.1 * lo, lo + 20.0)
-    bounded = all(r["most_tasks_on_scheduler"] <= 4 * 2 for r in rows)
+    flat = hi <= lo + RSS_SLACK_MB
+    tasks, runs = dask_bound()
+    bounded = all(r["most_tasks_on_scheduler"] <= tasks and r["most_runs_on_scheduler"] <= runs for r in rows)
     complete = all(r["passed"] == r["runs"] for r in rows)
     return [(f"client RSS while running {hi:.0f} MB at {rows[-1]['runs']} runs vs {lo:.0f} MB at {rows[0]['runs']}"
-             " (within 10 % or 20 MB)", flat), ("tasks held by the scheduler <= 4 per worker thread", bounded),
+             f" (at most {RSS_SLACK_MB:.0f} MB more)", flat),
+            (f"in flight on the scheduler <= {tasks} Dask tasks and {runs} runs (2 worker threads)", bounded),
             ("every run recorded and passed", complete)]
 
 
