@@ -46,6 +46,7 @@ __all__ = [
     "write_csv",
     "write_arrow",
     "read_arrow",
+    "float_array",
     "csv_header",
     "csv_rows",
     "ResultsStream",
@@ -213,13 +214,40 @@ def write_arrow(path: Path, result) -> None:
 
     values = np.asarray(result.values, float)
     cols = [np.asarray(result.time, float)] + [values[:, j] for j in range(values.shape[1])]
-    table = pa.Table.from_arrays([pa.array(c) for c in cols], names=["time", *result.names])
+    table = pa.Table.from_arrays([float_array(c) for c in cols], names=["time", *result.names])
 
     def write(fh):
         with pa.ipc.new_file(fh, table.schema) as w:
             w.write_table(table)
 
     atomic_write(path, write, "wb")
+
+
+def float_array(values: np.ndarray):
+    """A float64 ``pyarrow.Array`` of ``values`` (one dimension, no nulls).
+
+    Parameters
+    ----------
+    values : numpy.ndarray
+        The values.
+
+    Returns
+    -------
+    pyarrow.Array
+        Over a contiguous float64 copy of ``values`` (their own buffer where they
+        are one already).
+
+    Notes
+    -----
+    Built from the values' buffer (``pyarrow.Array.from_buffers``) rather than by
+    ``pyarrow.array``, which imports pandas on its first call (where pandas is
+    installed) to ask whether the input is a pandas type: some 0.3-0.5 s of CPU in a
+    sweep's worker that never uses pandas (``benchmarks/sweep_scaling.py``).
+    """
+    import pyarrow as pa
+
+    data = np.ascontiguousarray(values, dtype=np.float64)
+    return pa.Array.from_buffers(pa.float64(), len(data), [None, pa.py_buffer(data)])
 
 
 def read_arrow(path: Path) -> dict[str, np.ndarray] | None:
@@ -308,9 +336,10 @@ def csv_rows(time, values, names, text: dict | None = None) -> bytes:
     if not len(time):
         return b""
     values, text = np.asarray(values, float), text or {}
-    cols = [time] + [pa.array(text[n], pa.string()) if n in text else values[:, j] for j, n in enumerate(names)]
+    cols = [float_array(time)] + [pa.array(text[n], pa.string()) if n in text else float_array(values[:, j])
+                                  for j, n in enumerate(names)]
     sink = pa.BufferOutputStream()
-    pa_csv.write_csv(pa.table({f"c{j}": c for j, c in enumerate(cols)}), sink,
+    pa_csv.write_csv(pa.Table.from_arrays(cols, names=[f"c{j}" for j in range(len(cols))]), sink,
                      pa_csv.WriteOptions(include_header=False))
     return sink.getvalue().to_pybytes()
 

@@ -106,3 +106,32 @@ def test_a_cached_bound_response_is_the_computed_one_and_keyed_by_the_input_bits
     v[0] = -0.0
     other = bound.response(v, 1e-3)
     assert len(checks._RESPONSES) == 2 and np.signbit(other[0])
+
+
+def test_the_results_writers_do_not_import_pandas(tmp_path):
+    """write_arrow and csv_rows build their Arrow columns without pyarrow.array, whose
+    first call imports pandas (where installed): a sweep's workers never use pandas,
+    and it is not in their forkserver's preload (cosim.sweep.pool.PRELOAD)."""
+    pytest.importorskip("pandas")
+    import subprocess
+    import sys
+
+    from cosim.sweep.pool import PRELOAD
+
+    assert "pandas" not in PRELOAD
+    code = f"""
+import sys
+import numpy as np
+from cosim import output
+from cosim.master import Result
+values = np.array([[1.0, -0.0], [np.nan, 2.0]])
+res = Result(time=np.array([0.0, 1e-3]), names=["a", "b"], values=values, types=["Real"] * 2,
+             units=[None] * 2, status="ok", error=None, steps=1, order=[])
+output.write_arrow(output.Path({str(tmp_path / "r.arrow")!r}), res)
+assert output.csv_rows(res.time, values, ["a", "b"]) == b"0,1,-0\\n0.001,nan,2\\n"
+sys.exit(3 if "pandas" in sys.modules else 0)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr or "pandas was imported"
+    back = output.read_arrow(tmp_path / "r.arrow")
+    assert list(back) == ["time", "a", "b"] and back["b"][1] == 2.0 and np.isnan(back["a"][1])
