@@ -264,3 +264,44 @@ def test_dask_counts_after_an_interruption_are_what_ran(tmp_path):
     again = run_sweep(path, output=out, dask_local=True, workers=2, runner=RUNNER, progress=False, figures=False)
     assert again["executed"] == 6 - done and again["stopped"] == 0 and again["runs"] == 6
     assert again["passed"] + again["failed"] == 6
+
+
+HANGING_RUNNER = """import os, time
+from pathlib import Path
+
+
+def run(path, output=None, quiet=True, overrides=None):
+    Path(output, "pid.tmp").write_text(str(os.getpid()))
+    os.replace(Path(output, "pid.tmp"), Path(output, "pid"))
+    time.sleep(120)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the processes in /proc (Linux)")
+def test_a_hanging_run_does_not_outlive_a_sweep_killed_outright(tmp_path):
+    """The sweep's process killed outright (SIGKILL) while its run hangs, so that it
+    can stop nothing: the run's worker and the pool's server end within seconds."""
+    hang = tmp_path / "hang.py"
+    hang.write_text(HANGING_RUNNER, encoding="utf-8")
+    tag = str(tmp_path)
+    cmd = [sys.executable, "-m", "cosim.sweep", str(write_sweep(tmp_path, gains=(1.0,))), "-o", str(tmp_path / "out"),
+           "-j", "1", "--runner", f"{hang}:run", "-q", "--no-figures"]
+    sweep = subprocess.Popen(cmd, env={**os.environ, TAG: tag}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        started = []
+        while not started and time.monotonic() < deadline and sweep.poll() is None:
+            time.sleep(0.05)
+            started = list((tmp_path / "out" / "runs").glob("*/pid"))
+        assert started, "no run started"
+        worker = int(started[0].read_text())
+        assert worker in processes_tagged(tag, wait=0.0)  # the run hangs in its worker
+        sweep.kill()
+        sweep.wait()
+        assert not processes_tagged(tag, wait=5.0)
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+            sweep.wait()
+        for pid in processes_tagged(tag, wait=0.0):
+            os.kill(pid, signal.SIGKILL)

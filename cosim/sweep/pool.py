@@ -10,7 +10,9 @@ what a sweep needs of its workers:
   exit code (``pebble.ProcessExpired``); the pool starts a new worker for the rest;
 * timeouts: a task past its ``timeout`` has its worker stopped (SIGTERM, SIGKILL after
   pebble's grace of 3 s) and fails with ``TimeoutError``;
-* stopping: ``ProcessPool.stop`` ends every worker the same way.
+* stopping: ``ProcessPool.stop`` ends every worker the same way;
+* orphans: a worker ends itself (SIGKILL) once the sweep's process has ended, also
+  when that was killed outright and could stop nothing (``watch``).
 
 Runs of one sweep that all use the default runner and the same FMUs share their
 workers: a worker runs task after task, keeps the FMUs extracted and their libraries
@@ -73,6 +75,7 @@ import multiprocessing
 import os
 import re
 import shutil
+import signal
 import sys
 import tempfile
 import threading
@@ -101,7 +104,7 @@ from .execute import (
 
 __all__ = ["PRELOAD", "RUNNER_PRELOAD", "PREPARE_ENV", "RUNNER_ENV", "preload", "run_local", "LocalPool",
            "early_pool", "shares_workers", "tasks_per_worker", "start_server", "extract_once",
-           "PYTHON_TASKS_PER_WORKER"]
+           "PYTHON_TASKS_PER_WORKER", "watch"]
 
 #: Modules the forkserver imports once, so that no worker imports them again: the
 #: master, fmpy's loader and validation, the envelope check's scipy, the results writer's
@@ -237,6 +240,42 @@ def _worker_start(scratch: str, environ: dict, extracted: dict, modules: list[st
     tmp = tempfile.mkdtemp(prefix="worker-", dir=scratch)
     os.environ["TMPDIR"] = tmp
     tempfile.tempdir = tmp
+
+
+def watch(pid: int) -> None:
+    """End this process with SIGKILL once process ``pid`` has ended: a pidfd where the
+    system has them (Linux >= 5.3: woken the moment it ends), else a look every second.
+    Blocks: run it in a daemon thread.
+
+    Parameters
+    ----------
+    pid : int
+        The process watched.
+    """
+    import select
+
+    from ..outdir import pid_alive
+
+    try:
+        fd = os.pidfd_open(pid)
+    except (AttributeError, OSError):  # no pidfd, or the process has ended already
+        fd = None
+    if fd is not None:
+        select.select([fd], [], [])
+    else:
+        while pid_alive(pid):
+            time.sleep(1.0)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _local_worker_start(sweep: int, *initargs) -> None:
+    """A local worker's start (``_worker_start`` with ``initargs``), then a thread that
+    ends the worker when the sweep's process ``sweep`` ends (``watch``). The worker is
+    the forkserver's child, not the sweep's: a sweep killed outright (SIGKILL) stops
+    neither the pool's SIGTERM nor the end of its pipes from reaching a worker busy in
+    a hanging run, which would otherwise run on."""
+    _worker_start(*initargs)
+    threading.Thread(target=watch, args=(sweep,), name="sweep-watch", daemon=True).start()
 
 
 def extract_once(scenario, scratch: str) -> dict:
@@ -376,9 +415,10 @@ class LocalPool:
         self.workers, self.closed = workers, False
         self.scratch = tempfile.mkdtemp(prefix="sweep-")
         self.pool = ProcessPool(max_workers=workers, max_tasks=tasks_per_worker(scenario, shared),
-                                initializer=_worker_start,
-                                initargs=(self.scratch, dict(os.environ), extract_once(scenario, self.scratch),
-                                          preload(runner)), context=_context(runner))
+                                initializer=_local_worker_start,
+                                initargs=(os.getpid(), self.scratch, dict(os.environ),
+                                          extract_once(scenario, self.scratch), preload(runner)),
+                                context=_context(runner))
         self._starting = threading.Thread(target=self._start, name="sweep-pool-start", daemon=True)
         self._starting.start()
 
