@@ -175,3 +175,33 @@ def test_sweep_help_lists_options_examples_and_exit_codes(capsys):
     out = capsys.readouterr().out
     assert "examples:" in out and "--rerun-failed" in out and "--backend native" in out
     assert "130 interrupted" in out
+
+
+SERVER_DRAW = """
+import importlib, json, sys
+from cosim.sweep.execute import DEFAULT_RUNNER
+from cosim.sweep.pool import start_server
+
+if __name__ == "__main__":
+    cli = importlib.import_module("cosim.sweep.cli")
+    start_server(DEFAULT_RUNNER)
+    unit = cli._sampler(DEFAULT_RUNNER)("lhs", 9, 3, 11)
+    print(json.dumps({"unit": unit.tolist(), "stats": "scipy.stats" in sys.modules}))
+"""
+
+
+def test_a_local_sweeps_latin_hypercube_is_drawn_by_its_pool_server_bit_for_bit(tmp_path):
+    """A default-runner local sweep draws its Latin hypercube in a process forked from
+    the pool's forkserver (which imported scipy for the workers): the same points to
+    the bit as drawn here, and the sweep's process never imports scipy.stats."""
+    import json
+
+    from model.sampling import unit_design
+
+    script = tmp_path / "draw.py"
+    script.write_text(SERVER_DRAW, encoding="utf-8")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(proc.stdout)
+    assert not got["stats"]
+    assert np.array_equal(np.array(got["unit"]), unit_design("lhs", 9, 3, 11))

@@ -68,6 +68,7 @@ import signal  # noqa: E402
 import time  # noqa: E402
 
 from model.cli import CommandParser  # noqa: E402
+from model.sampling import unit_design  # noqa: E402
 
 from ..output import RESULTS_ARROW, RESULTS_CSV  # noqa: E402
 from .dask_exec import FILES_KEY, TRACES_KEY, write_files  # noqa: E402
@@ -83,7 +84,7 @@ from .execute import (  # noqa: E402
     make_task,
 )
 from .ledger import TRACED  # noqa: E402
-from .pool import early_pool, start_server  # noqa: E402
+from .pool import early_pool, in_server, start_server  # noqa: E402
 from .report import (  # noqa: E402
     N_WORST,
     OutputError,
@@ -458,6 +459,23 @@ def _tasks(spec, runs, store: _Store, runner, timeout, retries, backend, rerun_f
     return tasks, todo, previous
 
 
+def _sampler(runner: str):
+    """The design sampler of a local sweep of ``runner`` (``SweepSpec.runs``): a Latin
+    hypercube of the default runner's sweep is drawn in a process forked from the
+    pool's forkserver (``cosim.sweep.pool.in_server``), which has scipy imported;
+    everything else here (numpy's draws, another runner's sweep: its server has no
+    scipy) with ``model.sampling.unit_design``."""
+    if runner != DEFAULT_RUNNER:
+        return unit_design
+
+    def sample(method: str, n: int, d: int, seed):
+        if method != "lhs":
+            return unit_design(method, n, d, seed)
+        return in_server(runner, unit_design, method, n, d, seed)
+
+    return sample
+
+
 def _prepare(spec, todo, runner):
     """Validate the base scenario once with the first run's overrides (SweepError on a
     bad one); the scenario loaded (None for another runner than the default)."""
@@ -475,7 +493,7 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
     tally = Tally()
     interrupted, storage, wall = False, None, 0.0
     out = Path(output) if output is not None else Path("results") / spec.name
-    runs = spec.runs()
+    runs = spec.runs(_sampler(runner) if not (scheduler or dask_local) else unit_design)
     if limit is not None:
         runs = runs[:limit]
     store = _Store(spec, out, keep_runs)

@@ -104,7 +104,7 @@ from .execute import (
 
 __all__ = ["PRELOAD", "RUNNER_PRELOAD", "PREPARE_ENV", "RUNNER_ENV", "preload", "run_local", "LocalPool",
            "early_pool", "shares_workers", "tasks_per_worker", "start_server", "extract_once",
-           "PYTHON_TASKS_PER_WORKER", "watch"]
+           "PYTHON_TASKS_PER_WORKER", "watch", "in_server"]
 
 #: Modules the forkserver imports once, so that no worker imports them again: the
 #: master, fmpy's loader and validation, the envelope check's scipy, the results writer's
@@ -350,6 +350,43 @@ def start_server(runner: str, base=None, overrides: dict | None = None) -> None:
     finally:
         os.environ.pop(PREPARE_ENV, None)
         os.environ.pop(RUNNER_ENV, None)
+
+
+def in_server(runner: str, function, *args):
+    """``function(*args)`` computed in a process forked from the pool's forkserver for
+    ``runner`` (``start_server``), which has imported what the workers need: the
+    sweep's process then need not import it too. For the default runner that is
+    scipy (``PRELOAD``): scipy.signal imports scipy.stats, whose import (some 0.6 s of
+    CPU) a sweep that draws a Latin hypercube in its own process pays once more
+    (``benchmarks/sweep_scaling.py``). The same seed gives the same points in any
+    process.
+
+    Parameters
+    ----------
+    runner : str
+        The sweep's runner.
+    function : callable
+        A module-level function (pickled by name).
+    *args
+        Its arguments (pickled).
+
+    Returns
+    -------
+    object
+        What it returned. Where there is no forkserver, or the pool gave no result
+        (its process died, it could not start one, ``function`` raised), it is
+        computed in this process: ``function``'s own errors are raised from here.
+    """
+    if _context(runner).get_start_method() != "forkserver":  # pragma: no cover
+        return function(*args)
+    pool = ProcessPool(max_workers=1, context=_context(runner))
+    try:
+        return pool.schedule(function, args=args).result()
+    except Exception:  # noqa: BLE001 - computed here instead, which raises its own errors
+        return function(*args)
+    finally:
+        pool.stop()
+        pool.join()
 
 
 def _outcome(fut, task: dict, attempt: int, t0: float, tally: Tally) -> dict | None:

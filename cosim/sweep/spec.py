@@ -247,23 +247,32 @@ class SweepSpec:
         n_grid = math.prod(len(d.values) for d in self.grid_dimensions)
         return n_grid * (self.n_samples if self.sampled_dimensions else 1)
 
-    def design(self, n_points: int) -> np.ndarray:
+    def design(self, n_points: int, sampler=unit_design) -> np.ndarray:
         """The unit-cube design over the sampled dimensions.
 
         Parameters
         ----------
         n_points : int
             Number of points.
+        sampler : callable
+            Draws it: ``model.sampling.unit_design`` or a function of its signature
+            and its results (``cosim.sweep.cli``'s, which has a process that imported
+            scipy already draw a Latin hypercube).
 
         Returns
         -------
         numpy.ndarray
             Shape (n_points, number of sampled dimensions), values in [0, 1).
         """
-        return unit_design(self.method, n_points, len(self.sampled_dimensions), self.seed)
+        return sampler(self.method, n_points, len(self.sampled_dimensions), self.seed)
 
-    def runs(self) -> list[Run]:
+    def runs(self, sampler=unit_design) -> list[Run]:
         """All runs, in index order (grid combination major, sample point minor).
+
+        Parameters
+        ----------
+        sampler : callable
+            What draws the sampled dimensions' design (``design``).
 
         Returns
         -------
@@ -276,7 +285,7 @@ class SweepSpec:
         if sampled:
             n = self.n_samples
             n_points = n if self.pairing == "cross" else n * len(combos)
-            unit = self.design(n_points)
+            unit = self.design(n_points, sampler)
             points = np.column_stack([d.scale(unit[:, j]) for j, d in enumerate(sampled)])
         runs: list[Run] = []
         for i, combo in enumerate(combos):
