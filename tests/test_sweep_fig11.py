@@ -270,3 +270,54 @@ def test_the_pool_server_prepares_the_base_scenario_named_in_its_environment(tmp
     env.pop(PREPARE_ENV)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert json.loads(out.stdout) == [0, 0, 0]
+
+
+
+PARENT_MODULES = """
+import json, sys
+from pathlib import Path
+
+if __name__ == "__main__":
+    from cosim.sweep import run_sweep
+
+    s = run_sweep(Path(sys.argv[1]), Path(sys.argv[2]), workers=1, progress=False, figures=False)
+    heavy = ("scipy.stats", "scipy.signal", "scipy.sparse", "cosim.scenario", "cosim.master", "fmpy")
+    print(json.dumps({"runs": s["runs"], "errored": s["errored"], "imported": [m for m in heavy if m in sys.modules]}))
+"""
+
+SMALL_SAMPLED = """base = "{base}"
+name = "small"
+[set]
+"experiment.stop_time" = 0.5
+"output.plot" = false
+[dimension.m_L]
+target = "fmu.plant.parameters.m_L"
+values = [0.0, 300.0]
+[dimension.f]
+target = "fmu.plant.parameters.f"
+range = [600.0, 1200.0]
+sample = true
+[sample]
+method = "lhs"
+n = 2
+seed = 11
+"""
+
+
+@pytest.mark.fmu
+def test_a_local_sweep_leaves_scipy_and_the_scenario_machinery_to_its_pool(tmp_path):
+    """A local sweep with a sampled dimension draws its Latin hypercube and checks its
+    base scenario in processes forked from its pool's forkserver, which has imported
+    what they need for the workers: its own process imports neither scipy nor the
+    scenario loader, the master or fmpy, and its runs run."""
+    import json
+    import subprocess
+
+    sweep = tmp_path / "small.toml"
+    sweep.write_text(SMALL_SAMPLED.format(base=(SCENARIOS / "fig11_base_ftc.toml").as_posix()), encoding="utf-8")
+    script = tmp_path / "parent.py"
+    script.write_text(PARENT_MODULES, encoding="utf-8")
+    proc = subprocess.run([sys.executable, str(script), str(sweep), str(tmp_path / "out")], capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout.strip().splitlines()[-1]) == {"runs": 4, "errored": 0, "imported": []}

@@ -84,7 +84,7 @@ from .execute import (  # noqa: E402
     make_task,
 )
 from .ledger import TRACED  # noqa: E402
-from .pool import early_pool, in_server, start_server  # noqa: E402
+from .pool import check_base, early_pool, in_server, start_server  # noqa: E402
 from .report import (  # noqa: E402
     N_WORST,
     OutputError,
@@ -139,11 +139,18 @@ def _plan_text(plan: dict) -> str:
     return f'{head[:-2]},\n "runs": [\n  {runs}\n ]\n}}' if plan["runs"] else head[:-2] + ',\n "runs": []\n}'
 
 
-def _validate_base(spec: SweepSpec, task: dict):
-    """Load the base scenario with one run's overrides in this process (every run sets
-    the same keys), so that a bad target fails once, with the master's one-line message
-    naming the run; it also builds the built-in FMUs once before parallel runs would
-    race to build them. Returns the scenario."""
+def _validate_base(spec: SweepSpec, task: dict, local: bool):
+    """Load the base scenario with one run's overrides (every run sets the same keys),
+    so that a bad target fails once, with the master's one-line message naming the run;
+    it also builds the built-in FMUs once before parallel runs would race to build them.
+    A ``local`` sweep loads it in a process forked from its pool's forkserver
+    (``cosim.sweep.pool.check_base``: what the pool needs of it, its FMU files), else
+    here (the scenario, which the Dask workers' warm children read)."""
+    if local:
+        checked = in_server(DEFAULT_RUNNER, check_base, str(spec.base), dict(task["overrides"]))
+        if checked.error is not None:
+            raise SweepError(f"{spec.path.name}: run {task['run_id']}: {checked.error}")
+        return checked
     from ..scenario import ScenarioError, load
 
     try:
@@ -476,12 +483,13 @@ def _sampler(runner: str):
     return sample
 
 
-def _prepare(spec, todo, runner):
+def _prepare(spec, todo, runner, local: bool):
     """Validate the base scenario once with the first run's overrides (SweepError on a
-    bad one); the scenario loaded (None for another runner than the default)."""
+    bad one); what the runs' driver needs of it (``_validate_base``; None for another
+    runner than the default)."""
     if runner != DEFAULT_RUNNER or not todo:
         return None
-    return _validate_base(spec, todo[0])
+    return _validate_base(spec, todo[0], local)
 
 
 def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, runner, limit, timeout, progress,
@@ -505,7 +513,7 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
         t0 = time.perf_counter()
         try:
             with stop.armed():  # the first signal stops the runs at once (or starts none)
-                scenario = _prepare(spec, todo, runner)
+                scenario = _prepare(spec, todo, runner, not (scheduler or dask_local))
                 gen = run_tasks(todo, workers=workers, scheduler=scheduler, dask_local=dask_local,
                                 progress=progress, tally=tally, scenario=scenario, pool=pool,
                                 traces=(spec.trace_interval, keep_runs))

@@ -83,6 +83,7 @@ import time
 import zipfile
 from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, wait
+from dataclasses import dataclass
 from pathlib import Path
 
 from pebble import ProcessExpired, ProcessPool
@@ -104,7 +105,7 @@ from .execute import (
 
 __all__ = ["PRELOAD", "RUNNER_PRELOAD", "PREPARE_ENV", "RUNNER_ENV", "preload", "run_local", "LocalPool",
            "early_pool", "shares_workers", "tasks_per_worker", "start_server", "extract_once",
-           "PYTHON_TASKS_PER_WORKER", "watch", "in_server"]
+           "PYTHON_TASKS_PER_WORKER", "watch", "in_server", "check_base", "CheckedBase", "FmuFile"]
 
 #: Modules the forkserver imports once, so that no worker imports them again: the
 #: master, fmpy's loader and validation, the envelope check's scipy, the results writer's
@@ -159,7 +160,7 @@ def shares_workers(tasks: list[dict], scenario) -> bool:
     ----------
     tasks : list of dict
         The tasks (``cosim.sweep.execute.make_task``).
-    scenario : cosim.scenario.Scenario or None
+    scenario : cosim.scenario.Scenario, CheckedBase or None
         The base scenario loaded with the first task's overrides (None: not known).
 
     Returns
@@ -179,7 +180,7 @@ def tasks_per_worker(scenario, shared: bool) -> int:
 
     Parameters
     ----------
-    scenario : cosim.scenario.Scenario or None
+    scenario : cosim.scenario.Scenario, CheckedBase or None
         The base scenario (``shares_workers``).
     shared : bool
         Whether the runs may share workers (``shares_workers``).
@@ -278,31 +279,37 @@ def _local_worker_start(sweep: int, *initargs) -> None:
     threading.Thread(target=watch, args=(sweep,), name="sweep-watch", daemon=True).start()
 
 
-def extract_once(scenario, scratch: str) -> dict:
+def extract_once(scenario, scratch: str, runner: str = DEFAULT_RUNNER) -> dict:
     """Extract the FMUs of ``scenario`` under ``scratch`` for every worker to use: each
     worker then finds them extracted, with the bytecode of a pythonfmu FMU's modules
-    that the first worker to import them left beside them.
+    that the first worker to import them left beside them. The extracting is done in a
+    process forked from the pool's forkserver (``in_server``), which has fmpy imported
+    for the workers, so that this process does not import it too.
 
     Parameters
     ----------
-    scenario : cosim.scenario.Scenario or None
+    scenario : cosim.scenario.Scenario, CheckedBase or None
         The base scenario as the runs load it (None: nothing to extract).
     scratch : str
         The sweep's temporary folder.
+    runner : str
+        The sweep's runner (whose forkserver extracts them).
 
     Returns
     -------
     dict
         .fmu path -> folder.
     """
-    out = {}
-    for i, f in enumerate(scenario.fmus.values() if scenario is not None else ()):
-        from fmpy import extract
+    # as the runs' loading names them (cosim.fmi.unzip's key)
+    paths = list(dict.fromkeys(str(f.path) for f in (scenario.fmus.values() if scenario is not None else ())))
+    return in_server(runner, _extract, paths, scratch) if paths else {}
 
-        path = str(f.path)  # as the runs' loading names it (cosim.fmi.unzip's key)
-        if path not in out:
-            out[path] = str(extract(path, unzipdir=os.path.join(scratch, f"fmu-{i}")))
-    return out
+
+def _extract(paths: list[str], scratch: str) -> dict:
+    """``paths`` (.fmu files) extracted under ``scratch``: path -> folder."""
+    from fmpy import extract
+
+    return {path: str(extract(path, unzipdir=os.path.join(scratch, f"fmu-{i}"))) for i, path in enumerate(paths)}
 
 
 def _one_run(task: dict) -> tuple[dict, float]:
@@ -389,6 +396,54 @@ def in_server(runner: str, function, *args):
         pool.join()
 
 
+@dataclass(frozen=True)
+class FmuFile:
+    """An FMU file of a base scenario (``path``: as the runs' loading names it)."""
+
+    path: str
+
+
+@dataclass(frozen=True)
+class CheckedBase:
+    """What a sweep's process needs of its base scenario loaded with a run's overrides
+    (``check_base``): ``error``, the loader's one-line message (None: it loads), and
+    ``fmus``, instance name -> ``FmuFile``, as ``shares_workers``, ``tasks_per_worker``
+    and ``extract_once`` read a scenario's."""
+
+    error: str | None
+    fmus: dict
+
+
+def check_base(base: str, overrides: dict) -> CheckedBase:
+    """Load scenario ``base`` with ``overrides`` (``cosim.scenario.load``: it builds a
+    built-in FMU that is not built yet) and say what the sweep needs of it.
+
+    Run in a process forked from the pool's forkserver (``in_server``), which has the
+    scenario machinery imported and the base scenario parsed (``cosim.sweep.prepared``):
+    the sweep's process then imports none of it (some 0.3-0.5 s of CPU: scipy.sparse
+    for the loops, fmpy, lxml; ``benchmarks/sweep_scaling.py``).
+
+    Parameters
+    ----------
+    base : str
+        The base scenario file.
+    overrides : dict
+        One run's overrides.
+
+    Returns
+    -------
+    CheckedBase
+        The loader's ScenarioError message, or the scenario's FMU files.
+    """
+    from ..scenario import ScenarioError, load
+
+    try:
+        sc = load(base, overrides=dict(overrides))
+    except ScenarioError as exc:
+        return CheckedBase(str(exc), {})
+    return CheckedBase(None, {name: FmuFile(str(f.path)) for name, f in sc.fmus.items()})
+
+
 def _outcome(fut, task: dict, attempt: int, t0: float, tally: Tally) -> dict | None:
     """The marker of a finished attempt; None when its worker died and it runs again."""
     tally.start(task["run_id"])
@@ -444,7 +499,7 @@ class LocalPool:
     shared : bool
         Workers run task after task (``shares_workers``; as many as
         ``tasks_per_worker`` allows), else one task each.
-    scenario : cosim.scenario.Scenario, optional
+    scenario : cosim.scenario.Scenario or CheckedBase, optional
         The base scenario whose FMUs are extracted once for every worker.
     """
 
@@ -454,7 +509,7 @@ class LocalPool:
         self.pool = ProcessPool(max_workers=workers, max_tasks=tasks_per_worker(scenario, shared),
                                 initializer=_local_worker_start,
                                 initargs=(os.getpid(), self.scratch, dict(os.environ),
-                                          extract_once(scenario, self.scratch), preload(runner)),
+                                          extract_once(scenario, self.scratch, runner), preload(runner)),
                                 context=_context(runner))
         self._starting = threading.Thread(target=self._start, name="sweep-pool-start", daemon=True)
         self._starting.start()
@@ -530,7 +585,7 @@ def run_local(tasks: list[dict], workers: int | None, tally: Tally, scenario=Non
         Worker processes (default all cores).
     tally : Tally
         Counts of what happened.
-    scenario : cosim.scenario.Scenario, optional
+    scenario : cosim.scenario.Scenario or CheckedBase, optional
         The base scenario loaded with the first task's overrides (default runner only):
         its FMUs are extracted once for every worker, and workers run task after task
         where ``shares_workers`` allows it (else one task each).
