@@ -46,7 +46,9 @@ the other in the benchmark's process) and the per-run overhead beyond it: CPU of
 process tree per run minus that, split into the runner's own share in its worker (its
 ``process_cpu_time`` minus ``simulate()``: loading, checks, writing results) and the
 sweep's (the command, the pool and its workers, the table, shared out over the runs);
-targets <= 0.01 s native, <= 0.1 s pythonfmu. The process tree is counted whole on
+targets <= 0.01 s native, <= 0.1 s pythonfmu. The sweep's fixed cost (the tree's CPU but
+for the runners' own) is also given per sweep, split into the sweep's own process and
+the pool's server with its workers beyond the runs. The process tree is counted whole on
 Linux: the benchmark reaps the sweep's orphaned descendants (``PR_SET_CHILD_SUBREAPER``),
 the pool's server among them. Other jobs on the machine share the cores: compare only
 numbers of one invocation. The last table gives every target's verdict; the exit status
@@ -138,7 +140,8 @@ def one(sweep: Path, out: Path, workers: int, extra=()) -> dict:
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
-    _reap()
+    c1 = _tree_cpu()  # the sweep's process, with the children it waited for
+    _reap()  # its orphans: the pool's server, which waited for its workers
     cpu = _tree_cpu() - c0
     summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").is_file() else None
     if proc.returncode not in (0, 1) or summary is None or summary["errored"]:
@@ -151,6 +154,8 @@ def one(sweep: Path, out: Path, workers: int, extra=()) -> dict:
     return {
         "wall": wall,
         "cpu_per_run": cpu / len(rows),
+        "parent_cpu": c1 - c0,
+        "pool_cpu": cpu - (c1 - c0),
         "master": statistics.fmean(own),
         "process": statistics.fmean(child) - statistics.fmean(own),
         "launch": pool - statistics.fmean(child),
@@ -261,14 +266,20 @@ def backends(tmp: Path, stop: float, repeat: int, runs: int) -> dict | None:
     # simulate() alone, in this process, over 16 of the runs, spread over the sweep
     sim = {b: master_cpu(files[b], runs, 16) for b in files}
     med = {b: {k: statistics.median(r[k] for r in got[b]) for k in ("cpu", "cpu_per_run", "run_cpu", "wall",
-                                                                      "master", "overhead")} for b in files}
+                                                                      "master", "overhead", "parent_cpu",
+                                                                      "pool_cpu")} for b in files}
     for b in files:
         m = med[b]
         m["sim_cpu"] = sim[b]
         m["beyond"] = m["cpu_per_run"] - sim[b]
+        # the sweep's fixed cost [s]: the tree's CPU but for the runners' own (simulate() included)
+        m["fixed"] = m["cpu"] - m["run_cpu"] * runs
+        m["pool_fixed"] = m["pool_cpu"] - m["run_cpu"] * runs
         print(f"{b}: per run simulate() {sim[b]:.3f} s CPU ({m['master']:.3f} s wall in the sweep); beyond it "
               f"{m['beyond']:.3f} s CPU: the runner's own {m['run_cpu'] - sim[b]:.3f} s (loading, checks, writing "
-              f"results), the sweep's {m['cpu_per_run'] - m['run_cpu']:.3f} s (command, pool, table, shared out)")
+              f"results), the sweep's fixed cost {m['fixed'] / runs:.3f} s ({m['fixed']:.2f} s per sweep: its "
+              f"process {m['parent_cpu']:.2f} s (command, sampling, validation, ledger, traces, table, report), "
+              f"the pool's server and workers beyond the runs {m['pool_fixed']:.2f} s (preload, prepare, workers))")
     cp, cn = med["python"]["cpu"], med["native"]["cpu"]
     print(f"Fig 11 FTC sweep, first {runs} runs of {stop:g} s, 1 worker, medians: pythonfmu {cp:.2f} s CPU "
           f"({med['python']['wall']:.2f} s wall), native {cn:.2f} s CPU ({med['native']['wall']:.2f} s wall): "
@@ -298,8 +309,9 @@ def table(scaling: dict | None, back: dict | None, n: int) -> tuple[str, list[st
         for name, m, target in (("native", mn, 0.01), ("pythonfmu", mp, 0.1)):
             row(f"per-run simulate(), {name} (CPU)", f"{m['sim_cpu']:.3f} s", "-", None)
             row(f"per-run overhead beyond simulate(), {name} (CPU of the process tree)",
-                f"**{m['beyond']:.3f} s** (runner's own {m['run_cpu'] - m['sim_cpu']:.3f}, sweep's "
-                f"{m['cpu_per_run'] - m['run_cpu']:.3f}; wall {m['overhead']:.3f})", f"<= {target} s",
+                f"**{m['beyond']:.3f} s** (runner's own {m['run_cpu'] - m['sim_cpu']:.3f}, sweep's fixed cost "
+                f"{m['fixed'] / back['runs']:.3f} = {m['fixed']:.2f} s per sweep: its process "
+                f"{m['parent_cpu']:.2f}, pool {m['pool_fixed']:.2f}; wall {m['overhead']:.3f})", f"<= {target} s",
                 m["beyond"] <= target)
     if scaling is not None:
         med, speedup, ceiling = scaling["med"], scaling["speedup"], scaling["ceiling"]

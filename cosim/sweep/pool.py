@@ -60,6 +60,12 @@ and keeps the preload of its start: a worker forked from a server started for an
 sweep of the same process imports what this sweep's runner needs and the server lacks
 (once per worker, ``_worker_start``).
 
+The sweep's process leaves to that server what needs the modules it preloads: for the
+default runner, drawing a Latin hypercube (scipy), checking the base scenario
+(``check_base``) and extracting its FMUs (fmpy) run in processes forked from it
+(``in_server``), so that the sweep's process imports none of them a second time (some
+1.5 s of CPU of a native Fig 11 sweep, ``benchmarks/sweep_scaling.py``).
+
 Workers run in a session of their own (Ctrl-C in the terminal reaches the sweep only,
 which stops them), with the sweep's environment and with their temporary files in a
 folder the sweep removes. As with every forkserver or spawn pool, a worker imports the
