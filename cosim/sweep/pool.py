@@ -404,7 +404,13 @@ def in_server(runner: str, function, *args):
 
 @dataclass(frozen=True)
 class FmuFile:
-    """An FMU file of a base scenario (``path``: as the runs' loading names it)."""
+    """An FMU file of a base scenario.
+
+    Parameters
+    ----------
+    path : str
+        The .fmu file, as the runs' loading names it.
+    """
 
     path: str
 
@@ -412,9 +418,16 @@ class FmuFile:
 @dataclass(frozen=True)
 class CheckedBase:
     """What a sweep's process needs of its base scenario loaded with a run's overrides
-    (``check_base``): ``error``, the loader's one-line message (None: it loads), and
-    ``fmus``, instance name -> ``FmuFile``, as ``shares_workers``, ``tasks_per_worker``
-    and ``extract_once`` read a scenario's."""
+    (``check_base``).
+
+    Parameters
+    ----------
+    error : str or None
+        The loader's one-line message; None: the scenario loads.
+    fmus : dict
+        Instance name -> ``FmuFile``, as ``shares_workers``, ``tasks_per_worker`` and
+        ``extract_once`` read a scenario's.
+    """
 
     error: str | None
     fmus: dict
