@@ -10,7 +10,9 @@ what a sweep needs of its workers:
   exit code (``pebble.ProcessExpired``); the pool starts a new worker for the rest;
 * timeouts: a task past its ``timeout`` has its worker stopped (SIGTERM, SIGKILL after
   pebble's grace of 3 s) and fails with ``TimeoutError``;
-* stopping: ``ProcessPool.stop`` ends every worker the same way.
+* stopping: ``ProcessPool.stop`` ends every worker the same way;
+* orphans: a worker ends itself (SIGKILL) once the sweep's process has ended, also
+  when that was killed outright and could stop nothing (``watch``).
 
 Runs of one sweep that all use the default runner and the same FMUs share their
 workers: a worker runs task after task, keeps the FMUs extracted and their libraries
@@ -58,6 +60,12 @@ and keeps the preload of its start: a worker forked from a server started for an
 sweep of the same process imports what this sweep's runner needs and the server lacks
 (once per worker, ``_worker_start``).
 
+The sweep's process leaves to that server what needs the modules it preloads: for the
+default runner, drawing a Latin hypercube (scipy), checking the base scenario
+(``check_base``) and extracting its FMUs (fmpy) run in processes forked from it
+(``in_server``), so that the sweep's process imports none of them a second time (some
+1.5 s of CPU of a native Fig 11 sweep, ``benchmarks/sweep_scaling.py``).
+
 Workers run in a session of their own (Ctrl-C in the terminal reaches the sweep only,
 which stops them), with the sweep's environment and with their temporary files in a
 folder the sweep removes. As with every forkserver or spawn pool, a worker imports the
@@ -73,6 +81,7 @@ import multiprocessing
 import os
 import re
 import shutil
+import signal
 import sys
 import tempfile
 import threading
@@ -80,6 +89,7 @@ import time
 import zipfile
 from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, wait
+from dataclasses import dataclass
 from pathlib import Path
 
 from pebble import ProcessExpired, ProcessPool
@@ -101,18 +111,19 @@ from .execute import (
 
 __all__ = ["PRELOAD", "RUNNER_PRELOAD", "PREPARE_ENV", "RUNNER_ENV", "preload", "run_local", "LocalPool",
            "early_pool", "shares_workers", "tasks_per_worker", "start_server", "extract_once",
-           "PYTHON_TASKS_PER_WORKER"]
+           "PYTHON_TASKS_PER_WORKER", "watch", "in_server", "check_base", "CheckedBase", "FmuFile"]
 
 #: Modules the forkserver imports once, so that no worker imports them again: the
 #: master, fmpy's loader and validation, the envelope check's scipy, the results writer's
-#: pyarrow (which imports pandas, where installed, when it builds a table), the report's
-#: templates, the compiled kernel's loader (which finds its library through fmu_build's
-#: cache and compiler); last, the base scenario prepared (``cosim.sweep.prepared``). A
-#: module that is not installed is skipped.
+#: pyarrow, the report's templates, the compiled kernel's loader (which finds its library
+#: through fmu_build's cache and compiler); last, the base scenario prepared
+#: (``cosim.sweep.prepared``). A module that is not installed is skipped. Nothing a run
+#: does not use: every module here is CPU that a sweep on one shared worker spends once
+#: more than it needs (pandas, which the results writers do not import,
+#: ``cosim.output.float_array``, was 0.3-0.5 s of it).
 PRELOAD = ("numpy", "scipy.linalg", "scipy.signal", "lxml.etree", "fmpy", "fmpy.fmi2", "fmpy.validation",
-           "pyarrow", "pyarrow.csv", "pyarrow.compute", "pandas", "pyarrow.pandas_compat", "cosim.output",
-           "cosim.checks", "cosim.html_report", "cosim.run", "cosim.kernel", "fmu_build.builtin",
-           "fmu_build.native", "cosim.sweep.pool", "cosim.sweep.prepared")
+           "pyarrow", "pyarrow.csv", "cosim.output", "cosim.checks", "cosim.html_report", "cosim.run",
+           "cosim.kernel", "fmu_build.builtin", "fmu_build.native", "cosim.sweep.pool", "cosim.sweep.prepared")
 
 #: tasks handed to the pool per worker process at once, topped up as each finishes:
 #: enough that a worker finds its next task waiting, few enough that the sweep's process
@@ -155,7 +166,7 @@ def shares_workers(tasks: list[dict], scenario) -> bool:
     ----------
     tasks : list of dict
         The tasks (``cosim.sweep.execute.make_task``).
-    scenario : cosim.scenario.Scenario or None
+    scenario : cosim.scenario.Scenario, CheckedBase or None
         The base scenario loaded with the first task's overrides (None: not known).
 
     Returns
@@ -175,7 +186,7 @@ def tasks_per_worker(scenario, shared: bool) -> int:
 
     Parameters
     ----------
-    scenario : cosim.scenario.Scenario or None
+    scenario : cosim.scenario.Scenario, CheckedBase or None
         The base scenario (``shares_workers``).
     shared : bool
         Whether the runs may share workers (``shares_workers``).
@@ -238,31 +249,73 @@ def _worker_start(scratch: str, environ: dict, extracted: dict, modules: list[st
     tempfile.tempdir = tmp
 
 
-def extract_once(scenario, scratch: str) -> dict:
-    """Extract the FMUs of ``scenario`` under ``scratch`` for every worker to use: each
-    worker then finds them extracted, with the bytecode of a pythonfmu FMU's modules
-    that the first worker to import them left beside them.
+def watch(pid: int) -> None:
+    """End this process with SIGKILL once process ``pid`` has ended: a pidfd where the
+    system has them (Linux >= 5.3: woken the moment it ends), else a look every second.
+    Blocks: run it in a daemon thread.
 
     Parameters
     ----------
-    scenario : cosim.scenario.Scenario or None
+    pid : int
+        The process watched.
+    """
+    import select
+
+    from ..outdir import pid_alive
+
+    try:
+        fd = os.pidfd_open(pid)
+    except (AttributeError, OSError):  # no pidfd, or the process has ended already
+        fd = None
+    if fd is not None:
+        select.select([fd], [], [])
+    else:
+        while pid_alive(pid):
+            time.sleep(1.0)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _local_worker_start(sweep: int, *initargs) -> None:
+    """A local worker's start (``_worker_start`` with ``initargs``), then a thread that
+    ends the worker when the sweep's process ``sweep`` ends (``watch``). The worker is
+    the forkserver's child, not the sweep's: a sweep killed outright (SIGKILL) stops
+    neither the pool's SIGTERM nor the end of its pipes from reaching a worker busy in
+    a hanging run, which would otherwise run on."""
+    _worker_start(*initargs)
+    threading.Thread(target=watch, args=(sweep,), name="sweep-watch", daemon=True).start()
+
+
+def extract_once(scenario, scratch: str, runner: str = DEFAULT_RUNNER) -> dict:
+    """Extract the FMUs of ``scenario`` under ``scratch`` for every worker to use: each
+    worker then finds them extracted, with the bytecode of a pythonfmu FMU's modules
+    that the first worker to import them left beside them. The extracting is done in a
+    process forked from the pool's forkserver (``in_server``), which has fmpy imported
+    for the workers, so that this process does not import it too.
+
+    Parameters
+    ----------
+    scenario : cosim.scenario.Scenario, CheckedBase or None
         The base scenario as the runs load it (None: nothing to extract).
     scratch : str
         The sweep's temporary folder.
+    runner : str
+        The sweep's runner (whose forkserver extracts them).
 
     Returns
     -------
     dict
         .fmu path -> folder.
     """
-    out = {}
-    for i, f in enumerate(scenario.fmus.values() if scenario is not None else ()):
-        from fmpy import extract
+    # as the runs' loading names them (cosim.fmi.unzip's key)
+    paths = list(dict.fromkeys(str(f.path) for f in (scenario.fmus.values() if scenario is not None else ())))
+    return in_server(runner, _extract, paths, scratch) if paths else {}
 
-        path = str(f.path)  # as the runs' loading names it (cosim.fmi.unzip's key)
-        if path not in out:
-            out[path] = str(extract(path, unzipdir=os.path.join(scratch, f"fmu-{i}")))
-    return out
+
+def _extract(paths: list[str], scratch: str) -> dict:
+    """``paths`` (.fmu files) extracted under ``scratch``: path -> folder."""
+    from fmpy import extract
+
+    return {path: str(extract(path, unzipdir=os.path.join(scratch, f"fmu-{i}"))) for i, path in enumerate(paths)}
 
 
 def _one_run(task: dict) -> tuple[dict, float]:
@@ -310,6 +363,104 @@ def start_server(runner: str, base=None, overrides: dict | None = None) -> None:
     finally:
         os.environ.pop(PREPARE_ENV, None)
         os.environ.pop(RUNNER_ENV, None)
+
+
+def in_server(runner: str, function, *args):
+    """``function(*args)`` computed in a process forked from the pool's forkserver for
+    ``runner`` (``start_server``), which has imported what the workers need: the
+    sweep's process then need not import it too. For the default runner that is
+    scipy (``PRELOAD``): scipy.signal imports scipy.stats, whose import (some 0.6 s of
+    CPU) a sweep that draws a Latin hypercube in its own process pays once more
+    (``benchmarks/sweep_scaling.py``). The same seed gives the same points in any
+    process.
+
+    Parameters
+    ----------
+    runner : str
+        The sweep's runner.
+    function : callable
+        A module-level function (pickled by name).
+    *args
+        Its arguments (pickled).
+
+    Returns
+    -------
+    object
+        What it returned. Where there is no forkserver, or the pool gave no result
+        (its process died, it could not start one, ``function`` raised), it is
+        computed in this process: ``function``'s own errors are raised from here.
+    """
+    if _context(runner).get_start_method() != "forkserver":  # pragma: no cover
+        return function(*args)
+    pool = ProcessPool(max_workers=1, context=_context(runner))
+    try:
+        return pool.schedule(function, args=args).result()
+    except Exception:  # noqa: BLE001 - computed here instead, which raises its own errors
+        return function(*args)
+    finally:
+        pool.stop()
+        pool.join()
+
+
+@dataclass(frozen=True)
+class FmuFile:
+    """An FMU file of a base scenario.
+
+    Parameters
+    ----------
+    path : str
+        The .fmu file, as the runs' loading names it.
+    """
+
+    path: str
+
+
+@dataclass(frozen=True)
+class CheckedBase:
+    """What a sweep's process needs of its base scenario loaded with a run's overrides
+    (``check_base``).
+
+    Parameters
+    ----------
+    error : str or None
+        The loader's one-line message; None: the scenario loads.
+    fmus : dict
+        Instance name -> ``FmuFile``, as ``shares_workers``, ``tasks_per_worker`` and
+        ``extract_once`` read a scenario's.
+    """
+
+    error: str | None
+    fmus: dict
+
+
+def check_base(base: str, overrides: dict) -> CheckedBase:
+    """Load scenario ``base`` with ``overrides`` (``cosim.scenario.load``: it builds a
+    built-in FMU that is not built yet) and say what the sweep needs of it.
+
+    Run in a process forked from the pool's forkserver (``in_server``), which has the
+    scenario machinery imported and the base scenario parsed (``cosim.sweep.prepared``):
+    the sweep's process then imports none of it (some 0.3-0.5 s of CPU: scipy.sparse
+    for the loops, fmpy, lxml; ``benchmarks/sweep_scaling.py``).
+
+    Parameters
+    ----------
+    base : str
+        The base scenario file.
+    overrides : dict
+        One run's overrides.
+
+    Returns
+    -------
+    CheckedBase
+        The loader's ScenarioError message, or the scenario's FMU files.
+    """
+    from ..scenario import ScenarioError, load
+
+    try:
+        sc = load(base, overrides=dict(overrides))
+    except ScenarioError as exc:
+        return CheckedBase(str(exc), {})
+    return CheckedBase(None, {name: FmuFile(str(f.path)) for name, f in sc.fmus.items()})
 
 
 def _outcome(fut, task: dict, attempt: int, t0: float, tally: Tally) -> dict | None:
@@ -367,7 +518,7 @@ class LocalPool:
     shared : bool
         Workers run task after task (``shares_workers``; as many as
         ``tasks_per_worker`` allows), else one task each.
-    scenario : cosim.scenario.Scenario, optional
+    scenario : cosim.scenario.Scenario or CheckedBase, optional
         The base scenario whose FMUs are extracted once for every worker.
     """
 
@@ -375,9 +526,10 @@ class LocalPool:
         self.workers, self.closed = workers, False
         self.scratch = tempfile.mkdtemp(prefix="sweep-")
         self.pool = ProcessPool(max_workers=workers, max_tasks=tasks_per_worker(scenario, shared),
-                                initializer=_worker_start,
-                                initargs=(self.scratch, dict(os.environ), extract_once(scenario, self.scratch),
-                                          preload(runner)), context=_context(runner))
+                                initializer=_local_worker_start,
+                                initargs=(os.getpid(), self.scratch, dict(os.environ),
+                                          extract_once(scenario, self.scratch, runner), preload(runner)),
+                                context=_context(runner))
         self._starting = threading.Thread(target=self._start, name="sweep-pool-start", daemon=True)
         self._starting.start()
 
@@ -452,7 +604,7 @@ def run_local(tasks: list[dict], workers: int | None, tally: Tally, scenario=Non
         Worker processes (default all cores).
     tally : Tally
         Counts of what happened.
-    scenario : cosim.scenario.Scenario, optional
+    scenario : cosim.scenario.Scenario or CheckedBase, optional
         The base scenario loaded with the first task's overrides (default runner only):
         its FMUs are extracted once for every worker, and workers run task after task
         where ``shares_workers`` allows it (else one task each).
