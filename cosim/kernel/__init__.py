@@ -28,6 +28,7 @@ lets a slave's Python error reach the run's error is used.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import threading
@@ -151,7 +152,11 @@ def _fmi_header_dir() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def _key(compiler: list[str], sanitize: bool) -> str:
+@functools.cache
+def _key(compiler: tuple[str, ...], sanitize: bool) -> str:
+    """The build's cache key: a hash of the source, the FMI headers, the builder and the
+    compiler command. Made once per process and compiler: reading and hashing the files
+    costs some 0.5 ms, a run's share of a native sweep's run (benchmarks/sweep_scaling.py)."""
     from fmu_build.native import builder, toolchain
 
     h = hashlib.sha256()
@@ -190,7 +195,7 @@ def library_path(sanitize: bool = False) -> Path:
         compiler = builder.sanitizer_compiler() if sanitize else builder.find_compiler()
     except builder.NativeBuildError as e:
         raise KernelBuildError(f"the co-simulation kernel needs a C compiler: {e}") from None
-    folder = cache_root() / f"kernel-{'asan-' if sanitize else ''}{_key(compiler, sanitize)}"
+    folder = cache_root() / f"kernel-{'asan-' if sanitize else ''}{_key(tuple(compiler), sanitize)}"
     out = folder / "cosim_kernel.so"
     if out.is_file():
         return out

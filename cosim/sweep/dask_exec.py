@@ -42,9 +42,7 @@ import json
 import math
 import multiprocessing
 import os
-import select
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -256,30 +254,13 @@ def _extract(fmus: tuple, folder: str) -> dict:
 def _child_start(worker: int, *initargs) -> None:
     """A warm child's start: the local pool's worker start (``initargs`` its), then a
     thread that ends this child with SIGKILL when the dask worker process ``worker``
-    ends (``_watch``): no child outlives its worker. (The forkserver, the child's
-    parent, outlives the worker as long as a child does: every child it forks holds a
-    copy of the descriptor whose closing would end it.)"""
-    from .pool import _worker_start
+    ends (``cosim.sweep.pool.watch``): no child outlives its worker. (The forkserver,
+    the child's parent, outlives the worker as long as a child does: every child it
+    forks holds a copy of the descriptor whose closing would end it.)"""
+    from .pool import _worker_start, watch
 
     _worker_start(*initargs)
-    threading.Thread(target=_watch, args=(worker,), name="sweep-watch-worker", daemon=True).start()
-
-
-def _watch(pid: int) -> None:
-    """SIGKILL for this process once process ``pid`` has ended (a pidfd where the system
-    has them, else a look every second)."""
-    from ..outdir import pid_alive
-
-    try:
-        fd = os.pidfd_open(pid)
-    except (AttributeError, OSError):  # no pidfd (not Linux >= 5.3), or ended already
-        fd = None
-    if fd is not None:
-        select.select([fd], [], [])
-    else:
-        while pid_alive(pid):
-            time.sleep(1.0)
-    os.kill(os.getpid(), signal.SIGKILL)
+    threading.Thread(target=watch, args=(worker,), name="sweep-watch-worker", daemon=True).start()
 
 
 def _warm_run(task: dict, tmp: str) -> tuple[dict, float]:

@@ -35,8 +35,9 @@ def run_tasks(tasks: list[dict], workers: int | None = None, scheduler: str | No
         tqdm bar (default: when stderr is a terminal).
     tally : Tally, optional
         Counts of what happened, filled in as runs stop.
-    scenario : cosim.scenario.Scenario, optional
-        The base scenario loaded with the first task's overrides, for the local pool
+    scenario : cosim.scenario.Scenario or cosim.sweep.pool.CheckedBase, optional
+        The base scenario loaded with the first task's overrides (a local sweep: what
+        its pool's server made of it, ``CheckedBase``), for the local pool
         (``run_local``) or the Dask workers' warm children (``dask_exec.run_dask``).
     pool : LocalPool, optional
         The local pool to run on (``early_pool``), closed here.
