@@ -235,12 +235,15 @@ def dask_counts(counts: list[int], keep: Path, kind: str = "native", children: s
 #: (``cosim.sweep.dask_exec``: ``IN_FLIGHT_PER_THREAD`` tasks, each of at most ``MAX_BATCH`` runs)
 BOUND_TASKS_PER_THREAD, BOUND_RUNS_PER_THREAD = 4, 64
 #: how much more the client's RSS while the runs run may be at the largest count than at
-#: the smallest [MB]: what does grow with the run count is the sweep's plan, a run and a
-#: task (dicts of its values and paths) each, about 1.2 kB a run (tracemalloc: 1.3 MB
-#: for 1e3 runs, 11.8 MB for 1e4), some 11 MB from 1e3 to 1e4 runs; the rest is slack for
-#: the allocator. A client that holds a future and a result per run (everything submitted
-#: at once) measured 84 MB more at 1e4 than at 1e3.
-RSS_SLACK_MB = 20.0
+#: the smallest [MB]. The sweep's plan is made run by run as it is needed
+#: (``cosim.sweep.spec.Runs``, ``cosim.sweep.execute.Tasks``); what does grow with the
+#: run count is the ids of the runs started (``Tally``, some 110 B a run: 1 MB at 1e4),
+#: the synthetic sweep's own dimension of one level a run (0.3 MB at 1e4) and the Dask
+#: client's bookkeeping: 4.3 MB from 1e3 to 1e4 runs measured; the rest is slack for the
+#: allocator. Plans made up front, a run and a task dict each, measured 13.5 MB more
+#: (about 1.2 kB a run), a client that holds a future and a result per run (everything
+#: submitted at once) 84 MB more.
+RSS_SLACK_MB = 8.0
 
 
 def dask_bound(threads: int = 2) -> tuple[int, int]:

@@ -239,9 +239,10 @@ def test_dask_client_memory_is_flat_in_the_run_count(tmp_path):
     ledger and the dataset): every run recorded; the scheduler never holds more than 4
     Dask tasks per worker thread, nor more than 64 runs per worker thread in them (the
     runs go in batches of up to 16 a task); the client's peak RSS while the runs run is
-    at most ``sweep_scale.RSS_SLACK_MB`` (20 MB) higher at 1e4 runs than at 1e3: what may
-    grow is the sweep's plan, about 1.2 kB a run (11 MB), while a client holding a future
-    and result per run measured 84 MB more. About 80 s on 2 shared cores."""
+    at most ``sweep_scale.RSS_SLACK_MB`` (8 MB) higher at 1e4 runs than at 1e3: the
+    sweep's plan is made run by run as it is needed, where plans made up front measured
+    13.5 MB more and a client holding a future and result per run 84 MB more. About 60 s
+    on 2 shared cores."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
         import sweep_scale

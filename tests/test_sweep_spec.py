@@ -205,3 +205,43 @@ def test_a_local_sweeps_latin_hypercube_is_drawn_by_its_pool_server_bit_for_bit(
     got = json.loads(proc.stdout)
     assert not got["stats"]
     assert np.array_equal(np.array(got["unit"]), unit_design("lhs", 9, 3, 11))
+
+
+@pytest.mark.parametrize("body", [GRID, SAMPLED, SAMPLED + 'pairing = "cross"\n'])
+def test_the_run_sequence_makes_each_run_of_the_list_when_asked(tmp_path, body):
+    """``run_sequence`` holds the design only and makes run i from its index: the same
+    runs as ``runs``, by index, slice and from the end; the tasks made from it (``Tasks``)
+    are made as they are asked for, a subset by its positions."""
+    from cosim.sweep.execute import Tasks
+    from cosim.sweep.spec import Runs
+
+    spec = load_sweep(write(tmp_path, body))
+    runs, seq = spec.runs(), spec.run_sequence()
+    grid, sampled, n = spec.grid_dimensions, spec.sampled_dimensions, spec.n_samples
+    combos, cross = list(itertools.product(*(d.values for d in grid))), spec.pairing == "cross"
+    if sampled:  # the expansion written out: grid combination major, sample point minor
+        unit = spec.design(n if cross else n * len(combos))
+        points = np.column_stack([d.scale(unit[:, j]) for j, d in enumerate(sampled)])
+    expected = []
+    for i, combo in enumerate(combos):
+        for j in range(n if sampled else 1):
+            values = dict(zip((d.name for d in grid), combo))
+            if sampled:
+                values.update({d.name: float(x) for d, x in zip(sampled, points[j] if cross else points[i * n + j])})
+            expected.append(values)
+    assert [r.values for r in seq] == expected and [r.index for r in seq] == list(range(len(expected)))
+    assert len(seq) == len(runs) == spec.n_runs()
+    assert [seq[i] for i in range(len(seq))] == runs and seq[-1] == runs[-1]
+    part = seq[3:7]
+    assert isinstance(part, Runs) and list(part) == runs[3:7] and part[-1] == runs[6]
+    made = []
+
+    def make(run):
+        made.append(run.index)
+        return {"run_id": run.run_id}
+
+    tasks = Tasks(seq, make)
+    assert isinstance(tasks.positions, range) and made == []
+    some = tasks.subset([1, 3, 4])
+    assert len(some) == 3 and some[1] == {"run_id": runs[3].run_id} and made == [3]
+    assert some[1:] == [{"run_id": runs[3].run_id}, {"run_id": runs[4].run_id}]

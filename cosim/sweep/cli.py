@@ -60,6 +60,7 @@ if __name__ == "__main__" or Path(sys.argv[0] if sys.argv else "").name == "eha-
     sweep_signals.guard_start()  # the command: a signal while the modules below import ends it at once
 
 import argparse  # noqa: E402 - after the guard
+import array  # noqa: E402
 import contextlib  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
@@ -78,6 +79,7 @@ from .execute import (  # noqa: E402
     MARKER,
     StorageFull,
     Tally,
+    Tasks,
     check_runner,
     default_workers,
     file_digest,
@@ -108,7 +110,8 @@ REPORT = "report.html"
 __all__ = ["REPORT", "run_sweep", "backend_overrides", "main", "SweepError", "OutputError"]
 
 
-def _plan(spec: SweepSpec, runs) -> dict:
+def _plan(spec: SweepSpec) -> dict:
+    """sweep.json's fields but its runs."""
     return {
         "name": spec.name,
         "sweep_file": spec.path.name,
@@ -127,16 +130,20 @@ def _plan(spec: SweepSpec, runs) -> dict:
         "sample": {"method": spec.method, "n": spec.n_samples, "seed": spec.seed, "pairing": spec.pairing}
         if spec.sampled_dimensions
         else None,
-        "runs": [{"index": r.index, "run_id": r.run_id, "values": r.values} for r in runs],
     }
 
 
-def _plan_text(plan: dict) -> str:
-    """sweep.json's text: the plan indented, one line per run (json's indenting
-    encoder is pure Python: some 100 us a run, a second at 1e4 runs)."""
-    head = json.dumps({k: v for k, v in plan.items() if k != "runs"}, indent=1)
-    runs = ",\n  ".join(json.dumps(r) for r in plan["runs"])
-    return f'{head[:-2]},\n "runs": [\n  {runs}\n ]\n}}' if plan["runs"] else head[:-2] + ',\n "runs": []\n}'
+def _write_plan(fh, spec: SweepSpec, runs) -> None:
+    """sweep.json: the plan indented, one line per run, written run by run (json's
+    indenting encoder is pure Python: some 100 us a run, a second at 1e4 runs)."""
+    head = json.dumps(_plan(spec), indent=1)
+    if not len(runs):
+        fh.write(head[:-2] + ',\n "runs": []\n}')
+        return
+    fh.write(f'{head[:-2]},\n "runs": [\n  ')
+    for i, r in enumerate(runs):
+        fh.write((",\n  " if i else "") + json.dumps({"index": r.index, "run_id": r.run_id, "values": r.values}))
+    fh.write("\n ]\n}")
 
 
 def _validate_base(spec: SweepSpec, task: dict, local: bool):
@@ -365,7 +372,7 @@ class _Store:
         self.writer = TraceWriter(out, self.ledger, spec.trace_interval)
         self.worst, self.held = _WorstRuns(spec), set()
 
-    def todo(self, tasks: list[dict], rerun_failed: bool) -> tuple[list[dict], int]:
+    def todo(self, tasks: Tasks, rerun_failed: bool) -> tuple[Tasks, int]:
         """Enter ``tasks`` in the ledger; (the tasks to run, how many of them had a result)."""
         from .ledger import kept
 
@@ -374,10 +381,15 @@ class _Store:
             self._adopt(tasks)
         lost = self._recover()
         results = self.ledger.outcomes()
-        todo = [t for t in tasks if t["run_id"] in lost or not kept(results.get(t["run_id"]), t, rerun_failed)]
-        return todo, sum(1 for t in todo if t["run_id"] in results)
+        picks, previous = array.array("q"), 0
+        for k, t in enumerate(tasks):
+            rid = t["run_id"]
+            if rid in lost or not kept(results.get(rid), t, rerun_failed):
+                picks.append(k)
+                previous += rid in results
+        return tasks.subset(picks), previous
 
-    def _adopt(self, tasks: list[dict]) -> None:
+    def _adopt(self, tasks: Tasks) -> None:
         """Record the runs of a results directory of an earlier eha-sweep (a marker file
         per run folder, no ledger) whose markers match their task."""
         for t in tasks:
@@ -454,14 +466,18 @@ def _tasks(spec, runs, store: _Store, runner, timeout, retries, backend, rerun_f
     run, how many of those had a result before)."""
     out = store.out
     extra_ov = backend_overrides(spec, backend, fmi_version)
-    plan = _plan_text(_plan(spec, runs))
-    atomic_write(out / "sweep.json", lambda fh: fh.write(plan))
+    atomic_write(out / "sweep.json", lambda fh: _write_plan(fh, spec, runs))
     digest, runs_dir, base, ledger = file_digest(spec.base), str(store.runs_dir), str(spec.base), str(store.ledger.path)
-    tasks = [make_task(r, base, os.path.join(runs_dir, r.run_id), runner, timeout, retries, ledger=ledger,
-                       invocation=store.invocation, base_sha256=digest,
-                       results="csv" if store.keep_runs else "arrow") for r in runs]
-    for t in tasks if extra_ov else ():
-        t["overrides"] = {**t["overrides"], **extra_ov}
+    results = "csv" if store.keep_runs else "arrow"
+
+    def make(r) -> dict:
+        t = make_task(r, base, os.path.join(runs_dir, r.run_id), runner, timeout, retries, ledger=ledger,
+                      invocation=store.invocation, base_sha256=digest, results=results)
+        if extra_ov:
+            t["overrides"] = {**t["overrides"], **extra_ov}
+        return t
+
+    tasks = Tasks(runs, make)
     todo, previous = store.todo(tasks, rerun_failed)
     return tasks, todo, previous
 
@@ -501,7 +517,7 @@ def _sweep(spec, stop: Interruption, output, *, workers, scheduler, dask_local, 
     tally = Tally()
     interrupted, storage, wall = False, None, 0.0
     out = Path(output) if output is not None else Path("results") / spec.name
-    runs = spec.runs(_sampler(runner) if not (scheduler or dask_local) else unit_design)
+    runs = spec.run_sequence(_sampler(runner) if not (scheduler or dask_local) else unit_design)
     if limit is not None:
         runs = runs[:limit]
     store = _Store(spec, out, keep_runs)

@@ -26,6 +26,7 @@ unfinished and a later invocation runs it again.
 """
 from __future__ import annotations
 
+import array
 import contextlib
 import errno
 import hashlib
@@ -38,14 +39,14 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ..output import OutputError, unsynced
 from .signals import Interruption
 
 __all__ = [
-    "DEFAULT_RUNNER", "MARKER", "SUMMARY", "ERROR_STATUS", "INTERRUPTED", "Tally",
+    "DEFAULT_RUNNER", "MARKER", "SUMMARY", "ERROR_STATUS", "INTERRUPTED", "Tally", "Tasks",
     "make_task", "read_marker", "resolve_runner", "write_marker", "execute",
     "default_workers", "file_digest", "main", "StorageFull",
     "EXIT_STORAGE", "check_runner",
@@ -162,6 +163,40 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         "invocation": invocation,
         "results": results,
     }
+
+
+class Tasks(Sequence):
+    """A sweep's tasks made from its runs when they are asked for: task k is
+    ``make(runs[positions[k]])``. The sweep holds the runs' positions (none while it
+    runs them all, 8 bytes a run otherwise) rather than a task dict a run (some 0.6
+    kB): its memory does not grow with the number of runs. A slice is a list of tasks
+    (a batch); ``subset`` picks some of them.
+
+    Parameters
+    ----------
+    runs : sequence of cosim.sweep.spec.Run
+        The runs (``cosim.sweep.spec.Runs``, or a list).
+    make : callable
+        ``make(run)`` -> the run's task (``make_task``).
+    positions : sequence of int, optional
+        The runs' positions in ``runs`` (default: all, in order).
+    """
+
+    def __init__(self, runs, make: Callable, positions=None):
+        self.runs, self.make = runs, make
+        self.positions = range(len(runs)) if positions is None else positions
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self.make(self.runs[p]) for p in self.positions[k]]
+        return self.make(self.runs[self.positions[k]])
+
+    def subset(self, picks) -> Tasks:
+        """The tasks at ``picks`` (positions in this sequence, in order)."""
+        return Tasks(self.runs, self.make, array.array("q", (self.positions[k] for k in picks)))
 
 
 def read_marker(task: dict) -> dict | None:

@@ -74,9 +74,9 @@ file, the table and the key, e.g. ``sweep.toml: [dimension.k] range: lo 2.0 > hi
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -87,7 +87,7 @@ from pydantic import Field, field_validator, model_validator
 from model.sampling import METHODS, unit_design
 from model.validation import Count, Finite, Table, fail, read_toml, shaped, validate
 
-__all__ = ["SweepError", "Dimension", "Run", "SweepSpec", "load_sweep", "parse_sweep",
+__all__ = ["SweepError", "Dimension", "Run", "Runs", "SweepSpec", "load_sweep", "parse_sweep",
            "canonical_json", "run_id"]
 
 SAMPLE_METHODS = METHODS  # model.sampling
@@ -174,6 +174,34 @@ class Run:
     run_id: str
     values: dict  # dimension name -> value
     overrides: dict  # dotted key -> value (includes the sweep's [set] table)
+
+
+class Runs(Sequence):
+    """The runs of a sweep in index order, each made when it is asked for
+    (``SweepSpec.run_sequence``): a sweep holds its design, 8 bytes a sampled value,
+    rather than a Run a run (some 0.6 kB each with its values and overrides). A slice is
+    a ``Runs`` as well.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The sweep.
+    points : numpy.ndarray or None
+        Its scaled design (``SweepSpec.run_at``).
+    indices : range
+        The runs' indices.
+    """
+
+    def __init__(self, spec: SweepSpec, points: np.ndarray | None, indices: range):
+        self.spec, self.points, self.indices = spec, points, indices
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return Runs(self.spec, self.points, self.indices[k])
+        return self.spec.run_at(self.indices[k], self.points)
 
 
 @dataclass
@@ -279,26 +307,57 @@ class SweepSpec:
         list of Run
             The runs with their ids, values and overrides.
         """
-        grid = self.grid_dimensions
-        sampled = self.sampled_dimensions
-        combos = list(itertools.product(*(d.values for d in grid)))
+        return list(self.run_sequence(sampler))
+
+    def run_sequence(self, sampler=unit_design) -> Runs:
+        """The runs of ``runs`` as a sequence that makes each when it is asked for.
+
+        Parameters
+        ----------
+        sampler : callable
+            What draws the sampled dimensions' design (``design``), drawn here.
+
+        Returns
+        -------
+        Runs
+            The runs in index order.
+        """
+        sampled, points = self.sampled_dimensions, None
         if sampled:
-            n = self.n_samples
-            n_points = n if self.pairing == "cross" else n * len(combos)
+            n_combos = math.prod(len(d.values) for d in self.grid_dimensions)
+            n_points = self.n_samples if self.pairing == "cross" else self.n_samples * n_combos
             unit = self.design(n_points, sampler)
             points = np.column_stack([d.scale(unit[:, j]) for j, d in enumerate(sampled)])
-        runs: list[Run] = []
-        for i, combo in enumerate(combos):
-            base_values = {d.name: v for d, v in zip(grid, combo)}
-            if not sampled:
-                runs.append(self._make_run(len(runs), base_values))
-                continue
-            for j in range(self.n_samples):
-                row = points[j] if self.pairing == "cross" else points[i * self.n_samples + j]
-                values = dict(base_values)
-                values.update({d.name: float(x) for d, x in zip(sampled, row)})
-                runs.append(self._make_run(len(runs), values))
-        return runs
+        return Runs(self, points, range(self.n_runs()))
+
+    def run_at(self, index: int, points: np.ndarray | None) -> Run:
+        """Run ``index``: its grid combination (``itertools.product`` order of the grid
+        dimensions, the last varying fastest) and, with sampled dimensions, its point of
+        the design ``points`` (row ``index`` when spread, row ``index % n`` when crossed).
+
+        Parameters
+        ----------
+        index : int
+            The run's index, from 0.
+        points : numpy.ndarray or None
+            The scaled design (``run_sequence``), shape (points, sampled dimensions).
+
+        Returns
+        -------
+        Run
+            The run.
+        """
+        grid, sampled = self.grid_dimensions, self.sampled_dimensions
+        combo, j = divmod(index, self.n_samples if sampled else 1)
+        picks = []
+        for d in reversed(grid):
+            combo, k = divmod(combo, len(d.values))
+            picks.append(d.values[k])
+        values = {d.name: v for d, v in zip(grid, reversed(picks))}
+        if sampled:
+            row = points[j] if self.pairing == "cross" else points[index]
+            values.update({d.name: float(x) for d, x in zip(sampled, row)})
+        return self._make_run(index, values)
 
     def _make_run(self, index: int, values: dict) -> Run:
         overrides = dict(self.constants)
