@@ -195,7 +195,18 @@ class Tasks(Sequence):
         return self.make(self.runs[self.positions[k]])
 
     def subset(self, picks) -> Tasks:
-        """The tasks at ``picks`` (positions in this sequence, in order)."""
+        """Some of these tasks.
+
+        Parameters
+        ----------
+        picks : iterable of int
+            Their positions in this sequence, in order.
+
+        Returns
+        -------
+        Tasks
+            The tasks at ``picks``.
+        """
         return Tasks(self.runs, self.make, array.array("q", (self.positions[k] for k in picks)))
 
 
