@@ -223,7 +223,7 @@ def _warm_pool(runner: str, tasks_per_child: int, fmus: tuple):
     from distributed import get_worker
     from pebble import ProcessPool
 
-    from .pool import _context, preload
+    from .pool import _context, _extract, preload
 
     key = (runner, tasks_per_child, tuple(fmus))
     with _POOLS_LOCK:
@@ -235,20 +235,13 @@ def _warm_pool(runner: str, tasks_per_child: int, fmus: tuple):
         except ValueError:  # not in a dask worker (called directly)
             threads = 1
         pool = ProcessPool(max_workers=threads, max_tasks=tasks_per_child, initializer=_child_start,
-                           initargs=(os.getpid(), folder, dict(os.environ), _extract(fmus, folder),
+                           initargs=(os.getpid(), folder, dict(os.environ), _extract(list(dict.fromkeys(fmus)), folder),
                                      preload(runner)),
                            context=_context(runner))
         if not _POOLS:
             atexit.register(_close_pools)
         _POOLS[key] = pool, folder
         return pool
-
-
-def _extract(fmus: tuple, folder: str) -> dict:
-    """``fmus`` extracted under ``folder``: .fmu path -> its folder."""
-    from fmpy import extract
-
-    return {p: str(extract(p, unzipdir=os.path.join(folder, f"fmu-{i}"))) for i, p in enumerate(dict.fromkeys(fmus))}
 
 
 def _child_start(worker: int, *initargs) -> None:
