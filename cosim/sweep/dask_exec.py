@@ -516,6 +516,7 @@ class _Feed:
         self.client, self.tasks, self.traces, self.warm = client, tasks, traces, warm
         self.bound, self.futures, self.singles = _Bound(client), {}, collections.deque()
         self.next, self.token = 0, uuid.uuid4().hex
+        self.ledger = {"ledger": tasks[0]["ledger"]} if len(tasks) else {}  # every task's ledger
         self._walls = [0.0, 0]  # the runs' wall times on the workers: sum, count
 
     def submit(self) -> list:
@@ -545,7 +546,7 @@ class _Feed:
         """The markers of the runs of ``ready`` (``(future, result)`` from
         ``as_completed``), recorded in the ledger in one transaction."""
         markers = []
-        with _recording(self.tasks[0]):
+        with _recording(self.ledger):
             for fut, result in ready:
                 batch = self.futures.pop(fut)
                 if fut.status == "finished":
@@ -593,7 +594,7 @@ class _Feed:
 @contextlib.contextmanager
 def _recording(task: dict):
     """The ledger records of the block in one transaction (``cosim.sweep.ledger.recording``),
-    for tasks with a ledger; a full disk is StorageFull (nothing recorded)."""
+    for tasks with a ledger (``task["ledger"]``); a full disk is StorageFull (nothing recorded)."""
     if not task.get("ledger"):
         yield
         return
