@@ -15,6 +15,7 @@ point under a stepping order.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,8 +115,7 @@ def find_loops(fmus: dict, connections) -> list[Loop]:
                     cols.append(node(f"{name}.{out}"))
     if not keys:
         return []
-    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(keys), len(keys)))
-    _, label = connected_components(graph, directed=True, connection="strong")
+    label = _components(len(keys), tuple(rows), tuple(cols))
     rank = {f"{n}.{v}": (i, j) for i, (n, cfg) in enumerate(fmus.items()) for j, v in enumerate(cfg.variables)}
     loops = []
     for comp in sorted(set(label), key=lambda c: min(rank[k] for k, lab in zip(keys, label) if lab == c)):
@@ -127,6 +127,15 @@ def find_loops(fmus: dict, connections) -> list[Loop]:
         conns = tuple(c for c in connections if c.src.key in inside and c.dst.key in inside)
         loops.append(Loop(names, tuple(members), conns))
     return loops
+
+
+@functools.lru_cache(maxsize=64)
+def _components(n: int, rows: tuple, cols: tuple) -> tuple:
+    """The strongly connected component of each of ``n`` nodes of the graph with edges
+    ``rows[i] -> cols[i]`` (``scipy.sparse.csgraph.connected_components``). Cached: the
+    runs of a sweep load the same graph, some 0.3 ms of each run's loading."""
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    return tuple(connected_components(graph, directed=True, connection="strong")[1].tolist())
 
 
 def delayed(loop: Loop, order: list[str], algorithm: str) -> list[str]:

@@ -12,7 +12,9 @@
    lists, ``results.csv``, ``results.arrow``, ``signals*.png`` and ``check_*_envelope.png`` (nothing
    else in the folder is touched);
 3. writes ``summary.json`` with ``"status": "running"`` (and the pid), atomically, so a
-   run killed later (SIGKILL, power loss) leaves that, never the previous run's result.
+   run killed later (SIGKILL, power loss) leaves that, never the previous run's result;
+   in a scratch folder (``cosim.output.unsynced``: a sweep's run, which its ledger
+   records) none, the previous one being gone with step 2: a killed run leaves no summary.
 
 A run that then fails with ``OutputError`` (a full disk, say) or any other exception
 gets a summary saying so (``"status": "write_failed"`` or ``"error"``), where the disk
@@ -28,7 +30,7 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
-from .output import OutputError, write_summary
+from .output import OutputError, synced, write_summary
 
 __all__ = ["LOCK", "SUMMARY", "FolderBusy", "claim", "pid_alive", "stale_temporaries", "previous_results"]
 
@@ -217,7 +219,8 @@ def claim(directory, running: dict):
     try:
         _remove(stale_temporaries(directory) + previous_results(directory))
         running = {**running, "status": "running", "error": None, "pid": os.getpid()}
-        write_summary(directory / SUMMARY, running)
+        if synced():  # a scratch folder's summary is read once the run is done (cosim.output.unsynced)
+            write_summary(directory / SUMMARY, running)
         try:
             yield directory
         except BaseException as exc:

@@ -43,11 +43,16 @@ __all__ = [
     "OutputError",
     "atomic_write",
     "unsynced",
+    "synced",
     "json_safe",
     "write_csv",
     "write_arrow",
     "read_arrow",
+    "as_read",
+    "decimate",
     "float_array",
+    "float_values",
+    "string_array",
     "csv_header",
     "csv_rows",
     "ResultsStream",
@@ -79,15 +84,19 @@ _SYNC: contextvars.ContextVar[bool] = contextvars.ContextVar("cosim_output_sync"
 
 @contextlib.contextmanager
 def unsynced():
-    """Write files inside without fsyncing them: each still goes through a temporary
-    file renamed into place (a killed process leaves the old file or the new one,
-    whole), but a power loss may lose it.
+    """Write files inside as scratch: without fsyncing them, and replacing a file by
+    removing it before the new one is renamed into place. A file is never seen half
+    written (each goes through a temporary file), but a killed process may leave no
+    file where there was one, and a power loss may lose it.
 
     For the runs of a sweep: the run's folder is scratch until the sweep has its
     results, and the sweep's ledger (``cosim.sweep.ledger``) is what says that a run is
-    done. An fsync costs some 4 ms of wall time and 0.3-1 ms of CPU per file; a run
-    writes four or five files (benchmarks/sweep_scaling.py). It holds in the thread
-    that enters it; files other threads write meanwhile are fsynced.
+    done: a run killed before its record is run again. An fsync costs some 4 ms of
+    wall time and 0.3-1 ms of CPU per file; a rename over an existing file some 0.3 ms
+    (ext4 starts writing the new file back at once, ``auto_da_alloc``), against 0.05 ms
+    onto a free name. A run writes four or five files, summary.json three times
+    (benchmarks/sweep_scaling.py). It holds in the thread that enters it; files other
+    threads write meanwhile are fsynced and replaced atomically.
 
     Yields
     ------
@@ -98,6 +107,18 @@ def unsynced():
         yield
     finally:
         _SYNC.reset(token)
+
+
+def synced() -> bool:
+    """Whether files written now are synced and replaced atomically (False inside
+    ``unsynced``).
+
+    Returns
+    -------
+    bool
+        False in a thread inside ``unsynced``, else True.
+    """
+    return _SYNC.get()
 
 
 def _fsync(fd: int) -> None:
@@ -136,6 +157,9 @@ def atomic_write(path: Path, write: Callable, mode: str = "w") -> None:
             write(fh)
             fh.flush()
             _fsync(fh.fileno())
+        if not _SYNC.get():  # scratch: onto a free name (``unsynced``)
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(path)
         os.replace(tmp, path)
         tmp = None
     except OSError as e:
@@ -189,9 +213,9 @@ def write_csv(path: Path, result) -> None:
     atomic_write(path, write, "wb")
 
 
-def write_arrow(path: Path, result) -> None:
-    """Write the recorded rows as an Arrow IPC file (time first): the same columns and
-    float64 values as results.csv, without formatting them as text.
+def write_arrow(path: Path, result, interval: float | None = None) -> None:
+    """Write the recorded rows as an Arrow IPC file (time first): the same columns as
+    results.csv, each float64 column with the values results.csv reads back (``as_read``).
 
     Parameters
     ----------
@@ -199,6 +223,10 @@ def write_arrow(path: Path, result) -> None:
         File to write (atomically).
     result : cosim.master.Result
         The recorded trajectories (without String columns: those go to results.csv).
+    interval : float, optional
+        Keep the rows every ``interval`` seconds only (``decimate`` of the rows as read
+        back: the same rows and values as results.csv read back and decimated); None:
+        every row.
 
     Raises
     ------
@@ -207,21 +235,71 @@ def write_arrow(path: Path, result) -> None:
 
     Notes
     -----
-    A sweep reads each run's rows back (``read_arrow``) into its trace dataset. Formatting
-    results.csv and parsing it again costs some 0.05 s of CPU per 20 s run at 1 ms
-    (20,001 rows, 8 columns); this file about a millisecond (benchmarks/sweep_scaling.py).
+    A sweep reads each run's rows back (``read_arrow``) into its trace dataset, at its
+    trace interval. Formatting results.csv and parsing it again costs some 0.05 s of CPU
+    per 20 s run at 1 ms (20,001 rows, 8 columns); this file of every row about a
+    millisecond, of the rows at 0.01 s some 0.2 ms (benchmarks/sweep_scaling.py).
     """
     import pyarrow as pa
 
     values = np.asarray(result.values, float)
-    cols = [np.asarray(result.time, float)] + [values[:, j] for j in range(values.shape[1])]
-    table = pa.Table.from_arrays([float_array(c) for c in cols], names=["time", *result.names])
+    series = {"time": np.asarray(result.time, float)}
+    series.update((name, values[:, j]) for j, name in enumerate(result.names))
+    series = decimate(as_read(series), interval)
+    table = pa.Table.from_arrays([float_array(c) for c in series.values()], names=list(series))
+    table = table.replace_schema_metadata({_AS_READ: b"1"})
+    sink = pa.BufferOutputStream()  # one write of the file's bytes, not one a buffer
+    with pa.ipc.new_file(sink, table.schema) as w:
+        w.write_table(table)
+    data = sink.getvalue()
+    atomic_write(path, lambda fh: fh.write(data), "wb")
 
-    def write(fh):
-        with pa.ipc.new_file(fh, table.schema) as w:
-            w.write_table(table)
 
-    atomic_write(path, write, "wb")
+#: schema metadata key of a ``write_arrow`` file whose values are those results.csv reads
+#: back already (``as_read``); a file without it has the values as recorded
+_AS_READ = b"cosim.as_read"
+
+
+def as_read(series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Each column of ``series`` with the values results.csv reads back: NaN as the one
+    NaN the text "nan" parses to, and a column whose every value is written as an
+    integer literal read as integers (the CSV reader's type), so -0 as 0; every other
+    value as it is (the file's text is round-trip exact).
+
+    Parameters
+    ----------
+    series : dict
+        ``{name: float64 array}``, whole columns (the integer test looks at every value).
+
+    Returns
+    -------
+    dict
+        The same keys, float64 arrays (a column that needs no change as it is).
+    """
+    return {name: _as_csv_reads(np.asarray(col, float)) for name, col in series.items()}
+
+
+def decimate(series: dict[str, np.ndarray], interval: float | None) -> dict[str, np.ndarray]:
+    """The rows of ``series`` at ``interval``: every k-th from the first.
+
+    Parameters
+    ----------
+    series : dict
+        ``{"time": t, name: values}``, equal lengths, fixed recording step.
+    interval : float or None
+        Trace interval [s]; None: every row.
+
+    Returns
+    -------
+    dict
+        The same keys, every k-th row, k = round(interval / step) (at least 1). Rows
+        already at ``interval`` (``write_arrow``'s) stay as they are (k = 1).
+    """
+    t = series["time"]
+    if interval is None or len(t) < 2:
+        return series
+    k = max(1, int(round(interval / float(t[1] - t[0]))))
+    return {name: np.ascontiguousarray(v[::k]) for name, v in series.items()}
 
 
 def float_array(values: np.ndarray):
@@ -251,6 +329,62 @@ def float_array(values: np.ndarray):
     return pa.Array.from_buffers(pa.float64(), len(data), [None, pa.py_buffer(data)])
 
 
+def string_array(strings):
+    """A ``pyarrow.Array`` of type string of ``strings`` (no nulls), as ``float_array``
+    builds floats: from its offsets and UTF-8 bytes (``pyarrow.Array.from_buffers``),
+    without the pandas import of ``pyarrow.array``.
+
+    Parameters
+    ----------
+    strings : sequence of str
+        The values.
+
+    Returns
+    -------
+    pyarrow.Array
+        Of type ``pyarrow.string()``, ``len(strings)`` values.
+    """
+    import pyarrow as pa
+
+    encoded = [s.encode("utf-8") for s in strings]
+    offsets = np.zeros(len(encoded) + 1, dtype=np.int32)
+    np.cumsum([len(b) for b in encoded], out=offsets[1:])
+    return pa.Array.from_buffers(pa.string(), len(encoded),
+                                 [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))])
+
+
+def float_values(column) -> np.ndarray:
+    """The values of a float64 ``pyarrow`` column without nulls as a numpy array: its
+    chunks' data buffers read in place (``numpy.frombuffer``), joined where there are
+    several; other columns through ``to_numpy``.
+
+    Parameters
+    ----------
+    column : pyarrow.Array or pyarrow.ChunkedArray
+        The column.
+
+    Returns
+    -------
+    numpy.ndarray
+        float64, one dimension (read-only where it is a single chunk's buffer).
+
+    Notes
+    -----
+    The reverse of ``float_array``: ``to_numpy`` imports pandas on its first call (as
+    ``pyarrow.array`` does), some 0.3-0.5 s of CPU in a sweep's process, which reads
+    every run's results file back (``read_arrow``) and never uses pandas.
+    """
+    import pyarrow as pa
+
+    chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
+    if column.type != pa.float64() or column.null_count:
+        return np.asarray(column.to_numpy(zero_copy_only=False), float)
+    parts = [np.frombuffer(c.buffers()[1], dtype=np.float64, count=len(c), offset=8 * c.offset) for c in chunks]
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
 def read_arrow(path: Path) -> dict[str, np.ndarray] | None:
     """The rows of a ``write_arrow`` file, as results.csv reads back.
 
@@ -264,7 +398,8 @@ def read_arrow(path: Path) -> dict[str, np.ndarray] | None:
     dict or None
         ``{"time": t, name: values, ...}`` (float64 arrays, time first, then the columns
         in their order), None without a readable file. The values are those that
-        results.csv reads back as with pyarrow's CSV reader (``_as_csv_reads``).
+        results.csv reads back as with pyarrow's CSV reader (``as_read``: done by
+        ``write_arrow``, which says so in the file's metadata; here for another file).
     """
     import pyarrow as pa
 
@@ -273,7 +408,10 @@ def read_arrow(path: Path) -> dict[str, np.ndarray] | None:
             table = pa.ipc.open_file(fh).read_all()
     except (OSError, pa.ArrowInvalid):
         return None
-    return {name: _as_csv_reads(np.asarray(table.column(name).to_numpy(), float)) for name in table.column_names}
+    columns = {name: float_values(table.column(name)) for name in table.column_names}
+    if (table.schema.metadata or {}).get(_AS_READ) == b"1":
+        return columns
+    return as_read(columns)
 
 
 def _as_csv_reads(col: np.ndarray) -> np.ndarray:
@@ -284,6 +422,9 @@ def _as_csv_reads(col: np.ndarray) -> np.ndarray:
     nan = np.isnan(col)
     if nan.any():
         return np.where(nan, np.nan, col)
+    head = col[:64]  # most columns have a fraction early on: no whole-column test then
+    if not np.array_equal(head, np.trunc(head)):
+        return col
     if not (np.isfinite(col).all() and np.array_equal(col, np.trunc(col))):
         return col
     if not col.any():  # zeros: "0" and "-0"
@@ -446,11 +587,20 @@ def metrics(result) -> dict:
     """
     out = {}
     text = getattr(result, "text", {}) or {}
+    # the columns as rows of one contiguous copy: a strided column costs each reduction
+    # some three times as much (0.5 against 0.2 ms for 7 columns of 20,001 rows)
+    columns = np.ascontiguousarray(np.asarray(result.values, float).T)
     for j, name in enumerate(result.names):
         if name in text:  # a String column: its last value
             out[name] = {"final": text[name][-1] if text[name] else None}
             continue
-        col = np.asarray(result.values[:, j], float)
+        col = columns[j]
+        if len(col):
+            lo, hi = col.min(), col.max()  # NaN if there is one
+            if math.isfinite(lo) and math.isfinite(hi):
+                out[name] = {"final": _num(col[-1]), "min": _num(lo), "max": _num(hi),
+                             "max_abs": _num(max(abs(lo), abs(hi)))}
+                continue
         fin = col[np.isfinite(col)]
         if len(col) == 0 or len(fin) == 0:
             out[name] = {"final": _num(col[-1]) if len(col) else None, "min": None, "max": None, "max_abs": None}

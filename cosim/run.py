@@ -178,24 +178,36 @@ def _raw_with(path: Path, overrides: dict | None) -> dict:
     return raw
 
 
-def _load(path: Path, overrides: dict | None, backend: str | None):
-    """``cosim.scenario.load`` of ``path``, reusing this process's parse of the file."""
+def _raw_or_none(path: Path, overrides: dict | None) -> dict | None:
+    """``_raw_with`` of a TOML scenario, None for an SSP/OSP file or where it fails (the
+    loader reports why)."""
+    if path.suffix.lower() in SSP_SUFFIXES:
+        return None
+    try:
+        return _raw_with(path, overrides)
+    except Exception:  # noqa: BLE001 - the loader reports it
+        return None
+
+
+def _load(path: Path, overrides: dict | None, backend: str | None, raw: dict | None = None):
+    """``cosim.scenario.load`` of ``path``, reusing this process's parse of the file (or
+    ``raw``, its ``_raw_with`` table with ``overrides`` applied)."""
     if path.suffix.lower() in SSP_SUFFIXES:
         return load(path, overrides, backend=backend)
-    return from_dict(_raw_with(path, overrides), path, backend=backend)
+    return from_dict(_raw_with(path, overrides) if raw is None else raw, path, backend=backend)
 
 
-def _prebuild(path: Path, overrides: dict | None, backend: str | None, bar=None) -> None:
-    """Build the built-in FMUs a scenario names (a cached build is a no-op), so that
-    building is its own phase; any problem is left for the loader to report. A name
-    this process had built already is not looked at again (the loader still resolves
-    it); fmu_build is not imported when the scenario names files only."""
+def _prebuild(raw: dict | None, backend: str | None, bar=None) -> None:
+    """Build the built-in FMUs that ``raw``, a scenario's table (None: not known), names
+    (a cached build is a no-op), so that building is its own phase; any problem is left
+    for the loader to report. A name this process had built already is not looked at
+    again (the loader still resolves it); fmu_build is not imported when the scenario
+    names files only."""
     bar = bar or _NO_BAR
     try:
-        raw = _raw_with(path, overrides)
         todo = [(spec.get("source"), backend or spec.get("backend") or "python", spec.get("fmi_version") or 2)
                 for spec in raw.get("fmu", {}).values() if isinstance(spec, dict)]
-    except Exception:  # the loader reports it
+    except Exception:  # the loader reports it (None among them)
         return
     todo = [(n, b, v) for n, b, v in todo if isinstance(n, str) and isinstance(b, str) and (n, b, v) not in _BUILT
             and not n.lower().endswith(".fmu") and v in FMI_VERSIONS]
@@ -287,12 +299,13 @@ def prepare(path, overrides: dict | None = None, backend: str | None = None,
     """
     path = Path(path)
     ph = phases or _Phases(False)
+    if output_interval is not None:
+        overrides = {**(overrides or {}), "output.interval": output_interval}
     with ph.phase("build", unit="FMU") as bar:
-        _prebuild(path, overrides, backend, bar)
+        raw = _raw_or_none(path, overrides)  # read once for both phases
+        _prebuild(raw, backend, bar)
     with ph.phase("load") as bar:
-        if output_interval is not None:
-            overrides = {**(overrides or {}), "output.interval": output_interval}
-        sc = _load(path, overrides, backend)
+        sc = _load(path, overrides, backend, raw)
         bar.update(1)
     return sc
 
@@ -473,7 +486,8 @@ def _summary(sc, res, checks: list[dict], name: str, interrupted: bool, by: str 
 REPORT = "report.html"
 
 
-def save(outcome: Outcome, outdir, *, report: bool = True, sig=None, results: str = "csv") -> dict:
+def save(outcome: Outcome, outdir, *, report=True, sig=None, results: str = "csv",
+         results_interval: float | None = None) -> dict:
     """Write a computed run: results.csv, summary.json, the plots and report.html
     (phases ``write``, ``plot``, ``report``).
 
@@ -483,8 +497,10 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None, results: st
         The run (``compute``).
     outdir : str or Path
         The output directory (it exists: ``output_directory``).
-    report : bool
-        Write ``report.html``.
+    report : bool or callable
+        Write ``report.html``; a callable ``report(summary) -> bool`` says whether to,
+        given the run's summary (checks, status, metrics but for the time of the
+        writing itself).
     sig : cosim.process.Guard, optional
         The run's signal record: a signal while writing lets the results and the
         summary finish, which then say ``interrupted`` (no plots, no report).
@@ -492,6 +508,9 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None, results: st
         The results file: ``results.csv``, or ``results.arrow`` (``cosim.output.write_arrow``;
         results.csv all the same for a run with String columns). The outcome's stream,
         when it has one, is results.csv.
+    results_interval : float, optional
+        With ``results="arrow"``: the rows every ``results_interval`` seconds only
+        (``cosim.output.write_arrow``); None: every row.
 
     Returns
     -------
@@ -505,18 +524,24 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None, results: st
     """
     outdir = Path(outdir)
     sc, res = outcome.scenario, outcome.result
-    ph = copy.deepcopy(outcome.phases)
-    summary = copy.deepcopy(outcome.summary)
+    # the outcome stays as computed: what is written here changes the copies' top-level
+    # keys and their metrics (``_finish``, ``_late_signal``) only
+    ph = _Phases(outcome.phases.enabled)
+    ph.times = dict(outcome.phases.times)
+    summary = {**outcome.summary, "metrics": dict(outcome.summary["metrics"])}
     display = summary["display_units"]
     files = []
     with ph.phase("write", total=2 if sc.output.csv else 1, unit="file") as bar:
-        written = _write_results(outcome, outdir, results)
+        written = _write_results(outcome, outdir, results, results_interval)
         if written:
             files.append(written)
             bar.update(1)
         summary["files"] = files + ["summary.json"]
         _finish(summary, ph, outcome.t_begin)
-        _output.write_summary(outdir / "summary.json", summary)
+        # a valid summary while the plots and the report are written; in a scratch
+        # folder (cosim.output.unsynced) nothing reads it before the last one below
+        if _output.synced():
+            _output.write_summary(outdir / "summary.json", summary)
         bar.update(1)
     if _late_signal(summary, sig, "checking and writing the results"):  # no plots then: the user asked to stop
         _finish(summary, ph, outcome.t_begin)
@@ -529,7 +554,7 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None, results: st
             files += _output.plot(outdir, res, summary["checks"], outcome.envelopes, units=column_units(sc, res),
                                   display_units=display, tick=lambda: bar.update(1))
         _late_signal(summary, sig, "plotting")
-    if report:
+    if report(summary) if callable(report) else report:
         with ph.phase("report"):
             files.append(REPORT)
             summary["files"] = files + ["summary.json"]
@@ -544,7 +569,8 @@ def save(outcome: Outcome, outdir, *, report: bool = True, sig=None, results: st
     return summary
 
 
-def _write_results(outcome: Outcome, outdir: Path, results: str = "csv") -> str | None:
+def _write_results(outcome: Outcome, outdir: Path, results: str = "csv",
+                   interval: float | None = None) -> str | None:
     """The results file: the run's stream committed, or written from the result as
     ``results`` asks; its name, None when the scenario writes none."""
     if outcome.stream is not None:
@@ -553,7 +579,7 @@ def _write_results(outcome: Outcome, outdir: Path, results: str = "csv") -> str 
     if not outcome.scenario.output.csv:
         return None
     if results == "arrow" and not getattr(outcome.result, "text", None):
-        _output.write_arrow(outdir / _output.RESULTS_ARROW, outcome.result)
+        _output.write_arrow(outdir / _output.RESULTS_ARROW, outcome.result, interval)
         return _output.RESULTS_ARROW
     _output.write_csv(outdir / _output.RESULTS_CSV, outcome.result)
     return _output.RESULTS_CSV
@@ -562,7 +588,7 @@ def _write_results(outcome: Outcome, outdir: Path, results: str = "csv") -> str 
 def run_file(path, output=None, quiet: bool = True, overrides: dict | None = None, *,
              backend: str | None = None, real_time: float | None = None,
              output_interval: float | None = None, t_start: float | None = None,
-             report: bool = True, results: str = "csv") -> dict:
+             report=True, results: str = "csv", results_interval: float | None = None) -> dict:
     """Run a scenario file and write its results: ``prepare``, ``compute``, ``save``.
 
     Parameters
@@ -587,12 +613,17 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
     t_start : float, optional
         ``time.perf_counter()`` at the start of the command (default: now);
         ``wall_time_s`` counts from it.
-    report : bool
-        Write ``report.html`` beside summary.json.
+    report : bool or callable
+        Write ``report.html`` beside summary.json; a callable ``report(summary) -> bool``
+        decides from the run's summary (``save``).
     results : {"csv", "arrow"}
         The results file: ``results.csv`` streamed as the run goes, or ``results.arrow``
         written at its end (``cosim.output.write_arrow``: the same values, for a caller
         that reads them back as arrays, as a sweep does).
+    results_interval : float, optional
+        With ``results="arrow"``: the file holds the rows every ``results_interval``
+        seconds only (as a sweep keeps them); the checks and the summary's metrics
+        still see every recorded row. None: every row.
 
     Returns
     -------
@@ -634,16 +665,17 @@ def run_file(path, output=None, quiet: bool = True, overrides: dict | None = Non
         outdir = _output_path(sc, output, path.stem)
         with _outdir.claim(outdir, _running_summary(path, sc)):
             return _streamed(sc, outdir, report=report, sig=sig, results=results, name=path.name, phases=ph,
-                             real_time=real_time, t_begin=t_begin)
+                             real_time=real_time, t_begin=t_begin, results_interval=results_interval)
 
 
-def _streamed(sc, outdir: Path, *, report: bool, sig, results: str = "csv", **kw) -> dict:
+def _streamed(sc, outdir: Path, *, report, sig, results: str = "csv", results_interval=None, **kw) -> dict:
     """``compute`` with results.csv streamed into ``outdir`` as the run goes (``results``
     "csv"), then ``save``; the temporary file is removed unless ``save`` committed it."""
     streamed = sc.output.csv and results == "csv"
     stream = _output.ResultsStream(outdir / _output.RESULTS_CSV, sc.output.variables) if streamed else None
     try:
-        return save(compute(sc, sig=sig, stream=stream, **kw), outdir, report=report, sig=sig, results=results)
+        return save(compute(sc, sig=sig, stream=stream, **kw), outdir, report=report, sig=sig, results=results,
+                    results_interval=results_interval)
     finally:
         if stream is not None:
             stream.abort()

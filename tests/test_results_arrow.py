@@ -2,6 +2,7 @@
 envelope bounds' responses are cached per input."""
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
@@ -46,6 +47,76 @@ def test_results_arrow_reads_back_bit_for_bit_as_results_csv(tmp_path):
         assert a[name].dtype == b[name].dtype == np.float64
         assert a[name].tobytes() == b[name].tobytes(), name
     assert np.signbit(b["float"][0]) and not np.signbit(b["whole"][0]) and not np.signbit(b["zeros"]).any()
+
+
+def test_results_arrow_at_an_interval_holds_the_rows_of_results_csv_decimated(tmp_path):
+    """``write_arrow(..., interval)`` keeps every k-th row of what results.csv reads back,
+    to the bit: the CSV reader's whole-column reading (-0 of a whole-number column as 0)
+    is decided over every row, not the rows kept. Column "mostly" is whole at every kept
+    row (-0 among them) but not elsewhere: its -0 stays -0, as in results.csv."""
+    n = 21
+    mostly = np.where(np.arange(n) % 2 == 0, 0.0, 0.5)
+    mostly[0] = -0.0
+    columns = {"mostly": mostly, "whole": np.where(np.arange(n) % 3 == 0, -0.0, 2.0),
+               "wave": np.sin(np.arange(n) * 0.1)}
+    res = result(columns)
+    (tmp_path / "csv").mkdir()
+    (tmp_path / "arrow").mkdir()
+    output.write_csv(tmp_path / "csv" / output.RESULTS_CSV, res)
+    output.write_arrow(tmp_path / "arrow" / output.RESULTS_ARROW, res, interval=2e-3)
+    want = output.decimate(load_series(tmp_path / "csv"), 2e-3)
+    got = load_series(tmp_path / "arrow")
+    assert list(got) == list(want) == ["time", *columns] and len(got["time"]) == 11
+    for name in want:
+        assert got[name].tobytes() == want[name].tobytes(), name
+    assert np.signbit(got["mostly"][0]) and not np.signbit(got["whole"]).any()
+    again = output.decimate(got, 2e-3)  # the sweep's own decimation leaves them as they are
+    assert all(again[k].tobytes() == got[k].tobytes() for k in got)
+
+
+def test_unsynced_replaces_a_file_by_removing_it_first(tmp_path, monkeypatch):
+    """Inside ``unsynced`` a file is replaced by removing it and renaming the new one onto
+    the free name (a rename over an existing file costs ext4 a writeback); outside, the
+    new file is renamed over the old one (atomic). Either way no temporary is left."""
+    renamed = []
+    real = os.replace
+    monkeypatch.setattr(os, "replace", lambda a, b: renamed.append(os.path.exists(b)) or real(a, b))
+    path = tmp_path / "summary.json"
+    for scratch in (True, False):
+        output.write_summary(path, {"status": "old"})
+        renamed.clear()
+        with output.unsynced() if scratch else contextlib.nullcontext():
+            assert output.synced() is not scratch
+            output.write_summary(path, {"status": "new"})
+        assert renamed == [not scratch]
+        assert '"new"' in path.read_text()
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]
+
+
+def test_metrics_are_those_of_each_columns_finite_values():
+    """``cosim.output.metrics``: final value, min, max and max |value| of the finite values
+    of each column (numpy's reductions over them) as Python floats, None without one:
+    the same JSON as that definition, -0 and 0 alike, over every column below."""
+    import json
+    import math
+
+    def plain(col):
+        fin = col[np.isfinite(col)]
+        final = float(col[-1]) if len(col) and math.isfinite(col[-1]) else None
+        if not len(fin):
+            return {"final": final, "min": None, "max": None, "max_abs": None}
+        return {"final": final, "min": float(np.min(fin)), "max": float(np.max(fin)),
+                "max_abs": float(np.max(np.abs(fin)))}
+
+    rng = np.random.default_rng(7)
+    for n in (0, 1, 5, 40):
+        columns = {"zeros": [0.0, -0.0] * n, "plus_zeros": [0.0] * (2 * n), "neg": -np.abs(rng.normal(size=2 * n)),
+                   "wave": rng.normal(size=2 * n),
+                   "gaps": rng.choice([0.0, -0.0, 1.5, -2.0, np.nan, np.inf, -np.inf], size=2 * n),
+                   "nan": [np.nan] * (2 * n)}
+        res = result(columns)
+        got = output.metrics(res)
+        assert json.dumps(got) == json.dumps({k: plain(np.array(v, float)) for k, v in columns.items()})
 
 
 def test_a_truncated_results_arrow_reads_as_no_series(tmp_path):

@@ -305,6 +305,34 @@ seed = 11
 
 
 @pytest.mark.fmu
+@pytest.mark.fmu
+def test_only_runs_that_may_rank_among_the_worst_write_their_report(tmp_path):
+    """A sweep's run writes report.html only where it may still rank among the worst
+    runs when it starts (``cosim.sweep.ranking``): each of the worst runs the summary
+    lists keeps its report and summary, and of 12 runs ranked by their leakage (four
+    without) a run without leakage that starts once five have leaked writes none."""
+    import json
+    import sqlite3
+
+    from cosim.sweep import run_sweep
+
+    grid = {"step": [0.05, 0.15], "m_L": [0.0, 300.0], "k": [130e3], "K_i": [0.0, 1.2e-11, 2.4e-11]}
+    path = reduced(tmp_path, "fig11_ftc_sweep.toml", grid)
+    text = path.read_text().replace("[set]\n", '[set]\n"experiment.stop_time" = 0.3\n', 1)
+    path.write_text(text + '[figure]\nworst = "max_leak_lpm"\n')
+    s = run_sweep(path, output=tmp_path / "out", workers=1, progress=False, figures=False, backend="native")
+    assert s["runs"] == 12 and s["errored"] == 0
+    worst = [w["run_id"] for w in s["worst"]]
+    assert len(worst) == 5
+    for rid in worst:
+        assert {p.name for p in (tmp_path / "out" / "runs" / rid).iterdir()} == {"report.html", "summary.json"}
+    con = sqlite3.connect(tmp_path / "out" / "runs.sqlite")
+    files = {rid: json.loads(text)["files"] for rid, text in con.execute("SELECT run_id, summary FROM runs")}
+    con.close()
+    reported = {rid for rid, f in files.items() if "report.html" in f}
+    assert set(worst) <= reported and 5 <= len(reported) < 12
+
+
 def test_a_local_sweep_leaves_scipy_and_the_scenario_machinery_to_its_pool(tmp_path):
     """A local sweep with a sampled dimension draws its Latin hypercube and checks its
     base scenario in processes forked from its pool's forkserver, which has imported

@@ -19,7 +19,9 @@ Results directory (default ``results/<sweep name>``)::
     traces/part-<n>.parquet    every run's traces at the sweep's trace_interval, one row
                                group per run, zstd (cosim.sweep.dataset)
     runs/<run_id>/             a run's own folder while it runs and until its traces are
-                               in the dataset (its rows in results.arrow, read back);
+                               in the dataset (its rows at the trace interval in
+                               results.arrow, read back; its report.html only where it
+                               may rank among the worst runs, cosim.sweep.ranking);
                                kept for runs that errored, its report and summary for the
                                worst runs the summary lists, and whole for every run with
                                --keep-runs (the full-resolution outputs, results.csv)
@@ -87,8 +89,8 @@ from .execute import (  # noqa: E402
 )
 from .ledger import TRACED  # noqa: E402
 from .pool import check_base, early_pool, in_server, start_server  # noqa: E402
+from .ranking import N_WORST, rank_bound, ranking_value  # noqa: E402
 from .report import (  # noqa: E402
-    N_WORST,
     OutputError,
     atomic_write,
     collect,
@@ -96,7 +98,6 @@ from .report import (  # noqa: E402
     load_summary,
     plot_responses,
     plot_scatters,
-    ranking_value,
     summarize,
     write_summary,
     write_table,
@@ -349,6 +350,11 @@ class _WorstRuns:
     def __contains__(self, run_id: str) -> bool:
         return any(rid == run_id for *_, rid in self.top)
 
+    def bound(self) -> dict | None:
+        """What a run starting now needs to tell whether it may rank among these
+        (``cosim.sweep.report.rank_bound``)."""
+        return rank_bound(self.spec, self.top)
+
 
 class _Store:
     """The sweep's run ledger and trace dataset in results directory ``out``: the
@@ -471,8 +477,11 @@ def _tasks(spec, runs, store: _Store, runner, timeout, retries, backend, rerun_f
     results = "csv" if store.keep_runs else "arrow"
 
     def make(r) -> dict:
+        # a task is made as it is handed to a worker (``Tasks``): the worst runs' bound
+        # is the one of that moment; a scratch run writes its report only within it
         t = make_task(r, base, os.path.join(runs_dir, r.run_id), runner, timeout, retries, ledger=ledger,
-                      invocation=store.invocation, base_sha256=digest, results=results)
+                      invocation=store.invocation, base_sha256=digest, results=results,
+                      trace_interval=spec.trace_interval, rank=store.worst.bound() if results == "arrow" else None)
         if extra_ov:
             t["overrides"] = {**t["overrides"], **extra_ov}
         return t

@@ -92,7 +92,7 @@ def pack_run(run_dir: Path, traces: tuple | None) -> dict:
         The worker's scratch run directory.
     traces : tuple or None
         ``(trace_interval, keep_runs)`` of the sweep: the worker reads the run's traces
-        and thins them to the trace interval (``cosim.sweep.dataset.decimate``), so that
+        and thins them to the trace interval (``cosim.output.decimate``), so that
         the sweep's process writes them to its dataset as they come, and sends the
         run's full-resolution results file only with ``keep_runs``. None: every file as it is.
 
@@ -105,8 +105,7 @@ def pack_run(run_dir: Path, traces: tuple | None) -> dict:
     """
     if traces is None:
         return _pack_dir(run_dir)
-    from ..output import RESULTS_ARROW, RESULTS_CSV
-    from .dataset import decimate
+    from ..output import RESULTS_ARROW, RESULTS_CSV, decimate
     from .report import load_series
 
     interval, keep_runs = traces

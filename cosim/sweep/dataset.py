@@ -26,42 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TRACES", "FLUSH_RUNS", "FLUSH_S", "decimate", "TraceWriter", "TraceReader"]
+from ..output import decimate
+
+__all__ = ["TRACES", "FLUSH_RUNS", "FLUSH_S", "TraceWriter", "TraceReader"]
 
 TRACES = "traces"
 FLUSH_RUNS = 256
 FLUSH_S = 30.0
-
-
-def decimate(series: dict[str, np.ndarray], interval: float | None) -> dict[str, np.ndarray]:
-    """The rows of ``series`` at ``interval``: every k-th from the first.
-
-    Parameters
-    ----------
-    series : dict
-        ``{"time": t, name: values}``, equal lengths, fixed recording step.
-    interval : float or None
-        Trace interval [s]; None: every row.
-
-    Returns
-    -------
-    dict
-        The same keys, every k-th row, k = round(interval / step) (at least 1).
-    """
-    t = series["time"]
-    if interval is None or len(t) < 2:
-        return series
-    k = max(1, int(round(interval / float(t[1] - t[0]))))
-    return {name: np.ascontiguousarray(v[::k]) for name, v in series.items()}
-
-
-def _table(run_id: str, series: dict[str, np.ndarray]):
-    import pyarrow as pa
-
-    names = ["time"] + [n for n in series if n != "time"]
-    cols = [pa.repeat(pa.scalar(run_id, pa.string()), len(series["time"]))]
-    cols += [pa.array(np.asarray(series[n], dtype=np.float64)) for n in names]
-    return pa.Table.from_arrays(cols, names=["run_id"] + names)
 
 
 def _row_groups(runs: list[tuple[str, dict]]) -> list:
@@ -69,7 +40,7 @@ def _row_groups(runs: list[tuple[str, dict]]) -> list:
     ``run_id``, ``time`` and the run's variables. The runs that recorded the same
     variables (a sweep's usual case: all of them) are slices of one table built from
     their columns joined end to end (``_joined``): a few Arrow arrays in all, where a
-    table of its own per run (``_table``) cost about 1 ms a run."""
+    table of its own per run cost about 1 ms a run."""
     groups: dict[tuple, list[int]] = {}
     for i, (_, series) in enumerate(runs):
         groups.setdefault(tuple(series), []).append(i)
@@ -81,17 +52,22 @@ def _row_groups(runs: list[tuple[str, dict]]) -> list:
 
 
 def _joined(runs: list[tuple[str, dict]]) -> list:
-    """``_table`` of each of ``runs`` (the same variables, in the same order), as slices
-    of one table."""
+    """A table of each of ``runs`` (the same variables, in the same order: ``run_id``,
+    ``time``, the variables), as slices of one table. Its arrays are built from numpy
+    buffers (``cosim.output.float_array``, ``string_array``): ``pyarrow.array`` would
+    import pandas in the sweep's process."""
     import pyarrow as pa
 
-    if len(runs) == 1:
-        return [_table(*runs[0])]
+    from ..output import float_array, string_array
+
     names = ["time"] + [n for n in runs[0][1] if n != "time"]
     lengths = np.array([len(s["time"]) for _, s in runs])
-    ids = pa.DictionaryArray.from_arrays(pa.array(np.repeat(np.arange(len(runs)), lengths)),
-                                         pa.array([rid for rid, _ in runs], pa.string())).cast(pa.string())
-    cols = [ids] + [pa.array(np.concatenate([np.asarray(s[n], dtype=np.float64) for _, s in runs])) for n in names]
+    index = np.repeat(np.arange(len(runs), dtype=np.int32), lengths)
+    ids = pa.DictionaryArray.from_buffers(pa.dictionary(pa.int32(), pa.string()), len(index),
+                                          [None, pa.py_buffer(index)],
+                                          string_array([rid for rid, _ in runs])).cast(pa.string())
+    cols = [ids] + [float_array(np.concatenate([np.asarray(s[n], dtype=np.float64) for _, s in runs]))
+                    for n in names]
     whole = pa.Table.from_arrays(cols, names=["run_id"] + names)
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     return [whole.slice(int(a), int(n)) for a, n in zip(starts, lengths)]
@@ -107,7 +83,7 @@ class TraceWriter:
     ledger : cosim.sweep.ledger.Ledger
         The sweep's ledger: told where each run's traces went.
     interval : float or None
-        Trace interval [s] (``decimate``).
+        Trace interval [s] (``cosim.output.decimate``).
     """
 
     def __init__(self, out_dir, ledger, interval: float | None):

@@ -29,6 +29,7 @@ from __future__ import annotations
 import array
 import contextlib
 import errno
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -113,7 +114,7 @@ def file_digest(path) -> str:
 
 def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float | None = None,
               retries: int = 0, ledger=None, invocation: str | None = None, base_sha256: str | None = None,
-              results: str = "csv") -> dict:
+              results: str = "csv", trace_interval: float | None = None, rank: dict | None = None) -> dict:
     """The JSON-able description of one run handed to a worker.
 
     Parameters
@@ -142,6 +143,15 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         "arrow" where the sweep does not keep the run's folder (it only reads the rows
         back into its trace dataset); the files of such a folder are written without
         fsync (``cosim.output.unsynced``): the ledger's record says that the run is done.
+    trace_interval : float, optional
+        The sweep's trace interval [s]: with ``results="arrow"`` the default runner's
+        results file holds the rows at that interval only (``run_file``'s
+        ``results_interval``), all the sweep keeps of them. None: every row.
+    rank : dict, optional
+        The sweep's worst runs' bound as the run starts (``cosim.sweep.ranking.rank_bound``):
+        the default runner writes the run's report only where the run may rank among
+        them (``cosim.sweep.ranking.may_rank``), the only runs whose folder the sweep
+        keeps. None: the report is written.
 
     Returns
     -------
@@ -162,6 +172,8 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         "ledger": None if ledger is None else str(ledger),
         "invocation": invocation,
         "results": results,
+        "trace_interval": None if trace_interval is None else float(trace_interval),
+        "rank": rank,
     }
 
 
@@ -418,6 +430,12 @@ def execute(task: dict) -> dict:
         runner = resolve_runner(task["runner"])
         # the default runner writes the results file the sweep asks for; others their own
         kw = {"results": task["results"]} if task["runner"] == DEFAULT_RUNNER and task.get("results") else {}
+        if kw.get("results") == "arrow" and task.get("trace_interval") is not None:
+            kw["results_interval"] = task["trace_interval"]
+        if kw and task.get("rank") is not None:
+            from .ranking import may_rank
+
+            kw["report"] = functools.partial(may_rank, task["rank"], index=task["index"])
         # a folder the sweep does not keep is scratch (no fsyncs): the record below says the run is done
         with unsynced() if task.get("results") == "arrow" else contextlib.nullcontext():
             summary = runner(task["base"], output=str(out), quiet=True, overrides=dict(task["overrides"]), **kw)

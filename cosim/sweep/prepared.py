@@ -63,8 +63,7 @@ def prepare(base: str, overrides: dict) -> None:
     from ..fmi import library, unzip
 
     # through cosim.run's own loading, so that the runs find the base file parsed
-    run._prebuild(Path(base), dict(overrides), None)
-    sc = run._load(Path(base), dict(overrides), None)
+    sc = run.prepare(Path(base), dict(overrides))
     # the envelope bounds' Markov parameters over the run's grid (cached per process)
     n = sc.experiment.n_steps + 1
     for chk in sc.checks:

@@ -45,79 +45,16 @@ import numpy as np
 from ..output import RESULTS_ARROW, OutputError, atomic_write, json_safe, read_arrow
 from .execute import ERROR_STATUS, INTERRUPTED, SUMMARY
 from .ledger import PENDING
+from .ranking import N_WORST, PathError, flatten_metrics, lookup, scalar, worst_key
 
 __all__ = [
-    "OutputError", "SCATTER_PNG", "lookup", "run_row", "collect", "write_table",
-    "write_summary", "summarize", "worst_key", "figure_name", "load_series", "plot_responses",
-    "plot_scatters", "plot_scatter", "PathError", "load_summary",
+    "OutputError", "SCATTER_PNG", "run_row", "collect", "write_table",
+    "write_summary", "summarize", "figure_name", "load_series", "plot_responses",
+    "plot_scatters", "plot_scatter", "load_summary",
 ]
 
 SCATTER_PNG = "worst_vs_parameters.png"
 _MAX_POINTS = 2000  # per curve in the figures
-
-
-class PathError(KeyError):
-    """A dotted path of ``lookup`` that names nothing in a run's summary; the path is
-    its argument."""
-
-
-def lookup(summary, path: str):
-    """Follow ``path`` into a run's summary.
-
-    Parameters
-    ----------
-    summary : dict
-        The master's summary of one run.
-    path : str
-        ``a/b/key=value/0/c``: dict keys, list indices, ``key=value`` picks the first
-        list element whose ``key`` equals ``value``.
-
-    Returns
-    -------
-    object
-        The value found; raises PathError when the path does not exist.
-    """
-    node = summary
-    for seg in path.split("/"):
-        if isinstance(node, list):
-            if "=" in seg:
-                key, _, want = seg.partition("=")
-                for item in node:
-                    if isinstance(item, dict) and str(item.get(key)) == want:
-                        node = item
-                        break
-                else:
-                    raise PathError(path)
-            else:
-                try:
-                    node = node[int(seg)]
-                except (ValueError, IndexError):
-                    raise PathError(path) from None
-        elif isinstance(node, dict) and seg in node:
-            node = node[seg]
-        else:
-            raise PathError(path)
-    return node
-
-
-def _scalar(value):
-    if isinstance(value, bool):
-        return int(value)
-    if isinstance(value, (int, float, str)) or value is None:
-        return value
-    return None
-
-
-def _flatten_metrics(metrics, prefix: str = "metric") -> dict:
-    out = {}
-    if isinstance(metrics, dict):
-        for k, v in metrics.items():
-            key = f"{prefix}.{k}"
-            if isinstance(v, dict):
-                out.update(_flatten_metrics(v, key))
-            elif _scalar(v) is not None and not isinstance(v, str):
-                out[key] = _scalar(v)
-    return out
 
 
 def load_summary(run_dir) -> dict | None:
@@ -171,13 +108,13 @@ def run_row(spec, run, recorded) -> dict:
                      if summary else None)
     for i, c in enumerate(checks):
         if isinstance(c, dict):
-            row[f"check.{i}.{c.get('kind', 'check')}.{c.get('variable', '')}"] = _scalar(c.get("passed"))
+            row[f"check.{i}.{c.get('kind', 'check')}.{c.get('variable', '')}"] = scalar(c.get("passed"))
     for name, path in spec.columns.items():
         try:
-            row[name] = _scalar(lookup(summary, path)) if summary else None
+            row[name] = scalar(lookup(summary, path)) if summary else None
         except PathError:
             row[name] = None
-    row.update(_flatten_metrics((summary or {}).get("metrics")))
+    row.update(flatten_metrics((summary or {}).get("metrics")))
     row["process_wall_time"] = recorded["process_wall_time"] if recorded is not None else None
     return row
 
@@ -303,60 +240,6 @@ def figure_name(spec) -> str:
         ``spec.figure_name`` (``figure_name`` in the sweep file), default ``responses.png``.
     """
     return spec.figure_name
-
-
-def worst_key(spec) -> str | None:
-    """The column that ranks the runs.
-
-    Parameters
-    ----------
-    spec : cosim.sweep.spec.SweepSpec
-        The sweep.
-
-    Returns
-    -------
-    str or None
-        ``[figure] worst``, else the first ``[columns]`` name, else None.
-    """
-    worst = spec.figure.get("worst")
-    if worst:
-        return worst
-    return next(iter(spec.columns), None)
-
-
-#: How many of the worst runs a summary lists (a sweep keeps their run folders, so that
-#: its report links their reports).
-N_WORST = 5
-
-
-def ranking_value(spec, summary: dict | None) -> float | None:
-    """The value that ranks a run among the worst (``worst_key``'s column), from its
-    master summary.
-
-    Parameters
-    ----------
-    spec : cosim.sweep.spec.SweepSpec
-        The sweep.
-    summary : dict or None
-        The run's summary.json.
-
-    Returns
-    -------
-    float or None
-        The value, None when the run is not ranked (no such column, no number).
-    """
-    key = worst_key(spec)
-    if not key or summary is None:
-        return None
-    if key in spec.columns:
-        try:
-            value = _scalar(lookup(summary, spec.columns[key]))
-        except PathError:
-            value = None
-    else:
-        value = _flatten_metrics(summary.get("metrics")).get(key)
-    ranked = isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isnan(value)
-    return float(value) if ranked else None
 
 
 def summarize(spec, rows: list[dict], n_worst: int = N_WORST, extra: dict | None = None) -> dict:
