@@ -53,6 +53,7 @@ __all__ = [
     "float_array",
     "float_values",
     "string_array",
+    "int_array",
     "csv_header",
     "csv_rows",
     "ResultsStream",
@@ -329,14 +330,24 @@ def float_array(values: np.ndarray):
     return pa.Array.from_buffers(pa.float64(), len(data), [None, pa.py_buffer(data)])
 
 
+def _validity(values) -> tuple:
+    """The validity bitmap of ``values`` (None entries invalid) as a ``pyarrow`` buffer,
+    None when every entry is valid, and the number of None entries."""
+    import pyarrow as pa
+
+    valid = np.fromiter((v is not None for v in values), dtype=bool, count=len(values))
+    nulls = len(valid) - int(valid.sum())
+    return (pa.py_buffer(np.packbits(valid, bitorder="little")) if nulls else None), nulls
+
+
 def string_array(strings):
-    """A ``pyarrow.Array`` of type string of ``strings`` (no nulls), as ``float_array``
-    builds floats: from its offsets and UTF-8 bytes (``pyarrow.Array.from_buffers``),
-    without the pandas import of ``pyarrow.array``.
+    """A ``pyarrow.Array`` of type string of ``strings`` (None entries are nulls), built as
+    ``float_array`` builds floats: from its validity, offsets and UTF-8 bytes
+    (``pyarrow.Array.from_buffers``), without the pandas import of ``pyarrow.array``.
 
     Parameters
     ----------
-    strings : sequence of str
+    strings : sequence of str or None
         The values.
 
     Returns
@@ -346,11 +357,33 @@ def string_array(strings):
     """
     import pyarrow as pa
 
-    encoded = [s.encode("utf-8") for s in strings]
+    encoded = [b"" if s is None else s.encode("utf-8") for s in strings]
     offsets = np.zeros(len(encoded) + 1, dtype=np.int32)
     np.cumsum([len(b) for b in encoded], out=offsets[1:])
+    validity, nulls = _validity(strings)
     return pa.Array.from_buffers(pa.string(), len(encoded),
-                                 [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))])
+                                 [validity, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))], null_count=nulls)
+
+
+def int_array(values):
+    """A ``pyarrow.Array`` of type int64 of ``values`` (None entries are nulls), from its
+    buffers as ``string_array``.
+
+    Parameters
+    ----------
+    values : sequence of int or None
+        The values (within int64).
+
+    Returns
+    -------
+    pyarrow.Array
+        Of type ``pyarrow.int64()``.
+    """
+    import pyarrow as pa
+
+    data = np.array([0 if v is None else v for v in values], dtype=np.int64)
+    validity, nulls = _validity(values)
+    return pa.Array.from_buffers(pa.int64(), len(data), [validity, pa.py_buffer(data)], null_count=nulls)
 
 
 def float_values(column) -> np.ndarray:

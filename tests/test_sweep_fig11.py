@@ -281,7 +281,7 @@ if __name__ == "__main__":
     from cosim.sweep import run_sweep
 
     s = run_sweep(Path(sys.argv[1]), Path(sys.argv[2]), workers=1, progress=False, figures=False)
-    heavy = ("scipy.stats", "scipy.signal", "scipy.sparse", "cosim.scenario", "cosim.master", "fmpy")
+    heavy = ("scipy.stats", "scipy.signal", "scipy.sparse", "cosim.scenario", "cosim.master", "fmpy", "pandas")
     print(json.dumps({"runs": s["runs"], "errored": s["errored"], "imported": [m for m in heavy if m in sys.modules]}))
 """
 
@@ -304,7 +304,6 @@ seed = 11
 """
 
 
-@pytest.mark.fmu
 @pytest.mark.fmu
 def test_only_runs_that_may_rank_among_the_worst_write_their_report(tmp_path):
     """A sweep's run writes report.html only where it may still rank among the worst
@@ -333,6 +332,7 @@ def test_only_runs_that_may_rank_among_the_worst_write_their_report(tmp_path):
     assert set(worst) <= reported and 5 <= len(reported) < 12
 
 
+@pytest.mark.fmu
 def test_a_local_sweep_leaves_scipy_and_the_scenario_machinery_to_its_pool(tmp_path):
     """A local sweep with a sampled dimension draws its Latin hypercube and checks its
     base scenario in processes forked from its pool's forkserver, which has imported

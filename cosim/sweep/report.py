@@ -42,7 +42,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..output import RESULTS_ARROW, OutputError, atomic_write, json_safe, read_arrow
+from ..output import (
+    RESULTS_ARROW,
+    OutputError,
+    atomic_write,
+    float_array,
+    int_array,
+    json_safe,
+    read_arrow,
+    string_array,
+)
 from .execute import ERROR_STATUS, INTERRUPTED, SUMMARY
 from .ledger import PENDING
 from .ranking import N_WORST, PathError, flatten_metrics, lookup, scalar, worst_key
@@ -191,16 +200,18 @@ def write_table(rows: list[dict], out_dir) -> list[Path]:
         import pyarrow.parquet as pq
     except ImportError:
         return written
-    arrays = {}
+    # the columns from their buffers (cosim.output.float_array, ...): pyarrow.array would
+    # import pandas in the sweep's process, 0.3-0.5 s of CPU for nothing else
+    arrays = []
     for c in cols:
         vals = [row.get(c) for row in rows]
         kinds = {type(v) for v in vals if v is not None}
         if kinds and kinds <= {int, float}:
-            arrays[c] = (pa.array([float("nan") if v is None else float(v) for v in vals], pa.float64())
-                         if float in kinds else pa.array(vals, pa.int64()))
+            arrays.append(float_array(np.array([math.nan if v is None else float(v) for v in vals], float))
+                          if float in kinds else int_array(vals))
         else:
-            arrays[c] = pa.array([None if v is None else str(v) for v in vals], pa.string())
-    table = pa.table(arrays)
+            arrays.append(string_array([None if v is None else str(v) for v in vals]))
+    table = pa.Table.from_arrays(arrays, names=cols)
     path = out_dir / "runs.parquet"
     atomic_write(path, lambda fh: pq.write_table(table, fh), mode="wb")
     written.append(path)
