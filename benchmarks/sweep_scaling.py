@@ -56,11 +56,12 @@ the other in the benchmark's process) and two figures beyond it:
   shared out over the runs), also given per sweep, split into the sweep's own process
   and the pool's server with its workers beyond the runs. No target: two interpreters
   start and import numpy, scipy.signal (the envelope check), fmpy and pyarrow once
-  per sweep, some 4 s of CPU, 0.017 s a run of 243. The process tree is counted whole on
-Linux: the benchmark reaps the sweep's orphaned descendants (``PR_SET_CHILD_SUBREAPER``),
-the pool's server among them. Other jobs on the machine share the cores: compare only
-numbers of one invocation. The last table gives every target's verdict; the exit status
-is 1 when one of them is missed.
+  per sweep, 3-5 s of CPU as the machine goes, 0.013-0.02 s a run of 243.
+
+The process tree is counted whole on Linux: the benchmark reaps the sweep's orphaned
+descendants (``PR_SET_CHILD_SUBREAPER``), the pool's server among them. Other jobs on
+the machine share the cores: compare only numbers of one invocation. The last table
+gives every target's verdict; the exit status is 1 when one of them is missed.
 """
 from __future__ import annotations
 
