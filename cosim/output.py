@@ -511,7 +511,7 @@ def csv_rows(time, values, names, text: dict | None = None) -> bytes:
     if not len(time):
         return b""
     values, text = np.asarray(values, float), text or {}
-    cols = [float_array(time)] + [pa.array(text[n], pa.string()) if n in text else float_array(values[:, j])
+    cols = [float_array(time)] + [string_array(text[n]) if n in text else float_array(values[:, j])
                                   for j, n in enumerate(names)]
     sink = pa.BufferOutputStream()
     pa_csv.write_csv(pa.Table.from_arrays(cols, names=[f"c{j}" for j in range(len(cols))]), sink,

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cosim.sweep.ranking import N_WORST, may_rank, rank_bound, ranking_value
+from cosim.sweep.ranking import N_WORST, WorstRuns, may_rank, ranking_value
 
 
 def spec(columns=None, worst=None):
@@ -21,21 +21,20 @@ def summary(value):
     return {"checks": [{"max_violation": value}], "metrics": {"wall_time_s": 0.01, "max_abs_u": value}}
 
 
-def offer(top, value, index):
-    """``cosim.sweep.cli._WorstRuns.offer``'s ranking."""
-    return sorted([*top, (-value, index, f"r{index}")])[:N_WORST]
+def offer(worst, value, index):
+    """``worst`` (a WorstRuns) offered run ``index`` of ``value``, as the sweep offers it."""
+    worst.offer({"run_id": f"r{index}", "index": index}, summary(value))
 
 
 def test_no_bound_until_there_are_n_worst_runs():
-    s = spec()
-    top = []
+    worst = WorstRuns(spec())
     for i in range(N_WORST - 1):
-        top = offer(top, 1.0, i)
-        assert rank_bound(s, top)["below"] is None
-        assert may_rank(rank_bound(s, top), summary(0.0), 99)
-    top = offer(top, 1.0, N_WORST - 1)
-    assert rank_bound(s, top) == {"key": "violation", "path": "checks/0/max_violation",
-                                  "below": [-1.0, N_WORST - 1]}
+        offer(worst, 1.0, i)
+        assert worst.bound()["below"] is None
+        assert may_rank(worst.bound(), summary(0.0), 99)
+    offer(worst, 1.0, N_WORST - 1)
+    assert worst.bound() == {"key": "violation", "path": "checks/0/max_violation", "below": [-1.0, N_WORST - 1]}
+    assert WorstRuns(spec(columns={"x": "a"}, worst=None)).bound()["key"] == "x"
 
 
 def test_a_run_ranks_before_the_bound_by_value_then_by_index():
@@ -75,19 +74,19 @@ def test_every_final_worst_run_could_rank_when_it_started(seed):
     runs collected when it starts; every run among the final worst had may_rank true,
     and most runs had it false."""
     rng = random.Random(seed)
-    s = spec()
+    worst = WorstRuns(spec())
     n, in_flight = 200, rng.randint(1, 12)
     values = [rng.choice([0.0, 0.0, 0.5, 1.0, rng.random()]) for _ in range(n)]
     order = sorted(range(n), key=lambda i: i + rng.choice([0, 0, 0, rng.randint(0, n)]))
-    top, running, wrote, started = [], [], set(), 0
+    running, wrote, started = [], set(), 0
     while started < n or running:
         while started < n and len(running) < in_flight:
-            running.append((order[started], rank_bound(s, top)))
+            running.append((order[started], worst.bound()))
             started += 1
         index, bound = running.pop(rng.randrange(len(running)))
         if may_rank(bound, summary(values[index]), index):
             wrote.add(index)
-        top = offer(top, values[index], index)
-    final = {i for _, i, _ in top}
-    assert final <= wrote
+        offer(worst, values[index], index)
+    final = {i for _, i, _ in worst.top}
+    assert len(final) == N_WORST and final <= wrote
     assert len(wrote) < n // 2

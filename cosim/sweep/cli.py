@@ -89,7 +89,7 @@ from .execute import (  # noqa: E402
 )
 from .ledger import TRACED  # noqa: E402
 from .pool import check_base, early_pool, in_server, start_server  # noqa: E402
-from .ranking import N_WORST, rank_bound, ranking_value  # noqa: E402
+from .ranking import WorstRuns  # noqa: E402
 from .report import (  # noqa: E402
     OutputError,
     atomic_write,
@@ -331,31 +331,6 @@ def run_sweep(
                       fmi_version=fmi_version)
 
 
-
-
-class _WorstRuns:
-    """The runs ranked worst so far (``N_WORST`` of them, as the summary ranks them),
-    whose folders a sweep keeps so that its report links their reports."""
-
-    def __init__(self, spec):
-        self.spec = spec
-        self.top: list[tuple[float, int, str]] = []  # (-value, index, run_id), best kept first
-
-    def offer(self, marker: dict, summary: dict | None) -> None:
-        """Rank a finished run by its master summary (as its ledger row holds it)."""
-        value = ranking_value(self.spec, summary)
-        if value is not None:
-            self.top = sorted([*self.top, (-value, marker.get("index", 0), marker["run_id"])])[:N_WORST]
-
-    def __contains__(self, run_id: str) -> bool:
-        return any(rid == run_id for *_, rid in self.top)
-
-    def bound(self) -> dict | None:
-        """What a run starting now needs to tell whether it may rank among these
-        (``cosim.sweep.report.rank_bound``)."""
-        return rank_bound(self.spec, self.top)
-
-
 class _Store:
     """The sweep's run ledger and trace dataset in results directory ``out``: the
     tasks' bookkeeping, and each finished run's traces collected as it arrives (the
@@ -376,7 +351,7 @@ class _Store:
         self.adopt = fresh and any(True for _ in self.runs_dir.glob(f"*/{MARKER}"))
         self.invocation = f"{os.getpid()}-{time.time_ns()}"
         self.writer = TraceWriter(out, self.ledger, spec.trace_interval)
-        self.worst, self.held = _WorstRuns(spec), set()
+        self.worst, self.held = WorstRuns(spec), set()
 
     def todo(self, tasks: Tasks, rerun_failed: bool) -> tuple[Tasks, int]:
         """Enter ``tasks`` in the ledger; (the tasks to run, how many of them had a result)."""

@@ -148,10 +148,10 @@ def make_task(run, base, out_dir, runner: str = DEFAULT_RUNNER, timeout: float |
         results file holds the rows at that interval only (``run_file``'s
         ``results_interval``), all the sweep keeps of them. None: every row.
     rank : dict, optional
-        The sweep's worst runs' bound as the run starts (``cosim.sweep.ranking.rank_bound``):
-        the default runner writes the run's report only where the run may rank among
-        them (``cosim.sweep.ranking.may_rank``), the only runs whose folder the sweep
-        keeps. None: the report is written.
+        The sweep's worst runs' bound as the run starts
+        (``cosim.sweep.ranking.WorstRuns.bound``): the default runner writes the run's
+        report only where the run may rank among them (``cosim.sweep.ranking.may_rank``),
+        the only runs whose folder the sweep keeps. None: the report is written.
 
     Returns
     -------

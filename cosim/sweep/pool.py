@@ -117,11 +117,10 @@ __all__ = ["PRELOAD", "RUNNER_PRELOAD", "PREPARE_ENV", "RUNNER_ENV", "preload", 
 #: master, fmpy's loader and validation, the envelope check's scipy, the results writer's
 #: pyarrow, the report's templates and whether a run writes one (``cosim.sweep.ranking``),
 #: the compiled kernel's loader (which finds its library through fmu_build's cache and
-#: compiler); last, the base scenario prepared
-#: (``cosim.sweep.prepared``). A module that is not installed is skipped. Nothing a run
-#: does not use: every module here is CPU that a sweep on one shared worker spends once
-#: more than it needs (pandas, which the results writers do not import,
-#: ``cosim.output.float_array``, was 0.3-0.5 s of it).
+#: compiler); last, the base scenario prepared (``cosim.sweep.prepared``). A module that
+#: is not installed is skipped. Nothing a run does not use: every module here is CPU
+#: that a sweep on one shared worker spends once more than it needs (pandas, which the
+#: results writers do not import, ``cosim.output.float_array``, was 0.3-0.5 s of it).
 PRELOAD = ("numpy", "scipy.linalg", "scipy.signal", "lxml.etree", "fmpy", "fmpy.fmi2", "fmpy.validation",
            "pyarrow", "pyarrow.csv", "cosim.output", "cosim.checks", "cosim.html_report", "cosim.run",
            "cosim.kernel", "fmu_build.builtin", "fmu_build.native", "cosim.sweep.pool", "cosim.sweep.ranking",

@@ -1,9 +1,10 @@
 """How a sweep ranks its runs: values looked up in a run's summary, the worst runs.
 
-A sweep lists its ``N_WORST`` worst runs by one column (``worst_key``) and keeps their
-folders, so that its report links their reports. The worst runs only get worse as runs
-come in: a run that does not rank before the last of them when it starts never will
-(``rank_bound``, ``may_rank``), and such a run writes no report of its own.
+A sweep lists its ``N_WORST`` worst runs by one column (``worst_key``), larger values
+first and ties by index (``rank_key``), and keeps their folders, so that its report
+links their reports (``WorstRuns``). The worst runs only get worse as runs come in: a
+run that does not rank before the last of them when it starts never will
+(``WorstRuns.bound``, ``may_rank``), and such a run writes no report of its own.
 """
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import math
 from ..output import json_safe
 
 __all__ = ["PathError", "lookup", "scalar", "flatten_metrics", "worst_key", "N_WORST", "ranking_value",
-           "rank_bound", "may_rank"]
+           "rank_key", "WorstRuns", "may_rank"]
 
 
 class PathError(KeyError):
@@ -165,29 +166,73 @@ def _rank_value(key: str, path: str | None, summary: dict | None) -> float | Non
     return float(value) if ranked else None
 
 
-def rank_bound(spec, top: list[tuple]) -> dict | None:
-    """What a run needs to know to tell whether it may still rank among the worst runs
-    (``may_rank``), given the worst runs so far.
+def rank_key(value: float, index: int) -> tuple[float, int]:
+    """Where a run of ``value`` ranks among the worst: the smaller the key, the worse the
+    run (larger values first, ties by index).
+
+    Parameters
+    ----------
+    value : float
+        The run's ``ranking_value``.
+    index : int
+        The run's index.
+
+    Returns
+    -------
+    tuple
+        ``(-value, index)``.
+    """
+    return (-value, index)
+
+
+class WorstRuns:
+    """The runs ranked worst so far (``N_WORST`` of them, as the summary ranks them),
+    whose folders a sweep keeps so that its report links their reports.
 
     Parameters
     ----------
     spec : cosim.sweep.spec.SweepSpec
         The sweep.
-    top : list of tuple
-        The worst runs so far, ``(-value, index, run_id)`` ascending (at most ``N_WORST``).
-
-    Returns
-    -------
-    dict or None
-        ``{"key", "path", "below"}``: the ranking column, its path into a summary (None
-        for a metric), and ``[-value, index]`` of the last of ``N_WORST`` worst runs (None
-        while there are fewer); None when the sweep ranks no runs.
     """
-    key = worst_key(spec)
-    if not key:
-        return None
-    below = list(top[N_WORST - 1][:2]) if len(top) >= N_WORST else None
-    return {"key": key, "path": spec.columns.get(key), "below": below}
+
+    def __init__(self, spec):
+        self.spec = spec
+        self.top: list[tuple[float, int, str]] = []  # (*rank_key, run_id), the worst first
+
+    def offer(self, marker: dict, summary: dict | None) -> None:
+        """Rank a finished run by its master summary (as its ledger row holds it).
+
+        Parameters
+        ----------
+        marker : dict
+            The run's marker (``run_id``, ``index``).
+        summary : dict or None
+            Its summary.
+        """
+        value = ranking_value(self.spec, summary)
+        if value is not None:
+            entry = (*rank_key(value, marker.get("index", 0)), marker["run_id"])
+            self.top = sorted([*self.top, entry])[:N_WORST]
+
+    def __contains__(self, run_id: str) -> bool:
+        return any(rid == run_id for *_, rid in self.top)
+
+    def bound(self) -> dict | None:
+        """What a run starting now needs to tell whether it may still rank among these
+        (``may_rank``).
+
+        Returns
+        -------
+        dict or None
+            ``{"key", "path", "below"}``: the ranking column, its path into a summary
+            (None for a metric), and the ``rank_key`` of the last of ``N_WORST`` worst
+            runs (None while there are fewer); None when the sweep ranks no runs.
+        """
+        key = worst_key(self.spec)
+        if not key:
+            return None
+        below = list(self.top[N_WORST - 1][:2]) if len(self.top) >= N_WORST else None
+        return {"key": key, "path": self.spec.columns.get(key), "below": below}
 
 
 #: the summary's metrics that ``cosim.run.save`` sets after the run's report (``_finish``),
@@ -212,7 +257,7 @@ def may_rank(bound: dict | None, summary: dict, index: int) -> bool:
     Parameters
     ----------
     bound : dict or None
-        ``rank_bound`` when the run started (None: no bound, True).
+        ``WorstRuns.bound`` when the run started (None: no bound, True).
     summary : dict
         The run's summary as its report would show it.
     index : int
@@ -230,4 +275,4 @@ def may_rank(bound: dict | None, summary: dict, index: int) -> bool:
     if _set_after_report(key, path):
         return True
     value = _rank_value(key, path, json_safe(summary))
-    return value is not None and (-value, index) < tuple(bound["below"])
+    return value is not None and rank_key(value, index) < tuple(bound["below"])

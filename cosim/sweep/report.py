@@ -54,7 +54,7 @@ from ..output import (
 )
 from .execute import ERROR_STATUS, INTERRUPTED, SUMMARY
 from .ledger import PENDING
-from .ranking import N_WORST, PathError, flatten_metrics, lookup, scalar, worst_key
+from .ranking import N_WORST, PathError, flatten_metrics, lookup, rank_key, scalar, worst_key
 
 __all__ = [
     "OutputError", "SCATTER_PNG", "run_row", "collect", "write_table",
@@ -281,7 +281,7 @@ def summarize(spec, rows: list[dict], n_worst: int = N_WORST, extra: dict | None
     ranked = []
     if key:
         scored = [r for r in rows if isinstance(r.get(key), (int, float)) and not math.isnan(r[key])]
-        scored.sort(key=lambda r: (-r[key], r["index"]))
+        scored.sort(key=lambda r: rank_key(r[key], r["index"]))
         ranked = [
             {"run_id": r["run_id"], "status": r["status"], key: r[key], **{d.name: r[d.name] for d in spec.dimensions}}
             for r in scored[:n_worst]
